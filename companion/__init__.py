@@ -1,0 +1,1 @@
+"""Companion-computer side of slungload: shaping, trajectories, scheduling, control, estimation, MAVLink client."""

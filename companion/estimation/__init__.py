@@ -1,0 +1,1 @@
+"""Payload state from the downward camera, eqs. (5.1)-(5.10)."""

@@ -1,0 +1,1 @@
+"""asyncio MAVLink client: transport, vehicle link, offboard flight sequence, output levels."""

@@ -1,0 +1,213 @@
+"""Vehicle parameters (thesis Table 3.1) as frozen dataclasses, loaded from TOML.
+
+The vehicle file is shared by the plant (``sim_bridge``), the controllers'
+model, the camera estimator and ``slungload calibrate --update``; its format is
+the shipped ``companion/data/pelican.toml``. Units are in the key names.
+
+Loading is the only I/O here; everything else is pure.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from companion.frames import GRAVITY_M_S2
+
+Vec3 = tuple[float, float, float]
+
+
+def default_vehicle_path() -> Path:
+    """Path of the shipped Pelican vehicle file (Table 3.1)."""
+    return Path(str(resources.files("companion") / "data" / "pelican.toml"))
+
+
+@dataclass(frozen=True)
+class CableParams:
+    """One elastic, damped, tension-only cable, eq. (3.9)."""
+
+    unstretched_length_m: float
+    stiffness_N_per_m: float
+    damping_N_s_per_m: float
+    quad_attachment_m: Vec3 = (0.0, 0.0, 0.0)      # r_Q^{qN}, quadrotor FRD frame
+    payload_attachment_m: Vec3 = (0.0, 0.0, 0.0)   # r_P^{pN}, payload FRD frame
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """Downward camera geometry of thesis sec. 5.3 (eqs. (5.1)-(5.4))."""
+
+    offset_from_attachment_m: Vec3 = (0.0, 0.0, 0.0)  # r_Q^{cq1}
+    yaw_rad: float = 0.0                             # phi_c
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Quadrotor-slung-load parameters of thesis Table 3.1."""
+
+    quad_mass_kg: float
+    quad_inertia_kg_m2: Vec3            # diagonal of J^q
+    payload_mass_kg: float
+    payload_inertia_kg_m2: Vec3         # diagonal of J^p
+    cables: tuple[CableParams, ...]
+    arm_length_m: float
+    k_t_N_per_rpm2: float
+    k_q_Nm_per_rpm2: float
+    rpm_min: float
+    rpm_max: float
+    motor_tau_up_s: float = 0.0
+    motor_tau_down_s: float = 0.0
+    pwm_coefficients: Vec3 = (1.661e-6, 0.149847, 931.336)
+    pwm_min_us: float = 1000.0
+    pwm_max_us: float = 2000.0
+    camera: CameraParams = field(default_factory=CameraParams)
+    gravity_m_s2: float = GRAVITY_M_S2
+
+    # -- derived quantities -------------------------------------------------
+    @property
+    def total_mass_kg(self) -> float:
+        return self.quad_mass_kg + self.payload_mass_kg
+
+    @property
+    def pendulum_length_m(self) -> float:
+        """``l = l_1^0 + ||r_P^{p1}||``, eq. (3.20) (first cable)."""
+        c = self.cables[0]
+        return c.unstretched_length_m + float(np.linalg.norm(c.payload_attachment_m))
+
+    @property
+    def swing_period_s(self) -> float:
+        """``T_d = 2 pi sqrt(l / g)``, eq. (3.20)."""
+        return 2.0 * math.pi * math.sqrt(self.pendulum_length_m / self.gravity_m_s2)
+
+    @property
+    def thrust_min_N(self) -> float:
+        """Per-motor minimum thrust ``k_t Omega_min^2`` (eq. (4.21))."""
+        return self.k_t_N_per_rpm2 * self.rpm_min ** 2
+
+    @property
+    def thrust_max_N(self) -> float:
+        """Per-motor maximum thrust ``k_t Omega_max^2`` (eq. (4.21))."""
+        return self.k_t_N_per_rpm2 * self.rpm_max ** 2
+
+    def replace(self, **changes: Any) -> "VehicleParams":
+        """Copy with fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_cable(self, index: int = 0, **changes: Any) -> "VehicleParams":
+        """Copy with fields of cable ``index`` changed."""
+        cables = list(self.cables)
+        cables[index] = dataclasses.replace(cables[index], **changes)
+        return dataclasses.replace(self, cables=tuple(cables))
+
+    # -- loading ---------------------------------------------------------------
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> "VehicleParams":
+        """Load a vehicle file; ``None`` loads the shipped Pelican (Table 3.1)."""
+        path = Path(path) if path is not None else default_vehicle_path()
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: vehicle file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<vehicle>") -> "VehicleParams":
+        """Build from the nested mapping of a vehicle TOML file."""
+        r = _Reader(data, source)
+        cables_raw = data.get("cable")
+        if not isinstance(cables_raw, list) or not cables_raw:
+            raise ValueError(f"{source}: at least one [[cable]] table is required")
+        cables = []
+        for i, c in enumerate(cables_raw):
+            cr = _Reader({"cable": c}, source, label=f"cable {i + 1}")
+            cables.append(CableParams(
+                unstretched_length_m=cr.positive("cable", "unstretched_length_m"),
+                stiffness_N_per_m=cr.positive("cable", "stiffness_N_per_m"),
+                damping_N_s_per_m=cr.nonnegative("cable", "damping_N_s_per_m"),
+                quad_attachment_m=cr.vec3("cable", "quad_attachment_m", (0.0, 0.0, 0.0)),
+                payload_attachment_m=cr.vec3("cable", "payload_attachment_m", (0.0, 0.0, 0.0)),
+            ))
+        params = cls(
+            quad_mass_kg=r.positive("quadrotor", "mass_kg"),
+            quad_inertia_kg_m2=r.vec3("quadrotor", "inertia_kg_m2", positive=True),
+            payload_mass_kg=r.positive("payload", "mass_kg"),
+            payload_inertia_kg_m2=r.vec3("payload", "inertia_kg_m2", positive=True),
+            cables=tuple(cables),
+            arm_length_m=r.positive("quadrotor", "arm_length_m"),
+            k_t_N_per_rpm2=r.positive("propeller", "k_t_N_per_rpm2"),
+            k_q_Nm_per_rpm2=r.positive("propeller", "k_q_Nm_per_rpm2"),
+            rpm_min=r.nonnegative("motor", "rpm_min"),
+            rpm_max=r.positive("motor", "rpm_max"),
+            motor_tau_up_s=r.nonnegative("motor", "tau_up_s", 0.0),
+            motor_tau_down_s=r.nonnegative("motor", "tau_down_s", 0.0),
+            pwm_coefficients=r.vec3("esc", "pwm_coefficients", (1.661e-6, 0.149847, 931.336)),
+            pwm_min_us=r.positive("esc", "pwm_min_us", 1000.0),
+            pwm_max_us=r.positive("esc", "pwm_max_us", 2000.0),
+            camera=CameraParams(
+                offset_from_attachment_m=r.vec3("camera", "offset_from_attachment_m", (0.0, 0.0, 0.0)),
+                yaw_rad=r.number("camera", "yaw_rad", 0.0),
+            ),
+            gravity_m_s2=r.positive("environment", "gravity_m_s2", GRAVITY_M_S2),
+        )
+        if params.rpm_min >= params.rpm_max:
+            raise ValueError(f"{source}: [motor] rpm_min must be below rpm_max")
+        return params
+
+
+class _Reader:
+    """Typed access to a TOML mapping with errors that name file, table and key."""
+
+    _MISSING = object()
+
+    def __init__(self, data: Mapping[str, Any], source: str, label: str | None = None):
+        self.data, self.source, self.label = data, source, label
+
+    def _where(self, table: str, key: str) -> str:
+        t = self.label or table
+        return f"{self.source}: [{t}] {key}"
+
+    def _get(self, table: str, key: str, default: Any):
+        tbl = self.data.get(table, {})
+        if not isinstance(tbl, Mapping):
+            raise ValueError(f"{self.source}: [{table}] must be a table")
+        if key not in tbl:
+            if default is self._MISSING:
+                raise ValueError(f"{self._where(table, key)}: missing")
+            return default
+        return tbl[key]
+
+    def number(self, table: str, key: str, default: Any = _MISSING) -> float:
+        v = self._get(table, key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{self._where(table, key)}: expected a finite number, got {v!r}")
+        return float(v)
+
+    def positive(self, table: str, key: str, default: Any = _MISSING) -> float:
+        v = self.number(table, key, default)
+        if v <= 0:
+            raise ValueError(f"{self._where(table, key)}: must be > 0, got {v}")
+        return v
+
+    def nonnegative(self, table: str, key: str, default: Any = _MISSING) -> float:
+        v = self.number(table, key, default)
+        if v < 0:
+            raise ValueError(f"{self._where(table, key)}: must be >= 0, got {v}")
+        return v
+
+    def vec3(self, table: str, key: str, default: Any = _MISSING, positive: bool = False) -> Vec3:
+        v = self._get(table, key, default)
+        if (not isinstance(v, (list, tuple)) or len(v) != 3
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+            raise ValueError(f"{self._where(table, key)}: expected 3 finite numbers, got {v!r}")
+        if positive and any(c <= 0 for c in v):
+            raise ValueError(f"{self._where(table, key)}: all components must be > 0")
+        return (float(v[0]), float(v[1]), float(v[2]))

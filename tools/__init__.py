@@ -1,0 +1,1 @@
+"""Benchmarks and reproduction of the thesis figures and tables."""
