@@ -63,7 +63,7 @@ class VehicleParams:
     rpm_max: float
     motor_tau_up_s: float = 0.0
     motor_tau_down_s: float = 0.0
-    pwm_coefficients: Vec3 = (1.661e-6, 0.149847, 931.336)
+    pwm_coefficients: Vec3 = (-1.661e-6, 0.149847, 931.336)  # eq. (5.13), sign corrected
     pwm_min_us: float = 1000.0
     pwm_max_us: float = 2000.0
     camera: CameraParams = field(default_factory=CameraParams)
@@ -149,7 +149,7 @@ class VehicleParams:
             rpm_max=r.positive("motor", "rpm_max"),
             motor_tau_up_s=r.nonnegative("motor", "tau_up_s", 0.0),
             motor_tau_down_s=r.nonnegative("motor", "tau_down_s", 0.0),
-            pwm_coefficients=r.vec3("esc", "pwm_coefficients", (1.661e-6, 0.149847, 931.336)),
+            pwm_coefficients=r.vec3("esc", "pwm_coefficients", (-1.661e-6, 0.149847, 931.336)),
             pwm_min_us=r.positive("esc", "pwm_min_us", 1000.0),
             pwm_max_us=r.positive("esc", "pwm_max_us", 2000.0),
             camera=CameraParams(
