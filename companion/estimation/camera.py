@@ -1,0 +1,201 @@
+"""Payload position and velocity from the downward camera, thesis sec. 5.3, eqs. (5.1)-(5.10).
+
+The camera reports ``(tan theta_x, tan theta_y)`` of the payload in its frame
+``F_C``; the depth ``delta`` along the optical axis is not measured but solved
+from the known cable length (eqs. (5.5)-(5.7)), assuming a taut cable and a
+point-mass payload. The inertial payload position follows from the quadrotor's
+own pose (eq. (5.8)); its velocity from a low-pass-filtered finite difference
+of successive camera positions plus the rigid-body terms of the quadrotor
+(eqs. (5.9)-(5.10)).
+
+Cable length used
+-----------------
+Eq. (5.5) asks for ``||r^{pq1}|| = l`` with ``l`` from eq. (3.20),
+``l = l_1^0 + ||r_P^{p1}||``. The thesis's cable is elastic (eq. (3.9)) and
+stretches by ``m^p g / k_1`` under the hanging payload (0.62 mm for Table 3.1),
+so this estimator uses the static taut length
+``l = l_1^0 + m^p g / k_1 + ||r_P^{p1}||`` by default; pass ``cable_length_m``
+to override. The residual error is the cable's extra stretch under dynamic
+tension (sub-millimetre for the Pelican).
+
+Pure math: no I/O, no clocks; times are given by the caller.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.frames import quat_to_rotation, skew
+from companion.params import VehicleParams
+
+
+def camera_rotation(yaw_rad: float) -> np.ndarray:
+    """``R_QC`` of eq. (5.3): rotation by ``phi_c`` about ``z_Q``."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def taut_cable_length_m(vehicle: VehicleParams) -> float:
+    """Mount-point-to-payload-CoM distance of the hanging payload [m].
+
+    ``l = l_1^0 + m^p g / k_1 + ||r_P^{p1}||``: eq. (3.20) plus the static
+    stretch of the elastic cable (eq. (3.9)) under the payload's weight.
+    """
+    c = vehicle.cables[0]
+    stretch = vehicle.payload_mass_kg * vehicle.gravity_m_s2 / c.stiffness_N_per_m
+    return c.unstretched_length_m + stretch + float(np.linalg.norm(c.payload_attachment_m))
+
+
+def solve_depth(tan_x: float, tan_y: float, offset_m, yaw_rad: float, cable_length_m: float) -> float:
+    """Depth ``delta`` [m] of the payload along the optical axis, eqs. (5.5)-(5.7).
+
+    With ``a = cos(phi_c) tan(theta_x) - sin(phi_c) tan(theta_y)`` and
+    ``b = sin(phi_c) tan(theta_x) + cos(phi_c) tan(theta_y)`` the taut-cable
+    condition (5.5) is the quadratic (5.6),
+    ``(1 + a^2 + b^2) delta^2 + 2 (a Dx + b Dy + Dz) delta + (|D|^2 - l^2) = 0``.
+    Its constant term is negative whenever the lens lies inside the cable
+    sphere (``|D| < l``), so the roots have opposite signs and the positive one
+    of (5.7) is taken. It is evaluated in the cancellation-free form
+    (``2C / (-B - sqrt(disc))`` when ``B > 0``), which is algebraically
+    identical to (5.7)'s ``+`` root.
+    """
+    dx, dy, dz = (float(v) for v in offset_m)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    a = c * tan_x - s * tan_y
+    b = s * tan_x + c * tan_y
+    qa = 1.0 + a * a + b * b
+    qb = 2.0 * (a * dx + b * dy + dz)
+    qc = dx * dx + dy * dy + dz * dz - cable_length_m ** 2
+    disc = qb * qb - 4.0 * qa * qc
+    root = math.sqrt(max(disc, 0.0))
+    if qb > 0.0:
+        return 2.0 * qc / (-qb - root)
+    return (-qb + root) / (2.0 * qa)
+
+
+class CameraPayloadEstimator:
+    """Payload state from camera tan-angles and the quadrotor's state, eqs. (5.1)-(5.10).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        Camera geometry (``camera.offset_from_attachment_m`` = ``r_Q^{cq1}``,
+        ``camera.yaw_rad`` = ``phi_c``) and cable (``cables[0]``: mount
+        ``r_Q^{q1}``, lengths for ``l``).
+    velocity_filter_tau_s : float
+        Time constant of the first-order low-pass filter on the finite
+        difference of eq. (5.10) [s]; the thesis uses 0.125 s.
+    max_stale_s : float
+        Age of the last camera sample [s] after which :meth:`estimate`
+        returns None (the caller falls back to the swing-free reference).
+    cable_length_m : float, optional
+        ``l`` of eq. (5.5) [m]; default :func:`taut_cable_length_m`.
+
+    Notes
+    -----
+    The filter is the exact zero-order-hold discretisation of
+    ``tau y' = x - y`` over the (possibly irregular) sample interval,
+    ``y += (1 - exp(-dt / tau)) (x - y)``. It is initialised with the first
+    finite difference (two camera samples are needed before the velocity term
+    is non-zero); before that the relative velocity is taken as zero.
+    """
+
+    def __init__(self, vehicle: VehicleParams, velocity_filter_tau_s: float = 0.125,
+                 max_stale_s: float = 0.5, cable_length_m: float | None = None):
+        if not (velocity_filter_tau_s >= 0 and math.isfinite(velocity_filter_tau_s)):
+            raise ValueError(f"velocity_filter_tau_s must be >= 0, got {velocity_filter_tau_s!r}")
+        if not (max_stale_s > 0 and math.isfinite(max_stale_s)):
+            raise ValueError(f"max_stale_s must be > 0, got {max_stale_s!r}")
+        self.vehicle = vehicle
+        self.cable_length_m = float(cable_length_m) if cable_length_m is not None else taut_cable_length_m(vehicle)
+        self.offset_m = np.asarray(vehicle.camera.offset_from_attachment_m, dtype=float)   # r_Q^{cq1}
+        self.mount_m = np.asarray(vehicle.cables[0].quad_attachment_m, dtype=float)       # r_Q^{q1}
+        if not np.linalg.norm(self.offset_m) < self.cable_length_m:
+            raise ValueError("vehicle [camera] offset_from_attachment_m must lie inside the cable "
+                             f"length ({np.linalg.norm(self.offset_m):.3f} m >= l = {self.cable_length_m:.3f} m)")
+        self.yaw_rad = float(vehicle.camera.yaw_rad)
+        self.r_qc = camera_rotation(self.yaw_rad)
+        self.tau_s = float(velocity_filter_tau_s)
+        self.max_stale_s = float(max_stale_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all camera samples."""
+        self.last_sample_t_s: float | None = None
+        self._r_pc_prev: np.ndarray | None = None
+        self.r_pq1_Q: np.ndarray | None = None          # r_Q^{pq1}, eq. (5.4)
+        self.r_pq1_dot_Q: np.ndarray = np.zeros(3)      # filtered r_Q^{pq1} rate, eq. (5.10)
+        self._rate_initialised = False
+        self.samples = 0
+
+    # -- geometry ------------------------------------------------------------
+    def relative_position(self, tan_x: float, tan_y: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(r_C^{pc}, r_Q^{pq1})`` [m] of a camera sample, eqs. (5.2), (5.4), (5.7)."""
+        delta = solve_depth(tan_x, tan_y, self.offset_m, self.yaw_rad, self.cable_length_m)
+        r_pc = delta * np.array([tan_x, tan_y, 1.0])
+        return r_pc, self.offset_m + self.r_qc @ r_pc
+
+    def _inertial(self, quad_position, quad_velocity, quad_quaternion, quad_body_rate):
+        r_iq = quat_to_rotation(np.asarray(quad_quaternion, dtype=float))
+        arm = self.mount_m + self.r_pq1_Q
+        pos = np.asarray(quad_position, dtype=float) + r_iq @ arm                              # eq. (5.8)
+        vel = (np.asarray(quad_velocity, dtype=float) + r_iq @ self.r_pq1_dot_Q
+               + r_iq @ (skew(np.asarray(quad_body_rate, dtype=float)) @ arm))                  # eq. (5.9)
+        return pos, vel
+
+    # -- samples -------------------------------------------------------------
+    def update(self, t_s: float, tan_x: float, tan_y: float, quad_position, quad_velocity,
+               quad_quaternion, quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
+        """Take one camera sample and return the payload ``(r^p, v^p)`` [m, m/s], NED.
+
+        Parameters
+        ----------
+        t_s : float
+            Time the camera frame was taken [s]; must not decrease.
+        tan_x, tan_y : float
+            ``tan theta_x``, ``tan theta_y`` of the payload in ``F_C``.
+        quad_position, quad_velocity : array (3,)
+            ``r^q`` [m], ``v^q`` [m/s], NED.
+        quad_quaternion : array (4,)
+            Body-to-NED ``q^Q`` (w, x, y, z).
+        quad_body_rate : array (3,)
+            ``omega^Q`` [rad/s] in ``F_Q``.
+        """
+        if not (math.isfinite(tan_x) and math.isfinite(tan_y) and math.isfinite(t_s)):
+            raise ValueError(f"camera sample must be finite, got t={t_s!r}, tan=({tan_x!r}, {tan_y!r})")
+        if self.last_sample_t_s is not None and t_s < self.last_sample_t_s:
+            raise ValueError(f"camera sample time went backwards: {t_s} < {self.last_sample_t_s}")
+        r_pc, r_pq1 = self.relative_position(tan_x, tan_y)
+        if self._r_pc_prev is not None and self.last_sample_t_s is not None:
+            dt = t_s - self.last_sample_t_s
+            if dt > 0.0:
+                raw = self.r_qc @ ((r_pc - self._r_pc_prev) / dt)                              # eq. (5.10)
+                if not self._rate_initialised or self.tau_s == 0.0:
+                    self.r_pq1_dot_Q = raw
+                    self._rate_initialised = True
+                else:
+                    alpha = 1.0 - math.exp(-dt / self.tau_s)
+                    self.r_pq1_dot_Q = self.r_pq1_dot_Q + alpha * (raw - self.r_pq1_dot_Q)
+        self._r_pc_prev = r_pc
+        self.r_pq1_Q = r_pq1
+        self.last_sample_t_s = float(t_s)
+        self.samples += 1
+        return self._inertial(quad_position, quad_velocity, quad_quaternion, quad_body_rate)
+
+    def age_s(self, t_s: float) -> float:
+        """Time since the last camera sample [s] (inf if none yet)."""
+        return math.inf if self.last_sample_t_s is None else t_s - self.last_sample_t_s
+
+    def estimate(self, t_s: float, quad_position, quad_velocity, quad_quaternion,
+                 quad_body_rate) -> tuple[np.ndarray, np.ndarray] | None:
+        """Payload ``(r^p, v^p)`` between camera samples, or None if stale.
+
+        The last relative estimate (``r_Q^{pq1}`` and its filtered rate) is
+        held and combined with the current quadrotor state through eqs. (5.8)
+        and (5.9). Returns None before the first sample and once the last
+        sample is older than ``max_stale_s``.
+        """
+        if self.r_pq1_Q is None or self.age_s(t_s) > self.max_stale_s:
+            return None
+        return self._inertial(quad_position, quad_velocity, quad_quaternion, quad_body_rate)

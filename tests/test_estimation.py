@@ -1,0 +1,172 @@
+"""Camera payload estimator, thesis eqs. (5.1)-(5.10)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.estimation.camera import CameraPayloadEstimator, solve_depth, taut_cable_length_m
+from companion.frames import quat_multiply, quat_normalize, quat_to_rotation
+from companion.params import CameraParams, VehicleParams
+from sim_bridge.camera import CameraModel
+
+
+@pytest.fixture(scope="module")
+def pelican():
+    return VehicleParams.from_toml()
+
+
+def _random_unit(rng):
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def test_taut_length_includes_static_stretch(pelican):
+    """l of eq. (3.20) plus the elastic stretch m^p g / k_1 of the hanging payload (eq. (3.9))."""
+    c = pelican.cables[0]
+    expected = 1.0 + 0.4 * pelican.gravity_m_s2 / 6283.2 + 0.05
+    assert taut_cable_length_m(pelican) == pytest.approx(expected, abs=1e-12)
+    assert taut_cable_length_m(pelican) > pelican.pendulum_length_m
+
+
+def test_depth_is_the_positive_root_of_eq_5_6(pelican):
+    """delta from (5.7) is positive and satisfies the quadratic (5.6) / the taut-cable condition (5.5)."""
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        tx, ty = rng.uniform(-1.5, 1.5, 2)
+        off = rng.uniform(-0.1, 0.1, 3)
+        phi = rng.uniform(-math.pi, math.pi)
+        l = rng.uniform(0.3, 2.0)
+        d = solve_depth(tx, ty, off, phi, l)
+        a = math.cos(phi) * tx - math.sin(phi) * ty
+        b = math.sin(phi) * tx + math.cos(phi) * ty
+        assert d > 0
+        lhs = (off[0] + a * d) ** 2 + (off[1] + b * d) ** 2 + (off[2] + d) ** 2
+        assert lhs == pytest.approx(l * l, rel=1e-12)
+
+
+def test_exact_recovery_on_random_poses(pelican):
+    """Noise-free camera on random quadrotor poses, camera offsets r_Q^{cq1} and yaws phi_c:
+    eqs. (5.2)-(5.8) recover the payload position to 1e-9 m when the cable is taut at length l."""
+    rng = np.random.default_rng(2)
+    for trial in range(100):
+        veh = pelican.replace(camera=CameraParams(
+            offset_from_attachment_m=tuple(rng.uniform(-0.08, 0.08, 3)), yaw_rad=float(rng.uniform(-3, 3))))
+        est = CameraPayloadEstimator(veh)
+        cam = CameraModel(veh, field_of_view_deg=None)
+        q = quat_normalize(np.array([1.0, *rng.normal(scale=0.15, size=3)]))
+        r_q = rng.uniform(-10, 10, 3)
+        r_iq = quat_to_rotation(q)
+        lens_q = np.array(veh.cables[0].quad_attachment_m) + np.array(veh.camera.offset_from_attachment_m)
+        # a direction within 40 deg of the lens's optical axis, at distance l from q1
+        while True:
+            u = _random_unit(rng)
+            if u[2] > math.cos(math.radians(40)):
+                break
+        # |r^{pq1}| = l: the taut cable of eq. (5.5)
+        r_pq1_q = est.cable_length_m * u
+        r_p = r_q + r_iq @ (np.array(veh.cables[0].quad_attachment_m) + r_pq1_q)
+        obs = cam.observe(0.0, {"quad_position": r_q, "quad_quaternion": q, "payload_position": r_p})
+        assert obs is not None
+        pos, _ = est.update(0.0, *obs, r_q, np.zeros(3), q, np.zeros(3))
+        np.testing.assert_allclose(pos, r_p, atol=1e-9)
+        np.testing.assert_allclose(est.r_pq1_Q, r_pq1_q, atol=1e-9)
+        assert np.linalg.norm(lens_q) < est.cable_length_m
+
+
+def test_rigid_body_velocity_terms_of_eq_5_9(pelican):
+    """A payload fixed in F_Q on a quadrotor translating at v^q and spinning at omega^Q has
+    v^p = v^q + R_IQ (omega^Q x (r^{q1} + r^{pq1})) exactly (eq. (5.9) with zero relative rate)."""
+    est = CameraPayloadEstimator(pelican)
+    cam = CameraModel(pelican, field_of_view_deg=None)
+    v_q = np.array([2.0, -1.0, 0.3])
+    w = np.array([0.2, -0.3, 0.5])
+    r_pq1 = est.cable_length_m * np.array([0.2, 0.1, math.sqrt(1 - 0.05)])
+    arm = np.array(pelican.cables[0].quad_attachment_m) + r_pq1
+    dt = 0.02
+    q = np.array([1.0, 0, 0, 0])
+    for k in range(20):
+        t = k * dt
+        r_q = v_q * t
+        r_iq = quat_to_rotation(q)
+        r_p = r_q + r_iq @ arm
+        obs = cam.observe(t, {"quad_position": r_q, "quad_quaternion": q, "payload_position": r_p})
+        pos, vel = est.update(t, *obs, r_q, v_q, q, w)
+        np.testing.assert_allclose(pos, r_p, atol=1e-9)
+        np.testing.assert_allclose(vel, v_q + r_iq @ np.cross(w, arm), atol=1e-9)
+        # integrate the attitude exactly for constant body rate
+        ang = np.linalg.norm(w) * dt
+        dq = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * w / np.linalg.norm(w))])
+        q = quat_multiply(q, dq)
+
+
+def _pendulum(t, l, amp, omega):
+    """Planar small-angle-free kinematics: payload on a circle of radius l below q1, angle amp sin(omega t)."""
+    th = amp * math.sin(omega * t)
+    thd = amp * omega * math.cos(omega * t)
+    r = l * np.array([math.sin(th), 0.0, math.cos(th)])
+    v = l * thd * np.array([math.cos(th), 0.0, -math.sin(th)])
+    return r, v
+
+
+def test_velocity_of_a_swinging_payload_follows_the_filtered_rate(pelican):
+    """eqs. (5.9)-(5.10): with tau = 0 the finite difference tracks a 15 deg swing to within its
+    half-sample lag; with the thesis's tau = 0.125 s the estimate converges to the steady-state
+    first-order response (gain 1/sqrt(1+(w tau)^2), lag atan(w tau)) of the true relative velocity."""
+    l = taut_cable_length_m(pelican)
+    omega = math.sqrt(pelican.gravity_m_s2 / l)
+    amp = math.radians(15.0)
+    mount = np.array(pelican.cables[0].quad_attachment_m)
+    cam = CameraModel(pelican, rate_hz=50.0, field_of_view_deg=None)
+    for tau in (0.0, 0.125):
+        est = CameraPayloadEstimator(pelican, velocity_filter_tau_s=tau)
+        cam.reset()
+        errs = []
+        for k in range(200):
+            t = k / 50.0
+            r, v = _pendulum(t, l, amp, omega)
+            obs = cam.observe(t, {"quad_position": np.zeros(3), "quad_quaternion": [1, 0, 0, 0],
+                                  "payload_position": mount + r})
+            _, vel = est.update(t, *obs, np.zeros(3), np.zeros(3), [1, 0, 0, 0], np.zeros(3))
+            if t < 1.0:
+                continue
+            if tau == 0.0:
+                # backward difference = velocity half a sample ago, to O(dt^2)
+                _, v_mid = _pendulum(t - 0.01, l, amp, omega)
+                errs.append(np.linalg.norm(vel - v_mid))
+            else:
+                gain = 1 / math.sqrt(1 + (omega * tau) ** 2)
+                lag = math.atan(omega * tau) / omega + 0.01
+                vx_ref = l * amp * omega * gain * math.cos(omega * (t - lag))
+                errs.append(abs(vel[0] - vx_ref))
+        vmax = l * amp * omega
+        bound = 0.01 * vmax if tau == 0.0 else 0.05 * vmax
+        assert max(errs) < bound, (tau, max(errs), bound)
+
+
+def test_hold_between_samples_and_stale_after_max_age(pelican):
+    """Between frames the last relative estimate is combined with the current quad pose
+    (eq. (5.8)); beyond max_stale_s no estimate is given (fallback to the swing-free reference)."""
+    est = CameraPayloadEstimator(pelican, max_stale_s=0.5)
+    z = np.zeros(3)
+    assert est.estimate(0.0, z, z, [1, 0, 0, 0], z) is None
+    est.update(0.0, 0.1, -0.05, z, z, [1, 0, 0, 0], z)
+    rel = est.r_pq1_Q.copy()
+    moved = np.array([1.0, 2.0, -3.0])
+    pos, vel = est.estimate(0.3, moved, np.array([1.0, 0, 0]), [1, 0, 0, 0], z)
+    np.testing.assert_allclose(pos, moved + np.array(pelican.cables[0].quad_attachment_m) + rel, atol=1e-12)
+    np.testing.assert_allclose(vel, [1.0, 0, 0], atol=1e-12)
+    assert est.estimate(0.5, moved, z, [1, 0, 0, 0], z) is not None
+    assert est.estimate(0.5001, moved, z, [1, 0, 0, 0], z) is None
+    with pytest.raises(ValueError, match="backwards"):
+        est.update(-0.1, 0.0, 0.0, z, z, [1, 0, 0, 0], z)
+    with pytest.raises(ValueError, match="finite"):
+        est.update(1.0, float("nan"), 0.0, z, z, [1, 0, 0, 0], z)
+
+
+def test_camera_outside_cable_sphere_is_rejected(pelican):
+    """eq. (5.7) has a single positive root only when the lens is inside the cable sphere (|r^{cq1}| < l)."""
+    veh = pelican.replace(camera=CameraParams(offset_from_attachment_m=(0.0, 0.0, 2.0)))
+    with pytest.raises(ValueError, match="offset_from_attachment_m"):
+        CameraPayloadEstimator(veh)
