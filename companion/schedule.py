@@ -1,0 +1,487 @@
+"""Maneuver scheduler, thesis Algorithm 4 (sec. 5.1), and the schedule TOML file.
+
+A schedule is a list of maneuvers, each with a start time, a duration and a
+desired end state; the scheduler turns it into a reference (position, velocity,
+acceleration, jerk, snap) at any time, running Algorithm 1 (``companion.trajectory.plan``)
+whenever a maneuver comes due and Algorithm 2 (``ShapedTrajectory.sample``) on
+every call.
+
+Behaviour (Algorithm 4, with the choices the thesis leaves open stated):
+
+* Before the first maneuver's start the reference holds the start position
+  ``r_start`` recorded by :meth:`ManeuverScheduler.start`, with zero velocity,
+  acceleration, jerk and snap.
+* Maneuver ``k`` is triggered on the first call with ``t_global >= T_start^k``.
+  (Algorithm 4 writes ``t_global > T_trigger``; with a strict inequality a call
+  at exactly ``T_start^1`` would be neither holding nor flying, so ``>=`` is used.)
+  It is planned from the state measured on that call: position, velocity and,
+  if given, acceleration. When no acceleration is measured (``None``) the
+  acceleration of the reference in force at that instant is used instead (zero
+  while holding, the previous trajectory's acceleration otherwise), which keeps
+  the commanded acceleration continuous at an interruption. The end position is
+  ``r_start + position_m`` (positions in the file are relative to ``r_start``).
+* As in Algorithm 4 (``T_maneuver start <- T_trigger``), the maneuver's clock
+  starts at its scheduled ``T_start^k``, not at the call that triggered it:
+  ``t_eval = t_global - T_start^k``. A loop running at any rate thus flies the
+  same timed schedule; the plan's ``t = 0`` is the measured state.
+* A maneuver due while another is still running interrupts it (re-planned from
+  the measured state). If several maneuvers came due since the previous call
+  (a pause in the calls), only the latest one is planned; the others would have
+  been interrupted at once.
+* Between and after maneuvers the last trajectory keeps being sampled: past its
+  end, the constant-acceleration extension of eq. (2.30) keeps supplying a
+  reference, so there is always one (a maneuver ending at a velocity keeps
+  flying at it).
+* A non-finite or missing measured quantity at a trigger is replaced by the
+  current reference's value, and the output says which (``measurement_fallback``).
+
+Schedule files (TOML, NED, SI)::
+
+    name = "north-turn-stop"              # optional
+    description = "..."                   # optional
+    [shaper]
+    kind = "2ei"          # none, zv, zvd, zvdd, zvddd, ei, 2ei, 3ei
+    period_s = 1.4192     # optional T_d; else cable_length_m, else the caller's T_d
+    vtol = 0.05           # optional, EI family
+    zeta = 0.0            # optional
+    [[maneuver]]
+    start_s = 2.0
+    duration_s = 6.0
+    position_m = [10.0, 0.0, 0.0]         # relative to the start position
+    velocity_m_s = [2.0, 0.0, 0.0]        # optional, default 0
+    acceleration_m_s2 = [0.0, 0.0, 0.0]   # optional, default 0
+
+Loading is the only I/O here (``tomllib``); the scheduler itself is pure.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from companion.frames import GRAVITY_M_S2
+
+#: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
+SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
+
+_TOP_KEYS = {"name", "description", "shaper", "maneuver"}
+_SHAPER_KEYS = {"kind", "period_s", "cable_length_m", "vtol", "zeta"}
+_MANEUVER_KEYS = {"start_s", "duration_s", "position_m", "velocity_m_s", "acceleration_m_s2"}
+
+Vec3 = tuple[float, float, float]
+
+
+def example_schedule_path() -> Path:
+    """Path of the shipped example schedule (``companion/data/example_schedule.toml``)."""
+    return Path(str(resources.files("companion") / "data" / "example_schedule.toml"))
+
+
+@dataclass(frozen=True)
+class ShaperSpec:
+    """The ``[shaper]`` table: which input shaper Algorithm 1 uses.
+
+    Attributes
+    ----------
+    kind : one of :data:`SCHEDULE_SHAPER_KINDS`.
+    period_s : damped period ``T_d`` [s] (eq. (2.4)), or None.
+    cable_length_m : cable length [s] giving ``T_d = 2 pi sqrt(l / g)``
+        (eq. (2.56)) when ``period_s`` is absent, or None.
+    vtol : tolerable residual vibration of the EI family (fraction).
+    zeta : design damping ratio ``zeta_IS``.
+    """
+
+    kind: str = "none"
+    period_s: float | None = None
+    cable_length_m: float | None = None
+    vtol: float = 0.05
+    zeta: float = 0.0
+
+
+@dataclass(frozen=True)
+class Maneuver:
+    """One ``[[maneuver]]``: reach an end state ``duration_s`` after ``start_s``.
+
+    Attributes
+    ----------
+    start_s : T_start [s] since the start of autonomous flight.
+    duration_s : T_F [s], the shaped trajectory's total duration.
+    position_m : end position relative to the start position, NED [m].
+    velocity_m_s : end velocity, NED [m/s].
+    acceleration_m_s2 : end acceleration, NED [m/s^2].
+    """
+
+    start_s: float
+    duration_s: float
+    position_m: Vec3
+    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    acceleration_m_s2: Vec3 = (0.0, 0.0, 0.0)
+
+    @property
+    def end_s(self) -> float:
+        """Scheduled end time ``start_s + duration_s`` [s]."""
+        return self.start_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A validated maneuver schedule (see the module docstring for the file format)."""
+
+    shaper: ShaperSpec
+    maneuvers: tuple[Maneuver, ...]
+    name: str = ""
+    description: str = ""
+    source: str = "<schedule>"
+
+    @property
+    def end_time_s(self) -> float:
+        """End of the last maneuver, ``T_start^N + T_F^N`` [s]."""
+        return self.maneuvers[-1].end_s
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<schedule>") -> "Schedule":
+        """Validate a parsed schedule mapping.
+
+        Parameters
+        ----------
+        data : mapping with the file's structure (``shaper``, ``maneuver`` list, ...).
+        source : name used in error messages (the file name when loading).
+
+        Raises
+        ------
+        ValueError
+            Naming ``source``, the maneuver (1-based) and the field, e.g.
+            ``"s.toml: maneuver 2: velocity_m_s: expected 3 finite numbers"``.
+        """
+        def fail(where: str, msg: str):
+            raise ValueError(f"{source}: {where}{msg}")
+
+        if not isinstance(data, Mapping):
+            fail("", "expected a table at the top level")
+        unknown = sorted(set(data) - _TOP_KEYS)
+        if unknown:
+            fail("", f"unknown key(s) {', '.join(map(repr, unknown))}; "
+                     f"expected {', '.join(sorted(_TOP_KEYS))}")
+        name = data.get("name", "")
+        description = data.get("description", "")
+        for key, val in (("name", name), ("description", description)):
+            if not isinstance(val, str):
+                fail("", f"{key}: expected a string, got {val!r}")
+
+        sh = data.get("shaper", {})
+        if not isinstance(sh, Mapping):
+            fail("", "shaper: expected a [shaper] table")
+        unknown = sorted(set(sh) - _SHAPER_KEYS)
+        if unknown:
+            fail("[shaper]: ", f"unknown key(s) {', '.join(map(repr, unknown))}; "
+                               f"expected {', '.join(sorted(_SHAPER_KEYS))}")
+        kind = sh.get("kind", "none")
+        if not isinstance(kind, str) or kind.strip().lower() not in SCHEDULE_SHAPER_KINDS:
+            fail("[shaper]: ", f"kind: unknown shaper {kind!r}; expected one of "
+                               f"{', '.join(SCHEDULE_SHAPER_KINDS)}")
+        kind = kind.strip().lower()
+
+        def number(where, key, value, *, low=None, low_open=False, high=None, high_open=False):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                fail(where, f"{key}: expected a finite number, got {value!r}")
+            v = float(value)
+            if low is not None and (v < low or (low_open and v == low)):
+                fail(where, f"{key}: must be {'>' if low_open else '>='} {low}, got {v!r}")
+            if high is not None and (v > high or (high_open and v == high)):
+                fail(where, f"{key}: must be {'<' if high_open else '<='} {high}, got {v!r}")
+            return v
+
+        period = sh.get("period_s")
+        cable = sh.get("cable_length_m")
+        if period is not None:
+            period = number("[shaper]: ", "period_s", period, low=0.0, low_open=True)
+        if cable is not None:
+            cable = number("[shaper]: ", "cable_length_m", cable, low=0.0, low_open=True)
+        if period is not None and cable is not None:
+            fail("[shaper]: ", "give either period_s or cable_length_m, not both")
+        vtol = number("[shaper]: ", "vtol", sh.get("vtol", 0.05), low=0.0, low_open=True,
+                      high=1.0, high_open=True)
+        zeta = number("[shaper]: ", "zeta", sh.get("zeta", 0.0), low=0.0, high=1.0, high_open=True)
+        if kind in ("ei", "2ei", "3ei") and zeta != 0.0:
+            fail("[shaper]: ", f"zeta: the {kind.upper()} shaper supports zeta = 0 only, got {zeta!r}")
+        spec = ShaperSpec(kind, period, cable, vtol, zeta)
+
+        raw = data.get("maneuver")
+        if raw is None:
+            fail("", "no [[maneuver]] entries")
+        if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)):
+            fail("", "maneuver: expected an array of tables [[maneuver]]")
+        if len(raw) == 0:
+            fail("", "no [[maneuver]] entries")
+
+        def vector(where, key, value):
+            ok = (isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+                  and len(value) == 3
+                  and all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c)
+                          for c in value))
+            if not ok:
+                fail(where, f"{key}: expected 3 finite numbers, got {value!r}")
+            return tuple(float(c) for c in value)
+
+        maneuvers = []
+        prev_start = -math.inf
+        for i, m in enumerate(raw, start=1):
+            where = f"maneuver {i}: "
+            if not isinstance(m, Mapping):
+                fail(where, "expected a table")
+            unknown = sorted(set(m) - _MANEUVER_KEYS)
+            if unknown:
+                fail(where, f"unknown key(s) {', '.join(map(repr, unknown))}; "
+                            f"expected {', '.join(sorted(_MANEUVER_KEYS))}")
+            for key in ("start_s", "duration_s", "position_m"):
+                if key not in m:
+                    fail(where, f"{key}: missing")
+            start = number(where, "start_s", m["start_s"], low=0.0)
+            duration = number(where, "duration_s", m["duration_s"], low=0.0, low_open=True)
+            if start <= prev_start:
+                fail(where, f"start_s: start times must increase; {start!r} does not follow "
+                            f"maneuver {i - 1}'s {prev_start!r}")
+            prev_start = start
+            maneuvers.append(Maneuver(
+                start_s=start, duration_s=duration,
+                position_m=vector(where, "position_m", m["position_m"]),
+                velocity_m_s=vector(where, "velocity_m_s", m.get("velocity_m_s", (0.0, 0.0, 0.0))),
+                acceleration_m_s2=vector(where, "acceleration_m_s2",
+                                         m.get("acceleration_m_s2", (0.0, 0.0, 0.0))),
+            ))
+        return cls(spec, tuple(maneuvers), name, description, source)
+
+
+def load_schedule(path: str | Path) -> Schedule:
+    """Read and validate a schedule TOML file.
+
+    Raises
+    ------
+    ValueError
+        Unreadable TOML, or any field error (message starts with the file name).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read schedule file: {exc.strerror}") from None
+    return Schedule.from_dict(data, source=str(path))
+
+
+@dataclass(frozen=True)
+class SchedulerOutput:
+    """One reference from :meth:`ManeuverScheduler.reference`.
+
+    Attributes
+    ----------
+    sample : TrajectorySample
+        position, velocity, acceleration, jerk, snap, each (3,), NED, SI.
+    maneuver_index : 0 while holding before the first maneuver, else k (1-based)
+        of the active maneuver.
+    n_maneuvers : number of maneuvers in the schedule.
+    maneuvering : True while ``0 <= t_maneuver_s <= duration`` of the active
+        maneuver, and for ever after it if it ends with non-zero acceleration.
+    t_maneuver_s : ``t_eval = t_global - T_start^k`` [s]; while holding,
+        ``t_global - T_start^1`` (negative: time until the first maneuver).
+    new_maneuver : True on the call that planned a maneuver.
+    trajectory : the active ``ShapedTrajectory``, or None while holding.
+    measurement_fallback : names of measured quantities (``"position"``,
+        ``"velocity"``, ``"acceleration"``) that were missing or non-finite at
+        this call's trigger and were replaced by the reference's; empty otherwise.
+    """
+
+    sample: Any
+    maneuver_index: int
+    n_maneuvers: int
+    maneuvering: bool
+    t_maneuver_s: float
+    new_maneuver: bool
+    trajectory: Any
+    measurement_fallback: tuple[str, ...] = ()
+
+
+def _vec3_or_none(value) -> np.ndarray | None:
+    if value is None:
+        return None
+    v = np.asarray(value, dtype=float).reshape(-1)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        return None
+    return v
+
+
+class ManeuverScheduler:
+    """Algorithm 4: run a :class:`Schedule`, planning each maneuver when it comes due.
+
+    Parameters
+    ----------
+    schedule : Schedule
+    period_s : float, optional
+        Damped period ``T_d`` [s] to design the shaper for, normally the
+        vehicle's eq. (3.20) value. Used only when the schedule's ``[shaper]``
+        gives neither ``period_s`` nor ``cable_length_m`` (the file wins: a
+        schedule may deliberately design for another period).
+    g : float
+        Gravity [m/s^2] for a ``cable_length_m`` given in the file, eq. (2.56).
+
+    Raises
+    ------
+    ValueError
+        A shaped schedule with no period from either the file or ``period_s``.
+    """
+
+    def __init__(self, schedule: Schedule, period_s: float | None = None,
+                 g: float = GRAVITY_M_S2) -> None:
+        from companion.shaping import make_shaper
+
+        if not isinstance(schedule, Schedule):
+            raise ValueError(f"schedule must be a Schedule, got {type(schedule).__name__}")
+        self.schedule = schedule
+        spec = schedule.shaper
+        self.shaper = None
+        self.period_s: float | None = None
+        if spec.kind != "none":
+            if spec.period_s is not None:
+                period = spec.period_s
+            elif spec.cable_length_m is not None:
+                if not (isinstance(g, (int, float)) and math.isfinite(g) and g > 0):
+                    raise ValueError(f"g must be a positive number, got {g!r}")
+                period = 2.0 * math.pi * math.sqrt(spec.cable_length_m / g)   # eq. (2.56)
+            elif period_s is not None:
+                period = period_s
+            else:
+                raise ValueError(f"period_s: {schedule.source} asks for a {spec.kind} shaper "
+                                 "but gives no period_s or cable_length_m; pass period_s "
+                                 "(T_d, eq. (3.20))")
+            self.shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
+            self.period_s = float(self.shaper.period_s)
+            for i, m in enumerate(schedule.maneuvers, start=1):
+                if m.duration_s <= self.shaper.duration:
+                    warnings.warn(
+                        f"{schedule.source}: maneuver {i}: duration_s {m.duration_s} s is not "
+                        f"longer than the {spec.kind} shaper ({self.shaper.duration:.4g} s); "
+                        "the plan will be aggressive (thesis sec. 2.3)", stacklevel=2)
+        self._r_start: np.ndarray | None = None
+        self._index = 0
+        self._trajectory = None
+        self._t_last = -math.inf
+
+    # -- properties -----------------------------------------------------------------
+    @property
+    def n_maneuvers(self) -> int:
+        """Number of maneuvers in the schedule."""
+        return len(self.schedule.maneuvers)
+
+    @property
+    def end_time_s(self) -> float:
+        """End of the last maneuver, ``T_start^N + T_F^N`` [s]."""
+        return self.schedule.end_time_s
+
+    @property
+    def start_position(self) -> np.ndarray | None:
+        """``r_start`` recorded by :meth:`start` (NED, m), or None before it."""
+        return None if self._r_start is None else self._r_start.copy()
+
+    def finished(self, t_global: float) -> bool:
+        """True once ``t_global`` is past the last maneuver's end."""
+        return float(t_global) > self.end_time_s
+
+    # -- Algorithm 4 ------------------------------------------------------------------
+    def start(self, start_position) -> None:
+        """Record the start position ``r_start`` (Algorithm 4's initialisation) and reset.
+
+        Parameters
+        ----------
+        start_position : (3,) measured position of the vehicle, NED [m].
+        """
+        r = _vec3_or_none(start_position)
+        if r is None:
+            raise ValueError(f"start_position must be 3 finite numbers, got {start_position!r}")
+        self._r_start = r
+        self._index = 0
+        self._trajectory = None
+        self._t_last = -math.inf
+
+    def _hold_sample(self):
+        from companion.trajectory import TrajectorySample
+
+        z = np.zeros(3)
+        return TrajectorySample(self._r_start.copy(), z, z.copy(), z.copy(), z.copy())
+
+    def reference(self, t_global: float, position=None, velocity=None,
+                  acceleration=None) -> SchedulerOutput:
+        """Reference at ``t_global``; plans a maneuver if one came due.
+
+        Parameters
+        ----------
+        t_global : time since the start of autonomous flight [s]; must not decrease.
+        position, velocity : (3,) measured state, NED [m], [m/s]. Used only on a
+            call that triggers a maneuver.
+        acceleration : (3,) measured acceleration [m/s^2], or None to use the
+            current reference's acceleration (see the module docstring).
+
+        Returns
+        -------
+        SchedulerOutput
+        """
+        from companion.trajectory import plan
+
+        if self._r_start is None:
+            raise RuntimeError("ManeuverScheduler.start(start_position) must be called first")
+        t = float(t_global)
+        if not math.isfinite(t):
+            raise ValueError(f"t_global must be finite, got {t_global!r}")
+        if t < self._t_last:
+            raise ValueError(f"t_global went backwards: {t} s after {self._t_last} s")
+        self._t_last = t
+        maneuvers = self.schedule.maneuvers
+        due = sum(1 for m in maneuvers if m.start_s <= t)
+        new = False
+        fallback: tuple[str, ...] = ()
+        if due > self._index:
+            # Reference in force now (before re-planning): the fallback for
+            # missing measurements and the source of an unmeasured acceleration.
+            current = self._sample_active(t)
+            p = _vec3_or_none(position)
+            v = _vec3_or_none(velocity)
+            a = _vec3_or_none(acceleration)
+            missing = []
+            if p is None:
+                p = np.asarray(current.position, dtype=float)
+                missing.append("position")
+            if v is None:
+                v = np.asarray(current.velocity, dtype=float)
+                missing.append("velocity")
+            if a is None:
+                if acceleration is not None:
+                    missing.append("acceleration")
+                a = np.asarray(current.acceleration, dtype=float)
+            fallback = tuple(missing)
+            m = maneuvers[due - 1]
+            end = {"position": self._r_start + np.asarray(m.position_m),
+                   "velocity": np.asarray(m.velocity_m_s, dtype=float),
+                   "acceleration": np.asarray(m.acceleration_m_s2, dtype=float)}
+            self._trajectory = plan({"position": p, "velocity": v, "acceleration": a},
+                                    end, m.duration_s, shaper=self.shaper)
+            self._index = due
+            new = True
+        if self._index == 0:
+            return SchedulerOutput(self._hold_sample(), 0, self.n_maneuvers, False,
+                                   t - maneuvers[0].start_s, False, None, fallback)
+        m = maneuvers[self._index - 1]
+        t_eval = t - m.start_s
+        maneuvering = (0.0 <= t_eval <= m.duration_s) or any(c != 0.0 for c in m.acceleration_m_s2)
+        return SchedulerOutput(self._trajectory.sample(t_eval), self._index, self.n_maneuvers,
+                               bool(maneuvering), t_eval, new, self._trajectory, fallback)
+
+    def _sample_active(self, t: float):
+        if self._index == 0:
+            return self._hold_sample()
+        return self._trajectory.sample(t - self.schedule.maneuvers[self._index - 1].start_s)
