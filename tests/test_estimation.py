@@ -170,3 +170,32 @@ def test_camera_outside_cable_sphere_is_rejected(pelican):
     veh = pelican.replace(camera=CameraParams(offset_from_attachment_m=(0.0, 0.0, 2.0)))
     with pytest.raises(ValueError, match="offset_from_attachment_m"):
         CameraPayloadEstimator(veh)
+
+
+def test_fallback_makes_oscillation_error_zero(pelican):
+    """After max_stale_s without a frame the source returns c = c^d, c_dot = c_dot^d, for which the
+    oscillation errors of eqs. (3.22)-(3.23) vanish (f^oscil = 0: Controller A behaviour)."""
+    from companion.estimation.camera import CameraPayloadSource
+    from collections import namedtuple
+    Ref = namedtuple("Ref", "position velocity")
+    src = CameraPayloadSource(pelican, max_stale_s=0.5)
+    z = np.zeros(3)
+    src.camera_sample(0.0, 0.05, 0.0, z, z, [1, 0, 0, 0], z)
+    _, _, ok = src.measurement(0.2, z, z, [1, 0, 0, 0], z)
+    assert ok
+    ref = Ref(np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0]))
+    out = {"payload_ref_position": np.array([0.8, 0.1, 1.0]), "payload_ref_velocity": np.array([2.1, 0.3, 0.0])}
+    r_q, v_q = np.array([1.1, -0.2, 0.05]), np.array([1.9, 0.1, 0.0])
+    pos, vel, ok = src.measurement(0.6, r_q, v_q, [1, 0, 0, 0], z, out, ref)
+    assert not ok and src.events == [(0.6, "lost")]
+    c, cd = pos - r_q, vel - v_q
+    c_des, cd_des = out["payload_ref_position"] - ref.position, out["payload_ref_velocity"] - ref.velocity
+    ch, chd = c / np.linalg.norm(c), c_des / np.linalg.norm(c_des)
+    chdot = cd / np.linalg.norm(c) - c * (c @ cd) / np.linalg.norm(c) ** 3
+    eps_p = np.cross(ch, np.cross(ch, chd))
+    eps_d = chdot - np.cross(np.cross(chd, chdot), ch)
+    np.testing.assert_allclose(eps_p, 0, atol=1e-12)
+    np.testing.assert_allclose(eps_d, 0, atol=1e-12)
+    src.camera_sample(0.7, 0.0, 0.0, z, z, [1, 0, 0, 0], z)
+    assert src.measurement(0.7, z, z, [1, 0, 0, 0], z)[2]
+    assert src.events[-1] == (0.7, "regained")

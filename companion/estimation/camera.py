@@ -199,3 +199,95 @@ class CameraPayloadEstimator:
         if self.r_pq1_Q is None or self.age_s(t_s) > self.max_stale_s:
             return None
         return self._inertial(quad_position, quad_velocity, quad_quaternion, quad_body_rate)
+
+
+def swing_free_payload(quad_position, quad_velocity, cable_length_m: float, controller_output=None,
+                       reference=None) -> tuple[np.ndarray, np.ndarray]:
+    """Payload state that makes the Oscillation Controller's feedback zero (Controller A behaviour).
+
+    Used when the camera has lost the payload for longer than ``max_stale_s``:
+    with ``c = c^d`` and ``c_dot = c_dot^d`` in eqs. (3.22)-(3.27) both error
+    terms vanish, so ``f^oscil = 0``. The desired cable vector is taken from
+    the controller's last swing prediction (``payload_ref_position`` /
+    ``payload_ref_velocity`` in its output, eqs. (3.29)-(3.33)) relative to the
+    reference quadrotor state; without those it is the hanging cable of
+    eq. (3.33), ``[0, 0, l]`` with no relative velocity.
+
+    Parameters
+    ----------
+    quad_position, quad_velocity : array (3,)
+        Measured ``r^q`` [m], ``v^q`` [m/s].
+    cable_length_m : float
+        ``l`` [m].
+    controller_output : mapping, optional
+        The controller's previous output dict.
+    reference : TrajectorySample-like, optional
+        The reference (``position``, ``velocity``) the output was computed for.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        ``(r^p, v^p)`` [m, m/s].
+    """
+    r_q = np.asarray(quad_position, dtype=float)
+    v_q = np.asarray(quad_velocity, dtype=float)
+    c = np.array([0.0, 0.0, cable_length_m])
+    c_dot = np.zeros(3)
+    if controller_output is not None and reference is not None:
+        p_ref = controller_output.get("payload_ref_position")
+        v_ref = controller_output.get("payload_ref_velocity")
+        if p_ref is not None and v_ref is not None:
+            cd = np.asarray(p_ref, dtype=float) - np.asarray(reference.position, dtype=float)
+            cdd = np.asarray(v_ref, dtype=float) - np.asarray(reference.velocity, dtype=float)
+            if np.all(np.isfinite(cd)) and np.all(np.isfinite(cdd)) and np.linalg.norm(cd) > 0:
+                c, c_dot = cd, cdd
+    return r_q + c, v_q + c_dot
+
+
+class CameraPayloadSource:
+    """Camera estimator plus the stale-data policy; the same object in ``sim`` and ``fly``/``hitl``.
+
+    Feed camera samples with :meth:`camera_sample` (eqs. (5.1)-(5.10)); ask for
+    the controller's payload measurement with :meth:`measurement`. While the
+    last sample is at most ``max_stale_s`` old the held estimate is used
+    (:meth:`CameraPayloadEstimator.estimate`); after that
+    :func:`swing_free_payload` is returned, which turns Controller C into
+    Controller A until the camera sees the payload again. Transitions are
+    recorded in ``events`` as ``(t_s, "lost" | "regained")`` for the caller to
+    report (this class does no I/O).
+    """
+
+    def __init__(self, vehicle: VehicleParams, velocity_filter_tau_s: float = 0.125, max_stale_s: float = 0.5,
+                 cable_length_m: float | None = None):
+        self.estimator = CameraPayloadEstimator(vehicle, velocity_filter_tau_s, max_stale_s, cable_length_m)
+        self.fallback = False
+        self.fallback_ticks = 0
+        self.ticks = 0
+        self.events: list[tuple[float, str]] = []
+
+    def camera_sample(self, t_s: float, tan_x: float, tan_y: float, quad_position, quad_velocity,
+                      quad_quaternion, quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
+        """One camera frame (see :meth:`CameraPayloadEstimator.update`)."""
+        return self.estimator.update(t_s, tan_x, tan_y, quad_position, quad_velocity, quad_quaternion,
+                                     quad_body_rate)
+
+    def measurement(self, t_s: float, quad_position, quad_velocity, quad_quaternion, quad_body_rate,
+                    controller_output=None, reference=None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(r^p, v^p, from_camera)`` for the controller at time ``t_s``.
+
+        ``from_camera`` is False when the swing-free fallback is in use.
+        """
+        self.ticks += 1
+        est = self.estimator.estimate(t_s, quad_position, quad_velocity, quad_quaternion, quad_body_rate)
+        if est is not None:
+            if self.fallback:
+                self.fallback = False
+                self.events.append((float(t_s), "regained"))
+            return est[0], est[1], True
+        if not self.fallback:
+            self.fallback = True
+            self.events.append((float(t_s), "lost"))
+        self.fallback_ticks += 1
+        pos, vel = swing_free_payload(quad_position, quad_velocity, self.estimator.cable_length_m,
+                                      controller_output, reference)
+        return pos, vel, False
