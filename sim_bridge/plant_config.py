@@ -1,0 +1,154 @@
+"""Simulation settings of the plant that are not vehicle properties.
+
+The vehicle itself (Table 3.1) is :class:`companion.params.VehicleParams`;
+:class:`PlantConfig` holds how it is simulated (integrator, physics step) and
+the disturbances acting on it (wind and gusts on the payload, an impulse on
+the payload, rotor-speed lag on/off). All fields have SI units in their names.
+Scenario files can hold a ``[plant]`` table with these keys
+(:meth:`PlantConfig.from_dict`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+Vec3 = tuple[float, float, float]
+
+INTEGRATORS = ("rk4", "reference")
+REFERENCE_METHODS = ("BDF", "Radau", "LSODA")
+CABLE_MODELS = ("thesis", "strict")
+
+
+def _vec3(name: str, v: Any) -> Vec3:
+    try:
+        vals = tuple(float(c) for c in v)
+    except TypeError:
+        raise ValueError(f"PlantConfig.{name}: expected 3 numbers, got {v!r}") from None
+    if len(vals) != 3 or not all(math.isfinite(c) for c in vals):
+        raise ValueError(f"PlantConfig.{name}: expected 3 finite numbers, got {v!r}")
+    return vals  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How the quadrotor-slung-load plant is integrated and disturbed.
+
+    Parameters
+    ----------
+    integrator : {"rk4", "reference"}
+        ``"rk4"``: fixed-step classical Runge-Kutta (numba-compiled), each
+        ``step(dt)`` subdivided into equal physics steps ``<= physics_dt_s``.
+        ``"reference"``: ``scipy.integrate.solve_ivp`` with a stiff method on
+        each held-input segment, as the thesis's ode15s (sec. 3.2.1).
+    physics_dt_s : float
+        Largest fixed physics step [s]. The Table 3.1 cable's fast mode is near
+        -950 1/s, so explicit RK4 is stable only below about 2.9 ms.
+    reference_method : {"BDF", "Radau", "LSODA"}
+        Stiff solver of the reference mode (BDF is ode15s's family).
+    reference_rtol, reference_atol : float
+        Tolerances of the reference mode (thesis: RelTol 1e-6, AbsTol 1e-8).
+    wind_velocity_m_s : (3,) floats
+        Constant wind velocity (NED) [m/s].
+    wind_gust_amplitude_m_s : float or (3,) floats
+        Sinusoidal gust added to the wind,
+        ``w(t) = wind + gust * sin(2 pi t / wind_gust_period_s)``. A scalar acts
+        along the mean wind direction (north if there is no mean wind).
+    wind_gust_period_s : float
+        Gust period [s] (> 0).
+    payload_drag_coefficient_N_s2_m2 : float
+        Quadratic drag of the payload, ``f = c |v_air| v_air`` with
+        ``v_air = w(t) - v^p`` [N s^2/m^2]; 0 disables wind and drag.
+    impulse_time_s : float or None
+        Plant time at which an impulse acts on the payload centre of mass.
+    impulse_N_s : (3,) floats
+        That impulse (NED) [N s]: ``v^p += impulse / m^p``.
+    motor_lag : bool or None
+        First-order rotor-speed lag with the vehicle's ``motor_tau_up_s`` /
+        ``motor_tau_down_s``. ``None`` (default): on iff a time constant is > 0
+        (the shipped Pelican has 0 = off, as in the thesis); ``False``: off.
+    cable_model : {"thesis", "strict"}
+        ``"thesis"``: eq. (3.9) literally, ``T = max(0, k (l - l0) + b l_dot)``,
+        which lets a cable shorter than ``l0`` pull while it lengthens fast.
+        ``"strict"``: additionally ``T = 0`` whenever ``l < l0``.
+    """
+
+    integrator: str = "rk4"
+    physics_dt_s: float = 0.001
+    reference_method: str = "BDF"
+    reference_rtol: float = 1e-6
+    reference_atol: float = 1e-8
+    wind_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    wind_gust_amplitude_m_s: float | Vec3 = 0.0
+    wind_gust_period_s: float = 5.0
+    payload_drag_coefficient_N_s2_m2: float = 0.0
+    impulse_time_s: float | None = None
+    impulse_N_s: Vec3 = (0.0, 0.0, 0.0)
+    motor_lag: bool | None = None
+    cable_model: str = "thesis"
+
+    def __post_init__(self) -> None:
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"PlantConfig.integrator: expected one of {INTEGRATORS}, got {self.integrator!r}")
+        if self.reference_method not in REFERENCE_METHODS:
+            raise ValueError(f"PlantConfig.reference_method: expected one of {REFERENCE_METHODS}, "
+                             f"got {self.reference_method!r}")
+        if self.cable_model not in CABLE_MODELS:
+            raise ValueError(f"PlantConfig.cable_model: expected one of {CABLE_MODELS}, got {self.cable_model!r}")
+        for name in ("physics_dt_s", "reference_rtol", "reference_atol", "wind_gust_period_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"PlantConfig.{name}: must be a finite number > 0, got {v!r}")
+        c = self.payload_drag_coefficient_N_s2_m2
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0:
+            raise ValueError(f"PlantConfig.payload_drag_coefficient_N_s2_m2: must be >= 0, got {c!r}")
+        object.__setattr__(self, "wind_velocity_m_s", _vec3("wind_velocity_m_s", self.wind_velocity_m_s))
+        object.__setattr__(self, "impulse_N_s", _vec3("impulse_N_s", self.impulse_N_s))
+        g = self.wind_gust_amplitude_m_s
+        if isinstance(g, (int, float)) and not isinstance(g, bool):
+            if not math.isfinite(g):
+                raise ValueError(f"PlantConfig.wind_gust_amplitude_m_s: must be finite, got {g!r}")
+            object.__setattr__(self, "wind_gust_amplitude_m_s", float(g))
+        else:
+            object.__setattr__(self, "wind_gust_amplitude_m_s", _vec3("wind_gust_amplitude_m_s", g))
+        t = self.impulse_time_s
+        if t is not None:
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
+                raise ValueError(f"PlantConfig.impulse_time_s: must be None or a finite time >= 0, got {t!r}")
+            object.__setattr__(self, "impulse_time_s", float(t))
+        if self.motor_lag not in (None, True, False):
+            raise ValueError(f"PlantConfig.motor_lag: expected true, false or None, got {self.motor_lag!r}")
+
+    @property
+    def gust_vector_m_s(self) -> Vec3:
+        """Gust amplitude as a NED vector [m/s] (a scalar acts along the mean wind)."""
+        g = self.wind_gust_amplitude_m_s
+        if isinstance(g, tuple):
+            return g
+        w = self.wind_velocity_m_s
+        n = math.sqrt(sum(c * c for c in w))
+        d = (w[0] / n, w[1] / n, w[2] / n) if n > 0 else (1.0, 0.0, 0.0)
+        return (g * d[0], g * d[1], g * d[2])
+
+    def replace(self, **changes: Any) -> "PlantConfig":
+        """Copy with fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "[plant]") -> "PlantConfig":
+        """Build from a mapping (e.g. a scenario's ``[plant]`` table); unknown keys are errors."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"{source}: unknown plant setting(s) {unknown}; known: {sorted(names)}")
+        kwargs = dict(data)
+        for key in ("wind_velocity_m_s", "impulse_N_s"):
+            if key in kwargs and isinstance(kwargs[key], list):
+                kwargs[key] = tuple(kwargs[key])
+        if isinstance(kwargs.get("wind_gust_amplitude_m_s"), list):
+            kwargs["wind_gust_amplitude_m_s"] = tuple(kwargs["wind_gust_amplitude_m_s"])
+        try:
+            return cls(**kwargs)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
