@@ -1,0 +1,325 @@
+"""Input shapers and their residual vibration (thesis sec. 2.2, eqs. (2.1)-(2.12)).
+
+An input shaper is a sequence of impulses ``(A_i, t_i)``, ``sum A_i = 1``,
+``t_1 = 0``, that a reference is convolved with (eq. (2.13)) so that a lightly
+damped second-order mode of damped period ``T_d`` (eq. (2.4)) is not left
+oscillating. Shapers provided:
+
+=========  =========================================================  ============
+kind       impulses (``K`` of eq. (2.8), ``V`` = ``vtol``)             duration
+=========  =========================================================  ============
+``zv``     eq. (2.7): ``1/(1+K), K/(1+K)`` at ``0, T_d/2``             ``T_d/2``
+``zvd``    eq. (2.9): binomial, n = 2                                  ``T_d``
+``zvdd``   binomial n = 3: ``C(3,k) K^k/(1+K)^3`` at ``k T_d/2``       ``3T_d/2``
+``zvddd``  binomial n = 4                                              ``2T_d``
+``ei``     eq. (2.10) (undamped)                                       ``T_d``
+``2ei``    eqs. (2.11)-(2.12) (undamped)                               ``3T_d/2``
+``3ei``    Singhose's three-hump EI (undamped)                         ``2T_d``
+=========  =========================================================  ============
+
+The EI family is implemented in closed form for ``zeta = 0`` only (as the
+thesis uses it, Algorithm 1 input ``zeta_IS = 0``); :func:`make_shaper` raises
+``ValueError`` for an EI-family shaper with non-zero damping rather than
+returning an unverified approximation.
+
+Pure math, no I/O.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+import numpy as np
+
+__all__ = [
+    "Shaper", "SHAPER_KINDS", "make_shaper", "damping_factor", "residual_vibration",
+    "prv_vs_frequency_ratio", "prv_vs_damping", "insensitivity_width",
+    "design_frequency_rad_s",
+]
+
+#: Accepted shaper kinds (lower case; :func:`make_shaper` is case-insensitive).
+SHAPER_KINDS = ("zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
+_BINOMIAL_ORDER = {"zv": 1, "zvd": 2, "zvdd": 3, "zvddd": 4}
+_EI_KINDS = ("ei", "2ei", "3ei")
+
+
+@dataclass(frozen=True)
+class Shaper:
+    """A normalised impulse sequence ``h[t] = sum_i A_i delta(t - t_i)`` (eq. (2.14), (2.19)).
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`SHAPER_KINDS`.
+    period_s : float
+        Damped period ``T_d`` of the mode the shaper was designed for [s], eq. (2.4).
+    zeta : float
+        Design damping ratio ``zeta_IS`` [-].
+    vtol : float
+        Tolerable percentage residual vibration ``V_tol`` (as a fraction) of
+        the EI family; recorded but unused by the ZV family.
+    amplitudes : numpy.ndarray
+        Impulse amplitudes ``A_i`` [-], positive, summing to one.
+    times : numpy.ndarray
+        Impulse times ``t_i`` [s], increasing, ``times[0] == 0``.
+    """
+
+    kind: str
+    period_s: float
+    zeta: float
+    vtol: float
+    amplitudes: np.ndarray = field(repr=False)
+    times: np.ndarray = field(repr=False)
+
+    def __post_init__(self) -> None:
+        a = np.array(self.amplitudes, dtype=float)
+        t = np.array(self.times, dtype=float)
+        a.setflags(write=False)
+        t.setflags(write=False)
+        object.__setattr__(self, "amplitudes", a)
+        object.__setattr__(self, "times", t)
+
+    @property
+    def duration(self) -> float:
+        """Shaper duration ``T_S = t_n`` [s] (sec. 2.2.3)."""
+        return float(self.times[-1])
+
+    @property
+    def n_impulses(self) -> int:
+        """Number of impulses ``n``."""
+        return int(self.amplitudes.size)
+
+    @property
+    def design_omega_rad_s(self) -> float:
+        """Undamped design frequency ``omega_IS = 2 pi / (T_d sqrt(1 - zeta_IS^2))`` [rad/s], eq. (2.4)."""
+        return design_frequency_rad_s(self.period_s, self.zeta)
+
+    def __repr__(self) -> str:  # compact and exact enough for logs
+        return (f"Shaper(kind={self.kind!r}, period_s={self.period_s!r}, zeta={self.zeta!r}, "
+                f"vtol={self.vtol!r}, amplitudes={np.array2string(self.amplitudes, precision=6)}, "
+                f"times={np.array2string(self.times, precision=6)})")
+
+
+def damping_factor(zeta: float) -> float:
+    """``K = exp(-zeta pi / sqrt(1 - zeta^2))`` of eq. (2.8).
+
+    Parameters
+    ----------
+    zeta : float
+        Damping ratio ``zeta_IS`` in ``[0, 1)``.
+    """
+    return math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
+
+
+def design_frequency_rad_s(period_s: float, zeta: float = 0.0) -> float:
+    """Undamped natural frequency from the damped period, inverse of eq. (2.4) [rad/s]."""
+    return 2.0 * math.pi / (period_s * math.sqrt(1.0 - zeta * zeta))
+
+
+def _check_real(name: str, value, low: float | None = None, high: float | None = None,
+                low_open: bool = False, high_open: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v!r}")
+    if high is not None and (v > high or (high_open and v == high)):
+        raise ValueError(f"{name} must be {'<' if high_open else '<='} {high}, got {v!r}")
+    return v
+
+
+def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.05) -> Shaper:
+    """Build an input shaper.
+
+    Parameters
+    ----------
+    kind : str
+        ``"zv"``, ``"zvd"``, ``"zvdd"``, ``"zvddd"``, ``"ei"``, ``"2ei"`` or
+        ``"3ei"`` (case-insensitive).
+    period_s : float
+        Damped period ``T_d`` of the mode [s], eq. (2.4); e.g. eq. (2.56) or (3.20).
+    zeta : float, optional
+        Design damping ratio ``zeta_IS`` in ``[0, 1)``. The ZV family uses it
+        through ``K`` of eq. (2.8); the EI family supports only ``0``.
+    vtol : float, optional
+        Tolerable residual vibration ``V_tol`` (fraction, default 0.05 as in
+        the thesis) of the EI family, in ``(0, 1)``.
+
+    Returns
+    -------
+    Shaper
+
+    Raises
+    ------
+    ValueError
+        Unknown ``kind``, non-positive / non-finite ``period_s``, ``zeta``
+        outside ``[0, 1)``, ``vtol`` outside ``(0, 1)``, or an EI-family shaper
+        with ``zeta != 0``.
+    """
+    if not isinstance(kind, str):
+        raise ValueError(f"kind must be a string, one of {SHAPER_KINDS}, got {kind!r}")
+    k = kind.strip().lower()
+    if k not in SHAPER_KINDS:
+        raise ValueError(f"kind: unknown input shaper {kind!r}; expected one of {', '.join(SHAPER_KINDS)}")
+    period = _check_real("period_s", period_s, low=0.0, low_open=True)
+    z = _check_real("zeta", zeta, low=0.0, high=1.0, high_open=True)
+    v = _check_real("vtol", vtol, low=0.0, high=1.0, low_open=True, high_open=True)
+    half = 0.5 * period
+
+    if k in _BINOMIAL_ORDER:
+        # ZV eq. (2.7), ZVD eq. (2.9); ZVDD/ZVDDD continue the binomial pattern
+        # A_k = C(n, k) K^k / (1 + K)^n at t_k = k T_d / 2 (refs [10], [16]).
+        n = _BINOMIAL_ORDER[k]
+        kk = damping_factor(z)
+        amps = np.array([math.comb(n, j) * kk ** j for j in range(n + 1)], dtype=float)
+        amps /= amps.sum()          # == (1 + K)^n, exactly normalised in floating point
+        times = half * np.arange(n + 1, dtype=float)
+        return Shaper(k, period, z, v, amps, times)
+
+    if z != 0.0:
+        raise ValueError(
+            f"zeta: the {k.upper()} shaper is implemented for an undamped mode only "
+            f"(zeta = 0, as in the thesis's Algorithm 1); got zeta = {z!r}. Use a ZV-family "
+            "shaper for a damped design.")
+    if k == "ei":
+        # eq. (2.10)
+        amps = np.array([(1.0 + v) / 4.0, (1.0 - v) / 2.0, (1.0 + v) / 4.0])
+    elif k == "2ei":
+        # eqs. (2.11)-(2.12)
+        x = (v * v * (math.sqrt(1.0 - v * v) + 1.0)) ** (1.0 / 3.0)
+        a1 = (3.0 * x * x + 2.0 * x + 3.0 * v * v) / (16.0 * x)
+        amps = np.array([a1, 0.5 - a1, 0.5 - a1, a1])
+    else:  # "3ei", Singhose's three-hump EI (issue #2 formula)
+        a1 = (1.0 + 3.0 * v + 2.0 * math.sqrt(2.0 * (v * v + v))) / 16.0
+        a2 = (1.0 - v) / 4.0
+        amps = np.array([a1, a2, 1.0 - 2.0 * (a1 + a2), a2, a1])
+    times = half * np.arange(amps.size, dtype=float)
+    return Shaper(k, period, z, v, amps, times)
+
+
+def residual_vibration(shaper: Shaper, omega, zeta=0.0) -> np.ndarray:
+    """Percentage residual vibration (as a fraction), eq. (2.3).
+
+    ``PRV = e^{-zeta w t_n} sqrt((sum A_i e^{zeta w t_i} cos(w_d t_i))^2
+    + (sum A_i e^{zeta w t_i} sin(w_d t_i))^2)``, ``w_d = w sqrt(1 - zeta^2)``.
+
+    Parameters
+    ----------
+    shaper : Shaper
+    omega : array_like
+        True undamped natural frequency ``omega`` [rad/s] of the mode.
+    zeta : array_like, optional
+        True damping ratio ``zeta`` in ``[0, 1)``; broadcast against ``omega``.
+
+    Returns
+    -------
+    numpy.ndarray
+        PRV of shape ``broadcast(omega, zeta)`` (0 = no residual vibration,
+        1 = as much as an unshaped impulse).
+    """
+    w = np.asarray(omega, dtype=float)
+    z = np.asarray(zeta, dtype=float)
+    if np.any(~np.isfinite(w)):
+        raise ValueError("omega must be finite")
+    if np.any(~np.isfinite(z)) or np.any(z < 0.0) or np.any(z >= 1.0):
+        raise ValueError("zeta must lie in [0, 1)")
+    w, z = np.broadcast_arrays(w, z)
+    a = shaper.amplitudes
+    t = shaper.times
+    wd = (w * np.sqrt(1.0 - z * z))[..., None]
+    # e^{-zeta w t_n} e^{zeta w t_i} folded into one exponent (no overflow)
+    decay = np.exp((z * w)[..., None] * (t - t[-1]))
+    c = np.sum(a * decay * np.cos(wd * t), axis=-1)
+    s = np.sum(a * decay * np.sin(wd * t), axis=-1)
+    return np.sqrt(c * c + s * s)
+
+
+def prv_vs_frequency_ratio(shaper: Shaper, ratios, zeta: float | None = None) -> np.ndarray:
+    """PRV versus ``omega / omega_IS`` (the sensitivity curve of Fig. 2.3).
+
+    Parameters
+    ----------
+    shaper : Shaper
+    ratios : array_like
+        Frequency ratios ``omega / omega_IS`` [-].
+    zeta : float, optional
+        True damping ratio; defaults to the design value ``shaper.zeta``
+        (Fig. 2.3 uses ``zeta = zeta_IS = 0``).
+    """
+    r = np.asarray(ratios, dtype=float)
+    z = shaper.zeta if zeta is None else zeta
+    return residual_vibration(shaper, r * shaper.design_omega_rad_s, z)
+
+
+def prv_vs_damping(shaper: Shaper, zetas, ratio: float = 1.0) -> np.ndarray:
+    """PRV versus the true damping ratio at ``omega = ratio * omega_IS`` (Fig. 2.4).
+
+    Parameters
+    ----------
+    shaper : Shaper
+    zetas : array_like
+        True damping ratios in ``[0, 1)``.
+    ratio : float, optional
+        ``omega / omega_IS``; Fig. 2.4 uses 1.
+    """
+    z = np.asarray(zetas, dtype=float)
+    return residual_vibration(shaper, ratio * shaper.design_omega_rad_s, z)
+
+
+def insensitivity_width(shaper: Shaper, vtol: float | None = None, zeta: float | None = None,
+                        max_ratio: float = 4.0, step: float = 1e-3) -> float:
+    """Width in ``omega / omega_IS`` of the contiguous region around 1 where ``PRV <= vtol``.
+
+    Tangent touches of the tolerance (the humps of the EI family reach exactly
+    ``V_tol`` by design) are treated as inside the region: the comparison
+    allows a relative slack of 1e-7. Edges are located on a grid of ``step``
+    and refined by Brent's method to ~1e-12.
+
+    Parameters
+    ----------
+    shaper : Shaper
+    vtol : float, optional
+        Tolerance (fraction); default ``shaper.vtol``.
+    zeta : float, optional
+        True damping ratio; default ``shaper.zeta``.
+    max_ratio : float
+        Search limit for the upper edge (the lower edge stops at 0).
+    step : float
+        Grid step of the coarse search.
+
+    Returns
+    -------
+    float
+        ``r_high - r_low``; 0 when ``PRV(1) > vtol``.
+    """
+    from scipy.optimize import brentq
+
+    vt = shaper.vtol if vtol is None else _check_real("vtol", vtol, low=0.0, low_open=True)
+    z = shaper.zeta if zeta is None else zeta
+    slack = vt * (1.0 + 1e-7)
+
+    def f(r: float) -> float:
+        return float(prv_vs_frequency_ratio(shaper, r, z)) - vt
+
+    if float(prv_vs_frequency_ratio(shaper, 1.0, z)) > slack:
+        return 0.0
+
+    def edge(direction: int) -> float:
+        limit = max_ratio if direction > 0 else 0.0
+        n = int(round(abs(limit - 1.0) / step))
+        grid = 1.0 + direction * step * np.arange(1, n + 1)
+        prv = prv_vs_frequency_ratio(shaper, grid, z)
+        above = np.nonzero(prv > slack)[0]
+        if above.size == 0:
+            return float(limit)
+        i = int(above[0])
+        inside = 1.0 if i == 0 else float(grid[i - 1])
+        outside = float(grid[i])
+        if f(inside) > 0.0:  # tangent point within the slack: bracket from the grid point itself
+            return inside
+        return float(brentq(f, inside, outside, xtol=1e-13, rtol=1e-13))
+
+    return edge(+1) - edge(-1)
+
