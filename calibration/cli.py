@@ -1,0 +1,311 @@
+"""``slungload calibrate``: propeller and ESC constants from test-stand CSV files (thesis sec. 5.4).
+
+Top-level imports are light (argparse only); numpy, scipy and matplotlib are
+imported when a command runs.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HELP = "fit propeller (k_t, k_q) and ESC (PWM-RPM, eq. 5.13) constants from test-stand CSV files"
+DESCRIPTION = """\
+Characterise a propeller and an ESC/motor from thrust-stand logs (thesis sec. 5.4).
+
+  slungload calibrate propeller FILE.csv [--out DIR] [--update VEHICLE.toml]
+      Savitzky-Golay smoothing (order 1; frames 21 RPM/thrust, 101 torque, RPM twice),
+      then zero-intercept fits F = k_t RPM^2 (eq. 5.11) and M = +-k_q RPM^2 (eq. 5.12).
+
+  slungload calibrate esc FILE.csv [--out DIR] [--update VEHICLE.toml]
+      Quadratic PWM = a RPM^2 + b RPM + c (eq. 5.13), Omega_min, Omega_max at --pwm-max,
+      and PX4's THR_MDL_FAC. FILE is a Tyto/RCbenchmark step test or a strobe table
+      (one row per PWM, one RPM column per motor).
+
+Inputs: Tyto Robotics / RCbenchmark exports (units from the headers) or plain CSV with
+--rpm-col/--thrust-col/--torque-col/--pwm-col and unit flags. Bad input: a one-line error
+naming file, line and column, exit status 2, nothing written.
+"""
+
+EXIT_BAD_INPUT = 2
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE.csv", help="test-stand CSV file")
+    p.add_argument("--out", metavar="DIR", help="write the JSON report, TOML snippet and plots here")
+    p.add_argument("--update", metavar="VEHICLE.toml",
+                   help="set the fitted keys in this vehicle file, keeping everything else and its comments")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots")
+    p.add_argument("--rpm-col", metavar="NAME", help="RPM column header (default: Tyto optical, else electrical)")
+    p.add_argument("--rpm-unit", metavar="UNIT", help="RPM column unit (RPM, rad/s, Hz); default from header")
+    p.add_argument("--rpm-source", choices=("auto", "optical", "electrical"), default="auto",
+                   help="Tyto speed column: optical (preferred by auto when it holds readings) or electrical")
+    p.add_argument("--pwm-col", metavar="NAME", help="PWM column header (default 'ESC signal (µs)')")
+    p.add_argument("--pwm-unit", metavar="UNIT", help="PWM column unit (us, ms); default from header")
+    p.add_argument("--voltage-col", metavar="NAME", help="supply-voltage column (default 'Voltage (V)')")
+    p.add_argument("--voltage-tolerance", type=float, default=0.3, metavar="V",
+                   help="warn when the supply voltage varies by more than this [V] (default 0.3)")
+    p.add_argument("--frame-rpm", type=int, default=21, metavar="N", help="Savitzky-Golay frame for RPM (21)")
+    p.add_argument("--rpm-passes", type=int, default=2, metavar="N", help="times RPM is smoothed (2)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``propeller`` and ``esc`` sub-subcommands."""
+    sub = parser.add_subparsers(dest="calibrate_kind", metavar="{propeller,esc}")
+    p = sub.add_parser("propeller", help="k_t and k_q from thrust/torque vs RPM (sec. 5.4.1)",
+                       description="Propeller constants k_t [N/RPM^2] and k_q [N m/RPM^2], eqs. (5.11)-(5.12).")
+    _common(p)
+    p.add_argument("--thrust-col", metavar="NAME", help="thrust column header (default: first 'Thrust (...)')")
+    p.add_argument("--thrust-unit", metavar="UNIT", help="thrust unit (N, kgf, gf, lbf); default from header")
+    p.add_argument("--torque-col", metavar="NAME", help="torque column header (default: first 'Torque (...)')")
+    p.add_argument("--torque-unit", metavar="UNIT", help="torque unit (N·m, N·mm, ozf·in...); default from header")
+    p.add_argument("--frame-thrust", type=int, default=21, metavar="N", help="Savitzky-Golay frame for thrust (21)")
+    p.add_argument("--frame-torque", type=int, default=101, metavar="N", help="Savitzky-Golay frame for torque (101)")
+
+    e = sub.add_parser("esc", help="PWM-RPM law (eq. 5.13), Omega_min/max and THR_MDL_FAC (sec. 5.4.2)",
+                       description="ESC/motor law PWM = a RPM^2 + b RPM + c (eq. 5.13) from a Tyto step "
+                                   "test or a strobe table.")
+    _common(e)
+    e.add_argument("--format", choices=("auto", "tyto", "strobe"), default="auto",
+                   help="input layout (auto: strobe when there are per-motor RPM columns)")
+    e.add_argument("--motor-cols", metavar="NAMES",
+                   help="strobe table: comma-separated motor RPM column headers (default 'Motor N (...)')")
+    e.add_argument("--pwm-min", type=float, metavar="US",
+                   help="PWM at zero command for THR_MDL_FAC [us] (default: --update file's pwm_min_us, else 1000)")
+    e.add_argument("--pwm-max", type=float, metavar="US",
+                   help="maximum PWM, gives Omega_max [us] (default: --update file's pwm_max_us, else 2000)")
+    e.add_argument("--settle-fraction", type=float, default=0.5, metavar="F",
+                   help="step test: fraction of each PWM step dropped as spin-up before averaging (0.5)")
+    e.add_argument("--supply-voltage", type=float, metavar="V",
+                   help="nominal supply voltage to record when the file has no voltage column")
+    parser.set_defaults(_calibrate_parser=parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``calibrate propeller`` or ``calibrate esc``; 2 on bad input (one-line message)."""
+    kind = getattr(args, "calibrate_kind", None)
+    if kind is None:
+        args._calibrate_parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        if kind == "propeller":
+            return _run_propeller(args)
+        return _run_esc(args)
+    except ValueError as exc:   # CalibrationInputError is a ValueError
+        msg = " ".join(str(exc).split())
+        if not msg.startswith(str(args.file)) and not msg.startswith(str(getattr(args, "update", None) or "\0")):
+            msg = f"{args.file}: {msg}"
+        print(f"slungload calibrate {kind}: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+# ---------------------------------------------------------------------------
+def _warn(msgs) -> None:
+    for m in msgs:
+        print(f"warning: {m}", file=sys.stderr)
+
+
+def _frames_check(path: str, lines, n: int, frames: dict[str, tuple[str, int]]) -> None:
+    from calibration.readers import CalibrationInputError
+
+    for _key, (column, frame) in sorted(frames.items(), key=lambda kv: -kv[1][1]):
+        if frame % 2 == 0 or frame < 1:
+            raise ValueError(f"Savitzky-Golay frame must be an odd positive number, got {frame}")
+        if n < frame:
+            raise CalibrationInputError(path, int(lines[-1]) if len(lines) else None,
+                                        f"only {n} data rows, fewer than the Savitzky-Golay frame of {frame}; "
+                                        "record a longer run or pass a smaller --frame-* value", column)
+
+
+def _finish(args, files: dict, snippet: str) -> None:
+    """Validate the vehicle update, then write --out and --update (nothing on error)."""
+    from calibration.report import atomic_write_text, merged_vehicle_text, write_output_dir
+
+    merged = merged_vehicle_text(args.update, snippet) if args.update else None
+    if args.out:
+        paths = write_output_dir(args.out, files)
+        print(f"wrote {', '.join(str(p) for p in paths)}")
+    if merged is not None:
+        atomic_write_text(args.update, merged)
+        print(f"updated {args.update}")
+
+
+def _run_propeller(args) -> int:
+    import numpy as np
+
+    from calibration import fits, readers, report
+
+    spec = readers.ColumnSpec(rpm_col=args.rpm_col, thrust_col=args.thrust_col, torque_col=args.torque_col,
+                              pwm_col=args.pwm_col, voltage_col=args.voltage_col, rpm_unit=args.rpm_unit,
+                              thrust_unit=args.thrust_unit, torque_unit=args.torque_unit,
+                              pwm_unit=args.pwm_unit, rpm_source=args.rpm_source)
+    s = readers.read_stand(args.file, spec, need=("thrust", "torque"))
+    frames = fits.SmoothingFrames(rpm=args.frame_rpm, thrust=args.frame_thrust, torque=args.frame_torque,
+                                  rpm_passes=args.rpm_passes)
+    _frames_check(s.path, s.lines, s.rpm.size, {"rpm": (s.rpm_column, frames.rpm),
+                                                 "thrust": (s.thrust_column, frames.thrust),
+                                                 "torque": (s.torque_column, frames.torque)})
+    fit = fits.fit_propeller(s.rpm, s.thrust_N, s.torque_Nm, frames)
+    volt, vwarn = report.voltage_summary(s.voltage_V, args.voltage_tolerance)
+    vwarn = [w for w in vwarn if not w.startswith("no supply voltage")]  # k_t, k_q do not depend on it
+    warnings = list(s.warnings) + vwarn
+    data = {
+        "command": "propeller", "source": s.path, "equations": "F = k_t RPM^2 (5.11), M = +-k_q RPM^2 (5.12)",
+        "k_t_N_per_rpm2": fit.k_t_N_per_rpm2, "k_q_Nm_per_rpm2": fit.k_q_Nm_per_rpm2,
+        "r2_thrust": fit.thrust.r2, "r2_torque": fit.torque.r2, "n_samples": int(s.rpm.size),
+        "k_t_se_N_per_rpm2": fit.thrust.slope_se, "k_q_se_Nm_per_rpm2": fit.torque.slope_se,
+        "standard_error_note": "assumes independent residuals; filtered samples are correlated, so a lower bound",
+        "torque_sign": fit.torque_sign,
+        "k_t_N_per_rad_s2": fit.k_t_N_per_rad_s2, "k_q_Nm_per_rad_s2": fit.k_q_Nm_per_rad_s2,
+        "moment_constant_m": fit.moment_constant_m,
+        "rms_residual_thrust_N": fit.thrust.rms_residual, "rms_residual_torque_Nm": fit.torque.rms_residual,
+        "rpm_range": [float(np.min(fit.rpm_s)), float(np.max(fit.rpm_s))],
+        "columns": {"rpm": s.rpm_column, "thrust": s.thrust_column, "torque": s.torque_column},
+        "units_in_file": s.units,
+        "savgol": {"order": frames.order, "frame_rpm": frames.rpm, "frame_thrust": frames.thrust,
+                   "frame_torque": frames.torque, "rpm_passes": frames.rpm_passes, "mode": "interp"},
+        "voltage": volt, "notes": s.notes, "warnings": warnings,
+    }
+    header = (f"Vehicle-file keys from 'slungload calibrate propeller {Path(s.path).name}' (thesis sec. 5.4.1)\n"
+              f"R^2 thrust {fit.thrust.r2:.5f}, torque {fit.torque.r2:.5f}, {s.rpm.size} samples")
+    snippet = report.snippet_toml(
+        {"propeller": {"k_t_N_per_rpm2": _sig(fit.k_t_N_per_rpm2), "k_q_Nm_per_rpm2": _sig(fit.k_q_Nm_per_rpm2)}},
+        header, {("propeller", "k_t_N_per_rpm2"): "eq. (5.11)", ("propeller", "k_q_Nm_per_rpm2"): "eq. (5.12)"})
+    files = {"propeller.json": report.json_text(data), "propeller.toml": snippet}
+    if not args.no_plots:
+        x = fit.rpm_s ** 2
+        files["propeller_thrust.png"] = lambda p: report.plot_line_fit(
+            p, x, fit.thrust_s_N, fit.k_t_N_per_rpm2, title="Thrust versus RPM$^2$ (eq. 5.11)",
+            xlabel="RPM$^2$", ylabel="thrust [N]", r2=fit.thrust.r2)
+        files["propeller_torque.png"] = lambda p: report.plot_line_fit(
+            p, x, fit.torque_s_Nm, fit.torque_sign * fit.k_q_Nm_per_rpm2, title="Moment versus RPM$^2$ (eq. 5.12)",
+            xlabel="RPM$^2$", ylabel="torque [N m]", r2=fit.torque.r2)
+    _warn(warnings)
+    for n in s.notes:
+        print(f"note: {n}")
+    print(f"{s.path}: {s.rpm.size} samples, RPM from '{s.rpm_column}'")
+    print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
+          f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
+    print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
+          f"torque sign {fit.torque_sign:+d}; k_q/k_t = {fit.moment_constant_m:.5g} m")
+    _finish(args, files, snippet)
+    return 0
+
+
+def _sig(v: float, digits: int = 6) -> float:
+    return float(f"{v:.{digits}g}")
+
+
+def _vehicle_pwm_range(args) -> tuple[float, float]:
+    lo, hi = 1000.0, 2000.0
+    if args.update:
+        from companion.params import VehicleParams
+
+        vp = VehicleParams.from_toml(args.update)
+        lo, hi = vp.pwm_min_us, vp.pwm_max_us
+    return (args.pwm_min if args.pwm_min is not None else lo, args.pwm_max if args.pwm_max is not None else hi)
+
+
+def _run_esc(args) -> int:
+    import numpy as np
+
+    from calibration import fits, readers, report
+
+    table = readers.read_table(args.file)
+    fmt = args.format
+    if fmt == "auto":
+        fmt = "strobe" if (args.motor_cols or readers.looks_like_strobe(table)) else "tyto"
+    pwm_min, pwm_max = _vehicle_pwm_range(args)
+    notes: list[str] = []
+    if fmt == "strobe":
+        st = readers.read_strobe(args.file, pwm_col=args.pwm_col,
+                                 motor_cols=[c.strip() for c in args.motor_cols.split(",")] if args.motor_cols else None,
+                                 pwm_unit=args.pwm_unit, rpm_unit=args.rpm_unit, table=table)
+        pwm_pts, rpm_pts = st.pwm_us, st.rpm_mean
+        low_pts = np.nanmin(st.rpm, axis=1)
+        rows = [{"line": int(ln), "pwm_us": float(p), "rpm_mean": float(m), "rpm_min": float(np.nanmin(r)),
+                 "rpm_max": float(np.nanmax(r)), "spread_rpm": float(np.nanmax(r) - np.nanmin(r)),
+                 "n_readings": int(np.count_nonzero(np.isfinite(r)))}
+                for ln, p, m, r in zip(st.lines, st.pwm_us, st.rpm_mean, st.rpm)]
+        spread = st.rpm_spread
+        voltage, source_cols = st.voltage_V, {"pwm": None, "motors": st.motor_columns}
+        warnings = list(st.warnings)
+        n_samples = int(st.pwm_us.size)
+        rpm_min_basis = "lowest single motor reading at the lowest PWM that spun the motors (sec. 5.4.2)"
+    else:
+        spec = readers.ColumnSpec(rpm_col=args.rpm_col, pwm_col=args.pwm_col, voltage_col=args.voltage_col,
+                                  rpm_unit=args.rpm_unit, pwm_unit=args.pwm_unit, rpm_source=args.rpm_source)
+        s = readers.read_stand(args.file, spec, need=("pwm",), table=table)
+        notes += s.notes
+        warnings = list(s.warnings)
+        n_samples = int(s.rpm.size)
+        source_cols = {"pwm": s.pwm_column, "rpm": s.rpm_column}
+        voltage = s.voltage_V
+        if fits.is_stepped(s.pwm_us):
+            lv = fits.steady_levels(s.pwm_us, s.rpm, settle_fraction=args.settle_fraction)
+            if lv["pwm_us"].size < 3:
+                raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM steps with "
+                                                    "enough samples to average", s.pwm_column)
+            pwm_pts, rpm_pts, low_pts = lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"]
+            spread = 2.0 * lv["rpm_std"]
+            rows = [{"line": int(s.lines[st0]), "pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd),
+                     "n_samples": int(n)}
+                    for st0, p, m, sd, n in zip(lv["start"], lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
+            rpm_min_basis = "mean steady RPM of the lowest PWM step that spun the motor"
+            notes.append(f"step test: {len(rows)} PWM steps, first {args.settle_fraction:.0%} of each dropped")
+        else:
+            _frames_check(s.path, s.lines, s.rpm.size, {"rpm": (s.rpm_column, args.frame_rpm)})
+            r = fits.savgol(s.rpm, args.frame_rpm, args.rpm_passes)
+            pwm_pts, rpm_pts, low_pts = s.pwm_us, np.where(s.rpm > 0, np.maximum(r, 0.0), 0.0), None
+            spread, rows = None, []
+            rpm_min_basis = "filtered RPM at the lowest PWM sample that spun the motor"
+            notes.append("continuous sweep: every sample fitted after Savitzky-Golay filtering of RPM")
+    fit = fits.fit_esc(pwm_pts, rpm_pts, rpm_min_readings=low_pts, pwm_min_us=pwm_min, pwm_max_us=pwm_max)
+    volt, vwarn = report.voltage_summary(voltage, args.voltage_tolerance, args.supply_voltage)
+    warnings += list(fit.warnings) + vwarn
+    fit_lo, fit_hi = float(fit.fit_rpm.min()), float(fit.fit_rpm.max())
+    data = {
+        "command": "esc", "source": str(args.file), "input_format": fmt,
+        "equation": "PWM = a RPM^2 + b RPM + c (5.13)",
+        "pwm_coefficients": list(fit.pwm_coefficients), "r2": fit.r2,
+        "rpm_min": fit.rpm_min, "rpm_max": fit.rpm_max, "thr_mdl_fac": fit.thr_mdl_fac,
+        "thr_mdl_fac_unclipped": fit.thr_mdl_fac_unclipped, "thr_mdl_fac_rms": fit.thr_mdl_fac_rms,
+        "thr_mdl_fac_model": "T/T(pwm_max) = (1 - f) u + f u^2, u = (PWM - pwm_min_us)/(pwm_max_us - pwm_min_us)",
+        "rpm_min_pwm_us": fit.rpm_min_pwm_us, "rpm_min_basis": rpm_min_basis,
+        "pwm_min_us": pwm_min, "pwm_max_us": pwm_max,
+        "rms_residual_us": fit.rms_residual_us, "n_points": int(fit.fit_rpm.size), "n_samples": n_samples,
+        "fitted_rpm_range": [fit_lo, fit_hi],
+        "fitted_pwm_range_us": [float(fit.fit_pwm_us.min()), float(fit.fit_pwm_us.max())],
+        "columns": source_cols, "rows": rows, "voltage": volt, "notes": notes, "warnings": warnings,
+    }
+    a, b, c = (_sig(v, 7) for v in fit.pwm_coefficients)
+    vtxt = (f"{volt['mean_V']:.2f} V" if volt["mean_V"] is not None
+            else (f"{volt['nominal_V']:.2f} V (nominal)" if volt["nominal_V"] is not None else "an unrecorded voltage"))
+    header = (f"Vehicle-file keys from 'slungload calibrate esc {Path(args.file).name}' (thesis sec. 5.4.2)\n"
+              f"PWM = a RPM^2 + b RPM + c, eq. (5.13), R^2 {fit.r2:.5f}, measured at {vtxt};\n"
+              f"fitted over {fit_lo:.0f}-{fit_hi:.0f} RPM. PX4 THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
+    snippet = report.snippet_toml(
+        {"motor": {"rpm_min": _sig(fit.rpm_min), "rpm_max": _sig(fit.rpm_max)},
+         "esc": {"pwm_coefficients": [a, b, c], "pwm_min_us": float(pwm_min), "pwm_max_us": float(pwm_max)}},
+        header, {("motor", "rpm_min"): f"Omega_min, read at PWM {fit.rpm_min_pwm_us:.0f}",
+                 ("motor", "rpm_max"): f"Omega_max, eq. (5.13) inverted at PWM {pwm_max:.0f}",
+                 ("esc", "pwm_coefficients"): "[a, b, c] of eq. (5.13)"})
+    files = {"esc.json": report.json_text(data), "esc.toml": snippet}
+    if not args.no_plots:
+        files["esc_pwm.png"] = lambda p: report.plot_esc(
+            p, fit.fit_rpm, fit.fit_pwm_us, fit.pwm_coefficients, r2=fit.r2,
+            spread=None if spread is None else np.asarray(spread)[np.asarray(rpm_pts) > 0],
+            title="PWM versus RPM (eq. 5.13)")
+        tn = (np.where(np.asarray(rpm_pts) > 0, rpm_pts, 0.0) / fit.rpm_max) ** 2
+        files["esc_thrust_curve.png"] = lambda p: report.plot_thrust_curve(
+            p, pwm_pts, tn, pwm_min, pwm_max, fit.thr_mdl_fac)
+    _warn(warnings)
+    for n in notes:
+        print(f"note: {n}")
+    print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM")
+    print(f"PWM = {fit.pwm_coefficients[0]:.5g} RPM^2 + {fit.pwm_coefficients[1]:.6g} RPM + "
+          f"{fit.pwm_coefficients[2]:.6g}  (R^2 {fit.r2:.5f}, rms {fit.rms_residual_us:.2f} us)")
+    print(f"Omega_min = {fit.rpm_min:.0f} RPM at PWM {fit.rpm_min_pwm_us:.0f}; "
+          f"Omega_max = {fit.rpm_max:.0f} RPM at PWM {pwm_max:.0f}; THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
+    _finish(args, files, snippet)
+    return 0
