@@ -363,11 +363,14 @@ class ManeuverScheduler:
             self.shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
             self.period_s = float(self.shaper.period_s)
             for i, m in enumerate(schedule.maneuvers, start=1):
-                if m.duration_s <= self.shaper.duration:
+                t_s = self.shaper.duration
+                if m.duration_s <= 2.0 * t_s:   # T_U = T_F - T_S <= T_S
                     warnings.warn(
-                        f"{schedule.source}: maneuver {i}: duration_s {m.duration_s} s is not "
-                        f"longer than the {spec.kind} shaper ({self.shaper.duration:.4g} s); "
-                        "the plan will be aggressive (thesis sec. 2.3)", stacklevel=2)
+                        f"{schedule.source}: maneuver {i}: duration_s {m.duration_s} s leaves the "
+                        f"unshaped quintic T_U = {m.duration_s - t_s:.4g} s, not longer than the "
+                        f"{spec.kind} shaper's T_S = {t_s:.4g} s; the plan will be aggressive "
+                        f"(thesis sec. 2.3); durations above {2 * t_s:.4g} s avoid this",
+                        UserWarning, stacklevel=2)
         self._r_start: np.ndarray | None = None
         self._index = 0
         self._trajectory = None
