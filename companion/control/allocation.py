@@ -32,3 +32,89 @@ def mixer_matrix(vehicle: VehicleParams) -> np.ndarray:
         [kt * a, -kt * a, kt * a, -kt * a],
         [kq, kq, -kq, -kq],
     ])
+
+
+class Allocator:
+    """Thrust allocation and saturation of sec. 3.3.4 for one vehicle (scalar fast path).
+
+    Inverts eq. (3.48), clips each squared speed to ``[rpm_min^2, rpm_max^2]``
+    (a negative request becomes ``rpm_min^2``) and passes the clipped speeds
+    back through eq. (3.48) to give the thrust and moment actually produced.
+
+    The inverse is closed form: the sign pattern of eq. (3.48) is a Hadamard
+    matrix ``H`` with ``H H^T = 4 I``.
+    """
+
+    __slots__ = ("kt", "kq", "a", "w2_min", "w2_max")
+
+    def __init__(self, vehicle: VehicleParams):
+        self.kt = float(vehicle.k_t_N_per_rpm2)
+        self.kq = float(vehicle.k_q_Nm_per_rpm2)
+        self.a = float(vehicle.arm_length_m)
+        self.w2_min = float(vehicle.rpm_min) ** 2
+        self.w2_max = float(vehicle.rpm_max) ** 2
+
+    def squared_speeds(self, thrust_N: float, mx: float, my: float, mz: float):
+        """Unclipped ``Omega_i^2`` [RPM^2] of eq. (3.48) inverted."""
+        t = thrust_N / self.kt
+        x = mx / (self.kt * self.a)
+        y = my / (self.kt * self.a)
+        z = mz / self.kq
+        return (0.25 * (t - x + y + z), 0.25 * (t + x - y + z),
+                0.25 * (t + x + y - z), 0.25 * (t - x - y - z))
+
+    def allocate(self, thrust_N: float, mx: float, my: float, mz: float):
+        """Allocate, saturate and back-substitute (sec. 3.3.4).
+
+        Returns
+        -------
+        rpm : tuple of 4 float [RPM], clipped to [rpm_min, rpm_max]
+        thrust_N : float, achieved total thrust [N]
+        moment_Nm : tuple of 3 float, achieved body moment [N m] (FRD)
+        saturated : bool, True if any motor was clipped
+        """
+        lo, hi = self.w2_min, self.w2_max
+        w = self.squared_speeds(thrust_N, mx, my, mz)
+        sat = False
+        c = [0.0, 0.0, 0.0, 0.0]
+        for i in range(4):
+            v = w[i]
+            if not v >= lo:          # also catches NaN
+                v = lo
+                sat = True
+            elif v > hi:
+                v = hi
+                sat = True
+            c[i] = v
+        kt, kq, a = self.kt, self.kq, self.a
+        f = kt * (c[0] + c[1] + c[2] + c[3])
+        m = (kt * a * (-c[0] + c[1] + c[2] - c[3]),
+             kt * a * (c[0] - c[1] + c[2] - c[3]),
+             kq * (c[0] + c[1] - c[2] - c[3]))
+        rpm = (c[0] ** 0.5, c[1] ** 0.5, c[2] ** 0.5, c[3] ** 0.5)
+        return rpm, f, m, sat
+
+
+def allocate(thrust_N: float, moment_Nm, vehicle: VehicleParams):
+    """Thrust allocation and saturation of sec. 3.3.4 (eq. (3.48) inverted, clipped, re-applied).
+
+    Parameters
+    ----------
+    thrust_N : float
+        Requested total thrust F^thrust [N] along -z_Q.
+    moment_Nm : array_like, shape (3,)
+        Requested body moment m_Q^T [N m] (FRD).
+    vehicle : VehicleParams
+
+    Returns
+    -------
+    rpm : ndarray (4,)
+        Motor speeds [RPM] in [rpm_min, rpm_max].
+    thrust_achieved : float
+        Thrust [N] the clipped speeds produce.
+    moment_achieved : ndarray (3,)
+        Moment [N m] the clipped speeds produce.
+    """
+    m = np.asarray(moment_Nm, dtype=float).ravel()
+    rpm, f, mom, _ = Allocator(vehicle).allocate(float(thrust_N), float(m[0]), float(m[1]), float(m[2]))
+    return np.array(rpm), f, np.array(mom)

@@ -1,0 +1,44 @@
+"""One constructor for every controller: ``make_controller("A"|"B"|"C"|"D"|"E", vehicle, ...)``.
+
+A, B and C are the geometric controller of ch. 3 (``GeometricController``);
+D and E are the MPC controllers of ch. 4 (``companion.control.mpc``, imported
+only when asked for). All share ``reset(t_s, measurement, reference=None)`` and
+``update(t_s, measurement, reference) -> dict``.
+"""
+from __future__ import annotations
+
+CONTROLLERS = ("A", "B", "C", "D", "E")
+
+
+def make_controller(name: str, vehicle, *, model_scale: float = 0.9, rate_hz: float = 100.0,
+                    gains=None, **options):
+    """Build controller ``name`` for ``vehicle``.
+
+    Parameters
+    ----------
+    name : {"A", "B", "C", "D", "E"}
+    vehicle : VehicleParams
+        True vehicle parameters (the controller scales its model by ``model_scale``).
+    model_scale : float
+        Factor on m^q, m^p, J^q in the control equations (0.9 in the thesis).
+    rate_hz : float
+        Controller rate [Hz].
+    gains : ControllerGains or path, optional
+        Geometric-controller gains (Table 3.2 if None); ignored by D/E unless they use it.
+    **options
+        Passed to the controller's constructor.
+    """
+    key = str(name).strip().upper()
+    if key in ("A", "B", "C"):
+        from companion.control.gains import ControllerGains
+        from companion.control.geometric import GeometricController
+        if gains is None or isinstance(gains, (str, bytes)) or hasattr(gains, "__fspath__"):
+            gains = ControllerGains.from_toml(gains)
+        return GeometricController(vehicle, gains, variant=key, model_scale=model_scale,
+                                   rate_hz=rate_hz, **options)
+    if key in ("D", "E"):
+        from companion.control.mpc import MPCController
+        if gains is not None:
+            options.setdefault("gains", gains)
+        return MPCController(vehicle, variant=key, model_scale=model_scale, rate_hz=rate_hz, **options)
+    raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")

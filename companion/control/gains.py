@@ -1,0 +1,105 @@
+"""Controller gains of thesis Table 3.2 as a frozen dataclass, loaded from TOML.
+
+The shipped file ``companion/data/gains_table3_2.toml`` mirrors Table 3.2.
+Diagonal gain matrices are stored as their diagonals ``(x, y, z)``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+Vec3 = tuple[float, float, float]
+
+
+def default_gains_path() -> Path:
+    """Path of the shipped Table 3.2 gains file."""
+    return Path(str(resources.files("companion") / "data" / "gains_table3_2.toml"))
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the geometric controller (Table 3.2), diagonals of the gain matrices.
+
+    Attributes
+    ----------
+    osc_kp_N, osc_kd_N_s : K_p^oscil [N], K_d^oscil [N s] of eq. (3.21)
+    k_path, k_oscil : scalars of eq. (3.34)
+    pos_kp_N_per_m, pos_kd_N_s_per_m, pos_ki_N_per_m_s : K_p, K_d, K_i^path of eq. (3.35)
+    att_kr_Nm, att_komega_Nm_s, att_ki_Nm : K_R, K_Omega, K_I^att of eq. (3.42)
+    att_c2_per_s : C_2 of eq. (3.45)
+    model_scale : factor on m^q, m^p, J^q inside the control equations (0.9, sec. 3.4.3)
+    """
+
+    osc_kp_N: Vec3 = (3.0, 3.0, 0.0)
+    osc_kd_N_s: Vec3 = (1.0, 1.0, 0.0)
+    k_path: float = 1.0
+    k_oscil: float = 1.0
+    pos_kp_N_per_m: Vec3 = (5.5, 5.5, 16.0)
+    pos_kd_N_s_per_m: Vec3 = (4.0, 4.0, 9.0)
+    pos_ki_N_per_m_s: Vec3 = (0.0, 0.0, 16.0)
+    att_kr_Nm: Vec3 = (20.0, 20.0, 0.4)
+    att_komega_Nm_s: Vec3 = (0.5, 0.5, 0.2)
+    att_ki_Nm: Vec3 = (1.0, 1.0, 0.0)
+    att_c2_per_s: Vec3 = (4.0, 4.0, 0.0)
+    model_scale: float = 0.9
+
+    def replace(self, **changes: Any) -> "ControllerGains":
+        """Copy with fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> "ControllerGains":
+        """Load a gains file; ``None`` loads Table 3.2."""
+        path = Path(path) if path is not None else default_gains_path()
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: gains file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<gains>") -> "ControllerGains":
+        """Build from the nested mapping of a gains TOML file (missing keys: Table 3.2)."""
+        d = cls()
+
+        def get(table: str, key: str, default):
+            tbl = data.get(table, {})
+            if not isinstance(tbl, Mapping):
+                raise ValueError(f"{source}: [{table}] must be a table")
+            v = tbl.get(key, default)
+            where = f"{source}: [{table}] {key}"
+            if isinstance(default, tuple):
+                if (not isinstance(v, (list, tuple)) or len(v) != 3
+                        or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                   and math.isfinite(c) and c >= 0 for c in v)):
+                    raise ValueError(f"{where}: expected 3 finite non-negative numbers, got {v!r}")
+                return tuple(float(c) for c in v)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{where}: expected a finite non-negative number, got {v!r}")
+            return float(v)
+
+        g = cls(
+            osc_kp_N=get("oscillation", "kp_N", d.osc_kp_N),
+            osc_kd_N_s=get("oscillation", "kd_N_s", d.osc_kd_N_s),
+            k_path=get("position", "k_path", d.k_path),
+            k_oscil=get("position", "k_oscil", d.k_oscil),
+            pos_kp_N_per_m=get("position", "kp_N_per_m", d.pos_kp_N_per_m),
+            pos_kd_N_s_per_m=get("position", "kd_N_s_per_m", d.pos_kd_N_s_per_m),
+            pos_ki_N_per_m_s=get("position", "ki_N_per_m_s", d.pos_ki_N_per_m_s),
+            att_kr_Nm=get("attitude", "kr_Nm", d.att_kr_Nm),
+            att_komega_Nm_s=get("attitude", "komega_Nm_s", d.att_komega_Nm_s),
+            att_ki_Nm=get("attitude", "ki_Nm", d.att_ki_Nm),
+            att_c2_per_s=get("attitude", "c2_per_s", d.att_c2_per_s),
+            model_scale=get("model", "model_scale", d.model_scale),
+        )
+        if g.model_scale <= 0:
+            raise ValueError(f"{source}: [model] model_scale must be > 0")
+        return g

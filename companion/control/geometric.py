@@ -1,0 +1,309 @@
+"""Controllers A, B and C of thesis ch. 3: one geometric controller with two switches.
+
+Pipeline of Fig. 3.2, each stage in its own module:
+
+1. swing prediction, eqs. (3.28)-(3.33)       -> r^dp, v^dp      (``swing_prediction``)
+2. oscillation controller, eqs. (3.21)-(3.27)  -> f^oscil         (``oscillation``)
+3. position controller, eqs. (3.34)-(3.38)     -> f^des, F^thrust (``position``)
+4. desired attitude, eqs. (3.39)-(3.41) and
+   flatness feedforward, Appendix A            -> R^d, omega^Qdf  (``attitude``, ``flatness``)
+5. attitude PID, eqs. (3.42)-(3.45)            -> m_Q^T           (``attitude``)
+6. allocation and saturation, eq. (3.48)       -> motor RPM       (``allocation``)
+
+Variants (sec. 3.4.2), identical gains and equations otherwise:
+
+* ``"A"``: k^oscil = 0 (no swing feedback; the payload measurement is not needed);
+* ``"B"``: no swing prediction, the at-rest reference (3.33) always;
+* ``"C"``: the proposed controller (prediction while a maneuver is flown).
+
+The controller's model of m^q, m^p and J^q is scaled by ``model_scale``
+(0.9 in the thesis, sec. 3.4.3); the true values are never used.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.control.allocation import Allocator
+from companion.control.attitude import AttitudePID, desired_attitude_scalar, quat_to_rows
+from companion.control.flatness import flat_state
+from companion.control.gains import ControllerGains
+from companion.control.oscillation import oscillation_force_scalar
+from companion.control.position import PositionPID
+from companion.control.swing_prediction import SwingPredictor
+from companion.params import VehicleParams
+
+VARIANTS = ("A", "B", "C")
+_QUAD_KEYS = ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate")
+_PAYLOAD_KEYS = ("payload_position", "payload_velocity")
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _vec(m, key, n):
+    """Measurement entry as a list of n finite floats, or None if missing / bad."""
+    v = m.get(key) if hasattr(m, "get") else getattr(m, key, None)
+    if v is None:
+        return None
+    try:
+        lst = v.tolist() if hasattr(v, "tolist") else list(v)
+    except TypeError:
+        return None
+    if len(lst) != n:
+        return None
+    for x in lst:
+        if not math.isfinite(x):
+            return None
+    return lst
+
+
+def parse_reference(reference):
+    """Normalise a reference to (pos, vel, acc, jerk, snap, yaw, yaw_rate, yaw_acc, maneuvering).
+
+    Accepts a ``TrajectorySample``-like object (fields ``position`` ... ``snap``),
+    a scheduler output with ``.sample`` and ``.maneuvering``, or a dict with the
+    same keys plus optional ``yaw_rad``, ``yaw_rate_rad_s``, ``yaw_acc_rad_s2`` and
+    ``maneuvering``. Missing jerk/snap/acceleration are zero; a missing
+    ``maneuvering`` flag means True (the prediction is then simply driven by the
+    reference acceleration, and stays at rest while that is zero).
+    """
+    if reference is None:
+        raise ValueError("reference is required")
+    maneuvering = True
+    src = reference
+    extra = reference
+    if hasattr(reference, "sample") and not isinstance(reference, dict):
+        src = reference.sample
+        maneuvering = bool(getattr(reference, "maneuvering", True))
+    if isinstance(extra, dict):
+        maneuvering = bool(extra.get("maneuvering", True))
+
+    def get(obj, key, default=None):
+        if isinstance(obj, dict):
+            return obj.get(key, default)
+        return getattr(obj, key, default)
+
+    out = []
+    for key in ("position", "velocity", "acceleration", "jerk", "snap"):
+        v = get(src, key)
+        if v is None:
+            if key in ("position", "velocity"):
+                raise ValueError(f"reference: missing {key!r}")
+            out.append(_ZERO3)
+            continue
+        lst = v.tolist() if hasattr(v, "tolist") else list(v)
+        if len(lst) != 3 or not all(math.isfinite(x) for x in lst):
+            raise ValueError(f"reference: {key!r} must be 3 finite numbers, got {v!r}")
+        out.append(lst)
+    yaw = get(extra, "yaw_rad", None)
+    if yaw is None:
+        yaw = get(src, "yaw_rad", 0.0)
+    yaw_rate = get(extra, "yaw_rate_rad_s", None)
+    if yaw_rate is None:
+        yaw_rate = get(src, "yaw_rate_rad_s", 0.0)
+    yaw_acc = get(extra, "yaw_acc_rad_s2", None)
+    if yaw_acc is None:
+        yaw_acc = get(src, "yaw_acc_rad_s2", 0.0)
+    return (*out, float(yaw or 0.0), float(yaw_rate or 0.0), float(yaw_acc or 0.0), maneuvering)
+
+
+class GeometricController:
+    """Controller A, B or C of thesis sec. 3.3 / 3.4.2.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        True vehicle; the controller uses its masses and inertia times ``model_scale``,
+        its mixer (eq. (3.48)), RPM limits, gravity and the pendulum model (3.20).
+    gains : ControllerGains, optional
+        Table 3.2 if None.
+    variant : {"A", "B", "C"}
+    model_scale : float, optional
+        Factor on m^q, m^p, J^q inside the control law; None takes ``gains.model_scale``.
+    rate_hz : float
+        Nominal update rate (dt of the first step and the upper clamp of dt).
+    swing_period_s, pendulum_length_m : float, optional
+        T_d and l of the swing prediction; default: eq. (3.20) of ``vehicle``
+        (match the shaper's design period).
+    """
+
+    def __init__(self, vehicle: VehicleParams, gains: ControllerGains | None = None, variant: str = "C",
+                 model_scale: float | None = 0.9, rate_hz: float = 100.0,
+                 swing_period_s: float | None = None, pendulum_length_m: float | None = None):
+        variant = str(variant).upper()
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.vehicle = vehicle
+        self.gains = gains if gains is not None else ControllerGains()
+        self.variant = variant
+        self.model_scale = float(self.gains.model_scale if model_scale is None else model_scale)
+        if not self.model_scale > 0:
+            raise ValueError(f"model_scale must be > 0, got {model_scale}")
+        self.rate_hz = float(rate_hz)
+        self.dt_nominal = 1.0 / self.rate_hz
+        self.g = float(vehicle.gravity_m_s2)
+        self.model_mass_kg = self.model_scale * (vehicle.quad_mass_kg + vehicle.payload_mass_kg)
+        self.model_inertia_kg_m2 = tuple(self.model_scale * j for j in vehicle.quad_inertia_kg_m2)
+        self.use_oscillation = variant != "A"        # switch 1: k^oscil = 0 for A
+        self.use_prediction = variant == "C"         # switch 2: B always uses (3.33)
+        self.position = PositionPID(self.gains, self.model_mass_kg, self.g,
+                                    k_oscil=self.gains.k_oscil if self.use_oscillation else 0.0)
+        self.attitude = AttitudePID(self.gains, self.model_inertia_kg_m2)
+        self.allocator = Allocator(vehicle)
+        self.predictor = SwingPredictor(
+            pendulum_length_m if pendulum_length_m is not None else vehicle.pendulum_length_m,
+            swing_period_s if swing_period_s is not None else vehicle.swing_period_s)
+        self._okp = tuple(self.gains.osc_kp_N)
+        self._okd = tuple(self.gains.osc_kd_N_s)
+        self._t_prev = None
+        self._last = None
+
+    # ------------------------------------------------------------------
+    def reset(self, t_s: float = 0.0, measurement=None, reference=None) -> None:
+        """Zero the integrators and the swing prediction; the next update starts fresh."""
+        self.position.reset()
+        self.attitude.reset()
+        self.predictor.reset()
+        self._t_prev = None
+        self._last = None
+
+    def hover_output(self) -> dict:
+        """Safe command used before any valid update: model weight, zero moment."""
+        rpm, f, m, sat = self.allocator.allocate(self.model_mass_kg * self.g, 0.0, 0.0, 0.0)
+        zero = np.zeros(3)
+        return self._pack(rpm, f, m, sat, (0.0, 0.0, -self.model_mass_kg * self.g), _ZERO3, _ZERO3,
+                          (1.0, 0.0, 0.0, 0.0), _ZERO3, zero, zero, 0.0, held=True)
+
+    def _pack(self, rpm, f, m, sat, fdes, fosc, fpath, q, wff, rdp, vdp, ref_angle, held):
+        kt = self.allocator.kt
+        return {
+            "rpm": np.array(rpm),
+            "thrust_N": f,
+            "moment_Nm": np.array(m),
+            "motor_thrust_N": np.array((kt * rpm[0] ** 2, kt * rpm[1] ** 2, kt * rpm[2] ** 2, kt * rpm[3] ** 2)),
+            "f_des_N": np.array(fdes),
+            "f_oscil_N": np.array(fosc),
+            "f_path_N": np.array(fpath),
+            "q_des": np.array(q),
+            "body_rate_des_rad_s": np.array(wff),
+            "payload_ref_position": np.array(rdp),
+            "payload_ref_velocity": np.array(vdp),
+            "ref_swing_angle_deg": ref_angle,
+            "saturated": bool(sat),
+            "held": bool(held),
+        }
+
+    def _hold(self) -> dict:
+        if self._last is None:
+            return self.hover_output()
+        out = dict(self._last)
+        out["held"] = True
+        return out
+
+    # ------------------------------------------------------------------
+    def update(self, t_s: float, measurement, reference) -> dict:
+        """One control step (all stages of Fig. 3.2).
+
+        Parameters
+        ----------
+        t_s : float
+            Time [s]; the integrals use the time since the previous update.
+        measurement : mapping
+            ``quad_position``, ``quad_velocity`` (NED, m, m/s), ``quad_quaternion``
+            (w, x, y, z body-to-NED), ``quad_body_rate`` (rad/s, FRD),
+            ``payload_position``, ``payload_velocity`` (m, m/s).
+        reference : TrajectorySample | scheduler output | dict
+            See :func:`parse_reference`.
+
+        Returns
+        -------
+        dict
+            ``rpm`` (4,) [RPM], ``thrust_N``, ``moment_Nm`` (3,) (achieved after
+            saturation), ``motor_thrust_N`` (4,), ``f_des_N``, ``f_oscil_N``
+            (= k^oscil f^oscil), ``f_path_N`` (= k^path f^path) (3,) [N], ``q_des`` (4,),
+            ``body_rate_des_rad_s`` (omega^Qdf, (3,)), ``payload_ref_position``,
+            ``payload_ref_velocity`` (3,), ``ref_swing_angle_deg``, ``saturated``,
+            ``held`` (True: invalid input, the last safe command is repeated).
+        """
+        t_s = float(t_s)
+        r = _vec(measurement, "quad_position", 3)
+        v = _vec(measurement, "quad_velocity", 3)
+        q = _vec(measurement, "quad_quaternion", 4)
+        w = _vec(measurement, "quad_body_rate", 3)
+        if r is None or v is None or q is None or w is None or not math.isfinite(t_s):
+            return self._hold()
+        qn = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if not qn > 0.5:
+            return self._hold()
+        if self.use_oscillation:
+            rp = _vec(measurement, "payload_position", 3)
+            vp = _vec(measurement, "payload_velocity", 3)
+            if rp is None or vp is None:
+                return self._hold()
+        try:
+            rd, vd, ad, jd, sd, yaw, yaw_rate, yaw_acc, maneuvering = parse_reference(reference)
+        except ValueError:
+            return self._hold()
+
+        if self._t_prev is None:
+            dt = self.dt_nominal
+        else:
+            dt = t_s - self._t_prev
+            if dt < 0.0:
+                dt = 0.0
+            elif dt > 5.0 * self.dt_nominal:
+                dt = 5.0 * self.dt_nominal
+
+        # 1. swing prediction (3.28)-(3.33)
+        pred = self.predictor
+        if self.use_prediction:
+            rdp, vdp = pred.update(t_s, rd, vd, ad, maneuvering)
+            ref_angle = pred.swing_angle_deg
+        else:
+            rdp, vdp = pred.at_rest(rd, vd)
+            ref_angle = 0.0
+
+        # 2. oscillation controller (3.21)-(3.27)
+        if self.use_oscillation:
+            c = (rp[0] - r[0], rp[1] - r[1], rp[2] - r[2])
+            cdot = (vp[0] - v[0], vp[1] - v[1], vp[2] - v[2])
+            cd = (rdp[0] - rd[0], rdp[1] - rd[1], rdp[2] - rd[2])
+            cddot = (vdp[0] - vd[0], vdp[1] - vd[1], vdp[2] - vd[2])
+            try:
+                fosc = oscillation_force_scalar(c, cdot, cd, cddot, self._okp, self._okd)
+            except ValueError:
+                return self._hold()
+        else:
+            fosc = _ZERO3
+
+        # 3. position controller (3.34)-(3.38)
+        fdes, fpath = self.position.update_scalar(dt, r, v, rd, vd, ad, fosc)
+        qw, qx, qy, qz = q[0] / qn, q[1] / qn, q[2] / qn, q[3] / qn
+        R = quat_to_rows(qw, qx, qy, qz)
+        thrust = -(fdes[0] * R[0][2] + fdes[1] * R[1][2] + fdes[2] * R[2][2])   # (3.38)
+
+        # 4. desired attitude (3.39)-(3.41) and feedforward (Appendix A)
+        qdes, Rd = desired_attitude_scalar(fdes[0], fdes[1], fdes[2], yaw)
+        try:
+            _, _, _, wff, wdff = flat_state(ad[0], ad[1], ad[2], jd[0], jd[1], jd[2], sd[0], sd[1], sd[2],
+                                            yaw, yaw_rate, yaw_acc, self.g)
+        except ValueError:
+            wff, wdff = _ZERO3, _ZERO3
+
+        # 5. attitude PID (3.42)-(3.45)
+        m, _ = self.attitude.update_rows(dt, R, w, Rd, wff, wdff)
+
+        # 6. allocation and saturation (3.48), sec. 3.3.4
+        rpm, f_ach, m_ach, sat = self.allocator.allocate(thrust, m[0], m[1], m[2])
+        if not (math.isfinite(f_ach) and all(math.isfinite(x) for x in m_ach)):
+            return self._hold()
+
+        self._t_prev = t_s
+        kp, ko = self.position.k_path, self.position.k_oscil
+        out = self._pack(rpm, f_ach, m_ach, sat, fdes, (ko * fosc[0], ko * fosc[1], ko * fosc[2]),
+                         (kp * fpath[0], kp * fpath[1], kp * fpath[2]), qdes, wff, rdp, vdp, ref_angle,
+                         held=False)
+        self._last = out
+        return out

@@ -1,0 +1,116 @@
+"""Controllers A, B, C (sec. 3.3, 3.4.2): contracts of the assembled geometric controller."""
+import math
+
+import numpy as np
+import pytest
+
+from companion.control.factory import make_controller
+from companion.control.gains import ControllerGains
+from companion.control.geometric import GeometricController
+from companion.params import VehicleParams
+
+VEH = VehicleParams.from_toml().replace(gravity_m_s2=9.8)
+L = VEH.pendulum_length_m
+
+
+def _meas(**kw):
+    m = {"quad_position": np.zeros(3), "quad_velocity": np.zeros(3),
+         "quad_quaternion": np.array([1.0, 0, 0, 0]), "quad_body_rate": np.zeros(3),
+         "payload_position": np.array([0, 0, L]), "payload_velocity": np.zeros(3)}
+    m.update(kw)
+    return m
+
+
+REF = {"position": np.zeros(3), "velocity": np.zeros(3), "acceleration": np.zeros(3),
+       "jerk": np.zeros(3), "snap": np.zeros(3), "maneuvering": False}
+
+
+@pytest.mark.parametrize("variant", ["A", "B", "C"])
+def test_hover_equilibrium(variant):
+    """Eqs. (3.34)-(3.38), (3.42): zero errors at hover give F = 0.9 (m^q + m^p) g (model mass),
+    zero moment, level desired attitude."""
+    c = GeometricController(VEH, ControllerGains(), variant=variant, model_scale=0.9)
+    out = c.update(0.0, _meas(), REF)
+    assert out["thrust_N"] == pytest.approx(0.9 * (1.35 + 0.4) * 9.8, rel=1e-12)
+    np.testing.assert_allclose(out["moment_Nm"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(out["q_des"], [1, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(out["f_oscil_N"], 0.0, atol=1e-15)
+    assert not out["saturated"] and not out["held"]
+    assert out["rpm"].shape == (4,) and np.allclose(out["rpm"], out["rpm"][0])
+    np.testing.assert_allclose(out["motor_thrust_N"].sum(), out["thrust_N"], rtol=1e-12)
+
+
+def test_b_equals_c_when_not_maneuvering():
+    """Sec. 3.4.2: Controller C uses (3.33) when no maneuver is flown, so it equals B exactly."""
+    b = make_controller("B", VEH)
+    c = make_controller("C", VEH)
+    rng = np.random.default_rng(7)
+    for k in range(50):
+        m = _meas(quad_position=rng.normal(size=3) * 0.1, quad_velocity=rng.normal(size=3) * 0.2,
+                  payload_position=np.array([0.3, -0.1, 1.1]) + rng.normal(size=3) * 0.05,
+                  payload_velocity=rng.normal(size=3))
+        ob, oc = b.update(0.01 * k, m, REF), c.update(0.01 * k, m, REF)
+        for key in ob:
+            np.testing.assert_array_equal(ob[key], oc[key])
+
+
+def test_swing_feedback_switch():
+    """Controller A: k^oscil = 0 (no oscillation force, payload measurement unused);
+    B, C: a swinging payload changes the command."""
+    m = _meas(payload_position=np.array([0.4, 0.0, 1.0]), payload_velocity=np.array([1.0, 0, 0]))
+    a = make_controller("A", VEH).update(0.0, m, REF)
+    c = make_controller("C", VEH).update(0.0, m, REF)
+    np.testing.assert_allclose(a["f_oscil_N"], 0.0)
+    assert c["f_oscil_N"][0] > 0
+    no_payload = {k: v for k, v in m.items() if not k.startswith("payload")}
+    a2 = make_controller("A", VEH).update(0.0, no_payload, REF)
+    assert not a2["held"]
+    np.testing.assert_array_equal(a2["rpm"], a["rpm"])
+
+
+def test_prediction_only_in_c():
+    """Sec. 3.4.2: only C predicts a swinging payload reference during a maneuver."""
+    ref = dict(REF, acceleration=np.array([2.0, 0, 0]), maneuvering=True)
+    outs = {}
+    for v in "BC":
+        ctl = make_controller(v, VEH)
+        for k in range(60):
+            outs[v] = ctl.update(0.01 * k, _meas(), ref)
+    assert outs["B"]["ref_swing_angle_deg"] == 0.0
+    assert outs["C"]["ref_swing_angle_deg"] > 3.0
+    assert outs["C"]["payload_ref_position"][0] < 0   # the payload lags behind
+
+
+@pytest.mark.parametrize("bad", [
+    {"payload_position": np.array([np.nan, 0, 1])},
+    {"quad_quaternion": np.array([np.nan, 0, 0, 0])},
+    {"quad_velocity": np.array([np.inf, 0, 0])},
+    {"quad_position": None},
+    {"quad_body_rate": np.zeros(2)},
+])
+def test_invalid_measurement_holds_last_command(bad):
+    """Safety contract: a NaN/inf/missing measurement never reaches the motors; the last safe
+    command is held and flagged, and before any valid update a hover command is held."""
+    c = make_controller("C", VEH)
+    first = c.update(0.0, _meas(**bad), REF)
+    assert first["held"]
+    assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in first.values())
+    good = c.update(0.01, _meas(quad_position=np.array([0.1, 0, 0])), REF)
+    assert not good["held"]
+    held = c.update(0.02, _meas(**bad), REF)
+    assert held["held"]
+    np.testing.assert_array_equal(held["rpm"], good["rpm"])
+    assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in held.values())
+
+
+def test_invalid_reference_holds():
+    """A reference with NaN is treated like a bad measurement (held, finite)."""
+    c = make_controller("C", VEH)
+    out = c.update(0.0, _meas(), dict(REF, position=np.array([np.nan, 0, 0])))
+    assert out["held"] and np.all(np.isfinite(out["rpm"]))
+
+
+def test_factory_rejects_unknown():
+    """make_controller names the bad argument."""
+    with pytest.raises(ValueError, match="controller"):
+        make_controller("Z", VEH)
