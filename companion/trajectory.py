@@ -92,7 +92,7 @@ def _vec3(name: str, value: Any) -> np.ndarray:
         raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from None
     if v.shape != (3,):
         raise ValueError(f"{name} must be a 3-vector (shape (3,)), got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         raise ValueError(f"{name} must be finite (no NaN/inf), got {v.tolist()}")
     return v
 
@@ -310,7 +310,8 @@ class ShapedTrajectory:
         seg_origin = np.where(seg == 2, t_u, 0.0)
         h = left[:, None] - t_i[None, :] - seg_origin               # (K, n)
         shift = _BINOM * h[:, :, None, None] ** _SHIFT_POW          # (K, n, 6, 6)
-        coef = np.einsum("knjm,knma,n->kja", shift, self._segments[seg], a_i)
+        shifted = shift @ self._segments[seg]                       # (K, n, 6, 3)
+        coef = np.tensordot(a_i, shifted, axes=(0, 1))              # sum_i A_i (...), (K, 6, 3)
         s, e = self.start, self.end
         zero = np.zeros(3)
         pre = np.array([s["position"], s["velocity"], 0.5 * s["acceleration"], zero, zero, zero])
