@@ -1,0 +1,407 @@
+"""The companion's view of one vehicle over MAVLink: heartbeat tracking, telemetry state, commands.
+
+:class:`VehicleLink` wraps a :class:`companion.mavlink.transport.MavlinkLink`
+and runs two asyncio tasks: one reading every accepted message into a
+:class:`Telemetry` snapshot (and resolving pending COMMAND_ACKs), one sending
+the companion's own HEARTBEAT at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER, as MAVSDK
+and PX4 expect from an offboard computer). Commands are COMMAND_LONG with
+retries, awaited without ever blocking the loop (MAVSDK style).
+
+Telemetry used (PX4 message names; rates are requested with
+MAV_CMD_SET_MESSAGE_INTERVAL by :meth:`VehicleLink.request_telemetry`):
+
+* HEARTBEAT: flight mode (PX4 custom mode), armed flag.
+* LOCAL_POSITION_NED: ``r^q`` [m], ``v^q`` [m/s] (NED, as slungload).
+* ATTITUDE_QUATERNION: ``q^Q`` (w, x, y, z, body to NED) and ``omega^Q`` [rad/s] (FRD body).
+* HIGHRES_IMU: specific force in FRD [m/s^2], for ``a^q = R_IQ f + g`` (Algorithm 4
+  plans from the measured acceleration); without it ``a^q`` is 0.
+* LANDING_TARGET: the downward camera, ``angle_x = atan(tan theta_x)``,
+  ``angle_y = atan(tan theta_y)`` [rad], MAV_FRAME_BODY_FRD (docs/architecture.md).
+* DEBUG_VECT "PAY_POS"/"PAY_VEL": true payload state that sim_bridge sends for
+  evaluation only (never fed to a controller).
+
+Times: ``Telemetry.t_s`` is the vehicle's ``time_boot_ms`` / ``time_usec`` of
+the latest state message [s] (the vehicle's clock; under ``--speed`` this is
+simulated time). ``last_rx_monotonic`` is this process's ``time.monotonic()``
+at reception (used for link-loss detection, in wall-clock time).
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.frames import GRAVITY_M_S2, quat_to_rotation
+from companion.mavlink import px4_modes
+
+#: Default telemetry rates [Hz] requested from the vehicle.
+DEFAULT_RATES_HZ: dict[int, float] = {
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 100.0,
+    mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
+    mavlink2.MAVLINK_MSG_ID_LANDING_TARGET: 50.0,
+    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
+}
+
+COMPANION_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+COMPANION_SYSTEM_ID = 245
+
+
+class CommandError(RuntimeError):
+    """A COMMAND_LONG was refused or never acknowledged."""
+
+
+@dataclass
+class CameraSample:
+    """One LANDING_TARGET sample: the camera's tan values at vehicle time ``t_s``."""
+
+    t_s: float
+    tan_x: float
+    tan_y: float
+
+
+@dataclass
+class Telemetry:
+    """Latest vehicle state seen on the link (NED, SI; see the module docstring)."""
+
+    t_s: float = math.nan
+    position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    quaternion: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    body_rate: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    position_t_s: float = math.nan
+    attitude_t_s: float = math.nan
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    system_status: int = 0
+    camera: CameraSample | None = None
+    camera_samples: int = 0
+    true_payload_position: np.ndarray | None = None
+    true_payload_velocity: np.ndarray | None = None
+
+    @property
+    def valid(self) -> bool:
+        """True once position, velocity and attitude have all been received."""
+        return bool(np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))
+                    and math.isfinite(self.attitude_t_s))
+
+
+class VehicleLink:
+    """One PX4-style vehicle on a MAVLink link (see the module docstring).
+
+    Parameters
+    ----------
+    link : MavlinkLink
+        An open transport (``companion.mavlink.transport.open_link``).
+    target_system, target_component : int, optional
+        The vehicle; by default the first autopilot heartbeat decides.
+    g : float
+        Gravity [m/s^2] for the acceleration from HIGHRES_IMU.
+    """
+
+    def __init__(self, link, target_system: int | None = None, target_component: int | None = None,
+                 g: float = GRAVITY_M_S2):
+        self.link = link
+        self.mav = link.mav
+        self.target_system = target_system
+        self.target_component = target_component
+        self.g = float(g)
+        self.telemetry = Telemetry()
+        self.last_rx_monotonic: float = math.nan        # any message from the vehicle
+        self.last_state_monotonic: float = math.nan     # last position/attitude message
+        self.last_heartbeat_monotonic: float = math.nan
+        self.heartbeats = 0
+        self._heartbeat_event = asyncio.Event()
+        self._state_event = asyncio.Event()
+        self._acks: dict[int, asyncio.Future] = {}
+        self._tasks: list[asyncio.Task] = []
+        self._rx_times: deque[float] = deque(maxlen=400)
+        self._seq_last: int | None = None
+        self.rx_lost = 0
+        self.rx_count = 0
+        self.statustexts: list[str] = []
+        self._camera_listeners = []
+
+    # ------------------------------------------------------------ lifecycle
+    def start(self, heartbeat_hz: float = 1.0) -> None:
+        """Start the intake and heartbeat tasks on the running loop."""
+        if self._tasks:
+            return
+        self._tasks.append(asyncio.create_task(self._intake(), name="vehicle-intake"))
+        self._tasks.append(asyncio.create_task(self._heartbeats(heartbeat_hz), name="companion-heartbeat"))
+
+    async def stop(self) -> None:
+        """Cancel the tasks (the transport stays open; close it separately)."""
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):
+                pass
+        self._tasks.clear()
+
+    def on_camera(self, callback) -> None:
+        """Call ``callback(CameraSample)`` for each LANDING_TARGET received."""
+        self._camera_listeners.append(callback)
+
+    # -------------------------------------------------------------- intake
+    async def _intake(self) -> None:
+        while True:
+            try:
+                msg = await self.link.recv()
+            except ConnectionError:
+                return
+            try:
+                self.handle(msg)
+            except Exception:  # a malformed message must never kill the intake
+                continue
+
+    def _is_vehicle(self, msg) -> bool:
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if self.target_system is None:
+            return msg.get_type() == "HEARTBEAT" and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
+        return sysid == self.target_system
+
+    def handle(self, msg) -> None:
+        """Update the state from one received message (public for tests)."""
+        mtype = msg.get_type()
+        if not self._is_vehicle(msg):
+            return
+        now = time.monotonic()
+        if mtype == "HEARTBEAT":
+            if msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                return  # another GCS/companion on the same system id
+            if self.target_system is None:
+                self.target_system = msg.get_srcSystem()
+                self.target_component = msg.get_srcComponent()
+            tel = self.telemetry
+            tel.mode = px4_modes.heartbeat_mode_name(msg.base_mode, msg.custom_mode)
+            tel.armed = px4_modes.is_armed(msg.base_mode)
+            tel.system_status = msg.system_status
+            self.heartbeats += 1
+            self.last_heartbeat_monotonic = now
+            self._heartbeat_event.set()
+        self.last_rx_monotonic = now
+        self._count(msg, now)
+        tel = self.telemetry
+        if mtype == "LOCAL_POSITION_NED":
+            tel.position = np.array([msg.x, msg.y, msg.z], dtype=float)
+            tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+            tel.position_t_s = msg.time_boot_ms * 1e-3
+            tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
+            self.last_state_monotonic = now
+            self._state_event.set()
+        elif mtype == "ATTITUDE_QUATERNION":
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+            n = np.linalg.norm(q)
+            if np.isfinite(n) and n > 0:
+                tel.quaternion = q / n
+            tel.body_rate = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+            tel.attitude_t_s = msg.time_boot_ms * 1e-3
+            tel.t_s = max(tel.attitude_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.attitude_t_s
+            self.last_state_monotonic = now
+            self._state_event.set()
+        elif mtype == "HIGHRES_IMU":
+            f = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
+            if np.all(np.isfinite(f)):
+                tel.acceleration = quat_to_rotation(tel.quaternion) @ f + np.array([0.0, 0.0, self.g])
+        elif mtype == "LANDING_TARGET":
+            if math.isfinite(msg.angle_x) and math.isfinite(msg.angle_y):
+                s = CameraSample(msg.time_usec * 1e-6, math.tan(msg.angle_x), math.tan(msg.angle_y))
+                tel.camera = s
+                tel.camera_samples += 1
+                for cb in self._camera_listeners:
+                    cb(s)
+        elif mtype == "DEBUG_VECT":
+            name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
+            name = name.rstrip("\x00")
+            v = np.array([msg.x, msg.y, msg.z], dtype=float)
+            if name == "PAY_POS":
+                tel.true_payload_position = v
+            elif name == "PAY_VEL":
+                tel.true_payload_velocity = v
+        elif mtype == "COMMAND_ACK":
+            fut = self._acks.get(msg.command)
+            if fut is not None and not fut.done():
+                if msg.result == mavlink2.MAV_RESULT_IN_PROGRESS:
+                    return
+                fut.set_result(msg.result)
+        elif mtype == "STATUSTEXT":
+            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+            self.statustexts.append(text.rstrip("\x00"))
+
+    def _count(self, msg, now: float) -> None:
+        self._rx_times.append(now)
+        self.rx_count += 1
+        seq = msg.get_seq()
+        if self._seq_last is not None:
+            gap = (seq - self._seq_last - 1) % 256
+            if gap < 128:  # larger gaps are reorders / restarts, not losses
+                self.rx_lost += gap
+        self._seq_last = seq
+
+    # ----------------------------------------------------------- quality
+    def rx_rate_hz(self, window_s: float = 1.0) -> float:
+        """Messages per second received from the vehicle over the last ``window_s`` (wall clock)."""
+        now = time.monotonic()
+        n = sum(1 for t in self._rx_times if now - t <= window_s)
+        return n / window_s
+
+    @property
+    def loss_fraction(self) -> float:
+        """Fraction of the vehicle's frames lost (from MAVLink sequence-number gaps)."""
+        total = self.rx_count + self.rx_lost
+        return self.rx_lost / total if total else 0.0
+
+    def silence_s(self) -> float:
+        """Wall-clock seconds since the last state message (inf if none yet)."""
+        t = self.last_state_monotonic
+        return math.inf if not math.isfinite(t) else time.monotonic() - t
+
+    # ------------------------------------------------------------- waiting
+    async def wait_heartbeat(self, timeout_s: float = 10.0) -> None:
+        """Wait for the vehicle's first heartbeat.
+
+        Raises
+        ------
+        TimeoutError
+            With a message naming the link, after ``timeout_s`` seconds.
+        """
+        try:
+            await asyncio.wait_for(self._heartbeat_event.wait(), timeout_s)
+        except asyncio.TimeoutError:
+            raise TimeoutError(f"no vehicle heartbeat on {self.link.address} within {timeout_s:g} s") from None
+
+    async def wait_state(self, timeout_s: float = 5.0) -> Telemetry:
+        """Wait until position, velocity and attitude have been received."""
+        deadline = time.monotonic() + timeout_s
+        while not self.telemetry.valid:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"no position/attitude telemetry from the vehicle within {timeout_s:g} s "
+                                   "(is it streaming LOCAL_POSITION_NED and ATTITUDE_QUATERNION?)")
+            self._state_event.clear()
+            try:
+                await asyncio.wait_for(self._state_event.wait(), remaining)
+            except asyncio.TimeoutError:
+                pass
+        return self.telemetry
+
+    async def wait_mode(self, name: str, timeout_s: float = 2.0) -> bool:
+        """Wait until the heartbeat reports mode ``name``; False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while self.telemetry.mode != name:
+            if time.monotonic() > deadline:
+                return False
+            self._heartbeat_event.clear()
+            try:
+                await asyncio.wait_for(self._heartbeat_event.wait(), max(0.0, deadline - time.monotonic()))
+            except asyncio.TimeoutError:
+                return self.telemetry.mode == name
+        return True
+
+    # ----------------------------------------------------------- sending
+    async def _heartbeats(self, hz: float) -> None:
+        period = 1.0 / hz
+        while True:
+            self.send_heartbeat()
+            await asyncio.sleep(period)
+
+    def send_heartbeat(self) -> None:
+        """Send the companion's HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID)."""
+        self.link.send(self.mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE))
+
+    def send(self, msg) -> bool:
+        """Send a message (non-finite floats are refused by the transport)."""
+        return self.link.send(msg)
+
+    def _target(self) -> tuple[int, int]:
+        if self.target_system is None:
+            raise RuntimeError("no vehicle yet: wait_heartbeat() first")
+        return self.target_system, self.target_component or 1
+
+    async def command_long(self, command: int, *params: float, timeout_s: float = 0.5,
+                           retries: int = 3, check: bool = True) -> int:
+        """Send COMMAND_LONG and await its COMMAND_ACK.
+
+        Parameters
+        ----------
+        command : int
+            MAV_CMD id.
+        params : float
+            param1..param7 (missing ones are 0).
+        timeout_s : float
+            Wait per attempt [s]; the command is re-sent with ``confirmation`` + 1.
+        retries : int
+            Attempts in total.
+        check : bool
+            Raise :class:`CommandError` unless the result is MAV_RESULT_ACCEPTED.
+
+        Returns
+        -------
+        int
+            The MAV_RESULT.
+        """
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError("command_long takes at most 7 params")
+        sysid, compid = self._target()
+        name = mavlink2.enums["MAV_CMD"][command].name if command in mavlink2.enums["MAV_CMD"] else str(command)
+        loop = asyncio.get_running_loop()
+        for attempt in range(max(1, retries)):
+            fut = loop.create_future()
+            self._acks[command] = fut
+            self.link.send(self.mav.command_long_encode(sysid, compid, command, attempt, *p))
+            try:
+                result = await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                if self._acks.get(command) is fut:
+                    del self._acks[command]
+            if check and result != mavlink2.MAV_RESULT_ACCEPTED:
+                rname = mavlink2.enums["MAV_RESULT"][result].name if result in mavlink2.enums["MAV_RESULT"] else result
+                raise CommandError(f"{name} refused by the vehicle: {rname}")
+            return int(result)
+        raise CommandError(f"{name}: no COMMAND_ACK after {max(1, retries)} attempts")
+
+    async def set_message_interval(self, message_id: int, rate_hz: float, **kw) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: ask for ``message_id`` at ``rate_hz`` (interval in us)."""
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return await self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us, **kw)
+
+    async def request_telemetry(self, rates_hz: dict[int, float] | None = None) -> dict[str, int]:
+        """Request every needed stream; returns message name -> MAV_RESULT (refusals are not fatal)."""
+        out = {}
+        for mid, hz in (rates_hz or DEFAULT_RATES_HZ).items():
+            name = mavlink2.mavlink_map[mid].msgname if mid in mavlink2.mavlink_map else str(mid)
+            try:
+                out[name] = await self.set_message_interval(mid, hz, check=False)
+            except CommandError:
+                out[name] = -1
+        return out
+
+    async def set_mode(self, name: str, timeout_s: float = 0.5, retries: int = 3) -> None:
+        """MAV_CMD_DO_SET_MODE with the PX4 custom mode of ``name`` ("OFFBOARD", "HOLD", "LAND").
+
+        Raises
+        ------
+        CommandError
+            When the vehicle refuses or never acknowledges.
+        """
+        main, sub = px4_modes.mode_from_name(name)
+        await self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, px4_modes.BASE_MODE_CUSTOM, main, sub,
+                                timeout_s=timeout_s, retries=retries)
+
+    async def arm(self, arm: bool = True, timeout_s: float = 0.5) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM."""
+        await self.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0, timeout_s=timeout_s)
