@@ -1,0 +1,131 @@
+"""Run metrics of thesis sec. 3.4 (swing, damping time, tracking error, effort), a pure function.
+
+Used by ``slungload sim`` and by the MAVLink companion (``slungload fly``) on
+its own logs. Input is a history mapping with (at least) the columns
+``t_s``, ``swing_angle_deg`` and ``quad_x_m``, ``quad_y_m``; optional columns
+``ref_x_m``, ``ref_y_m`` (reference position), ``xy_error_m``,
+``f_oscil_{0,1,2}_N`` (k^oscil f^oscil), ``saturated`` (0/1 per row),
+``quad_qw..quad_qz``.
+
+Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
+
+* ``max_swing_deg``: maximum of the swing angle of eq. (3.49).
+* ``residual_swing_deg``: maximum swing angle at or after ``maneuver_end_s``.
+* ``time_to_damp_{3,1}deg_s``: first recorded time from which the swing angle
+  stays within the threshold until the end of the run (0 if it never leaves
+  it, None if it is outside it at the end).
+* ``max_xy_error_m``, ``rms_xy_error_m``: horizontal distance between the
+  quadrotor and its reference position.
+* ``max_quad_displacement_m``: maximum ``|x^q - x^dq|`` along the inertial x
+  axis (Tables 3.3/3.4: the reference is the held start position).
+* ``max_oscil_force_n``: maximum of ``|k^oscil f^oscil|`` (Fig. 3.10).
+* ``motor_saturation_fraction``: fraction of rows with a clipped motor command.
+* ``stable``: False if the run diverged (``diverged=True`` or non-finite
+  values), the quadrotor flipped (body z axis above the horizon), or the motors
+  were saturated during the whole last second.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+
+def _time_to_damp(t: np.ndarray, angle: np.ndarray, threshold: float):
+    outside = ~(np.abs(angle) <= threshold)          # NaN counts as outside
+    if not outside.any():
+        return 0.0
+    last = int(np.nonzero(outside)[0][-1])
+    if last + 1 >= len(t):
+        return None
+    return float(t[last + 1])
+
+
+def _rms(x: np.ndarray, mask=None) -> float | None:
+    if mask is not None:
+        x = x[mask]
+    if x.size == 0:
+        return None
+    return float(np.sqrt(np.mean(x * x)))
+
+
+def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scenario: str,
+                    maneuver_end_s: float = 0.0, duration_s: float | None = None,
+                    wall_time_s: float | None = None, diverged: bool = False) -> dict[str, Any]:
+    """Metrics of one run (module docstring for the definitions).
+
+    Parameters
+    ----------
+    history : mapping of column name -> 1-D array
+    controller, scenario : str
+        Labels copied into the result.
+    maneuver_end_s : float
+        End of the last maneuver [s] (0 for a hold-position run).
+    duration_s : float, optional
+        Intended duration; a shorter history means the run stopped early (unstable).
+    wall_time_s : float, optional
+        Wall-clock time the run took [s].
+    diverged : bool
+        The simulation stopped because the plant diverged.
+
+    Returns
+    -------
+    dict with keys controller, scenario, max_swing_deg, residual_swing_deg,
+    time_to_damp_3deg_s, time_to_damp_1deg_s, max_xy_error_m, rms_xy_error_m,
+    max_quad_displacement_m, max_oscil_force_n, motor_saturation_fraction,
+    stable, sim_time_s, wall_time_s (None where undefined).
+    """
+    t = np.asarray(history["t_s"], dtype=float)
+    n = len(t)
+    swing = np.asarray(history["swing_angle_deg"], dtype=float)
+    qx = np.asarray(history["quad_x_m"], dtype=float)
+    qy = np.asarray(history["quad_y_m"], dtype=float)
+    rx = np.asarray(history["ref_x_m"], dtype=float) if "ref_x_m" in history else np.full(n, qx[0] if n else 0)
+    ry = np.asarray(history["ref_y_m"], dtype=float) if "ref_y_m" in history else np.full(n, qy[0] if n else 0)
+    if "xy_error_m" in history:
+        xy = np.asarray(history["xy_error_m"], dtype=float)
+    else:
+        xy = np.hypot(qx - rx, qy - ry)
+
+    def fmax(a):
+        a = a[np.isfinite(a)]
+        return float(a.max()) if a.size else None
+
+    after = t >= maneuver_end_s - 1e-9
+    if all(f"f_oscil_{i}_N" in history for i in range(3)):
+        fo = np.sqrt(sum(np.asarray(history[f"f_oscil_{i}_N"], dtype=float) ** 2 for i in range(3)))
+        max_fo = fmax(fo)
+    else:
+        max_fo = None
+    sat = np.asarray(history["saturated"], dtype=float) if "saturated" in history else np.zeros(n)
+    finite = bool(n) and all(np.all(np.isfinite(np.asarray(history[k], dtype=float)))
+                             for k in ("swing_angle_deg", "quad_x_m", "quad_y_m"))
+    stable = finite and not diverged
+    if duration_s is not None and n and t[-1] < duration_s - 1e-6:
+        stable = False
+    if all(k in history for k in ("quad_qw", "quad_qx", "quad_qy", "quad_qz")) and n:
+        qx_, qy_ = np.asarray(history["quad_qx"]), np.asarray(history["quad_qy"])
+        r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
+        if np.any(~(r33 > 0.0)):
+            stable = False
+    if n:
+        last_s = t >= t[-1] - 1.0
+        if t[-1] >= 1.0 and np.all(sat[last_s] > 0.5):
+            stable = False
+    return {
+        "controller": controller,
+        "scenario": scenario,
+        "max_swing_deg": fmax(swing),
+        "residual_swing_deg": fmax(swing[after]) if after.any() else None,
+        "time_to_damp_3deg_s": _time_to_damp(t, swing, 3.0) if n else None,
+        "time_to_damp_1deg_s": _time_to_damp(t, swing, 1.0) if n else None,
+        "max_xy_error_m": fmax(xy),
+        "rms_xy_error_m": _rms(xy[np.isfinite(xy)]),
+        "max_quad_displacement_m": fmax(np.abs(qx - rx)),
+        "max_oscil_force_n": max_fo,
+        "motor_saturation_fraction": float(np.mean(sat > 0.5)) if n else None,
+        "stable": bool(stable),
+        "sim_time_s": float(t[-1]) if n else 0.0,
+        "wall_time_s": None if wall_time_s is None else float(wall_time_s),
+    }

@@ -1,0 +1,434 @@
+"""Closed-loop scenarios of thesis sec. 3.4: a scenario file and the ``simulate`` loop.
+
+A scenario says which vehicle flies (vehicle file plus overrides: cable length,
+payload mass, gravity, motor lag), with which gains, from which initial state
+(quadrotor velocity, payload swing disturbance), along which schedule (inline
+``[[maneuver]]`` tables or a schedule file; none = hold the start position),
+under which disturbances (``[plant]``: wind, impulse) and measurement noise,
+for how long. Built-in scenarios ``sim1``, ``sim2``, ``sim3`` (sec. 3.4.3) ship
+in ``sim_bridge/scenarios/``.
+
+Scenario TOML (all keys optional except where noted; SI, NED)::
+
+    name = "sim2"
+    description = "..."
+    duration_s = 10.0
+    controller_rate_hz = 100.0     # controller runs at this fixed rate; command held between
+    physics_dt_s = 0.001           # plant RK4 step (1 kHz)
+    record_rate_hz = 200.0         # history rows per second (the thesis's 200 points/s)
+    payload_source = "direct"      # "direct" (noisy measurement, sec. 3.4.3) or "camera" (sec. 5.3)
+    [vehicle]
+    file = "pelican.toml"          # relative to this file; default: the shipped Pelican (Table 3.1)
+    gravity_m_s2 = 9.8             # overrides
+    cable_length_m = 1.0           # l_1^0
+    payload_mass_kg = 0.4
+    motor_tau_up_s = 0.0
+    motor_tau_down_s = 0.0
+    [controller]
+    gains_file = "..."             # default: Table 3.2
+    model_scale = 0.9              # factor on m^q, m^p, J^q in the control law
+    [initial]
+    quad_position_m = [0, 0, 0]
+    quad_velocity_m_s = [6, 0, 0]
+    payload_relative_velocity_m_s = [0, 0, 0]   # v^p - v^q at t = 0 (swing disturbance)
+    [noise]
+    enabled = true
+    seed = 1
+    sigma_position_m = 0.005
+    sigma_velocity_m_s = 0.02
+    cutoff_hz = 31.8
+    [plant]                        # sim_bridge.plant_config.PlantConfig fields (wind, impulse, ...)
+    schedule = "file.toml"         # or inline [shaper] and [[maneuver]] tables (companion.schedule)
+
+The shaper's period defaults to the vehicle's T_d of eq. (3.20), the same value
+the controller's swing prediction uses.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+BUILTIN = ("sim1", "sim2", "sim3")
+PAYLOAD_SOURCES = ("direct", "camera")
+
+_TOP = {"name", "description", "duration_s", "controller_rate_hz", "physics_dt_s", "record_rate_hz",
+        "payload_source", "vehicle", "controller", "initial", "noise", "plant", "schedule", "shaper",
+        "maneuver", "camera"}
+_VEHICLE = {"file", "gravity_m_s2", "cable_length_m", "payload_mass_kg", "quad_mass_kg",
+            "motor_tau_up_s", "motor_tau_down_s"}
+_CONTROLLER = {"gains_file", "model_scale"}
+_INITIAL = {"quad_position_m", "quad_velocity_m_s", "payload_relative_velocity_m_s"}
+_NOISE = {"enabled", "seed", "sigma_position_m", "sigma_velocity_m_s", "cutoff_hz"}
+
+
+def builtin_path(name: str) -> Path:
+    """Path of a built-in scenario file (``sim1``, ``sim2``, ``sim3``)."""
+    return Path(str(resources.files("sim_bridge") / "scenarios" / f"{name}.toml"))
+
+
+def _vec3(where: str, v: Any) -> tuple[float, float, float]:
+    if (not isinstance(v, (list, tuple)) or len(v) != 3
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+        raise ValueError(f"{where}: expected 3 finite numbers, got {v!r}")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _num(where: str, v: Any, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{where}: expected a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise ValueError(f"{where}: must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise ValueError(f"{where}: must be >= 0, got {v}")
+    return float(v)
+
+
+def _table(data: Mapping, key: str, allowed: set, source: str) -> dict:
+    t = data.get(key, {})
+    if not isinstance(t, Mapping):
+        raise ValueError(f"{source}: [{key}] must be a table")
+    unknown = sorted(set(t) - allowed)
+    if unknown:
+        raise ValueError(f"{source}: [{key}] unknown key(s) {unknown}; known: {sorted(allowed)}")
+    return dict(t)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop simulation setup (see the module docstring for the TOML form)."""
+
+    name: str = "scenario"
+    description: str = ""
+    duration_s: float = 10.0
+    controller_rate_hz: float = 100.0
+    physics_dt_s: float = 0.001
+    record_rate_hz: float = 200.0
+    payload_source: str = "direct"
+    vehicle_file: str | None = None
+    vehicle_overrides: Mapping[str, float] = field(default_factory=dict)
+    gains_file: str | None = None
+    model_scale: float = 0.9
+    quad_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quad_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    payload_relative_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise_enabled: bool = True
+    noise_seed: int = 1
+    sigma_position_m: float = 0.005
+    sigma_velocity_m_s: float = 0.02
+    noise_cutoff_hz: float = 31.8
+    plant: Mapping[str, Any] = field(default_factory=dict)
+    schedule: Mapping[str, Any] | None = None       # {"shaper": {...}, "maneuver": [...]} or None = hold
+    camera: Mapping[str, Any] = field(default_factory=dict)
+    source: str = "<scenario>"
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """Copy with fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    def with_vehicle(self, **overrides: float) -> "Scenario":
+        """Copy with vehicle overrides added (``cable_length_m``, ``payload_mass_kg``, ...)."""
+        unknown = sorted(set(overrides) - (_VEHICLE - {"file"}))
+        if unknown:
+            raise ValueError(f"with_vehicle: unknown override(s) {unknown}")
+        return self.replace(vehicle_overrides={**self.vehicle_overrides, **overrides})
+
+    # -- loading ---------------------------------------------------------------
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> "Scenario":
+        """A built-in scenario by name (``sim1``..``sim3``) or a scenario TOML file."""
+        s = str(name_or_path)
+        path = builtin_path(s) if s in BUILTIN else Path(s)
+        return cls.from_toml(path)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Scenario":
+        path = Path(path)
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: scenario file not found (built-in: {', '.join(BUILTIN)})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=str(path), base_dir=path.parent)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<scenario>",
+                  base_dir: str | Path | None = None) -> "Scenario":
+        unknown = sorted(set(data) - _TOP)
+        if unknown:
+            raise ValueError(f"{source}: unknown top-level key(s) {unknown}; known: {sorted(_TOP)}")
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        kw: dict[str, Any] = {"source": source}
+        for key in ("name", "description"):
+            if key in data:
+                kw[key] = str(data[key])
+        for key in ("duration_s", "controller_rate_hz", "physics_dt_s", "record_rate_hz"):
+            if key in data:
+                kw[key] = _num(f"{source}: {key}", data[key], positive=True)
+        if "payload_source" in data:
+            ps = str(data["payload_source"])
+            if ps not in PAYLOAD_SOURCES:
+                raise ValueError(f"{source}: payload_source must be one of {PAYLOAD_SOURCES}, got {ps!r}")
+            kw["payload_source"] = ps
+        veh = _table(data, "vehicle", _VEHICLE, source)
+        if "file" in veh:
+            kw["vehicle_file"] = str((base / str(veh.pop("file"))).resolve())
+        kw["vehicle_overrides"] = {k: _num(f"{source}: [vehicle] {k}", v, nonneg=True) for k, v in veh.items()}
+        ctl = _table(data, "controller", _CONTROLLER, source)
+        if "gains_file" in ctl:
+            kw["gains_file"] = str((base / str(ctl["gains_file"])).resolve())
+        if "model_scale" in ctl:
+            kw["model_scale"] = _num(f"{source}: [controller] model_scale", ctl["model_scale"], positive=True)
+        ini = _table(data, "initial", _INITIAL, source)
+        for k, v in ini.items():
+            kw[k] = _vec3(f"{source}: [initial] {k}", v)
+        noi = _table(data, "noise", _NOISE, source)
+        if "enabled" in noi:
+            if not isinstance(noi["enabled"], bool):
+                raise ValueError(f"{source}: [noise] enabled must be true or false")
+            kw["noise_enabled"] = noi["enabled"]
+        if "seed" in noi:
+            sd = noi["seed"]
+            if isinstance(sd, bool) or not isinstance(sd, int) or sd < 0:
+                raise ValueError(f"{source}: [noise] seed must be an integer >= 0, got {sd!r}")
+            kw["noise_seed"] = sd
+        for k, name in (("sigma_position_m", "sigma_position_m"), ("sigma_velocity_m_s", "sigma_velocity_m_s"),
+                        ("cutoff_hz", "noise_cutoff_hz")):
+            if k in noi:
+                kw[name] = _num(f"{source}: [noise] {k}", noi[k], nonneg=True)
+        plant = data.get("plant", {})
+        if not isinstance(plant, Mapping):
+            raise ValueError(f"{source}: [plant] must be a table")
+        if plant:
+            from sim_bridge.plant_config import PlantConfig
+            PlantConfig.from_dict(plant, source=f"{source}: [plant]")    # validate now
+        kw["plant"] = dict(plant)
+        cam = data.get("camera", {})
+        if not isinstance(cam, Mapping):
+            raise ValueError(f"{source}: [camera] must be a table")
+        kw["camera"] = dict(cam)
+        sched = data.get("schedule")
+        if sched is not None and ("maneuver" in data or "shaper" in data):
+            raise ValueError(f"{source}: give either schedule = FILE or inline [shaper]/[[maneuver]], not both")
+        if sched is not None:
+            from companion.schedule import load_schedule
+            spath = (base / str(sched)).resolve()
+            load_schedule(spath)                                            # validate now
+            with open(spath, "rb") as fh:
+                kw["schedule"] = {**tomllib.load(fh), "__source__": str(spath)}
+        elif "maneuver" in data:
+            from companion.schedule import Schedule
+            sd = {"shaper": data.get("shaper", {"kind": "none"}), "maneuver": data["maneuver"]}
+            Schedule.from_dict(sd, source=source)                          # validate now
+            kw["schedule"] = {**sd, "__source__": source}
+        return cls(**kw)
+
+    # -- derived objects ---------------------------------------------------------
+    def vehicle(self):
+        """The true vehicle: the vehicle file with this scenario's overrides."""
+        from companion.params import VehicleParams
+
+        v = VehicleParams.from_toml(self.vehicle_file)
+        o = dict(self.vehicle_overrides)
+        if "cable_length_m" in o:
+            v = v.with_cable(0, unstretched_length_m=o.pop("cable_length_m"))
+        names = {"gravity_m_s2": "gravity_m_s2", "payload_mass_kg": "payload_mass_kg",
+                 "quad_mass_kg": "quad_mass_kg", "motor_tau_up_s": "motor_tau_up_s",
+                 "motor_tau_down_s": "motor_tau_down_s"}
+        return v.replace(**{names[k]: val for k, val in o.items()}) if o else v
+
+    def plant_config(self):
+        from sim_bridge.plant_config import PlantConfig
+
+        return PlantConfig.from_dict({"physics_dt_s": self.physics_dt_s, **self.plant},
+                                     source=f"{self.source}: [plant]")
+
+    def make_scheduler(self, vehicle):
+        """A ``ManeuverScheduler`` for the schedule, or None to hold the start position."""
+        if not self.schedule:
+            return None
+        from companion.schedule import ManeuverScheduler, Schedule
+
+        d = dict(self.schedule)
+        src = d.pop("__source__", self.source)
+        return ManeuverScheduler(Schedule.from_dict(d, source=src), period_s=vehicle.swing_period_s,
+                                 g=vehicle.gravity_m_s2)
+
+    @property
+    def maneuver_end_s(self) -> float:
+        """End of the last maneuver [s] (0 when the scenario only holds position)."""
+        if not self.schedule:
+            return 0.0
+        return max(float(m.get("start_s", 0.0)) + float(m["duration_s"]) for m in self.schedule["maneuver"])
+
+
+@dataclass
+class RunResult:
+    """Output of :func:`simulate`: history columns and the metrics of ``companion.metrics``."""
+
+    history: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    error: str | None = None
+
+
+def _hold_reference(r0):
+    z = np.zeros(3)
+    return {"position": np.array(r0, dtype=float), "velocity": z, "acceleration": z, "jerk": z,
+            "snap": z, "maneuvering": False}
+
+
+def _make_payload_source(scenario: Scenario, vehicle, noise):
+    """Callable ``(t, state) -> measurement dict`` for the configured payload source."""
+    if scenario.payload_source == "direct":
+        return lambda t, state: noise.measure(t, state)
+    from companion.estimation.camera import CameraPayloadEstimator  # noqa: F401  (availability check)
+    from sim_bridge.camera import CameraModel
+
+    cam_opts = dict(scenario.camera)
+    est_opts = cam_opts.pop("estimator", {})
+    cam = CameraModel(vehicle, **cam_opts)
+    est = CameraPayloadEstimator(vehicle, **est_opts)
+
+    def measure(t, state):
+        m = noise.measure(t, state)        # quadrotor fields exact; payload replaced below
+        obs = cam.observe(t, state)
+        q = (m["quad_position"], m["quad_velocity"], m["quad_quaternion"], m["quad_body_rate"])
+        if obs is not None:
+            res = est.update(t, obs[0], obs[1], *q)
+        else:
+            res = est.estimate(t, *q)
+        if res is None:
+            m["payload_position"] = None
+            m["payload_velocity"] = None
+        else:
+            m["payload_position"], m["payload_velocity"] = (np.asarray(res[0], float), np.asarray(res[1], float))
+        return m
+
+    return measure
+
+
+def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
+             progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None
+             ) -> RunResult:
+    """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
+
+    The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
+    (noisy) measurement is taken from the plant, the scheduler gives the
+    reference, the controller computes the motor command, and the plant is
+    advanced to ``t_{k+1}`` with that command held (RK4 at ``physics_dt_s``
+    inside), recording history rows at ``record_rate_hz``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+        ``"A"``, ``"B"``, ``"C"`` (ch. 3) or ``"D"``, ``"E"`` (ch. 4).
+    noise : bool, optional
+        Override the scenario's measurement-noise switch.
+    seed : int, optional
+        Override the noise seed.
+    progress : callable, optional
+        Called with the completed fraction (0..1) about 20 times.
+    controller_options : mapping, optional
+        Extra keyword arguments for ``make_controller``.
+
+    Returns
+    -------
+    RunResult
+        ``history`` (columns with units in their names) and ``metrics``
+        (``companion.metrics.compute_metrics``). A diverging plant ends the
+        run early; ``metrics["stable"]`` is then False and ``error`` says why.
+    """
+    from companion.control.factory import make_controller
+    from companion.metrics import compute_metrics
+    from sim_bridge.history import HistoryRecorder
+    from sim_bridge.plant import Plant
+    from sim_bridge.sensors import PayloadMeasurementNoise
+
+    wall0 = time.perf_counter()
+    vehicle = scenario.vehicle()
+    plant = Plant(vehicle, scenario.plant_config())
+    plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
+    gains = scenario.gains_file
+    ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
+                           rate_hz=scenario.controller_rate_hz, gains=gains, **dict(controller_options or {}))
+    enabled = scenario.noise_enabled if noise is None else bool(noise)
+    sensor = PayloadMeasurementNoise(scenario.noise_seed if seed is None else int(seed),
+                                     sigma_position_m=scenario.sigma_position_m,
+                                     sigma_velocity_m_s=scenario.sigma_velocity_m_s,
+                                     cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
+    measure = _make_payload_source(scenario, vehicle, sensor)
+    scheduler = scenario.make_scheduler(vehicle)
+    r0 = np.array(scenario.quad_position_m, dtype=float)
+    if scheduler is not None:
+        scheduler.start(r0)
+    hold_ref = _hold_reference(r0)
+
+    rate = scenario.controller_rate_hz
+    n_ticks = int(round(scenario.duration_s * rate))
+    sub = max(1, int(round(scenario.record_rate_hz / rate)))        # history rows per controller tick
+    dt_sub = 1.0 / (rate * sub)
+    rec = HistoryRecorder(capacity=n_ticks * sub + 8)
+    ctrl.reset(0.0, None, None)
+    error = None
+    next_progress = 0.05
+    out = None
+    extra: dict[str, Any] = {}
+    for k in range(n_ticks + 1):
+        t = k / rate
+        state = plant.state
+        meas = measure(t, state)
+        if scheduler is not None:
+            ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+            sample, maneuvering = ref.sample, ref.maneuvering
+        else:
+            ref = hold_ref
+            sample, maneuvering = None, False
+        out = ctrl.update(t, meas, ref)
+        rp = sample.position if sample is not None else hold_ref["position"]
+        rv = sample.velocity if sample is not None else hold_ref["velocity"]
+        extra = {
+            "ref_x_m": rp[0], "ref_y_m": rp[1], "ref_z_m": rp[2],
+            "ref_vx_m_s": rv[0], "ref_vy_m_s": rv[1], "ref_vz_m_s": rv[2],
+            "xy_error_m": math.hypot(state.quad_position[0] - rp[0], state.quad_position[1] - rp[1]),
+            "ref_swing_angle_deg": out.get("ref_swing_angle_deg", 0.0),
+            "maneuvering": float(maneuvering),
+            "rpm_cmd_{i}": out["rpm"],
+            "thrust_cmd_N": out["thrust_N"],
+            "moment_cmd_{i}_Nm": out["moment_Nm"],
+            "f_des_{i}_N": out.get("f_des_N", np.full(3, np.nan)),
+            "f_oscil_{i}_N": out.get("f_oscil_N", np.full(3, np.nan)),
+            "f_path_{i}_N": out.get("f_path_N", np.full(3, np.nan)),
+            "payload_ref_{i}_m": out.get("payload_ref_position", np.full(3, np.nan)),
+            "saturated": float(bool(out.get("saturated", False))),
+            "held": float(bool(out.get("held", False))),
+        }
+        rec.record(t, plant, extra)
+        if k == n_ticks:
+            break
+        try:
+            for j in range(sub):
+                plant.step(dt_sub, out["rpm"])
+                if j + 1 < sub:
+                    rec.record(t + (j + 1) * dt_sub, plant, dict(extra, xy_error_m=math.hypot(
+                        plant.state.quad_position[0] - rp[0], plant.state.quad_position[1] - rp[1])))
+        except (RuntimeError, ValueError) as exc:
+            error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
+            break
+        if progress is not None and (k + 1) / n_ticks >= next_progress:
+            progress((k + 1) / n_ticks)
+            next_progress += 0.05
+    history = rec.columns()
+    metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
+                              maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
+                              wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
+    return RunResult(history=history, metrics=metrics, error=error)
