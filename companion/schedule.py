@@ -362,8 +362,13 @@ class ManeuverScheduler:
                                  "(T_d, eq. (3.20))")
             self.shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
             self.period_s = float(self.shaper.period_s)
+            t_s = self.shaper.duration
             for i, m in enumerate(schedule.maneuvers, start=1):
-                t_s = self.shaper.duration
+                if m.duration_s <= t_s:         # no unshaped quintic is left (T_U <= 0)
+                    raise ValueError(
+                        f"{schedule.source}: maneuver {i}: duration_s: {m.duration_s} s must "
+                        f"exceed the {spec.kind} shaper duration T_S = {t_s:.4g} s "
+                        f"(T_d = {self.period_s:.4g} s)")
                 if m.duration_s <= 2.0 * t_s:   # T_U = T_F - T_S <= T_S
                     warnings.warn(
                         f"{schedule.source}: maneuver {i}: duration_s {m.duration_s} s leaves the "

@@ -123,9 +123,13 @@ def test_shaper_period_file_wins_then_cable_length_then_caller():
     assert S.ManeuverScheduler(sched(m, kind="none")).shaper is None
 
 
-def test_short_maneuver_warns_at_construction():
-    """Sec. 2.3: T_U <= T_S still works but is aggressive -> a warning naming the maneuver."""
-    m = [{"start_s": 0.0, "duration_s": 2.0, "position_m": [1.0, 0.0, 0.0]}]
+def test_short_maneuver_warns_or_fails_at_construction():
+    """Sec. 2.3: T_U <= T_S still works but is aggressive -> a warning naming the maneuver; a maneuver
+    not longer than the shaper (T_U <= 0) cannot be planned -> ValueError before flight, not at its trigger."""
+    with pytest.raises(ValueError, match="test.toml: maneuver 1: duration_s"):
+        S.ManeuverScheduler(sched([{"start_s": 0.0, "duration_s": 2.0, "position_m": [1.0, 0.0, 0.0]}],
+                                  kind="2ei"))
+    m = [{"start_s": 0.0, "duration_s": 3.0, "position_m": [1.0, 0.0, 0.0]}]
     with pytest.warns(UserWarning, match="maneuver 1"):
         S.ManeuverScheduler(sched(m, kind="2ei"))
     with warnings.catch_warnings():
