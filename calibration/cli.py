@@ -61,6 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--torque-unit", metavar="UNIT", help="torque unit (N·m, N·mm, ozf·in...); default from header")
     p.add_argument("--frame-thrust", type=int, default=21, metavar="N", help="Savitzky-Golay frame for thrust (21)")
     p.add_argument("--frame-torque", type=int, default=101, metavar="N", help="Savitzky-Golay frame for torque (101)")
+    p.add_argument("--filter-bias-tolerance", type=float, default=0.005, metavar="F",
+                   help="warn when a filtered slope differs from the raw-data slope by more than this fraction (0.005)")
 
     e = sub.add_parser("esc", help="PWM-RPM law (eq. 5.13), Omega_min/max and THR_MDL_FAC (sec. 5.4.2)",
                        description="ESC/motor law PWM = a RPM^2 + b RPM + c (eq. 5.13) from a Tyto step "
@@ -149,6 +151,12 @@ def _run_propeller(args) -> int:
     volt, vwarn = report.voltage_summary(s.voltage_V, args.voltage_tolerance)
     vwarn = [w for w in vwarn if not w.startswith("no supply voltage")]  # k_t, k_q do not depend on it
     warnings = list(s.warnings) + vwarn
+    bias_t, bias_q = fit.filter_bias
+    for label, bias, flag in (("k_t", bias_t, "--frame-thrust/--frame-rpm"), ("k_q", bias_q, "--frame-torque")):
+        if abs(bias) > args.filter_bias_tolerance:
+            warnings.append(f"{label} from the filtered data differs by {100 * bias:+.2f} % from the fit to the "
+                            f"raw samples: the Savitzky-Golay frame spans a large RPM change (short PWM steps "
+                            f"or a fast sweep); use a shorter {flag}")
     data = {
         "command": "propeller", "source": s.path, "equations": "F = k_t RPM^2 (5.11), M = +-k_q RPM^2 (5.12)",
         "k_t_N_per_rpm2": fit.k_t_N_per_rpm2, "k_q_Nm_per_rpm2": fit.k_q_Nm_per_rpm2,
@@ -156,6 +164,9 @@ def _run_propeller(args) -> int:
         "k_t_se_N_per_rpm2": fit.thrust.slope_se, "k_q_se_Nm_per_rpm2": fit.torque.slope_se,
         "standard_error_note": "assumes independent residuals; filtered samples are correlated, so a lower bound",
         "torque_sign": fit.torque_sign,
+        "k_t_unfiltered_N_per_rpm2": fit.thrust_unfiltered.slope,
+        "k_q_unfiltered_Nm_per_rpm2": abs(fit.torque_unfiltered.slope),
+        "filter_bias": {"k_t": bias_t, "k_q": bias_q},
         "k_t_N_per_rad_s2": fit.k_t_N_per_rad_s2, "k_q_Nm_per_rad_s2": fit.k_q_Nm_per_rad_s2,
         "moment_constant_m": fit.moment_constant_m,
         "rms_residual_thrust_N": fit.thrust.rms_residual, "rms_residual_torque_Nm": fit.torque.rms_residual,

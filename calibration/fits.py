@@ -130,6 +130,11 @@ class PropellerFit:
         Sign of the torque in the file (+1 or -1; eq. (5.12)'s +- follows spin direction).
     thrust, torque : LineFit
         Fits of smoothed thrust / signed torque against smoothed RPM^2.
+    thrust_unfiltered, torque_unfiltered : LineFit
+        The same fits on the raw samples: a check on the filter. Smoothing a signal
+        that changes a lot within one frame biases the fit (the mean of RPM^2 over a
+        frame exceeds the square of the mean RPM), so a large difference means the
+        frames are too long for the test's steps.
     """
 
     k_t_N_per_rpm2: float
@@ -137,6 +142,8 @@ class PropellerFit:
     torque_sign: int
     thrust: LineFit
     torque: LineFit
+    thrust_unfiltered: LineFit
+    torque_unfiltered: LineFit
     frames: SmoothingFrames
     rpm_s: np.ndarray = field(repr=False)
     thrust_s_N: np.ndarray = field(repr=False)
@@ -151,6 +158,12 @@ class PropellerFit:
     def k_q_Nm_per_rad_s2(self) -> float:
         """``k_q`` in N m/(rad/s)^2."""
         return self.k_q_Nm_per_rpm2 / RAD_S_PER_RPM ** 2
+
+    @property
+    def filter_bias(self) -> tuple[float, float]:
+        """Relative difference ``filtered / unfiltered - 1`` of the (k_t, k_q) slopes."""
+        return (self.thrust.slope / self.thrust_unfiltered.slope - 1.0,
+                self.torque.slope / self.torque_unfiltered.slope - 1.0)
 
     @property
     def moment_constant_m(self) -> float:
@@ -192,7 +205,10 @@ def fit_propeller(rpm: np.ndarray, thrust_N: np.ndarray, torque_Nm: np.ndarray,
     if ft.slope <= 0:
         raise ValueError(f"thrust does not grow with RPM^2 (k_t = {ft.slope:.4g}); check the thrust sign/column")
     sign = 1 if fq.slope >= 0 else -1
-    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, frames, r, f, q)
+    x_raw = rpm ** 2
+    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, fit_through_origin(x_raw, thrust_N),
+                        fit_through_origin(x_raw, torque_Nm), frames, r, f, q)
+
 
 
 # ---------------------------------------------------------------------------
