@@ -1,0 +1,630 @@
+"""Model predictive Controllers D and E (thesis chapter 4), solved with OSQP.
+
+Controller D tracks the reference flight trajectory *and* the payload swing that
+the input-shaped trajectory induces (cable-direction reference from the swing
+prediction, eq. (4.23)); Controller E is identical except that its cable
+reference is always straight down (sec. 4.3), so it treats every swing as error.
+
+Formulation (sec. 4.1-4.2, MATLAB MPC-toolbox conventions)
+----------------------------------------------------------
+* Prediction model: ``companion.control.mpc_model`` (NED form of eqs.
+  (4.10)-(4.17)), linearised about hover (4.18), zero-order hold at the
+  controller period ``dt = 1/rate_hz`` (eq. (4.1)); inertial properties scaled
+  by ``model_scale`` (0.9, sec. 4.2.3).
+* Decision variables: the absolute motor thrusts of the first ``M`` steps
+  (``M x 4``; eq. (4.5): inputs blocked after the ``M``-th move).
+* Cost, eq. (4.22) as MATLAB evaluates it (outputs at ``k+1 .. k+N``, the
+  ``j = 0`` term is a constant)::
+
+      J = sum_{i=1..N} |M (y_i - y_i^des)|^2 + sum_{i=0..M-1} |w_du (u_i - u_{i-1})|^2
+
+  with ``M`` of eq. (4.24), ``y = (r, v, phi, theta, psi, c_hat)`` (4.20),
+  ``w_du`` MATLAB's default move-rate weight 0.1 (MV weight 0, scale factors 1).
+* Constraints: ``k_t Omega_min^2 <= f_i <= k_t Omega_max^2`` (4.21) and
+  ``|u_i - u_{i-1}| <= (f_max - f_min) dt / T_rate`` with ``T_rate = 1 s``
+  (sec. 4.2.2; ``u_{-1}`` is the command applied last step). No state constraints.
+* Condensed QP with 12 variables: the Hessian and constraint matrix are built
+  once at construction; each step only ``q``, ``l``, ``u`` change
+  (``OSQP.update``), warm-started. The first move is applied.
+* State feedback: the full state is computed from the measurement (no
+  estimator, unlike MATLAB's default Kalman filter with output-disturbance
+  integrators); hence, like the thesis's controller, it has a small altitude
+  offset from the 0.9 weight mismatch, removable with the optional altitude
+  integral (``[altitude_integral]`` of the weight file).
+
+References over the horizon (computed online each step)
+-------------------------------------------------------
+At ``t + i dt``, ``i = 1..N``: position and velocity from the trajectory;
+Euler angles of the flat attitude of Appendix A (``mpc_model.flat_euler``);
+cable direction: D from the swing prediction (eqs. (3.29)-(3.33), integrated
+online at each step and propagated over the horizon exactly for a
+piecewise-linear reference, ``mpc_model.SwingPropagator``) through eq. (4.23);
+E ``c_hat = [0, 0, 1]`` (NED down). The future samples come from a reference
+source ``fn(t) -> TrajectorySample`` given with ``reference_fn=`` or
+:meth:`MPCController.set_reference_source` (it may accept an array of times);
+without one, the controller extrapolates the current reference sample by its
+Taylor series (position ... snap), which is exact for the quintic segments
+but blind to a maneuver starting or ending inside the horizon. The thesis
+precomputed the whole list instead (sec. 4.2.2); online computation gives the
+same values without storing them.
+
+Failure handling: if a measurement is missing/non-finite, or OSQP does not
+report ``solved`` (including ``time_limit`` when one is set), the controller
+holds its last command, counts it (``qp_failures``), warns once and says so in
+the output (``held``, ``solver_status``). It never outputs NaN.
+"""
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+import warnings
+from dataclasses import dataclass, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from companion.control import mpc_model as mm
+from companion.control.geometric import parse_reference
+from companion.control.swing_prediction import SwingPredictor
+from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
+from companion.params import VehicleParams
+
+__all__ = ["MPCSettings", "MPCController", "default_weights_path"]
+
+
+def default_weights_path() -> Path:
+    """Path of the shipped ``companion/data/mpc_weights.toml`` (eq. (4.24))."""
+    return Path(str(resources.files("companion") / "data" / "mpc_weights.toml"))
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Tuning of Controllers D/E (sec. 4.2.2, 4.2.4), mirroring ``mpc_weights.toml``.
+
+    Attributes
+    ----------
+    prediction_steps : int
+        ``N``.
+    control_steps : int
+        ``M`` (``1 <= M <= N``).
+    output_weights : tuple of 12 float
+        Diagonal of ``M`` in eq. (4.24), order ``x y z vx vy vz roll pitch yaw cx cy cz``.
+    move_rate_weight : float
+        Weight on each input move [1/N] (squared in the cost).
+    min_to_max_thrust_time_s : float
+        Rate bound: time from ``f_min`` to ``f_max`` [s].
+    altitude_integral : bool
+        Enable the altitude integral trim (not in the thesis).
+    altitude_integral_gain_N_per_m_s : float
+        Integral gain per motor [N/(m s)].
+    altitude_integral_limit_N : float
+        Anti-windup bound per motor [N].
+    """
+
+    prediction_steps: int = 20
+    control_steps: int = 3
+    output_weights: tuple = (6.0, 6.0, 6.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.0, 9.0, 9.0, 9.0)
+    move_rate_weight: float = 0.1
+    min_to_max_thrust_time_s: float = 1.0
+    altitude_integral: bool = False
+    altitude_integral_gain_N_per_m_s: float = 0.5
+    altitude_integral_limit_N: float = 1.5
+
+    def __post_init__(self):
+        if not (isinstance(self.prediction_steps, int) and self.prediction_steps >= 1):
+            raise ValueError(f"prediction_steps (N) must be an integer >= 1, got {self.prediction_steps!r}")
+        if not (isinstance(self.control_steps, int) and 1 <= self.control_steps <= self.prediction_steps):
+            raise ValueError(f"control_steps (M) must be an integer in [1, N={self.prediction_steps}], "
+                             f"got {self.control_steps!r}")
+        w = tuple(float(v) for v in self.output_weights)
+        if len(w) != mm.N_OUTPUTS or not all(math.isfinite(v) and v >= 0 for v in w):
+            raise ValueError(f"output_weights must be {mm.N_OUTPUTS} finite non-negative numbers, got {w!r}")
+        object.__setattr__(self, "output_weights", w)
+        if not (math.isfinite(self.move_rate_weight) and self.move_rate_weight >= 0):
+            raise ValueError(f"move_rate_weight must be >= 0, got {self.move_rate_weight!r}")
+        if not (math.isfinite(self.min_to_max_thrust_time_s) and self.min_to_max_thrust_time_s > 0):
+            raise ValueError(f"min_to_max_thrust_time_s must be > 0, got {self.min_to_max_thrust_time_s!r}")
+        if not (self.altitude_integral_gain_N_per_m_s >= 0 and self.altitude_integral_limit_N >= 0):
+            raise ValueError("altitude_integral gain and limit must be >= 0")
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None) -> "MPCSettings":
+        """Load a weight file (format of the shipped ``mpc_weights.toml``)."""
+        path = Path(path) if path is not None else default_weights_path()
+        try:
+            with open(path, "rb") as fh:
+                d = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"{path}: MPC weight file not found") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+
+        def get(table, key, kind=float, n=None):
+            try:
+                v = d[table][key]
+            except (KeyError, TypeError):
+                raise ValueError(f"{path}: [{table}] {key}: missing") from None
+            if n is not None:
+                if not isinstance(v, list) or len(v) != n or not all(
+                        isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
+                    raise ValueError(f"{path}: [{table}] {key}: expected {n} numbers, got {v!r}")
+                return [float(c) for c in v]
+            if kind is bool:
+                if not isinstance(v, bool):
+                    raise ValueError(f"{path}: [{table}] {key}: expected true/false, got {v!r}")
+                return v
+            if kind is int:
+                if not isinstance(v, int) or isinstance(v, bool):
+                    raise ValueError(f"{path}: [{table}] {key}: expected an integer, got {v!r}")
+                return v
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{path}: [{table}] {key}: expected a number, got {v!r}")
+            return float(v)
+
+        weights = (get("weights", "position", n=3) + get("weights", "velocity", n=3)
+                   + get("weights", "euler", n=3) + get("weights", "cable", n=3))
+        try:
+            return cls(
+                prediction_steps=get("horizon", "prediction_steps", int),
+                control_steps=get("horizon", "control_steps", int),
+                output_weights=tuple(weights),
+                move_rate_weight=get("weights", "move_rate"),
+                min_to_max_thrust_time_s=get("constraints", "min_to_max_thrust_time_s"),
+                altitude_integral=get("altitude_integral", "enabled", bool),
+                altitude_integral_gain_N_per_m_s=get("altitude_integral", "gain_N_per_m_s"),
+                altitude_integral_limit_N=get("altitude_integral", "limit_N"),
+            )
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+
+def _finite_vec(meas, key, n=3):
+    v = meas.get(key) if isinstance(meas, Mapping) else None
+    if v is None:
+        return None
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape[0] != n or not np.all(np.isfinite(a)):
+        return None
+    return a
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class MPCController:
+    """Controllers D and E of thesis chapter 4 (same interface as Controllers A-C).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        True vehicle (Table 3.1); the model scales its inertial properties.
+    variant : {"D", "E"}
+        D: cable reference from the swing prediction (eq. (4.23)); E: straight down.
+    model_scale : float
+        Mismatch factor on ``m^q, m^p, J^q`` in the model (0.9, sec. 4.2.3).
+    rate_hz : float
+        Controller rate; the model is discretised at ``1/rate_hz`` (100 Hz).
+    weights : MPCSettings, str, Path, sequence of 12 floats, or None
+        Tuning. ``None`` loads ``companion/data/mpc_weights.toml``; a path loads
+        that file; 12 numbers replace the output weights of eq. (4.24) only.
+    horizon, control_horizon : int, optional
+        Override ``N`` and ``M``.
+    move_rate_weight : float, optional
+        Override the move-rate weight (MATLAB default 0.1).
+    thrust_rate_limit_N_per_s : float, optional
+        Override the input-rate bound [N/s] per motor (default ``(f_max - f_min) / 1 s``).
+    altitude_integral : bool, optional
+        Override the weight file's ``[altitude_integral] enabled``.
+    cable_origin : {"attachment", "com"}
+        Pivot of the model's rod (see ``mpc_model.model_params_from_vehicle``).
+    reference_fn : callable, optional
+        ``fn(t) -> TrajectorySample`` for the future references (see
+        :meth:`set_reference_source`).
+    solver_time_limit_s : float, optional
+        OSQP wall-clock limit per solve (0/None = none; keep None in simulation
+        for reproducible histories).
+    max_iter : int
+        OSQP iteration limit per solve.
+    """
+
+    def __init__(self, vehicle: VehicleParams, variant: str = "D", model_scale: float = 0.9,
+                 rate_hz: float = 100.0, weights: Any = None, horizon: int | None = None,
+                 control_horizon: int | None = None, move_rate_weight: float | None = None,
+                 thrust_rate_limit_N_per_s: float | None = None, altitude_integral: bool | None = None,
+                 cable_origin: str = "attachment", reference_fn: Callable | None = None,
+                 solver_time_limit_s: float | None = None, max_iter: int = 4000,
+                 eps: float = 1e-6, **unused: Any):
+        import osqp  # noqa: F401  (imported here: keeps `slungload --help` light)
+
+        if variant not in ("D", "E"):
+            raise ValueError(f"variant must be 'D' or 'E', got {variant!r}")
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+        if unused:
+            # factory options meant for other controllers (e.g. gains) are ignored, but say so
+            bad = sorted(k for k in unused if k not in ("gains",))
+            if bad:
+                raise ValueError(f"MPCController: unknown option(s) {', '.join(bad)}")
+        settings = self._settings_from(weights)
+        changes = {}
+        if horizon is not None:
+            changes["prediction_steps"] = int(horizon)
+        if control_horizon is not None:
+            changes["control_steps"] = int(control_horizon)
+        if move_rate_weight is not None:
+            changes["move_rate_weight"] = float(move_rate_weight)
+        if altitude_integral is not None:
+            changes["altitude_integral"] = bool(altitude_integral)
+        if changes:
+            if "prediction_steps" in changes and "control_steps" not in changes:
+                changes["control_steps"] = min(settings.control_steps, changes["prediction_steps"])
+            settings = replace(settings, **changes)
+        self.settings = settings
+        self.vehicle = vehicle
+        self.variant = variant
+        self.model_scale = float(model_scale)
+        self.rate_hz = float(rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+        self.model = mm.model_params_from_vehicle(vehicle, model_scale, cable_origin)
+        self.cable_origin = cable_origin
+        self._attach = (np.asarray(vehicle.cables[0].quad_attachment_m, dtype=float)
+                        if cable_origin == "attachment" else np.zeros(3))
+        self.f_min_N = vehicle.thrust_min_N
+        self.f_max_N = vehicle.thrust_max_N
+        if thrust_rate_limit_N_per_s is None:
+            rate = (self.f_max_N - self.f_min_N) / settings.min_to_max_thrust_time_s
+        else:
+            rate = float(thrust_rate_limit_N_per_s)
+            if not (rate > 0 and math.isfinite(rate)):
+                raise ValueError(f"thrust_rate_limit_N_per_s must be positive, got {rate!r}")
+        self.thrust_rate_limit_N_per_s = rate
+        self.du_max_N = rate * self.dt_s
+        self.solver_time_limit_s = solver_time_limit_s
+        self.max_iter = int(max_iter)
+        self.eps = float(eps)
+        self._ref_fn = reference_fn
+        self._ref_fn_vectorized: bool | None = None
+        # swing prediction (Controller D): T_d and l of eq. (3.20), as Controller C
+        self.swing_length_m = vehicle.pendulum_length_m
+        self.swing_period_s = vehicle.swing_period_s
+        self._swing = mm.SwingPropagator(self.swing_period_s, self.dt_s)
+        self.predictor = SwingPredictor(self.swing_length_m, self.swing_period_s)
+        self._build()
+        self._warned: set[str] = set()
+        self.reset(0.0, None)
+
+    # ------------------------------------------------------------------ setup
+    @staticmethod
+    def _settings_from(weights) -> MPCSettings:
+        if weights is None:
+            return MPCSettings.from_toml()
+        if isinstance(weights, MPCSettings):
+            return weights
+        if isinstance(weights, (str, Path)):
+            return MPCSettings.from_toml(weights)
+        w = np.asarray(weights, dtype=float).reshape(-1)
+        return replace(MPCSettings.from_toml(), output_weights=tuple(w))
+
+    def _build(self):
+        """Linearise, discretise and condense; set up OSQP once (eqs. (4.1)-(4.6), (4.18)-(4.22))."""
+        import osqp
+
+        s = self.settings
+        N, M, nu, ny = s.prediction_steps, s.control_steps, mm.N_INPUTS, mm.N_OUTPUTS
+        A, B = mm.linearize(self.model)
+        Ad, Bd = mm.discretize_zoh(A, B, self.dt_s)
+        C = mm.output_matrix()
+        self.A_d, self.B_d, self.C = Ad, Bd, C
+        self.x_eq, self.u_eq = mm.hover_point(self.model)
+        # Phi: y_i = C Ad^i dx0 ; Gamma: y_i += sum_j C Ad^(i-1-j) Bd du_{min(j, M-1)}
+        Phi = np.zeros((N * ny, mm.N_STATES))
+        Gam = np.zeros((N * ny, M * nu))
+        Apow = np.eye(mm.N_STATES)
+        CAB = []                                     # C Ad^k Bd, k = 0..N-1
+        for k in range(N):
+            CAB.append(C @ Apow @ Bd)
+            Apow = Ad @ Apow
+            Phi[k * ny:(k + 1) * ny] = C @ Apow
+        for i in range(1, N + 1):                    # output step i (row block i-1)
+            rows = slice((i - 1) * ny, i * ny)
+            for j in range(i):                       # input step j
+                blk = min(j, M - 1)
+                Gam[rows, blk * nu:(blk + 1) * nu] += CAB[i - 1 - j]
+        qdiag = np.tile(np.asarray(s.output_weights) ** 2, N)          # M M of eq. (4.22)
+        D = np.eye(M * nu) - np.eye(M * nu, k=-nu)                      # moves u_i - u_{i-1}
+        rdu = s.move_rate_weight ** 2
+        GtQ = Gam.T * qdiag
+        H = GtQ @ Gam + rdu * (D.T @ D)
+        H = 0.5 * (H + H.T)
+        self._Phi, self._Gam, self._GtQ = Phi, Gam, GtQ
+        self._GtQPhi = GtQ @ Phi
+        self._H = H
+        self._H_ones = (GtQ @ Gam) @ np.ones(M * nu)                    # for the hover-thrust offset
+        self._Dt_first = rdu * D.T[:, :nu]                              # gradient term of u_{-1}
+        self._D = D
+        self._y_eq = C @ self.x_eq
+        Acon = np.vstack([np.eye(M * nu), D])
+        self._n_var = M * nu
+        self._l = np.empty(2 * M * nu)
+        self._u = np.empty(2 * M * nu)
+        self._l[:M * nu] = self.f_min_N
+        self._u[:M * nu] = self.f_max_N
+        self._l[M * nu:] = -self.du_max_N
+        self._u[M * nu:] = self.du_max_N
+        self._solver = osqp.OSQP()
+        opts = dict(verbose=False, warm_starting=True, polishing=True, eps_abs=self.eps,
+                    eps_rel=self.eps, max_iter=self.max_iter, check_termination=5)
+        if self.solver_time_limit_s:
+            opts["time_limit"] = float(self.solver_time_limit_s)
+        self._solver.setup(sp.triu(sp.csc_matrix(H), format="csc"), np.zeros(M * nu),
+                           sp.csc_matrix(Acon), self._l.copy(), self._u.copy(), **opts)
+
+    def set_reference_source(self, fn: Callable | None) -> None:
+        """Give the future references: ``fn(t) -> TrajectorySample`` (NED, SI).
+
+        ``fn`` may accept an array of times (returning (n, 3) fields, as
+        ``ShapedTrajectory.sample`` does) or only scalars; both are handled.
+        ``None`` returns to Taylor extrapolation of the current sample.
+        """
+        self._ref_fn = fn
+        self._ref_fn_vectorized = None
+
+    # -------------------------------------------------------------- interface
+    def reset(self, t_s: float, measurement: Mapping | None = None, reference: Any = None) -> None:
+        """Forget history; the last command becomes the model's hover thrust (eq. (4.18)).
+
+        Parameters
+        ----------
+        t_s : float
+            Time [s].
+        measurement : dict, optional
+            Unused except for a consistency check; accepted for the common interface.
+        reference : TrajectorySample-like, optional
+            Initialises the swing prediction (eq. (3.29)-(3.30) initial conditions).
+        """
+        self._t_prev = None
+        self._u_prev = self.u_eq.copy()
+        self._alt_bias = 0.0
+        self.predictor.reset()
+        self.qp_failures = 0
+        self.holds = 0
+        self._last_out = None
+
+    def _horizon_references(self, t_s, ref):
+        """Reference samples at ``t_s + i dt``, ``i = 0..N`` -> (pos, vel, acc) arrays (N+1, 3).
+
+        ``ref`` is the parsed current reference (``parse_reference`` tuple).
+        """
+        N = self.settings.prediction_steps
+        times = t_s + self.dt_s * np.arange(N + 1)
+        fn = self._ref_fn
+        if fn is not None:
+            if self._ref_fn_vectorized is not False:
+                try:
+                    smp = fn(times)
+                    pos = np.asarray(smp[0], dtype=float)
+                    if pos.shape == (N + 1, 3):
+                        self._ref_fn_vectorized = True
+                        return pos, np.asarray(smp[1], float), np.asarray(smp[2], float)
+                except (TypeError, ValueError, IndexError):
+                    pass
+                self._ref_fn_vectorized = False
+            rows = [fn(float(tt)) for tt in times]
+            return (np.array([r[0] for r in rows], dtype=float),
+                    np.array([r[1] for r in rows], dtype=float),
+                    np.array([r[2] for r in rows], dtype=float))
+        # Taylor extrapolation of the current sample
+        tau = (times - t_s)[:, None]
+        p, v, a, j, s = (np.asarray(ref[k], float) for k in range(5))
+        pos = p + v * tau + a * tau ** 2 / 2 + j * tau ** 3 / 6 + s * tau ** 4 / 24
+        vel = v + a * tau + j * tau ** 2 / 2 + s * tau ** 3 / 6
+        acc = a + j * tau + s * tau ** 2 / 2
+        return pos, vel, acc
+
+    def _state_from_measurement(self, meas):
+        """Full model state (eq. (4.17)) from a measurement dict, or None if incomplete."""
+        r = _finite_vec(meas, "quad_position")
+        v = _finite_vec(meas, "quad_velocity")
+        q = _finite_vec(meas, "quad_quaternion", 4)
+        w = _finite_vec(meas, "quad_body_rate")
+        rp = _finite_vec(meas, "payload_position")
+        vp = _finite_vec(meas, "payload_velocity")
+        if any(a is None for a in (r, v, q, w, rp, vp)) or np.linalg.norm(q) < 1e-6:
+            return None
+        R = quat_to_rotation(q / np.linalg.norm(q))
+        eul = rotation_to_euler(R)
+        r_piv = r + R @ self._attach
+        v_piv = v + R @ np.cross(w, self._attach)
+        c = rp - r_piv
+        cn = float(np.linalg.norm(c))
+        if not cn > 1e-6:
+            return None
+        ch = c / cn
+        cdot = vp - v_piv
+        chd = (cdot - ch * (ch @ cdot)) / cn                 # eq. (3.25)
+        Om = np.cross(ch, chd)                               # c_hatdot = Omega x c_hat, Omega . c_hat = 0
+        x = np.empty(mm.N_STATES)
+        x[0:3] = r
+        x[3:6] = v
+        x[6:9] = eul
+        x[9:12] = w
+        x[12:15] = ch
+        x[15:18] = Om
+        return x
+
+    def _warn_once(self, key, msg):
+        if key not in self._warned:
+            self._warned.add(key)
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+
+    def update(self, t_s: float, measurement: Mapping, reference: Any) -> dict:
+        """One control step: build the references, solve the QP, apply the first move.
+
+        Parameters
+        ----------
+        t_s : float
+            Time [s].
+        measurement : dict
+            ``quad_position``, ``quad_velocity``, ``quad_quaternion`` (w, x, y, z),
+            ``quad_body_rate``, ``payload_position``, ``payload_velocity`` (NED, SI).
+        reference : TrajectorySample-like
+            ``position``, ``velocity``, ``acceleration`` (``jerk``, ``snap`` for
+            extrapolation), optional ``yaw_rad`` and ``maneuvering``.
+
+        Returns
+        -------
+        dict
+            ``rpm`` (4,), ``thrust_N``, ``moment_Nm`` (3,), ``motor_thrust_N`` (4,),
+            ``f_des_N`` (3,) (commanded thrust vector in NED, measured attitude),
+            ``f_oscil_N``, ``f_path_N`` (zeros: no such split in an MPC), ``q_des``
+            (flat attitude at ``t_s``), ``payload_ref_position``, ``payload_ref_velocity``,
+            ``ref_swing_angle_deg``, ``saturated`` (a motor at a thrust bound),
+            ``rate_limited`` (a motor at the rate bound), ``held``, ``solver_status``,
+            ``solve_time_s``, ``qp_iterations``, ``qp_failures``, ``altitude_trim_N``.
+        """
+        t_s = float(t_s)
+        s = self.settings
+        N, nu = s.prediction_steps, mm.N_INPUTS
+        try:
+            ref = parse_reference(reference)
+        except (ValueError, TypeError):
+            ref = None
+        x = self._state_from_measurement(measurement) if ref is not None and math.isfinite(t_s) else None
+        if x is None:
+            reason = "measurement missing or non-finite" if ref is not None else "reference invalid"
+            self._warn_once("meas", f"MPC {self.variant}: {reason}; holding the last command")
+            self.holds += 1
+            return self._output(self._u_prev, held=True, status=reason, solve_time=0.0, iters=0)
+        rd, vd, ad = (np.asarray(ref[k], float) for k in range(3))
+        yaw_ref, maneuvering = ref[5], ref[8]
+
+        # horizon references: trajectory, flat attitude (Appendix A), cable direction
+        pos, vel, acc = self._horizon_references(t_s, ref)
+        eul = mm.flat_euler(acc, yaw_ref, self.model.gravity_m_s2)
+        if self.variant == "D":
+            # online swing prediction (3.28)-(3.33), the same model as Controller C ...
+            pr = self.predictor
+            rdp, vdp = pr.update(t_s, rd, vd, ad, maneuvering)
+            if pr.active:
+                # ... continued over the horizon (3.30) and turned into c_hat by (4.23)
+                offs = self._swing.propagate(np.array([pr.ex, pr.ey]), np.array([pr.vx, pr.vy]), acc[:, :2])
+                chat = mm.cable_direction_from_offsets(offs, self.swing_length_m)
+            else:
+                chat = np.tile([0.0, 0.0, 1.0], (N, 1))
+            ref_swing = pr.swing_angle_deg
+        else:
+            rdp, vdp = self.predictor.at_rest(rd, vd)          # eq. (3.33): straight down
+            chat = np.tile([0.0, 0.0, 1.0], (N, 1))
+            ref_swing = 0.0
+        # deviations about hover (4.18); positions relative to the measured position
+        yref = np.empty((N, mm.N_OUTPUTS))
+        yref[:, 0:3] = pos[1:] - x[0:3]
+        yref[:, 3:6] = vel[1:]
+        yref[:, 6:9] = eul[1:]
+        yref[:, 9:12] = chat
+        dx0 = x - self.x_eq
+        dx0[0:3] = 0.0
+        dx0[8] = _wrap(x[8] - eul[1, 2]) + eul[1, 2]
+        ydev = (yref - self._y_eq).reshape(-1)
+
+        # optional altitude integral: trims the model's hover thrust (NED: z > z_ref is too low)
+        if s.altitude_integral and self._t_prev is not None:
+            dt_int = min(max(t_s - self._t_prev, 0.0), 5.0 * self.dt_s)
+            lim = s.altitude_integral_limit_N
+            self._alt_bias = float(np.clip(
+                self._alt_bias + s.altitude_integral_gain_N_per_m_s * (x[2] - rd[2]) * dt_int, -lim, lim))
+        u_nom = self.u_eq[0] + self._alt_bias
+
+        q = (self._GtQPhi @ dx0 - self._GtQ @ ydev - self._H_ones * u_nom
+             - self._Dt_first @ self._u_prev)
+        nv = self._n_var
+        self._l[nv:nv + nu] = self._u_prev - self.du_max_N
+        self._u[nv:nv + nu] = self._u_prev + self.du_max_N
+        self._solver.update(q=q, l=self._l, u=self._u)
+        t0 = time.perf_counter()
+        res = self._solver.solve()
+        solve_time = time.perf_counter() - t0
+        status = str(res.info.status)
+        z = res.x
+        self._t_prev = t_s
+        extra = dict(q_des=euler_to_quat(*eul[0]), rdp=rdp, vdp=vdp, ref_swing=ref_swing, x=x)
+        if status != "solved" or z is None or not np.all(np.isfinite(z[:nu])):
+            self.qp_failures += 1
+            self.holds += 1
+            self._warn_once("qp", f"MPC {self.variant}: OSQP status '{status}' at t = {t_s:.3f} s; "
+                                  "holding the last command (counted in qp_failures)")
+            return self._output(self._u_prev, held=True, status=status, solve_time=solve_time,
+                                iters=int(res.info.iter), **extra)
+        u0 = np.asarray(z[:nu], dtype=float)
+        # project onto the exact bounds (OSQP meets them to its tolerance only)
+        lo = np.maximum(self.f_min_N, self._u_prev - self.du_max_N)
+        hi = np.minimum(self.f_max_N, self._u_prev + self.du_max_N)
+        u0 = np.minimum(np.maximum(u0, lo), hi)
+        return self._output(u0, held=False, status=status, solve_time=solve_time,
+                            iters=int(res.info.iter), **extra)
+
+    def _output(self, u, held, status, solve_time, iters, q_des=None, rdp=None, vdp=None,
+                ref_swing=None, x=None) -> dict:
+        """Map thrusts to RPM (f = k_t Omega^2, clipped to the motor limits) and pack the output."""
+        u = np.asarray(u, dtype=float)
+        kt = self.vehicle.k_t_N_per_rpm2
+        rpm = np.clip(np.sqrt(np.maximum(u, 0.0) / kt), self.vehicle.rpm_min, self.vehicle.rpm_max)
+        u_act = kt * rpm ** 2
+        wrench = self.model.mixer_thrust @ u_act
+        saturated = bool(np.any(u_act <= self.f_min_N * (1 + 1e-9))
+                         or np.any(u_act >= self.f_max_N * (1 - 1e-9)))
+        rate_limited = bool(np.any(np.abs(u_act - self._u_prev) >= self.du_max_N * (1 - 1e-6)))
+        self._u_prev = u_act.copy()
+        prev = self._last_out
+        if q_des is None:
+            if prev is not None:
+                q_des, rdp, vdp, ref_swing = (prev["q_des"], prev["payload_ref_position"],
+                                              prev["payload_ref_velocity"], prev["ref_swing_angle_deg"])
+            else:
+                q_des, rdp, vdp, ref_swing = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 0.0
+        if x is not None:
+            f_vec = -wrench[0] * euler_to_rotation(*x[6:9])[:, 2]
+        elif prev is not None:
+            f_vec = prev["f_des_N"] * (wrench[0] / prev["thrust_N"] if prev["thrust_N"] > 0 else 1.0)
+        else:
+            f_vec = np.array([0.0, 0.0, -wrench[0]])
+        out = {
+            "rpm": rpm,
+            "thrust_N": float(wrench[0]),
+            "moment_Nm": wrench[1:4].copy(),
+            "motor_thrust_N": u_act,
+            "f_des_N": np.asarray(f_vec, dtype=float),
+            "f_oscil_N": np.zeros(3),
+            "f_path_N": np.zeros(3),
+            "q_des": np.asarray(q_des, dtype=float),
+            "payload_ref_position": np.asarray(rdp, dtype=float),
+            "payload_ref_velocity": np.asarray(vdp, dtype=float),
+            "ref_swing_angle_deg": float(ref_swing),
+            "saturated": saturated,
+            "rate_limited": rate_limited,
+            "held": bool(held),
+            "solver_status": status,
+            "solve_time_s": float(solve_time),
+            "qp_iterations": int(iters),
+            "qp_failures": int(self.qp_failures),
+            "altitude_trim_N": float(self._alt_bias),
+        }
+        self._last_out = out
+        return out
+
+    # ------------------------------------------------------------- diagnostics
+    def predict_outputs(self, x, z) -> np.ndarray:
+        """Condensed prediction ``y_1..y_N`` (N, 12) for state ``x`` and moves ``z`` (M, 4).
+
+        Deviation form about hover; positions are absolute (``Phi`` carries them).
+        Used by the tests to check the condensation against stepping eq. (4.1).
+        """
+        dx0 = np.asarray(x, float) - self.x_eq
+        z = np.asarray(z, float).reshape(-1)
+        dy = self._Phi @ dx0 + self._Gam @ (z - self.u_eq[0])
+        return (dy + np.tile(self._y_eq, self.settings.prediction_steps)).reshape(-1, mm.N_OUTPUTS)
