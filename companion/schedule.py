@@ -32,6 +32,9 @@ Behaviour (Algorithm 4, with the choices the thesis leaves open stated):
   end, the constant-acceleration extension of eq. (2.30) keeps supplying a
   reference, so there is always one (a maneuver ending at a velocity keeps
   flying at it).
+* Before flight (at construction) a maneuver not longer than the shaper
+  (``duration_s <= T_S``: nothing left for the quintic) is a ``ValueError``,
+  and one with ``T_U = duration_s - T_S <= T_S`` a warning (aggressive, sec. 2.3).
 * A non-finite or missing measured quantity at a trigger is replaced by the
   current reference's value, and the output says which (``measurement_fallback``).
 
@@ -41,7 +44,7 @@ Schedule files (TOML, NED, SI)::
     description = "..."                   # optional
     [shaper]
     kind = "2ei"          # none, zv, zvd, zvdd, zvddd, ei, 2ei, 3ei
-    period_s = 1.4192     # optional T_d; else cable_length_m, else the caller's T_d
+    period_s = 1.4192     # optional T_d [s]; or cable_length_m (eq. (2.56)); else the caller's
     vtol = 0.05           # optional, EI family
     zeta = 0.0            # optional
     [[maneuver]]
@@ -90,7 +93,7 @@ class ShaperSpec:
     ----------
     kind : one of :data:`SCHEDULE_SHAPER_KINDS`.
     period_s : damped period ``T_d`` [s] (eq. (2.4)), or None.
-    cable_length_m : cable length [s] giving ``T_d = 2 pi sqrt(l / g)``
+    cable_length_m : cable length [m] giving ``T_d = 2 pi sqrt(l / g)``
         (eq. (2.56)) when ``period_s`` is absent, or None.
     vtol : tolerable residual vibration of the EI family (fraction).
     zeta : design damping ratio ``zeta_IS``.

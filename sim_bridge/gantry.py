@@ -168,7 +168,7 @@ def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
                     initial_offset_m: Sequence[float] = (0.0, 0.0),
                     initial_offset_rate_m_s: Sequence[float] = (0.0, 0.0),
                     model: str = "thesis",
-                    breakpoints_s: Sequence[float] = (),
+                    breakpoints_s: Sequence[float] | None = None,
                     sample_dt_s: float = 0.01,
                     rtol: float = 1e-9, atol: float = 1e-11,
                     method: str = "DOP853") -> GantryResult:
@@ -188,7 +188,8 @@ def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
         :func:`payload_acceleration`).
     breakpoints_s : times where the gantry's acceleration has kinks (impulse
         times of the shaper, ``t_i + T_U``); the integration restarts there so
-        the high-order integrator never steps across a kink.
+        the high-order integrator never steps across a kink. Default: the
+        trajectory's own ``breakpoints_s`` if it has them, else none.
     sample_dt_s : spacing of the returned samples [s] (dense output).
     rtol, atol : integrator tolerances (tight by default).
     method : ``scipy.integrate.solve_ivp`` method.
@@ -222,6 +223,8 @@ def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
         raise ValueError("initial_offset_m must be shorter than the cable")
 
     gantry = _sampler(trajectory)
+    if breakpoints_s is None:
+        breakpoints_s = getattr(trajectory, "breakpoints_s", ())
     n_eval = [0]
 
     # State: the horizontal offset d = payload - gantry and its rate. Integrating
