@@ -78,6 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="maximum PWM, gives Omega_max [us] (default: --update file's pwm_max_us, else 2000)")
     e.add_argument("--settle-fraction", type=float, default=0.5, metavar="F",
                    help="step test: fraction of each PWM step dropped as spin-up before averaging (0.5)")
+    e.add_argument("--bin-width", type=float, default=10.0, metavar="US",
+                   help="continuous sweep: PWM bin width for averaging [us] (10)")
     e.add_argument("--supply-voltage", type=float, metavar="V",
                    help="nominal supply voltage to record when the file has no voltage column")
     parser.set_defaults(_calibrate_parser=parser)
@@ -265,12 +267,18 @@ def _run_esc(args) -> int:
             rpm_min_basis = "mean steady RPM of the lowest PWM step that spun the motor"
             notes.append(f"step test: {len(rows)} PWM steps, first {args.settle_fraction:.0%} of each dropped")
         else:
-            _frames_check(s.path, s.lines, s.rpm.size, {"rpm": (s.rpm_column, args.frame_rpm)})
-            r = fits.savgol(s.rpm, args.frame_rpm, args.rpm_passes)
-            pwm_pts, rpm_pts, low_pts = s.pwm_us, np.where(s.rpm > 0, np.maximum(r, 0.0), 0.0), None
-            spread, rows = None, []
-            rpm_min_basis = "filtered RPM at the lowest PWM sample that spun the motor"
-            notes.append("continuous sweep: every sample fitted after Savitzky-Golay filtering of RPM")
+            lv = fits.bin_by_pwm(s.pwm_us, s.rpm, args.bin_width)
+            if np.count_nonzero(lv["rpm_mean"] > 0) < 3:
+                raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM bins with the "
+                                                    "motor turning; widen --bin-width", s.pwm_column)
+            pwm_pts, rpm_pts, low_pts = lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"]
+            spread = 2.0 * lv["rpm_std"]
+            rows = [{"pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd), "n_samples": int(n)}
+                    for p, m, sd, n in zip(lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
+            rpm_min_basis = "mean RPM of the lowest PWM bin in which the motor always turned"
+            notes.append(f"continuous sweep: samples averaged in {args.bin_width:g} us PWM bins "
+                         "(up and down legs together, cancelling the rotor lag); "
+                         f"{lv['n_dropped']} bins with spin-up/down transients dropped")
     fit = fits.fit_esc(pwm_pts, rpm_pts, rpm_min_readings=low_pts, pwm_min_us=pwm_min, pwm_max_us=pwm_max)
     volt, vwarn = report.voltage_summary(voltage, args.voltage_tolerance, args.supply_voltage)
     warnings += list(fit.warnings) + vwarn

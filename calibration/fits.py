@@ -371,7 +371,7 @@ def fit_esc(pwm_us: np.ndarray, rpm: np.ndarray, *, rpm_min_readings: np.ndarray
     if not np.isfinite(rpm_max):
         raise ValueError(f"PWM {pwm_max_us:g} us lies beyond the vertex of the fitted quadratic; "
                          "Omega_max cannot be found by inverting eq. (5.13)")
-    if pwm_max_us > y.max() + 1e-9:
+    if pwm_max_us > y.max() + 0.02 * (y.max() - y.min()):
         warnings.append(f"Omega_max = {rpm_max:.0f} RPM is extrapolated: the highest PWM measured is "
                         f"{y.max():.0f} us, below --pwm-max {pwm_max_us:.0f} us")
     thrust_norm = (np.where(spin, rpm, 0.0) / rpm_max) ** 2
@@ -413,6 +413,48 @@ def steady_levels(pwm_us: np.ndarray, rpm: np.ndarray, *, settle_fraction: float
         out["n"].append(int(seg.size))
         out["start"].append(int(s))
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def bin_by_pwm(pwm_us: np.ndarray, rpm: np.ndarray, width_us: float = 10.0,
+               min_samples: int = 3, transient_factor: float = 2.0) -> dict[str, np.ndarray]:
+    """Reduce a continuous PWM sweep to operating points: mean RPM per PWM bin.
+
+    Averaging the up and down legs of a sweep cancels the rotor's lag to first
+    order. Bins holding any zero-RPM sample (the motor stopping or starting) are
+    dropped from the points that have RPM > 0 and reported with RPM 0. Bins whose
+    RPM scatter exceeds ``transient_factor`` times the median scatter of the turning
+    bins hold a spin-up or spin-down transient and are dropped (count in ``n_dropped``).
+
+    Returns
+    -------
+    dict
+        ``pwm_us`` (bin mean), ``rpm_mean``, ``rpm_std``, ``n``, ``n_dropped``.
+    """
+    pwm = np.asarray(pwm_us, dtype=float)
+    rpm = np.asarray(rpm, dtype=float)
+    if width_us <= 0:
+        raise ValueError("width_us must be > 0")
+    key = np.floor(pwm / width_us).astype(np.int64)
+    out = {"pwm_us": [], "rpm_mean": [], "rpm_std": [], "n": []}
+    for k in np.unique(key):
+        sel = key == k
+        if np.count_nonzero(sel) < min_samples:
+            continue
+        r = rpm[sel]
+        out["pwm_us"].append(float(pwm[sel].mean()))
+        out["rpm_mean"].append(float(r.mean()) if np.all(r > 0) else 0.0)
+        out["rpm_std"].append(float(r.std(ddof=1)))
+        out["n"].append(int(r.size))
+    res = {k: np.asarray(v) for k, v in out.items()}
+    turning = res["rpm_mean"] > 0
+    if np.count_nonzero(turning) >= 3:
+        limit = transient_factor * float(np.median(res["rpm_std"][turning]))
+        keep = ~turning | (res["rpm_std"] <= limit)
+        res = {k: v[keep] for k, v in res.items()}
+        res["n_dropped"] = int(np.count_nonzero(~keep))
+    else:
+        res["n_dropped"] = 0
+    return res
 
 
 def is_stepped(pwm_us: np.ndarray, min_run: int = 5) -> bool:

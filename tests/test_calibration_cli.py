@@ -191,3 +191,33 @@ def test_cli_import_is_light():
             "bad = [m for m in ('numpy', 'scipy', 'matplotlib') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_esc_continuous_sweep_within_one_percent(tmp_path):
+    """A continuous up-and-down PWM sweep is binned by PWM (the legs' rotor lag cancels) and the
+    eq. (5.13) fit reproduces the true RPM within 1 % over the fitted range."""
+    import numpy as np
+
+    from calibration.fits import rpm_from_pwm
+
+    up = np.linspace(1000, 2000, 1200)
+    src = tmp_path / "sweep.csv"
+    make_tyto_csv(src, pwm_levels=np.concatenate([up, up[::-1]]), step_s=1 / 40, rate_hz=40, seed=2)
+    out = tmp_path / "o"
+    assert main(["calibrate", "esc", str(src), "--out", str(out), "--no-plots"]) == 0
+    rep = json.loads((out / "esc.json").read_text())
+    assert any("continuous sweep" in n for n in rep["notes"])
+    grid = np.linspace(*rep["fitted_pwm_range_us"], 100)
+    truth = true_rpm_from_pwm(grid, (-1.661e-6, 0.149847, 931.336))
+    assert np.max(np.abs(rpm_from_pwm(grid, rep["pwm_coefficients"]) / truth - 1)) < 0.01
+
+
+def test_generator_command_line(tmp_path):
+    """``python -m tools.make_stand_data --out FILE`` writes a seeded Tyto file (same seed, same bytes)."""
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    for p in (a, b):
+        subprocess.run([sys.executable, "-m", "tools.make_stand_data", "--out", str(p), "--seed", "4",
+                        "--thrust-unit", "gf"], check=True, capture_output=True)
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes().startswith(b"\xef\xbb\xbfTime (s),ESC signal (\xc2\xb5s)")
+    assert b"Thrust (gf)" in a.read_bytes()
