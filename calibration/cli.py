@@ -272,7 +272,7 @@ def _run_esc(args) -> int:
                 raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM bins with the "
                                                     "motor turning; widen --bin-width", s.pwm_column)
             pwm_pts, rpm_pts, low_pts = lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"]
-            spread = 2.0 * lv["rpm_std"]
+            spread = np.nan_to_num(2.0 * lv["rpm_std"])
             rows = [{"pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd), "n_samples": int(n)}
                     for p, m, sd, n in zip(lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
             rpm_min_basis = "mean RPM of the lowest PWM bin in which the motor always turned"

@@ -416,7 +416,7 @@ def steady_levels(pwm_us: np.ndarray, rpm: np.ndarray, *, settle_fraction: float
 
 
 def bin_by_pwm(pwm_us: np.ndarray, rpm: np.ndarray, width_us: float = 10.0,
-               min_samples: int = 3, transient_factor: float = 2.0) -> dict[str, np.ndarray]:
+               min_samples: int = 1, transient_factor: float = 2.0) -> dict[str, np.ndarray]:
     """Reduce a continuous PWM sweep to operating points: mean RPM per PWM bin.
 
     Averaging the up and down legs of a sweep cancels the rotor's lag to first
@@ -443,13 +443,13 @@ def bin_by_pwm(pwm_us: np.ndarray, rpm: np.ndarray, width_us: float = 10.0,
         r = rpm[sel]
         out["pwm_us"].append(float(pwm[sel].mean()))
         out["rpm_mean"].append(float(r.mean()) if np.all(r > 0) else 0.0)
-        out["rpm_std"].append(float(r.std(ddof=1)))
+        out["rpm_std"].append(float(r.std(ddof=1)) if r.size > 1 else float("nan"))
         out["n"].append(int(r.size))
     res = {k: np.asarray(v) for k, v in out.items()}
-    turning = res["rpm_mean"] > 0
+    turning = (res["rpm_mean"] > 0) & np.isfinite(res["rpm_std"])
     if np.count_nonzero(turning) >= 3:
         limit = transient_factor * float(np.median(res["rpm_std"][turning]))
-        keep = ~turning | (res["rpm_std"] <= limit)
+        keep = ~turning | (res["rpm_std"] <= limit)   # single-sample bins (std NaN) are kept
         res = {k: v[keep] for k, v in res.items()}
         res["n_dropped"] = int(np.count_nonzero(~keep))
     else:

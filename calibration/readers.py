@@ -330,10 +330,14 @@ def _choose_rpm(table: Table, spec: ColumnSpec, series: StandSeries) -> tuple[in
         i_opt = _find_by_prefix(table, ("motor optical speed", "optical speed", "optical rpm"))
     if i_el is None:
         i_el = _find_by_prefix(table, ("motor electrical speed", "electrical speed", "electrical rpm"))
-    cands = {}
+    cands, errors = {}, {}
     for label, i in (("optical", i_opt), ("electrical", i_el)):
         if i is not None:
-            cands[label] = (i,) + _series(table, i, "rpm", spec.rpm_unit, allow_empty=True)
+            try:
+                cands[label] = (i,) + _series(table, i, "rpm", spec.rpm_unit, allow_empty=True)
+            except CalibrationInputError as exc:   # only an error if this column is the one used
+                errors[label] = exc
+                cands[label] = (i, np.full(len(table.rows), np.nan), "RPM")
     if not cands:
         i = _locate(table, "rpm", None, ("rpm", "speed", "rotation", "motor speed"))
         rpm, unit = _series(table, i, "rpm", spec.rpm_unit)
@@ -352,6 +356,8 @@ def _choose_rpm(table: Table, spec: ColumnSpec, series: StandSeries) -> tuple[in
             pick = "optical"
         if "optical" in cands and pick == "electrical":
             series.notes.append("optical RPM column holds no readings; using the electrical speed")
+    if pick in errors:
+        raise errors[pick]
     i, rpm, unit = cands[pick]
     rpm = numeric_column(table, i) * _factor(table, i, "rpm", spec.rpm_unit)[0]  # empties are errors
     return i, rpm, unit

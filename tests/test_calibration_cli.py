@@ -221,3 +221,35 @@ def test_generator_command_line(tmp_path):
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes().startswith(b"\xef\xbb\xbfTime (s),ESC signal (\xc2\xb5s)")
     assert b"Thrust (gf)" in a.read_bytes()
+
+
+def test_step_averaged_export(tmp_path, capsys):
+    """An export with one averaged row per PWM step (21 rows): the thesis's frames do not fit (exit 2,
+    frame named), frames of 1 sample (no smoothing) give k_t, k_q within 1 %, and the ESC command
+    uses each row as an operating point."""
+    import numpy as np
+
+    src = tmp_path / "steps.csv"
+    make_tyto_csv(src, pwm_levels=np.arange(1000.0, 2001.0, 50.0), step_s=1 / 40, rate_hz=40, motor_tau_s=0.0,
+                  rpm_noise=10.0, thrust_noise_N=0.005, torque_noise_Nm=0.0003, seed=8)
+    assert main(["calibrate", "propeller", str(src)]) == 2
+    assert "frame of 101" in capsys.readouterr().err
+    out = tmp_path / "o"
+    assert main(["calibrate", "propeller", str(src), "--frame-rpm", "1", "--frame-thrust", "1",
+                 "--frame-torque", "1", "--out", str(out), "--no-plots"]) == 0
+    rep = json.loads((out / "propeller.json").read_text())
+    assert rep["n_samples"] == 21
+    assert abs(rep["k_t_N_per_rpm2"] / 1.993e-7 - 1) < 0.01 and abs(rep["k_q_Nm_per_rpm2"] / 3.3e-9 - 1) < 0.01
+    assert main(["calibrate", "esc", str(src), "--out", str(out)]) == 0
+    esc = json.loads((out / "esc.json").read_text())
+    assert esc["n_points"] == 20          # 1000 us: motor not turning
+    assert esc["rpm_max"] == pytest.approx(true_rpm_from_pwm(2000.0, (-1.661e-6, 0.149847, 931.336)), rel=0.01)
+    assert (out / "esc_pwm.png").exists()
+
+
+def test_update_target_missing_exit_2(tyto, tmp_path, capsys):
+    """--update naming a missing vehicle file fails before anything is written."""
+    out = tmp_path / "o"
+    assert main(["calibrate", "propeller", str(tyto), "--out", str(out), "--update", str(tmp_path / "no.toml")]) == 2
+    assert "vehicle file not found" in capsys.readouterr().err
+    assert not out.exists()
