@@ -101,6 +101,9 @@ def run(args: argparse.Namespace) -> int:
             msg = f"{args.file}: {msg}"
         print(f"slungload calibrate {kind}: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:      # writing --out / --update failed (permissions, disk full)
+        print(f"slungload calibrate {kind}: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
 
 
 # ---------------------------------------------------------------------------

@@ -378,6 +378,20 @@ def _check_pole_ratio(table: Table, opt: np.ndarray, el: np.ndarray, series: Sta
             f"the electrical speed would be off by that factor")
 
 
+def _drop_message_rows(table: Table) -> tuple[Table, int]:
+    """Remove rows whose only non-empty cells are the time stamp and the ``App message``."""
+    text_cols = {i for i, h in enumerate(table.header)
+                 if split_header(h)[0].lower() in ("app message", "time", "message", "comment")}
+    keep = [k for k, row in enumerate(table.rows)
+            if any(c != "" for i, c in enumerate(row) if i not in text_cols)]
+    if len(keep) == len(table.rows):
+        return table, 0
+    if not keep:
+        raise CalibrationInputError(table.path, table.lines[0], "no data rows with readings")
+    return (Table(table.path, table.header, [table.rows[k] for k in keep], [table.lines[k] for k in keep],
+                  table.header_line), len(table.rows) - len(keep))
+
+
 def read_stand(path: str | Path, spec: ColumnSpec = ColumnSpec(), *, need: Sequence[str] = ("thrust", "torque"),
                table: Table | None = None) -> StandSeries:
     """Read a Tyto/RCbenchmark export or a plain CSV into :class:`StandSeries`.
@@ -397,7 +411,10 @@ def read_stand(path: str | Path, spec: ColumnSpec = ColumnSpec(), *, need: Seque
         Missing column, non-numeric or empty cell, unknown unit, all-zero RPM.
     """
     table = table if table is not None else read_table(path)
+    table, dropped = _drop_message_rows(table)
     series = StandSeries(path=table.path, lines=np.asarray(table.lines), rpm=np.empty(0), rpm_column="")
+    if dropped:
+        series.notes.append(f"{dropped} rows with only a time stamp / app message and no readings skipped")
     i_rpm, rpm, unit = _choose_rpm(table, spec, series)
     series.rpm, series.rpm_column = rpm, table.header[i_rpm]
     series.units["rpm"] = unit

@@ -152,3 +152,18 @@ def test_cp1252_export_is_read(tmp_path):
     s = read_stand(p, need=("thrust", "torque", "pwm"))
     assert s.pwm_column == "ESC signal (µs)"
     assert s.thrust_N[0] == pytest.approx(0.5 * STANDARD_GRAVITY)
+
+
+def test_message_only_rows_are_skipped(tmp_path):
+    """Rows carrying only a time stamp and an App message (no readings) are skipped with a note,
+    and line numbers of the remaining rows still point into the file."""
+    p = tmp_path / "m.csv"
+    p.write_text("\ufeffTime (s),RPM,Thrust (N),Torque (N·m),App message,\n"
+                 "0.0,1000,0.2,-0.003,,\n0.1,,,,\"Step 2, hold 4 s\",\n0.2,2000,0.8,oops,,\n")
+    with pytest.raises(CalibrationInputError, match=r"m.csv:4: column 'Torque"):
+        read_stand(p)
+    p.write_text("\ufeffTime (s),RPM,Thrust (N),Torque (N·m),App message,\n"
+                 "0.0,1000,0.2,-0.003,,\n0.1,,,,\"Step 2, hold 4 s\",\n0.2,2000,0.8,-0.013,,\n")
+    s = read_stand(p)
+    assert s.rpm.tolist() == [1000.0, 2000.0] and s.lines.tolist() == [2, 4]
+    assert any("app message" in n for n in s.notes)
