@@ -94,7 +94,11 @@ class MPCSettings:
     output_weights : tuple of 12 float
         Diagonal of ``M`` in eq. (4.24), order ``x y z vx vy vz roll pitch yaw cx cy cz``.
     move_rate_weight : float
-        Weight on each input move [1/N] (squared in the cost).
+        MATLAB's ``Weights.ManipulatedVariablesRate`` (default 0.1), dimensionless:
+        it weights the move divided by ``thrust_scale_factor`` (squared in the cost).
+    thrust_scale_factor : float or "span"
+        MATLAB's ``ManipulatedVariables.ScaleFactor`` [N]: ``"span"`` is
+        ``f_max - f_min`` (MathWorks' recommended choice), 1.0 MATLAB's default.
     min_to_max_thrust_time_s : float
         Rate bound: time from ``f_min`` to ``f_max`` [s].
     altitude_integral : bool
@@ -109,6 +113,7 @@ class MPCSettings:
     control_steps: int = 3
     output_weights: tuple = (6.0, 6.0, 6.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.0, 9.0, 9.0, 9.0)
     move_rate_weight: float = 0.1
+    thrust_scale_factor: Any = "span"
     min_to_max_thrust_time_s: float = 1.0
     altitude_integral: bool = False
     altitude_integral_gain_N_per_m_s: float = 0.5
@@ -126,6 +131,10 @@ class MPCSettings:
         object.__setattr__(self, "output_weights", w)
         if not (math.isfinite(self.move_rate_weight) and self.move_rate_weight >= 0):
             raise ValueError(f"move_rate_weight must be >= 0, got {self.move_rate_weight!r}")
+        tsf = self.thrust_scale_factor
+        if not (tsf == "span" or (isinstance(tsf, (int, float)) and not isinstance(tsf, bool)
+                                  and math.isfinite(tsf) and tsf > 0)):
+            raise ValueError(f"thrust_scale_factor must be 'span' or a positive number [N], got {tsf!r}")
         if not (math.isfinite(self.min_to_max_thrust_time_s) and self.min_to_max_thrust_time_s > 0):
             raise ValueError(f"min_to_max_thrust_time_s must be > 0, got {self.min_to_max_thrust_time_s!r}")
         if not (self.altitude_integral_gain_N_per_m_s >= 0 and self.altitude_integral_limit_N >= 0):
@@ -173,6 +182,7 @@ class MPCSettings:
                 control_steps=get("horizon", "control_steps", int),
                 output_weights=tuple(weights),
                 move_rate_weight=get("weights", "move_rate"),
+                thrust_scale_factor=_scale_entry(d, path),
                 min_to_max_thrust_time_s=get("constraints", "min_to_max_thrust_time_s"),
                 altitude_integral=get("altitude_integral", "enabled", bool),
                 altitude_integral_gain_N_per_m_s=get("altitude_integral", "gain_N_per_m_s"),
@@ -180,6 +190,18 @@ class MPCSettings:
             )
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+
+
+def _scale_entry(d, path):
+    try:
+        v = d["weights"]["thrust_scale_factor"]
+    except (KeyError, TypeError):
+        raise ValueError(f"{path}: [weights] thrust_scale_factor: missing") from None
+    if v == "span":
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{path}: [weights] thrust_scale_factor: expected \"span\" or a number, got {v!r}")
+    return float(v)
 
 
 def _finite_vec(meas, key, n=3):
@@ -284,6 +306,10 @@ class MPCController:
                 raise ValueError(f"thrust_rate_limit_N_per_s must be positive, got {rate!r}")
         self.thrust_rate_limit_N_per_s = rate
         self.du_max_N = rate * self.dt_s
+        scale = (self.f_max_N - self.f_min_N) if settings.thrust_scale_factor == "span" \
+            else float(settings.thrust_scale_factor)
+        #: effective weight on a move of 1 N (MATLAB: Weights.MVRate / ScaleFactor)
+        self.move_rate_weight_per_N = settings.move_rate_weight / scale
         self.solver_time_limit_s = solver_time_limit_s
         self.max_iter = int(max_iter)
         self.eps = float(eps)
@@ -337,7 +363,7 @@ class MPCController:
                 Gam[rows, blk * nu:(blk + 1) * nu] += CAB[i - 1 - j]
         qdiag = np.tile(np.asarray(s.output_weights) ** 2, N)          # M M of eq. (4.22)
         D = np.eye(M * nu) - np.eye(M * nu, k=-nu)                      # moves u_i - u_{i-1}
-        rdu = s.move_rate_weight ** 2
+        rdu = self.move_rate_weight_per_N ** 2
         GtQ = Gam.T * qdiag
         H = GtQ @ Gam + rdu * (D.T @ D)
         H = 0.5 * (H + H.T)
@@ -357,7 +383,7 @@ class MPCController:
         self._l[M * nu:] = -self.du_max_N
         self._u[M * nu:] = self.du_max_N
         self._solver = osqp.OSQP()
-        opts = dict(verbose=False, warm_starting=True, polishing=True, eps_abs=self.eps,
+        opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=self.eps,
                     eps_rel=self.eps, max_iter=self.max_iter, check_termination=5)
         if self.solver_time_limit_s:
             opts["time_limit"] = float(self.solver_time_limit_s)
@@ -395,14 +421,24 @@ class MPCController:
         self.holds = 0
         self._last_out = None
 
-    def _horizon_references(self, t_s, ref):
+    def _horizon_references(self, t_s, ref, raw=None):
         """Reference samples at ``t_s + i dt``, ``i = 0..N`` -> (pos, vel, acc) arrays (N+1, 3).
 
-        ``ref`` is the parsed current reference (``parse_reference`` tuple).
+        Sources, in order: the reference source of :meth:`set_reference_source`;
+        the active trajectory of a scheduler output (``raw.trajectory`` sampled
+        at ``raw.t_maneuver_s + i dt``; a maneuver that becomes due inside the
+        horizon is not foreseen); the Taylor series of the current sample
+        ``ref`` (the parsed ``parse_reference`` tuple).
         """
         N = self.settings.prediction_steps
-        times = t_s + self.dt_s * np.arange(N + 1)
+        steps = self.dt_s * np.arange(N + 1)
+        times = t_s + steps
         fn = self._ref_fn
+        traj = getattr(raw, "trajectory", None) if fn is None else None
+        t_man = getattr(raw, "t_maneuver_s", None)
+        if traj is not None and t_man is not None and hasattr(traj, "sample"):
+            smp = traj.sample(float(t_man) + steps)
+            return (np.asarray(smp[0], float), np.asarray(smp[1], float), np.asarray(smp[2], float))
         if fn is not None:
             if self._ref_fn_vectorized is not False:
                 try:
@@ -504,7 +540,7 @@ class MPCController:
         yaw_ref, maneuvering = ref[5], ref[8]
 
         # horizon references: trajectory, flat attitude (Appendix A), cable direction
-        pos, vel, acc = self._horizon_references(t_s, ref)
+        pos, vel, acc = self._horizon_references(t_s, ref, reference)
         eul = mm.flat_euler(acc, yaw_ref, self.model.gravity_m_s2)
         if self.variant == "D":
             # online swing prediction (3.28)-(3.33), the same model as Controller C ...
