@@ -14,6 +14,7 @@ Scenario TOML (all keys optional except where noted; SI, NED)::
     description = "..."
     duration_s = 10.0
     controller_rate_hz = 100.0     # controller runs at this fixed rate; command held between
+    attitude_rate_hz = 1000.0      # optional: attitude stage (inner loop) at a higher rate
     physics_dt_s = 0.001           # plant RK4 step (1 kHz)
     record_rate_hz = 200.0         # history rows per second (the thesis's 200 points/s)
     payload_source = "direct"      # "direct" (noisy measurement, sec. 3.4.3) or "camera" (sec. 5.3)
@@ -59,7 +60,7 @@ import numpy as np
 BUILTIN = ("sim1", "sim2", "sim3")
 PAYLOAD_SOURCES = ("direct", "camera")
 
-_TOP = {"name", "description", "duration_s", "controller_rate_hz", "physics_dt_s", "record_rate_hz",
+_TOP = {"name", "description", "duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz",
         "payload_source", "vehicle", "controller", "initial", "noise", "plant", "schedule", "shaper",
         "maneuver", "camera"}
 _VEHICLE = {"file", "gravity_m_s2", "cable_length_m", "payload_mass_kg", "quad_mass_kg",
@@ -109,6 +110,7 @@ class Scenario:
     description: str = ""
     duration_s: float = 10.0
     controller_rate_hz: float = 100.0
+    attitude_rate_hz: float | None = None
     physics_dt_s: float = 0.001
     record_rate_hz: float = 200.0
     payload_source: str = "direct"
@@ -171,7 +173,7 @@ class Scenario:
         for key in ("name", "description"):
             if key in data:
                 kw[key] = str(data[key])
-        for key in ("duration_s", "controller_rate_hz", "physics_dt_s", "record_rate_hz"):
+        for key in ("duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz"):
             if key in data:
                 kw[key] = _num(f"{source}: {key}", data[key], positive=True)
         if "payload_source" in data:
@@ -280,6 +282,17 @@ class RunResult:
     error: str | None = None
 
 
+#: controller/reference columns added to the plant's history columns, in this order
+_EXTRA_COLUMNS = (
+    ["ref_x_m", "ref_y_m", "ref_z_m", "ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s", "xy_error_m",
+     "ref_swing_angle_deg", "maneuvering"]
+    + [f"rpm_cmd_{i}" for i in range(4)] + ["thrust_cmd_N"] + [f"moment_cmd_{i}_Nm" for i in range(3)]
+    + [f"f_des_{i}_N" for i in range(3)] + [f"f_oscil_{i}_N" for i in range(3)]
+    + [f"f_path_{i}_N" for i in range(3)] + [f"payload_ref_{i}_m" for i in range(3)]
+    + ["saturated", "held"])
+_VEC_OUTPUTS = (("f_des_N", 17), ("f_oscil_N", 20), ("f_path_N", 23), ("payload_ref_position", 26))
+
+
 def _hold_reference(r0):
     z = np.zeros(3)
     return {"position": np.array(r0, dtype=float), "velocity": z, "acceleration": z, "jerk": z,
@@ -359,8 +372,11 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     plant = Plant(vehicle, scenario.plant_config())
     plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
     gains = scenario.gains_file
+    opts = dict(controller_options or {})
+    if scenario.attitude_rate_hz and str(controller).upper() in ("A", "B", "C"):
+        opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
     ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
-                           rate_hz=scenario.controller_rate_hz, gains=gains, **dict(controller_options or {}))
+                           rate_hz=scenario.controller_rate_hz, gains=gains, **opts)
     enabled = scenario.noise_enabled if noise is None else bool(noise)
     sensor = PayloadMeasurementNoise(scenario.noise_seed if seed is None else int(seed),
                                      sigma_position_m=scenario.sigma_position_m,
@@ -374,53 +390,62 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     hold_ref = _hold_reference(r0)
 
     rate = scenario.controller_rate_hz
-    n_ticks = int(round(scenario.duration_s * rate))
-    sub = max(1, int(round(scenario.record_rate_hz / rate)))        # history rows per controller tick
-    dt_sub = 1.0 / (rate * sub)
-    rec = HistoryRecorder(capacity=n_ticks * sub + 8)
+    tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
+    outer_every = max(1, int(round(tick_rate / rate)))
+    n_ticks = int(round(scenario.duration_s * tick_rate))
+    sub = max(1, int(round(scenario.record_rate_hz / tick_rate)))    # history rows per tick (>= 1)
+    rec_every = max(1, int(round(tick_rate / scenario.record_rate_hz)))
+    dt_sub = 1.0 / (tick_rate * sub)
+    n_rows = (n_ticks // rec_every + 1) * sub + 8
+    rec = HistoryRecorder(capacity=n_rows)
+    extras = np.full((n_rows, len(_EXTRA_COLUMNS)), np.nan)
+    ex_row = np.full(len(_EXTRA_COLUMNS), np.nan)
+    nan3 = np.full(3, np.nan)
+    n_rec = 0
     ctrl.reset(0.0, None, None)
     error = None
     next_progress = 0.05
-    out = None
-    extra: dict[str, Any] = {}
+    ref, sample, maneuvering = hold_ref, None, False
     for k in range(n_ticks + 1):
-        t = k / rate
+        t = k / tick_rate
         state = plant.state
         meas = measure(t, state)
-        if scheduler is not None:
-            ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
-            sample, maneuvering = ref.sample, ref.maneuvering
-        else:
-            ref = hold_ref
-            sample, maneuvering = None, False
+        if k % outer_every == 0:
+            if scheduler is not None:
+                ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+                sample, maneuvering = ref.sample, ref.maneuvering
         out = ctrl.update(t, meas, ref)
-        rp = sample.position if sample is not None else hold_ref["position"]
-        rv = sample.velocity if sample is not None else hold_ref["velocity"]
-        extra = {
-            "ref_x_m": rp[0], "ref_y_m": rp[1], "ref_z_m": rp[2],
-            "ref_vx_m_s": rv[0], "ref_vy_m_s": rv[1], "ref_vz_m_s": rv[2],
-            "xy_error_m": math.hypot(state.quad_position[0] - rp[0], state.quad_position[1] - rp[1]),
-            "ref_swing_angle_deg": out.get("ref_swing_angle_deg", 0.0),
-            "maneuvering": float(maneuvering),
-            "rpm_cmd_{i}": out["rpm"],
-            "thrust_cmd_N": out["thrust_N"],
-            "moment_cmd_{i}_Nm": out["moment_Nm"],
-            "f_des_{i}_N": out.get("f_des_N", np.full(3, np.nan)),
-            "f_oscil_{i}_N": out.get("f_oscil_N", np.full(3, np.nan)),
-            "f_path_{i}_N": out.get("f_path_N", np.full(3, np.nan)),
-            "payload_ref_{i}_m": out.get("payload_ref_position", np.full(3, np.nan)),
-            "saturated": float(bool(out.get("saturated", False))),
-            "held": float(bool(out.get("held", False))),
-        }
-        rec.record(t, plant, extra)
+        record = k % rec_every == 0
+        if record:
+            rp = sample.position if sample is not None else hold_ref["position"]
+            rv = sample.velocity if sample is not None else hold_ref["velocity"]
+            ex_row[0:3] = rp
+            ex_row[3:6] = rv
+            ex_row[7] = out.get("ref_swing_angle_deg", 0.0)
+            ex_row[8] = maneuvering
+            ex_row[9:13] = out["rpm"]
+            ex_row[13] = out["thrust_N"]
+            ex_row[14:17] = out["moment_Nm"]
+            for name, o in _VEC_OUTPUTS:
+                ex_row[o:o + 3] = out.get(name, nan3)
+            ex_row[29] = bool(out.get("saturated", False))
+            ex_row[30] = bool(out.get("held", False))
+            qp = state.quad_position
+            ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+            rec.record(t, plant)
+            extras[n_rec] = ex_row
+            n_rec += 1
         if k == n_ticks:
             break
         try:
             for j in range(sub):
                 plant.step(dt_sub, out["rpm"])
-                if j + 1 < sub:
-                    rec.record(t + (j + 1) * dt_sub, plant, dict(extra, xy_error_m=math.hypot(
-                        plant.state.quad_position[0] - rp[0], plant.state.quad_position[1] - rp[1])))
+                if record and j + 1 < sub:
+                    qp = plant.state.quad_position
+                    ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+                    rec.record(t + (j + 1) * dt_sub, plant)
+                    extras[n_rec] = ex_row
+                    n_rec += 1
         except (RuntimeError, ValueError) as exc:
             error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
             break
@@ -428,6 +453,8 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
             progress((k + 1) / n_ticks)
             next_progress += 0.05
     history = rec.columns()
+    for c, name in enumerate(_EXTRA_COLUMNS):
+        history[name] = extras[:n_rec, c].copy()
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
                               maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
                               wall_time_s=time.perf_counter() - wall0, diverged=error is not None)

@@ -125,11 +125,18 @@ class GeometricController:
     swing_period_s, pendulum_length_m : float, optional
         T_d and l of the swing prediction; default: eq. (3.20) of ``vehicle``
         (match the shaper's design period).
+    attitude_rate_hz : float, optional
+        Run the attitude stage (5, 6) faster than the outer stages (1-4), as an
+        autopilot's inner loop does: call :meth:`update` at this rate; the outer
+        stages then run only every ``1 / rate_hz`` s (their result is held; the
+        thrust of eq. (3.38) is re-projected on the current attitude) and
+        ``reference`` may be None on the other calls. None: single rate.
     """
 
     def __init__(self, vehicle: VehicleParams, gains: ControllerGains | None = None, variant: str = "C",
                  model_scale: float | None = 0.9, rate_hz: float = 100.0,
-                 swing_period_s: float | None = None, pendulum_length_m: float | None = None):
+                 swing_period_s: float | None = None, pendulum_length_m: float | None = None,
+                 attitude_rate_hz: float | None = None):
         variant = str(variant).upper()
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
@@ -143,6 +150,10 @@ class GeometricController:
             raise ValueError(f"model_scale must be > 0, got {model_scale}")
         self.rate_hz = float(rate_hz)
         self.dt_nominal = 1.0 / self.rate_hz
+        if attitude_rate_hz is not None and not attitude_rate_hz >= rate_hz:
+            raise ValueError(f"attitude_rate_hz must be >= rate_hz ({rate_hz}), got {attitude_rate_hz}")
+        self.attitude_rate_hz = float(attitude_rate_hz) if attitude_rate_hz is not None else self.rate_hz
+        self.multirate = self.attitude_rate_hz > self.rate_hz * (1 + 1e-9)
         self.g = float(vehicle.gravity_m_s2)
         self.model_mass_kg = self.model_scale * (vehicle.quad_mass_kg + vehicle.payload_mass_kg)
         self.model_inertia_kg_m2 = tuple(self.model_scale * j for j in vehicle.quad_inertia_kg_m2)
@@ -159,6 +170,8 @@ class GeometricController:
         self._okd = tuple(self.gains.osc_kd_N_s)
         self._t_prev = None
         self._last = None
+        self._t_outer = None
+        self._outer = None
 
     # ------------------------------------------------------------------
     def reset(self, t_s: float = 0.0, measurement=None, reference=None) -> None:
@@ -168,6 +181,8 @@ class GeometricController:
         self.predictor.reset()
         self._t_prev = None
         self._last = None
+        self._t_outer = None
+        self._outer = None
 
     def hover_output(self) -> dict:
         """Safe command used before any valid update: model weight, zero moment."""
@@ -203,6 +218,55 @@ class GeometricController:
         return out
 
     # ------------------------------------------------------------------
+    def _outer_stages(self, t_s, measurement, reference, r, v):
+        """Stages 1-4 of Fig. 3.2 (prediction, oscillation, position, feedforward), or None if invalid."""
+        if self.use_oscillation:
+            rp = _vec(measurement, "payload_position", 3)
+            vp = _vec(measurement, "payload_velocity", 3)
+            if rp is None or vp is None:
+                return None
+        try:
+            rd, vd, ad, jd, sd, yaw, yaw_rate, yaw_acc, maneuvering = parse_reference(reference)
+        except ValueError:
+            return None
+        if self._t_outer is None:
+            dt = self.dt_nominal
+        else:
+            dt = min(max(t_s - self._t_outer, 0.0), 5.0 * self.dt_nominal)
+
+        # 1. swing prediction (3.28)-(3.33)
+        pred = self.predictor
+        if self.use_prediction:
+            rdp, vdp = pred.update(t_s, rd, vd, ad, maneuvering)
+            ref_angle = pred.swing_angle_deg
+        else:
+            rdp, vdp = pred.at_rest(rd, vd)
+            ref_angle = 0.0
+
+        # 2. oscillation controller (3.21)-(3.27)
+        if self.use_oscillation:
+            c = (rp[0] - r[0], rp[1] - r[1], rp[2] - r[2])
+            cdot = (vp[0] - v[0], vp[1] - v[1], vp[2] - v[2])
+            cd = (rdp[0] - rd[0], rdp[1] - rd[1], rdp[2] - rd[2])
+            cddot = (vdp[0] - vd[0], vdp[1] - vd[1], vdp[2] - vd[2])
+            try:
+                fosc = oscillation_force_scalar(c, cdot, cd, cddot, self._okp, self._okd)
+            except ValueError:
+                return None
+        else:
+            fosc = _ZERO3
+
+        # 3. position controller (3.34)-(3.37)
+        fdes, fpath = self.position.update_scalar(dt, r, v, rd, vd, ad, fosc)
+
+        # 4. flatness feedforward (Appendix A)
+        try:
+            _, _, _, wff, wdff = flat_state(ad[0], ad[1], ad[2], jd[0], jd[1], jd[2], sd[0], sd[1], sd[2],
+                                            yaw, yaw_rate, yaw_acc, self.g)
+        except ValueError:
+            wff, wdff = _ZERO3, _ZERO3
+        return fdes, fosc, fpath, rdp, vdp, ref_angle, yaw, wff, wdff
+
     def update(self, t_s: float, measurement, reference) -> dict:
         """One control step (all stages of Fig. 3.2).
 
@@ -237,62 +301,27 @@ class GeometricController:
         qn = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         if not qn > 0.5:
             return self._hold()
-        if self.use_oscillation:
-            rp = _vec(measurement, "payload_position", 3)
-            vp = _vec(measurement, "payload_velocity", 3)
-            if rp is None or vp is None:
-                return self._hold()
-        try:
-            rd, vd, ad, jd, sd, yaw, yaw_rate, yaw_acc, maneuvering = parse_reference(reference)
-        except ValueError:
-            return self._hold()
-
-        if self._t_prev is None:
-            dt = self.dt_nominal
-        else:
-            dt = t_s - self._t_prev
-            if dt < 0.0:
-                dt = 0.0
-            elif dt > 5.0 * self.dt_nominal:
-                dt = 5.0 * self.dt_nominal
-
-        # 1. swing prediction (3.28)-(3.33)
-        pred = self.predictor
-        if self.use_prediction:
-            rdp, vdp = pred.update(t_s, rd, vd, ad, maneuvering)
-            ref_angle = pred.swing_angle_deg
-        else:
-            rdp, vdp = pred.at_rest(rd, vd)
-            ref_angle = 0.0
-
-        # 2. oscillation controller (3.21)-(3.27)
-        if self.use_oscillation:
-            c = (rp[0] - r[0], rp[1] - r[1], rp[2] - r[2])
-            cdot = (vp[0] - v[0], vp[1] - v[1], vp[2] - v[2])
-            cd = (rdp[0] - rd[0], rdp[1] - rd[1], rdp[2] - rd[2])
-            cddot = (vdp[0] - vd[0], vdp[1] - vd[1], vdp[2] - vd[2])
-            try:
-                fosc = oscillation_force_scalar(c, cdot, cd, cddot, self._okp, self._okd)
-            except ValueError:
-                return self._hold()
-        else:
-            fosc = _ZERO3
-
-        # 3. position controller (3.34)-(3.38)
-        fdes, fpath = self.position.update_scalar(dt, r, v, rd, vd, ad, fosc)
         qw, qx, qy, qz = q[0] / qn, q[1] / qn, q[2] / qn, q[3] / qn
         R = quat_to_rows(qw, qx, qy, qz)
+        outer_due = (self._outer is None or not self.multirate
+                     or t_s >= self._t_outer + self.dt_nominal - 1e-9)
+        if outer_due:
+            res = self._outer_stages(t_s, measurement, reference, r, v)
+            if res is None:
+                return self._hold()
+            self._outer = res
+            self._t_outer = t_s
+        fdes, fosc, fpath, rdp, vdp, ref_angle, yaw, wff, wdff = self._outer
         thrust = -(fdes[0] * R[0][2] + fdes[1] * R[1][2] + fdes[2] * R[2][2])   # (3.38)
 
-        # 4. desired attitude (3.39)-(3.41) and feedforward (Appendix A)
+        # 4. desired attitude (3.39)-(3.41)
         qdes, Rd = desired_attitude_scalar(fdes[0], fdes[1], fdes[2], yaw)
-        try:
-            _, _, _, wff, wdff = flat_state(ad[0], ad[1], ad[2], jd[0], jd[1], jd[2], sd[0], sd[1], sd[2],
-                                            yaw, yaw_rate, yaw_acc, self.g)
-        except ValueError:
-            wff, wdff = _ZERO3, _ZERO3
 
         # 5. attitude PID (3.42)-(3.45)
+        if self._t_prev is None:
+            dt = 1.0 / self.attitude_rate_hz
+        else:
+            dt = min(max(t_s - self._t_prev, 0.0), 5.0 * self.dt_nominal)
         m, _ = self.attitude.update_rows(dt, R, w, Rd, wff, wdff)
 
         # 6. allocation and saturation (3.48), sec. 3.3.4
