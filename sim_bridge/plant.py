@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from companion.control.allocation import mixer_matrix
-from companion.frames import angle_from_down_deg, quat_multiply, quat_to_rotation
+from companion.frames import angle_from_down_deg, quat_to_rotation
 from companion.params import VehicleParams
 from sim_bridge.plant_config import PlantConfig
 
@@ -441,7 +441,20 @@ def _diagnostics(x, p, u, out):
 # ---------------------------------------------------------------------------
 # numpy reference right-hand side (used by the solve_ivp mode)
 # ---------------------------------------------------------------------------
-def reference_cable_terms(x: np.ndarray, p: np.ndarray):
+def _rotation(q: np.ndarray) -> np.ndarray:
+    """``R_IQ`` of eq. (3.2) for a quaternion normalised first (numpy)."""
+    w, x, y, z = q / math.sqrt(float(q @ q))
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def reference_cable_terms(x: np.ndarray, p: np.ndarray, r_iq: np.ndarray | None = None,
+                          r_ip: np.ndarray | None = None):
     """Cable tensions, lengths, total force and body moments, eqs. (3.8)-(3.17), in numpy.
 
     Returns
@@ -453,33 +466,36 @@ def reference_cable_terms(x: np.ndarray, p: np.ndarray):
     m_cq, m_cp : ndarray (3,) [N m]
         Tension moments on quadrotor and payload in their body frames (eqs. (3.16), (3.17)).
     """
-    r_iq = quat_to_rotation(x[QQ:QQ + 4] / np.linalg.norm(x[QQ:QQ + 4]))
-    r_ip = quat_to_rotation(x[QP:QP + 4] / np.linalg.norm(x[QP:QP + 4]))
+    r_iq = _rotation(x[QQ:QQ + 4]) if r_iq is None else r_iq
+    r_ip = _rotation(x[QP:QP + 4]) if r_ip is None else r_ip
     nc = int(p[P_NC])
     tensions, lengths = np.zeros(nc), np.zeros(nc)
     f_c, mq_i, mp_i = np.zeros(3), np.zeros(3), np.zeros(3)
     v_q, v_p = x[VQ:VQ + 3], x[VP:VP + 3]
     w_q, w_p = x[WQ:WQ + 3], x[WP:WP + 3]
+    strict = p[P_STRICT] > 0.5
     for c in range(nc):
         o = P_CAB + CAB_STRIDE * c
-        l0, k, b = p[o:o + 3]
+        l0, k, b = p[o], p[o + 1], p[o + 2]
         r_qn, r_pn = p[o + 3:o + 6], p[o + 6:o + 9]
-        r_pq = x[RP:RP + 3] + r_ip @ r_pn - r_iq @ r_qn - x[RQ:RQ + 3]       # eq. (3.11)
-        l = float(np.sqrt(r_pq @ r_pq))                                       # eq. (3.10)
+        rq_i, rp_i = r_iq @ r_qn, r_ip @ r_pn
+        r_pq = x[RP:RP + 3] + rp_i - rq_i - x[RQ:RQ + 3]                       # eq. (3.11)
+        l = math.sqrt(float(r_pq @ r_pq))                                     # eq. (3.10)
         lengths[c] = l
         if l <= 0.0:
             continue
         e = r_pq / l                                                          # eq. (3.12)
-        v_qn = v_q + r_iq @ np.cross(w_q, r_qn)                               # eq. (3.14)
-        v_pn = v_p + r_ip @ np.cross(w_p, r_pn)
+        v_qn = v_q + r_iq @ _cross(w_q, r_qn)                                 # eq. (3.14)
+        v_pn = v_p + r_ip @ _cross(w_p, r_pn)
         l_dot = float((v_pn - v_qn) @ e)                                      # eq. (3.13)
         t = max(0.0, k * (l - l0) + b * l_dot)                                # eq. (3.9)
-        if p[P_STRICT] > 0.5 and l < l0:
+        if strict and l < l0:
             t = 0.0
         tensions[c] = t
-        f_c += t * e                                                          # eq. (3.8)
-        mq_i += np.cross(r_iq @ r_qn, t * e)                                  # eq. (3.16)
-        mp_i += np.cross(r_ip @ r_pn, -t * e)                                 # eq. (3.17)
+        te = t * e
+        f_c += te                                                             # eq. (3.8)
+        mq_i += _cross(rq_i, te)                                              # eq. (3.16)
+        mp_i -= _cross(rp_i, te)                                              # eq. (3.17)
     return tensions, lengths, f_c, r_iq.T @ mq_i, r_ip.T @ mp_i
 
 
@@ -503,12 +519,12 @@ def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.n
     """
     mq, mp, g = p[P_MQ], p[P_MP], p[P_G]
     j_q, j_p = p[P_JQ:P_JQ + 3], p[P_JP:P_JP + 3]
-    _, _, f_c, m_cq, m_cp = reference_cable_terms(x, p)
-    r_iq = quat_to_rotation(x[QQ:QQ + 4] / np.linalg.norm(x[QQ:QQ + 4]))
+    r_iq, r_ip = _rotation(x[QQ:QQ + 4]), _rotation(x[QP:QP + 4])
+    _, _, f_c, m_cq, m_cp = reference_cable_terms(x, p, r_iq, r_ip)
     v_q, v_p = x[VQ:VQ + 3], x[VP:VP + 3]
     w_q, w_p = x[WQ:WQ + 3], x[WP:WP + 3]
     dx = np.zeros_like(x)
-    f_p_ext, f_q_ext = np.zeros(3), np.zeros(3)
+    f_p_ext = f_q_ext = 0.0
     if p[P_MODE] > 0.5:                       # Algorithm 3 hover settling
         thrust, m_t = (mq + mp) * g, -m_cq
         f_p_ext = -p[P_SETTLE_LIN] * mp * (v_p - v_q)
@@ -527,16 +543,19 @@ def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.n
         if p[P_DRAG] > 0.0:
             wind = p[P_WIND:P_WIND + 3] + p[P_GUST:P_GUST + 3] * math.sin(p[P_GUSTW] * t)
             v_air = wind - v_p
-            f_p_ext = p[P_DRAG] * np.linalg.norm(v_air) * v_air
-    g_vec = np.array([0.0, 0.0, g])
+            f_p_ext = p[P_DRAG] * math.sqrt(float(v_air @ v_air)) * v_air
     dx[RQ:RQ + 3] = v_q
     dx[RP:RP + 3] = v_p
-    dx[VQ:VQ + 3] = g_vec + (r_iq @ np.array([0.0, 0.0, -thrust]) + f_c + f_q_ext) / mq   # eqs. (3.5), (3.7)
-    dx[VP:VP + 3] = g_vec + (-f_c + f_p_ext) / mp
-    dx[WQ:WQ + 3] = (m_t + m_cq - np.cross(w_q, j_q * w_q)) / j_q                          # eqs. (3.6), (3.15)
-    dx[WP:WP + 3] = (m_cp - np.cross(w_p, j_p * w_p)) / j_p
-    dx[QQ:QQ + 4] = 0.5 * quat_multiply(x[QQ:QQ + 4], np.concatenate(([0.0], w_q)))        # eq. (3.18)
-    dx[QP:QP + 4] = 0.5 * quat_multiply(x[QP:QP + 4], np.concatenate(([0.0], w_p)))
+    dx[VQ:VQ + 3] = (-thrust * r_iq[:, 2] + f_c + f_q_ext) / mq               # eqs. (3.5), (3.7)
+    dx[VP:VP + 3] = (-f_c + f_p_ext) / mp
+    dx[VQ + 2] += g
+    dx[VP + 2] += g
+    dx[WQ:WQ + 3] = (m_t + m_cq - _cross(w_q, j_q * w_q)) / j_q               # eqs. (3.6), (3.15)
+    dx[WP:WP + 3] = (m_cp - _cross(w_p, j_p * w_p)) / j_p
+    for o, w in ((QQ, w_q), (QP, w_p)):                                       # eq. (3.18) with (3.19)
+        qw, qv = x[o], x[o + 1:o + 4]
+        dx[o] = -0.5 * float(qv @ w)
+        dx[o + 1:o + 4] = 0.5 * (qw * w + _cross(qv, w))
     return dx
 
 
@@ -586,6 +605,16 @@ def _vec(name: str, v: Any, n: int = 3) -> np.ndarray:
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: expected {n} finite numbers, got {v!r}")
     return a
+
+
+def _check_dt(dt: Any) -> float:
+    try:
+        f = float(dt)
+    except (TypeError, ValueError):
+        f = math.nan
+    if not (math.isfinite(f) and f > 0.0):
+        raise ValueError(f"dt: expected a finite time step > 0 [s], got {dt!r}")
+    return f
 
 
 # ---------------------------------------------------------------------------
@@ -778,29 +807,31 @@ class Plant:
             rpm_arr[:] = rpm
         except (ValueError, TypeError):
             raise ValueError(f"rpm: expected 4 motor speeds [RPM], got {rpm!r}") from None
-        if self._impulse_pending:
-            t_imp = self.config.impulse_time_s
-            if self.time_s <= t_imp < self.time_s + dt:
-                first = t_imp - self.time_s
-                if first > 0.0:
-                    self._advance(first, rpm_arr)
-                self._x[VP:VP + 3] += np.asarray(self.config.impulse_N_s) / self.vehicle.payload_mass_kg
-                self._impulse_pending = False
-                rest = dt - first
-                if rest > 0.0:
-                    self._advance(rest, rpm_arr)
-                self.time_s = t_imp + rest
-                self._cache = None
-                return
-            if t_imp < self.time_s:
-                self._impulse_pending = False
+        if self._impulse_pending and self.config.impulse_time_s < self.time_s + dt:
+            # an impulse due inside this segment (or already due): split the segment there
+            dt = _check_dt(dt)
+            first = max(0.0, self.config.impulse_time_s - self.time_s)
+            if first > 0.0:
+                self._advance(first, rpm_arr)
+            self._x[VP:VP + 3] += np.asarray(self.config.impulse_N_s) / self.vehicle.payload_mass_kg
+            self._impulse_pending = False
+            if dt - first > 0.0:
+                self._advance(dt - first, rpm_arr)
+            self.time_s += dt
+            self._cache = None
+            return
         self._advance(dt, rpm_arr)
         self.time_s += dt
         self._cache = None
 
     def _advance(self, dt: float, rpm_arr: np.ndarray) -> None:
         if self._fast:
-            status = _rk4_advance(self._x, self._p, rpm_arr, self._u, self.time_s, dt, self._h_max, self._work)
+            try:
+                dtf = float(dt)
+            except (TypeError, ValueError):
+                dtf = math.nan
+            status = _rk4_advance(self._x, self._p, rpm_arr, self._u, float(self.time_s), dtf, self._h_max,
+                                  self._work)
             if status == 0:
                 return
             self._raise(status, dt)
@@ -817,8 +848,7 @@ class Plant:
     def _advance_reference(self, dt: float, rpm_arr: np.ndarray) -> None:
         from scipy.integrate import solve_ivp
 
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            self._raise(-1, dt)
+        dt = _check_dt(dt)
         if not _prepare_inputs(self._x, self._p, rpm_arr, self._u):
             self._raise(-2, dt)
         p, u = self._p, self._u.copy()
