@@ -244,7 +244,7 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
                     return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 is below thrust_min_m_s2 = "
                                              f"{fmin:.4g} at t = {t:.4g} s", t, sections)
                 if rate > wmax:
-                    side = " (limit from the left: jerk jumps there)" if u == piece_end and k < len(edges) - 1 else ""
+                    side = " (limit from the left: jerk jumps there)" if u == piece_end else ""
                     return FeasibilityResult("infeasible", f"roll/pitch body rate {rate:.4g} rad/s exceeds "
                                              f"body_rate_max_rad_s = {wmax:.4g} at t = {t:.4g} s{side}",
                                              t, sections)

@@ -75,7 +75,10 @@ _NDER = 5
 _J = np.arange(_NCOEF)
 _FALL = np.array([[math.perm(j, d) if j >= d else 0 for j in range(_NCOEF)]
                   for d in range(_NDER)], dtype=float)
-_POW = np.array([[max(j - d, 0) for j in range(_NCOEF)] for d in range(_NDER)])
+# Algorithm-2 table: entry [m, d] multiplies u^m in derivative d: (m+d)!/m! c_{m+d} (0 if m+d > 5)
+_TABLE_INDEX = np.array([[min(m + d, _NCOEF - 1) for d in range(_NDER)] for m in range(_NCOEF)])
+_TABLE_FACTOR = np.array([[math.perm(m + d, d) if m + d < _NCOEF else 0.0 for d in range(_NDER)]
+                          for m in range(_NCOEF)])[None, :, :, None]
 # Taylor-shift (re-centring) table: c'_j = sum_{m >= j} C(m, j) h^(m-j) c_m
 _BINOM = np.array([[math.comb(m, j) if m >= j else 0 for m in range(_NCOEF)]
                    for j in range(_NCOEF)], dtype=float)
@@ -319,6 +322,11 @@ class ShapedTrajectory:
         self.breakpoints_s = edges
         self.piece_origins_s = np.concatenate([[0.0], edges])
         self.piece_coefficients = np.concatenate([pre[None], coef, post[None]])
+        # Algorithm 2 table: derivative d of piece k is sum_m u^m table[k, m, d, :], with
+        # table[k, m, d] = (m+d)!/m! * c_{m+d}; flattened to (pieces, 6, 15) for one product per call
+        table = self.piece_coefficients[:, _TABLE_INDEX, :] * _TABLE_FACTOR   # (pieces, 6, 5, 3)
+        self._table = table.reshape(table.shape[0], _NCOEF, _NDER * 3)
+        self._table_list = list(self._table)
         self._edges_list = edges.tolist()
         self._origins_list = self.piece_origins_s.tolist()
         for arr in (self.breakpoints_s, self.piece_origins_s, self.piece_coefficients):
@@ -348,9 +356,9 @@ class ShapedTrajectory:
                 raise ValueError(f"t must be finite, got {t!r}")
             k = bisect.bisect_right(self._edges_list, tf)
             u = tf - self._origins_list[k]
-            up = np.array([1.0, u, u * u, u ** 3, u ** 4, u ** 5])
-            out = (_FALL * up[_POW]) @ self.piece_coefficients[k]
-            return TrajectorySample(out[0], out[1], out[2], out[3], out[4])
+            u2 = u * u
+            out = np.array((1.0, u, u2, u2 * u, u2 * u2, u2 * u2 * u)) @ self._table_list[k]
+            return TrajectorySample(out[0:3], out[3:6], out[6:9], out[9:12], out[12:15])
         ta = np.asarray(t, dtype=float)
         if not np.all(np.isfinite(ta)):
             raise ValueError("t must be finite (no NaN/inf)")
@@ -358,10 +366,9 @@ class ShapedTrajectory:
         k = np.searchsorted(self.breakpoints_s, flat, side="right")
         u = flat - self.piece_origins_s[k]
         up = u[:, None] ** _J                                       # (N, 6)
-        w = _FALL * up[:, _POW]                                     # (N, 5, 6)
-        out = np.einsum("ndj,nja->dna", w, self.piece_coefficients[k])
+        out = np.einsum("nm,nmq->nq", up, self._table[k])           # (N, 15)
         shape = ta.shape + (3,)
-        return TrajectorySample(*(out[d].reshape(shape) for d in range(_NDER)))
+        return TrajectorySample(*(out[:, 3 * d:3 * d + 3].reshape(shape) for d in range(_NDER)))
 
     __call__ = sample
 
