@@ -124,11 +124,12 @@ def _frames_check(path: str, lines, n: int, frames: dict[str, tuple[str, int]]) 
                                         "record a longer run or pass a smaller --frame-* value", column)
 
 
-def _finish(args, files: dict, snippet: str) -> None:
-    """Validate the vehicle update, then write --out and --update (nothing on error)."""
+def _finish(args, files: dict, snippet: str, emit) -> None:
+    """Validate the vehicle update, print the results (``emit``), then write --out and --update."""
     from calibration.report import atomic_write_text, merged_vehicle_text, write_output_dir
 
     merged = merged_vehicle_text(args.update, snippet) if args.update else None
+    emit()
     if args.out:
         paths = write_output_dir(args.out, files)
         print(f"wrote {', '.join(str(p) for p in paths)}")
@@ -196,15 +197,17 @@ def _run_propeller(args) -> int:
         files["propeller_torque.png"] = lambda p: report.plot_line_fit(
             p, x, fit.torque_s_Nm, fit.torque_sign * fit.k_q_Nm_per_rpm2, title="Moment versus RPM$^2$ (eq. 5.12)",
             xlabel="RPM$^2$", ylabel="torque [N m]", r2=fit.torque.r2)
-    _warn(warnings)
-    for n in s.notes:
-        print(f"note: {n}")
-    print(f"{s.path}: {s.rpm.size} samples, RPM from '{s.rpm_column}'")
-    print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
-          f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
-    print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
-          f"torque sign {fit.torque_sign:+d}; k_q/k_t = {fit.moment_constant_m:.5g} m")
-    _finish(args, files, snippet)
+    def emit():
+        _warn(warnings)
+        for n in s.notes:
+            print(f"note: {n}")
+        print(f"{s.path}: {s.rpm.size} samples, RPM from '{s.rpm_column}'")
+        print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
+              f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
+        print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
+              f"torque sign {fit.torque_sign:+d}; k_q/k_t = {fit.moment_constant_m:.5g} m")
+
+    _finish(args, files, snippet, emit)
     return 0
 
 
@@ -321,13 +324,15 @@ def _run_esc(args) -> int:
         tn = (np.where(np.asarray(rpm_pts) > 0, rpm_pts, 0.0) / fit.rpm_max) ** 2
         files["esc_thrust_curve.png"] = lambda p: report.plot_thrust_curve(
             p, pwm_pts, tn, pwm_min, pwm_max, fit.thr_mdl_fac)
-    _warn(warnings)
-    for n in notes:
-        print(f"note: {n}")
-    print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM")
-    print(f"PWM = {fit.pwm_coefficients[0]:.5g} RPM^2 + {fit.pwm_coefficients[1]:.6g} RPM + "
-          f"{fit.pwm_coefficients[2]:.6g}  (R^2 {fit.r2:.5f}, rms {fit.rms_residual_us:.2f} us)")
-    print(f"Omega_min = {fit.rpm_min:.0f} RPM at PWM {fit.rpm_min_pwm_us:.0f}; "
-          f"Omega_max = {fit.rpm_max:.0f} RPM at PWM {pwm_max:.0f}; THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
-    _finish(args, files, snippet)
+    def emit():
+        _warn(warnings)
+        for n in notes:
+            print(f"note: {n}")
+        print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM")
+        print(f"PWM = {fit.pwm_coefficients[0]:.5g} RPM^2 + {fit.pwm_coefficients[1]:.6g} RPM + "
+              f"{fit.pwm_coefficients[2]:.6g}  (R^2 {fit.r2:.5f}, rms {fit.rms_residual_us:.2f} us)")
+        print(f"Omega_min = {fit.rpm_min:.0f} RPM at PWM {fit.rpm_min_pwm_us:.0f}; "
+              f"Omega_max = {fit.rpm_max:.0f} RPM at PWM {pwm_max:.0f}; THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
+
+    _finish(args, files, snippet, emit)
     return 0

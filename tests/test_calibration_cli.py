@@ -253,3 +253,17 @@ def test_update_target_missing_exit_2(tyto, tmp_path, capsys):
     assert main(["calibrate", "propeller", str(tyto), "--out", str(out), "--update", str(tmp_path / "no.toml")]) == 2
     assert "vehicle file not found" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_update_that_would_break_the_vehicle_file_is_refused(tyto, tmp_path, capsys):
+    """The merged vehicle file is validated with VehicleParams before anything is written: a vehicle
+    file that does not load (here: no [[cable]]) gives one error line, exit 2, no report, no change."""
+    vehicle = tmp_path / "v.toml"
+    text = default_vehicle_path().read_text()
+    broken = text.replace("[[cable]]", "[cable_removed]")
+    vehicle.write_text(broken)
+    out = tmp_path / "o"
+    assert main(["calibrate", "propeller", str(tyto), "--out", str(out), "--update", str(vehicle)]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "cable" in err[0] and "v.toml" in err[0]
+    assert not out.exists() and vehicle.read_text() == broken
