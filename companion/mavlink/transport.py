@@ -323,7 +323,10 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self.peer: Any = None
-        self._queue: asyncio.Queue = asyncio.Queue(maxsize=queue_size)
+        if queue_size < 0:
+            raise ValueError(f"queue_size must be >= 0, got {queue_size}")
+        self._use_queue = queue_size > 0
+        self._queue: asyncio.Queue = asyncio.Queue(maxsize=max(queue_size, 1))
         self._closed = False
         self._closed_event = asyncio.Event()
         self._transport: Any = None       # asyncio transport (udp / tcp)
@@ -483,6 +486,8 @@ class MavlinkLink:
                 cb(m)
             except Exception:
                 pass
+        if not self._use_queue:
+            return
         if self._queue.full():
             try:
                 self._queue.get_nowait()
@@ -653,7 +658,9 @@ async def open_link(url: str, *, source_system: int, source_component: int,
     tlog_path : path, optional
         Append every sent/accepted frame to this pymavlink tlog.
     queue_size : int
-        Receive queue length; the oldest message is dropped when full.
+        Receive queue length; the oldest message is dropped when full. 0: no
+        queue at all (messages only reach :meth:`MavlinkLink.add_listener`
+        callbacks, synchronously, as they are parsed; ``recv`` then never returns).
 
     Returns
     -------
