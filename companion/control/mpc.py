@@ -583,7 +583,7 @@ class MPCController:
         self._u[nv:nv + nu] = self._u_prev + self.du_max_N
         self._solver.update(q=q, l=self._l, u=self._u)
         t0 = time.perf_counter()
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         solve_time = time.perf_counter() - t0
         status = str(res.info.status)
         z = res.x
