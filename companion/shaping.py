@@ -17,10 +17,11 @@ kind       impulses (``K`` of eq. (2.8), ``V`` = ``vtol``)             duration
 ``3ei``    Singhose's three-hump EI (undamped)                         ``2T_d``
 =========  =========================================================  ============
 
-The EI family is implemented in closed form for ``zeta = 0`` only (as the
-thesis uses it, Algorithm 1 input ``zeta_IS = 0``); :func:`make_shaper` raises
-``ValueError`` for an EI-family shaper with non-zero damping rather than
-returning an unverified approximation.
+The EI family is closed-form for ``zeta = 0`` (as the thesis uses it,
+Algorithm 1 input ``zeta_IS = 0``). For ``0 < zeta <= 0.25`` the same defining
+conditions on eq. (2.3) (zeros, humps of height ``V_tol``) are solved
+numerically for the damped mode and verified (:func:`_damped_ei_design`);
+larger damping raises ``ValueError``.
 
 Pure math, no I/O.
 """
@@ -40,6 +41,8 @@ __all__ = [
 SHAPER_KINDS = ("zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
 _BINOMIAL_ORDER = {"zv": 1, "zvd": 2, "zvdd": 3, "zvddd": 4}
 _EI_KINDS = ("ei", "2ei", "3ei")
+#: Largest design damping ratio for which damped EI-family shapers are solved.
+EI_MAX_ZETA = 0.25
 
 
 @dataclass(frozen=True)
@@ -142,7 +145,8 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         Damped period ``T_d`` of the mode [s], eq. (2.4); e.g. eq. (2.56) or (3.20).
     zeta : float, optional
         Design damping ratio ``zeta_IS`` in ``[0, 1)``. The ZV family uses it
-        through ``K`` of eq. (2.8); the EI family supports only ``0``.
+        through ``K`` of eq. (2.8); the EI family is closed-form at 0 and
+        solved numerically for ``0 < zeta <= 0.25``.
     vtol : float, optional
         Tolerable residual vibration ``V_tol`` (fraction, default 0.05 as in
         the thesis) of the EI family, in ``(0, 1)``.
@@ -156,7 +160,7 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
     ValueError
         Unknown ``kind``, non-positive / non-finite ``period_s``, ``zeta``
         outside ``[0, 1)``, ``vtol`` outside ``(0, 1)``, or an EI-family shaper
-        with ``zeta != 0``.
+        with ``zeta > 0.25`` (or a damped design that does not converge).
     """
     if not isinstance(kind, str):
         raise ValueError(f"kind must be a string, one of {SHAPER_KINDS}, got {kind!r}")
@@ -179,10 +183,11 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         return Shaper(k, period, z, v, amps, times)
 
     if z != 0.0:
-        raise ValueError(
-            f"zeta: the {k.upper()} shaper is implemented for an undamped mode only "
-            f"(zeta = 0, as in the thesis's Algorithm 1); got zeta = {z!r}. Use a ZV-family "
-            "shaper for a damped design.")
+        if z > EI_MAX_ZETA:
+            raise ValueError(f"zeta: damped {k.upper()} shapers are designed for zeta <= {EI_MAX_ZETA}; "
+                             f"got zeta = {z!r}. Use a ZV-family shaper for heavier damping.")
+        amps, times_norm = _damped_ei_design(k, z, v)
+        return Shaper(k, period, z, v, amps, period * times_norm)
     if k == "ei":
         # eq. (2.10)
         amps = np.array([(1.0 + v) / 4.0, (1.0 - v) / 2.0, (1.0 + v) / 4.0])
@@ -323,3 +328,95 @@ def insensitivity_width(shaper: Shaper, vtol: float | None = None, zeta: float |
 
     return edge(+1) - edge(-1)
 
+
+
+# --------------------------------------------------------------------------- #
+# Damped EI-family shapers, solved numerically
+# --------------------------------------------------------------------------- #
+# Constraint structure of the undamped closed forms (eqs. (2.10)-(2.12), 3EI), kept for zeta > 0:
+# (what happens at the design frequency, number of extra zero-vibration frequencies, number of
+# extra humps). EI: PRV = V_tol with zero slope at omega_IS, zeros either side. 2EI: zero at
+# omega_IS, zeros beyond two humps of height V_tol. 3EI: a hump of height V_tol at omega_IS, two
+# more humps of height V_tol, four zeros.
+_EI_STRUCTURE = {"ei": ("hump", 2, 0), "2ei": ("zero", 2, 2), "3ei": ("hump", 4, 2)}
+
+
+def _vibration_vector(a: np.ndarray, t: np.ndarray, w: float, zeta: float):
+    """``S = sum A_i e^{(zeta + i sqrt(1-zeta^2)) w (t_i - t_n)}`` (so ``|S|`` is eq. (2.3)) and dS/dw."""
+    s = complex(zeta, math.sqrt(1.0 - zeta * zeta))
+    e = np.exp(s * w * (t - t[-1]))
+    return np.sum(a * e), np.sum(a * s * (t - t[-1]) * e)
+
+
+def _undamped_features(kind: str, vtol: float) -> tuple[Shaper, np.ndarray, np.ndarray]:
+    """Frequency ratios of the zeros and humps (other than omega_IS) of an undamped EI-family shaper."""
+    sh = make_shaper(kind, 1.0, 0.0, vtol)
+    r = np.linspace(0.2, 1.8, 16001)
+    p = prv_vs_frequency_ratio(sh, r)
+    i = np.arange(1, r.size - 1)
+    away = np.abs(r[i] - 1.0) > 1e-3
+    mins = i[(p[i] < p[i - 1]) & (p[i] <= p[i + 1]) & (p[i] < 0.2 * vtol) & away]
+    maxs = i[(p[i] > p[i - 1]) & (p[i] >= p[i + 1]) & (np.abs(p[i] - vtol) < 0.05 * vtol) & away]
+    return sh, r[mins], r[maxs]
+
+
+_DAMPED_EI_CACHE: dict[tuple[str, float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _damped_ei_design(kind: str, zeta: float, vtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitudes and times (in units of T_d) of a damped EI-family shaper.
+
+    The undamped shaper's defining conditions on eq. (2.3) are imposed with the
+    damped mode (true damping = ``zeta``, frequency swept): ``sum A_i = 1``;
+    at ``omega_IS`` PRV = 0 (2EI) or PRV = V_tol with dPRV/domega = 0 (EI, 3EI);
+    PRV = 0 at 2 (EI, 2EI) or 4 (3EI) further frequencies; humps of height
+    V_tol with zero slope at 0 (EI) or 2 (2EI, 3EI) further frequencies. The
+    square system (amplitudes, times t_2..t_n and the unknown frequencies) is
+    solved by Newton iterations (scipy ``fsolve``) with continuation in zeta
+    from the closed form at zeta = 0; the result is checked (residual,
+    positive amplitudes, increasing times) or a ``ValueError`` is raised.
+    """
+    key = (kind, zeta, vtol)
+    if key in _DAMPED_EI_CACHE:
+        return _DAMPED_EI_CACHE[key]
+    from scipy.optimize import fsolve
+
+    centre, n_zero, n_hump = _EI_STRUCTURE[kind]
+    sh, zero_r, hump_r = _undamped_features(kind, vtol)
+    if zero_r.size != n_zero or hump_r.size != n_hump:  # pragma: no cover - structure of the closed forms
+        raise ValueError(f"vtol: cannot identify the {kind.upper()} zero/hump structure for vtol = {vtol!r}")
+    n = sh.n_impulses
+    two_pi = 2.0 * math.pi
+    x = np.concatenate([sh.amplitudes[:-1], sh.times[1:], two_pi * zero_r, two_pi * hump_r])
+
+    def unpack(x):
+        a = np.append(x[:n - 1], 1.0 - np.sum(x[:n - 1]))
+        t = np.concatenate([[0.0], x[n - 1:2 * n - 2]])
+        return a, t, x[2 * n - 2:2 * n - 2 + n_zero], x[2 * n - 2 + n_zero:]
+
+    def equations(x, z):
+        a, t, wz, wh = unpack(x)
+        w_is = two_pi / math.sqrt(1.0 - z * z)     # T_d = 1
+        out = []
+        s, ds = _vibration_vector(a, t, w_is, z)
+        out += [s.real, s.imag] if centre == "zero" else [abs(s) ** 2 - vtol ** 2, (s.conjugate() * ds).real]
+        for w in wz:
+            s, _ = _vibration_vector(a, t, w, z)
+            out += [s.real, s.imag]
+        for w in wh:
+            s, ds = _vibration_vector(a, t, w, z)
+            out += [abs(s) ** 2 - vtol ** 2, (s.conjugate() * ds).real]
+        return np.array(out)
+
+    steps = np.linspace(0.0, zeta, max(2, int(math.ceil(zeta / 0.02)) + 1))[1:]
+    for z in steps:
+        x, _info, ier, msg = fsolve(equations, x, args=(float(z),), full_output=True, xtol=1e-13)
+        a, t, _, _ = unpack(x)
+        if (ier != 1 or np.max(np.abs(equations(x, float(z)))) > 1e-10
+                or np.any(a <= 0.0) or np.any(np.diff(t) <= 0.0)):
+            raise ValueError(f"zeta: no damped {kind.upper()} design found at zeta = {z:.4g} "
+                             f"(vtol = {vtol!r}): {msg.strip()}")
+    a, t, _, _ = unpack(x)
+    a = a / a.sum()
+    _DAMPED_EI_CACHE[key] = (a, t)
+    return a, t

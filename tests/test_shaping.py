@@ -16,7 +16,7 @@ EXPECTED_WIDTH = {"zv": 0.064, "zvd": 0.287, "zvdd": 0.480, "ei": 0.399, "2ei": 
 @pytest.mark.parametrize("kind", SHAPER_KINDS)
 def test_amplitudes_normalised_positive_and_times_start_at_zero(kind):
     """Sec. 2.2: impulses sum to one (the shaped command never exceeds the original), t_1 = 0."""
-    for zeta in ((0.0, 0.05, 0.3) if kind.startswith("zv") else (0.0,)):
+    for zeta in ((0.0, 0.05, 0.3) if kind.startswith("zv") else (0.0, 0.05, 0.2)):
         s = make_shaper(kind, T_D, zeta=zeta)
         assert abs(s.amplitudes.sum() - 1.0) <= 1e-12
         assert np.all(s.amplitudes > 0)
@@ -146,8 +146,39 @@ def test_bad_input_raises_value_error_naming_argument():
     with pytest.raises(ValueError, match="zeta"):
         make_shaper("zv", 1.0, zeta=1.0)
     with pytest.raises(ValueError, match="zeta"):
-        make_shaper("2ei", 1.0, zeta=0.05)
+        make_shaper("2ei", 1.0, zeta=0.3)
     with pytest.raises(ValueError, match="vtol"):
         make_shaper("ei", 1.0, vtol=0.0)
     with pytest.raises(ValueError, match="zeta"):
         residual_vibration(make_shaper("zv", 1.0), 1.0, zeta=-0.1)
+
+
+@pytest.mark.parametrize("zeta", [0.03, 0.12, 0.25])
+@pytest.mark.parametrize("kind", ["ei", "2ei", "3ei"])
+def test_damped_ei_family_meets_its_defining_conditions(kind, zeta):
+    """Damped EI-family shapers (solved numerically): with the true damping equal to the design one,
+    PRV (eq. (2.3)) is V_tol (EI, 3EI) or 0 (2EI) at omega_IS, stays <= V_tol over the insensitive band
+    and touches it at the humps; they are more robust there than the undamped design."""
+    v = 0.05
+    s = make_shaper(kind, T_D, zeta=zeta, vtol=v)
+    assert abs(s.amplitudes.sum() - 1.0) <= 1e-12 and np.all(s.amplitudes > 0)
+    assert s.times[0] == 0.0 and np.all(np.diff(s.times) > 0)
+    at_design = float(prv_vs_frequency_ratio(s, 1.0))
+    assert at_design == pytest.approx(0.0 if kind == "2ei" else v, abs=1e-10)
+    r = np.linspace(0.3, 2.5, 44001)
+    prv = prv_vs_frequency_ratio(s, r)
+    zeros = r[1:-1][(prv[1:-1] < prv[:-2]) & (prv[1:-1] <= prv[2:]) & (prv[1:-1] < 1e-3)]
+    band = (r >= zeros.min()) & (r <= zeros.max())
+    assert prv[band].max() == pytest.approx(v, abs=1e-6)          # humps touch, never exceed, V_tol
+    undamped = make_shaper(kind, T_D)
+    assert float(prv_vs_frequency_ratio(undamped, 1.0, zeta=zeta)) > at_design + 1e-3 or kind != "2ei"
+    assert insensitivity_width(s) > insensitivity_width(undamped, zeta=zeta) - 1e-9
+
+
+def test_damped_ei_tends_to_the_closed_form():
+    """As zeta -> 0 the numerical damped design tends to eqs. (2.10)-(2.12) / the 3EI closed form."""
+    for kind in ("ei", "2ei", "3ei"):
+        a = make_shaper(kind, 1.0, zeta=1e-7)
+        b = make_shaper(kind, 1.0)
+        assert np.allclose(a.amplitudes, b.amplitudes, atol=1e-5)
+        assert np.allclose(a.times, b.times, atol=1e-5)
