@@ -214,6 +214,11 @@ def _finite_vec(meas, key, n=3):
     return a
 
 
+def _cross3(a, b):
+    """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -475,7 +480,7 @@ class MPCController:
         R = quat_to_rotation(q / np.linalg.norm(q))
         eul = rotation_to_euler(R)
         r_piv = r + R @ self._attach
-        v_piv = v + R @ np.cross(w, self._attach)
+        v_piv = v + R @ _cross3(w, self._attach)
         c = rp - r_piv
         cn = float(np.linalg.norm(c))
         if not cn > 1e-6:
@@ -483,7 +488,7 @@ class MPCController:
         ch = c / cn
         cdot = vp - v_piv
         chd = (cdot - ch * (ch @ cdot)) / cn                 # eq. (3.25)
-        Om = np.cross(ch, chd)                               # c_hatdot = Omega x c_hat, Omega . c_hat = 0
+        Om = _cross3(ch, chd)                               # c_hatdot = Omega x c_hat, Omega . c_hat = 0
         x = np.empty(mm.N_STATES)
         x[0:3] = r
         x[3:6] = v

@@ -339,10 +339,18 @@ def flat_euler(acceleration, yaw_rad, g: float) -> np.ndarray:
     t = a - np.array([0.0, 0.0, g])
     z = -t / np.linalg.norm(t, axis=1, keepdims=True)
     psi = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (a.shape[0],))
-    xc = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
-    y = np.cross(z, xc)
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    x = np.cross(y, z)
+    cp, sp = np.cos(psi), np.sin(psi)
+    zx, zy, zz = z[:, 0], z[:, 1], z[:, 2]
+    # y = z x x_C with x_C = [cos psi, sin psi, 0] (A.10), normalised
+    yx, yy, yz = -zz * sp, zz * cp, zx * sp - zy * cp
+    ny = np.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / ny, yy / ny, yz / ny
+    # x = y x z (A.12)
+    xx = yy * zz - yz * zy
+    xy = yz * zx - yx * zz
+    xz = yx * zy - yy * zx
+    x = np.stack([xx, xy, xz], axis=1)
+    y = np.stack([yx, yy, yz], axis=1)
     # R = [x y z] columns: R[2,0] = x_z, R[2,1] = y_z, R[2,2] = z_z, R[1,0] = x_y, R[0,0] = x_x
     pitch = -np.arcsin(np.clip(x[:, 2], -1.0, 1.0))
     roll = np.arctan2(y[:, 2], z[:, 2])
@@ -387,6 +395,36 @@ class SwingPropagator:
         self.gam_da = E[:2, 3] / dt_s
         self.dt_s = dt_s
 
+    def horizon_matrices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Matrices of the n-step recursion: ``e_{1..n} = P @ [e_0; edot_0] + G @ a_{0..n}``.
+
+        Returns
+        -------
+        P : ndarray (n, 2)
+        G : ndarray (n, n + 1)
+        """
+        cached = getattr(self, "_mats", {}).get(n)
+        if cached is not None:
+            return cached
+        P = np.empty((n, 2))
+        G = np.zeros((n, n + 1))
+        Phi_k = np.eye(2)
+        # s_{k+1} = Phi s_k + (ga - gd) a_k + gd a_{k+1}
+        b0 = self.gam_a - self.gam_da
+        b1 = self.gam_da
+        Gs = np.zeros((2, n + 1))            # state rows of the input map, updated recursively
+        for k in range(n):
+            Phi_k = self.phi @ Phi_k
+            Gs = self.phi @ Gs
+            Gs[:, k] += b0
+            Gs[:, k + 1] += b1
+            P[k] = Phi_k[0]
+            G[k] = Gs[0]
+        if not hasattr(self, "_mats"):
+            self._mats = {}
+        self._mats[n] = (P, G)
+        return P, G
+
     def propagate(self, offset, offset_rate, acc_xy):
         """Propagate the offsets over a horizon.
 
@@ -403,15 +441,9 @@ class SwingPropagator:
             Offsets ``e`` at ``t_1 .. t_n`` [m].
         """
         acc_xy = np.asarray(acc_xy, dtype=float)
-        n = acc_xy.shape[0] - 1
-        s = np.stack([np.asarray(offset, float), np.asarray(offset_rate, float)])   # (2 states, 2 axes)
-        out = np.empty((n, 2))
-        phi, ga, gd = self.phi, self.gam_a, self.gam_da
-        for k in range(n):
-            a0 = acc_xy[k]
-            s = phi @ s + np.outer(ga, a0) + np.outer(gd, acc_xy[k + 1] - a0)
-            out[k] = s[0]
-        return out
+        P, G = self.horizon_matrices(acc_xy.shape[0] - 1)
+        s0 = np.array([offset, offset_rate], dtype=float)          # (2 states, 2 axes)
+        return P @ s0 + G @ acc_xy
 
 
 def cable_direction_from_offsets(dxy, length_m: float) -> np.ndarray:
