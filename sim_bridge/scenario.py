@@ -300,38 +300,42 @@ def _hold_reference(r0):
 
 
 def _make_payload_source(scenario: Scenario, vehicle, noise):
-    """Callable ``(t, state) -> measurement dict`` for the configured payload source."""
+    """Callable ``(t, state, last_output, last_sample) -> measurement dict`` for the payload source.
+
+    ``"direct"``: the plant's payload state plus the sec. 3.4.3 noise.
+    ``"camera"``: the downward camera of sec. 5.3 (``sim_bridge.camera.CameraModel``,
+    options from the scenario's ``[camera]`` table: ``rate_hz``, ``noise_std_tan``,
+    ``dropout_probability``, ``seed``) feeding ``CameraPayloadSource`` (eqs. (5.1)-(5.10)
+    with its stale-data fallback; options in ``[camera.estimator]``:
+    ``velocity_filter_tau_s``, ``max_stale_s``).
+    """
     if scenario.payload_source == "direct":
-        return lambda t, state: noise.measure(t, state)
-    from companion.estimation.camera import CameraPayloadEstimator  # noqa: F401  (availability check)
+        return lambda t, state, last_out, last_sample: noise.measure(t, state)
+    from companion.estimation.camera import CameraPayloadSource
     from sim_bridge.camera import CameraModel
 
     cam_opts = dict(scenario.camera)
-    est_opts = cam_opts.pop("estimator", {})
+    est_opts = dict(cam_opts.pop("estimator", {}))
     cam = CameraModel(vehicle, **cam_opts)
-    est = CameraPayloadEstimator(vehicle, **est_opts)
+    src = CameraPayloadSource(vehicle, **est_opts)
 
-    def measure(t, state):
-        m = noise.measure(t, state)        # quadrotor fields exact; payload replaced below
-        obs = cam.observe(t, state)
+    def measure(t, state, last_out, last_sample):
+        m = {k: np.array(getattr(state, k), dtype=float)
+             for k in ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate")}
         q = (m["quad_position"], m["quad_velocity"], m["quad_quaternion"], m["quad_body_rate"])
+        obs = cam.observe(t, state)
         if obs is not None:
-            res = est.update(t, obs[0], obs[1], *q)
-        else:
-            res = est.estimate(t, *q)
-        if res is None:
-            m["payload_position"] = None
-            m["payload_velocity"] = None
-        else:
-            m["payload_position"], m["payload_velocity"] = (np.asarray(res[0], float), np.asarray(res[1], float))
+            src.camera_sample(t, obs[0], obs[1], *q)
+        pos, vel, _ = src.measurement(t, *q, controller_output=last_out, reference=last_sample)
+        m["payload_position"], m["payload_velocity"] = pos, vel
         return m
 
     return measure
 
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
-             progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None
-             ) -> RunResult:
+             progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
+             payload_source: str | None = None) -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -353,6 +357,8 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         Called with the completed fraction (0..1) about 20 times.
     controller_options : mapping, optional
         Extra keyword arguments for ``make_controller``.
+    payload_source : {"direct", "camera"}, optional
+        Override the scenario's payload source.
 
     Returns
     -------
@@ -368,6 +374,10 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     from sim_bridge.sensors import PayloadMeasurementNoise
 
     wall0 = time.perf_counter()
+    if payload_source is not None:
+        if payload_source not in PAYLOAD_SOURCES:
+            raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
+        scenario = scenario.replace(payload_source=payload_source)
     vehicle = scenario.vehicle()
     plant = Plant(vehicle, scenario.plant_config())
     plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
@@ -406,10 +416,11 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     error = None
     next_progress = 0.05
     ref, sample, maneuvering = hold_ref, None, False
+    out = None
     for k in range(n_ticks + 1):
         t = k / tick_rate
         state = plant.state
-        meas = measure(t, state)
+        meas = measure(t, state, out, sample)
         if k % outer_every == 0:
             if scheduler is not None:
                 ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])

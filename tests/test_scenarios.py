@@ -130,3 +130,27 @@ def test_metrics_definitions():
     assert m["time_to_damp_3deg_s"] is None
     h["swing_angle_deg"] = 0 * t
     assert compute_metrics(h, controller="C", scenario="x")["time_to_damp_1deg_s"] == 0.0
+
+
+def test_sim_command_writes_outputs(tmp_path):
+    """slungload sim: metrics.json with every key, history.csv with the required columns, PNG figures."""
+    import json
+
+    from companion.cli import main
+    from companion.flightlog import read_history_csv
+
+    rc = main(["sim", "sim2", "--controller", "C", "--out", str(tmp_path), "--duration", "0.3"])
+    assert rc == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(m) == METRIC_KEYS and m["controller"] == "C" and m["scenario"] == "sim2"
+    h = read_history_csv(tmp_path / "history.csv")
+    assert {"t_s", "swing_angle_deg", "ref_swing_angle_deg", "xy_error_m"} <= set(h)
+    for png in ("swing_angle", "xy_error", "top_view", "oscillation_force", "position_force", "motor_thrusts"):
+        assert (tmp_path / f"{png}.png").stat().st_size > 1000
+
+
+def test_camera_payload_source_runs():
+    """--payload-source camera: the sec. 5.3 camera + estimator feed Controller C (stable hold)."""
+    r = simulate(Scenario.load("sim1").replace(duration_s=3.0), "C", payload_source="camera")
+    assert r.metrics["stable"] and r.metrics["max_swing_deg"] > 30
+    assert not np.any(r.history["held"] > 0)

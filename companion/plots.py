@@ -1,0 +1,114 @@
+"""PNG figures of closed-loop runs in the style of thesis Figs. 3.5-3.15.
+
+Each function takes ``histories``: a mapping ``controller label -> history``
+(history columns as written by ``sim_bridge.scenario.simulate``), draws one
+line per controller and writes ``path``. The swing-angle figure adds Controller
+C's predicted swing as "Reference" (Fig. 3.8). Matplotlib runs headless (Agg).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+_STYLE = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "tab:red", "E": "tab:purple"}
+
+
+def _figure():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=110)
+    return plt, fig, ax
+
+
+def _finish(plt, fig, ax, path, xlabel, ylabel, title):
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _label(c):
+    return f"Controller {c}" if len(str(c)) == 1 else str(c)
+
+
+def plot_swing_angle(histories: Mapping[str, Mapping[str, np.ndarray]], path, title="Swing angle"):
+    """Swing angle of eq. (3.49) [deg] vs time; C's reference swing dashed (Fig. 3.5 / 3.8 / 3.12)."""
+    plt, fig, ax = _figure()
+    for c, h in histories.items():
+        ax.plot(h["t_s"], h["swing_angle_deg"], color=_STYLE.get(c), label=_label(c))
+    if "C" in histories and np.any(histories["C"]["ref_swing_angle_deg"] > 0):
+        h = histories["C"]
+        ax.plot(h["t_s"], h["ref_swing_angle_deg"], "k--", lw=1.0, label="Reference")
+    return _finish(plt, fig, ax, path, "time (s)", "swing angle (deg)", title)
+
+
+def plot_xy_error(histories, path, title="XY trajectory tracking error"):
+    """Magnitude of the XY tracking error [m] vs time (Figs. 3.6, 3.9, 3.13)."""
+    plt, fig, ax = _figure()
+    for c, h in histories.items():
+        ax.plot(h["t_s"], h["xy_error_m"], color=_STYLE.get(c), label=_label(c))
+    return _finish(plt, fig, ax, path, "time (s)", "XY error (m)", title)
+
+
+def plot_top_view(histories, path, title="Top view of the quadrotor motion"):
+    """North-east path of the quadrotor and the reference (Figs. 3.7, 3.11); east to the right."""
+    plt, fig, ax = _figure()
+    first = next(iter(histories.values()))
+    ax.plot(first["ref_y_m"], first["ref_x_m"], "k--", lw=1.0, label="Desired")
+    for c, h in histories.items():
+        ax.plot(h["quad_y_m"], h["quad_x_m"], color=_STYLE.get(c), label=_label(c))
+    ax.set_aspect("equal", adjustable="datalim")
+    return _finish(plt, fig, ax, path, "east y (m)", "north x (m)", title)
+
+
+def plot_oscillation_force(histories, path, title="Oscillation feedback force |k_oscil f_oscil|"):
+    """|k^oscil f^oscil| [N] vs time (Figs. 3.10, 3.14)."""
+    plt, fig, ax = _figure()
+    for c, h in histories.items():
+        f = np.sqrt(sum(h[f"f_oscil_{i}_N"] ** 2 for i in range(3)))
+        ax.plot(h["t_s"], f, color=_STYLE.get(c), label=_label(c))
+    return _finish(plt, fig, ax, path, "time (s)", "force (N)", title)
+
+
+def plot_position_force(histories, path, title="Position feedback force |k_path f_path| (XY)"):
+    """XY magnitude of k^path f^path [N] vs time (Fig. 3.15)."""
+    plt, fig, ax = _figure()
+    for c, h in histories.items():
+        f = np.hypot(h["f_path_0_N"], h["f_path_1_N"])
+        ax.plot(h["t_s"], f, color=_STYLE.get(c), label=_label(c))
+    return _finish(plt, fig, ax, path, "time (s)", "force (N)", title)
+
+
+def plot_motor_thrusts(history, path, title="Motor thrusts"):
+    """Per-motor thrust k_t Omega^2 [N] of one run (eq. (3.46))."""
+    plt, fig, ax = _figure()
+    for i in range(4):
+        ax.plot(history["t_s"], history[f"motor_thrust_{i}_N"], lw=0.8, label=f"motor {i}")
+    return _finish(plt, fig, ax, path, "time (s)", "thrust (N)", title)
+
+
+def plot_all(histories, out_dir, scenario_name: str = "") -> list[Path]:
+    """All figures of a run (or a comparison of runs) into ``out_dir``; returns the paths."""
+    out = Path(out_dir)
+    pre = f"{scenario_name}: " if scenario_name else ""
+    paths = [
+        plot_swing_angle(histories, out / "swing_angle.png", pre + "swing angle"),
+        plot_xy_error(histories, out / "xy_error.png", pre + "XY tracking error"),
+        plot_top_view(histories, out / "top_view.png", pre + "top view"),
+        plot_oscillation_force(histories, out / "oscillation_force.png", pre + "oscillation force"),
+        plot_position_force(histories, out / "position_force.png", pre + "position force"),
+    ]
+    for c, h in histories.items():
+        name = "motor_thrusts.png" if len(histories) == 1 else f"motor_thrusts_{c}.png"
+        paths.append(plot_motor_thrusts(h, out / name, f"{pre}motor thrusts, {_label(c)}"))
+    return paths

@@ -1,0 +1,81 @@
+"""``slungload sim SCENARIO --controller A|B|C|D|E --out DIR``: one closed-loop simulation.
+
+Writes ``metrics.json``, ``history.csv`` and PNG figures (swing angle with
+Controller C's reference swing, XY tracking error, top view, oscillation force,
+position force, motor thrusts). Several controllers (``--controller A,B,C``)
+give one sub-directory each plus comparison figures, as in thesis Figs. 3.5-3.15.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HELP = "run a closed-loop simulation (built-in sim1, sim2, sim3 of thesis sec. 3.4.3, or a scenario TOML)"
+DESCRIPTION = HELP + """
+
+SCENARIO is sim1, sim2, sim3 or a scenario TOML file (format: sim_bridge/scenario.py).
+Outputs in --out: metrics.json, history.csv, swing_angle.png, xy_error.png,
+top_view.png, oscillation_force.png, position_force.png, motor_thrusts.png.
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="sim1, sim2, sim3 or a scenario TOML file")
+    p.add_argument("--controller", default="C",
+                   help="A, B, C (ch. 3) or D, E (ch. 4 MPC); a comma list (A,B,C) compares them (default C)")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--no-noise", action="store_true", help="exact payload measurements")
+    p.add_argument("--seed", type=int, default=None, help="measurement-noise seed (default: the scenario's)")
+    p.add_argument("--payload-source", choices=("direct", "camera"), default=None,
+                   help="payload measurement: noisy direct (thesis sec. 3.4.3, default) or the camera of sec. 5.3")
+    p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
+    p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.flightlog import write_history_csv, write_json
+    from sim_bridge.scenario import Scenario, simulate
+
+    try:
+        sc = Scenario.load(args.scenario)
+    except ValueError as exc:
+        print(f"slungload sim: {exc}", file=sys.stderr)
+        return 2
+    if args.duration is not None:
+        sc = sc.replace(duration_s=float(args.duration))
+    if args.rate is not None:
+        sc = sc.replace(controller_rate_hz=float(args.rate))
+    controllers = [c.strip().upper() for c in str(args.controller).split(",") if c.strip()]
+    bad = [c for c in controllers if c not in ("A", "B", "C", "D", "E")]
+    if bad or not controllers:
+        print(f"slungload sim: --controller must be A, B, C, D or E (comma list), got {args.controller!r}",
+              file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    histories, all_metrics = {}, {}
+    for c in controllers:
+        def progress(f, c=c):
+            sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
+            sys.stderr.flush()
+        res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
+                       payload_source=args.payload_source)
+        sys.stderr.write("\n")
+        if res.error:
+            print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
+        d = out if len(controllers) == 1 else out / c
+        write_history_csv(d / "history.csv", res.history)
+        write_json(d / "metrics.json", res.metrics)
+        histories[c], all_metrics[c] = res.history, res.metrics
+        m = res.metrics
+        print(f"{sc.name} {c}: max swing {m['max_swing_deg']:.2f} deg, damp to 3 deg "
+              f"{m['time_to_damp_3deg_s']} s, max XY error {m['max_xy_error_m']:.3f} m, "
+              f"stable {m['stable']}, wall {m['wall_time_s']:.2f} s")
+    if len(controllers) > 1:
+        write_json(out / "metrics.json", all_metrics)
+    if not args.no_plots:
+        from companion.plots import plot_all
+        plot_all(histories, out, sc.name)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0 if all(m["stable"] for m in all_metrics.values()) else 1
