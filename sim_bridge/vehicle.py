@@ -395,7 +395,7 @@ class SimVehicle:
         ap = self.autopilot
         t = self.time_s
         state = self.plant.state
-        mode_before = ap.mode
+        mode_before, armed_before = ap.mode, ap.armed
         if ap.takeoff_from_ground:
             # no contact model: restart from a hover at the landing spot
             ap.takeoff_from_ground = False
@@ -419,9 +419,13 @@ class SimVehicle:
         self._v_prev = v.copy()
         for ev in events:
             self.statustext(ev.severity, ev.text)
+        changed = ap.mode != mode_before or ap.armed != armed_before
         if ap.mode != mode_before:
             self.mode_history.append((self.time_s, ap.mode))
         if self._running:
+            if changed:   # announce mode/arming changes at once, not at the next 1 Hz heartbeat
+                for ls in self._link_states:
+                    self._send_one(ls.link, "HEARTBEAT")
             self._send_telemetry()
             self._send_camera()
 
@@ -522,7 +526,7 @@ class SimVehicle:
         p5, p6, p7 = (msg.x, msg.y, msg.z) if msg.get_type() == "COMMAND_INT" else (msg.param5, msg.param6, msg.param7)
         ap, state, now = self.autopilot, self.plant.state, self.time_s
         text = ""
-        mode_before = ap.mode
+        mode_before, armed_before = ap.mode, ap.armed
         after: Callable[[], None] | None = None
         if c == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
@@ -580,9 +584,9 @@ class SimVehicle:
             self.statustext(SEV_INFO if result == mavlink2.MAV_RESULT_ACCEPTED else SEV_WARNING, text)
         if ap.mode != mode_before:
             self.mode_history.append((self.time_s, ap.mode))
-            if self._running:
-                for ls in self._link_states:
-                    self._send_one(ls.link, "HEARTBEAT")
+        if (ap.mode != mode_before or ap.armed != armed_before) and self._running:
+            for ls in self._link_states:
+                self._send_one(ls.link, "HEARTBEAT")
 
     def _link_state(self, link: MavlinkLink) -> _LinkState:
         for ls in self._link_states:

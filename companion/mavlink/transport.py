@@ -61,6 +61,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 #: Seconds between 1970-01-01 and 2015-01-01 (the MAVLink signing epoch).
 SIGNING_EPOCH_UNIX_S = 1420070400
+#: Receive buffer requested for UDP sockets [bytes] and datagrams read per wake-up.
+UDP_RCVBUF_BYTES = 1 << 20
+UDP_MAX_READS_PER_WAKEUP = 512
 #: Maximum number of messages buffered for ``recv`` before the oldest is dropped.
 DEFAULT_QUEUE_SIZE = 4096
 
@@ -329,7 +332,8 @@ class MavlinkLink:
         self._queue: asyncio.Queue = asyncio.Queue(maxsize=max(queue_size, 1))
         self._closed = False
         self._closed_event = asyncio.Event()
-        self._transport: Any = None       # asyncio transport (udp / tcp)
+        self._transport: Any = None       # asyncio transport (tcp)
+        self._udp_sock: socket.socket | None = None
         self._serial_fd: int | None = None
         self._tcp_server: Any = None
         self._listeners: list[Callable[[MAVLinkMessage], None]] = []
@@ -399,10 +403,10 @@ class MavlinkLink:
         sch = self.address.scheme
         try:
             if sch in ("udpin", "udpout"):
-                if self._transport is None or self.peer is None:
+                if self._udp_sock is None or self.peer is None:
                     self.stats.tx_no_peer += 1
                     return False
-                self._transport.sendto(frame, self.peer)
+                self._udp_sock.sendto(frame, self.peer)
             elif sch in ("tcp", "tcpin"):
                 if self._transport is None or self._transport.is_closing():
                     self.stats.tx_no_peer += 1
@@ -545,6 +549,8 @@ class MavlinkLink:
         """(host, port) this link is bound to (udp / tcpin), if any."""
         if self._tcp_server is not None and self._tcp_server.sockets:
             return self._tcp_server.sockets[0].getsockname()[:2]
+        if self._udp_sock is not None:
+            return tuple(self._udp_sock.getsockname()[:2])
         if self._transport is not None:
             sock = self._transport.get_extra_info("sockname")
             return tuple(sock[:2]) if sock else None
@@ -563,6 +569,13 @@ class MavlinkLink:
                 pass
         if self._tcp_server is not None:
             self._tcp_server.close()
+        if self._udp_sock is not None:
+            try:
+                asyncio.get_event_loop().remove_reader(self._udp_sock.fileno())
+            except Exception:
+                pass
+            self._udp_sock.close()
+            self._udp_sock = None
         if self._serial_fd is not None:
             try:
                 asyncio.get_event_loop().remove_reader(self._serial_fd)
@@ -583,15 +596,38 @@ class MavlinkLink:
         self.close()
 
 
-class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, link: MavlinkLink):
-        self.link = link
+def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractEventLoop) -> None:
+    """Bind a non-blocking UDP socket and drain it from ``loop.add_reader``.
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        self.link._feed(data, addr, datagram=True)
+    All pending datagrams are read per readiness event (asyncio's datagram
+    transport reads one per loop iteration, which drops bursts at high rates).
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+        except OSError:
+            pass
+        sock.setblocking(False)
+        sock.bind((host, port))
+    except BaseException:
+        sock.close()
+        raise
+    link._udp_sock = sock
 
-    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable
-        self.link.stats.tx_errors += 1
+    def _on_readable() -> None:
+        for _ in range(UDP_MAX_READS_PER_WAKEUP):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:           # e.g. ECONNREFUSED reported by ICMP; never fatal
+                link.stats.tx_errors += 1
+                return
+            link._feed(data, addr, datagram=True)
+
+    loop.add_reader(sock.fileno(), _on_readable)
 
 
 class _StreamProtocol(asyncio.Protocol):
@@ -678,18 +714,12 @@ async def open_link(url: str, *, source_system: int, source_component: int,
     loop = asyncio.get_running_loop()
     try:
         if address.scheme == "udpin":
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(link), local_addr=(address.host, address.port),
-                family=socket.AF_INET)
-            link._transport = transport
+            _open_udp(link, address.host, address.port, loop)
         elif address.scheme == "udpout":
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.setblocking(False)
-            sock.bind((address.local_host, address.local_port))
-            transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(link), sock=sock)
-            link._transport = transport
-            link.peer = (socket.gethostbyname(address.host), address.port)
+            peer_ip = (await loop.getaddrinfo(address.host, address.port, family=socket.AF_INET,
+                                              type=socket.SOCK_DGRAM))[0][4][0]
+            _open_udp(link, address.local_host, address.local_port, loop)
+            link.peer = (peer_ip, address.port)
         elif address.scheme == "tcp":
             transport, _ = await loop.create_connection(lambda: _StreamProtocol(link),
                                                         address.host, address.port)

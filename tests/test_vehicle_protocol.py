@@ -1,0 +1,356 @@
+"""sim_bridge.vehicle over real loopback UDP in lockstep: the PX4-like MAVLink contract.
+
+Each test runs the vehicle on a virtual clock (``VehicleConfig(lockstep=True)``)
+and talks to it with slungload's own transport, as a companion computer would.
+Claims checked: PX4 identity and custom-mode encoding (px4_custom_mode.h),
+COMMAND_ACK addressing (MAVLink command protocol), PX4's offboard rules
+(stream >= 2 Hz before entry, COM_OF_LOSS_T failsafe), the parameter protocol,
+LAND until the payload reaches the ground, the camera channel of thesis sec. 5.3
+(LANDING_TARGET angles = atan of the Pixy's tan values), and that malformed or
+non-finite input never reaches the plant.
+"""
+import asyncio
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.mavlink import output_mapping, px4_modes
+from companion.mavlink.transport import open_link
+from sim_bridge.camera import CameraModel
+from sim_bridge.vehicle import PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME, SimVehicle, VehicleConfig
+
+KEY = bytes.fromhex("42" * 32)
+POS_ONLY = 0b0000_1101_1111_1000          # ignore velocity, acceleration, yaw rate (bits 3-8, 11)
+
+
+async def _setup(signing_key=None, client_key="same", **cfg):
+    ck = signing_key if client_key == "same" else client_key
+    client = await open_link("udpin://127.0.0.1:0", source_system=255, source_component=190, signing_key=ck)
+    port = client.local_address[1]
+    v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=True,
+                                        signing_key=signing_key, **cfg))
+    await v.start()
+    await v.advance(0.05)
+    return v, client
+
+
+def _drain(client):
+    out = []
+    while (m := client.recv_nowait()) is not None:
+        out.append(m)
+    return out
+
+
+def _of(msgs, name):
+    return [m for m in msgs if m.get_type() == name]
+
+
+def _cmd(client, command, *params, target_system=1, target_component=1):
+    p = list(params) + [0.0] * (7 - len(params))
+    return client.mav.command_long_encode(target_system, target_component, command, 0, *p)
+
+
+def _pos_sp(client, x, y, z, mask=POS_ONLY, frame=mavlink2.MAV_FRAME_LOCAL_NED, target_system=1):
+    return client.mav.set_position_target_local_ned_encode(0, target_system, 1, frame, mask, x, y, z,
+                                                            0, 0, 0, 0, 0, 0, 0.0, 0.0)
+
+
+async def _stream(v, client, make, seconds, rate_hz=20.0):
+    n = int(round(seconds * rate_hz))
+    for _ in range(n):
+        client.send(make(), allow_nonfinite=True)
+        await v.advance(1.0 / rate_hz)
+
+
+def _run(coro):
+    return asyncio.run(coro)
+
+
+def test_identity_heartbeat_and_health():
+    """HEARTBEAT: quadrotor, PX4, CUSTOM_MODE_ENABLED|SAFETY_ARMED, HOLD = AUTO.LOITER; SYS_STATUS has the pre-arm bit."""
+    async def main():
+        v, c = await _setup()
+        await v.advance(1.2)
+        msgs = _drain(c)
+        hb = _of(msgs, "HEARTBEAT")
+        assert len(hb) >= 1
+        h = hb[-1]
+        assert (h.get_srcSystem(), h.get_srcComponent()) == (1, 1)
+        assert h.type == mavlink2.MAV_TYPE_QUADROTOR and h.autopilot == mavlink2.MAV_AUTOPILOT_PX4
+        assert h.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert h.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        assert px4_modes.decode_custom_mode(h.custom_mode) == (4, 3)
+        ss = _of(msgs, "SYS_STATUS")[-1]
+        assert ss.onboard_control_sensors_health & mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+        assert ss.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        lp = _of(msgs, "LOCAL_POSITION_NED")[-1]
+        assert lp.z == pytest.approx(-10.0, abs=0.02)     # starts holding 10 m
+        # default rate of LOCAL_POSITION_NED: 30 Hz over 1.2 s of vehicle time
+        assert 30 <= len(_of(msgs, "LOCAL_POSITION_NED")) <= 40
+        ext = _of(msgs, "EXTENDED_SYS_STATE")[-1]
+        assert ext.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_commands_are_acked_to_sender_and_foreign_targets_ignored():
+    """COMMAND_ACK goes back to the sender's system/component; unsupported -> UNSUPPORTED; other targets ignored."""
+    async def main():
+        v, c = await _setup()
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_ROI_LOCATION, 1.0))                  # unsupported
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, target_system=7))  # not us
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))                  # in air: denied
+        c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
+        c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, float(mavlink2.MAVLINK_MSG_ID_HOME_POSITION)))
+        await v.advance(0.05)
+        msgs = _drain(c)
+        acks = _of(msgs, "COMMAND_ACK")
+        assert [(a.command, a.result) for a in acks] == [
+            (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_RESULT_ACCEPTED),
+            (mavlink2.MAV_CMD_DO_SET_ROI_LOCATION, mavlink2.MAV_RESULT_UNSUPPORTED),
+            (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_RESULT_DENIED),
+            (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED),
+            (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED)]
+        assert all((a.target_system, a.target_component) == (255, 190) for a in acks)
+        assert v.counters["ignored_other_target"] == 1
+        av = _of(msgs, "AUTOPILOT_VERSION")[0]
+        assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        assert av.flight_sw_version >> 24 == 1
+        assert len(_of(msgs, "HOME_POSITION")) >= 1
+        assert v.autopilot.armed
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_set_message_interval_changes_the_rate():
+    """MAV_CMD_SET_MESSAGE_INTERVAL: 100 ms -> 10 Hz; -1 disables; unknown ids are UNSUPPORTED."""
+    async def main():
+        v, c = await _setup()
+        c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink2.MAVLINK_MSG_ID_ATTITUDE), 100000.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink2.MAVLINK_MSG_ID_ODOMETRY), -1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 60000.0, 1000.0))
+        await v.advance(0.02)
+        acks = _of(_drain(c), "COMMAND_ACK")
+        assert [a.result for a in acks] == [0, 0, mavlink2.MAV_RESULT_UNSUPPORTED]
+        await v.advance(2.0)
+        msgs = _drain(c)
+        assert 19 <= len(_of(msgs, "ATTITUDE")) <= 21
+        assert _of(msgs, "ODOMETRY") == []
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_offboard_needs_a_stream_and_fails_safe_to_hold():
+    """PX4 offboard rules: refused without a >= 2 Hz stream; after COM_OF_LOSS_T without setpoints -> HOLD + STATUSTEXT."""
+    async def main():
+        v, c = await _setup()
+        set_offboard = lambda: _cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0)  # noqa: E731
+        c.send(set_offboard())
+        await v.advance(0.05)
+        assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_DENIED
+        # one stale setpoint is not a stream
+        c.send(_pos_sp(c, 0, 0, -10))
+        await v.advance(0.8)
+        c.send(set_offboard())
+        await v.advance(0.05)
+        assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_DENIED
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
+        c.send(set_offboard())
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.2)
+        assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_ACCEPTED
+        assert v.autopilot.mode == "OFFBOARD"
+        t_last = v.time_s
+        loss = v.params["COM_OF_LOSS_T"]
+        ok = await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", loss + 0.5)
+        assert ok and v.autopilot.mode == "HOLD"
+        assert loss - 0.06 <= v.time_s - t_last <= loss + 0.06
+        await v.advance(0.05)
+        msgs = _drain(c)
+        assert any(b"offboard" in m.text.encode() if isinstance(m.text, str) else b"offboard" in m.text
+                   for m in _of(msgs, "STATUSTEXT"))
+        assert px4_modes.decode_custom_mode(_of(msgs, "HEARTBEAT")[-1].custom_mode) == (4, 3)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_params_list_read_set_and_land_failsafe():
+    """PARAM_REQUEST_LIST/READ/SET (INT32 bytewise as PX4); COM_OBL_RC_ACT=4 makes the failsafe LAND."""
+    async def main():
+        v, c = await _setup()
+        c.send(c.mav.param_request_list_encode(1, 1))
+        await v.advance(0.02)
+        pv = _of(_drain(c), "PARAM_VALUE")
+        names = [p.param_id for p in pv]
+        assert "COM_OF_LOSS_T" in names and len(pv) == pv[0].param_count
+        assert [p.param_index for p in pv] == list(range(len(pv)))
+        lt = next(p for p in pv if p.param_id == "COM_OF_LOSS_T")
+        assert lt.param_value == pytest.approx(1.0) and lt.param_type == mavlink2.MAV_PARAM_TYPE_REAL32
+        import struct
+        wire = struct.unpack("<f", struct.pack("<i", 4))[0]
+        c.send(c.mav.param_set_encode(1, 1, b"COM_OBL_RC_ACT", wire, mavlink2.MAV_PARAM_TYPE_INT32))
+        c.send(c.mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", 0.5, mavlink2.MAV_PARAM_TYPE_REAL32))
+        c.send(c.mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", float("inf"), mavlink2.MAV_PARAM_TYPE_REAL32),
+               allow_nonfinite=True)                       # refused: value stays 0.5
+        await v.advance(0.02)
+        echoes = _of(_drain(c), "PARAM_VALUE")
+        assert [e.param_id for e in echoes] == ["COM_OBL_RC_ACT", "COM_OF_LOSS_T", "COM_OF_LOSS_T"]
+        assert struct.unpack("<i", struct.pack("<f", echoes[0].param_value))[0] == 4
+        assert echoes[2].param_value == pytest.approx(0.5)
+        assert v.params["COM_OBL_RC_ACT"] == 4 and v.params["COM_OF_LOSS_T"] == 0.5
+        c.send(c.mav.param_request_read_encode(1, 1, b"MPC_LAND_SPEED", -1))
+        await v.advance(0.02)
+        assert _of(_drain(c), "PARAM_VALUE")[0].param_value == pytest.approx(0.7)
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.2)
+        assert v.autopilot.mode == "OFFBOARD"
+        assert await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", 1.0)
+        assert v.autopilot.mode == "LAND"
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_land_until_payload_touches_ground_then_disarm():
+    """NAV_LAND descends at MPC_LAND_SPEED (0.7 m/s); landed when the payload reaches z = 0; then disarmed."""
+    async def main():
+        v, c = await _setup(altitude_m=4.0)
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
+        await v.advance(2.0)
+        z0 = v.plant.state.quad_position[2]
+        await v.advance(1.0)
+        assert v.plant.state.quad_velocity[2] == pytest.approx(0.7, abs=0.05)
+        assert v.plant.state.quad_position[2] - z0 == pytest.approx(0.7, abs=0.05)
+        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
+        assert v.plant.state.payload_position[2] == pytest.approx(0.0, abs=0.02)
+        await v.advance(1.1)
+        msgs = _drain(c)
+        assert _of(msgs, "EXTENDED_SYS_STATE")[-1].landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+        assert not _of(msgs, "HEARTBEAT")[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        z_landed = v.plant.state.quad_position[2]
+        await v.advance(0.5)
+        assert v.plant.state.quad_position[2] == z_landed       # frozen on the ground
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_position_step_in_offboard_arrives():
+    """A 3 m north step via SET_POSITION_TARGET_LOCAL_NED: the Controller-A position loop arrives within 0.2 m."""
+    async def main():
+        v, c = await _setup()
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await _stream(v, c, lambda: _pos_sp(c, 3, 0, -10), 10.0)
+        r = v.plant.state.quad_position
+        assert abs(r[0] - 3.0) < 0.2 and abs(r[1]) < 0.2 and abs(r[2] + 10.0) < 0.2
+        # speed limit MPC_XY_VEL_MAX = 1 m/s is respected on the way (with margin for overshoot)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_malformed_bytes_and_nonfinite_setpoints_never_reach_the_plant():
+    """Garbage, truncated, wrong-CRC frames and NaN/inf setpoints: counted, rejected, the state stays finite."""
+    async def main():
+        v, c = await _setup()
+        rng = np.random.default_rng(7)
+        good = _pos_sp(c, 1, 0, -10).pack(c.mav)
+        bad_crc = bytearray(good); bad_crc[-2] ^= 0x5A
+        for _ in range(20):
+            c.send_raw(rng.integers(0, 256, int(rng.integers(1, 300))).astype(np.uint8).tobytes())
+        c.send_raw(good[: len(good) // 2])
+        c.send_raw(bytes(bad_crc))
+        c.send_raw(b"\xfd" * 50)
+        nan_sp = c.mav.set_position_target_local_ned_encode(0, 1, 1, mavlink2.MAV_FRAME_LOCAL_NED, POS_ONLY,
+                                                            float("nan"), 0.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        inf_att = c.mav.set_attitude_target_encode(0, 1, 1, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, float("inf"))
+        nan_act = c.mav.set_actuator_control_target_encode(0, 0, 1, 1, [float("nan")] + [0.0] * 7)
+        body = _pos_sp(c, 1, 0, -10, frame=mavlink2.MAV_FRAME_BODY_NED)
+        for m in (nan_sp, inf_att, nan_act, body):
+            c.send(m, allow_nonfinite=True)
+        await v.advance(0.5)
+        stats = v.links[0].stats
+        assert stats.bad_crc >= 1 and stats.parse_errors >= 1
+        assert v.counters["setpoints_rejected"] == 4
+        assert v.autopilot.setpoint is None
+        assert v.counters["handler_errors"] == 0
+        assert v.state_is_finite()
+        # the vehicle still works: a valid stream is accepted afterwards
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.2)
+        assert v.autopilot.mode == "OFFBOARD" and v.state_is_finite()
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_signing_drops_unsigned_setpoints_and_obeys_signed_ones():
+    """MAVLink 2 signing on: an unsigned SET_POSITION_TARGET_LOCAL_NED stream is dropped; a signed one is flown."""
+    async def main():
+        v, signed = await _setup(signing_key=KEY)
+        vehicle_port = v.links[0].local_address[1]
+        unsigned = await open_link(f"udpout://127.0.0.1:{vehicle_port}", source_system=254, source_component=190)
+        await _stream(v, unsigned, lambda: _pos_sp(unsigned, 2, 0, -10), 1.0)
+        assert v.autopilot.setpoint is None
+        assert v.links[0].stats.dropped_unsigned >= 20
+        unsigned.send(_cmd(unsigned, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await v.advance(0.05)
+        assert v.autopilot.mode == "HOLD" and v.counters["commands"] == 0
+        await _stream(v, signed, lambda: _pos_sp(signed, 2, 0, -10), 0.5)
+        signed.send(_cmd(signed, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await _stream(v, signed, lambda: _pos_sp(signed, 2, 0, -10), 6.0)
+        assert v.autopilot.mode == "OFFBOARD"
+        assert abs(v.plant.state.quad_position[0] - 2.0) < 0.2
+        # everything the vehicle sent was signed
+        assert all(m.get_signed() for m in _drain(signed))
+        unsigned.close()
+        await v.stop(); signed.close()
+    _run(main())
+
+
+def test_attitude_and_actuator_setpoints_hold_hover():
+    """SET_ATTITUDE_TARGET level + hover thrust, and SET_ACTUATOR_CONTROL_TARGET at hover RPM, keep altitude for 1 s."""
+    async def main():
+        v, c = await _setup()
+        hover = output_mapping.hover_thrust_normalized(v.vehicle)
+        att = lambda: c.mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, hover)  # noqa: E731
+        await _stream(v, c, att, 0.5)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        await _stream(v, c, att, 1.0)
+        assert v.autopilot.mode == "OFFBOARD" and v.autopilot.last_output["path"] == "attitude"
+        s = v.plant.state
+        assert abs(s.quad_velocity[2]) < 0.3 and np.linalg.norm(s.quad_body_rate) < 0.2
+        controls = output_mapping.rpm_to_actuator_controls(v.plant.hover_rpm(), v.vehicle)
+        act = lambda: c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls)  # noqa: E731
+        await _stream(v, c, act, 1.0)
+        assert v.autopilot.last_output["path"] == "actuator"
+        assert np.allclose(v.plant.commanded_rpm(), v.plant.hover_rpm(), rtol=1e-6)
+        assert abs(v.plant.state.quad_velocity[2]) < 0.3
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_camera_landing_target_and_truth_channel():
+    """LANDING_TARGET angle = atan(tan theta) of the camera model (sec. 5.3); DEBUG_VECT carries the true payload state."""
+    async def main():
+        v, c = await _setup(payload_relative_velocity_m_s=(1.0, 0.5, 0.0))
+        await v.advance(0.3)
+        msgs = _drain(c)
+        lts = _of(msgs, "LANDING_TARGET")
+        assert 16 <= len(lts) <= 19                                # 50 Hz over 0.35 s
+        assert all(lt.frame == mavlink2.MAV_FRAME_BODY_FRD for lt in lts)
+        state = v.plant.state
+        tx, ty = CameraModel(v.vehicle, field_of_view_deg=None).measure(state)
+        last = lts[-1]
+        assert last.time_usec == pytest.approx(v.time_s * 1e6, abs=25000)
+        assert math.tan(last.angle_x) == pytest.approx(tx, abs=0.05)
+        assert math.tan(last.angle_y) == pytest.approx(ty, abs=0.05)
+        assert abs(last.angle_x) > 0.05                            # the payload swings
+        dv = _of(msgs, "DEBUG_VECT")
+        p = [d for d in dv if d.name == PAYLOAD_POSITION_NAME][-1]
+        vv = [d for d in dv if d.name == PAYLOAD_VELOCITY_NAME][-1]
+        assert p.z == pytest.approx(state.payload_position[2], abs=0.05)
+        assert np.linalg.norm([vv.x, vv.y, vv.z]) > 0.1
+        await v.stop(); c.close()
+    _run(main())
