@@ -29,16 +29,17 @@ def _random_state(rng):
             "acceleration": rng.uniform(-5, 5, 3)}
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_random_boundary_conditions_met_and_continuous(kind):
-    """Acceptance: for 600 seeded random boundary states per shaper (4800 in all, including T_U <= T_S
-    cases) the shaped trajectory meets start/end p, v, a to 1e-9 relative, lasts exactly T_F, and
-    p, v, a are continuous at every impulse time t_i and at T_U + t_i (left vs right limits)."""
-    rng = np.random.default_rng(20190 + (0 if kind is None else SHAPER_KINDS.index(kind) + 1))
+@pytest.mark.parametrize("kind,zeta,count", [(k, 0.0, 600) for k in KINDS] + [("zvd", 0.1, 200), ("2ei", 0.1, 200)])
+def test_random_boundary_conditions_met_and_continuous(kind, zeta, count):
+    """Acceptance: for 600 seeded random boundary states per shaper (5200 in all, including T_U <= T_S
+    cases and two damped designs) the shaped trajectory meets start/end p, v, a to 1e-9 relative, lasts
+    exactly T_F, and p, v, a are continuous at every impulse time t_i and at T_U + t_i (left vs right
+    limits)."""
+    rng = np.random.default_rng(20190 + (0 if kind is None else SHAPER_KINDS.index(kind) + 1) + int(100 * zeta))
     worst = 0.0
-    for _ in range(600):
+    for _ in range(count):
         period = rng.uniform(0.4, 3.0)
-        shaper = None if kind is None else make_shaper(kind, period)
+        shaper = None if kind is None else make_shaper(kind, period, zeta=zeta)
         t_s = 0.0 if shaper is None else shaper.duration
         duration = t_s + rng.uniform(0.3, 12.0)
         start, end = _random_state(rng), _random_state(rng)
@@ -65,6 +66,7 @@ def test_random_boundary_conditions_met_and_continuous(kind):
             for smp in (tr.sample(t), tr.sample_convolution(t)):
                 got = np.array([smp.position, smp.velocity, smp.acceleration])
                 worst = max(worst, np.max(np.abs(got - want) / scale))
+    print(f"worst relative boundary/continuity error {kind} zeta={zeta}: {worst:.2e}")
     assert worst <= 1e-9, worst
 
 
@@ -97,6 +99,11 @@ def test_sample_shapes_and_scalar_array_agreement():
     arr = tr.sample(np.array([2.5, 3.0]))
     assert all(x.shape == (2, 3) for x in arr)
     assert all(np.allclose(x[0], y, atol=1e-13) for x, y in zip(arr, s))
+    # a TrajectorySample (e.g. the current reference) or an (p, v, a) array is a valid start state
+    again = plan(s, ([5, -3, 1], [0, 0, 0], [0, 0, 0]), 3.0, make_shaper("zv", 1.0))
+    assert np.allclose(again.sample(0.0).velocity, s.velocity, atol=1e-12)
+    again = plan(np.array([s.position, s.velocity, s.acceleration]), {"position": [5, -3, 1]}, 3.0)
+    assert np.allclose(again.sample(0.0).acceleration, s.acceleration, atol=1e-12)
     grid = tr.sample(np.zeros((2, 4)))
     assert grid.position.shape == (2, 4, 3)
     assert tr(2.5).position.tolist() == s.position.tolist()
