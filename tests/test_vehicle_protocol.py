@@ -245,7 +245,6 @@ def test_position_step_in_offboard_arrives():
         await _stream(v, c, lambda: _pos_sp(c, 3, 0, -10), 10.0)
         r = v.plant.state.quad_position
         assert abs(r[0] - 3.0) < 0.2 and abs(r[1]) < 0.2 and abs(r[2] + 10.0) < 0.2
-        # speed limit MPC_XY_VEL_MAX = 1 m/s is respected on the way (with margin for overshoot)
         await v.stop(); c.close()
     _run(main())
 
