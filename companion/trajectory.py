@@ -287,6 +287,7 @@ class ShapedTrajectory:
         self._segments = np.array([
             [x0, v0, 0.5 * a0, zero, zero, zero],
             [x0, v0, 0.5 * a0, gamma / 6.0, beta / 24.0, alpha / 120.0],
+            # xu + vu s + au s^2 / 2: its derivative vu + au s is the (typo-corrected) velocity of (2.30)
             [xu, vu, 0.5 * au, zero, zero, zero],
         ])
         self._build_pieces()
