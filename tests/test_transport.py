@@ -192,3 +192,23 @@ def test_px4_custom_mode_layout():
     assert not M.is_armed(M.BASE_MODE_CUSTOM)
     with pytest.raises(ValueError, match="unknown PX4 mode"):
         M.mode_from_name("WARP")
+
+
+def test_tcp_client_server_round_trip():
+    """tcp:// and tcpin:// carry MAVLink 2 frames both ways (stream parsing across chunks)."""
+    async def main():
+        server = await open_link("tcpin://127.0.0.1:0", source_system=1, source_component=1)
+        port = server.local_address[1]
+        client = await open_link(f"tcp://127.0.0.1:{port}", source_system=255, source_component=190)
+        for _ in range(100):
+            if server.peer is not None:
+                break
+            await asyncio.sleep(0.01)
+        for _ in range(5):
+            client.send(_heartbeat(client.mav))
+        msgs = [await server.recv(2.0) for _ in range(5)]
+        assert [m.get_seq() for m in msgs] == [0, 1, 2, 3, 4]
+        server.send(server.mav.system_time_encode(1, 2))
+        assert (await client.recv(2.0)).get_type() == "SYSTEM_TIME"
+        client.close(); server.close()
+    asyncio.run(main())

@@ -353,3 +353,28 @@ def test_camera_landing_target_and_truth_channel():
         assert np.linalg.norm([vv.x, vv.y, vv.z]) > 0.1
         await v.stop(); c.close()
     _run(main())
+
+
+def test_rearm_and_takeoff_after_landing():
+    """After LAND: arm, NAV_TAKEOFF (param7 AMSL, as PX4) climbs at MPC_TKO_SPEED and holds the takeoff altitude."""
+    async def main():
+        v, c = await _setup(altitude_m=2.0)
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
+        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
+        _drain(c)
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF))               # disarmed: denied
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                    v.config.home[2] + 3.0), allow_nonfinite=True)   # NaN = "unset", as MAVSDK sends
+        await v.advance(0.05)
+        acks = [(a.command, a.result) for a in _of(_drain(c), "COMMAND_ACK")]
+        assert acks == [(mavlink2.MAV_CMD_NAV_TAKEOFF, mavlink2.MAV_RESULT_DENIED),
+                        (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_RESULT_ACCEPTED),
+                        (mavlink2.MAV_CMD_NAV_TAKEOFF, mavlink2.MAV_RESULT_ACCEPTED)]
+        assert not v.autopilot.landed and v.autopilot.mode == "TAKEOFF"
+        assert await v.run_until(lambda s: s.autopilot.mode == "HOLD", 10.0)
+        await v.advance(3.0)
+        assert v.plant.state.quad_position[2] == pytest.approx(-3.0, abs=0.15)
+        assert v.state_is_finite()
+        await v.stop(); c.close()
+    _run(main())
