@@ -57,7 +57,17 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-BUILTIN = ("sim1", "sim2", "sim3")
+def _builtin_names() -> tuple[str, ...]:
+    d = resources.files("sim_bridge") / "scenarios"
+    try:
+        names = sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+    except (FileNotFoundError, NotADirectoryError):
+        names = []
+    return tuple(names) or ("sim1", "sim2", "sim3")
+
+
+#: built-in scenarios: every TOML file in sim_bridge/scenarios/ (sim1-sim3: sec. 3.4.3)
+BUILTIN = _builtin_names()
 PAYLOAD_SOURCES = ("direct", "camera")
 
 _TOP = {"name", "description", "duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz",
