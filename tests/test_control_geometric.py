@@ -114,3 +114,24 @@ def test_factory_rejects_unknown():
     """make_controller names the bad argument."""
     with pytest.raises(ValueError, match="controller"):
         make_controller("Z", VEH)
+
+
+def test_bad_shapes_and_yaw_hold():
+    """Malformed inputs (2-D arrays, NaN yaw) are invalid input: held, never NaN."""
+    c = make_controller("C", VEH)
+    out = c.update(0.0, _meas(quad_position=np.zeros((3, 3))), REF)
+    assert out["held"] and np.all(np.isfinite(out["rpm"]))
+    out = c.update(0.0, _meas(), dict(REF, yaw_rad=float("nan")))
+    assert out["held"] and np.all(np.isfinite(out["rpm"]))
+
+
+def test_multirate_holds_outer_stages():
+    """attitude_rate_hz: stages 1-4 run at rate_hz only; in between f_des is held while the attitude
+    stage reacts to the measured attitude and rate."""
+    c = GeometricController(VEH, ControllerGains(), variant="C", rate_hz=100.0, attitude_rate_hz=1000.0)
+    o0 = c.update(0.0, _meas(), REF)
+    o1 = c.update(0.001, _meas(quad_position=np.array([0.5, 0, 0]), quad_body_rate=np.array([0.3, 0, 0])), None)
+    np.testing.assert_array_equal(o0["f_des_N"], o1["f_des_N"])
+    assert o1["moment_Nm"][0] < 0 and not o1["held"]
+    o2 = c.update(0.010, _meas(quad_position=np.array([0.5, 0, 0])), REF)
+    assert o2["f_des_N"][0] < o0["f_des_N"][0]     # the position error acts at the next outer tick

@@ -51,9 +51,12 @@ def _vec(m, key, n):
         return None
     if len(lst) != n:
         return None
-    for x in lst:
-        if not math.isfinite(x):
-            return None
+    try:
+        for x in lst:
+            if not math.isfinite(x):
+                return None
+    except TypeError:
+        return None
     return lst
 
 
@@ -91,8 +94,12 @@ def parse_reference(reference):
                 raise ValueError(f"reference: missing {key!r}")
             out.append(_ZERO3)
             continue
-        lst = v.tolist() if hasattr(v, "tolist") else list(v)
-        if len(lst) != 3 or not all(math.isfinite(x) for x in lst):
+        try:
+            lst = v.tolist() if hasattr(v, "tolist") else list(v)
+            ok = len(lst) == 3 and all(math.isfinite(x) for x in lst)
+        except TypeError:
+            ok = False
+        if not ok:
             raise ValueError(f"reference: {key!r} must be 3 finite numbers, got {v!r}")
         out.append(lst)
     yaw = get(extra, "yaw_rad", None)
@@ -104,7 +111,16 @@ def parse_reference(reference):
     yaw_acc = get(extra, "yaw_acc_rad_s2", None)
     if yaw_acc is None:
         yaw_acc = get(src, "yaw_acc_rad_s2", 0.0)
-    return (*out, float(yaw or 0.0), float(yaw_rate or 0.0), float(yaw_acc or 0.0), maneuvering)
+    yaws = []
+    for name, val in (("yaw_rad", yaw), ("yaw_rate_rad_s", yaw_rate), ("yaw_acc_rad_s2", yaw_acc)):
+        try:
+            f = float(val or 0.0)
+        except (TypeError, ValueError):
+            f = math.nan
+        if not math.isfinite(f):
+            raise ValueError(f"reference: {name!r} must be a finite number, got {val!r}")
+        yaws.append(f)
+    return (*out, *yaws, maneuvering)
 
 
 class GeometricController:
@@ -258,6 +274,8 @@ class GeometricController:
 
         # 3. position controller (3.34)-(3.37)
         fdes, fpath = self.position.update_scalar(dt, r, v, rd, vd, ad, fosc)
+        if not all(math.isfinite(x) for x in fdes):
+            return None
 
         # 4. flatness feedforward (Appendix A)
         try:
