@@ -51,6 +51,8 @@ THESIS_3_4 = {
     1.1: (3.015, 42, 38, 0.664, 0.781, 3.25, 3.16),
     1.35: (2.722, 37, 33, 0.7, 0.793, 3.135, 3.135),
 }
+#: sweep value whose swing history is plotted: Fig. 3.16 (0.6 m cable), Fig. 3.17 (1.35 kg payload)
+FIGURE_KEYS = {"table3.3": 0.6, "table3.4": 1.35}
 #: (metric key, label, decimals shown, index in the THESIS_* rows)
 METRICS = (("max_swing_deg", "Max swing angle (deg)", 1, 1),
            ("max_quad_displacement_m", "Max quad displacement (m)", 3, 3),
@@ -89,7 +91,13 @@ def run_case(case: dict, rate_hz: float = TABLE_RATE_HZ) -> dict:
     from sim_bridge.scenario import simulate
 
     res = simulate(case_scenario(case, rate_hz), case["controller"])
-    return {**case, **res.metrics, "error": res.error}
+    out = {**case, **res.metrics, "error": res.error}
+    if case["key"] == FIGURE_KEYS.get(case["target"]):
+        out["history"] = {k: res.history[k] for k in ("t_s", "swing_angle_deg", "ref_swing_angle_deg",
+                                                       "xy_error_m", "quad_x_m", "quad_y_m", "ref_x_m",
+                                                       "ref_y_m", "f_oscil_0_N", "f_oscil_1_N", "f_oscil_2_N",
+                                                       "f_path_0_N", "f_path_1_N", "f_path_2_N")}
+    return out
 
 
 def thesis_value(target: str, key: float, metric_index: int, controller: str):
@@ -199,6 +207,15 @@ def run(args: argparse.Namespace) -> int:
     results = run_sweep(target, jobs=getattr(args, "jobs", None), rate_hz=rate)
     rows = table_rows(target, results)
     csv_path, md_path = write_outputs(target, rows, out, rate)
+    if not getattr(args, "no_plots", False):
+        from companion.plots import plot_swing_angle
+        hist = {r["controller"]: r["history"] for r in results if "history" in r}
+        if hist:
+            key = FIGURE_KEYS[target]
+            fig = "fig3_16" if target == "table3.3" else "fig3_17"
+            what = f"{key:g} m cable" if target == "table3.3" else f"{key:g} kg payload"
+            plot_swing_angle(hist, out / f"{fig}_swing_angle.png", f"{what}: swing angle (thesis Fig. "
+                             f"{'3.16' if target == 'table3.3' else '3.17'})")
     print(md_path.read_text())
     print(f"wrote {csv_path} and {md_path}", file=sys.stderr)
     return 0
