@@ -379,3 +379,27 @@ def test_controller_d_cable_reference_follows_swing_prediction(vehicle):
                        e.update(k * 0.01, m, ref)["ref_swing_angle_deg"]))
     angles = np.array(angles)
     assert angles[:, 0].max() > 1.0 and np.all(angles[:, 1] == 0.0)
+
+
+def test_heading_invariance(vehicle):
+    """Rotational symmetry about the vertical: hovering at yaw 1 rad (reference yaw 1 rad) with the
+    swing disturbance turned by 1 rad gives the same swing history as at yaw 0 (the hover model
+    of eq. (4.18) is applied in the heading frame)."""
+    from sim_bridge.plant import Plant
+    hist = []
+    for psi in (0.0, 1.0):
+        rot = np.array([[math.cos(psi), -math.sin(psi), 0], [math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
+        plant = Plant(vehicle)
+        plant.reset(quad_quaternion=euler_to_quat(0.0, 0.0, psi),
+                    payload_relative_velocity=rot @ np.array([-1.0, -0.5, 0.0]))
+        c = MPCController(vehicle, "D")
+        ref = dict(_HOLD, yaw_rad=psi)
+        sw, pos = [], []
+        for k in range(200):
+            out = c.update(k * 0.01, plant.state.as_dict(), ref)
+            plant.step(0.01, out["rpm"])
+            sw.append(plant.swing_angle_deg())
+            pos.append(rot.T @ plant.state.quad_position)
+        hist.append((np.array(sw), np.array(pos)))
+    assert np.max(np.abs(hist[0][0] - hist[1][0])) < 1e-5
+    assert np.max(np.abs(hist[0][1] - hist[1][1])) < 1e-6

@@ -562,15 +562,25 @@ class MPCController:
             rdp, vdp = self.predictor.at_rest(rd, vd)          # eq. (3.33): straight down
             chat = np.tile([0.0, 0.0, 1.0], (N, 1))
             ref_swing = 0.0
-        # deviations about hover (4.18); positions relative to the measured position
+        # Deviations about hover (4.18), expressed in the heading frame: the inertial frame
+        # turned by the reference yaw psi_c about the vertical. The dynamics are invariant
+        # under that rotation (gravity is vertical), so the hover model linearised at yaw 0
+        # holds at any heading; for psi_c = 0 this is the identity.
+        psi_c = float(yaw_ref)
+        cz, sz = math.cos(psi_c), math.sin(psi_c)
+        Rh = np.array([[cz, sz, 0.0], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])     # Rz(psi_c)^T
         yref = np.empty((N, mm.N_OUTPUTS))
-        yref[:, 0:3] = pos[1:] - x[0:3]
-        yref[:, 3:6] = vel[1:]
+        yref[:, 0:3] = (pos[1:] - x[0:3]) @ Rh.T            # positions relative to the measured one
+        yref[:, 3:6] = vel[1:] @ Rh.T
         yref[:, 6:9] = eul[1:]
-        yref[:, 9:12] = chat
+        yref[:, 8] -= psi_c
+        yref[:, 9:12] = chat @ Rh.T
         dx0 = x - self.x_eq
         dx0[0:3] = 0.0
-        dx0[8] = _wrap(x[8] - eul[1, 2]) + eul[1, 2]
+        dx0[3:6] = Rh @ x[3:6]
+        dx0[8] = _wrap(x[8] - eul[1, 2]) + yref[0, 8]
+        dx0[12:15] = Rh @ x[12:15] - self.x_eq[12:15]
+        dx0[15:18] = Rh @ x[15:18]
         ydev = (yref - self._y_eq).reshape(-1)
 
         # optional altitude integral: trims the model's hover thrust (NED: z > z_ref is too low)
