@@ -24,17 +24,16 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from companion.frames import GRAVITY_M_S2, quat_to_euler, quat_to_rotation
+from companion.frames import quat_to_euler, quat_to_rotation
 from companion.mavlink import output_mapping, px4_modes
-from companion.mavlink.transport import MavlinkLink, nonfinite_fields, open_link
+from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
     SEV_CRITICAL, SEV_INFO, SEV_WARNING, EmulatedAutopilot, SetpointRejected,
@@ -252,10 +251,12 @@ class SimVehicle:
         self._link_states: list[_LinkState] = []
         self._tasks: list[asyncio.Task] = []
         self._running = False
-        self._stopped = asyncio.Event() if _has_loop() else None
+        self._stopped: asyncio.Event | None = None
         self.counters = {"commands": 0, "commands_unsupported": 0, "ignored_other_target": 0,
-                         "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0}
-        self.last_reject_reason = ""
+                         "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0,
+                         "tick_errors": 0, "telemetry_errors": 0}
+        self.last_reject_reason = ""   # why the last setpoint was rejected
+        self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
         self.battery = _Battery()
         self._accel = np.zeros(3)
         self._rpm_cmd = np.asarray(self.plant.hover_rpm(), dtype=float)
@@ -401,7 +402,12 @@ class SimVehicle:
             ap.takeoff_from_ground = False
             self.plant.reset(quad_position=np.array(state.quad_position))
             state = self.plant.state
-        rpm, events = ap.update(t, state)
+        try:
+            rpm, events = ap.update(t, state)
+        except Exception as exc:  # a controller bug must not stop the vehicle: hold the last command
+            self.counters["tick_errors"] += 1
+            self.last_error = f"autopilot error: {exc!r}"
+            rpm, events = self._rpm_cmd, []
         if not ap.landed:
             try:
                 self.plant.step(self.dt, rpm)
@@ -443,7 +449,7 @@ class SimVehicle:
             self._handle(msg, link)
         except Exception as exc:  # a bug must not kill the link; count and report it
             self.counters["handler_errors"] += 1
-            self.last_reject_reason = f"handler error: {exc!r}"
+            self.last_error = f"handler {msg.get_type()}: {exc!r}"
         for cb in self._listeners:
             try:
                 cb(msg, link)
@@ -479,6 +485,17 @@ class SimVehicle:
         elif t == "TIMESYNC":
             if msg.tc1 == 0:
                 link.send(link.mav.timesync_encode(int(self.time_s * 1e9), msg.ts1))
+        elif t == "PING":
+            if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
+                link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif t == "MISSION_REQUEST_LIST":
+            if self._targets_us(msg):   # no mission storage: an empty list (ground stations ask at connect)
+                link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                        msg.mission_type))
+        elif t == "MISSION_COUNT":
+            if self._targets_us(msg):
+                link.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                      mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type))
 
     def _setpoint(self, decode: Callable[[], Any]) -> None:
         try:
@@ -571,9 +588,6 @@ class SimVehicle:
         elif c == mavlink2.MAV_CMD_GET_HOME_POSITION:
             result = mavlink2.MAV_RESULT_ACCEPTED
             after = lambda: self._send_one(link, "HOME_POSITION")  # noqa: E731
-        elif c == mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            result = mavlink2.MAV_RESULT_ACCEPTED
-            after = lambda: self._send_one(link, "PROTOCOL_VERSION")  # noqa: E731
         else:
             self.counters["commands_unsupported"] += 1
             result = mavlink2.MAV_RESULT_UNSUPPORTED
@@ -640,7 +654,12 @@ class SimVehicle:
         build = self._builder(name)
         if build is None:
             return
-        msgs = build(link.mav)
+        try:
+            msgs = build(link.mav)
+        except Exception as exc:
+            self.counters["telemetry_errors"] += 1
+            self.last_error = f"telemetry {name}: {exc!r}"
+            return
         for m in (msgs if isinstance(msgs, list) else [msgs]):
             link.send(m, allow_nonfinite=(name == "ODOMETRY"))
 
@@ -810,9 +829,6 @@ class SimVehicle:
         return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                             0, 0, 0x534C474C4F414400 + self.config.system_id)
 
-    def _msg_protocol_version(self, mav):
-        return mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
-
     # ------------------------------------------------------------------ status
     def status_line(self) -> str:
         """One line for humans: time, mode, armed, position, swing angle, link counters."""
@@ -839,11 +855,3 @@ def _msg_name(msg_id: float) -> str | None:
         return None
     cls = mavlink2.mavlink_map.get(int(msg_id))
     return cls.msgname if cls is not None else None
-
-
-def _has_loop() -> bool:
-    try:
-        asyncio.get_running_loop()
-        return True
-    except RuntimeError:
-        return False

@@ -378,3 +378,53 @@ def test_rearm_and_takeoff_after_landing():
         assert v.state_is_finite()
         await v.stop(); c.close()
     _run(main())
+
+
+def test_fuzzed_fields_never_break_the_vehicle():
+    """Seeded fuzz: well-framed messages with random/NaN/inf/huge fields never raise in a handler or reach the plant."""
+    async def main():
+        v, c = await _setup()
+        rng = np.random.default_rng(11)
+        specials = [math.nan, math.inf, -math.inf, 1e30, -1e30, 0.0, 1.0, -1.0]
+        cmds = [400, 176, 22, 21, 511, 510, 512, 520, 410, 519, 12345]
+
+        def f():
+            return float(rng.choice(specials)) if rng.random() < 0.5 else float(rng.normal(0, 100))
+
+        def make():
+            k = int(rng.integers(0, 8))
+            ts = int(rng.choice([0, 1, 1, 1, 2]))
+            if k == 0:
+                return c.mav.command_long_encode(ts, 1, int(rng.choice(cmds)), 0, *[f() for _ in range(7)])
+            if k == 1:
+                return c.mav.command_int_encode(ts, 1, int(rng.integers(0, 20)), int(rng.choice(cmds)), 0, 0,
+                                                f(), f(), f(), f(), int(rng.integers(-2**31, 2**31)),
+                                                int(rng.integers(-2**31, 2**31)), f())
+            if k == 2:
+                return c.mav.set_position_target_local_ned_encode(0, ts, 1, int(rng.integers(0, 22)),
+                                                                  int(rng.integers(0, 65536)),
+                                                                  *[f() for _ in range(11)])
+            if k == 3:
+                return c.mav.set_attitude_target_encode(0, ts, 1, int(rng.integers(0, 256)),
+                                                        [f() for _ in range(4)], f(), f(), f(), f())
+            if k == 4:
+                return c.mav.set_actuator_control_target_encode(0, int(rng.integers(0, 4)), ts, 1,
+                                                                [f() for _ in range(8)])
+            if k == 5:
+                name = rng.choice([b"COM_OF_LOSS_T", b"COM_OBL_RC_ACT", b"SLG_CAM_RATE", b"NOPE"])
+                return c.mav.param_set_encode(ts, 1, name, f(), int(rng.integers(0, 11)))
+            if k == 6:
+                return c.mav.param_request_read_encode(ts, 1, b"SLG_CAM_NOISE", int(rng.integers(-5, 20)))
+            return c.mav.mission_request_list_encode(ts, 1, int(rng.integers(0, 3)))
+
+        for _ in range(40):
+            for _ in range(10):
+                c.send(make(), allow_nonfinite=True)
+            await v.advance(0.05)
+        await v.advance(0.5)
+        assert v.counters["handler_errors"] == 0, v.last_error
+        assert v.counters["tick_errors"] == 0 and v.counters["telemetry_errors"] == 0, v.last_error
+        assert v.state_is_finite()
+        assert all(math.isfinite(x) for x in v.params.values.values())
+        await v.stop(); c.close()
+    _run(main())
