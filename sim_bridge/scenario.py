@@ -393,8 +393,15 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
     gains = scenario.gains_file
     opts = dict(controller_options or {})
-    if scenario.attitude_rate_hz and str(controller).upper() in ("A", "B", "C"):
-        opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
+    scheduler = scenario.make_scheduler(vehicle)
+    if str(controller).upper() in ("A", "B", "C"):
+        if scenario.attitude_rate_hz:
+            opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
+        # sec. 3.3.1.1: the prediction's T_d and l match the values the shaper was designed with
+        period = getattr(scheduler, "period_s", None)
+        if period is not None and abs(period - vehicle.swing_period_s) > 1e-9:
+            opts.setdefault("swing_period_s", period)
+            opts.setdefault("pendulum_length_m", vehicle.gravity_m_s2 * (period / (2.0 * math.pi)) ** 2)
     ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
                            rate_hz=scenario.controller_rate_hz, gains=gains, **opts)
     enabled = scenario.noise_enabled if noise is None else bool(noise)
@@ -403,7 +410,6 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                                      sigma_velocity_m_s=scenario.sigma_velocity_m_s,
                                      cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
     measure = _make_payload_source(scenario, vehicle, sensor)
-    scheduler = scenario.make_scheduler(vehicle)
     r0 = np.array(scenario.quad_position_m, dtype=float)
     if scheduler is not None:
         scheduler.start(r0)
