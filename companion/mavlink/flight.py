@@ -94,16 +94,22 @@ class RealtimeClock:
 
 
 class VehicleClock:
-    """The vehicle's own clock (the ``time_boot_ms`` of its telemetry).
+    """The vehicle's own clock (the time stamps of its state telemetry).
 
     Used against a simulated vehicle running faster than real time or in
     lockstep: the control task ticks when the vehicle's time reaches the next
     tick, so it stays on the simulated time grid whatever the wall-clock
-    speed. If no newer telemetry arrives for ``stall_s`` wall seconds (a
-    paused vehicle), the tick happens anyway with the last time.
+    speed. After the state message of the tick has arrived, the datagrams
+    already waiting (the rest of the vehicle's tick: true payload, camera) are
+    read before the tick runs. If no newer telemetry arrives for ``stall_s``
+    wall seconds (a paused vehicle), the tick happens anyway.
     """
 
-    def __init__(self, vlink, stall_s: float = 0.05):
+    #: Time stamps on the wire are truncated to whole ms (time_boot_ms) or us (time_usec):
+    #: a tick is due once the vehicle time is within this of it [s].
+    TOLERANCE_S = 1.1e-3
+
+    def __init__(self, vlink, stall_s: float = 0.25):
         self.vlink = vlink
         self.stall_s = float(stall_s)
         self.speed = math.nan
@@ -114,7 +120,7 @@ class VehicleClock:
 
     async def sleep_until(self, t: float) -> None:
         deadline = time.monotonic() + self.stall_s
-        while self.now() < t - 1e-9:
+        while self.now() < t - self.TOLERANCE_S:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
@@ -124,6 +130,20 @@ class VehicleClock:
                 await asyncio.wait_for(ev.wait(), remaining)
             except asyncio.TimeoutError:
                 return
+        await self.drain()
+
+    async def drain(self, max_iterations: int = 50) -> None:
+        """Let the event loop read datagrams that are already waiting (until one pass reads none)."""
+        quiet = 0
+        for _ in range(max_iterations):
+            n = self.vlink.rx_count
+            await asyncio.sleep(0)
+            if self.vlink.rx_count == n:
+                quiet += 1
+                if quiet >= 2:
+                    return
+            else:
+                quiet = 0
 
     def wall_per_tick(self, period: float) -> float:
         return math.nan
@@ -248,6 +268,13 @@ class FlightConfig:
     status: bool = True
     status_stream: Any = None
     shaper_period_s: float | None = None
+    plan_from_measured_acceleration: bool = False
+    telemetry_rates_hz: dict | None = None
+    label: str = "flight"
+    #: Optional ``gate(telemetry) -> bool`` deciding the tick at which the schedule's t = 0 is (used by
+    #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
+    #: first tick with telemetry newer than the OFFBOARD confirmation.
+    start_gate: Any = None
 
     def __post_init__(self):
         if self.output not in OUTPUTS:
@@ -272,6 +299,7 @@ class FlightResult:
     counters: dict[str, Any]
     events: list[tuple[float, str]] = field(default_factory=list)
     final_mode: str = "UNKNOWN"
+    metrics: dict[str, Any] = field(default_factory=dict)
 
 
 class _Abort(Exception):
@@ -323,6 +351,12 @@ class Flight:
                                            g=config.vehicle.gravity_m_s2)
         self._sched_out = None
         self._ctrl_out = None
+        self._ctrl_ref = None
+        self._start_requested = False
+        self._start_after_t = -math.inf
+        self._started = asyncio.Event()
+        self._finished = asyncio.Event()
+        self._end_s = math.inf
         self._status_last = 0.0
         self._stream = config.status_stream if config.status_stream is not None else sys.stderr
 
@@ -371,7 +405,7 @@ class Flight:
             await self.vlink.wait_heartbeat(cfg.heartbeat_timeout_s)
             self._event(f"vehicle {self.vlink.target_system}/{self.vlink.target_component} "
                         f"heartbeat, mode {self.vlink.telemetry.mode}")
-            res = await self.vlink.request_telemetry()
+            res = await self.vlink.request_telemetry(cfg.telemetry_rates_hz)
             refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
             if refused:
                 self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
@@ -395,16 +429,15 @@ class Flight:
                 self.phase = "arm"
                 await self._guarded(self.vlink.arm(True))
             self._event("OFFBOARD" + (", armed" if self.vlink.telemetry.armed else ""))
-            tel = self.vlink.telemetry
-            self.scheduler.start(tel.position.copy())
-            self._t_flight0 = self.clock.now()
-            self.phase = "fly"
-            end_s = cfg.duration_s if cfg.duration_s is not None else self.scheduler.end_time_s + cfg.hold_s
-            while self._flight_time() < end_s:
-                await self._check(0.02)
-                if self.phase == "fly" and self._flight_time() >= self.scheduler.end_time_s:
-                    self.phase = "hold"
-                if self.phase in ("fly", "hold") and self.vlink.telemetry.mode != "OFFBOARD":
+            self._end_s = cfg.duration_s if cfg.duration_s is not None else self.scheduler.end_time_s + cfg.hold_s
+            # the control task starts the schedule on its first tick with telemetry newer than the
+            # OFFBOARD confirmation (the state the vehicle is in once it obeys us)
+            self._start_after_t = self.vlink.telemetry.t_s
+            self._start_requested = True
+            await self._wait_event(self._started)
+            while not self._finished.is_set():
+                await self._wait_event(self._finished, 0.05)
+                if self.vlink.telemetry.mode != "OFFBOARD" and not self._finished.is_set():
                     raise _Abort(EXIT_MODE_LOST, f"vehicle left OFFBOARD (now {self.vlink.telemetry.mode}); "
                                  "companion stopped")
             self.phase = "handback"
@@ -441,6 +474,22 @@ class Flight:
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode)
+
+    async def _wait_event(self, ev: asyncio.Event, timeout_s: float | None = None) -> None:
+        """Wait for ``ev`` (at most ``timeout_s``), raising a pending abort at once."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not ev.is_set():
+            if self._abort is not None:
+                raise self._abort
+            step = 0.02 if deadline is None else min(0.02, max(0.0, deadline - time.monotonic()))
+            try:
+                await asyncio.wait_for(ev.wait(), step)
+            except asyncio.TimeoutError:
+                pass
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+        if self._abort is not None:
+            raise self._abort
 
     def _flight_time(self) -> float:
         return -math.inf if self._t_flight0 is None else self.clock.now() - self._t_flight0
@@ -521,11 +570,14 @@ class Flight:
     def _reference(self, t_flight: float, tel):
         """(sample-like, scheduler output or None, maneuvering) for this tick."""
         from companion.trajectory import TrajectorySample
-        if self._t_flight0 is None or getattr(self, "_frozen", False) or self._abort is not None:
+        if self._abort is not None and not getattr(self, "_frozen", False):
+            self._hold_here()            # stop the maneuvers: hold where the vehicle is now
+        if self._t_flight0 is None or getattr(self, "_frozen", False):
             z = np.zeros(3)
             p = self._hold_position if self._hold_position is not None else tel.position
             return TrajectorySample(np.asarray(p, float), z, z, z, z), None, False
-        out = self.scheduler.reference(t_flight, tel.position, tel.velocity, tel.acceleration)
+        acc = tel.acceleration if self.config.plan_from_measured_acceleration else None
+        out = self.scheduler.reference(t_flight, tel.position, tel.velocity, acc)
         return out.sample, out, bool(out.maneuvering)
 
     async def _control_task(self) -> None:
@@ -536,105 +588,135 @@ class Flight:
             tel = vl.telemetry
             if not tel.valid:
                 continue
-            t_flight = self._flight_time()
-            t_ctrl = t_flight if math.isfinite(t_flight) else t_tick
-            sample, sched_out, maneuvering = self._reference(max(t_flight, 0.0), tel)
+            gate = cfg.start_gate
+            if self._t_flight0 is None and self._abort is None and (
+                    gate(tel) if gate is not None else
+                    (self._start_requested and tel.t_s > self._start_after_t + 1e-9)):
+                # schedule t = 0: this tick, from the state measured now (Algorithm 4)
+                self._t_flight0 = t_tick
+                self.scheduler.start(tel.position.copy())
+                # the camera estimator starts afresh with the flight (as in ``slungload sim``): its
+                # filter is initialised from the first two frames of the flight, not from the hover
+                self.payload.estimator.reset()
+                cam = tel.camera
+                if cam is not None and cam.t_s >= tel.t_s - 1e-9:      # this tick's frame counts
+                    self._on_camera(cam)
+                if self.controller is not None:
+                    self.controller.reset(t_tick, None, None)
+                self.phase = "fly"
+                self._started.set()
+            t_flight = t_tick - self._t_flight0 if self._t_flight0 is not None else -math.inf
+            if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self.scheduler.end_time_s:
+                self.phase = "hold"
+            if t_flight > self._end_s + 1e-9:
+                self._finished.set()
+            sample, sched_out, maneuvering = self._reference(t_flight, tel)
             self._sched_out = sched_out
             # payload from the camera (eqs. 5.1-5.10), vehicle time base
+            # (the swing-free fallback uses the previous controller output with the reference it was for)
             pay_p, pay_v, from_cam = self.payload.measurement(
-                tel.t_s, tel.position, tel.velocity, tel.quaternion, tel.body_rate, self._ctrl_out, sample)
-            if not from_cam and self.controller is not None and self.controller.variant != "A" \
-                    and not self.fallback_warned and self._t_flight0 is not None:
-                self.fallback_warned = True
-                self.log(f"warning: camera estimate older than {cfg.camera_max_stale_s:g} s at t={t_flight:.2f} s; "
-                         "swing feedback off (Controller A behaviour) until the payload is seen again")
-            elif from_cam and self.fallback_warned:
-                self.fallback_warned = False
-                self.log(f"camera payload estimate back at t={t_flight:.2f} s")
+                tel.t_s, tel.position, tel.velocity, tel.quaternion, tel.body_rate, self._ctrl_out, self._ctrl_ref)
+            if self._t_flight0 is not None and not self._finished.is_set():
+                if not from_cam and not self.fallback_warned and not (self.controller is not None
+                                                                      and self.controller.variant == "A"):
+                    self.fallback_warned = True
+                    self.log(f"warning: no camera frame for {cfg.camera_max_stale_s:g} s at t={t_flight:.2f} s; "
+                             "swing feedback off (Controller A behaviour) until the payload is seen again")
+                elif from_cam and self.fallback_warned:
+                    self.fallback_warned = False
+                    self.log(f"camera sees the payload again at t={t_flight:.2f} s")
             ref = {"position": sample.position, "velocity": sample.velocity, "acceleration": sample.acceleration,
                    "jerk": sample.jerk, "snap": sample.snap, "yaw_rad": self._hold_yaw,
                    "maneuvering": maneuvering}
-            t_ms = int(max(tel.t_s, 0.0) * 1e3) if math.isfinite(tel.t_s) else 0
+            t_ms = int(round(max(tel.t_s, 0.0) * 1e3))
             target = (vl.target_system, vl.target_component or 1)
             out = None
             thrust_norm = math.nan
+            msg = None
             if cfg.output == "setpoint":
-                msg = position_target_message(vl.mav, target, t_ms, sample.position, sample.velocity,
-                                              sample.acceleration, self._hold_yaw)
-                ok = _all_finite(sample.position, sample.velocity, sample.acceleration)
+                ok = _all_finite(sample.position, sample.velocity, sample.acceleration, self._hold_yaw)
+                if ok:
+                    msg = position_target_message(vl.mav, target, t_ms, sample.position, sample.velocity,
+                                                  sample.acceleration, self._hold_yaw)
             else:
                 meas = {"quad_position": tel.position, "quad_velocity": tel.velocity,
                         "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
                         "payload_position": pay_p, "payload_velocity": pay_v}
-                out = self.controller.update(t_ctrl, meas, ref)
-                self._ctrl_out = out
+                out = self.controller.update(t_tick, meas, ref)
+                self._ctrl_out, self._ctrl_ref = out, sample
                 if cfg.output == "attitude":
                     from companion.mavlink.output_mapping import thrust_N_to_normalized
                     f_des = np.asarray(out["f_des_N"], dtype=float)
                     heading = -quat_to_rotation(tel.quaternion)[:, 2]
                     thrust_N = float(f_des @ heading)                                   # eq. (3.38)
                     ok = _all_finite(out["q_des"], out["body_rate_des_rad_s"], thrust_N)
-                    thrust_norm = thrust_N_to_normalized(thrust_N, cfg.vehicle) if ok else math.nan
-                    msg = attitude_target_message(vl.mav, target, t_ms, out["q_des"], out["body_rate_des_rad_s"],
-                                                  thrust_norm) if ok else None
+                    if ok:
+                        thrust_norm = thrust_N_to_normalized(thrust_N, cfg.vehicle)
+                        msg = attitude_target_message(vl.mav, target, t_ms, out["q_des"],
+                                                      out["body_rate_des_rad_s"], thrust_norm)
                 else:
                     from companion.mavlink.output_mapping import rpm_to_actuator_controls
                     ok = _all_finite(out["rpm"])
-                    msg = actuator_target_message(vl.mav, target, int(max(tel.t_s, 0.0) * 1e6),
-                                                  rpm_to_actuator_controls(out["rpm"], cfg.vehicle)) if ok else None
-            if not ok or msg is None:
+                    if ok:
+                        msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)),
+                                                      rpm_to_actuator_controls(out["rpm"], cfg.vehicle))
+            if msg is None:
                 self.nonfinite_commands += 1
-                msg = self._last_cmd
+                msg = self._last_cmd          # never send a non-finite command: repeat the last finite one
             if msg is not None and vl.send(msg):
                 self.commands_sent += 1
                 self._last_cmd = msg
-            self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm)
+            if self._t_flight0 is not None and not self._finished.is_set():
+                self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm,
+                             maneuvering)
 
     # ------------------------------------------------------------------ history
-    def _record(self, t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm) -> None:
+    def _record(self, t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm,
+                maneuvering) -> None:
+        """One history row; column names as ``slungload sim`` (sim_bridge.history) where they mean the same."""
         if not math.isfinite(t_flight):
             return
-        row = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
-        for k, ax in enumerate("xyz"):
-            row[f"quad_{ax}_m"] = tel.position[k]
-        for k, ax in enumerate("xyz"):
-            row[f"quad_v{ax}_m_s"] = tel.velocity[k]
+        row: dict[str, float] = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
+        for name, vec in (("quad_{}_m", tel.position), ("quad_v{}_m_s", tel.velocity)):
+            for k, ax in enumerate("xyz"):
+                row[name.format(ax)] = vec[k]
         for k, c in enumerate("wxyz"):
             row[f"quad_q{c}"] = tel.quaternion[k]
-        for k, ax in enumerate("xyz"):
-            row[f"quad_omega_{ax}_rad_s"] = tel.body_rate[k]
-        for k, ax in enumerate("xyz"):
-            row[f"ref_{ax}_m"] = sample.position[k]
-        for k, ax in enumerate("xyz"):
-            row[f"ref_v{ax}_m_s"] = sample.velocity[k]
-        for k, ax in enumerate("xyz"):
-            row[f"ref_a{ax}_m_s2"] = sample.acceleration[k]
-        for k, ax in enumerate("xyz"):
-            row[f"payload_est_{ax}_m"] = pay_p[k]
-        for k, ax in enumerate("xyz"):
-            row[f"payload_est_v{ax}_m_s"] = pay_v[k]
-        row["camera_ok"] = 1.0 if from_cam else 0.0
+        for k, c in enumerate("pqr"):
+            row[f"quad_{c}_rad_s"] = tel.body_rate[k]
         tp, tv = tel.true_payload_position, tel.true_payload_velocity
         for k, ax in enumerate("xyz"):
             row[f"payload_{ax}_m"] = tp[k] if tp is not None else math.nan
         for k, ax in enumerate("xyz"):
             row[f"payload_v{ax}_m_s"] = tv[k] if tv is not None else math.nan
         mount = quat_to_rotation(tel.quaternion) @ np.asarray(self.config.vehicle.cables[0].quad_attachment_m)
-        p_for_swing = tp if tp is not None else pay_p
-        row["swing_angle_deg"] = float(angle_from_down_deg(np.asarray(p_for_swing) - tel.position - mount))
-        row["swing_angle_est_deg"] = float(angle_from_down_deg(np.asarray(pay_p) - tel.position - mount))
-        row["xy_error_m"] = float(np.hypot(*(sample.position[:2] - tel.position[:2])))
+        est_angle = float(angle_from_down_deg(np.asarray(pay_p) - tel.position - mount))       # eq. (3.49)
+        row["swing_angle_deg"] = (float(angle_from_down_deg(np.asarray(tp) - tel.position - mount))
+                                  if tp is not None else est_angle)
+        row["swing_angle_est_deg"] = est_angle
+        for name, vec in (("ref_{}_m", sample.position), ("ref_v{}_m_s", sample.velocity),
+                          ("ref_a{}_m_s2", sample.acceleration)):
+            for k, ax in enumerate("xyz"):
+                row[name.format(ax)] = vec[k]
+        row["xy_error_m"] = float(np.hypot(sample.position[0] - tel.position[0], sample.position[1] - tel.position[1]))
+        for name, vec in (("payload_est_{}_m", pay_p), ("payload_est_v{}_m_s", pay_v)):
+            for k, ax in enumerate("xyz"):
+                row[name.format(ax)] = vec[k]
+        row["camera_ok"] = 1.0 if from_cam else 0.0
+        row["true_payload_age_s"] = tel.t_s - tel.true_payload_t_s
+        row["maneuvering"] = 1.0 if maneuvering else 0.0
         row["maneuver_index"] = float(sched_out.maneuver_index) if sched_out is not None else 0.0
         if out is not None:
             for k in range(4):
-                row[f"rpm_{k}"] = out["rpm"][k]
-            row["thrust_N"] = out["thrust_N"]
-            for k, ax in enumerate("xyz"):
-                row[f"f_oscil_{ax}_N"] = out["f_oscil_N"][k]
-            for k, ax in enumerate("xyz"):
-                row[f"f_path_{ax}_N"] = out["f_path_N"][k]
-            for k, ax in enumerate("xyz"):
-                row[f"payload_ref_{ax}_m"] = out["payload_ref_position"][k]
+                row[f"rpm_cmd_{k}"] = out["rpm"][k]
+            row["thrust_cmd_N"] = out["thrust_N"]
+            for key, col in (("f_des_N", "f_des_{}_N"), ("f_oscil_N", "f_oscil_{}_N"), ("f_path_N", "f_path_{}_N"),
+                             ("payload_ref_position", "payload_ref_{}_m")):
+                for k in range(3):
+                    row[col.format(k)] = out[key][k]
+            row["ref_swing_angle_deg"] = out.get("ref_swing_angle_deg", math.nan)
+            row["saturated"] = float(bool(out.get("saturated", False)))
+            row["held"] = float(bool(out.get("held", False)))
         row["thrust_normalized"] = thrust_norm
         self._rows.append(row)
 
@@ -695,7 +777,8 @@ class Flight:
 
 # ======================================================================= outputs
 def write_flight_logs(result: FlightResult, log_dir: str | Path, *, vehicle: VehicleParams, plots: bool = True,
-                      extra_metrics: dict | None = None) -> dict[str, Path]:
+                      extra_metrics: dict | None = None, scenario: str = "flight",
+                      maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Path]:
     """history.csv, metrics.json (the keys of ``slungload sim`` plus flight statistics) and plots in ``log_dir``."""
     from companion.flightlog import write_history_csv, write_json
     log_dir = Path(log_dir)
@@ -704,10 +787,12 @@ def write_flight_logs(result: FlightResult, log_dir: str | Path, *, vehicle: Veh
     hist = result.history
     if hist:
         paths["history"] = write_history_csv(log_dir / "history.csv", hist)
-    metrics = flight_metrics(result, vehicle)
+    metrics = flight_metrics(result, vehicle, scenario=scenario, maneuver_end_s=maneuver_end_s,
+                             duration_s=duration_s)
     if extra_metrics:
         metrics.update(extra_metrics)
     paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
+    result.metrics = metrics
     if plots and hist:
         try:
             paths.update(_plots(hist, log_dir))
@@ -716,35 +801,25 @@ def write_flight_logs(result: FlightResult, log_dir: str | Path, *, vehicle: Veh
     return paths
 
 
-def flight_metrics(result: FlightResult, vehicle: VehicleParams) -> dict[str, Any]:
-    """Metrics of the flown part (``companion.metrics`` keys) plus exit, jitter and link statistics."""
+def flight_metrics(result: FlightResult, vehicle: VehicleParams, *, scenario: str = "flight",
+                   maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Any]:
+    """``companion.metrics.compute_metrics`` of the flown part (the keys of ``slungload sim``)
+    plus exit code, control-loop jitter, link and command statistics."""
+    from companion.metrics import compute_metrics
     hist = result.history
     m: dict[str, Any] = {}
-    flown = {k: v[hist["t_s"] >= 0] for k, v in hist.items()} if hist else {}
-    if flown and len(flown["t_s"]) > 1:
-        m.update(_sim_metrics(flown, vehicle))
+    if hist and len(hist["t_s"]) > 1:
+        m.update(compute_metrics(hist, controller=str(result.counters.get("controller", "")), scenario=scenario,
+                                 maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s))
+        m["max_swing_est_deg"] = float(np.nanmax(hist["swing_angle_est_deg"]))
+        m["camera_fallback_fraction"] = float(1.0 - np.mean(hist["camera_ok"]))
     m["exit_code"] = result.exit_code
     m["exit_reason"] = result.reason
     m["final_mode"] = result.final_mode
-    m.update({f"jitter_{k}" if not k.startswith("jitter") else k: v for k, v in result.jitter.items()})
+    m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in result.jitter.items()})
     m.update({f"link_{k}": v for k, v in result.link.items()})
     m.update(result.counters)
     return m
-
-
-def _sim_metrics(hist: dict[str, np.ndarray], vehicle: VehicleParams) -> dict[str, Any]:
-    try:
-        from companion.metrics import compute_metrics
-    except ImportError:
-        compute_metrics = None
-    if compute_metrics is not None:
-        try:
-            return dict(compute_metrics(hist, vehicle=vehicle))
-        except TypeError:
-            return dict(compute_metrics(hist))
-    sw = hist["swing_angle_deg"]
-    xy = hist["xy_error_m"]
-    return {"max_swing_angle_deg": float(np.nanmax(sw)), "max_xy_error_m": float(np.nanmax(xy))}
 
 
 def _plots(hist: dict[str, np.ndarray], log_dir: Path) -> dict[str, Path]:

@@ -11,13 +11,18 @@ Telemetry used (PX4 message names; rates are requested with
 MAV_CMD_SET_MESSAGE_INTERVAL by :meth:`VehicleLink.request_telemetry`):
 
 * HEARTBEAT: flight mode (PX4 custom mode), armed flag.
+* ODOMETRY (preferred: one message, one time stamp for the whole state):
+  position (MAV_FRAME_LOCAL_NED), quaternion, body rates, velocity in the
+  child frame (MAV_FRAME_BODY_FRD, as PX4 sends it, rotated to NED here; or
+  MAV_FRAME_LOCAL_NED). Once ODOMETRY is seen, the two messages below no
+  longer update the state (no mixing of time stamps).
 * LOCAL_POSITION_NED: ``r^q`` [m], ``v^q`` [m/s] (NED, as slungload).
 * ATTITUDE_QUATERNION: ``q^Q`` (w, x, y, z, body to NED) and ``omega^Q`` [rad/s] (FRD body).
 * HIGHRES_IMU: specific force in FRD [m/s^2], for ``a^q = R_IQ f + g`` (Algorithm 4
   plans from the measured acceleration); without it ``a^q`` is 0.
 * LANDING_TARGET: the downward camera, ``angle_x = atan(tan theta_x)``,
   ``angle_y = atan(tan theta_y)`` [rad], MAV_FRAME_BODY_FRD (docs/architecture.md).
-* DEBUG_VECT "PAY_POS"/"PAY_VEL": true payload state that sim_bridge sends for
+* DEBUG_VECT "PAYLOAD_P"/"PAYLOAD_V": true payload state that sim_bridge sends for
   evaluation only (never fed to a controller).
 
 Times: ``Telemetry.t_s`` is the vehicle's ``time_boot_ms`` / ``time_usec`` of
@@ -41,6 +46,7 @@ from companion.mavlink import px4_modes
 
 #: Default telemetry rates [Hz] requested from the vehicle.
 DEFAULT_RATES_HZ: dict[int, float] = {
+    mavlink2.MAVLINK_MSG_ID_ODOMETRY: 100.0,
     mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100.0,
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 100.0,
     mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
@@ -84,6 +90,7 @@ class Telemetry:
     camera_samples: int = 0
     true_payload_position: np.ndarray | None = None
     true_payload_velocity: np.ndarray | None = None
+    true_payload_t_s: float = math.nan
 
     @property
     def valid(self) -> bool:
@@ -127,12 +134,14 @@ class VehicleLink:
         self.rx_count = 0
         self.statustexts: list[str] = []
         self._camera_listeners = []
+        self.odometry_seen = False
 
     # ------------------------------------------------------------ lifecycle
     def start(self, heartbeat_hz: float = 1.0) -> None:
         """Start the intake and heartbeat tasks on the running loop."""
         if self._tasks:
             return
+        self.link.add_listener(self._on_message)
         self._tasks.append(asyncio.create_task(self._intake(), name="vehicle-intake"))
         self._tasks.append(asyncio.create_task(self._heartbeats(heartbeat_hz), name="companion-heartbeat"))
 
@@ -153,15 +162,19 @@ class VehicleLink:
 
     # -------------------------------------------------------------- intake
     async def _intake(self) -> None:
+        # Messages are handled synchronously by the transport listener (in the
+        # same event-loop step that reads the datagram, so a waiting control
+        # task sees the whole state); this task only empties the receive queue.
         while True:
-            try:
-                msg = await self.link.recv()
-            except ConnectionError:
-                return
-            try:
-                self.handle(msg)
-            except Exception:  # a malformed message must never kill the intake
-                continue
+            await asyncio.sleep(0.05)
+            while self.link.recv_nowait() is not None:
+                pass
+
+    def _on_message(self, msg) -> None:
+        try:
+            self.handle(msg)
+        except Exception:  # a malformed message must never break the link
+            pass
 
     def _is_vehicle(self, msg) -> bool:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
@@ -191,14 +204,16 @@ class VehicleLink:
         self.last_rx_monotonic = now
         self._count(msg, now)
         tel = self.telemetry
-        if mtype == "LOCAL_POSITION_NED":
+        if mtype == "ODOMETRY":
+            self._odometry(msg, now)
+        elif mtype == "LOCAL_POSITION_NED" and not self.odometry_seen:
             tel.position = np.array([msg.x, msg.y, msg.z], dtype=float)
             tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
             tel.position_t_s = msg.time_boot_ms * 1e-3
             tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
             self.last_state_monotonic = now
             self._state_event.set()
-        elif mtype == "ATTITUDE_QUATERNION":
+        elif mtype == "ATTITUDE_QUATERNION" and not self.odometry_seen:
             q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
             n = np.linalg.norm(q)
             if np.isfinite(n) and n > 0:
@@ -223,9 +238,10 @@ class VehicleLink:
             name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
             name = name.rstrip("\x00")
             v = np.array([msg.x, msg.y, msg.z], dtype=float)
-            if name == "PAY_POS":
+            if name in ("PAYLOAD_P", "PAY_POS"):
                 tel.true_payload_position = v
-            elif name == "PAY_VEL":
+                tel.true_payload_t_s = msg.time_usec * 1e-6
+            elif name in ("PAYLOAD_V", "PAY_VEL"):
                 tel.true_payload_velocity = v
         elif mtype == "COMMAND_ACK":
             fut = self._acks.get(msg.command)
@@ -236,6 +252,30 @@ class VehicleLink:
         elif mtype == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
             self.statustexts.append(text.rstrip("\x00"))
+
+    def _odometry(self, msg, now: float) -> None:
+        if msg.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED,):
+            return
+        q = np.array(msg.q, dtype=float)
+        n = np.linalg.norm(q)
+        if not (np.isfinite(n) and n > 0):
+            return
+        q = q / n
+        v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        if msg.child_frame_id == mavlink2.MAV_FRAME_BODY_FRD:
+            v = quat_to_rotation(q) @ v
+        elif msg.child_frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
+            return
+        tel = self.telemetry
+        self.odometry_seen = True
+        tel.position = np.array([msg.x, msg.y, msg.z], dtype=float)
+        tel.velocity = v
+        tel.quaternion = q
+        tel.body_rate = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+        t = msg.time_usec * 1e-6
+        tel.position_t_s = tel.attitude_t_s = tel.t_s = t
+        self.last_state_monotonic = now
+        self._state_event.set()
 
     def _count(self, msg, now: float) -> None:
         self._rx_times.append(now)

@@ -1,0 +1,115 @@
+"""``slungload fly``: fly a maneuver schedule on a PX4 vehicle from the companion computer."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+HELP = "fly a maneuver schedule offboard (PX4 over MAVLink): setpoints, attitude or actuator commands"
+DESCRIPTION = """Fly SCHEDULE.toml (thesis Algorithm 4) on a PX4 vehicle over MAVLink.
+
+Sequence: wait for the heartbeat, request telemetry (SET_MESSAGE_INTERVAL),
+pre-stream setpoints at the current position, switch to OFFBOARD, arm if
+--arm, fly the schedule planned from the measured state, hold, hand back to
+HOLD (or LAND with --land).
+
+--output setpoint   SET_POSITION_TARGET_LOCAL_NED (shaped position/velocity/acceleration);
+                    PX4's own controllers track it. Current PX4.
+--output attitude   Controller stages on the companion -> SET_ATTITUDE_TARGET
+                    (attitude, flatness body rates, thrust). Current PX4.
+--output actuator   all of the controller incl. allocation -> SET_ACTUATOR_CONTROL_TARGET
+                    (PX4 <= v1.13 with a passthrough mixer, and sim_bridge).
+
+Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10).
+Safety: telemetry silent > 0.5 s -> HOLD and exit 3 ("link lost"); Ctrl-C ->
+hold position, leave OFFBOARD (HOLD), exit 130; vehicle leaving OFFBOARD -> exit 4.
+Every flight writes DIR/flight.tlog, history.csv, metrics.json and plots.
+
+connection URLs: udpin://0.0.0.0:14540 (default, PX4 SITL's offboard port),
+udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("schedule", help="maneuver schedule TOML (see companion/data/example_schedule.toml)")
+    p.add_argument("--connect", default="udpin://0.0.0.0:14540", metavar="URL",
+                   help="MAVLink connection URL (default: %(default)s)")
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="setpoint",
+                   help="what the companion sends (default: %(default)s)")
+    p.add_argument("--controller", choices=("A", "B", "C"), default="C",
+                   help="controller for --output attitude/actuator (default: %(default)s)")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
+    p.add_argument("--gains", metavar="FILE", help="controller gains TOML (default: Table 3.2)")
+    p.add_argument("--log", metavar="DIR", help="log directory (default: ./logs/fly-YYYYmmdd-HHMMSS)")
+    p.add_argument("--arm", action="store_true", help="arm the vehicle after entering OFFBOARD")
+    p.add_argument("--land", action="store_true", help="hand back to LAND instead of HOLD at the end")
+    p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
+    p.add_argument("--hold-s", type=float, default=2.0,
+                   help="hold at the end of the schedule before handing back [s] (default: %(default)s)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or 32 bytes)")
+    p.add_argument("--clock", choices=("wall", "vehicle"), default="wall",
+                   help="time base of the control task: this computer's clock (real vehicles) or the "
+                        "vehicle's telemetry time (simulators running faster than real time)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+    try:
+        return asyncio.run(_main(args))
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+async def _main(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from companion.mavlink.flight import Flight, FlightConfig, RealtimeClock, VehicleClock, write_flight_logs
+    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
+    from companion.mavlink.transport import open_link, parse_signing_key
+    from companion.params import VehicleParams
+    from companion.schedule import load_schedule
+
+    try:
+        vehicle = VehicleParams.from_toml(args.vehicle)
+        schedule = load_schedule(args.schedule)
+        key = parse_signing_key(args.signing_key) if args.signing_key else None
+        config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
+                              rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
+                              hold_s=args.hold_s, status=not args.quiet)
+    except ValueError as exc:
+        print(f"slungload fly: {exc}", file=sys.stderr)
+        return 2
+    log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
+    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
+                               source_component=COMPANION_COMPONENT_ID, signing_key=key,
+                               tlog_path=log_dir / "flight.tlog")
+    except (ValueError, OSError) as exc:
+        print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
+        return 2
+    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    vlink.start()
+    clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    try:
+        flight = Flight(vlink, schedule, config, clock)
+        print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
+              + (f", controller {args.controller}" if args.output != "setpoint" else "")
+              + f", logging to {log_dir}", file=sys.stderr, flush=True)
+        result = await flight.run()
+    finally:
+        await vlink.stop()
+        link.close()
+    # a lost link must end the process quickly: no plots then
+    plots = not args.no_plots and result.exit_code == 0
+    write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots)
+    j = result.jitter
+    if "jitter_p50_ms" in j:
+        print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "
+              f"p99 {j['jitter_p99_ms']:.2f} ms, {int(j['overruns'])} overruns", file=sys.stderr)
+    if result.exit_code != 0:
+        print(f"slungload fly: {result.reason}", file=sys.stderr)
+    return result.exit_code

@@ -1,0 +1,306 @@
+"""``slungload hitl``: the companion flying the simulated vehicle over real MAVLink bytes, end to end.
+
+The vehicle (``sim_bridge.vehicle.SimVehicle``: plant, emulated PX4, camera)
+runs in this process; the companion (``companion.mavlink.flight``) talks to it
+over UDP sockets on the loopback interface, exactly as it would talk to PX4:
+heartbeat, SET_MESSAGE_INTERVAL, pre-streamed setpoints, OFFBOARD, the
+schedule, HOLD. Nothing is shared in memory between the two sides except the
+event loop.
+
+Scenarios (``sim1``..``sim3`` or a scenario TOML) start from their initial
+state: the vehicle hovers at rest in HOLD until the companion's OFFBOARD
+request is accepted, and at that instant the plant is re-initialised to the
+scenario's quadrotor velocity and payload swing disturbance (thesis
+Algorithm 3: the payload at its hover offset, the disturbance as a relative
+velocity); the schedule's ``t = 0`` is the companion's next control tick.
+A plain schedule TOML is flown from that hover.
+
+Clock: ``--speed max`` (default) runs the vehicle in lockstep, one 10 ms tick
+after each command it receives (the companion ticks on the vehicle's clock);
+``--speed X`` runs it free at X times real time.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+HELP = "fly a scenario (default sim2, Controller C) end to end against the simulated vehicle over MAVLink/UDP"
+DESCRIPTION = __doc__
+
+SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("target", nargs="?", default="sim2",
+                   help="scenario name (sim1, sim2, sim3), scenario TOML or schedule TOML (default: sim2)")
+    p.add_argument("--controller", choices=("A", "B", "C"), default="C", help="default: %(default)s")
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
+                   help="companion output level (default: %(default)s)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT)")
+    p.add_argument("--speed", default="max", help="'max' (lockstep, default) or a factor of real time, e.g. 1, 5")
+    p.add_argument("--rate-hz", type=float, default=None, help="control rate [Hz] (default: the scenario's, 100)")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+
+
+def parse_speed(text: str) -> float | None:
+    """None for 'max' (lockstep), else a positive factor."""
+    if str(text).strip().lower() == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"--speed must be 'max' or a positive number, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise ValueError(f"--speed must be 'max' or a positive number, got {text!r}")
+    return v
+
+
+def load_target(target: str, hold_s: float = 2.0):
+    """A ``sim_bridge.scenario.Scenario`` for a scenario name/file or a schedule file.
+
+    A TOML holding only schedule keys (name, description, shaper, maneuver) is a
+    schedule: flown from hover, for the schedule's end plus ``hold_s``, with no noise.
+    """
+    import tomllib
+
+    from sim_bridge.scenario import BUILTIN, Scenario
+    if target in BUILTIN:
+        return Scenario.load(target), False
+    path = Path(target)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"{target}: no such scenario or file (built-in: {', '.join(BUILTIN)})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{target}: not valid TOML: {exc}") from None
+    if set(data) <= {"name", "description", "shaper", "maneuver"}:
+        from companion.schedule import load_schedule
+        sched = load_schedule(path)
+        d = dict(data)
+        d.setdefault("name", path.stem)
+        d["duration_s"] = sched.end_time_s + hold_s
+        return Scenario.from_dict(d, source=str(path), base_dir=path.parent), True
+    return Scenario.from_toml(path), False
+
+
+async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator", out_dir: str | Path | None = None,
+                   speed: float | None = None, rate_hz: float | None = None, status: bool = True,
+                   plots: bool = True, is_schedule: bool = False, status_stream=None):
+    """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
+
+    Parameters
+    ----------
+    scenario : sim_bridge.scenario.Scenario
+    controller : {"A", "B", "C"}
+    output : {"setpoint", "attitude", "actuator"}
+    out_dir : path, optional
+        Where flight.tlog, history.csv, metrics.json and plots go (nothing written if None).
+    speed : float or None
+        None: lockstep (as fast as possible); else the vehicle runs at this multiple of real time.
+    rate_hz : float, optional
+        Control rate (default: the scenario's controller rate).
+
+    Returns
+    -------
+    (FlightResult, dict)
+        The flight and its metrics (the keys of ``slungload sim`` plus flight statistics).
+    """
+    import asyncio
+
+    import numpy as np
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from companion.mavlink.flight import Flight, FlightConfig, VehicleClock, flight_metrics, write_flight_logs
+    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
+    from companion.mavlink.transport import open_link
+    from companion.schedule import Schedule
+    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+
+    vehicle = scenario.vehicle()
+    rate = float(rate_hz or scenario.controller_rate_hz)
+    out_dir = Path(out_dir) if out_dir is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    sd = dict(scenario.schedule or {})
+    sd.pop("__source__", None)
+    if not sd:
+        sd = {"shaper": {"kind": "none"}, "maneuver": []}
+    schedule = Schedule.from_dict(sd, source=scenario.source) if sd.get("maneuver") else None
+    if schedule is None:
+        raise ValueError(f"{scenario.source}: hitl needs a schedule with at least one maneuver")
+
+    # companion side first, so that the vehicle's first heartbeat is received
+    link = await open_link("udpin://127.0.0.1:0", source_system=COMPANION_SYSTEM_ID,
+                           source_component=COMPANION_COMPONENT_ID,
+                           tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None)
+    port = link.local_address[1]
+    cam = dict(scenario.camera)
+    cam_cfg = {}
+    for key, name in (("rate_hz", "camera_rate_hz"), ("noise_std_tan", "camera_noise_std_tan"),
+                      ("dropout_probability", "camera_dropout_probability"), ("seed", "camera_seed")):
+        if key in cam:
+            cam_cfg[name] = cam[key]
+    vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
+                         rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
+                         **cam_cfg)
+    sim = SimVehicle(vehicle, vcfg)
+    injected = {"t": None, "pending": False}
+    got_setpoint = asyncio.Event()
+    last_cmd_t = {"t": -1.0}
+    plant_step = sim.plant.step
+
+    def step_then_inject(dt, rpm):
+        # The scenario's initial state is applied right after the physics step that follows the
+        # accepted OFFBOARD request, before that tick's telemetry goes out, so the first state
+        # the companion flies from is exactly the scenario's t = 0 state (Algorithm 3).
+        out = plant_step(dt, rpm)
+        t_next = sim.time_s + dt
+        frame = 1.0 / float(sim.params["SLG_CAM_RATE"])
+        on_camera_grid = abs(t_next / frame - round(t_next / frame)) < 1e-6
+        if injected["pending"] and on_camera_grid:   # camera frames at t = 0, 1/rate, ... as in ``sim``
+            injected["pending"] = False
+            r = np.array(sim.plant.state.quad_position)
+            sim.plant.reset(quad_position=r, quad_velocity=scenario.quad_velocity_m_s,
+                            payload_relative_velocity=scenario.payload_relative_velocity_m_s)
+            injected["t"] = sim.time_s + dt
+        return out
+
+    if not is_schedule:
+        sim.plant.step = step_then_inject
+
+    def on_vehicle_message(msg, _link):
+        mtype = msg.get_type()
+        if mtype in SETPOINT_TYPES:
+            # the companion stamps each command with the telemetry time it was computed from
+            t_cmd = msg.time_usec * 1e-6 if mtype == "SET_ACTUATOR_CONTROL_TARGET" else msg.time_boot_ms * 1e-3
+            last_cmd_t["t"] = max(last_cmd_t["t"], t_cmd)
+            got_setpoint.set()
+        if injected["t"] is None and not injected["pending"] and sim.autopilot.mode == "OFFBOARD" \
+                and not is_schedule:
+            injected["pending"] = True
+
+    sim.add_listener(on_vehicle_message)
+    await sim.start()
+    stop_driver = asyncio.Event()
+
+    async def drive():
+        # lockstep: after each vehicle tick, wait for the companion's command computed from that
+        # tick's telemetry (its time stamp); until the companion streams, run at about real time
+        streaming = False
+        while not stop_driver.is_set():
+            await sim.advance(sim.dt)
+            t_now = sim.time_s
+            deadline = time.monotonic() + (0.25 if streaming else 0.01)
+            while last_cmd_t["t"] < t_now - 5e-4 and not stop_driver.is_set():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                got_setpoint.clear()
+                try:
+                    await asyncio.wait_for(got_setpoint.wait(), remaining)
+                except asyncio.TimeoutError:
+                    break
+            if last_cmd_t["t"] >= t_now - 5e-4:
+                streaming = True
+
+    driver = asyncio.create_task(drive()) if speed is None else None
+    rates = dict(DEFAULT_RATES_HZ)
+    rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
+    rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
+    config = FlightConfig(vehicle=vehicle, output=output, controller=controller, rate_hz=rate,
+                          gains=scenario.gains_file, model_scale=scenario.model_scale,
+                          duration_s=scenario.duration_s, status=status, status_stream=status_stream,
+                          telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
+                          label=f"hitl {scenario.name}",
+                          start_gate=None if is_schedule else
+                          (lambda tel: injected["t"] is not None and tel.t_s >= injected["t"] - 1e-9))
+    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    vlink.start()
+    wall0 = time.perf_counter()
+    try:
+        flight = Flight(vlink, schedule, config, VehicleClock(vlink))
+        result = await flight.run()
+    finally:
+        await vlink.stop()
+        stop_driver.set()
+        if driver is not None:
+            try:
+                await driver
+            except Exception:
+                pass
+        await sim.stop()
+        link.close()
+    wall = time.perf_counter() - wall0
+    extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
+             "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
+             "hitl_speed": "max (lockstep)" if speed is None else speed}
+    if out_dir is not None:
+        write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
+                          maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
+                          extra_metrics=extra)
+        metrics = result.metrics
+    else:
+        metrics = flight_metrics(result, vehicle, scenario=scenario.name, maneuver_end_s=scenario.maneuver_end_s,
+                                 duration_s=scenario.duration_s)
+        metrics.update(extra)
+    return result, metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+    try:
+        speed = parse_speed(args.speed)
+        scenario, is_schedule = load_target(args.target)
+    except ValueError as exc:
+        print(f"slungload hitl: {exc}", file=sys.stderr)
+        return 2
+    name = Path(args.target).stem if not is_schedule else scenario.name
+    out = Path(args.out) if args.out else Path("runs") / f"hitl-{name}-{args.controller}-{args.output}"
+    print(f"slungload hitl: {scenario.name} with Controller {args.controller}, output {args.output}, "
+          f"speed {args.speed}, over MAVLink/UDP on loopback -> {out}", file=sys.stderr, flush=True)
+    try:
+        result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
+                                               speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
+                                               plots=not args.no_plots, is_schedule=is_schedule))
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as exc:
+        print(f"slungload hitl: {exc}", file=sys.stderr)
+        return 2
+    keys = ("max_swing_deg", "residual_swing_deg", "time_to_damp_1deg_s", "max_xy_error_m", "rms_xy_error_m",
+            "stable")
+    print(f"hitl  {scenario.name} {args.controller}/{args.output}: "
+          + ", ".join(f"{k} = {_fmt(metrics.get(k))}" for k in keys))
+    print(f"      jitter p50 {_fmt(metrics.get('jitter_p50_ms'))} ms, p99 {_fmt(metrics.get('jitter_p99_ms'))} ms "
+          f"(wall clock, vehicle-clock ticks), camera fallback {_fmt(metrics.get('camera_fallback_fraction'))}, "
+          f"wall {_fmt(metrics.get('wall_time_s'))} s")
+    if not args.no_compare and not is_schedule and args.controller in ("A", "B", "C"):
+        from companion.flightlog import write_json
+        from sim_bridge.scenario import simulate
+        sim = simulate(scenario.replace(payload_source="camera"), args.controller).metrics
+        print(f"sim   {scenario.name} {args.controller}/camera: "
+              + ", ".join(f"{k} = {_fmt(sim.get(k))}" for k in keys))
+        write_json(out / "comparison.json", {"hitl": metrics, "sim_camera": sim,
+                                             "delta_max_swing_deg": _delta(metrics, sim, "max_swing_deg"),
+                                             "delta_max_xy_error_m": _delta(metrics, sim, "max_xy_error_m")})
+    return result.exit_code
+
+
+def _delta(a, b, k):
+    try:
+        return abs(float(a[k]) - float(b[k]))
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
