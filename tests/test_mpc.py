@@ -324,11 +324,11 @@ def test_linear_loop_stability_and_matlab_scale_factor(vehicle):
     assert _closed_loop_radius(MPCController(vehicle, "E", weights=replace(s1, thrust_scale_factor=1.0))) > 1.001
 
 
-def _plant_yaw_run(vehicle, yaw0, seconds, flip_yaw_row=False):
+def _plant_yaw_run(vehicle, yaw0, seconds, flip_yaw_row=False, **options):
     from sim_bridge.plant import Plant
     plant = Plant(vehicle)
     plant.reset(quad_quaternion=euler_to_quat(0.0, 0.0, yaw0))
-    c = MPCController(vehicle, "E")
+    c = MPCController(vehicle, "E", **options)
     if flip_yaw_row:
         from dataclasses import replace
         c.model = replace(c.model, mixer_thrust=c.model.mixer_thrust * np.array([[1], [1], [1], [-1]]))
@@ -349,6 +349,15 @@ def test_yaw_is_stable_with_the_plant_mixer_and_unstable_with_the_flipped_row(ve
     assert good[-50:].max() < 1e-3
     bad = _plant_yaw_run(vehicle, 0.01, 2.0, flip_yaw_row=True)
     assert bad[-50:].max() > 0.5
+
+
+def test_large_yaw_error_needs_the_yaw_governor(vehicle):
+    """Rate-bound limit cycle (sec. 4.2.2 bound, 0.2 s horizon): without the yaw-error clip a
+    0.1 rad yaw error runs away; with the default 0.05 rad clip a 1 rad error is recovered."""
+    free = _plant_yaw_run(vehicle, 0.1, 3.0, yaw_error_limit_rad=None)
+    assert free[-100:].max() > 0.5                 # grew from 0.1 rad
+    governed = _plant_yaw_run(vehicle, 1.0, 4.5)
+    assert governed[-50:].max() < 1e-2
 
 
 def test_d_equals_e_without_a_maneuver(vehicle):

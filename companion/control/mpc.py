@@ -19,18 +19,29 @@ Formulation (sec. 4.1-4.2, MATLAB MPC-toolbox conventions)
       J = sum_{i=1..N} |M (y_i - y_i^des)|^2 + sum_{i=0..M-1} |w_du (u_i - u_{i-1})|^2
 
   with ``M`` of eq. (4.24), ``y = (r, v, phi, theta, psi, c_hat)`` (4.20),
-  ``w_du`` MATLAB's default move-rate weight 0.1 (MV weight 0, scale factors 1).
+  ``w_du`` MATLAB's default move-rate weight 0.1 over the thrust scale factor
+  (MV weight 0, output scale factors 1).
 * Constraints: ``k_t Omega_min^2 <= f_i <= k_t Omega_max^2`` (4.21) and
   ``|u_i - u_{i-1}| <= (f_max - f_min) dt / T_rate`` with ``T_rate = 1 s``
   (sec. 4.2.2; ``u_{-1}`` is the command applied last step). No state constraints.
 * Condensed QP with 12 variables: the Hessian and constraint matrix are built
   once at construction; each step only ``q``, ``l``, ``u`` change
   (``OSQP.update``), warm-started. The first move is applied.
+* Heading frame: states and references are turned by the reference yaw about
+  the vertical before entering the QP; the dynamics are invariant under that
+  rotation, so the hover model (linearised at yaw 0) is valid at any heading.
+* Yaw governor (not in the thesis): the yaw error the QP sees is clipped to
+  ``yaw_error_limit_rad`` (0.05 rad). With the 1 s rate bound and the 0.2 s
+  horizon a larger yaw error makes the rate-limited yaw loop run away.
+* Move-rate weight as MATLAB applies it: ``Weights.MVRate / ScaleFactor``; the
+  weight file's ``thrust_scale_factor = "span"`` (``f_max - f_min``) keeps the
+  yaw mode stable, MATLAB's default scale factor 1 does not (|lambda| = 1.0016).
 * State feedback: the full state is computed from the measurement (no
   estimator, unlike MATLAB's default Kalman filter with output-disturbance
-  integrators); hence, like the thesis's controller, it has a small altitude
-  offset from the 0.9 weight mismatch, removable with the optional altitude
-  integral (``[altitude_integral]`` of the weight file).
+  integrators); the cable direction is measured from the cable's mounting
+  point ``r_Q^{q1}`` (rod length ``l`` of eq. (3.20)). Like the thesis's
+  controller it sinks slightly (0.9 weight mismatch, sec. 4.2.4); the optional
+  altitude integral (``[altitude_integral]``) removes that.
 
 References over the horizon (computed online each step)
 -------------------------------------------------------
@@ -257,6 +268,13 @@ class MPCController:
         for reproducible histories).
     max_iter : int
         OSQP iteration limit per solve.
+    eps : float
+        OSQP absolute and relative tolerance.
+    yaw_error_limit_rad : float or None
+        The yaw error the MPC sees is clipped to this (not in the thesis). With the
+        1 s rate bound and the 0.2 s horizon, a yaw error above ~0.07 rad makes the
+        rate-limited yaw loop run away; clipped at 0.05 rad, yaw errors up to ~1.5 rad
+        are recovered (docs/mpc.md). Never active in Sims 4-6. None disables it.
     """
 
     def __init__(self, vehicle: VehicleParams, variant: str = "D", model_scale: float = 0.9,
@@ -265,7 +283,7 @@ class MPCController:
                  thrust_rate_limit_N_per_s: float | None = None, altitude_integral: bool | None = None,
                  cable_origin: str = "attachment", reference_fn: Callable | None = None,
                  solver_time_limit_s: float | None = None, max_iter: int = 4000,
-                 eps: float = 1e-6, **unused: Any):
+                 eps: float = 1e-6, yaw_error_limit_rad: float | None = 0.05, **unused: Any):
         import osqp  # noqa: F401  (imported here: keeps `slungload --help` light)
 
         if variant not in ("D", "E"):
@@ -318,6 +336,9 @@ class MPCController:
         self.solver_time_limit_s = solver_time_limit_s
         self.max_iter = int(max_iter)
         self.eps = float(eps)
+        if yaw_error_limit_rad is not None and not yaw_error_limit_rad > 0:
+            raise ValueError(f"yaw_error_limit_rad must be > 0 or None, got {yaw_error_limit_rad!r}")
+        self.yaw_error_limit_rad = None if yaw_error_limit_rad is None else float(yaw_error_limit_rad)
         self._ref_fn = reference_fn
         self._ref_fn_vectorized: bool | None = None
         # swing prediction (Controller D): T_d and l of eq. (3.20), as Controller C
@@ -578,7 +599,10 @@ class MPCController:
         dx0 = x - self.x_eq
         dx0[0:3] = 0.0
         dx0[3:6] = Rh @ x[3:6]
-        dx0[8] = _wrap(x[8] - eul[1, 2]) + yref[0, 8]
+        yaw_err = _wrap(x[8] - eul[1, 2])
+        if self.yaw_error_limit_rad is not None:     # reference governor, see __init__
+            yaw_err = min(max(yaw_err, -self.yaw_error_limit_rad), self.yaw_error_limit_rad)
+        dx0[8] = yaw_err + yref[0, 8]
         dx0[12:15] = Rh @ x[12:15] - self.x_eq[12:15]
         dx0[15:18] = Rh @ x[15:18]
         ydev = (yref - self._y_eq).reshape(-1)
