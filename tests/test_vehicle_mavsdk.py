@@ -1,6 +1,6 @@
 """Acceptance: the real MAVSDK (v4, ``mavsdk.asyncio``) flies the simulated vehicle as it would PX4.
 
-The vehicle runs at 4x real time and sends to a free UDP port, as PX4 SITL sends
+The vehicle runs at 2x real time and sends to a free UDP port, as PX4 SITL sends
 to 14540; MAVSDK listens there with ``udpin://0.0.0.0:PORT``. Claims checked:
 MAVSDK discovers an autopilot, arms it, starts offboard after a setpoint, the
 3 m position step flown with ``set_position_velocity_acceleration_ned`` arrives
@@ -25,7 +25,7 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 
 from sim_bridge.vehicle import SimVehicle, VehicleConfig  # noqa: E402
 
-SPEED = 4.0
+SPEED = 2.0
 
 
 def _free_udp_port() -> int:
