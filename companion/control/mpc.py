@@ -270,6 +270,9 @@ class MPCController:
         OSQP iteration limit per solve.
     eps : float
         OSQP absolute and relative tolerance.
+    swing_period_s, pendulum_length_m : float, optional
+        ``T_d`` and ``l`` of Controller D's swing prediction (eqs. (3.29)-(3.31));
+        default eq. (3.20) of ``vehicle`` (pass the shaper's design values).
     yaw_error_limit_rad : float or None
         The yaw error the MPC sees is clipped to this (not in the thesis). With the
         1 s rate bound and the 0.2 s horizon, a yaw error above ~0.07 rad makes the
@@ -283,7 +286,9 @@ class MPCController:
                  thrust_rate_limit_N_per_s: float | None = None, altitude_integral: bool | None = None,
                  cable_origin: str = "attachment", reference_fn: Callable | None = None,
                  solver_time_limit_s: float | None = None, max_iter: int = 4000,
-                 eps: float = 1e-6, yaw_error_limit_rad: float | None = 0.05, **unused: Any):
+                 eps: float = 1e-6, yaw_error_limit_rad: float | None = 0.05,
+                 swing_period_s: float | None = None, pendulum_length_m: float | None = None,
+                 **unused: Any):
         import osqp  # noqa: F401  (imported here: keeps `slungload --help` light)
 
         if variant not in ("D", "E"):
@@ -342,8 +347,10 @@ class MPCController:
         self._ref_fn = reference_fn
         self._ref_fn_vectorized: bool | None = None
         # swing prediction (Controller D): T_d and l of eq. (3.20), as Controller C
-        self.swing_length_m = vehicle.pendulum_length_m
-        self.swing_period_s = vehicle.swing_period_s
+        self.swing_length_m = float(pendulum_length_m or vehicle.pendulum_length_m)
+        self.swing_period_s = float(swing_period_s or vehicle.swing_period_s)
+        if not (self.swing_length_m > 0 and self.swing_period_s > 0):
+            raise ValueError("swing_period_s and pendulum_length_m must be > 0")
         self._swing = mm.SwingPropagator(self.swing_period_s, self.dt_s)
         self.predictor = SwingPredictor(self.swing_length_m, self.swing_period_s)
         self._build()
