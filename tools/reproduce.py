@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=None,
                    help="worker processes for sweeps (default: number of cores)")
     p.add_argument("--no-plots", action="store_true", help="skip PNG figures")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="controller rate for the ch. 3 table sweeps (default: the module's; "
+                        "the thesis evaluated its control law continuously inside ode15s)")
 
 
 def run(args: argparse.Namespace) -> int:
