@@ -212,3 +212,30 @@ def test_tcp_client_server_round_trip():
         assert (await client.recv(2.0)).get_type() == "SYSTEM_TIME"
         client.close(); server.close()
     asyncio.run(main())
+
+
+def test_serial_link_on_a_pseudo_terminal():
+    """serial://DEVICE:BAUD (termios raw mode, loop.add_reader): frames split across reads still parse."""
+    import os
+
+    async def main():
+        master, slave = os.openpty()
+        try:
+            link = await open_link(f"serial://{os.ttyname(slave)}:57600", source_system=1, source_component=1)
+            enc = mavlink2.MAVLink(None, srcSystem=9, srcComponent=9)
+            frame = _heartbeat(enc).pack(enc)
+            os.write(master, frame[:5])
+            await asyncio.sleep(0.05)
+            os.write(master, frame[5:] + b"\x00garbage" + frame)
+            msgs = [await link.recv(2.0), await link.recv(2.0)]
+            assert [m.get_srcSystem() for m in msgs] == [9, 9]
+            assert link.send(link.mav.system_time_encode(5, 6))
+            await asyncio.sleep(0.05)
+            out = os.read(master, 4096)
+            dec = mavlink2.MAVLink(None)
+            assert dec.parse_buffer(out)[0].get_type() == "SYSTEM_TIME"
+            link.close()
+        finally:
+            os.close(master)
+            os.close(slave)
+    asyncio.run(main())
