@@ -347,7 +347,8 @@ class Flight:
             self.controller = make_controller(config.controller, config.vehicle, model_scale=config.model_scale,
                                               rate_hz=config.rate_hz, gains=config.gains)
         from companion.schedule import ManeuverScheduler
-        self.scheduler = ManeuverScheduler(schedule, period_s=config.shaper_period_s,
+        period = config.shaper_period_s if config.shaper_period_s is not None else config.vehicle.swing_period_s
+        self.scheduler = ManeuverScheduler(schedule, period_s=period,   # T_d of eq. (3.20) by default
                                            g=config.vehicle.gravity_m_s2)
         self._sched_out = None
         self._ctrl_out = None

@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
 async def _main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
+    import companion.metrics  # noqa: F401
     from companion.mavlink.flight import Flight, FlightConfig, RealtimeClock, VehicleClock, write_flight_logs
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key

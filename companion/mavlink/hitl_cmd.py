@@ -30,6 +30,10 @@ from pathlib import Path
 HELP = "fly a scenario (default sim2, Controller C) end to end against the simulated vehicle over MAVLink/UDP"
 DESCRIPTION = __doc__
 
+#: MPC_XY_VEL_MAX of the simulated vehicle in hitl: PX4's own default (sim_bridge's is 1 m/s);
+#: the thesis's Sims 2-3 fly at 6 m/s, which --output setpoint must be allowed to track.
+HITL_XY_VEL_MAX_M_S = 12.0
+
 SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
 
@@ -149,7 +153,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             cam_cfg[name] = cam[key]
     vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
                          rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
-                         **cam_cfg)
+                         params={"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S}, **cam_cfg)
     sim = SimVehicle(vehicle, vcfg)
     injected = {"t": None, "pending": False}
     got_setpoint = asyncio.Event()
