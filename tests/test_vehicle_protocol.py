@@ -428,3 +428,32 @@ def test_fuzzed_fields_never_break_the_vehicle():
         assert all(math.isfinite(x) for x in v.params.values.values())
         await v.stop(); c.close()
     _run(main())
+
+
+def test_landing_target_feeds_the_eq_5_1_to_5_10_estimator():
+    """LANDING_TARGET angles, decoded with tan() and solved by eqs. (5.1)-(5.10), give the true payload position."""
+    from companion.estimation.camera import CameraPayloadEstimator
+
+    async def main():
+        v, c = await _setup(payload_relative_velocity_m_s=(1.5, -0.8, 0.0))
+        est = CameraPayloadEstimator(v.vehicle)
+        errors, states, lts, truths = [], {}, {}, {}
+        for _ in range(60):
+            await v.advance(0.01)
+            states[int(v.time_s * 1e6)] = v.plant.state
+            for m in _drain(c):
+                if m.get_type() == "LANDING_TARGET":
+                    lts[m.time_usec] = m
+                elif m.get_type() == "DEBUG_VECT" and m.name == PAYLOAD_POSITION_NAME:
+                    truths[m.time_usec] = m
+        for tu in sorted(set(lts) & set(truths) & set(states)):
+            s, lt, truth = states[tu], lts[tu], truths[tu]
+            rp, _ = est.update(tu * 1e-6, math.tan(lt.angle_x), math.tan(lt.angle_y), s.quad_position,
+                               s.quad_velocity, s.quad_quaternion, s.quad_body_rate)
+            errors.append(np.linalg.norm(rp - [truth.x, truth.y, truth.z]))
+        assert len(errors) >= 20
+        print(f'camera estimate error: max {max(errors)*1000:.1f} mm over {len(errors)} frames')
+        assert max(errors) < 0.005             # float32 angles; taut cable (stretch < 1 mm), sec. 5.3
+        assert v.plant.swing_angle_deg() > 5.0
+        await v.stop(); c.close()
+    _run(main())
