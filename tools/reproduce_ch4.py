@@ -14,7 +14,8 @@ Studies (the thesis's open items, sec. 4.2.4 and 4.3), written to
 * the input-rate bound from a motor time constant tau (min-to-max in tau, not 1 s),
   tau in {0.0125, 0.025} s, D and E, Sims 4-6;
 * Sim 3's maneuver (sec. 3.4.3, noise off as in ch. 4) with C, D, E, and with D
-  at N = 40 and with the tau = 0.025 s rate bound.
+  without the yaw governor (the thesis's formulation), with noise, at N = 40 and
+  with the tau = 0.025 s rate bound.
 
 Runs execute in a local process pool (``--jobs``, default: all cores).
 """
@@ -95,7 +96,10 @@ def study_cases() -> list[dict]:
         cases.append({"study": "motor_tau_rate", "sim": sim, "controller": ctrl,
                       "options": {"thrust_rate_limit_N_per_s": rates[tau]}, "label": f"tau={tau:g} s"})
     for ctrl in CONTROLLERS:
-        cases.append({"study": "sim3", "sim": "sim3", "controller": ctrl, "noise": False, "label": "thesis tuning"})
+        cases.append({"study": "sim3", "sim": "sim3", "controller": ctrl, "noise": False, "label": "default"})
+    cases.append({"study": "sim3", "sim": "sim3", "controller": "D", "noise": False,
+                  "options": {"yaw_error_limit_rad": None}, "label": "no yaw governor"})
+    cases.append({"study": "sim3", "sim": "sim3", "controller": "D", "noise": True, "label": "noise on"})
     cases.append({"study": "sim3", "sim": "sim3", "controller": "D", "noise": False,
                   "options": {"horizon": 40}, "label": "N=40 M=3"})
     cases.append({"study": "sim3", "sim": "sim3", "controller": "D", "noise": False,
