@@ -34,9 +34,10 @@ Signing (MAVLink 2, ``signing_key``)
 With a 32-byte key every outgoing frame is signed (link id ``link_id``,
 timestamp in 10 us units since 2015-01-01 as the MAVLink spec defines). Incoming
 frames that are unsigned or carry a wrong signature or a replayed timestamp are
-dropped and counted in ``stats.dropped_unsigned``, except the message ids in
-``allow_unsigned`` (default: RADIO_STATUS and HEARTBEAT are *not* allowed — a
-signed link accepts nothing unsigned unless you ask).
+dropped and counted in ``stats.dropped_unsigned``, except the message ids
+listed in ``allow_unsigned`` (default: none, so a signed link accepts nothing
+unsigned). The HMAC is verified before the per-stream replay timestamp is
+advanced, so a forged frame cannot lock a real sender out.
 
 tlog
 ----
