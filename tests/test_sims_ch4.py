@@ -88,3 +88,16 @@ def test_mpc_sinks_without_and_holds_altitude_with_the_integral():
     integ = _run("sim4", "D", altitude_integral=True).history["quad_z_m"]
     assert 0.05 < plain[-1] < 0.3
     assert abs(integ[-1]) < 0.25 * plain[-1]
+
+
+def test_reproduce_ch4_covers_the_open_items():
+    """Issue contract: the ch4 studies cover N in {10,20,40} x M in {1,3,5} on Sims 5 and 6, the
+    altitude integral, the motor-tau rate bound and Sim 3."""
+    from tools.reproduce_ch4 import study_cases
+    cases = study_cases()
+    nm = {(c["sim"], c["options"]["horizon"], c["options"]["control_horizon"])
+          for c in cases if c["study"] == "horizons"}
+    assert nm == {(s, n, m) for s in ("sim5", "sim6") for n in (10, 20, 40) for m in (1, 3, 5)}
+    assert {c["sim"] for c in cases if c["study"] == "altitude_integral"} == {"sim4", "sim5", "sim6"}
+    assert len([c for c in cases if c["study"] == "motor_tau_rate"]) == 12
+    assert {c["controller"] for c in cases if c["study"] == "sim3"} == {"C", "D", "E"}

@@ -54,7 +54,8 @@ def run(quick: bool = False) -> list[dict]:
     try:
         _fly("sim5", 0.5)                                    # warm-up (imports, numba plant)
         setups, steps, solves, its, fails = [], [], [], [], 0
-        for sim in ("sim5", "sim6") if not quick else ("sim5",):
+        sims = ("sim5", "sim6") if not quick else ("sim5",)
+        for sim in sims:
             for _ in range(1 if quick else 3):
                 su, st, so, it, f = _fly(sim, 3.0 if quick else None)
                 setups.append(su)
@@ -68,7 +69,7 @@ def run(quick: bool = False) -> list[dict]:
     st = np.concatenate(steps) * 1e3
     so = np.concatenate(solves) * 1e3
     it = np.concatenate(its)
-    note = f"Controller D, Sims 5/6 closed loop, {st.size} steps, one core, N=20 M=3, {fails} QP failures"
+    note = f"Controller D, {'/'.join(sims)} closed loop, {st.size} steps, one core, N=20 M=3, {fails} QP failures"
     return [
         {"name": "MPC QP solve (OSQP) median", "value": float(np.median(so)), "unit": "ms", "note": note},
         {"name": "MPC QP solve (OSQP) p99", "value": float(np.percentile(so, 99)), "unit": "ms", "note": note},
