@@ -216,7 +216,9 @@ def _scale_entry(d, path):
 
 
 def _finite_vec(meas, key, n=3):
-    v = meas.get(key) if isinstance(meas, Mapping) else None
+    if meas is None:
+        return None
+    v = meas.get(key) if hasattr(meas, "get") else getattr(meas, key, None)
     if v is None:
         return None
     a = np.asarray(v, dtype=float).reshape(-1)
