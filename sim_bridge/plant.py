@@ -607,6 +607,39 @@ def _vec(name: str, v: Any, n: int = 3) -> np.ndarray:
     return a
 
 
+def cable_rate_bound(vehicle: VehicleParams) -> float:
+    """Upper bound [1/s] on the cable modes' eigenvalue magnitude, for any attitude of the bodies.
+
+    Each cable acts along one line; through it the two bodies have inverse
+    effective mass at most ``1/m^q + 1/m^p + |r_Q^{qN}|^2 / min J^q + |r_P^{pN}|^2 / min J^p``.
+    The axial modes obey ``s^2 + beta s + omega^2 = 0`` with ``beta <= sum b_N / m_eff``
+    and ``omega^2 <= sum k_N / m_eff``, so ``|s| <= max(beta, omega)``.
+    """
+    beta, omega2 = 0.0, 0.0
+    jq, jp = min(vehicle.quad_inertia_kg_m2), min(vehicle.payload_inertia_kg_m2)
+    for c in vehicle.cables:
+        inv_m = (1.0 / vehicle.quad_mass_kg + 1.0 / vehicle.payload_mass_kg
+                 + float(np.dot(c.quad_attachment_m, c.quad_attachment_m)) / jq
+                 + float(np.dot(c.payload_attachment_m, c.payload_attachment_m)) / jp)
+        beta += c.damping_N_s_per_m * inv_m
+        omega2 += c.stiffness_N_per_m * inv_m
+    return max(beta, math.sqrt(omega2), 1.0)
+
+
+def linearised_eigenvalues(x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Eigenvalues of the finite-difference Jacobian of the compiled RHS at state ``x``, inputs ``u``."""
+    f0, f1 = np.zeros(NX), np.zeros(NX)
+    jac = np.zeros((NX, NX))
+    _rhs_out(0.0, x, p, u, f0)
+    for i in range(NX):
+        h = 1e-7 * max(1.0, abs(x[i]))
+        xp = x.copy()
+        xp[i] += h
+        _rhs_out(0.0, xp, p, u, f1)
+        jac[:, i] = (f1 - f0) / h
+    return np.linalg.eigvals(jac)
+
+
 def _check_dt(dt: Any) -> float:
     try:
         f = float(dt)
@@ -661,6 +694,12 @@ class Plant:
         self.time_s = 0.0
         self._impulse_pending = False
         self.reset()
+        # RK4 is stable for |lambda h| below ~2.8: take 2 / max|lambda| of the linearised hover as the cap,
+        # so stiffer vehicles (e.g. several cables on a light payload) get a smaller physics step
+        lam = np.abs(linearised_eigenvalues(self._x, self._p, self._u)).max()
+        #: physics step actually used by the fixed-step mode [s] (<= config.physics_dt_s)
+        self.physics_step_s = min(float(config.physics_dt_s), 2.0 / lam) if lam > 0 else float(config.physics_dt_s)
+        self._h_max = self.physics_step_s
 
     @classmethod
     def from_toml(cls, path: str | Path | None = None, **config_overrides: Any) -> "Plant":
@@ -700,7 +739,8 @@ class Plant:
                          - np.asarray(c.payload_attachment_m) for c in v.cables], axis=0)
         x[RP:RP + 3] = guess
         work, u, zero = np.zeros((5, NX)), np.zeros(4), np.zeros(4)
-        h = min(self._h_max, 1e-3)
+        # RK4 step stable for any attitude of the bodies relative to the cables
+        h = min(self._h_max, 1e-3, 2.0 / cable_rate_bound(v))
         d_prev = x[RP:RP + 3] - x[RQ:RQ + 3]
         scale = max(1.0, float(np.linalg.norm(guess)))
         for _ in range(400):                                  # at most 200 s
