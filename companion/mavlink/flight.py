@@ -586,6 +586,8 @@ class Flight:
         vl = self.vlink
         while True:
             t_tick = await self.loop.tick()
+            if isinstance(self.clock, VehicleClock):
+                t_tick = self.clock.now()        # the time stamp of the state this tick uses
             tel = vl.telemetry
             if not tel.valid:
                 continue
@@ -609,8 +611,6 @@ class Flight:
             t_flight = t_tick - self._t_flight0 if self._t_flight0 is not None else -math.inf
             if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self.scheduler.end_time_s:
                 self.phase = "hold"
-            if t_flight > self._end_s + 1e-9:
-                self._finished.set()
             sample, sched_out, maneuvering = self._reference(t_flight, tel)
             self._sched_out = sched_out
             # payload from the camera (eqs. 5.1-5.10), vehicle time base
@@ -662,14 +662,29 @@ class Flight:
                         msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)),
                                                       rpm_to_actuator_controls(out["rpm"], cfg.vehicle))
             if msg is None:
+                # never send a non-finite command: repeat the last finite one, stamped with this tick's time
                 self.nonfinite_commands += 1
-                msg = self._last_cmd          # never send a non-finite command: repeat the last finite one
+                msg = self._restamp(self._last_cmd, t_ms)
             if msg is not None and vl.send(msg):
                 self.commands_sent += 1
                 self._last_cmd = msg
             if self._t_flight0 is not None and not self._finished.is_set():
                 self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm,
                              maneuvering)
+                if t_flight >= self._end_s - 1e-6:
+                    self._finished.set()           # the last row is at (or just past) the end
+
+    @staticmethod
+    def _restamp(msg, t_ms: int):
+        if msg is None:
+            return None
+        import copy
+        m = copy.copy(msg)
+        if hasattr(m, "time_usec"):
+            m.time_usec = int(t_ms) * 1000
+        elif hasattr(m, "time_boot_ms"):
+            m.time_boot_ms = int(t_ms)
+        return m
 
     # ------------------------------------------------------------------ history
     def _record(self, t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, thrust_norm,

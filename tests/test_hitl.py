@@ -1,0 +1,122 @@
+"""`slungload hitl`: the companion against the simulated vehicle over MAVLink bytes on loopback UDP.
+
+Acceptance of issue 6: the camera estimator (eqs. 5.1-5.10) is the same code in ``sim`` and ``hitl``,
+so with the same physics the MAVLink path may only add sampling and latency."""
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+import pytest
+
+from companion.mavlink.hitl_cmd import load_target, run_hitl
+
+
+@pytest.fixture(scope="module")
+def sim_camera_metrics():
+    from sim_bridge.scenario import simulate
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            sc, _ = load_target(name)
+            cache[name] = simulate(sc.replace(payload_source="camera"), "C").metrics
+        return cache[name]
+    return get
+
+
+def _hitl(name, **kw):
+    sc, is_sched = load_target(name)
+    return asyncio.run(run_hitl(sc, status=False, is_schedule=is_sched, **kw))
+
+
+@pytest.mark.parametrize("name", ["sim2", "sim3"])
+def test_hitl_actuator_matches_sim_with_camera(name, sim_camera_metrics, tmp_path):
+    """Thesis Sims 2 and 3 (sec. 3.4.3) flown by Controller C over MAVLink (lockstep, actuator output)
+    agree with `slungload sim NAME --payload-source camera` within 2 deg of max swing and 5 cm of max XY
+    error, and the flight's tlog parses with pymavlink and holds heartbeats, commands and telemetry."""
+    result, m = _hitl(name, controller="C", output="actuator", out_dir=tmp_path, plots=False)
+    ref = sim_camera_metrics(name)
+    assert result.exit_code == 0, result.reason
+    assert m["stable"] and result.final_mode == "HOLD"
+    assert abs(m["max_swing_deg"] - ref["max_swing_deg"]) < 2.0, (m["max_swing_deg"], ref["max_swing_deg"])
+    assert abs(m["max_xy_error_m"] - ref["max_xy_error_m"]) < 0.05, (m["max_xy_error_m"], ref["max_xy_error_m"])
+    assert m["nonfinite_commands"] == 0 and m["vehicle_setpoints_rejected"] == 0
+    if name == "sim2":
+        from pymavlink import mavutil
+        counts: dict[str, int] = {}
+        mlog = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+        while True:
+            msg = mlog.recv_match()
+            if msg is None:
+                break
+            key = msg.get_type()
+            if key == "HEARTBEAT":
+                key = f"HEARTBEAT/{msg.get_srcSystem()}"
+            counts[key] = counts.get(key, 0) + 1
+        assert counts.get("HEARTBEAT/1", 0) >= 5            # the vehicle's
+        assert counts.get("HEARTBEAT/245", 0) >= 1          # the companion (1 Hz wall clock)
+        assert counts.get("SET_ACTUATOR_CONTROL_TARGET", 0) >= 1000   # 100 Hz over the 10 s flight
+        assert counts.get("ODOMETRY", 0) >= 1000 and counts.get("LANDING_TARGET", 0) >= 500
+        assert counts.get("COMMAND_LONG", 0) >= 3 and counts.get("COMMAND_ACK", 0) >= 3
+
+
+@pytest.mark.parametrize("output", ["setpoint", "attitude"])
+def test_setpoint_and_attitude_outputs_complete_sim2(output):
+    """--output setpoint (PX4's position loop tracks the shaped reference) and --output attitude
+    (Controller C's oscillation/position stages on the companion) fly thesis Sim 2 with residual
+    swing below 3 deg."""
+    result, m = _hitl("sim2", controller="C", output=output, plots=False)
+    assert result.exit_code == 0, result.reason
+    assert m["stable"]
+    assert m["residual_swing_deg"] < 3.0, m["residual_swing_deg"]
+
+
+def test_hitl_at_speed_over_udp_sockets():
+    """A free-running vehicle at 4x real time (not lockstep) flown over real UDP datagrams:
+    the companion ticks on the vehicle's clock and still damps Sim 2's swing; the bytes went
+    through the sockets (transport counters)."""
+    result, m = _hitl("sim2", controller="C", output="actuator", speed=4.0, plots=False)
+    assert result.exit_code == 0, result.reason
+    assert m["stable"] and m["residual_swing_deg"] < 3.0
+    assert m["link_transport_rx_bytes"] > 100_000 and m["link_transport_tx_bytes"] > 10_000
+    assert m["link_rx_lost"] == 0
+
+
+def test_nonfinite_command_is_never_sent(monkeypatch):
+    """Issue 6 safety: a controller output that is not finite is not sent; the last finite command is
+    repeated (counted), and the vehicle never sees a rejected or non-finite setpoint."""
+    from companion.control.geometric import GeometricController
+    orig = GeometricController.update
+    calls = {"n": 0}
+
+    def flaky(self, t, meas, ref):
+        out = orig(self, t, meas, ref)
+        calls["n"] += 1
+        if calls["n"] % 50 == 0:
+            out = dict(out, rpm=np.full(4, math.nan))
+        return out
+
+    monkeypatch.setattr(GeometricController, "update", flaky)
+    sc, _ = load_target("sim2")
+    result, m = asyncio.run(run_hitl(sc.replace(duration_s=2.0), status=False, plots=False))
+    assert result.exit_code == 0
+    assert m["nonfinite_commands"] >= 3
+    assert m["vehicle_setpoints_rejected"] == 0
+    assert m["link_transport_refused_nonfinite"] == 0
+
+
+def test_hitl_command_line(tmp_path, capsys):
+    """`slungload hitl sim2 --controller C --output actuator --out DIR` (the README's main job) writes
+    the tlog, history, metrics and the comparison with `slungload sim` (same metrics keys)."""
+    import json
+    from companion.cli import main
+    rc = main(["hitl", "sim2", "--controller", "C", "--output", "actuator", "--out", str(tmp_path), "--quiet",
+               "--no-plots"])
+    assert rc == 0
+    for f in ("flight.tlog", "history.csv", "metrics.json", "comparison.json"):
+        assert (tmp_path / f).exists(), f
+    comp = json.loads((tmp_path / "comparison.json").read_text())
+    assert set(comp["sim_camera"]) <= set(comp["hitl"])
+    assert comp["delta_max_swing_deg"] < 2.0 and comp["delta_max_xy_error_m"] < 0.05
