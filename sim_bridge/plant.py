@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from companion.control.allocation import mixer_matrix
-from companion.frames import angle_from_down_deg, quat_to_rotation
+from companion.frames import quat_to_rotation
 from companion.params import VehicleParams
 from sim_bridge.plant_config import PlantConfig
 
@@ -391,18 +391,26 @@ def _rhs_out(t, x, p, u, dx):
 
 
 @njit(cache=True)
-def _diagnostics(x, p, u, out):
-    """``out = [swing_angle_deg, thrust_0..3 [N], T_1..T_N [N], l_1..l_N [m]]``, eqs. (3.9), (3.46), (3.49)."""
+def _swing_angle_deg(x, p):
+    """Eq. (3.49): angle [deg] between ``r_p - R_IQ r_Q^{q1} - r_q`` and the inertial z axis."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = _dcm(x[QQ], x[QQ + 1], x[QQ + 2], x[QQ + 3])
-    b00, b01, b02, b10, b11, b12, b20, b21, b22 = _dcm(x[QP], x[QP + 1], x[QP + 2], x[QP + 3])
-    nc = int(p[P_NC])
-    # eq. (3.49): r_cable = r_p - R_IQ r_Q^{q1} - r_q, angle to the inertial z axis
     qx, qy, qz = p[P_CAB + 3], p[P_CAB + 4], p[P_CAB + 5]
     cx = x[RP] - (a00 * qx + a01 * qy + a02 * qz) - x[RQ]
     cy = x[RP + 1] - (a10 * qx + a11 * qy + a12 * qz) - x[RQ + 1]
     cz = x[RP + 2] - (a20 * qx + a21 * qy + a22 * qz) - x[RQ + 2]
     cn = math.sqrt(cx * cx + cy * cy + cz * cz)
-    out[0] = math.degrees(math.acos(min(1.0, max(-1.0, cz / cn)))) if cn > 0.0 else math.nan
+    if cn == 0.0:
+        return math.nan
+    return math.degrees(math.acos(min(1.0, max(-1.0, cz / cn))))
+
+
+@njit(cache=True)
+def _diagnostics(x, p, u, out):
+    """``out = [swing_angle_deg, thrust_0..3 [N], T_1..T_N [N], l_1..l_N [m]]``, eqs. (3.9), (3.46), (3.49)."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = _dcm(x[QQ], x[QQ + 1], x[QQ + 2], x[QQ + 3])
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = _dcm(x[QP], x[QP + 1], x[QP + 2], x[QP + 3])
+    nc = int(p[P_NC])
+    out[0] = _swing_angle_deg(x, p)                  # eq. (3.49)
     for i in range(4):
         om = x[OM + i]
         out[1 + i] = p[P_MIX + i] * om * om
@@ -562,12 +570,13 @@ def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.n
 # ---------------------------------------------------------------------------
 # state snapshot
 # ---------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class PlantState:
-    """Read-only snapshot of the plant (NED, SI; quaternions w-x-y-z body-to-NED).
+    """Snapshot of the plant (NED, SI; quaternions w-x-y-z body-to-NED).
 
-    The arrays are views of one private copy of the state vector, so taking a
-    snapshot costs one 30-float copy; they are read-only.
+    The arrays are read-only views of one private copy of the state vector
+    (a snapshot costs one 30-float copy, ~2 us), so a stored snapshot never
+    changes when the plant steps on. Also indexable like a dict: ``s["quad_position"]``.
     """
 
     time_s: float
@@ -941,10 +950,7 @@ class Plant:
 
     def swing_angle_deg(self) -> float:
         """Angle between ``r_cable = r^p - R_IQ r_Q^{q1} - r^q`` and the NED z axis [deg], eq. (3.49)."""
-        x = self._x
-        r_cable = x[RP:RP + 3] - quat_to_rotation(x[QQ:QQ + 4]) @ np.asarray(
-            self.vehicle.cables[0].quad_attachment_m) - x[RQ:RQ + 3]
-        return float(angle_from_down_deg(r_cable))
+        return _swing_angle_deg(self._x, self._p)
 
     def motor_rpm(self) -> np.ndarray:
         """Actual rotor speeds ``Omega_0..3`` [RPM] (equal to the clipped commands without lag)."""

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from companion.control.allocation import mixer_matrix
-from companion.frames import quat_from_axis_angle, quat_to_rotation, vee
+from companion.frames import angle_from_down_deg, quat_from_axis_angle, quat_to_rotation, vee
 from companion.params import CableParams, VehicleParams
 from sim_bridge.plant import NX, Plant, PlantConfig, _rhs_out, pack_parameters, reference_rhs
 
@@ -367,6 +367,9 @@ def test_swing_angle_is_eq_3_49_from_the_quadrotor_mount():
     plant.set_state(quad_quaternion=tilt, payload_position=mount + 1.0 * np.array([0, math.sin(angle), math.cos(angle)]))
     assert plant.swing_angle_deg() == pytest.approx(25.0, abs=1e-9)
     assert plant.diagnostics()[0] == pytest.approx(25.0, abs=1e-9)
+    s = plant.state
+    r_cable = s.payload_position - quat_to_rotation(s.quad_quaternion) @ np.array([0, 0, 0.15]) - s.quad_position
+    assert plant.swing_angle_deg() == pytest.approx(float(angle_from_down_deg(r_cable)), abs=1e-12)
 
 
 def test_bad_inputs_raise_value_errors_naming_the_argument():
