@@ -811,7 +811,8 @@ def write_flight_logs(result: FlightResult, log_dir: str | Path, *, vehicle: Veh
     result.metrics = metrics
     if plots and hist:
         try:
-            paths.update(_plots(hist, log_dir))
+            label = str(result.counters.get("controller", "C"))
+            paths.update(_plots(hist, log_dir, label=label if label in "ABC" and label else "PX4", title=scenario))
         except Exception as exc:  # plotting must never lose a flight's log
             print(f"plots skipped: {exc}", file=sys.stderr)
     return paths
@@ -838,42 +839,39 @@ def flight_metrics(result: FlightResult, vehicle: VehicleParams, *, scenario: st
     return m
 
 
-def _plots(hist: dict[str, np.ndarray], log_dir: Path) -> dict[str, Path]:
-    try:
-        from companion import plots as cplots
-        if hasattr(cplots, "plot_history"):
-            out = cplots.plot_history(hist, log_dir)
-            if isinstance(out, dict):
-                return {k: Path(v) for k, v in out.items()}
-    except ImportError:
-        pass
+def _plots(hist: dict[str, np.ndarray], log_dir: Path, label: str = "C", title: str = "") -> dict[str, Path]:
+    """The ``companion.plots`` figures that apply to a flight, plus the camera estimate against truth."""
+    from companion import plots as cplots
+    hs = {label: hist}
+    pre = f"{title}: " if title else ""
+    paths: dict[str, Path] = {
+        "plot_swing": cplots.plot_swing_angle(hs, log_dir / "swing_angle.png", pre + "swing angle"),
+        "plot_xy_error": cplots.plot_xy_error(hs, log_dir / "xy_error.png", pre + "XY tracking error"),
+        "plot_top_view": cplots.plot_top_view(hs, log_dir / "top_view.png", pre + "top view"),
+    }
+    if "f_oscil_0_N" in hist:
+        paths["plot_oscillation_force"] = cplots.plot_oscillation_force(
+            hs, log_dir / "oscillation_force.png", pre + "oscillation force")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=110)
     t = hist["t_s"]
-    fig, ax = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-    ax[0].plot(t, hist["swing_angle_deg"], label="true" if np.any(np.isfinite(hist.get("payload_x_m", [np.nan])))
-               else "estimated")
-    ax[0].plot(t, hist["swing_angle_est_deg"], "--", label="camera estimate")
-    ax[0].set_ylabel("swing angle [deg]")
-    ax[0].legend()
-    ax[1].plot(t, hist["xy_error_m"])
-    ax[1].set_ylabel("XY error [m]")
-    ax[2].plot(t, hist["camera_ok"])
-    ax[2].set_ylabel("camera estimate used")
-    ax[2].set_xlabel("t [s]")
+    if np.any(np.isfinite(hist.get("payload_x_m", np.array([np.nan])))):
+        ax.plot(t, hist["swing_angle_deg"], label="true (evaluation channel)")
+    ax.plot(t, hist["swing_angle_est_deg"], "--", label="camera estimate, eqs. (5.1)-(5.10)")
+    lost = hist["camera_ok"] < 0.5
+    if lost.any():
+        ax.fill_between(t, 0, 1, where=lost, transform=ax.get_xaxis_transform(), alpha=0.15, color="red",
+                        label="no frame for > max_stale_s (Controller A behaviour)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("swing angle (deg)")
+    ax.set_title(pre + "payload swing from the camera")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
     fig.tight_layout()
-    p1 = log_dir / "swing_and_error.png"
-    fig.savefig(p1, dpi=100)
+    p = log_dir / "camera_estimate.png"
+    fig.savefig(p)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(hist["quad_y_m"], hist["quad_x_m"], label="quadrotor")
-    ax.plot(hist["ref_y_m"], hist["ref_x_m"], "--", label="reference")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend()
-    p2 = log_dir / "top_view.png"
-    fig.savefig(p2, dpi=100)
-    plt.close(fig)
-    return {"plot_swing": p1, "plot_top": p2}
+    paths["plot_camera"] = p
+    return paths
