@@ -32,13 +32,14 @@ def _free_udp_port() -> int:
     return port
 
 
-async def _start_fly(tmp_path: Path, port: int, output: str = "setpoint"):
+async def _start_fly(tmp_path: Path, port: int, output: str = "setpoint", key_file: Path | None = None):
     sched = tmp_path / "schedule.toml"
     sched.write_text(SCHEDULE)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    extra = ["--signing-key", str(key_file)] if key_file is not None else []
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
-        "--output", output, "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0",
+        "--output", output, "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", *extra,
         stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
     return proc
 
@@ -59,9 +60,9 @@ async def _read_until(proc, needle: str, lines: list[str], timeout_s: float) -> 
     return False
 
 
-async def _vehicle(port: int):
+async def _vehicle(port: int, key: bytes | None = None):
     from sim_bridge.vehicle import SimVehicle, VehicleConfig
-    v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=1.0))
+    v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=1.0, signing_key=key))
     await v.start()
     return v
 
@@ -98,13 +99,18 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(tmp_path):
 
 def test_sigint_leaves_vehicle_in_hold(tmp_path):
     """Issue 6 safety: Ctrl-C (SIGINT) mid-flight stops the maneuvers, holds position and leaves OFFBOARD:
-    the vehicle ends in HOLD (PX4 AUTO.LOITER), not OFFBOARD, and `fly` exits 130."""
+    the vehicle ends in HOLD (PX4 AUTO.LOITER), not OFFBOARD, and `fly` exits 130. The link is MAVLink 2
+    signed with a key file (a vehicle with the key accepts the companion's frames and nothing else)."""
     import json
+
+    key = bytes(range(32))
+    key_file = tmp_path / "signing.key"
+    key_file.write_text(key.hex())
 
     async def main():
         port = _free_udp_port()
-        proc = await _start_fly(tmp_path, port, output="attitude")
-        vehicle = await _vehicle(port)
+        proc = await _start_fly(tmp_path, port, output="attitude", key_file=key_file)
+        vehicle = await _vehicle(port, key)
         lines: list[str] = []
         try:
             assert await _read_until(proc, "OFFBOARD", lines, 30.0), "".join(lines)
@@ -117,12 +123,14 @@ def test_sigint_leaves_vehicle_in_hold(tmp_path):
             mode = vehicle.autopilot.mode
             modes = [m for _, m in vehicle.mode_history]
             x_after = float(vehicle.plant.state.quad_position[0])
+            rejected = sum(link.stats.dropped_unsigned for link in vehicle.links)
         finally:
             if proc.returncode is None:
                 proc.kill()
             await vehicle.stop()
-        return rc, mode, modes, x_at_sigint, x_after, "".join(lines) + rest
-    rc, mode, modes, x0, x1, err = asyncio.run(main())
+        return rc, mode, modes, x_at_sigint, x_after, rejected, "".join(lines) + rest
+    rc, mode, modes, x0, x1, rejected, err = asyncio.run(main())
+    assert rejected == 0
     assert rc == 130, err
     assert "OFFBOARD" in modes
     assert mode == "HOLD", (mode, modes, err)
