@@ -385,6 +385,22 @@ def _rk4_advance(x, p, rpm, u, t0, dt, h_max, work):
 
 
 @njit(cache=True)
+def _fd_jacobian(t, x, p, u, jac, f0, f1, xp):
+    """Forward-difference Jacobian of the compiled RHS into ``jac`` (Newton matrix of the reference mode)."""
+    n = x.shape[0]
+    _rhs(t, x, p, u, f0)
+    for j in range(n):
+        xp[j] = x[j]
+    for j in range(n):
+        h = 1.49e-8 * max(1.0, abs(x[j]))
+        xp[j] = x[j] + h
+        _rhs(t, xp, p, u, f1)
+        xp[j] = x[j]
+        for i in range(n):
+            jac[i, j] = (f1[i] - f0[i]) / h
+
+
+@njit(cache=True)
 def _rhs_out(t, x, p, u, dx):
     """Jitted RHS callable from Python (tests compare it with :func:`reference_rhs`)."""
     _rhs(t, x, p, u, dx)
@@ -696,6 +712,7 @@ class Plant:
         self._rpm = np.zeros(4)
         self._u = np.zeros(4)
         self._work = np.zeros((5, NX))
+        self._jac_buf = np.zeros((3, NX))
         self._diag = np.zeros(5 + 2 * self.n_cables)
         self._fast = config.integrator == "rk4"
         self._h_max = float(config.physics_dt_s)
@@ -903,8 +920,17 @@ class Plant:
         p, u = self._p, self._u.copy()
         cfg = self.config
         t0 = self.time_s
+        buf = self._jac_buf
+
+        def jac(t, x):
+            # only the Newton iteration's matrix: the solution is fixed by the numpy reference RHS
+            out = np.empty((NX, NX))
+            _fd_jacobian(t, x, p, u, out, buf[0], buf[1], buf[2])
+            return out
+
+        kwargs = {"jac": jac} if cfg.reference_method in ("Radau", "BDF") else {}
         sol = solve_ivp(lambda t, x: reference_rhs(t, x, p, u), (t0, t0 + dt), self._x.copy(),
-                        method=cfg.reference_method, rtol=cfg.reference_rtol, atol=cfg.reference_atol)
+                        method=cfg.reference_method, rtol=cfg.reference_rtol, atol=cfg.reference_atol, **kwargs)
         if not sol.success:
             raise RuntimeError(f"reference integrator failed near t = {t0:.6f} s: {sol.message}")
         x = sol.y[:, -1]
