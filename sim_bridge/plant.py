@@ -697,13 +697,6 @@ class Plant:
         config = PlantConfig() if config is None else config
         if not isinstance(config, PlantConfig):
             raise ValueError(f"config: expected PlantConfig, got {type(config).__name__}")
-        lag_on = config.motor_lag is not False and (vehicle.motor_tau_up_s > 0 or vehicle.motor_tau_down_s > 0)
-        if lag_on and config.integrator == "rk4":
-            for name in ("motor_tau_up_s", "motor_tau_down_s"):
-                tau = getattr(vehicle, name)
-                if 0.0 < tau < config.physics_dt_s / 2.5:
-                    raise ValueError(f"vehicle.{name} = {tau} s is too short for RK4 at physics_dt_s = "
-                                     f"{config.physics_dt_s} s (needs >= physics_dt_s / 2.5, or 0 for instant)")
         self.vehicle = vehicle
         self.config = config
         self.n_cables = len(vehicle.cables)
@@ -722,7 +715,9 @@ class Plant:
         self.reset()
         # RK4 is stable for |lambda h| below ~2.8: take 2 / max|lambda| of the linearised hover as the cap,
         # so stiffer vehicles (e.g. several cables on a light payload) get a smaller physics step
-        lam = np.abs(linearised_eigenvalues(self._x, self._p, self._u)).max()
+        lam = float(np.abs(linearised_eigenvalues(self._x, self._p, self._u)).max())
+        if self._p[P_LAG] > 0.5:          # rotor lag poles -1/tau (the hover linearisation sees one direction)
+            lam = max([lam] + [1.0 / tau for tau in (vehicle.motor_tau_up_s, vehicle.motor_tau_down_s) if tau > 0])
         #: physics step actually used by the fixed-step mode [s] (<= config.physics_dt_s)
         self.physics_step_s = min(float(config.physics_dt_s), 2.0 / lam) if lam > 0 else float(config.physics_dt_s)
         self._h_max = self.physics_step_s

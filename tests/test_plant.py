@@ -313,6 +313,10 @@ def test_rotor_lag_is_first_order_with_separate_up_and_down_time_constants():
     plant.reset()
     plant.step(0.02, hover - 1000.0)
     np.testing.assert_allclose(plant.motor_rpm(), hover - 1000.0 * (1 - math.exp(-1)), rtol=1e-7)
+    fast_rotor = Plant(PELICAN.replace(motor_tau_up_s=1e-4))     # RK4 step capped at 2 tau for stability
+    assert fast_rotor.physics_step_s <= 2e-4 + 1e-15
+    fast_rotor.step(0.01, hover + 1000.0)
+    np.testing.assert_allclose(fast_rotor.motor_rpm(), hover + 1000.0 * (1 - math.exp(-100)), rtol=1e-9)
     off = Plant(v, PlantConfig(motor_lag=False))
     off.step(0.001, hover + 1000.0)
     np.testing.assert_allclose(off.motor_rpm(), hover + 1000.0)
@@ -389,6 +393,4 @@ def test_bad_inputs_raise_value_errors_naming_the_argument():
         PlantConfig(integrator="euler")
     with pytest.raises(ValueError, match="unknown plant setting"):
         PlantConfig.from_dict({"wind_speed": 3})
-    with pytest.raises(ValueError, match="motor_tau_up_s"):
-        Plant(PELICAN.replace(motor_tau_up_s=1e-5))
     assert PlantConfig.from_dict({"wind_velocity_m_s": [1, 2, 3]}).wind_velocity_m_s == (1.0, 2.0, 3.0)
