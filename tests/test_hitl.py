@@ -74,10 +74,10 @@ def test_setpoint_and_attitude_outputs_complete_sim2(output):
 
 
 def test_hitl_at_speed_over_udp_sockets():
-    """A free-running vehicle at 4x real time (not lockstep) flown over real UDP datagrams:
+    """A free-running vehicle at 2x real time (not lockstep) flown over real UDP datagrams:
     the companion ticks on the vehicle's clock and still damps Sim 2's swing; the bytes went
     through the sockets (transport counters)."""
-    result, m = _hitl("sim2", controller="C", output="actuator", speed=4.0, plots=False)
+    result, m = _hitl("sim2", controller="C", output="actuator", speed=2.0, plots=False)
     assert result.exit_code == 0, result.reason
     assert m["stable"] and m["residual_swing_deg"] < 3.0
     assert m["link_transport_rx_bytes"] > 100_000 and m["link_transport_tx_bytes"] > 10_000

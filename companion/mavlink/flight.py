@@ -701,6 +701,8 @@ class Flight:
         for k, c in enumerate("pqr"):
             row[f"quad_{c}_rad_s"] = tel.body_rate[k]
         tp, tv = tel.true_payload_position, tel.true_payload_velocity
+        if tp is not None and not abs(tel.t_s - tel.true_payload_t_s) <= 0.6 / self.config.rate_hz:
+            tp = tv = None                  # the evaluation channel is not of this tick: not used
         for k, ax in enumerate("xyz"):
             row[f"payload_{ax}_m"] = tp[k] if tp is not None else math.nan
         for k, ax in enumerate("xyz"):

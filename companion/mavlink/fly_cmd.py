@@ -107,7 +107,8 @@ async def _main(args: argparse.Namespace) -> int:
         link.close()
     # a lost link must end the process quickly: no plots then
     plots = not args.no_plots and result.exit_code == 0
-    write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots)
+    write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots, scenario=Path(args.schedule).stem,
+                      maneuver_end_s=schedule.end_time_s, duration_s=schedule.end_time_s + args.hold_s)
     j = result.jitter
     if "jitter_p50_ms" in j:
         print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "

@@ -52,6 +52,9 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
     mavlink2.MAVLINK_MSG_ID_LANDING_TARGET: 50.0,
     mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
+    # the simulator's true payload state, evaluation only (PX4 sends DEBUG_VECT only when
+    # something publishes it, so asking costs nothing on a real vehicle)
+    mavlink2.MAVLINK_MSG_ID_DEBUG_VECT: 100.0,
 }
 
 COMPANION_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
