@@ -154,7 +154,7 @@ class PayloadMeasurementNoise:
         if not self.enabled:
             return np.zeros(6)
         kf = t * self.sample_rate_hz
-        k0 = int(math.floor(kf + 1e-9))
+        k0 = int(kf + 1e-9)
         frac = kf - k0
         y0 = self._sample(k0)
         if frac <= 1e-9:
@@ -175,15 +175,25 @@ class PayloadMeasurementNoise:
         Returns
         -------
         dict
-            Quadrotor fields exact (copies); ``payload_position`` [m] and
-            ``payload_velocity`` [m/s] with the filtered noise added.
+            Quadrotor fields exact (the state's own arrays, not copied: a
+            :class:`~sim_bridge.plant.PlantState` holds read-only snapshots);
+            ``payload_position`` [m] and ``payload_velocity`` [m/s] new arrays
+            with the filtered noise added.
         """
-        n = self.noise(t_s)
+        pos = np.asarray(_get(state, "payload_position"), dtype=float)
+        vel = np.asarray(_get(state, "payload_velocity"), dtype=float)
+        if self.enabled:
+            n = self.noise(t_s)
+            pos = pos + n[:3]
+            vel = vel + n[3:]
+        else:
+            self.noise(t_s)          # validates t_s
+            pos, vel = pos.copy(), vel.copy()
         return {
-            "quad_position": np.array(_get(state, "quad_position"), dtype=float),
-            "quad_velocity": np.array(_get(state, "quad_velocity"), dtype=float),
-            "quad_quaternion": np.array(_get(state, "quad_quaternion"), dtype=float),
-            "quad_body_rate": np.array(_get(state, "quad_body_rate"), dtype=float),
-            "payload_position": np.asarray(_get(state, "payload_position"), dtype=float) + n[:3],
-            "payload_velocity": np.asarray(_get(state, "payload_velocity"), dtype=float) + n[3:],
+            "quad_position": np.asarray(_get(state, "quad_position"), dtype=float),
+            "quad_velocity": np.asarray(_get(state, "quad_velocity"), dtype=float),
+            "quad_quaternion": np.asarray(_get(state, "quad_quaternion"), dtype=float),
+            "quad_body_rate": np.asarray(_get(state, "quad_body_rate"), dtype=float),
+            "payload_position": pos,
+            "payload_velocity": vel,
         }

@@ -5,6 +5,7 @@ Rows:
   (lockstep at 1 kHz, one Python call per physics step) and by ``step(0.005)`` calls
   (a 200 Hz controller, five physics steps per call), one-cable Pelican, hover commands
   with a swinging payload;
+* the same 1 kHz lockstep including reading ``plant.state`` and a noisy measurement each tick;
 * time per physics step inside the compiled loop (one ``step(10 s)`` call), i.e. without
   the Python call overhead, and the part of a ``step(0.001)`` call spent outside it;
 * time per right-hand-side evaluation: compiled kernel and numpy reference;
@@ -53,6 +54,19 @@ def run(quick: bool = False) -> list[dict]:
     t5 = _best_of(lockstep(0.005), repeats)
     rows.append({"name": "plant RK4 1 kHz, step(0.005) calls (200 Hz ctrl): RTF", "value": sim_s / t5,
                  "unit": "x real time", "note": f"{t5 / sim_s * 1e3 * 5:.2f} us per call"})
+
+    from sim_bridge.sensors import PayloadMeasurementNoise
+    noise = PayloadMeasurementNoise(seed=0)
+
+    def lockstep_with_reads():
+        plant.reset(payload_relative_velocity=(1.0, 0.0, 0.0))
+        step, measure = plant.step, noise.measure
+        for k in range(int(round(sim_s / 0.001))):
+            step(0.001, rpm)
+            measure(k * 0.001, plant.state)
+    tm = _best_of(lockstep_with_reads, repeats)
+    rows.append({"name": "plant RK4 1 kHz step + state + noisy measure: RTF", "value": sim_s / tm,
+                 "unit": "x real time", "note": f"{tm / sim_s * 1e3:.2f} us per tick (what a 1 kHz loop pays)"})
 
     def one_call():
         plant.reset(payload_relative_velocity=(1.0, 0.0, 0.0))
