@@ -26,6 +26,18 @@ def sim_camera_metrics():
     return get
 
 
+def _wrap_companion_controller(monkeypatch, wrapper):
+    """Wrap ``update`` of the controller the companion builds (not the emulated autopilot's)."""
+    import companion.control.factory as factory
+    orig_make = factory.make_controller
+
+    def make(*a, **kw):
+        c = orig_make(*a, **kw)
+        c.update = wrapper(c.update)
+        return c
+    monkeypatch.setattr(factory, "make_controller", make)
+
+
 def _hitl(name, **kw):
     sc, is_sched = load_target(name)
     return asyncio.run(run_hitl(sc, status=False, is_schedule=is_sched, **kw))
@@ -87,18 +99,18 @@ def test_hitl_at_speed_over_udp_sockets():
 def test_nonfinite_command_is_never_sent(monkeypatch):
     """Issue 6 safety: a controller output that is not finite is not sent; the last finite command is
     repeated (counted), and the vehicle never sees a rejected or non-finite setpoint."""
-    from companion.control.geometric import GeometricController
-    orig = GeometricController.update
     calls = {"n": 0}
 
-    def flaky(self, t, meas, ref):
-        out = orig(self, t, meas, ref)
-        calls["n"] += 1
-        if calls["n"] % 50 == 0:
-            out = dict(out, rpm=np.full(4, math.nan))
-        return out
+    def flaky(orig):
+        def update(t, meas, ref):
+            out = orig(t, meas, ref)
+            calls["n"] += 1
+            if calls["n"] % 50 == 0:
+                out = dict(out, rpm=np.full(4, math.nan))
+            return out
+        return update
 
-    monkeypatch.setattr(GeometricController, "update", flaky)
+    _wrap_companion_controller(monkeypatch, flaky)
     sc, _ = load_target("sim2")
     result, m = asyncio.run(run_hitl(sc.replace(duration_s=2.0), status=False, plots=False))
     assert result.exit_code == 0
@@ -120,3 +132,23 @@ def test_hitl_command_line(tmp_path, capsys):
     comp = json.loads((tmp_path / "comparison.json").read_text())
     assert set(comp["sim_camera"]) <= set(comp["hitl"])
     assert comp["delta_max_swing_deg"] < 2.0 and comp["delta_max_xy_error_m"] < 0.05
+
+
+def test_control_task_failure_stops_the_flight(monkeypatch):
+    """A crash inside the control task ends the flight with a non-zero exit and hands back to HOLD
+    instead of leaving the vehicle in OFFBOARD with a dead setpoint stream."""
+    calls = {"n": 0}
+
+    def crashing(orig):
+        def update(t, meas, ref):
+            calls["n"] += 1
+            if calls["n"] > 300:
+                raise RuntimeError("boom")
+            return orig(t, meas, ref)
+        return update
+
+    _wrap_companion_controller(monkeypatch, crashing)
+    sc, _ = load_target("sim2")
+    result, m = asyncio.run(run_hitl(sc.replace(duration_s=5.0), status=False, plots=False))
+    assert result.exit_code == 1 and "boom" in result.reason
+    assert m["vehicle_final_mode"] == "HOLD"

@@ -415,6 +415,7 @@ class Flight:
             self._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
             watchdog = asyncio.create_task(self._watchdog(), name="link-watchdog")
             control = asyncio.create_task(self._control_task(), name="control")
+            self._control = control
             if cfg.status:
                 status = asyncio.create_task(self._status_task(), name="status")
 
@@ -476,10 +477,18 @@ class Flight:
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode)
 
+    def _control_failed(self) -> None:
+        """Turn a crashed control task into an abort (the vehicle's offboard-loss failsafe follows)."""
+        c = getattr(self, "_control", None)
+        if c is not None and c.done() and self._abort is None:
+            exc = c.exception() if not c.cancelled() else None
+            self._abort = _Abort(EXIT_FAILED, f"control task stopped: {exc!r}")
+
     async def _wait_event(self, ev: asyncio.Event, timeout_s: float | None = None) -> None:
         """Wait for ``ev`` (at most ``timeout_s``), raising a pending abort at once."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not ev.is_set():
+            self._control_failed()
             if self._abort is not None:
                 raise self._abort
             step = 0.02 if deadline is None else min(0.02, max(0.0, deadline - time.monotonic()))
@@ -497,6 +506,7 @@ class Flight:
 
     async def _check(self, wall_s: float) -> None:
         """Sleep a little, raising the pending abort if any."""
+        self._control_failed()
         if self._abort is not None:
             raise self._abort
         await asyncio.sleep(wall_s)
