@@ -427,9 +427,13 @@ class Flight:
             await self._guarded(self.vlink.set_mode("OFFBOARD"))
             if not await self._guarded(self.vlink.wait_mode("OFFBOARD", 2.0)):
                 raise _Abort(EXIT_FAILED, f"vehicle did not enter OFFBOARD (mode {self.vlink.telemetry.mode})")
+            self._offboard_entered = True
             if cfg.arm and not self.vlink.telemetry.armed:
                 self.phase = "arm"
                 await self._guarded(self.vlink.arm(True))
+                await self._guarded(self.vlink.wait_armed(True, 1.5))
+            if not self.vlink.telemetry.armed:
+                raise _Abort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
             self._event("OFFBOARD" + (", armed" if self.vlink.telemetry.armed else ""))
             self._end_s = cfg.duration_s if cfg.duration_s is not None else self.scheduler.end_time_s + cfg.hold_s
             # the control task starts the schedule on its first tick with telemetry newer than the
@@ -560,8 +564,8 @@ class Flight:
             self.log(reason)
             return
         self.log(reason)
-        if code == EXIT_MODE_LOST or self.phase in ("connect",):
-            return
+        if code == EXIT_MODE_LOST or not getattr(self, "_offboard_entered", False):
+            return                       # OFFBOARD never ours (or taken back): leave the mode alone
         self.phase = "handback"
         try:
             await asyncio.wait_for(self.vlink.set_mode("LAND" if (self.config.land and code == EXIT_OK) else "HOLD",
