@@ -138,3 +138,64 @@ def test_sigint_leaves_vehicle_in_hold(tmp_path):
     assert x1 < 1.9, (x0, x1)
     metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 130 and metrics["final_mode"] == "HOLD"
+
+
+def test_vehicle_link_decodes_px4_telemetry():
+    """The companion's telemetry intake: ODOMETRY's body-frame (FRD) velocity is rotated to NED with
+    the message's own quaternion (eq. (3.2)); LANDING_TARGET angles become the Pixy's tan values
+    (sec. 5.3); a COMMAND_ACK resolves the pending COMMAND_LONG; the PX4 custom mode is decoded."""
+    import numpy as np
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from companion.frames import euler_to_quat, quat_to_rotation
+    from companion.mavlink import px4_modes
+    from companion.mavlink.link import VehicleLink
+
+    class _FakeTransport:  # only what VehicleLink touches when handling messages
+        def __init__(self):
+            self.mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+            self.sent = []
+            self.address = "test"
+
+        def send(self, msg):
+            self.sent.append(msg)
+            return True
+
+    async def main():
+        tr = _FakeTransport()
+        vl = VehicleLink(tr, g=9.81)
+        mav = tr.mav
+        main_mode, sub = px4_modes.mode_from_name("OFFBOARD")
+        hb = mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4,
+                                  px4_modes.BASE_MODE_CUSTOM | px4_modes.BASE_MODE_ARMED,
+                                  px4_modes.encode_custom_mode(main_mode, sub), mavlink2.MAV_STATE_ACTIVE)
+        hb.pack(mav)
+        vl.handle(hb)
+        assert vl.target_system == 1 and vl.telemetry.mode == "OFFBOARD" and vl.telemetry.armed
+        q = euler_to_quat(0.1, -0.2, 1.0)
+        v_ned = np.array([3.0, -1.0, 0.5])
+        v_body = quat_to_rotation(q).T @ v_ned
+        od = mav.odometry_encode(2_500_000, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
+                                 1.0, 2.0, -3.0, list(q), *v_body, 0.1, 0.2, 0.3, [math.nan] + [0.0] * 20,
+                                 [math.nan] + [0.0] * 20, 0, 0, 100)
+        od.pack(mav)
+        vl.handle(od)
+        tel = vl.telemetry
+        assert tel.valid and tel.t_s == 2.5
+        np.testing.assert_allclose(tel.velocity, v_ned, atol=1e-5)     # float32 on the wire
+        np.testing.assert_allclose(tel.position, [1, 2, -3], atol=1e-6)
+        lt = mav.landing_target_encode(2_500_000, 0, mavlink2.MAV_FRAME_BODY_FRD, math.atan(0.3),
+                                       math.atan(-0.1), 0.0, 0.0, 0.0)
+        lt.pack(mav)
+        vl.handle(lt)
+        assert tel.camera.tan_x == pytest.approx(0.3, rel=1e-6) and tel.camera.tan_y == pytest.approx(-0.1, rel=1e-5)
+        task = asyncio.ensure_future(vl.set_mode("HOLD", timeout_s=1.0))
+        await asyncio.sleep(0)
+        cmd = tr.sent[-1]
+        assert cmd.get_type() == "COMMAND_LONG" and cmd.command == mavlink2.MAV_CMD_DO_SET_MODE
+        assert (int(cmd.param2), int(cmd.param3)) == px4_modes.mode_from_name("HOLD")
+        ack = mav.command_ack_encode(mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_RESULT_ACCEPTED, 0, 0, 245, 191)
+        ack.pack(mav)
+        vl.handle(ack)
+        await asyncio.wait_for(task, 1.0)
+    asyncio.run(main())
