@@ -89,7 +89,7 @@ async def _main(args: argparse.Namespace) -> int:
     try:
         link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
                                source_component=COMPANION_COMPONENT_ID, signing_key=key,
-                               tlog_path=log_dir / "flight.tlog")
+                               tlog_path=log_dir / "flight.tlog", queue_size=0)
     except (ValueError, OSError) as exc:
         print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 2

@@ -143,7 +143,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     # companion side first, so that the vehicle's first heartbeat is received
     link = await open_link("udpin://127.0.0.1:0", source_system=COMPANION_SYSTEM_ID,
                            source_component=COMPANION_COMPONENT_ID,
-                           tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None)
+                           tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None, queue_size=0)
     port = link.local_address[1]
     cam = dict(scenario.camera)
     cam_cfg = {}

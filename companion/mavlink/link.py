@@ -167,7 +167,8 @@ class VehicleLink:
     async def _intake(self) -> None:
         # Messages are handled synchronously by the transport listener (in the
         # same event-loop step that reads the datagram, so a waiting control
-        # task sees the whole state); this task only empties the receive queue.
+        # task sees the whole state); this task only empties the receive queue, if the
+        # link keeps one (open the link with queue_size=0 to have none).
         while True:
             await asyncio.sleep(0.05)
             while self.link.recv_nowait() is not None:
