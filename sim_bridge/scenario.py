@@ -418,7 +418,9 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     rate = scenario.controller_rate_hz
     tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
     outer_every = max(1, int(round(tick_rate / rate)))
-    n_ticks = int(round(scenario.duration_s * tick_rate))
+    # enough ticks to cover duration_s (a rate that does not divide it, e.g. 333.3 Hz, must not stop
+    # short of the duration, which compute_metrics would report as an unstable, early-stopped run)
+    n_ticks = int(math.ceil(scenario.duration_s * tick_rate - 1e-6))
     sub = max(1, int(round(scenario.record_rate_hz / tick_rate)))    # history rows per tick (>= 1)
     rec_every = max(1, int(round(tick_rate / scenario.record_rate_hz)))
     dt_sub = 1.0 / (tick_rate * sub)
@@ -442,7 +444,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                 ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
                 sample, maneuvering = ref.sample, ref.maneuvering
         out = ctrl.update(t, meas, ref)
-        record = k % rec_every == 0
+        record = k % rec_every == 0 or k == n_ticks      # the final state is always recorded
         if record:
             rp = sample.position if sample is not None else hold_ref["position"]
             rv = sample.velocity if sample is not None else hold_ref["velocity"]

@@ -72,3 +72,45 @@ def test_pid_restoring_and_no_yaw_integral():
     # C_2 has no yaw entry and e_Omega = 0, so nothing accumulates about yaw; K_I yaw = 0 anyway
     assert pid.e_i[2] == 0.0
     assert pid.e_i[0] != 0.0
+
+
+def _sampled_loop_matrix(T, J, kr, kw, ki, c2):
+    """Exact discrete closed loop of one tilt axis: rigid body J theta'' = M, M held over T
+    (zero-order hold), eq. (3.42) with the rectangle-rule integral (3.45) updated before use."""
+    K = np.array([-kr - ki * T * c2, -kw - ki * T, -ki])
+    Ad = np.array([[1.0, T], [0.0, 1.0]])
+    Bd = np.array([[T * T / (2 * J)], [T / J]])
+    Phi = np.zeros((3, 3))
+    Phi[:2, :2] = Ad + Bd @ K[None, :2]
+    Phi[:2, 2:] = Bd * K[2]
+    Phi[2] = [T * c2, T, 1.0]
+    return Phi
+
+
+def test_pid_sampled_at_100hz_is_the_plain_zoh_loop():
+    """Eqs. (3.42)-(3.45) sampled at 100 Hz on a rigid body (J = 0.06 kg m^2, Table 3.1) with the
+    moment held between samples: the implementation follows the exact discrete closed loop of the
+    standard sampled PID step by step (no hidden delay, integral sign and C_2 as printed). That loop's
+    damping ratio is 0.176 against 0.218 in continuous time (the sampling cost of Table 3.2's
+    lightly damped attitude gains, docs/controllers.md)."""
+    g = ControllerGains()
+    J, T = 0.06, 0.01
+    pid = AttitudePID(g, (0.054, 0.054, 0.054))
+    theta, w = 1e-3, 0.0
+    Phi = _sampled_loop_matrix(T, J, g.att_kr_Nm[1], g.att_komega_Nm_s[1], g.att_ki_Nm[1], g.att_c2_per_s[1])
+    z = np.array([theta, w, 0.0])
+    for _ in range(200):
+        R = euler_to_rotation(0.0, theta, 0.0)
+        m = pid.update(T, R, [0.0, w, 0.0], np.eye(3), np.zeros(3), np.zeros(3))
+        assert abs(m[0]) < 1e-12 and abs(m[2]) < 1e-12
+        theta, w = theta + T * w + T * T / (2 * J) * m[1], w + T / J * m[1]
+        z = Phi @ z
+        assert theta == pytest.approx(z[0], abs=1e-9)
+        assert w == pytest.approx(z[1], abs=1e-8)
+    s = np.log(np.linalg.eigvals(Phi).astype(complex)) / T
+    osc = s[s.imag > 1e-6][0]
+    assert -osc.real / abs(osc) == pytest.approx(0.176, abs=0.002)
+    Ac = np.array([[0, 1, 0], [-20 / J, -0.5 / J, -1 / J], [4, 1, 0]])
+    sc = np.linalg.eigvals(Ac)
+    osc_c = sc[sc.imag > 1e-6][0]
+    assert -osc_c.real / abs(osc_c) == pytest.approx(0.218, abs=0.002)

@@ -135,3 +135,67 @@ def test_multirate_holds_outer_stages():
     assert o1["moment_Nm"][0] < 0 and not o1["held"]
     o2 = c.update(0.010, _meas(quad_position=np.array([0.5, 0, 0])), REF)
     assert o2["f_des_N"][0] < o0["f_des_N"][0]     # the position error acts at the next outer tick
+
+
+def _hover_attitude_mode(variant, cable_length_m, rate_hz, gains=None):
+    """Damping ratio of the least damped attitude mode (10-40 rad/s) of the sampled closed loop
+    (plant + controller, command held over 1/rate_hz) linearised about hover by central differences."""
+    from sim_bridge.plant import Plant
+
+    veh = VEH.with_cable(0, unstretched_length_m=cable_length_m)
+    plant = Plant(veh)
+    plant.reset()
+    ctrl = make_controller(variant, veh, model_scale=0.9, rate_hz=rate_hz, gains=gains)
+    T = 1.0 / rate_hz
+    x0 = plant.state_vector.copy()
+    g = veh.gravity_m_s2
+    # z integral at equilibrium: K_i e_int supplies the weight the 0.9 model misses
+    eint_z = -(veh.total_mass_kg - ctrl.model_mass_kg) * g / ctrl.gains.pos_ki_N_per_m_s[2]
+    names = (("quad_position", 0, 3), ("quad_velocity", 3, 3), ("payload_position", 6, 3),
+             ("payload_velocity", 9, 3), ("quad_body_rate", 12, 3), ("payload_body_rate", 15, 3),
+             ("quad_quaternion", 18, 4), ("payload_quaternion", 22, 4))
+
+    def step(z):
+        plant.set_state(time_s=1.0, **{n: z[o:o + k] for n, o, k in names})
+        ctrl.reset()
+        ctrl.update(1.0 - T, _meas(), REF)            # sets the previous-update time only
+        ctrl.position.e_int[:] = list(z[26:29])
+        ctrl.attitude.e_i[:] = list(z[29:32])
+        s = plant.state
+        m = {k: np.array(getattr(s, k)) for k in ("quad_position", "quad_velocity", "quad_quaternion",
+                                                  "quad_body_rate", "payload_position", "payload_velocity")}
+        out = ctrl.update(1.0, m, REF)
+        plant.step(T, out["rpm"])
+        return np.concatenate([plant.state_vector[:26], ctrl.position.e_int, ctrl.attitude.e_i])
+
+    z0 = np.concatenate([x0[:26], [0.0, 0.0, eint_z], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(step(z0), z0, atol=1e-10)      # hover is an equilibrium
+    n, eps = len(z0), 1e-6
+    jac = np.zeros((n, n))
+    for i in range(n):
+        dz = np.zeros(n)
+        dz[i] = eps
+        jac[:, i] = (step(z0 + dz) - step(z0 - dz)) / (2 * eps)
+    lam = np.linalg.eigvals(jac)
+    lam = lam[np.abs(lam) > 1e-9]
+    s = np.log(lam.astype(complex)) / T
+    att = s[(s.imag > 10.0) & (s.imag < 40.0)]
+    worst = att[np.argmax(att.real)]
+    return -worst.real / abs(worst)
+
+
+def test_sampling_and_oscillation_feedback_take_damping_from_the_attitude_mode():
+    """Why Controller C needs a fast loop for Tables 3.3/3.4 (sec. 3.4.4): linearised about hover with
+    a 0.4 m cable, the attitude mode (~18 rad/s) of A has zeta 0.13 in the continuous-time limit; C's
+    K_d^oscil c_hat_dot term (3.21)-(3.25), a velocity feedback of gain K_d/|c|, lowers it to 0.08, and
+    a 100 Hz zero-order hold lowers it to 0.05 (A: 0.10). Without K_d^oscil, C's mode is A's."""
+    za_1k = _hover_attitude_mode("A", 0.4, 1000.0)
+    zc_1k = _hover_attitude_mode("C", 0.4, 1000.0)
+    zc_100 = _hover_attitude_mode("C", 0.4, 100.0)
+    za_100 = _hover_attitude_mode("A", 0.4, 100.0)
+    zc_nokd = _hover_attitude_mode("C", 0.4, 100.0, ControllerGains().replace(osc_kd_N_s=(0.0, 0.0, 0.0)))
+    assert za_1k == pytest.approx(0.132, abs=0.005)
+    assert zc_1k == pytest.approx(0.084, abs=0.005)
+    assert zc_100 == pytest.approx(0.049, abs=0.005)
+    assert za_100 == pytest.approx(0.096, abs=0.005)
+    assert zc_nokd == pytest.approx(za_100, abs=0.005)

@@ -154,3 +154,55 @@ def test_camera_payload_source_runs():
     r = simulate(Scenario.load("sim1").replace(duration_s=3.0), "C", payload_source="camera")
     assert r.metrics["stable"] and r.metrics["max_swing_deg"] > 30
     assert not np.any(r.history["held"] > 0)
+
+
+def test_command_from_state_at_t_is_applied_over_the_next_period(monkeypatch):
+    """Algorithm 3 sampled at the controller rate: the controller at t_k sees the plant state (and the
+    noise) of t_k, and exactly that command is held on the plant over [t_k, t_k+1) - no extra loop
+    delay (a one-step delay would cost as much phase as the 100 Hz hold itself)."""
+    import sim_bridge.plant as plant_mod
+    import sim_bridge.sensors as sensors_mod
+    from companion.control import geometric
+
+    seen, cmds, segs = [], {}, []
+    measure0 = sensors_mod.PayloadMeasurementNoise.measure
+    update0 = geometric.GeometricController.update
+    step0 = plant_mod.Plant.step
+
+    def measure(self, t, state):
+        seen.append((t, state.time_s))
+        return measure0(self, t, state)
+
+    def update(self, t, m, r):
+        out = update0(self, t, m, r)
+        cmds[round(t, 9)] = out["rpm"].copy()
+        return out
+
+    def step(self, dt, rpm):
+        segs.append((self.time_s, dt, np.array(rpm, dtype=float)))
+        return step0(self, dt, rpm)
+
+    monkeypatch.setattr(sensors_mod.PayloadMeasurementNoise, "measure", measure)
+    monkeypatch.setattr(geometric.GeometricController, "update", update)
+    monkeypatch.setattr(plant_mod.Plant, "step", step)
+    sc = Scenario.load("sim1").replace(duration_s=0.2)
+    simulate(sc, "C")
+    assert len(seen) == 21
+    assert max(abs(t - ts) for t, ts in seen) < 1e-12
+    assert len(segs) == 40                       # 200 Hz history rows: two plant segments per tick
+    for t0, dt, rpm in segs:
+        tk = math.floor(t0 * 100.0 + 1e-6) / 100.0
+        assert t0 + dt <= tk + 0.01 + 1e-12
+        np.testing.assert_array_equal(rpm, cmds[round(tk, 9)])
+    assert len({tuple(c) for c in cmds.values()}) > 5   # the command does change from tick to tick
+
+
+def test_rate_that_does_not_divide_the_duration_covers_it():
+    """A controller rate that does not divide the duration (333.3 Hz over 0.5 s) still simulates the
+    whole duration: the run is not cut short and so not reported as unstable (compute_metrics treats
+    an early end as divergence)."""
+    sc = Scenario.load("sim1").replace(duration_s=0.5, controller_rate_hz=1000.0 / 3.0)
+    r = simulate(sc, "A")
+    assert r.error is None
+    assert r.history["t_s"][-1] >= 0.5 - 1e-9
+    assert r.metrics["stable"]

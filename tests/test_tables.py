@@ -1,11 +1,12 @@
 """Tables 3.3 and 3.4 of thesis sec. 3.4.4: the 1 m / 0.4 kg rows and Controller C's instability at 0.2 m.
 
-The thesis states its cable-length and mass sweeps are reproducible from Tables 3.1 and 3.2;
-with the control law at 1 kHz (the thesis evaluated it inside ode15s) every entry is within 5%.
+The thesis evaluated its control law inside ode15s (continuous time). A sampled controller
+converges to it as its rate rises; at the sweep's default rate (TABLE_RATE_HZ = 400 Hz, the
+lowest rate tried that reproduces both tables within 5 %) every entry is within 5 %.
 """
 import pytest
 
-from tools.reproduce_tables import METRICS, cases, run_case, thesis_value
+from tools.reproduce_tables import METRICS, TABLE_RATE_HZ, cases, run_case, thesis_value
 
 
 def _case(target, key, controller):
@@ -34,3 +35,19 @@ def test_controller_c_unstable_at_0_2_m():
     ra = run_case(_case("table3.3", 0.2, "A"))
     assert ra["stable"]
     assert ra["time_to_damp_3deg_s"] == pytest.approx(4.94, rel=0.05)
+
+
+@pytest.mark.slow
+def test_rate_dependence_of_controller_c_at_0_4_m():
+    """Table 3.3, l0 = 0.4 m, Controller C (the most rate-sensitive stable entry): at the default rate
+    it is stable and within 5 % of the thesis; with a 100 Hz zero-order hold it is not stable - the
+    sampling removes damping from the hover attitude mode (zeta 0.084 -> 0.049, docs/controllers.md),
+    which the large initial swing then destabilises. Not an implementation defect: the no-delay and
+    sampled-PID tests pin the loop timing and the discrete attitude law."""
+    case = _case("table3.3", 0.4, "C")
+    r = run_case(case)
+    assert TABLE_RATE_HZ == 400.0 and r["stable"]
+    for name, _, _, idx in METRICS:
+        th = thesis_value("table3.3", 0.4, idx, "C")
+        assert r[name] == pytest.approx(th, rel=0.05), (name, r[name], th)
+    assert not run_case(case, rate_hz=100.0)["stable"]

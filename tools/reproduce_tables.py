@@ -10,9 +10,15 @@ model mismatch 0.9) with Controllers A and C for several vehicles:
 
 Metrics: maximum swing angle (eq. (3.49)), maximum quadrotor displacement along
 x, time to damp the swing to +-3 deg. The thesis evaluated its control law
-inside ode15s, i.e. in continuous time; the sweep runs the controller at
-``TABLE_RATE_HZ`` = 1 kHz (every stage), which reproduces it (see
-docs/controllers.md for what 100 Hz gives). Cases run in a local process pool.
+inside ode15s, i.e. in continuous time. A sampled (zero-order-hold) controller
+converges to it as the rate rises; ``TABLE_RATE_HZ`` = 400 Hz (every stage) is
+the lowest rate tried (100, 200, 250, 333, 400, 500, 1000 Hz) at which every
+entry of both tables is within 5 % (worst 4.6 %: Controller C's displacement
+at m_p = 0.3 kg; 500 Hz: 3.6 %, 1 kHz: 1.7 %). At 100 Hz Controller C is
+unstable at l0 = 0.4 m and m_p = 0.3 kg: the sampling takes damping out of an
+attitude mode that Table 3.2's gains and the oscillation controller already
+leave lightly damped (docs/controllers.md, "Tables 3.3 and 3.4", has the
+evidence). ``--rate-hz`` overrides. Cases run in a local process pool.
 
 Outputs in ``--out``: ``table3_3.csv`` / ``table3_4.csv`` (our values and the
 thesis's, relative differences) and ``.md`` (Markdown, ours beside thesis).
@@ -29,7 +35,7 @@ import time
 from pathlib import Path
 
 G = 9.8
-TABLE_RATE_HZ = 1000.0
+TABLE_RATE_HZ = 400.0     # lowest rate reproducing Tables 3.3/3.4 within 5 % (module docstring)
 DURATION_S = 16.0
 
 #: Thesis Table 3.3: l0 -> (v, swing A, swing C, disp A, disp C, damp A, damp C); None = "Unstable"
@@ -176,7 +182,7 @@ def write_outputs(target: str, rows: list[dict], out: Path, rate_hz: float) -> t
     first = "l0_m" if target == "table3.3" else "m_p_kg"
     title = ("Table 3.3: cable length analysis" if target == "table3.3" else "Table 3.4: mass robustness analysis")
     lines = [f"# {title} (ours / thesis)", "",
-             f"Simulation 1 replayed, controller at {rate_hz:g} Hz, plant RK4 at 1 kHz, noise as Sim 1, "
+             f"Simulation 1 replayed, controller at {rate_hz:g} Hz, plant RK4 (steps <= 1 ms), noise as Sim 1, "
              "model scale 0.9. Each cell: ours / thesis.", "",
              f"| {'l0 (m)' if first == 'l0_m' else 'm_p (kg)'} | v (m/s) | swing A (deg) | swing C (deg) "
              "| disp A (m) | disp C (m) | damp A (s) | damp C (s) |",
