@@ -23,6 +23,29 @@ from companion.frames import GRAVITY_M_S2
 Vec3 = tuple[float, float, float]
 
 
+def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
+    """Read a TOML file; errors are ``ValueError`` starting with the path.
+
+    The one TOML reader of slungload (vehicle, gains, schedule, scenario and
+    MPC weight files all come through here), so every file error reads alike.
+
+    Parameters
+    ----------
+    path : path of the file.
+    what : what the file is, for the message ("vehicle file", "schedule file", ...).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: cannot read {what}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read {what}: {exc.strerror}") from None
+
+
 def default_vehicle_path() -> Path:
     """Path of the shipped Pelican vehicle file (Table 3.1)."""
     return Path(str(resources.files("companion") / "data" / "pelican.toml"))
@@ -110,14 +133,7 @@ class VehicleParams:
     def from_toml(cls, path: str | Path | None = None) -> "VehicleParams":
         """Load a vehicle file; ``None`` loads the shipped Pelican (Table 3.1)."""
         path = Path(path) if path is not None else default_vehicle_path()
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: vehicle file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(load_toml(path, "vehicle file"), source=str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<vehicle>") -> "VehicleParams":

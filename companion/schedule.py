@@ -54,12 +54,11 @@ Schedule files (TOML, NED, SI)::
     velocity_m_s = [2.0, 0.0, 0.0]        # optional, default 0
     acceleration_m_s2 = [0.0, 0.0, 0.0]   # optional, default 0
 
-Loading is the only I/O here (``tomllib``); the scheduler itself is pure.
+Loading is the only I/O here (``companion.params.load_toml``); the scheduler itself is pure.
 """
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from importlib import resources
@@ -69,6 +68,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from companion.frames import GRAVITY_M_S2
+from companion.params import load_toml
 
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
 SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
@@ -269,14 +269,7 @@ def load_schedule(path: str | Path) -> Schedule:
         Unreadable TOML, or any field error (message starts with the file name).
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read schedule file: {exc.strerror}") from None
-    return Schedule.from_dict(data, source=str(path))
+    return Schedule.from_dict(load_toml(path, "schedule file"), source=str(path))
 
 
 @dataclass(frozen=True)

@@ -49,13 +49,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
+
+from companion.params import load_toml
+
 
 def _builtin_names() -> tuple[str, ...]:
     d = resources.files("sim_bridge") / "scenarios"
@@ -163,13 +165,7 @@ class Scenario:
     @classmethod
     def from_toml(cls, path: str | Path) -> "Scenario":
         path = Path(path)
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: scenario file not found (built-in: {', '.join(BUILTIN)})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        data = load_toml(path, f"scenario file (built-in: {', '.join(BUILTIN)})")
         return cls.from_dict(data, source=str(path), base_dir=path.parent)
 
     @classmethod
@@ -235,8 +231,7 @@ class Scenario:
             from companion.schedule import load_schedule
             spath = (base / str(sched)).resolve()
             load_schedule(spath)                                            # validate now
-            with open(spath, "rb") as fh:
-                kw["schedule"] = {**tomllib.load(fh), "__source__": str(spath)}
+            kw["schedule"] = {**load_toml(spath, "schedule file"), "__source__": str(spath)}
         elif "maneuver" in data:
             from companion.schedule import Schedule
             sd = {"shaper": data.get("shaper", {"kind": "none"}), "maneuver": data["maneuver"]}

@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
+
+from companion.params import load_toml
 
 Vec3 = tuple[float, float, float]
 
@@ -56,14 +57,7 @@ class ControllerGains:
     def from_toml(cls, path: str | Path | None = None) -> "ControllerGains":
         """Load a gains file; ``None`` loads Table 3.2."""
         path = Path(path) if path is not None else default_gains_path()
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: gains file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(load_toml(path, "gains file"), source=str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<gains>") -> "ControllerGains":

@@ -68,7 +68,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 import warnings
 from dataclasses import dataclass, replace
 from importlib import resources
@@ -82,7 +81,7 @@ from companion.control import mpc_model as mm
 from companion.control.geometric import parse_reference
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
-from companion.params import VehicleParams
+from companion.params import VehicleParams, load_toml
 
 __all__ = ["MPCSettings", "MPCController", "default_weights_path"]
 
@@ -155,13 +154,7 @@ class MPCSettings:
     def from_toml(cls, path: str | Path | None = None) -> "MPCSettings":
         """Load a weight file (format of the shipped ``mpc_weights.toml``)."""
         path = Path(path) if path is not None else default_weights_path()
-        try:
-            with open(path, "rb") as fh:
-                d = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ValueError(f"{path}: MPC weight file not found") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        d = load_toml(path, "MPC weight file")
 
         def get(table, key, kind=float, n=None):
             try:
