@@ -20,6 +20,8 @@ from typing import Sequence
 
 import numpy as np
 
+from companion.control.allocation import pwm_from_rpm, rpm_from_pwm  # eq. (5.13), one implementation
+
 #: RPM -> rad/s
 RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 
@@ -214,32 +216,6 @@ def fit_propeller(rpm: np.ndarray, thrust_N: np.ndarray, torque_Nm: np.ndarray,
 # ---------------------------------------------------------------------------
 # ESC, sec. 5.4.2
 # ---------------------------------------------------------------------------
-def pwm_from_rpm(rpm, coefficients: Sequence[float]):
-    """``PWM = a RPM^2 + b RPM + c`` [µs], eq. (5.13): the map the actuator output uses."""
-    a, b, c = (float(v) for v in coefficients)
-    rpm = np.asarray(rpm, dtype=float)
-    out = (a * rpm + b) * rpm + c
-    return float(out) if out.ndim == 0 else out
-
-
-def rpm_from_pwm(pwm_us, coefficients: Sequence[float]):
-    """Invert eq. (5.13) on its rising branch (``dPWM/dRPM = 2 a RPM + b > 0``).
-
-    Returns NaN where the PWM is beyond the parabola's vertex (unreachable).
-    """
-    a, b, c = (float(v) for v in coefficients)
-    pwm = np.asarray(pwm_us, dtype=float)
-    if a == 0.0:
-        out = (pwm - c) / b
-    else:
-        disc = b * b + 4.0 * a * (pwm - c)
-        with np.errstate(invalid="ignore"):
-            root = np.sqrt(disc)
-            # stable form of (-b + sqrt(disc)) / (2a): the root where 2 a RPM + b = sqrt(disc) > 0
-            out = np.where(disc >= 0, 2.0 * (pwm - c) / (b + root), np.nan)
-    return float(out) if np.ndim(out) == 0 else out
-
-
 def pwm_from_thrust(thrust_N, k_t_N_per_rpm2: float, coefficients: Sequence[float]):
     """Desired motor thrust -> PWM: RPM from eq. (5.11), then PWM from eq. (5.13) (sec. 5.4.2)."""
     thrust = np.asarray(thrust_N, dtype=float)

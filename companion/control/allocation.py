@@ -118,3 +118,36 @@ def allocate(thrust_N: float, moment_Nm, vehicle: VehicleParams):
     m = np.asarray(moment_Nm, dtype=float).ravel()
     rpm, f, mom, _ = Allocator(vehicle).allocate(float(thrust_N), float(m[0]), float(m[1]), float(m[2]))
     return np.array(rpm), f, np.array(mom)
+
+
+# ----------------------------------------------------------------------------- ESC curve
+def pwm_from_rpm(rpm, coefficients):
+    """ESC pulse width [us] for a rotor speed: ``PWM = a RPM^2 + b RPM + c``, eq. (5.13).
+
+    The one implementation of the ESC curve: the actuator output, the simulated
+    vehicle and ``slungload calibrate esc`` all use it. ``coefficients`` is
+    ``(a, b, c)``, e.g. ``VehicleParams.pwm_coefficients`` (whose ``a`` carries the
+    sign correction of eq. (5.13), see the vehicle file).
+    """
+    a, b, c = (float(v) for v in coefficients)
+    rpm = np.asarray(rpm, dtype=float)
+    out = (a * rpm + b) * rpm + c
+    return float(out) if out.ndim == 0 else out
+
+
+def rpm_from_pwm(pwm_us, coefficients):
+    """Invert eq. (5.13) on its rising branch (``dPWM/dRPM = 2 a RPM + b > 0``).
+
+    Returns NaN where the pulse width lies beyond the parabola's vertex (no
+    rotor speed on the rising branch produces it).
+    """
+    a, b, c = (float(v) for v in coefficients)
+    pwm = np.asarray(pwm_us, dtype=float)
+    if a == 0.0:
+        out = (pwm - c) / b
+    else:
+        disc = b * b + 4.0 * a * (pwm - c)
+        with np.errstate(invalid="ignore"):
+            # stable form of (-b + sqrt(disc)) / (2a): the root where 2 a RPM + b = sqrt(disc) > 0
+            out = np.where(disc >= 0, 2.0 * (pwm - c) / (b + np.sqrt(disc)), np.nan)
+    return float(out) if np.ndim(out) == 0 else out

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.control.allocation import pwm_from_rpm, rpm_from_pwm
 from companion.params import VehicleParams
 
 #: SET_ACTUATOR_CONTROL_TARGET.group_mlx carrying the four motor commands.
@@ -98,10 +99,7 @@ def normalized_to_thrust_N(thrust, vehicle: VehicleParams):
 # ------------------------------------------------------------ PWM <-> RPM <-> u
 def rpm_to_pwm_us(rpm, vehicle: VehicleParams):
     """ESC pulse width [us] for a rotor speed [RPM], eq. (5.13) (sign of ``a`` corrected)."""
-    a, b, c = vehicle.pwm_coefficients
-    w = np.asarray(rpm, dtype=float)
-    p = a * w * w + b * w + c
-    return float(p) if p.ndim == 0 else p
+    return pwm_from_rpm(rpm, vehicle.pwm_coefficients)
 
 
 def pwm_us_to_rpm(pwm_us, vehicle: VehicleParams):
@@ -110,14 +108,10 @@ def pwm_us_to_rpm(pwm_us, vehicle: VehicleParams):
     PWM above the curve's maximum gives the speed at the maximum; the result is
     clipped to [Omega_min, Omega_max] (Table 3.1).
     """
-    a, b, c = vehicle.pwm_coefficients
-    p = np.asarray(pwm_us, dtype=float)
-    if a == 0.0:
-        w = (p - c) / b
-    else:
-        disc = np.maximum(b * b - 4.0 * a * (c - p), 0.0)
-        # root continuous with the linear solution: w = 2 (p - c) / (b + sqrt(disc))
-        w = 2.0 * (p - c) / (b + np.sqrt(disc))
+    a, b, _ = vehicle.pwm_coefficients
+    w = np.asarray(rpm_from_pwm(pwm_us, vehicle.pwm_coefficients), dtype=float)
+    if a != 0.0:
+        w = np.where(np.isnan(w), -b / (2.0 * a), w)      # beyond the vertex: the vertex speed
     w = np.clip(w, vehicle.rpm_min, vehicle.rpm_max)
     return float(w) if w.ndim == 0 else w
 
