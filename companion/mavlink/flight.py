@@ -406,7 +406,8 @@ class Flight:
             await self.vlink.wait_heartbeat(cfg.heartbeat_timeout_s)
             self._event(f"vehicle {self.vlink.target_system}/{self.vlink.target_component} "
                         f"heartbeat, mode {self.vlink.telemetry.mode}")
-            res = await self.vlink.request_telemetry(cfg.telemetry_rates_hz)
+            from companion.mavlink.link import telemetry_rates
+            res = await self.vlink.request_telemetry(telemetry_rates(cfg.rate_hz, cfg.telemetry_rates_hz))
             refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
             if refused:
                 self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")

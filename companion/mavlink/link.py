@@ -57,6 +57,21 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_DEBUG_VECT: 100.0,
 }
 
+#: Messages that carry the state the control task needs on every tick.
+STATE_MESSAGES = (mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                  mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink2.MAVLINK_MSG_ID_DEBUG_VECT)
+
+
+def telemetry_rates(control_rate_hz: float, base: dict[int, float] | None = None) -> dict[int, float]:
+    """Requested rates [Hz]: ``base`` (default :data:`DEFAULT_RATES_HZ`) with the state messages at
+    no less than the control rate, so that every control tick has a fresh state."""
+    rates = dict(DEFAULT_RATES_HZ if base is None else base)
+    for mid in STATE_MESSAGES:
+        if mid in rates:
+            rates[mid] = max(rates[mid], float(control_rate_hz))
+    return rates
+
+
 COMPANION_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 COMPANION_SYSTEM_ID = 245
 
