@@ -11,17 +11,18 @@ import argparse
 import sys
 from pathlib import Path
 
-HELP = "run a closed-loop simulation (built-in sim1, sim2, sim3 of thesis sec. 3.4.3, or a scenario TOML)"
+HELP = "run a closed-loop simulation (built-in sim1-sim3 of thesis sec. 3.4.3, sim4-sim6 of sec. 4.3, or a scenario TOML)"
 DESCRIPTION = HELP + """
 
-SCENARIO is sim1, sim2, sim3 or a scenario TOML file (format: sim_bridge/scenario.py).
+SCENARIO is a built-in (sim1-sim3: thesis sec. 3.4.3; sim4-sim6: sec. 4.3, noise off)
+or a scenario TOML file (format: sim_bridge/scenario.py).
 Outputs in --out: metrics.json, history.csv, swing_angle.png, xy_error.png,
 top_view.png, oscillation_force.png, position_force.png, motor_thrusts.png.
 """
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="sim1, sim2, sim3 or a scenario TOML file")
+    p.add_argument("scenario", help="sim1 ... sim6 or a scenario TOML file")
     p.add_argument("--controller", default="C",
                    help="A, B, C (ch. 3) or D, E (ch. 4 MPC); a comma list (A,B,C) compares them (default C)")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
