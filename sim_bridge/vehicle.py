@@ -111,7 +111,18 @@ class VehicleConfig:
         Start values of SLG_CAM_RATE, SLG_CAM_NOISE, SLG_CAM_DROP.
     camera_seed : int
     payload_relative_velocity_m_s : (3,) floats
-        Initial swing disturbance ``v^p - v^q`` (thesis Sim. 1 uses [4, 0, 0]).
+        Initial swing disturbance ``v^p - v^q`` [m/s] (thesis Sim. 1 uses [4, 0, 0]).
+    quad_velocity_m_s : (3,) floats
+        Initial quadrotor velocity ``v^q_0`` [m/s] (thesis Sim. 2 uses [6, 0, 0]).
+    initial_state_on_offboard : bool
+        False (default): the two velocities above are the state at boot.
+        True: the vehicle boots hovering at rest and applies them as a *scenario
+        start* when OFFBOARD is first entered (:meth:`SimVehicle.arm_scenario_start`),
+        so that a companion flies a thesis scenario from its initial state.
+    scenario_start_at_camera_frame : bool
+        With ``initial_state_on_offboard``: apply the start state at a camera
+        frame instant (a multiple of 1 / SLG_CAM_RATE), as ``slungload sim``
+        starts its camera at t = 0.
     params : mapping
         Further parameter start values (e.g. ``{"COM_OF_LOSS_T": 0.5}``).
     plant_config : PlantConfig or None
@@ -137,6 +148,9 @@ class VehicleConfig:
     camera_dropout_probability: float = 0.0
     camera_seed: int = 0
     payload_relative_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quad_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_state_on_offboard: bool = False
+    scenario_start_at_camera_frame: bool = True
     params: Mapping[str, float] = field(default_factory=dict)
     plant_config: Any = None
     gains_path: str | None = None
@@ -152,6 +166,8 @@ class VehicleConfig:
                 raise ValueError(f"VehicleConfig.{name} must be a positive number, got {v!r}")
         if self.altitude_m > 1000:
             raise ValueError("VehicleConfig.altitude_m must be <= 1000 m")
+        for name in ("payload_relative_velocity_m_s", "quad_velocity_m_s"):
+            object.__setattr__(self, name, _finite3(getattr(self, name), f"VehicleConfig.{name}"))
 
 
 class _LinkState:
@@ -222,6 +238,9 @@ class SimVehicle:
     params : ParamStore
     links : list of MavlinkLink (after start)
     counters : dict         command / setpoint / error counters (see docs/sim_bridge.md)
+    scenario_start_t_s : float or None
+        Vehicle time at which an armed scenario start was applied (the time
+        stamp of the first telemetry showing it); None before.
     """
 
     def __init__(self, vehicle: VehicleParams | str | Path | None = None, config: VehicleConfig | None = None):
@@ -265,6 +284,8 @@ class SimVehicle:
         self._listeners: list[Callable[[Any, MavlinkLink], None]] = []
         self.statustexts: list[tuple[float, int, str]] = []
         self.mode_history: list[tuple[float, str]] = []
+        self._scenario_start: dict | None = None
+        self.scenario_start_t_s: float | None = None
         self.reset()
 
     # --------------------------------------------------------------- lifecycle
@@ -282,13 +303,71 @@ class SimVehicle:
             self.plant.step(self.dt, rpm)
         pc = self.autopilot.position_controller
         e_pos, e_att = list(pc.position.e_int), list(pc.attitude.e_i)
-        self.plant.reset(quad_position=start, payload_relative_velocity=cfg.payload_relative_velocity_m_s)
+        if cfg.initial_state_on_offboard:
+            self.plant.reset(quad_position=start)
+            self.arm_scenario_start(cfg.quad_velocity_m_s, cfg.payload_relative_velocity_m_s,
+                                    at_camera_frame=cfg.scenario_start_at_camera_frame)
+        else:
+            self.plant.reset(quad_position=start, quad_velocity=cfg.quad_velocity_m_s,
+                             payload_relative_velocity=cfg.payload_relative_velocity_m_s)
         self.autopilot.reset(0.0, self.plant.state, armed=True)
         pc.position.e_int, pc.attitude.e_i = e_pos, e_att
         self.autopilot._t_prev = None
         self.time_s = 0.0
         self.mode_history.append((self.time_s, self.autopilot.mode))
         self._v_prev = np.array(self.plant.state.quad_velocity)
+
+    def arm_scenario_start(self, quad_velocity=(0.0, 0.0, 0.0), payload_relative_velocity=(0.0, 0.0, 0.0),
+                           at_camera_frame: bool = True) -> None:
+        """Start a scenario's initial state when OFFBOARD is next entered.
+
+        The vehicle keeps flying as it is (normally hovering in HOLD) until its
+        first tick in OFFBOARD. From then on, after the physics step of the
+        first tick that ends on a camera frame instant (``k / SLG_CAM_RATE``;
+        any tick if ``at_camera_frame`` is False), the plant is re-initialised
+        by Algorithm 3 (``Plant.reset``): quadrotor at its current position,
+        level, with velocity ``quad_velocity``; the payload at its settled
+        hover offset with velocity ``quad_velocity + payload_relative_velocity``.
+        That happens before the tick's telemetry goes out, so the first state
+        a companion sees after it is exactly the scenario's ``t = 0`` state;
+        its vehicle time is then in :attr:`scenario_start_t_s`. The autopilot
+        is not reset (in OFFBOARD the companion's commands fly the vehicle).
+
+        Parameters
+        ----------
+        quad_velocity : (3,) floats
+            ``v^q_0`` [m/s], NED (thesis Sim. 2: [6, 0, 0]).
+        payload_relative_velocity : (3,) floats
+            ``v^p_0 - v^q_0`` [m/s], NED (thesis Sim. 1: [4, 0, 0]).
+        at_camera_frame : bool
+            Align the start with a camera frame (as ``slungload sim`` does).
+
+        Raises
+        ------
+        ValueError
+            A velocity that is not 3 finite numbers.
+        """
+        self._scenario_start = {
+            "quad_velocity": _finite3(quad_velocity, "quad_velocity"),
+            "payload_relative_velocity": _finite3(payload_relative_velocity, "payload_relative_velocity"),
+            "at_camera_frame": bool(at_camera_frame), "due": False}
+        self.scenario_start_t_s = None
+
+    def _apply_scenario_start(self, t_next: float) -> bool:
+        """After a tick's physics step ending at ``t_next``: apply a due scenario start (True if applied)."""
+        st = self._scenario_start
+        if st is None or not st["due"]:
+            return False
+        if st["at_camera_frame"]:
+            frames = t_next * float(self.params["SLG_CAM_RATE"])
+            if abs(frames - round(frames)) >= 1e-6:
+                return False
+        self._scenario_start = None
+        r = np.array(self.plant.state.quad_position)
+        self.plant.reset(quad_position=r, quad_velocity=st["quad_velocity"],
+                         payload_relative_velocity=st["payload_relative_velocity"])
+        self.scenario_start_t_s = t_next
+        return True
 
     async def start(self) -> None:
         """Open the links and (unless lockstep) start the real-time loop."""
@@ -408,9 +487,15 @@ class SimVehicle:
             self.counters["tick_errors"] += 1
             self.last_error = f"autopilot error: {exc!r}"
             rpm, events = self._rpm_cmd, []
+        st = self._scenario_start
+        if st is not None and not st["due"] and mode_before == "OFFBOARD":
+            st["due"] = True              # OFFBOARD was accepted since the last tick
+        restarted = False
         if not ap.landed:
             try:
                 self.plant.step(self.dt, rpm)
+                v_stepped = np.array(self.plant.state.quad_velocity)
+                restarted = self._apply_scenario_start(round(t + self.dt, 9))
             except (RuntimeError, ValueError) as exc:
                 self.counters["plant_errors"] += 1
                 ap.landed, ap.armed = True, False
@@ -421,7 +506,10 @@ class SimVehicle:
         self.tick_count += 1
         new_state = self.plant.state
         v = np.asarray(new_state.quad_velocity)
-        self._accel = (v - self._v_prev) / self.dt if not ap.landed else np.zeros(3)
+        if ap.landed:
+            self._accel = np.zeros(3)
+        else:   # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
+            self._accel = ((v_stepped if restarted else v) - self._v_prev) / self.dt
         self._v_prev = v.copy()
         for ev in events:
             self.statustext(ev.severity, ev.text)
@@ -484,7 +572,7 @@ class SimVehicle:
                 self._param_set(msg, link)
         elif t == "TIMESYNC":
             if msg.tc1 == 0:
-                link.send(link.mav.timesync_encode(int(self.time_s * 1e9), msg.ts1))
+                link.send(link.mav.timesync_encode(int(round(self.time_s * 1e9)), msg.ts1))
         elif t == "PING":
             if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
                 link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
@@ -680,13 +768,18 @@ class SimVehicle:
             return
         tx, ty = obs
         for ls in self._link_states:
-            m = ls.link.mav.landing_target_encode(int(self.time_s * 1e6), 0, mavlink2.MAV_FRAME_BODY_FRD,
+            m = ls.link.mav.landing_target_encode(self._boot_us(), 0, mavlink2.MAV_FRAME_BODY_FRD,
                                                   math.atan(tx), math.atan(ty), 0.0, 0.0, 0.0)
             ls.link.send(m)
 
     # message builders: one per telemetry message, named _msg_<name>
+    def _boot_us(self) -> int:
+        """Vehicle time since boot [us], rounded (``int()`` would truncate 2.01 s to 2009999 us)."""
+        return int(round(self.time_s * 1e6))
+
     def _boot_ms(self) -> int:
-        return int(self.time_s * 1000) & 0xFFFFFFFF
+        """Vehicle time since boot [ms] for ``time_boot_ms``, rounded, wrapped at 2^32."""
+        return int(round(self.time_s * 1e3)) & 0xFFFFFFFF
 
     def _msg_heartbeat(self, mav):
         ap = self.autopilot
@@ -729,7 +822,7 @@ class SimVehicle:
     def _msg_home_position(self, mav):
         lat, lon, alt = self._global(0.0, 0.0, 0.0)
         return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                        int(self.time_s * 1e6))
+                                        self._boot_us())
 
     def _msg_battery_status(self, mav):
         b = self.battery
@@ -759,7 +852,7 @@ class SimVehicle:
         s = self.plant.state
         lat, lon, alt = self._global(*s.quad_position)
         vel = int(round(float(np.hypot(*s.quad_velocity[:2])) * 100))
-        return mav.gps_raw_int_encode(int(self.time_s * 1e6), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon, alt,
+        return mav.gps_raw_int_encode(self._boot_us(), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon, alt,
                                       80, 120, vel, 65535, 12)
 
     def _msg_attitude(self, mav):
@@ -780,7 +873,7 @@ class SimVehicle:
         r, q, w = s.quad_position, s.quad_quaternion, s.quad_body_rate
         v_body = quat_to_rotation(q).T @ np.asarray(s.quad_velocity)   # child frame: body FRD
         cov = [math.nan] + [0.0] * 20       # MAVLink: NaN in the first element = covariance unknown
-        return mav.odometry_encode(int(self.time_s * 1e6), mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
+        return mav.odometry_encode(self._boot_us(), mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
                                    float(r[0]), float(r[1]), float(r[2]), [float(c) for c in q],
                                    float(v_body[0]), float(v_body[1]), float(v_body[2]),
                                    float(w[0]), float(w[1]), float(w[2]), cov, cov, 0,
@@ -795,7 +888,7 @@ class SimVehicle:
         mag = R.T @ _MAG_NED_GAUSS
         h = self.config.home[2] - float(s.quad_position[2])
         p_hpa = 1013.25 * (1.0 - 2.25577e-5 * h) ** 5.25588
-        return mav.highres_imu_encode(int(self.time_s * 1e6), float(f[0]), float(f[1]), float(f[2]),
+        return mav.highres_imu_encode(self._boot_us(), float(f[0]), float(f[1]), float(f[2]),
                                       float(w[0]), float(w[1]), float(w[2]), float(mag[0]), float(mag[1]),
                                       float(mag[2]), float(p_hpa), 0.0, float(h), 20.0, 0x1FFF)
 
@@ -806,7 +899,7 @@ class SimVehicle:
             pwm = [int(round(x)) for x in pwm]
         else:
             pwm = [int(self.vehicle.pwm_min_us)] * 4
-        return mav.servo_output_raw_encode(int(self.time_s * 1e6) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+        return mav.servo_output_raw_encode(self._boot_us() & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
 
     def _msg_vfr_hud(self, mav):
         s = self.plant.state
@@ -820,7 +913,7 @@ class SimVehicle:
 
     def _msg_debug_vect(self, mav):
         s = self.plant.state
-        tu = int(self.time_s * 1e6)
+        tu = self._boot_us()
         rp, vp = s.payload_position, s.payload_velocity
         return [mav.debug_vect_encode(PAYLOAD_POSITION_NAME.encode(), tu, float(rp[0]), float(rp[1]), float(rp[2])),
                 mav.debug_vect_encode(PAYLOAD_VELOCITY_NAME.encode(), tu, float(vp[0]), float(vp[1]), float(vp[2]))]
@@ -843,6 +936,16 @@ class SimVehicle:
     def state_is_finite(self) -> bool:
         """True when every plant state value is finite (checked by the robustness tests)."""
         return bool(np.all(np.isfinite(self.plant.state_vector)))
+
+
+def _finite3(value, name: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 numbers, got {value!r}") from None
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{name} must be 3 finite numbers [m/s], got {value!r}")
+    return v
 
 
 def _event(severity: int, text: str):

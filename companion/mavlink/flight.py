@@ -105,9 +105,12 @@ class VehicleClock:
     wall seconds (a paused vehicle), the tick happens anyway.
     """
 
-    #: Time stamps on the wire are truncated to whole ms (time_boot_ms) or us (time_usec):
-    #: a tick is due once the vehicle time is within this of it [s].
-    TOLERANCE_S = 1.1e-3
+    #: A tick is due once the vehicle time is within this of it [s]: one microsecond, the resolution
+    #: of ``time_usec`` (and far above the float round-off of the tick grid). sim_bridge rounds its
+    #: stamps, so its ticks land exactly on the grid. A vehicle whose state stamps are off the grid
+    #: (real PX4, which also truncates ``time_boot_ms``) simply makes the tick use the first state
+    #: at or after the tick time; one that falls silent is covered by ``stall_s``.
+    TOLERANCE_S = 1e-6
 
     def __init__(self, vlink, stall_s: float = 0.25):
         self.vlink = vlink

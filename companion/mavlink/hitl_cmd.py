@@ -34,13 +34,17 @@ DESCRIPTION = __doc__
 #: the thesis's Sims 2-3 fly at 6 m/s, which --output setpoint must be allowed to track.
 HITL_XY_VEL_MAX_M_S = 12.0
 
+#: Controllers the companion can fly (companion.control.factory.make_controller).
+CONTROLLERS = ("A", "B", "C", "D", "E")
+
 SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", nargs="?", default="sim2",
                    help="scenario name (sim1, sim2, sim3), scenario TOML or schedule TOML (default: sim2)")
-    p.add_argument("--controller", choices=("A", "B", "C"), default="C", help="default: %(default)s")
+    p.add_argument("--controller", choices=CONTROLLERS, default="C",
+                   help="A, B, C (geometric, ch. 3) or D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
                    help="companion output level (default: %(default)s)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT)")
@@ -102,7 +106,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     Parameters
     ----------
     scenario : sim_bridge.scenario.Scenario
-    controller : {"A", "B", "C"}
+    controller : {"A", "B", "C", "D", "E"}
     output : {"setpoint", "attitude", "actuator"}
     out_dir : path, optional
         Where flight.tlog, history.csv, metrics.json and plots go (nothing written if None).
@@ -118,7 +122,6 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     """
     import asyncio
 
-    import numpy as np
     from pymavlink.dialects.v20 import common as mavlink2
 
     from companion.mavlink.flight import Flight, FlightConfig, VehicleClock, flight_metrics, write_flight_logs
@@ -153,31 +156,16 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             cam_cfg[name] = cam[key]
     vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
                          rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
-                         params={"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S}, **cam_cfg)
+                         params={"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S},
+                         # a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)
+                         initial_state_on_offboard=not is_schedule,
+                         quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if not is_schedule else (0.0, 0.0, 0.0),
+                         payload_relative_velocity_m_s=(tuple(scenario.payload_relative_velocity_m_s)
+                                                        if not is_schedule else (0.0, 0.0, 0.0)),
+                         **cam_cfg)
     sim = SimVehicle(vehicle, vcfg)
-    injected = {"t": None, "pending": False}
     got_setpoint = asyncio.Event()
     last_cmd_t = {"t": -1.0}
-    plant_step = sim.plant.step
-
-    def step_then_inject(dt, rpm):
-        # The scenario's initial state is applied right after the physics step that follows the
-        # accepted OFFBOARD request, before that tick's telemetry goes out, so the first state
-        # the companion flies from is exactly the scenario's t = 0 state (Algorithm 3).
-        out = plant_step(dt, rpm)
-        t_next = sim.time_s + dt
-        frame = 1.0 / float(sim.params["SLG_CAM_RATE"])
-        on_camera_grid = abs(t_next / frame - round(t_next / frame)) < 1e-6
-        if injected["pending"] and on_camera_grid:   # camera frames at t = 0, 1/rate, ... as in ``sim``
-            injected["pending"] = False
-            r = np.array(sim.plant.state.quad_position)
-            sim.plant.reset(quad_position=r, quad_velocity=scenario.quad_velocity_m_s,
-                            payload_relative_velocity=scenario.payload_relative_velocity_m_s)
-            injected["t"] = sim.time_s + dt
-        return out
-
-    if not is_schedule:
-        sim.plant.step = step_then_inject
 
     def on_vehicle_message(msg, _link):
         mtype = msg.get_type()
@@ -186,9 +174,6 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             t_cmd = msg.time_usec * 1e-6 if mtype == "SET_ACTUATOR_CONTROL_TARGET" else msg.time_boot_ms * 1e-3
             last_cmd_t["t"] = max(last_cmd_t["t"], t_cmd)
             got_setpoint.set()
-        if injected["t"] is None and not injected["pending"] and sim.autopilot.mode == "OFFBOARD" \
-                and not is_schedule:
-            injected["pending"] = True
 
     sim.add_listener(on_vehicle_message)
     await sim.start()
@@ -224,7 +209,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           label=f"hitl {scenario.name}",
                           start_gate=None if is_schedule else
-                          (lambda tel: injected["t"] is not None and tel.t_s >= injected["t"] - 1e-9))
+                          (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
     wall0 = time.perf_counter()
@@ -285,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"      jitter p50 {_fmt(metrics.get('jitter_p50_ms'))} ms, p99 {_fmt(metrics.get('jitter_p99_ms'))} ms "
           f"(wall clock, vehicle-clock ticks), camera fallback {_fmt(metrics.get('camera_fallback_fraction'))}, "
           f"wall {_fmt(metrics.get('wall_time_s'))} s")
-    if not args.no_compare and not is_schedule and args.controller in ("A", "B", "C"):
+    if not args.no_compare and not is_schedule and args.controller in CONTROLLERS:
         from companion.flightlog import write_json
         from sim_bridge.scenario import simulate
         sim = simulate(scenario.replace(payload_source="camera"), args.controller).metrics
