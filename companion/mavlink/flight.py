@@ -249,6 +249,30 @@ def actuator_target_message(mav, target, t_us: int, controls):
 
 
 # ====================================================================== the flight
+@dataclass(frozen=True)
+class ControllerReference:
+    """The reference handed to the controller on a flying tick (``parse_reference`` reads it).
+
+    Attributes
+    ----------
+    sample : TrajectorySample
+        Shaped position [m], velocity [m/s], acceleration [m/s^2], jerk, snap at this tick (NED).
+    maneuvering : bool
+    trajectory : ShapedTrajectory or None
+        The scheduler's active trajectory (an MPC samples it over its horizon, eq. (4.23) references).
+    t_maneuver_s : float or None
+        Time within ``trajectory`` of this tick [s].
+    yaw_rad : float
+        Held yaw [rad].
+    """
+
+    sample: Any
+    maneuvering: bool
+    trajectory: Any
+    t_maneuver_s: float | None
+    yaw_rad: float
+
+
 @dataclass
 class FlightConfig:
     """Settings of one offboard flight (see the module docstring)."""
@@ -644,9 +668,15 @@ class Flight:
                 elif from_cam and self.fallback_warned:
                     self.fallback_warned = False
                     self.log(f"camera sees the payload again at t={t_flight:.2f} s")
-            ref = {"position": sample.position, "velocity": sample.velocity, "acceleration": sample.acceleration,
-                   "jerk": sample.jerk, "snap": sample.snap, "yaw_rad": self._hold_yaw,
-                   "maneuvering": maneuvering}
+            if sched_out is not None:
+                # the scheduler's output itself (as ``slungload sim`` passes it): an MPC (D/E) samples
+                # the active trajectory over its horizon instead of extrapolating this tick's sample
+                ref = ControllerReference(sample, maneuvering, getattr(sched_out, "trajectory", None),
+                                          getattr(sched_out, "t_maneuver_s", None), self._hold_yaw)
+            else:
+                ref = {"position": sample.position, "velocity": sample.velocity,
+                       "acceleration": sample.acceleration, "jerk": sample.jerk, "snap": sample.snap,
+                       "yaw_rad": self._hold_yaw, "maneuvering": maneuvering}
             t_ms = int(round(max(tel.t_s, 0.0) * 1e3))
             target = (vl.target_system, vl.target_component or 1)
             out = None
