@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from companion.control.allocation import mixer_matrix
-from companion.frames import quat_to_rotation
+from companion.frames import quat_multiply, quat_to_rotation
 from companion.params import VehicleParams
 from sim_bridge.plant_config import PlantConfig
 
@@ -466,11 +466,8 @@ def _diagnostics(x, p, u, out):
 # numpy reference right-hand side (used by the solve_ivp mode)
 # ---------------------------------------------------------------------------
 def _rotation(q: np.ndarray) -> np.ndarray:
-    """``R_IQ`` of eq. (3.2) for a quaternion normalised first (numpy)."""
-    w, x, y, z = q / math.sqrt(float(q @ q))
-    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+    """``R_IQ`` of eq. (3.2) for a quaternion normalised first (solve_ivp's states drift off unit norm)."""
+    return quat_to_rotation(q / math.sqrt(float(q @ q)))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -797,7 +794,11 @@ class Plant:
             Initial ``omega^Q_0``.
 
         The payload starts at ``r^q_0 + d`` with the settled attitude and zero
-        body rate, ``d`` from :meth:`settled_offset`; the rotors at the hover
+        body rate, ``d`` from :meth:`settled_offset` (the level hover), so that
+        every cable starts at its settled length: a yawed start rotates the
+        settled configuration about the vertical; a tilted start (one cable only)
+        hangs the payload straight below the moved mount point
+        ``R_IQ r_Q^{q1}``; the rotors at the hover
         speed; ``time_s = 0``.
         """
         r_q = _vec("quad_position", quad_position)
@@ -813,6 +814,8 @@ class Plant:
                 raise ValueError("quad_quaternion: must be non-zero")
             q_q = q_q / n
         d, q_p = self.settled_offset()
+        if quad_quaternion is not None:
+            d, q_p = self._posed_offset(d, q_p, q_q)
         x = self._x
         x[:] = 0.0
         x[RQ:RQ + 3] = r_q
@@ -829,6 +832,27 @@ class Plant:
         self._impulse_pending = self.config.impulse_time_s is not None
         self._cache = None
         return self.state
+
+    def _posed_offset(self, d: np.ndarray, q_p: np.ndarray, q_q: np.ndarray):
+        """Settled payload offset and attitude for a quadrotor started at attitude ``q_q``.
+
+        The level settling of Algorithm 3 gives ``d`` for ``q = 1``. Gravity is
+        vertical, so a yaw ``psi`` rotates the whole settled configuration about
+        ``z``. A tilt moves the mount point ``R_IQ r_Q^{q1}`` (eq. (3.11)); with one
+        cable the payload then hangs straight below it at the settled cable vector.
+        """
+        r_iq = quat_to_rotation(q_q)
+        yaw = math.atan2(r_iq[1, 0], r_iq[0, 0])
+        q_yaw = np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)])
+        r_yaw = quat_to_rotation(q_yaw)
+        tilted = not np.allclose(r_iq, r_yaw, atol=1e-12)
+        if not tilted:
+            return r_yaw @ d, quat_multiply(q_yaw, q_p)
+        if len(self.vehicle.cables) != 1:
+            raise ValueError("quad_quaternion: a tilted start is supported for one cable only "
+                             "(use set_state for other configurations)")
+        mount = np.asarray(self.vehicle.cables[0].quad_attachment_m, dtype=float)
+        return d - mount + r_iq @ mount, q_p
 
     def set_state(self, **fields: Any) -> PlantState:
         """Overwrite parts of the state (names as in :class:`PlantState`, e.g. ``payload_velocity=``).

@@ -394,3 +394,15 @@ def test_bad_inputs_raise_value_errors_naming_the_argument():
     with pytest.raises(ValueError, match="unknown plant setting"):
         PlantConfig.from_dict({"wind_speed": 3})
     assert PlantConfig.from_dict({"wind_velocity_m_s": [1, 2, 3]}).wind_velocity_m_s == (1.0, 2.0, 3.0)
+
+
+def test_reset_with_a_posed_quadrotor_keeps_cables_at_their_settled_length():
+    """Alg. 3 + eq. (3.11): a yawed or tilted start keeps the settled cable length (no jolt)."""
+    from companion.frames import quat_from_axis_angle
+    plant = Plant.from_toml()
+    plant.reset()
+    l_level, t_level = plant.cable_lengths_m().copy(), plant.cable_tensions().copy()
+    for q in (quat_from_axis_angle([0, 0, 1], 1.2), quat_from_axis_angle([1, 0.3, 0], 0.2)):
+        plant.reset(quad_quaternion=q)
+        np.testing.assert_allclose(plant.cable_lengths_m(), l_level, atol=1e-12)
+        np.testing.assert_allclose(plant.cable_tensions(), t_level, rtol=1e-9, atol=1e-9)
