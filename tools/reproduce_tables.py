@@ -34,7 +34,6 @@ import sys
 import time
 from pathlib import Path
 
-G = 9.8
 TABLE_RATE_HZ = 400.0     # lowest rate reproducing Tables 3.3/3.4 within 5 % (module docstring)
 DURATION_S = 16.0
 
@@ -69,8 +68,10 @@ def cases(target: str) -> list[dict]:
     """Sweep cases of ``target`` ('table3.3' or 'table3.4'), each {target, key, l0, m_p, v, controller}."""
     out = []
     if target == "table3.3":
+        from sim_bridge.scenario import Scenario
+        g = Scenario.load("sim1").vehicle().gravity_m_s2     # the scenario's g (9.8, as the thesis's v column)
         for l0 in THESIS_3_3:
-            v = math.sqrt(2.0 * G * l0)
+            v = math.sqrt(2.0 * g * l0)                        # 0.5 v^2 = g l0 (sec. 3.4.4)
             out += [{"target": target, "key": l0, "l0": l0, "m_p": 0.4, "v": v, "controller": c} for c in "AC"]
     elif target == "table3.4":
         for mp in THESIS_3_4:
