@@ -16,6 +16,8 @@ DESCRIPTION = HELP + """
 
 SCENARIO is a built-in (sim1-sim3: thesis sec. 3.4.3; sim4-sim6: sec. 4.3, noise off)
 or a scenario TOML file (format: sim_bridge/scenario.py).
+With several controllers (--controller A,B,C) each run's metrics.json and history.csv
+go in DIR/<controller>/, a side-by-side metrics_all.json and the shared plots in DIR.
 Outputs in --out: metrics.json, history.csv, swing_angle.png, xy_error.png,
 top_view.png, oscillation_force.png, position_force.png, motor_thrusts.png.
 """
@@ -74,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
               f"{m['time_to_damp_3deg_s']} s, max XY error {m['max_xy_error_m']:.3f} m, "
               f"stable {m['stable']}, wall {m['wall_time_s']:.2f} s")
     if len(controllers) > 1:
-        write_json(out / "metrics.json", all_metrics)
+        # each run's metrics.json (with every contract key) is in DIR/<controller>/;
+        # the side-by-side summary gets its own name so it is never mistaken for one run's
+        write_json(out / "metrics_all.json", all_metrics)
     if not args.no_plots:
         from companion.plots import plot_all
         plot_all(histories, out, sc.name)
