@@ -82,11 +82,22 @@ def quat_from_axis_angle(axis, angle_rad: float) -> np.ndarray:
     return np.concatenate(([math.cos(half)], math.sin(half) * axis / n))
 
 
+def quat_to_rows(qw: float, qx: float, qy: float, qz: float):
+    """Rows of ``R_IQ`` of eq. (3.2) as a tuple of 3 tuples (scalar math, for hot loops).
+
+    Eq. (3.2), ``(1 - 2 eps^T eps) 1 + 2 eps eps^T + 2 eta eps^x``, written out.
+    """
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return ((1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
+            (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
+            (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)))
+
+
 def quat_to_rotation(q) -> np.ndarray:
     """Direction cosine matrix ``R_IQ`` (body to inertial) of eq. (3.2)."""
-    eta = float(q[0])
-    eps = np.asarray(q[1:4], dtype=float)
-    return (1.0 - 2.0 * eps @ eps) * np.eye(3) + 2.0 * np.outer(eps, eps) + 2.0 * eta * skew(eps)
+    return np.array(quat_to_rows(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
 
 
 def rotation_to_quat(r) -> np.ndarray:

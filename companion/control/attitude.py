@@ -20,15 +20,7 @@ import math
 
 import numpy as np
 
-
-def quat_to_rows(qw, qx, qy, qz):
-    """Rows of ``R_IQ`` (eq. (3.2)) of a unit quaternion, as a tuple of 3 tuples."""
-    xx, yy, zz = qx * qx, qy * qy, qz * qz
-    xy, xz, yz = qx * qy, qx * qz, qy * qz
-    wx, wy, wz = qw * qx, qw * qy, qw * qz
-    return ((1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
-            (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
-            (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)))
+from companion.frames import quat_to_rows
 
 
 def desired_attitude_scalar(fx, fy, fz, yaw):

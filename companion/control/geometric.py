@@ -26,12 +26,13 @@ import math
 import numpy as np
 
 from companion.control.allocation import Allocator
-from companion.control.attitude import AttitudePID, desired_attitude_scalar, quat_to_rows
+from companion.control.attitude import AttitudePID, desired_attitude_scalar
 from companion.control.flatness import flat_state
 from companion.control.gains import ControllerGains
 from companion.control.oscillation import oscillation_force_scalar
 from companion.control.position import PositionPID
 from companion.control.swing_prediction import SwingPredictor
+from companion.frames import quat_to_rows
 from companion.params import VehicleParams
 
 VARIANTS = ("A", "B", "C")
