@@ -16,9 +16,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
 
 from companion.frames import GRAVITY_M_S2
+from companion.pendulum import pendulum_length, point_mass_period
 
 Vec3 = tuple[float, float, float]
 
@@ -101,12 +101,12 @@ class VehicleParams:
     def pendulum_length_m(self) -> float:
         """``l = l_1^0 + ||r_P^{p1}||``, eq. (3.20) (first cable)."""
         c = self.cables[0]
-        return c.unstretched_length_m + float(np.linalg.norm(c.payload_attachment_m))
+        return pendulum_length(c.unstretched_length_m, c.payload_attachment_m)
 
     @property
     def swing_period_s(self) -> float:
         """``T_d = 2 pi sqrt(l / g)``, eq. (3.20)."""
-        return 2.0 * math.pi * math.sqrt(self.pendulum_length_m / self.gravity_m_s2)
+        return point_mass_period(self.pendulum_length_m, self.gravity_m_s2)
 
     @property
     def thrust_min_N(self) -> float:

@@ -83,6 +83,11 @@ def point_mass_period(length_m: float, g: float = GRAVITY_M_S2) -> float:
     return 2.0 * math.pi * math.sqrt(_positive("length_m", length_m) / _positive("g", g))
 
 
+def point_mass_length(period_s: float, g: float = GRAVITY_M_S2) -> float:
+    """Length of the point-mass pendulum with period ``T_d``: eq. (2.56) inverted, ``l = g (T_d / 2 pi)^2`` [m]."""
+    return _positive("g", g) * (_positive("period_s", period_s) / (2.0 * math.pi)) ** 2
+
+
 def pendulum_length(cable_unstretched_m: float, payload_attachment_m) -> float:
     """Pendulum length ``l = l_1^0 + ||x^{p1}||_2``, eq. (3.20).
 

@@ -69,6 +69,7 @@ import numpy as np
 
 from companion.frames import GRAVITY_M_S2
 from companion.params import load_toml
+from companion.pendulum import point_mass_period
 
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
 SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
@@ -349,7 +350,7 @@ class ManeuverScheduler:
             elif spec.cable_length_m is not None:
                 if not (isinstance(g, (int, float)) and math.isfinite(g) and g > 0):
                     raise ValueError(f"g must be a positive number, got {g!r}")
-                period = 2.0 * math.pi * math.sqrt(spec.cable_length_m / g)   # eq. (2.56)
+                period = point_mass_period(spec.cable_length_m, g)   # eq. (2.56)
             elif period_s is not None:
                 period = period_s
             else:

@@ -57,6 +57,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from companion.params import load_toml
+from companion.pendulum import point_mass_length
 
 
 def _builtin_names() -> tuple[str, ...]:
@@ -396,7 +397,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         period = getattr(scheduler, "period_s", None)
         if period is not None and abs(period - vehicle.swing_period_s) > 1e-9:
             opts.setdefault("swing_period_s", period)
-            opts.setdefault("pendulum_length_m", vehicle.gravity_m_s2 * (period / (2.0 * math.pi)) ** 2)
+            opts.setdefault("pendulum_length_m", point_mass_length(period, vehicle.gravity_m_s2))
     ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
                            rate_hz=scenario.controller_rate_hz, gains=gains, **opts)
     enabled = scenario.noise_enabled if noise is None else bool(noise)
