@@ -26,7 +26,6 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping
 
 import numpy as np

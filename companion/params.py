@@ -16,7 +16,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-
 from companion.frames import GRAVITY_M_S2
 from companion.pendulum import pendulum_length, point_mass_period
 
