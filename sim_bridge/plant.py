@@ -1041,12 +1041,12 @@ class Plant:
         return float(kin + grav + elastic)
 
     def linear_momentum(self) -> np.ndarray:
-        """Total linear momentum ``m^q v^q + m^p v^p`` [kg m/s] (NED)."""
+        """Total linear momentum ``m^q v^q + m^p v^p`` [kg m/s] (NED); conserved by eq. (3.5) without external forces."""
         x, v = self._x, self.vehicle
         return v.quad_mass_kg * x[VQ:VQ + 3] + v.payload_mass_kg * x[VP:VP + 3]
 
     def angular_momentum(self) -> np.ndarray:
-        """Total angular momentum about the inertial origin [kg m^2/s] (NED).
+        """Total angular momentum about the inertial origin [kg m^2/s] (NED); conserved by eqs. (3.5), (3.6).
 
         ``sum m r x v + R_IB J omega_B`` over both bodies.
         """

@@ -84,7 +84,11 @@ class PayloadMeasurementNoise:
     # -- statistics of the filtered sequence --------------------------------
     @property
     def filter_gain(self) -> float:
-        """Ratio of filtered to white standard deviation, ``sqrt((1 - a) / (1 + a))``."""
+        """Ratio of filtered to white standard deviation, ``sqrt((1 - a) / (1 + a))``.
+
+        Stationary variance of the first-order low pass ``y_k = a y_{k-1} + (1 - a) w_k``
+        that the thesis applies to its noise (sec. 3.4.3, 31.8 Hz cut-off).
+        """
         a = self.pole
         return math.sqrt((1.0 - a) / (1.0 + a))
 
