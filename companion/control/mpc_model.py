@@ -396,7 +396,7 @@ class SwingPropagator:
         self.dt_s = dt_s
 
     def horizon_matrices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Matrices of the n-step recursion: ``e_{1..n} = P @ [e_0; edot_0] + G @ a_{0..n}``.
+        """Matrices of the n-step recursion of eq. (3.30): ``e_{1..n} = P @ [e_0; edot_0] + G @ a_{0..n}``.
 
         Returns
         -------
@@ -426,7 +426,7 @@ class SwingPropagator:
         return P, G
 
     def propagate(self, offset, offset_rate, acc_xy):
-        """Propagate the offsets over a horizon.
+        """Propagate the offsets of eq. (3.30) over a horizon.
 
         Parameters
         ----------
