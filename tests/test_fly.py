@@ -32,11 +32,12 @@ def _free_udp_port() -> int:
     return port
 
 
-async def _start_fly(tmp_path: Path, port: int, output: str = "setpoint", key_file: Path | None = None):
+async def _start_fly(tmp_path: Path, port: int, output: str = "setpoint", key_file: Path | None = None,
+                     args: tuple[str, ...] = ()):
     sched = tmp_path / "schedule.toml"
     sched.write_text(SCHEDULE)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    extra = ["--signing-key", str(key_file)] if key_file is not None else []
+    extra = (["--signing-key", str(key_file)] if key_file is not None else []) + list(args)
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
         "--output", output, "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", *extra,
@@ -60,9 +61,10 @@ async def _read_until(proc, needle: str, lines: list[str], timeout_s: float) -> 
     return False
 
 
-async def _vehicle(port: int, key: bytes | None = None):
+async def _vehicle(port: int, key: bytes | None = None, **config):
     from sim_bridge.vehicle import SimVehicle, VehicleConfig
-    v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=1.0, signing_key=key))
+    config.setdefault("speed", 1.0)
+    v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), signing_key=key, **config))
     await v.start()
     return v
 
@@ -199,3 +201,64 @@ def test_vehicle_link_decodes_px4_telemetry():
         vl.handle(ack)
         await asyncio.wait_for(task, 1.0)
     asyncio.run(main())
+
+
+def test_fly_arm_and_land_end_to_end(tmp_path):
+    """`fly --arm --land` against the simulated vehicle at 4x real time (real UDP sockets, the control
+    task on the vehicle's clock): --arm is sent to the already armed vehicle (the thesis's flights start
+    from a hover, and PX4 accepts arming an armed vehicle: ACCEPTED, nothing changes); after the schedule
+    LAND is commanded, the vehicle descends at MPC_LAND_SPEED until the payload reaches the ground plane
+    z = 0 (sim_bridge's landing rule: no contact model), reports MAV_LANDED_STATE_ON_GROUND in
+    EXTENDED_SYS_STATE and disarms, and fly exits 0 having seen both."""
+    import json
+
+    import numpy as np
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    async def main():
+        port = _free_udp_port()
+        proc = await _start_fly(tmp_path, port, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
+        vehicle = await _vehicle(port, speed=4.0, altitude_m=4.0)
+        arm_cmds, acks = [], []
+        vehicle.add_listener(lambda msg, link: arm_cmds.append(msg.param1) if msg.get_type() == "COMMAND_LONG"
+                             and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else None)
+        samples = []        # (vehicle time, mode, quad z, quad vz, payload z, landed) while the flight runs
+        try:
+            err_task = asyncio.create_task(proc.stderr.read())
+            while proc.returncode is None and vehicle.time_s < 60.0:
+                s = vehicle.plant.state
+                samples.append((vehicle.time_s, vehicle.autopilot.mode, float(s.quad_position[2]),
+                                float(s.quad_velocity[2]), float(s.payload_position[2]), vehicle.autopilot.landed))
+                await asyncio.sleep(0.01)
+            if proc.returncode is None:
+                proc.kill()
+            rc = await asyncio.wait_for(proc.wait(), 5.0)
+            err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
+            err += f"\n(vehicle at t={vehicle.time_s:.2f} s: {vehicle.status_line()})"
+            state = (vehicle.autopilot.landed, vehicle.autopilot.armed, vehicle.autopilot.landed_state,
+                     [t for _, _, t in vehicle.statustexts])
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+            await vehicle.stop()
+        return rc, err, arm_cmds, samples, state
+
+    rc, err, arm_cmds, samples, (landed, armed, landed_state, texts) = asyncio.run(main())
+    assert rc == 0, err
+    assert arm_cmds and all(p == 1.0 for p in arm_cmds), arm_cmds          # --arm was sent (arm, not disarm)
+    assert "landed (EXTENDED_SYS_STATE ON_GROUND) and disarmed" in err, err
+    assert landed and not armed and landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+    assert "Landing detected" in texts and "Disarmed by landing" in texts
+    # the descent: at MPC_LAND_SPEED (0.7 m/s) once the speed has settled (from 0.5 s after LAND
+    # to 0.5 s before touchdown), ending when the payload reaches the ground plane
+    land = [x for x in samples if x[1] == "LAND" and not x[5]]
+    assert land, "the vehicle never flew in LAND"
+    t_land, t_touch = land[0][0], land[-1][0]
+    steady = np.array([x[3] for x in land if t_land + 0.5 <= x[0] <= t_touch - 0.5])
+    assert len(steady) >= 5 and abs(float(np.median(steady)) - 0.7) < 0.05, steady
+    payload_z_landed = [x[4] for x in samples if x[5]]
+    assert payload_z_landed and 0.0 <= payload_z_landed[0] < 0.05, payload_z_landed[:3]
+    # detection is on the tick after the payload crossed z = 0 (at most one 10 ms tick of 0.7 m/s)
+    assert max(x[4] for x in samples if not x[5]) < 0.01
+    metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    assert metrics["exit_code"] == 0 and metrics["final_mode"] == "LAND"

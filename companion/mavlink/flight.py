@@ -11,7 +11,8 @@ vehicle on a :class:`companion.mavlink.link.VehicleLink`, all in asyncio:
 3. fly the schedule from the measured state (Algorithm 4: every maneuver is
    planned from the state measured when it comes due), hold at the end for
    ``hold_s``;
-4. hand back to HOLD (or LAND).
+4. hand back to HOLD (or LAND: then wait until EXTENDED_SYS_STATE reports
+   ON_GROUND and the heartbeat disarmed, at most ``land_timeout_s``).
 
 Tasks: the telemetry intake and heartbeat (``VehicleLink``), the control task
 (fixed rate, default 100 Hz, jitter measured), a watchdog (telemetry silent
@@ -285,6 +286,8 @@ class FlightConfig:
     model_scale: float = 0.9
     arm: bool = False
     land: bool = False
+    #: With ``land``: how long to wait for the vehicle to report ON_GROUND and disarm [s] (flight clock).
+    land_timeout_s: float = 120.0
     hold_s: float = 2.0
     duration_s: float | None = None
     prestream_s: float = 0.5
@@ -306,7 +309,7 @@ class FlightConfig:
     def __post_init__(self):
         if self.output not in OUTPUTS:
             raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
-        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s"):
+        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -387,6 +390,7 @@ class Flight:
         self._end_s = math.inf
         self._status_last = 0.0
         self._stream = config.status_stream if config.status_stream is not None else sys.stderr
+        self._handed_back = False
 
     # ---------------------------------------------------------------- logging
     def log(self, text: str) -> None:
@@ -456,7 +460,8 @@ class Flight:
             if not await self._guarded(self.vlink.wait_mode("OFFBOARD", 2.0)):
                 raise _Abort(EXIT_FAILED, f"vehicle did not enter OFFBOARD (mode {self.vlink.telemetry.mode})")
             self._offboard_entered = True
-            if cfg.arm and not self.vlink.telemetry.armed:
+            if cfg.arm:
+                # sent even to an armed vehicle: PX4 accepts arming when armed (nothing changes)
                 self.phase = "arm"
                 await self._guarded(self.vlink.arm(True))
                 await self._guarded(self.vlink.wait_armed(True, 1.5))
@@ -479,6 +484,13 @@ class Flight:
             await self._guarded(self.vlink.set_mode(target))
             await self._guarded(self.vlink.wait_mode(target, 2.0))
             self._event(f"handed back: {self.vlink.telemetry.mode}")
+            self._handed_back = True
+            if cfg.land:
+                self.phase = "land"
+                if not await self._wait_landed(cfg.land_timeout_s):
+                    code, reason = EXIT_FAILED, (f"vehicle did not report landed and disarmed within "
+                                                 f"{cfg.land_timeout_s:g} s of LAND (left in "
+                                                 f"{self.vlink.telemetry.mode})")
         except _Abort as exc:
             code, reason = exc.code, exc.reason
         except TimeoutError as exc:
@@ -490,17 +502,9 @@ class Flight:
             else:
                 raise
         finally:
-            if code != EXIT_OK:
+            if code != EXIT_OK and not (self._handed_back and code == EXIT_FAILED):
                 await self._emergency_handback(code, reason)
-            for t in (watchdog, control, status):
-                if t is not None:
-                    t.cancel()
-            for t in (watchdog, control, status):
-                if t is not None:
-                    try:
-                        await t
-                    except (asyncio.CancelledError, Exception):
-                        pass
+            await _cancel_tasks(watchdog, control, status)
             if sigint_installed:
                 loop.remove_signal_handler(signal.SIGINT)
         self.phase = "done" if code == EXIT_OK else self.phase
@@ -508,6 +512,19 @@ class Flight:
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode)
+
+    async def _wait_landed(self, timeout_s: float) -> bool:
+        """After LAND: wait (flight clock) until EXTENDED_SYS_STATE says ON_GROUND and the vehicle is disarmed."""
+        tel = self.vlink.telemetry
+        t0 = self.clock.now()
+        wall0 = time.monotonic()
+        while not (tel.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND and not tel.armed):
+            # flight time (vehicle time under --clock vehicle), bounded in wall time as well
+            if self.clock.now() - t0 > timeout_s or time.monotonic() - wall0 > timeout_s:
+                return False
+            await self._check(0.02)
+        self._event(f"landed (EXTENDED_SYS_STATE ON_GROUND) and disarmed after {self.clock.now() - t0:.1f} s")
+        return True
 
     def _control_failed(self) -> None:
         """Turn a crashed control task into an abort (the vehicle's offboard-loss failsafe follows)."""
@@ -839,6 +856,20 @@ class Flight:
             print("\r\033[K" + line, end="", file=self._stream, flush=True)
         else:
             print(line, file=self._stream, flush=True)
+
+
+async def _cancel_tasks(*tasks) -> None:
+    """Cancel and reap ``tasks``, cancelling again while one is still running: Python 3.11's
+    ``asyncio.wait_for`` can swallow a cancellation that coincides with its inner wait finishing
+    (CPython gh-86296), which would leave a ``while True`` task (the control loop) running forever."""
+    pending = {t for t in tasks if t is not None}
+    while pending:
+        for t in pending:
+            t.cancel()
+        done, pending = await asyncio.wait(pending, timeout=0.05)
+        for t in done:
+            if not t.cancelled():
+                t.exception()           # retrieved: no "exception was never retrieved" warning
 
 
 # ======================================================================= outputs

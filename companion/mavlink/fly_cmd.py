@@ -11,7 +11,8 @@ DESCRIPTION = """Fly SCHEDULE.toml (thesis Algorithm 4) on a PX4 vehicle over MA
 Sequence: wait for the heartbeat, request telemetry (SET_MESSAGE_INTERVAL),
 pre-stream setpoints at the current position, switch to OFFBOARD, arm if
 --arm, fly the schedule planned from the measured state, hold, hand back to
-HOLD (or LAND with --land).
+HOLD (or LAND with --land: fly then waits until the vehicle reports
+landed in EXTENDED_SYS_STATE and disarms, and exits 0).
 
 --output setpoint   SET_POSITION_TARGET_LOCAL_NED (shaped position/velocity/acceleration);
                     PX4's own controllers track it. Current PX4.
@@ -36,13 +37,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="MAVLink connection URL (default: %(default)s)")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="setpoint",
                    help="what the companion sends (default: %(default)s)")
-    p.add_argument("--controller", choices=("A", "B", "C"), default="C",
-                   help="controller for --output attitude/actuator (default: %(default)s)")
+    p.add_argument("--controller", choices=("A", "B", "C", "D", "E"), default="C",
+                   help="controller for --output attitude/actuator: A, B, C (geometric, ch. 3) or "
+                        "D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
     p.add_argument("--gains", metavar="FILE", help="controller gains TOML (default: Table 3.2)")
     p.add_argument("--log", metavar="DIR", help="log directory (default: ./logs/fly-YYYYmmdd-HHMMSS)")
-    p.add_argument("--arm", action="store_true", help="arm the vehicle after entering OFFBOARD")
-    p.add_argument("--land", action="store_true", help="hand back to LAND instead of HOLD at the end")
+    p.add_argument("--arm", action="store_true",
+                   help="arm the vehicle after entering OFFBOARD (accepted by an armed vehicle, as PX4 does)")
+    p.add_argument("--land", action="store_true",
+                   help="hand back to LAND instead of HOLD at the end, and wait until the vehicle reports "
+                        "landed (EXTENDED_SYS_STATE) and disarms")
+    p.add_argument("--land-timeout-s", type=float, default=120.0,
+                   help="with --land: longest wait for landed and disarmed [s] (default: %(default)s)")
     p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
     p.add_argument("--hold-s", type=float, default=2.0,
                    help="hold at the end of the schedule before handing back [s] (default: %(default)s)")
@@ -80,6 +87,7 @@ async def _main(args: argparse.Namespace) -> int:
         key = parse_signing_key(args.signing_key) if args.signing_key else None
         config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
                               rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
+                              land_timeout_s=args.land_timeout_s,
                               hold_s=args.hold_s, status=not args.quiet)
     except ValueError as exc:
         print(f"slungload fly: {exc}", file=sys.stderr)

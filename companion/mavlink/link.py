@@ -11,6 +11,8 @@ Telemetry used (PX4 message names; rates are requested with
 MAV_CMD_SET_MESSAGE_INTERVAL by :meth:`VehicleLink.request_telemetry`):
 
 * HEARTBEAT: flight mode (PX4 custom mode), armed flag.
+* EXTENDED_SYS_STATE: ``landed_state`` (MAV_LANDED_STATE_*; PX4 streams it by default),
+  used to see a LAND finish (``slungload fly --land``).
 * ODOMETRY (preferred: one message, one time stamp for the whole state):
   position (MAV_FRAME_LOCAL_NED), quaternion, body rates, velocity in the
   child frame (MAV_FRAME_BODY_FRD, as PX4 sends it, rotated to NED here; or
@@ -104,6 +106,7 @@ class Telemetry:
     mode: str = "UNKNOWN"
     armed: bool = False
     system_status: int = 0
+    landed_state: int = 0           # MAV_LANDED_STATE_UNDEFINED until EXTENDED_SYS_STATE arrives
     camera: CameraSample | None = None
     camera_samples: int = 0
     true_payload_position: np.ndarray | None = None
@@ -165,13 +168,14 @@ class VehicleLink:
 
     async def stop(self) -> None:
         """Cancel the tasks (the transport stays open; close it separately)."""
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            try:
-                await t
-            except (asyncio.CancelledError, Exception):
-                pass
+        pending = set(self._tasks)
+        while pending:   # cancel again if a cancellation was swallowed (asyncio.wait_for in 3.11)
+            for t in pending:
+                t.cancel()
+            done, pending = await asyncio.wait(pending, timeout=0.05)
+            for t in done:
+                if not t.cancelled():
+                    t.exception()
         self._tasks.clear()
 
     def on_camera(self, callback) -> None:
@@ -242,6 +246,8 @@ class VehicleLink:
             tel.t_s = max(tel.attitude_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.attitude_t_s
             self.last_state_monotonic = now
             self._state_event.set()
+        elif mtype == "EXTENDED_SYS_STATE":
+            tel.landed_state = int(msg.landed_state)
         elif mtype == "HIGHRES_IMU":
             f = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
             if np.all(np.isfinite(f)):
