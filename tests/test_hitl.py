@@ -18,11 +18,12 @@ def sim_camera_metrics():
     from sim_bridge.scenario import simulate
     cache = {}
 
-    def get(name):
-        if name not in cache:
+    def get(name, controller="C"):
+        if (name, controller) not in cache:
             sc, _ = load_target(name)
-            cache[name] = simulate(sc.replace(payload_source="camera"), "C").metrics
-        return cache[name]
+            cache[name, controller] = simulate(sc.replace(payload_source="camera"), controller)
+        return cache[name, controller].metrics
+    get.run = lambda name, controller="C": (get(name, controller), cache[name, controller])[1]
     return get
 
 
@@ -72,6 +73,30 @@ def test_hitl_actuator_matches_sim_with_camera(name, sim_camera_metrics, tmp_pat
         assert counts.get("SET_ACTUATOR_CONTROL_TARGET", 0) >= 1000   # 100 Hz over the 10 s flight
         assert counts.get("ODOMETRY", 0) >= 1000 and counts.get("LANDING_TARGET", 0) >= 500
         assert counts.get("COMMAND_LONG", 0) >= 3 and counts.get("COMMAND_ACK", 0) >= 3
+
+
+def test_hitl_mpc_d_matches_sim_with_camera(sim_camera_metrics):
+    """Controller D (the MPC of ch. 4) flown by the companion over MAVLink (lockstep, actuator output) on
+    Sim 5 agrees with `slungload sim sim5 --controller D --payload-source camera`: within 2 deg of max
+    swing and 5 cm of max XY error (the issue-6 bound), and, tick by tick on the 100 Hz control grid,
+    the same swing angle and XY error to 0.01 deg / 1 mm: the MPC gets the scheduler's trajectory over
+    its horizon as in ``sim``, so the MAVLink path only samples. (The max XY error differs by ~8 mm
+    because ``sim`` records Sim 5 at 200 Hz, between control ticks, where the hitl log has no rows.)"""
+    result, m = _hitl("sim5", controller="D", output="actuator", plots=False)
+    run = sim_camera_metrics.run("sim5", "D")
+    ref = run.metrics
+    assert result.exit_code == 0, result.reason
+    assert m["stable"] and m["controller"] == "D"
+    assert abs(m["max_swing_deg"] - ref["max_swing_deg"]) < 2.0, (m["max_swing_deg"], ref["max_swing_deg"])
+    assert abs(m["max_xy_error_m"] - ref["max_xy_error_m"]) < 0.05, (m["max_xy_error_m"], ref["max_xy_error_m"])
+    h, g = run.history, result.history
+    idx = np.searchsorted(h["t_s"], g["t_s"] - 1e-9)
+    keep = idx < len(h["t_s"])
+    idx, rows = idx[keep], np.flatnonzero(keep)
+    assert np.max(np.abs(h["t_s"][idx] - g["t_s"][rows])) < 1e-6       # the same instants
+    d_swing = np.abs(h["swing_angle_deg"][idx] - g["swing_angle_deg"][rows])
+    d_xy = np.abs(h["xy_error_m"][idx] - g["xy_error_m"][rows])
+    assert d_swing.max() < 0.01 and d_xy.max() < 1e-3, (d_swing.max(), d_xy.max())
 
 
 @pytest.mark.parametrize("output", ["setpoint", "attitude"])

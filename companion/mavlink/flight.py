@@ -345,7 +345,9 @@ class Flight:
     ----------
     vlink : VehicleLink
         Started (``vlink.start()``) link to the vehicle.
-    schedule : companion.schedule.Schedule
+    schedule : companion.schedule.Schedule or None
+        None: hold the position of the start tick for ``config.duration_s`` (a disturbance-only
+        scenario such as thesis Sims 1 and 4).
     config : FlightConfig
     clock : RealtimeClock or VehicleClock, optional
         Default: real time.
@@ -378,8 +380,15 @@ class Flight:
                                               rate_hz=config.rate_hz, gains=config.gains)
         from companion.schedule import ManeuverScheduler
         period = config.shaper_period_s if config.shaper_period_s is not None else config.vehicle.swing_period_s
-        self.scheduler = ManeuverScheduler(schedule, period_s=period,   # T_d of eq. (3.20) by default
-                                           g=config.vehicle.gravity_m_s2)
+        if schedule is None:
+            # no maneuvers (thesis Sims 1 and 4: hold the start position against a swing disturbance)
+            if config.duration_s is None:
+                raise ValueError("a flight without a schedule needs FlightConfig.duration_s")
+            self.scheduler = None
+        else:
+            self.scheduler = ManeuverScheduler(schedule, period_s=period,   # T_d of eq. (3.20) by default
+                                               g=config.vehicle.gravity_m_s2)
+        self._start_position: np.ndarray | None = None
         self._sched_out = None
         self._ctrl_out = None
         self._ctrl_ref = None
@@ -468,7 +477,7 @@ class Flight:
             if not self.vlink.telemetry.armed:
                 raise _Abort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
             self._event("OFFBOARD" + (", armed" if self.vlink.telemetry.armed else ""))
-            self._end_s = cfg.duration_s if cfg.duration_s is not None else self.scheduler.end_time_s + cfg.hold_s
+            self._end_s = cfg.duration_s if cfg.duration_s is not None else self._schedule_end_s() + cfg.hold_s
             # the control task starts the schedule on its first tick with telemetry newer than the
             # OFFBOARD confirmation (the state the vehicle is in once it obeys us)
             self._start_after_t = self.vlink.telemetry.t_s
@@ -512,6 +521,10 @@ class Flight:
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode)
+
+    def _schedule_end_s(self) -> float:
+        """End of the last maneuver [s] of flight time (0 without a schedule)."""
+        return self.scheduler.end_time_s if self.scheduler is not None else 0.0
 
     async def _wait_landed(self, timeout_s: float) -> bool:
         """After LAND: wait (flight clock) until EXTENDED_SYS_STATE says ON_GROUND and the vehicle is disarmed."""
@@ -636,6 +649,9 @@ class Flight:
             z = np.zeros(3)
             p = self._hold_position if self._hold_position is not None else tel.position
             return TrajectorySample(np.asarray(p, float), z, z, z, z), None, False
+        if self.scheduler is None:       # no schedule: hold the start position (as ``slungload sim``)
+            z = np.zeros(3)
+            return TrajectorySample(np.asarray(self._start_position, float), z, z, z, z), None, False
         acc = tel.acceleration if self.config.plan_from_measured_acceleration else None
         out = self.scheduler.reference(t_flight, tel.position, tel.velocity, acc)
         return out.sample, out, bool(out.maneuvering)
@@ -656,7 +672,9 @@ class Flight:
                     (self._start_requested and tel.t_s > self._start_after_t + 1e-9)):
                 # schedule t = 0: this tick, from the state measured now (Algorithm 4)
                 self._t_flight0 = t_tick
-                self.scheduler.start(tel.position.copy())
+                self._start_position = tel.position.copy()
+                if self.scheduler is not None:
+                    self.scheduler.start(tel.position.copy())
                 # the camera estimator starts afresh with the flight (as in ``slungload sim``): its
                 # filter is initialised from the first two frames of the flight, not from the hover
                 self.payload.estimator.reset()
@@ -668,7 +686,7 @@ class Flight:
                 self.phase = "fly"
                 self._started.set()
             t_flight = t_tick - self._t_flight0 if self._t_flight0 is not None else -math.inf
-            if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self.scheduler.end_time_s:
+            if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self._schedule_end_s():
                 self.phase = "hold"
             sample, sched_out, maneuvering = self._reference(t_flight, tel)
             self._sched_out = sched_out
@@ -842,7 +860,7 @@ class Flight:
         r = self._rows[-1] if self._rows else {}
         so = self._sched_out
         k = so.maneuver_index if so is not None else 0
-        n = so.n_maneuvers if so is not None else self.scheduler.n_maneuvers
+        n = so.n_maneuvers if so is not None else (self.scheduler.n_maneuvers if self.scheduler else 0)
         t = self._flight_time()
         ts = f"t={t:6.2f}s" if math.isfinite(t) else "t=  --  "
         cam = "cam ok" if r.get("camera_ok", 0.0) else "cam --"

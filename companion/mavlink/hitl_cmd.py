@@ -7,13 +7,18 @@ heartbeat, SET_MESSAGE_INTERVAL, pre-streamed setpoints, OFFBOARD, the
 schedule, HOLD. Nothing is shared in memory between the two sides except the
 event loop.
 
-Scenarios (``sim1``..``sim3`` or a scenario TOML) start from their initial
-state: the vehicle hovers at rest in HOLD until the companion's OFFBOARD
-request is accepted, and at that instant the plant is re-initialised to the
-scenario's quadrotor velocity and payload swing disturbance (thesis
-Algorithm 3: the payload at its hover offset, the disturbance as a relative
-velocity); the schedule's ``t = 0`` is the companion's next control tick.
-A plain schedule TOML is flown from that hover.
+Scenarios (built-in ``sim1``..``sim6`` or a scenario TOML) start from their
+initial state: the vehicle hovers at rest in HOLD until the companion's
+OFFBOARD request is accepted; then, at the next camera frame instant, the
+plant is re-initialised to the scenario's quadrotor velocity and payload swing
+disturbance (``VehicleConfig(initial_state_on_offboard=True)``, i.e.
+``SimVehicle.arm_scenario_start``: thesis Algorithm 3, the payload at its
+hover offset, the disturbance as a relative velocity), and the schedule's
+``t = 0`` is the first control tick with telemetry of that state. A scenario
+without maneuvers (Sims 1 and 4) holds the start position. A plain schedule
+TOML is flown from the hover. Controllers: A, B, C (ch. 3) and the MPCs D, E
+(ch. 4); the MPC gets the scheduler's trajectory over its horizon, as in
+``slungload sim``.
 
 Clock: ``--speed max`` (default) runs the vehicle in lockstep, one 10 ms tick
 after each command it receives (the companion ticks on the vehicle's clock);
@@ -42,7 +47,7 @@ SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_A
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", nargs="?", default="sim2",
-                   help="scenario name (sim1, sim2, sim3), scenario TOML or schedule TOML (default: sim2)")
+                   help="scenario name (sim1 ... sim6), scenario TOML or schedule TOML (default: sim2)")
     p.add_argument("--controller", choices=CONTROLLERS, default="C",
                    help="A, B, C (geometric, ch. 3) or D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
@@ -139,9 +144,10 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     sd.pop("__source__", None)
     if not sd:
         sd = {"shaper": {"kind": "none"}, "maneuver": []}
+    # no maneuvers (Sims 1 and 4): the companion holds the start position for the scenario's duration
     schedule = Schedule.from_dict(sd, source=scenario.source) if sd.get("maneuver") else None
-    if schedule is None:
-        raise ValueError(f"{scenario.source}: hitl needs a schedule with at least one maneuver")
+    if schedule is None and is_schedule:
+        raise ValueError(f"{scenario.source}: a schedule needs at least one [[maneuver]]")
 
     # companion side first, so that the vehicle's first heartbeat is received
     link = await open_link("udpin://127.0.0.1:0", source_system=COMPANION_SYSTEM_ID,
