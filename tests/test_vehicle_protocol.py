@@ -457,3 +457,62 @@ def test_landing_target_feeds_the_eq_5_1_to_5_10_estimator():
         assert v.plant.swing_angle_deg() > 5.0
         await v.stop(); c.close()
     _run(main())
+
+
+def test_scenario_start_on_offboard_is_algorithm_3_at_a_camera_frame():
+    """VehicleConfig(initial_state_on_offboard=True): the vehicle boots hovering at rest; once OFFBOARD is
+    accepted, after the physics step of the first tick ending on a camera frame instant (k / SLG_CAM_RATE),
+    the plant is re-initialised by Algorithm 3 (eq. (3.49) settled payload offset below the quadrotor,
+    v^q = thesis Sim 2's [6, 0, 0], v^p = v^q + the relative disturbance) at the current position; the
+    first telemetry after it carries exactly that state and ``scenario_start_t_s`` is its time stamp."""
+    async def main():
+        v, c = await _setup(initial_state_on_offboard=True, quad_velocity_m_s=(6.0, 0.0, 0.0),
+                            payload_relative_velocity_m_s=(0.0, 1.0, 0.0), camera_rate_hz=25.0,
+                            rates_hz={"ODOMETRY": 100.0})
+        assert np.linalg.norm(v.plant.state.quad_velocity) < 1e-3 and v.scenario_start_t_s is None   # hovering
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
+        assert v.scenario_start_t_s is None                 # not before OFFBOARD
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
+        c.send(_pos_sp(c, 0, 0, -10))
+        await asyncio.sleep(0.01)
+        _drain(c)
+        r_before = None
+        while v.scenario_start_t_s is None:
+            r_before = np.array(v.plant.state.quad_position)
+            await v.advance(v.dt)
+            assert v.time_s < 1.0
+        t0 = v.scenario_start_t_s
+        assert t0 == v.time_s and abs(t0 * 25.0 - round(t0 * 25.0)) < 1e-9     # on the 25 Hz camera grid
+        s = v.plant.state
+        d, _ = v.plant.settled_offset()
+        np.testing.assert_allclose(s.quad_velocity, [6.0, 0.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(s.payload_velocity, [6.0, 1.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(np.asarray(s.payload_position) - s.quad_position, d, atol=1e-12)
+        assert np.linalg.norm(np.asarray(s.quad_position) - r_before) < 0.01   # where it was
+        await asyncio.sleep(0.01)
+        odo = [m for m in _of(_drain(c), "ODOMETRY") if m.time_usec == int(round(t0 * 1e6))]
+        assert odo and abs(odo[0].x - s.quad_position[0]) < 1e-4
+        v_ned = np.asarray(v.plant.state.quad_velocity)
+        assert abs(odo[0].vx - 6.0) < 1e-5 and np.allclose(v_ned, [6, 0, 0])     # level: body FRD = NED
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_time_stamps_are_rounded_not_truncated():
+    """Vehicle time 2.01 s is stamped 2010 ms / 2010000 us (``int(2.01 * 1e6)`` would give 2009999):
+    every state message's stamp is the tick time rounded to its resolution."""
+    async def main():
+        v, c = await _setup()
+        await v.advance(2.01 - v.time_s)
+        assert v.time_s == pytest.approx(2.01, abs=1e-12)
+        assert v._boot_us() == 2_010_000 and v._boot_ms() == 2010
+        await v.advance(0.5)
+        msgs = _drain(c)
+        for name, field, scale in (("ODOMETRY", "time_usec", 1e6), ("HIGHRES_IMU", "time_usec", 1e6),
+                                   ("LOCAL_POSITION_NED", "time_boot_ms", 1e3), ("ATTITUDE", "time_boot_ms", 1e3)):
+            stamps = np.array([getattr(m, field) for m in _of(msgs, name)], dtype=float) / scale
+            assert len(stamps) >= 5, name
+            ticks = stamps * 100.0                       # 100 Hz tick grid
+            assert np.all(np.abs(ticks - np.round(ticks)) < 1e-9), (name, stamps[:5])
+        await v.stop(); c.close()
+    _run(main())
