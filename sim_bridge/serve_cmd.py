@@ -43,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the camera noise/dropouts")
     p.add_argument("--swing", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
                    help="initial payload velocity relative to the quadrotor [m/s] (swing disturbance)")
+    p.add_argument("--velocity", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
+                   help="initial quadrotor velocity [m/s] (NED; thesis Sim 2 starts at 6 0 0)")
+    p.add_argument("--start-on-offboard", action="store_true",
+                   help="boot hovering at rest and apply --velocity/--swing when OFFBOARD is first entered "
+                        "(at a camera frame): a companion then flies a thesis scenario from its initial state")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="start value of a vehicle parameter (e.g. COM_OF_LOSS_T=0.5); repeatable")
     p.add_argument("--gains", metavar="FILE", help="controller gains TOML of the emulated autopilot (Table 3.2)")
@@ -96,6 +101,7 @@ def build(args) -> tuple["object", "object"]:
         camera_rate_hz=args.camera_rate, camera_noise_std_tan=args.camera_noise,
         camera_dropout_probability=args.camera_dropout, camera_seed=args.seed,
         payload_relative_velocity_m_s=tuple(float(v) for v in args.swing),
+        quad_velocity_m_s=tuple(float(v) for v in args.velocity), initial_state_on_offboard=args.start_on_offboard,
         params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog)
     return vehicle, config
 

@@ -29,11 +29,13 @@ def test_options_map_to_the_config():
     vehicle, cfg = serve_cmd.build(_args("--listen", "udpin://0.0.0.0:14560", "--no-gcs", "--speed", "3",
                                          "--payload-mass", "0.3", "--cable-length", "0.5",
                                          "--param", "COM_OF_LOSS_T=0.5", "--signing-key", key,
-                                         "--swing", "4", "0", "0"))
+                                         "--swing", "4", "0", "0", "--velocity", "6", "0", "0",
+                                         "--start-on-offboard"))
     assert cfg.links == ("udpin://0.0.0.0:14560",)
     assert cfg.speed == 3.0 and cfg.params == {"COM_OF_LOSS_T": 0.5}
     assert cfg.signing_key == bytes.fromhex(key)
     assert cfg.payload_relative_velocity_m_s == (4.0, 0.0, 0.0)
+    assert cfg.quad_velocity_m_s == (6.0, 0.0, 0.0) and cfg.initial_state_on_offboard
     assert vehicle.payload_mass_kg == 0.3 and vehicle.cables[0].unstretched_length_m == 0.5
 
 
