@@ -911,7 +911,8 @@ def write_flight_logs(result: FlightResult, log_dir: str | Path, *, vehicle: Veh
     if plots and hist:
         try:
             label = str(result.counters.get("controller", "C"))
-            paths.update(_plots(hist, log_dir, label=label if label in "ABC" and label else "PX4", title=scenario))
+            label = label if label in ("A", "B", "C", "D", "E") else "PX4"
+            paths.update(_plots(hist, log_dir, label=label, title=scenario))
         except Exception as exc:  # plotting must never lose a flight's log
             print(f"plots skipped: {exc}", file=sys.stderr)
     return paths
