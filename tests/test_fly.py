@@ -219,7 +219,7 @@ def test_fly_arm_and_land_end_to_end(tmp_path):
         port = _free_udp_port()
         proc = await _start_fly(tmp_path, port, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
         vehicle = await _vehicle(port, speed=4.0, altitude_m=4.0)
-        arm_cmds, acks = [], []
+        arm_cmds = []
         vehicle.add_listener(lambda msg, link: arm_cmds.append(msg.param1) if msg.get_type() == "COMMAND_LONG"
                              and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else None)
         samples = []        # (vehicle time, mode, quad z, quad vz, payload z, landed) while the flight runs
