@@ -330,6 +330,7 @@ class FlightResult:
     events: list[tuple[float, str]] = field(default_factory=list)
     final_mode: str = "UNKNOWN"
     metrics: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float | None = None     # wall-clock duration of Flight.run [s]
 
 
 class _Abort(Exception):
@@ -435,6 +436,7 @@ class Flight:
         code, reason = EXIT_OK, "done"
         watchdog = control = status = None
         loop = asyncio.get_running_loop()
+        wall_t0 = time.monotonic()
         sigint_installed = False
         try:
             loop.add_signal_handler(signal.SIGINT, self._on_sigint)
@@ -520,7 +522,7 @@ class Flight:
         self.log(f"flight {'done' if code == EXIT_OK else 'ended'}: {reason}")
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
-                            self.vlink.telemetry.mode)
+                            self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0)
 
     def _schedule_end_s(self) -> float:
         """End of the last maneuver [s] of flight time (0 without a schedule)."""
@@ -925,11 +927,16 @@ def flight_metrics(result: FlightResult, vehicle: VehicleParams, *, scenario: st
     from companion.metrics import compute_metrics
     hist = result.history
     m: dict[str, Any] = {}
-    if hist and len(hist["t_s"]) > 1:
+    if hist and len(hist.get("t_s", ())) > 1:
         m.update(compute_metrics(hist, controller=str(result.counters.get("controller", "")), scenario=scenario,
-                                 maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s))
+                                 maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s,
+                                 wall_time_s=result.wall_time_s))
         m["max_swing_est_deg"] = float(np.nanmax(hist["swing_angle_est_deg"]))
         m["camera_fallback_fraction"] = float(1.0 - np.mean(hist["camera_ok"]))
+    else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
+        empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
+        m.update(compute_metrics(empty, controller=str(result.counters.get("controller", "")), scenario=scenario,
+                                 wall_time_s=result.wall_time_s))
     m["exit_code"] = result.exit_code
     m["exit_reason"] = result.reason
     m["final_mode"] = result.final_mode
