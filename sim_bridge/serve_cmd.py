@@ -22,7 +22,8 @@ examples:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
-    p.add_argument("--payload-mass", type=float, metavar="KG", help="override the payload mass m^p [kg]")
+    p.add_argument("--payload-mass", "--payload", dest="payload_mass", type=float, metavar="KG",
+                   help="override the payload mass m^p [kg] (Table 3.1: 0.4)")
     p.add_argument("--cable-length", type=float, metavar="M", help="override the unstretched cable length l_1^0 [m]")
     p.add_argument("--listen", action="append", default=[], metavar="URL",
                    help="link the vehicle listens on (udpin://HOST:PORT, tcpin://HOST:PORT, serial://DEV:BAUD); "
