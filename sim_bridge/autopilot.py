@@ -36,10 +36,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.control.allocation import Allocator
-from companion.control.attitude import AttitudePID, quat_to_rows
+from companion.control.attitude import AttitudePID
 from companion.control.gains import ControllerGains
 from companion.control.geometric import GeometricController
-from companion.frames import quat_to_euler
+from companion.frames import quat_to_euler, quat_to_rows
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
 from sim_bridge.params_px4 import OFFBOARD_LOSS_ACTIONS, ParamStore
