@@ -119,11 +119,14 @@ def rotation_to_quat(r) -> np.ndarray:
     return quat_normalize(q)
 
 
-def euler_to_rotation(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """``R_IQ`` from Z-Y-X (yaw, pitch, roll) Euler angles, eq. (4.9)."""
-    cf, sf = math.cos(roll_rad), math.sin(roll_rad)
-    ct, st = math.cos(pitch_rad), math.sin(pitch_rad)
-    cp, sp = math.cos(yaw_rad), math.sin(yaw_rad)
+def euler_to_rotation(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """``R_IQ`` from Z-Y-X (yaw, pitch, roll) Euler angles, eq. (4.9).
+
+    Also valid for complex arguments (the MPC's complex-step linearisation).
+    """
+    cf, sf = np.cos(roll_rad), np.sin(roll_rad)
+    ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
+    cp, sp = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([
         [ct * cp, -cf * sp + sf * st * cp, sf * sp + cf * st * cp],
         [ct * sp, cf * cp + sf * st * sp, -sf * cp + cf * st * sp],

@@ -16,7 +16,7 @@ import scipy.optimize
 
 from companion.control import mpc_model as mm
 from companion.control.mpc import MPCController, MPCSettings
-from companion.frames import euler_to_quat, quat_to_euler, rotation_to_euler
+from companion.frames import euler_to_quat, euler_to_rotation, quat_to_euler, rotation_to_euler
 from companion.params import VehicleParams
 
 
@@ -79,7 +79,7 @@ def test_newton_on_both_bodies(model):
         xd = mm.dynamics(x, u, model)
         c, om = x[12:15], x[15:18]
         f = (model.mixer_thrust @ u)[0]
-        F = -f * mm._euler_rotation(*x[6:9])[:, 2]
+        F = -f * euler_to_rotation(*x[6:9])[:, 2]
         cdd = np.cross(xd[15:18], c) + np.cross(om, np.cross(om, c))
         pdd = xd[3:6] + l * cdd
         f_payload = mp * (pdd - g * np.array([0, 0, 1.0]))     # = -T c

@@ -61,6 +61,7 @@ import numpy as np
 import scipy.linalg
 
 from companion.control.allocation import mixer_matrix
+from companion.frames import euler_to_rotation
 from companion.params import VehicleParams
 
 N_STATES = 18
@@ -167,18 +168,6 @@ def model_params_from_vehicle(vehicle: VehicleParams, model_scale: float = 0.9,
     )
 
 
-def _euler_rotation(phi, theta, psi):
-    """``R_IQ`` of eq. (4.9) (also valid for complex arguments)."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array([
-        [ct * cp, -cf * sp + sf * st * cp, sf * sp + cf * st * cp],
-        [ct * sp, cf * cp + sf * st * sp, -sf * cp + cf * st * sp],
-        [-st, sf * ct, cf * ct],
-    ])
-
-
 def dynamics(x, u, p: MPCModelParams) -> np.ndarray:
     """Nonlinear state derivative, NED form of eqs. (4.10)-(4.16).
 
@@ -206,7 +195,7 @@ def dynamics(x, u, p: MPCModelParams) -> np.ndarray:
     wrench = p.mixer_thrust @ u
     f = wrench[0]
     m = wrench[1:4]
-    R = _euler_rotation(phi, theta, psi)
+    R = euler_to_rotation(phi, theta, psi)      # eq. (4.9), complex-safe
     F = -f * R[:, 2]                                          # thrust along -z_Q (eq. (3.7))
     mq, mp, l, g = p.quad_mass_kg, p.payload_mass_kg, p.rod_length_m, p.gravity_m_s2
     cxF = np.cross(c, F)
