@@ -41,14 +41,17 @@ def _label(c):
     return f"Controller {c}" if len(str(c)) == 1 else str(c)
 
 
-def plot_swing_angle(histories: Mapping[str, Mapping[str, np.ndarray]], path, title="Swing angle"):
-    """Swing angle of eq. (3.49) [deg] vs time; C's reference swing dashed (Fig. 3.5 / 3.8 / 3.12)."""
+def plot_swing_angle(histories: Mapping[str, Mapping[str, np.ndarray]], path, title="Swing angle",
+                     reference_from: str = "C", reference_label: str = "Reference"):
+    """Swing angle of eq. (3.49) [deg] vs time, with the predicted swing of controller
+    ``reference_from`` dashed (C's in Figs. 3.5 / 3.8 / 3.12, D's eq. (4.23) in ch. 4)."""
     plt, fig, ax = _figure()
     for c, h in histories.items():
         ax.plot(h["t_s"], h["swing_angle_deg"], color=_STYLE.get(c), label=_label(c))
-    if "C" in histories and np.any(histories["C"]["ref_swing_angle_deg"] > 0):
-        h = histories["C"]
-        ax.plot(h["t_s"], h["ref_swing_angle_deg"], "k--", lw=1.0, label="Reference")
+    ref = histories.get(reference_from)
+    if ref is not None and np.any(ref["ref_swing_angle_deg"] > 0):
+        ax.plot(ref["t_s"], ref["ref_swing_angle_deg"], "k--", lw=1.0, label=reference_label)
+    ax.axhline(3.0, color="grey", lw=0.5)
     return _finish(plt, fig, ax, path, "time (s)", "swing angle (deg)", title)
 
 
@@ -95,6 +98,30 @@ def plot_motor_thrusts(history, path, title="Motor thrusts"):
     for i in range(4):
         ax.plot(history["t_s"], history[f"motor_thrust_{i}_N"], lw=0.8, label=f"motor {i}")
     return _finish(plt, fig, ax, path, "time (s)", "thrust (N)", title)
+
+
+def plot_motor_thrust_comparison(histories, path, title="Motor thrust forces"):
+    """Per-motor thrust [N] of several runs, one panel per motor (Figs. 4.3, 4.7, 4.11)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, sharey=True, dpi=110)
+    for i, ax in enumerate(axes.ravel()):
+        for c, h in histories.items():
+            ax.plot(h["t_s"], h[f"motor_thrust_{i}_N"], color=_STYLE.get(c), lw=1, label=_label(c))
+        ax.set_title(f"motor {i}", fontsize=9)
+        ax.set_ylabel("thrust (N)")
+        ax.grid(True, alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def plot_all(histories, out_dir, scenario_name: str = "") -> list[Path]:

@@ -116,11 +116,9 @@ def _fmt(v, d=3):
 
 
 def _write_figures(out: Path, main: dict) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Figs. 4.1-4.11 through the shared thesis-style plots of ``companion.plots``."""
+    from companion import plots
 
-    colors = {"C": "tab:blue", "D": "tab:orange", "E": "tab:green"}
     figs = {"sim4": ("4.1", "4.2", "4.3", None), "sim5": ("4.5", "4.6", "4.7", "4.4"),
             "sim6": ("4.9", "4.10", "4.11", "4.8")}
     paths = []
@@ -128,64 +126,15 @@ def _write_figures(out: Path, main: dict) -> list[Path]:
         f_sw, f_err, f_thr, f_top = figs[sim]
         runs = {c: main[(sim, c)]["history"] for c in CONTROLLERS}
         if f_top:
-            fig, ax = plt.subplots(figsize=(6, 6))
-            h0 = runs["C"]
-            ax.plot(h0["ref_y_m"], h0["ref_x_m"], "k--", lw=1, label="reference")
-            for c, h in runs.items():
-                ax.plot(h["quad_y_m"], h["quad_x_m"], color=colors[c], label=f"Controller {c}")
-            ax.set_xlabel("y (east) [m]")
-            ax.set_ylabel("x (north) [m]")
-            ax.set_aspect("equal", "datalim")
-            ax.legend()
-            ax.set_title(f"{sim}: top view of quadrotor motion (Fig. {f_top})")
-            p = out / f"{sim}_top_view.png"
-            fig.tight_layout()
-            fig.savefig(p, dpi=110)
-            plt.close(fig)
-            paths.append(p)
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for c, h in runs.items():
-            ax.plot(h["t_s"], h["swing_angle_deg"], color=colors[c], label=f"Controller {c}")
-        hd = runs["D"]
-        if sim != "sim4":
-            ax.plot(hd["t_s"], hd["ref_swing_angle_deg"], "k--", lw=1, label="reference (D, eq. 4.23)")
-        ax.axhline(3.0, color="grey", lw=0.5)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("swing angle [deg]")
-        ax.legend()
-        ax.set_title(f"{sim}: swing angle, eq. (3.49) (Fig. {f_sw})")
-        p = out / f"{sim}_swing_angle.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for c, h in runs.items():
-            ax.plot(h["t_s"], h["xy_error_m"], color=colors[c], label=f"Controller {c}")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("XY tracking error [m]")
-        ax.legend()
-        ax.set_title(f"{sim}: quadrotor XY tracking error magnitude (Fig. {f_err})")
-        p = out / f"{sim}_xy_error.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-        fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, sharey=True)
-        for i, ax in enumerate(axes.ravel()):
-            for c, h in runs.items():
-                ax.plot(h["t_s"], h[f"motor_thrust_{i}_N"], color=colors[c], lw=1, label=f"Controller {c}")
-            ax.set_title(f"motor {i}", fontsize=9)
-            ax.set_ylabel("thrust [N]")
-        for ax in axes[1]:
-            ax.set_xlabel("t [s]")
-        axes[0, 0].legend(fontsize=8)
-        fig.suptitle(f"{sim}: motor thrust forces (Fig. {f_thr})")
-        p = out / f"{sim}_motor_thrust.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+            paths.append(plots.plot_top_view(runs, out / f"{sim}_top_view.png",
+                                             f"{sim}: top view of quadrotor motion (Fig. {f_top})"))
+        paths.append(plots.plot_swing_angle(runs, out / f"{sim}_swing_angle.png",
+                                            f"{sim}: swing angle, eq. (3.49) (Fig. {f_sw})",
+                                            reference_from="D", reference_label="reference (D, eq. 4.23)"))
+        paths.append(plots.plot_xy_error(runs, out / f"{sim}_xy_error.png",
+                                         f"{sim}: quadrotor XY tracking error magnitude (Fig. {f_err})"))
+        paths.append(plots.plot_motor_thrust_comparison(runs, out / f"{sim}_motor_thrust.png",
+                                                        f"{sim}: motor thrust forces (Fig. {f_thr})"))
     return paths
 
 
