@@ -132,6 +132,53 @@ def _dcm(w, x, y, z):
             2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
+@njit(cache=True, inline="always")
+def _cable(x, p, o, strict, a00, a01, a02, a10, a11, a12, a20, a21, a22,
+           b00, b01, b02, b10, b11, b12, b20, b21, b22, wqx, wqy, wqz, wpx, wpy, wpz):
+    """One cable (parameters at ``p[o:]``): length, unit vector, tension and mount points.
+
+    Eqs. (3.9)-(3.14): returns ``(l, e_x, e_y, e_z, T, R_IQ r_Q^{qN}, R_IP r_P^{pN})``
+    with ``T = 0`` for a slack cable (and ``l <= 0`` degenerate: ``T = 0``, ``e = 0``).
+    """
+    l0 = p[o]
+    k = p[o + 1]
+    b = p[o + 2]
+    qx, qy, qz = p[o + 3], p[o + 4], p[o + 5]
+    px, py, pz = p[o + 6], p[o + 7], p[o + 8]
+    # R_IQ r_Q^{qN}, R_IP r_P^{pN}
+    qix = a00 * qx + a01 * qy + a02 * qz
+    qiy = a10 * qx + a11 * qy + a12 * qz
+    qiz = a20 * qx + a21 * qy + a22 * qz
+    pix = b00 * px + b01 * py + b02 * pz
+    piy = b10 * px + b11 * py + b12 * pz
+    piz = b20 * px + b21 * py + b22 * pz
+    # eq. (3.11)
+    rx = x[RP] + pix - qix - x[RQ]
+    ry = x[RP + 1] + piy - qiy - x[RQ + 1]
+    rz = x[RP + 2] + piz - qiz - x[RQ + 2]
+    l = math.sqrt(rx * rx + ry * ry + rz * rz)   # eq. (3.10)
+    if l <= 0.0:
+        return l, 0.0, 0.0, 0.0, 0.0, qix, qiy, qiz, pix, piy, piz
+    ex = rx / l                                   # eq. (3.12)
+    ey = ry / l
+    ez = rz / l
+    # eq. (3.14): attachment-point velocities, omega x r in the body frame, then R
+    cqx = wqy * qz - wqz * qy
+    cqy = wqz * qx - wqx * qz
+    cqz = wqx * qy - wqy * qx
+    cpx = wpy * pz - wpz * py
+    cpy = wpz * px - wpx * pz
+    cpz = wpx * py - wpy * px
+    dvx = x[VP] + b00 * cpx + b01 * cpy + b02 * cpz - x[VQ] - (a00 * cqx + a01 * cqy + a02 * cqz)
+    dvy = x[VP + 1] + b10 * cpx + b11 * cpy + b12 * cpz - x[VQ + 1] - (a10 * cqx + a11 * cqy + a12 * cqz)
+    dvz = x[VP + 2] + b20 * cpx + b21 * cpy + b22 * cpz - x[VQ + 2] - (a20 * cqx + a21 * cqy + a22 * cqz)
+    ldot = dvx * ex + dvy * ey + dvz * ez         # eq. (3.13)
+    tension = k * (l - l0) + b * ldot             # eq. (3.9)
+    if tension < 0.0 or (strict and l < l0):
+        tension = 0.0
+    return l, ex, ey, ez, tension, qix, qiy, qiz, pix, piy, piz
+
+
 @njit(cache=True)
 def _rhs(t, x, p, u, dx):
     """Time derivative of the state, eqs. (3.5)-(3.18), (3.46)-(3.48), written into ``dx``.
@@ -158,43 +205,11 @@ def _rhs(t, x, p, u, dx):
     mpz = 0.0
     strict = p[P_STRICT] > 0.5
     for c in range(int(p[P_NC])):
-        o = P_CAB + CAB_STRIDE * c
-        l0 = p[o]
-        k = p[o + 1]
-        b = p[o + 2]
-        qx, qy, qz = p[o + 3], p[o + 4], p[o + 5]
-        px, py, pz = p[o + 6], p[o + 7], p[o + 8]
-        # R_IQ r_Q^{qN}, R_IP r_P^{pN}
-        qix = a00 * qx + a01 * qy + a02 * qz
-        qiy = a10 * qx + a11 * qy + a12 * qz
-        qiz = a20 * qx + a21 * qy + a22 * qz
-        pix = b00 * px + b01 * py + b02 * pz
-        piy = b10 * px + b11 * py + b12 * pz
-        piz = b20 * px + b21 * py + b22 * pz
-        # eq. (3.11)
-        rx = x[RP] + pix - qix - x[RQ]
-        ry = x[RP + 1] + piy - qiy - x[RQ + 1]
-        rz = x[RP + 2] + piz - qiz - x[RQ + 2]
-        l = math.sqrt(rx * rx + ry * ry + rz * rz)   # eq. (3.10)
+        l, ex, ey, ez, tension, qix, qiy, qiz, pix, piy, piz = _cable(
+            x, p, P_CAB + CAB_STRIDE * c, strict, a00, a01, a02, a10, a11, a12, a20, a21, a22,
+            b00, b01, b02, b10, b11, b12, b20, b21, b22, wqx, wqy, wqz, wpx, wpy, wpz)
         if l <= 0.0:
             continue
-        ex = rx / l                                   # eq. (3.12)
-        ey = ry / l
-        ez = rz / l
-        # eq. (3.14): attachment-point velocities, omega x r in the body frame, then R
-        cqx = wqy * qz - wqz * qy
-        cqy = wqz * qx - wqx * qz
-        cqz = wqx * qy - wqy * qx
-        cpx = wpy * pz - wpz * py
-        cpy = wpz * px - wpx * pz
-        cpz = wpx * py - wpy * px
-        dvx = x[VP] + b00 * cpx + b01 * cpy + b02 * cpz - x[VQ] - (a00 * cqx + a01 * cqy + a02 * cqz)
-        dvy = x[VP + 1] + b10 * cpx + b11 * cpy + b12 * cpz - x[VQ + 1] - (a10 * cqx + a11 * cqy + a12 * cqz)
-        dvz = x[VP + 2] + b20 * cpx + b21 * cpy + b22 * cpz - x[VQ + 2] - (a20 * cqx + a21 * cqy + a22 * cqz)
-        ldot = dvx * ex + dvy * ey + dvz * ez         # eq. (3.13)
-        tension = k * (l - l0) + b * ldot             # eq. (3.9)
-        if tension < 0.0 or (strict and l < l0):
-            tension = 0.0
         tx = tension * ex
         ty = tension * ey
         tz = tension * ez
@@ -434,31 +449,10 @@ def _diagnostics(x, p, u, out):
     wpx, wpy, wpz = x[WP], x[WP + 1], x[WP + 2]
     strict = p[P_STRICT] > 0.5
     for c in range(nc):
-        o = P_CAB + CAB_STRIDE * c
-        l0, k, b = p[o], p[o + 1], p[o + 2]
-        qx, qy, qz = p[o + 3], p[o + 4], p[o + 5]
-        px, py, pz = p[o + 6], p[o + 7], p[o + 8]
-        rx = x[RP] + b00 * px + b01 * py + b02 * pz - (a00 * qx + a01 * qy + a02 * qz) - x[RQ]
-        ry = x[RP + 1] + b10 * px + b11 * py + b12 * pz - (a10 * qx + a11 * qy + a12 * qz) - x[RQ + 1]
-        rz = x[RP + 2] + b20 * px + b21 * py + b22 * pz - (a20 * qx + a21 * qy + a22 * qz) - x[RQ + 2]
-        l = math.sqrt(rx * rx + ry * ry + rz * rz)
+        l, _, _, _, tension, _, _, _, _, _, _ = _cable(
+            x, p, P_CAB + CAB_STRIDE * c, strict, a00, a01, a02, a10, a11, a12, a20, a21, a22,
+            b00, b01, b02, b10, b11, b12, b20, b21, b22, wqx, wqy, wqz, wpx, wpy, wpz)
         out[5 + nc + c] = l
-        if l <= 0.0:
-            out[5 + c] = 0.0
-            continue
-        cqx = wqy * qz - wqz * qy
-        cqy = wqz * qx - wqx * qz
-        cqz = wqx * qy - wqy * qx
-        cpx = wpy * pz - wpz * py
-        cpy = wpz * px - wpx * pz
-        cpz = wpx * py - wpy * px
-        dvx = x[VP] + b00 * cpx + b01 * cpy + b02 * cpz - x[VQ] - (a00 * cqx + a01 * cqy + a02 * cqz)
-        dvy = x[VP + 1] + b10 * cpx + b11 * cpy + b12 * cpz - x[VQ + 1] - (a10 * cqx + a11 * cqy + a12 * cqz)
-        dvz = x[VP + 2] + b20 * cpx + b21 * cpy + b22 * cpz - x[VQ + 2] - (a20 * cqx + a21 * cqy + a22 * cqz)
-        ldot = (dvx * rx + dvy * ry + dvz * rz) / l
-        tension = k * (l - l0) + b * ldot
-        if tension < 0.0 or (strict and l < l0):
-            tension = 0.0
         out[5 + c] = tension
 
 
