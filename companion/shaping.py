@@ -15,7 +15,14 @@ kind       impulses (``K`` of eq. (2.8), ``V`` = ``vtol``)             duration
 ``ei``     eq. (2.10) (undamped)                                       ``T_d``
 ``2ei``    eqs. (2.11)-(2.12) (undamped)                               ``3T_d/2``
 ``3ei``    Singhose's three-hump EI (undamped)                         ``2T_d``
+``si``     specified insensitivity over a frequency range (numerical)  shortest
 =========  =========================================================  ============
+
+``si`` goes beyond the thesis (sec. 2.2.4 mentions SI shapers, ref. [16]):
+the shortest positive shaper whose PRV stays ``<= V_tol`` over a whole
+frequency range ``[f_lo, f_hi]`` (Singhose's specified-insensitivity
+shapers), for a cable whose length is only known to lie in a range.
+See :func:`specified_insensitivity_shaper`.
 
 The EI family is closed-form for ``zeta = 0`` (as the thesis uses it,
 Algorithm 1 input ``zeta_IS = 0``). For ``0 < zeta <= 0.25`` the same defining
@@ -32,13 +39,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
-    "Shaper", "SHAPER_KINDS", "make_shaper", "damping_factor", "residual_vibration",
+    "Shaper", "SHAPER_KINDS", "ALL_SHAPER_KINDS", "make_shaper", "damping_factor", "residual_vibration",
     "prv_vs_frequency_ratio", "prv_vs_damping", "insensitivity_width",
-    "design_frequency_rad_s",
+    "design_frequency_rad_s", "specified_insensitivity_shaper", "length_range_to_frequency_range_hz",
 ]
 
 #: Accepted shaper kinds (lower case; :func:`make_shaper` is case-insensitive).
 SHAPER_KINDS = ("zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
+#: Every kind :func:`make_shaper` builds: the period-designed ones plus ``"si"`` (a frequency range).
+ALL_SHAPER_KINDS = SHAPER_KINDS + ("si",)
 _BINOMIAL_ORDER = {"zv": 1, "zvd": 2, "zvdd": 3, "zvddd": 4}
 _EI_KINDS = ("ei", "2ei", "3ei")
 #: Largest design damping ratio for which damped EI-family shapers are solved.
@@ -133,14 +142,15 @@ def _check_real(name: str, value, low: float | None = None, high: float | None =
     return v
 
 
-def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.05) -> Shaper:
+def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.05, *,
+                frequency_range_hz: tuple[float, float] | None = None) -> Shaper:
     """Build an input shaper.
 
     Parameters
     ----------
     kind : str
         ``"zv"``, ``"zvd"``, ``"zvdd"``, ``"zvddd"``, ``"ei"``, ``"2ei"`` or
-        ``"3ei"`` (case-insensitive).
+        ``"3ei"`` or ``"si"`` (case-insensitive).
     period_s : float
         Damped period ``T_d`` of the mode [s], eq. (2.4); e.g. eq. (2.56) or (3.20).
     zeta : float, optional
@@ -149,7 +159,12 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         solved numerically for ``0 < zeta <= 0.25``.
     vtol : float, optional
         Tolerable residual vibration ``V_tol`` (fraction, default 0.05 as in
-        the thesis) of the EI family, in ``(0, 1)``.
+        the thesis) of the EI family and of ``si``, in ``(0, 1)``.
+    frequency_range_hz : (float, float), keyword only
+        Required for ``"si"`` (and only accepted for it): the range of
+        undamped natural frequencies [Hz] over which PRV must stay
+        ``<= vtol``; ``period_s`` is then ignored (the shaper records the
+        period of the range's geometric-mean frequency).
 
     Returns
     -------
@@ -163,13 +178,19 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         with ``zeta > 0.25`` (or a damped design that does not converge).
     """
     if not isinstance(kind, str):
-        raise ValueError(f"kind must be a string, one of {SHAPER_KINDS}, got {kind!r}")
+        raise ValueError(f"kind must be a string, one of {ALL_SHAPER_KINDS}, got {kind!r}")
     k = kind.strip().lower()
-    if k not in SHAPER_KINDS:
-        raise ValueError(f"kind: unknown input shaper {kind!r}; expected one of {', '.join(SHAPER_KINDS)}")
-    period = _check_real("period_s", period_s, low=0.0, low_open=True)
+    if k not in ALL_SHAPER_KINDS:
+        raise ValueError(f"kind: unknown input shaper {kind!r}; expected one of {', '.join(ALL_SHAPER_KINDS)}")
     z = _check_real("zeta", zeta, low=0.0, high=1.0, high_open=True)
     v = _check_real("vtol", vtol, low=0.0, high=1.0, low_open=True, high_open=True)
+    if k == "si":
+        if frequency_range_hz is None:
+            raise ValueError("frequency_range_hz: required for an 'si' shaper, e.g. (0.35, 0.65)")
+        return specified_insensitivity_shaper(frequency_range_hz, zeta=z, vtol=v)
+    if frequency_range_hz is not None:
+        raise ValueError(f"frequency_range_hz: only an 'si' shaper takes a frequency range, not {k!r}")
+    period = _check_real("period_s", period_s, low=0.0, low_open=True)
     half = 0.5 * period
 
     if k in _BINOMIAL_ORDER:
@@ -420,3 +441,130 @@ def _damped_ei_design(kind: str, zeta: float, vtol: float) -> tuple[np.ndarray, 
     a = a / a.sum()
     _DAMPED_EI_CACHE[key] = (a, t)
     return a, t
+
+
+# --------------------------------------------------------------------------- #
+# Specified-insensitivity (SI) shapers, found numerically
+# --------------------------------------------------------------------------- #
+#: Impulse-time grid of an SI design (times k T / (n - 1), k = 0..n-1) and the
+#: sampling of the frequency range and of the phase in the linear program.
+_SI_TIME_POINTS = 41
+_SI_FREQ_POINTS = 48
+_SI_PHASES = 16
+_SI_CACHE: dict[tuple[float, float, float, float], Shaper] = {}
+
+
+def length_range_to_frequency_range_hz(length_range_m: tuple[float, float],
+                                       g: float = 9.80) -> tuple[float, float]:
+    """Frequency range [Hz] of point-mass pendulums over a length range, eq. (2.56).
+
+    ``f = sqrt(g / l) / (2 pi)``: the longest cable gives the lowest frequency.
+    """
+    lo, hi = (_check_real("length_range_m", x, low=0.0, low_open=True) for x in length_range_m)
+    if hi < lo:
+        raise ValueError("length_range_m: expected [shortest, longest]")
+    g = _check_real("g", g, low=0.0, low_open=True)
+    return (math.sqrt(g / hi) / (2.0 * math.pi), math.sqrt(g / lo) / (2.0 * math.pi))
+
+
+def _si_min_max_prv(duration_s: float, w: np.ndarray, zeta: float) -> tuple[float, np.ndarray]:
+    """Smallest achievable max PRV over ``w`` with positive impulses on ``[0, duration_s]``.
+
+    The PRV of eq. (2.3) is ``|S(w)|`` with ``S = sum A_i exp((zeta + j sqrt(1-zeta^2)) w (t_i - t_n))``;
+    ``|S| <= s`` is imposed as ``Re(S e^{-j phi_m}) <= s cos(pi / M)`` for M phases
+    ``phi_m`` (an inner polygon: the result is a true bound on ``|S|``). A linear
+    program (HiGHS) minimises ``s`` over amplitudes ``A_i >= 0``, ``sum A_i = 1``.
+    """
+    from scipy.optimize import linprog
+
+    n = _SI_TIME_POINTS
+    t = np.linspace(0.0, duration_s, n)
+    s = complex(zeta, math.sqrt(1.0 - zeta * zeta))
+    e = np.exp(s * w[:, None] * (t[None, :] - t[-1]))            # (F, n)
+    phases = 2.0 * math.pi * np.arange(_SI_PHASES) / _SI_PHASES
+    rot = np.exp(-1j * phases)                                    # (M,)
+    rows = (e[None, :, :] * rot[:, None, None]).real.reshape(-1, n)
+    shrink = math.cos(math.pi / _SI_PHASES)
+    a_ub = np.hstack([rows, -shrink * np.ones((rows.shape[0], 1))])
+    b_ub = np.zeros(rows.shape[0])
+    a_eq = np.hstack([np.ones((1, n)), np.zeros((1, 1))])
+    cost = np.zeros(n + 1)
+    cost[-1] = 1.0
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=[1.0],
+                  bounds=[(0.0, None)] * n + [(0.0, None)], method="highs")
+    if res.status != 0:  # pragma: no cover - the program is always feasible (s = 1 works)
+        raise ValueError(f"SI design: linear program failed: {res.message}")
+    return float(res.x[-1]), np.asarray(res.x[:n])
+
+
+def specified_insensitivity_shaper(frequency_range_hz: tuple[float, float], zeta: float = 0.0,
+                                   vtol: float = 0.05) -> Shaper:
+    """The shortest positive shaper with PRV ``<= vtol`` over a frequency range (beyond the thesis).
+
+    Singhose's specified-insensitivity idea (thesis sec. 2.2.4, ref. [16]) solved as
+    a sequence of linear programs: for a duration ``T`` the impulses lie on a fixed
+    grid ``t_k = k T / 40`` and the amplitudes minimise the worst PRV (eq. (2.3))
+    over the range (:func:`_si_min_max_prv`); ``T`` is bisected to the shortest
+    duration whose optimum meets ``vtol``. Impulses below 1e-6 are dropped, the
+    amplitudes renormalised, and the result verified on a 2001-point grid of the
+    range (a ``ValueError`` if PRV exceeds ``vtol`` anywhere by more than 0.1 %).
+
+    Parameters
+    ----------
+    frequency_range_hz : (float, float)
+        ``(f_lo, f_hi)``, undamped natural frequencies [Hz], ``0 < f_lo < f_hi``.
+    zeta : float
+        Design damping ratio of the mode, ``[0, 0.25]``.
+    vtol : float
+        Tolerable residual vibration (fraction), ``(0, 1)``.
+
+    Returns
+    -------
+    Shaper
+        ``kind = "si"``, ``period_s`` = damped period at the geometric-mean frequency.
+    """
+    try:
+        lo_hz, hi_hz = (float(x) for x in frequency_range_hz)
+    except (TypeError, ValueError):
+        raise ValueError(f"frequency_range_hz: expected [low, high] in Hz, got {frequency_range_hz!r}") from None
+    lo_hz = _check_real("frequency_range_hz[0]", lo_hz, low=0.0, low_open=True)
+    hi_hz = _check_real("frequency_range_hz[1]", hi_hz, low=0.0, low_open=True)
+    if not hi_hz > lo_hz:
+        raise ValueError(f"frequency_range_hz: expected low < high, got [{lo_hz!r}, {hi_hz!r}]")
+    if hi_hz / lo_hz > 10.0:
+        raise ValueError("frequency_range_hz: high / low must be <= 10 (a wider range needs a multi-mode design)")
+    z = _check_real("zeta", zeta, low=0.0, high=EI_MAX_ZETA)
+    v = _check_real("vtol", vtol, low=0.0, high=1.0, low_open=True, high_open=True)
+    key = (lo_hz, hi_hz, z, v)
+    if key in _SI_CACHE:
+        return _SI_CACHE[key]
+
+    w = 2.0 * math.pi * np.linspace(lo_hz, hi_hz, _SI_FREQ_POINTS)
+    t_lo_period = 1.0 / hi_hz
+    lo_t, hi_t = 0.25 * t_lo_period, 0.5 / lo_hz
+    while _si_min_max_prv(hi_t, w, z)[0] > v:      # grow until feasible
+        lo_t, hi_t = hi_t, 1.5 * hi_t
+        if hi_t > 40.0 / lo_hz:  # pragma: no cover - PRV <= vtol is reachable for any vtol > 0
+            raise ValueError("SI design: no shaper found")
+    for _ in range(30):                            # bisect to 1e-4 of the duration
+        mid = 0.5 * (lo_t + hi_t)
+        if _si_min_max_prv(mid, w, z)[0] <= v:
+            hi_t = mid
+        else:
+            lo_t = mid
+        if hi_t - lo_t < 1e-4 * hi_t:
+            break
+    _, amps = _si_min_max_prv(hi_t, w, z)
+    times = np.linspace(0.0, hi_t, _SI_TIME_POINTS)
+    keep = amps > 1e-6
+    amps, times = amps[keep] / amps[keep].sum(), times[keep]
+    times = times - times[0]
+    f_mid = math.sqrt(lo_hz * hi_hz)
+    period = 1.0 / (f_mid * math.sqrt(1.0 - z * z))
+    shaper = Shaper("si", period, z, v, amps, times)
+    dense = 2.0 * math.pi * np.linspace(lo_hz, hi_hz, 2001)
+    worst = float(np.max(residual_vibration(shaper, dense, z)))
+    if worst > v * 1.001:  # pragma: no cover - guarded by the inner polygon of the LP
+        raise ValueError(f"SI design: PRV {worst:.4g} exceeds vtol {v:.4g} between the design frequencies")
+    _SI_CACHE[key] = shaper
+    return shaper
