@@ -119,3 +119,12 @@ def test_bad_input():
         rigid_body_modes(1.0, 0.1, float("nan"))
     with pytest.raises(ValueError, match="inertia_kg_m2"):
         rigid_body_modes(1.0, 0.1, 1.0, -1.0)
+
+
+def test_point_mass_length_inverts_eq_2_56():
+    """l = g (T_d / 2 pi)^2: the 0.5 m gantry cable of ch. 2 has T_d = 1.4192 s at g = 9.80."""
+    from companion.pendulum import point_mass_length, point_mass_period
+
+    assert point_mass_length(1.4192, 9.80) == pytest.approx(0.5, rel=1e-4)
+    for length in (0.3, 1.0, 3.0):
+        assert point_mass_length(point_mass_period(length, 9.81), 9.81) == pytest.approx(length, rel=1e-12)
