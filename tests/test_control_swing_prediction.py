@@ -7,6 +7,7 @@ import pytest
 from companion.control.swing_prediction import SwingPredictor
 from companion.shaping import make_shaper
 from companion.trajectory import plan
+from scipy.integrate import solve_ivp
 
 L = 1.05
 G = 9.8
@@ -79,3 +80,54 @@ def test_at_rest_reference_and_restart():
     pred.update(0.6, [0, 0, 0], [0, 0, 0], [0, 0, 0], maneuvering=False)
     rdp, _ = pred.update(0.7, [0, 0, 0], [0, 0, 0], [1.0, 0, 0])
     assert rdp[0] == 0.0                   # restarted: e = 0 at the first sample
+
+
+# --- Swing prediction, eqs. (3.28)-(3.33), against an accurate ODE solution for time-varying accelerations.
+# Eq. (3.30) for the offset e = x^dp - x^dq is e'' = -(2 pi / T_d)^2 e - xddot^dq(t). The predictor integrates it
+# at the controller rate with a first-order hold on the reference acceleration; a zero-order hold (or any other
+# step error) lags by half a step and shows up at the millimetre level, far above the FOH's O(dt^2) error.
+L_M = 1.05
+T_D = 2.0 * math.pi * math.sqrt(L_M / 9.8)
+W2 = (2.0 * math.pi / T_D) ** 2
+
+
+def _reference_offsets(acc, t_end, times):
+    """e(t), edot(t) of e'' = -w^2 e - acc(t), e(0) = edot(0) = 0, DOP853 at 1e-12."""
+    sol = solve_ivp(lambda t, y: [y[1], -W2 * y[0] - acc(t)], (0.0, t_end), [0.0, 0.0], method="DOP853",
+                    rtol=1e-12, atol=1e-14, t_eval=times, max_step=0.01)
+    return sol.y[0], sol.y[1]
+
+
+def _predict(acc, times):
+    pred = SwingPredictor(L_M, T_D)
+    out = []
+    for t in times:
+        a = acc(t)
+        p, v = pred.update(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (a, 0.5 * a, 0.0), maneuvering=True)
+        out.append((p[0], v[0], p[1], v[1]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 250.0])
+def test_sinusoidal_acceleration(rate_hz):
+    acc = lambda t: 2.0 * math.sin(1.5 * t)            # noqa: E731  [m/s^2], half the swing frequency
+    times = np.arange(0.0, 6.0 + 1e-9, 1.0 / rate_hz)
+    e, ed = _reference_offsets(acc, times[-1], times)
+    got = _predict(acc, times)
+    assert np.max(np.abs(got[:, 0] - e)) < 2e-4            # m (a ZOH is off by ~5e-3 m at 100 Hz)
+    assert np.max(np.abs(got[:, 1] - ed)) < 5e-4           # m/s
+    assert np.max(np.abs(got[:, 2] - 0.5 * e)) < 1e-4      # y axis, half the acceleration: linear
+
+
+def test_shaped_quintic_acceleration_and_its_zero_residual():
+    """A 2EI-shaped 8 m move: the predicted swing follows the exact ODE, and after the move the prediction
+    is (nearly) at rest, the property the shaper was designed for (eq. (2.3) at the design frequency)."""
+    traj = plan({"position": [0.0, 0.0, 0.0]}, {"position": [8.0, 0.0, 0.0]}, 7.0, make_shaper("2ei", T_D))
+    acc = lambda t: float(traj.sample(min(t, 7.0)).acceleration[0]) if t <= 7.0 else 0.0   # noqa: E731
+    times = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    e, ed = _reference_offsets(acc, times[-1], times)
+    got = _predict(acc, times)
+    assert np.max(np.abs(got[:, 0] - e)) < 2e-4
+    after = times > 7.0
+    amplitude = np.sqrt(got[after, 0] ** 2 + got[after, 1] ** 2 / W2)
+    assert np.max(np.abs(e)) > 0.1 and np.max(amplitude) < 0.01 * np.max(np.abs(e)) + 1e-3
