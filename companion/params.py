@@ -4,50 +4,20 @@ The vehicle file is shared by the plant (``sim_bridge``), the controllers'
 model, the camera estimator and ``slungload calibrate --update``; its format is
 the shipped ``companion/data/pelican.toml``. Units are in the key names.
 
-Loading is the only I/O here; everything else is pure.
+Loading (through ``companion.config``) is the only I/O here; everything else is pure.
 """
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from companion.config import Reader, data_path, load_toml
 from companion.frames import GRAVITY_M_S2
 from companion.pendulum import pendulum_length, point_mass_period
 
 Vec3 = tuple[float, float, float]
-
-
-def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
-    """Read a TOML file; errors are ``ValueError`` starting with the path.
-
-    The one TOML reader of slungload (vehicle, gains, schedule, scenario and
-    MPC weight files all come through here), so every file error reads alike.
-
-    Parameters
-    ----------
-    path : path of the file.
-    what : what the file is, for the message ("vehicle file", "schedule file", ...).
-    """
-    path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: cannot read {what}: file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read {what}: {exc.strerror}") from None
-
-
-def default_vehicle_path() -> Path:
-    """Path of the shipped Pelican vehicle file (Table 3.1)."""
-    return Path(str(resources.files("companion") / "data" / "pelican.toml"))
 
 
 @dataclass(frozen=True)
@@ -131,19 +101,19 @@ class VehicleParams:
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> "VehicleParams":
         """Load a vehicle file; ``None`` loads the shipped Pelican (Table 3.1)."""
-        path = Path(path) if path is not None else default_vehicle_path()
+        path = Path(path) if path is not None else data_path("pelican.toml")
         return cls.from_dict(load_toml(path, "vehicle file"), source=str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<vehicle>") -> "VehicleParams":
         """Build from the nested mapping of a vehicle TOML file."""
-        r = _Reader(data, source)
+        r = Reader(data, source)
         cables_raw = data.get("cable")
         if not isinstance(cables_raw, list) or not cables_raw:
-            raise ValueError(f"{source}: at least one [[cable]] table is required")
+            raise r.error("cable", None, "at least one [[cable]] table is required")
         cables = []
         for i, c in enumerate(cables_raw):
-            cr = _Reader({"cable": c}, source, label=f"cable {i + 1}")
+            cr = Reader({"cable": c}, source, label=f"cable {i + 1}")
             cables.append(CableParams(
                 unstretched_length_m=cr.positive("cable", "unstretched_length_m"),
                 stiffness_N_per_m=cr.positive("cable", "stiffness_N_per_m"),
@@ -174,55 +144,5 @@ class VehicleParams:
             gravity_m_s2=r.positive("environment", "gravity_m_s2", GRAVITY_M_S2),
         )
         if params.rpm_min >= params.rpm_max:
-            raise ValueError(f"{source}: [motor] rpm_min must be below rpm_max")
+            raise r.error("motor", "rpm_min", "must be below rpm_max")
         return params
-
-
-class _Reader:
-    """Typed access to a TOML mapping with errors that name file, table and key."""
-
-    _MISSING = object()
-
-    def __init__(self, data: Mapping[str, Any], source: str, label: str | None = None):
-        self.data, self.source, self.label = data, source, label
-
-    def _where(self, table: str, key: str) -> str:
-        t = self.label or table
-        return f"{self.source}: [{t}] {key}"
-
-    def _get(self, table: str, key: str, default: Any):
-        tbl = self.data.get(table, {})
-        if not isinstance(tbl, Mapping):
-            raise ValueError(f"{self.source}: [{table}] must be a table")
-        if key not in tbl:
-            if default is self._MISSING:
-                raise ValueError(f"{self._where(table, key)}: missing")
-            return default
-        return tbl[key]
-
-    def number(self, table: str, key: str, default: Any = _MISSING) -> float:
-        v = self._get(table, key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{self._where(table, key)}: expected a finite number, got {v!r}")
-        return float(v)
-
-    def positive(self, table: str, key: str, default: Any = _MISSING) -> float:
-        v = self.number(table, key, default)
-        if v <= 0:
-            raise ValueError(f"{self._where(table, key)}: must be > 0, got {v}")
-        return v
-
-    def nonnegative(self, table: str, key: str, default: Any = _MISSING) -> float:
-        v = self.number(table, key, default)
-        if v < 0:
-            raise ValueError(f"{self._where(table, key)}: must be >= 0, got {v}")
-        return v
-
-    def vec3(self, table: str, key: str, default: Any = _MISSING, positive: bool = False) -> Vec3:
-        v = self._get(table, key, default)
-        if (not isinstance(v, (list, tuple)) or len(v) != 3
-                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
-            raise ValueError(f"{self._where(table, key)}: expected 3 finite numbers, got {v!r}")
-        if positive and any(c <= 0 for c in v):
-            raise ValueError(f"{self._where(table, key)}: all components must be > 0")
-        return (float(v[0]), float(v[1]), float(v[2]))

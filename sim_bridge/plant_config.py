@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from companion.config import FieldError, Reader
+
 Vec3 = tuple[float, float, float]
 
 INTEGRATORS = ("rk4", "reference")
@@ -21,13 +23,17 @@ REFERENCE_METHODS = ("Radau", "BDF", "LSODA")
 CABLE_MODELS = ("thesis", "strict")
 
 
+def _bad(name: str, message: str) -> FieldError:
+    return FieldError("PlantConfig", name, message)
+
+
 def _vec3(name: str, v: Any) -> Vec3:
     try:
         vals = tuple(float(c) for c in v)
-    except TypeError:
-        raise ValueError(f"PlantConfig.{name}: expected 3 numbers, got {v!r}") from None
+    except (TypeError, ValueError):
+        raise _bad(name, f"expected 3 numbers, got {v!r}") from None
     if len(vals) != 3 or not all(math.isfinite(c) for c in vals):
-        raise ValueError(f"PlantConfig.{name}: expected 3 finite numbers, got {v!r}")
+        raise _bad(name, f"expected 3 finite numbers, got {v!r}")
     return vals  # type: ignore[return-value]
 
 
@@ -93,35 +99,35 @@ class PlantConfig:
 
     def __post_init__(self) -> None:
         if self.integrator not in INTEGRATORS:
-            raise ValueError(f"PlantConfig.integrator: expected one of {INTEGRATORS}, got {self.integrator!r}")
+            raise _bad("integrator", f"expected one of {INTEGRATORS}, got {self.integrator!r}")
         if self.reference_method not in REFERENCE_METHODS:
-            raise ValueError(f"PlantConfig.reference_method: expected one of {REFERENCE_METHODS}, "
+            raise _bad("reference_method", f"expected one of {REFERENCE_METHODS}, "
                              f"got {self.reference_method!r}")
         if self.cable_model not in CABLE_MODELS:
-            raise ValueError(f"PlantConfig.cable_model: expected one of {CABLE_MODELS}, got {self.cable_model!r}")
+            raise _bad("cable_model", f"expected one of {CABLE_MODELS}, got {self.cable_model!r}")
         for name in ("physics_dt_s", "reference_rtol", "reference_atol", "wind_gust_period_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"PlantConfig.{name}: must be a finite number > 0, got {v!r}")
+                raise _bad(name, f"must be a finite number > 0, got {v!r}")
         c = self.payload_drag_coefficient_N_s2_m2
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 0:
-            raise ValueError(f"PlantConfig.payload_drag_coefficient_N_s2_m2: must be >= 0, got {c!r}")
+            raise _bad("payload_drag_coefficient_N_s2_m2", f"must be >= 0, got {c!r}")
         object.__setattr__(self, "wind_velocity_m_s", _vec3("wind_velocity_m_s", self.wind_velocity_m_s))
         object.__setattr__(self, "impulse_N_s", _vec3("impulse_N_s", self.impulse_N_s))
         g = self.wind_gust_amplitude_m_s
         if isinstance(g, (int, float)) and not isinstance(g, bool):
             if not math.isfinite(g):
-                raise ValueError(f"PlantConfig.wind_gust_amplitude_m_s: must be finite, got {g!r}")
+                raise _bad("wind_gust_amplitude_m_s", f"must be finite, got {g!r}")
             object.__setattr__(self, "wind_gust_amplitude_m_s", float(g))
         else:
             object.__setattr__(self, "wind_gust_amplitude_m_s", _vec3("wind_gust_amplitude_m_s", g))
         t = self.impulse_time_s
         if t is not None:
             if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
-                raise ValueError(f"PlantConfig.impulse_time_s: must be None or a finite time >= 0, got {t!r}")
+                raise _bad("impulse_time_s", f"must be None or a finite time >= 0, got {t!r}")
             object.__setattr__(self, "impulse_time_s", float(t))
         if self.motor_lag not in (None, True, False):
-            raise ValueError(f"PlantConfig.motor_lag: expected true, false or None, got {self.motor_lag!r}")
+            raise _bad("motor_lag", f"expected true, false or None, got {self.motor_lag!r}")
 
     @property
     def gust_vector_m_s(self) -> Vec3:
@@ -139,19 +145,15 @@ class PlantConfig:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], source: str = "[plant]") -> "PlantConfig":
-        """Build from a mapping (e.g. a scenario's ``[plant]`` table); unknown keys are errors."""
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<plant>", section: str = "plant") -> "PlantConfig":
+        """Build from a mapping (a scenario's ``[plant]`` table); unknown keys are errors.
+
+        Errors read ``SOURCE: [plant] field: message`` (``companion.config``).
+        """
+        r = Reader({section: data}, source)
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
-            raise ValueError(f"{source}: unknown plant setting(s) {unknown}; known: {sorted(names)}")
-        kwargs = dict(data)
-        for key in ("wind_velocity_m_s", "impulse_N_s"):
-            if key in kwargs and isinstance(kwargs[key], list):
-                kwargs[key] = tuple(kwargs[key])
-        if isinstance(kwargs.get("wind_gust_amplitude_m_s"), list):
-            kwargs["wind_gust_amplitude_m_s"] = tuple(kwargs["wind_gust_amplitude_m_s"])
-        try:
-            return cls(**kwargs)
-        except ValueError as exc:
-            raise ValueError(f"{source}: {exc}") from None
+            raise r.error(section, None, f"unknown plant setting(s) {unknown}; known: {sorted(names)}")
+        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return r.build(section, cls, **kwargs)

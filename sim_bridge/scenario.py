@@ -50,18 +50,17 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from companion.params import load_toml
+from companion.config import Reader, data_path, load_toml
 from companion.pendulum import point_mass_length
 
 
 def _builtin_names() -> tuple[str, ...]:
-    d = resources.files("sim_bridge") / "scenarios"
+    d = data_path("", "sim_bridge", "scenarios")
     try:
         names = sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
     except (FileNotFoundError, NotADirectoryError):
@@ -84,35 +83,8 @@ _NOISE = {"enabled", "seed", "sigma_position_m", "sigma_velocity_m_s", "cutoff_h
 
 
 def builtin_path(name: str) -> Path:
-    """Path of a built-in scenario file (``sim1``, ``sim2``, ``sim3``)."""
-    return Path(str(resources.files("sim_bridge") / "scenarios" / f"{name}.toml"))
-
-
-def _vec3(where: str, v: Any) -> tuple[float, float, float]:
-    if (not isinstance(v, (list, tuple)) or len(v) != 3
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
-        raise ValueError(f"{where}: expected 3 finite numbers, got {v!r}")
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-def _num(where: str, v: Any, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{where}: expected a finite number, got {v!r}")
-    if positive and v <= 0:
-        raise ValueError(f"{where}: must be > 0, got {v}")
-    if nonneg and v < 0:
-        raise ValueError(f"{where}: must be >= 0, got {v}")
-    return float(v)
-
-
-def _table(data: Mapping, key: str, allowed: set, source: str) -> dict:
-    t = data.get(key, {})
-    if not isinstance(t, Mapping):
-        raise ValueError(f"{source}: [{key}] must be a table")
-    unknown = sorted(set(t) - allowed)
-    if unknown:
-        raise ValueError(f"{source}: [{key}] unknown key(s) {unknown}; known: {sorted(allowed)}")
-    return dict(t)
+    """Path of a built-in scenario file (``sim1`` ... ``sim6``)."""
+    return data_path(f"{name}.toml", "sim_bridge", "scenarios")
 
 
 @dataclass(frozen=True)
@@ -172,9 +144,8 @@ class Scenario:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<scenario>",
                   base_dir: str | Path | None = None) -> "Scenario":
-        unknown = sorted(set(data) - _TOP)
-        if unknown:
-            raise ValueError(f"{source}: unknown top-level key(s) {unknown}; known: {sorted(_TOP)}")
+        r = Reader(data, source)
+        r.section(None, _TOP)
         base = Path(base_dir) if base_dir is not None else Path.cwd()
         kw: dict[str, Any] = {"source": source}
         for key in ("name", "description"):
@@ -182,49 +153,36 @@ class Scenario:
                 kw[key] = str(data[key])
         for key in ("duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz"):
             if key in data:
-                kw[key] = _num(f"{source}: {key}", data[key], positive=True)
+                kw[key] = r.positive(None, key)
         if "payload_source" in data:
-            ps = str(data["payload_source"])
-            if ps not in PAYLOAD_SOURCES:
-                raise ValueError(f"{source}: payload_source must be one of {PAYLOAD_SOURCES}, got {ps!r}")
-            kw["payload_source"] = ps
-        veh = _table(data, "vehicle", _VEHICLE, source)
+            kw["payload_source"] = r.choice(None, "payload_source", PAYLOAD_SOURCES)
+        veh = dict(r.section("vehicle", _VEHICLE))
         if "file" in veh:
-            kw["vehicle_file"] = str((base / str(veh.pop("file"))).resolve())
-        kw["vehicle_overrides"] = {k: _num(f"{source}: [vehicle] {k}", v, nonneg=True) for k, v in veh.items()}
-        ctl = _table(data, "controller", _CONTROLLER, source)
+            kw["vehicle_file"] = str((base / r.string("vehicle", "file")).resolve())
+            veh.pop("file")
+        kw["vehicle_overrides"] = {k: r.nonnegative("vehicle", k) for k in veh}
+        ctl = r.section("controller", _CONTROLLER)
         if "gains_file" in ctl:
-            kw["gains_file"] = str((base / str(ctl["gains_file"])).resolve())
+            kw["gains_file"] = str((base / r.string("controller", "gains_file")).resolve())
         if "model_scale" in ctl:
-            kw["model_scale"] = _num(f"{source}: [controller] model_scale", ctl["model_scale"], positive=True)
-        ini = _table(data, "initial", _INITIAL, source)
-        for k, v in ini.items():
-            kw[k] = _vec3(f"{source}: [initial] {k}", v)
-        noi = _table(data, "noise", _NOISE, source)
+            kw["model_scale"] = r.positive("controller", "model_scale")
+        for k in r.section("initial", _INITIAL):
+            kw[k] = r.vec3("initial", k)
+        noi = r.section("noise", _NOISE)
         if "enabled" in noi:
-            if not isinstance(noi["enabled"], bool):
-                raise ValueError(f"{source}: [noise] enabled must be true or false")
-            kw["noise_enabled"] = noi["enabled"]
+            kw["noise_enabled"] = r.boolean("noise", "enabled")
         if "seed" in noi:
-            sd = noi["seed"]
-            if isinstance(sd, bool) or not isinstance(sd, int) or sd < 0:
-                raise ValueError(f"{source}: [noise] seed must be an integer >= 0, got {sd!r}")
-            kw["noise_seed"] = sd
+            kw["noise_seed"] = r.integer("noise", "seed", minimum=0)
         for k, name in (("sigma_position_m", "sigma_position_m"), ("sigma_velocity_m_s", "sigma_velocity_m_s"),
                         ("cutoff_hz", "noise_cutoff_hz")):
             if k in noi:
-                kw[name] = _num(f"{source}: [noise] {k}", noi[k], nonneg=True)
-        plant = data.get("plant", {})
-        if not isinstance(plant, Mapping):
-            raise ValueError(f"{source}: [plant] must be a table")
+                kw[name] = r.nonnegative("noise", k)
+        plant = r.section("plant")
         if plant:
             from sim_bridge.plant_config import PlantConfig
-            PlantConfig.from_dict(plant, source=f"{source}: [plant]")    # validate now
+            PlantConfig.from_dict(plant, source=source)                   # validate now
         kw["plant"] = dict(plant)
-        cam = data.get("camera", {})
-        if not isinstance(cam, Mapping):
-            raise ValueError(f"{source}: [camera] must be a table")
-        kw["camera"] = dict(cam)
+        kw["camera"] = dict(r.section("camera"))
         sched = data.get("schedule")
         if sched is not None and ("maneuver" in data or "shaper" in data):
             raise ValueError(f"{source}: give either schedule = FILE or inline [shaper]/[[maneuver]], not both")
@@ -257,8 +215,7 @@ class Scenario:
     def plant_config(self):
         from sim_bridge.plant_config import PlantConfig
 
-        return PlantConfig.from_dict({"physics_dt_s": self.physics_dt_s, **self.plant},
-                                     source=f"{self.source}: [plant]")
+        return PlantConfig.from_dict({"physics_dt_s": self.physics_dt_s, **self.plant}, source=self.source)
 
     def make_scheduler(self, vehicle):
         """A ``ManeuverScheduler`` for the schedule, or None to hold the start position."""

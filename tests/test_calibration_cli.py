@@ -11,7 +11,8 @@ import tomllib
 import pytest
 
 from companion.cli import main
-from companion.params import VehicleParams, default_vehicle_path
+from companion.config import data_path
+from companion.params import VehicleParams
 from tools.make_stand_data import make_strobe_csv, make_tyto_csv, true_rpm_from_pwm
 
 FAST = dict(step_s=2.0, rate_hz=40.0)   # 41 steps x 80 samples
@@ -29,7 +30,7 @@ def test_propeller_report_and_update(tyto, tmp_path, capsys):
     truth), R^2 and n_samples; plots and the TOML snippet are written; --update sets the keys,
     keeps every other key and all comments, and VehicleParams.from_toml still loads the file."""
     vehicle = tmp_path / "vehicle.toml"
-    shutil.copy(default_vehicle_path(), vehicle)
+    shutil.copy(data_path("pelican.toml"), vehicle)
     before = vehicle.read_text()
     out = tmp_path / "out"
     assert main(["calibrate", "propeller", str(tyto), "--out", str(out), "--update", str(vehicle)]) == 0
@@ -62,7 +63,7 @@ def test_esc_strobe_report_and_update(tmp_path):
     src = tmp_path / "strobe.csv"
     _, truth = make_strobe_csv(src, seed=3)
     vehicle = tmp_path / "v.toml"
-    shutil.copy(default_vehicle_path(), vehicle)
+    shutil.copy(data_path("pelican.toml"), vehicle)
     out = tmp_path / "esc"
     assert main(["calibrate", "esc", str(src), "--out", str(out), "--update", str(vehicle), "--no-plots"]) == 0
     rep = json.loads((out / "esc.json").read_text())
@@ -117,7 +118,7 @@ def test_bad_input_one_line_error_exit_2_nothing_written(tmp_path, capsys, case,
     bad = tmp_path / "bad.csv"
     bad.write_text(content, encoding="utf-8")
     vehicle = tmp_path / "v.toml"
-    shutil.copy(default_vehicle_path(), vehicle)
+    shutil.copy(data_path("pelican.toml"), vehicle)
     before = vehicle.read_bytes()
     out = tmp_path / "out"
     rc = main(["calibrate", "propeller", str(bad), "--out", str(out), "--update", str(vehicle)])
@@ -259,7 +260,7 @@ def test_update_that_would_break_the_vehicle_file_is_refused(tyto, tmp_path, cap
     """The merged vehicle file is validated with VehicleParams before anything is written: a vehicle
     file that does not load (here: no [[cable]]) gives one error line, exit 2, no report, no change."""
     vehicle = tmp_path / "v.toml"
-    text = default_vehicle_path().read_text()
+    text = data_path("pelican.toml").read_text()
     broken = text.replace("[[cable]]", "[cable_removed]")
     vehicle.write_text(broken)
     out = tmp_path / "o"

@@ -3,7 +3,8 @@ import math
 
 import pytest
 
-from companion.params import VehicleParams, default_vehicle_path
+from companion.config import data_path
+from companion.params import VehicleParams
 
 
 def test_shipped_pelican_is_table_3_1():
@@ -18,7 +19,7 @@ def test_shipped_pelican_is_table_3_1():
 
 def test_bad_vehicle_file_names_file_table_and_key(tmp_path):
     p = tmp_path / "bad.toml"
-    src = default_vehicle_path().read_text()
+    src = data_path("pelican.toml").read_text()
     p.write_text(src.replace("mass_kg = 1.35", "mass_kg = -1.35"))
     with pytest.raises(ValueError, match=r"bad\.toml: \[quadrotor\] mass_kg"):
         VehicleParams.from_toml(p)

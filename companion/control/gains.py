@@ -6,20 +6,13 @@ Diagonal gain matrices are stored as their diagonals ``(x, y, z)``.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from companion.params import load_toml
+from companion.config import Reader, data_path, load_toml
 
 Vec3 = tuple[float, float, float]
-
-
-def default_gains_path() -> Path:
-    """Path of the shipped Table 3.2 gains file."""
-    return Path(str(resources.files("companion") / "data" / "gains_table3_2.toml"))
 
 
 @dataclass(frozen=True)
@@ -56,29 +49,23 @@ class ControllerGains:
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> "ControllerGains":
         """Load a gains file; ``None`` loads Table 3.2."""
-        path = Path(path) if path is not None else default_gains_path()
+        path = Path(path) if path is not None else data_path("gains_table3_2.toml")
         return cls.from_dict(load_toml(path, "gains file"), source=str(path))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<gains>") -> "ControllerGains":
         """Build from the nested mapping of a gains TOML file (missing keys: Table 3.2)."""
         d = cls()
+        r = Reader(data, source)
+        known = {"oscillation": ("kp_N", "kd_N_s"), "position": ("k_path", "k_oscil", "kp_N_per_m", "kd_N_s_per_m",
+                 "ki_N_per_m_s"), "attitude": ("kr_Nm", "komega_Nm_s", "ki_Nm", "c2_per_s"), "model": ("model_scale",)}
+        for table, keys in known.items():
+            r.section(table, keys)
 
         def get(table: str, key: str, default):
-            tbl = data.get(table, {})
-            if not isinstance(tbl, Mapping):
-                raise ValueError(f"{source}: [{table}] must be a table")
-            v = tbl.get(key, default)
-            where = f"{source}: [{table}] {key}"
             if isinstance(default, tuple):
-                if (not isinstance(v, (list, tuple)) or len(v) != 3
-                        or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                                   and math.isfinite(c) and c >= 0 for c in v)):
-                    raise ValueError(f"{where}: expected 3 finite non-negative numbers, got {v!r}")
-                return tuple(float(c) for c in v)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{where}: expected a finite non-negative number, got {v!r}")
-            return float(v)
+                return r.vec3(table, key, default, nonnegative=True)
+            return r.nonnegative(table, key, default)
 
         g = cls(
             osc_kp_N=get("oscillation", "kp_N", d.osc_kp_N),
@@ -95,5 +82,5 @@ class ControllerGains:
             model_scale=get("model", "model_scale", d.model_scale),
         )
         if g.model_scale <= 0:
-            raise ValueError(f"{source}: [model] model_scale must be > 0")
+            raise r.error("model", "model_scale", "must be > 0")
         return g

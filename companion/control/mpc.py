@@ -70,7 +70,6 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -81,14 +80,10 @@ from companion.control import mpc_model as mm
 from companion.control.geometric import parse_reference
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
-from companion.params import VehicleParams, load_toml
+from companion.config import FieldError, Reader, data_path, load_toml
+from companion.params import VehicleParams
 
-__all__ = ["MPCSettings", "MPCController", "default_weights_path"]
-
-
-def default_weights_path() -> Path:
-    """Path of the shipped ``companion/data/mpc_weights.toml`` (eq. (4.24))."""
-    return Path(str(resources.files("companion") / "data" / "mpc_weights.toml"))
+__all__ = ["MPCSettings", "MPCController"]
 
 
 @dataclass(frozen=True)
@@ -130,82 +125,61 @@ class MPCSettings:
     altitude_integral_limit_N: float = 1.5
 
     def __post_init__(self):
+        def bad(name, message):
+            return FieldError("MPCSettings", name, message)
+
         if not (isinstance(self.prediction_steps, int) and self.prediction_steps >= 1):
-            raise ValueError(f"prediction_steps (N) must be an integer >= 1, got {self.prediction_steps!r}")
+            raise bad("prediction_steps", f"N must be an integer >= 1, got {self.prediction_steps!r}")
         if not (isinstance(self.control_steps, int) and 1 <= self.control_steps <= self.prediction_steps):
-            raise ValueError(f"control_steps (M) must be an integer in [1, N={self.prediction_steps}], "
-                             f"got {self.control_steps!r}")
+            raise bad("control_steps", f"M must be an integer in [1, N={self.prediction_steps}], "
+                      f"got {self.control_steps!r}")
         w = tuple(float(v) for v in self.output_weights)
         if len(w) != mm.N_OUTPUTS or not all(math.isfinite(v) and v >= 0 for v in w):
-            raise ValueError(f"output_weights must be {mm.N_OUTPUTS} finite non-negative numbers, got {w!r}")
+            raise bad("output_weights", f"must be {mm.N_OUTPUTS} finite non-negative numbers, got {w!r}")
         object.__setattr__(self, "output_weights", w)
         if not (math.isfinite(self.move_rate_weight) and self.move_rate_weight >= 0):
-            raise ValueError(f"move_rate_weight must be >= 0, got {self.move_rate_weight!r}")
+            raise bad("move_rate_weight", f"must be >= 0, got {self.move_rate_weight!r}")
         tsf = self.thrust_scale_factor
         if not (tsf == "span" or (isinstance(tsf, (int, float)) and not isinstance(tsf, bool)
                                   and math.isfinite(tsf) and tsf > 0)):
-            raise ValueError(f"thrust_scale_factor must be 'span' or a positive number [N], got {tsf!r}")
+            raise bad("thrust_scale_factor", f"must be 'span' or a positive number [N], got {tsf!r}")
         if not (math.isfinite(self.min_to_max_thrust_time_s) and self.min_to_max_thrust_time_s > 0):
-            raise ValueError(f"min_to_max_thrust_time_s must be > 0, got {self.min_to_max_thrust_time_s!r}")
-        if not (self.altitude_integral_gain_N_per_m_s >= 0 and self.altitude_integral_limit_N >= 0):
-            raise ValueError("altitude_integral gain and limit must be >= 0")
+            raise bad("min_to_max_thrust_time_s", f"must be > 0, got {self.min_to_max_thrust_time_s!r}")
+        if not self.altitude_integral_gain_N_per_m_s >= 0:
+            raise bad("altitude_integral_gain_N_per_m_s", "must be >= 0")
+        if not self.altitude_integral_limit_N >= 0:
+            raise bad("altitude_integral_limit_N", "must be >= 0")
+
+    #: dataclass field -> (section, key) of the weight file
+    _FILE_KEYS = {
+        "prediction_steps": ("horizon", "prediction_steps"), "control_steps": ("horizon", "control_steps"),
+        "output_weights": ("weights", "position"), "move_rate_weight": ("weights", "move_rate"),
+        "thrust_scale_factor": ("weights", "thrust_scale_factor"),
+        "min_to_max_thrust_time_s": ("constraints", "min_to_max_thrust_time_s"),
+        "altitude_integral": ("altitude_integral", "enabled"),
+        "altitude_integral_gain_N_per_m_s": ("altitude_integral", "gain_N_per_m_s"),
+        "altitude_integral_limit_N": ("altitude_integral", "limit_N"),
+    }
 
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> "MPCSettings":
-        """Load a weight file (format of the shipped ``mpc_weights.toml``)."""
-        path = Path(path) if path is not None else default_weights_path()
-        d = load_toml(path, "MPC weight file")
-
-        def get(table, key, kind=float, n=None):
-            try:
-                v = d[table][key]
-            except (KeyError, TypeError):
-                raise ValueError(f"{path}: [{table}] {key}: missing") from None
-            if n is not None:
-                if not isinstance(v, list) or len(v) != n or not all(
-                        isinstance(c, (int, float)) and not isinstance(c, bool) for c in v):
-                    raise ValueError(f"{path}: [{table}] {key}: expected {n} numbers, got {v!r}")
-                return [float(c) for c in v]
-            if kind is bool:
-                if not isinstance(v, bool):
-                    raise ValueError(f"{path}: [{table}] {key}: expected true/false, got {v!r}")
-                return v
-            if kind is int:
-                if not isinstance(v, int) or isinstance(v, bool):
-                    raise ValueError(f"{path}: [{table}] {key}: expected an integer, got {v!r}")
-                return v
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{path}: [{table}] {key}: expected a number, got {v!r}")
-            return float(v)
-
-        weights = (get("weights", "position", n=3) + get("weights", "velocity", n=3)
-                   + get("weights", "euler", n=3) + get("weights", "cable", n=3))
-        try:
-            return cls(
-                prediction_steps=get("horizon", "prediction_steps", int),
-                control_steps=get("horizon", "control_steps", int),
-                output_weights=tuple(weights),
-                move_rate_weight=get("weights", "move_rate"),
-                thrust_scale_factor=_scale_entry(d, path),
-                min_to_max_thrust_time_s=get("constraints", "min_to_max_thrust_time_s"),
-                altitude_integral=get("altitude_integral", "enabled", bool),
-                altitude_integral_gain_N_per_m_s=get("altitude_integral", "gain_N_per_m_s"),
-                altitude_integral_limit_N=get("altitude_integral", "limit_N"),
-            )
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
-
-
-def _scale_entry(d, path):
-    try:
-        v = d["weights"]["thrust_scale_factor"]
-    except (KeyError, TypeError):
-        raise ValueError(f"{path}: [weights] thrust_scale_factor: missing") from None
-    if v == "span":
-        return v
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{path}: [weights] thrust_scale_factor: expected \"span\" or a number, got {v!r}")
-    return float(v)
+        """Load a weight file (format of the shipped ``mpc_weights.toml``); every key is required."""
+        path = Path(path) if path is not None else data_path("mpc_weights.toml")
+        r = Reader(load_toml(path, "MPC weight file"), str(path))
+        weights = sum((r.vec3("weights", k) for k in ("position", "velocity", "euler", "cable")), ())
+        tsf = r.raw("weights", "thrust_scale_factor")
+        if tsf != "span":
+            tsf = r.number("weights", "thrust_scale_factor")
+        return r.build(None, cls, cls._FILE_KEYS,
+                       prediction_steps=r.integer("horizon", "prediction_steps"),
+                       control_steps=r.integer("horizon", "control_steps"),
+                       output_weights=weights,
+                       move_rate_weight=r.number("weights", "move_rate"),
+                       thrust_scale_factor=tsf,
+                       min_to_max_thrust_time_s=r.number("constraints", "min_to_max_thrust_time_s"),
+                       altitude_integral=r.boolean("altitude_integral", "enabled"),
+                       altitude_integral_gain_N_per_m_s=r.number("altitude_integral", "gain_N_per_m_s"),
+                       altitude_integral_limit_N=r.number("altitude_integral", "limit_N"))
 
 
 def _finite_vec(meas, key, n=3):

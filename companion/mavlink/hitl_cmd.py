@@ -80,19 +80,14 @@ def load_target(target: str, hold_s: float = 2.0):
     A TOML holding only schedule keys (name, description, shaper, maneuver) is a
     schedule: flown from hover, for the schedule's end plus ``hold_s``, with no noise.
     """
-    import tomllib
-
+    from companion.config import load_toml
     from sim_bridge.scenario import BUILTIN, Scenario
     if target in BUILTIN:
         return Scenario.load(target), False
     path = Path(target)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ValueError(f"{target}: no such scenario or file (built-in: {', '.join(BUILTIN)})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{target}: not valid TOML: {exc}") from None
+    if not path.exists():
+        raise ValueError(f"{target}: no such scenario or file (built-in: {', '.join(BUILTIN)})")
+    data = load_toml(path, "scenario or schedule file")
     if set(data) <= {"name", "description", "shaper", "maneuver"}:
         from companion.schedule import load_schedule
         sched = load_schedule(path)
