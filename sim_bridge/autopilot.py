@@ -39,6 +39,7 @@ from companion.control.allocation import Allocator
 from companion.control.attitude import AttitudePID
 from companion.control.gains import ControllerGains
 from companion.control.geometric import GeometricController
+from companion.control.interface import Reference
 from companion.frames import quat_to_euler, quat_to_rows
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
@@ -438,8 +439,8 @@ class EmulatedAutopilot:
 
         if path == "position":
             ref = self._position_reference(t_s, state)
-            out = self.position_controller.update(t_s, state, ref)
-            rpm = np.asarray(out["rpm"], dtype=float)
+            rpm = np.asarray(self.position_controller.update(t_s, state, Reference(**ref)).rpm, dtype=float)
+            out = {"rpm": rpm}
         elif path == "attitude":
             rpm = self._attitude_rpm(dt, state, self.setpoint)
             out = {"rpm": rpm}
@@ -462,7 +463,7 @@ class EmulatedAutopilot:
             events.append(Event(SEV_INFO, "Disarmed by landing"))
             rpm = np.full(4, v.rpm_min)
         if not np.all(np.isfinite(rpm)):
-            rpm = np.asarray(self.position_controller.hover_output()["rpm"], dtype=float)
+            rpm = np.asarray(self.position_controller.hover_output().rpm, dtype=float)
         return rpm, events
 
     def _limit(self, ref: dict, state) -> dict:

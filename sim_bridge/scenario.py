@@ -253,13 +253,7 @@ _EXTRA_COLUMNS = (
     + [f"f_des_{i}_N" for i in range(3)] + [f"f_oscil_{i}_N" for i in range(3)]
     + [f"f_path_{i}_N" for i in range(3)] + [f"payload_ref_{i}_m" for i in range(3)]
     + ["saturated", "held"])
-_VEC_OUTPUTS = (("f_des_N", 17), ("f_oscil_N", 20), ("f_path_N", 23), ("payload_ref_position", 26))
-
-
-def _hold_reference(r0):
-    z = np.zeros(3)
-    return {"position": np.array(r0, dtype=float), "velocity": z, "acceleration": z, "jerk": z,
-            "snap": z, "maneuvering": False}
+_VEC_DIAGNOSTICS = (("f_des_N", 17), ("f_oscil_N", 20), ("f_path_N", 23))
 
 
 def _make_payload_source(scenario: Scenario, vehicle, noise):
@@ -331,6 +325,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         run early; ``metrics["stable"]`` is then False and ``error`` says why.
     """
     from companion.control.factory import make_controller
+    from companion.control.interface import Reference
     from companion.metrics import compute_metrics
     from sim_bridge.history import HistoryRecorder
     from sim_bridge.plant import Plant
@@ -366,7 +361,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     r0 = np.array(scenario.quad_position_m, dtype=float)
     if scheduler is not None:
         scheduler.start(r0)
-    hold_ref = _hold_reference(r0)
+    hold_ref = Reference.hold(r0)
 
     rate = scenario.controller_rate_hz
     tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
@@ -394,24 +389,27 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         meas = measure(t, state, out, sample)
         if k % outer_every == 0:
             if scheduler is not None:
-                ref = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
-                sample, maneuvering = ref.sample, ref.maneuvering
+                sched_out = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+                ref = Reference.from_scheduler(sched_out)
+                sample, maneuvering = sched_out.sample, sched_out.maneuvering
         out = ctrl.update(t, meas, ref)
         record = k % rec_every == 0 or k == n_ticks      # the final state is always recorded
         if record:
-            rp = sample.position if sample is not None else hold_ref["position"]
-            rv = sample.velocity if sample is not None else hold_ref["velocity"]
+            rp = sample.position if sample is not None else hold_ref.position
+            rv = sample.velocity if sample is not None else hold_ref.velocity
+            diag = out.diagnostics
             ex_row[0:3] = rp
             ex_row[3:6] = rv
-            ex_row[7] = out.get("ref_swing_angle_deg", 0.0)
+            ex_row[7] = diag.get("ref_swing_angle_deg", 0.0)
             ex_row[8] = maneuvering
-            ex_row[9:13] = out["rpm"]
-            ex_row[13] = out["thrust_N"]
-            ex_row[14:17] = out["moment_Nm"]
-            for name, o in _VEC_OUTPUTS:
-                ex_row[o:o + 3] = out.get(name, nan3)
-            ex_row[29] = bool(out.get("saturated", False))
-            ex_row[30] = bool(out.get("held", False))
+            ex_row[9:13] = out.rpm
+            ex_row[13] = out.thrust_N
+            ex_row[14:17] = out.moment_Nm
+            for name, o in _VEC_DIAGNOSTICS:
+                ex_row[o:o + 3] = diag.get(name, nan3)
+            ex_row[26:29] = out.payload_ref_position
+            ex_row[29] = out.saturated
+            ex_row[30] = out.held
             qp = state.quad_position
             ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
             rec.record(t, plant)
@@ -421,7 +419,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
             break
         try:
             for j in range(sub):
-                plant.step(dt_sub, out["rpm"])
+                plant.step(dt_sub, out.rpm)
                 if record and j + 1 < sub:
                     qp = plant.state.quad_position
                     ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])

@@ -2,6 +2,9 @@
 import math
 
 import numpy as np
+from dataclasses import replace
+
+from companion.control.interface import ControlOutput, Reference
 import pytest
 
 from companion.control.factory import make_controller
@@ -21,8 +24,7 @@ def _meas(**kw):
     return m
 
 
-REF = {"position": np.zeros(3), "velocity": np.zeros(3), "acceleration": np.zeros(3),
-       "jerk": np.zeros(3), "snap": np.zeros(3), "maneuvering": False}
+REF = Reference.hold(np.zeros(3))
 
 
 @pytest.mark.parametrize("variant", ["A", "B", "C"])
@@ -31,13 +33,13 @@ def test_hover_equilibrium(variant):
     zero moment, level desired attitude."""
     c = GeometricController(VEH, ControllerGains(), variant=variant, model_scale=0.9)
     out = c.update(0.0, _meas(), REF)
-    assert out["thrust_N"] == pytest.approx(0.9 * (1.35 + 0.4) * 9.8, rel=1e-12)
-    np.testing.assert_allclose(out["moment_Nm"], 0.0, atol=1e-12)
-    np.testing.assert_allclose(out["q_des"], [1, 0, 0, 0], atol=1e-15)
-    np.testing.assert_allclose(out["f_oscil_N"], 0.0, atol=1e-15)
-    assert not out["saturated"] and not out["held"]
-    assert out["rpm"].shape == (4,) and np.allclose(out["rpm"], out["rpm"][0])
-    np.testing.assert_allclose(out["motor_thrust_N"].sum(), out["thrust_N"], rtol=1e-12)
+    assert out.thrust_N == pytest.approx(0.9 * (1.35 + 0.4) * 9.8, rel=1e-12)
+    np.testing.assert_allclose(out.moment_Nm, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out.q_des, [1, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(out.diagnostics["f_oscil_N"], 0.0, atol=1e-15)
+    assert not out.saturated and not out.held
+    assert out.rpm.shape == (4,) and np.allclose(out.rpm, out.rpm[0])
+    np.testing.assert_allclose(out.motor_thrust_N.sum(), out.thrust_N, rtol=1e-12)
 
 
 def test_b_equals_c_when_not_maneuvering():
@@ -50,8 +52,12 @@ def test_b_equals_c_when_not_maneuvering():
                   payload_position=np.array([0.3, -0.1, 1.1]) + rng.normal(size=3) * 0.05,
                   payload_velocity=rng.normal(size=3))
         ob, oc = b.update(0.01 * k, m, REF), c.update(0.01 * k, m, REF)
-        for key in ob:
-            np.testing.assert_array_equal(ob[key], oc[key])
+        for f in ControlOutput.ARRAY_FIELDS:
+            np.testing.assert_array_equal(getattr(ob, f[0]), getattr(oc, f[0]))
+        assert (ob.thrust_N, ob.thrust_normalized, ob.held, ob.saturated) == \
+            (oc.thrust_N, oc.thrust_normalized, oc.held, oc.saturated)
+        for key in ob.diagnostics:
+            np.testing.assert_array_equal(ob.diagnostics[key], oc.diagnostics[key])
 
 
 def test_swing_feedback_switch():
@@ -60,25 +66,25 @@ def test_swing_feedback_switch():
     m = _meas(payload_position=np.array([0.4, 0.0, 1.0]), payload_velocity=np.array([1.0, 0, 0]))
     a = make_controller("A", VEH).update(0.0, m, REF)
     c = make_controller("C", VEH).update(0.0, m, REF)
-    np.testing.assert_allclose(a["f_oscil_N"], 0.0)
-    assert c["f_oscil_N"][0] > 0
+    np.testing.assert_allclose(a.diagnostics["f_oscil_N"], 0.0)
+    assert c.diagnostics["f_oscil_N"][0] > 0
     no_payload = {k: v for k, v in m.items() if not k.startswith("payload")}
     a2 = make_controller("A", VEH).update(0.0, no_payload, REF)
-    assert not a2["held"]
-    np.testing.assert_array_equal(a2["rpm"], a["rpm"])
+    assert not a2.held
+    np.testing.assert_array_equal(a2.rpm, a.rpm)
 
 
 def test_prediction_only_in_c():
     """Sec. 3.4.2: only C predicts a swinging payload reference during a maneuver."""
-    ref = dict(REF, acceleration=np.array([2.0, 0, 0]), maneuvering=True)
+    ref = replace(REF, acceleration=np.array([2.0, 0, 0]), maneuvering=True)
     outs = {}
     for v in "BC":
         ctl = make_controller(v, VEH)
         for k in range(60):
             outs[v] = ctl.update(0.01 * k, _meas(), ref)
-    assert outs["B"]["ref_swing_angle_deg"] == 0.0
-    assert outs["C"]["ref_swing_angle_deg"] > 3.0
-    assert outs["C"]["payload_ref_position"][0] < 0   # the payload lags behind
+    assert outs["B"].diagnostics["ref_swing_angle_deg"] == 0.0
+    assert outs["C"].diagnostics["ref_swing_angle_deg"] > 3.0
+    assert outs["C"].payload_ref_position[0] < 0   # the payload lags behind
 
 
 @pytest.mark.parametrize("bad", [
@@ -93,21 +99,21 @@ def test_invalid_measurement_holds_last_command(bad):
     command is held and flagged, and before any valid update a hover command is held."""
     c = make_controller("C", VEH)
     first = c.update(0.0, _meas(**bad), REF)
-    assert first["held"]
-    assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in first.values())
+    assert first.held
+    assert first.problems() == []
     good = c.update(0.01, _meas(quad_position=np.array([0.1, 0, 0])), REF)
-    assert not good["held"]
+    assert not good.held
     held = c.update(0.02, _meas(**bad), REF)
-    assert held["held"]
-    np.testing.assert_array_equal(held["rpm"], good["rpm"])
-    assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in held.values())
+    assert held.held
+    np.testing.assert_array_equal(held.rpm, good.rpm)
+    assert held.problems() == []
 
 
 def test_invalid_reference_holds():
     """A reference with NaN is treated like a bad measurement (held, finite)."""
     c = make_controller("C", VEH)
-    out = c.update(0.0, _meas(), dict(REF, position=np.array([np.nan, 0, 0])))
-    assert out["held"] and np.all(np.isfinite(out["rpm"]))
+    out = c.update(0.0, _meas(), replace(REF, position=np.array([np.nan, 0, 0])))
+    assert out.held and np.all(np.isfinite(out.rpm))
 
 
 def test_factory_rejects_unknown():
@@ -120,9 +126,9 @@ def test_bad_shapes_and_yaw_hold():
     """Malformed inputs (2-D arrays, NaN yaw) are invalid input: held, never NaN."""
     c = make_controller("C", VEH)
     out = c.update(0.0, _meas(quad_position=np.zeros((3, 3))), REF)
-    assert out["held"] and np.all(np.isfinite(out["rpm"]))
-    out = c.update(0.0, _meas(), dict(REF, yaw_rad=float("nan")))
-    assert out["held"] and np.all(np.isfinite(out["rpm"]))
+    assert out.held and np.all(np.isfinite(out.rpm))
+    out = c.update(0.0, _meas(), replace(REF, yaw_rad=float("nan")))
+    assert out.held and np.all(np.isfinite(out.rpm))
 
 
 def test_multirate_holds_outer_stages():
@@ -131,10 +137,10 @@ def test_multirate_holds_outer_stages():
     c = GeometricController(VEH, ControllerGains(), variant="C", rate_hz=100.0, attitude_rate_hz=1000.0)
     o0 = c.update(0.0, _meas(), REF)
     o1 = c.update(0.001, _meas(quad_position=np.array([0.5, 0, 0]), quad_body_rate=np.array([0.3, 0, 0])), None)
-    np.testing.assert_array_equal(o0["f_des_N"], o1["f_des_N"])
-    assert o1["moment_Nm"][0] < 0 and not o1["held"]
+    np.testing.assert_array_equal(o0.diagnostics["f_des_N"], o1.diagnostics["f_des_N"])
+    assert o1.moment_Nm[0] < 0 and not o1.held
     o2 = c.update(0.010, _meas(quad_position=np.array([0.5, 0, 0])), REF)
-    assert o2["f_des_N"][0] < o0["f_des_N"][0]     # the position error acts at the next outer tick
+    assert o2.diagnostics["f_des_N"][0] < o0.diagnostics["f_des_N"][0]     # the position error acts at the next outer tick
 
 
 def _hover_attitude_mode(variant, cable_length_m, rate_hz, gains=None):
@@ -165,7 +171,7 @@ def _hover_attitude_mode(variant, cable_length_m, rate_hz, gains=None):
         m = {k: np.array(getattr(s, k)) for k in ("quad_position", "quad_velocity", "quad_quaternion",
                                                   "quad_body_rate", "payload_position", "payload_velocity")}
         out = ctrl.update(1.0, m, REF)
-        plant.step(T, out["rpm"])
+        plant.step(T, out.rpm)
         return np.concatenate([plant.state_vector[:26], ctrl.position.e_int, ctrl.attitude.e_i])
 
     z0 = np.concatenate([x0[:26], [0.0, 0.0, eint_z], [0.0, 0.0, 0.0]])

@@ -184,12 +184,13 @@ def test_fallback_makes_oscillation_error_zero(pelican):
     _, _, ok = src.measurement(0.2, z, z, [1, 0, 0, 0], z)
     assert ok
     ref = Ref(np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0]))
-    out = {"payload_ref_position": np.array([0.8, 0.1, 1.0]), "payload_ref_velocity": np.array([2.1, 0.3, 0.0])}
+    Out = namedtuple("Out", "payload_ref_position payload_ref_velocity")
+    out = Out(np.array([0.8, 0.1, 1.0]), np.array([2.1, 0.3, 0.0]))
     r_q, v_q = np.array([1.1, -0.2, 0.05]), np.array([1.9, 0.1, 0.0])
     pos, vel, ok = src.measurement(0.6, r_q, v_q, [1, 0, 0, 0], z, out, ref)
     assert not ok and src.events == [(0.6, "lost")]
     c, cd = pos - r_q, vel - v_q
-    c_des, cd_des = out["payload_ref_position"] - ref.position, out["payload_ref_velocity"] - ref.velocity
+    c_des, cd_des = out.payload_ref_position - ref.position, out.payload_ref_velocity - ref.velocity
     ch, chd = c / np.linalg.norm(c), c_des / np.linalg.norm(c_des)
     chdot = cd / np.linalg.norm(c) - c * (c @ cd) / np.linalg.norm(c) ** 3
     eps_p = np.cross(ch, np.cross(ch, chd))

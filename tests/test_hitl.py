@@ -5,6 +5,7 @@ so with the same physics the MAVLink path may only add sampling and latency."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 
 import numpy as np
@@ -131,7 +132,7 @@ def test_nonfinite_command_is_never_sent(monkeypatch):
             out = orig(t, meas, ref)
             calls["n"] += 1
             if calls["n"] % 50 == 0:
-                out = dict(out, rpm=np.full(4, math.nan))
+                out = dataclasses.replace(out, rpm=np.full(4, math.nan))
             return out
         return update
 

@@ -9,6 +9,9 @@ import math
 import warnings
 
 import numpy as np
+from dataclasses import replace
+
+from companion.control.interface import Reference
 import pytest
 import scipy.integrate
 import scipy.linalg
@@ -208,8 +211,7 @@ def _hover_meas(vehicle, yaw=0.0, rel_v=(0.0, 0.0, 0.0), pos=(0.0, 0.0, 0.0)):
             "payload_velocity": np.array(rel_v, float)}
 
 
-_HOLD = {"position": np.zeros(3), "velocity": np.zeros(3), "acceleration": np.zeros(3),
-         "jerk": np.zeros(3), "snap": np.zeros(3), "maneuvering": False}
+_HOLD = Reference.hold(np.zeros(3))
 
 
 def test_qp_solution_is_the_constrained_optimum(vehicle):
@@ -241,9 +243,9 @@ def test_qp_solution_is_the_constrained_optimum(vehicle):
                                   jac=lambda v: H @ v + q, method="trust-constr", bounds=bounds,
                                   constraints=cons, options=dict(gtol=1e-12, xtol=1e-12, maxiter=5000))
     z = res.x
-    assert out["solver_status"] == "solved"
-    assert np.allclose(out["motor_thrust_N"], z[:4], atol=2e-4)
-    assert out["rate_limited"]                     # the disturbance drives all motors to the rate bound
+    assert out.diagnostics["solver_status"] == "solved"
+    assert np.allclose(out.motor_thrust_N, z[:4], atol=2e-4)
+    assert out.diagnostics["rate_limited"]                     # the disturbance drives all motors to the rate bound
 
 
 def test_thrust_to_rpm_and_bounds(vehicle):
@@ -251,13 +253,13 @@ def test_thrust_to_rpm_and_bounds(vehicle):
     rate bound (f_max - f_min) dt / 1 s of the model's hover thrust."""
     c = MPCController(vehicle, "D")
     out = c.update(0.0, _hover_meas(vehicle, rel_v=(-2, -1, 0)), _HOLD)
-    f = out["motor_thrust_N"]
-    assert np.allclose(vehicle.k_t_N_per_rpm2 * out["rpm"] ** 2, f, rtol=1e-12)
-    assert np.all(out["rpm"] >= vehicle.rpm_min) and np.all(out["rpm"] <= vehicle.rpm_max)
+    f = out.motor_thrust_N
+    assert np.allclose(vehicle.k_t_N_per_rpm2 * out.rpm ** 2, f, rtol=1e-12)
+    assert np.all(out.rpm >= vehicle.rpm_min) and np.all(out.rpm <= vehicle.rpm_max)
     du = (vehicle.thrust_max_N - vehicle.thrust_min_N) * 0.01 / 1.0
     assert c.du_max_N == pytest.approx(du)
     assert np.all(np.abs(f - c.u_eq) <= du * (1 + 1e-12))
-    assert np.isclose(out["thrust_N"], f.sum())
+    assert np.isclose(out.thrust_N, f.sum())
 
 
 def test_failure_holds_last_command_and_counts(vehicle):
@@ -268,9 +270,9 @@ def test_failure_holds_last_command_and_counts(vehicle):
         warnings.simplefilter("always")
         o1 = c.update(0.0, _hover_meas(vehicle, rel_v=(-2, -1, 0)), _HOLD)
         o2 = c.update(0.01, _hover_meas(vehicle, rel_v=(-2, -1, 0)), _HOLD)
-    assert o1["held"] and o2["held"] and o2["qp_failures"] == 2
-    assert o1["solver_status"] != "solved"
-    assert np.allclose(o1["motor_thrust_N"], c.u_eq)
+    assert o1.held and o2.held and o2.diagnostics["qp_failures"] == 2
+    assert o1.diagnostics["solver_status"] != "solved"
+    assert np.allclose(o1.motor_thrust_N, c.u_eq)
     assert sum("holding the last command" in str(x.message) for x in w) == 1
     c2 = MPCController(vehicle, "E")
     good = c2.update(0.0, _hover_meas(vehicle), _HOLD)
@@ -278,10 +280,8 @@ def test_failure_holds_last_command_and_counts(vehicle):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         o = c2.update(0.01, bad_meas, _HOLD)
-    assert o["held"] and np.allclose(o["rpm"], good["rpm"])
-    for v in o.values():
-        if isinstance(v, (float, np.ndarray)):
-            assert np.all(np.isfinite(v))
+    assert o.held and np.allclose(o.rpm, good.rpm)
+    assert o.problems() == []
 
 
 def test_settings_file_errors_name_the_key(tmp_path):
@@ -337,7 +337,7 @@ def _plant_yaw_run(vehicle, yaw0, seconds, flip_yaw_row=False, **options):
     yaws = []
     for k in range(int(seconds * 100)):
         out = c.update(k * 0.01, plant.state.as_dict(), _HOLD)
-        plant.step(0.01, out["rpm"])
+        plant.step(0.01, out.rpm)
         yaws.append(quat_to_euler(plant.state.quad_quaternion)[2])
     return np.abs(np.array(yaws))
 
@@ -366,7 +366,7 @@ def test_d_equals_e_without_a_maneuver(vehicle):
     e = MPCController(vehicle, "E")
     m = _hover_meas(vehicle, rel_v=(-2, -1, 0), pos=(0.1, 0.0, 0.0))
     od, oe = d.update(0.0, m, _HOLD), e.update(0.0, m, _HOLD)
-    assert np.array_equal(od["motor_thrust_N"], oe["motor_thrust_N"])
+    assert np.array_equal(od.motor_thrust_N, oe.motor_thrust_N)
 
 
 def test_controller_d_cable_reference_follows_swing_prediction(vehicle):
@@ -381,11 +381,10 @@ def test_controller_d_cable_reference_follows_swing_prediction(vehicle):
     angles = []
     for k in range(120):
         s = traj.sample(k * 0.01)
-        ref = {"position": s.position, "velocity": s.velocity, "acceleration": s.acceleration,
-               "jerk": s.jerk, "snap": s.snap, "maneuvering": True}
+        ref = Reference.from_sample(s, maneuvering=True)
         m = _hover_meas(vehicle, pos=s.position)
-        angles.append((d.update(k * 0.01, m, ref)["ref_swing_angle_deg"],
-                       e.update(k * 0.01, m, ref)["ref_swing_angle_deg"]))
+        angles.append((d.update(k * 0.01, m, ref).diagnostics["ref_swing_angle_deg"],
+                       e.update(k * 0.01, m, ref).diagnostics["ref_swing_angle_deg"]))
     angles = np.array(angles)
     assert angles[:, 0].max() > 1.0 and np.all(angles[:, 1] == 0.0)
 
@@ -402,11 +401,11 @@ def test_heading_invariance(vehicle):
         plant.reset(quad_quaternion=euler_to_quat(0.0, 0.0, psi),
                     payload_relative_velocity=rot @ np.array([-1.0, -0.5, 0.0]))
         c = MPCController(vehicle, "D")
-        ref = dict(_HOLD, yaw_rad=psi)
+        ref = replace(_HOLD, yaw_rad=psi)
         sw, pos = [], []
         for k in range(200):
             out = c.update(k * 0.01, plant.state.as_dict(), ref)
-            plant.step(0.01, out["rpm"])
+            plant.step(0.01, out.rpm)
             sw.append(plant.swing_angle_deg())
             pos.append(rot.T @ plant.state.quad_position)
         hist.append((np.array(sw), np.array(pos)))

@@ -175,7 +175,7 @@ def test_command_from_state_at_t_is_applied_over_the_next_period(monkeypatch):
 
     def update(self, t, m, r):
         out = update0(self, t, m, r)
-        cmds[round(t, 9)] = out["rpm"].copy()
+        cmds[round(t, 9)] = out.rpm.copy()
         return out
 
     def step(self, dt, rpm):

@@ -12,6 +12,7 @@ import numpy as np
 
 def _step_times(n: int) -> list[float]:
     from companion.control.factory import make_controller
+    from companion.control.interface import Reference
     from companion.params import VehicleParams
     from companion.shaping import make_shaper
     from companion.trajectory import plan
@@ -27,9 +28,7 @@ def _step_times(n: int) -> list[float]:
             "payload_position": np.array([0.1, 0.05, 1.2]), "payload_velocity": np.array([6.2, 0.1, 0.0])}
     times = []
     for k in range(n):
-        ref = {"position": refs[k % 700].position, "velocity": refs[k % 700].velocity,
-               "acceleration": refs[k % 700].acceleration, "jerk": refs[k % 700].jerk,
-               "snap": refs[k % 700].snap, "maneuvering": True}
+        ref = Reference.from_sample(refs[k % 700], maneuvering=True)
         t0 = time.perf_counter()
         ctl.update(0.01 * k, meas, ref)
         times.append(time.perf_counter() - t0)

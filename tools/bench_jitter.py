@@ -18,6 +18,7 @@ async def _run_loop(rate_hz: float, seconds: float) -> dict:
     from companion.control.factory import make_controller
     from companion.estimation.camera import CameraPayloadSource
     from companion.mavlink.flight import RateLoop, RealtimeClock
+    from companion.control.interface import Reference
     from companion.params import VehicleParams
 
     vehicle = VehicleParams.from_toml()
@@ -26,7 +27,7 @@ async def _run_loop(rate_hz: float, seconds: float) -> dict:
     z = np.zeros(3)
     q = np.array([1.0, 0.0, 0.0, 0.0])
     src.camera_sample(0.0, 0.02, -0.01, z, z, q, z)
-    ref = {"position": z, "velocity": z, "acceleration": z, "jerk": z, "snap": z, "maneuvering": False}
+    ref = Reference.hold(z)
     loop = RateLoop(RealtimeClock(), rate_hz)
     n = int(seconds * rate_hz)
     for _ in range(n):

@@ -18,6 +18,7 @@ import numpy as np
 
 def _fly(sim: str, seconds: float | None = None):
     from companion.control.factory import make_controller
+    from companion.control.interface import Reference
     from sim_bridge.plant import Plant
     from sim_bridge.scenario import Scenario, builtin_path
 
@@ -36,13 +37,13 @@ def _fly(sim: str, seconds: float | None = None):
     for k in range(n):
         t = k * dt
         s = plant.state.as_dict()
-        ref = sched.reference(t, s["quad_position"], s["quad_velocity"])
+        ref = Reference.from_scheduler(sched.reference(t, s["quad_position"], s["quad_velocity"]))
         a = time.perf_counter()
         out = ctrl.update(t, s, ref)
         step_t[k] = time.perf_counter() - a
-        solve_t[k] = out["solve_time_s"]
-        iters[k] = out["qp_iterations"]
-        plant.step(dt, out["rpm"])
+        solve_t[k] = out.diagnostics["solve_time_s"]
+        iters[k] = out.diagnostics["qp_iterations"]
+        plant.step(dt, out.rpm)
     return setup, step_t, solve_t, iters, ctrl.qp_failures
 
 

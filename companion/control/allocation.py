@@ -121,6 +121,21 @@ def allocate(thrust_N: float, moment_Nm, vehicle: VehicleParams):
 
 
 # ----------------------------------------------------------------------------- ESC curve
+def normalized_thrust(thrust_N, vehicle: VehicleParams):
+    """Collective thrust [N] as a 0..1 fraction between all motors at ``Omega_min`` and all at ``Omega_max``.
+
+    ``(F - 4 k_t Omega_min^2) / (4 k_t (Omega_max^2 - Omega_min^2))`` (eqs. (3.48), (5.11)),
+    clipped to [0, 1]; SET_ATTITUDE_TARGET's thrust (``companion.mavlink.output_mapping``).
+    A float for a scalar, an array for an array.
+    """
+    lo, hi = 4.0 * vehicle.thrust_min_N, 4.0 * vehicle.thrust_max_N
+    if isinstance(thrust_N, (int, float)):
+        t = (float(thrust_N) - lo) / (hi - lo)
+        return 0.0 if t < 0.0 else (1.0 if t > 1.0 else (t if t == t else float("nan")))
+    t = np.clip((np.asarray(thrust_N, dtype=float) - lo) / (hi - lo), 0.0, 1.0)
+    return float(t) if t.ndim == 0 else t
+
+
 def pwm_from_rpm(rpm, coefficients):
     """ESC pulse width [us] for a rotor speed: ``PWM = a RPM^2 + b RPM + c``, eq. (5.13).
 

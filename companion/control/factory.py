@@ -2,8 +2,9 @@
 
 A, B and C are the geometric controller of ch. 3 (``GeometricController``);
 D and E are the MPC controllers of ch. 4 (``companion.control.mpc``, imported
-only when asked for). All share ``reset(t_s, measurement, reference=None)`` and
-``update(t_s, measurement, reference) -> dict``.
+only when asked for). All satisfy ``companion.control.interface.Controller``:
+``reset(t_s, measurement=None, reference=None)`` and
+``update(t_s, measurement, reference: Reference) -> ControlOutput``.
 """
 from __future__ import annotations
 
@@ -24,9 +25,12 @@ def make_controller(name: str, vehicle, *, model_scale: float = 0.9, rate_hz: fl
     rate_hz : float
         Controller rate [Hz].
     gains : ControllerGains or path, optional
-        Geometric-controller gains (Table 3.2 if None); ignored by D/E unless they use it.
+        Table 3.2 gains of the geometric controller (A-C; Table 3.2 if None). D and E
+        do not take them (their tuning is the MPC weight file), so they are not passed on.
     **options
-        Passed to the controller's constructor.
+        Keyword arguments of that controller's constructor (``GeometricController``:
+        ``swing_period_s``, ``pendulum_length_m``, ``attitude_rate_hz``; ``MPCController``:
+        ``weights``, ``horizon``, ...). An option the controller does not take is a ``TypeError``.
     """
     key = str(name).strip().upper()
     if key in ("A", "B", "C"):
@@ -38,7 +42,5 @@ def make_controller(name: str, vehicle, *, model_scale: float = 0.9, rate_hz: fl
                                    rate_hz=rate_hz, **options)
     if key in ("D", "E"):
         from companion.control.mpc import MPCController
-        if gains is not None:
-            options.setdefault("gains", gains)
         return MPCController(vehicle, variant=key, model_scale=model_scale, rate_hz=rate_hz, **options)
     raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")

@@ -25,10 +25,11 @@ import math
 
 import numpy as np
 
-from companion.control.allocation import Allocator
+from companion.control.allocation import Allocator, normalized_thrust
 from companion.control.attitude import AttitudePID, desired_attitude_scalar
 from companion.control.flatness import flat_state
 from companion.control.gains import ControllerGains
+from companion.control.interface import ControlOutput, Reference, finite_vector
 from companion.control.oscillation import oscillation_force_scalar
 from companion.control.position import PositionPID
 from companion.control.swing_prediction import SwingPredictor
@@ -36,92 +37,12 @@ from companion.frames import quat_to_rows
 from companion.params import VehicleParams
 
 VARIANTS = ("A", "B", "C")
-_QUAD_KEYS = ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate")
-_PAYLOAD_KEYS = ("payload_position", "payload_velocity")
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
 def _vec(m, key, n):
     """Measurement entry as a list of n finite floats, or None if missing / bad."""
-    v = m.get(key) if hasattr(m, "get") else getattr(m, key, None)
-    if v is None:
-        return None
-    try:
-        lst = v.tolist() if hasattr(v, "tolist") else list(v)
-    except TypeError:
-        return None
-    if len(lst) != n:
-        return None
-    try:
-        for x in lst:
-            if not math.isfinite(x):
-                return None
-    except TypeError:
-        return None
-    return lst
-
-
-def parse_reference(reference):
-    """Normalise a reference to (pos, vel, acc, jerk, snap, yaw, yaw_rate, yaw_acc, maneuvering).
-
-    Accepts a ``TrajectorySample``-like object (fields ``position`` ... ``snap``),
-    a scheduler output with ``.sample`` and ``.maneuvering``, or a dict with the
-    same keys plus optional ``yaw_rad``, ``yaw_rate_rad_s``, ``yaw_acc_rad_s2`` and
-    ``maneuvering``. Missing jerk/snap/acceleration are zero; a missing
-    ``maneuvering`` flag means True (the prediction is then simply driven by the
-    reference acceleration, and stays at rest while that is zero).
-    """
-    if reference is None:
-        raise ValueError("reference is required")
-    maneuvering = True
-    src = reference
-    extra = reference
-    if hasattr(reference, "sample") and not isinstance(reference, dict):
-        src = reference.sample
-        maneuvering = bool(getattr(reference, "maneuvering", True))
-    if isinstance(extra, dict):
-        maneuvering = bool(extra.get("maneuvering", True))
-
-    def get(obj, key, default=None):
-        if isinstance(obj, dict):
-            return obj.get(key, default)
-        return getattr(obj, key, default)
-
-    out = []
-    for key in ("position", "velocity", "acceleration", "jerk", "snap"):
-        v = get(src, key)
-        if v is None:
-            if key in ("position", "velocity"):
-                raise ValueError(f"reference: missing {key!r}")
-            out.append(_ZERO3)
-            continue
-        try:
-            lst = v.tolist() if hasattr(v, "tolist") else list(v)
-            ok = len(lst) == 3 and all(math.isfinite(x) for x in lst)
-        except TypeError:
-            ok = False
-        if not ok:
-            raise ValueError(f"reference: {key!r} must be 3 finite numbers, got {v!r}")
-        out.append(lst)
-    yaw = get(extra, "yaw_rad", None)
-    if yaw is None:
-        yaw = get(src, "yaw_rad", 0.0)
-    yaw_rate = get(extra, "yaw_rate_rad_s", None)
-    if yaw_rate is None:
-        yaw_rate = get(src, "yaw_rate_rad_s", 0.0)
-    yaw_acc = get(extra, "yaw_acc_rad_s2", None)
-    if yaw_acc is None:
-        yaw_acc = get(src, "yaw_acc_rad_s2", 0.0)
-    yaws = []
-    for name, val in (("yaw_rad", yaw), ("yaw_rate_rad_s", yaw_rate), ("yaw_acc_rad_s2", yaw_acc)):
-        try:
-            f = float(val or 0.0)
-        except (TypeError, ValueError):
-            f = math.nan
-        if not math.isfinite(f):
-            raise ValueError(f"reference: {name!r} must be a finite number, got {val!r}")
-        yaws.append(f)
-    return (*out, *yaws, maneuvering)
+    return finite_vector(m.get(key) if hasattr(m, "get") else getattr(m, key, None), n)
 
 
 class GeometricController:
@@ -201,38 +122,35 @@ class GeometricController:
         self._t_outer = None
         self._outer = None
 
-    def hover_output(self) -> dict:
+    def hover_output(self) -> ControlOutput:
         """Safe command used before any valid update: model weight, zero moment."""
-        rpm, f, m, sat = self.allocator.allocate(self.model_mass_kg * self.g, 0.0, 0.0, 0.0)
-        zero = np.zeros(3)
-        return self._pack(rpm, f, m, sat, (0.0, 0.0, -self.model_mass_kg * self.g), _ZERO3, _ZERO3,
-                          (1.0, 0.0, 0.0, 0.0), _ZERO3, zero, zero, 0.0, held=True)
+        w = self.model_mass_kg * self.g
+        rpm, f, m, sat = self.allocator.allocate(w, 0.0, 0.0, 0.0)
+        return self._pack(rpm, f, m, sat, w, (0.0, 0.0, -w), _ZERO3, _ZERO3,
+                          (1.0, 0.0, 0.0, 0.0), _ZERO3, _ZERO3, _ZERO3, 0.0, held=True)
 
-    def _pack(self, rpm, f, m, sat, fdes, fosc, fpath, q, wff, rdp, vdp, ref_angle, held):
+    def _pack(self, rpm, f, m, sat, thrust_des, fdes, fosc, fpath, q, wff, rdp, vdp, ref_angle, held) -> ControlOutput:
         kt = self.allocator.kt
-        return {
-            "rpm": np.array(rpm),
-            "thrust_N": f,
-            "moment_Nm": np.array(m),
-            "motor_thrust_N": np.array((kt * rpm[0] ** 2, kt * rpm[1] ** 2, kt * rpm[2] ** 2, kt * rpm[3] ** 2)),
-            "f_des_N": np.array(fdes),
-            "f_oscil_N": np.array(fosc),
-            "f_path_N": np.array(fpath),
-            "q_des": np.array(q),
-            "body_rate_des_rad_s": np.array(wff),
-            "payload_ref_position": np.array(rdp),
-            "payload_ref_velocity": np.array(vdp),
-            "ref_swing_angle_deg": ref_angle,
-            "saturated": bool(sat),
-            "held": bool(held),
-        }
+        return ControlOutput(
+            rpm=np.array(rpm),
+            thrust_N=float(f),
+            moment_Nm=np.array(m),
+            motor_thrust_N=np.array((kt * rpm[0] ** 2, kt * rpm[1] ** 2, kt * rpm[2] ** 2, kt * rpm[3] ** 2)),
+            q_des=np.array(q),
+            body_rate_des_rad_s=np.array(wff),
+            thrust_normalized=normalized_thrust(float(thrust_des), self.vehicle),
+            payload_ref_position=np.array(rdp),
+            payload_ref_velocity=np.array(vdp),
+            held=bool(held),
+            saturated=bool(sat),
+            diagnostics={"f_des_N": np.array(fdes), "f_oscil_N": np.array(fosc), "f_path_N": np.array(fpath),
+                         "ref_swing_angle_deg": float(ref_angle)},
+        )
 
-    def _hold(self) -> dict:
+    def _hold(self) -> ControlOutput:
         if self._last is None:
             return self.hover_output()
-        out = dict(self._last)
-        out["held"] = True
-        return out
+        return self._last.as_held()
 
     # ------------------------------------------------------------------
     def _outer_stages(self, t_s, measurement, reference, r, v):
@@ -242,10 +160,14 @@ class GeometricController:
             vp = _vec(measurement, "payload_velocity", 3)
             if rp is None or vp is None:
                 return None
-        try:
-            rd, vd, ad, jd, sd, yaw, yaw_rate, yaw_acc, maneuvering = parse_reference(reference)
-        except ValueError:
+        if not isinstance(reference, Reference):
+            raise TypeError(f"reference must be a companion.control.interface.Reference, got {type(reference).__name__}")
+        vecs = reference.vectors()
+        if vecs is None or not reference.yaws_finite():
             return None
+        rd, vd, ad, jd, sd = vecs
+        yaw, yaw_rate, yaw_acc = reference.yaw_rad, reference.yaw_rate_rad_s, reference.yaw_acc_rad_s2
+        maneuvering = reference.maneuvering
         if self._t_outer is None:
             dt = self.dt_nominal
         else:
@@ -286,7 +208,7 @@ class GeometricController:
             wff, wdff = _ZERO3, _ZERO3
         return fdes, fosc, fpath, rdp, vdp, ref_angle, yaw, wff, wdff
 
-    def update(self, t_s: float, measurement, reference) -> dict:
+    def update(self, t_s: float, measurement, reference: Reference | None) -> ControlOutput:
         """One control step (all stages of Fig. 3.2).
 
         Parameters
@@ -297,18 +219,18 @@ class GeometricController:
             ``quad_position``, ``quad_velocity`` (NED, m, m/s), ``quad_quaternion``
             (w, x, y, z body-to-NED), ``quad_body_rate`` (rad/s, FRD),
             ``payload_position``, ``payload_velocity`` (m, m/s).
-        reference : TrajectorySample | scheduler output | dict
-            See :func:`parse_reference`.
+        reference : Reference
+            May be None on the calls between outer ticks of a multirate controller.
 
         Returns
         -------
-        dict
-            ``rpm`` (4,) [RPM], ``thrust_N``, ``moment_Nm`` (3,) (achieved after
-            saturation), ``motor_thrust_N`` (4,), ``f_des_N``, ``f_oscil_N``
-            (= k^oscil f^oscil), ``f_path_N`` (= k^path f^path) (3,) [N], ``q_des`` (4,),
-            ``body_rate_des_rad_s`` (omega^Qdf, (3,)), ``payload_ref_position``,
-            ``payload_ref_velocity`` (3,), ``ref_swing_angle_deg``, ``saturated``,
-            ``held`` (True: invalid input, the last safe command is repeated).
+        ControlOutput
+            ``rpm``, ``thrust_N``, ``moment_Nm`` (achieved after saturation),
+            ``q_des``, ``body_rate_des_rad_s`` (omega^Qdf), ``thrust_normalized``
+            (of F^thrust, eq. (3.38)), ``payload_ref_position``/``velocity``,
+            ``held`` (True: invalid input, the last safe command is repeated),
+            ``saturated``; ``diagnostics``: ``f_des_N``, ``f_oscil_N`` (= k^oscil f^oscil),
+            ``f_path_N`` (= k^path f^path) [N], ``ref_swing_angle_deg``.
         """
         t_s = float(t_s)
         r = _vec(measurement, "quad_position", 3)
@@ -350,7 +272,7 @@ class GeometricController:
 
         self._t_prev = t_s
         kp, ko = self.position.k_path, self.position.k_oscil
-        out = self._pack(rpm, f_ach, m_ach, sat, fdes, (ko * fosc[0], ko * fosc[1], ko * fosc[2]),
+        out = self._pack(rpm, f_ach, m_ach, sat, thrust, fdes, (ko * fosc[0], ko * fosc[1], ko * fosc[2]),
                          (kp * fpath[0], kp * fpath[1], kp * fpath[2]), qdes, wff, rdp, vdp, ref_angle,
                          held=False)
         self._last = out

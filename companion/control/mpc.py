@@ -77,7 +77,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from companion.control import mpc_model as mm
-from companion.control.geometric import parse_reference
+from companion.control.allocation import normalized_thrust
+from companion.control.flatness import flat_state
+from companion.control.interface import ControlOutput, Reference
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
 from companion.config import FieldError, Reader, data_path, load_toml
@@ -256,19 +258,13 @@ class MPCController:
                  cable_origin: str = "attachment", reference_fn: Callable | None = None,
                  solver_time_limit_s: float | None = None, max_iter: int = 4000,
                  eps: float = 1e-6, yaw_error_limit_rad: float | None = 0.05,
-                 swing_period_s: float | None = None, pendulum_length_m: float | None = None,
-                 **unused: Any):
+                 swing_period_s: float | None = None, pendulum_length_m: float | None = None):
         import osqp  # noqa: F401  (imported here: keeps `slungload --help` light)
 
         if variant not in ("D", "E"):
             raise ValueError(f"variant must be 'D' or 'E', got {variant!r}")
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
             raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
-        if unused:
-            # factory options meant for other controllers (e.g. gains) are ignored, but say so
-            bad = sorted(k for k in unused if k not in ("gains",))
-            if bad:
-                raise ValueError(f"MPCController: unknown option(s) {', '.join(bad)}")
         settings = self._settings_from(weights)
         changes = {}
         if horizon is not None:
@@ -403,7 +399,7 @@ class MPCController:
         self._ref_fn_vectorized = None
 
     # -------------------------------------------------------------- interface
-    def reset(self, t_s: float, measurement: Mapping | None = None, reference: Any = None) -> None:
+    def reset(self, t_s: float = 0.0, measurement: Mapping | None = None, reference: Any = None) -> None:
         """Forget history; the last command becomes the model's hover thrust (eq. (4.18)).
 
         Parameters
@@ -423,21 +419,20 @@ class MPCController:
         self.holds = 0
         self._last_out = None
 
-    def _horizon_references(self, t_s, ref, raw=None):
+    def _horizon_references(self, t_s, ref: Reference):
         """Reference samples at ``t_s + i dt``, ``i = 0..N`` -> (pos, vel, acc) arrays (N+1, 3).
 
         Sources, in order: the reference source of :meth:`set_reference_source`;
-        the active trajectory of a scheduler output (``raw.trajectory`` sampled
-        at ``raw.t_maneuver_s + i dt``; a maneuver that becomes due inside the
-        horizon is not foreseen); the Taylor series of the current sample
-        ``ref`` (the parsed ``parse_reference`` tuple).
+        the reference's active trajectory (``ref.trajectory`` sampled
+        at ``ref.t_maneuver_s + i dt``; a maneuver that becomes due inside the
+        horizon is not foreseen); the Taylor series of the current sample ``ref``.
         """
         N = self.settings.prediction_steps
         steps = self.dt_s * np.arange(N + 1)
         times = t_s + steps
         fn = self._ref_fn
-        traj = getattr(raw, "trajectory", None) if fn is None else None
-        t_man = getattr(raw, "t_maneuver_s", None)
+        traj = ref.trajectory if fn is None else None
+        t_man = ref.t_maneuver_s
         if traj is not None and t_man is not None and hasattr(traj, "sample"):
             smp = traj.sample(float(t_man) + steps)
             return (np.asarray(smp[0], float), np.asarray(smp[1], float), np.asarray(smp[2], float))
@@ -458,7 +453,8 @@ class MPCController:
                     np.array([r[2] for r in rows], dtype=float))
         # Taylor extrapolation of the current sample
         tau = (times - t_s)[:, None]
-        p, v, a, j, s = (np.asarray(ref[k], float) for k in range(5))
+        p, v, a = np.asarray(ref.position, float), np.asarray(ref.velocity, float), np.asarray(ref.acceleration, float)
+        j, s = np.asarray(ref.jerk, float), np.asarray(ref.snap, float)
         pos = p + v * tau + a * tau ** 2 / 2 + j * tau ** 3 / 6 + s * tau ** 4 / 24
         vel = v + a * tau + j * tau ** 2 / 2 + s * tau ** 3 / 6
         acc = a + j * tau + s * tau ** 2 / 2
@@ -500,7 +496,7 @@ class MPCController:
             self._warned.add(key)
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
 
-    def update(self, t_s: float, measurement: Mapping, reference: Any) -> dict:
+    def update(self, t_s: float, measurement: Mapping, reference: Reference) -> ControlOutput:
         """One control step: build the references, solve the QP, apply the first move.
 
         Parameters
@@ -510,39 +506,40 @@ class MPCController:
         measurement : dict
             ``quad_position``, ``quad_velocity``, ``quad_quaternion`` (w, x, y, z),
             ``quad_body_rate``, ``payload_position``, ``payload_velocity`` (NED, SI).
-        reference : TrajectorySample-like
-            ``position``, ``velocity``, ``acceleration`` (``jerk``, ``snap`` for
-            extrapolation), optional ``yaw_rad`` and ``maneuvering``.
+        reference : Reference
+            Its ``trajectory`` (if any) is sampled over the horizon; else the sample is
+            extrapolated (``jerk``, ``snap``).
 
         Returns
         -------
-        dict
-            ``rpm`` (4,), ``thrust_N``, ``moment_Nm`` (3,), ``motor_thrust_N`` (4,),
-            ``f_des_N`` (3,) (commanded thrust vector in NED, measured attitude),
-            ``f_oscil_N``, ``f_path_N`` (zeros: no such split in an MPC), ``q_des``
-            (flat attitude at ``t_s``), ``payload_ref_position``, ``payload_ref_velocity``,
-            ``ref_swing_angle_deg``, ``saturated`` (a motor at a thrust bound),
-            ``rate_limited`` (a motor at the rate bound), ``held``, ``solver_status``,
+        ControlOutput
+            ``q_des`` and ``body_rate_des_rad_s`` are the flat attitude and body rates of
+            the reference at ``t_s`` (Appendix A), ``thrust_normalized`` that of the
+            commanded thrust; ``saturated``: a motor at a thrust bound. ``diagnostics``:
+            ``f_des_N`` (commanded thrust vector in NED, measured attitude), ``f_oscil_N``,
+            ``f_path_N`` (zeros: no such split in an MPC), ``ref_swing_angle_deg``,
+            ``rate_limited`` (a motor at the rate bound), ``solver_status``,
             ``solve_time_s``, ``qp_iterations``, ``qp_failures``, ``altitude_trim_N``.
         """
         t_s = float(t_s)
         s = self.settings
         N, nu = s.prediction_steps, mm.N_INPUTS
-        try:
-            ref = parse_reference(reference)
-        except (ValueError, TypeError):
-            ref = None
-        x = self._state_from_measurement(measurement) if ref is not None and math.isfinite(t_s) else None
+        if not isinstance(reference, Reference):
+            raise TypeError(f"reference must be a companion.control.interface.Reference, got {type(reference).__name__}")
+        vecs = reference.vectors() if reference.yaws_finite() else None
+        x = self._state_from_measurement(measurement) if vecs is not None and math.isfinite(t_s) else None
         if x is None:
-            reason = "measurement missing or non-finite" if ref is not None else "reference invalid"
+            reason = "measurement missing or non-finite" if vecs is not None else "reference invalid"
             self._warn_once("meas", f"MPC {self.variant}: {reason}; holding the last command")
             self.holds += 1
             return self._output(self._u_prev, held=True, status=reason, solve_time=0.0, iters=0)
-        rd, vd, ad = (np.asarray(ref[k], float) for k in range(3))
-        yaw_ref, maneuvering = ref[5], ref[8]
+        rd = np.asarray(reference.position, float)
+        vd = np.asarray(reference.velocity, float)
+        ad = np.asarray(reference.acceleration, float)
+        yaw_ref, maneuvering = reference.yaw_rad, reference.maneuvering
 
         # horizon references: trajectory, flat attitude (Appendix A), cable direction
-        pos, vel, acc = self._horizon_references(t_s, ref, reference)
+        pos, vel, acc = self._horizon_references(t_s, reference)
         eul = mm.flat_euler(acc, yaw_ref, self.model.gravity_m_s2)
         if self.variant == "D":
             # online swing prediction (3.28)-(3.33), the same model as Controller C ...
@@ -603,7 +600,8 @@ class MPCController:
         status = str(res.info.status)
         z = res.x
         self._t_prev = t_s
-        extra = dict(q_des=euler_to_quat(*eul[0]), rdp=rdp, vdp=vdp, ref_swing=ref_swing, x=x)
+        extra = dict(q_des=euler_to_quat(*eul[0]), w_des=self._flat_body_rate(reference), rdp=rdp, vdp=vdp,
+                     ref_swing=ref_swing, x=x)
         if status != "solved" or z is None or not np.all(np.isfinite(z[:nu])):
             self.qp_failures += 1
             self.holds += 1
@@ -619,8 +617,20 @@ class MPCController:
         return self._output(u0, held=False, status=status, solve_time=solve_time,
                             iters=int(res.info.iter), **extra)
 
-    def _output(self, u, held, status, solve_time, iters, q_des=None, rdp=None, vdp=None,
-                ref_swing=None, x=None) -> dict:
+    def _flat_body_rate(self, ref: Reference) -> np.ndarray:
+        """Body rates of the reference's flat state (Appendix A), the attitude-level feed-forward."""
+        a, j, s = ref.acceleration, ref.jerk, ref.snap
+        try:
+            _, _, _, w, _ = flat_state(float(a[0]), float(a[1]), float(a[2]), float(j[0]), float(j[1]),
+                                       float(j[2]), float(s[0]), float(s[1]), float(s[2]), ref.yaw_rad,
+                                       ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2, self.model.gravity_m_s2)
+        except ValueError:
+            return np.zeros(3)
+        w = np.asarray(w, dtype=float)
+        return w if np.all(np.isfinite(w)) else np.zeros(3)
+
+    def _output(self, u, held, status, solve_time, iters, q_des=None, w_des=None, rdp=None, vdp=None,
+                ref_swing=None, x=None) -> ControlOutput:
         """Map thrusts to RPM (f = k_t Omega^2, clipped to the motor limits) and pack the output."""
         u = np.asarray(u, dtype=float)
         kt = self.vehicle.k_t_N_per_rpm2
@@ -634,37 +644,44 @@ class MPCController:
         prev = self._last_out
         if q_des is None:
             if prev is not None:
-                q_des, rdp, vdp, ref_swing = (prev["q_des"], prev["payload_ref_position"],
-                                              prev["payload_ref_velocity"], prev["ref_swing_angle_deg"])
+                q_des, w_des, rdp, vdp = (prev.q_des, prev.body_rate_des_rad_s, prev.payload_ref_position,
+                                          prev.payload_ref_velocity)
+                ref_swing = prev.diagnostics["ref_swing_angle_deg"]
             else:
-                q_des, rdp, vdp, ref_swing = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 0.0
+                q_des, w_des, rdp, vdp, ref_swing = (np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3),
+                                                     np.zeros(3), 0.0)
+        thrust = float(wrench[0])
         if x is not None:
-            f_vec = -wrench[0] * euler_to_rotation(*x[6:9])[:, 2]
+            f_vec = -thrust * euler_to_rotation(*x[6:9])[:, 2]
         elif prev is not None:
-            f_vec = prev["f_des_N"] * (wrench[0] / prev["thrust_N"] if prev["thrust_N"] > 0 else 1.0)
+            f_vec = prev.diagnostics["f_des_N"] * (thrust / prev.thrust_N if prev.thrust_N > 0 else 1.0)
         else:
-            f_vec = np.array([0.0, 0.0, -wrench[0]])
-        out = {
-            "rpm": rpm,
-            "thrust_N": float(wrench[0]),
-            "moment_Nm": wrench[1:4].copy(),
-            "motor_thrust_N": u_act,
-            "f_des_N": np.asarray(f_vec, dtype=float),
-            "f_oscil_N": np.zeros(3),
-            "f_path_N": np.zeros(3),
-            "q_des": np.asarray(q_des, dtype=float),
-            "payload_ref_position": np.asarray(rdp, dtype=float),
-            "payload_ref_velocity": np.asarray(vdp, dtype=float),
-            "ref_swing_angle_deg": float(ref_swing),
-            "saturated": saturated,
-            "rate_limited": rate_limited,
-            "held": bool(held),
-            "solver_status": status,
-            "solve_time_s": float(solve_time),
-            "qp_iterations": int(iters),
-            "qp_failures": int(self.qp_failures),
-            "altitude_trim_N": float(self._alt_bias),
-        }
+            f_vec = np.array([0.0, 0.0, -thrust])
+        out = ControlOutput(
+            rpm=rpm,
+            thrust_N=thrust,
+            moment_Nm=wrench[1:4].copy(),
+            motor_thrust_N=u_act,
+            q_des=np.asarray(q_des, dtype=float),
+            body_rate_des_rad_s=np.asarray(w_des, dtype=float),
+            thrust_normalized=normalized_thrust(thrust, self.vehicle),
+            payload_ref_position=np.asarray(rdp, dtype=float),
+            payload_ref_velocity=np.asarray(vdp, dtype=float),
+            held=bool(held),
+            saturated=saturated,
+            diagnostics={
+                "f_des_N": np.asarray(f_vec, dtype=float),
+                "f_oscil_N": np.zeros(3),
+                "f_path_N": np.zeros(3),
+                "ref_swing_angle_deg": float(ref_swing),
+                "rate_limited": rate_limited,
+                "solver_status": status,
+                "solve_time_s": float(solve_time),
+                "qp_iterations": int(iters),
+                "qp_failures": int(self.qp_failures),
+                "altitude_trim_N": float(self._alt_bias),
+            },
+        )
         self._last_out = out
         return out
 

@@ -219,8 +219,8 @@ def swing_free_payload(quad_position, quad_velocity, cable_length_m: float, cont
         Measured ``r^q`` [m], ``v^q`` [m/s].
     cable_length_m : float
         ``l`` [m].
-    controller_output : mapping, optional
-        The controller's previous output dict.
+    controller_output : companion.control.interface.ControlOutput, optional
+        The controller's previous output.
     reference : TrajectorySample-like, optional
         The reference (``position``, ``velocity``) the output was computed for.
 
@@ -234,13 +234,10 @@ def swing_free_payload(quad_position, quad_velocity, cable_length_m: float, cont
     c = np.array([0.0, 0.0, cable_length_m])
     c_dot = np.zeros(3)
     if controller_output is not None and reference is not None:
-        p_ref = controller_output.get("payload_ref_position")
-        v_ref = controller_output.get("payload_ref_velocity")
-        if p_ref is not None and v_ref is not None:
-            cd = np.asarray(p_ref, dtype=float) - np.asarray(reference.position, dtype=float)
-            cdd = np.asarray(v_ref, dtype=float) - np.asarray(reference.velocity, dtype=float)
-            if np.all(np.isfinite(cd)) and np.all(np.isfinite(cdd)) and np.linalg.norm(cd) > 0:
-                c, c_dot = cd, cdd
+        cd = np.asarray(controller_output.payload_ref_position, dtype=float) - np.asarray(reference.position, dtype=float)
+        cdd = np.asarray(controller_output.payload_ref_velocity, dtype=float) - np.asarray(reference.velocity, dtype=float)
+        if np.all(np.isfinite(cd)) and np.all(np.isfinite(cdd)) and np.linalg.norm(cd) > 0:
+            c, c_dot = cd, cdd
     return r_q + c, v_q + c_dot
 
 

@@ -52,6 +52,7 @@ from typing import Any, Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.control.interface import Reference
 from companion.estimation.camera import CameraPayloadSource
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
 from companion.params import VehicleParams
@@ -250,30 +251,6 @@ def actuator_target_message(mav, target, t_us: int, controls):
 
 
 # ====================================================================== the flight
-@dataclass(frozen=True)
-class ControllerReference:
-    """The reference handed to the controller on a flying tick (``parse_reference`` reads it).
-
-    Attributes
-    ----------
-    sample : TrajectorySample
-        Shaped position [m], velocity [m/s], acceleration [m/s^2], jerk, snap at this tick (NED).
-    maneuvering : bool
-    trajectory : ShapedTrajectory or None
-        The scheduler's active trajectory (an MPC samples it over its horizon, eq. (4.23) references).
-    t_maneuver_s : float or None
-        Time within ``trajectory`` of this tick [s].
-    yaw_rad : float
-        Held yaw [rad].
-    """
-
-    sample: Any
-    maneuvering: bool
-    trajectory: Any
-    t_maneuver_s: float | None
-    yaw_rad: float
-
-
 @dataclass
 class FlightConfig:
     """Settings of one offboard flight (see the module docstring)."""
@@ -706,14 +683,11 @@ class Flight:
                     self.fallback_warned = False
                     self.log(f"camera sees the payload again at t={t_flight:.2f} s")
             if sched_out is not None:
-                # the scheduler's output itself (as ``slungload sim`` passes it): an MPC (D/E) samples
-                # the active trajectory over its horizon instead of extrapolating this tick's sample
-                ref = ControllerReference(sample, maneuvering, getattr(sched_out, "trajectory", None),
-                                          getattr(sched_out, "t_maneuver_s", None), self._hold_yaw)
+                # with the scheduler's active trajectory (as ``slungload sim``): an MPC (D/E) samples
+                # it over its horizon instead of extrapolating this tick's sample
+                ref = Reference.from_scheduler(sched_out, yaw_rad=self._hold_yaw)
             else:
-                ref = {"position": sample.position, "velocity": sample.velocity,
-                       "acceleration": sample.acceleration, "jerk": sample.jerk, "snap": sample.snap,
-                       "yaw_rad": self._hold_yaw, "maneuvering": maneuvering}
+                ref = Reference.from_sample(sample, maneuvering=maneuvering, yaw_rad=self._hold_yaw)
             t_ms = int(round(max(tel.t_s, 0.0) * 1e3))
             target = (vl.target_system, vl.target_component or 1)
             out = None
@@ -730,22 +704,16 @@ class Flight:
                         "payload_position": pay_p, "payload_velocity": pay_v}
                 out = self.controller.update(t_tick, meas, ref)
                 self._ctrl_out, self._ctrl_ref = out, sample
+                thrust_norm = out.thrust_normalized     # of F^thrust = f^des . h, eq. (3.38)
                 if cfg.output == "attitude":
-                    from companion.mavlink.output_mapping import thrust_N_to_normalized
-                    f_des = np.asarray(out["f_des_N"], dtype=float)
-                    heading = -quat_to_rotation(tel.quaternion)[:, 2]
-                    thrust_N = float(f_des @ heading)                                   # eq. (3.38)
-                    ok = _all_finite(out["q_des"], out["body_rate_des_rad_s"], thrust_N)
-                    if ok:
-                        thrust_norm = thrust_N_to_normalized(thrust_N, cfg.vehicle)
-                        msg = attitude_target_message(vl.mav, target, t_ms, out["q_des"],
-                                                      out["body_rate_des_rad_s"], thrust_norm)
+                    if _all_finite(out.q_des, out.body_rate_des_rad_s, thrust_norm):
+                        msg = attitude_target_message(vl.mav, target, t_ms, out.q_des, out.body_rate_des_rad_s,
+                                                      thrust_norm)
                 else:
                     from companion.mavlink.output_mapping import rpm_to_actuator_controls
-                    ok = _all_finite(out["rpm"])
-                    if ok:
+                    if _all_finite(out.rpm):
                         msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)),
-                                                      rpm_to_actuator_controls(out["rpm"], cfg.vehicle))
+                                                      rpm_to_actuator_controls(out.rpm, cfg.vehicle))
             if msg is None:
                 # never send a non-finite command: repeat the last finite one, stamped with this tick's time
                 self.nonfinite_commands += 1
@@ -810,16 +778,19 @@ class Flight:
         row["maneuvering"] = 1.0 if maneuvering else 0.0
         row["maneuver_index"] = float(sched_out.maneuver_index) if sched_out is not None else 0.0
         if out is not None:
+            diag = out.diagnostics
             for k in range(4):
-                row[f"rpm_cmd_{k}"] = out["rpm"][k]
-            row["thrust_cmd_N"] = out["thrust_N"]
-            for key, col in (("f_des_N", "f_des_{}_N"), ("f_oscil_N", "f_oscil_{}_N"), ("f_path_N", "f_path_{}_N"),
-                             ("payload_ref_position", "payload_ref_{}_m")):
+                row[f"rpm_cmd_{k}"] = out.rpm[k]
+            row["thrust_cmd_N"] = out.thrust_N
+            for key, col in (("f_des_N", "f_des_{}_N"), ("f_oscil_N", "f_oscil_{}_N"), ("f_path_N", "f_path_{}_N")):
+                vec = diag.get(key, (math.nan,) * 3)
                 for k in range(3):
-                    row[col.format(k)] = out[key][k]
-            row["ref_swing_angle_deg"] = out.get("ref_swing_angle_deg", math.nan)
-            row["saturated"] = float(bool(out.get("saturated", False)))
-            row["held"] = float(bool(out.get("held", False)))
+                    row[col.format(k)] = vec[k]
+            for k in range(3):
+                row[f"payload_ref_{k}_m"] = out.payload_ref_position[k]
+            row["ref_swing_angle_deg"] = diag.get("ref_swing_angle_deg", math.nan)
+            row["saturated"] = float(out.saturated)
+            row["held"] = float(out.held)
         row["thrust_normalized"] = thrust_norm
         self._rows.append(row)
 

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.control.allocation import pwm_from_rpm, rpm_from_pwm
+from companion.control.allocation import normalized_thrust, pwm_from_rpm, rpm_from_pwm
 from companion.params import VehicleParams
 
 #: SET_ACTUATOR_CONTROL_TARGET.group_mlx carrying the four motor commands.
@@ -74,10 +74,7 @@ def thrust_N_to_normalized(thrust_N, vehicle: VehicleParams):
     float or ndarray
         Normalised thrust in [0, 1].
     """
-    lo, hi = collective_thrust_range_N(vehicle)
-    t = (np.asarray(thrust_N, dtype=float) - lo) / (hi - lo)
-    t = np.clip(t, 0.0, 1.0)
-    return float(t) if t.ndim == 0 else t
+    return normalized_thrust(thrust_N, vehicle)
 
 
 def normalized_to_thrust_N(thrust, vehicle: VehicleParams):
