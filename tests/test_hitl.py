@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.mavlink.hitl_cmd import load_target, run_hitl
+from sim_bridge.hitl_cmd import load_target, run_hitl
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import pytest
 
 from companion.control.factory import CONTROLLERS
 from companion.mavlink.flight import OUTPUTS
-from companion.mavlink.hitl_cmd import load_target, run_hitl
+from sim_bridge.hitl_cmd import load_target, run_hitl
 
 
 @pytest.mark.parametrize("output", OUTPUTS)
