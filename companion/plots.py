@@ -139,3 +139,37 @@ def plot_all(histories, out_dir, scenario_name: str = "") -> list[Path]:
         name = "motor_thrusts.png" if len(histories) == 1 else f"motor_thrusts_{c}.png"
         paths.append(plot_motor_thrusts(h, out / name, f"{pre}motor thrusts, {_label(c)}"))
     return paths
+
+
+def plot_camera_estimate(history, path, title="payload swing from the camera"):
+    """Swing angle from the camera estimate (eqs. (5.1)-(5.10)) against the true one where known,
+    with the ticks of no frame for more than ``max_stale_s`` shaded (Controller A behaviour)."""
+    plt, fig, ax = _figure()
+    t = history["t_s"]
+    if np.any(np.isfinite(history.get("payload_x_m", np.array([np.nan])))):
+        ax.plot(t, history["swing_angle_deg"], label="true (evaluation channel)")
+    ax.plot(t, history["swing_angle_est_deg"], "--", label="camera estimate, eqs. (5.1)-(5.10)")
+    lost = history["camera_ok"] < 0.5
+    if lost.any():
+        ax.fill_between(t, 0, 1, where=lost, transform=ax.get_xaxis_transform(), alpha=0.15, color="red",
+                        label="no frame for > max_stale_s (Controller A behaviour)")
+    return _finish(plt, fig, ax, path, "time (s)", "swing angle (deg)", title)
+
+
+def plot_flight(history, out_dir, label: str = "C", title: str = "") -> dict[str, Path]:
+    """The figures of one offboard flight (``slungload fly`` / ``hitl``): swing, XY error, top view,
+    oscillation force (when a controller ran on the companion) and the camera estimate."""
+    out_dir = Path(out_dir)
+    hs = {label: history}
+    pre = f"{title}: " if title else ""
+    paths: dict[str, Path] = {
+        "plot_swing": plot_swing_angle(hs, out_dir / "swing_angle.png", pre + "swing angle"),
+        "plot_xy_error": plot_xy_error(hs, out_dir / "xy_error.png", pre + "XY tracking error"),
+        "plot_top_view": plot_top_view(hs, out_dir / "top_view.png", pre + "top view"),
+    }
+    if "f_oscil_0_N" in history:
+        paths["plot_oscillation_force"] = plot_oscillation_force(
+            hs, out_dir / "oscillation_force.png", pre + "oscillation force")
+    paths["plot_camera"] = plot_camera_estimate(history, out_dir / "camera_estimate.png",
+                                                pre + "payload swing from the camera")
+    return paths

@@ -124,7 +124,10 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
 
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from companion.mavlink.flight import Flight, FlightConfig, VehicleClock, flight_metrics, write_flight_logs
+    from companion.mavlink.clocks import VehicleClock
+    from companion.mavlink.flight import Flight, FlightConfig
+    from companion.mavlink.flight_report import flight_metrics, write_flight_logs
+    from companion.mavlink.tasks import ErrorCounts
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
     from companion.mavlink.transport import open_link
     from companion.schedule import Schedule
@@ -201,6 +204,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                 streaming = True
 
     driver = asyncio.create_task(drive()) if speed is None else None
+    driver_errors = ErrorCounts()
     rates = dict(DEFAULT_RATES_HZ)
     rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
     rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
@@ -223,14 +227,15 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         if driver is not None:
             try:
                 await driver
-            except Exception:
-                pass
+            except Exception as exc:     # the flight's result stands; the error is counted in the metrics
+                driver_errors.record("driver", exc)
         await sim.stop()
         link.close()
     wall = time.perf_counter() - wall0
     extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
              "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
-             "hitl_speed": "max (lockstep)" if speed is None else speed}
+             "hitl_speed": "max (lockstep)" if speed is None else speed,
+             **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()}}
     if out_dir is not None:
         write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
                           maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,

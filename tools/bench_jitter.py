@@ -1,4 +1,4 @@
-"""Control-loop jitter of the companion's fixed-rate task (``companion.mavlink.flight.RateLoop``).
+"""Control-loop jitter of the companion's fixed-rate task (``companion.mavlink.clocks.RateLoop``).
 
 Runs the asyncio control task in real-time mode at 100 Hz and 250 Hz for a few
 seconds each, doing Controller C's full update (eqs. (3.21)-(3.48)) and the
@@ -17,7 +17,7 @@ import numpy as np
 async def _run_loop(rate_hz: float, seconds: float) -> dict:
     from companion.control.factory import make_controller
     from companion.estimation.camera import CameraPayloadSource
-    from companion.mavlink.flight import RateLoop, RealtimeClock
+    from companion.mavlink.clocks import RateLoop, RealtimeClock
     from companion.control.interface import Reference
     from companion.params import VehicleParams
 

@@ -45,6 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
+from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
 
 #: Default telemetry rates [Hz] requested from the vehicle.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -146,7 +147,8 @@ class VehicleLink:
         self.last_heartbeat_monotonic: float = math.nan
         self.heartbeats = 0
         self._heartbeat_event = asyncio.Event()
-        self._state_event = asyncio.Event()
+        #: set whenever a state message (ODOMETRY / LOCAL_POSITION_NED / ATTITUDE) arrives
+        self.state_event = asyncio.Event()
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
         self._rx_times: deque[float] = deque(maxlen=400)
@@ -156,6 +158,8 @@ class VehicleLink:
         self.statustexts: list[str] = []
         self._camera_listeners = []
         self.odometry_seen = False
+        #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``)
+        self.errors = ErrorCounts()
 
     # ------------------------------------------------------------ lifecycle
     def start(self, heartbeat_hz: float = 1.0) -> None:
@@ -168,14 +172,7 @@ class VehicleLink:
 
     async def stop(self) -> None:
         """Cancel the tasks (the transport stays open; close it separately)."""
-        pending = set(self._tasks)
-        while pending:   # cancel again if a cancellation was swallowed (asyncio.wait_for in 3.11)
-            for t in pending:
-                t.cancel()
-            done, pending = await asyncio.wait(pending, timeout=0.05)
-            for t in done:
-                if not t.cancelled():
-                    t.exception()
+        await cancel_and_reap(*self._tasks)
         self._tasks.clear()
 
     def on_camera(self, callback) -> None:
@@ -196,8 +193,8 @@ class VehicleLink:
     def _on_message(self, msg) -> None:
         try:
             self.handle(msg)
-        except Exception:  # a malformed message must never break the link
-            pass
+        except Exception as exc:  # a malformed message must never break the link: counted by kind
+            self.errors.record("telemetry", exc)
 
     def _is_vehicle(self, msg) -> bool:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
@@ -235,7 +232,7 @@ class VehicleLink:
             tel.position_t_s = msg.time_boot_ms * 1e-3
             tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
             self.last_state_monotonic = now
-            self._state_event.set()
+            self.state_event.set()
         elif mtype == "ATTITUDE_QUATERNION" and not self.odometry_seen:
             q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
             n = np.linalg.norm(q)
@@ -245,7 +242,7 @@ class VehicleLink:
             tel.attitude_t_s = msg.time_boot_ms * 1e-3
             tel.t_s = max(tel.attitude_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.attitude_t_s
             self.last_state_monotonic = now
-            self._state_event.set()
+            self.state_event.set()
         elif mtype == "EXTENDED_SYS_STATE":
             tel.landed_state = int(msg.landed_state)
         elif mtype == "HIGHRES_IMU":
@@ -300,7 +297,7 @@ class VehicleLink:
         t = msg.time_usec * 1e-6
         tel.position_t_s = tel.attitude_t_s = tel.t_s = t
         self.last_state_monotonic = now
-        self._state_event.set()
+        self.state_event.set()
 
     def _count(self, msg, now: float) -> None:
         self._rx_times.append(now)
@@ -352,9 +349,9 @@ class VehicleLink:
             if remaining <= 0:
                 raise TimeoutError(f"no position/attitude telemetry from the vehicle within {timeout_s:g} s "
                                    "(is it streaming LOCAL_POSITION_NED and ATTITUDE_QUATERNION?)")
-            self._state_event.clear()
+            self.state_event.clear()
             try:
-                await asyncio.wait_for(self._state_event.wait(), remaining)
+                await asyncio.wait_for(self.state_event.wait(), remaining)
             except asyncio.TimeoutError:
                 pass
         return self.telemetry

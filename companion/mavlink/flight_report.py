@@ -1,0 +1,71 @@
+"""What a flight leaves behind: ``history.csv``, ``metrics.json`` and the figures in the log directory.
+
+The metrics are ``companion.metrics.compute_metrics`` of the flown part (the keys of
+``slungload sim``) plus exit code, control-loop jitter, link and command statistics and
+the errors survived by kind (``errors_*``, ``link_errors_*``).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.params import VehicleParams
+
+_CONTROLLER_LABELS = ("A", "B", "C", "D", "E")
+
+
+def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
+                   maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Any]:
+    """Metrics of ``result`` (a ``companion.mavlink.flight.FlightResult``)."""
+    from companion.metrics import compute_metrics
+    hist = result.history
+    controller = str(result.counters.get("controller", ""))
+    m: dict[str, Any] = {}
+    if hist and len(hist.get("t_s", ())) > 1:
+        m.update(compute_metrics(hist, controller=controller, scenario=scenario,
+                                 maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s,
+                                 wall_time_s=result.wall_time_s))
+        m["max_swing_est_deg"] = float(np.nanmax(hist["swing_angle_est_deg"]))
+        m["camera_fallback_fraction"] = float(1.0 - np.mean(hist["camera_ok"]))
+    else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
+        empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
+        m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
+    m["exit_code"] = result.exit_code
+    m["exit_reason"] = result.reason
+    m["final_mode"] = result.final_mode
+    m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in result.jitter.items()})
+    m.update({f"link_{k}": v for k, v in result.link.items()})
+    m.update(result.counters)
+    return m
+
+
+def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, plots: bool = True,
+                      extra_metrics: dict | None = None, scenario: str = "flight",
+                      maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Path]:
+    """history.csv, metrics.json and (``plots``) the figures of ``companion.plots.plot_flight`` in ``log_dir``."""
+    from companion.flightlog import write_history_csv, write_json
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    hist = result.history
+    if hist:
+        paths["history"] = write_history_csv(log_dir / "history.csv", hist)
+    metrics = flight_metrics(result, vehicle, scenario=scenario, maneuver_end_s=maneuver_end_s,
+                             duration_s=duration_s)
+    if extra_metrics:
+        metrics.update(extra_metrics)
+    if plots and hist:
+        from companion.plots import plot_flight
+        label = str(result.counters.get("controller", "C"))
+        try:
+            paths.update(plot_flight(hist, log_dir, label=label if label in _CONTROLLER_LABELS else "PX4",
+                                     title=scenario))
+        except Exception as exc:  # plotting must never lose a flight's log: reported and counted
+            print(f"plots skipped: {exc}", file=sys.stderr)
+            metrics["errors_plots_" + type(exc).__name__] = metrics.get("errors_plots_" + type(exc).__name__, 0) + 1
+    paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
+    result.metrics = metrics
+    return paths
