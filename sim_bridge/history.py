@@ -1,22 +1,15 @@
-"""Run histories of the plant: named columns with units, written as CSV.
+"""Run histories of the plant: the columns of ``companion.history_schema``, written as CSV.
 
 :class:`HistoryRecorder` appends one row per :meth:`HistoryRecorder.record`
-call into growing arrays. Plant columns (in this order)::
-
-    t_s
-    quad_x_m quad_y_m quad_z_m  quad_vx_m_s quad_vy_m_s quad_vz_m_s
-    quad_qw quad_qx quad_qy quad_qz  quad_p_rad_s quad_q_rad_s quad_r_rad_s
-    payload_x_m ... payload_vx_m_s ... payload_qw ... payload_p_rad_s ...
-    cable_tension_N [cable_2_tension_N ...]   (eq. (3.9))
-    swing_angle_deg                            (eq. (3.49))
-    motor_rpm_0 .. motor_rpm_3                 (actual rotor speeds)
-    motor_thrust_0_N .. motor_thrust_3_N       (eq. (3.46))
-
-followed by the ``extra`` keys in the order first seen. A scalar extra is one
-column named as given; an array extra of length n becomes n columns: the key
-formatted with ``{i}`` if it contains it (``"rpm_cmd_{i}"`` -> ``rpm_cmd_0``..),
-else ``key_0``..``key_{n-1}``. Keys first seen after some rows are back-filled
-with NaN; keys missing from a row get NaN.
+call into growing arrays. Plant columns first (``history_schema.plant_columns``:
+time, both bodies' states, cable tensions (eq. (3.9)), swing angle (eq. (3.49)),
+actual rotor speeds and thrusts (eq. (3.46))), taken from the plant's state vector
+through its own layout constants (``sim_bridge.plant.RQ`` ...), then the ``extra``
+keys in the order first seen. A scalar extra is one column named as given; an
+array extra of length n becomes n columns: the key formatted with ``{i}`` if it
+contains it (``"rpm_cmd_{i}"`` -> ``rpm_cmd_0``..), else ``key_0``..``key_{n-1}``.
+Keys first seen after some rows are back-filled with NaN; keys missing from a row
+get NaN.
 """
 from __future__ import annotations
 
@@ -26,24 +19,16 @@ from typing import Any, Mapping
 import numpy as np
 
 from companion.flightlog import write_history_csv
+from companion.history_schema import BODIES, plant_columns
+from sim_bridge.plant import OM, QP, QQ, RP, RQ, VP, VQ, WP, WQ
 
-_BODY = ("quad", "payload")
-
-
-def plant_column_names(n_cables: int) -> list[str]:
-    """Names of the plant columns for ``n_cables`` cables (module docstring)."""
-    names = ["t_s"]
-    for b in _BODY:
-        names += [f"{b}_x_m", f"{b}_y_m", f"{b}_z_m", f"{b}_vx_m_s", f"{b}_vy_m_s", f"{b}_vz_m_s",
-                  f"{b}_qw", f"{b}_qx", f"{b}_qy", f"{b}_qz", f"{b}_p_rad_s", f"{b}_q_rad_s", f"{b}_r_rad_s"]
-    names += ["cable_tension_N"] + [f"cable_{i + 1}_tension_N" for i in range(1, n_cables)]
-    names += ["swing_angle_deg"]
-    names += [f"motor_rpm_{i}" for i in range(4)] + [f"motor_thrust_{i}_N" for i in range(4)]
-    return names
-
-
-# state-vector indices of the plant columns after t_s (layout of sim_bridge.plant)
-_STATE_COLS = np.r_[0:3, 3:6, 18:22, 12:15, 6:9, 9:12, 22:26, 15:18]
+#: state-vector layout of each body in sim_bridge.plant: (position, velocity, quaternion, body rate) offsets
+_LAYOUT = {"quad": (RQ, VQ, QQ, WQ), "payload": (RP, VP, QP, WP)}
+#: state-vector indices of the rigid-body columns (history_schema.rigid_body_columns order)
+_STATE_COLS = np.concatenate([np.r_[r:r + 3, v:v + 3, q:q + 4, w:w + 3]
+                              for r, v, q, w in (_LAYOUT[b] for b in BODIES)])
+#: rotor speeds in the state vector
+_MOTOR_COLS = np.r_[OM:OM + 4]
 
 
 class HistoryRecorder:
@@ -88,7 +73,7 @@ class HistoryRecorder:
         """Append a row: the plant's state and outputs at time ``t_s`` [s] plus ``extra`` values."""
         if self._plant is None:
             self._n_cables = plant.n_cables
-            self._plant_names = plant_column_names(self._n_cables)
+            self._plant_names = plant_columns(self._n_cables)
             self._plant = np.full((self._cap, len(self._plant_names)), np.nan)
         elif plant.n_cables != self._n_cables:
             raise ValueError("record: plant cable count changed during the history")
@@ -97,13 +82,15 @@ class HistoryRecorder:
         row = self._plant[self._n]
         row[0] = t_s
         x = plant._x
-        row[1:27] = x[_STATE_COLS]
-        d = plant.diagnostics()        # [swing, thrust x4, tensions (N), lengths (N)]
+        ns = len(_STATE_COLS)
+        row[1:1 + ns] = x[_STATE_COLS]
+        d = plant.diagnostics()        # Plant.diagnostics: [swing, thrust x4, tensions (N), lengths (N)]
         nc = self._n_cables
-        row[27:27 + nc] = d[5:5 + nc]
-        row[27 + nc] = d[0]
-        row[28 + nc:32 + nc] = x[26:30]
-        row[32 + nc:36 + nc] = d[1:5]
+        j = 1 + ns
+        row[j:j + nc] = d[5:5 + nc]
+        row[j + nc] = d[0]
+        row[j + nc + 1:j + nc + 5] = x[_MOTOR_COLS]
+        row[j + nc + 5:j + nc + 9] = d[1:5]
         if extra:
             i = self._n
             for key, value in extra.items():

@@ -245,17 +245,6 @@ class RunResult:
     error: str | None = None
 
 
-#: controller/reference columns added to the plant's history columns, in this order
-_EXTRA_COLUMNS = (
-    ["ref_x_m", "ref_y_m", "ref_z_m", "ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s", "xy_error_m",
-     "ref_swing_angle_deg", "maneuvering"]
-    + [f"rpm_cmd_{i}" for i in range(4)] + ["thrust_cmd_N"] + [f"moment_cmd_{i}_Nm" for i in range(3)]
-    + [f"f_des_{i}_N" for i in range(3)] + [f"f_oscil_{i}_N" for i in range(3)]
-    + [f"f_path_{i}_N" for i in range(3)] + [f"payload_ref_{i}_m" for i in range(3)]
-    + ["saturated", "held"])
-_VEC_DIAGNOSTICS = (("f_des_N", 17), ("f_oscil_N", 20), ("f_path_N", 23))
-
-
 def _make_payload_source(scenario: Scenario, vehicle, noise):
     """Callable ``(t, state, last_output, last_sample) -> measurement dict`` for the payload source.
 
@@ -325,6 +314,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         run early; ``metrics["stable"]`` is then False and ``error`` says why.
     """
     from companion.control.factory import make_controller
+    from companion import history_schema as hs
     from companion.control.interface import Reference
     from companion.metrics import compute_metrics
     from sim_bridge.history import HistoryRecorder
@@ -374,9 +364,12 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     dt_sub = 1.0 / (tick_rate * sub)
     n_rows = (n_ticks // rec_every + 1) * sub + 8
     rec = HistoryRecorder(capacity=n_rows)
-    extras = np.full((n_rows, len(_EXTRA_COLUMNS)), np.nan)
-    ex_row = np.full(len(_EXTRA_COLUMNS), np.nan)
-    nan3 = np.full(3, np.nan)
+    cols = hs.SIM_EXTRA_COLUMNS
+    c_ref_p, c_ref_v = hs.span(cols, "ref_x_m", 3), hs.span(cols, "ref_vx_m_s", 3)
+    c_xy, c_swing, c_man = (cols.index(c) for c in ("xy_error_m", "ref_swing_angle_deg", "maneuvering"))
+    c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
+    extras = np.full((n_rows, len(cols)), np.nan)
+    ex_row = np.full(len(cols), np.nan)
     n_rec = 0
     ctrl.reset(0.0, None, None)
     error = None
@@ -397,21 +390,13 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         if record:
             rp = sample.position if sample is not None else hold_ref.position
             rv = sample.velocity if sample is not None else hold_ref.velocity
-            diag = out.diagnostics
-            ex_row[0:3] = rp
-            ex_row[3:6] = rv
-            ex_row[7] = diag.get("ref_swing_angle_deg", 0.0)
-            ex_row[8] = maneuvering
-            ex_row[9:13] = out.rpm
-            ex_row[13] = out.thrust_N
-            ex_row[14:17] = out.moment_Nm
-            for name, o in _VEC_DIAGNOSTICS:
-                ex_row[o:o + 3] = diag.get(name, nan3)
-            ex_row[26:29] = out.payload_ref_position
-            ex_row[29] = out.saturated
-            ex_row[30] = out.held
+            ex_row[c_ref_p] = rp
+            ex_row[c_ref_v] = rv
+            ex_row[c_swing] = out.diagnostics.get("ref_swing_angle_deg", 0.0)
+            ex_row[c_man] = maneuvering
+            ex_row[c_ctl] = hs.control_values(out)
             qp = state.quad_position
-            ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+            ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
             rec.record(t, plant)
             extras[n_rec] = ex_row
             n_rec += 1
@@ -422,7 +407,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                 plant.step(dt_sub, out.rpm)
                 if record and j + 1 < sub:
                     qp = plant.state.quad_position
-                    ex_row[6] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+                    ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
                     rec.record(t + (j + 1) * dt_sub, plant)
                     extras[n_rec] = ex_row
                     n_rec += 1
@@ -433,7 +418,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
             progress((k + 1) / n_ticks)
             next_progress += 0.05
     history = rec.columns()
-    for c, name in enumerate(_EXTRA_COLUMNS):
+    for c, name in enumerate(cols):
         history[name] = extras[:n_rec, c].copy()
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
                               maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,

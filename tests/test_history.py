@@ -3,7 +3,8 @@ import numpy as np
 
 from companion.flightlog import read_history_csv
 from companion.params import CableParams, VehicleParams
-from sim_bridge.history import HistoryRecorder, plant_column_names
+from companion.history_schema import plant_columns as plant_column_names
+from sim_bridge.history import HistoryRecorder
 from sim_bridge.plant import Plant
 
 

@@ -61,6 +61,7 @@ from typing import Any, Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion import history_schema as hs
 from companion.control.interface import ControlOutput, Reference
 from companion.estimation.camera import CameraPayloadSource
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
@@ -454,8 +455,7 @@ class Flight:
             return                       # OFFBOARD never ours (or taken back): leave the mode alone
         self.phase = "handback"
         try:
-            await asyncio.wait_for(vl.set_mode("LAND" if (self.config.land and code == EXIT_OK) else "HOLD",
-                                               timeout_s=0.3, retries=3), 1.5)
+            await asyncio.wait_for(vl.set_mode("HOLD", timeout_s=0.3, retries=3), 1.5)
             await vl.wait_mode("HOLD", 1.0)
         except Exception as exc:         # reported and counted; the flight's exit code stands
             self.errors.record("handback", exc)
@@ -590,68 +590,47 @@ class Flight:
 
     # ------------------------------------------------------------------ history
     def _record(self, t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, maneuvering) -> None:
-        """One history row; column names as ``slungload sim`` (sim_bridge.history) where they mean the same."""
+        """One history row (``companion.history_schema.FLIGHT_COLUMNS``; the names of ``slungload sim``)."""
         if not math.isfinite(t_flight):
             return
-        row: dict[str, float] = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
-        for name, vec in (("quad_{}_m", tel.position), ("quad_v{}_m_s", tel.velocity)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
-        for k, c in enumerate("wxyz"):
-            row[f"quad_q{c}"] = tel.quaternion[k]
-        for k, c in enumerate("pqr"):
-            row[f"quad_{c}_rad_s"] = tel.body_rate[k]
         tp, tv = tel.true_payload_position, tel.true_payload_velocity
         if tp is not None and not abs(tel.t_s - tel.true_payload_t_s) <= 0.6 / self.config.rate_hz:
             tp = tv = None                  # the evaluation channel is not of this tick: not used
-        for k, ax in enumerate("xyz"):
-            row[f"payload_{ax}_m"] = tp[k] if tp is not None else math.nan
-        for k, ax in enumerate("xyz"):
-            row[f"payload_v{ax}_m_s"] = tv[k] if tv is not None else math.nan
+        nan3 = (math.nan,) * 3
         mount = quat_to_rotation(tel.quaternion) @ np.asarray(self.config.vehicle.cables[0].quad_attachment_m)
         est_angle = float(angle_from_down_deg(np.asarray(pay_p) - tel.position - mount))       # eq. (3.49)
+        row: dict[str, float] = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
+        row.update(zip(hs.rigid_body_columns("quad"),
+                       (*tel.position, *tel.velocity, *tel.quaternion, *tel.body_rate)))
+        row.update(zip(hs.position_columns("payload"), tp if tp is not None else nan3))
+        row.update(zip(hs.velocity_columns("payload"), tv if tv is not None else nan3))
         row["swing_angle_deg"] = (float(angle_from_down_deg(np.asarray(tp) - tel.position - mount))
                                   if tp is not None else est_angle)
         row["swing_angle_est_deg"] = est_angle
-        for name, vec in (("ref_{}_m", sample.position), ("ref_v{}_m_s", sample.velocity),
-                          ("ref_a{}_m_s2", sample.acceleration)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
+        row.update(zip(hs.position_columns("ref"), sample.position))
+        row.update(zip(hs.velocity_columns("ref"), sample.velocity))
+        row.update(zip(hs.acceleration_columns("ref"), sample.acceleration))
         row["xy_error_m"] = float(np.hypot(sample.position[0] - tel.position[0], sample.position[1] - tel.position[1]))
-        for name, vec in (("payload_est_{}_m", pay_p), ("payload_est_v{}_m_s", pay_v)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
+        row.update(zip(hs.position_columns("payload_est"), pay_p))
+        row.update(zip(hs.velocity_columns("payload_est"), pay_v))
         row["camera_ok"] = 1.0 if from_cam else 0.0
         row["true_payload_age_s"] = tel.t_s - tel.true_payload_t_s
         row["maneuvering"] = 1.0 if maneuvering else 0.0
         row["maneuver_index"] = float(sched_out.maneuver_index) if sched_out is not None else 0.0
         if out is not None:
-            diag = out.diagnostics
-            for k in range(4):
-                row[f"rpm_cmd_{k}"] = out.rpm[k]
-            row["thrust_cmd_N"] = out.thrust_N
-            for key, col in (("f_des_N", "f_des_{}_N"), ("f_oscil_N", "f_oscil_{}_N"), ("f_path_N", "f_path_{}_N")):
-                vec = diag.get(key, (math.nan,) * 3)
-                for k in range(3):
-                    row[col.format(k)] = vec[k]
-            for k in range(3):
-                row[f"payload_ref_{k}_m"] = out.payload_ref_position[k]
-            row["ref_swing_angle_deg"] = diag.get("ref_swing_angle_deg", math.nan)
-            row["saturated"] = float(out.saturated)
-            row["held"] = float(out.held)
-        row["thrust_normalized"] = out.thrust_normalized if out is not None else math.nan
+            row.update(zip(hs.CONTROL_COLUMNS, hs.control_values(out)))
+            row["ref_swing_angle_deg"] = out.diagnostics.get("ref_swing_angle_deg", math.nan)
+            row["thrust_normalized"] = out.thrust_normalized
         self._rows.append(row)
 
     def history(self) -> dict[str, np.ndarray]:
-        """The flight's history as named columns (units in the names)."""
+        """The flight's history as named columns (``history_schema.FLIGHT_COLUMNS``; the controller's
+        columns only when a controller ran on the companion)."""
         if not self._rows:
             return {}
-        names: list[str] = []
-        for r in self._rows:
-            for k in r:
-                if k not in names:
-                    names.append(k)
-        return {n: np.array([float(r.get(n, math.nan)) for r in self._rows]) for n in names}
+        present = set().union(*self._rows)
+        return {n: np.array([float(r.get(n, math.nan)) for r in self._rows])
+                for n in hs.FLIGHT_COLUMNS if n in present}
 
     def _link_summary(self) -> dict[str, Any]:
         vl = self.vlink
