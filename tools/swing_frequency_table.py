@@ -46,9 +46,9 @@ def _vehicle_file(case: Case, directory: Path) -> Path:
     """A copy of the Table 3.1 vehicle file with this case's cable, payload mass and body."""
     import tomlkit
 
-    from companion.params import default_vehicle_path
+    from companion.config import data_path
 
-    doc = tomlkit.parse(Path(default_vehicle_path()).read_text())
+    doc = tomlkit.parse(data_path("pelican.toml").read_text())
     doc["payload"]["mass_kg"] = case.payload_mass_kg
     cable = doc["cable"][0]
     cable["unstretched_length_m"] = case.cable_length_m
