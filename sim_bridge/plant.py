@@ -61,7 +61,14 @@ P_MODE = 37          # 0: motors; 1: Algorithm-3 hover settling
 P_SETTLE_LIN, P_SETTLE_ANG = 38, 39
 P_STRICT = 40        # 1: no tension while l < l0
 P_RPMMIN, P_RPMMAX = 41, 42
-P_CAB = 48           # cables: l0, k, b, r_Q^{qN} (3), r_P^{pN} (3)
+P_MOTOR_STOP = 43    # 1: motors stopped (disarmed): rotor speed commands 0
+P_GROUND = 44        # 1: ground contact enabled
+P_GZ = 45            # NED z of the ground plane [m]
+P_GEAR_K, P_GEAR_B = 46, 47       # per-foot normal stiffness [N/m] and damping [N s/m]
+P_GEAR_H, P_GEAR_W = 48, 49       # feet at (+-w, +-w, h) in the quadrotor body frame [m]
+P_MU, P_VEPS = 50, 51             # Coulomb friction coefficient, regularisation speed [m/s]
+P_PL_R, P_PL_K, P_PL_B = 52, 53, 54   # payload bottom below its CoM [m], stiffness, damping
+P_CAB = 56           # cables: l0, k, b, r_Q^{qN} (3), r_P^{pN} (3)
 CAB_STRIDE = 9
 
 #: Relative damping used only while settling (Algorithm 3) [1/s]: velocity-
@@ -94,12 +101,21 @@ def pack_parameters(vehicle: VehicleParams, config: PlantConfig, settling: bool 
     p[P_RPMMIN], p[P_RPMMAX] = vehicle.rpm_min, vehicle.rpm_max
     p[P_NC] = n
     p[P_STRICT] = 1.0 if config.cable_model == "strict" else 0.0
+    if config.ground_z_m is not None:
+        p[P_GROUND] = 1.0
+        p[P_GZ] = config.ground_z_m
+        p[P_GEAR_K], p[P_GEAR_B] = config.gear_stiffness_N_per_m, config.gear_damping_N_s_per_m
+        p[P_GEAR_H], p[P_GEAR_W] = config.gear_height_m, config.gear_half_width_m
+        p[P_MU], p[P_VEPS] = config.ground_friction_coefficient, config.friction_speed_m_s
+        p[P_PL_R] = config.payload_bottom_m
+        p[P_PL_K], p[P_PL_B] = config.payload_contact_stiffness_N_per_m, config.payload_contact_damping_N_s_per_m
     for i, c in enumerate(vehicle.cables):
         o = P_CAB + CAB_STRIDE * i
         p[o], p[o + 1], p[o + 2] = c.unstretched_length_m, c.stiffness_N_per_m, c.damping_N_s_per_m
         p[o + 3:o + 6] = c.quad_attachment_m
         p[o + 6:o + 9] = c.payload_attachment_m
     if settling:
+        p[P_GROUND] = 0.0
         p[P_MODE] = 1.0
         p[P_SETTLE_LIN] = SETTLE_LINEAR_DAMPING_1_S
         p[P_SETTLE_ANG] = SETTLE_ANGULAR_DAMPING_1_S
@@ -177,6 +193,72 @@ def _cable(x, p, o, strict, a00, a01, a02, a10, a11, a12, a20, a21, a22,
     if tension < 0.0 or (strict and l < l0):
         tension = 0.0
     return l, ex, ey, ez, tension, qix, qiy, qiz, pix, piy, piz
+
+
+@njit(cache=True, inline="always")
+def _contact_force(depth, depth_rate, vx, vy, k, b, mu, veps):
+    """Ground reaction on one contact point (NED): spring-damper normal force and regularised Coulomb friction.
+
+    ``depth`` [m] is how far the point is below the ground plane (> 0 in contact),
+    ``depth_rate`` its rate, ``vx, vy`` its horizontal velocity. The normal force
+    ``N = max(0, k depth + b depth_rate)`` pushes up (-z); friction
+    ``-mu N v_t / sqrt(|v_t|^2 + veps^2)`` opposes sliding (Coulomb's law, smoothed
+    below ``veps`` so that the integrator sees no discontinuity). Returns ``(fx, fy, fz)``.
+    """
+    if depth <= 0.0:
+        return 0.0, 0.0, 0.0
+    n = k * depth + b * depth_rate
+    if n <= 0.0:
+        return 0.0, 0.0, 0.0
+    s = mu * n / math.sqrt(vx * vx + vy * vy + veps * veps)
+    return -s * vx, -s * vy, -n
+
+
+@njit(cache=True, inline="always")
+def _gear_wrench(x, p, a00, a01, a02, a10, a11, a12, a20, a21, a22, wqx, wqy, wqz):
+    """Ground reaction on the quadrotor's four feet: total inertial force and body-frame moment.
+
+    Feet at ``(+-w, +-w, h)`` in the body frame (FRD, h below the centre of mass).
+    Returns ``(fx, fy, fz, mx, my, mz)``; all zero when no foot touches.
+    """
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    w = p[P_GEAR_W]
+    h = p[P_GEAR_H]
+    gz = p[P_GZ]
+    for i in range(4):
+        bx = w if i < 2 else -w
+        by = w if (i % 2) == 0 else -w
+        bz = h
+        # foot position below the ground plane (depth) first: cheap rejection
+        rz = a20 * bx + a21 * by + a22 * bz
+        depth = x[RQ + 2] + rz - gz
+        if depth <= 0.0:
+            continue
+        rx = a00 * bx + a01 * by + a02 * bz
+        ry = a10 * bx + a11 * by + a12 * bz
+        # foot velocity: v + R (omega x r_body)
+        cx = wqy * bz - wqz * by
+        cy = wqz * bx - wqx * bz
+        cz = wqx * by - wqy * bx
+        vx = x[VQ] + a00 * cx + a01 * cy + a02 * cz
+        vy = x[VQ + 1] + a10 * cx + a11 * cy + a12 * cz
+        vz = x[VQ + 2] + a20 * cx + a21 * cy + a22 * cz
+        ffx, ffy, ffz = _contact_force(depth, vz, vx, vy, p[P_GEAR_K], p[P_GEAR_B], p[P_MU], p[P_VEPS])
+        fx += ffx
+        fy += ffy
+        fz += ffz
+        # moment (R r_body) x F, inertial
+        mx += ry * ffz - rz * ffy
+        my += rz * ffx - rx * ffz
+        mz += rx * ffy - ry * ffx
+    # to the body frame: R^T m
+    return (fx, fy, fz, a00 * mx + a10 * my + a20 * mz, a01 * mx + a11 * my + a21 * mz,
+            a02 * mx + a12 * my + a22 * mz)
 
 
 @njit(cache=True)
@@ -289,6 +371,21 @@ def _rhs(t, x, p, u, dx):
             fpx = sp * ax
             fpy = sp * ay
             fpz = sp * az
+        if p[P_GROUND] > 0.5:
+            # ground contact: landing gear of the quadrotor, the payload's bottom (force at its CoM)
+            gfx, gfy, gfz, gmx, gmy, gmz = _gear_wrench(x, p, a00, a01, a02, a10, a11, a12, a20, a21, a22,
+                                                        wqx, wqy, wqz)
+            fqx += gfx
+            fqy += gfy
+            fqz += gfz
+            mcqx += gmx
+            mcqy += gmy
+            mcqz += gmz
+            pfx, pfy, pfz = _contact_force(x[RP + 2] + p[P_PL_R] - p[P_GZ], x[VP + 2], x[VP], x[VP + 1],
+                                           p[P_PL_K], p[P_PL_B], p[P_MU], p[P_VEPS])
+            fpx += pfx
+            fpy += pfy
+            fpz += pfz
 
     # translational kinematics and eqs. (3.5), (3.7)
     for i in range(3):
@@ -339,11 +436,12 @@ def _prepare_inputs(x, p, rpm, u):
     lo = p[P_RPMMIN]
     hi = p[P_RPMMAX]
     lag = p[P_LAG] > 0.5
+    stop = p[P_MOTOR_STOP] > 0.5
     for i in range(4):
         r = rpm[i]
         if not math.isfinite(r):
             return False
-        r = min(max(r, lo), hi)
+        r = 0.0 if stop else min(max(r, lo), hi)
         u[i] = r
         if lag:
             # a zero time constant in this direction means an instant change
@@ -514,6 +612,38 @@ def reference_cable_terms(x: np.ndarray, p: np.ndarray, r_iq: np.ndarray | None 
     return tensions, lengths, f_c, r_iq.T @ mq_i, r_ip.T @ mp_i
 
 
+def reference_contact_force(depth: float, depth_rate: float, v_xy: np.ndarray, k: float, b: float,
+                            p: np.ndarray) -> np.ndarray:
+    """Ground reaction on one contact point (NED), numpy twin of the kernel's ``_contact_force``."""
+    out = np.zeros(3)
+    if depth <= 0.0:
+        return out
+    n = k * depth + b * depth_rate
+    if n <= 0.0:
+        return out
+    out[0:2] = -p[P_MU] * n * v_xy / math.sqrt(float(v_xy @ v_xy) + p[P_VEPS] ** 2)
+    out[2] = -n
+    return out
+
+
+def reference_gear_wrench(x: np.ndarray, p: np.ndarray, r_iq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Landing-gear reaction: total inertial force [N] and body-frame moment [N m] (numpy twin)."""
+    w, h = p[P_GEAR_W], p[P_GEAR_H]
+    f_tot, m_tot = np.zeros(3), np.zeros(3)
+    w_q = x[WQ:WQ + 3]
+    for bx, by in ((w, w), (w, -w), (-w, w), (-w, -w)):
+        rb = np.array([bx, by, h])
+        ri = r_iq @ rb
+        depth = x[RQ + 2] + ri[2] - p[P_GZ]
+        if depth <= 0.0:
+            continue
+        v = x[VQ:VQ + 3] + r_iq @ _cross(w_q, rb)
+        f = reference_contact_force(depth, v[2], v[0:2], p[P_GEAR_K], p[P_GEAR_B], p)
+        f_tot += f
+        m_tot += _cross(ri, f)
+    return f_tot, r_iq.T @ m_tot
+
+
 def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Time derivative of the state (eqs. (3.5)-(3.18), (3.46)-(3.48)) in plain numpy.
 
@@ -559,6 +689,12 @@ def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.n
             wind = p[P_WIND:P_WIND + 3] + p[P_GUST:P_GUST + 3] * math.sin(p[P_GUSTW] * t)
             v_air = wind - v_p
             f_p_ext = p[P_DRAG] * math.sqrt(float(v_air @ v_air)) * v_air
+        if p[P_GROUND] > 0.5:
+            f_g, m_g = reference_gear_wrench(x, p, r_iq)
+            f_q_ext = f_q_ext + f_g
+            m_cq = m_cq + m_g
+            f_p_ext = f_p_ext + reference_contact_force(x[RP + 2] + p[P_PL_R] - p[P_GZ], x[VP + 2], x[VP:VP + 2],
+                                                        p[P_PL_K], p[P_PL_B], p)
     dx[RQ:RQ + 3] = v_q
     dx[RP:RP + 3] = v_p
     dx[VQ:VQ + 3] = (-thrust * r_iq[:, 2] + f_c + f_q_ext) / mq               # eqs. (3.5), (3.7)
@@ -812,6 +948,7 @@ class Plant:
             d, q_p = self._posed_offset(d, q_p, q_q)
         x = self._x
         x[:] = 0.0
+        self.motors_stopped = False
         x[RQ:RQ + 3] = r_q
         x[VQ:VQ + 3] = v_q
         x[RP:RP + 3] = r_q + d
@@ -872,6 +1009,79 @@ class Plant:
             self._x[o:o + n] = a
         self._cache = None
         return self.state
+
+    # -- ground ----------------------------------------------------------------
+    @property
+    def motors_stopped(self) -> bool:
+        """True while the rotors are commanded to 0 RPM (a disarmed vehicle), whatever ``step`` is given."""
+        return bool(self._p[P_MOTOR_STOP] > 0.5)
+
+    @motors_stopped.setter
+    def motors_stopped(self, stopped: bool) -> None:
+        self._p[P_MOTOR_STOP] = 1.0 if stopped else 0.0
+
+    @property
+    def ground_z_m(self) -> float | None:
+        """NED z of the ground plane [m] (None: no ground)."""
+        return self.config.ground_z_m
+
+    def reset_on_ground(self, north_m: float = 0.0, east_m: float = 0.0, yaw_rad: float = 0.0,
+                        motors_stopped: bool = True) -> PlantState:
+        """Start at rest on the ground: quadrotor standing on its gear, payload on the ground below it, cable slack.
+
+        Both bodies start at their static contact depth (weight / stiffness), so
+        they are at rest from the first step. The rotors are stopped (or at
+        ``rpm_min`` with ``motors_stopped=False``).
+
+        Raises
+        ------
+        ValueError
+            Without a ground plane (``PlantConfig.ground_z_m`` None).
+        """
+        cfg, v = self.config, self.vehicle
+        if cfg.ground_z_m is None:
+            raise ValueError("reset_on_ground: the plant has no ground (PlantConfig.ground_z_m is None)")
+        g = v.gravity_m_s2
+        sink_q = v.quad_mass_kg * g / (4.0 * cfg.gear_stiffness_N_per_m)
+        sink_p = v.payload_mass_kg * g / cfg.payload_contact_stiffness_N_per_m
+        x = self._x
+        x[:] = 0.0
+        x[RQ:RQ + 3] = (north_m, east_m, cfg.ground_z_m - cfg.gear_height_m + sink_q)
+        x[QQ:QQ + 4] = (math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad))
+        x[RP:RP + 3] = (north_m, east_m, cfg.ground_z_m - cfg.payload_bottom_m + sink_p)
+        x[QP:QP + 4] = x[QQ:QQ + 4]
+        self.motors_stopped = motors_stopped
+        rpm = 0.0 if motors_stopped else v.rpm_min
+        x[OM:OM + 4] = rpm
+        self._u[:] = rpm
+        self.time_s = 0.0
+        self._impulse_pending = self.config.impulse_time_s is not None
+        self._cache = None
+        return self.state
+
+    def ground_reaction_N(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ground reaction forces (NED) [N] on the quadrotor's gear (sum of the feet) and on the payload.
+
+        Both are zero without a ground or while nothing touches it.
+        """
+        x, p = self._x, self._p
+        if p[P_GROUND] < 0.5:
+            return np.zeros(3), np.zeros(3)
+        f_q, _ = reference_gear_wrench(x, p, _rotation(x[QQ:QQ + 4]))
+        f_p = reference_contact_force(x[RP + 2] + p[P_PL_R] - p[P_GZ], x[VP + 2], x[VP:VP + 2],
+                                      p[P_PL_K], p[P_PL_B], p)
+        return f_q, f_p
+
+    def ground_clearance_m(self) -> tuple[float, float]:
+        """Height above the ground plane [m] of the lowest foot and of the payload bottom (< 0: penetration)."""
+        x, p = self._x, self._p
+        if self.config.ground_z_m is None:
+            return math.inf, math.inf
+        r_iq = _rotation(x[QQ:QQ + 4])
+        w, h = p[P_GEAR_W], p[P_GEAR_H]
+        lowest = max(float(x[RQ + 2] + (r_iq @ np.array([bx, by, h]))[2])
+                     for bx in (w, -w) for by in (w, -w))
+        return p[P_GZ] - lowest, p[P_GZ] - float(x[RP + 2] + p[P_PL_R])
 
     # -- stepping --------------------------------------------------------------
     def step(self, dt: float, rpm) -> None:

@@ -75,6 +75,28 @@ class PlantConfig:
         ``"thesis"``: eq. (3.9) literally, ``T = max(0, k (l - l0) + b l_dot)``,
         which lets a cable shorter than ``l0`` pull while it lengthens fast.
         ``"strict"``: additionally ``T = 0`` whenever ``l < l0``.
+    ground_z_m : float or None
+        NED z of a flat ground plane [m]; None (default): no ground, as in the
+        thesis's simulations. With a ground, the quadrotor stands on four
+        landing-gear feet and the payload on its bottom point, each a
+        spring-damper normal force (never pulling) with Coulomb friction
+        (not a thesis model: slungload's, for takeoff and landing). Contact
+        forces are exactly zero while nothing touches the ground.
+    gear_height_m, gear_half_width_m : float
+        Feet at ``(+-w, +-w, h)`` in the quadrotor body frame (FRD) [m]. The
+        default 0.30 m leaves room under the body for the payload hanging from
+        the mount 0.15 m below the centre of mass (Table 3.1).
+    gear_stiffness_N_per_m, gear_damping_N_s_per_m : float
+        Per foot. 2e4 N/m sinks the 1.35 kg Pelican 0.17 mm at rest.
+    payload_bottom_m : float
+        Payload bottom below its centre of mass [m] (0.05: as far as the
+        cable mount is above it, Table 3.1's r_P^{p1}).
+    payload_contact_stiffness_N_per_m, payload_contact_damping_N_s_per_m : float
+        Payload contact (0.4 kg sinks 0.2 mm at rest).
+    ground_friction_coefficient : float
+        Coulomb friction coefficient of both bodies on the ground.
+    friction_speed_m_s : float
+        Sliding speed below which friction is smoothed (regularised Coulomb).
     """
 
     integrator: str = "rk4"
@@ -90,6 +112,16 @@ class PlantConfig:
     impulse_N_s: Vec3 = (0.0, 0.0, 0.0)
     motor_lag: bool | None = None
     cable_model: str = "thesis"
+    ground_z_m: float | None = None
+    gear_height_m: float = 0.30
+    gear_half_width_m: float = 0.20
+    gear_stiffness_N_per_m: float = 2.0e4
+    gear_damping_N_s_per_m: float = 80.0
+    payload_bottom_m: float = 0.05
+    payload_contact_stiffness_N_per_m: float = 2.0e4
+    payload_contact_damping_N_s_per_m: float = 60.0
+    ground_friction_coefficient: float = 0.5
+    friction_speed_m_s: float = 0.01
 
     def __post_init__(self) -> None:
         if self.integrator not in INTEGRATORS:
@@ -120,6 +152,21 @@ class PlantConfig:
             if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
                 raise ValueError(f"PlantConfig.impulse_time_s: must be None or a finite time >= 0, got {t!r}")
             object.__setattr__(self, "impulse_time_s", float(t))
+        gz = self.ground_z_m
+        if gz is not None:
+            if isinstance(gz, bool) or not isinstance(gz, (int, float)) or not math.isfinite(gz):
+                raise ValueError(f"PlantConfig.ground_z_m: must be None or a finite number, got {gz!r}")
+            object.__setattr__(self, "ground_z_m", float(gz))
+        for name in ("gear_height_m", "gear_half_width_m", "gear_stiffness_N_per_m", "payload_contact_stiffness_N_per_m",
+                     "friction_speed_m_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"PlantConfig.{name}: must be a finite number > 0, got {v!r}")
+        for name in ("gear_damping_N_s_per_m", "payload_bottom_m", "payload_contact_damping_N_s_per_m",
+                     "ground_friction_coefficient"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"PlantConfig.{name}: must be a finite number >= 0, got {v!r}")
         if self.motor_lag not in (None, True, False):
             raise ValueError(f"PlantConfig.motor_lag: expected true, false or None, got {self.motor_lag!r}")
 
