@@ -296,6 +296,19 @@ class EmulatedAutopilot:
         self.attitude_pid.reset()
         self._enter("HOLD", t_s, state)
 
+    def warm_start(self, t_s: float, state) -> None:
+        """Restart armed in HOLD at the plant's current position, keeping the controllers' integrators.
+
+        For a boot after a settling hover: the position and attitude integrals
+        (the trim a hover has learnt) survive, everything else is reset as in
+        :meth:`reset`, and the next :meth:`update` uses the nominal tick ``1 / rate_hz``.
+        """
+        pc = self.position_controller
+        e_pos, e_att = list(pc.position.e_int), list(pc.attitude.e_i)
+        self.reset(t_s, state, armed=True)
+        pc.position.e_int, pc.attitude.e_i = e_pos, e_att
+        self._t_prev = None
+
     def _enter(self, mode: str, t_s: float, state) -> None:
         r = np.asarray(state.quad_position, dtype=float)
         yaw = float(quat_to_euler(state.quad_quaternion)[2])

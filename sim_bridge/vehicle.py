@@ -15,6 +15,12 @@ like the thesis's flights that begin from a manually reached hover (sec. 5.1).
 Clock: ``speed`` times real time (default 1), or ``lockstep=True``, where the
 vehicle only advances when :meth:`SimVehicle.advance` is awaited (tests).
 
+Responsibilities are split: telemetry builders and per-link schedules in
+``sim_bridge.telemetry``, the MAV_CMD table in ``sim_bridge.commands``, the
+battery in ``sim_bridge.battery``; this module runs the clock, the tick and
+the table of incoming message types, and announces mode/arming changes (one place,
+:meth:`SimVehicle._announce_changes`).
+
 Evaluation channel (never for control): the true payload position and
 velocity (NED, m and m/s) as DEBUG_VECT named :data:`PAYLOAD_POSITION_NAME`
 and :data:`PAYLOAD_VELOCITY_NAME`, default 50 Hz (message id 250 for
@@ -31,19 +37,19 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from companion.frames import quat_to_euler, quat_to_rotation
-from companion.mavlink import output_mapping, px4_modes
 from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
-    SEV_CRITICAL, SEV_INFO, SEV_WARNING, EmulatedAutopilot, SetpointRejected,
+    SEV_CRITICAL, SEV_WARNING, EmulatedAutopilot, Event, SetpointRejected,
     decode_actuator_target, decode_attitude_target, decode_position_target,
 )
+from sim_bridge.battery import Battery
+from sim_bridge.commands import CommandHandler
 from sim_bridge.params_px4 import ParamStore, decode_param_value
-
-#: DEBUG_VECT names of the true payload state (evaluation only).
-PAYLOAD_POSITION_NAME = "PAYLOAD_P"
-PAYLOAD_VELOCITY_NAME = "PAYLOAD_V"
+from sim_bridge.telemetry import (  # noqa: F401  (re-exported: the vehicle's public names)
+    BUILDERS, CAPABILITIES, DEFAULT_RATES_HZ, FLIGHT_SW_VERSION, PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME,
+    LinkSchedule, boot_us, msg_name, statustext_chunks,
+)
 
 #: PX4 SITL's links: offboard API (MAVSDK/MAVROS) and ground station.
 DEFAULT_OFFBOARD_URL = "udpout://127.0.0.1:14540?local_port=14580"
@@ -52,39 +58,8 @@ DEFAULT_GCS_URL = "udpout://127.0.0.1:14550?local_port=18570"
 #: PX4 SITL's default home (Zurich), used to publish global positions.
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
-#: Emulated firmware version (PX4 v1.13.3 official: the last with SET_ACTUATOR_CONTROL_TARGET).
-FLIGHT_SW_VERSION = (1 << 24) | (13 << 16) | (3 << 8) | 255
-CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
-
-#: Default telemetry rates [Hz] (PX4 onboard-link-like), changed by MAV_CMD_SET_MESSAGE_INTERVAL.
-DEFAULT_RATES_HZ: dict[str, float] = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 2.0,
-    "EXTENDED_SYS_STATE": 2.0,
-    "HOME_POSITION": 0.5,
-    "BATTERY_STATUS": 1.0,
-    "LOCAL_POSITION_NED": 30.0,
-    "GLOBAL_POSITION_INT": 10.0,
-    "GPS_RAW_INT": 2.0,
-    "ATTITUDE": 20.0,
-    "ATTITUDE_QUATERNION": 50.0,
-    "ODOMETRY": 30.0,
-    "HIGHRES_IMU": 50.0,
-    "SERVO_OUTPUT_RAW": 10.0,
-    "VFR_HUD": 4.0,
-    "DEBUG_VECT": 50.0,
-}
-
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
-
-_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])   # earth field near the default home
-_E3 = np.array([0.0, 0.0, 1.0])
-_EARTH_RADIUS_M = 6378137.0
 
 
 @dataclass(frozen=True)
@@ -170,48 +145,6 @@ class VehicleConfig:
             object.__setattr__(self, name, _finite3(getattr(self, name), f"VehicleConfig.{name}"))
 
 
-class _LinkState:
-    """Per-link telemetry schedule (PX4 keeps message intervals per link)."""
-
-    def __init__(self, link: MavlinkLink, rates_hz: Mapping[str, float]):
-        self.link = link
-        self.interval_s: dict[str, float | None] = {
-            k: (1.0 / v if v > 0 else None) for k, v in rates_hz.items()}
-        self.next_due: dict[str, float] = {k: 0.0 for k in rates_hz}
-
-
-class _Battery:
-    """3S LiPo of 2250 mAh (thesis sec. 5.2) drained by the rotors' shaft power.
-
-    Shaft power per rotor is ``k_q Omega^2 * Omega * 2 pi / 60`` (eq. (5.12));
-    the electrical power assumes a combined motor+ESC efficiency of 0.6 (an
-    assumption, not a thesis value). Cell voltage falls linearly from 4.2 V
-    to 3.5 V with the charge used.
-    """
-
-    CELLS = 3
-    CAPACITY_MAH = 2250.0
-    EFFICIENCY = 0.6
-
-    def __init__(self):
-        self.used_mah = 0.0
-        self.current_a = 0.0
-
-    @property
-    def remaining(self) -> float:
-        return max(0.0, 1.0 - self.used_mah / self.CAPACITY_MAH)
-
-    @property
-    def voltage_v(self) -> float:
-        return self.CELLS * (3.5 + 0.7 * self.remaining)
-
-    def update(self, dt: float, rpm: np.ndarray, vehicle: VehicleParams) -> None:
-        omega = np.asarray(rpm, dtype=float) * (2.0 * math.pi / 60.0)
-        p_shaft = float(np.sum(vehicle.k_q_Nm_per_rpm2 * np.asarray(rpm) ** 2 * omega))
-        self.current_a = p_shaft / self.EFFICIENCY / self.voltage_v
-        self.used_mah += self.current_a * dt / 3.6
-
-
 class SimVehicle:
     """The slung-load plant as a PX4-like vehicle on MAVLink.
 
@@ -267,18 +200,18 @@ class SimVehicle:
         self.time_s = 0.0
         self.tick_count = 0
         self.links: list[MavlinkLink] = []
-        self._link_states: list[_LinkState] = []
+        self._link_states: list[LinkSchedule] = []
         self._tasks: list[asyncio.Task] = []
         self._running = False
         self._stopped: asyncio.Event | None = None
         self.counters = {"commands": 0, "commands_unsupported": 0, "ignored_other_target": 0,
                          "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0,
-                         "tick_errors": 0, "telemetry_errors": 0}
+                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0}
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
-        self.battery = _Battery()
-        self._accel = np.zeros(3)
-        self._rpm_cmd = np.asarray(self.plant.hover_rpm(), dtype=float)
+        self.battery = Battery()
+        self.accel_m_s2 = np.zeros(3)      # quadrotor acceleration of the last tick (HIGHRES_IMU) [m/s^2]
+        self.rpm_cmd = np.asarray(self.plant.hover_rpm(), dtype=float)   # last motor commands [RPM]
         self._camera = None
         self._camera_key = None
         self._listeners: list[Callable[[Any, MavlinkLink], None]] = []
@@ -286,6 +219,9 @@ class SimVehicle:
         self.mode_history: list[tuple[float, str]] = []
         self._scenario_start: dict | None = None
         self.scenario_start_t_s: float | None = None
+        self._announced = (self.autopilot.mode, self.autopilot.armed)   # last announced (mode, armed)
+        self.commands = CommandHandler(self)
+        self._messages = self._message_table()
         self.reset()
 
     # --------------------------------------------------------------- lifecycle
@@ -301,8 +237,6 @@ class SimVehicle:
         for k in range(n):
             rpm, _ = self.autopilot.update(k * self.dt, self.plant.state)
             self.plant.step(self.dt, rpm)
-        pc = self.autopilot.position_controller
-        e_pos, e_att = list(pc.position.e_int), list(pc.attitude.e_i)
         if cfg.initial_state_on_offboard:
             self.plant.reset(quad_position=start)
             self.arm_scenario_start(cfg.quad_velocity_m_s, cfg.payload_relative_velocity_m_s,
@@ -310,11 +244,10 @@ class SimVehicle:
         else:
             self.plant.reset(quad_position=start, quad_velocity=cfg.quad_velocity_m_s,
                              payload_relative_velocity=cfg.payload_relative_velocity_m_s)
-        self.autopilot.reset(0.0, self.plant.state, armed=True)
-        pc.position.e_int, pc.attitude.e_i = e_pos, e_att
-        self.autopilot._t_prev = None
+        self.autopilot.warm_start(0.0, self.plant.state)   # HOLD here, keeping the settled integrators
         self.time_s = 0.0
         self.mode_history.append((self.time_s, self.autopilot.mode))
+        self._announced = (self.autopilot.mode, self.autopilot.armed)
         self._v_prev = np.array(self.plant.state.quad_velocity)
 
     def arm_scenario_start(self, quad_velocity=(0.0, 0.0, 0.0), payload_relative_velocity=(0.0, 0.0, 0.0),
@@ -382,7 +315,7 @@ class SimVehicle:
                                        tlog_path=cfg.tlog_path if i == 0 else None)
                 link.add_listener(lambda msg, link=link: self._on_message(msg, link))
                 self.links.append(link)
-                self._link_states.append(_LinkState(link, self._rates))
+                self._link_states.append(LinkSchedule(link, self._rates))
         except BaseException:
             for link in self.links:
                 link.close()
@@ -475,7 +408,7 @@ class SimVehicle:
         ap = self.autopilot
         t = self.time_s
         state = self.plant.state
-        mode_before, armed_before = ap.mode, ap.armed
+        mode_before = ap.mode
         if ap.takeoff_from_ground:
             # no contact model: restart from a hover at the landing spot
             ap.takeoff_from_ground = False
@@ -486,7 +419,7 @@ class SimVehicle:
         except Exception as exc:  # a controller bug must not stop the vehicle: hold the last command
             self.counters["tick_errors"] += 1
             self.last_error = f"autopilot error: {exc!r}"
-            rpm, events = self._rpm_cmd, []
+            rpm, events = self.rpm_cmd, []
         st = self._scenario_start
         if st is not None and not st["due"] and mode_before == "OFFBOARD":
             st["due"] = True              # OFFBOARD was accepted since the last tick
@@ -499,27 +432,22 @@ class SimVehicle:
             except (RuntimeError, ValueError) as exc:
                 self.counters["plant_errors"] += 1
                 ap.landed, ap.armed = True, False
-                events.append(_event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
-        self._rpm_cmd = np.asarray(rpm, dtype=float)
-        self.battery.update(self.dt, self._rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
+                events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
+        self.rpm_cmd = np.asarray(rpm, dtype=float)
+        self.battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
         self.time_s = round(t + self.dt, 9)
         self.tick_count += 1
         new_state = self.plant.state
         v = np.asarray(new_state.quad_velocity)
         if ap.landed:
-            self._accel = np.zeros(3)
+            self.accel_m_s2 = np.zeros(3)
         else:   # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
-            self._accel = ((v_stepped if restarted else v) - self._v_prev) / self.dt
+            self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
         self._v_prev = v.copy()
         for ev in events:
             self.statustext(ev.severity, ev.text)
-        changed = ap.mode != mode_before or ap.armed != armed_before
-        if ap.mode != mode_before:
-            self.mode_history.append((self.time_s, ap.mode))
+        self._announce_changes()
         if self._running:
-            if changed:   # announce mode/arming changes at once, not at the next 1 Hz heartbeat
-                for ls in self._link_states:
-                    self._send_one(ls.link, "HEARTBEAT")
             self._send_telemetry()
             self._send_camera()
 
@@ -538,52 +466,40 @@ class SimVehicle:
         except Exception as exc:  # a bug must not kill the link; count and report it
             self.counters["handler_errors"] += 1
             self.last_error = f"handler {msg.get_type()}: {exc!r}"
+        self._announce_changes()
         for cb in self._listeners:
             try:
                 cb(msg, link)
-            except Exception:
-                pass
+            except Exception as exc:  # a listener's bug must not kill the link; count it
+                self.counters["listener_errors"] += 1
+                self.last_error = f"listener: {exc!r}"
+
+    def _message_table(self) -> dict[str, tuple[bool, Callable[[Any, MavlinkLink], None]]]:
+        """Incoming message type -> (must target us, handler)."""
+        return {
+            "SET_POSITION_TARGET_LOCAL_NED": (True, lambda m, lk: self._setpoint(lambda: decode_position_target(m))),
+            "SET_ATTITUDE_TARGET": (True, lambda m, lk: self._setpoint(lambda: decode_attitude_target(m))),
+            "SET_ACTUATOR_CONTROL_TARGET": (
+                True, lambda m, lk: self._setpoint(lambda: decode_actuator_target(m, self.vehicle))),
+            "COMMAND_LONG": (True, self.commands.handle),
+            "COMMAND_INT": (True, self.commands.handle),
+            "PARAM_REQUEST_LIST": (True, self._param_request_list),
+            "PARAM_REQUEST_READ": (True, self._param_request_read),
+            "PARAM_SET": (True, self._param_set),
+            "TIMESYNC": (False, self._timesync),
+            "PING": (False, self._ping),
+            "MISSION_REQUEST_LIST": (True, self._mission_request_list),
+            "MISSION_COUNT": (True, self._mission_count),
+        }
 
     def _handle(self, msg, link: MavlinkLink) -> None:
-        t = msg.get_type()
-        if t == "SET_POSITION_TARGET_LOCAL_NED":
-            if self._targets_us(msg):
-                self._setpoint(lambda: decode_position_target(msg))
-        elif t == "SET_ATTITUDE_TARGET":
-            if self._targets_us(msg):
-                self._setpoint(lambda: decode_attitude_target(msg))
-        elif t == "SET_ACTUATOR_CONTROL_TARGET":
-            if self._targets_us(msg):
-                self._setpoint(lambda: decode_actuator_target(msg, self.vehicle))
-        elif t in ("COMMAND_LONG", "COMMAND_INT"):
-            if self._targets_us(msg):
-                self._command(msg, link)
-        elif t == "PARAM_REQUEST_LIST":
-            if self._targets_us(msg):
-                for name in self.params.names:
-                    link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-        elif t == "PARAM_REQUEST_READ":
-            if self._targets_us(msg):
-                name = self._param_name(msg.param_id, msg.param_index)
-                if name is not None:
-                    link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-        elif t == "PARAM_SET":
-            if self._targets_us(msg):
-                self._param_set(msg, link)
-        elif t == "TIMESYNC":
-            if msg.tc1 == 0:
-                link.send(link.mav.timesync_encode(int(round(self.time_s * 1e9)), msg.ts1))
-        elif t == "PING":
-            if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
-                link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
-        elif t == "MISSION_REQUEST_LIST":
-            if self._targets_us(msg):   # no mission storage: an empty list (ground stations ask at connect)
-                link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                        msg.mission_type))
-        elif t == "MISSION_COUNT":
-            if self._targets_us(msg):
-                link.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                      mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type))
+        entry = self._messages.get(msg.get_type())
+        if entry is None:
+            return
+        must_target, handler = entry
+        if must_target and not self._targets_us(msg):
+            return
+        handler(msg, link)
 
     def _setpoint(self, decode: Callable[[], Any]) -> None:
         try:
@@ -594,6 +510,32 @@ class SimVehicle:
             self.last_reject_reason = str(exc)
             return
         self.autopilot.accept_setpoint(self.time_s, sp)
+
+    def _timesync(self, msg, link: MavlinkLink) -> None:
+        if msg.tc1 == 0:
+            link.send(link.mav.timesync_encode(int(round(self.time_s * 1e9)), msg.ts1))
+
+    def _ping(self, msg, link: MavlinkLink) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
+            link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _mission_request_list(self, msg, link: MavlinkLink) -> None:
+        # no mission storage: an empty list (ground stations ask at connect)
+        link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
+
+    def _mission_count(self, msg, link: MavlinkLink) -> None:
+        link.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                              mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type))
+
+    # -------------------------------------------------------------- parameters
+    def _param_request_list(self, msg, link: MavlinkLink) -> None:
+        for name in self.params.names:
+            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
+
+    def _param_request_read(self, msg, link: MavlinkLink) -> None:
+        name = self._param_name(msg.param_id, msg.param_index)
+        if name is not None:
+            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
 
     def _param_name(self, raw_id, index: int) -> str | None:
         if index is not None and 0 <= index < len(self.params):
@@ -619,85 +561,16 @@ class SimVehicle:
         for ls in self._link_states:
             ls.link.send(ls.link.mav.param_value_encode(*fields))
 
-    # ---------------------------------------------------------------- commands
-    def _ack(self, link: MavlinkLink, msg, result: int) -> None:
-        link.send(link.mav.command_ack_encode(msg.command, result, 0, 0,
-                                              msg.get_srcSystem(), msg.get_srcComponent()))
-
-    def _command(self, msg, link: MavlinkLink) -> None:
-        self.counters["commands"] += 1
-        c = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        p5, p6, p7 = (msg.x, msg.y, msg.z) if msg.get_type() == "COMMAND_INT" else (msg.param5, msg.param6, msg.param7)
-        ap, state, now = self.autopilot, self.plant.state, self.time_s
-        text = ""
-        mode_before, armed_before = ap.mode, ap.armed
-        after: Callable[[], None] | None = None
-        if c == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not math.isfinite(p[0]) or p[0] not in (0.0, 1.0):
-                result = mavlink2.MAV_RESULT_DENIED
-            else:
-                result, text = ap.arm(p[0] == 1.0, p[1] == 21196.0, now, state)
-        elif c == mavlink2.MAV_CMD_DO_SET_MODE:
-            base = int(p[0]) if math.isfinite(p[0]) else 0
-            if not base & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or not all(math.isfinite(x) for x in p[1:3]):
-                result, text = mavlink2.MAV_RESULT_DENIED, "Only PX4 custom modes are supported"
-            else:
-                name = px4_modes.mode_name(int(p[1]), int(p[2]))
-                result, text = ap.request_mode(name, now, state)
-        elif c == mavlink2.MAV_CMD_NAV_TAKEOFF:
-            rel = p7 - self.config.home[2] if math.isfinite(p7) else math.nan
-            result, text = ap.takeoff(rel, now, state)
-        elif c == mavlink2.MAV_CMD_NAV_LAND:
-            result, text = ap.land(now, state)
-        elif c == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(link, p[0], p[1])
-        elif c == mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = _msg_name(p[0])
-            if name in self._rates:
-                ls = self._link_state(link)
-                iv = ls.interval_s.get(name)
-                result = mavlink2.MAV_RESULT_ACCEPTED
-                after = lambda: link.send(link.mav.message_interval_encode(  # noqa: E731
-                    int(p[0]), -1 if iv is None else int(round(iv * 1e6))))
-            else:
-                result = mavlink2.MAV_RESULT_UNSUPPORTED
-        elif c == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-            name = _msg_name(p[0])
-            build = self._builder(name) if name else None
-            if build is None:
-                result = mavlink2.MAV_RESULT_UNSUPPORTED
-            else:
-                result = mavlink2.MAV_RESULT_ACCEPTED
-                after = lambda: self._send_one(link, name)  # noqa: E731
-        elif c == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            result = mavlink2.MAV_RESULT_ACCEPTED
-            after = lambda: self._send_one(link, "AUTOPILOT_VERSION")  # noqa: E731
-        elif c == mavlink2.MAV_CMD_GET_HOME_POSITION:
-            result = mavlink2.MAV_RESULT_ACCEPTED
-            after = lambda: self._send_one(link, "HOME_POSITION")  # noqa: E731
-        else:
-            self.counters["commands_unsupported"] += 1
-            result = mavlink2.MAV_RESULT_UNSUPPORTED
-        self._ack(link, msg, result)
-        if after is not None:
-            after()
-        if text:
-            self.statustext(SEV_INFO if result == mavlink2.MAV_RESULT_ACCEPTED else SEV_WARNING, text)
-        if ap.mode != mode_before:
-            self.mode_history.append((self.time_s, ap.mode))
-        if (ap.mode != mode_before or ap.armed != armed_before) and self._running:
-            for ls in self._link_states:
-                self._send_one(ls.link, "HEARTBEAT")
-
-    def _link_state(self, link: MavlinkLink) -> _LinkState:
+    # --------------------------------------------------------------- telemetry
+    def _link_state(self, link: MavlinkLink) -> LinkSchedule:
         for ls in self._link_states:
             if ls.link is link:
                 return ls
         raise KeyError("unknown link")
 
-    def _set_interval(self, link: MavlinkLink, msg_id: float, interval_us: float) -> int:
-        name = _msg_name(msg_id)
+    def set_message_interval(self, link: MavlinkLink, msg_id: float, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link``: -1 disables, 0 restores the default; returns MAV_RESULT."""
+        name = msg_name(msg_id)
         if name not in self._rates or not math.isfinite(interval_us):
             return mavlink2.MAV_RESULT_UNSUPPORTED if name not in self._rates else mavlink2.MAV_RESULT_DENIED
         ls = self._link_state(link)
@@ -713,46 +586,53 @@ class SimVehicle:
             return mavlink2.MAV_RESULT_DENIED
         return mavlink2.MAV_RESULT_ACCEPTED
 
-    # --------------------------------------------------------------- telemetry
+    def message_interval(self, link: MavlinkLink, name: str | None) -> float | None | bool:
+        """Current interval [s] of ``name`` on ``link``; None when off; False when the vehicle cannot send it."""
+        if name not in self._rates:
+            return False
+        return self._link_state(link).interval_s.get(name)
+
     def statustext(self, severity: int, text: str, link: MavlinkLink | None = None) -> None:
         """Send STATUSTEXT (chunked at 50 characters) to ``link`` or all links; also kept in ``statustexts``."""
         self.statustexts.append((self.time_s, severity, text))
         if not self._running:
             return
-        data = text.encode("ascii", "replace")
-        chunks = [data[i:i + 50] for i in range(0, max(len(data), 1), 50)]
+        chunks = statustext_chunks(text)
         sid = (len(self.statustexts) % 65535) + 1 if len(chunks) > 1 else 0
         targets = [link] if link is not None else [ls.link for ls in self._link_states]
         for lk in targets:
             for k, ch in enumerate(chunks):
                 lk.send(lk.mav.statustext_encode(severity, ch, sid, k))
 
-    def _send_telemetry(self, force_heartbeat: bool = False) -> None:
-        t = self.time_s
-        for ls in self._link_states:
-            for name, iv in ls.interval_s.items():
-                if iv is None:
-                    continue
-                if t + 1e-9 >= ls.next_due[name] or (force_heartbeat and name == "HEARTBEAT"):
-                    self._send_one(ls.link, name)
-                    nd = ls.next_due[name] + iv
-                    ls.next_due[name] = nd if nd > t else t + iv
+    def _announce_changes(self) -> None:
+        """The one place that records mode changes and announces mode/arming changes with a HEARTBEAT at once."""
+        ap = self.autopilot
+        if ap.mode != self._announced[0]:
+            self.mode_history.append((self.time_s, ap.mode))
+        changed = (ap.mode, ap.armed) != self._announced
+        self._announced = (ap.mode, ap.armed)
+        if changed and self._running:   # at once, not at the next 1 Hz heartbeat
+            for ls in self._link_states:
+                self.send_message(ls.link, "HEARTBEAT")
 
-    def _send_one(self, link: MavlinkLink, name: str) -> None:
-        build = self._builder(name)
+    def _send_telemetry(self, force_heartbeat: bool = False) -> None:
+        for ls in self._link_states:
+            for name in ls.due(self.time_s, force_heartbeat):
+                self.send_message(ls.link, name)
+
+    def send_message(self, link: MavlinkLink, name: str) -> None:
+        """Build and send one telemetry message (``telemetry.BUILDERS``) on ``link``; errors are counted."""
+        build = BUILDERS.get(name)
         if build is None:
             return
         try:
-            msgs = build(link.mav)
+            msgs = build(self, link.mav)
         except Exception as exc:
             self.counters["telemetry_errors"] += 1
             self.last_error = f"telemetry {name}: {exc!r}"
             return
         for m in (msgs if isinstance(msgs, list) else [msgs]):
             link.send(m, allow_nonfinite=(name == "ODOMETRY"))
-
-    def _builder(self, name: str | None):
-        return getattr(self, "_msg_" + name.lower(), None) if name else None
 
     def _send_camera(self) -> None:
         key = (self.params["SLG_CAM_RATE"], self.params["SLG_CAM_NOISE"], self.params["SLG_CAM_DROP"])
@@ -768,159 +648,9 @@ class SimVehicle:
             return
         tx, ty = obs
         for ls in self._link_states:
-            m = ls.link.mav.landing_target_encode(self._boot_us(), 0, mavlink2.MAV_FRAME_BODY_FRD,
+            m = ls.link.mav.landing_target_encode(boot_us(self), 0, mavlink2.MAV_FRAME_BODY_FRD,
                                                   math.atan(tx), math.atan(ty), 0.0, 0.0, 0.0)
             ls.link.send(m)
-
-    # message builders: one per telemetry message, named _msg_<name>
-    def _boot_us(self) -> int:
-        """Vehicle time since boot [us], rounded (``int()`` would truncate 2.01 s to 2009999 us)."""
-        return int(round(self.time_s * 1e6))
-
-    def _boot_ms(self) -> int:
-        """Vehicle time since boot [ms] for ``time_boot_ms``, rounded, wrapped at 2^32."""
-        return int(round(self.time_s * 1e3)) & 0xFFFFFFFF
-
-    def _msg_heartbeat(self, mav):
-        ap = self.autopilot
-        main, sub = px4_modes.mode_from_name(ap.mode)
-        base = px4_modes.BASE_MODE_CUSTOM | (px4_modes.BASE_MODE_ARMED if ap.armed else 0)
-        if ap.armed:
-            status = mavlink2.MAV_STATE_ACTIVE
-        else:
-            status = mavlink2.MAV_STATE_STANDBY
-        return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
-                                    px4_modes.encode_custom_mode(main, sub), status)
-
-    def _msg_sys_status(self, mav):
-        S = mavlink2
-        sensors = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | S.MAV_SYS_STATUS_SENSOR_3D_MAG | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-                   | S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_SENSOR_VISION_POSITION
-                   | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-                   | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-                   | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-                   | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
-        healthy = sensors
-        if self.counters["plant_errors"]:
-            healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-        b = self.battery
-        load = 0
-        return mav.sys_status_encode(sensors, sensors, healthy, load, int(b.voltage_v * 1000),
-                                     int(min(b.current_a * 100, 32767)), int(round(b.remaining * 100)),
-                                     0, 0, 0, 0, 0, 0)
-
-    def _msg_extended_sys_state(self, mav):
-        return mav.extended_sys_state_encode(mavlink2.MAV_VTOL_STATE_UNDEFINED, self.autopilot.landed_state)
-
-    def _global(self, x: float, y: float, z: float) -> tuple[int, int, int]:
-        lat0, lon0, alt0 = self.config.home
-        lat = lat0 + math.degrees(x / _EARTH_RADIUS_M)
-        lon = lon0 + math.degrees(y / (_EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 - z) * 1000))
-
-    def _msg_home_position(self, mav):
-        lat, lon, alt = self._global(0.0, 0.0, 0.0)
-        return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                        self._boot_us())
-
-    def _msg_battery_status(self, mav):
-        b = self.battery
-        cell_mv = int(b.voltage_v / b.CELLS * 1000)
-        volts = [cell_mv] * b.CELLS + [65535] * 7
-        return mav.battery_status_encode(0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO,
-                                         32767, volts, int(min(b.current_a * 100, 32767)), int(b.used_mah),
-                                         -1, int(round(b.remaining * 100)))
-
-    def _msg_local_position_ned(self, mav):
-        s = self.plant.state
-        r, v = s.quad_position, s.quad_velocity
-        return mav.local_position_ned_encode(self._boot_ms(), float(r[0]), float(r[1]), float(r[2]),
-                                             float(v[0]), float(v[1]), float(v[2]))
-
-    def _msg_global_position_int(self, mav):
-        s = self.plant.state
-        r, v = s.quad_position, s.quad_velocity
-        lat, lon, alt = self._global(*r)
-        yaw = quat_to_euler(s.quad_quaternion)[2]
-        hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
-        return mav.global_position_int_encode(self._boot_ms(), lat, lon, alt, int(round(-r[2] * 1000)),
-                                              int(round(v[0] * 100)), int(round(v[1] * 100)),
-                                              int(round(v[2] * 100)), hdg)
-
-    def _msg_gps_raw_int(self, mav):
-        s = self.plant.state
-        lat, lon, alt = self._global(*s.quad_position)
-        vel = int(round(float(np.hypot(*s.quad_velocity[:2])) * 100))
-        return mav.gps_raw_int_encode(self._boot_us(), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon, alt,
-                                      80, 120, vel, 65535, 12)
-
-    def _msg_attitude(self, mav):
-        s = self.plant.state
-        roll, pitch, yaw = quat_to_euler(s.quad_quaternion)
-        w = s.quad_body_rate
-        return mav.attitude_encode(self._boot_ms(), float(roll), float(pitch), float(yaw),
-                                   float(w[0]), float(w[1]), float(w[2]))
-
-    def _msg_attitude_quaternion(self, mav):
-        s = self.plant.state
-        q, w = s.quad_quaternion, s.quad_body_rate
-        return mav.attitude_quaternion_encode(self._boot_ms(), float(q[0]), float(q[1]), float(q[2]),
-                                              float(q[3]), float(w[0]), float(w[1]), float(w[2]))
-
-    def _msg_odometry(self, mav):
-        s = self.plant.state
-        r, q, w = s.quad_position, s.quad_quaternion, s.quad_body_rate
-        v_body = quat_to_rotation(q).T @ np.asarray(s.quad_velocity)   # child frame: body FRD
-        cov = [math.nan] + [0.0] * 20       # MAVLink: NaN in the first element = covariance unknown
-        return mav.odometry_encode(self._boot_us(), mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
-                                   float(r[0]), float(r[1]), float(r[2]), [float(c) for c in q],
-                                   float(v_body[0]), float(v_body[1]), float(v_body[2]),
-                                   float(w[0]), float(w[1]), float(w[2]), cov, cov, 0,
-                                   mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN, 100)
-
-    def _msg_highres_imu(self, mav):
-        s = self.plant.state
-        R = quat_to_rotation(s.quad_quaternion)
-        g = self.vehicle.gravity_m_s2
-        f = R.T @ (self._accel - g * _E3)           # specific force, body FRD [m/s^2]
-        w = s.quad_body_rate
-        mag = R.T @ _MAG_NED_GAUSS
-        h = self.config.home[2] - float(s.quad_position[2])
-        p_hpa = 1013.25 * (1.0 - 2.25577e-5 * h) ** 5.25588
-        return mav.highres_imu_encode(self._boot_us(), float(f[0]), float(f[1]), float(f[2]),
-                                      float(w[0]), float(w[1]), float(w[2]), float(mag[0]), float(mag[1]),
-                                      float(mag[2]), float(p_hpa), 0.0, float(h), 20.0, 0x1FFF)
-
-    def _msg_servo_output_raw(self, mav):
-        if self.autopilot.armed:
-            pwm = np.clip(output_mapping.rpm_to_pwm_us(self._rpm_cmd, self.vehicle),
-                          self.vehicle.pwm_min_us, self.vehicle.pwm_max_us)
-            pwm = [int(round(x)) for x in pwm]
-        else:
-            pwm = [int(self.vehicle.pwm_min_us)] * 4
-        return mav.servo_output_raw_encode(self._boot_us() & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
-
-    def _msg_vfr_hud(self, mav):
-        s = self.plant.state
-        v = s.quad_velocity
-        yaw = quat_to_euler(s.quad_quaternion)[2]
-        thr = output_mapping.thrust_N_to_normalized(
-            float(np.sum(self.vehicle.k_t_N_per_rpm2 * self._rpm_cmd ** 2)), self.vehicle)
-        return mav.vfr_hud_encode(float(np.hypot(v[0], v[1])), float(np.hypot(v[0], v[1])),
-                                  int(math.degrees(yaw) % 360), int(round(thr * 100)),
-                                  float(self.config.home[2] - s.quad_position[2]), float(-v[2]))
-
-    def _msg_debug_vect(self, mav):
-        s = self.plant.state
-        tu = self._boot_us()
-        rp, vp = s.payload_position, s.payload_velocity
-        return [mav.debug_vect_encode(PAYLOAD_POSITION_NAME.encode(), tu, float(rp[0]), float(rp[1]), float(rp[2])),
-                mav.debug_vect_encode(PAYLOAD_VELOCITY_NAME.encode(), tu, float(vp[0]), float(vp[1]), float(vp[2]))]
-
-    def _msg_autopilot_version(self, mav):
-        return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                            0, 0, 0x534C474C4F414400 + self.config.system_id)
 
     # ------------------------------------------------------------------ status
     def status_line(self) -> str:
@@ -948,13 +678,3 @@ def _finite3(value, name: str) -> tuple[float, float, float]:
     return v
 
 
-def _event(severity: int, text: str):
-    from sim_bridge.autopilot import Event
-    return Event(severity, text)
-
-
-def _msg_name(msg_id: float) -> str | None:
-    if not math.isfinite(msg_id):
-        return None
-    cls = mavlink2.mavlink_map.get(int(msg_id))
-    return cls.msgname if cls is not None else None

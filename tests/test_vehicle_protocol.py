@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.mavlink import output_mapping, px4_modes
 from companion.mavlink.transport import open_link
+from sim_bridge import telemetry
 from sim_bridge.camera import CameraModel
 from sim_bridge.vehicle import PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME, SimVehicle, VehicleConfig
 
@@ -505,7 +506,7 @@ def test_time_stamps_are_rounded_not_truncated():
         v, c = await _setup()
         await v.advance(2.01 - v.time_s)
         assert v.time_s == pytest.approx(2.01, abs=1e-12)
-        assert v._boot_us() == 2_010_000 and v._boot_ms() == 2010
+        assert telemetry.boot_us(v) == 2_010_000 and telemetry.boot_ms(v) == 2010
         await v.advance(0.5)
         msgs = _drain(c)
         for name, field, scale in (("ODOMETRY", "time_usec", 1e6), ("HIGHRES_IMU", "time_usec", 1e6),

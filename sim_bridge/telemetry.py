@@ -1,0 +1,284 @@
+"""Telemetry of the simulated vehicle: one builder per MAVLink message and the per-link schedule.
+
+Each builder ``build_<name>(v, mav)`` reads a :class:`sim_bridge.vehicle.SimVehicle`
+(plant state, autopilot, battery, configuration) and returns the encoded
+message (or a list of them); :data:`BUILDERS` maps message names to builders and
+is the list of every message the vehicle can send. :class:`LinkSchedule` keeps
+the message intervals per link, as PX4 does (MAV_CMD_SET_MESSAGE_INTERVAL acts
+on the link it arrived on).
+
+The true payload position and velocity (evaluation only, never for control)
+go out as DEBUG_VECT named :data:`PAYLOAD_POSITION_NAME` / :data:`PAYLOAD_VELOCITY_NAME`.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Callable, Mapping
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.frames import quat_to_euler, quat_to_rotation
+from companion.mavlink import output_mapping, px4_modes
+
+if TYPE_CHECKING:
+    from sim_bridge.vehicle import SimVehicle
+
+#: DEBUG_VECT names of the true payload state (evaluation only).
+PAYLOAD_POSITION_NAME = "PAYLOAD_P"
+PAYLOAD_VELOCITY_NAME = "PAYLOAD_V"
+
+#: Emulated firmware version (PX4 v1.13.3 official: the last with SET_ACTUATOR_CONTROL_TARGET).
+FLIGHT_SW_VERSION = (1 << 24) | (13 << 16) | (3 << 8) | 255
+CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+
+#: Default telemetry rates [Hz] (PX4 onboard-link-like), changed by MAV_CMD_SET_MESSAGE_INTERVAL.
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 2.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "HOME_POSITION": 0.5,
+    "BATTERY_STATUS": 1.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "GPS_RAW_INT": 2.0,
+    "ATTITUDE": 20.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "ODOMETRY": 30.0,
+    "HIGHRES_IMU": 50.0,
+    "SERVO_OUTPUT_RAW": 10.0,
+    "VFR_HUD": 4.0,
+    "DEBUG_VECT": 50.0,
+}
+
+#: STATUSTEXT.text length [characters]; longer texts go out in chunks (MAVLink 2 ``id``/``chunk_seq``).
+STATUSTEXT_CHUNK = 50
+
+_MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])   # earth field near the default home
+_E3 = np.array([0.0, 0.0, 1.0])
+_EARTH_RADIUS_M = 6378137.0
+
+
+class LinkSchedule:
+    """Per-link telemetry intervals and due times (PX4 keeps message intervals per link)."""
+
+    def __init__(self, link, rates_hz: Mapping[str, float]):
+        self.link = link
+        self.interval_s: dict[str, float | None] = {
+            k: (1.0 / v if v > 0 else None) for k, v in rates_hz.items()}
+        self.next_due: dict[str, float] = {k: 0.0 for k in rates_hz}
+
+    def due(self, t_s: float, force_heartbeat: bool = False) -> list[str]:
+        """Names of the messages due at ``t_s``; advances their due times."""
+        out = []
+        for name, iv in self.interval_s.items():
+            if iv is None:
+                continue
+            if t_s + 1e-9 >= self.next_due[name] or (force_heartbeat and name == "HEARTBEAT"):
+                out.append(name)
+                nd = self.next_due[name] + iv
+                self.next_due[name] = nd if nd > t_s else t_s + iv
+        return out
+
+
+def statustext_chunks(text: str) -> list[bytes]:
+    """``text`` as ASCII in STATUSTEXT-sized chunks (at least one, possibly empty)."""
+    data = text.encode("ascii", "replace")
+    return [data[i:i + STATUSTEXT_CHUNK] for i in range(0, max(len(data), 1), STATUSTEXT_CHUNK)]
+
+
+# ----------------------------------------------------------------- helpers
+def boot_us(v: "SimVehicle") -> int:
+    """Vehicle time since boot [us], rounded (``int()`` would truncate 2.01 s to 2009999 us)."""
+    return int(round(v.time_s * 1e6))
+
+
+def boot_ms(v: "SimVehicle") -> int:
+    """Vehicle time since boot [ms] for ``time_boot_ms``, rounded, wrapped at 2^32."""
+    return int(round(v.time_s * 1e3)) & 0xFFFFFFFF
+
+
+def global_int(v: "SimVehicle", x: float, y: float, z: float) -> tuple[int, int, int]:
+    """(lat 1e7 deg, lon 1e7 deg, alt mm AMSL) of a local NED point about the configured home."""
+    lat0, lon0, alt0 = v.config.home
+    lat = lat0 + math.degrees(x / _EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(y / (_EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 - z) * 1000))
+
+
+# ---------------------------------------------------------------- builders
+def build_heartbeat(v: "SimVehicle", mav):
+    ap = v.autopilot
+    main, sub = px4_modes.mode_from_name(ap.mode)
+    base = px4_modes.BASE_MODE_CUSTOM | (px4_modes.BASE_MODE_ARMED if ap.armed else 0)
+    status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
+    return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
+                                px4_modes.encode_custom_mode(main, sub), status)
+
+
+def build_sys_status(v: "SimVehicle", mav):
+    S = mavlink2
+    sensors = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+               | S.MAV_SYS_STATUS_SENSOR_3D_MAG | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+               | S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+               | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+               | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+               | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+               | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
+    healthy = sensors
+    if v.counters["plant_errors"]:
+        healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+    b = v.battery
+    return mav.sys_status_encode(sensors, sensors, healthy, 0, int(b.voltage_v * 1000),
+                                 int(min(b.current_a * 100, 32767)), int(round(b.remaining * 100)),
+                                 0, 0, 0, 0, 0, 0)
+
+
+def build_extended_sys_state(v: "SimVehicle", mav):
+    return mav.extended_sys_state_encode(mavlink2.MAV_VTOL_STATE_UNDEFINED, v.autopilot.landed_state)
+
+
+def build_home_position(v: "SimVehicle", mav):
+    lat, lon, alt = global_int(v, 0.0, 0.0, 0.0)
+    return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us(v))
+
+
+def build_battery_status(v: "SimVehicle", mav):
+    b = v.battery
+    cell_mv = int(b.voltage_v / b.CELLS * 1000)
+    volts = [cell_mv] * b.CELLS + [65535] * 7
+    return mav.battery_status_encode(0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO,
+                                     32767, volts, int(min(b.current_a * 100, 32767)), int(b.used_mah),
+                                     -1, int(round(b.remaining * 100)))
+
+
+def build_local_position_ned(v: "SimVehicle", mav):
+    s = v.plant.state
+    r, vel = s.quad_position, s.quad_velocity
+    return mav.local_position_ned_encode(boot_ms(v), float(r[0]), float(r[1]), float(r[2]),
+                                         float(vel[0]), float(vel[1]), float(vel[2]))
+
+
+def build_global_position_int(v: "SimVehicle", mav):
+    s = v.plant.state
+    r, vel = s.quad_position, s.quad_velocity
+    lat, lon, alt = global_int(v, *r)
+    yaw = quat_to_euler(s.quad_quaternion)[2]
+    hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+    return mav.global_position_int_encode(boot_ms(v), lat, lon, alt, int(round(-r[2] * 1000)),
+                                          int(round(vel[0] * 100)), int(round(vel[1] * 100)),
+                                          int(round(vel[2] * 100)), hdg)
+
+
+def build_gps_raw_int(v: "SimVehicle", mav):
+    s = v.plant.state
+    lat, lon, alt = global_int(v, *s.quad_position)
+    speed = int(round(float(np.hypot(*s.quad_velocity[:2])) * 100))
+    return mav.gps_raw_int_encode(boot_us(v), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120, speed, 65535, 12)
+
+
+def build_attitude(v: "SimVehicle", mav):
+    s = v.plant.state
+    roll, pitch, yaw = quat_to_euler(s.quad_quaternion)
+    w = s.quad_body_rate
+    return mav.attitude_encode(boot_ms(v), float(roll), float(pitch), float(yaw),
+                               float(w[0]), float(w[1]), float(w[2]))
+
+
+def build_attitude_quaternion(v: "SimVehicle", mav):
+    s = v.plant.state
+    q, w = s.quad_quaternion, s.quad_body_rate
+    return mav.attitude_quaternion_encode(boot_ms(v), float(q[0]), float(q[1]), float(q[2]),
+                                          float(q[3]), float(w[0]), float(w[1]), float(w[2]))
+
+
+def build_odometry(v: "SimVehicle", mav):
+    s = v.plant.state
+    r, q, w = s.quad_position, s.quad_quaternion, s.quad_body_rate
+    v_body = quat_to_rotation(q).T @ np.asarray(s.quad_velocity)   # child frame: body FRD
+    cov = [math.nan] + [0.0] * 20       # MAVLink: NaN in the first element = covariance unknown
+    return mav.odometry_encode(boot_us(v), mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
+                               float(r[0]), float(r[1]), float(r[2]), [float(c) for c in q],
+                               float(v_body[0]), float(v_body[1]), float(v_body[2]),
+                               float(w[0]), float(w[1]), float(w[2]), cov, cov, 0,
+                               mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN, 100)
+
+
+def build_highres_imu(v: "SimVehicle", mav):
+    s = v.plant.state
+    R = quat_to_rotation(s.quad_quaternion)
+    g = v.vehicle.gravity_m_s2
+    f = R.T @ (v.accel_m_s2 - g * _E3)           # specific force, body FRD [m/s^2]
+    w = s.quad_body_rate
+    mag = R.T @ _MAG_NED_GAUSS
+    h = v.config.home[2] - float(s.quad_position[2])
+    p_hpa = 1013.25 * (1.0 - 2.25577e-5 * h) ** 5.25588
+    return mav.highres_imu_encode(boot_us(v), float(f[0]), float(f[1]), float(f[2]),
+                                  float(w[0]), float(w[1]), float(w[2]), float(mag[0]), float(mag[1]),
+                                  float(mag[2]), float(p_hpa), 0.0, float(h), 20.0, 0x1FFF)
+
+
+def build_servo_output_raw(v: "SimVehicle", mav):
+    veh = v.vehicle
+    if v.autopilot.armed:
+        pwm = np.clip(output_mapping.rpm_to_pwm_us(v.rpm_cmd, veh), veh.pwm_min_us, veh.pwm_max_us)
+        pwm = [int(round(x)) for x in pwm]
+    else:
+        pwm = [int(veh.pwm_min_us)] * 4
+    return mav.servo_output_raw_encode(boot_us(v) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+
+def build_vfr_hud(v: "SimVehicle", mav):
+    s = v.plant.state
+    vel = s.quad_velocity
+    yaw = quat_to_euler(s.quad_quaternion)[2]
+    thr = output_mapping.thrust_N_to_normalized(float(np.sum(v.vehicle.k_t_N_per_rpm2 * v.rpm_cmd ** 2)), v.vehicle)
+    return mav.vfr_hud_encode(float(np.hypot(vel[0], vel[1])), float(np.hypot(vel[0], vel[1])),
+                              int(math.degrees(yaw) % 360), int(round(thr * 100)),
+                              float(v.config.home[2] - s.quad_position[2]), float(-vel[2]))
+
+
+def build_debug_vect(v: "SimVehicle", mav):
+    s = v.plant.state
+    tu = boot_us(v)
+    rp, vp = s.payload_position, s.payload_velocity
+    return [mav.debug_vect_encode(PAYLOAD_POSITION_NAME.encode(), tu, float(rp[0]), float(rp[1]), float(rp[2])),
+            mav.debug_vect_encode(PAYLOAD_VELOCITY_NAME.encode(), tu, float(vp[0]), float(vp[1]), float(vp[2]))]
+
+
+def build_autopilot_version(v: "SimVehicle", mav):
+    return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                        0, 0, 0x534C474C4F414400 + v.config.system_id)
+
+
+#: Every message the vehicle can send on request, by MAVLink name.
+BUILDERS: dict[str, Callable[["SimVehicle", object], object]] = {
+    "HEARTBEAT": build_heartbeat,
+    "SYS_STATUS": build_sys_status,
+    "EXTENDED_SYS_STATE": build_extended_sys_state,
+    "HOME_POSITION": build_home_position,
+    "BATTERY_STATUS": build_battery_status,
+    "LOCAL_POSITION_NED": build_local_position_ned,
+    "GLOBAL_POSITION_INT": build_global_position_int,
+    "GPS_RAW_INT": build_gps_raw_int,
+    "ATTITUDE": build_attitude,
+    "ATTITUDE_QUATERNION": build_attitude_quaternion,
+    "ODOMETRY": build_odometry,
+    "HIGHRES_IMU": build_highres_imu,
+    "SERVO_OUTPUT_RAW": build_servo_output_raw,
+    "VFR_HUD": build_vfr_hud,
+    "DEBUG_VECT": build_debug_vect,
+    "AUTOPILOT_VERSION": build_autopilot_version,
+}
+
+
+def msg_name(msg_id: float) -> str | None:
+    """MAVLink message name of a (float) message id, None if unknown or not finite."""
+    if not math.isfinite(msg_id):
+        return None
+    cls = mavlink2.mavlink_map.get(int(msg_id))
+    return cls.msgname if cls is not None else None
