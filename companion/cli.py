@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "hitl": "companion.mavlink.hitl_cmd",
     "fly": "companion.mavlink.fly_cmd",
     "serve": "sim_bridge.serve_cmd",
+    "px4-sim": "sim_bridge.px4_sim_cmd",
     "reproduce": "tools.reproduce",
     "bench": "tools.bench",
     "calibrate": "calibration.cli",

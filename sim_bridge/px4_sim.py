@@ -1,0 +1,284 @@
+"""The slung-load plant as a PX4 simulator: the simulator side of PX4's ``simulator_mavlink`` protocol.
+
+Written from PX4-Autopilot ``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``
+(and ``.hpp``), ``src/modules/simulation/pwm_out_sim/PWMSim.cpp`` and
+``ROMFS/px4fmu_common/init.d-posix/px4-rc.simulator``. What PX4 does there:
+
+* SITL: ``simulator_mavlink start -c 4560`` (or ``-h HOST 4560`` with
+  ``PX4_SIM_HOSTNAME``, ``-t IP 4560`` with ``PX4_SIM_HOST_ADDR``) makes PX4 the
+  **TCP client** of port ``4560 + instance``; it retries until the simulator
+  accepts. Its first message is a HEARTBEAT (autopilot 12, base_mode bit 128
+  when armed), then a COMMAND_LONG SET_MESSAGE_INTERVAL asking for
+  HIL_STATE_QUATERNION every 5000 us (ground truth, published to
+  ``vehicle_*_groundtruth``). Its startup script does not continue until the
+  first HIL_SENSOR arrives.
+* On each HIL_SENSOR with ``id == 0`` PX4 sets its clock to ``time_usec``
+  (``px4_clock_settime``): **PX4's clock is the simulator's time_usec**; in
+  lockstep it runs until its modules waited for that sample, then sends
+  HIL_ACTUATOR_CONTROLS stamped with that time (``flags`` bit 0: lockstep).
+* HIL_ACTUATOR_CONTROLS ``controls[i]`` is ``actuator_outputs_sim``: for a
+  non-reversible motor ``(pwm - PWM_MAIN_MINi) / (PWM_MAIN_MAXi - PWM_MAIN_MINi)``
+  in [0, 1]; all zero while disarmed; ``mode`` = 1 | 128 when armed.
+
+This module turns those into physics (:class:`Px4Simulator`, no I/O) and
+serves PX4 over TCP in lockstep (:class:`Px4SimServer`) or in real time over a
+serial link for HITL (:func:`run_realtime`):
+
+* **Lockstep** (as PX4's Gazebo bridge, ``received_first_actuator_``): before
+  PX4's first HIL_ACTUATOR_CONTROLS on a connection the simulator free-runs in
+  real time (PX4 cannot produce outputs before its clock runs: waiting would
+  deadlock its boot); from then on, physics advances one sensor period only
+  after the actuator message for the last HIL_SENSOR (``time_usec`` >= that
+  sample's) arrived. ``speed`` paces the lockstep at most X times real time
+  (``None``: as fast as PX4 answers).
+* **Motors**: control ``u_i`` -> PWM ``pwm_min + u (pwm_max - pwm_min)`` ->
+  rotor speed through the vehicle's ESC curve, eq. (5.13) inverted
+  (:func:`companion.control.allocation.rpm_from_pwm`). PX4's quad-X order
+  (airframe 4001 / SITL 10016 ``none_iris``: CA_ROTOR0 front-right CCW,
+  CA_ROTOR1 rear-left CCW, CA_ROTOR2 front-left CW, CA_ROTOR3 rear-right CW;
+  ``CA_ROTORi_KM > 0`` is CCW) is exactly the motor order of eq. (3.48) (motor 0
+  front-right CCW, 1 rear-left CCW, 2 front-left CW, 3 rear-right CW), so PX4
+  output ``i`` drives motor ``i`` (:data:`PX4_OUTPUT_OF_MOTOR`). Non-finite
+  controls are rejected (the previous ones are kept) and counted.
+* **Sensors**: :mod:`sim_bridge.hil_sensors` (specific force from the velocity
+  change over the period, gyro, magnetometer, barometer, GPS at 10 Hz).
+* **Ground**: the plant's ground contact (:class:`~sim_bridge.plant.PlantConfig`
+  ``ground_z_m = 0``, the ground at home: landing-gear feet and the payload's
+  bottom as spring-dampers with friction). The vehicle starts at rest on the
+  ground at home with the payload lying below it, cable slack
+  (``Plant.reset_on_ground``); the rotors are stopped (0 RPM,
+  ``Plant.motors_stopped``) while PX4 reports disarmed. So PX4 boots on the
+  ground, arms, takes off (the payload lifts once the cable is taut) and lands.
+* **Payload camera**: LANDING_TARGET ``angle_x = atan(tan theta_x)``,
+  ``angle_y`` (:mod:`sim_bridge.camera`, sec. 5.3) on a second link to the
+  companion, stamped with the same ``time_usec`` (PX4's clock).
+
+Times: ``time_usec = (k + 1) * period_us`` for sensor step ``k`` (never 0,
+which PX4 treats as "no timestamp"); the plant's time is ``k * period``.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.control.allocation import rpm_from_pwm
+from companion.frames import quat_to_rotation
+from companion.params import VehicleParams
+from sim_bridge.camera import CameraModel
+from sim_bridge.hil_sensors import HilSensorConfig, HilSensorModel, sample_due, specific_force_frd
+from sim_bridge.plant import Plant, PlantConfig
+
+#: TCP port PX4 SITL connects to (``4560 + px4_instance``)
+PX4_SIM_TCP_PORT = 4560
+#: Where the camera link goes by default (``slungload fly --payload-link udpin://0.0.0.0:14541``)
+DEFAULT_PAYLOAD_LINK = "udpout://127.0.0.1:14541"
+#: PX4 output index (0-based ``controls[i]``, PWM_MAIN_FUNC{i+1} = Motor{i+1}) driving each motor of eq. (3.48)
+PX4_OUTPUT_OF_MOTOR = (0, 1, 2, 3)
+#: HIL_ACTUATOR_CONTROLS mode bits (SimulatorMavlink.cpp: mode_flag_custom, mode_flag_armed)
+MODE_FLAG_ARMED = 128
+#: PX4's accelerometer range in SITL (ACCEL_FIFO_RANGE = 16 g) [m/s^2]
+ACCEL_RANGE_M_S2 = 16.0 * 9.80665
+#: HIL_STATE_QUATERNION message id (asked for with MAV_CMD_SET_MESSAGE_INTERVAL)
+HIL_STATE_QUATERNION_ID = mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+
+
+@dataclass(frozen=True)
+class Px4SimConfig:
+    """How the PX4 simulator runs (sensors, ground, camera, identities)."""
+
+    sensors: HilSensorConfig = field(default_factory=HilSensorConfig)
+    seed: int = 0
+    camera_rate_hz: float = 50.0
+    camera_noise_std_tan: float = 0.0
+    camera_dropout_probability: float = 0.0
+    system_id: int = 1                    # our MAVLink ids (PX4's simulator_mavlink checks none)
+    component_id: int = 51
+    heartbeat_period_s: float = 1.0
+
+
+def rpm_from_controls(controls, vehicle: VehicleParams) -> np.ndarray:
+    """Rotor speeds [RPM] of motors 0..3 from PX4's HIL_ACTUATOR_CONTROLS outputs in [0, 1].
+
+    ``PWM = pwm_min + u (pwm_max - pwm_min)`` (PWMSim's scaling inverted, with the
+    vehicle file's ``[esc]`` range, which ``--export-params`` writes as
+    PWM_MAIN_MIN/MAX) and ``RPM`` from eq. (5.13) on its rising branch; a PWM
+    past the parabola's vertex gives ``rpm_max``. The plant clips to
+    ``[rpm_min, rpm_max]``.
+    """
+    u = np.clip(np.asarray([controls[i] for i in PX4_OUTPUT_OF_MOTOR], dtype=float), 0.0, 1.0)
+    pwm = vehicle.pwm_min_us + u * (vehicle.pwm_max_us - vehicle.pwm_min_us)
+    rpm = np.asarray(rpm_from_pwm(pwm, vehicle.pwm_coefficients), dtype=float)
+    return np.where(np.isfinite(rpm), rpm, vehicle.rpm_max)
+
+
+class Px4Simulator:
+    """Plant + sensors + camera, stepped one HIL_SENSOR period at a time (no I/O).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    config : Px4SimConfig
+    plant_config : PlantConfig, optional
+    """
+
+    def __init__(self, vehicle: VehicleParams, config: Px4SimConfig | None = None,
+                 plant_config: PlantConfig | None = None):
+        self.vehicle = vehicle
+        self.config = config or Px4SimConfig()
+        plant_config = plant_config or PlantConfig(ground_z_m=0.0)
+        if plant_config.ground_z_m is None:
+            raise ValueError("plant_config: the PX4 simulator needs a ground (PlantConfig.ground_z_m)")
+        self.plant = Plant(vehicle, plant_config)
+        # Plant() sizes its RK4 step from a hover linearisation at the origin, which with the ground at
+        # z = 0 has the gear deep in the ground (a spuriously stiff state, ~1e-6 s steps). The contact
+        # modes (~250 1/s, friction ~500 1/s) are slower than the cable's (~950 1/s), so the airborne
+        # step is stable on the ground too (tests/test_px4_sim.py: at rest on the ground).
+        airborne = Plant(vehicle, plant_config.replace(ground_z_m=None))
+        if self.plant.physics_step_s < airborne.physics_step_s:
+            self.plant.physics_step_s = self.plant._h_max = airborne.physics_step_s
+        self.period_us = self.config.sensors.sensor_period_us
+        self.dt = self.period_us * 1e-6
+        self.sensors = HilSensorModel(self.config.sensors, seed=self.config.seed)
+        self.camera = CameraModel(vehicle, rate_hz=self.config.camera_rate_hz,
+                                  noise_std_tan=self.config.camera_noise_std_tan,
+                                  dropout_probability=self.config.camera_dropout_probability,
+                                  seed=self.config.seed + 1)
+        self.counters: dict[str, int] = {
+            "steps": 0, "actuator_messages": 0, "nonfinite_controls": 0, "short_controls": 0,
+            "hil_state_requests": 0, "plant_errors": 0}
+        self.armed = False
+        self.controls = np.zeros(16)
+        self.hil_state_interval_us: int | None = None
+        self.last_error = ""
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Ground start at home: the quadrotor at rest, level, the payload lying below it (cable slack)."""
+        self.plant.reset_on_ground(motors_stopped=True)
+        self.k = 0
+        self.armed = False
+        self.rpm_cmd = np.zeros(4)
+        self._specific_force = np.array([0.0, 0.0, -self.vehicle.gravity_m_s2])
+        self.camera.reset()
+
+    @property
+    def time_usec(self) -> int:
+        """PX4's clock for the current state: ``(k + 1) * period_us``."""
+        return (self.k + 1) * self.period_us
+
+    @property
+    def state(self):
+        return self.plant.state
+
+    @property
+    def specific_force_frd(self) -> np.ndarray:
+        """True specific force over the last period [m/s^2], FRD (what the accelerometer measures)."""
+        return self._specific_force.copy()
+
+    # ------------------------------------------------------------------ inputs
+    def apply_actuators(self, msg) -> bool:
+        """Take a HIL_ACTUATOR_CONTROLS; False (and counted) when its controls are not finite."""
+        self.counters["actuator_messages"] += 1
+        controls = list(msg.controls)
+        if len(controls) < 4:
+            self.counters["short_controls"] += 1
+            return False
+        if not all(math.isfinite(float(v)) for v in controls):
+            self.counters["nonfinite_controls"] += 1
+            return False
+        self.controls = np.asarray(controls, dtype=float)
+        self.armed = bool(int(msg.mode) & MODE_FLAG_ARMED)
+        self.rpm_cmd = rpm_from_controls(self.controls, self.vehicle) if self.armed else np.zeros(4)
+        self.plant.motors_stopped = not self.armed
+        return True
+
+    def set_message_interval(self, message_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL from PX4; returns the MAV_RESULT."""
+        if int(message_id) != HIL_STATE_QUATERNION_ID:
+            return mavlink2.MAV_RESULT_UNSUPPORTED
+        self.counters["hil_state_requests"] += 1
+        if interval_us < 0:
+            self.hil_state_interval_us = None
+        else:
+            self.hil_state_interval_us = max(int(interval_us), self.period_us) if interval_us > 0 else self.period_us
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ physics
+    def step(self) -> None:
+        """Advance the plant by one sensor period with the held motor commands."""
+        plant = self.plant
+        v_prev = np.array(plant.state.quad_velocity)
+        try:
+            plant.step(self.dt, self.rpm_cmd)
+        except (RuntimeError, ValueError) as exc:
+            self.counters["plant_errors"] += 1
+            self.last_error = f"plant: {exc}"
+            self.reset()
+            return
+        s = plant.state
+        a = (np.asarray(s.quad_velocity) - v_prev) / self.dt
+        f = specific_force_frd(quat_to_rotation(s.quad_quaternion), a, self.vehicle.gravity_m_s2)
+        self._specific_force = np.clip(f, -ACCEL_RANGE_M_S2, ACCEL_RANGE_M_S2)
+        self.k += 1
+        self.counters["steps"] += 1
+
+    @property
+    def on_ground(self) -> bool:
+        """True while a landing-gear foot touches the ground."""
+        return self.plant.ground_clearance_m()[0] <= 0.0
+
+    # ------------------------------------------------------------------ outputs
+    def sensor_messages(self, mav) -> list:
+        """HIL_SENSOR (always), HIL_GPS (when due) and HIL_STATE_QUATERNION (when asked for) for step ``k``."""
+        s = self.plant.state
+        r_iq = quat_to_rotation(s.quad_quaternion)
+        home = self.config.sensors.home
+        alt = home.alt_m - float(s.quad_position[2])
+        smp = self.sensors.sample(self.k, r_iq, self._specific_force, s.quad_body_rate, alt)
+        t = self.time_usec
+        a, g, m = smp.accel_m_s2, smp.gyro_rad_s, smp.mag_gauss
+        out = [mav.hil_sensor_encode(t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
+                                     smp.abs_pressure_hpa, 0.0, smp.pressure_alt_m, smp.temperature_c,
+                                     smp.fields_updated, 0)]
+        if self.sensors.gps_due(self.k):
+            p = self.sensors.gps(s.quad_position, s.quad_velocity)
+            out.append(mav.hil_gps_encode(t, p.fix_type, p.lat_e7, p.lon_e7, p.alt_mm, p.eph_cm, p.epv_cm,
+                                          p.vel_cm_s, p.vn_cm_s, p.ve_cm_s, p.vd_cm_s, p.cog_cdeg,
+                                          p.satellites, 0, 0))
+        iv = self.hil_state_interval_us
+        if iv is not None and sample_due(self.k, self.period_us, 1e6 / iv):
+            out.append(self.ground_truth_message(mav))
+        return out
+
+    def ground_truth_message(self, mav):
+        """HIL_STATE_QUATERNION of the true state (lat/lon through PX4's projection, cm/s, mG)."""
+        s = self.plant.state
+        lat, lon, alt = self.config.sensors.home.to_mavlink_int(*s.quad_position)
+        v = s.quad_velocity
+        w = s.quad_body_rate
+        f_mg = self._specific_force / 9.80665 * 1000.0
+        q = [float(c) for c in s.quad_quaternion]
+        return mav.hil_state_quaternion_encode(
+            self.time_usec, q, float(w[0]), float(w[1]), float(w[2]), lat, lon, alt,
+            int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), 0, 0,
+            int(round(f_mg[0])), int(round(f_mg[1])), int(round(f_mg[2])))
+
+    def camera_message(self, mav):
+        """LANDING_TARGET of the payload camera when a frame is due (and sees the payload), else None."""
+        obs = self.camera.observe(self.plant.time_s, self.plant.state)
+        if obs is None:
+            return None
+        return mav.landing_target_encode(self.time_usec, 0, mavlink2.MAV_FRAME_BODY_FRD,
+                                         math.atan(obs[0]), math.atan(obs[1]), 0.0, 0.0, 0.0)
+
+    def heartbeat_message(self, mav):
+        """The simulator's HEARTBEAT (not an autopilot: MAV_AUTOPILOT_INVALID)."""
+        return mav.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                    mavlink2.MAV_STATE_ACTIVE)

@@ -1,0 +1,197 @@
+"""``slungload px4-sim``: the slung-load plant as PX4's external simulator (SITL over TCP 4560, HITL over serial)."""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+HELP = "the slung-load plant as a PX4 simulator: HIL_SENSOR/HIL_GPS to PX4, HIL_ACTUATOR_CONTROLS back (lockstep)"
+DESCRIPTION = """\
+Be the external simulator of a real PX4: PX4 SITL connects to TCP 4560 as the
+simulator_mavlink client (a SITL target that waits for an external simulator,
+e.g. `make px4_sitl none_iris`), or a flight controller in HITL mode talks over
+USB serial. The vehicle boots on the ground at home (PX4's default SITL home,
+Zurich, 488 m) with the payload lying below it; PX4 arms, takes off (the payload
+lifts once the cable is taut) and lands. Sensors at 250 Hz in lockstep with PX4
+over TCP; in real time over serial.
+
+The payload camera (LANDING_TARGET angles, stamped in PX4's clock) goes to the
+companion on a second link, not through PX4:
+  slungload fly SCHEDULE.toml --connect udpin://0.0.0.0:14540 --payload-link udpin://0.0.0.0:14541
+
+--export-params FILE.params writes the PX4 parameters matching the vehicle file
+(QGroundControl format) and exits. See docs/px4_sim.md for the recipes.
+
+exit codes: 0 done (--duration-s reached, --export-params written, Ctrl-C), 2 bad input
+or a link that cannot be opened.
+
+examples:
+  slungload px4-sim
+  slungload px4-sim --speed max --tlog sim.tlog
+  slungload px4-sim --serial /dev/ttyACM0:921600
+  slungload px4-sim --export-params pelican.params
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
+    p.add_argument("--listen", default="tcpin://0.0.0.0:4560", metavar="tcpin://HOST:PORT",
+                   help="where PX4 SITL connects (default: %(default)s; PX4 uses 4560 + instance)")
+    p.add_argument("--serial", metavar="DEV:BAUD", help="HITL: talk to a flight controller on this serial port "
+                   "instead (real time, no lockstep), e.g. /dev/ttyACM0:921600")
+    p.add_argument("--payload-link", default="udpout://127.0.0.1:14541", metavar="URL",
+                   help="link to the companion for the payload camera (default: %(default)s; 'none': off)")
+    p.add_argument("--speed", default="1", metavar="X|max",
+                   help="at most X times real time, or 'max': as fast as PX4 answers (default: %(default)s)")
+    p.add_argument("--rate-hz", type=float, default=250.0, help="HIL_SENSOR rate [Hz] (default: %(default)s)")
+    p.add_argument("--home", metavar="LAT,LON,ALT",
+                   help="home (deg, deg, m AMSL; default PX4's SITL home 47.397742,8.545594,488)")
+    p.add_argument("--mag-field", metavar="DECL,INCL,GAUSS",
+                   help="Earth field at home: declination [deg], inclination [deg], strength [gauss] "
+                        "(default: 3.0,63.5,0.483, PX4's default home)")
+    p.add_argument("--seed", type=int, default=0, help="seed of all sensor and camera noise (default: %(default)s)")
+    p.add_argument("--no-noise", action="store_true", help="perfect sensors (no noise or bias)")
+    p.add_argument("--camera-rate", type=float, default=50.0, metavar="HZ", help="payload camera frame rate")
+    p.add_argument("--camera-noise", type=float, default=0.0, metavar="STD", help="camera noise, std of tan(theta)")
+    p.add_argument("--duration-s", type=float, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("--tlog", metavar="PATH", help="tlog of the simulator link (both directions)")
+    p.add_argument("--export-params", metavar="FILE.params",
+                   help="write the PX4 parameters matching the vehicle file (QGroundControl format) and exit")
+    p.add_argument("--quiet", action="store_true", help="no status lines")
+
+
+def _floats(text: str, n: int, option: str) -> tuple[float, ...]:
+    parts = text.split(",")
+    try:
+        vals = tuple(float(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{option} {text!r}: expected {n} comma-separated finite numbers")
+    return vals
+
+
+def build(args):
+    """(vehicle, Px4SimConfig, speed or None) from the arguments; ValueError on bad input."""
+    from companion.geo import GeoReference
+    from companion.mavlink.transport import parse_url
+    from companion.params import VehicleParams
+    from sim_bridge.hil_sensors import HilSensorConfig
+    from sim_bridge.px4_sim import Px4SimConfig
+
+    vehicle = VehicleParams.from_toml(args.vehicle)
+    if args.speed == "max":
+        speed = None
+    else:
+        try:
+            speed = float(args.speed)
+        except ValueError:
+            speed = math.nan
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"--speed {args.speed!r}: expected a number > 0 or 'max'")
+    listen = parse_url(args.listen)
+    if listen.scheme != "tcpin":
+        raise ValueError(f"--listen {args.listen}: PX4 SITL is a TCP client, use tcpin://HOST:PORT")
+    if args.serial:
+        parse_url("serial://" + args.serial)
+    if args.payload_link != "none":
+        parse_url(args.payload_link)
+    sensor_kw = {"sensor_rate_hz": args.rate_hz, "noise": not args.no_noise}
+    if args.home:
+        lat, lon, alt = _floats(args.home, 3, "--home")
+        sensor_kw["home"] = GeoReference(lat, lon, alt)
+    if args.mag_field:
+        d, i, f = _floats(args.mag_field, 3, "--mag-field")
+        sensor_kw.update(mag_declination_deg=d, mag_inclination_deg=i, mag_strength_gauss=f)
+    for name, v in (("--camera-rate", args.camera_rate), ("--camera-noise", args.camera_noise)):
+        if not (math.isfinite(v) and v >= 0) or (name == "--camera-rate" and v <= 0):
+            raise ValueError(f"{name} {v}: out of range")
+    if args.duration_s is not None and not (math.isfinite(args.duration_s) and args.duration_s > 0):
+        raise ValueError(f"--duration-s {args.duration_s}: expected a time > 0 [s]")
+    config = Px4SimConfig(sensors=HilSensorConfig(**sensor_kw), seed=args.seed, camera_rate_hz=args.camera_rate,
+                          camera_noise_std_tan=args.camera_noise)
+    return vehicle, config, speed
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    try:
+        vehicle, config, speed = build(args)
+        if args.export_params:
+            from sim_bridge.px4_sim_params import write_qgc_params
+            params = write_qgc_params(args.export_params, vehicle, source=args.vehicle or "the shipped Pelican")
+            print(f"slungload px4-sim: wrote {len(params)} PX4 parameters to {args.export_params}", file=sys.stderr)
+            return 0
+    except (ValueError, OSError) as exc:
+        print(f"slungload px4-sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return asyncio.run(_main(args, vehicle, config, speed))
+    except KeyboardInterrupt:
+        return 0
+
+
+async def _main(args, vehicle, config, speed) -> int:
+    import asyncio
+    import time
+
+    from companion.mavlink.transport import open_link, parse_url
+    from sim_bridge.px4_sim import Px4Simulator
+    from sim_bridge.px4_sim_link import Px4SimServer, run_realtime
+
+    sim = Px4Simulator(vehicle, config)
+    payload = None
+    try:
+        if args.payload_link != "none":
+            payload = await open_link(args.payload_link, source_system=config.system_id,
+                                      source_component=100, queue_size=0)
+        if args.serial:
+            link = await open_link("serial://" + args.serial, source_system=config.system_id,
+                                   source_component=config.component_id, tlog_path=args.tlog, queue_size=0)
+        else:
+            addr = parse_url(args.listen)
+            server = Px4SimServer(sim, addr.host, addr.port, speed=speed, payload_link=payload,
+                                  tlog_path=args.tlog)
+            port = await server.start()
+    except (ValueError, OSError) as exc:
+        print(f"slungload px4-sim: cannot open link: {exc}", file=sys.stderr)
+        if payload is not None:
+            payload.close()
+        return 2
+    say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    if args.serial:
+        say(f"slungload px4-sim: HITL on {args.serial} (real time); camera to {args.payload_link}")
+        try:
+            await run_realtime(sim, link, payload, duration_s=args.duration_s)
+        finally:
+            link.close()
+            if payload is not None:
+                payload.close()
+        return 0
+    say(f"slungload px4-sim: waiting for PX4 on tcp port {port} (lockstep, sensors {config.sensors.sensor_rate_hz:g} Hz, "
+        f"speed {'max' if speed is None else f'{speed:g}x'}); camera to {args.payload_link}")
+
+    async def status() -> None:
+        while True:
+            await asyncio.sleep(1.0)
+            s = sim.state
+            c = server.counters
+            say(f"t={sim.plant.time_s:8.2f} s  {'connected' if server.connected else 'waiting  '} "
+                f"{'armed' if sim.armed else 'disarmed'}  z={s.quad_position[2]:+7.2f} m  "
+                f"payload z={s.payload_position[2]:+7.2f} m  lockstep {c['lockstep_steps']} "
+                f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']}")
+
+    task = None if args.quiet else asyncio.create_task(status())
+    t0 = time.monotonic()
+    try:
+        await server.run(args.duration_s)
+    finally:
+        if task is not None:
+            task.cancel()
+        await server.close()
+        if payload is not None:
+            payload.close()
+    say(f"slungload px4-sim: {sim.plant.time_s:.2f} s simulated in {time.monotonic() - t0:.2f} s; "
+        f"{server.counters}; {sim.counters}")
+    return 0

@@ -1,0 +1,315 @@
+"""The PX4 simulator's links: PX4 SITL over TCP in lockstep, a flight controller over serial (HITL).
+
+:class:`Px4SimServer` listens on TCP (default port 4560) for PX4's
+``simulator_mavlink`` client (see :mod:`sim_bridge.px4_sim` for the protocol as
+read from PX4's source). One PX4 at a time: a second client while one is
+connected is closed at once and counted (``rejected_clients``). When PX4
+disconnects the physics stops where it is; a reconnecting PX4 (a restart)
+receives sensors from the same state with ``time_usec`` continuing, and the
+lockstep gate is armed again (free-run until its first actuator message).
+Bytes that are not MAVLink are skipped and counted (``bad_data``).
+
+:func:`run_realtime` drives the same :class:`~sim_bridge.px4_sim.Px4Simulator`
+over any :mod:`companion.mavlink.transport` link in real time, with the latest
+actuator controls held: PX4 in HITL mode (``SYS_HITL=1``) keeps its own clock
+and does not lockstep.
+
+``tlog_path`` writes every frame of the simulator link, both directions, as a
+pymavlink telemetry log (the transport's writer), for reports of a mismatch
+with a real PX4.
+"""
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.mavlink.transport import _TlogWriter  # the project's one tlog format
+from sim_bridge.px4_sim import Px4Simulator
+
+
+class _Writer:
+    """File-like sink for pymavlink's ``MAVLink.send``: the TCP stream and the tlog."""
+
+    def __init__(self, writer: asyncio.StreamWriter, tlog: _TlogWriter | None):
+        self.writer, self.tlog = writer, tlog
+
+    def write(self, data: bytes) -> None:
+        self.writer.write(data)
+        if self.tlog is not None:
+            self.tlog.write(data)
+
+
+class _Peer:
+    """One connected PX4."""
+
+    def __init__(self, reader, writer, mav):
+        self.reader, self.writer, self.mav = reader, writer, mav
+        self.closed = asyncio.Event()
+        self.started = asyncio.Event()          # first message (PX4 sends its HEARTBEAT first)
+        self.actuator = asyncio.Event()
+        self.actuator_time_usec = -1
+        self.first_actuator = False
+        self.heartbeats = 0
+        self.px4_armed = False
+
+
+def handle_px4_message(sim: Px4Simulator, msg, send: Callable, counters: dict) -> str:
+    """Apply one message from PX4 to the simulator; returns its type. Shared by both link kinds."""
+    mtype = msg.get_type()
+    if mtype == "HIL_ACTUATOR_CONTROLS":
+        sim.apply_actuators(msg)
+    elif mtype == "COMMAND_LONG":
+        if msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = sim.set_message_interval(msg.param1, msg.param2)
+        else:
+            result = mavlink2.MAV_RESULT_UNSUPPORTED
+            counters["unsupported_commands"] = counters.get("unsupported_commands", 0) + 1
+        send(lambda mav: mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                                msg.get_srcComponent()))
+    elif mtype == "HEARTBEAT":
+        counters["heartbeats"] = counters.get("heartbeats", 0) + 1
+    else:
+        counters["other_messages"] = counters.get("other_messages", 0) + 1
+    return mtype
+
+
+class Px4SimServer:
+    """PX4 SITL's external simulator on TCP, in lockstep.
+
+    Parameters
+    ----------
+    sim : Px4Simulator
+    host, port : where to listen (port 0: any free port, see :attr:`port` after :meth:`start`)
+    speed : float or None
+        At most this many times real time; ``None`` as fast as PX4 answers.
+    payload_link : MavlinkLink, optional
+        Link to the companion for the payload camera (LANDING_TARGET).
+    tlog_path : path, optional
+        tlog of the PX4 link (both directions).
+    lockstep_timeout_s : float
+        Wall time to wait for PX4's answer to one HIL_SENSOR. If it never comes (lost on the link),
+        physics steps on with the held controls after this, as PX4's Gazebo bridge does after
+        its 1 s poll timeout (counted in ``lockstep_timeouts``).
+    """
+
+    def __init__(self, sim: Px4Simulator, host: str = "0.0.0.0", port: int = 4560, speed: float | None = 1.0,
+                 payload_link=None, tlog_path=None, lockstep_timeout_s: float = 1.0):
+        if speed is not None and not (speed > 0):
+            raise ValueError(f"speed: must be > 0 or None (as fast as PX4), got {speed!r}")
+        self.sim, self.host, self.port, self.speed = sim, host, int(port), speed
+        self.lockstep_timeout_s = float(lockstep_timeout_s)
+        self.payload_link = payload_link
+        self._tlog = _TlogWriter(tlog_path) if tlog_path else None
+        self._server: asyncio.AbstractServer | None = None
+        self._peer: _Peer | None = None
+        self._done = asyncio.Event()
+        self.duration_s: float | None = None
+        self.counters: dict[str, int] = {"connections": 0, "disconnects": 0, "rejected_clients": 0,
+                                         "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0,
+                                         "free_run_steps": 0, "sensor_messages": 0, "gps_messages": 0,
+                                         "ground_truth_messages": 0, "camera_messages": 0}
+
+    @property
+    def connected(self) -> bool:
+        return self._peer is not None
+
+    async def start(self) -> int:
+        """Listen; returns the bound port."""
+        self._server = await asyncio.start_server(self._on_client, self.host, self.port, reuse_address=True)
+        self.port = self._server.sockets[0].getsockname()[1]
+        return self.port
+
+    async def run(self, duration_s: float | None = None) -> None:
+        """Serve PX4 until :meth:`stop` or until ``duration_s`` of simulated time have passed."""
+        self.duration_s = duration_s
+        if self._server is None:
+            await self.start()
+        await self._done.wait()
+
+    def stop(self) -> None:
+        self._done.set()
+
+    async def close(self) -> None:
+        self._done.set()
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+            self._server = None
+        if self._peer is not None:
+            self._peer.closed.set()
+        if self._tlog is not None:
+            self._tlog.close()
+
+    # ------------------------------------------------------------------ connections
+    async def _on_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if self._peer is not None or self._done.is_set():
+            self.counters["rejected_clients"] += 1
+            writer.close()
+            return
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            try:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError:
+                pass
+        c = self.sim.config
+        mav = mavlink2.MAVLink(_Writer(writer, self._tlog), srcSystem=c.system_id, srcComponent=c.component_id)
+        mav.robust_parsing = True
+        peer = self._peer = _Peer(reader, writer, mav)
+        self.counters["connections"] += 1
+        reading = asyncio.create_task(self._read(peer))
+        try:
+            await self._serve(peer)
+        except (ConnectionError, OSError):
+            pass
+        finally:
+            reading.cancel()
+            self.counters["disconnects"] += 1
+            self._peer = None
+            writer.close()
+
+    async def _read(self, peer: _Peer) -> None:
+        try:
+            while True:
+                data = await peer.reader.read(65536)
+                if not data:
+                    break
+                self._feed(peer, data)
+        except (ConnectionError, OSError):
+            pass
+        finally:
+            peer.closed.set()
+
+    def _feed(self, peer: _Peer, data: bytes) -> None:
+        try:
+            msgs = peer.mav.parse_buffer(data) or []
+        except Exception:   # pymavlink can raise on some corrupt frames even when robust: resynchronise
+            self.counters["parse_errors"] += 1
+            c = self.sim.config
+            fresh = mavlink2.MAVLink(peer.mav.file, srcSystem=c.system_id, srcComponent=c.component_id)
+            fresh.robust_parsing = True
+            fresh.seq = peer.mav.seq
+            peer.mav = fresh
+            return
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.counters["bad_data"] += 1
+                continue
+            if self._tlog is not None:
+                self._tlog.write(m.get_msgbuf())
+            peer.started.set()
+            mtype = handle_px4_message(self.sim, m, lambda build: peer.mav.send(build(peer.mav)), self.counters)
+            if mtype == "HIL_ACTUATOR_CONTROLS":
+                peer.first_actuator = True
+                peer.actuator_time_usec = max(peer.actuator_time_usec, int(m.time_usec))
+                peer.actuator.set()
+            elif mtype == "HEARTBEAT":
+                peer.heartbeats += 1
+                peer.px4_armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    async def _wait(self, peer: _Peer, event: asyncio.Event, timeout_s: float | None = None) -> bool:
+        """Wait for ``event``, the peer closing or ``timeout_s``; True if the event came."""
+        if event.is_set():
+            return True
+        waiters = {asyncio.ensure_future(event.wait()), asyncio.ensure_future(peer.closed.wait()),
+                   asyncio.ensure_future(self._done.wait())}
+        try:
+            await asyncio.wait(waiters, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for w in waiters:
+                w.cancel()
+        return event.is_set() and not peer.closed.is_set()
+
+    async def _serve(self, peer: _Peer) -> None:
+        sim = self.sim
+        if not await self._wait(peer, peer.started):
+            return
+        hb_every = max(1, int(round(sim.config.heartbeat_period_s / sim.dt)))
+        wall0, k0 = time.monotonic(), sim.k
+        while not peer.closed.is_set() and not self._done.is_set():
+            t_k = sim.time_usec
+            msgs = sim.sensor_messages(peer.mav)
+            if (sim.k - k0) % hb_every == 0:
+                msgs.append(sim.heartbeat_message(peer.mav))
+            for m in msgs:
+                peer.mav.send(m)
+                name = m.get_type()
+                if name == "HIL_SENSOR":
+                    self.counters["sensor_messages"] += 1
+                elif name == "HIL_GPS":
+                    self.counters["gps_messages"] += 1
+                elif name == "HIL_STATE_QUATERNION":
+                    self.counters["ground_truth_messages"] += 1
+            await peer.writer.drain()
+            if peer.first_actuator:
+                # lockstep: the actuator message answering this sample must arrive before physics moves
+                deadline = time.monotonic() + self.lockstep_timeout_s
+                while peer.actuator_time_usec < t_k:
+                    peer.actuator.clear()
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    await self._wait(peer, peer.actuator, left)
+                    if peer.actuator_time_usec < t_k and (peer.closed.is_set() or self._done.is_set()):
+                        return      # an answer that arrived before the close still counts
+                if peer.actuator_time_usec < t_k:
+                    self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
+                    wall0, k0 = time.monotonic(), sim.k
+                else:
+                    self.counters["lockstep_steps"] += 1
+            else:
+                # PX4 boots on our clock: free-run in real time until its first actuator message
+                await asyncio.sleep(sim.dt / (self.speed or 1.0))
+                self.counters["free_run_steps"] += 1
+                wall0, k0 = time.monotonic(), sim.k
+            if self.speed is not None and peer.first_actuator:
+                lag = wall0 + (sim.k + 1 - k0) * sim.dt / self.speed - time.monotonic()
+                if lag > 0:
+                    await asyncio.sleep(lag)
+            sim.step()
+            self._send_camera()
+            if self.duration_s is not None and sim.plant.time_s >= self.duration_s - 1e-9:
+                self._done.set()
+
+    def _send_camera(self) -> None:
+        link = self.payload_link
+        if link is None:
+            return
+        m = self.sim.camera_message(link.mav)
+        if m is not None:
+            link.send(m)
+            self.counters["camera_messages"] += 1
+
+
+async def run_realtime(sim: Px4Simulator, link, payload_link=None, duration_s: float | None = None,
+                       stop: asyncio.Event | None = None) -> dict[str, int]:
+    """Drive ``sim`` in real time over a transport link (HITL over serial): sensors out, latest controls held.
+
+    Returns the link counters. Ends after ``duration_s`` simulated seconds or when ``stop`` is set.
+    """
+    counters: dict[str, int] = {"sensor_messages": 0, "camera_messages": 0}
+    link.add_listener(lambda m: handle_px4_message(sim, m, lambda build: link.send(build(link.mav)), counters))
+    stop = stop or asyncio.Event()
+    hb_every = max(1, int(round(sim.config.heartbeat_period_s / sim.dt)))
+    wall0, k0 = time.monotonic(), sim.k
+    while not stop.is_set():
+        for m in sim.sensor_messages(link.mav):
+            link.send(m)
+        counters["sensor_messages"] += 1
+        if (sim.k - k0) % hb_every == 0:
+            link.send(sim.heartbeat_message(link.mav))
+        lag = wall0 + (sim.k + 1 - k0) * sim.dt - time.monotonic()
+        await asyncio.sleep(max(0.0, lag))
+        sim.step()
+        if payload_link is not None:
+            m = sim.camera_message(payload_link.mav)
+            if m is not None:
+                payload_link.send(m)
+                counters["camera_messages"] += 1
+        if duration_s is not None and sim.plant.time_s >= duration_s - 1e-9:
+            break
+    return counters

@@ -1,0 +1,262 @@
+"""The plant as a PX4 simulator, checked against a scripted PX4 (tests/px4_peer.py, from PX4's source behaviour).
+
+Protocol rules from PX4-Autopilot ``SimulatorMavlink.cpp``/``.hpp`` (lockstep, units,
+fields_updated, HIL_GPS, ground truth on request); physics from the plant.
+"""
+import asyncio
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from px4_peer import Px4Peer
+
+from companion.control.allocation import mixer_matrix
+from companion.geo import GeoReference
+from companion.params import VehicleParams
+from sim_bridge.hil_sensors import (BARO_BITS, MAG_BITS, PX4_DEFAULT_HOME, HilSensorConfig, isa_altitude_m,
+                                    isa_pressure_pa)
+from sim_bridge.px4_sim import PX4_OUTPUT_OF_MOTOR, Px4SimConfig, Px4Simulator, rpm_from_controls
+from sim_bridge.px4_sim_link import Px4SimServer
+from sim_bridge.px4_sim_params import hover_output, rotor_thrust_N
+
+VEHICLE = VehicleParams.from_toml()
+PERIOD_US = 4000
+
+
+class Running:
+    """A Px4SimServer on an event loop in a background thread (port 0)."""
+
+    def __init__(self, sim: Px4Simulator, **kw):
+        self.sim = sim
+        self.loop = asyncio.new_event_loop()
+        self.server = Px4SimServer(sim, "127.0.0.1", 0, speed=None, **kw)
+        self.port = self.loop.run_until_complete(self.server.start())
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+
+    def wait(self, predicate, timeout_s=10.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.01)
+        return False
+
+    def close(self):
+        asyncio.run_coroutine_threadsafe(self.server.close(), self.loop).result(5)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(5)
+        self.loop.close()
+
+
+@pytest.fixture
+def quiet_sim():
+    """Noise-free sensors: exact physics checks."""
+    return Px4Simulator(VEHICLE, Px4SimConfig(sensors=HilSensorConfig(noise=False)))
+
+
+@pytest.fixture
+def running(request):
+    items = []
+
+    def start(sim, **kw):
+        r = Running(sim, **kw)
+        items.append(r)
+        return r
+    yield start
+    for r in items:
+        r.close()
+
+
+# ------------------------------------------------------------------ motor order and ESC curve
+def test_px4_quadx_order_is_the_order_of_eq_3_48():
+    """PX4 iris (10016_none_iris) CA_ROTORi positions and KM signs give the moment signs of eq. (3.48)'s columns.
+
+    PX4's rotor effectiveness: moment = CT (p x (0, 0, -1)) + CT KM (0, 0, 1) = CT (-py, px, KM).
+    """
+    px4_iris = [(0.1515, 0.245, 0.05), (-0.1515, -0.1875, 0.05), (0.1515, -0.245, -0.05), (-0.1515, 0.1875, -0.05)]
+    m = mixer_matrix(VEHICLE)
+    for motor in range(4):
+        px, py, km = px4_iris[PX4_OUTPUT_OF_MOTOR[motor]]
+        assert np.sign(m[1, motor]) == np.sign(-py)     # roll moment
+        assert np.sign(m[2, motor]) == np.sign(px)      # pitch moment
+        assert np.sign(m[3, motor]) == np.sign(km)      # yaw reaction: KM > 0 is CCW
+
+
+def test_controls_map_through_the_esc_curve():
+    """u = 1 is PWM 2000 = 7800 RPM (eq. (5.13)); thrust rises with u; four rotors at hover_output carry the weight."""
+    assert rpm_from_controls([1, 1, 1, 1], VEHICLE) == pytest.approx([7800.0] * 4, rel=2e-3)
+    u = np.linspace(0.0, 1.0, 21)
+    t = rotor_thrust_N(VEHICLE, u)
+    assert np.all(np.diff(t) >= 0)
+    u_h = hover_output(VEHICLE)
+    assert 4 * rotor_thrust_N(VEHICLE, u_h)[0] == pytest.approx(VEHICLE.total_mass_kg * VEHICLE.gravity_m_s2, rel=1e-6)
+
+
+def test_standard_atmosphere():
+    """ISA: 101325 Pa at sea level, 89875 Pa at 1000 m; pressure altitude inverts it."""
+    assert isa_pressure_pa(0.0) == pytest.approx(101325.0)
+    assert isa_pressure_pa(1000.0) == pytest.approx(89874.6, abs=1.0)
+    assert isa_altitude_m(isa_pressure_pa(488.0)) == pytest.approx(488.0, abs=1e-6)
+
+
+# ------------------------------------------------------------------ lockstep
+def test_lockstep_time_and_no_step_without_actuator(quiet_sim, running):
+    """time_usec rises by exactly one period per HIL_SENSOR; physics waits for PX4's answer."""
+    r = running(quiet_sim)
+    peer = Px4Peer(r.port)
+    peer.boot()
+    assert peer.fly(200) == 200
+    last = peer.next_sensor()
+    times = np.array([m.time_usec for m in peer.sensors])
+    assert np.all(np.diff(times) == PERIOD_US) and times[0] == PERIOD_US
+    # PX4's clock is time_usec: ours now equals the last sample's
+    assert peer.clock_us == last.time_usec == quiet_sim.time_usec
+    steps = quiet_sim.counters["steps"]
+    assert peer.next_sensor(timeout_s=0.3) is None          # unanswered: no new sample ...
+    assert quiet_sim.counters["steps"] == steps              # ... and no physics step
+    peer.answer()
+    nxt = peer.next_sensor()
+    assert nxt.time_usec == last.time_usec + PERIOD_US
+    c = r.server.counters
+    assert c["lockstep_steps"] + c["free_run_steps"] == quiet_sim.counters["steps"] and c["lockstep_timeouts"] == 0
+    assert c["lockstep_steps"] <= quiet_sim.counters["actuator_messages"]
+    # ground truth on request, acknowledged, at 200 Hz (5000 us)
+    assert any(a.command == 511 and a.result == 0 for a in peer.acks)
+    truth_t = np.array([m.time_usec for m in peer.truth])
+    assert len(truth_t) > 100 and np.all(np.diff(truth_t) >= 5000 - PERIOD_US)
+    peer.close()
+
+
+def test_at_rest_on_the_ground_units_and_frames(running):
+    """With PX4-like noise: accel ~ (0, 0, -g) FRD, gyro ~ 0, ISA pressure at home, a 3-D GPS fix at home."""
+    sim = Px4Simulator(VEHICLE, Px4SimConfig(seed=4))
+    r = running(sim)
+    peer = Px4Peer(r.port)
+    peer.boot()
+    peer.fly(250)                                  # 1 s disarmed on the ground
+    acc = np.array([[m.xacc, m.yacc, m.zacc] for m in peer.sensors])
+    gyro = np.array([[m.xgyro, m.ygyro, m.zgyro] for m in peer.sensors])
+    assert acc.mean(axis=0) == pytest.approx([0.0, 0.0, -VEHICLE.gravity_m_s2], abs=0.6)   # 3 sigma turn-on bias
+    assert np.abs(gyro.mean(axis=0)).max() < 0.03
+    baro = [m for m in peer.sensors if m.fields_updated & BARO_BITS == BARO_BITS]
+    assert 45 <= len(baro) <= 55                                                            # 50 Hz
+    assert sum(1 for m in peer.sensors if m.fields_updated & MAG_BITS == MAG_BITS) == 100     # 100 Hz
+    z_cm = -sim.state.quad_position[2]                                                      # CoM above the ground
+    p_hpa = np.mean([m.abs_pressure for m in baro])
+    assert p_hpa == pytest.approx(isa_pressure_pa(488.0 + z_cm) / 100.0, abs=0.01)
+    assert np.mean([m.pressure_alt for m in baro]) == pytest.approx(488.0 + z_cm, abs=0.5)
+    mag = np.array([[m.xmag, m.ymag, m.zmag] for m in peer.sensors]).mean(axis=0)
+    assert np.linalg.norm(mag) == pytest.approx(0.483, rel=0.02) and mag[2] > 0 and mag[0] > 0
+    assert len(peer.gps) == 10                                                              # 10 Hz
+    for g in peer.gps:
+        assert g.fix_type == 3 and g.satellites_visible >= 6 and g.eph <= 200
+        n, e, d = PX4_DEFAULT_HOME.to_local(g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3)
+        assert math.hypot(n, e) < 2.0 and abs(d + z_cm) < 3.0
+    peer.close()
+
+
+def test_climb_shows_in_gps_baro_and_ground_truth_which_match_the_plant(quiet_sim, running):
+    """Hover-plus throttle, armed: the vehicle lifts off, the payload follows; GPS, baro and truth agree."""
+    r = running(quiet_sim)
+    peer = Px4Peer(r.port)
+    peer.boot(armed=True)
+    u = hover_output(VEHICLE) + 0.03
+    peer.fly(750, controls=(u, u, u, u), armed=True)          # 3 s
+    while True:                                                # a sample that carries ground truth (200 Hz)
+        last = peer.next_sensor()                              # physics now waits for our answer
+        peer.drain()
+        if peer.truth[-1].time_usec == last.time_usec:
+            break
+        peer.answer((u, u, u, u), armed=True)
+    s = quiet_sim.state
+    climb = -s.quad_position[2] - 0.3
+    assert climb > 1.5
+    assert quiet_sim.plant.ground_clearance_m()[1] > 0.05      # the payload lifted off
+    # ground truth = the plant, at the same instant
+    gt = peer.truth[-1]
+    n, e, d = PX4_DEFAULT_HOME.to_local(gt.lat * 1e-7, gt.lon * 1e-7, gt.alt * 1e-3)
+    assert [n, e, d] == pytest.approx(list(s.quad_position), abs=2e-3)
+    assert np.array(gt.attitude_quaternion) == pytest.approx(s.quad_quaternion, abs=1e-6)
+    assert [gt.vx, gt.vy, gt.vz] == pytest.approx(list(s.quad_velocity * 100), abs=1.0)
+    assert [gt.rollspeed, gt.pitchspeed, gt.yawspeed] == pytest.approx(list(s.quad_body_rate), abs=1e-6)
+    # the three altitude sources agree on the climb
+    g0, g1 = peer.gps[0], peer.gps[-1]
+    gps_climb = (g1.alt - g0.alt) * 1e-3
+    baro = [m for m in peer.sensors if m.fields_updated & BARO_BITS == BARO_BITS]
+    baro_climb = baro[-1].pressure_alt - baro[0].pressure_alt
+    truth_climb = (peer.truth[-1].alt - peer.truth[0].alt) * 1e-3
+    assert gps_climb == pytest.approx(truth_climb, abs=0.15)
+    assert baro_climb == pytest.approx(truth_climb, abs=0.15)
+    assert truth_climb == pytest.approx(climb, abs=0.15)
+    assert g1.vd < -10                                        # climbing [cm/s], NED
+    peer.close()
+
+
+def test_free_fall_reads_zero_specific_force(running):
+    """Disarmed in the air (rotors stopped): the accelerometer reads ~0, as in free fall."""
+    sim = Px4Simulator(VEHICLE, Px4SimConfig(sensors=HilSensorConfig(noise=False)))
+    sim.plant.reset(quad_position=(0.0, 0.0, -200.0))
+    sim.plant.motors_stopped = True
+    r = running(sim)
+    peer = Px4Peer(r.port)
+    peer.boot()
+    peer.fly(200)
+    acc = np.array([[m.xacc, m.yacc, m.zacc] for m in peer.sensors[50:]])   # after the cable's short transient
+    assert np.abs(acc).max() < 0.3
+    assert peer.truth[-1].vz > 500                             # falling [cm/s]
+    peer.close()
+
+
+# ------------------------------------------------------------------ robustness
+def test_disconnect_and_reconnect(quiet_sim, running):
+    """PX4 restarting: the second connection continues from the same state and clock, lockstep again."""
+    r = running(quiet_sim)
+    p1 = Px4Peer(r.port)
+    p1.boot()
+    p1.fly(100)
+    t1 = p1.sensors[-1].time_usec
+    p1.close()
+    assert r.wait(lambda: not r.server.connected)
+    p2 = Px4Peer(r.port)
+    p2.boot()
+    assert p2.fly(100) == 100
+    t2 = np.array([m.time_usec for m in p2.sensors])
+    assert t2[0] == t1 + PERIOD_US and np.all(np.diff(t2) == PERIOD_US)   # PX4's clock continues
+    assert r.server.counters["connections"] == 2 and r.server.counters["disconnects"] == 1
+    p2.close()
+
+
+def test_bad_input_nonfinite_controls_garbage_and_a_second_client(quiet_sim, running):
+    """NaN controls are rejected (counted, last controls kept, lockstep released); garbage is skipped; a
+    second client is refused while PX4 is connected."""
+    r = running(quiet_sim)
+    peer = Px4Peer(r.port)
+    peer.boot(armed=True)
+    u = hover_output(VEHICLE)
+    peer.fly(50, controls=(u, u, u, u), armed=True)
+    rpm = quiet_sim.rpm_cmd.copy()
+    peer.next_sensor()
+    peer.send_nan_controls()
+    assert peer.next_sensor() is not None                      # PX4 answered: physics moved on
+    assert quiet_sim.counters["nonfinite_controls"] == 1
+    assert np.array_equal(quiet_sim.rpm_cmd, rpm)
+    peer.conn.write(b"\xfe\x09garbage-not-mavlink\xfd\x01\x02\x03" * 20)
+    peer.answer((u, u, u, u), armed=True)
+    assert peer.fly(20, controls=(u, u, u, u), armed=True) == 20
+    assert r.server.counters["bad_data"] > 0
+    assert r.server.counters["lockstep_timeouts"] <= 1       # the answer the garbage swallowed, if any
+    intruder = Px4Peer(r.port)
+    assert r.wait(lambda: r.server.counters["rejected_clients"] == 1)
+    assert intruder.conn.recv_match(blocking=True, timeout=0.3) is None
+    intruder.close()
+    assert peer.fly(20, controls=(u, u, u, u), armed=True) == 20
+    assert quiet_sim.counters["plant_errors"] == 0
+    peer.close()
+
+
+def test_home_and_geo_reference_are_px4s():
+    """The default home is PX4 SITL's (PX4_HOME_LAT/LON/ALT)."""
+    assert PX4_DEFAULT_HOME == GeoReference(47.397742, 8.545594, 488.0)
