@@ -21,7 +21,8 @@ landed in EXTENDED_SYS_STATE and disarms, and exits 0).
 --output actuator   all of the controller incl. allocation -> SET_ACTUATOR_CONTROL_TARGET
                     (PX4 <= v1.13 with a passthrough mixer, and sim_bridge).
 
-Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10).
+Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10), on
+--connect or on its own --payload-link (slungload px4-sim sends it there, PX4 does not).
 Safety: telemetry silent > 0.5 s -> HOLD and exit 3 ("link lost"); Ctrl-C ->
 hold position, leave OFFBOARD (HOLD), exit 130; vehicle leaving OFFBOARD -> exit 4.
 Every flight writes DIR/flight.tlog, history.csv, metrics.json and plots.
@@ -35,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("schedule", help="maneuver schedule TOML (see companion/data/example_schedule.toml)")
     p.add_argument("--connect", default="udpin://0.0.0.0:14540", metavar="URL",
                    help="MAVLink connection URL (default: %(default)s)")
+    p.add_argument("--payload-link", metavar="URL",
+                   help="separate link carrying the payload camera (LANDING_TARGET), e.g. from slungload px4-sim: "
+                        "udpin://0.0.0.0:14541 (default: the camera comes on --connect)")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="setpoint",
                    help="what the companion sends (default: %(default)s)")
     p.add_argument("--controller", choices=("A", "B", "C", "D", "E"), default="C",
@@ -102,6 +106,17 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 2
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    payload_link = None
+    if args.payload_link:
+        try:
+            payload_link = await open_link(args.payload_link, source_system=COMPANION_SYSTEM_ID,
+                                           source_component=COMPANION_COMPONENT_ID,
+                                           tlog_path=log_dir / "payload.tlog", queue_size=0)
+        except (ValueError, OSError) as exc:
+            link.close()
+            print(f"slungload fly: cannot open --payload-link {args.payload_link}: {exc}", file=sys.stderr)
+            return 2
+        payload_link.add_listener(vlink.camera_message)
     vlink.start()
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
     try:
@@ -113,6 +128,8 @@ async def _main(args: argparse.Namespace) -> int:
     finally:
         await vlink.stop()
         link.close()
+        if payload_link is not None:
+            payload_link.close()
     # a lost link must end the process quickly: no plots then
     plots = not args.no_plots and result.exit_code == 0
     write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots, scenario=Path(args.schedule).stem,

@@ -253,12 +253,7 @@ class VehicleLink:
             if np.all(np.isfinite(f)):
                 tel.acceleration = quat_to_rotation(tel.quaternion) @ f + np.array([0.0, 0.0, self.g])
         elif mtype == "LANDING_TARGET":
-            if math.isfinite(msg.angle_x) and math.isfinite(msg.angle_y):
-                s = CameraSample(msg.time_usec * 1e-6, math.tan(msg.angle_x), math.tan(msg.angle_y))
-                tel.camera = s
-                tel.camera_samples += 1
-                for cb in self._camera_listeners:
-                    cb(s)
+            self.camera_message(msg)
         elif mtype == "DEBUG_VECT":
             name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
             name = name.rstrip("\x00")
@@ -277,6 +272,17 @@ class VehicleLink:
         elif mtype == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
             self.statustexts.append(text.rstrip("\x00"))
+
+    def camera_message(self, msg) -> None:
+        """Take one LANDING_TARGET, from the vehicle or from a separate payload-camera link (fly --payload-link)."""
+        if msg.get_type() != "LANDING_TARGET" or not (math.isfinite(msg.angle_x) and math.isfinite(msg.angle_y)):
+            return
+        tel = self.telemetry
+        s = CameraSample(msg.time_usec * 1e-6, math.tan(msg.angle_x), math.tan(msg.angle_y))
+        tel.camera = s
+        tel.camera_samples += 1
+        for cb in self._camera_listeners:
+            cb(s)
 
     def _odometry(self, msg, now: float) -> None:
         if msg.frame_id not in (mavlink2.MAV_FRAME_LOCAL_NED,):
