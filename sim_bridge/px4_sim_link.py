@@ -106,6 +106,7 @@ class Px4SimServer:
         self._tlog = _TlogWriter(tlog_path) if tlog_path else None
         self._server: asyncio.AbstractServer | None = None
         self._peer: _Peer | None = None
+        self._handlers: set[asyncio.Task] = set()
         self._done = asyncio.Event()
         self.duration_s: float | None = None
         self.counters: dict[str, int] = {"connections": 0, "disconnects": 0, "rejected_clients": 0,
@@ -141,6 +142,8 @@ class Px4SimServer:
             self._server = None
         if self._peer is not None:
             self._peer.closed.set()
+        if self._handlers:
+            await asyncio.wait(set(self._handlers), timeout=2.0)
         if self._tlog is not None:
             self._tlog.close()
 
@@ -161,13 +164,20 @@ class Px4SimServer:
         mav.robust_parsing = True
         peer = self._peer = _Peer(reader, writer, mav)
         self.counters["connections"] += 1
+        me = asyncio.current_task()
+        self._handlers.add(me)
         reading = asyncio.create_task(self._read(peer))
         try:
             await self._serve(peer)
         except (ConnectionError, OSError):
             pass
         finally:
+            self._handlers.discard(me)
             reading.cancel()
+            try:
+                await reading
+            except asyncio.CancelledError:
+                pass
             self.counters["disconnects"] += 1
             self._peer = None
             writer.close()

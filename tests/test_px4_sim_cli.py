@@ -1,0 +1,128 @@
+"""``slungload px4-sim`` end to end (a real process, a scripted PX4 on TCP, the tlog read by pymavlink), the
+payload camera reaching the companion's VehicleLink on its own link (``fly --payload-link``), and
+``--export-params``."""
+import asyncio
+import math
+import re
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+from px4_peer import Px4Peer
+from pymavlink import mavutil
+
+from companion.cli import main
+from companion.mavlink.link import VehicleLink
+from companion.mavlink.transport import open_link
+from companion.params import VehicleParams
+from sim_bridge.hil_sensors import HilSensorConfig
+from sim_bridge.px4_sim import Px4SimConfig, Px4Simulator
+from sim_bridge.px4_sim_link import Px4SimServer
+from sim_bridge.px4_sim_params import hover_output, thrust_model_factor
+
+VEHICLE = VehicleParams.from_toml()
+
+
+def test_px4_sim_process_serves_a_px4_until_duration_and_writes_a_tlog(tmp_path):
+    """The command listens (port 0), PX4 connects and flies 1 s in lockstep, exit 0; mavlogdump-readable tlog."""
+    tlog = tmp_path / "sim.tlog"
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "px4-sim", "--listen", "tcpin://127.0.0.1:0",
+                             "--speed", "max", "--duration-s", "1", "--payload-link", "none", "--tlog", str(tlog)],
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()
+        port = int(re.search(r"tcp port (\d+)", line).group(1))
+        peer = Px4Peer(port)
+        peer.boot()
+        n = peer.fly(300, timeout_s=5.0)
+        assert proc.wait(30) == 0
+        assert n == 250                                     # 1 s at 250 Hz, then the simulator ended
+        peer.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stderr.close()
+    log = mavutil.mavlink_connection(str(tlog))
+    seen = {}
+    while True:
+        m = log.recv_match()
+        if m is None:
+            break
+        seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+    assert seen["HIL_SENSOR"] == 250 and seen["HIL_GPS"] == 10
+    assert seen["HIL_ACTUATOR_CONTROLS"] >= 249 and seen["HEARTBEAT"] >= 2
+
+
+def test_bad_options_exit_2_with_one_line(capsys):
+    assert main(["px4-sim", "--listen", "udpin://0.0.0.0:4560"]) == 2
+    assert main(["px4-sim", "--speed", "0"]) == 2
+    assert main(["px4-sim", "--mag-field", "3,63"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(e.startswith("slungload px4-sim: ") for e in err)
+
+
+def test_export_params_is_a_qgc_params_file_matching_the_vehicle(tmp_path):
+    """Tab-separated 'vehicle component name value type'; PX4's thrust model maps MPC_THR_HOVER to the true hover output."""
+    path = tmp_path / "pelican.params"
+    assert main(["px4-sim", "--export-params", str(path)]) == 0
+    rows = {}
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            continue
+        sysid, compid, name, value, ptype = line.split("\t")
+        assert (sysid, compid) == ("1", "1") and ptype in ("6", "9")
+        rows[name] = float(value) if ptype == "9" else int(value)
+    assert [rows[f"PWM_MAIN_FUNC{i}"] for i in range(1, 5)] == [101, 102, 103, 104]
+    assert rows["PWM_MAIN_MIN1"] == 1000 and rows["PWM_MAIN_MAX4"] == 2000 and rows["CA_ROTOR_COUNT"] == 4
+    f, t = rows["THR_MDL_FAC"], rows["MPC_THR_HOVER"]
+    assert f == pytest.approx(thrust_model_factor(VEHICLE), rel=1e-6) and 0.1 < t < 0.8
+    u = (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * t)) / (2 * f)      # PX4: solve f u^2 + (1-f) u = t
+    assert u == pytest.approx(hover_output(VEHICLE), abs=1e-6)
+    assert rows["CA_ROTOR0_KM"] > 0 and rows["CA_ROTOR2_KM"] < 0       # motors 0, 1 CCW; 2, 3 CW
+    assert rows["CA_ROTOR0_PX"] > 0 and rows["CA_ROTOR0_PY"] > 0       # motor 0 front-right
+
+
+def test_payload_camera_reaches_the_companion_stamped_in_px4s_clock():
+    """LANDING_TARGET on the payload link arrives in VehicleLink (fly --payload-link wiring), time = HIL_SENSOR's."""
+    loop = asyncio.new_event_loop()
+    sim = Px4Simulator(VEHICLE, Px4SimConfig(sensors=HilSensorConfig(noise=False)))
+
+    async def setup():
+        companion_side = await open_link("udpin://127.0.0.1:0", source_system=245, source_component=191,
+                                         queue_size=0)
+        unused = await open_link("udpin://127.0.0.1:0", source_system=245, source_component=191, queue_size=0)
+        vlink = VehicleLink(unused)
+        companion_side.add_listener(vlink.camera_message)           # as fly_cmd wires --payload-link
+        port = companion_side.local_address[1]
+        sim_side = await open_link(f"udpout://127.0.0.1:{port}", source_system=1, source_component=100)
+        server = Px4SimServer(sim, "127.0.0.1", 0, speed=None, payload_link=sim_side)
+        await server.start()
+        return vlink, server, (companion_side, unused, sim_side)
+
+    vlink, server, links = loop.run_until_complete(setup())
+    thread = threading.Thread(target=loop.run_forever, daemon=True)
+    thread.start()
+    try:
+        samples = []
+        vlink.on_camera(samples.append)
+        peer = Px4Peer(server.port)
+        peer.boot()
+        peer.fly(260)
+        peer.next_sensor()
+        peer.drain(0.3)
+        times = {m.time_usec for m in peer.sensors}
+        assert len(samples) >= 10                                    # 50 Hz for ~1 s
+        assert all(round(s.t_s * 1e6) in times for s in samples)     # PX4's clock
+        assert np.abs([[s.tan_x, s.tan_y] for s in samples]).max() < 1e-6   # payload straight below
+        peer.close()
+    finally:
+        async def close():
+            await server.close()
+            for link in links:
+                link.close()
+        asyncio.run_coroutine_threadsafe(close(), loop).result(5)
+        loop.call_soon_threadsafe(loop.stop)
+        thread.join(5)
+        loop.close()
