@@ -260,3 +260,47 @@ def test_bad_input_nonfinite_controls_garbage_and_a_second_client(quiet_sim, run
 def test_home_and_geo_reference_are_px4s():
     """The default home is PX4 SITL's (PX4_HOME_LAT/LON/ALT)."""
     assert PX4_DEFAULT_HOME == GeoReference(47.397742, 8.545594, 488.0)
+
+
+def test_boot_on_ground_arm_take_off_with_the_payload_and_land(quiet_sim, running):
+    """A PX4-like vertical profile from the ground: the payload lifts off once the cable is taut, both land."""
+    r = running(quiet_sim)
+    peer = Px4Peer(r.port)
+    peer.boot()
+    peer.fly(125)                                                   # 0.5 s disarmed on the ground
+    assert quiet_sim.plant.motors_stopped and quiet_sim.on_ground
+    grid = np.linspace(0.0, 1.0, 2001)
+    thrust = rotor_thrust_N(VEHICLE, grid)
+    m, g = VEHICLE.total_mass_kg, VEHICLE.gravity_m_s2
+    h0 = -quiet_sim.state.quad_position[2]
+    t_arm = peer.clock_us * 1e-6
+    lifted = [False]
+
+    def h_ref(t):       # climb 1 m/s to 2 m above the start, hold, descend 0.6 m/s into the ground
+        t -= t_arm
+        return min(1.0 * t, 2.0) if t < 3.5 else 2.0 - 0.6 * (t - 3.5)
+
+    def controls(msg):
+        gt = peer.truth[-1] if peer.truth else None
+        if gt is None:
+            return (0.0,) * 4
+        h = gt.alt * 1e-3 - 488.0 - h0
+        hdot = -gt.vz * 0.01
+        t = msg.time_usec * 1e-6
+        href, vref = h_ref(t), (h_ref(t + 0.01) - h_ref(t)) / 0.01
+        acc = 4.0 * (href - h) + 3.0 * (vref - hdot)
+        per_motor = max(0.0, m * (g + acc) / 4.0)
+        if quiet_sim.plant.ground_clearance_m()[1] > 0.02:
+            lifted[0] = True
+        return (float(np.interp(per_motor, thrust, grid)),) * 4
+
+    peer.fly(int(8.0 * 250), controls=controls, armed=True)        # 8 s profile
+    assert lifted[0]                                                # the payload left the ground
+    peer.fly(250)                                                   # disarm: rotors stop
+    s = quiet_sim.state
+    assert quiet_sim.plant.motors_stopped and quiet_sim.on_ground
+    assert quiet_sim.plant.ground_clearance_m()[1] < 1e-3           # payload back on the ground
+    assert np.linalg.norm(s.quad_velocity) < 0.05 and np.linalg.norm(s.payload_velocity) < 0.05
+    last = peer.sensors[-1]
+    assert [last.xacc, last.yacc, last.zacc] == pytest.approx([0.0, 0.0, -g], abs=0.05)
+    peer.close()
