@@ -126,3 +126,53 @@ def test_payload_camera_reaches_the_companion_stamped_in_px4s_clock():
         loop.call_soon_threadsafe(loop.stop)
         thread.join(5)
         loop.close()
+
+
+def test_hitl_over_a_serial_line_in_real_time():
+    """HITL: px4-sim on a serial device (a pty here), PX4's side answering; sensors flow, controls arm the motors."""
+    import os
+    import tty
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from companion.mavlink.transport import open_link as _open
+    from sim_bridge.px4_sim_link import run_realtime
+
+    master, slave = os.openpty()
+    tty.setraw(master)
+    sim = Px4Simulator(VEHICLE, Px4SimConfig(sensors=HilSensorConfig(noise=False)))
+    px4 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    px4.robust_parsing = True
+    got = []
+    u = hover_output(VEHICLE)
+
+    async def flight_controller():
+        loop = asyncio.get_running_loop()
+
+        def readable():
+            for m in px4.parse_buffer(os.read(master, 4096)) or []:
+                if m.get_type() == "HIL_SENSOR":
+                    got.append(m)
+                    os.write(master, px4.hil_actuator_controls_encode(m.time_usec, [u] * 4 + [0.0] * 12,
+                                                                      1 | 128, 0).pack(px4))
+        loop.add_reader(master, readable)
+
+    async def main():
+        link = await _open(f"serial://{os.ttyname(slave)}:921600", source_system=1, source_component=51,
+                           queue_size=0)
+        await flight_controller()
+        try:
+            return await run_realtime(sim, link, duration_s=0.4)
+        finally:
+            asyncio.get_running_loop().remove_reader(master)
+            link.close()
+
+    try:
+        counters = asyncio.run(main())
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert counters["sensor_messages"] == 100 and len(got) >= 90
+    assert np.all(np.diff([m.time_usec for m in got]) == 4000)
+    assert sim.armed and sim.counters["actuator_messages"] >= 90
+    assert sim.rpm_cmd == pytest.approx([sim.rpm_cmd[0]] * 4) and sim.rpm_cmd[0] > VEHICLE.rpm_min
