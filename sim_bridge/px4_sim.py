@@ -58,11 +58,8 @@ which PX4 treats as "no timestamp"); the plant's time is ``k * period``.
 """
 from __future__ import annotations
 
-import asyncio
 import math
-import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -159,10 +156,17 @@ class Px4Simulator:
         self.reset()
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Ground start at home: the quadrotor at rest, level, the payload lying below it (cable slack)."""
+    def reset(self, keep_clock: bool = False) -> None:
+        """Ground start at home: the quadrotor at rest, level, the payload lying below it (cable slack).
+
+        ``keep_clock``: keep the sensor step count (PX4's clock never runs backwards).
+        """
+        t = self.plant.time_s
         self.plant.reset_on_ground(motors_stopped=True)
-        self.k = 0
+        if keep_clock:
+            self.plant.set_state(time_s=t)
+        else:
+            self.k = 0
         self.armed = False
         self.rpm_cmd = np.zeros(4)
         self._specific_force = np.array([0.0, 0.0, -self.vehicle.gravity_m_s2])
@@ -220,7 +224,10 @@ class Px4Simulator:
         except (RuntimeError, ValueError) as exc:
             self.counters["plant_errors"] += 1
             self.last_error = f"plant: {exc}"
-            self.reset()
+            self.reset(keep_clock=True)       # back on the ground at home; time goes on
+            self.k += 1
+            self.plant.set_state(time_s=self.k * self.dt)
+            self.counters["steps"] += 1
             return
         s = plant.state
         a = (np.asarray(s.quad_velocity) - v_prev) / self.dt

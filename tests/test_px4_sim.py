@@ -304,3 +304,15 @@ def test_boot_on_ground_arm_take_off_with_the_payload_and_land(quiet_sim, runnin
     last = peer.sensors[-1]
     assert [last.xacc, last.yacc, last.zacc] == pytest.approx([0.0, 0.0, -g], abs=0.05)
     peer.close()
+
+
+def test_a_plant_failure_restarts_on_the_ground_without_turning_back_the_clock(quiet_sim):
+    """A diverged plant is counted and restarted at home on the ground; time_usec keeps rising."""
+    quiet_sim.step()
+    t = quiet_sim.time_usec
+    quiet_sim.plant.set_state(quad_body_rate=(1e300, 1e300, 0.0))      # overflows: non-finite state
+    quiet_sim.step()
+    assert quiet_sim.counters["plant_errors"] == 1 and quiet_sim.time_usec == t + PERIOD_US
+    assert quiet_sim.on_ground and np.all(np.isfinite(quiet_sim.state.quad_velocity))
+    quiet_sim.step()
+    assert quiet_sim.plant.time_s == pytest.approx((quiet_sim.time_usec - PERIOD_US) * 1e-6)
