@@ -13,6 +13,7 @@ pymavlink's own (``mavutil`` tcp client), not code of this project.
 from __future__ import annotations
 
 import math
+import socket
 import time
 
 from pymavlink import mavutil
@@ -57,6 +58,8 @@ class Px4Peer:
                 return None
             msg = self.conn.recv_match(blocking=True, timeout=min(left, 0.5))
             if msg is None:
+                if self.simulator_closed():
+                    return None
                 continue
             t = msg.get_type()
             if t == "HIL_SENSOR":
@@ -72,6 +75,15 @@ class Px4Peer:
                 self.acks.append(msg)
             elif t == "HEARTBEAT":
                 self.heartbeats.append(msg)
+
+    def simulator_closed(self) -> bool:
+        """True once the simulator closed the TCP connection (EOF)."""
+        try:
+            return self.conn.port.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            return True
 
     def drain(self, timeout_s: float = 0.2) -> None:
         """Record what follows the last HIL_SENSOR in its batch (GPS, ground truth), without answering."""

@@ -250,7 +250,7 @@ def test_bad_input_nonfinite_controls_garbage_and_a_second_client(quiet_sim, run
     assert r.server.counters["lockstep_timeouts"] <= 1       # the answer the garbage swallowed, if any
     intruder = Px4Peer(r.port)
     assert r.wait(lambda: r.server.counters["rejected_clients"] == 1)
-    assert intruder.conn.recv_match(blocking=True, timeout=0.3) is None
+    assert r.wait(intruder.simulator_closed)                        # closed at once, nothing sent to it
     intruder.close()
     assert peer.fly(20, controls=(u, u, u, u), armed=True) == 20
     assert quiet_sim.counters["plant_errors"] == 0
