@@ -316,3 +316,18 @@ def test_a_plant_failure_restarts_on_the_ground_without_turning_back_the_clock(q
     assert quiet_sim.on_ground and np.all(np.isfinite(quiet_sim.state.quad_velocity))
     quiet_sim.step()
     assert quiet_sim.plant.time_s == pytest.approx((quiet_sim.time_usec - PERIOD_US) * 1e-6)
+
+
+def test_magnetometer_and_accelerometer_are_resolved_in_the_body_frame():
+    """Nose east (yaw 90 deg): the field's north component appears on -y_body, east on +x_body; a 1 g upward
+    acceleration doubles the specific force on -z_body."""
+    from companion.frames import euler_to_rotation
+    from sim_bridge.hil_sensors import HilSensorModel, earth_field_ned_gauss, specific_force_frd
+    model = HilSensorModel(HilSensorConfig(noise=False))
+    m_ned = earth_field_ned_gauss(3.0, 63.5, 0.483)
+    r = euler_to_rotation(0.0, 0.0, math.pi / 2)
+    s = model.sample(0, r, specific_force_frd(r, [0.0, 0.0, -9.81], 9.81), [0.0, 0.0, 0.0], 488.0)
+    assert s.mag_gauss == pytest.approx([m_ned[1], -m_ned[0], m_ned[2]], abs=1e-12)
+    assert s.accel_m_s2 == pytest.approx([0.0, 0.0, -2 * 9.81])
+    assert s.abs_pressure_hpa == pytest.approx(isa_pressure_pa(488.0) / 100.0)
+    assert s.pressure_alt_m == pytest.approx(488.0) and s.temperature_c == pytest.approx(15.0 - 0.0065 * 488.0)
