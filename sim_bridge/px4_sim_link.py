@@ -240,11 +240,13 @@ class Px4SimServer:
             return
         hb_every = max(1, int(round(sim.config.heartbeat_period_s / sim.dt)))
         wall0, k0 = time.monotonic(), sim.k
+        next_heartbeat_k = sim.k
         while not peer.closed.is_set() and not self._done.is_set():
             t_k = sim.time_usec
             msgs = sim.sensor_messages(peer.mav)
-            if (sim.k - k0) % hb_every == 0:
+            if sim.k >= next_heartbeat_k:
                 msgs.append(sim.heartbeat_message(peer.mav))
+                next_heartbeat_k = sim.k + hb_every
             for m in msgs:
                 peer.mav.send(m)
                 name = m.get_type()

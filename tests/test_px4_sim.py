@@ -125,6 +125,7 @@ def test_lockstep_time_and_no_step_without_actuator(quiet_sim, running):
     assert c["lockstep_steps"] <= quiet_sim.counters["actuator_messages"]
     # ground truth on request, acknowledged, at 200 Hz (5000 us)
     assert any(a.command == 511 and a.result == 0 for a in peer.acks)
+    assert 1 <= len(peer.heartbeats) <= 2                   # the simulator's own, once a simulated second
     truth_t = np.array([m.time_usec for m in peer.truth])
     assert len(truth_t) > 100 and np.all(np.diff(truth_t) >= 5000 - PERIOD_US)
     peer.close()
