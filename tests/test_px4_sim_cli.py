@@ -176,3 +176,13 @@ def test_hitl_over_a_serial_line_in_real_time():
     assert np.all(np.diff([m.time_usec for m in got]) == 4000)
     assert sim.armed and sim.counters["actuator_messages"] >= 90
     assert sim.rpm_cmd == pytest.approx([sim.rpm_cmd[0]] * 4) and sim.rpm_cmd[0] > VEHICLE.rpm_min
+
+
+def test_fly_refuses_a_bad_payload_link(tmp_path, capsys):
+    """fly --payload-link with an unusable URL: one line naming the option, exit 2."""
+    from companion.config import data_path
+    code = main(["fly", str(data_path("example_schedule.toml")), "--connect", "udpin://127.0.0.1:0",
+                 "--payload-link", "bogus://x", "--log", str(tmp_path), "--no-plots", "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("slungload fly: cannot open --payload-link bogus://x")
