@@ -27,6 +27,10 @@ class ControllerGains:
     att_kr_Nm, att_komega_Nm_s, att_ki_Nm : K_R, K_Omega, K_I^att of eq. (3.42)
     att_c2_per_s : C_2 of eq. (3.45)
     model_scale : factor on m^q, m^p, J^q inside the control equations (0.9, sec. 3.4.3)
+    hold_lead_s : None, or the lead [s] of the hold compensation (``[sampling]`` table;
+        ``companion.control.hold_compensation``, beyond the thesis): the measurement is
+        predicted ``dt / 2 + hold_lead_s`` ahead before the control law sees it. None = off
+        (the thesis's law, sampled as it is).
     """
 
     osc_kp_N: Vec3 = (3.0, 3.0, 0.0)
@@ -41,6 +45,7 @@ class ControllerGains:
     att_ki_Nm: Vec3 = (1.0, 1.0, 0.0)
     att_c2_per_s: Vec3 = (4.0, 4.0, 0.0)
     model_scale: float = 0.9
+    hold_lead_s: float | None = None
 
     def replace(self, **changes: Any) -> "ControllerGains":
         """Copy with fields changed."""
@@ -58,7 +63,8 @@ class ControllerGains:
         d = cls()
         r = Reader(data, source)
         known = {"oscillation": ("kp_N", "kd_N_s"), "position": ("k_path", "k_oscil", "kp_N_per_m", "kd_N_s_per_m",
-                 "ki_N_per_m_s"), "attitude": ("kr_Nm", "komega_Nm_s", "ki_Nm", "c2_per_s"), "model": ("model_scale",)}
+                 "ki_N_per_m_s"), "attitude": ("kr_Nm", "komega_Nm_s", "ki_Nm", "c2_per_s"), "model": ("model_scale",),
+                 "sampling": ("hold_compensation", "lead_s")}
         for table, keys in known.items():
             r.section(table, keys)
 
@@ -83,4 +89,12 @@ class ControllerGains:
         )
         if g.model_scale <= 0:
             raise r.error("model", "model_scale", "must be > 0")
+        sampling = data.get("sampling", {})
+        compensate = sampling.get("hold_compensation", False) if isinstance(sampling, Mapping) else False
+        if not isinstance(compensate, bool):
+            raise r.error("sampling", "hold_compensation", "must be true or false")
+        if compensate:
+            g = g.replace(hold_lead_s=get("sampling", "lead_s", 0.005))
+        elif isinstance(sampling, Mapping) and "lead_s" in sampling:
+            raise r.error("sampling", "lead_s", "needs hold_compensation = true")
         return g

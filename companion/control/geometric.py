@@ -32,6 +32,7 @@ from companion.control.gains import ControllerGains
 from companion.control.interface import ControlOutput, Reference, finite_vector
 from companion.control.oscillation import oscillation_force_scalar
 from companion.control.position import PositionPID
+from companion.control.hold_compensation import HoldCompensation
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import quat_to_rows
 from companion.params import VehicleParams
@@ -104,6 +105,9 @@ class GeometricController:
         self.predictor = SwingPredictor(
             pendulum_length_m if pendulum_length_m is not None else vehicle.pendulum_length_m,
             swing_period_s if swing_period_s is not None else vehicle.swing_period_s)
+        # beyond the thesis: the measurement predicted to where the held command acts (gains [sampling])
+        self.hold_compensation = (HoldCompensation(self.attitude_rate_hz, self.gains.hold_lead_s)
+                                  if self.gains.hold_lead_s is not None else None)
         self._okp = tuple(self.gains.osc_kp_N)
         self._okd = tuple(self.gains.osc_kd_N_s)
         self._t_prev = None
@@ -117,6 +121,8 @@ class GeometricController:
         self.position.reset()
         self.attitude.reset()
         self.predictor.reset()
+        if self.hold_compensation is not None:
+            self.hold_compensation.reset()
         self._t_prev = None
         self._last = None
         self._t_outer = None
@@ -233,6 +239,8 @@ class GeometricController:
             ``f_path_N`` (= k^path f^path) [N], ``ref_swing_angle_deg``.
         """
         t_s = float(t_s)
+        if self.hold_compensation is not None and math.isfinite(t_s):
+            measurement = self.hold_compensation(t_s, measurement)
         r = _vec(measurement, "quad_position", 3)
         v = _vec(measurement, "quad_velocity", 3)
         q = _vec(measurement, "quad_quaternion", 4)
