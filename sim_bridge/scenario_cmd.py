@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="payload measurement: noisy direct (thesis sec. 3.4.3, default) or the camera of sec. 5.3")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
+    p.add_argument("--gains", default=None, metavar="FILE",
+                   help="controller gains TOML for A-C (default: the scenario's, Table 3.2); "
+                        "companion/data/gains_sampled.toml keeps C stable at 100-250 Hz (docs/controllers.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -50,6 +53,14 @@ def run(args: argparse.Namespace) -> int:
         sc = sc.replace(duration_s=float(args.duration))
     if args.rate is not None:
         sc = sc.replace(controller_rate_hz=float(args.rate))
+    if args.gains is not None:
+        from companion.control.gains import ControllerGains
+        try:
+            ControllerGains.from_toml(args.gains)                    # validate before flying
+        except ValueError as exc:
+            print(f"slungload sim: {exc}", file=sys.stderr)
+            return 2
+        sc = sc.replace(gains_file=str(Path(args.gains).resolve()))
     controllers = [c.strip().upper() for c in str(args.controller).split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("A", "B", "C", "D", "E")]
     if bad or not controllers:
