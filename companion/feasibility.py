@@ -65,12 +65,20 @@ class FeasibilityResult:
         section (indeterminable); ``None`` when feasible.
     sections_checked : int
         Number of sections tested (a measure of the splitting effort).
+    bound : str or None
+        The bound violated (infeasible) or undecided (indeterminable): ``"thrust_max_m_s2"``,
+        ``"thrust_min_m_s2"`` or ``"body_rate_max_rad_s"`` (several, comma-separated, when
+        undecided); None when feasible.
+    value : float or None
+        The violating thrust [m/s^2] or body rate [rad/s] at ``t_s`` (infeasible only).
     """
 
     status: str
     reason: str
     t_s: float | None
     sections_checked: int = 0
+    bound: str | None = None
+    value: float | None = None
 
     @property
     def feasible(self) -> bool:
@@ -239,15 +247,17 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
                 t = float(origin + u)
                 if f > fmax:
                     return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = "
-                                             f"{fmax:.4g} at t = {t:.4g} s", t, sections)
+                                             f"{fmax:.4g} at t = {t:.4g} s", t, sections,
+                                             "thrust_max_m_s2", float(f))
                 if f < fmin:
                     return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 is below thrust_min_m_s2 = "
-                                             f"{fmin:.4g} at t = {t:.4g} s", t, sections)
+                                             f"{fmin:.4g} at t = {t:.4g} s", t, sections,
+                                             "thrust_min_m_s2", float(f))
                 if rate > wmax:
                     side = " (limit from the left: jerk jumps there)" if u == piece_end else ""
                     return FeasibilityResult("infeasible", f"roll/pitch body rate {rate:.4g} rad/s exceeds "
                                              f"body_rate_max_rad_s = {wmax:.4g} at t = {t:.4g} s{side}",
-                                             t, sections)
+                                             t, sections, "body_rate_max_rad_s", float(rate))
             # 2. box bounds over the section
             amin, amax, tmin, tmax = piece.acc_range(lo, hi)
             v1 = amin - grav
@@ -259,7 +269,8 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
                     a = _poly(piece.acc, u)
                     f = float(np.linalg.norm(a - grav))
                     return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = "
-                                             f"{fmax:.4g} at t = {t:.4g} s (axis {'xyz'[i]} alone)", t, sections)
+                                             f"{fmax:.4g} at t = {t:.4g} s (axis {'xyz'[i]} alone)", t, sections,
+                                             "thrust_max_m_s2", f)
             f_lo_sq = float(np.sum(np.where(v1 * v2 < 0.0, 0.0, np.minimum(np.abs(v1), np.abs(v2)) ** 2)))
             f_hi_sq = float(np.sum(np.maximum(np.abs(v1), np.abs(v2)) ** 2))
             j_sq = piece.max_jerk_sq(lo, hi)
@@ -282,6 +293,7 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
     if undecided is not None:
         t, which = undecided
         return FeasibilityResult("indeterminable", f"could not decide the {which} bound on a section of "
-                                 f"less than {2 * dt_min:.3g} s starting at t = {t:.4g} s", t, sections)
+                                 f"less than {2 * dt_min:.3g} s starting at t = {t:.4g} s", t, sections,
+                                 which)
     return FeasibilityResult("feasible", f"thrust within [{fmin:.4g}, {fmax:.4g}] m/s^2 and roll/pitch body "
                              f"rate <= {wmax:.4g} rad/s on [0, {float(edges[-1]):.4g}] s", None, sections)

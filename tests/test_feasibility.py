@@ -150,3 +150,12 @@ def test_bad_arguments():
         check_feasibility(tr, 1.0, 25.0, 1.0, min_interval_s=-1)
     with pytest.raises(ValueError, match="traj"):
         check_feasibility(object(), 1.0, 25.0, 1.0)
+
+
+def test_result_names_the_bound_and_the_value():
+    """The infeasible result carries the violated bound and the value (used by the pre-flight report)."""
+    tr = _nonrest()
+    r = check_feasibility(tr, 5.0, 20.0, 0.3, g=G)
+    assert r.bound == "body_rate_max_rad_s" and r.value > 0.3
+    ok = check_feasibility(tr, 0.0, 1e3, 1e3, g=G)
+    assert ok.feasible and ok.bound is None and ok.value is None
