@@ -74,7 +74,7 @@ from companion.pendulum import point_mass_period
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
 SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
 
-_TOP_KEYS = {"name", "description", "shaper", "maneuver"}
+_TOP_KEYS = {"name", "description", "shaper", "maneuver", "limits"}
 _SHAPER_KEYS = {"kind", "period_s", "cable_length_m", "vtol", "zeta"}
 _MANEUVER_KEYS = {"start_s", "duration_s", "position_m", "velocity_m_s", "acceleration_m_s2"}
 
@@ -141,11 +141,18 @@ class Schedule:
     name: str = ""
     description: str = ""
     source: str = "<schedule>"
+    #: the ``[limits]`` table, validated numbers (``on_breach`` a string), as (key, value) pairs
+    limits: tuple[tuple[str, Any], ...] = ()
 
     @property
     def end_time_s(self) -> float:
         """End of the last maneuver, ``T_start^N + T_F^N`` [s]."""
         return self.maneuvers[-1].end_s
+
+    @property
+    def limits_dict(self) -> dict[str, Any]:
+        """The ``[limits]`` table as a dict (see ``companion.envelope.Envelope.tightened``)."""
+        return dict(self.limits)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<schedule>") -> "Schedule":
@@ -258,19 +265,146 @@ class Schedule:
                 acceleration_m_s2=vector(where, "acceleration_m_s2",
                                          m.get("acceleration_m_s2", (0.0, 0.0, 0.0))),
             ))
-        return cls(spec, tuple(maneuvers), name, description, source)
+        limits = _parse_limits(data.get("limits", {}), fail, number)
+        return cls(spec, tuple(maneuvers), name, description, source, limits)
 
 
-def load_schedule(path: str | Path) -> Schedule:
-    """Read and validate a schedule TOML file.
+def _parse_limits(raw, fail, number) -> tuple[tuple[str, Any], ...]:
+    """Validate a ``[limits]`` table (keys: ``companion.envelope.LIMIT_KEYS`` and ``on_breach``)."""
+    from companion.envelope import BREACH_ACTIONS, LIMIT_KEYS
+
+    if not isinstance(raw, Mapping):
+        fail("", "limits: expected a [limits] table")
+    allowed = set(LIMIT_KEYS) | {"on_breach"}
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        fail("[limits]: ", f"unknown key(s) {', '.join(map(repr, unknown))}; expected {', '.join(sorted(allowed))}")
+    out = []
+    for key in sorted(raw):
+        value = raw[key]
+        if key == "on_breach":
+            if not isinstance(value, str) or value.strip().upper() not in BREACH_ACTIONS:
+                fail("[limits]: ", f"on_breach: expected one of {', '.join(BREACH_ACTIONS)}, got {value!r}")
+            out.append((key, value.strip().upper()))
+        else:
+            out.append((key, number("[limits]: ", key, value, low=0.0)))
+    return tuple(out)
+
+
+#: deepest nesting a schedule file may have before the TOML reader is not even tried
+_MAX_NESTING = 64
+
+
+def read_schedule_file(path: str | Path) -> dict[str, Any]:
+    """Read a schedule (or scenario) TOML file through ``companion.params.load_toml``, safely.
+
+    Every failure is a one-line ``ValueError`` starting with the file name: missing or unreadable
+    file, invalid TOML, a binary (non UTF-8) file, a file nested too deeply for the reader.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        reason = "file not found" if isinstance(exc, FileNotFoundError) else exc.strerror
+        raise ValueError(f"{path}: cannot read schedule file: {reason}") from None
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text (UTF-8) TOML file: byte 0x{raw[exc.start]:02x} at offset "
+                         f"{exc.start}") from None
+    depth = max_depth = 0
+    for ch in raw:                 # brackets/braces, also inside strings: an upper bound is enough
+        if ch in (0x5B, 0x7B):
+            depth += 1
+            max_depth = max(max_depth, depth)
+        elif ch in (0x5D, 0x7D):
+            depth = max(0, depth - 1)
+    if max_depth > _MAX_NESTING:
+        raise ValueError(f"{path}: not a schedule file: arrays or tables nested {max_depth} deep "
+                         f"(at most {_MAX_NESTING})")
+    try:
+        return load_toml(path, "schedule file")
+    except RecursionError:
+        raise ValueError(f"{path}: not a schedule file: nested too deeply to read") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text (UTF-8) TOML file: {exc.reason}") from None
+
+
+def shaper_for(schedule: Schedule, period_s: float | None = None, g: float = GRAVITY_M_S2):
+    """The schedule's input shaper (None for ``kind = "none"``), checked against every maneuver.
+
+    The period is the file's (``period_s``, or ``cable_length_m`` by eq. (2.56)), else ``period_s``.
 
     Raises
     ------
     ValueError
-        Unreadable TOML, or any field error (message starts with the file name).
+        No period for a shaped schedule, or ``FILE: maneuver N: duration_s: ...`` for a maneuver
+        not longer than the shaper (nothing left for the unshaped quintic, ``T_U <= 0``).
+    """
+    from companion.shaping import make_shaper
+
+    spec = schedule.shaper
+    if spec.kind == "none":
+        return None
+    if spec.period_s is not None:
+        period = spec.period_s
+    elif spec.cable_length_m is not None:
+        if not (isinstance(g, (int, float)) and math.isfinite(g) and g > 0):
+            raise ValueError(f"g must be a positive number, got {g!r}")
+        period = point_mass_period(spec.cable_length_m, g)   # eq. (2.56)
+    elif period_s is not None:
+        period = period_s
+    else:
+        raise ValueError(f"{schedule.source}: [shaper]: period_s: a {spec.kind} shaper needs period_s or "
+                         "cable_length_m (or the vehicle's T_d, eq. (3.20))")
+    shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
+    t_s = shaper.duration
+    for i, m in enumerate(schedule.maneuvers, start=1):
+        if m.duration_s <= t_s:         # no unshaped quintic is left (T_U <= 0)
+            raise ValueError(
+                f"{schedule.source}: maneuver {i}: duration_s: {m.duration_s} s must "
+                f"exceed the {spec.kind} shaper duration T_S = {t_s:.4g} s "
+                f"(T_d = {float(shaper.period_s):.4g} s)")
+    return shaper
+
+
+def load_schedule(path: str | Path, period_s: float | None = None, g: float = GRAVITY_M_S2) -> Schedule:
+    """Read and validate a schedule TOML file: the one loader of every command.
+
+    With ``period_s`` (the vehicle's T_d) or a period in the file, the maneuvers are also
+    checked against the shaper's duration (:func:`shaper_for`), so that a flight never starts
+    with a schedule its scheduler would refuse.
+
+    Raises
+    ------
+    ValueError
+        Unreadable, binary or too deeply nested file, invalid TOML, or any field error; the
+        message is one line starting with the file name
+        (``FILE: maneuver N: field: message``).
     """
     path = Path(path)
-    return Schedule.from_dict(load_toml(path, "schedule file"), source=str(path))
+    try:
+        schedule = Schedule.from_dict(read_schedule_file(path), source=str(path))
+        spec = schedule.shaper
+        if spec.kind != "none" and (period_s is not None or spec.period_s is not None
+                                    or spec.cable_length_m is not None):
+            shaper_for(schedule, period_s, g)
+    except RecursionError:
+        raise ValueError(f"{path}: not a schedule file: nested too deeply to read") from None
+    return schedule
+
+
+class ReplanRejected(RuntimeError):
+    """A maneuver planned in flight failed the validator (``ManeuverScheduler(validator=...)``).
+
+    Attributes: ``maneuver`` (1-based index), ``t_s`` (flight time), ``problems`` (list of str).
+    """
+
+    def __init__(self, maneuver: int, t_s: float, problems):
+        self.maneuver, self.t_s, self.problems = int(maneuver), float(t_s), list(problems)
+        super().__init__(f"replan of maneuver {maneuver} at t = {t_s:.2f} s failed the check: "
+                         + "; ".join(self.problems))
 
 
 @dataclass(frozen=True)
@@ -327,50 +461,35 @@ class ManeuverScheduler:
         schedule may deliberately design for another period).
     g : float
         Gravity [m/s^2] for a ``cable_length_m`` given in the file, eq. (2.56).
+    validator : callable, optional
+        ``validator(index, trajectory, t_start_s, t_until_s, start_position) -> list of str``,
+        called on every plan (``companion.preflight.replan_validator``); a non-empty answer
+        raises :class:`ReplanRejected` from :meth:`reference` and the plan is not adopted.
+        ``t_until_s`` is the next maneuver's start (None for the last maneuver).
 
     Raises
     ------
     ValueError
-        A shaped schedule with no period from either the file or ``period_s``.
+        A shaped schedule with no period from either the file or ``period_s``, or a
+        maneuver not longer than the shaper.
     """
 
     def __init__(self, schedule: Schedule, period_s: float | None = None,
-                 g: float = GRAVITY_M_S2) -> None:
-        from companion.shaping import make_shaper
-
+                 g: float = GRAVITY_M_S2, validator=None) -> None:
         if not isinstance(schedule, Schedule):
             raise ValueError(f"schedule must be a Schedule, got {type(schedule).__name__}")
         self.schedule = schedule
-        spec = schedule.shaper
-        self.shaper = None
-        self.period_s: float | None = None
-        if spec.kind != "none":
-            if spec.period_s is not None:
-                period = spec.period_s
-            elif spec.cable_length_m is not None:
-                if not (isinstance(g, (int, float)) and math.isfinite(g) and g > 0):
-                    raise ValueError(f"g must be a positive number, got {g!r}")
-                period = point_mass_period(spec.cable_length_m, g)   # eq. (2.56)
-            elif period_s is not None:
-                period = period_s
-            else:
-                raise ValueError(f"period_s: {schedule.source} asks for a {spec.kind} shaper "
-                                 "but gives no period_s or cable_length_m; pass period_s "
-                                 "(T_d, eq. (3.20))")
-            self.shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
-            self.period_s = float(self.shaper.period_s)
+        self.validator = validator
+        self.shaper = shaper_for(schedule, period_s, g)
+        self.period_s: float | None = None if self.shaper is None else float(self.shaper.period_s)
+        if self.shaper is not None:
             t_s = self.shaper.duration
             for i, m in enumerate(schedule.maneuvers, start=1):
-                if m.duration_s <= t_s:         # no unshaped quintic is left (T_U <= 0)
-                    raise ValueError(
-                        f"{schedule.source}: maneuver {i}: duration_s: {m.duration_s} s must "
-                        f"exceed the {spec.kind} shaper duration T_S = {t_s:.4g} s "
-                        f"(T_d = {self.period_s:.4g} s)")
                 if m.duration_s <= 2.0 * t_s:   # T_U = T_F - T_S <= T_S
                     warnings.warn(
                         f"{schedule.source}: maneuver {i}: duration_s {m.duration_s} s leaves the "
                         f"unshaped quintic T_U = {m.duration_s - t_s:.4g} s, not longer than the "
-                        f"{spec.kind} shaper's T_S = {t_s:.4g} s; the plan will be aggressive "
+                        f"{schedule.shaper.kind} shaper's T_S = {t_s:.4g} s; the plan will be aggressive "
                         f"(thesis sec. 2.3); durations above {2 * t_s:.4g} s avoid this",
                         UserWarning, stacklevel=2)
         self._r_start: np.ndarray | None = None
@@ -473,8 +592,14 @@ class ManeuverScheduler:
             end = {"position": self._r_start + np.asarray(m.position_m),
                    "velocity": np.asarray(m.velocity_m_s, dtype=float),
                    "acceleration": np.asarray(m.acceleration_m_s2, dtype=float)}
-            self._trajectory = plan({"position": p, "velocity": v, "acceleration": a},
-                                    end, m.duration_s, shaper=self.shaper)
+            traj = plan({"position": p, "velocity": v, "acceleration": a},
+                        end, m.duration_s, shaper=self.shaper)
+            if self.validator is not None:
+                until = maneuvers[due].start_s if due < len(maneuvers) else None
+                problems = self.validator(due, traj, m.start_s, until, self._r_start.copy())
+                if problems:
+                    raise ReplanRejected(due, t, problems)
+            self._trajectory = traj
             self._index = due
             new = True
         if self._index == 0:

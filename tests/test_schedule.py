@@ -322,3 +322,50 @@ def test_contract_errors():
     sc.reference(2.0, np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="t_global"):
         sc.reference(1.0)
+
+
+# ---------------------------------------------------------------- one loader (issue 13, item 8)
+
+SHAPED = '[shaper]\nkind = "2ei"\n[[maneuver]]\nstart_s = 2.0\nduration_s = DUR\nposition_m = [5.0, 0.0, 0.0]\n'
+
+
+@pytest.mark.parametrize("content, message", [
+    (SHAPED.replace("DUR", "2.0"), r"maneuver 1: duration_s: 2.0 s must exceed the 2ei shaper duration"),
+    ("a = " + "[" * 3000 + "]" * 3000 + "\n", "nested 3000 deep"),
+    (b"\x7fELF\x02\x01\x01\x00\x00\x00\xd0\xff", "not a text \\(UTF-8\\) TOML file"),
+    (SHAPED.replace("DUR", "8.0") + "[limits]\nmax_tilt_deg = -3\n", r"\[limits\]: max_tilt_deg: must be >= 0"),
+    (SHAPED.replace("DUR", "8.0") + "[limits]\nmax_tilt = 3\n", r"\[limits\]: unknown key\(s\) 'max_tilt'"),
+    (SHAPED.replace("DUR", "8.0") + '[limits]\non_breach = "crash"\n', r"on_breach: expected one of HOLD, LAND"),
+])
+def test_every_bad_file_is_one_line_naming_the_file(tmp_path, content, message):
+    """Every schedule failure is a one-line ValueError starting with the file name (no RecursionError,
+    no UnicodeDecodeError, no error only the scheduler would find)."""
+    f = tmp_path / "bad.toml"
+    (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
+    with pytest.raises(ValueError, match=message) as exc:
+        S.load_schedule(f, period_s=2.056)
+    msg = str(exc.value)
+    assert msg.startswith(f"{f}: ") and "\n" not in msg
+
+
+def test_limits_table_is_kept():
+    s = S.Schedule.from_dict({"shaper": {"kind": "none"}, "limits": {"max_tilt_deg": 30, "on_breach": "land"},
+                              "maneuver": [{"start_s": 0.0, "duration_s": 3.0, "position_m": [1, 0, 0]}]})
+    assert s.limits_dict == {"max_tilt_deg": 30.0, "on_breach": "LAND"}
+
+
+def test_validator_rejects_a_replan_and_keeps_the_old_plan():
+    """A replan that fails the validator raises ReplanRejected and is not adopted."""
+    calls = []
+
+    def validator(index, traj, t_start, t_until, r_start):
+        calls.append((index, t_start, t_until))
+        return ["max_tilt_deg: too much"] if index == 2 else []
+
+    sch = S.ManeuverScheduler(sched(TWO), validator=validator)
+    sch.start([0.0, 0.0, 0.0])
+    out = sch.reference(1.0, [0, 0, 0], [0, 0, 0])
+    assert out.maneuver_index == 1 and calls == [(1, 1.0, 8.0)]
+    with pytest.raises(S.ReplanRejected, match="replan of maneuver 2 at t = 8.00 s failed the check: max_tilt"):
+        sch.reference(8.0, [5, 0, 0], [1, 0, 0])
+    assert calls[-1] == (2, 8.0, None)
