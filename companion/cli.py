@@ -16,6 +16,7 @@ COMMANDS: dict[str, str] = {
     "sim": "sim_bridge.scenario_cmd",
     "hitl": "companion.mavlink.hitl_cmd",
     "fly": "companion.mavlink.fly_cmd",
+    "check": "companion.check_cmd",
     "serve": "sim_bridge.serve_cmd",
     "reproduce": "tools.reproduce",
     "bench": "tools.bench",
