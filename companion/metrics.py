@@ -21,14 +21,36 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
 * ``max_oscil_force_n``: maximum of ``|k^oscil f^oscil|`` (Fig. 3.10).
 * ``motor_saturation_fraction``: fraction of rows with a clipped motor command.
 * ``stable``: False if the run diverged (``diverged=True`` or non-finite
-  values), the quadrotor flipped (body z axis above the horizon), or the motors
-  were saturated during the whole last second.
+  values), the quadrotor flipped (body z axis above the horizon), the motors
+  were saturated during the whole last second, or the swing never decays: in
+  the last ``SWING_WINDOW_S`` of the run it still exceeds
+  ``SWING_NOT_DECAYED_DEG`` and is at least ``SWING_DECAY_RATIO`` of its maximum
+  in the window before (thesis Table 3.3 calls Controller C on a 0.2 m cable,
+  whose swing stays near 69 deg, unstable; a decaying swing, e.g. Controller A
+  on a 2 m cable, falls to about 0.6 of its value every 2 s).
 """
 from __future__ import annotations
 
 from typing import Any, Mapping
 
 import numpy as np
+
+
+#: "a swing that never decays" (module docstring): window [s], threshold [deg], ratio
+SWING_WINDOW_S = 2.0
+SWING_NOT_DECAYED_DEG = 10.0
+SWING_DECAY_RATIO = 0.8
+
+
+def _swing_not_decaying(t: np.ndarray, swing: np.ndarray) -> bool:
+    if len(t) < 2 or t[-1] - t[0] < 2.0 * SWING_WINDOW_S:
+        return False
+    last = swing[t >= t[-1] - SWING_WINDOW_S]
+    before = swing[(t >= t[-1] - 2.0 * SWING_WINDOW_S) & (t < t[-1] - SWING_WINDOW_S)]
+    if not (last.size and before.size):
+        return False
+    m_last, m_before = float(np.nanmax(last)), float(np.nanmax(before))
+    return m_last > SWING_NOT_DECAYED_DEG and m_last >= SWING_DECAY_RATIO * m_before
 
 
 def _time_to_damp(t: np.ndarray, angle: np.ndarray, threshold: float):
@@ -108,6 +130,8 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
         r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
         if np.any(~(r33 > 0.0)):
             stable = False
+    if finite and _swing_not_decaying(t, swing):
+        stable = False
     if n:
         last_s = t >= t[-1] - 1.0
         if t[-1] >= 1.0 and np.all(sat[last_s] > 0.5):

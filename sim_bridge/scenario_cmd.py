@@ -83,4 +83,6 @@ def run(args: argparse.Namespace) -> int:
         from companion.plots import plot_all
         plot_all(histories, out, sc.name)
     print(f"wrote {out}", file=sys.stderr)
-    return 0 if all(m["stable"] for m in all_metrics.values()) else 1
+    from companion.exitcodes import ExitCode
+    # exit-code table: companion/exitcodes.py (7 = a run that is not stable)
+    return int(ExitCode.OK if all(m["stable"] for m in all_metrics.values()) else ExitCode.UNSTABLE)
