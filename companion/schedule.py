@@ -54,7 +54,7 @@ Schedule files (TOML, NED, SI)::
     velocity_m_s = [2.0, 0.0, 0.0]        # optional, default 0
     acceleration_m_s2 = [0.0, 0.0, 0.0]   # optional, default 0
 
-Loading is the only I/O here (``companion.params.load_toml``); the scheduler itself is pure.
+Loading is the only I/O here (``companion.config.load_toml``); the scheduler itself is pure.
 """
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from companion.frames import GRAVITY_M_S2
-from companion.params import load_toml
+from companion.config import load_toml
 from companion.pendulum import point_mass_period
 
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
@@ -296,7 +296,7 @@ _MAX_NESTING = 64
 
 
 def read_schedule_file(path: str | Path) -> dict[str, Any]:
-    """Read a schedule (or scenario) TOML file through ``companion.params.load_toml``, safely.
+    """Read a schedule (or scenario) TOML file through ``companion.config.load_toml``, safely.
 
     Every failure is a one-line ``ValueError`` starting with the file name: missing or unreadable
     file, invalid TOML, a binary (non UTF-8) file, a file nested too deeply for the reader.
