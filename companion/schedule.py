@@ -72,10 +72,11 @@ from companion.config import load_toml
 from companion.pendulum import point_mass_period
 
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
-SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
+SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei", "si")
 
 _TOP_KEYS = {"name", "description", "shaper", "maneuver", "limits"}
-_SHAPER_KEYS = {"kind", "period_s", "cable_length_m", "vtol", "zeta"}
+_SHAPER_KEYS = {"kind", "period_s", "cable_length_m", "vtol", "zeta", "adapt", "frequency_range_hz",
+                "cable_length_range_m"}
 _MANEUVER_KEYS = {"start_s", "duration_s", "position_m", "velocity_m_s", "acceleration_m_s2"}
 
 Vec3 = tuple[float, float, float]
@@ -96,8 +97,15 @@ class ShaperSpec:
     period_s : damped period ``T_d`` [s] (eq. (2.4)), or None.
     cable_length_m : cable length [m] giving ``T_d = 2 pi sqrt(l / g)``
         (eq. (2.56)) when ``period_s`` is absent, or None.
-    vtol : tolerable residual vibration of the EI family (fraction).
+    vtol : tolerable residual vibration of the EI family and of ``si`` (fraction).
     zeta : design damping ratio ``zeta_IS``.
+    adapt : beyond the thesis: shape each maneuver, when it comes due, with the
+        in-flight estimate of ``T_d`` (``companion.estimation.swing_frequency``)
+        once it is confident; until then the configured or derived value.
+    frequency_range_hz : ``kind = "si"`` only: the range of swing frequencies [Hz]
+        the specified-insensitivity shaper covers, or None.
+    cable_length_range_m : ``kind = "si"`` only, instead of ``frequency_range_hz``:
+        the range of cable (pendulum) lengths [m], mapped by eq. (2.56).
     """
 
     kind: str = "none"
@@ -105,6 +113,9 @@ class ShaperSpec:
     cable_length_m: float | None = None
     vtol: float = 0.05
     zeta: float = 0.0
+    adapt: bool = False
+    frequency_range_hz: tuple[float, float] | None = None
+    cable_length_range_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -220,7 +231,31 @@ class Schedule:
         zeta = number("[shaper]: ", "zeta", sh.get("zeta", 0.0), low=0.0, high=1.0, high_open=True)
         if kind in ("ei", "2ei", "3ei") and zeta != 0.0:
             fail("[shaper]: ", f"zeta: the {kind.upper()} shaper supports zeta = 0 only, got {zeta!r}")
-        spec = ShaperSpec(kind, period, cable, vtol, zeta)
+        adapt = sh.get("adapt", False)
+        if not isinstance(adapt, bool):
+            fail("[shaper]: ", f"adapt: expected true or false, got {adapt!r}")
+        ranges = {}
+        for key in ("frequency_range_hz", "cable_length_range_m"):
+            if key in sh:
+                val = sh[key]
+                if (not isinstance(val, Sequence) or isinstance(val, (str, bytes)) or len(val) != 2
+                        or not all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c)
+                                   and c > 0 for c in val) or not val[0] < val[1]):
+                    fail("[shaper]: ", f"{key}: expected [low, high], two positive numbers, low < high, got {val!r}")
+                ranges[key] = (float(val[0]), float(val[1]))
+        if kind == "si":
+            if len(ranges) != 1:
+                fail("[shaper]: ", "kind = 'si' needs exactly one of frequency_range_hz or cable_length_range_m")
+            if period is not None or cable is not None:
+                fail("[shaper]: ", "kind = 'si' is designed for a range: give no period_s or cable_length_m")
+            if adapt:
+                fail("[shaper]: ", "adapt: an 'si' shaper covers a range already; adapt needs a period-designed kind")
+        elif ranges:
+            fail("[shaper]: ", f"{next(iter(ranges))}: only kind = 'si' takes a range")
+        if adapt and kind == "none":
+            fail("[shaper]: ", "adapt: there is no shaper to adapt (kind = 'none')")
+        spec = ShaperSpec(kind, period, cable, vtol, zeta, adapt, ranges.get("frequency_range_hz"),
+                          ranges.get("cable_length_range_m"))
 
         raw = data.get("maneuver")
         if raw is None:
@@ -342,11 +377,16 @@ def shaper_for(schedule: Schedule, period_s: float | None = None, g: float = GRA
         No period for a shaped schedule, or ``FILE: maneuver N: duration_s: ...`` for a maneuver
         not longer than the shaper (nothing left for the unshaped quintic, ``T_U <= 0``).
     """
-    from companion.shaping import make_shaper
+    from companion.shaping import length_range_to_frequency_range_hz, make_shaper
 
     spec = schedule.shaper
     if spec.kind == "none":
         return None
+    if spec.kind == "si":
+        rng = spec.frequency_range_hz or length_range_to_frequency_range_hz(spec.cable_length_range_m, g)
+        shaper = make_shaper("si", 1.0, zeta=spec.zeta, vtol=spec.vtol, frequency_range_hz=rng)
+        _check_durations(schedule, shaper)
+        return shaper
     if spec.period_s is not None:
         period = spec.period_s
     elif spec.cable_length_m is not None:
@@ -359,14 +399,21 @@ def shaper_for(schedule: Schedule, period_s: float | None = None, g: float = GRA
         raise ValueError(f"{schedule.source}: [shaper]: period_s: a {spec.kind} shaper needs period_s or "
                          "cable_length_m (or the vehicle's T_d, eq. (3.20))")
     shaper = make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
+    _check_durations(schedule, shaper)
+    return shaper
+
+
+def _check_durations(schedule: Schedule, shaper, maneuvers=None) -> None:
+    """``FILE: maneuver N: duration_s: ...`` for a maneuver not longer than ``shaper`` (T_U <= 0)."""
     t_s = shaper.duration
     for i, m in enumerate(schedule.maneuvers, start=1):
+        if maneuvers is not None and i not in maneuvers:
+            continue
         if m.duration_s <= t_s:         # no unshaped quintic is left (T_U <= 0)
             raise ValueError(
                 f"{schedule.source}: maneuver {i}: duration_s: {m.duration_s} s must "
-                f"exceed the {spec.kind} shaper duration T_S = {t_s:.4g} s "
+                f"exceed the {schedule.shaper.kind} shaper duration T_S = {t_s:.4g} s "
                 f"(T_d = {float(shaper.period_s):.4g} s)")
-    return shaper
 
 
 def load_schedule(path: str | Path, period_s: float | None = None, g: float = GRAVITY_M_S2) -> Schedule:
@@ -496,6 +543,11 @@ class ManeuverScheduler:
         self._index = 0
         self._trajectory = None
         self._t_last = -math.inf
+        #: ``[shaper] adapt``: the in-flight T_d estimate to shape the next maneuver with (None: not yet)
+        self.adapt = bool(schedule.shaper.adapt)
+        self._estimated_period_s: float | None = None
+        #: T_d [s] each planned maneuver was shaped with (None: unshaped), in maneuver order
+        self.maneuver_periods_s: list[float | None] = []
 
     # -- properties -----------------------------------------------------------------
     @property
@@ -512,6 +564,34 @@ class ManeuverScheduler:
     def start_position(self) -> np.ndarray | None:
         """``r_start`` recorded by :meth:`start` (NED, m), or None before it."""
         return None if self._r_start is None else self._r_start.copy()
+
+    def set_swing_period(self, period_s: float) -> None:
+        """Beyond the thesis (``[shaper] adapt = true``): shape maneuvers that come due from now on with
+        this damped period ``T_d`` [s] (a confident in-flight estimate); maneuvers already planned keep theirs.
+        Ignored for a schedule without ``adapt``.
+        """
+        p = float(period_s)
+        if not (math.isfinite(p) and p > 0.0):
+            raise ValueError(f"period_s must be a positive finite number, got {period_s!r}")
+        if self.adapt:
+            self._estimated_period_s = p
+
+    def _shaper_now(self, index: int):
+        """The shaper for maneuver ``index`` (1-based) planned now: the estimate's when adapting."""
+        if not self.adapt or self._estimated_period_s is None or self.shaper is None:
+            return self.shaper
+        from companion.shaping import make_shaper
+
+        spec = self.schedule.shaper
+        shaper = make_shaper(spec.kind, self._estimated_period_s, zeta=spec.zeta, vtol=spec.vtol)
+        m = self.schedule.maneuvers[index - 1]
+        if m.duration_s <= shaper.duration:   # the estimate would leave no unshaped quintic: keep the plan's
+            warnings.warn(f"{self.schedule.source}: maneuver {index}: the estimated T_d = "
+                          f"{self._estimated_period_s:.4g} s makes the {spec.kind} shaper {shaper.duration:.4g} s "
+                          f"long, not shorter than duration_s {m.duration_s} s; shaping with the configured "
+                          f"T_d = {self.period_s:.4g} s", UserWarning, stacklevel=3)
+            return self.shaper
+        return shaper
 
     def finished(self, t_global: float) -> bool:
         """True once ``t_global`` is past the last maneuver's end."""
@@ -532,6 +612,7 @@ class ManeuverScheduler:
         self._index = 0
         self._trajectory = None
         self._t_last = -math.inf
+        self.maneuver_periods_s = []
 
     def _hold_sample(self):
         from companion.trajectory import TrajectorySample
@@ -592,8 +673,9 @@ class ManeuverScheduler:
             end = {"position": self._r_start + np.asarray(m.position_m),
                    "velocity": np.asarray(m.velocity_m_s, dtype=float),
                    "acceleration": np.asarray(m.acceleration_m_s2, dtype=float)}
+            shaper = self._shaper_now(due)
             traj = plan({"position": p, "velocity": v, "acceleration": a},
-                        end, m.duration_s, shaper=self.shaper)
+                        end, m.duration_s, shaper=shaper)
             if self.validator is not None:
                 until = maneuvers[due].start_s if due < len(maneuvers) else None
                 problems = self.validator(due, traj, m.start_s, until, self._r_start.copy())
@@ -601,6 +683,9 @@ class ManeuverScheduler:
                     raise ReplanRejected(due, t, problems)
             self._trajectory = traj
             self._index = due
+            while len(self.maneuver_periods_s) < due - 1:   # maneuvers skipped by a late call
+                self.maneuver_periods_s.append(None)
+            self.maneuver_periods_s.append(None if shaper is None else float(shaper.period_s))
             new = True
         if self._index == 0:
             return SchedulerOutput(self._hold_sample(), 0, self.n_maneuvers, False,

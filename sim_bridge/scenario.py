@@ -315,6 +315,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     """
     from companion.control.factory import make_controller
     from companion import history_schema as hs
+    from companion.adaptive_shaping import AdaptiveShaping
     from companion.control.interface import Reference
     from companion.metrics import compute_metrics
     from sim_bridge.history import HistoryRecorder
@@ -352,6 +353,10 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     if scheduler is not None:
         scheduler.start(r0)
     hold_ref = Reference.hold(r0)
+    # beyond the thesis: [shaper] adapt = true shapes each maneuver with the in-flight T_d estimate
+    adaptive = (AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
+                                true_period_s=vehicle.swing_period_s)
+                if scheduler is not None and scheduler.adapt else None)
 
     rate = scenario.controller_rate_hz
     tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
@@ -381,10 +386,14 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         state = plant.state
         meas = measure(t, state, out, sample)
         if k % outer_every == 0:
+            if adaptive is not None:
+                adaptive.update(t, meas)
             if scheduler is not None:
                 sched_out = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
                 ref = Reference.from_scheduler(sched_out)
                 sample, maneuvering = sched_out.sample, sched_out.maneuvering
+                if adaptive is not None and sched_out.new_maneuver:
+                    adaptive.on_new_maneuver(ctrl)
         out = ctrl.update(t, meas, ref)
         record = k % rec_every == 0 or k == n_ticks      # the final state is always recorded
         if record:
@@ -423,4 +432,6 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
                               maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
                               wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
+    if adaptive is not None:
+        metrics.update(adaptive.metrics())
     return RunResult(history=history, metrics=metrics, error=error)

@@ -128,6 +128,12 @@ class GeometricController:
         self._t_outer = None
         self._outer = None
 
+    def set_swing_model(self, swing_period_s: float, pendulum_length_m: float) -> None:
+        """Give the swing prediction (3.28)-(3.33) a new T_d and l, e.g. an in-flight estimate that the
+        next maneuver is shaped with (sec. 3.3.1.1: prediction and shaper share T_d). A prediction in
+        progress restarts at the next maneuvering update."""
+        self.predictor = SwingPredictor(float(pendulum_length_m), float(swing_period_s))
+
     def hover_output(self) -> ControlOutput:
         """Safe command used before any valid update: model weight, zero moment."""
         w = self.model_mass_kg * self.g
