@@ -236,6 +236,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
              "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
              "hitl_speed": "max (lockstep)" if speed is None else speed,
              **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()}}
+    if "maneuver_swing_periods_s" in result.counters:      # adaptive shaping: the truth beside the estimate
+        extra["true_swing_period_s"] = round(vehicle.swing_period_s, 4)
     if out_dir is not None:
         write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
                           maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,

@@ -212,6 +212,12 @@ class Flight:
             period = config.shaper_period_s if config.shaper_period_s is not None else config.vehicle.swing_period_s
             self.scheduler = ManeuverScheduler(schedule, period_s=period,   # T_d of eq. (3.20) by default
                                                g=config.vehicle.gravity_m_s2)
+        # beyond the thesis: [shaper] adapt = true shapes each maneuver with the in-flight T_d estimate
+        self.adaptive = None
+        if self.scheduler is not None and self.scheduler.adapt:
+            from companion.adaptive_shaping import AdaptiveShaping
+            self.adaptive = AdaptiveShaping(self.scheduler, config.vehicle.cables[0].quad_attachment_m,
+                                            config.vehicle.gravity_m_s2)
         # flight state
         self._abort: FlightAbort | None = None
         self._frozen = False                           # an abort froze the reference at the hold position
@@ -494,6 +500,13 @@ class Flight:
             tel.t_s, tel.position, tel.velocity, tel.quaternion, tel.body_rate, self._ctrl_out, self._ctrl_ref)
         if flying:
             self._camera_notice(from_cam, t_flight)
+            if self.adaptive is not None:
+                if from_cam:          # a real payload estimate, not the swing-free fallback
+                    self.adaptive.update(tel.t_s, {"quad_position": tel.position, "quad_velocity": tel.velocity,
+                                                   "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
+                                                   "payload_position": pay_p})
+                if sched_out is not None and sched_out.new_maneuver:
+                    self.adaptive.on_new_maneuver(self.controller)
         out = self._command(t_tick, tel, ref, sample, pay_p, pay_v)
         if flying:
             self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, ref.maneuvering)
@@ -646,6 +659,7 @@ class Flight:
         return {"commands_sent": self.commands_sent, "nonfinite_commands": self.nonfinite_commands,
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
                 "output": self.config.output, "controller": self.config.controller if self.controller else "PX4",
+                **(self.adaptive.metrics() if self.adaptive is not None else {}),
                 **self.errors.as_metrics()}
 
     # ------------------------------------------------------------------ status
