@@ -196,7 +196,7 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         x = (v * v * (math.sqrt(1.0 - v * v) + 1.0)) ** (1.0 / 3.0)
         a1 = (3.0 * x * x + 2.0 * x + 3.0 * v * v) / (16.0 * x)
         amps = np.array([a1, 0.5 - a1, 0.5 - a1, a1])
-    else:  # "3ei", Singhose's three-hump EI (issue #2 formula)
+    else:  # "3ei", Singhose's three-hump EI (Singhose et al. 1997, multi-hump EI shapers)
         a1 = (1.0 + 3.0 * v + 2.0 * math.sqrt(2.0 * (v * v + v))) / 16.0
         a2 = (1.0 - v) / 4.0
         amps = np.array([a1, a2, 1.0 - 2.0 * (a1 + a2), a2, a1])

@@ -114,7 +114,7 @@ HEADER = "\ufeffTime (s),ESC signal (µs),Torque (N·m),Thrust (kgf),Motor Optic
 ])
 def test_bad_input_one_line_error_exit_2_nothing_written(tmp_path, capsys, case, content, expect):
     """Bad input: exit status 2, a single stderr line naming file, line and column, and neither the
-    --out directory nor the --update vehicle file is written (issue 7 acceptance)."""
+    --out directory nor the --update vehicle file is written (bad input: nothing half-written)."""
     bad = tmp_path / "bad.csv"
     bad.write_text(content, encoding="utf-8")
     vehicle = tmp_path / "v.toml"

@@ -39,7 +39,7 @@ def test_savgol_order1_preserves_lines_and_checks_frame():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_acceptance_propeller_within_one_percent(tmp_path, seed):
-    """Acceptance (issue 7): on noisy Tyto-format files, k_t and k_q are recovered within 1 %
+    """Acceptance (thesis sec. 5.4 calibration): on noisy Tyto-format files, k_t and k_q are recovered within 1 %
     (eqs. (5.11)-(5.12) with the thesis's filter settings); R^2 is reported."""
     k_t, k_q = 2.4e-7, 4.1e-9
     p = tmp_path / "t.csv"

@@ -1,17 +1,18 @@
 """`slungload fly` as a separate process against the simulated vehicle over real UDP sockets:
-the safety behaviour of issue 6 (link loss, Ctrl-C) and the flight log."""
+the safety behaviour of thesis sec. 5.1 (link loss, Ctrl-C) and the flight log."""
 from __future__ import annotations
 
 import asyncio
 import math
 import os
 import signal
-import socket
 import sys
 import time
 from pathlib import Path
 
 import pytest
+
+from conftest import bound_port
 
 SCHEDULE = """
 name = "short-hop"
@@ -24,25 +25,22 @@ position_m = [2.0, 0.0, 0.0]
 """
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-async def _start_fly(tmp_path: Path, port: int, output: str = "setpoint", key_file: Path | None = None,
+async def _start_fly(run_dir: Path, output: str = "setpoint", key_file: Path | None = None,
                      args: tuple[str, ...] = ()):
-    sched = tmp_path / "schedule.toml"
+    """Start `slungload fly` listening on a port it binds itself (port 0); returns (process, port, lines)."""
+    sched = run_dir / "schedule.toml"
     sched.write_text(SCHEDULE)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     extra = (["--signing-key", str(key_file)] if key_file is not None else []) + list(args)
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
-        "--output", output, "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", *extra,
+        sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", "udpin://127.0.0.1:0",
+        "--output", output, "--log", str(run_dir / "log"), "--no-plots", "--hold-s", "1.0", *extra,
         stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
-    return proc
+    lines: list[str] = []
+    assert await _read_until(proc, "[local ", lines, 30.0), "".join(lines)
+    port = bound_port(lines[-1])
+    assert port, lines[-1]
+    return proc, port, lines
 
 
 async def _read_until(proc, needle: str, lines: list[str], timeout_s: float) -> bool:
@@ -69,14 +67,12 @@ async def _vehicle(port: int, key: bytes | None = None, **config):
     return v
 
 
-def test_link_lost_makes_fly_exit_nonzero_quickly(tmp_path):
-    """Issue 6 safety: when the vehicle dies mid-flight (its process gone: no more telemetry), `fly`
+def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
+    """Safety (sec. 5.1): when the vehicle dies mid-flight (its process gone: no more telemetry), `fly`
     stops the schedule, commands HOLD and exits non-zero (3) saying the link was lost, within 1 s."""
     async def main():
-        port = _free_udp_port()
-        proc = await _start_fly(tmp_path, port)
+        proc, port, lines = await _start_fly(run_dir)
         vehicle = await _vehicle(port)
-        lines: list[str] = []
         try:
             assert await _read_until(proc, "OFFBOARD", lines, 30.0), "".join(lines)
             await asyncio.sleep(1.0)                      # mid-flight
@@ -94,26 +90,24 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(tmp_path):
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
     assert rc == 3, err
     assert "link lost" in err
-    # the watchdog's limit is 0.5 s of silence; the whole shutdown is bounded by the issue's 1 s
+    # the watchdog's limit is 0.5 s of silence; the whole shutdown is bounded by 1 s (docs/companion.md)
     assert t_exit < 1.0, f"fly took {t_exit:.2f} s to exit after the vehicle died\n{err}"
-    assert (tmp_path / "log" / "history.csv").exists() and (tmp_path / "log" / "metrics.json").exists()
+    assert (run_dir / "log" / "history.csv").exists() and (run_dir / "log" / "metrics.json").exists()
 
 
-def test_sigint_leaves_vehicle_in_hold(tmp_path):
-    """Issue 6 safety: Ctrl-C (SIGINT) mid-flight stops the maneuvers, holds position and leaves OFFBOARD:
+def test_sigint_leaves_vehicle_in_hold(run_dir):
+    """Safety (sec. 5.1): Ctrl-C (SIGINT) mid-flight stops the maneuvers, holds position and leaves OFFBOARD:
     the vehicle ends in HOLD (PX4 AUTO.LOITER), not OFFBOARD, and `fly` exits 130. The link is MAVLink 2
     signed with a key file (a vehicle with the key accepts the companion's frames and nothing else)."""
     import json
 
     key = bytes(range(32))
-    key_file = tmp_path / "signing.key"
+    key_file = run_dir / "signing.key"
     key_file.write_text(key.hex())
 
     async def main():
-        port = _free_udp_port()
-        proc = await _start_fly(tmp_path, port, output="attitude", key_file=key_file)
+        proc, port, lines = await _start_fly(run_dir, output="attitude", key_file=key_file)
         vehicle = await _vehicle(port, key)
-        lines: list[str] = []
         try:
             assert await _read_until(proc, "OFFBOARD", lines, 30.0), "".join(lines)
             await asyncio.sleep(1.5)                      # inside the maneuver
@@ -138,7 +132,7 @@ def test_sigint_leaves_vehicle_in_hold(tmp_path):
     assert mode == "HOLD", (mode, modes, err)
     # the 2 m hop was interrupted: the vehicle holds near where it was, not at the maneuver's end
     assert x1 < 1.9, (x0, x1)
-    metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    metrics = json.loads((run_dir / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 130 and metrics["final_mode"] == "HOLD"
 
 
@@ -203,7 +197,7 @@ def test_vehicle_link_decodes_px4_telemetry():
     asyncio.run(main())
 
 
-def test_fly_arm_and_land_end_to_end(tmp_path):
+def test_fly_arm_and_land_end_to_end(run_dir):
     """`fly --arm --land` against the simulated vehicle at 4x real time (real UDP sockets, the control
     task on the vehicle's clock): --arm is sent to the already armed vehicle (the thesis's flights start
     from a hover, and PX4 accepts arming an armed vehicle: ACCEPTED, nothing changes); after the schedule
@@ -216,8 +210,7 @@ def test_fly_arm_and_land_end_to_end(tmp_path):
     from pymavlink.dialects.v20 import common as mavlink2
 
     async def main():
-        port = _free_udp_port()
-        proc = await _start_fly(tmp_path, port, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
+        proc, port, _ = await _start_fly(run_dir, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
         vehicle = await _vehicle(port, speed=4.0, altitude_m=4.0)
         arm_cmds = []
         vehicle.add_listener(lambda msg, link: arm_cmds.append(msg.param1) if msg.get_type() == "COMMAND_LONG"
@@ -260,5 +253,5 @@ def test_fly_arm_and_land_end_to_end(tmp_path):
     assert payload_z_landed and 0.0 <= payload_z_landed[0] < 0.05, payload_z_landed[:3]
     # detection is on the tick after the payload crossed z = 0 (at most one 10 ms tick of 0.7 m/s)
     assert max(x[4] for x in samples if not x[5]) < 0.01
-    metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    metrics = json.loads((run_dir / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 0 and metrics["final_mode"] == "LAND"

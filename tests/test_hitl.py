@@ -1,6 +1,6 @@
 """`slungload hitl`: the companion against the simulated vehicle over MAVLink bytes on loopback UDP.
 
-Acceptance of issue 6: the camera estimator (eqs. 5.1-5.10) is the same code in ``sim`` and ``hitl``,
+Acceptance (thesis sec. 5.3): the camera estimator (eqs. 5.1-5.10) is the same code in ``sim`` and ``hitl``,
 so with the same physics the MAVLink path may only add sampling and latency."""
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_hitl_actuator_matches_sim_with_camera(name, sim_camera_metrics, tmp_pat
 def test_hitl_mpc_d_matches_sim_with_camera(sim_camera_metrics):
     """Controller D (the MPC of ch. 4) flown by the companion over MAVLink (lockstep, actuator output) on
     Sim 5 agrees with `slungload sim sim5 --controller D --payload-source camera`: within 2 deg of max
-    swing and 5 cm of max XY error (the issue-6 bound), and, tick by tick on the 100 Hz control grid,
+    swing and 5 cm of max XY error (the bound of docs/companion.md), and, tick by tick on the 100 Hz control grid,
     the same swing angle and XY error to 0.01 deg / 1 mm: the MPC gets the scheduler's trajectory over
     its horizon as in ``sim``, so the MAVLink path only samples. (The max XY error differs by ~8 mm
     because ``sim`` records Sim 5 at 200 Hz, between control ticks, where the hitl log has no rows.)"""
@@ -123,7 +123,7 @@ def test_hitl_at_speed_over_udp_sockets():
 
 
 def test_nonfinite_command_is_never_sent(monkeypatch):
-    """Issue 6 safety: a controller output that is not finite is not sent; the last finite command is
+    """Safety (sec. 5.1): a controller output that is not finite is not sent; the last finite command is
     repeated (counted), and the vehicle never sees a rejected or non-finite setpoint."""
     calls = {"n": 0}
 

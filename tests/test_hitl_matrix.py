@@ -1,4 +1,4 @@
-"""Every controller A-E at every output level flies `slungload hitl` to the end (issue: one controller contract).
+"""Every controller A-E at every output level flies `slungload hitl` to the end (the controller contract of companion.control.interface).
 
 Short flights (the first 1.2 s of thesis Sim 2, lockstep) so that the 15 combinations stay fast; the
 point is the contract between the controller and the flight (every ControlOutput field the output level
@@ -37,10 +37,10 @@ def test_every_controller_flies_every_output_level(controller, output):
 
 
 @pytest.mark.parametrize("controller", ["D", "E"])
-def test_mpc_at_attitude_level_from_the_command_line(controller, tmp_path):
+def test_mpc_at_attitude_level_from_the_command_line(controller, run_dir):
     """`slungload hitl sim2 --controller D|E --output attitude` exits 0 (it stopped at the first flying
     tick when the MPC's output lacked the desired body rates)."""
     rc = subprocess.run([sys.executable, "-m", "companion.cli", "hitl", "sim2", "--controller", controller,
-                         "--output", "attitude", "--out", str(tmp_path), "--quiet", "--no-plots", "--no-compare"],
+                         "--output", "attitude", "--out", str(run_dir), "--quiet", "--no-plots", "--no-compare"],
                         capture_output=True, text=True, timeout=600)
     assert rc.returncode == 0, rc.stderr[-2000:]

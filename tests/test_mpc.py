@@ -127,7 +127,7 @@ def test_hover_jacobian_hand_derived_entries(model):
 
 def test_mixer_is_eq_3_48_and_eq_4_16_yaw_row_flips(vehicle):
     """Eq. (4.16) converted from FLU to FRD flips its m_y and m_z rows; m_y then matches the
-    plant's eq. (3.48), the yaw row has the opposite sign (the issue's sign trap)."""
+    plant's eq. (3.48), the yaw row has the opposite sign (a sign trap of eq. (3.48))."""
     Mf = mm.thrust_mixer(vehicle)
     a = vehicle.arm_length_m
     k = vehicle.k_q_Nm_per_rpm2 / vehicle.k_t_N_per_rpm2

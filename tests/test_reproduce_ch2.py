@@ -33,7 +33,7 @@ def test_writes_every_figure_and_a_flat_metrics_file(ch2):
 
 def test_thesis_periods_and_insensitivity_widths(ch2):
     """Sec. 2.3.3: l = 0.5 m gives T_d = 1.4192 s; design error T_d = 1.1354 s (omega/omega_IS = 0.8);
-    insensitivity widths at V_tol = 0.05 (issue #2 values, Fig. 2.3)."""
+    insensitivity widths at V_tol = 0.05 (Singhose et al.'s values, thesis Fig. 2.3)."""
     _, m = ch2
     assert m["period_s"] == pytest.approx(1.4192, abs=5e-5)
     assert m["design_error_period_s"] == 1.1354

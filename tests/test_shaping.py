@@ -9,7 +9,7 @@ from companion.shaping import (SHAPER_KINDS, damping_factor, insensitivity_width
 
 T_D = 1.4192  # thesis sec. 2.3.3, l = 0.5 m
 
-# Acceptance widths in omega/omega_IS at zeta = 0, V = 0.05 (issue #2)
+# Acceptance widths in omega/omega_IS at zeta = 0, V = 0.05 (Singhose et al. 1997; thesis sec. 2.1)
 EXPECTED_WIDTH = {"zv": 0.064, "zvd": 0.287, "zvdd": 0.480, "ei": 0.399, "2ei": 0.725, "3ei": 0.964}
 
 
@@ -77,7 +77,7 @@ def test_zv_amplitudes_eq_2_6():
 
 
 def test_ei_closed_forms():
-    """Eqs. (2.10)-(2.12) and the 3EI closed form of issue #2 (V = 0.05)."""
+    """Eqs. (2.10)-(2.12) and the 3EI closed form of Singhose et al. 1997 (V = 0.05)."""
     v = 0.05
     assert np.allclose(make_shaper("ei", 1.0).amplitudes, [(1 + v) / 4, (1 - v) / 2, (1 + v) / 4])
     x = (v * v * (math.sqrt(1 - v * v) + 1)) ** (1 / 3)
@@ -105,7 +105,7 @@ def test_ei_humps_reach_exactly_vtol(kind):
 
 @pytest.mark.parametrize("kind", sorted(EXPECTED_WIDTH))
 def test_insensitivity_widths(kind):
-    """Acceptance (issue #2): width of the PRV <= 5 % band at zeta = 0, V = 0.05, +-0.005."""
+    """Acceptance (thesis sec. 2.1): width of the PRV <= 5 % band at zeta = 0, V = 0.05, +-0.005."""
     s = make_shaper(kind, T_D)
     assert insensitivity_width(s) == pytest.approx(EXPECTED_WIDTH[kind], abs=0.005)
 
@@ -136,7 +136,7 @@ def test_prv_vectorised_and_vs_damping():
 
 
 def test_bad_input_raises_value_error_naming_argument():
-    """Bad input -> ValueError naming the argument (issue #2 acceptance)."""
+    """Bad input -> ValueError naming the argument (thesis sec. 2.1)."""
     with pytest.raises(ValueError, match="kind"):
         make_shaper("zvx", 1.0)
     with pytest.raises(ValueError, match="period_s"):

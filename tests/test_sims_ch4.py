@@ -91,7 +91,7 @@ def test_mpc_sinks_without_and_holds_altitude_with_the_integral():
 
 
 def test_reproduce_ch4_covers_the_open_items():
-    """Issue contract: the ch4 studies cover N in {10,20,40} x M in {1,3,5} on Sims 5 and 6, the
+    """Contract of `slungload reproduce ch4`: the studies cover N in {10,20,40} x M in {1,3,5} on Sims 5 and 6, the
     altitude integral, the motor-tau rate bound and Sim 3."""
     from tools.reproduce_ch4 import study_cases
     cases = study_cases()

@@ -263,7 +263,7 @@ def test_aggressive_plan_warns_but_works():
 
 
 def test_bad_input_raises_value_error_naming_argument():
-    """Issue #2 acceptance: negative/zero/NaN duration, unknown shaper, NaN/inf state, wrong shapes."""
+    """Bad input (Algs. 1, 2): negative/zero/NaN duration, unknown shaper, NaN/inf state, wrong shapes."""
     ok = {"position": [0, 0, 0]}
     with pytest.raises(ValueError, match="duration_s"):
         plan(ok, ok, -1.0)

@@ -10,30 +10,17 @@ flight mode within COM_OF_LOSS_T + 0.5 s of vehicle time.
 """
 import asyncio
 import math
-import socket
 
-import pytest
+# a hard import: MAVSDK >= 4 (``mavsdk.asyncio``) is in the test extra; a missing or old MAVSDK
+# is an error of the test environment, never a silent skip
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
-
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
-    AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw,
-)
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
-
-from sim_bridge.vehicle import SimVehicle, VehicleConfig  # noqa: E402
+from sim_bridge.vehicle import SimVehicle, VehicleConfig
 
 SPEED = 2.0
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _first(gen, predicate, timeout_s):
@@ -47,9 +34,9 @@ async def _first(gen, predicate, timeout_s):
         await gen.aclose()
 
 
-def test_mavsdk_offboard_step_and_failsafe():
+def test_mavsdk_offboard_step_and_failsafe(udp_port):
     """MAVSDK: arm, offboard 3 m step arrives within 0.2 m; stream loss -> HOLD within COM_OF_LOSS_T + 0.5 s."""
-    port = _free_udp_port()
+    port = udp_port.port
 
     async def main():
         vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=SPEED))
@@ -57,6 +44,7 @@ def test_mavsdk_offboard_step_and_failsafe():
         try:
             config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
             async with Mavsdk(config) as mv:
+                udp_port.release()                            # handed over: MAVSDK binds it now
                 await mv.add_any_connection(f"udpin://0.0.0.0:{port}")
                 drone = await mv.first_autopilot(timeout_s=10.0)
                 assert drone is not None, "MAVSDK found no autopilot"

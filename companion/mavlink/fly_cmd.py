@@ -108,7 +108,9 @@ async def _main(args: argparse.Namespace) -> int:
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
     try:
         flight = Flight(vlink, schedule, config, clock)
-        print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
+        local = link.local_address
+        print(f"slungload fly: {args.schedule} on {args.connect}"
+              + (f" [local {local[0]}:{local[1]}]" if local else "") + f", output {args.output}"
               + (f", controller {args.controller}" if args.output != "setpoint" else "")
               + f", logging to {log_dir}", file=sys.stderr, flush=True)
         result = await flight.run()
