@@ -23,7 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-__all__ = ["load_toml", "data_path", "Reader", "FieldError", "MISSING"]
+__all__ = ["load_toml", "load_file", "data_path", "FromToml", "Reader", "FieldError", "MISSING"]
 
 Vec3 = tuple[float, float, float]
 
@@ -69,6 +69,29 @@ def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
         raise ValueError(f"{path}: not valid TOML: {exc}") from None
     except OSError as exc:
         raise ValueError(f"{path}: cannot read {what}: {exc.strerror}") from None
+
+
+def load_file(path: str | Path | None, default_name: str, what: str) -> tuple[dict[str, Any], str]:
+    """``(data, source)`` of a TOML file, or of the shipped ``data_path(default_name)`` when ``path`` is None."""
+    path = Path(path) if path is not None else data_path(default_name)
+    return load_toml(path, what), str(path)
+
+
+class FromToml:
+    """Mixin of a parameter dataclass read from a TOML file: ``from_toml(path=None)``.
+
+    The class names its shipped file (``DATA_FILE``, loaded for ``path=None``) and what it
+    is (``FILE_KIND``, for messages) and provides ``from_dict(data, source=...)``.
+    """
+
+    DATA_FILE = ""
+    FILE_KIND = "file"
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None = None):
+        """Load a file; ``None`` loads the shipped ``DATA_FILE``."""
+        data, source = load_file(path, cls.DATA_FILE, cls.FILE_KIND)
+        return cls.from_dict(data, source=source)
 
 
 def data_path(name: str = "", package: str = "companion", folder: str = "data") -> Path:

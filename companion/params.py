@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
-from companion.config import Reader, data_path, load_toml
+from companion.config import FromToml, Reader
+from companion.config import load_toml  # noqa: F401  transitional: only companion/schedule.py still imports it from here
 from companion.frames import GRAVITY_M_S2
 from companion.pendulum import pendulum_length, point_mass_period
 
@@ -40,8 +40,10 @@ class CameraParams:
 
 
 @dataclass(frozen=True)
-class VehicleParams:
+class VehicleParams(FromToml):
     """Quadrotor-slung-load parameters of thesis Table 3.1."""
+    DATA_FILE = "pelican.toml"              # from_toml(None): the shipped Pelican (Table 3.1)
+    FILE_KIND = "vehicle file"
 
     quad_mass_kg: float
     quad_inertia_kg_m2: Vec3            # diagonal of J^q
@@ -98,12 +100,6 @@ class VehicleParams:
         return dataclasses.replace(self, cables=tuple(cables))
 
     # -- loading ---------------------------------------------------------------
-    @classmethod
-    def from_toml(cls, path: str | Path | None = None) -> "VehicleParams":
-        """Load a vehicle file; ``None`` loads the shipped Pelican (Table 3.1)."""
-        path = Path(path) if path is not None else data_path("pelican.toml")
-        return cls.from_dict(load_toml(path, "vehicle file"), source=str(path))
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<vehicle>") -> "VehicleParams":
         """Build from the nested mapping of a vehicle TOML file."""

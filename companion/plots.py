@@ -29,6 +29,10 @@ def _finish(plt, fig, ax, path, xlabel, ylabel, title):
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best")
+    return _save(plt, fig, path)
+
+
+def _save(plt, fig, path):
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -116,12 +120,7 @@ def plot_motor_thrust_comparison(histories, path, title="Motor thrust forces"):
         ax.set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_all(histories, out_dir, scenario_name: str = "") -> list[Path]:

@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Mapping
 
-from companion.config import Reader, data_path, load_toml
+from companion.config import FromToml, Reader
 
 Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
-class ControllerGains:
+class ControllerGains(FromToml):
     """Gains of the geometric controller (Table 3.2), diagonals of the gain matrices.
 
     Attributes
@@ -28,6 +27,8 @@ class ControllerGains:
     att_c2_per_s : C_2 of eq. (3.45)
     model_scale : factor on m^q, m^p, J^q inside the control equations (0.9, sec. 3.4.3)
     """
+    DATA_FILE = "gains_table3_2.toml"              # from_toml(None): the Table 3.2
+    FILE_KIND = "gains file"
 
     osc_kp_N: Vec3 = (3.0, 3.0, 0.0)
     osc_kd_N_s: Vec3 = (1.0, 1.0, 0.0)
@@ -47,40 +48,30 @@ class ControllerGains:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_toml(cls, path: str | Path | None = None) -> "ControllerGains":
-        """Load a gains file; ``None`` loads Table 3.2."""
-        path = Path(path) if path is not None else data_path("gains_table3_2.toml")
-        return cls.from_dict(load_toml(path, "gains file"), source=str(path))
-
-    @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<gains>") -> "ControllerGains":
         """Build from the nested mapping of a gains TOML file (missing keys: Table 3.2)."""
         d = cls()
         r = Reader(data, source)
-        known = {"oscillation": ("kp_N", "kd_N_s"), "position": ("k_path", "k_oscil", "kp_N_per_m", "kd_N_s_per_m",
-                 "ki_N_per_m_s"), "attitude": ("kr_Nm", "komega_Nm_s", "ki_Nm", "c2_per_s"), "model": ("model_scale",)}
-        for table, keys in known.items():
-            r.section(table, keys)
-
-        def get(table: str, key: str, default):
-            if isinstance(default, tuple):
-                return r.vec3(table, key, default, nonnegative=True)
-            return r.nonnegative(table, key, default)
-
-        g = cls(
-            osc_kp_N=get("oscillation", "kp_N", d.osc_kp_N),
-            osc_kd_N_s=get("oscillation", "kd_N_s", d.osc_kd_N_s),
-            k_path=get("position", "k_path", d.k_path),
-            k_oscil=get("position", "k_oscil", d.k_oscil),
-            pos_kp_N_per_m=get("position", "kp_N_per_m", d.pos_kp_N_per_m),
-            pos_kd_N_s_per_m=get("position", "kd_N_s_per_m", d.pos_kd_N_s_per_m),
-            pos_ki_N_per_m_s=get("position", "ki_N_per_m_s", d.pos_ki_N_per_m_s),
-            att_kr_Nm=get("attitude", "kr_Nm", d.att_kr_Nm),
-            att_komega_Nm_s=get("attitude", "komega_Nm_s", d.att_komega_Nm_s),
-            att_ki_Nm=get("attitude", "ki_Nm", d.att_ki_Nm),
-            att_c2_per_s=get("attitude", "c2_per_s", d.att_c2_per_s),
-            model_scale=get("model", "model_scale", d.model_scale),
-        )
+        for table in {t for t, _ in _FILE_KEYS.values()}:
+            r.section(table, [k for t, k in _FILE_KEYS.values() if t == table])
+        values = {}
+        for name, (table, key) in _FILE_KEYS.items():
+            default = getattr(d, name)
+            values[name] = (r.vec3(table, key, default, nonnegative=True) if isinstance(default, tuple)
+                            else r.nonnegative(table, key, default))
+        g = cls(**values)
         if g.model_scale <= 0:
             raise r.error("model", "model_scale", "must be > 0")
         return g
+
+
+#: dataclass field -> (table, key) of the gains file
+_FILE_KEYS = {
+    "osc_kp_N": ("oscillation", "kp_N"), "osc_kd_N_s": ("oscillation", "kd_N_s"),
+    "k_path": ("position", "k_path"), "k_oscil": ("position", "k_oscil"),
+    "pos_kp_N_per_m": ("position", "kp_N_per_m"), "pos_kd_N_s_per_m": ("position", "kd_N_s_per_m"),
+    "pos_ki_N_per_m_s": ("position", "ki_N_per_m_s"),
+    "att_kr_Nm": ("attitude", "kr_Nm"), "att_komega_Nm_s": ("attitude", "komega_Nm_s"),
+    "att_ki_Nm": ("attitude", "ki_Nm"), "att_c2_per_s": ("attitude", "c2_per_s"),
+    "model_scale": ("model", "model_scale"),
+}

@@ -82,7 +82,7 @@ from companion.control.flatness import flat_state
 from companion.control.interface import ControlOutput, Reference
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
-from companion.config import FieldError, Reader, data_path, load_toml
+from companion.config import FieldError, Reader, load_file
 from companion.params import VehicleParams
 
 __all__ = ["MPCSettings", "MPCController"]
@@ -166,8 +166,7 @@ class MPCSettings:
     @classmethod
     def from_toml(cls, path: str | Path | None = None) -> "MPCSettings":
         """Load a weight file (format of the shipped ``mpc_weights.toml``); every key is required."""
-        path = Path(path) if path is not None else data_path("mpc_weights.toml")
-        r = Reader(load_toml(path, "MPC weight file"), str(path))
+        r = Reader(*load_file(path, "mpc_weights.toml", "MPC weight file"))
         weights = sum((r.vec3("weights", k) for k in ("position", "velocity", "euler", "cable")), ())
         tsf = r.raw("weights", "thrust_scale_factor")
         if tsf != "span":
@@ -482,14 +481,7 @@ class MPCController:
         cdot = vp - v_piv
         chd = (cdot - ch * (ch @ cdot)) / cn                 # eq. (3.25)
         Om = _cross3(ch, chd)                               # c_hatdot = Omega x c_hat, Omega . c_hat = 0
-        x = np.empty(mm.N_STATES)
-        x[0:3] = r
-        x[3:6] = v
-        x[6:9] = eul
-        x[9:12] = w
-        x[12:15] = ch
-        x[15:18] = Om
-        return x
+        return mm.state_vector(r, v, eul, w, ch, Om)
 
     def _warn_once(self, key, msg):
         if key not in self._warned:

@@ -212,13 +212,18 @@ def dynamics(x, u, p: MPCModelParams) -> np.ndarray:
     w_dot = (m - np.cross(w, J * w)) / J                                              # (4.15)
     c_dot = np.cross(om, c)                                                           # (4.12)
     om_dot = -cxF / (mq * l)                                                          # (4.13)
+    return state_vector(v, acc, eta_dot, w_dot, c_dot, om_dot, dtype=dtype)
+
+
+def state_vector(r, v, euler, w, c_hat, omega, dtype=float) -> np.ndarray:
+    """The model state (eq. (4.17)) ``[r, v, eta, omega^Q, c_hat, Omega]`` (18,), or its derivative."""
     out = np.empty(N_STATES, dtype=dtype)
-    out[0:3] = v
-    out[3:6] = acc
-    out[6:9] = eta_dot
-    out[9:12] = w_dot
-    out[12:15] = c_dot
-    out[15:18] = om_dot
+    out[0:3] = r
+    out[3:6] = v
+    out[6:9] = euler
+    out[9:12] = w
+    out[12:15] = c_hat
+    out[15:18] = omega
     return out
 
 
