@@ -1,5 +1,6 @@
 """The controller contract (companion.control.interface) holds for all five controllers A-E."""
 import math
+import warnings
 from dataclasses import fields
 
 import numpy as np
@@ -54,7 +55,9 @@ def test_every_controller_meets_the_output_contract(name):
         _check(out)
     assert not out.held
     dropout = dict(_meas(), payload_position=np.array([np.nan, 0.0, 1.0]), quad_quaternion=None)
-    held = c.update(0.31, dropout, Reference.hold(np.zeros(3)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # the MPC says once that it holds
+        held = c.update(0.31, dropout, Reference.hold(np.zeros(3)))
     _check(held)
     assert held.held and np.array_equal(held.rpm, out.rpm)
     bad_ref = Reference(np.array([math.nan, 0.0, 0.0]), np.zeros(3))
