@@ -125,7 +125,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     from pymavlink.dialects.v20 import common as mavlink2
 
     from companion.mavlink.clocks import VehicleClock
-    from companion.mavlink.flight import Flight, FlightConfig
+    from companion.mavlink.flight import Flight
+    from companion.mavlink.flight_config import FlightConfig
     from companion.mavlink.flight_report import flight_metrics, write_flight_logs
     from companion.mavlink.tasks import ErrorCounts
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink

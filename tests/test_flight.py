@@ -6,6 +6,7 @@ import asyncio
 import pytest
 
 from companion.mavlink import flight as fl
+from companion.mavlink.flight_config import EXIT_FAILED, FlightAbort
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
 from sim_bridge.hitl_cmd import load_target, run_hitl
 
@@ -32,7 +33,7 @@ def test_a_monitor_ends_the_flight_with_its_exit_code(monkeypatch):
     def envelope(flight, tel, t_flight):
         seen.append(t_flight)
         if t_flight > 0.5:
-            raise fl.FlightAbort(5, "envelope exceeded (test)")
+            raise FlightAbort(5, "envelope exceeded (test)")
     _with_flight_hook(monkeypatch, lambda f: f.monitors.append(envelope))
     result, m = _hitl()
     assert result.exit_code == 5 and "envelope" in result.reason
@@ -43,7 +44,7 @@ def test_a_monitor_ends_the_flight_with_its_exit_code(monkeypatch):
 
 def test_a_preflight_check_refuses_before_anything_is_commanded(monkeypatch):
     def refuse(flight, tel):
-        raise fl.FlightAbort(fl.EXIT_FAILED, "pre-flight check failed (test)")
+        raise FlightAbort(EXIT_FAILED, "pre-flight check failed (test)")
     _with_flight_hook(monkeypatch, lambda f: f.preflight_checks.append(refuse))
     result, m = _hitl()
     assert result.exit_code == 1 and "pre-flight" in result.reason

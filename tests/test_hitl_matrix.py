@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from companion.control.factory import CONTROLLERS
-from companion.mavlink.flight import OUTPUTS
+from companion.mavlink.flight_config import OUTPUTS
 from sim_bridge.hitl_cmd import load_target, run_hitl
 
 

@@ -434,22 +434,23 @@ class MPCController:
         t_man = ref.t_maneuver_s
         if traj is not None and t_man is not None and hasattr(traj, "sample"):
             smp = traj.sample(float(t_man) + steps)
-            return (np.asarray(smp[0], float), np.asarray(smp[1], float), np.asarray(smp[2], float))
+            return (np.asarray(smp.position, float), np.asarray(smp.velocity, float),
+                    np.asarray(smp.acceleration, float))
         if fn is not None:
             if self._ref_fn_vectorized is not False:
                 try:
                     smp = fn(times)
-                    pos = np.asarray(smp[0], dtype=float)
+                    pos = np.asarray(smp.position, dtype=float)
                     if pos.shape == (N + 1, 3):
                         self._ref_fn_vectorized = True
-                        return pos, np.asarray(smp[1], float), np.asarray(smp[2], float)
-                except (TypeError, ValueError, IndexError):
+                        return pos, np.asarray(smp.velocity, float), np.asarray(smp.acceleration, float)
+                except (TypeError, ValueError, IndexError):     # fn takes scalar times only
                     pass
                 self._ref_fn_vectorized = False
             rows = [fn(float(tt)) for tt in times]
-            return (np.array([r[0] for r in rows], dtype=float),
-                    np.array([r[1] for r in rows], dtype=float),
-                    np.array([r[2] for r in rows], dtype=float))
+            return (np.array([r.position for r in rows], dtype=float),
+                    np.array([r.velocity for r in rows], dtype=float),
+                    np.array([r.acceleration for r in rows], dtype=float))
         # Taylor extrapolation of the current sample
         tau = (times - t_s)[:, None]
         p, v, a = np.asarray(ref.position, float), np.asarray(ref.velocity, float), np.asarray(ref.acceleration, float)

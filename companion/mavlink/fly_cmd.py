@@ -76,7 +76,8 @@ async def _main(args: argparse.Namespace) -> int:
     import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
     import companion.metrics  # noqa: F401
     from companion.mavlink.clocks import RealtimeClock, VehicleClock
-    from companion.mavlink.flight import Flight, FlightConfig
+    from companion.mavlink.flight import Flight
+    from companion.mavlink.flight_config import FlightConfig
     from companion.mavlink.flight_report import write_flight_logs
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key

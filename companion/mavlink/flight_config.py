@@ -1,0 +1,85 @@
+"""Settings and outcome of one offboard flight (``companion.mavlink.flight``): config, result, exit codes.
+
+Exit codes (``FlightResult.exit_code``): 0 done, 1 refused/failed, 3 link lost,
+4 the vehicle left OFFBOARD (pilot or failsafe), 130 interrupted (SIGINT).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from companion.params import VehicleParams
+
+OUTPUTS = ("setpoint", "attitude", "actuator")
+
+EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
+
+
+@dataclass
+class FlightConfig:
+    """Settings of one offboard flight (see ``companion.mavlink.flight``)."""
+
+    vehicle: VehicleParams
+    output: str = "setpoint"
+    controller: str = "C"
+    rate_hz: float = 100.0
+    gains: Any = None
+    model_scale: float = 0.9
+    arm: bool = False
+    land: bool = False
+    #: With ``land``: how long to wait for the vehicle to report ON_GROUND and disarm [s] (flight clock).
+    land_timeout_s: float = 120.0
+    hold_s: float = 2.0
+    duration_s: float | None = None
+    prestream_s: float = 0.5
+    link_timeout_s: float = 0.5
+    camera_max_stale_s: float = 0.5
+    camera_filter_tau_s: float = 0.125
+    heartbeat_timeout_s: float = 10.0
+    status: bool = True
+    status_stream: Any = None
+    shaper_period_s: float | None = None
+    plan_from_measured_acceleration: bool = False
+    telemetry_rates_hz: dict | None = None
+    label: str = "flight"
+    #: Optional ``gate(telemetry) -> bool`` deciding the tick at which the schedule's t = 0 is (used by
+    #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
+    #: first tick with telemetry newer than the OFFBOARD confirmation.
+    start_gate: Any = None
+
+    def __post_init__(self):
+        if self.output not in OUTPUTS:
+            raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
+        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        if not (self.hold_s >= 0):
+            raise ValueError(f"hold_s must be >= 0, got {self.hold_s!r}")
+
+
+@dataclass
+class FlightResult:
+    """What a flight did: exit code and reason, its history and statistics."""
+
+    exit_code: int
+    reason: str
+    history: dict[str, np.ndarray]
+    jitter: dict[str, float]
+    link: dict[str, Any]
+    counters: dict[str, Any]
+    events: list[tuple[float, str]] = field(default_factory=list)
+    final_mode: str = "UNKNOWN"
+    metrics: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float | None = None     # wall-clock duration of Flight.run [s]
+
+
+class FlightAbort(Exception):
+    """End the flight early with exit ``code`` (raised by a pre-flight check, a monitor or the sequence)."""
+
+    def __init__(self, code: int, reason: str):
+        super().__init__(reason)
+        self.code, self.reason = code, reason
