@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "reproduce": "tools.reproduce",
     "bench": "tools.bench",
     "calibrate": "calibration.cli",
+    "sweep": "sim_bridge.sweep_cmd",
 }
 
 

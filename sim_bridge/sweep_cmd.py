@@ -1,0 +1,95 @@
+"""``slungload sweep SPEC.toml --out DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume]``.
+
+Parameter sweeps and Monte Carlo runs of closed-loop simulations on Dask
+(``sim_bridge/sweep.py``; spec format in ``sim_bridge/sweep_spec.py`` and docs/sweep.md).
+
+Exit codes: 0 every case recorded (ok or unstable); 1 some cases raised (recorded with
+status ``error``) or were lost with the scheduler (rerun with ``--resume``); 2 bad spec,
+arguments or output directory (nothing written); 3 cluster unreachable, no workers, or
+workers without the package; 130 interrupted (finished cases are kept; ``--resume``).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+HELP = "run a parameter sweep / Monte Carlo of closed-loop simulations on a local or remote Dask cluster"
+DESCRIPTION = HELP + """
+
+SPEC is a sweep TOML file or a shipped spec (table3_3, table3_4: thesis Tables 3.3 and 3.4):
+
+    name = "cable-vs-controller"
+    base = "sim1"              # built-in scenario or scenario TOML path
+    duration_s = 10.0          # optional
+    [grid]                     # cartesian product; a bare value is one fixed value
+    cable_length_m = [0.6, 1.0]
+    controller = ["A", "C"]
+    [random]                   # optional Monte Carlo draws on top of each grid point
+    samples = 20
+    seed = 1
+    payload_mass_kg = { dist = "uniform", low = 0.3, high = 0.6 }
+
+Writes DIR/results.parquet, DIR/results.csv (one row per case: parameters, status,
+message, metrics.json keys), DIR/cases.jsonl (the journal --resume reads), and
+DIR/report.md with PNG heatmaps and box plots. Axes and distributions: docs/sweep.md.
+Exit codes: 0 all cases recorded, 1 some cases errored/lost, 2 bad input, 3 cluster, 130 interrupted.
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="sweep spec TOML (or table3_3, table3_4)")
+    p.add_argument("--out", required=True, help="results directory (created; must not hold another sweep)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the embedded LocalCluster (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask cluster instead of an embedded one")
+    p.add_argument("--resume", action="store_true", help="continue a sweep in DIR, skipping finished cases")
+    p.add_argument("--dashboard-address", default="127.0.0.1:8787",
+                   help="embedded cluster's dashboard (default 127.0.0.1:8787; another port if taken; 'none')")
+    p.add_argument("--no-report", action="store_true", help="skip report.md and the PNG figures")
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim_bridge.sweep import SweepError, run_sweep
+    from sim_bridge.sweep_spec import load_spec
+
+    def fail(msg: str, code: int = 2) -> int:
+        print(f"slungload sweep: {msg}", file=sys.stderr)
+        return code
+
+    if args.workers is not None and args.workers < 1:
+        return fail(f"--workers: must be >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler:
+        return fail("--workers applies to the embedded cluster; with --scheduler the cluster's workers are used")
+    if args.scheduler and "://" not in args.scheduler:
+        return fail(f"--scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
+    try:
+        spec = load_spec(args.spec)
+    except ValueError as exc:
+        return fail(str(exc))
+    dash = None if str(args.dashboard_address).lower() == "none" else args.dashboard_address
+    prev = signal.signal(signal.SIGTERM, _raise_interrupt)      # a terminated sweep ends like Ctrl-C
+    try:
+        res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                        dashboard_address=dash, report=not args.no_report)
+    except SweepError as exc:
+        return fail(str(exc), exc.code)
+    except KeyboardInterrupt:
+        print(f"slungload sweep: interrupted; finished cases are in {args.out} (continue with --resume)",
+              file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+    c = res.counts
+    rate = f", {res.sim_s / res.wall_s:.1f} simulated s per wall s" if res.ran and res.wall_s > 0 else ""
+    print(f"[sweep] {spec.name}: {len(res.rows)}/{res.total} cases recorded ({res.skipped} resumed, {res.ran} run "
+          f"in {res.wall_s:.1f} s{rate}): {c['ok']} ok, {c['unstable']} unstable, {c['error']} errors"
+          + (f", {res.lost} lost (rerun with --resume)" if res.lost else ""), file=sys.stderr)
+    print(f"wrote {args.out}/results.parquet, results.csv"
+          + ("" if args.no_report else ", report.md"), file=sys.stderr)
+    return 1 if (c["error"] or res.lost) else 0
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
