@@ -23,7 +23,8 @@
 
 Row columns: ``case_id``, ``case_index``, ``draw``, every parameter, ``status``
 (``ok`` / ``unstable`` / ``error``), ``message``, every ``metrics.json`` key
-(``companion.metrics.compute_metrics``) and ``worker`` (host:pid).
+(``companion.metrics.compute_metrics``), ``warnings`` (the distinct warnings the case
+raised, e.g. an aggressive shaped plan) and ``worker`` (host:pid).
 """
 from __future__ import annotations
 
@@ -64,12 +65,17 @@ def run_case(base, params: Mapping[str, Any]) -> dict:
     from sim_bridge.scenario import simulate
     from sim_bridge.sweep_spec import case_inputs
 
+    import warnings
+
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    try:
-        sc, controller, kw = case_inputs(base, params)
-        res = simulate(sc, controller, **kw)
-    except Exception as exc:       # recorded as the case's result, never swallowed
-        return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "worker": worker}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            sc, controller, kw = case_inputs(base, params)
+            res = simulate(sc, controller, **kw)
+        except Exception as exc:       # recorded as the case's result, never swallowed
+            return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "worker": worker,
+                    "warnings": _warning_text(caught)}
     m = res.metrics
     if m["stable"]:
         status, msg = "ok", ""
@@ -77,7 +83,13 @@ def run_case(base, params: Mapping[str, Any]) -> dict:
         status = "unstable"
         msg = res.error or ("not stable: diverged, flipped or motors saturated through the last second "
                             "(companion.metrics)")
-    return {"status": status, "message": msg, "worker": worker, **m}
+    return {"status": status, "message": msg, "worker": worker, "warnings": _warning_text(caught), **m}
+
+
+def _warning_text(caught) -> str:
+    """The distinct warnings a case raised (e.g. an aggressive shaped plan), '; '-joined."""
+    msgs = list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
+    return "; ".join(msgs)
 
 
 def metric_keys() -> list[str]:
@@ -94,7 +106,7 @@ def metric_keys() -> list[str]:
 def columns(spec: SweepSpec) -> list[str]:
     cols = ["case_id", "case_index", "draw", *spec.axes, "status", "message"]
     cols += [k for k in metric_keys() if k not in cols]
-    return cols + ["worker"]
+    return cols + ["warnings", "worker"]
 
 
 def _arrow_schema(spec: SweepSpec, cols: list[str]):
