@@ -151,9 +151,12 @@ class ResultStore:
         self.dropped_partial = 0
         self.parquet_interval_s = parquet_interval_s
         self._last_parquet = -math.inf
-        self._open(resume)
+        self._kept_lines: list[str] = []
+        self._opened = False
+        self._read(resume)
 
-    def _open(self, resume: bool) -> None:
+    def _read(self, resume: bool) -> None:
+        """Check the directory and read the journal; writes nothing (a refused sweep leaves no trace)."""
         j = self.dir / JOURNAL
         if self.dir.exists() and not self.dir.is_dir():
             raise SweepError(f"{self.dir}: --out exists and is not a directory")
@@ -169,8 +172,6 @@ class ResultStore:
             if meta.get("name") != self.spec.name:
                 raise SweepError(f"{self.dir}: holds sweep {meta.get('name')!r}, not {self.spec.name!r}; "
                                  "choose another --out")
-        self.dir.mkdir(parents=True, exist_ok=True)
-        kept_lines: list[str] = []
         if j.exists():
             lines = j.read_text().split("\n")
             for i, line in enumerate(lines):
@@ -186,13 +187,18 @@ class ResultStore:
                         continue
                     raise SweepError(f"{j}:{i + 1}: not a case row; cannot resume from a damaged journal") \
                         from None
-                kept_lines.append(line)
+                self._kept_lines.append(line)
                 if row["case_id"] in self.ids:
                     self.rows[row["case_id"]] = row
                 else:
                     self.foreign += 1
-            if self.dropped_partial:                 # rewrite without the cut line
-                _atomic_write_text(j, "".join(x + "\n" for x in kept_lines))
+
+    def open(self) -> None:
+        """Create the directory and files (journal without a cut last line, CSV, Parquet, sweep.json)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        j, meta_path = self.dir / JOURNAL, self.dir / META
+        if self.dropped_partial or (j.exists() and j.stat().st_size and not j.read_bytes().endswith(b"\n")):
+            _atomic_write_text(j, "".join(x + "\n" for x in self._kept_lines))   # without the cut line
         _atomic_write_text(meta_path, json.dumps({"name": self.spec.name, "spec": self.spec.source,
                                                   "base": self.spec.base, "cases": len(self.ids),
                                                   "columns": self.cols}, indent=2) + "\n")
@@ -201,21 +207,22 @@ class ResultStore:
         self._journal = open(j, "a", encoding="utf-8")
         self._csv_fh = open(self.dir / RESULTS_CSV, "a", newline="", encoding="utf-8")
         self._csv = csv.DictWriter(self._csv_fh, fieldnames=self.cols, extrasaction="ignore")
+        self._opened = True
 
     @property
     def done_ids(self) -> set[str]:
         return set(self.rows)
 
     def add(self, rows: Iterable[dict]) -> None:
-        """Record finished cases: journal and CSV at once (flushed, fsynced), Parquet at most once a second."""
+        """Record finished cases: journal (fsynced) and CSV at once, Parquet at most once a second."""
         rows = list(rows)
         for r in rows:
             self.rows[r["case_id"]] = r
             self._journal.write(json.dumps(r, default=_json_default) + "\n")
             self._csv.writerow(_csv_row(r))
-        for fh in (self._journal, self._csv_fh):
-            fh.flush()
-            os.fsync(fh.fileno())
+        self._csv_fh.flush()                 # rebuilt from the journal on --resume
+        self._journal.flush()
+        os.fsync(self._journal.fileno())
         if time.monotonic() - self._last_parquet >= self.parquet_interval_s:
             self.write_parquet()
 
@@ -246,6 +253,9 @@ class ResultStore:
 
     def close(self) -> None:
         """Final files: CSV and Parquet rewritten in case order."""
+        if not self._opened:
+            return
+        self._opened = False
         for fh in (self._journal, self._csv_fh):
             fh.close()
         self._write_csv_all()
@@ -307,20 +317,22 @@ def open_client(workers: int | None = None, scheduler: str | None = None,
     from distributed import Client, LocalCluster
 
     cluster = None
-    try:
-        if scheduler:
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}", code=3) from None
-        else:
-            n = int(workers or os.cpu_count() or 1)
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}", code=3) from None
+    else:
+        n = int(workers or os.cpu_count() or 1)
+        try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=dashboard_address or None,
                                    silence_logs=logging.ERROR)
-            client = Client(cluster)
-    except SweepError:
-        raise
+        except (RuntimeError, OSError, TimeoutError) as exc:
+            cause = exc.__cause__ or exc.__context__
+            raise SweepError(f"cannot start the embedded LocalCluster: {exc}"
+                             + (f" ({cause})" if cause else ""), code=3) from None
+        client = Client(cluster)
     try:
         try:
             client.wait_for_workers(1, timeout=wait_workers_s)
@@ -444,8 +456,11 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     try:
         if todo:
             with open_client(workers, scheduler, dashboard_address, log=log) as client:
+                store.open()
                 progress.t0 = time.monotonic()
                 lost = execute(client, spec, todo, store, progress, show)
+        else:
+            store.open()
     finally:
         store.close()
     rows = store.sorted_rows()
