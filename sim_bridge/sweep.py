@@ -426,6 +426,7 @@ def execute(client, spec: SweepSpec, todo: list[Case], store: ResultStore, progr
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, dashboard_address: str | None = "127.0.0.1:8787", report: bool = True,
+              heatmaps: list[tuple[str, str]] | None = None,
               log: Callable[[str], None] | None = None) -> SweepResult:
     """Run (or continue) a sweep into ``out_dir`` (module docstring); raises :class:`SweepError`."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -466,7 +467,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     rows = store.sorted_rows()
     if report:
         from sim_bridge.sweep_report import write_report
-        write_report(spec, rows, Path(out_dir))
+        write_report(spec, rows, Path(out_dir), heatmaps=heatmaps)
     return SweepResult(total=len(cases), skipped=progress.skipped, ran=progress.ran, lost=lost,
                        counts=dict(progress.counts), wall_s=time.monotonic() - t0, sim_s=progress.sim_s,
                        rows=rows)

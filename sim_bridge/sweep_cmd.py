@@ -47,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue a sweep in DIR, skipping finished cases")
     p.add_argument("--dashboard-address", default="127.0.0.1:8787",
                    help="embedded cluster's dashboard (default 127.0.0.1:8787; another port if taken; 'none')")
+    p.add_argument("--heatmap", action="append", metavar="X,Y", default=None,
+                   help="draw a heatmap over grid axes X (columns) and Y (rows); repeatable "
+                        "(default: the first 3 pairs of grid axes with several values)")
     p.add_argument("--no-report", action="store_true", help="skip report.md and the PNG figures")
 
 
@@ -68,11 +71,19 @@ def run(args: argparse.Namespace) -> int:
         spec = load_spec(args.spec)
     except ValueError as exc:
         return fail(str(exc))
+    heatmaps = []
+    for h in args.heatmap or ():
+        pair = [a.strip() for a in h.split(",")]
+        bad = [a for a in pair if a not in spec.grid]
+        if len(pair) != 2 or bad or pair[0] == pair[1]:
+            return fail(f"--heatmap {h}: expected two different [grid] axes X,Y of {spec.source} "
+                        f"({', '.join(spec.grid) or 'none'})")
+        heatmaps.append((pair[0], pair[1]))
     dash = None if str(args.dashboard_address).lower() == "none" else args.dashboard_address
     prev = signal.signal(signal.SIGTERM, _raise_interrupt)      # a terminated sweep ends like Ctrl-C
     try:
         res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        dashboard_address=dash, report=not args.no_report)
+                        dashboard_address=dash, report=not args.no_report, heatmaps=heatmaps or None)
     except SweepError as exc:
         return fail(str(exc), exc.code)
     except KeyboardInterrupt:

@@ -137,9 +137,16 @@ def box_plot(rows: Sequence[Mapping], axes: Sequence[str], key: str, label: str,
     return path
 
 
-def write_report(spec, rows: Sequence[Mapping], out_dir: Path) -> Path:
-    """``report.md`` plus PNGs in ``out_dir`` (module docstring); returns the Markdown path."""
+def write_report(spec, rows: Sequence[Mapping], out_dir: Path,
+                 heatmaps: Sequence[tuple[str, str]] | None = None) -> Path:
+    """``report.md`` plus PNGs in ``out_dir`` (module docstring); returns the Markdown path.
+
+    ``heatmaps``: pairs of grid axes (x, y) to draw; default the first
+    ``MAX_HEATMAP_PAIRS`` pairs of the grid axes with more than one value.
+    """
     out_dir = Path(out_dir)
+    for old in out_dir.glob("report_*.png"):        # figures of an earlier report of this sweep
+        old.unlink()
     rows = list(rows)
     n = len(rows)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "unstable", "error")}
@@ -164,7 +171,7 @@ def write_report(spec, rows: Sequence[Mapping], out_dir: Path) -> Path:
     for a in grid_axes:
         lines += success_table(rows, a) + [""]
     lines += ["## Grid points", ""] + grid_point_table(rows, grid_axes) + [""]
-    pairs = list(itertools.combinations(grid_axes, 2))[:MAX_HEATMAP_PAIRS]
+    pairs = list(heatmaps) if heatmaps else list(itertools.combinations(grid_axes, 2))[:MAX_HEATMAP_PAIRS]
     if pairs:
         lines += ["## Heatmaps", ""]
         for x, y in pairs:

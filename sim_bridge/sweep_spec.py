@@ -75,10 +75,10 @@ class Axis:
     def check(self, where: str, v: Any) -> Any:
         """The value ``v`` converted to this axis's type; ValueError ``where: message`` otherwise."""
         if self.kind == "choice":
-            if not isinstance(v, str) or v.strip() not in self.choices and v.strip().upper() not in self.choices:
+            match = [c for c in self.choices if isinstance(v, str) and c.lower() == v.strip().lower()]
+            if not match:
                 raise ValueError(f"{where}: expected one of {', '.join(self.choices)}, got {v!r}")
-            s = v.strip()
-            return s if s in self.choices else s.upper()
+            return match[0]
         if self.kind == "bool":
             if not isinstance(v, bool):
                 raise ValueError(f"{where}: expected true or false, got {v!r}")
@@ -157,6 +157,10 @@ _CONSTS = {"pi": math.pi, "e": math.e}
 EXPRESSION_VARIABLES = ("g", "cable_length_m", "pendulum_length_m", "payload_mass_kg", "quad_mass_kg")
 
 
+class _ExpressionError(ValueError):
+    """A malformed expression (as opposed to a math error while evaluating a valid one)."""
+
+
 def _eval_node(node: ast.AST, env: Mapping[str, float]) -> float:
     if isinstance(node, ast.Expression):
         return _eval_node(node.body, env)
@@ -167,7 +171,7 @@ def _eval_node(node: ast.AST, env: Mapping[str, float]) -> float:
             return float(env[node.id])
         if node.id in _CONSTS:
             return _CONSTS[node.id]
-        raise ValueError(f"unknown name {node.id!r} (known: {', '.join(EXPRESSION_VARIABLES + tuple(_CONSTS))})")
+        raise _ExpressionError(f"unknown name {node.id!r} (known: {', '.join(EXPRESSION_VARIABLES + tuple(_CONSTS))})")
     if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
         return _BINOPS[type(node.op)](_eval_node(node.left, env), _eval_node(node.right, env))
     if isinstance(node, ast.UnaryOp) and type(node.op) in _UNOPS:
@@ -175,7 +179,7 @@ def _eval_node(node: ast.AST, env: Mapping[str, float]) -> float:
     if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _FUNCS
             and not node.keywords):
         return float(_FUNCS[node.func.id](*(_eval_node(a, env) for a in node.args)))
-    raise ValueError(f"unsupported expression element {ast.dump(node)[:40]!r} "
+    raise _ExpressionError(f"unsupported expression element {ast.dump(node)[:40]!r} "
                      f"(numbers, + - * / **, {', '.join(_FUNCS)})")
 
 
@@ -185,10 +189,12 @@ def evaluate_expression(expr: str, env: Mapping[str, float]) -> float:
     try:
         tree = ast.parse(expr.strip(), mode="eval")
     except SyntaxError:
-        raise ValueError(f"not a valid expression: {expr!r}") from None
+        raise _ExpressionError(f"not a valid expression: {expr!r}") from None
     try:
         v = _eval_node(tree, env)
-    except (ArithmeticError, TypeError) as exc:   # e.g. sqrt of a negative number
+    except _ExpressionError:
+        raise
+    except (ArithmeticError, TypeError, ValueError) as exc:   # e.g. sqrt of a negative number
         raise ValueError(f"{expr!r}: {exc}") from None
     if not math.isfinite(v):
         raise ValueError(f"{expr!r} is not finite")
@@ -196,7 +202,14 @@ def evaluate_expression(expr: str, env: Mapping[str, float]) -> float:
 
 
 def _check_expression(expr: str) -> None:
-    evaluate_expression(expr, {k: 1.0 for k in EXPRESSION_VARIABLES})
+    """Syntax and names only: the values come with each case (a math error is reported there)."""
+    try:
+        evaluate_expression(expr, {k: 1.0 for k in EXPRESSION_VARIABLES})
+    except _ExpressionError:
+        raise
+    except ValueError:
+        pass
+
 
 
 # -- the spec -------------------------------------------------------------------------------------

@@ -202,6 +202,7 @@ def test_bad_spec_refused_with_one_line_and_nothing_written(tmp_path, capsys, te
     (["--workers", "0"], "--workers: must be >= 1"),
     (["--scheduler", "localhost:8786"], "--scheduler: expected tcp://HOST:PORT"),
     (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--workers applies to the embedded cluster"),
+    (["--heatmap", "cable_length_m,wind_speed_m_s"], "--heatmap cable_length_m,wind_speed_m_s: expected two"),
 ])
 def test_bad_arguments_refused(tmp_path, capsys, argv, message):
     assert main(["sweep", "table3_3", "--out", str(tmp_path / "o"), *argv]) == 2
