@@ -6,8 +6,8 @@
 1. opens the results directory (:class:`ResultStore`): ``cases.jsonl`` is the
    journal, one JSON object per finished case, appended and fsynced as soon as
    the case is back; ``results.csv`` is appended with it; ``results.parquet``
-   (pyarrow) is rewritten atomically (temporary file + rename) after each batch
-   of finished cases, at most once a second, and at the end. ``--resume`` reads
+   (pyarrow) is rewritten atomically (temporary file + rename) within a second
+   of each finished case (at most once a second), and at the end. ``--resume`` reads
    the journal (a line cut short by a kill is dropped) and skips every case whose
    id (a stable hash of its parameters) is in it, so a killed sweep loses only
    the cases that were running;
@@ -153,6 +153,7 @@ class ResultStore:
         self._last_parquet = -math.inf
         self._kept_lines: list[str] = []
         self._opened = False
+        self._parquet_dirty = False
         self._read(resume)
 
     def _read(self, resume: bool) -> None:
@@ -223,7 +224,12 @@ class ResultStore:
         self._csv_fh.flush()                 # rebuilt from the journal on --resume
         self._journal.flush()
         os.fsync(self._journal.fileno())
-        if time.monotonic() - self._last_parquet >= self.parquet_interval_s:
+        self._parquet_dirty = True
+        self.flush_parquet_if_due()
+
+    def flush_parquet_if_due(self) -> None:
+        """Rewrite results.parquet if rows were added and the last rewrite is a second old."""
+        if self._parquet_dirty and time.monotonic() - self._last_parquet >= self.parquet_interval_s:
             self.write_parquet()
 
     def sorted_rows(self) -> list[dict]:
@@ -240,6 +246,7 @@ class ResultStore:
         pq.write_table(table, tmp)
         os.replace(tmp, path)
         self._last_parquet = time.monotonic()
+        self._parquet_dirty = False
 
     def _write_csv_all(self) -> None:
         path = self.dir / RESULTS_CSV
@@ -398,7 +405,12 @@ def execute(client, spec: SweepSpec, todo: list[Case], store: ResultStore, progr
     last_show = 0.0
     ac = as_completed(futures, with_results=False)
     del futures
-    for batch in ac.batches():
+    while not ac.is_empty():
+        batch = ac.next_batch(block=False)
+        if not batch:
+            store.flush_parquet_if_due()            # rows of the last batch reach Parquet within a second
+            time.sleep(0.05)
+            continue
         rows = []
         for f in batch:
             case = by_key[f.key]

@@ -61,6 +61,9 @@ def test_killed_sweep_resumes_without_rerunning_or_losing_cases(tmp_path, capsys
         proc.stderr.close()
     before = {r["case_id"]: r for r in _journal_rows(journal)}
     assert 3 <= len(before) < spec.n_cases, "the kill came too late to test resuming"
+    # the Parquet file is always whole (rewritten atomically), holding finished cases only
+    killed_table = pq.read_table(out / "results.parquet").to_pylist()
+    assert {r["case_id"] for r in killed_table} <= set(before)
 
     # the directory holds a sweep: not overwritten without --resume
     assert main(["sweep", str(spec_path), "--out", str(out), "--workers", "2"]) == 2
