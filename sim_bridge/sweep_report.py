@@ -1,5 +1,9 @@
 """Sweep reports: success-rate tables, heatmaps over two grid axes, box/violin plots over random draws.
 
+The metric columns are those of the thesis's Tables 3.3/3.4 (max swing, max x displacement, time to
+damp to 3 deg) plus the tracking errors, so the grid-point table of the shipped ``table3_3`` and
+``table3_4`` specs reads like the thesis's tables.
+
 Written next to the results (``DIR/report.md`` and ``DIR/report_*.png``) by
 ``slungload sweep`` at the end of every run (also after ``--resume``). A case
 succeeds when its ``status`` is ``ok`` (ran and stable, ``companion.metrics``).
@@ -17,7 +21,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 #: metrics shown in heatmaps and box plots (metrics.json keys)
-REPORT_METRICS = (("max_swing_deg", "max swing (deg)"), ("time_to_damp_3deg_s", "time to damp to 3 deg (s)"),
+REPORT_METRICS = (("max_swing_deg", "max swing (deg)"), ("max_quad_displacement_m", "max x displacement (m)"),
+                  ("time_to_damp_3deg_s", "time to damp to 3 deg (s)"),
                   ("max_xy_error_m", "max XY error (m)"), ("rms_xy_error_m", "RMS XY error (m)"))
 MAX_HEATMAP_PAIRS = 3
 MAX_BOX_POINTS = 30
@@ -76,8 +81,13 @@ def heatmap(rows: Sequence[Mapping], x: str, y: str, path: Path, title: str) -> 
     xs = list(dict.fromkeys(r.get(x) for r in rows))
     ys = list(dict.fromkeys(r.get(y) for r in rows))
     panels = [("__success__", "success rate")] + list(REPORT_METRICS)
-    fig, axs = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 0.5 * len(ys) + 2.6), squeeze=False)
-    for ax, (key, label) in zip(axs[0], panels):
+    ncol = 3
+    nrow = -(-len(panels) // ncol)
+    fig, axs = plt.subplots(nrow, ncol, figsize=(ncol * max(3.6, 0.55 * len(xs) + 1.6),
+                                                 nrow * (0.45 * len(ys) + 2.4)), squeeze=False)
+    for ax in axs.flat[len(panels):]:
+        ax.axis("off")
+    for ax, (key, label) in zip(axs.flat, panels):
         m = np.full((len(ys), len(xs)), np.nan)
         for i, yv in enumerate(ys):
             for j, xv in enumerate(xs):
