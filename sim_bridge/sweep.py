@@ -61,11 +61,10 @@ class SweepError(Exception):
 def run_case(base, params: Mapping[str, Any]) -> dict:
     """Simulate one case; never raises: ``{status, message, worker, **metrics}``."""
     import socket
+    import warnings
 
     from sim_bridge.scenario import simulate
     from sim_bridge.sweep_spec import case_inputs
-
-    import warnings
 
     worker = f"{socket.gethostname()}:{os.getpid()}"
     with warnings.catch_warnings(record=True) as caught:
@@ -92,15 +91,20 @@ def _warning_text(caught) -> str:
     return "; ".join(msgs)
 
 
-def metric_keys() -> list[str]:
-    """The keys of ``metrics.json`` (``compute_metrics`` of a two-row history), in its order."""
+def _sample_metrics() -> dict:
+    """``compute_metrics`` of a two-row history: the metrics.json keys, in order, with their types."""
     import numpy as np
 
     from companion.metrics import compute_metrics
 
     h = {"t_s": np.array([0.0, 1.0]), "swing_angle_deg": np.zeros(2), "quad_x_m": np.zeros(2),
          "quad_y_m": np.zeros(2)}
-    return list(compute_metrics(h, controller="C", scenario="s"))
+    return compute_metrics(h, controller="C", scenario="s")
+
+
+def metric_keys() -> list[str]:
+    """The keys of ``metrics.json`` (``companion.metrics.compute_metrics``), in its order."""
+    return list(_sample_metrics())
 
 
 def columns(spec: SweepSpec) -> list[str]:
@@ -112,13 +116,7 @@ def columns(spec: SweepSpec) -> list[str]:
 def _arrow_schema(spec: SweepSpec, cols: list[str]):
     import pyarrow as pa
 
-    import numpy as np
-
-    from companion.metrics import compute_metrics
-
-    h = {"t_s": np.array([0.0, 1.0]), "swing_angle_deg": np.zeros(2), "quad_x_m": np.zeros(2),
-         "quad_y_m": np.zeros(2)}
-    sample = compute_metrics(h, controller="C", scenario="s")
+    sample = _sample_metrics()
     kinds = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "choice": pa.string()}
     fields = []
     for c in cols:
