@@ -116,6 +116,24 @@ def test_kernel_holds_like_python_on_invalid_inputs(monkeypatch):
     assert any(bad) and not all(bad)
 
 
+def test_kernel_reports_the_unsaturated_thrust_of_eq_3_38(monkeypatch):
+    """out[O_TDES] is F^thrust = f^des . h_hat (3.38) before allocation; equal to the achieved thrust
+    while no motor saturates."""
+    from companion.control import kernel_c as K
+
+    sc = Scenario.load("sim2").replace(duration_s=0.5)
+    made, log = _record(monkeypatch, sc, "C")
+    kc = KernelGeometricController(*made[0], **made[1])
+    kc.reset(0.0, None, None)
+    for t, meas, ref, want in log:
+        arrs = kc._arrays(meas)
+        rd, vd, ad, jd, sd, yaw, yr, ya, man = kc._reference(ref)
+        o = np.empty(K.NO)
+        assert K.controller_step(float(t), *arrs, rd, vd, ad, jd, sd, yaw, yr, ya, man, kc._p, kc._st, o) == 0
+        if not want["saturated"]:
+            assert o[K.O_TDES] == pytest.approx(want["thrust_N"], rel=1e-12)
+
+
 def test_multirate_uses_the_python_path():
     from companion.params import VehicleParams
 

@@ -68,9 +68,9 @@ S_EINT, S_EI = 9, 12                       # position and attitude integrals
 S_TPREV, S_HAS_TPREV, S_TOUTER, S_HAS_TOUTER = 15, 16, 17, 18
 NS = 19
 # -- layout of the output array ----------------------------------------------------------------------
-O_RPM, O_F, O_M, O_MT, O_FDES, O_FOSC, O_FPATH, O_Q, O_WFF, O_RDP, O_VDP, O_ANG, O_SAT = (
-    0, 4, 5, 8, 12, 15, 18, 21, 25, 28, 31, 34, 35)
-NO = 36
+O_RPM, O_F, O_M, O_MT, O_FDES, O_FOSC, O_FPATH, O_Q, O_WFF, O_RDP, O_VDP, O_ANG, O_SAT, O_TDES = (
+    0, 4, 5, 8, 12, 15, 18, 21, 25, 28, 31, 34, 35, 36)      # O_TDES: F^thrust of (3.38) before saturation
+NO = 37
 
 HOLD = 1
 
@@ -261,6 +261,7 @@ def controller_step(t, r, v, q, w, rp, vp, rd, vd, ad, jd, sd, yaw, yaw_rate, ya
         out[O_RPM + i] = rpm
         out[O_MT + i] = kt * rpm ** 2
     out[O_F] = f_ach
+    out[O_TDES] = thrust
     out[O_M], out[O_M + 1], out[O_M + 2] = m0, m1, m2
     out[O_FDES], out[O_FDES + 1], out[O_FDES + 2] = fd0, fd1, fd2
     out[O_FOSC], out[O_FOSC + 1], out[O_FOSC + 2] = kos * fosc[0], kos * fosc[1], kos * fosc[2]
