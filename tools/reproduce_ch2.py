@@ -188,6 +188,42 @@ def _fig_prv(out: Path) -> list[Path]:
     return paths
 
 
+def _fig_si(out: Path) -> Path:
+    """Beyond the thesis: PRV of the SI shaper designed for +-30 % of omega_IS, beside ZV, EI and 2EI."""
+    import matplotlib.pyplot as plt
+    from companion.shaping import (make_shaper, prv_vs_frequency_ratio, residual_vibration,
+                                   specified_insensitivity_shaper)
+
+    period = 2 * math.pi / PRV_OMEGA_RAD_S
+    f0 = 1.0 / period
+    ratios = np.linspace(0.0, 2.0, 801)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for kind in ("zv", "ei", "2ei"):
+        sh = make_shaper(kind, period)
+        ax.plot(ratios, 100.0 * prv_vs_frequency_ratio(sh, ratios), color=COLORS[kind],
+                label=f"{LABELS[kind]} ({sh.duration / period:.2f} T_d)")
+    si = specified_insensitivity_shaper((0.7 * f0, 1.3 * f0), vtol=0.05)
+    # PRV against the same omega_IS = 2 pi / period as the others (the SI shaper's own period is the range's mean)
+    prv = residual_vibration(si, ratios * 2.0 * math.pi / period)
+    ax.plot(ratios, 100.0 * prv, color="k", lw=2.0,
+            label=f"SI, designed for 0.7-1.3 omega_IS ({si.duration / period:.2f} T_d)")
+    ax.axvspan(0.7, 1.3, color="k", alpha=0.07, label="SI design range")
+    ax.axhline(5.0, color="k", lw=0.8, ls=":", label=r"$V_{tol}$ = 5 %")
+    ax.set_xlabel(r"frequency ratio $\omega / \omega_{IS}$ [-]")
+    ax.set_ylabel("percentage residual vibration [%]")
+    ax.set_ylim(0, 100)
+    ax.set_xlim(0, 2)
+    ax.set_title("Specified-insensitivity shaper (beyond the thesis, sec. 2.2.4 ref. [16]) vs. Fig. 2.3's",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "fig_si_prv_vs_frequency_ratio.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
 def _fig_trajectories(out: Path, runs: dict, label: str, name: str, title: str,
                       axes_idx: tuple[int, ...]) -> Path:
     import matplotlib.pyplot as plt
@@ -261,6 +297,7 @@ def write_figures(out: Path, metrics: dict, runs: dict) -> list[Path]:
     td = metrics["period_s"]
     l = metrics["cable_length_m"]
     paths = _fig_prv(out)
+    paths.append(_fig_si(out))
     paths.append(_fig_trajectories(
         out, runs, "rest_to_rest", "fig2_7_rest_to_rest_trajectories.png",
         f"Rest-to-rest, 20 m in 5 s, all three lasting 5 s (T_d = {td:.4f} s) - Fig. 2.7", (0,)))
