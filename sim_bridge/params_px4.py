@@ -4,28 +4,27 @@ Only parameters that change the vehicle's behaviour are listed (no decorative
 ones). Names and meanings follow PX4 where PX4 has the parameter; the
 ``SLG_*`` ones are slungload's own (the payload camera of thesis sec. 5.3).
 
-| name | type | default | meaning |
-|---|---|---|---|
-| COM_OF_LOSS_T | float | 1.0 s | offboard setpoint-loss timeout before the failsafe |
-| COM_OBL_RC_ACT | int32 | 5 | failsafe after offboard loss: 0 Position, 4 Land, 5 Hold |
-| MPC_LAND_SPEED | float | 0.7 m/s | descent speed of LAND |
-| MPC_TKO_SPEED | float | 1.5 m/s | climb speed of TAKEOFF |
-| MPC_XY_VEL_MAX | float | 1.0 m/s | horizontal speed limit of the position loop |
-| MPC_Z_VEL_MAX_UP, _DN | float | 1.0 m/s | vertical speed limits of the position loop |
-| MIS_TAKEOFF_ALT | float | 2.5 m | takeoff altitude above home when NAV_TAKEOFF gives none |
-| SLG_CAM_RATE | float | 50 Hz | payload camera frame rate (LANDING_TARGET) |
-| SLG_CAM_NOISE | float | 0.0 | camera noise, std of tan(theta) |
-| SLG_CAM_DROP | float | 0.0 | camera frame dropout probability |
+Every parameter of :data:`SPECS` is listed by PARAM_REQUEST_LIST, read by
+PARAM_REQUEST_READ, set by PARAM_SET and by ``serve --param NAME=VALUE``.
+Names, meanings and defaults are PX4's (read from PX4-Autopilot's
+``*_params.yaml`` files: mc_pos_control, mc_att_control, mc_rate_control,
+land_detector, commander, navigator, failure detector, geofence), except:
 
-The speed limits act as in PX4's position loop: the position error handed
-to Controller A is clipped so that its steady velocity (K_p e = K_d v, eq.
-(3.35)) does not exceed the limit, and velocity feed-forward is clipped to the
-limit. PX4's default MPC_XY_VEL_MAX is 12 m/s; 1 m/s here, because the thesis's
-attitude gains (Table 3.2) saturate the motors for the large tilts a 12 m/s
-position loop would request on a position step.
+* ``MPC_THR_HOVER``: PX4's default is 0.5 together with a hover-thrust
+  estimator (MPC_USE_HTE). The emulated PX4 has no estimator; instead the
+  autopilot sets the default to the vehicle's true hover throttle,
+  ``output_mapping.hover_thrust_normalized`` = normalised thrust holding
+  quadrotor + payload, ``(m^q + m^p) g`` on the affine thrust map of
+  ``companion.mavlink.output_mapping`` (Pelican, Table 3.1: 0.346). A value
+  given with ``--param`` or PARAM_SET wins.
+* ``COM_OBL_RC_ACT``: PX4's own default is 0 (Position mode, which without
+  sticks holds position); the issue asks for HOLD, so the default here is 5.
+* ``SLG_*``: slungload's own (the payload camera of thesis sec. 5.3, and the
+  ground-impact speed above which a touchdown is a crash).
 
-PX4's own default for COM_OBL_RC_ACT is 0 (Position mode, which without
-sticks holds position); the issue asks for HOLD, so the default here is 5.
+The MPC_*, MC_* gains act only in the default PX4 cascade (``serve
+--autopilot px4``); the thesis cascade (``--autopilot thesis``) flies Table
+3.2's gains and uses only the speed limits MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN.
 
 Values travel as PARAM_VALUE.param_value (a float). PX4 declares
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, so an INT32 parameter's four
@@ -62,18 +61,93 @@ class ParamSpec:
 
 
 SPECS: tuple[ParamSpec, ...] = (
+    # commander / navigator (PX4 defaults)
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "offboard loss timeout [s]"),
     ParamSpec("COM_OBL_RC_ACT", INT32, 5, 0, 5, "offboard loss failsafe: 0 Position, 4 Land, 5 Hold",
               choices=tuple(OFFBOARD_LOSS_ACTIONS)),
+    ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing [s] (<= 0: off)"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.5, 100.0, "default takeoff altitude above home [m]"),
-    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.1, 5.0, "landing descent speed [m/s]"),
-    ParamSpec("MPC_XY_VEL_MAX", REAL32, 1.0, 0.1, 12.0, "horizontal speed limit [m/s]"),
-    ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.0, 0.1, 4.0, "descent speed limit [m/s]"),
-    ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 1.0, 0.1, 8.0, "climb speed limit [m/s]"),
-    ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 0.1, 5.0, "takeoff climb speed [m/s]"),
+    ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0, "default waypoint acceptance radius [m]"),
+    ParamSpec("NAV_MC_ALT_RAD", REAL32, 0.8, 0.05, 200.0, "waypoint altitude acceptance [m]"),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 150.0, "return altitude above home [m]"),
+    ParamSpec("RTL_DESCEND_ALT", REAL32, 30.0, 2.0, 100.0, "altitude of the descent over home before landing [m]"),
+    ParamSpec("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0, "hover at RTL_DESCEND_ALT before landing [s] (-1: stay)"),
+    # failure detector, geofence
+    ParamSpec("FD_FAIL_R", INT32, 60, 0, 180, "roll failure threshold [deg] (0: off)"),
+    ParamSpec("FD_FAIL_P", INT32, 60, 0, 180, "pitch failure threshold [deg] (0: off)"),
+    ParamSpec("FD_FAIL_R_TTRI", REAL32, 0.3, 0.02, 5.0, "time over FD_FAIL_R before failure [s]"),
+    ParamSpec("FD_FAIL_P_TTRI", REAL32, 0.3, 0.02, 5.0, "time over FD_FAIL_P before failure [s]"),
+    ParamSpec("GF_ACTION", INT32, 2, 0, 5, "geofence action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land",
+              choices=(0, 1, 2, 3, 4, 5)),
+    ParamSpec("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "max horizontal distance from home [m] (0: off)"),
+    ParamSpec("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "max height above home [m] (0: off)"),
+    # land detector
+    ParamSpec("LNDMC_TRIG_TIME", REAL32, 1.0, 0.1, 10.0, "land detector trigger time [s]"),
+    ParamSpec("LNDMC_XY_VEL_MAX", REAL32, 1.5, 0.1, 10.0, "land detector max horizontal speed [m/s]"),
+    ParamSpec("LNDMC_Z_VEL_MAX", REAL32, 0.25, 0.05, 5.0, "land detector max vertical speed [m/s]"),
+    ParamSpec("LNDMC_ROT_MAX", REAL32, 20.0, 1.0, 180.0, "land detector max rotation rate [deg/s]"),
+    # multicopter position control (mc_pos_control)
+    ParamSpec("MPC_XY_P", REAL32, 0.95, 0.0, 2.0, "horizontal position gain [1/s]"),
+    ParamSpec("MPC_Z_P", REAL32, 1.0, 0.1, 1.5, "vertical position gain [1/s]"),
+    ParamSpec("MPC_XY_VEL_P_ACC", REAL32, 1.8, 1.2, 5.0, "horizontal velocity P [m/s^2 per m/s]"),
+    ParamSpec("MPC_XY_VEL_I_ACC", REAL32, 0.4, 0.0, 60.0, "horizontal velocity I [m/s^2 per m]"),
+    ParamSpec("MPC_XY_VEL_D_ACC", REAL32, 0.2, 0.1, 2.0, "horizontal velocity D [m/s^2 per m/s^2]"),
+    ParamSpec("MPC_Z_VEL_P_ACC", REAL32, 4.0, 2.0, 15.0, "vertical velocity P [m/s^2 per m/s]"),
+    ParamSpec("MPC_Z_VEL_I_ACC", REAL32, 2.0, 0.2, 3.0, "vertical velocity I [m/s^2 per m]"),
+    ParamSpec("MPC_Z_VEL_D_ACC", REAL32, 0.0, 0.0, 2.0, "vertical velocity D [m/s^2 per m/s^2]"),
+    ParamSpec("MPC_XY_VEL_MAX", REAL32, 12.0, 0.0, 20.0, "horizontal speed limit [m/s]"),
+    ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "climb speed limit [m/s]"),
+    ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "descent speed limit [m/s]"),
+    ParamSpec("MPC_TILTMAX_AIR", REAL32, 45.0, 20.0, 89.0, "maximum tilt in air [deg]"),
+    ParamSpec("MPC_THR_HOVER", REAL32, 0.5, 0.1, 0.8, "hover thrust [norm] (vehicle-derived, see module doc)"),
+    ParamSpec("MPC_THR_MIN", REAL32, 0.12, 0.05, 0.5, "minimum collective thrust [norm]"),
+    ParamSpec("MPC_THR_MAX", REAL32, 1.0, 0.0, 1.0, "maximum collective thrust [norm]"),
+    ParamSpec("MPC_ACC_HOR_MAX", REAL32, 5.0, 2.0, 15.0, "max horizontal acceleration, velocity setpoints [m/s^2]"),
+    ParamSpec("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "horizontal acceleration in auto modes [m/s^2]"),
+    ParamSpec("MPC_ACC_UP_MAX", REAL32, 4.0, 1.0, 15.0, "max upward acceleration [m/s^2]"),
+    ParamSpec("MPC_ACC_DOWN_MAX", REAL32, 3.0, 1.0, 15.0, "max downward acceleration [m/s^2]"),
+    ParamSpec("MPC_JERK_AUTO", REAL32, 4.0, 1.0, 80.0, "jerk limit in auto modes [m/s^3]"),
+    ParamSpec("MPC_XY_CRUISE", REAL32, 5.0, 3.0, 20.0, "horizontal speed in auto modes [m/s]"),
+    ParamSpec("MPC_Z_V_AUTO_UP", REAL32, 3.0, 0.5, 8.0, "climb speed in auto modes [m/s]"),
+    ParamSpec("MPC_Z_V_AUTO_DN", REAL32, 1.5, 0.5, 4.0, "descent speed in auto modes [m/s]"),
+    ParamSpec("MPC_YAWRAUTO_MAX", REAL32, 60.0, 5.0, 360.0, "max yaw rate in auto modes [deg/s]"),
+    ParamSpec("MPC_LAND_SPEED", REAL32, 0.7, 0.6, 5.0, "landing descent speed [m/s]"),
+    ParamSpec("MPC_LAND_ALT1", REAL32, 10.0, 0.0, 122.0, "altitude where landing starts slowing down [m]"),
+    ParamSpec("MPC_LAND_ALT2", REAL32, 5.0, 0.0, 122.0, "altitude below which landing is at MPC_LAND_SPEED [m]"),
+    ParamSpec("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "takeoff climb speed [m/s]"),
+    ParamSpec("MPC_VELD_LP", REAL32, 5.0, 0.0, 50.0, "velocity-derivative low-pass cutoff [Hz]"),
+    # multicopter attitude control (mc_att_control)
+    ParamSpec("MC_ROLL_P", REAL32, 4.0, 0.0, 12.0, "roll attitude gain [1/s]"),
+    ParamSpec("MC_PITCH_P", REAL32, 4.0, 0.0, 12.0, "pitch attitude gain [1/s]"),
+    ParamSpec("MC_YAW_P", REAL32, 2.8, 0.0, 5.0, "yaw attitude gain [1/s]"),
+    ParamSpec("MC_YAW_WEIGHT", REAL32, 0.4, 0.0, 1.0, "yaw weight of the attitude error"),
+    ParamSpec("MC_ROLLRATE_MAX", REAL32, 220.0, 0.0, 1800.0, "max roll rate [deg/s]"),
+    ParamSpec("MC_PITCHRATE_MAX", REAL32, 220.0, 0.0, 1800.0, "max pitch rate [deg/s]"),
+    ParamSpec("MC_YAWRATE_MAX", REAL32, 200.0, 0.0, 1800.0, "max yaw rate [deg/s]"),
+    # multicopter rate control (mc_rate_control)
+    ParamSpec("MC_ROLLRATE_P", REAL32, 0.15, 0.01, 0.5, "roll rate P"),
+    ParamSpec("MC_ROLLRATE_I", REAL32, 0.2, 0.0, 10.0, "roll rate I"),
+    ParamSpec("MC_ROLLRATE_D", REAL32, 0.003, 0.0, 0.01, "roll rate D"),
+    ParamSpec("MC_ROLLRATE_FF", REAL32, 0.0, 0.0, 10.0, "roll rate feedforward"),
+    ParamSpec("MC_ROLLRATE_K", REAL32, 1.0, 0.01, 5.0, "roll rate controller gain"),
+    ParamSpec("MC_RR_INT_LIM", REAL32, 0.3, 0.0, 10.0, "roll rate integrator limit"),
+    ParamSpec("MC_PITCHRATE_P", REAL32, 0.15, 0.01, 0.6, "pitch rate P"),
+    ParamSpec("MC_PITCHRATE_I", REAL32, 0.2, 0.0, 10.0, "pitch rate I"),
+    ParamSpec("MC_PITCHRATE_D", REAL32, 0.003, 0.0, 0.01, "pitch rate D"),
+    ParamSpec("MC_PITCHRATE_FF", REAL32, 0.0, 0.0, 10.0, "pitch rate feedforward"),
+    ParamSpec("MC_PITCHRATE_K", REAL32, 1.0, 0.01, 5.0, "pitch rate controller gain"),
+    ParamSpec("MC_PR_INT_LIM", REAL32, 0.3, 0.0, 10.0, "pitch rate integrator limit"),
+    ParamSpec("MC_YAWRATE_P", REAL32, 0.2, 0.0, 0.6, "yaw rate P"),
+    ParamSpec("MC_YAWRATE_I", REAL32, 0.1, 0.0, 10.0, "yaw rate I"),
+    ParamSpec("MC_YAWRATE_D", REAL32, 0.0, 0.0, 0.01, "yaw rate D"),
+    ParamSpec("MC_YAWRATE_FF", REAL32, 0.0, 0.0, 10.0, "yaw rate feedforward"),
+    ParamSpec("MC_YAWRATE_K", REAL32, 1.0, 0.01, 5.0, "yaw rate controller gain"),
+    ParamSpec("MC_YR_INT_LIM", REAL32, 0.3, 0.0, 10.0, "yaw rate integrator limit"),
+    # slungload's own
     ParamSpec("SLG_CAM_DROP", REAL32, 0.0, 0.0, 0.99, "payload camera frame dropout probability"),
     ParamSpec("SLG_CAM_NOISE", REAL32, 0.0, 0.0, 1.0, "payload camera noise, std of tan(theta)"),
     ParamSpec("SLG_CAM_RATE", REAL32, 50.0, 1.0, 200.0, "payload camera frame rate [Hz]"),
+    ParamSpec("SLG_CRASH_SPD", REAL32, 2.5, 0.5, 20.0, "ground impact speed above which a touchdown is a crash [m/s]"),
 )
 
 
@@ -104,8 +178,14 @@ class ParamStore:
         self.specs = {s.name: s for s in sorted(SPECS, key=lambda s: s.name)}
         self.names = list(self.specs)
         self.values = {s.name: float(s.default) for s in self.specs.values()}
+        self._explicit: set[str] = set()
         for k, v in (overrides or {}).items():
             self.set(k, v)
+
+    def derive_default(self, name: str, value: float) -> None:
+        """Use ``value`` as the start value of ``name`` unless one was given explicitly (e.g. MPC_THR_HOVER)."""
+        if name not in self._explicit:
+            self.values[name] = float(value)
 
     def __getitem__(self, name: str) -> float:
         return self.values[name]
@@ -141,6 +221,7 @@ class ParamStore:
         if not (spec.minimum <= v <= spec.maximum):
             raise ValueError(f"parameter {name}: {v} outside [{spec.minimum}, {spec.maximum}]")
         self.values[name] = v
+        self._explicit.add(name)
         return v
 
     def param_value_fields(self, name: str) -> tuple[bytes, float, int, int, int]:

@@ -1,0 +1,711 @@
+"""The emulated PX4 multicopter autopilot: modes, commands, failsafes and the choice of cascade. No I/O.
+
+:class:`EmulatedAutopilot` is told the time and the plant state each control
+tick and returns the four motor commands; the MAVLink side
+(``sim_bridge.vehicle``, ``sim_bridge.commands``) turns messages into calls of
+its methods (the vehicle contract: ``request_mode``, ``arm``, ``takeoff``,
+``land``, ``reposition``, ``change_speed``, ``orbit``, ``set_mission``,
+``set_mission_current``, ``set_geofence``, ``set_rally``, ``warm_start``, ``update``).
+
+Cascades
+--------
+``cascade="px4"`` (default): PX4's own multicopter controllers with PX4's
+parameters (:mod:`px4_cascade`); autonomous modes move a jerk-limited virtual
+setpoint (:mod:`smoothing`). ``cascade="thesis"``: the thesis's Controller A
+and attitude PID (:mod:`thesis`), what ``hitl`` flies.
+
+Modes (PX4 user guide; px4_custom_mode.h)
+-----------------------------------------
+HOLD (AUTO.LOITER), POSCTL (holds position: there are no sticks), TAKEOFF,
+LAND, OFFBOARD, MISSION, RTL. OFFBOARD is entered only while the setpoint
+stream is valid (two setpoints in the last second, the newest younger than
+min(0.5 s, COM_OF_LOSS_T)); when it goes stale for COM_OF_LOSS_T the vehicle
+switches to the COM_OBL_RC_ACT action. Offboard position setpoints follow
+PX4's ``trajectory_setpoint`` semantics: position, velocity and acceleration
+components that the type_mask ignores are not controlled (NaN), the others
+combine as feed-forward; a yaw or a yaw rate.
+
+Ground, takeoff, landing, failures (as PX4)
+-------------------------------------------
+* On the ground and armed the motors idle until a mode asks to climb
+  (TAKEOFF, MISSION, an offboard setpoint above the vehicle): then the
+  vertical speed limit ramps up over MPC_TKO_RAMP_T-like 3 s.
+* The land detector (:mod:`land_detector`) declares the landing; after
+  COM_DISARM_LAND seconds landed the vehicle disarms.
+* Disarmed, the motors stop and the vehicle falls if it is in the air.
+* The attitude failure detector (|roll| > FD_FAIL_R or |pitch| > FD_FAIL_P
+  for FD_FAIL_*_TTRI) terminates the flight: motors off, disarmed.
+* A touchdown of the landing gear faster than SLG_CRASH_SPD is a crash:
+  STATUSTEXT, disarm, arming refused afterwards (the vehicle stays down).
+* Geofence: beyond GF_MAX_HOR_DIST from home or GF_MAX_VER_DIST above it
+  (0 = off), GF_ACTION (1 warning, 2 HOLD, 3 RTL, 4 terminate, 5 LAND).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.control.gains import ControllerGains
+from companion.frames import quat_to_euler, quat_to_rotation
+from companion.geo import GeoReference
+from companion.mavlink import output_mapping
+from companion.params import VehicleParams
+from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S, LandDetector
+from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
+from sim_bridge.autopilot.px4_cascade import Px4Cascade
+from sim_bridge.autopilot.setpoints import (
+    SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint, STREAM_PERIOD_S, STREAM_WINDOW_S,
+)
+from sim_bridge.autopilot.smoothing import PositionSmoother, SmoothingLimits
+from sim_bridge.autopilot.thesis import ThesisCascade
+from sim_bridge.params_px4 import OFFBOARD_LOSS_ACTIONS, ParamStore
+
+ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+CASCADES = ("px4", "thesis")
+POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
+SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",)
+#: takeoff ramp of the vertical speed limit [s] (PX4's MPC_TKO_RAMP_T default)
+TAKEOFF_RAMP_S = 3.0
+#: lowest foot this close to the ground counts as touching [m]
+CONTACT_TOLERANCE_M = 0.003
+_DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
+
+
+class EmulatedAutopilot:
+    """PX4-like mode logic, failsafes and one of two control cascades.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    params : ParamStore
+    gains : ControllerGains, optional
+        Table 3.2 if None (thesis cascade).
+    rate_hz : float
+        Control rate [Hz].
+    cascade : {"px4", "thesis"}
+    home : GeoReference, optional
+        Home (local NED origin) for missions; PX4 SITL's Zurich default if None.
+    ground_z_m, gear_height_m, gear_half_width_m : float or None
+        The ground plane (NED z, None: no ground) and the landing-gear feet
+        (body FRD ``(+-w, +-w, h)``), for crash detection.
+
+    Attributes
+    ----------
+    mode : str;  armed, landed, crashed, terminated : bool
+    counters : dict  (setpoints_accepted, setpoints_rejected, failsafes, ...)
+    """
+
+    def __init__(self, vehicle: VehicleParams, params: ParamStore, gains: ControllerGains | None = None,
+                 rate_hz: float = 100.0, cascade: str = "px4", home: GeoReference | None = None,
+                 ground_z_m: float | None = None, gear_height_m: float = 0.3, gear_half_width_m: float = 0.2):
+        if cascade not in CASCADES:
+            raise ValueError(f"autopilot: expected one of {CASCADES}, got {cascade!r}")
+        self.vehicle = vehicle
+        self.params = params
+        self.cascade = cascade
+        self.rate_hz = float(rate_hz)
+        self.home = home if home is not None else _DEFAULT_HOME
+        self.ground_z_m = ground_z_m
+        self._gear = (gear_height_m, gear_half_width_m)
+        self.gains = gains if gains is not None else ControllerGains()
+        params.derive_default("MPC_THR_HOVER", round(output_mapping.hover_thrust_normalized(vehicle), 3))
+        self.thesis = ThesisCascade(vehicle, params, self.gains, rate_hz)
+        self.px4 = Px4Cascade(vehicle, params)
+        self.position_controller = self.thesis.position_controller    # (kept for callers of the thesis path)
+        self.land_detector = LandDetector()
+        self.smoother = PositionSmoother()
+        self.mission = MissionRunner()
+        self.rtl = RtlRunner()
+        self.geofence_items: list = []
+        self.rally_items: list = []
+        self.mode = "HOLD"
+        self.armed = True
+        self.landed = False
+        self.crashed = False
+        self.terminated = False
+        self.mode_entered_s = 0.0
+        self.setpoint = None
+        self.setpoint_time_s = -math.inf
+        self._sp_times: deque[float] = deque(maxlen=64)
+        self._hold = np.zeros(3)
+        self._hold_yaw = 0.0
+        self._yaw_ref = 0.0
+        self._yaw_sp = 0.0
+        self._target = np.zeros(3)
+        self._task = "hold"                # hold | takeoff | land | mission | rtl | orbit
+        self._orbit: Orbit | None = None
+        self._speed_override: float | None = None
+        self._takeoff_target_z = 0.0
+        self._liftoff_s = -math.inf
+        self._land_start_z = 0.0
+        self._landed_since: float | None = None
+        self._fd_since = [None, None]
+        self._fence_breached = False
+        self._in_contact = False
+        self._vz_prev = 0.0
+        self._path = "position"
+        self._t_prev: float | None = None
+        self.last_output: dict = {}
+        self.counters = {"setpoints_accepted": 0, "setpoints_rejected": 0, "failsafes": 0}
+        self.takeoff_from_ground = False   # never set: the plant has ground contact (kept for old callers)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
+        if self.landed:
+            return mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if self._task == "land":
+            return mavlink2.MAV_LANDED_STATE_LANDING
+        if self._task == "takeoff":
+            return mavlink2.MAV_LANDED_STATE_TAKEOFF
+        return mavlink2.MAV_LANDED_STATE_IN_AIR
+
+    @property
+    def mission_current_seq(self) -> int:
+        return self.mission.current
+
+    def reset(self, t_s: float, state, armed: bool = True, landed: bool = False) -> None:
+        """Start (or restart) in HOLD at the plant's current position (airborne, or landed on the ground)."""
+        self.armed = armed
+        self.landed = landed
+        self.crashed = self.terminated = False
+        self.setpoint = None
+        self.setpoint_time_s = -math.inf
+        self._sp_times.clear()
+        self.thesis.reset()
+        self.px4.reset()
+        self.land_detector.reset(landed)
+        self._landed_since = None
+        self._in_contact = landed
+        self._enter("HOLD", t_s, state)
+        self._t_prev = None
+
+    def warm_start(self, t_s: float, state) -> None:
+        """Restart armed in HOLD at the plant's current position, keeping the controllers' integrators.
+
+        For a boot after a settling hover: the integrals (the trim a hover has
+        learnt) survive, everything else is reset as in :meth:`reset`, and the
+        next :meth:`update` uses the nominal tick ``1 / rate_hz``.
+        """
+        saved = self.thesis.integrators()
+        vel_int = self.px4.position_control.vel_int.copy()
+        rate_int = self.px4.rate_control.rate_int.copy()
+        self.reset(t_s, state, armed=True)
+        self.thesis.set_integrators(saved)
+        self.px4.position_control.vel_int, self.px4.rate_control.rate_int = vel_int, rate_int
+
+    def _enter(self, mode: str, t_s: float, state, task: str | None = None) -> None:
+        r = np.asarray(state.quad_position, dtype=float)
+        yaw = float(quat_to_euler(state.quad_quaternion)[2])
+        self._hold = r.copy()
+        self._hold_yaw = self._yaw_ref = self._yaw_sp = yaw
+        self._target = r.copy()
+        if mode == "LAND":
+            self._land_start_z = float(r[2])
+        self.mode = mode
+        self._task = task or {"TAKEOFF": "takeoff", "LAND": "land", "MISSION": "mission", "RTL": "rtl"}.get(mode, "hold")
+        self.mode_entered_s = t_s
+        self.smoother.reset(r, state.quad_velocity)
+        if self._task == "rtl":
+            self.rtl.start(r, self.params)
+
+    # -------------------------------------------------------------- setpoints
+    def accept_setpoint(self, t_s: float, setpoint) -> None:
+        """Store a decoded setpoint received at time ``t_s`` (it also feeds the stream check)."""
+        self.setpoint = setpoint
+        self.setpoint_time_s = t_s
+        self._sp_times.append(t_s)
+        self.counters["setpoints_accepted"] += 1
+
+    def reject_setpoint(self) -> None:
+        self.counters["setpoints_rejected"] += 1
+
+    def offboard_stream_ok(self, t_s: float) -> bool:
+        """True while setpoints arrive at >= 2 Hz and fresher than COM_OF_LOSS_T (see module docstring)."""
+        if self.setpoint is None:
+            return False
+        age = t_s - self.setpoint_time_s
+        if age > min(STREAM_PERIOD_S, self.params["COM_OF_LOSS_T"]) or age < -1e-9:
+            return False
+        return sum(1 for s in self._sp_times if t_s - s <= STREAM_WINDOW_S) >= 2
+
+    # --------------------------------------------------------------- commands
+    def request_mode(self, mode: str, t_s: float, state) -> tuple[int, str]:
+        """Switch mode if allowed; returns (MAV_RESULT, explanation)."""
+        if mode not in SUPPORTED_MODES:
+            return DENIED, f"mode {mode} not supported by this vehicle"
+        if mode == self.mode and mode not in ("MISSION", "TAKEOFF"):
+            return ACCEPTED, ""
+        if mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
+            return DENIED, "Switching to Offboard is currently not possible: no offboard signal"
+        if mode == "TAKEOFF":
+            return self.takeoff(math.nan, t_s, state)
+        if mode == "MISSION":
+            if not self.mission.start(self.landed, np.asarray(state.quad_position), self.home, self.params):
+                return DENIED, "Mission rejected: no mission or mission finished"
+        if mode == "RTL" and not self.armed:
+            return DENIED, "Return denied: disarmed"
+        self._enter(mode, t_s, state)
+        if self.landed and mode in ("HOLD", "POSCTL", "LAND", "RTL"):
+            self._task = "hold" if mode != "LAND" else "land"
+        return ACCEPTED, ""
+
+    def arm(self, arm: bool, force: bool, t_s: float, state) -> tuple[int, str]:
+        """MAV_CMD_COMPONENT_ARM_DISARM. Arming an armed vehicle is accepted; disarming in air needs force."""
+        if arm:
+            if self.crashed and not force:
+                return DENIED, "Arming denied: the vehicle crashed (restart the simulation)"
+            if not self.armed:
+                self.armed = True
+                self.terminated = False
+                self._landed_since = t_s if self.landed else None
+                self.thesis.reset()
+                self.px4.reset()
+            return ACCEPTED, ""
+        if not self.armed:
+            return ACCEPTED, ""
+        if not self.landed and not force:
+            return DENIED, "Disarming denied: not landed"
+        self.armed = False
+        return ACCEPTED, ""
+
+    def takeoff(self, altitude_above_home_m: float, t_s: float, state) -> tuple[int, str]:
+        """MAV_CMD_NAV_TAKEOFF: climb to the altitude (NaN: MIS_TAKEOFF_ALT) at MPC_TKO_SPEED, then HOLD."""
+        if not self.armed:
+            return DENIED, "Takeoff denied: disarmed"
+        alt = altitude_above_home_m if math.isfinite(altitude_above_home_m) else self.params["MIS_TAKEOFF_ALT"]
+        if not 0.0 < alt < 1000.0:
+            return DENIED, f"Takeoff denied: altitude {alt} m"
+        self._enter("TAKEOFF", t_s, state)
+        self._takeoff_target_z = min(-alt, float(state.quad_position[2]))
+        self._target = np.array([self._hold[0], self._hold[1], self._takeoff_target_z])
+        return ACCEPTED, ""
+
+    def land(self, t_s: float, state) -> tuple[int, str]:
+        """MAV_CMD_NAV_LAND: descend (MPC_LAND_SPEED near the ground) until the land detector says landed."""
+        if self.landed:
+            self.mode = "LAND"
+            self._task = "land"
+            return ACCEPTED, ""
+        self._enter("LAND", t_s, state)
+        return ACCEPTED, ""
+
+    def reposition(self, t_s: float, state, north_m: float, east_m: float, down_m: float,
+                   ground_speed_m_s: float = math.nan, yaw_rad: float = math.nan) -> tuple[int, str]:
+        """MAV_CMD_DO_REPOSITION: HOLD at a new point (NaN components keep the current value)."""
+        if not self.armed or self.landed:
+            return DENIED, "Reposition denied: not flying"
+        vals = [north_m, east_m, down_m, ground_speed_m_s, yaw_rad]
+        if any(math.isinf(v) for v in vals):
+            return DENIED, "Reposition denied: infinite parameter"
+        r = np.asarray(state.quad_position, dtype=float)
+        target = np.array([north_m if math.isfinite(north_m) else r[0], east_m if math.isfinite(east_m) else r[1],
+                           down_m if math.isfinite(down_m) else r[2]])
+        if float(np.linalg.norm(target - r)) > 1.0e4:
+            return DENIED, "Reposition denied: too far"
+        self._enter("HOLD", t_s, state)
+        self._target = target
+        if math.isfinite(yaw_rad):
+            self._hold_yaw = yaw_rad
+        if math.isfinite(ground_speed_m_s) and ground_speed_m_s > 0:
+            self._speed_override = float(ground_speed_m_s)
+        return ACCEPTED, ""
+
+    def change_speed(self, ground_speed_m_s: float) -> tuple[int, str]:
+        """MAV_CMD_DO_CHANGE_SPEED: cruise speed of the autonomous modes (-1: back to MPC_XY_CRUISE)."""
+        if not math.isfinite(ground_speed_m_s) or ground_speed_m_s == 0 or ground_speed_m_s > 20.0:
+            return DENIED, f"Speed change denied: {ground_speed_m_s}"
+        self._speed_override = None if ground_speed_m_s < 0 else float(ground_speed_m_s)
+        return ACCEPTED, ""
+
+    def orbit(self, t_s: float, state, centre_north_m: float, centre_east_m: float, centre_down_m: float,
+              radius_m: float, velocity_m_s: float, yaw_behaviour: int = 0) -> tuple[int, str]:
+        """MAV_CMD_DO_ORBIT: circle a centre (NaN: around the current position) at a radius and speed."""
+        if not self.armed or self.landed:
+            return DENIED, "Orbit denied: not flying"
+        if not (math.isfinite(radius_m) and 1.0 <= abs(radius_m) <= 1000.0):
+            return DENIED, f"Orbit denied: radius {radius_m}"
+        v = velocity_m_s if math.isfinite(velocity_m_s) else 1.0
+        if abs(v) > 10.0:
+            return DENIED, f"Orbit denied: velocity {velocity_m_s}"
+        r = np.asarray(state.quad_position, dtype=float)
+        c = np.array([centre_north_m if math.isfinite(centre_north_m) else r[0],
+                      centre_east_m if math.isfinite(centre_east_m) else r[1],
+                      centre_down_m if math.isfinite(centre_down_m) else r[2]])
+        self._enter("POSCTL", t_s, state, task="orbit")
+        angle = math.atan2(r[1] - c[1], r[0] - c[0]) if math.hypot(r[0] - c[0], r[1] - c[1]) > 0.1 else 0.0
+        self._orbit = Orbit(c, float(radius_m), float(v), int(yaw_behaviour), angle)
+        return ACCEPTED, ""
+
+    def set_mission(self, items: Sequence) -> None:
+        """Replace the mission plan (current item 0)."""
+        self.mission.set_items(items)
+
+    def set_mission_current(self, seq: int) -> bool:
+        return self.mission.set_current(int(seq))
+
+    def set_geofence(self, items: Sequence) -> None:
+        """Store the geofence plan (the limits that act are GF_MAX_HOR_DIST / GF_MAX_VER_DIST)."""
+        self.geofence_items = list(items)
+
+    def set_rally(self, items: Sequence) -> None:
+        """Store the rally points (Return flies home: rally points are not used)."""
+        self.rally_items = list(items)
+
+    # ------------------------------------------------------------------- loop
+    def update(self, t_s: float, state) -> tuple[np.ndarray, list]:
+        """One control tick: mode logic, failsafes, land detection and motor commands.
+
+        Returns
+        -------
+        rpm : ndarray (4,)
+            Motor commands [RPM] (``rpm_min`` when disarmed; the vehicle also stops the motors).
+        events : list of Event and MissionEvent
+        """
+        events: list = []
+        dt = 1.0 / self.rate_hz if self._t_prev is None else max(t_s - self._t_prev, 0.0)
+        self._t_prev = t_s
+        if self.mode == "OFFBOARD" and t_s - self.setpoint_time_s > self.params["COM_OF_LOSS_T"]:
+            action = OFFBOARD_LOSS_ACTIONS.get(int(self.params["COM_OBL_RC_ACT"]), "HOLD")
+            self.counters["failsafes"] += 1
+            self._enter(action, t_s, state)
+            events.append(Event(SEV_WARNING, f"Failsafe: offboard signal lost, switching to {action}"))
+        self._check_ground_impact(state, events)
+        if self.armed and not self.landed:
+            self._check_attitude_failure(t_s, state, events)
+            self._check_geofence(t_s, state, events)
+        self.px4.estimate(dt, state)
+        idle = np.full(4, self.vehicle.rpm_min)
+        if not self.armed:
+            self.landed = self._touching(state) or self.landed
+            self.last_output = {"rpm": idle, "path": "off"}
+            self._drain_mission_events(events)
+            return idle, events
+        if self.landed and not self._wants_climb(state):
+            rpm = self.px4.idle()
+            self.thesis.reset()
+            self.last_output = {"rpm": rpm, "path": "idle"}
+            self._auto_disarm(t_s, events)
+            self._drain_mission_events(events)
+            return rpm, events
+        if self.landed:                     # lift off
+            self.landed = False
+            self._landed_since = None
+            self._liftoff_s = t_s
+            self.land_detector.reset(False)
+            self.smoother.reset(state.quad_position, (0.0, 0.0, 0.0))
+        rpm = self._control(t_s, dt, state, events)
+        self._detect_landing(t_s, state, events)
+        self._drain_mission_events(events)
+        return rpm, events
+
+    # ------------------------------------------------------------ internals
+    def _drain_mission_events(self, events: list) -> None:
+        if self.mission.events:
+            events.extend(self.mission.events)
+            self.mission.events.clear()
+
+    def _touching(self, state) -> bool:
+        if self.ground_z_m is None:
+            return False
+        h, w = self._gear
+        R = quat_to_rotation(state.quad_quaternion)
+        z = float(state.quad_position[2])
+        low = max(z + float(R[2] @ np.array([bx, by, h])) for bx in (w, -w) for by in (w, -w))
+        return low >= self.ground_z_m - CONTACT_TOLERANCE_M
+
+    def _check_ground_impact(self, state, events: list) -> None:
+        vz = float(state.quad_velocity[2])
+        touching = self._touching(state)
+        if touching and not self._in_contact:
+            speed = max(vz, self._vz_prev)
+            if speed > self.params["SLG_CRASH_SPD"] and not self.crashed:
+                self.crashed = True
+                self.armed = False
+                self.landed = True
+                events.append(Event(SEV_CRITICAL, f"Crash detected: ground impact at {speed:.1f} m/s, disarmed"))
+        self._in_contact = touching
+        self._vz_prev = vz
+
+    def _check_attitude_failure(self, t_s: float, state, events: list) -> None:
+        roll, pitch, _ = quat_to_euler(state.quad_quaternion)
+        for i, (angle, lim, ttri) in enumerate(((roll, self.params["FD_FAIL_R"], self.params["FD_FAIL_R_TTRI"]),
+                                                (pitch, self.params["FD_FAIL_P"], self.params["FD_FAIL_P_TTRI"]))):
+            if lim > 0 and abs(math.degrees(angle)) > lim:
+                if self._fd_since[i] is None:
+                    self._fd_since[i] = t_s
+                if t_s - self._fd_since[i] >= ttri - 1e-9:
+                    self._terminate(events, f"Attitude failure ({'roll' if i == 0 else 'pitch'} "
+                                            f"{math.degrees(angle):.0f} deg): flight terminated")
+                    return
+            else:
+                self._fd_since[i] = None
+
+    def _terminate(self, events: list, text: str) -> None:
+        self.terminated = True
+        self.armed = False
+        self.counters["failsafes"] += 1
+        events.append(Event(SEV_CRITICAL, text))
+
+    def _check_geofence(self, t_s: float, state, events: list) -> None:
+        r = state.quad_position
+        hor, ver = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
+        out = (hor > 0 and math.hypot(r[0], r[1]) > hor) or (ver > 0 and -float(r[2]) > ver)
+        if not out:
+            self._fence_breached = False
+            return
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        action = int(self.params["GF_ACTION"])
+        if action == 0:
+            return
+        self.counters["failsafes"] += 1
+        names = {1: "warning only", 2: "holding", 3: "returning", 4: "terminating", 5: "landing"}
+        events.append(Event(SEV_CRITICAL, f"Geofence breached: {names[action]}"))
+        if action == 2:
+            self._enter("HOLD", t_s, state)
+        elif action == 3:
+            self._enter("RTL", t_s, state)
+        elif action == 4:
+            self._terminate(events, "Geofence: flight terminated")
+        elif action == 5:
+            self._enter("LAND", t_s, state)
+
+    def _wants_climb(self, state) -> bool:
+        """On the ground: does the active mode ask to lift off (PX4's takeoff trigger)?"""
+        z = float(state.quad_position[2])
+        if self._task == "takeoff":
+            return True
+        if self._task == "mission" and self.mode == "MISSION":
+            return self.mission.current < len(self.mission.items)
+        if self.mode == "OFFBOARD" and self.setpoint is not None:
+            sp = self.setpoint
+            if isinstance(sp, PositionSetpoint):
+                return ((math.isfinite(sp.position[2]) and sp.position[2] < z - 0.2)
+                        or (math.isfinite(sp.velocity[2]) and sp.velocity[2] < -0.3)
+                        or (math.isfinite(sp.acceleration[2]) and sp.acceleration[2] < -0.5))
+            if isinstance(sp, AttitudeSetpoint):
+                return sp.thrust > self.params["MPC_THR_HOVER"] * 0.5
+            return True
+        return False
+
+    def _auto_disarm(self, t_s: float, events: list) -> None:
+        delay = self.params["COM_DISARM_LAND"]
+        if delay <= 0 or self._landed_since is None:
+            return
+        if t_s - self._landed_since >= delay - 1e-9:
+            self.armed = False
+            events.append(Event(SEV_INFO, "Disarmed by auto preflight disarming" if self._task != "land"
+                                else "Disarmed by landing"))
+
+    def _detect_landing(self, t_s: float, state, events: list) -> None:
+        descending = self._task == "land" or (
+            self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint)
+            and ((math.isfinite(self.setpoint.velocity[2]) and self.setpoint.velocity[2] > DESCENT_VZ_THRESHOLD_M_S)
+                 or (math.isfinite(self.setpoint.position[2]) and self.setpoint.position[2] > state.quad_position[2])))
+        R = quat_to_rotation(state.quad_quaternion)
+        f_spec = R.T @ (self.px4.acceleration - np.array([0.0, 0.0, self.vehicle.gravity_m_s2]))
+        thrust = self.px4.thrust if self.cascade == "px4" else self.thesis.thrust
+        landed = self.land_detector.update(t_s, self.params, True, thrust, state.quad_velocity, state.quad_body_rate,
+                                           f_spec, descending)
+        if landed and self._touching(state) or (landed and self.ground_z_m is None):
+            self.landed = True
+            self._landed_since = t_s
+            self.thesis.reset()
+            self.px4.reset()
+            events.append(Event(SEV_INFO, "Landing detected"))
+
+    def _limits(self) -> SmoothingLimits:
+        p = self.params
+        cruise = self._speed_override or self.mission.speed_m_s if self.mode == "MISSION" else self._speed_override
+        return SmoothingLimits(min(cruise or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"]), p["MPC_Z_V_AUTO_UP"],
+                               p["MPC_Z_V_AUTO_DN"], p["MPC_ACC_HOR"], p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"],
+                               p["MPC_JERK_AUTO"])
+
+    def _auto_yaw(self, dt: float, state, target_yaw: float, towards: np.ndarray | None) -> tuple[float, float]:
+        """Heading setpoint moved towards ``target_yaw`` (NaN: face ``towards``) at most MPC_YAWRAUTO_MAX."""
+        r = np.asarray(state.quad_position, dtype=float)
+        if not math.isfinite(target_yaw) and towards is not None and math.hypot(*(towards[0:2] - r[0:2])) > 2.0:
+            target_yaw = math.atan2(towards[1] - r[1], towards[0] - r[0])
+        if not math.isfinite(target_yaw):
+            return self._yaw_sp, 0.0
+        rate = math.radians(self.params["MPC_YAWRAUTO_MAX"])
+        err = math.remainder(target_yaw - self._yaw_sp, 2 * math.pi)
+        step = max(-rate * dt, min(rate * dt, err))
+        self._yaw_sp = math.remainder(self._yaw_sp + step, 2 * math.pi)
+        return self._yaw_sp, (step / dt if dt > 0 else 0.0) if abs(err) > rate * dt else 0.0
+
+    def _auto_setpoint(self, t_s: float, dt: float, state, events: list):
+        """(pos, vel, acc, yaw, yawspeed) of the autonomous task; NaN where uncontrolled."""
+        nan3 = np.full(3, np.nan)
+        r = np.asarray(state.quad_position, dtype=float)
+        lim = self._limits()
+        task = self._task
+        yaw_target = self._hold_yaw
+        if task == "takeoff":
+            lim = SmoothingLimits(lim.speed_xy_m_s, self.params["MPC_TKO_SPEED"], lim.speed_down_m_s,
+                                  lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
+            if abs(r[2] - self._takeoff_target_z) < 0.1 or self.smoother.position[2] <= self._takeoff_target_z + 1e-6 \
+                    and abs(r[2] - self._takeoff_target_z) < 0.3:
+                self._enter("HOLD", t_s, state)
+                self._target = np.array([self._target[0], self._target[1], self._takeoff_target_z])
+                self._target[0:2] = self.smoother.position[0:2]
+                events.append(Event(SEV_INFO, "Takeoff complete, holding"))
+                task = "hold"
+        nav = None
+        if task == "mission":
+            nav = self.mission.step(t_s, r, self.home, self.params)
+            if nav.kind == "rtl":
+                self._enter("RTL", t_s, state)
+                task = "rtl"
+            else:
+                self._target = nav.target
+                yaw_target = nav.yaw_rad
+                if math.isfinite(nav.climb_speed_m_s):
+                    lim = SmoothingLimits(lim.speed_xy_m_s, nav.climb_speed_m_s, lim.speed_down_m_s,
+                                          lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
+        if task == "rtl":
+            nav = self.rtl.step(t_s, r, self.params)
+            self._target = nav.target
+            yaw_target = math.nan
+        if task == "land" or (nav is not None and nav.kind == "land"):
+            return self._land_setpoint(state)
+        if task == "orbit" and self._orbit is not None:
+            pos, vel, acc, yaw = self._orbit.setpoint(dt)
+            if float(np.linalg.norm(self.smoother.position - pos)) > 0.5:     # get onto the circle first
+                p, v, a = self.smoother.update(dt, pos, lim)
+                y, ys = self._auto_yaw(dt, state, yaw, None)
+                return p, v, a, y, ys
+            self.smoother.reset(pos, vel)
+            y, ys = self._auto_yaw(dt, state, yaw, None)
+            return pos, vel, acc, y, ys
+        if self._liftoff_s > -math.inf and t_s - self._liftoff_s < TAKEOFF_RAMP_S:
+            k = max((t_s - self._liftoff_s) / TAKEOFF_RAMP_S, 0.1)
+            lim = SmoothingLimits(lim.speed_xy_m_s, lim.speed_up_m_s * k, lim.speed_down_m_s,
+                                  lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
+        p, v, a = self.smoother.update(dt, self._target, lim)
+        y, ys = self._auto_yaw(dt, state, yaw_target, self._target if task in ("mission", "rtl") else None)
+        return p, v, a, y, ys if task != "hold" or True else nan3
+
+    def _land_setpoint(self, state):
+        """AUTO.LAND: hold the horizontal position, descend at the altitude-dependent landing speed."""
+        p = self.params
+        alt = -float(state.quad_position[2])
+        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+        v_fast, v_slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
+        if alt <= a2:
+            vz = v_slow
+        elif alt >= a1 or a1 <= a2:
+            vz = v_fast
+        else:
+            vz = v_slow + (v_fast - v_slow) * (alt - a2) / (a1 - a2)
+        pos = np.array([self._target[0], self._target[1], np.nan])
+        vel = np.array([np.nan, np.nan, vz])
+        return pos, vel, np.full(3, np.nan), self._hold_yaw, 0.0
+
+    def _offboard_setpoint(self, dt: float, state):
+        sp = self.setpoint
+        yaw, yawspeed = math.nan, 0.0
+        if math.isfinite(sp.yaw_rad):
+            yaw = sp.yaw_rad
+            yawspeed = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
+        elif math.isfinite(sp.yaw_rate_rad_s):
+            yawspeed = sp.yaw_rate_rad_s
+        else:
+            yaw = self._hold_yaw
+        return sp.position, sp.velocity, sp.acceleration, yaw, yawspeed
+
+    def _control(self, t_s: float, dt: float, state, events: list) -> np.ndarray:
+        path = "position"
+        if self.mode == "OFFBOARD" and self.setpoint is not None:
+            path = self.setpoint.kind
+        if path != self._path:
+            self.thesis.reset()
+            self.px4.position_control.reset()
+            self._path = path
+        tilt = None
+        up = None
+        if t_s - self._liftoff_s < TAKEOFF_RAMP_S:
+            up = max(self.params["MPC_Z_VEL_MAX_UP"] * (t_s - self._liftoff_s) / TAKEOFF_RAMP_S, 0.2)
+        if path == "actuator":
+            rpm = np.clip(self.setpoint.rpm, self.vehicle.rpm_min, self.vehicle.rpm_max)
+            self.px4.thrust = output_mapping.thrust_N_to_normalized(
+                float(np.sum(self.vehicle.k_t_N_per_rpm2 * rpm ** 2)), self.vehicle)
+            self.thesis.thrust = self.px4.thrust
+        elif path == "attitude":
+            sp = self.setpoint
+            if self.cascade == "thesis":
+                rpm = self.thesis.attitude(dt, state, sp.quaternion, sp.body_rate_rad_s, sp.thrust)
+            elif sp.quaternion is None:
+                rpm = self.px4.rates(dt, state, sp.body_rate_rad_s, sp.thrust)
+            else:
+                rpm = self.px4.attitude(dt, state, sp.quaternion, sp.thrust, float(sp.body_rate_rad_s[2]))
+        elif self.cascade == "thesis" and (self.mode == "OFFBOARD" or self._task in ("hold", "takeoff", "land")):
+            rpm, out = self.thesis.position(t_s, state, self._thesis_reference(t_s, state))
+            self._thesis_transitions(t_s, state, events)
+            self.last_output = dict(out, path=path)
+            return rpm
+        else:
+            if self.mode == "OFFBOARD":
+                pos, vel, acc, yaw, ys = self._offboard_setpoint(dt, state)
+            else:
+                pos, vel, acc, yaw, ys = self._auto_setpoint(t_s, dt, state, events)
+            if self.cascade == "thesis":
+                zero = np.zeros(3)
+                r = np.asarray(state.quad_position, dtype=float)
+                ref = {"position": np.where(np.isnan(pos), r, pos), "velocity": np.nan_to_num(vel),
+                       "acceleration": np.nan_to_num(acc), "jerk": zero, "snap": zero,
+                       "yaw_rad": yaw if math.isfinite(yaw) else self._hold_yaw, "yaw_rate_rad_s": ys,
+                       "maneuvering": False}
+                rpm, _ = self.thesis.position(t_s, state, ref)
+            else:
+                rpm = self.px4.position(dt, state, pos, vel, acc, yaw, ys, tilt_max_deg=tilt, speed_up_max=up)
+        self.last_output = {"rpm": rpm, "path": path}
+        return rpm
+
+    # the thesis cascade's references for HOLD / TAKEOFF / LAND / OFFBOARD (as before the PX4 cascade)
+    def _thesis_reference(self, t_s: float, state) -> dict:
+        zero = np.zeros(3)
+        if self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint):
+            sp = self.setpoint
+            r = np.asarray(state.quad_position, dtype=float)
+            pos = np.where(np.isnan(sp.position), r, sp.position)
+            vel = np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
+            acc = np.where(np.isnan(sp.acceleration), 0.0, sp.acceleration)
+            if math.isfinite(sp.yaw_rad):
+                self._yaw_ref = sp.yaw_rad
+                yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
+            elif math.isfinite(sp.yaw_rate_rad_s):
+                self._yaw_ref = math.remainder(self._yaw_ref + sp.yaw_rate_rad_s / self.rate_hz, 2 * math.pi)
+                yaw_rate = sp.yaw_rate_rad_s
+            else:
+                yaw_rate = 0.0
+            return {"position": pos, "velocity": vel, "acceleration": acc, "jerk": zero, "snap": zero,
+                    "yaw_rad": self._yaw_ref, "yaw_rate_rad_s": yaw_rate, "maneuvering": False}
+        pos = self._target.copy() if self._task == "hold" else self._hold.copy()
+        vel = zero.copy()
+        if self._task == "land":
+            speed = self.params["MPC_LAND_SPEED"]
+            pos[2] = self._land_start_z + speed * (t_s - self.mode_entered_s)
+            vel[2] = speed
+        elif self._task == "takeoff":
+            speed = self.params["MPC_TKO_SPEED"]
+            z = self._hold[2] - speed * (t_s - self.mode_entered_s)
+            if z > self._takeoff_target_z:
+                pos[2], vel[2] = z, -speed
+            else:
+                pos[2] = self._takeoff_target_z
+        return {"position": pos, "velocity": vel, "acceleration": zero, "jerk": zero, "snap": zero,
+                "yaw_rad": self._hold_yaw, "maneuvering": False}
+
+    def _thesis_transitions(self, t_s: float, state, events: list) -> None:
+        if self._task == "takeoff" and float(state.quad_position[2]) <= self._takeoff_target_z + 0.1:
+            self._enter("HOLD", t_s, state)
+            self._target[2] = self._hold[2] = self._takeoff_target_z
+            events.append(Event(SEV_INFO, "Takeoff complete, holding"))
