@@ -66,7 +66,7 @@ P_GROUND = 44        # 1: ground contact enabled
 P_GZ = 45            # NED z of the ground plane [m]
 P_GEAR_K, P_GEAR_B = 46, 47       # per-foot normal stiffness [N/m] and damping [N s/m]
 P_GEAR_H, P_GEAR_W = 48, 49       # feet at (+-w, +-w, h) in the quadrotor body frame [m]
-P_MU, P_VEPS = 50, 51             # Coulomb friction coefficient, regularisation speed [m/s]
+P_MU, P_CFR = 50, 51              # Coulomb friction coefficient, largest friction slope [N s/m]
 P_PL_R, P_PL_K, P_PL_B = 52, 53, 54   # payload bottom below its CoM [m], stiffness, damping
 P_CAB = 56           # cables: l0, k, b, r_Q^{qN} (3), r_P^{pN} (3)
 CAB_STRIDE = 9
@@ -106,7 +106,7 @@ def pack_parameters(vehicle: VehicleParams, config: PlantConfig, settling: bool 
         p[P_GZ] = config.ground_z_m
         p[P_GEAR_K], p[P_GEAR_B] = config.gear_stiffness_N_per_m, config.gear_damping_N_s_per_m
         p[P_GEAR_H], p[P_GEAR_W] = config.gear_height_m, config.gear_half_width_m
-        p[P_MU], p[P_VEPS] = config.ground_friction_coefficient, config.friction_speed_m_s
+        p[P_MU], p[P_CFR] = config.ground_friction_coefficient, config.friction_damping_N_s_per_m
         p[P_PL_R] = config.payload_bottom_m
         p[P_PL_K], p[P_PL_B] = config.payload_contact_stiffness_N_per_m, config.payload_contact_damping_N_s_per_m
     for i, c in enumerate(vehicle.cables):
@@ -196,21 +196,25 @@ def _cable(x, p, o, strict, a00, a01, a02, a10, a11, a12, a20, a21, a22,
 
 
 @njit(cache=True, inline="always")
-def _contact_force(depth, depth_rate, vx, vy, k, b, mu, veps):
-    """Ground reaction on one contact point (NED): spring-damper normal force and regularised Coulomb friction.
+def _contact_force(depth, depth_rate, vx, vy, k, b, mu, cfr):
+    """Ground reaction on one contact point (NED): spring-damper normal force and Coulomb friction.
 
     ``depth`` [m] is how far the point is below the ground plane (> 0 in contact),
     ``depth_rate`` its rate, ``vx, vy`` its horizontal velocity. The normal force
-    ``N = max(0, k depth + b depth_rate)`` pushes up (-z); friction
-    ``-mu N v_t / sqrt(|v_t|^2 + veps^2)`` opposes sliding (Coulomb's law, smoothed
-    below ``veps`` so that the integrator sees no discontinuity). Returns ``(fx, fy, fz)``.
+    ``N = max(0, k depth + b depth_rate)`` pushes up (-z); friction opposes sliding
+    with magnitude ``min(mu N, cfr |v_t|)``: Coulomb's law, and below the speed
+    ``mu N / cfr`` a viscous stick of slope ``cfr`` (bounded, so that the explicit
+    integrator stays stable however hard the impact). Returns ``(fx, fy, fz)``.
     """
     if depth <= 0.0:
         return 0.0, 0.0, 0.0
     n = k * depth + b * depth_rate
     if n <= 0.0:
         return 0.0, 0.0, 0.0
-    s = mu * n / math.sqrt(vx * vx + vy * vy + veps * veps)
+    v = math.sqrt(vx * vx + vy * vy)
+    if v * cfr <= mu * n:
+        return -cfr * vx, -cfr * vy, -n
+    s = mu * n / v
     return -s * vx, -s * vy, -n
 
 
@@ -248,7 +252,7 @@ def _gear_wrench(x, p, a00, a01, a02, a10, a11, a12, a20, a21, a22, wqx, wqy, wq
         vx = x[VQ] + a00 * cx + a01 * cy + a02 * cz
         vy = x[VQ + 1] + a10 * cx + a11 * cy + a12 * cz
         vz = x[VQ + 2] + a20 * cx + a21 * cy + a22 * cz
-        ffx, ffy, ffz = _contact_force(depth, vz, vx, vy, p[P_GEAR_K], p[P_GEAR_B], p[P_MU], p[P_VEPS])
+        ffx, ffy, ffz = _contact_force(depth, vz, vx, vy, p[P_GEAR_K], p[P_GEAR_B], p[P_MU], p[P_CFR])
         fx += ffx
         fy += ffy
         fz += ffz
@@ -382,7 +386,7 @@ def _rhs(t, x, p, u, dx):
             mcqy += gmy
             mcqz += gmz
             pfx, pfy, pfz = _contact_force(x[RP + 2] + p[P_PL_R] - p[P_GZ], x[VP + 2], x[VP], x[VP + 1],
-                                           p[P_PL_K], p[P_PL_B], p[P_MU], p[P_VEPS])
+                                           p[P_PL_K], p[P_PL_B], p[P_MU], p[P_CFR])
             fpx += pfx
             fpy += pfy
             fpz += pfz
@@ -621,7 +625,8 @@ def reference_contact_force(depth: float, depth_rate: float, v_xy: np.ndarray, k
     n = k * depth + b * depth_rate
     if n <= 0.0:
         return out
-    out[0:2] = -p[P_MU] * n * v_xy / math.sqrt(float(v_xy @ v_xy) + p[P_VEPS] ** 2)
+    v = math.sqrt(float(v_xy @ v_xy))
+    out[0:2] = -p[P_CFR] * v_xy if v * p[P_CFR] <= p[P_MU] * n else -p[P_MU] * n * v_xy / v
     out[2] = -n
     return out
 
@@ -778,6 +783,18 @@ def cable_rate_bound(vehicle: VehicleParams) -> float:
     return max(beta, math.sqrt(omega2), 1.0)
 
 
+def contact_rate_bound(vehicle: VehicleParams, config: PlantConfig) -> float:
+    """Upper bound [1/s] on the contact modes' eigenvalues (normal spring-damper, friction slope, rocking)."""
+    mq, mp = vehicle.quad_mass_kg, vehicle.payload_mass_kg
+    jq = min(vehicle.quad_inertia_kg_m2)
+    k, b, c = config.gear_stiffness_N_per_m, config.gear_damping_N_s_per_m, config.friction_damping_N_s_per_m
+    arm2 = config.gear_half_width_m ** 2 * 2 + config.gear_height_m ** 2
+    rates = [math.sqrt(4 * k / mq), 4 * b / mq, 4 * c / mq, math.sqrt(4 * k * arm2 / jq), 4 * (b + c) * arm2 / jq,
+             math.sqrt(config.payload_contact_stiffness_N_per_m / mp), config.payload_contact_damping_N_s_per_m / mp,
+             c / mp]
+    return max(rates)
+
+
 def linearised_eigenvalues(x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Eigenvalues of the finite-difference Jacobian of the compiled RHS at state ``x``, inputs ``u``."""
     f0, f1 = np.zeros(NX), np.zeros(NX)
@@ -842,7 +859,11 @@ class Plant:
         self.reset()
         # RK4 is stable for |lambda h| below ~2.8: take 2 / max|lambda| of the linearised hover as the cap,
         # so stiffer vehicles (e.g. several cables on a light payload) get a smaller physics step
-        lam = float(np.abs(linearised_eigenvalues(self._x, self._p, self._u)).max())
+        p_air = self._p.copy()
+        p_air[P_GROUND] = 0.0          # the hover linearisation without contact; contact modes bounded apart
+        lam = float(np.abs(linearised_eigenvalues(self._x, p_air, self._u)).max())
+        if config.ground_z_m is not None:
+            lam = max(lam, contact_rate_bound(vehicle, config))
         if self._p[P_LAG] > 0.5:          # rotor lag poles -1/tau (the hover linearisation sees one direction)
             lam = max([lam] + [1.0 / tau for tau in (vehicle.motor_tau_up_s, vehicle.motor_tau_down_s) if tau > 0])
         #: physics step actually used by the fixed-step mode [s] (<= config.physics_dt_s)

@@ -95,8 +95,10 @@ class PlantConfig:
         Payload contact (0.4 kg sinks 0.2 mm at rest).
     ground_friction_coefficient : float
         Coulomb friction coefficient of both bodies on the ground.
-    friction_speed_m_s : float
-        Sliding speed below which friction is smoothed (regularised Coulomb).
+    friction_damping_N_s_per_m : float
+        Largest slope of the friction force [N s/m]: below the sliding speed
+        ``mu N / c`` friction is viscous (a creeping stick), so that the
+        explicit integrator stays stable at any normal force.
     """
 
     integrator: str = "rk4"
@@ -116,12 +118,12 @@ class PlantConfig:
     gear_height_m: float = 0.30
     gear_half_width_m: float = 0.20
     gear_stiffness_N_per_m: float = 2.0e4
-    gear_damping_N_s_per_m: float = 80.0
+    gear_damping_N_s_per_m: float = 60.0
     payload_bottom_m: float = 0.05
     payload_contact_stiffness_N_per_m: float = 2.0e4
     payload_contact_damping_N_s_per_m: float = 60.0
     ground_friction_coefficient: float = 0.5
-    friction_speed_m_s: float = 0.01
+    friction_damping_N_s_per_m: float = 100.0
 
     def __post_init__(self) -> None:
         if self.integrator not in INTEGRATORS:
@@ -158,7 +160,7 @@ class PlantConfig:
                 raise ValueError(f"PlantConfig.ground_z_m: must be None or a finite number, got {gz!r}")
             object.__setattr__(self, "ground_z_m", float(gz))
         for name in ("gear_height_m", "gear_half_width_m", "gear_stiffness_N_per_m", "payload_contact_stiffness_N_per_m",
-                     "friction_speed_m_s"):
+                     "friction_damping_N_s_per_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"PlantConfig.{name}: must be a finite number > 0, got {v!r}")
