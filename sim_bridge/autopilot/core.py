@@ -551,13 +551,12 @@ class EmulatedAutopilot:
         if task == "takeoff":
             lim = SmoothingLimits(lim.speed_xy_m_s, self.params["MPC_TKO_SPEED"], lim.speed_down_m_s,
                                   lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
-            if abs(r[2] - self._takeoff_target_z) < 0.1 or self.smoother.position[2] <= self._takeoff_target_z + 1e-6 \
-                    and abs(r[2] - self._takeoff_target_z) < 0.3:
-                self._enter("HOLD", t_s, state)
-                self._target = np.array([self._target[0], self._target[1], self._takeoff_target_z])
-                self._target[0:2] = self.smoother.position[0:2]
+            if (abs(self.smoother.position[2] - self._takeoff_target_z) < 0.05
+                    and abs(r[2] - self._takeoff_target_z) < self.params["NAV_MC_ALT_RAD"]):
+                # the virtual setpoint arrived and the vehicle is close: HOLD there (the trajectory goes on smoothly)
+                self.mode, self._task, task = "HOLD", "hold", "hold"
+                self.mode_entered_s = t_s
                 events.append(Event(SEV_INFO, "Takeoff complete, holding"))
-                task = "hold"
         nav = None
         if task == "mission":
             nav = self.mission.step(t_s, r, self.home, self.params)

@@ -10,12 +10,14 @@ and the jerk to MPC_JERK_AUTO, braking so as to stop at the target. The
 position controller then receives position, velocity and acceleration of
 that virtual setpoint (feed-forward).
 
-This module is slungload's own, simpler generator with the same limits and
-inputs (not PX4's code): per tick the desired velocity points at the target
-with the braking speed ``sqrt(a d)`` (half the kinematic limit, which leaves
-room for the jerk-limited acceleration to follow), capped at the cruise
-speed; the acceleration moves towards ``(v_des - v) / tau`` (``tau = a / j``)
-by at most ``j dt`` and is capped at the acceleration limit.
+This module is slungload's own generator with the same limits and inputs
+(not PX4's code): a *carrot* moves towards the target at the cruise speed
+(horizontal and vertical limits apart) and stops on it; the setpoint follows
+the carrot through a critically damped third-order filter, per axis
+``(w / (s + w))^3``, with ``w`` the largest that keeps the peak acceleration
+(0.271 v w for a speed step v) and jerk (0.231 v w^2) within the limits. The
+filter's impulse response is positive with unit integral, so the setpoint is
+a weighted average of past carrot positions: it never overshoots a target.
 """
 from __future__ import annotations
 
@@ -36,50 +38,73 @@ class SmoothingLimits:
     jerk_m_s3: float = 4.0             # MPC_JERK_AUTO
 
 
+#: peak acceleration and jerk of (w / (s + w))^3 following a unit speed step, per w and w^2
+_ACC_PEAK = 2.0 * math.exp(-2.0)
+_JERK_PEAK = math.exp(-(2.0 - math.sqrt(2.0))) * ((2.0 - math.sqrt(2.0)) - (2.0 - math.sqrt(2.0)) ** 2 / 2.0)
+
+
+def filter_bandwidth(speed: float, acc: float, jerk: float) -> float:
+    """Largest ``w`` [rad/s] of the third-order filter whose response to a ``speed`` step respects the limits."""
+    v = max(speed, 1e-6)
+    return min(acc / (_ACC_PEAK * v), math.sqrt(jerk / (_JERK_PEAK * v)))
+
+
 class PositionSmoother:
     """Virtual setpoint (position, velocity, acceleration) moving towards a target under the limits."""
 
     def __init__(self):
-        self.position = np.zeros(3)
-        self.velocity = np.zeros(3)
-        self.acceleration = np.zeros(3)
+        self._x = np.zeros((3, 3))          # filter stages 1..3 (rows), axes (columns)
+        self._carrot = np.zeros(3)
+        self._w = np.array([1.0, 1.0, 1.0])
 
-    def reset(self, position, velocity=(0.0, 0.0, 0.0)) -> None:
-        self.position = np.array(position, dtype=float)
-        self.velocity = np.array(velocity, dtype=float)
-        self.acceleration = np.zeros(3)
+    @property
+    def position(self) -> np.ndarray:
+        return self._x[2].copy()
 
-    def update(self, dt: float, target, lim: SmoothingLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def velocity(self) -> np.ndarray:
+        return self._w * (self._x[1] - self._x[2])
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        return self._w ** 2 * (self._x[0] - 2.0 * self._x[1] + self._x[2])
+
+    def reset(self, position, velocity=(0.0, 0.0, 0.0), lim: "SmoothingLimits | None" = None) -> None:
+        """Start at ``position`` moving at ``velocity`` with zero acceleration."""
+        lim = lim or SmoothingLimits()
+        p = np.array(position, dtype=float)
+        v = np.array(velocity, dtype=float)
+        self._w = self._bandwidths(lim)
+        self._x[2] = p
+        self._x[1] = p + v / self._w
+        self._x[0] = p + 2.0 * v / self._w
+        self._carrot = self._x[0].copy()
+
+    @staticmethod
+    def _bandwidths(lim: "SmoothingLimits") -> np.ndarray:
+        wxy = filter_bandwidth(lim.speed_xy_m_s, lim.acc_xy_m_s2, lim.jerk_m_s3)
+        wz = filter_bandwidth(max(lim.speed_up_m_s, lim.speed_down_m_s), min(lim.acc_up_m_s2, lim.acc_down_m_s2),
+                              lim.jerk_m_s3)
+        return np.array([wxy, wxy, wz])
+
+    def update(self, dt: float, target, lim: "SmoothingLimits") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance by ``dt`` towards ``target`` (3,), NED; returns (position, velocity, acceleration)."""
         tgt = np.asarray(target, dtype=float)
-        d = tgt - self.position
-        v_des = np.zeros(3)
+        d = tgt - self._carrot
         dxy = math.hypot(d[0], d[1])
-        if dxy > 1e-9:
-            s = min(lim.speed_xy_m_s, math.sqrt(lim.acc_xy_m_s2 * dxy))
-            v_des[0:2] = d[0:2] / dxy * s
-        if abs(d[2]) > 1e-9:
-            up = d[2] < 0.0
-            a = lim.acc_up_m_s2 if up else lim.acc_down_m_s2
-            s = min(lim.speed_up_m_s if up else lim.speed_down_m_s, math.sqrt(a * abs(d[2])))
-            v_des[2] = math.copysign(s, d[2])
-        j = lim.jerk_m_s3
-        for axes, a_max in ((slice(0, 2), lim.acc_xy_m_s2), (slice(2, 3), max(lim.acc_up_m_s2, lim.acc_down_m_s2))):
-            tau = max(a_max / j, 1e-3)
-            a_des = (v_des[axes] - self.velocity[axes]) / tau
-            n = float(np.linalg.norm(a_des))
-            if n > a_max:
-                a_des *= a_max / n
-            da = a_des - self.acceleration[axes]
-            n = float(np.linalg.norm(da))
-            if n > j * dt:
-                da *= j * dt / n
-            self.acceleration[axes] += da
-        self.velocity += self.acceleration * dt
-        self.position += self.velocity * dt
-        # arrived: snap (avoids a creeping approach)
-        if float(np.linalg.norm(tgt - self.position)) < 0.01 and float(np.linalg.norm(self.velocity)) < 0.05:
-            self.position = tgt.copy()
-            self.velocity[:] = 0.0
-            self.acceleration[:] = 0.0
-        return self.position.copy(), self.velocity.copy(), self.acceleration.copy()
+        step_xy = lim.speed_xy_m_s * dt
+        if dxy <= step_xy:
+            self._carrot[0:2] = tgt[0:2]
+        else:
+            self._carrot[0:2] += d[0:2] / dxy * step_xy
+        step_z = (lim.speed_up_m_s if d[2] < 0 else lim.speed_down_m_s) * dt
+        self._carrot[2] = tgt[2] if abs(d[2]) <= step_z else self._carrot[2] + math.copysign(step_z, d[2])
+        w = self._w = self._bandwidths(lim)
+        n = max(1, int(math.ceil(float(np.max(w)) * dt / 0.05)))
+        h = dt / n
+        x = self._x
+        for _ in range(n):
+            x[0] += w * h * (self._carrot - x[0])
+            x[1] += w * h * (x[0] - x[1])
+            x[2] += w * h * (x[1] - x[2])
+        return self.position, self.velocity, self.acceleration
