@@ -10,12 +10,14 @@ Run the quadrotor-slung-load plant behind an emulated PX4 autopilot on MAVLink.
 Defaults are those of PX4 SITL: the vehicle sends to udp 127.0.0.1:14540 from
 local port 14580 (so a client on udpin://0.0.0.0:14540, e.g. MAVSDK, connects
 with no options) and to the ground-station port 14550 from 18570 (QGroundControl).
-The vehicle starts airborne, armed and in HOLD at --altitude with the payload at
-rest; LAND descends at MPC_LAND_SPEED until the payload reaches the ground.
+The vehicle boots like PX4 SITL: on the ground at home, disarmed, the payload
+resting on the ground under it (--start air: airborne, armed, HOLD at
+--altitude with the payload hanging at rest). The autopilot is PX4's
+multicopter cascade with PX4's parameters (--autopilot thesis: the thesis's).
 
 examples:
   slungload serve
-  slungload serve --speed 4 --altitude 5
+  slungload serve --speed 4 --start air --altitude 5
   slungload serve --listen udpin://0.0.0.0:14560 --no-gcs --signing-key KEYFILE
 """
 
@@ -35,7 +37,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ground-station link (default udpout://127.0.0.1:14550?local_port=18570)")
     p.add_argument("--no-gcs", action="store_true", help="no ground-station link")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="run X times faster than real time")
-    p.add_argument("--altitude", type=float, default=10.0, metavar="M", help="start altitude above home [m]")
+    p.add_argument("--start", choices=("ground", "air"), default="ground",
+                   help="boot on the ground, disarmed (default, like PX4 SITL) or airborne, armed, HOLD at --altitude")
+    p.add_argument("--altitude", type=float, default=10.0, metavar="M", help="start altitude above home with --start air [m]")
+    p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
+                   help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key: 64 hex digits or a key file")
     p.add_argument("--camera-rate", type=float, default=50.0, metavar="HZ", help="payload camera frame rate")
@@ -103,7 +109,8 @@ def build(args) -> tuple["object", "object"]:
         camera_dropout_probability=args.camera_dropout, camera_seed=args.seed,
         payload_relative_velocity_m_s=tuple(float(v) for v in args.swing),
         quad_velocity_m_s=tuple(float(v) for v in args.velocity), initial_state_on_offboard=args.start_on_offboard,
-        params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog)
+        params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog,
+        start=args.start, autopilot=args.autopilot)
     return vehicle, config
 
 
@@ -136,7 +143,8 @@ def run(args) -> int:
         signing = " (MAVLink 2 signing on)" if config.signing_key else ""
         print(f"slungload vehicle: system {config.system_id} component {config.component_id}, "
               f"PX4-like quadrotor with a {vehicle_params.payload_mass_kg:g} kg slung payload, "
-              f"HOLD at {config.altitude_m:g} m, speed x{config.speed:g}{signing}", flush=True)
+              + (f"HOLD at {config.altitude_m:g} m" if config.start == "air" else "on the ground, disarmed")
+              + f", {config.autopilot} autopilot, speed x{config.speed:g}{signing}", flush=True)
         for url in config.links:
             print(f"  link: {url}", flush=True)
         if not (args.listen or args.connect):

@@ -8,9 +8,14 @@ MAV_AUTOPILOT_PX4, and talks on one or more links at once (by default the two
 PX4 SITL links: offboard API on udp 14540 sent from 14580, ground station on
 udp 14550 sent from 18570).
 
-Start of a flight: airborne, armed, HOLD, at ``altitude_m`` above home (NED
-z = -altitude) with the payload hanging at rest (Algorithm 3 hover settling),
+Start of a flight (``VehicleConfig.start``): "ground" (default, like PX4
+SITL) at home on the ground, disarmed, the payload resting on the ground
+under the vehicle with the cable slack, LOCAL_POSITION origin at home; or
+"air": airborne, armed, HOLD, at ``altitude_m`` above home (NED z =
+-altitude) with the payload hanging at rest (Algorithm 3 hover settling),
 like the thesis's flights that begin from a manually reached hover (sec. 5.1).
+The plant has ground contact (the ground plane at home), so landing,
+take-off and falling are physics.
 
 Clock: ``speed`` times real time (default 1), or ``lockstep=True``, where the
 vehicle only advances when :meth:`SimVehicle.advance` is awaited (tests).
@@ -107,6 +112,12 @@ class VehicleConfig:
         tlog of the first link.
     rates_hz : mapping or None
         Overrides of :data:`DEFAULT_RATES_HZ`.
+    start : {"ground", "air"}
+        "ground" (default, like PX4 SITL): at home on the ground, disarmed,
+        the payload resting on the ground under the vehicle, cable slack.
+        "air": airborne, armed, HOLD at ``altitude_m`` with the payload hanging at rest.
+    autopilot : {"px4", "thesis"}
+        The emulated autopilot's cascade: PX4's (default) or the thesis's Table 3.2 cascade.
     """
 
     links: tuple[str, ...] = (DEFAULT_OFFBOARD_URL, DEFAULT_GCS_URL)
@@ -131,8 +142,14 @@ class VehicleConfig:
     gains_path: str | None = None
     tlog_path: str | None = None
     rates_hz: Mapping[str, float] | None = None
+    start: str = "ground"
+    autopilot: str = "px4"
 
     def __post_init__(self):
+        if self.start not in ("ground", "air"):
+            raise ValueError(f"VehicleConfig.start must be 'ground' or 'air', got {self.start!r}")
+        if self.autopilot not in ("px4", "thesis"):
+            raise ValueError(f"VehicleConfig.autopilot must be 'px4' or 'thesis', got {self.autopilot!r}")
         if isinstance(self.links, str):
             object.__setattr__(self, "links", (self.links,))
         for name in ("altitude_m", "speed", "rate_hz"):
@@ -187,9 +204,16 @@ class SimVehicle:
         cfg = self.config
         self.params = ParamStore({"SLG_CAM_RATE": cfg.camera_rate_hz, "SLG_CAM_NOISE": cfg.camera_noise_std_tan,
                                   "SLG_CAM_DROP": cfg.camera_dropout_probability, **dict(cfg.params)})
-        self.plant = Plant(vehicle, cfg.plant_config)
+        from companion.geo import GeoReference
+        from sim_bridge.plant_config import PlantConfig
+        pcfg = cfg.plant_config if cfg.plant_config is not None else PlantConfig()
+        if pcfg.ground_z_m is None:     # the ground at home: the quadrotor's CoM is at z = 0 standing on it
+            pcfg = pcfg.replace(ground_z_m=pcfg.gear_height_m)
+        self.plant = Plant(vehicle, pcfg)
         gains = ControllerGains.from_toml(cfg.gains_path)
-        self.autopilot = EmulatedAutopilot(vehicle, self.params, gains, rate_hz=cfg.rate_hz)
+        self.autopilot = EmulatedAutopilot(vehicle, self.params, gains, rate_hz=cfg.rate_hz, cascade=cfg.autopilot,
+                                           home=GeoReference(*cfg.home), ground_z_m=pcfg.ground_z_m,
+                                           gear_height_m=pcfg.gear_height_m, gear_half_width_m=pcfg.gear_half_width_m)
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(cfg.rates_hz or {})
         unknown = set(rates) - set(DEFAULT_RATES_HZ)
@@ -226,8 +250,16 @@ class SimVehicle:
 
     # --------------------------------------------------------------- lifecycle
     def reset(self) -> None:
-        """Start state: airborne, armed, HOLD at ``altitude_m``, payload at rest."""
+        """Start state: on the ground, disarmed (``start="ground"``), or airborne, armed, HOLD at ``altitude_m``."""
         cfg = self.config
+        if cfg.start == "ground":
+            self.plant.reset_on_ground()
+            self.autopilot.reset(0.0, self.plant.state, armed=False, landed=True)
+            self.time_s = 0.0
+            self.mode_history.append((self.time_s, self.autopilot.mode))
+            self._announced = (self.autopilot.mode, self.autopilot.armed)
+            self._v_prev = np.array(self.plant.state.quad_velocity)
+            return
         start = (0.0, 0.0, -float(cfg.altitude_m))
         # warm up the autopilot's integrators (its model mass is 0.9 of the truth, sec. 3.4.3)
         # by hovering before boot, so that the vehicle really holds its altitude from t = 0
@@ -409,11 +441,6 @@ class SimVehicle:
         t = self.time_s
         state = self.plant.state
         mode_before = ap.mode
-        if ap.takeoff_from_ground:
-            # no contact model: restart from a hover at the landing spot
-            ap.takeoff_from_ground = False
-            self.plant.reset(quad_position=np.array(state.quad_position))
-            state = self.plant.state
         try:
             rpm, events = ap.update(t, state)
         except Exception as exc:  # a controller bug must not stop the vehicle: hold the last command
@@ -424,7 +451,9 @@ class SimVehicle:
         if st is not None and not st["due"] and mode_before == "OFFBOARD":
             st["due"] = True              # OFFBOARD was accepted since the last tick
         restarted = False
-        if not ap.landed:
+        v_stepped = None
+        self.plant.motors_stopped = not ap.armed      # disarmed: rotors off, physics goes on (it falls)
+        if True:
             try:
                 self.plant.step(self.dt, rpm)
                 v_stepped = np.array(self.plant.state.quad_velocity)
@@ -439,13 +468,12 @@ class SimVehicle:
         self.tick_count += 1
         new_state = self.plant.state
         v = np.asarray(new_state.quad_velocity)
-        if ap.landed:
-            self.accel_m_s2 = np.zeros(3)
-        else:   # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
-            self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
+        # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
+        self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
         self._v_prev = v.copy()
         for ev in events:
-            self.statustext(ev.severity, ev.text)
+            if isinstance(ev, Event):     # MissionEvents are the mission protocol's (MISSION_CURRENT / _REACHED)
+                self.statustext(ev.severity, ev.text)
         self._announce_changes()
         if self._running:
             self._send_telemetry()

@@ -64,6 +64,7 @@ async def _read_until(proc, needle: str, lines: list[str], timeout_s: float) -> 
 async def _vehicle(port: int, key: bytes | None = None, **config):
     from sim_bridge.vehicle import SimVehicle, VehicleConfig
     config.setdefault("speed", 1.0)
+    config.setdefault("start", "air")       # the thesis's flights start from a hover (serve boots on the ground)
     v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), signing_key=key, **config))
     await v.start()
     return v
@@ -207,9 +208,9 @@ def test_fly_arm_and_land_end_to_end(tmp_path):
     """`fly --arm --land` against the simulated vehicle at 4x real time (real UDP sockets, the control
     task on the vehicle's clock): --arm is sent to the already armed vehicle (the thesis's flights start
     from a hover, and PX4 accepts arming an armed vehicle: ACCEPTED, nothing changes); after the schedule
-    LAND is commanded, the vehicle descends at MPC_LAND_SPEED until the payload reaches the ground plane
-    z = 0 (sim_bridge's landing rule: no contact model), reports MAV_LANDED_STATE_ON_GROUND in
-    EXTENDED_SYS_STATE and disarms, and fly exits 0 having seen both."""
+    LAND is commanded, the vehicle descends at MPC_LAND_SPEED, sets the payload down and then itself
+    (ground contact), PX4's land detector reports MAV_LANDED_STATE_ON_GROUND in EXTENDED_SYS_STATE,
+    COM_DISARM_LAND later it disarms, and fly exits 0 having seen both."""
     import json
 
     import numpy as np
@@ -250,15 +251,17 @@ def test_fly_arm_and_land_end_to_end(tmp_path):
     assert landed and not armed and landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
     assert "Landing detected" in texts and "Disarmed by landing" in texts
     # the descent: at MPC_LAND_SPEED (0.7 m/s) once the speed has settled (from 0.5 s after LAND
-    # to 0.5 s before touchdown), ending when the payload reaches the ground plane
+    # to 0.5 s before touchdown)
     land = [x for x in samples if x[1] == "LAND" and not x[5]]
     assert land, "the vehicle never flew in LAND"
-    t_land, t_touch = land[0][0], land[-1][0]
+    t_land = land[0][0]
+    t_touch = next(x[0] for x in land if x[2] > -0.01)      # the gear touches (CoM at home level)
     steady = np.array([x[3] for x in land if t_land + 0.5 <= x[0] <= t_touch - 0.5])
     assert len(steady) >= 5 and abs(float(np.median(steady)) - 0.7) < 0.05, steady
-    payload_z_landed = [x[4] for x in samples if x[5]]
-    assert payload_z_landed and 0.0 <= payload_z_landed[0] < 0.05, payload_z_landed[:3]
-    # detection is on the tick after the payload crossed z = 0 (at most one 10 ms tick of 0.7 m/s)
-    assert max(x[4] for x in samples if not x[5]) < 0.01
+    # landed: the quadrotor stands on its gear at home level (CoM z = 0), the payload lies on the ground
+    landed_samples = [x for x in samples if x[5]]
+    assert landed_samples and abs(landed_samples[0][2]) < 0.01, landed_samples[:3]
+    ground_z = vehicle_ground_z = 0.30 - 0.05      # PlantConfig: gear height 0.30 m, payload bottom 0.05 m
+    assert abs(landed_samples[0][4] - ground_z) < 0.01 and max(x[4] for x in samples) < vehicle_ground_z + 0.002
     metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 0 and metrics["final_mode"] == "LAND"

@@ -52,7 +52,7 @@ def test_mavsdk_offboard_step_and_failsafe():
     port = _free_udp_port()
 
     async def main():
-        vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=SPEED))
+        vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=SPEED, start="air"))
         await vehicle.start()
         try:
             config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)

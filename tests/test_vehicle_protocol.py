@@ -30,6 +30,7 @@ async def _setup(signing_key=None, client_key="same", **cfg):
     ck = signing_key if client_key == "same" else client_key
     client = await open_link("udpin://127.0.0.1:0", source_system=255, source_component=190, signing_key=ck)
     port = client.local_address[1]
+    cfg.setdefault("start", "air")      # these tests fly from an airborne hover (serve's default boots on the ground)
     v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=True,
                                         signing_key=signing_key, **cfg))
     await v.start()
@@ -215,7 +216,9 @@ def test_params_list_read_set_and_land_failsafe():
 
 
 def test_land_until_payload_touches_ground_then_disarm():
-    """NAV_LAND descends at MPC_LAND_SPEED (0.7 m/s); landed when the payload reaches z = 0; then disarmed."""
+    """NAV_LAND descends at MPC_LAND_SPEED (0.7 m/s) below MPC_LAND_ALT2; the payload is set down first, then
+    the vehicle; PX4's land detector declares the landing and COM_DISARM_LAND (2 s) later it disarms.
+    Both bodies then rest on the ground (contact physics, no freezing)."""
     async def main():
         v, c = await _setup(altitude_m=4.0)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
@@ -224,15 +227,19 @@ def test_land_until_payload_touches_ground_then_disarm():
         await v.advance(1.0)
         assert v.plant.state.quad_velocity[2] == pytest.approx(0.7, abs=0.05)
         assert v.plant.state.quad_position[2] - z0 == pytest.approx(0.7, abs=0.05)
-        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
-        assert v.plant.state.payload_position[2] == pytest.approx(0.0, abs=0.02)
-        await v.advance(1.1)
+        assert await v.run_until(lambda s: s.autopilot.landed, 15.0)
+        foot, bottom = v.plant.ground_clearance_m()
+        assert abs(foot) < 0.002 and abs(bottom) < 0.002          # both on the ground, within millimetres
+        t_landed = v.time_s
+        assert await v.run_until(lambda s: not s.autopilot.armed, 3.0)
+        assert v.time_s - t_landed == pytest.approx(v.params["COM_DISARM_LAND"], abs=0.02)
+        await v.advance(0.5)
         msgs = _drain(c)
         assert _of(msgs, "EXTENDED_SYS_STATE")[-1].landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
         assert not _of(msgs, "HEARTBEAT")[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
         z_landed = v.plant.state.quad_position[2]
         await v.advance(0.5)
-        assert v.plant.state.quad_position[2] == z_landed       # frozen on the ground
+        assert v.plant.state.quad_position[2] == pytest.approx(z_landed, abs=1e-4)   # at rest on its gear
         await v.stop(); c.close()
     _run(main())
 
@@ -361,7 +368,7 @@ def test_rearm_and_takeoff_after_landing():
     async def main():
         v, c = await _setup(altitude_m=2.0)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
-        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
+        assert await v.run_until(lambda s: s.autopilot.landed and not s.autopilot.armed, 15.0)
         _drain(c)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF))               # disarmed: denied
         c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))

@@ -163,6 +163,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
                          rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
                          params={"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S},
+                         start="air", autopilot="thesis",      # the thesis's setup: airborne, its own cascade
                          # a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)
                          initial_state_on_offboard=not is_schedule,
                          quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if not is_schedule else (0.0, 0.0, 0.0),
