@@ -30,11 +30,18 @@ PAYLOAD_VELOCITY_NAME = "PAYLOAD_V"
 
 #: Emulated firmware version (PX4 v1.13.3 official: the last with SET_ACTUATOR_CONTROL_TARGET).
 FLIGHT_SW_VERSION = (1 << 24) | (13 << 16) | (3 << 8) | 255
-CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+#: AUTOPILOT_VERSION.capabilities: PX4's set (mavlink_main.cpp, Mavlink::send_autopilot_capabilities) minus
+#: what this vehicle does not offer: MAVFTP (FTP; requests get a NAK), FLIGHT_TERMINATION.
+_P = mavlink2
+#: MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET, bit 10, which PX4 v1.13 reports (now RESERVED3 in common.xml).
+CAPABILITY_SET_ACTUATOR_TARGET = 1024
+CAPABILITIES = (_P.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | _P.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | _P.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | _P.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | _P.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | _P.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | _P.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | CAPABILITY_SET_ACTUATOR_TARGET | _P.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | _P.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | _P.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 #: Default telemetry rates [Hz] (PX4 onboard-link-like), changed by MAV_CMD_SET_MESSAGE_INTERVAL.
 DEFAULT_RATES_HZ: dict[str, float] = {
@@ -53,14 +60,19 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "SERVO_OUTPUT_RAW": 10.0,
     "VFR_HUD": 4.0,
     "DEBUG_VECT": 50.0,
+    "MISSION_CURRENT": 1.0,
 }
+
+#: Messages the vehicle sends only as replies or events, never as streams (SET_MESSAGE_INTERVAL: UNSUPPORTED).
+EVENT_MESSAGES = ("COMMAND_ACK", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC", "PING", "MESSAGE_INTERVAL",
+                  "MISSION_COUNT", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ITEM",
+                  "MISSION_ACK", "MISSION_ITEM_REACHED", "FILE_TRANSFER_PROTOCOL")
 
 #: STATUSTEXT.text length [characters]; longer texts go out in chunks (MAVLink 2 ``id``/``chunk_seq``).
 STATUSTEXT_CHUNK = 50
 
 _MAG_NED_GAUSS = np.array([0.21, 0.015, 0.43])   # earth field near the default home
 _E3 = np.array([0.0, 0.0, 1.0])
-_EARTH_RADIUS_M = 6378137.0
 
 
 class LinkSchedule:
@@ -71,6 +83,9 @@ class LinkSchedule:
         self.interval_s: dict[str, float | None] = {
             k: (1.0 / v if v > 0 else None) for k, v in rates_hz.items()}
         self.next_due: dict[str, float] = {k: 0.0 for k in rates_hz}
+        #: LANDING_TARGET goes out per camera frame: 0 = every frame, > 0 = at most every so many s, None = off
+        self.landing_target_interval_s: float | None = 0.0
+        self.landing_target_next_s = 0.0
 
     def due(self, t_s: float, force_heartbeat: bool = False) -> list[str]:
         """Names of the messages due at ``t_s``; advances their due times."""
@@ -86,9 +101,16 @@ class LinkSchedule:
 
 
 def statustext_chunks(text: str) -> list[bytes]:
-    """``text`` as ASCII in STATUSTEXT-sized chunks (at least one, possibly empty)."""
+    """``text`` as ASCII in STATUSTEXT-sized chunks (at least one).
+
+    A receiver knows the last chunk by its NUL padding (MAVLink STATUSTEXT ``chunk_seq``), so a
+    multi-chunk text whose length is a multiple of 50 ends with an extra empty chunk.
+    """
     data = text.encode("ascii", "replace")
-    return [data[i:i + STATUSTEXT_CHUNK] for i in range(0, max(len(data), 1), STATUSTEXT_CHUNK)]
+    chunks = [data[i:i + STATUSTEXT_CHUNK] for i in range(0, max(len(data), 1), STATUSTEXT_CHUNK)]
+    if len(chunks) > 1 and len(chunks[-1]) == STATUSTEXT_CHUNK:
+        chunks.append(b"")
+    return chunks
 
 
 # ----------------------------------------------------------------- helpers
@@ -103,11 +125,8 @@ def boot_ms(v: "SimVehicle") -> int:
 
 
 def global_int(v: "SimVehicle", x: float, y: float, z: float) -> tuple[int, int, int]:
-    """(lat 1e7 deg, lon 1e7 deg, alt mm AMSL) of a local NED point about the configured home."""
-    lat0, lon0, alt0 = v.config.home
-    lat = lat0 + math.degrees(x / _EARTH_RADIUS_M)
-    lon = lon0 + math.degrees(y / (_EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-    return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round((alt0 - z) * 1000))
+    """(lat 1e7 deg, lon 1e7 deg, alt mm AMSL) of a local NED point about home (PX4's projection, companion.geo)."""
+    return v.geo.to_mavlink_int(float(x), float(y), float(z))
 
 
 # ---------------------------------------------------------------- builders
@@ -255,6 +274,19 @@ def build_autopilot_version(v: "SimVehicle", mav):
                                         0, 0, 0x534C474C4F414400 + v.config.system_id)
 
 
+def build_mission_current(v: "SimVehicle", mav):
+    """MISSION_CURRENT as PX4 sends it: seq, total (UINT16_MAX without a mission) and the mission state."""
+    n = len(v.missions.plans[0])
+    seq = v.mission_current_seq()
+    if n == 0:
+        state = mavlink2.MISSION_STATE_NO_MISSION
+    elif v.autopilot.mode == "MISSION":
+        state = mavlink2.MISSION_STATE_ACTIVE
+    else:
+        state = mavlink2.MISSION_STATE_NOT_STARTED if seq == 0 else mavlink2.MISSION_STATE_PAUSED
+    return mav.mission_current_encode(seq, n if n > 0 else 65535, state)
+
+
 #: Every message the vehicle can send on request, by MAVLink name.
 BUILDERS: dict[str, Callable[["SimVehicle", object], object]] = {
     "HEARTBEAT": build_heartbeat,
@@ -273,6 +305,7 @@ BUILDERS: dict[str, Callable[["SimVehicle", object], object]] = {
     "VFR_HUD": build_vfr_hud,
     "DEBUG_VECT": build_debug_vect,
     "AUTOPILOT_VERSION": build_autopilot_version,
+    "MISSION_CURRENT": build_mission_current,
 }
 
 

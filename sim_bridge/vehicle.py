@@ -37,6 +37,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.geo import GeoReference
 from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
@@ -45,10 +46,11 @@ from sim_bridge.autopilot import (
 )
 from sim_bridge.battery import Battery
 from sim_bridge.commands import CommandHandler
+from sim_bridge.mission import FENCE, MISSION, RALLY, MissionEvent, MissionProtocol, Reply
 from sim_bridge.params_px4 import ParamStore, decode_param_value
 from sim_bridge.telemetry import (  # noqa: F401  (re-exported: the vehicle's public names)
     BUILDERS, CAPABILITIES, DEFAULT_RATES_HZ, FLIGHT_SW_VERSION, PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME,
-    LinkSchedule, boot_us, msg_name, statustext_chunks,
+    EVENT_MESSAGES, LinkSchedule, boot_us, msg_name, statustext_chunks,
 )
 
 #: PX4 SITL's links: offboard API (MAVSDK/MAVROS) and ground station.
@@ -60,6 +62,10 @@ DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
+
+#: MAVFTP (FILE_TRANSFER_PROTOCOL) opcodes and errors (mavlink.io "File Transfer Protocol").
+FTP_OP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 9
 
 
 @dataclass(frozen=True)
@@ -206,7 +212,8 @@ class SimVehicle:
         self._stopped: asyncio.Event | None = None
         self.counters = {"commands": 0, "commands_unsupported": 0, "ignored_other_target": 0,
                          "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0,
-                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0}
+                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0,
+                         "commands_denied_input": 0, "ftp_naks": 0}
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
         self.battery = Battery()
@@ -220,7 +227,11 @@ class SimVehicle:
         self._scenario_start: dict | None = None
         self.scenario_start_t_s: float | None = None
         self._announced = (self.autopilot.mode, self.autopilot.armed)   # last announced (mode, armed)
+        self.geo = GeoReference(*cfg.home)    # home: origin of LOCAL_POSITION_NED, PX4's map projection
         self.commands = CommandHandler(self)
+        self.missions = MissionProtocol(cfg.system_id, cfg.component_id)
+        self._mission_link: MavlinkLink | None = None    # link of the running mission transfer
+        self.last_landing_target = None                 # last LANDING_TARGET sent (REQUEST_MESSAGE resends it)
         self._messages = self._message_table()
         self.reset()
 
@@ -445,7 +456,12 @@ class SimVehicle:
             self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
         self._v_prev = v.copy()
         for ev in events:
-            self.statustext(ev.severity, ev.text)
+            if isinstance(ev, MissionEvent):
+                self._mission_event(ev)
+            else:
+                self.statustext(ev.severity, ev.text)
+        if self.missions.state != self.missions.IDLE and self._mission_link is not None:
+            self._send_replies(self.missions.poll(self.time_s), self._mission_link)
         self._announce_changes()
         if self._running:
             self._send_telemetry()
@@ -488,8 +504,11 @@ class SimVehicle:
             "PARAM_SET": (True, self._param_set),
             "TIMESYNC": (False, self._timesync),
             "PING": (False, self._ping),
-            "MISSION_REQUEST_LIST": (True, self._mission_request_list),
-            "MISSION_COUNT": (True, self._mission_count),
+            **{name: (False, self._mission_message) for name in (   # MissionProtocol checks the target itself
+                "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+                "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL")},
+            "MISSION_SET_CURRENT": (True, self._mission_set_current_msg),
+            "FILE_TRANSFER_PROTOCOL": (False, self._ftp),
         }
 
     def _handle(self, msg, link: MavlinkLink) -> None:
@@ -519,13 +538,83 @@ class SimVehicle:
         if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
             link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
 
-    def _mission_request_list(self, msg, link: MavlinkLink) -> None:
-        # no mission storage: an empty list (ground stations ask at connect)
-        link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
+    def _ftp(self, msg, link: MavlinkLink) -> None:
+        """MAVFTP is not offered: every request gets a NAK (UnknownCommand), so clients fall back at once."""
+        if msg.target_system not in (0, self.config.system_id) or msg.target_component not in (
+                0, self.config.component_id):
+            return
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        nak = bytearray(251)
+        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        nak[2], nak[3], nak[4], nak[5] = session, FTP_OP_NAK, 1, opcode   # size 1: the error code
+        nak[12] = FTP_ERR_UNKNOWN_COMMAND
+        self.counters["ftp_naks"] += 1
+        link.send(link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), nak))
 
-    def _mission_count(self, msg, link: MavlinkLink) -> None:
-        link.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                              mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type))
+    # ---------------------------------------------------------------- missions
+    def _mission_message(self, msg, link: MavlinkLink) -> None:
+        replies = self.missions.handle(msg, self.time_s)
+        if self.missions.state != self.missions.IDLE:
+            self._mission_link = link
+        self._send_replies(replies, link)
+        self._apply_plans()
+
+    def _send_replies(self, replies: list[Reply], link: MavlinkLink) -> None:
+        for r in replies:
+            if r.name == "STATUSTEXT":
+                self.statustext(r.fields["severity"], r.fields["text"], link)
+            else:   # mission items may carry NaN ("unset", e.g. yaw); check_item refused infinities
+                link.send(getattr(link.mav, r.name.lower() + "_encode")(**r.fields),
+                          allow_nonfinite=r.name in ("MISSION_ITEM_INT", "MISSION_ITEM"))
+
+    def _apply_plans(self) -> None:
+        """Hand plans that changed to the autopilot (mission, geofence, rally)."""
+        changed, self.missions.changed = self.missions.changed, []
+        for mtype in dict.fromkeys(changed):
+            items = self.missions.plans[mtype]
+            setter = {MISSION: "set_mission", FENCE: "set_geofence", RALLY: "set_rally"}[mtype]
+            fn = getattr(self.autopilot, setter, None)   # TEMPORARY SHIM until vehcascade's mission API lands
+            if fn is not None:
+                fn(items)
+            if mtype == MISSION:
+                seq = self.missions.current_seq
+                if seq and not self.set_mission_current(seq):
+                    self.missions.current_seq = 0
+                self._broadcast_mission_current()
+
+    def mission_current_seq(self) -> int:
+        """The current mission item (the autopilot's, as MISSION_CURRENT reports it)."""
+        return int(getattr(self.autopilot, "mission_current_seq", self.missions.current_seq))
+
+    def set_mission_current(self, seq: int) -> bool:
+        """Make mission item ``seq`` current (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT, MISSION_START)."""
+        if not self.missions.set_current(seq):
+            return False
+        fn = getattr(self.autopilot, "set_mission_current", None)   # TEMPORARY SHIM (vehcascade's API)
+        if fn is not None and not fn(seq):
+            return False
+        self._broadcast_mission_current()
+        return True
+
+    def _mission_set_current_msg(self, msg, link: MavlinkLink) -> None:
+        if not self.set_mission_current(int(msg.seq)):
+            self.statustext(SEV_CRITICAL, "WPM: WP CURR CMD: Not in list", link)
+
+    def _broadcast_mission_current(self) -> None:
+        if self._running:
+            for ls in self._link_states:
+                self.send_message(ls.link, "MISSION_CURRENT")
+
+    def _mission_event(self, ev: MissionEvent) -> None:
+        """The autopilot's mission progress: MISSION_CURRENT / MISSION_ITEM_REACHED on every link."""
+        if ev.kind == "current":
+            self.missions.set_current(ev.seq)
+            self._broadcast_mission_current()
+        elif ev.kind == "reached" and self._running:
+            for ls in self._link_states:
+                ls.link.send(ls.link.mav.mission_item_reached_encode(int(ev.seq)))
 
     # -------------------------------------------------------------- parameters
     def _param_request_list(self, msg, link: MavlinkLink) -> None:
@@ -547,7 +636,7 @@ class SimVehicle:
     def _param_set(self, msg, link: MavlinkLink) -> None:
         name = self._param_name(msg.param_id, -1)
         if name is None:
-            self.statustext(SEV_WARNING, f"Unknown parameter {msg.param_id!r}"[:50], link)
+            self.statustext(SEV_WARNING, f"Unknown parameter {msg.param_id!r}", link)
             return
         spec = self.params.specs[name]
         try:
@@ -555,7 +644,7 @@ class SimVehicle:
                 raise ValueError(f"parameter {name}: wrong type {msg.param_type}")
             self.params.set(name, decode_param_value(msg.param_value, spec.type))
         except ValueError as exc:
-            self.statustext(SEV_WARNING, str(exc)[:50], link)
+            self.statustext(SEV_WARNING, str(exc), link)
         # PX4 answers a set (accepted or not) with the current value, on all links
         fields = self.params.param_value_fields(name)
         for ls in self._link_states:
@@ -568,12 +657,30 @@ class SimVehicle:
                 return ls
         raise KeyError("unknown link")
 
+    def can_send(self, name: str | None) -> bool:
+        """True for every message the vehicle can send on request or as a stream."""
+        return name in BUILDERS or name == "LANDING_TARGET"
+
     def set_message_interval(self, link: MavlinkLink, msg_id: float, interval_us: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link``: -1 disables, 0 restores the default; returns MAV_RESULT."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link``: -1 disables, 0 restores the default; returns MAV_RESULT.
+
+        Every streamed message (:data:`DEFAULT_RATES_HZ`) and LANDING_TARGET (sent per camera frame;
+        an interval longer than the frame period thins it out) can be set; replies and events
+        (:data:`telemetry.EVENT_MESSAGES`) are not streams: UNSUPPORTED, as unknown ids.
+        """
         name = msg_name(msg_id)
+        ls = self._link_state(link)
+        if name == "LANDING_TARGET":
+            if interval_us == -1:
+                ls.landing_target_interval_s = None
+            elif interval_us >= 0:
+                ls.landing_target_interval_s = interval_us * 1e-6
+                ls.landing_target_next_s = self.time_s
+            else:
+                return mavlink2.MAV_RESULT_DENIED
+            return mavlink2.MAV_RESULT_ACCEPTED
         if name not in self._rates or not math.isfinite(interval_us):
             return mavlink2.MAV_RESULT_UNSUPPORTED if name not in self._rates else mavlink2.MAV_RESULT_DENIED
-        ls = self._link_state(link)
         if interval_us == -1:
             ls.interval_s[name] = None
         elif interval_us == 0:
@@ -587,13 +694,26 @@ class SimVehicle:
         return mavlink2.MAV_RESULT_ACCEPTED
 
     def message_interval(self, link: MavlinkLink, name: str | None) -> float | None | bool:
-        """Current interval [s] of ``name`` on ``link``; None when off; False when the vehicle cannot send it."""
+        """Current interval [s] of ``name`` on ``link``; None when off; False when the vehicle cannot send it.
+
+        LANDING_TARGET at its default (every camera frame) reports the frame period 1 / SLG_CAM_RATE.
+        """
+        ls = self._link_state(link)
+        if name == "LANDING_TARGET":
+            iv = ls.landing_target_interval_s
+            if iv is None:
+                return None
+            return max(iv, 1.0 / float(self.params["SLG_CAM_RATE"]))
         if name not in self._rates:
             return False
-        return self._link_state(link).interval_s.get(name)
+        return ls.interval_s.get(name)
 
     def statustext(self, severity: int, text: str, link: MavlinkLink | None = None) -> None:
-        """Send STATUSTEXT (chunked at 50 characters) to ``link`` or all links; also kept in ``statustexts``."""
+        """Send STATUSTEXT to ``link`` or all links; also kept in ``statustexts``.
+
+        Longer than 50 characters: MAVLink 2 chunks with one non-zero ``id`` and ``chunk_seq`` 0, 1, ...
+        (``telemetry.statustext_chunks``: a text of exactly 50 k characters ends with an empty chunk).
+        """
         self.statustexts.append((self.time_s, severity, text))
         if not self._running:
             return
@@ -622,6 +742,10 @@ class SimVehicle:
 
     def send_message(self, link: MavlinkLink, name: str) -> None:
         """Build and send one telemetry message (``telemetry.BUILDERS``) on ``link``; errors are counted."""
+        if name == "LANDING_TARGET":
+            if self.last_landing_target is not None:
+                link.send(self.last_landing_target)
+            return
         build = BUILDERS.get(name)
         if build is None:
             return
@@ -647,10 +771,16 @@ class SimVehicle:
         if obs is None:
             return
         tx, ty = obs
+        m = None
         for ls in self._link_states:
             m = ls.link.mav.landing_target_encode(boot_us(self), 0, mavlink2.MAV_FRAME_BODY_FRD,
                                                   math.atan(tx), math.atan(ty), 0.0, 0.0, 0.0)
+            iv = ls.landing_target_interval_s
+            if iv is None or self.time_s + 1e-9 < ls.landing_target_next_s:
+                continue
+            ls.landing_target_next_s = max(ls.landing_target_next_s + iv, self.time_s) if iv > 0 else 0.0
             ls.link.send(m)
+        self.last_landing_target = m
 
     # ------------------------------------------------------------------ status
     def status_line(self) -> str:

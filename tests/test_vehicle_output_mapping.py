@@ -51,5 +51,8 @@ def test_actuator_controls_round_trip_and_validation():
         om.actuator_controls_to_rpm([float("nan")] + [0] * 7, V)
     with pytest.raises(ValueError):
         om.actuator_controls_to_rpm([0] * 4 + [0.5] + [0] * 3, V)
+    for bad in (1.5, -1.0001, 1e9):          # outside PX4's [-1, 1]: refused, not clipped
+        with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+            om.actuator_controls_to_rpm([0, bad, 0, 0] + [0] * 4, V)
     with pytest.raises(ValueError):
         om.rpm_to_actuator_controls([1000, 1000, 1000], V)

@@ -517,3 +517,247 @@ def test_time_stamps_are_rounded_not_truncated():
             assert np.all(np.abs(ticks - np.round(ticks)) < 1e-9), (name, stamps[:5])
         await v.stop(); c.close()
     _run(main())
+
+
+# ------------------------------------------------------------------ services (issue: PX4's services)
+def test_autopilot_version_reports_px4s_capabilities():
+    """AUTOPILOT_VERSION has PX4's bits (mavlink_main.cpp) that clients check: MISSION_INT, fences, rally, ..."""
+    async def main():
+        v, c = await _setup()
+        c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
+        await v.advance(0.05)
+        caps = _of(_drain(c), "AUTOPILOT_VERSION")[0].capabilities
+        for bit in ("MISSION_INT", "MISSION_FLOAT", "MISSION_FENCE", "MISSION_RALLY", "COMMAND_INT", "PARAM_FLOAT",
+                    "SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "MAVLINK2"):
+            assert caps & getattr(mavlink2, "MAV_PROTOCOL_CAPABILITY_" + bit), bit
+        assert caps & telemetry.CAPABILITY_SET_ACTUATOR_TARGET
+        assert not caps & mavlink2.MAV_PROTOCOL_CAPABILITY_FTP        # MAVFTP is refused (NAK), not offered
+        await v.stop(); c.close()
+    _run(main())
+
+
+def _mission_item(c, seq, cmd=mavlink2.MAV_CMD_NAV_WAYPOINT, north=0.0, alt=10.0, mtype=0, v=None, p1=0.0):
+    lat, lon, _ = v.geo.to_mavlink_int(north, 0.0, 0.0)
+    return c.mav.mission_item_int_encode(1, 1, seq, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
+                                         p1, 0.0, 0.0, math.nan, lat, lon, alt, mtype)
+
+
+async def _upload(v, c, items, mtype=0):
+    c.send(c.mav.mission_count_encode(1, 1, len(items), mtype))
+    acks = []
+    for _ in range(len(items) + 2):
+        await v.advance(0.02)
+        for m in _drain(c):
+            if m.get_type() == "MISSION_REQUEST_INT":
+                c.send(items[m.seq], allow_nonfinite=True)
+            elif m.get_type() == "MISSION_ACK":
+                acks.append(m)
+    return acks
+
+
+def test_mission_upload_download_set_current_and_clear_over_udp():
+    """Mission protocol on a real link: upload (MISSION_INT), MISSION_CURRENT, download, set current, clear."""
+    async def main():
+        v, c = await _setup()
+        items = [_mission_item(c, 0, mavlink2.MAV_CMD_NAV_TAKEOFF, v=v),
+                 _mission_item(c, 1, north=20.0, v=v), _mission_item(c, 2, mavlink2.MAV_CMD_NAV_LAND, v=v)]
+        acks = await _upload(v, c, items)
+        assert [(a.type, a.target_system, a.target_component) for a in acks] == [(0, 255, 190)]
+        assert len(v.missions.plans[0]) == 3
+        await v.advance(1.1)
+        mc = _of(_drain(c), "MISSION_CURRENT")
+        assert mc and mc[-1].seq == 0 and mc[-1].total == 3
+        # download
+        c.send(c.mav.mission_request_list_encode(1, 1, 0))
+        await v.advance(0.02)
+        assert _of(_drain(c), "MISSION_COUNT")[0].count == 3
+        got = []
+        for s in range(3):
+            c.send(c.mav.mission_request_int_encode(1, 1, s, 0))
+            await v.advance(0.02)
+            got += _of(_drain(c), "MISSION_ITEM_INT")
+        c.send(c.mav.mission_ack_encode(1, 1, 0, 0))
+        assert [(m.seq, m.command, m.x, m.y) for m in got] == [(m.seq, m.command, m.x, m.y) for m in items]
+        north, east = v.geo.project(got[1].x * 1e-7, got[1].y * 1e-7)
+        assert (north, east) == pytest.approx((20.0, 0.0), abs=0.02)
+        # set current: the message and the command; out of range is refused
+        c.send(c.mav.mission_set_current_encode(1, 1, 2))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, 7.0))
+        await v.advance(0.02)
+        msgs = _drain(c)
+        assert [m.seq for m in _of(msgs, "MISSION_CURRENT")][:2] == [2, 1]
+        assert [a.result for a in _of(msgs, "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED,
+                                                                 mavlink2.MAV_RESULT_DENIED]
+        assert v.mission_current_seq() == 1
+        # clear
+        c.send(c.mav.mission_clear_all_encode(1, 1, 0))
+        await v.advance(0.02)
+        assert _of(_drain(c), "MISSION_ACK")[0].type == 0 and v.missions.plans[0] == ()
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_geofence_and_rally_upload():
+    async def main():
+        v, c = await _setup()
+        fence = [c.mav.mission_item_int_encode(1, 1, 0, mavlink2.MAV_FRAME_GLOBAL_INT,
+                                               mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 50.0, 0, 0, 0,
+                                               *v.geo.to_mavlink_int(0, 0, 0)[:2], 0.0, 1)]
+        assert [a.type for a in await _upload(v, c, fence, 1)] == [0]
+        rally = [_mission_item(c, 0, mavlink2.MAV_CMD_NAV_RALLY_POINT, north=5.0, v=v, mtype=2)]
+        assert [a.type for a in await _upload(v, c, rally, 2)] == [0]
+        assert len(v.missions.plans[1]) == 1 and len(v.missions.plans[2]) == 1
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_long_statustext_goes_out_in_chunks():
+    """STATUSTEXT longer than 50 characters: chunks with one id and chunk_seq 0, 1, ...; 100 characters end
+    with an empty chunk (the receiver sees the end at the NUL)."""
+    async def main():
+        v, c = await _setup()
+        for text in ("A" * 50 + "B" * 50 + "tail", "x" * 100, "short"):
+            v.statustext(mavlink2.MAV_SEVERITY_WARNING, text)
+            await v.advance(0.02)
+            st = _of(_drain(c), "STATUSTEXT")
+            joined = "".join(m.text for m in st)
+            assert joined == text
+            assert [m.chunk_seq for m in st] == list(range(len(st)))
+            assert len({m.id for m in st}) == 1 and (st[0].id != 0) == (len(text) > 50)
+            if text == "x" * 100:
+                assert len(st) == 3 and st[-1].text == ""
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_set_message_interval_and_request_message_for_every_message_the_vehicle_sends():
+    """Every streamed message and LANDING_TARGET: SET_MESSAGE_INTERVAL ACCEPTED, REQUEST_MESSAGE answered."""
+    async def main():
+        v, c = await _setup()
+        names = list(telemetry.DEFAULT_RATES_HZ) + ["AUTOPILOT_VERSION", "LANDING_TARGET"]
+        await v.advance(0.1)                      # a camera frame exists
+        for name in names:
+            mid = float(getattr(mavlink2, "MAVLINK_MSG_ID_" + name))
+            _drain(c)
+            c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, mid))
+            await v.advance(0.03)
+            msgs = _drain(c)
+            assert [a.result for a in _of(msgs, "COMMAND_ACK")] == [0], name
+            assert _of(msgs, name), name
+            if name != "AUTOPILOT_VERSION":
+                c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 200000.0))
+                await v.advance(0.03)
+                assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [0], name
+        await v.advance(2.0)
+        msgs = _drain(c)
+        assert 9 <= len(_of(msgs, "LANDING_TARGET")) <= 11        # 5 Hz instead of 50 Hz
+        assert 9 <= len(_of(msgs, "HEARTBEAT")) <= 11
+        c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET), -1.0))
+        await v.advance(0.5)
+        assert not _of(_drain(c), "LANDING_TARGET")
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_mavftp_requests_get_a_nak():
+    async def main():
+        v, c = await _setup()
+        req = bytearray(251)
+        req[0:2] = (7).to_bytes(2, "little"); req[3] = 3          # seq 7, ListDirectory
+        c.send(c.mav.file_transfer_protocol_encode(0, 1, 1, req))
+        await v.advance(0.02)
+        ftp = _of(_drain(c), "FILE_TRANSFER_PROTOCOL")
+        assert len(ftp) == 1 and (ftp[0].target_system, ftp[0].target_component) == (255, 190)
+        p = bytes(ftp[0].payload)
+        assert int.from_bytes(p[0:2], "little") == 8 and p[3] == 129 and p[5] == 3 and p[4] == 1 and p[12] > 0
+        await v.stop(); c.close()
+    _run(main())
+
+
+# ------------------------------------------------------------------ inputs checked (docs/sim_bridge.md)
+@pytest.mark.parametrize("controls", [[1.5, 0, 0, 0], [0, 1e9, 0, 0], [0, 0, -1.01, 0], [math.nan, 0, 0, 0],
+                                      [0, 0, 0, math.inf]])
+def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted(controls):
+    """SET_ACTUATOR_CONTROL_TARGET outside PX4's [-1, 1] or non-finite: rejected and counted, never clipped."""
+    async def main():
+        v, c = await _setup()
+        c.send(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls + [0.0] * 4), allow_nonfinite=True)
+        await v.advance(0.05)
+        assert v.counters["setpoints_rejected"] == 1 and v.autopilot.setpoint is None
+        assert v.last_reject_reason
+        await v.stop(); c.close()
+    _run(main())
+
+
+@pytest.mark.parametrize("command, params", [
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, math.inf)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, -math.inf)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 2.0e4)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (math.inf,)),
+    (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (math.nan,)),
+    (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, math.inf)),
+    (mavlink2.MAV_CMD_DO_SET_MODE, (1.0, 300.0)),
+    (mavlink2.MAV_CMD_DO_SET_MODE, (1.0, math.nan, 0)),
+    (mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.inf)),
+    (mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH, (math.inf,)),
+    (mavlink2.MAV_CMD_MISSION_START, (-3.0,)),
+    (mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, (math.nan,)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 95.0, 8.5, 500.0)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 47.4, 200.0, 500.0)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 47.4, 8.5, math.inf)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (1e6, 1, 0, math.nan, 47.4, 8.5, 500.0)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (1, math.nan)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (1, 1e4)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (7, 5.0)),
+    (mavlink2.MAV_CMD_DO_ORBIT, (math.inf, 1.0)),
+    (mavlink2.MAV_CMD_DO_ORBIT, (10.0, 1.0, 9.0)),
+    (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (30.0, math.nan)),
+    (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (-5.0, 1000.0)),
+    (mavlink2.MAV_CMD_REQUEST_MESSAGE, (math.inf,)),
+    (mavlink2.MAV_CMD_GET_HOME_POSITION, (0, 0, 0, 0, 0, -math.inf)),
+])
+def test_commands_with_nonfinite_or_out_of_range_params_are_denied(command, params):
+    """Every supported command: an infinite parameter, NaN where NaN means nothing, or a value out of range
+    is DENIED and counted before it reaches the autopilot; the vehicle keeps holding."""
+    async def main():
+        v, c = await _setup()
+        mode, armed = v.autopilot.mode, v.autopilot.armed
+        c.send(_cmd(c, command, *params), allow_nonfinite=True)
+        await v.advance(0.05)
+        acks = _of(_drain(c), "COMMAND_ACK")
+        assert [(a.command, a.result) for a in acks] == [(command, mavlink2.MAV_RESULT_DENIED)]
+        assert v.counters["commands_denied_input"] == 1
+        assert (v.autopilot.mode, v.autopilot.armed) == (mode, armed)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_mission_items_with_nonfinite_or_out_of_range_fields_are_refused():
+    async def main():
+        v, c = await _setup()
+        bad = c.mav.mission_item_int_encode(1, 1, 0, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                            mavlink2.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                            950_000_000, 85455940, 10.0, 0)
+        acks = await _upload(v, c, [bad])
+        assert [a.type for a in acks] == [mavlink2.MAV_MISSION_INVALID_PARAM5_X] and v.missions.plans[0] == ()
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_param_set_refusals_keep_the_value_and_say_why():
+    """PARAM_SET: unknown name (STATUSTEXT, no echo), wrong type, out of range (STATUSTEXT + unchanged echo)."""
+    async def main():
+        v, c = await _setup()
+        before = v.params["MPC_LAND_SPEED"]
+        c.send(c.mav.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, mavlink2.MAV_PARAM_TYPE_REAL32))
+        c.send(c.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", 1.0, mavlink2.MAV_PARAM_TYPE_INT32))
+        c.send(c.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", -5.0, mavlink2.MAV_PARAM_TYPE_REAL32))
+        await v.advance(0.05)
+        msgs = _drain(c)
+        assert [p.param_value for p in _of(msgs, "PARAM_VALUE")] == [pytest.approx(before)] * 2
+        texts = [m.text for m in _of(msgs, "STATUSTEXT")]
+        assert len(texts) == 3 and "NO_SUCH_PARAM" in texts[0]
+        assert v.params["MPC_LAND_SPEED"] == before
+        await v.stop(); c.close()
+    _run(main())

@@ -153,7 +153,7 @@ def rpm_to_actuator_controls(rpm, vehicle: VehicleParams) -> list[float]:
     if w.shape != (MOTOR_CHANNELS,) or not np.all(np.isfinite(w)):
         raise ValueError(f"rpm must be 4 finite motor speeds, got {rpm!r}")
     w = np.clip(w, vehicle.rpm_min, vehicle.rpm_max)
-    u = pwm_us_to_control(rpm_to_pwm_us(w, vehicle), vehicle)
+    u = np.clip(pwm_us_to_control(rpm_to_pwm_us(w, vehicle), vehicle), -1.0, 1.0)   # rounding stays in range
     return [float(x) for x in u] + [0.0] * (8 - MOTOR_CHANNELS)
 
 
@@ -163,11 +163,14 @@ def actuator_controls_to_rpm(controls, vehicle: VehicleParams) -> np.ndarray:
     Raises
     ------
     ValueError
-        When ``controls`` is not 8 finite numbers or a non-motor channel is non-zero.
+        When ``controls`` is not 8 finite numbers, a motor control lies outside PX4's
+        actuator range [-1, 1] (refused, not clipped), or a non-motor channel is non-zero.
     """
     u = np.asarray(controls, dtype=float).reshape(-1)
     if u.shape != (8,) or not np.all(np.isfinite(u)):
         raise ValueError("controls must be 8 finite numbers")
+    if np.any(np.abs(u[:MOTOR_CHANNELS]) > 1.0):
+        raise ValueError(f"controls[0..3] must lie in [-1, 1], got {[float(x) for x in u[:MOTOR_CHANNELS]]}")
     if np.any(u[MOTOR_CHANNELS:] != 0.0):
         raise ValueError("controls[4..7] must be 0 (only motors 0..3 are mapped)")
     return np.asarray(pwm_us_to_rpm(control_to_pwm_us(u[:MOTOR_CHANNELS], vehicle), vehicle))
