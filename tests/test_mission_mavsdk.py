@@ -1,0 +1,89 @@
+"""MAVSDK-Python 4 (``mavsdk.asyncio``, a client nobody here wrote) uploads, downloads and clears a
+mission and uploads a geofence on a plain ``slungload serve``.
+
+``serve`` runs as users run it, as a separate process that sends to a free UDP port
+where MAVSDK listens (``udpin://0.0.0.0:PORT``, as with PX4 SITL on 14540). MAVSDK 4
+refuses missions of a vehicle without the MISSION_INT capability bit
+(INT_MESSAGES_NOT_SUPPORTED), so this also proves AUTOPILOT_VERSION, the
+custom-mode HEARTBEAT from component 1 and COMMAND_ACKs addressed back to MAVSDK.
+The items are those of MAVSDK's shipped ``mission.py`` example.
+"""
+import asyncio
+import math
+import signal
+import socket
+import subprocess
+import sys
+
+import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.geofence import Circle, FenceType, GeofenceAsync, GeofenceData, Point, Polygon
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+
+from sim_bridge.vehicle import DEFAULT_HOME
+
+WAIT_S = 30.0    # upper bound for one protocol exchange (a hung run), not a speed claim
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _item(lat, lon):
+    return MissionItem(lat, lon, 25, 10, True, math.nan, math.nan, MissionItem.CameraAction.NONE, math.nan,
+                       math.nan, math.nan, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+
+@pytest.fixture
+def serve_port(tmp_path):
+    port = _free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--connect",
+                             f"udpout://127.0.0.1:{port}", "--no-gcs", "--status-interval", "0"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield port
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        assert proc.returncode == 0, out
+
+
+def test_mavsdk_mission_upload_download_clear_and_geofence(serve_port):
+    async def main():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mv:
+            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            drone = await mv.first_autopilot(timeout_s=WAIT_S)
+            assert drone is not None, "MAVSDK found no autopilot"
+            mission = MissionAsync(drone)
+            lat0, lon0 = DEFAULT_HOME[0], DEFAULT_HOME[1]
+            items = [_item(lat0 + 0.0001, lon0), _item(lat0 + 0.0002, lon0 + 0.0001), _item(lat0, lon0 + 0.0002)]
+            await asyncio.wait_for(mission.upload_mission(MissionPlan(items)), WAIT_S)
+            plan = await asyncio.wait_for(mission.download_mission(), WAIT_S)
+            got = plan.mission_items
+            assert len(got) == 3
+            for a, b in zip(got, items):
+                assert a.latitude_deg == pytest.approx(b.latitude_deg, abs=1e-7)
+                assert a.longitude_deg == pytest.approx(b.longitude_deg, abs=1e-7)
+                assert a.relative_altitude_m == pytest.approx(25.0)
+                assert a.speed_m_s == pytest.approx(10.0)
+            await asyncio.wait_for(mission.clear_mission(), WAIT_S)
+            assert (await asyncio.wait_for(mission.download_mission(), WAIT_S)).mission_items == []
+            fence = GeofenceAsync(drone)
+            square = [Point(lat0 - 0.001, lon0 - 0.001), Point(lat0 + 0.001, lon0 - 0.001),
+                      Point(lat0 + 0.001, lon0 + 0.001), Point(lat0 - 0.001, lon0 + 0.001)]
+            data = GeofenceData([Polygon(square, FenceType.INCLUSION)],
+                                [Circle(Point(lat0, lon0), 300.0, FenceType.INCLUSION)])
+            await asyncio.wait_for(fence.upload_geofence(data), WAIT_S)
+            back = await asyncio.wait_for(fence.download_geofence(), WAIT_S)
+            assert len(back.polygons) == 1 and len(back.polygons[0].points) == 4
+            assert len(back.circles) == 1 and back.circles[0].radius == pytest.approx(300.0)
+            await asyncio.wait_for(fence.clear_geofence(), WAIT_S)
+
+    asyncio.run(main())
