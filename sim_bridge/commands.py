@@ -259,10 +259,7 @@ class CommandHandler:
         north, east, down = self._global_to_local(c)
         speed = c[1] if math.isfinite(c[1]) and c[1] > 0 else math.nan     # -1 / NaN: keep the current speed
         yaw = math.radians(c[4]) if math.isfinite(c[4]) else math.nan
-        reposition = _autopilot_api(v.autopilot, "reposition")
-        if reposition is None:
-            return CommandOutcome(UNSUPPORTED)
-        return CommandOutcome(*reposition(v.time_s, v.plant.state, north, east, down, speed, yaw))
+        return CommandOutcome(*v.autopilot.reposition(v.time_s, v.plant.state, north, east, down, speed, yaw))
 
     def _change_speed(self, c: Command) -> CommandOutcome:
         v = self.v
@@ -271,15 +268,12 @@ class CommandHandler:
         if c[2] == -1.0:
             return CommandOutcome(ACCEPTED)  # -1: no change
         if c[2] == -2.0:
-            speed = math.nan                 # -2: back to the default (MPC_XY_CRUISE)
+            speed = -1.0                     # -2: back to the default (the autopilot's "negative": MPC_XY_CRUISE)
         elif c[2] > 0.0:
             speed = c[2]
         else:
             return CommandOutcome(DENIED, f"Speed {c[2]} m/s not valid")
-        change_speed = _autopilot_api(v.autopilot, "change_speed")
-        if change_speed is None:
-            return CommandOutcome(UNSUPPORTED)
-        return CommandOutcome(*change_speed(speed))
+        return CommandOutcome(*v.autopilot.change_speed(speed))
 
     def _orbit(self, c: Command) -> CommandOutcome:
         v = self.v
@@ -287,19 +281,8 @@ class CommandHandler:
         if math.isfinite(c[1]) and abs(c[1]) < 1.0:
             return CommandOutcome(DENIED, f"Orbit radius {c[1]} m below 1 m")
         behaviour = int(c[3]) if math.isfinite(c[3]) else -1
-        orbit = _autopilot_api(v.autopilot, "orbit")
-        if orbit is None:
-            return CommandOutcome(UNSUPPORTED)
-        return CommandOutcome(*orbit(v.time_s, v.plant.state, north, east, down, c[1], c[2], behaviour))
+        return CommandOutcome(*v.autopilot.orbit(v.time_s, v.plant.state, north, east, down, c[1], c[2], behaviour))
 
 
 def _has_position(command: int) -> bool:
     return command in (_C.MAV_CMD_DO_REPOSITION, _C.MAV_CMD_DO_ORBIT)
-
-
-# ---------------------------------------------------------------------------------------------------
-# TEMPORARY SHIM, until vehcascade's commit "autopilot: mission/RTL/reposition API" is merged: the
-# autopilot's reposition / change_speed / orbit / set_mission* are looked up by name, and a missing one
-# makes the command UNSUPPORTED (honestly: the autopilot cannot do it yet). Remove with the merge.
-def _autopilot_api(autopilot, name: str):
-    return getattr(autopilot, name, None)

@@ -574,10 +574,8 @@ class SimVehicle:
         changed, self.missions.changed = self.missions.changed, []
         for mtype in dict.fromkeys(changed):
             items = self.missions.plans[mtype]
-            setter = {MISSION: "set_mission", FENCE: "set_geofence", RALLY: "set_rally"}[mtype]
-            fn = getattr(self.autopilot, setter, None)   # TEMPORARY SHIM until vehcascade's mission API lands
-            if fn is not None:
-                fn(items)
+            ap = self.autopilot
+            {MISSION: ap.set_mission, FENCE: ap.set_geofence, RALLY: ap.set_rally}[mtype](items)
             if mtype == MISSION:
                 seq = self.missions.current_seq
                 if seq and not self.set_mission_current(seq):
@@ -586,14 +584,13 @@ class SimVehicle:
 
     def mission_current_seq(self) -> int:
         """The current mission item (the autopilot's, as MISSION_CURRENT reports it)."""
-        return int(getattr(self.autopilot, "mission_current_seq", self.missions.current_seq))
+        return int(self.autopilot.mission_current_seq)
 
     def set_mission_current(self, seq: int) -> bool:
         """Make mission item ``seq`` current (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT, MISSION_START)."""
         if not self.missions.set_current(seq):
             return False
-        fn = getattr(self.autopilot, "set_mission_current", None)   # TEMPORARY SHIM (vehcascade's API)
-        if fn is not None and not fn(seq):
+        if not self.autopilot.set_mission_current(seq):
             return False
         self._broadcast_mission_current()
         return True
