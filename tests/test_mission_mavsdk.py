@@ -1,5 +1,6 @@
 """MAVSDK-Python 4 (``mavsdk.asyncio``, a client nobody here wrote) uploads, downloads and clears a
-mission and uploads a geofence on a plain ``slungload serve``.
+mission and uploads a geofence on a plain ``slungload serve``, and its guided actions
+(goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown.
 
 ``serve`` runs as users run it, as a separate process that sends to a free UDP port
 where MAVSDK listens (``udpin://0.0.0.0:PORT``, as with PX4 SITL on 14540). MAVSDK 4
@@ -17,8 +18,10 @@ import sys
 
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
 from mavsdk.asyncio.plugins.geofence import Circle, FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from sim_bridge.vehicle import DEFAULT_HOME
 
@@ -85,5 +88,54 @@ def test_mavsdk_mission_upload_download_clear_and_geofence(serve_port):
             assert len(back.polygons) == 1 and len(back.polygons[0].points) == 4
             assert len(back.circles) == 1 and back.circles[0].radius == pytest.approx(300.0)
             await asyncio.wait_for(fence.clear_geofence(), WAIT_S)
+
+    asyncio.run(main())
+
+
+async def _first(gen, predicate, timeout_s):
+    async def inner():
+        async for item in gen:
+            if predicate(item):
+                return item
+    try:
+        return await asyncio.wait_for(inner(), timeout_s)
+    finally:
+        await gen.aclose()
+
+
+def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):
+    """goto_location (DO_REPOSITION), set_current_speed (DO_CHANGE_SPEED), do_orbit (DO_ORBIT) and
+    return_to_launch (NAV_RETURN_TO_LAUNCH): no ActionError, and the vehicle does what they ask."""
+    async def main():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mv:
+            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            drone = await mv.first_autopilot(timeout_s=WAIT_S)
+            assert drone is not None
+            action, telemetry = ActionAsync(drone), TelemetryAsync(drone)
+            await _first(telemetry.subscribe_health_all_ok(), bool, WAIT_S)
+            await action.arm()
+            if not await _first(telemetry.subscribe_in_air(), lambda x: True, WAIT_S):
+                await action.set_takeoff_altitude(10.0)
+                await action.takeoff()
+                await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 9.0, 60.0)
+            home = DEFAULT_HOME
+            dlat = 6.0 / 111195.0                           # 6 m north
+            await action.goto_location(home[0] + dlat, home[1], home[2] + 12.0, math.nan)
+            pos = await _first(telemetry.subscribe_position(),
+                               lambda p: abs(p.latitude_deg - (home[0] + dlat)) < 0.3 / 111195.0
+                               and abs(p.relative_altitude_m - 12.0) < 0.3, 60.0)
+            assert abs(pos.longitude_deg - home[1]) < 0.5 / 75000.0
+            await action.set_current_speed(3.0)
+            # as MAVSDK's do_orbit.py example: a centre in lat/lon and an AMSL altitude
+            await action.do_orbit(5.0, 1.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, home[0], home[1],
+                                  home[2] + 12.0)
+            await _first(telemetry.subscribe_position(),
+                         lambda p: abs(math.hypot((p.latitude_deg - home[0]) * 111195.0,
+                                                  (p.longitude_deg - home[1]) * 75000.0) - 5.0) < 0.5, 60.0)
+            await action.return_to_launch()
+            mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH,
+                                WAIT_S)
+            assert mode == FlightMode.RETURN_TO_LAUNCH
 
     asyncio.run(main())

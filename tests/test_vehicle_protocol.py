@@ -761,3 +761,72 @@ def test_param_set_refusals_keep_the_value_and_say_why():
         assert v.params["MPC_LAND_SPEED"] == before
         await v.stop(); c.close()
     _run(main())
+
+
+# ------------------------------------------------------------------ commands routed to the autopilot
+def _cmd_int(c, command, frame, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0):
+    return c.mav.command_int_encode(1, 1, frame, command, 0, 0, p1, p2, p3, p4, x, y, z)
+
+
+async def _airborne(v, c):
+    """The vehicle flying in HOLD (armed and climbed if it booted on the ground)."""
+    if v.autopilot.landed:
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                    v.config.home[2] + 10.0), allow_nonfinite=True)
+        assert await v.run_until(lambda s: s.autopilot.mode == "HOLD" and not s.autopilot.landed
+                                 and s.plant.state.quad_position[2] < -9.0, 40.0)
+    _drain(c)
+
+
+def test_reposition_with_command_int_flies_to_the_global_point():
+    """DO_REPOSITION as MAVSDK's goto_location sends it (COMMAND_INT, GLOBAL_INT, AMSL) arrives there."""
+    async def main():
+        v, c = await _setup()
+        await _airborne(v, c)
+        lat, lon, _ = v.geo.to_mavlink_int(8.0, -4.0, 0.0)
+        c.send(_cmd_int(c, mavlink2.MAV_CMD_DO_REPOSITION, mavlink2.MAV_FRAME_GLOBAL_INT, -1.0, 1.0, 0.0,
+                        math.nan, lat, lon, v.config.home[2] + 12.0), allow_nonfinite=True)
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert await v.run_until(lambda s: np.linalg.norm(np.asarray(s.plant.state.quad_position)
+                                                          - [8.0, -4.0, -12.0]) < 0.5, 40.0)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_orbit_change_speed_rtl_and_mission_start_reach_the_autopilot():
+    async def main():
+        v, c = await _setup()
+        await _airborne(v, c)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, 3.0, -1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_ORBIT, 5.0, 1.0, 0.0, math.nan, math.nan, math.nan, math.nan),
+               allow_nonfinite=True)
+        await v.advance(0.05)
+        assert [(a.command, a.result) for a in _of(_drain(c), "COMMAND_ACK")] == [
+            (mavlink2.MAV_CMD_DO_CHANGE_SPEED, mavlink2.MAV_RESULT_ACCEPTED),
+            (mavlink2.MAV_CMD_DO_ORBIT, mavlink2.MAV_RESULT_ACCEPTED)]
+        await v.advance(8.0)
+        r = np.asarray(v.plant.state.quad_position)
+        assert 3.5 < math.hypot(r[0], r[1]) < 6.5          # circling the point it was at, 5 m out
+        # a mission: MISSION_START flies it (MISSION_CURRENT / MISSION_ITEM_REACHED come from the autopilot)
+        items = [_mission_item(c, 0, north=10.0, v=v), _mission_item(c, 1, north=20.0, v=v)]
+        assert [a.type for a in await _upload(v, c, items)] == [0]
+        c.send(_cmd(c, mavlink2.MAV_CMD_MISSION_START, 0.0, 0.0))
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert v.autopilot.mode == "MISSION"
+        reached = []
+        for _ in range(60):
+            await v.advance(1.0)
+            reached += [m.seq for m in _of(_drain(c), "MISSION_ITEM_REACHED")]
+            if 1 in reached:
+                break
+        assert reached[:1] == [0] and 1 in reached
+        # RTL: NAV_RETURN_TO_LAUNCH
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert v.autopilot.mode == "RTL"
+        await v.stop(); c.close()
+    _run(main())
