@@ -241,7 +241,7 @@ class CommandHandler:
     def _mission_start(self, c: Command) -> CommandOutcome:
         v = self.v
         first = c[1]
-        if math.isfinite(first) and first > 0 and not v.set_mission_current(int(first)):
+        if math.isfinite(first) and first > 0 and not v.mission_service.set_current(int(first)):
             return CommandOutcome(DENIED, f"Mission start denied: item {int(first)} not in the mission")
         return CommandOutcome(*v.autopilot.request_mode("MISSION", v.time_s, v.plant.state))
 
@@ -249,8 +249,8 @@ class CommandHandler:
         v = self.v
         seq = int(c[1])
         if seq == -1:                       # -1: keep the current item (param2 may only reset it)
-            seq = v.mission_current_seq()
-        if not v.set_mission_current(seq):
+            seq = v.autopilot.mission_current_seq
+        if not v.mission_service.set_current(seq):
             return CommandOutcome(DENIED, f"Mission item {seq} not in the mission")
         return CommandOutcome(ACCEPTED)
 

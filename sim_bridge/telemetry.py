@@ -277,7 +277,7 @@ def build_autopilot_version(v: "SimVehicle", mav):
 def build_mission_current(v: "SimVehicle", mav):
     """MISSION_CURRENT as PX4 sends it: seq, total (UINT16_MAX without a mission) and the mission state."""
     n = len(v.missions.plans[0])
-    seq = v.mission_current_seq()
+    seq = v.autopilot.mission_current_seq
     if n == 0:
         state = mavlink2.MISSION_STATE_NO_MISSION
     elif v.autopilot.mode == "MISSION":

@@ -17,7 +17,9 @@ vehicle only advances when :meth:`SimVehicle.advance` is awaited (tests).
 
 Responsibilities are split: telemetry builders and per-link schedules in
 ``sim_bridge.telemetry``, the MAV_CMD table in ``sim_bridge.commands``, the
-battery in ``sim_bridge.battery``; this module runs the clock, the tick and
+mission and parameter services in ``sim_bridge.services`` (the mission protocol
+itself in ``sim_bridge.mission``), the battery in ``sim_bridge.battery``; this
+module runs the clock, the tick and
 the table of incoming message types, and announces mode/arming changes (one place,
 :meth:`SimVehicle._announce_changes`).
 
@@ -41,13 +43,14 @@ from companion.geo import GeoReference
 from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
-    SEV_CRITICAL, SEV_WARNING, EmulatedAutopilot, Event, SetpointRejected,
+    SEV_CRITICAL, EmulatedAutopilot, Event, SetpointRejected,
     decode_actuator_target, decode_attitude_target, decode_position_target,
 )
 from sim_bridge.battery import Battery
 from sim_bridge.commands import CommandHandler
-from sim_bridge.mission import FENCE, MISSION, RALLY, MissionEvent, MissionProtocol, Reply
-from sim_bridge.params_px4 import ParamStore, decode_param_value
+from sim_bridge.mission import MissionEvent, MissionProtocol
+from sim_bridge.params_px4 import ParamStore
+from sim_bridge.services import MissionService, ParamService, ftp_nak
 from sim_bridge.telemetry import (  # noqa: F401  (re-exported: the vehicle's public names)
     BUILDERS, CAPABILITIES, DEFAULT_RATES_HZ, FLIGHT_SW_VERSION, PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME,
     EVENT_MESSAGES, LinkSchedule, boot_us, msg_name, statustext_chunks,
@@ -63,9 +66,6 @@ DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
 
-#: MAVFTP (FILE_TRANSFER_PROTOCOL) opcodes and errors (mavlink.io "File Transfer Protocol").
-FTP_OP_NAK = 129
-FTP_ERR_UNKNOWN_COMMAND = 9
 
 
 @dataclass(frozen=True)
@@ -230,7 +230,8 @@ class SimVehicle:
         self.geo = GeoReference(*cfg.home)    # home: origin of LOCAL_POSITION_NED, PX4's map projection
         self.commands = CommandHandler(self)
         self.missions = MissionProtocol(cfg.system_id, cfg.component_id)
-        self._mission_link: MavlinkLink | None = None    # link of the running mission transfer
+        self.mission_service = MissionService(self)
+        self.param_service = ParamService(self)
         self.last_landing_target = None                 # last LANDING_TARGET sent (REQUEST_MESSAGE resends it)
         self._messages = self._message_table()
         self.reset()
@@ -457,11 +458,10 @@ class SimVehicle:
         self._v_prev = v.copy()
         for ev in events:
             if isinstance(ev, MissionEvent):
-                self._mission_event(ev)
+                self.mission_service.event(ev)
             else:
                 self.statustext(ev.severity, ev.text)
-        if self.missions.state != self.missions.IDLE and self._mission_link is not None:
-            self._send_replies(self.missions.poll(self.time_s), self._mission_link)
+        self.mission_service.poll()
         self._announce_changes()
         if self._running:
             self._send_telemetry()
@@ -499,15 +499,15 @@ class SimVehicle:
                 True, lambda m, lk: self._setpoint(lambda: decode_actuator_target(m, self.vehicle))),
             "COMMAND_LONG": (True, self.commands.handle),
             "COMMAND_INT": (True, self.commands.handle),
-            "PARAM_REQUEST_LIST": (True, self._param_request_list),
-            "PARAM_REQUEST_READ": (True, self._param_request_read),
-            "PARAM_SET": (True, self._param_set),
+            "PARAM_REQUEST_LIST": (True, self.param_service.request_list),
+            "PARAM_REQUEST_READ": (True, self.param_service.request_read),
+            "PARAM_SET": (True, self.param_service.set),
             "TIMESYNC": (False, self._timesync),
             "PING": (False, self._ping),
-            **{name: (False, self._mission_message) for name in (   # MissionProtocol checks the target itself
+            **{name: (False, self.mission_service.handle) for name in (   # MissionProtocol checks the target itself
                 "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
                 "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL")},
-            "MISSION_SET_CURRENT": (True, self._mission_set_current_msg),
+            "MISSION_SET_CURRENT": (True, self.mission_service.set_current_msg),
             "FILE_TRANSFER_PROTOCOL": (False, self._ftp),
         }
 
@@ -540,112 +540,10 @@ class SimVehicle:
 
     def _ftp(self, msg, link: MavlinkLink) -> None:
         """MAVFTP is not offered: every request gets a NAK (UnknownCommand), so clients fall back at once."""
-        if msg.target_system not in (0, self.config.system_id) or msg.target_component not in (
-                0, self.config.component_id):
-            return
-        req = bytes(msg.payload)
-        seq = int.from_bytes(req[0:2], "little")
-        session, opcode = req[2], req[3]
-        nak = bytearray(251)
-        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-        nak[2], nak[3], nak[4], nak[5] = session, FTP_OP_NAK, 1, opcode   # size 1: the error code
-        nak[12] = FTP_ERR_UNKNOWN_COMMAND
-        self.counters["ftp_naks"] += 1
-        link.send(link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), nak))
-
-    # ---------------------------------------------------------------- missions
-    def _mission_message(self, msg, link: MavlinkLink) -> None:
-        replies = self.missions.handle(msg, self.time_s)
-        if self.missions.state != self.missions.IDLE:
-            self._mission_link = link
-        self._send_replies(replies, link)
-        self._apply_plans()
-
-    def _send_replies(self, replies: list[Reply], link: MavlinkLink) -> None:
-        for r in replies:
-            if r.name == "STATUSTEXT":
-                self.statustext(r.fields["severity"], r.fields["text"], link)
-            else:   # mission items may carry NaN ("unset", e.g. yaw); check_item refused infinities
-                link.send(getattr(link.mav, r.name.lower() + "_encode")(**r.fields),
-                          allow_nonfinite=r.name in ("MISSION_ITEM_INT", "MISSION_ITEM"))
-
-    def _apply_plans(self) -> None:
-        """Hand plans that changed to the autopilot (mission, geofence, rally)."""
-        changed, self.missions.changed = self.missions.changed, []
-        for mtype in dict.fromkeys(changed):
-            items = self.missions.plans[mtype]
-            ap = self.autopilot
-            {MISSION: ap.set_mission, FENCE: ap.set_geofence, RALLY: ap.set_rally}[mtype](items)
-            if mtype == MISSION:
-                seq = self.missions.current_seq
-                if seq and not self.set_mission_current(seq):
-                    self.missions.current_seq = 0
-                self._broadcast_mission_current()
-
-    def mission_current_seq(self) -> int:
-        """The current mission item (the autopilot's, as MISSION_CURRENT reports it)."""
-        return int(self.autopilot.mission_current_seq)
-
-    def set_mission_current(self, seq: int) -> bool:
-        """Make mission item ``seq`` current (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT, MISSION_START)."""
-        if not self.missions.set_current(seq):
-            return False
-        if not self.autopilot.set_mission_current(seq):
-            return False
-        self._broadcast_mission_current()
-        return True
-
-    def _mission_set_current_msg(self, msg, link: MavlinkLink) -> None:
-        if not self.set_mission_current(int(msg.seq)):
-            self.statustext(SEV_CRITICAL, "WPM: WP CURR CMD: Not in list", link)
-
-    def _broadcast_mission_current(self) -> None:
-        if self._running:
-            for ls in self._link_states:
-                self.send_message(ls.link, "MISSION_CURRENT")
-
-    def _mission_event(self, ev: MissionEvent) -> None:
-        """The autopilot's mission progress: MISSION_CURRENT / MISSION_ITEM_REACHED on every link."""
-        if ev.kind == "current":
-            self.missions.set_current(ev.seq)
-            self._broadcast_mission_current()
-        elif ev.kind == "reached" and self._running:
-            for ls in self._link_states:
-                ls.link.send(ls.link.mav.mission_item_reached_encode(int(ev.seq)))
-
-    # -------------------------------------------------------------- parameters
-    def _param_request_list(self, msg, link: MavlinkLink) -> None:
-        for name in self.params.names:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-
-    def _param_request_read(self, msg, link: MavlinkLink) -> None:
-        name = self._param_name(msg.param_id, msg.param_index)
-        if name is not None:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-
-    def _param_name(self, raw_id, index: int) -> str | None:
-        if index is not None and 0 <= index < len(self.params):
-            return self.params.names[index]
-        name = raw_id.decode("ascii", "replace") if isinstance(raw_id, (bytes, bytearray)) else str(raw_id)
-        name = name.rstrip("\x00")
-        return name if name in self.params.specs else None
-
-    def _param_set(self, msg, link: MavlinkLink) -> None:
-        name = self._param_name(msg.param_id, -1)
-        if name is None:
-            self.statustext(SEV_WARNING, f"Unknown parameter {msg.param_id!r}", link)
-            return
-        spec = self.params.specs[name]
-        try:
-            if msg.param_type not in (spec.type, 0):
-                raise ValueError(f"parameter {name}: wrong type {msg.param_type}")
-            self.params.set(name, decode_param_value(msg.param_value, spec.type))
-        except ValueError as exc:
-            self.statustext(SEV_WARNING, str(exc), link)
-        # PX4 answers a set (accepted or not) with the current value, on all links
-        fields = self.params.param_value_fields(name)
-        for ls in self._link_states:
-            ls.link.send(ls.link.mav.param_value_encode(*fields))
+        if msg.target_system in (0, self.config.system_id) and msg.target_component in (0, self.config.component_id):
+            self.counters["ftp_naks"] += 1
+            link.send(link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                             ftp_nak(msg.payload)))
 
     # --------------------------------------------------------------- telemetry
     def _link_state(self, link: MavlinkLink) -> LinkSchedule:
@@ -653,6 +551,10 @@ class SimVehicle:
             if ls.link is link:
                 return ls
         raise KeyError("unknown link")
+
+    def running_links(self) -> list[MavlinkLink]:
+        """The links to send on (none before start / after stop)."""
+        return [ls.link for ls in self._link_states] if self._running else []
 
     def can_send(self, name: str | None) -> bool:
         """True for every message the vehicle can send on request or as a stream."""

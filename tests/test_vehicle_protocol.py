@@ -589,7 +589,7 @@ def test_mission_upload_download_set_current_and_clear_over_udp():
         assert [m.seq for m in _of(msgs, "MISSION_CURRENT")][:2] == [2, 1]
         assert [a.result for a in _of(msgs, "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED,
                                                                  mavlink2.MAV_RESULT_DENIED]
-        assert v.mission_current_seq() == 1
+        assert v.autopilot.mission_current_seq == 1
         # clear
         c.send(c.mav.mission_clear_all_encode(1, 1, 0))
         await v.advance(0.02)
