@@ -80,12 +80,69 @@ class LinkSchedule:
 
     def __init__(self, link, rates_hz: Mapping[str, float]):
         self.link = link
+        self.default_rates_hz = dict(rates_hz)
         self.interval_s: dict[str, float | None] = {
             k: (1.0 / v if v > 0 else None) for k, v in rates_hz.items()}
         self.next_due: dict[str, float] = {k: 0.0 for k in rates_hz}
         #: LANDING_TARGET goes out per camera frame: 0 = every frame, > 0 = at most every so many s, None = off
         self.landing_target_interval_s: float | None = 0.0
         self.landing_target_next_s = 0.0
+
+    def set_interval(self, name: str | None, interval_us: float, t_s: float, dt_s: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for ``name``: -1 disables, 0 restores the default; returns MAV_RESULT.
+
+        Every streamed message (the schedule's rates) and LANDING_TARGET (sent per camera frame; an
+        interval longer than the frame period thins it out) can be set; replies and events
+        (:data:`EVENT_MESSAGES`) are not streams: UNSUPPORTED, as unknown ids. Intervals are at least
+        one tick ``dt_s``.
+        """
+        R = mavlink2
+        if name == "LANDING_TARGET":
+            if interval_us == -1:
+                self.landing_target_interval_s = None
+            elif interval_us >= 0:
+                self.landing_target_interval_s = interval_us * 1e-6
+                self.landing_target_next_s = t_s
+            else:
+                return R.MAV_RESULT_DENIED
+            return R.MAV_RESULT_ACCEPTED
+        if name not in self.default_rates_hz:
+            return R.MAV_RESULT_UNSUPPORTED
+        if not math.isfinite(interval_us):
+            return R.MAV_RESULT_DENIED
+        if interval_us == -1:
+            self.interval_s[name] = None
+        elif interval_us == 0:
+            r = self.default_rates_hz[name]
+            self.interval_s[name] = 1.0 / r if r > 0 else None
+        elif interval_us > 0:
+            self.interval_s[name] = max(interval_us * 1e-6, dt_s)
+            self.next_due[name] = t_s
+        else:
+            return R.MAV_RESULT_DENIED
+        return R.MAV_RESULT_ACCEPTED
+
+    def interval(self, name: str | None, camera_period_s: float) -> float | None | bool:
+        """Current interval [s] of ``name``; None when off; False when the vehicle cannot send it.
+
+        LANDING_TARGET at its default (every camera frame) reports the frame period ``camera_period_s``.
+        """
+        if name == "LANDING_TARGET":
+            iv = self.landing_target_interval_s
+            return None if iv is None else max(iv, camera_period_s)
+        if name not in self.default_rates_hz:
+            return False
+        return self.interval_s.get(name)
+
+    def landing_target_due(self, t_s: float) -> bool:
+        """True when this link takes the camera frame of ``t_s`` (advances the LANDING_TARGET schedule)."""
+        iv = self.landing_target_interval_s
+        if iv is None or t_s + 1e-9 < self.landing_target_next_s:
+            return False
+        if iv > 0:
+            nd = self.landing_target_next_s + iv
+            self.landing_target_next_s = nd if nd > t_s else t_s + iv
+        return True
 
     def due(self, t_s: float, force_heartbeat: bool = False) -> list[str]:
         """Names of the messages due at ``t_s``; advances their due times."""

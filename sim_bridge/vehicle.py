@@ -561,51 +561,12 @@ class SimVehicle:
         return name in BUILDERS or name == "LANDING_TARGET"
 
     def set_message_interval(self, link: MavlinkLink, msg_id: float, interval_us: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link``: -1 disables, 0 restores the default; returns MAV_RESULT.
-
-        Every streamed message (:data:`DEFAULT_RATES_HZ`) and LANDING_TARGET (sent per camera frame;
-        an interval longer than the frame period thins it out) can be set; replies and events
-        (:data:`telemetry.EVENT_MESSAGES`) are not streams: UNSUPPORTED, as unknown ids.
-        """
-        name = msg_name(msg_id)
-        ls = self._link_state(link)
-        if name == "LANDING_TARGET":
-            if interval_us == -1:
-                ls.landing_target_interval_s = None
-            elif interval_us >= 0:
-                ls.landing_target_interval_s = interval_us * 1e-6
-                ls.landing_target_next_s = self.time_s
-            else:
-                return mavlink2.MAV_RESULT_DENIED
-            return mavlink2.MAV_RESULT_ACCEPTED
-        if name not in self._rates or not math.isfinite(interval_us):
-            return mavlink2.MAV_RESULT_UNSUPPORTED if name not in self._rates else mavlink2.MAV_RESULT_DENIED
-        if interval_us == -1:
-            ls.interval_s[name] = None
-        elif interval_us == 0:
-            r = self._rates[name]
-            ls.interval_s[name] = 1.0 / r if r > 0 else None
-        elif interval_us > 0:
-            ls.interval_s[name] = max(interval_us * 1e-6, self.dt)
-            ls.next_due[name] = self.time_s
-        else:
-            return mavlink2.MAV_RESULT_DENIED
-        return mavlink2.MAV_RESULT_ACCEPTED
+        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link`` (:meth:`telemetry.LinkSchedule.set_interval`); MAV_RESULT."""
+        return self._link_state(link).set_interval(msg_name(msg_id), interval_us, self.time_s, self.dt)
 
     def message_interval(self, link: MavlinkLink, name: str | None) -> float | None | bool:
-        """Current interval [s] of ``name`` on ``link``; None when off; False when the vehicle cannot send it.
-
-        LANDING_TARGET at its default (every camera frame) reports the frame period 1 / SLG_CAM_RATE.
-        """
-        ls = self._link_state(link)
-        if name == "LANDING_TARGET":
-            iv = ls.landing_target_interval_s
-            if iv is None:
-                return None
-            return max(iv, 1.0 / float(self.params["SLG_CAM_RATE"]))
-        if name not in self._rates:
-            return False
-        return ls.interval_s.get(name)
+        """MAV_CMD_GET_MESSAGE_INTERVAL on ``link`` (:meth:`telemetry.LinkSchedule.interval`)."""
+        return self._link_state(link).interval(name, 1.0 / float(self.params["SLG_CAM_RATE"]))
 
     def statustext(self, severity: int, text: str, link: MavlinkLink | None = None) -> None:
         """Send STATUSTEXT to ``link`` or all links; also kept in ``statustexts``.
@@ -674,11 +635,8 @@ class SimVehicle:
         for ls in self._link_states:
             m = ls.link.mav.landing_target_encode(boot_us(self), 0, mavlink2.MAV_FRAME_BODY_FRD,
                                                   math.atan(tx), math.atan(ty), 0.0, 0.0, 0.0)
-            iv = ls.landing_target_interval_s
-            if iv is None or self.time_s + 1e-9 < ls.landing_target_next_s:
-                continue
-            ls.landing_target_next_s = max(ls.landing_target_next_s + iv, self.time_s) if iv > 0 else 0.0
-            ls.link.send(m)
+            if ls.landing_target_due(self.time_s):
+                ls.link.send(m)
         self.last_landing_target = m
 
     # ------------------------------------------------------------------ status
