@@ -676,21 +676,24 @@ def test_mavftp_requests_get_a_nak():
 
 
 # ------------------------------------------------------------------ inputs checked (docs/sim_bridge.md)
-@pytest.mark.parametrize("controls", [[1.5, 0, 0, 0], [0, 1e9, 0, 0], [0, 0, -1.01, 0], [math.nan, 0, 0, 0],
-                                      [0, 0, 0, math.inf]])
-def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted(controls):
+ACTUATOR_REFUSED = [[1.5, 0, 0, 0], [0, 1e9, 0, 0], [0, 0, -1.01, 0], [math.nan, 0, 0, 0], [0, 0, 0, math.inf]]
+
+
+def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted():
     """SET_ACTUATOR_CONTROL_TARGET outside PX4's [-1, 1] or non-finite: rejected and counted, never clipped."""
     async def main():
         v, c = await _setup()
-        c.send(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls + [0.0] * 4), allow_nonfinite=True)
-        await v.advance(0.05)
-        assert v.counters["setpoints_rejected"] == 1 and v.autopilot.setpoint is None
-        assert v.last_reject_reason
+        for k, controls in enumerate(ACTUATOR_REFUSED, start=1):
+            c.send(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls + [0.0] * 4),
+                   allow_nonfinite=True)
+            await v.advance(0.05)
+            assert v.counters["setpoints_rejected"] == k, controls
+            assert v.autopilot.setpoint is None and v.last_reject_reason
         await v.stop(); c.close()
     _run(main())
 
 
-@pytest.mark.parametrize("command, params", [
+COMMANDS_DENIED = [
     (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, math.inf)),
     (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, -math.inf)),
     (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 2.0e4)),
@@ -716,19 +719,22 @@ def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted(contro
     (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (-5.0, 1000.0)),
     (mavlink2.MAV_CMD_REQUEST_MESSAGE, (math.inf,)),
     (mavlink2.MAV_CMD_GET_HOME_POSITION, (0, 0, 0, 0, 0, -math.inf)),
-])
-def test_commands_with_nonfinite_or_out_of_range_params_are_denied(command, params):
+]
+
+
+def test_commands_with_nonfinite_or_out_of_range_params_are_denied():
     """Every supported command: an infinite parameter, NaN where NaN means nothing, or a value out of range
-    is DENIED and counted before it reaches the autopilot; the vehicle keeps holding."""
+    is DENIED and counted before it reaches the autopilot; the vehicle keeps its mode and arming."""
     async def main():
         v, c = await _setup()
         mode, armed = v.autopilot.mode, v.autopilot.armed
-        c.send(_cmd(c, command, *params), allow_nonfinite=True)
-        await v.advance(0.05)
-        acks = _of(_drain(c), "COMMAND_ACK")
-        assert [(a.command, a.result) for a in acks] == [(command, mavlink2.MAV_RESULT_DENIED)]
-        assert v.counters["commands_denied_input"] == 1
-        assert (v.autopilot.mode, v.autopilot.armed) == (mode, armed)
+        for k, (command, params) in enumerate(COMMANDS_DENIED, start=1):
+            c.send(_cmd(c, command, *params), allow_nonfinite=True)
+            await v.advance(0.05)
+            acks = _of(_drain(c), "COMMAND_ACK")
+            assert [(a.command, a.result) for a in acks] == [(command, mavlink2.MAV_RESULT_DENIED)], params
+            assert v.counters["commands_denied_input"] == k, params
+            assert (v.autopilot.mode, v.autopilot.armed) == (mode, armed), params
         await v.stop(); c.close()
     _run(main())
 
