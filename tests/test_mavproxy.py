@@ -119,6 +119,14 @@ def test_mavproxy_sees_the_vehicle_and_flies_it(served):
     # parameters by name, with the value the vehicle holds
     c.send("param show MPC_LAND_SPEED")
     assert float(c.expect(r"MPC_LAND_SPEED\s+([-\d.]+)").group(1)) == pytest.approx(0.7)
+    c.send("param set MPC_LAND_SPEED 0.8")            # MAVProxy queues the PARAM_SET and sends it soon
+    for _ in range(20):
+        c.send("param fetch MPC_LAND_SPEED")           # read back: MAVProxy prints "NAME = value"
+        value = float(c.expect(r"MPC_LAND_SPEED = ([-\d.]+)").group(1))
+        if value == pytest.approx(0.8):
+            break
+        time.sleep(0.2)                                # pacing the prompt, not a measured time
+    assert value == pytest.approx(0.8)
     # PX4's modes, as MAVProxy knows them for a PX4 autopilot, and the vehicle's current one
     c.send("mode")
     modes = c.expect(r"Available modes:\s+(.*)").group(1)
