@@ -1,6 +1,7 @@
 """MAVSDK-Python 4 (``mavsdk.asyncio``, a client nobody here wrote) uploads, downloads and clears a
-mission and uploads a geofence on a plain ``slungload serve``, and its guided actions
-(goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown.
+mission and uploads a geofence on a plain ``slungload serve``, its guided actions
+(goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown, and it
+takes off again after a landing.
 
 ``serve`` runs as users run it, as a separate process that sends to a free UDP port
 where MAVSDK listens (``udpin://0.0.0.0:PORT``, as with PX4 SITL on 14540). MAVSDK 4
@@ -40,10 +41,12 @@ def _item(lat, lon):
 
 
 @pytest.fixture
-def serve_port(tmp_path):
+def serve_port(tmp_path, request):
+    """A plain ``slungload serve`` (extra options from ``@pytest.mark.parametrize("serve_port", [...])``)."""
+    extra = list(getattr(request, "param", ()))
     port = _free_udp_port()
     proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--connect",
-                             f"udpout://127.0.0.1:{port}", "--no-gcs", "--status-interval", "0"],
+                             f"udpout://127.0.0.1:{port}", "--no-gcs", "--status-interval", "0", *extra],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         yield port
@@ -137,5 +140,27 @@ def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):
             mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH,
                                 WAIT_S)
             assert mode == FlightMode.RETURN_TO_LAUNCH
+
+    asyncio.run(main())
+
+
+@pytest.mark.parametrize("serve_port", [("--speed", "2")], indirect=True)
+def test_mavsdk_takes_off_again_after_landing(serve_port):
+    """takeoff -> land -> (auto-disarm) -> arm -> takeoff: the second takeoff is accepted and climbs."""
+    async def main():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mv:
+            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            drone = await mv.first_autopilot(timeout_s=WAIT_S)
+            assert drone is not None
+            action, telemetry = ActionAsync(drone), TelemetryAsync(drone)
+            await _first(telemetry.subscribe_health_all_ok(), bool, WAIT_S)
+            for flight in range(2):
+                await action.arm()
+                await action.takeoff()
+                await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.0, 60.0)
+                await action.land()
+                await _first(telemetry.subscribe_in_air(), lambda air: not air, 60.0)
+                await _first(telemetry.subscribe_armed(), lambda armed: not armed, 60.0)   # COM_DISARM_LAND
 
     asyncio.run(main())
