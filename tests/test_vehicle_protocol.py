@@ -843,3 +843,35 @@ def test_orbit_change_speed_rtl_and_mission_start_reach_the_autopilot():
         assert v.autopilot.mode == "RTL"
         await v.stop(); c.close()
     _run(main())
+
+
+def test_every_documented_setpoint_refusal():
+    """docs/sim_bridge.md, 'What the vehicle refuses', setpoints: each rule rejects and counts one message."""
+    async def main():
+        v, c = await _setup()
+        m = c.mav
+        F, nan, inf = mavlink2.MAV_FRAME_LOCAL_NED, math.nan, math.inf
+        sp = lambda frame=F, mask=POS_ONLY, x=0.0, yaw_rate=0.0, ax=0.0: m.set_position_target_local_ned_encode(  # noqa: E731
+            0, 1, 1, frame, mask, x, 0.0, -10.0, 0, 0, 0, ax, 0, 0, 0.0, yaw_rate)
+        att = lambda q=(1, 0, 0, 0), thrust=0.5, mask=0: m.set_attitude_target_encode(  # noqa: E731
+            0, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust)
+        act = lambda u, group=0: m.set_actuator_control_target_encode(0, group, 1, 1, u)  # noqa: E731
+        refused = [
+            sp(x=inf), sp(x=2.0e4),                                   # non-finite / beyond 1e4 m
+            sp(mask=0b0000_1001_1111_1000 & ~0b0100_0000, ax=60.0),   # acceleration beyond 50 m/s^2
+            sp(mask=POS_ONLY & ~0b1000_0000_0000, yaw_rate=25.0),     # yaw rate beyond 20 rad/s
+            sp(frame=mavlink2.MAV_FRAME_BODY_NED),                    # frame other than LOCAL_NED
+            sp(mask=POS_ONLY | 512),                                  # force setpoint
+            att(q=(2.0, 0, 0, 0)), att(thrust=1.5), att(thrust=nan),  # |q| != 1, thrust outside [0, 1]
+            act([1.5, 0, 0, 0, 0, 0, 0, 0]), act([0.5] * 4 + [0] * 4, group=1),  # range, group
+            act([0.5] * 4 + [0.5, 0, 0, 0]),                          # channels 4..7 not 0
+        ]
+        why = ["x is not finite", "x = 20000.0 exceeds", "afx = 60.0 exceeds", "yaw_rate", "coordinate_frame",
+               "force", "norm", "thrust 1.5", "thrust nan", "[-1, 1]", "group_mlx", "controls[4..7]"]
+        for k, (msg, reason) in enumerate(zip(refused, why), start=1):
+            c.send(msg, allow_nonfinite=True)
+            await v.advance(0.03)
+            assert v.counters["setpoints_rejected"] == k and reason in v.last_reject_reason, v.last_reject_reason
+        assert v.autopilot.setpoint is None and v.state_is_finite()
+        await v.stop(); c.close()
+    _run(main())
