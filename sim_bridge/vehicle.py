@@ -58,7 +58,7 @@ from sim_bridge.params_px4 import ParamStore
 from sim_bridge.services import MissionService, ParamService, ftp_nak
 from sim_bridge.telemetry import (  # noqa: F401  (re-exported: the vehicle's public names)
     BUILDERS, CAPABILITIES, DEFAULT_RATES_HZ, FLIGHT_SW_VERSION, PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME,
-    EVENT_MESSAGES, LinkSchedule, boot_us, msg_name, statustext_chunks,
+    LinkSchedule, boot_us, msg_name, statustext_chunks,
 )
 
 #: PX4 SITL's links: offboard API (MAVSDK/MAVROS) and ground station.

@@ -663,6 +663,13 @@ def test_set_message_interval_and_request_message_for_every_message_the_vehicle_
         c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET), -1.0))
         await v.advance(0.5)
         assert not _of(_drain(c), "LANDING_TARGET")
+        # replies and events are not streams: UNSUPPORTED (docs/sim_bridge.md)
+        for name in telemetry.EVENT_MESSAGES:
+            c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(getattr(mavlink2, "MAVLINK_MSG_ID_" + name)),
+                        100000.0))
+        await v.advance(0.05)
+        acks = _of(_drain(c), "COMMAND_ACK")
+        assert [a.result for a in acks] == [mavlink2.MAV_RESULT_UNSUPPORTED] * len(telemetry.EVENT_MESSAGES)
         await v.stop(); c.close()
     _run(main())
 
