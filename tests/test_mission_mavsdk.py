@@ -1,7 +1,7 @@
 """MAVSDK-Python 4 (``mavsdk.asyncio``, a client nobody here wrote) uploads, downloads and clears a
 mission and uploads a geofence on a plain ``slungload serve``, its guided actions
-(goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown, and it
-takes off again after a landing.
+(goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown, it
+takes off again after a landing, and its MAVFTP request gets an answer (the NAK) instead of a timeout.
 
 ``serve`` runs as users run it, as a separate process that sends to a free UDP port
 where MAVSDK listens (``udpin://0.0.0.0:PORT``, as with PX4 SITL on 14540). MAVSDK 4
@@ -20,6 +20,7 @@ import sys
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
+from mavsdk.asyncio.plugins.ftp import FtpAsync, FtpError, FtpResult
 from mavsdk.asyncio.plugins.geofence import Circle, FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
@@ -91,6 +92,10 @@ def test_mavsdk_mission_upload_download_clear_and_geofence(serve_port):
             assert len(back.polygons) == 1 and len(back.polygons[0].points) == 4
             assert len(back.circles) == 1 and back.circles[0].radius == pytest.approx(300.0)
             await asyncio.wait_for(fence.clear_geofence(), WAIT_S)
+            # MAVFTP is refused with a NAK: MAVSDK's ftp plugin gets an answer (not its TIMEOUT)
+            with pytest.raises(FtpError) as err:
+                await asyncio.wait_for(FtpAsync(drone).list_directory("/"), WAIT_S)
+            assert err.value.result not in (FtpResult.TIMEOUT, FtpResult.SUCCESS), err.value
 
     asyncio.run(main())
 
