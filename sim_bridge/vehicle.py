@@ -465,15 +465,14 @@ class SimVehicle:
         restarted = False
         v_stepped = None
         self.plant.motors_stopped = not ap.armed      # disarmed: rotors off, physics goes on (it falls)
-        if True:
-            try:
-                self.plant.step(self.dt, rpm)
-                v_stepped = np.array(self.plant.state.quad_velocity)
-                restarted = self._apply_scenario_start(round(t + self.dt, 9))
-            except (RuntimeError, ValueError) as exc:
-                self.counters["plant_errors"] += 1
-                ap.landed, ap.armed = True, False
-                events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
+        try:
+            self.plant.step(self.dt, rpm)
+            v_stepped = np.array(self.plant.state.quad_velocity)
+            restarted = self._apply_scenario_start(round(t + self.dt, 9))
+        except (RuntimeError, ValueError) as exc:
+            self.counters["plant_errors"] += 1
+            ap.landed, ap.armed = True, False
+            events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
         self.rpm_cmd = np.asarray(rpm, dtype=float)
         self.battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
         self.time_s = round(t + self.dt, 9)
