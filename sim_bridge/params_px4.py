@@ -66,6 +66,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OBL_RC_ACT", INT32, 5, 0, 5, "offboard loss failsafe: 0 Position, 4 Land, 5 Hold",
               choices=tuple(OFFBOARD_LOSS_ACTIONS)),
     ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing [s] (<= 0: off)"),
+    ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm when armed but not taken off [s] (<= 0: off)"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.5, 100.0, "default takeoff altitude above home [m]"),
     ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0, "default waypoint acceptance radius [m]"),
     ParamSpec("NAV_MC_ALT_RAD", REAL32, 0.8, 0.05, 200.0, "waypoint altitude acceptance [m]"),

@@ -148,6 +148,8 @@ class EmulatedAutopilot:
         self._in_contact = False
         self._vz_prev = 0.0
         self._path = "position"
+        self._landing = False              # this tick flies a landing descent (AUTO.LAND, mission/RTL land)
+        self._flew = False                 # took off since arming (which auto-disarm delay applies)
         self._t_prev: float | None = None
         self.last_output: dict = {}
         self.counters = {"setpoints_accepted": 0, "setpoints_rejected": 0, "failsafes": 0}
@@ -173,6 +175,7 @@ class EmulatedAutopilot:
         """Start (or restart) in HOLD at the plant's current position (airborne, or landed on the ground)."""
         self.armed = armed
         self.landed = landed
+        self._flew = not landed
         self.crashed = self.terminated = False
         self.setpoint = None
         self.setpoint_time_s = -math.inf
@@ -262,6 +265,7 @@ class EmulatedAutopilot:
                 return DENIED, "Arming denied: the vehicle crashed (restart the simulation)"
             if not self.armed:
                 self.armed = True
+                self._flew = not self.landed
                 self.terminated = False
                 self._landed_since = t_s if self.landed else None
                 self.thesis.reset()
@@ -395,6 +399,7 @@ class EmulatedAutopilot:
             return rpm, events
         if self.landed:                     # lift off
             self.landed = False
+            self._flew = True
             self._landed_since = None
             self._liftoff_s = t_s
             self.land_detector.reset(False)
@@ -496,16 +501,16 @@ class EmulatedAutopilot:
         return False
 
     def _auto_disarm(self, t_s: float, events: list) -> None:
-        delay = self.params["COM_DISARM_LAND"]
+        """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed on the ground and never taken off."""
+        delay = self.params["COM_DISARM_LAND" if self._flew else "COM_DISARM_PRFLT"]
         if delay <= 0 or self._landed_since is None:
             return
         if t_s - self._landed_since >= delay - 1e-9:
             self.armed = False
-            events.append(Event(SEV_INFO, "Disarmed by auto preflight disarming" if self._task != "land"
-                                else "Disarmed by landing"))
+            events.append(Event(SEV_INFO, "Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming"))
 
     def _detect_landing(self, t_s: float, state, events: list) -> None:
-        descending = self._task == "land" or (
+        descending = self._task == "land" or self._landing or (
             self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint)
             and ((math.isfinite(self.setpoint.velocity[2]) and self.setpoint.velocity[2] > DESCENT_VZ_THRESHOLD_M_S)
                  or (math.isfinite(self.setpoint.position[2]) and self.setpoint.position[2] > state.quad_position[2])))
@@ -594,6 +599,7 @@ class EmulatedAutopilot:
 
     def _land_setpoint(self, state):
         """AUTO.LAND: hold the horizontal position, descend at the altitude-dependent landing speed."""
+        self._landing = True
         p = self.params
         alt = -float(state.quad_position[2])
         a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
@@ -621,6 +627,7 @@ class EmulatedAutopilot:
         return sp.position, sp.velocity, sp.acceleration, yaw, yawspeed
 
     def _control(self, t_s: float, dt: float, state, events: list) -> np.ndarray:
+        self._landing = False
         path = "position"
         if self.mode == "OFFBOARD" and self.setpoint is not None:
             path = self.setpoint.kind

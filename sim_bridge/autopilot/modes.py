@@ -85,6 +85,7 @@ class MissionRunner:
         self.items: list = []
         self.current = 0
         self.events: list[MissionEvent] = []
+        self.reached: list[int] = []            # seq of every item reached, in order
         self.speed_m_s: float | None = None     # DO_CHANGE_SPEED
         self._phase = "idle"                    # "takeoff" (inserted), "item", "hold", "done"
         self._hold_until = math.inf
@@ -123,6 +124,10 @@ class MissionRunner:
                 self._phase = "takeoff"
         return True
 
+    def _reach(self) -> None:
+        self.reached.append(self.current)
+        self.events.append(MissionEvent("reached", self.current))
+
     def _advance(self) -> None:
         self.current += 1
         self._target = None
@@ -156,7 +161,7 @@ class MissionRunner:
                 self._advance()
                 continue
             if cmd == _M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                self.events.append(MissionEvent("reached", self.current))
+                self._reach()
                 return Nav("rtl", pos.copy())
             if self._target is None:
                 self._target = item_position(it, home, pos)
@@ -181,7 +186,7 @@ class MissionRunner:
             if not reached:
                 return Nav("goto", tgt, yaw_rad=_yaw_param(it),
                            climb_speed_m_s=params["MPC_TKO_SPEED"] if cmd == _M.MAV_CMD_NAV_TAKEOFF else math.nan)
-            self.events.append(MissionEvent("reached", self.current))
+            self._reach()
             hold = 0.0
             if cmd in (_M.MAV_CMD_NAV_WAYPOINT, _M.MAV_CMD_NAV_LOITER_TIME):
                 hold = max(float(it.param1), 0.0) if math.isfinite(it.param1) else 0.0
