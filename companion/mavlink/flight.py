@@ -44,8 +44,14 @@ Output levels (``FlightConfig.output``):
 A command that is not finite is never sent: the last finite command is
 repeated instead and counted (``nonfinite_commands``).
 
-Exit codes (``FlightResult.exit_code``): 0 done, 1 refused/failed, 3 link
-lost, 4 the vehicle left OFFBOARD (pilot or failsafe), 130 interrupted (SIGINT).
+Safety gates (``companion.mavlink.flight_safety``, installed on every flight): the pre-flight
+check of the schedule before anything is streamed (refused: exit 2 unless ``FlightConfig.force``),
+the same check on every in-flight replan (exit 5, position held), the envelope monitor (exit 6,
+HOLD or LAND), the vehicle's reason when it leaves OFFBOARD (exit 4), a stalled companion (exit 8).
+
+Exit codes (``FlightResult.exit_code``): the table of ``companion.exitcodes`` (0 done, 1 failed,
+2 refused, 3 link lost, 4 OFFBOARD lost, 5 replan refused, 6 envelope breach, 7 not stable,
+8 companion stalled, 130 interrupted).
 """
 from __future__ import annotations
 
@@ -64,6 +70,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion import history_schema as hs
 from companion.control.interface import ControlOutput, Reference
 from companion.estimation.camera import CameraPayloadSource
+from companion.exitcodes import ExitCode
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
 from companion.mavlink.clocks import RateLoop, RealtimeClock, VehicleClock
 from companion.mavlink.messages import (actuator_target_message, all_finite, attitude_target_message,
@@ -73,7 +80,9 @@ from companion.params import VehicleParams
 
 OUTPUTS = ("setpoint", "attitude", "actuator")
 
-EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
+EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = (
+    int(ExitCode.OK), int(ExitCode.FAILED), int(ExitCode.LINK_LOST), int(ExitCode.MODE_LOST),
+    int(ExitCode.INTERRUPTED))
 
 
 @dataclass
@@ -107,6 +116,12 @@ class FlightConfig:
     #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
     #: first tick with telemetry newer than the OFFBOARD confirmation.
     start_gate: Any = None
+    #: fly a schedule that fails the pre-flight check anyway (``--force``); replans are then not checked
+    force: bool = False
+    #: velocity the pre-flight check plans maneuver 1 from when it is due at t = 0 (a scenario's start) [m/s]
+    check_start_velocity_m_s: Any = None
+    #: how long to wait for the vehicle's PX4 parameters at connect [s] (wall clock)
+    param_timeout_s: float = 0.6
 
     def __post_init__(self):
         if self.output not in OUTPUTS:
@@ -133,6 +148,8 @@ class FlightResult:
     final_mode: str = "UNKNOWN"
     metrics: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float | None = None     # wall-clock duration of Flight.run [s]
+    #: the safety gates' record (``FlightGuard.metrics``: pre-flight report, replans, margins, ...)
+    safety: dict[str, Any] = field(default_factory=dict)
 
 
 class FlightAbort(Exception):
@@ -238,6 +255,12 @@ class Flight:
         self._background: list[asyncio.Task] = []
         self._stream = config.status_stream if config.status_stream is not None else sys.stderr
         self.vlink.on_camera(self._on_camera)
+        #: mode commanded after an abort (an envelope breach with on_breach = "LAND" sets "LAND")
+        self.abort_mode = "HOLD"
+        #: monotonic time of the watchdog's last round (a jump means this process stalled)
+        self.watchdog_beat = time.monotonic()
+        from companion.mavlink.flight_safety import install
+        self.guard = install(self, force=config.force)
 
     # ---------------------------------------------------------------- logging
     def log(self, text: str) -> None:
@@ -321,7 +344,8 @@ class Flight:
         self.log(f"flight {'done' if code == EXIT_OK else 'ended'}: {reason}")
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
-                            self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0)
+                            self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0,
+                            safety=self.guard.metrics())
 
     def _outcome(self, seq: asyncio.Task) -> tuple[int, str]:
         """Exit code and reason of the finished sequence task."""
@@ -426,8 +450,15 @@ class Flight:
         return -math.inf if self._t_flight0 is None else self.clock.now() - self._t_flight0
 
     async def _watchdog(self) -> None:
+        from companion.mavlink.flight_safety import stall_reason
         timeout = self.config.link_timeout_s
+        self.watchdog_beat = time.monotonic()
         while True:
+            now = time.monotonic()
+            gap, self.watchdog_beat = now - self.watchdog_beat, now
+            if gap > timeout:            # this process did not run: the companion stalled, not the link
+                self.abort(int(ExitCode.COMPANION_STALLED), stall_reason(gap, self))
+                return
             silence = self.vlink.silence_s()
             if silence > timeout:
                 self.abort(EXIT_LINK_LOST, f"link lost: no telemetry from the vehicle for {silence:.2f} s "
@@ -454,12 +485,13 @@ class Flight:
         if code == EXIT_MODE_LOST or not self._offboard_entered:
             return                       # OFFBOARD never ours (or taken back): leave the mode alone
         self.phase = "handback"
+        target = self.abort_mode
         try:
-            await asyncio.wait_for(vl.set_mode("HOLD", timeout_s=0.3, retries=3), 1.5)
-            await vl.wait_mode("HOLD", 1.0)
+            await asyncio.wait_for(vl.set_mode(target, timeout_s=0.3, retries=3), 1.5)
+            await vl.wait_mode(target, 1.0)
         except Exception as exc:         # reported and counted; the flight's exit code stands
             self.errors.record("handback", exc)
-            self.log(f"could not command HOLD: {exc!r}")
+            self.log(f"could not command {target}: {exc!r}")
         self.log(f"vehicle mode now {vl.telemetry.mode}")
 
     # ------------------------------------------------------------ control task
@@ -534,15 +566,21 @@ class Flight:
         if self.scheduler is None:       # no schedule: hold the start position (as ``slungload sim``)
             sample = TrajectorySample(np.asarray(self._start_position, float), z, z, z, z)
             return Reference.from_sample(sample, maneuvering=False, yaw_rad=self._hold_yaw), sample, None
+        from companion.schedule import ReplanRejected
         acc = tel.acceleration if self.config.plan_from_measured_acceleration else None
-        out = self.scheduler.reference(t_flight, tel.position, tel.velocity, acc)
+        try:
+            out = self.scheduler.reference(t_flight, tel.position, tel.velocity, acc)
+        except ReplanRejected as exc:    # the replan from the measured state failed the check: hold here
+            self.abort(int(ExitCode.REPLAN_REFUSED), f"{exc}; position held")
+            return self._reference(t_flight, tel)
         # with the scheduler's active trajectory (as ``slungload sim``): an MPC (D/E) samples it
         # over its horizon instead of extrapolating this tick's sample
         return Reference.from_scheduler(out, yaw_rad=self._hold_yaw), out.sample, out
 
     def _camera_notice(self, from_cam: bool, t_flight: float) -> None:
-        if not from_cam and not self.fallback_warned and not (self.controller is not None
-                                                              and self.controller.variant == "A"):
+        # the estimator starts afresh at t = 0: no frame can have been missing for max_stale_s before then
+        if (not from_cam and not self.fallback_warned and t_flight >= self.config.camera_max_stale_s
+                and not (self.controller is not None and self.controller.variant == "A")):
             self.fallback_warned = True
             self.log(f"warning: no camera frame for {self.config.camera_max_stale_s:g} s at t={t_flight:.2f} s; "
                      "swing feedback off (Controller A behaviour) until the payload is seen again")
@@ -622,6 +660,11 @@ class Flight:
             row["ref_swing_angle_deg"] = out.diagnostics.get("ref_swing_angle_deg", math.nan)
             row["thrust_normalized"] = out.thrust_normalized
         self._rows.append(row)
+
+    @property
+    def rows(self) -> list[dict[str, float]]:
+        """The history rows recorded so far (read by the monitors)."""
+        return self._rows
 
     def history(self) -> dict[str, np.ndarray]:
         """The flight's history as named columns (``history_schema.FLIGHT_COLUMNS``; the controller's

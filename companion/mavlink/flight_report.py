@@ -33,13 +33,27 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
+    # honest outcome (companion/exitcodes.py): a flight flown to its end that is not stable is not 0
+    from companion.exitcodes import ExitCode, with_stability
+    code = with_stability(result.exit_code, bool(m.get("stable")))
+    if code != result.exit_code:
+        result.exit_code = code
+        result.reason = (f"flown to the end, but the run is not stable (companion.metrics): max swing "
+                         f"{_num(m.get('max_swing_deg'))} deg, residual {_num(m.get('residual_swing_deg'))} deg, "
+                         f"max XY error {_num(m.get('max_xy_error_m'))} m")
     m["exit_code"] = result.exit_code
+    m["exit_name"] = ExitCode(result.exit_code).name if result.exit_code in set(ExitCode) else None
     m["exit_reason"] = result.reason
     m["final_mode"] = result.final_mode
+    m.update(getattr(result, "safety", {}) or {})
     m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in result.jitter.items()})
     m.update({f"link_{k}": v for k, v in result.link.items()})
     m.update(result.counters)
     return m
+
+
+def _num(v) -> str:
+    return f"{v:.3g}" if isinstance(v, (int, float)) else "--"
 
 
 def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, plots: bool = True,

@@ -39,7 +39,7 @@ async def preflight(vlink, schedule, config, start_position, log) -> tuple[Any, 
     if schedule is None:
         return envelope, None, px4
     envelope = envelope.tightened(schedule.limits_dict, schedule.source)
-    log(f"envelope: horizontal {envelope.max_horizontal_speed_m_s:g} m/s, climb {envelope.max_climb_speed_m_s:g} "
+    log(f"limits: horizontal {envelope.max_horizontal_speed_m_s:g} m/s, climb {envelope.max_climb_speed_m_s:g} "
         f"m/s, descent {envelope.max_descent_speed_m_s:g} m/s, tilt {envelope.max_tilt_deg:g} deg"
         + (f" (PX4 defaults for {', '.join(missing)}: not reported by the vehicle)" if missing else ""))
     period = config.shaper_period_s if config.shaper_period_s is not None else vehicle.swing_period_s
@@ -51,29 +51,65 @@ async def preflight(vlink, schedule, config, start_position, log) -> tuple[Any, 
 
 
 class FlightGuard:
-    """In-flight gates of one flight (module docstring)."""
+    """The in-flight gates of one :class:`companion.mavlink.flight.Flight` (module docstring).
 
-    def __init__(self, envelope, config, stall_s: float):
-        from companion.envelope import EnvelopeMonitor
+    Installed by :func:`install` as a pre-flight check and as the first per-tick monitors.
+    """
 
-        self.envelope = envelope
-        self.monitor = EnvelopeMonitor(envelope)
-        self.config = config
-        self.stall_s = float(stall_s)
+    def __init__(self, flight, *, force: bool = False):
+        self.flight = flight
+        self.force = bool(force)
+        self.envelope = None
+        self.monitor = None
+        self.report = None
+        self.px4_params: dict[str, float] = {}
         self.replans = 0
         self.replan_failures: list[str] = []
         self.breach = None
         self.statustext_index = 0
         self.mode_lost_texts: list[str] = []
-        self.largest_gap_s = 0.0
-        self._last_beat = time.monotonic()
+
+    # -- pre-flight ----------------------------------------------------------------
+    async def preflight_check(self, flight, tel) -> None:
+        """Refuse (exit 2) a schedule that fails the pre-flight check, unless ``force``."""
+        from companion.envelope import EnvelopeMonitor
+        from companion.mavlink.flight import FlightAbort
+
+        try:
+            self.envelope, self.report, self.px4_params = await preflight(
+                flight.vlink, flight.schedule, flight.config, tel.position.copy(), flight.log)
+        except ValueError as exc:              # a [limits] value looser than the vehicle's, ...
+            raise FlightAbort(int(ExitCode.BAD_INPUT), str(exc)) from None
+        self.monitor = EnvelopeMonitor(self.envelope)
+        self.statustext_index = len(flight.vlink.statustexts)
+        r = self.report
+        if r is not None and not r.ok:
+            for line in r.lines():
+                flight.log(("WARNING (--force): " if self.force else "") + line)
+            if not self.force:
+                raise FlightAbort(int(ExitCode.BAD_INPUT), f"pre-flight check: {r.summary().split(': ', 1)[1]}; "
+                                  "nothing flown (--force flies it anyway)")
+            flight.log(f"WARNING: --force: flying {r.source}, which fails the pre-flight check "
+                       f"({len(r.lines())} maneuver(s)); the envelope monitor stays on")
+        elif r is not None:
+            flight.log(r.summary())
+        if flight.scheduler is not None and not self.force:
+            end_s = flight.config.duration_s if flight.config.duration_s is not None else \
+                flight.scheduler.end_time_s + flight.config.hold_s
+            flight.scheduler.validator = self.validator(end_s)
+        elif flight.scheduler is not None:
+            flight.scheduler.validator = self._count_only
 
     # -- replans ---------------------------------------------------------------
+    def _count_only(self, index, traj, t_start_s, t_until_s, start_position):
+        self.replans += 1
+        return []
+
     def validator(self, end_s: float):
         """A ``ManeuverScheduler`` validator that counts the replans and checks each one."""
         from companion.preflight import replan_validator
 
-        check = replan_validator(self.envelope, self.config.vehicle.gravity_m_s2, end_s)
+        check = replan_validator(self.envelope, self.flight.config.vehicle.gravity_m_s2, end_s)
 
         def validate(index, traj, t_start_s, t_until_s, start_position):
             self.replans += 1
@@ -83,51 +119,80 @@ class FlightGuard:
             return problems
         return validate
 
-    # -- envelope ----------------------------------------------------------------
-    def check_tick(self, t_flight: float, tel, reference_position, swing_est_deg, payload_est_position, from_cam):
-        """The envelope monitor on one control tick; returns the breach (once) or None."""
-        pay = payload_est_position if from_cam else None
-        swing = swing_est_deg if from_cam else None
-        b = self.monitor.update(t_flight, tel.position, tel.quaternion, reference_position,
-                                swing_deg=swing, payload_position=pay)
-        if b is not None and self.breach is None:
+    # -- per-tick monitors ---------------------------------------------------------
+    def stall_monitor(self, flight, tel, t_flight: float) -> None:
+        """The companion's own loop did not run for longer than the link timeout: say so (exit 8)."""
+        from companion.mavlink.flight import FlightAbort
+
+        gap = time.monotonic() - flight.watchdog_beat
+        if gap > flight.config.link_timeout_s:
+            raise FlightAbort(int(ExitCode.COMPANION_STALLED), stall_reason(gap, flight))
+
+    def offboard_monitor(self, flight, tel, t_flight: float) -> None:
+        """The vehicle left OFFBOARD: exit 4 with its STATUSTEXT(s) since OFFBOARD and the new mode."""
+        from companion.mavlink.flight import FlightAbort
+
+        if tel.mode != "OFFBOARD":
+            vl = flight.vlink
+            texts = list(vl.statustexts[self.statustext_index:])[-3:]
+            self.mode_lost_texts = texts
+            said = "; ".join(f"'{t}'" for t in texts) if texts else "no STATUSTEXT from the vehicle"
+            raise FlightAbort(int(ExitCode.MODE_LOST),
+                              f"vehicle left OFFBOARD for {tel.mode}: {said}; companion stopped")
+
+    def envelope_monitor(self, flight, tel, t_flight: float) -> None:
+        """Tracking error, swing, tilt, quadrotor and payload floors (exit 6; HOLD, or LAND if configured)."""
+        from companion.mavlink.flight import FlightAbort
+
+        if self.monitor is None or not flight.rows:
+            return
+        r = flight.rows[-1]                    # the previous tick's estimate and reference (10 ms old)
+        cam = r.get("camera_ok", 0.0) > 0.5
+        pay = np.array([r.get("payload_est_x_m"), r.get("payload_est_y_m"), r.get("payload_est_z_m")], float)
+        ref = np.array([r.get("ref_x_m"), r.get("ref_y_m"), r.get("ref_z_m")], float)
+        b = self.monitor.update(t_flight, tel.position, tel.quaternion, ref,
+                                swing_deg=r.get("swing_angle_est_deg") if cam else None,
+                                payload_position=pay if cam else None)
+        if b is not None:
             self.breach = b
-            return b
-        return None
-
-    # -- OFFBOARD lost -------------------------------------------------------------
-    def mark_offboard(self, vlink) -> None:
-        """Remember which STATUSTEXTs came before OFFBOARD was ours."""
-        self.statustext_index = len(vlink.statustexts)
-
-    def mode_lost_reason(self, vlink) -> str:
-        texts = list(vlink.statustexts[self.statustext_index:])[-3:]
-        self.mode_lost_texts = texts
-        said = "; ".join(f"'{t}'" for t in texts) if texts else "no STATUSTEXT from the vehicle"
-        return f"vehicle left OFFBOARD for {vlink.telemetry.mode}: {said}; companion stopped"
-
-    # -- stalls ------------------------------------------------------------------------
-    def beat(self) -> float:
-        """Called by the watchdog every few ms: the gap since the previous call [s] (wall clock)."""
-        now = time.monotonic()
-        gap = now - self._last_beat
-        self._last_beat = now
-        self.largest_gap_s = max(self.largest_gap_s, gap)
-        return gap
-
-    def stalled(self, gap_s: float) -> bool:
-        """The companion itself did not run for longer than the link timeout."""
-        return gap_s > self.stall_s
+            if self.envelope.on_breach == "LAND":
+                flight.abort_mode = "LAND"
+            raise FlightAbort(int(ExitCode.ENVELOPE_BREACH), b.message)
 
     # -- outcome -----------------------------------------------------------------------
     def metrics(self) -> dict[str, Any]:
-        e = self.envelope
-        m = {"replans": self.replans, "replan_failures": list(self.replan_failures),
-             "envelope_breach": None if self.breach is None else self.breach.message,
-             "envelope_on_breach": e.on_breach, "companion_largest_gap_s": self.largest_gap_s,
-             "vehicle_statustexts_at_mode_loss": list(self.mode_lost_texts)}
-        m.update(self.monitor.margins())
+        r = self.report
+        m: dict[str, Any] = {
+            "preflight_ok": None if r is None else bool(r.ok),
+            "preflight_violations": [] if r is None else r.lines(),
+            "preflight_forced": self.force,
+            "px4_params": dict(self.px4_params),
+            "replans": self.replans, "replan_failures": list(self.replan_failures),
+            "envelope_breach": None if self.breach is None else self.breach.message,
+            "envelope_on_breach": None if self.envelope is None else self.envelope.on_breach,
+            "vehicle_statustexts": list(self.flight.vlink.statustexts[self.statustext_index:])[-10:],
+            "vehicle_statustexts_at_mode_loss": list(self.mode_lost_texts),
+        }
+        if self.monitor is not None:
+            m.update(self.monitor.margins())
         return m
+
+
+def stall_reason(gap_s: float, flight) -> str:
+    return (f"companion stalled: its own clock jumped {gap_s:.2f} s (this process did not run; the link was "
+            f"not at fault); schedule stopped, HOLD commanded (vehicle mode {flight.vlink.telemetry.mode})")
+
+
+def install(flight, force: bool = False) -> FlightGuard:
+    """Put the gates on ``flight``: the pre-flight check first, the stall, envelope and OFFBOARD monitors
+    (the last replacing the flight's plain ``offboard_monitor``)."""
+    from companion.mavlink.flight import offboard_monitor
+
+    guard = FlightGuard(flight, force=force)
+    flight.preflight_checks.insert(0, guard.preflight_check)
+    others = [m for m in flight.monitors if m is not offboard_monitor]
+    flight.monitors[:] = [guard.stall_monitor, guard.offboard_monitor, guard.envelope_monitor, *others]
+    return guard
 
 
 def summary_lines(m: dict[str, Any]) -> list[str]:
