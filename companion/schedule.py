@@ -75,6 +75,8 @@ from companion.pendulum import point_mass_period
 SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei")
 
 _TOP_KEYS = {"name", "description", "shaper", "maneuver", "limits"}
+#: the top-level keys of a schedule file (a TOML with only these is a schedule, not a scenario)
+SCHEDULE_KEYS = frozenset(_TOP_KEYS)
 _SHAPER_KEYS = {"kind", "period_s", "cable_length_m", "vtol", "zeta"}
 _MANEUVER_KEYS = {"start_s", "duration_s", "position_m", "velocity_m_s", "acceleration_m_s2"}
 

@@ -57,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate-hz", type=float, default=None, help="control rate [Hz] (default: the scenario's, 100)")
     p.add_argument("--no-compare", action="store_true",
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
+    p.add_argument("--force", action="store_true",
+                   help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
 
@@ -80,27 +82,32 @@ def load_target(target: str, hold_s: float = 2.0):
     A TOML holding only schedule keys (name, description, shaper, maneuver) is a
     schedule: flown from hover, for the schedule's end plus ``hold_s``, with no noise.
     """
-    from companion.config import load_toml
+    from companion.params import VehicleParams
+    from companion.schedule import SCHEDULE_KEYS, load_schedule, read_schedule_file
     from sim_bridge.scenario import BUILTIN, Scenario
     if target in BUILTIN:
         return Scenario.load(target), False
     path = Path(target)
     if not path.exists():
         raise ValueError(f"{target}: no such scenario or file (built-in: {', '.join(BUILTIN)})")
-    data = load_toml(path, "scenario or schedule file")
-    if set(data) <= {"name", "description", "shaper", "maneuver"}:
-        from companion.schedule import load_schedule
-        sched = load_schedule(path)
+    data = read_schedule_file(path)            # the one loader: binary, deeply nested files are one line
+    if set(data) <= SCHEDULE_KEYS:
+        vehicle = VehicleParams.from_toml(None)
+        sched = load_schedule(path, period_s=vehicle.swing_period_s, g=vehicle.gravity_m_s2)
         d = dict(data)
+        limits = d.pop("limits", None)             # a schedule's [limits]: kept with its schedule
         d.setdefault("name", path.stem)
         d["duration_s"] = sched.end_time_s + hold_s
-        return Scenario.from_dict(d, source=str(path), base_dir=path.parent), True
+        sc = Scenario.from_dict(d, source=str(path), base_dir=path.parent)
+        if limits is not None:
+            sc = sc.replace(schedule={**sc.schedule, "limits": limits})
+        return sc, True
     return Scenario.from_toml(path), False
 
 
 async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator", out_dir: str | Path | None = None,
                    speed: float | None = None, rate_hz: float | None = None, status: bool = True,
-                   plots: bool = True, is_schedule: bool = False, status_stream=None):
+                   plots: bool = True, is_schedule: bool = False, status_stream=None, force: bool = False):
     """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
 
     Parameters
@@ -212,7 +219,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
-                          label=f"hitl {scenario.name}",
+                          label=f"hitl {scenario.name}", force=force,
+                          check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
                           start_gate=None if is_schedule else
                           (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
@@ -263,7 +271,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
                                                speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
-                                               plots=not args.no_plots, is_schedule=is_schedule))
+                                               plots=not args.no_plots, is_schedule=is_schedule,
+                                               force=args.force))
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:
@@ -285,6 +294,9 @@ def run(args: argparse.Namespace) -> int:
         write_json(out / "comparison.json", {"hitl": metrics, "sim_camera": sim,
                                              "delta_max_swing_deg": _delta(metrics, sim, "max_swing_deg"),
                                              "delta_max_xy_error_m": _delta(metrics, sim, "max_xy_error_m")})
+    from companion.mavlink.flight_safety import summary_lines
+    for line in summary_lines(metrics):
+        print(line, file=sys.stderr)
     return result.exit_code
 
 

@@ -22,8 +22,12 @@ landed in EXTENDED_SYS_STATE and disarms, and exits 0).
                     (PX4 <= v1.13 with a passthrough mixer, and sim_bridge).
 
 Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10).
-Safety: telemetry silent > 0.5 s -> HOLD and exit 3 ("link lost"); Ctrl-C ->
-hold position, leave OFFBOARD (HOLD), exit 130; vehicle leaving OFFBOARD -> exit 4.
+Before anything is streamed, the schedule is checked (slungload check, with the PX4
+limits read from the vehicle): a schedule that fails is refused, exit 2, unless --force.
+In flight: a replan failing the same check -> hold, exit 5; an envelope breach -> HOLD
+(or LAND), exit 6; telemetry silent > 0.5 s -> HOLD and exit 3 ("link lost"); this process
+stalled -> exit 8; Ctrl-C -> hold position, leave OFFBOARD (HOLD), exit 130; vehicle leaving
+OFFBOARD -> exit 4 with its STATUSTEXT; flown but not stable -> exit 7.
 Every flight writes DIR/flight.tlog, history.csv, metrics.json and plots.
 
 connection URLs: udpin://0.0.0.0:14540 (default, PX4 SITL's offboard port),
@@ -57,6 +61,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=("wall", "vehicle"), default="wall",
                    help="time base of the control task: this computer's clock (real vehicles) or the "
                         "vehicle's telemetry time (simulators running faster than real time)")
+    p.add_argument("--force", action="store_true",
+                   help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
 
@@ -78,6 +84,7 @@ async def _main(args: argparse.Namespace) -> int:
     from companion.mavlink.clocks import RealtimeClock, VehicleClock
     from companion.mavlink.flight import Flight, FlightConfig
     from companion.mavlink.flight_report import write_flight_logs
+    from companion.mavlink.flight_safety import summary_lines
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key
     from companion.params import VehicleParams
@@ -85,12 +92,12 @@ async def _main(args: argparse.Namespace) -> int:
 
     try:
         vehicle = VehicleParams.from_toml(args.vehicle)
-        schedule = load_schedule(args.schedule)
+        schedule = load_schedule(args.schedule, period_s=vehicle.swing_period_s, g=vehicle.gravity_m_s2)
         key = parse_signing_key(args.signing_key) if args.signing_key else None
         config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
                               rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
                               land_timeout_s=args.land_timeout_s,
-                              hold_s=args.hold_s, status=not args.quiet)
+                              hold_s=args.hold_s, status=not args.quiet, force=args.force)
     except ValueError as exc:
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
@@ -123,6 +130,8 @@ async def _main(args: argparse.Namespace) -> int:
     if "jitter_p50_ms" in j:
         print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "
               f"p99 {j['jitter_p99_ms']:.2f} ms, {int(j['overruns'])} overruns", file=sys.stderr)
+    for line in summary_lines(result.metrics):
+        print(line, file=sys.stderr)
     if result.exit_code != 0:
         print(f"slungload fly: {result.reason}", file=sys.stderr)
     return result.exit_code
