@@ -1,0 +1,278 @@
+"""Issue 13's measured cases as tests: the pre-flight gate, --force, in-flight replan check, envelope
+breach, the lossy link, the 0.2 m cable, reasons instead of symptoms. `fly` runs as a separate process
+against the simulated vehicle over real UDP sockets (as tests/test_fly.py); `hitl` in lockstep."""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_fly import _free_udp_port, _vehicle  # noqa: E402
+from udp_impair import ImpairmentProxy  # noqa: E402
+
+from companion.cli import main  # noqa: E402
+
+HOP = """
+name = "short-hop"
+[shaper]
+kind = "zv"
+[[maneuver]]
+start_s = 0.5
+duration_s = 4.0
+position_m = [2.0, 0.0, 0.0]
+"""
+
+FAST = """
+name = "eighty"
+[shaper]
+kind = "zv"
+[[maneuver]]
+start_s = 0.5
+duration_s = 8.0
+position_m = [40.0, 0.0, 0.0]
+velocity_m_s = [80.0, 0.0, 0.0]
+"""
+
+
+async def _fly(tmp_path: Path, text: str, port: int, *args: str):
+    sched = tmp_path / "schedule.toml"
+    sched.write_text(text)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
+        "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet", *args,
+        stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
+
+
+async def _run(proc, vehicle, until_s: float = 60.0, each=None):
+    """Let the flight run (vehicle time), calling ``each(vehicle)`` every 5 ms; returns (rc, stderr)."""
+    err_task = asyncio.create_task(proc.stderr.read())
+    try:
+        while proc.returncode is None and vehicle.time_s < until_s:
+            if each is not None:
+                each(vehicle)
+            await asyncio.sleep(0.005)
+        if proc.returncode is None:
+            proc.kill()
+        rc = await asyncio.wait_for(proc.wait(), 10.0)
+        err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+    await asyncio.sleep(0.3)
+    return rc, err
+
+
+def _modes(vehicle):
+    return [m for _, m in vehicle.mode_history]
+
+
+def test_refused_schedule_never_enters_offboard(tmp_path):
+    """An 80 m/s end velocity is refused before OFFBOARD: exit 2, one line naming the maneuver, the limit
+    (MPC_XY_VEL_MAX as read from the vehicle: sim_bridge's 1 m/s), the worst value and when; the vehicle
+    (checked on its side) never entered OFFBOARD."""
+    async def go():
+        port = _free_udp_port()
+        proc = await _fly(tmp_path, FAST, port)
+        vehicle = await _vehicle(port)
+        try:
+            rc, err = await _run(proc, vehicle, 30.0)
+            return rc, err, _modes(vehicle), vehicle.autopilot.mode
+        finally:
+            await vehicle.stop()
+    rc, err, modes, mode = asyncio.run(go())
+    assert rc == 2, err
+    assert "maneuver 1: " in err and "max_horizontal_speed_m_s: 80 m/s > 1 m/s at t = 8.50 s" in err, err
+    assert "MPC_XY_VEL_MAX from the vehicle" in err
+    assert "OFFBOARD" not in modes and mode == "HOLD", modes
+    assert "Traceback" not in err
+    m = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    assert m["exit_code"] == 2 and m["preflight_ok"] is False and m["preflight_violations"]
+
+
+def test_force_flies_a_refused_schedule_loudly(tmp_path):
+    """--force flies the refused schedule (the vehicle enters OFFBOARD), warning about each failing
+    maneuver; the envelope monitor still ends it (the vehicle cannot follow 80 m/s) in HOLD."""
+    async def go():
+        port = _free_udp_port()
+        proc = await _fly(tmp_path, FAST, port, "--force", "--clock", "vehicle")
+        vehicle = await _vehicle(port, speed=4.0)
+        try:
+            rc, err = await _run(proc, vehicle, 60.0)
+            return rc, err, _modes(vehicle), vehicle.autopilot.mode
+        finally:
+            await vehicle.stop()
+    rc, err, modes, mode = asyncio.run(go())
+    assert "OFFBOARD" in modes, err
+    assert "--force" in err and "fails the pre-flight check" in err
+    assert rc == 6 and "envelope: tracking_error_m" in err, err
+    assert mode == "HOLD"
+
+
+def test_replan_failure_holds_and_exits_5(tmp_path):
+    """Algorithm 4 replans maneuver 2 from the measured state: a gust (the plant pushed to 2 m/s
+    north just before maneuver 2 is due) makes that plan start above MPC_XY_VEL_MAX (1 m/s here), which
+    the pre-flight check (perfect tracking) could not see. The replan is not flown: position held, exit 5."""
+    text = HOP + "[[maneuver]]\nstart_s = 5.0\nduration_s = 4.0\nposition_m = [3.0, 0.0, 0.0]\n"
+    state = {"t_off": None}
+
+    def gust(vehicle):
+        if state["t_off"] is None and "OFFBOARD" in _modes(vehicle):
+            state["t_off"] = next(t for t, m in vehicle.mode_history if m == "OFFBOARD")
+        if state["t_off"] is not None and 4.8 <= vehicle.time_s - state["t_off"] <= 5.2:
+            vehicle.plant.set_state(quad_velocity=[2.0, 0.0, 0.0], payload_velocity=[2.0, 0.0, 0.0])
+
+    async def go():
+        port = _free_udp_port()
+        proc = await _fly(tmp_path, text, port, "--clock", "vehicle")
+        vehicle = await _vehicle(port)
+        try:
+            rc, err = await _run(proc, vehicle, 40.0, gust)
+            return rc, err, vehicle.autopilot.mode
+        finally:
+            await vehicle.stop()
+    rc, err, mode = asyncio.run(go())
+    assert rc == 5, err
+    assert "replan of maneuver 2" in err and "max_horizontal_speed_m_s" in err, err
+    assert mode == "HOLD"
+    m = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    assert m["exit_code"] == 5 and m["replans"] == 2
+
+
+def test_envelope_breach_in_hitl_holds_and_exits_6(tmp_path):
+    """A [limits] swing limit of 2 deg on a maneuver that swings the payload more: the monitor stops the
+    schedule, commands HOLD and ends with 6 and 'envelope: swing_deg ... > 2 deg at t = ... s'."""
+    f = tmp_path / "swing.toml"
+    f.write_text('[shaper]\nkind = "none"\n[limits]\nmax_swing_deg = 2.0\n[[maneuver]]\nstart_s = 0.5\n'
+                 'duration_s = 3.0\nposition_m = [4.0, 0.0, 0.0]\n')
+    rc = main(["hitl", str(f), "--out", str(tmp_path / "o"), "--quiet", "--no-plots", "--no-compare"])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert rc == 6, m["exit_reason"]
+    assert m["exit_reason"].startswith("envelope: swing_deg ") and "> 2 deg at t = " in m["exit_reason"]
+    assert m["vehicle_final_mode"] == "HOLD"
+
+
+def test_lossy_link_loss_of_control_is_a_breach_not_0(tmp_path):
+    """Issue 13: under 5 % loss + 5 % duplicates + 50 ms jitter (a seeded impairment proxy, both directions)
+    Controller C's actuator commands arrive late and out of order; the swing grows past any sane value.
+    Before, fly exited 0 ("flight done: done"); now the envelope monitor ends it: exit 6, vehicle in HOLD."""
+    async def go():
+        port = _free_udp_port()
+        proc = await _fly(tmp_path, HOP, port, "--output", "actuator")
+        proxy = await ImpairmentProxy.start(port, loss=0.05, duplicate=0.05, jitter_s=0.05, seed=1)
+        vehicle = await _vehicle(proxy.vehicle_port)
+        try:
+            rc, err = await _run(proc, vehicle, 40.0)
+            return rc, err, vehicle.autopilot.mode, dict(proxy.counts)
+        finally:
+            await vehicle.stop()
+            proxy.close()
+    rc, err, mode, counts = asyncio.run(go())
+    assert counts["dropped"] > 0 and counts["duplicated"] > 0
+    assert rc == 6, err
+    assert "envelope: " in err
+    assert mode == "HOLD"
+
+
+def test_short_cable_run_is_not_stable(tmp_path):
+    """Thesis Table 3.3: Controller C on a 0.2 m cable (Sim. 1 disturbance, 0.5 v^2 = g l0) is unstable;
+    hitl's swing stays near 69 deg to the end: not stable, exit 7 (UNSTABLE)."""
+    f = tmp_path / "cable02.toml"
+    f.write_text((Path(__file__).parents[1] / "sim_bridge" / "scenarios" / "sim1.toml").read_text()
+                 .replace("[vehicle]\n", "[vehicle]\ncable_length_m = 0.2\n")
+                 .replace("payload_relative_velocity_m_s = [4.0, 0.0, 0.0]",
+                          "payload_relative_velocity_m_s = [1.98, 0.0, 0.0]"))
+    rc = main(["hitl", str(f), "--out", str(tmp_path / "o"), "--quiet", "--no-plots", "--no-compare"])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["stable"] is False and m["residual_swing_deg"] > 30.0
+    assert rc == 7, m["exit_reason"]
+
+
+def test_stalled_companion_says_so(tmp_path):
+    """A fly process stopped (SIGSTOP) for 1.5 s and resumed: the companion's own clock jumped, so it says
+    it stalled (exit 8), instead of blaming the link (3). (subprocess.Popen: asyncio's child watcher
+    misreads a stopped child.)"""
+    import subprocess
+
+    sched = tmp_path / "schedule.toml"
+    sched.write_text(HOP)
+    err_path = tmp_path / "stderr.txt"
+
+    async def go():
+        port = _free_udp_port()
+        with open(err_path, "wb") as err_file:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
+                 "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet"],
+                stdout=subprocess.DEVNULL, stderr=err_file, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        vehicle = await _vehicle(port)
+        stopped = None
+        try:
+            while proc.poll() is None and vehicle.time_s < 40.0:
+                if stopped is None and "OFFBOARD" in _modes(vehicle):
+                    stopped = time.monotonic()
+                    proc.send_signal(signal.SIGSTOP)
+                elif stopped and stopped > 0 and time.monotonic() - stopped > 1.5:
+                    stopped = -1
+                    proc.send_signal(signal.SIGCONT)
+                await asyncio.sleep(0.005)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+            await vehicle.stop()
+        return proc.wait(10)
+    rc = asyncio.run(go())
+    err = err_path.read_text()
+    assert rc == 8, err
+    assert "companion stalled" in err and "link lost" not in err
+
+
+def test_mode_loss_reports_the_vehicles_reason(tmp_path):
+    """The vehicle leaving OFFBOARD (a pilot switching to HOLD from a ground station, here the vehicle's
+    own command handler) ends the flight with 4, printing the new mode and the vehicle's STATUSTEXT."""
+    async def go():
+        port = _free_udp_port()
+        proc = await _fly(tmp_path, HOP, port)
+        vehicle = await _vehicle(port)
+        state = {"done": False, "t": None}
+
+        def each(v):
+            if state["t"] is None and "OFFBOARD" in _modes(v):
+                state["t"] = v.time_s
+            if state["t"] is not None and not state["done"] and v.time_s - state["t"] > 1.5:
+                state["done"] = True
+                v.statustext(4, "Pilot took over: HOLD")
+                v.autopilot.request_mode("HOLD", v.time_s, v.plant.state)
+                v.mode_history.append((v.time_s, v.autopilot.mode))
+        try:
+            rc, err = await _run(proc, vehicle, 40.0, each)
+            return rc, err
+        finally:
+            await vehicle.stop()
+    rc, err = asyncio.run(go())
+    assert rc == 4, err
+    assert "vehicle left OFFBOARD for HOLD" in err and "Pilot took over: HOLD" in err
+
+
+def test_flight_summary_and_no_early_camera_warning(tmp_path, capsys):
+    """Every flight ends with a summary (XY error, swing, link loss, replans, envelope margins, exit reason),
+    metrics.json carries the same; no 'no camera frame' warning before the first frame is due."""
+    rc = main(["hitl", "sim2", "--out", str(tmp_path / "o"), "--no-plots", "--no-compare"])
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert rc == 0, text
+    assert "summary: exit 0 (OK)" in text and "envelope margins" in text and "replans 1" in text
+    assert "no camera frame" not in text
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    for key in ("replans", "envelope_margin_swing_deg", "envelope_margin_tracking_error_m", "link_loss_fraction",
+                "exit_reason", "preflight_ok"):
+        assert key in m, key
+    assert m["preflight_ok"] is True and np.isfinite(m["envelope_margin_swing_deg"])
