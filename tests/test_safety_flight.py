@@ -276,3 +276,38 @@ def test_flight_summary_and_no_early_camera_warning(tmp_path, capsys):
                 "exit_reason", "preflight_ok"):
         assert key in m, key
     assert m["preflight_ok"] is True and np.isfinite(m["envelope_margin_swing_deg"])
+
+
+def test_example_and_sims_pass_and_exit_0(tmp_path):
+    """The shipped example schedule and thesis Sims 1, 4, 5, 6 (2 and 3: tests/test_hitl.py) pass the
+    pre-flight check and the envelope and exit 0 in hitl."""
+    from companion.schedule import example_schedule_path
+    for target in ("sim1", "sim4", "sim5", "sim6", str(example_schedule_path())):
+        out = tmp_path / Path(target).stem
+        rc = main(["hitl", target, "--out", str(out), "--quiet", "--no-plots", "--no-compare"])
+        m = json.loads((out / "metrics.json").read_text())
+        assert rc == 0, (target, m["exit_reason"], m.get("preflight_violations"))
+        assert m["stable"] is True and m["envelope_breach"] is None
+
+
+BAD_FILES = {
+    "short.toml": '[shaper]\nkind = "2ei"\n[[maneuver]]\nstart_s = 2.0\nduration_s = 2.0\nposition_m = [5.0, 0.0, 0.0]\n',
+    "deep.toml": "a = " + "[" * 3000 + "]" * 3000 + "\n",
+    "binary.toml": b"\x7fELF\x02\x01\x01\x00\x00\x00\xd0\xff\xfe",
+}
+
+
+def test_no_schedule_file_gives_a_traceback_in_any_command(tmp_path, capsys):
+    """Item 8: a maneuver shorter than its shaper, a deeply nested TOML, a binary file: every command
+    (check, fly, hitl) prints one line naming the file and exits 2."""
+    for name, content in BAD_FILES.items():
+        f = tmp_path / name
+        (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
+        for argv in (["check", str(f), "--no-plots"],
+                     ["fly", str(f), "--connect", "udpin://127.0.0.1:0", "--log", str(tmp_path / "log")],
+                     ["hitl", str(f), "--out", str(tmp_path / "o"), "--quiet"]):
+            rc = main(argv)
+            err = capsys.readouterr().err
+            assert rc == 2, (argv, err)
+            lines = [line for line in err.splitlines() if str(f) in line]
+            assert len(lines) == 1 and "Traceback" not in err, (argv, err)
