@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_fly import _free_udp_port, _vehicle  # noqa: E402
+from conftest import bound_port  # noqa: E402
+from test_fly import _read_until, _vehicle  # noqa: E402
 from udp_impair import ImpairmentProxy  # noqa: E402
 
 from companion.cli import main  # noqa: E402
@@ -41,18 +42,31 @@ velocity_m_s = [80.0, 0.0, 0.0]
 """
 
 
-async def _fly(tmp_path: Path, text: str, port: int, *args: str):
+class _Fly:
+    """A `slungload fly` process that bound its own port (port 0): ``proc``, ``port``, the first lines."""
+
+    def __init__(self, proc, port, lines):
+        self.proc, self.port, self.lines = proc, port, lines
+
+
+async def _fly(tmp_path: Path, text: str, *args: str) -> _Fly:
     sched = tmp_path / "schedule.toml"
     sched.write_text(text)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", "udpin://127.0.0.1:0",
         "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet", *args,
         stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
+    lines: list[str] = []
+    assert await _read_until(proc, "[local ", lines, 30.0), "".join(lines)
+    port = bound_port(lines[-1])
+    assert port, lines[-1]
+    return _Fly(proc, port, lines)
 
 
-async def _run(proc, vehicle, until_s: float = 60.0, each=None):
+async def _run(fly: _Fly, vehicle, until_s: float = 60.0, each=None):
     """Let the flight run (vehicle time), calling ``each(vehicle)`` every 5 ms; returns (rc, stderr)."""
+    proc = fly.proc
     err_task = asyncio.create_task(proc.stderr.read())
     try:
         while proc.returncode is None and vehicle.time_s < until_s:
@@ -62,7 +76,7 @@ async def _run(proc, vehicle, until_s: float = 60.0, each=None):
         if proc.returncode is None:
             proc.kill()
         rc = await asyncio.wait_for(proc.wait(), 10.0)
-        err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
+        err = "".join(fly.lines) + (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
     finally:
         if proc.returncode is None:
             proc.kill()
@@ -79,9 +93,8 @@ def test_refused_schedule_never_enters_offboard(tmp_path):
     (MPC_XY_VEL_MAX as read from the vehicle: sim_bridge's 1 m/s), the worst value and when; the vehicle
     (checked on its side) never entered OFFBOARD."""
     async def go():
-        port = _free_udp_port()
-        proc = await _fly(tmp_path, FAST, port)
-        vehicle = await _vehicle(port)
+        proc = await _fly(tmp_path, FAST)
+        vehicle = await _vehicle(proc.port)
         try:
             rc, err = await _run(proc, vehicle, 30.0)
             return rc, err, _modes(vehicle), vehicle.autopilot.mode
@@ -101,9 +114,8 @@ def test_force_flies_a_refused_schedule_loudly(tmp_path):
     """--force flies the refused schedule (the vehicle enters OFFBOARD), warning about each failing
     maneuver; the envelope monitor still ends it (the vehicle cannot follow 80 m/s) in HOLD."""
     async def go():
-        port = _free_udp_port()
-        proc = await _fly(tmp_path, FAST, port, "--force", "--clock", "vehicle")
-        vehicle = await _vehicle(port, speed=4.0)
+        proc = await _fly(tmp_path, FAST, "--force", "--clock", "vehicle")
+        vehicle = await _vehicle(proc.port, speed=4.0)
         try:
             rc, err = await _run(proc, vehicle, 60.0)
             return rc, err, _modes(vehicle), vehicle.autopilot.mode
@@ -130,9 +142,8 @@ def test_replan_failure_holds_and_exits_5(tmp_path):
             vehicle.plant.set_state(quad_velocity=[2.0, 0.0, 0.0], payload_velocity=[2.0, 0.0, 0.0])
 
     async def go():
-        port = _free_udp_port()
-        proc = await _fly(tmp_path, text, port, "--clock", "vehicle")
-        vehicle = await _vehicle(port)
+        proc = await _fly(tmp_path, text, "--clock", "vehicle")
+        vehicle = await _vehicle(proc.port)
         try:
             rc, err = await _run(proc, vehicle, 40.0, gust)
             return rc, err, vehicle.autopilot.mode
@@ -164,9 +175,8 @@ def test_lossy_link_loss_of_control_is_a_breach_not_0(tmp_path):
     Controller C's actuator commands arrive late and out of order; the swing grows past any sane value.
     Before, fly exited 0 ("flight done: done"); now the envelope monitor ends it: exit 6, vehicle in HOLD."""
     async def go():
-        port = _free_udp_port()
-        proc = await _fly(tmp_path, HOP, port, "--output", "actuator")
-        proxy = await ImpairmentProxy.start(port, loss=0.05, duplicate=0.05, jitter_s=0.05, seed=1)
+        proc = await _fly(tmp_path, HOP, "--output", "actuator")
+        proxy = await ImpairmentProxy.start(proc.port, loss=0.05, duplicate=0.05, jitter_s=0.05, seed=1)
         vehicle = await _vehicle(proxy.vehicle_port)
         try:
             rc, err = await _run(proc, vehicle, 40.0)
@@ -206,12 +216,17 @@ def test_stalled_companion_says_so(tmp_path):
     err_path = tmp_path / "stderr.txt"
 
     async def go():
-        port = _free_udp_port()
         with open(err_path, "wb") as err_file:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
+                [sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", "udpin://127.0.0.1:0",
                  "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet"],
                 stdout=subprocess.DEVNULL, stderr=err_file, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        port = None
+        deadline = time.monotonic() + 30.0
+        while port is None and time.monotonic() < deadline and proc.poll() is None:
+            port = bound_port(err_path.read_text(errors="replace"))
+            await asyncio.sleep(0.02)
+        assert port, err_path.read_text(errors="replace")
         vehicle = await _vehicle(port)
         stopped = None
         try:
@@ -239,9 +254,8 @@ def test_mode_loss_reports_the_vehicles_reason(tmp_path):
     """The vehicle leaving OFFBOARD (a pilot switching to HOLD from a ground station, here the vehicle's
     own command handler) ends the flight with 4, printing the new mode and the vehicle's STATUSTEXT."""
     async def go():
-        port = _free_udp_port()
-        proc = await _fly(tmp_path, HOP, port)
-        vehicle = await _vehicle(port)
+        proc = await _fly(tmp_path, HOP)
+        vehicle = await _vehicle(proc.port)
         state = {"done": False, "t": None}
 
         def each(v):
