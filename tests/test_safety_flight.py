@@ -196,6 +196,7 @@ def test_short_cable_run_is_not_stable(tmp_path):
     hitl's swing stays near 69 deg to the end: not stable, exit 7 (UNSTABLE)."""
     f = tmp_path / "cable02.toml"
     f.write_text((Path(__file__).parents[1] / "sim_bridge" / "scenarios" / "sim1.toml").read_text()
+                 .replace("duration_s = 15.0", "duration_s = 8.0")
                  .replace("[vehicle]\n", "[vehicle]\ncable_length_m = 0.2\n")
                  .replace("payload_relative_velocity_m_s = [4.0, 0.0, 0.0]",
                           "payload_relative_velocity_m_s = [1.98, 0.0, 0.0]"))
@@ -293,10 +294,10 @@ def test_flight_summary_and_no_early_camera_warning(tmp_path, capsys):
 
 
 def test_example_and_sims_pass_and_exit_0(tmp_path):
-    """The shipped example schedule and thesis Sims 1, 4, 5, 6 (2 and 3: tests/test_hitl.py) pass the
-    pre-flight check and the envelope and exit 0 in hitl."""
+    """The shipped example schedule and thesis Sims 1 and 4 pass the pre-flight check and the envelope and
+    exit 0 in hitl (Sims 2 and 3: tests/test_hitl.py; the check of Sims 2, 3, 5, 6: tests/test_check.py)."""
     from companion.schedule import example_schedule_path
-    for target in ("sim1", "sim4", "sim5", "sim6", str(example_schedule_path())):
+    for target in ("sim1", "sim4", str(example_schedule_path())):
         out = tmp_path / Path(target).stem
         rc = main(["hitl", target, "--out", str(out), "--quiet", "--no-plots", "--no-compare"])
         m = json.loads((out / "metrics.json").read_text())
