@@ -73,7 +73,7 @@ class FlightGuard:
     async def preflight_check(self, flight, tel) -> None:
         """Refuse (exit 2) a schedule that fails the pre-flight check, unless ``force``."""
         from companion.envelope import EnvelopeMonitor
-        from companion.mavlink.flight import FlightAbort
+        from companion.mavlink.flight_config import FlightAbort
 
         try:
             self.envelope, self.report, self.px4_params = await preflight(
@@ -122,7 +122,7 @@ class FlightGuard:
     # -- per-tick monitors ---------------------------------------------------------
     def stall_monitor(self, flight, tel, t_flight: float) -> None:
         """The companion's own loop did not run for longer than the link timeout: say so (exit 8)."""
-        from companion.mavlink.flight import FlightAbort
+        from companion.mavlink.flight_config import FlightAbort
 
         gap = time.monotonic() - flight.watchdog_beat
         if gap > flight.config.link_timeout_s:
@@ -130,7 +130,7 @@ class FlightGuard:
 
     def offboard_monitor(self, flight, tel, t_flight: float) -> None:
         """The vehicle left OFFBOARD: exit 4 with its STATUSTEXT(s) since OFFBOARD and the new mode."""
-        from companion.mavlink.flight import FlightAbort
+        from companion.mavlink.flight_config import FlightAbort
 
         if tel.mode != "OFFBOARD":
             vl = flight.vlink
@@ -142,7 +142,7 @@ class FlightGuard:
 
     def envelope_monitor(self, flight, tel, t_flight: float) -> None:
         """Tracking error, swing, tilt, quadrotor and payload floors (exit 6; HOLD, or LAND if configured)."""
-        from companion.mavlink.flight import FlightAbort
+        from companion.mavlink.flight_config import FlightAbort
 
         if self.monitor is None or not flight.rows:
             return
