@@ -207,6 +207,9 @@ def summary_lines(m: dict[str, Any]) -> list[str]:
     name = ExitCode(code).name if code in {int(c) for c in ExitCode} else str(code)
     margins = ", ".join(f"{k[len('envelope_margin_'):]} {v:+.3g}" for k, v in sorted(m.items())
                         if k.startswith("envelope_margin_") and isinstance(v, (int, float)) and np.isfinite(v))
+    if not m.get("sim_time_s"):
+        return [f"summary: exit {code} ({name}): {m.get('exit_reason')}",
+                f"  nothing flown; link loss {f('link_loss_fraction', '{:.1%}')}; final mode {m.get('final_mode')}"]
     return [
         f"summary: exit {code} ({name}): {m.get('exit_reason')}",
         f"  XY error max {f('max_xy_error_m', unit=' m')}, RMS {f('rms_xy_error_m', unit=' m')}; "
