@@ -112,7 +112,8 @@ def test_refused_schedule_never_enters_offboard(tmp_path):
 
 def test_force_flies_a_refused_schedule_loudly(tmp_path):
     """--force flies the refused schedule (the vehicle enters OFFBOARD), warning about each failing
-    maneuver; the envelope monitor still ends it (the vehicle cannot follow 80 m/s) in HOLD."""
+    maneuver; the envelope monitor still ends it (the vehicle cannot follow 80 m/s: it tilts past
+    45 deg or falls 5 m behind) in HOLD."""
     async def go():
         proc = await _fly(tmp_path, FAST, "--force", "--clock", "vehicle")
         vehicle = await _vehicle(proc.port, speed=4.0)
@@ -124,7 +125,8 @@ def test_force_flies_a_refused_schedule_loudly(tmp_path):
     rc, err, modes, mode = asyncio.run(go())
     assert "OFFBOARD" in modes, err
     assert "--force" in err and "fails the pre-flight check" in err
-    assert rc == 6 and "envelope: tracking_error_m" in err, err
+    # which limit goes first (tracking error or tilt) depends on the vehicle's timing; both are breaches
+    assert rc == 6 and ("envelope: tracking_error_m" in err or "envelope: tilt_deg" in err), err
     assert mode == "HOLD"
 
 
