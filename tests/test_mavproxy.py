@@ -140,8 +140,12 @@ def test_mavproxy_sees_the_vehicle_and_flies_it(served):
     # arm throttle -> ACCEPTED and HEARTBEAT armed
     c.send("arm throttle")
     c.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
-    c.send("status HEARTBEAT")
-    base = int(c.expect(r"HEARTBEAT \{.*base_mode : (\d+)").group(1))
+    for _ in range(20):      # MAVProxy may print the heartbeat it had before the ACK'd one arrived
+        c.send("status HEARTBEAT")
+        base = int(c.expect(r"HEARTBEAT \{.*base_mode : (\d+)").group(1))
+        if base & 128:
+            break
+        time.sleep(0.2)                                # pacing the prompt, not a measured time
     assert base & 128                                  # MAV_MODE_FLAG_SAFETY_ARMED
     # takeoff: PX4's altitude is AMSL -> home + 5 m; the vehicle ends at least 4.5 m up
     c.send(f"takeoff {DEFAULT_HOME[2] + 5.0:.1f}")
