@@ -9,6 +9,10 @@ import argparse
 import sys
 from pathlib import Path
 
+#: Shipped sample files (synthetic; ``calibration/data/README.md`` gives their true constants).
+DATA_DIR = Path(__file__).resolve().parent / "data"
+SAMPLE_FILES = ("stand_export.csv", "strobe.csv")
+
 HELP = "fit propeller (k_t, k_q) and ESC (PWM-RPM, eq. 5.13) constants from test-stand CSV files"
 DESCRIPTION = """\
 Characterise a propeller and an ESC/motor from thrust-stand logs (thesis sec. 5.4).
@@ -23,9 +27,21 @@ Characterise a propeller and an ESC/motor from thrust-stand logs (thesis sec. 5.
       (one row per PWM, one RPM column per motor).
 
 Inputs: Tyto Robotics / RCbenchmark exports (units from the headers) or plain CSV with
---rpm-col/--thrust-col/--torque-col/--pwm-col and unit flags. Bad input: a one-line error
-naming file, line and column, exit status 2, nothing written.
-"""
+--rpm-col/--thrust-col/--torque-col/--pwm-col; a column without a unit in its header needs
+--thrust-unit/--torque-unit/--rpm-unit/--pwm-unit. UTF-8, UTF-16 and cp1252 files, ',' or ';'
+separators (decimal commas) and quoted cells are read; large files are streamed.
+
+Refused (exit status 2, one line FILE:LINE:COLUMN: message, nothing written, the --update
+file untouched): missing, ambiguous or unit-less columns; empty, non-numeric, non-finite or
+implausible cells in a used column; fewer than --min-operating-points distinct operating
+points; R^2 below --min-r2.
+
+Sample files (synthetic, with known true constants; see calibration/data/README.md):
+  {data}/stand_export.csv   Tyto/RCbenchmark step test (k_t 1.993e-7 N/RPM^2, k_q 3.3e-9 N m/RPM^2)
+  {data}/strobe.csv         strobe table (eq. 5.13 with a = -1.661e-6, b = 0.149847, c = 931.336)
+The bare names stand_export.csv and strobe.csv find these when no such file exists here.
+Make more with: python -m tools.make_stand_data --out FILE.csv [--format tyto|strobe] [--seed N]
+""".replace("{data}", str(DATA_DIR))
 
 EXIT_BAD_INPUT = 2
 
@@ -45,6 +61,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--voltage-col", metavar="NAME", help="supply-voltage column (default 'Voltage (V)')")
     p.add_argument("--voltage-tolerance", type=float, default=0.3, metavar="V",
                    help="warn when the supply voltage varies by more than this [V] (default 0.3)")
+    p.add_argument("--min-r2", type=float, default=None, metavar="R2",
+                   help="refuse a fit whose R^2 is below this (default 0.95)")
+    p.add_argument("--min-operating-points", type=int, default=None, metavar="N",
+                   help="refuse data with fewer distinct operating points (default 3 propeller, 4 esc)")
     p.add_argument("--frame-rpm", type=int, default=21, metavar="N", help="Savitzky-Golay frame for RPM (21)")
     p.add_argument("--rpm-passes", type=int, default=2, metavar="N", help="times RPM is smoothed (2)")
 
@@ -53,7 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``propeller`` and ``esc`` sub-subcommands."""
     sub = parser.add_subparsers(dest="calibrate_kind", metavar="{propeller,esc}")
     p = sub.add_parser("propeller", help="k_t and k_q from thrust/torque vs RPM (sec. 5.4.1)",
-                       description="Propeller constants k_t [N/RPM^2] and k_q [N m/RPM^2], eqs. (5.11)-(5.12).")
+                       description="Propeller constants k_t [N/RPM^2] and k_q [N m/RPM^2], eqs. (5.11)-(5.12). "
+                                   f"Sample: {DATA_DIR / 'stand_export.csv'}; more with "
+                                   "python -m tools.make_stand_data.")
     _common(p)
     p.add_argument("--thrust-col", metavar="NAME", help="thrust column header (default: first 'Thrust (...)')")
     p.add_argument("--thrust-unit", metavar="UNIT", help="thrust unit (N, kgf, gf, lbf); default from header")
@@ -66,7 +88,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     e = sub.add_parser("esc", help="PWM-RPM law (eq. 5.13), Omega_min/max and THR_MDL_FAC (sec. 5.4.2)",
                        description="ESC/motor law PWM = a RPM^2 + b RPM + c (eq. 5.13) from a Tyto step "
-                                   "test or a strobe table.")
+                                   f"test or a strobe table. Samples: {DATA_DIR / 'strobe.csv'}, "
+                                   f"{DATA_DIR / 'stand_export.csv'}; more with python -m tools.make_stand_data.")
     _common(e)
     e.add_argument("--format", choices=("auto", "tyto", "strobe"), default="auto",
                    help="input layout (auto: strobe when there are per-motor RPM columns)")
@@ -91,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     if kind is None:
         args._calibrate_parser.print_help()
         return EXIT_BAD_INPUT
+    _use_sample(args)
     try:
         if kind == "propeller":
             return _run_propeller(args)
@@ -107,6 +131,45 @@ def run(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------
+def _use_sample(args) -> None:
+    """A bare shipped sample name (``stand_export.csv``, ``strobe.csv``) that does not exist in
+    the working directory means the shipped sample; say so."""
+    f = Path(str(args.file))
+    if str(f) in SAMPLE_FILES and not f.exists() and (DATA_DIR / f.name).is_file():
+        args.file = str(DATA_DIR / f.name)
+        print(f"note: using the shipped sample {args.file} (synthetic; true constants in "
+              f"{DATA_DIR / 'README.md'})")
+
+
+def _check_quality(path: str, what: str, column: str | None, r2: float, min_r2: float, eq: str) -> None:
+    from calibration.readers import CalibrationInputError
+
+    if not (r2 >= min_r2):         # NaN fails too
+        raise CalibrationInputError(
+            path, None, f"R^2 of the {what} fit is {r2:.3f}, below --min-r2 {min_r2:g}: the data do not follow "
+            f"{eq}; check the columns, units and the test, or lower --min-r2", column)
+
+
+def _check_points(path: str, n: int, minimum: int, column: str | None, what: str) -> None:
+    from calibration.readers import CalibrationInputError
+
+    if n < minimum:
+        raise CalibrationInputError(
+            path, None, f"only {n} distinct operating point{'s' if n != 1 else ''} ({what}); the fit needs at least "
+            f"{minimum} (--min-operating-points): record a test that steps through the speed range", column)
+
+
+def _check_finite(path: str, values: dict) -> None:
+    import math
+
+    from calibration.readers import CalibrationInputError
+
+    for k, v in values.items():
+        for x in (v if isinstance(v, (list, tuple)) else [v]):
+            if not math.isfinite(float(x)):
+                raise CalibrationInputError(path, None, f"the fit gave a non-finite {k} ({x}); nothing written")
+
+
 def _warn(msgs) -> None:
     for m in msgs:
         print(f"warning: {m}", file=sys.stderr)
@@ -153,7 +216,15 @@ def _run_propeller(args) -> int:
     _frames_check(s.path, s.lines, s.rpm.size, {"rpm": (s.rpm_column, frames.rpm),
                                                  "thrust": (s.thrust_column, frames.thrust),
                                                  "torque": (s.torque_column, frames.torque)})
+    min_r2 = fits.DEFAULT_MIN_R2 if args.min_r2 is None else args.min_r2
+    min_pts = fits.DEFAULT_MIN_POINTS_PROPELLER if args.min_operating_points is None else args.min_operating_points
+    n_pts = fits.operating_points(s.rpm)
+    _check_points(s.path, n_pts, min_pts, s.rpm_column,
+                  f"RPM {float(np.min(s.rpm)):.0f}-{float(np.max(s.rpm)):.0f}")
     fit = fits.fit_propeller(s.rpm, s.thrust_N, s.torque_Nm, frames)
+    _check_quality(s.path, "thrust", s.thrust_column, fit.thrust.r2, min_r2, "F = k_t RPM^2 (eq. 5.11)")
+    _check_quality(s.path, "torque", s.torque_column, fit.torque.r2, min_r2, "M = k_q RPM^2 (eq. 5.12)")
+    _check_finite(s.path, {"k_t": fit.k_t_N_per_rpm2, "k_q": fit.k_q_Nm_per_rpm2})
     volt, vwarn = report.voltage_summary(s.voltage_V, args.voltage_tolerance)
     vwarn = [w for w in vwarn if not w.startswith("no supply voltage")]  # k_t, k_q do not depend on it
     warnings = list(s.warnings) + vwarn
@@ -178,6 +249,8 @@ def _run_propeller(args) -> int:
         "rms_residual_thrust_N": fit.thrust.rms_residual, "rms_residual_torque_Nm": fit.torque.rms_residual,
         "rpm_range": [float(np.min(fit.rpm_s)), float(np.max(fit.rpm_s))],
         "columns": {"rpm": s.rpm_column, "thrust": s.thrust_column, "torque": s.torque_column},
+        "rpm_source": s.rpm_source, "operating_points": n_pts,
+        "quality_gates": {"min_r2": min_r2, "min_operating_points": min_pts},
         "units_in_file": s.units,
         "savgol": {"order": frames.order, "frame_rpm": frames.rpm, "frame_thrust": frames.thrust,
                    "frame_torque": frames.torque, "rpm_passes": frames.rpm_passes, "mode": "interp"},
@@ -201,7 +274,8 @@ def _run_propeller(args) -> int:
         _warn(warnings)
         for n in s.notes:
             print(f"note: {n}")
-        print(f"{s.path}: {s.rpm.size} samples, RPM from '{s.rpm_column}'")
+        print(f"{s.path}: {s.rpm.size} samples, {n_pts} operating points, RPM from '{s.rpm_column}' "
+              f"({s.rpm_source})")
         print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
               f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
         print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
@@ -249,6 +323,7 @@ def _run_esc(args) -> int:
         spread = st.rpm_spread
         voltage, source_cols = st.voltage_V, {"pwm": None, "motors": st.motor_columns}
         warnings = list(st.warnings)
+        notes += st.notes
         n_samples = int(st.pwm_us.size)
         rpm_min_basis = "lowest single motor reading at the lowest PWM that spun the motors (sec. 5.4.2)"
     else:
@@ -258,7 +333,7 @@ def _run_esc(args) -> int:
         notes += s.notes
         warnings = list(s.warnings)
         n_samples = int(s.rpm.size)
-        source_cols = {"pwm": s.pwm_column, "rpm": s.rpm_column}
+        source_cols = {"pwm": s.pwm_column, "rpm": s.rpm_column, "rpm_source": s.rpm_source}
         voltage = s.voltage_V
         if fits.is_stepped(s.pwm_us):
             lv = fits.steady_levels(s.pwm_us, s.rpm, settle_fraction=args.settle_fraction)
@@ -285,7 +360,16 @@ def _run_esc(args) -> int:
             notes.append(f"continuous sweep: samples averaged in {args.bin_width:g} us PWM bins "
                          "(up and down legs together, cancelling the rotor lag); "
                          f"{lv['n_dropped']} bins with spin-up/down transients dropped")
+    min_r2 = fits.DEFAULT_MIN_R2 if args.min_r2 is None else args.min_r2
+    min_pts = fits.DEFAULT_MIN_POINTS_ESC if args.min_operating_points is None else args.min_operating_points
+    spin = np.asarray(rpm_pts) > 0
+    n_pts = int(np.unique(np.asarray(pwm_pts)[spin]).size)
+    rpm_col = source_cols.get("rpm") or (source_cols.get("motors") or [None])[0]
+    _check_points(str(args.file), n_pts, min_pts, rpm_col, "distinct PWM values with the motor turning")
     fit = fits.fit_esc(pwm_pts, rpm_pts, rpm_min_readings=low_pts, pwm_min_us=pwm_min, pwm_max_us=pwm_max)
+    _check_quality(str(args.file), "PWM(RPM)", rpm_col, fit.r2, min_r2, "PWM = a RPM^2 + b RPM + c (eq. 5.13)")
+    _check_finite(str(args.file), {"pwm_coefficients": fit.pwm_coefficients, "rpm_min": fit.rpm_min,
+                                   "rpm_max": fit.rpm_max, "thr_mdl_fac": fit.thr_mdl_fac})
     volt, vwarn = report.voltage_summary(voltage, args.voltage_tolerance, args.supply_voltage)
     warnings += list(fit.warnings) + vwarn
     fit_lo, fit_hi = float(fit.fit_rpm.min()), float(fit.fit_rpm.max())
@@ -301,7 +385,8 @@ def _run_esc(args) -> int:
         "rms_residual_us": fit.rms_residual_us, "n_points": int(fit.fit_rpm.size), "n_samples": n_samples,
         "fitted_rpm_range": [fit_lo, fit_hi],
         "fitted_pwm_range_us": [float(fit.fit_pwm_us.min()), float(fit.fit_pwm_us.max())],
-        "columns": source_cols, "rows": rows, "voltage": volt, "notes": notes, "warnings": warnings,
+        "columns": source_cols, "operating_points": n_pts,
+        "quality_gates": {"min_r2": min_r2, "min_operating_points": min_pts}, "rows": rows, "voltage": volt, "notes": notes, "warnings": warnings,
     }
     a, b, c = (_sig(v, 7) for v in fit.pwm_coefficients)
     vtxt = (f"{volt['mean_V']:.2f} V" if volt["mean_V"] is not None
@@ -328,7 +413,8 @@ def _run_esc(args) -> int:
         _warn(warnings)
         for n in notes:
             print(f"note: {n}")
-        print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM")
+        src = f", RPM from '{source_cols['rpm']}' ({source_cols['rpm_source']})" if "rpm" in source_cols else ""
+        print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM{src}")
         print(f"PWM = {fit.pwm_coefficients[0]:.5g} RPM^2 + {fit.pwm_coefficients[1]:.6g} RPM + "
               f"{fit.pwm_coefficients[2]:.6g}  (R^2 {fit.r2:.5f}, rms {fit.rms_residual_us:.2f} us)")
         print(f"Omega_min = {fit.rpm_min:.0f} RPM at PWM {fit.rpm_min_pwm_us:.0f}; "

@@ -102,6 +102,37 @@ def fit_through_origin(x: np.ndarray, y: np.ndarray) -> LineFit:
     return LineFit(k, se, r2, math.sqrt(ss_res / x.size), int(x.size))
 
 
+#: Default lowest R^2 a fit must reach before its constants are written (``--min-r2``).
+#: Stand data that follow eqs. (5.11)-(5.13) give R^2 > 0.99 (thesis sec. 5.4); below 0.95
+#: the columns, units or the test itself are wrong.
+DEFAULT_MIN_R2 = 0.95
+#: Default fewest distinct operating points (``--min-operating-points``): a line through the
+#: origin needs several RPM levels to be told from noise; a quadratic (eq. 5.13) needs more
+#: than its three coefficients.
+DEFAULT_MIN_POINTS_PROPELLER = 3
+DEFAULT_MIN_POINTS_ESC = 4
+#: Width of an operating-point bin as a fraction of the largest RPM.
+OPERATING_POINT_BIN_FRACTION = 0.10
+
+
+def operating_points(rpm: np.ndarray, bin_fraction: float = OPERATING_POINT_BIN_FRACTION,
+                     min_share: float = 0.01) -> int:
+    """Number of distinct RPM operating points in a series.
+
+    RPM readings are binned in bins of ``bin_fraction`` times the largest reading;
+    a bin counts when it holds at least ``min_share`` of the samples (and at least
+    one). A constant speed with realistic noise (60 RPM at 5000 RPM) occupies at
+    most two bins; a step test over the range occupies about ten.
+    """
+    r = np.abs(np.asarray(rpm, dtype=float))
+    r = r[np.isfinite(r)]
+    if r.size == 0 or float(r.max()) <= 0.0:
+        return 0
+    key = np.floor(r / (bin_fraction * float(r.max()))).astype(np.int64)
+    _, counts = np.unique(key, return_counts=True)
+    return int(np.count_nonzero(counts >= max(1.0, min_share * r.size)))
+
+
 # ---------------------------------------------------------------------------
 # propeller, sec. 5.4.1
 # ---------------------------------------------------------------------------

@@ -12,17 +12,21 @@ Three layouts are understood:
   is a constant other than 1, the motor pole count set in the software is wrong
   and a warning says so.
 * **Plain CSV** with user-named columns (``rpm_col``, ``thrust_col``...) and units
-  from the header's ``(unit)`` suffix or given explicitly.
+  from the header's ``(unit)`` suffix or given explicitly; a column whose unit
+  cannot be determined is refused, never guessed.
 * **Strobe-light table** for the ESC fit (sec. 5.4.2): one row per PWM value and
   one RPM reading per motor; rows are averaged across motors and the spread is
   kept.
 
-Every error is a :class:`CalibrationInputError`, whose one-line message names
-the file, the line and the column.
+Files are streamed (``calibration.csvsource``: UTF-8/UTF-16/cp1252, ``,``/``;``/tab
+separators with decimal commas, RFC 4180 quoting); only the columns a fit uses
+are kept, as float arrays. A column is refused when it is ambiguous (two headers
+match), and a used cell when it is empty, non-numeric, non-finite or implausibly
+large (:data:`PLAUSIBLE_LIMIT`). Every error is a :class:`CalibrationInputError`,
+whose one-line message is ``FILE:LINE:COLUMN: column 'NAME': problem``.
 """
 from __future__ import annotations
 
-import csv
 import math
 import re
 from dataclasses import dataclass, field
@@ -31,23 +35,12 @@ from typing import Sequence
 
 import numpy as np
 
+from calibration.csvsource import CalibrationInputError, Extract, Table, open_table
+
+__all__ = ["CalibrationInputError", "Table", "read_table", "read_stand", "read_strobe", "ColumnSpec",
+           "StandSeries", "StrobeTable", "looks_like_strobe", "unit_factor", "split_header"]
+
 STANDARD_GRAVITY = 9.80665  # kgf/gf are defined with standard gravity (not the vehicle's g)
-
-
-class CalibrationInputError(ValueError):
-    """Bad stand file: the message is one line ``FILE:LINE: column 'NAME': problem``."""
-
-    def __init__(self, path: str | Path, line: int | None, message: str, column: str | None = None,
-                 column_index: int | None = None):
-        self.path, self.line, self.column, self.column_index = str(path), line, column, column_index
-        where = f"{path}:{line}" if line is not None else f"{path}"
-        col = ""
-        if column is not None:
-            col = f" column '{column}'"
-            if column_index is not None:
-                col += f" (column {column_index + 1})"
-            col += ":"
-        super().__init__(f"{where}:{col} {message}")
 
 
 # ---------------------------------------------------------------------------
@@ -113,112 +106,45 @@ def split_header(header: str) -> tuple[str, str | None]:
 
 
 # ---------------------------------------------------------------------------
-# raw table
+# table
 # ---------------------------------------------------------------------------
-@dataclass
-class Table:
-    """A CSV file as text cells, with 1-based file line numbers of every data row."""
-
-    path: str
-    header: list[str]
-    rows: list[list[str]]
-    lines: list[int]
-    header_line: int = 1
-
-    def index(self, name: str) -> int | None:
-        """Column index of header ``name`` (exact, then case- and unit-spelling-insensitive)."""
-        if name in self.header:
-            return self.header.index(name)
-        want = _canon(name)
-        for i, h in enumerate(self.header):
-            if _canon(h) == want:
-                return i
-        return None
-
-
-def _canon(header: str) -> str:
+def canonical_header(header: str) -> str:
+    """Header compared case- and unit-spelling-insensitively (``'Thrust (N)' == 'thrust (n)'``)."""
     name, unit = split_header(header)
     key = " ".join(name.lower().split())
     return f"{key}|{normalise_unit(unit)}" if unit is not None else key
 
 
 def read_table(path: str | Path) -> Table:
-    """Read a CSV file: strip a UTF-8 BOM, drop the empty trailing column, skip blank lines.
-
-    Raises
-    ------
-    CalibrationInputError
-        File missing, not UTF-8 text, empty, or without data rows.
-    """
-    shown = str(path)
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise CalibrationInputError(path, None, "file not found") from None
-    except OSError as exc:
-        raise CalibrationInputError(path, None, f"cannot read: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        try:
-            text = raw.decode("cp1252")   # older Windows exports: µ = 0xB5, · = 0xB7
-        except UnicodeDecodeError as exc:
-            raise CalibrationInputError(path, None, f"not a text file ({exc.reason})") from None
-    records = []
-    reader = csv.reader(text.splitlines())
-    for lineno, row in enumerate(reader, start=1):
-        if not row or all(c.strip() == "" for c in row):
-            continue
-        records.append((lineno, row))
-    if not records:
-        raise CalibrationInputError(path, 1, "empty file (no header row)")
-    header_line, header = records[0]
-    header = [h.strip() for h in header]
-    while header and header[-1] == "":
-        header.pop()                      # trailing comma: empty last column
-    if not header:
-        raise CalibrationInputError(path, header_line, "empty header row")
-    rows, lines = [], []
-    for lineno, row in records[1:]:
-        cells = [c.strip() for c in row]
-        while len(cells) > len(header) and cells[-1] == "":
-            cells.pop()
-        if len(cells) > len(header):
-            raise CalibrationInputError(path, lineno, f"{len(cells)} cells but the header has {len(header)} columns")
-        cells += [""] * (len(header) - len(cells))
-        rows.append(cells)
-        lines.append(lineno)
-    if not rows:
-        raise CalibrationInputError(path, header_line + 1, "no data rows after the header")
-    return Table(shown, header, rows, lines, header_line)
+    """Open a CSV file (header, encoding, separator); rows are streamed later (``calibration.csvsource``)."""
+    return open_table(path)
 
 
-def numeric_column(table: Table, col: int, *, allow_empty: bool = False) -> np.ndarray:
-    """Column ``col`` as floats; empty cells are NaN when ``allow_empty``, else an error.
+#: |value| above which a reading is refused as implausible, in SI units / RPM (catches 1e308,
+#: unit mix-ups by 10^6 and corrupted cells before they reach a fit or a TOML file).
+PLAUSIBLE_LIMIT = {"thrust": 1e5, "torque": 1e4, "rpm": 1e6, "pwm": 1e5, "voltage": 1e4}
 
-    Raises
-    ------
-    CalibrationInputError
-        A cell that is not a finite number, with its line and column.
-    """
-    out = np.empty(len(table.rows))
-    name = table.header[col]
-    for k, (row, line) in enumerate(zip(table.rows, table.lines)):
-        cell = row[col]
-        if cell == "":
-            if allow_empty:
-                out[k] = np.nan
-                continue
-            raise CalibrationInputError(table.path, line, "empty cell", name, col)
-        try:
-            v = float(cell)
-        except ValueError:
-            raise CalibrationInputError(table.path, line, f"non-numeric cell {cell!r}", name, col) from None
-        if not math.isfinite(v):
-            raise CalibrationInputError(table.path, line, f"non-finite value {cell!r}", name, col)
-        out[k] = v
-    return out
+
+def _values(table: Table, ex: Extract, col: int, quantity: str, factor: float, unit: str,
+            allow_empty: bool = False) -> np.ndarray:
+    """Column ``col`` of ``ex`` in SI units; raises the first bad, empty or implausible cell."""
+    c = ex.columns[col]
+    if c.error is not None:
+        line, msg = c.error
+        raise CalibrationInputError(table.path, line, msg, c.name, col)
+    if not allow_empty and c.n_empty:
+        line = table.first_empty_line(ex, col)
+        raise CalibrationInputError(table.path, line, "empty cell", c.name, col)
+    with np.errstate(invalid="ignore", over="ignore"):
+        v = c.values * factor if factor != 1.0 else c.values
+        big = np.abs(v) > PLAUSIBLE_LIMIT[quantity]
+    if np.any(big):
+        k = int(np.argmax(big))
+        raw = c.values[k]
+        raise CalibrationInputError(
+            table.path, int(ex.lines[k]), f"value {raw:g} {unit} is not a plausible {quantity} "
+            f"(|{quantity}| > {PLAUSIBLE_LIMIT[quantity]:g} {SI_NAME[quantity]})", c.name, col)
+    return v
 
 
 # ---------------------------------------------------------------------------
@@ -237,7 +163,8 @@ class ColumnSpec:
     rpm_col, thrust_col, torque_col, pwm_col, voltage_col : str or None
         Header names; ``None`` looks for the Tyto/RCbenchmark names.
     rpm_unit, thrust_unit, torque_unit, pwm_unit : str or None
-        Units overriding the header's ``(unit)``; defaults RPM, N, N m, µs when neither gives one.
+        Units overriding the header's ``(unit)``. A column whose header gives no unit (and
+        is not itself a unit name such as ``RPM``) is refused unless its unit is given here.
     rpm_source : {"auto", "optical", "electrical"}
         Tyto RPM column preference (``auto``: optical when it holds readings).
     """
@@ -254,25 +181,54 @@ class ColumnSpec:
     rpm_source: str = "auto"
 
 
-def _find_by_prefix(table: Table, prefixes: Sequence[str], exclude: Sequence[str] = ()) -> int | None:
+def _all_by_prefix(table: Table, prefixes: Sequence[str], exclude: Sequence[str] = ()) -> list[int]:
+    out = []
     for i, h in enumerate(table.header):
         name, _unit = split_header(h)
         low = name.lower()
         if any(low.startswith(p) for p in prefixes) and not any(x in low for x in exclude):
-            return i
-    return None
+            out.append(i)
+    return out
+
+
+def _ambiguous(table: Table, quantity: str, idx: list[int], flag: bool = True) -> CalibrationInputError:
+    names = [table.header[i] for i in idx]
+    cols = ", ".join(f"{i + 1} '{n}'" for i, n in zip(idx, names))
+    if len(set(canonical_header(n) for n in names)) == 1:
+        hint = "the same column appears twice: delete or rename one"
+    else:
+        hint = f"name the one to use with --{quantity}-col" if flag else "remove the others"
+    return CalibrationInputError(table.path, table.header_line,
+                                 f"ambiguous {quantity} column: columns {cols} all match; {hint}",
+                                 table.header[idx[1]], idx[1])
+
+
+def _find_one(table: Table, quantity: str, prefixes: Sequence[str], exclude: Sequence[str] = ()) -> int | None:
+    idx = _all_by_prefix(table, prefixes, exclude)
+    if len(idx) > 1:
+        raise _ambiguous(table, quantity, idx)
+    return idx[0] if idx else None
+
+
+def _named(table: Table, quantity: str, name: str) -> int | None:
+    """Index of the column called ``name`` (exact, else canonical); two matches are refused."""
+    exact = [i for i, h in enumerate(table.header) if h == name]
+    idx = exact or [i for i, h in enumerate(table.header) if canonical_header(h) == canonical_header(name)]
+    if len(idx) > 1:
+        raise _ambiguous(table, quantity, idx)
+    return idx[0] if idx else None
 
 
 def _locate(table: Table, quantity: str, explicit: str | None, prefixes: Sequence[str],
             exclude: Sequence[str] = (), required: bool = True) -> int | None:
     if explicit is not None:
-        i = table.index(explicit)
+        i = _named(table, quantity, explicit)
         if i is None:
             raise CalibrationInputError(table.path, table.header_line,
                                         f"no column named {explicit!r} (columns: {', '.join(table.header)})",
                                         explicit)
         return i
-    i = _find_by_prefix(table, prefixes, exclude)
+    i = _find_one(table, quantity, prefixes, exclude)
     if i is None and required:
         raise CalibrationInputError(
             table.path, table.header_line, f"missing {quantity} column: no header starting with "
@@ -282,30 +238,42 @@ def _locate(table: Table, quantity: str, explicit: str | None, prefixes: Sequenc
 
 
 def _factor(table: Table, col: int, quantity: str, override: str | None) -> tuple[float, str]:
+    """Unit factor of column ``col``: ``override``, else the header's ``(unit)``, else a header
+    that is itself a unit (``RPM``); a column whose unit cannot be determined is refused
+    (guessing N for a kgf column would make k_t 9.8 times too small)."""
     header = table.header[col]
-    unit = override if override is not None else split_header(header)[1]
-    if unit is None or unit == "":
-        unit = {"thrust": "N", "torque": "N·m", "rpm": "RPM", "pwm": "us", "voltage": "V"}[quantity]
+    name, unit = split_header(header)
+    if override is not None:
+        unit = override
+    elif unit is None or unit == "":
+        if normalise_unit(name) in QUANTITY_UNITS[quantity]:
+            unit = name
+        elif quantity == "voltage":
+            unit = "V"     # recorded only, never fitted
+        else:
+            known = ", ".join(sorted(QUANTITY_UNITS[quantity]))
+            raise CalibrationInputError(
+                table.path, table.header_line, f"no unit in the header: write it as '{name} (UNIT)' or give "
+                f"--{quantity}-unit (known: {known})", header, col)
     try:
         return unit_factor(quantity, unit), unit
     except ValueError as exc:
         raise CalibrationInputError(table.path, table.header_line, str(exc), header, col) from None
 
 
-def _series(table: Table, col: int, quantity: str, override: str | None,
-            allow_empty: bool = False) -> tuple[np.ndarray, str]:
-    f, unit = _factor(table, col, quantity, override)
-    return numeric_column(table, col, allow_empty=allow_empty) * f, unit
-
-
 @dataclass
 class StandSeries:
-    """Time series from a stand file in SI units and RPM (row ``k`` came from file line ``lines[k]``)."""
+    """Time series from a stand file in SI units and RPM (row ``k`` came from file line ``lines[k]``).
+
+    ``rpm_source`` says which speed column was used and why (``optical``,
+    ``electrical``, ``electrical (optical column holds no readings)`` or ``column``).
+    """
 
     path: str
     lines: np.ndarray
     rpm: np.ndarray
     rpm_column: str
+    rpm_source: str = "column"
     thrust_N: np.ndarray | None = None
     thrust_column: str | None = None
     torque_Nm: np.ndarray | None = None
@@ -319,54 +287,74 @@ class StandSeries:
     notes: list[str] = field(default_factory=list)
 
 
-def _choose_rpm(table: Table, spec: ColumnSpec, series: StandSeries) -> tuple[int, np.ndarray, str]:
+def _rpm_candidates(table: Table, spec: ColumnSpec) -> dict[str, int]:
     if spec.rpm_col is not None:
-        i = _locate(table, "rpm", spec.rpm_col, ())
-        rpm, unit = _series(table, i, "rpm", spec.rpm_unit)
-        return i, rpm, unit
-    i_opt = table.index(TYTO_RPM_OPTICAL)
-    i_el = table.index(TYTO_RPM_ELECTRICAL)
+        return {"column": _locate(table, "rpm", spec.rpm_col, ())}
+    i_opt = _named(table, "rpm", TYTO_RPM_OPTICAL)
+    i_el = _named(table, "rpm", TYTO_RPM_ELECTRICAL)
     if i_opt is None:
-        i_opt = _find_by_prefix(table, ("motor optical speed", "optical speed", "optical rpm"))
+        i_opt = _find_one(table, "rpm", ("motor optical speed", "optical speed", "optical rpm"))
     if i_el is None:
-        i_el = _find_by_prefix(table, ("motor electrical speed", "electrical speed", "electrical rpm"))
-    cands, errors = {}, {}
-    for label, i in (("optical", i_opt), ("electrical", i_el)):
-        if i is not None:
-            try:
-                cands[label] = (i,) + _series(table, i, "rpm", spec.rpm_unit, allow_empty=True)
-            except CalibrationInputError as exc:   # only an error if this column is the one used
-                errors[label] = exc
-                cands[label] = (i, np.full(len(table.rows), np.nan), "RPM")
+        i_el = _find_one(table, "rpm", ("motor electrical speed", "electrical speed", "electrical rpm"))
+    cands = {k: i for k, i in (("optical", i_opt), ("electrical", i_el)) if i is not None}
     if not cands:
-        i = _locate(table, "rpm", None, ("rpm", "speed", "rotation", "motor speed"))
-        rpm, unit = _series(table, i, "rpm", spec.rpm_unit)
-        return i, rpm, unit
-    if "optical" in cands and "electrical" in cands:
-        _check_pole_ratio(table, cands["optical"][1], cands["electrical"][1], series)
-    if spec.rpm_source in ("optical", "electrical"):
+        cands["column"] = _locate(table, "rpm", None, ("rpm", "speed", "rotation", "motor speed"))
+    return cands
+
+
+def _holds_readings(ex: Extract, col: int) -> bool:
+    c = ex.columns[col]
+    if c.error is not None:
+        return True           # something is written there: it is a reading, even if a bad one
+    v = c.values
+    return bool(np.any(np.nan_to_num(v) != 0.0))
+
+
+def _choose_rpm(table: Table, ex: Extract, cands: dict[str, int], spec: ColumnSpec,
+                series: StandSeries) -> None:
+    """Pick the RPM column (optical when it holds readings) and report the choice; never
+    switch silently: a bad cell in the chosen column is an error, not a reason to switch."""
+    if "column" in cands:
+        pick = "column"
+    elif spec.rpm_source in ("optical", "electrical"):
         if spec.rpm_source not in cands:
             raise CalibrationInputError(table.path, table.header_line, f"--rpm-source {spec.rpm_source}: the file has no "
                                         f"{spec.rpm_source} speed column (columns: {', '.join(table.header)})")
         pick = spec.rpm_source
+    elif "optical" in cands and ("electrical" not in cands or _holds_readings(ex, cands["optical"])):
+        pick = "optical"
     else:
-        opt = cands.get("optical")
-        pick = "optical" if opt is not None and np.nansum(np.abs(opt[1])) > 0 else "electrical"
-        if pick == "electrical" and "electrical" not in cands:
-            pick = "optical"
-        if "optical" in cands and pick == "electrical":
-            series.notes.append("optical RPM column holds no readings; using the electrical speed")
-    if pick in errors:
-        raise errors[pick]
-    i, rpm, unit = cands[pick]
-    rpm = numeric_column(table, i) * _factor(table, i, "rpm", spec.rpm_unit)[0]  # empties are errors
-    return i, rpm, unit
+        pick = "electrical"
+    i = cands[pick]
+    f, unit = _factor(table, i, "rpm", spec.rpm_unit)
+    rpm = _values(table, ex, i, "rpm", f, unit)
+    source = pick
+    if pick == "electrical" and spec.rpm_source == "auto" and "optical" in cands:
+        source = "electrical (optical column holds no readings)"
+        series.notes.append("optical RPM column holds no readings (all empty or zero); using the electrical speed")
+    if pick == "optical" and "electrical" in cands and ex.columns[cands["electrical"]].error is None:
+        el = ex.columns[cands["electrical"]].values * f
+        _check_pole_ratio(table, rpm, el, series)
+    elif pick == "electrical" and "optical" in cands and ex.columns[cands["optical"]].error is None:
+        _check_pole_ratio(table, ex.columns[cands["optical"]].values * f, rpm, series)
+    series.rpm, series.rpm_column, series.rpm_source = rpm, table.header[i], source
+    series.units["rpm"] = unit
+    if np.all(rpm == 0.0):
+        raise CalibrationInputError(table.path, int(ex.lines[0]),
+                                    f"every RPM reading is zero (lines {ex.lines[0]}-{ex.lines[-1]}); "
+                                    "is the speed probe connected?", table.header[i], i)
+    if np.any(rpm < 0):
+        k = int(np.argmax(rpm < 0))
+        raise CalibrationInputError(table.path, int(ex.lines[k]), f"negative RPM {rpm[k]:g}",
+                                    table.header[i], i)
 
 
 def _check_pole_ratio(table: Table, opt: np.ndarray, el: np.ndarray, series: StandSeries) -> None:
     """Warn when electrical/optical RPM is a constant other than 1 (wrong pole count)."""
-    ok = np.isfinite(opt) & np.isfinite(el) & (opt > 0.1 * np.nanmax(opt, initial=0.0)) & (el > 0)
-    if np.count_nonzero(ok) < 5 or np.nanmax(opt, initial=0.0) <= 0:
+    with np.errstate(invalid="ignore"):
+        top = np.nanmax(opt, initial=0.0)
+        ok = np.isfinite(opt) & np.isfinite(el) & (opt > 0.1 * top) & (el > 0)
+    if np.count_nonzero(ok) < 5 or top <= 0:
         return
     ratio = el[ok] / opt[ok]
     med = float(np.median(ratio))
@@ -378,23 +366,12 @@ def _check_pole_ratio(table: Table, opt: np.ndarray, el: np.ndarray, series: Sta
             f"the electrical speed would be off by that factor")
 
 
-def _drop_message_rows(table: Table) -> tuple[Table, int]:
-    """Remove rows whose only non-empty cells are the time stamp and the ``App message``."""
-    text_cols = {i for i, h in enumerate(table.header)
-                 if split_header(h)[0].lower() in ("app message", "time", "message", "comment")}
-    keep = [k for k, row in enumerate(table.rows)
-            if any(c != "" for i, c in enumerate(row) if i not in text_cols)]
-    if len(keep) == len(table.rows):
-        return table, 0
-    if not keep:
-        raise CalibrationInputError(table.path, table.lines[0], "no data rows with readings")
-    return (Table(table.path, table.header, [table.rows[k] for k in keep], [table.lines[k] for k in keep],
-                  table.header_line), len(table.rows) - len(keep))
-
-
 def read_stand(path: str | Path, spec: ColumnSpec = ColumnSpec(), *, need: Sequence[str] = ("thrust", "torque"),
                table: Table | None = None) -> StandSeries:
-    """Read a Tyto/RCbenchmark export or a plain CSV into :class:`StandSeries`.
+    """Read a Tyto/RCbenchmark export or a plain CSV into :class:`StandSeries` (streaming).
+
+    Columns are chosen from the header first; then the file is streamed once and
+    only those columns are kept, as float arrays.
 
     Parameters
     ----------
@@ -408,41 +385,42 @@ def read_stand(path: str | Path, spec: ColumnSpec = ColumnSpec(), *, need: Seque
     Raises
     ------
     CalibrationInputError
-        Missing column, non-numeric or empty cell, unknown unit, all-zero RPM.
+        Missing, ambiguous or unit-less column, non-numeric, non-finite, empty or
+        implausible cell, unknown unit, all-zero RPM.
     """
-    table = table if table is not None else read_table(path)
-    table, dropped = _drop_message_rows(table)
-    series = StandSeries(path=table.path, lines=np.asarray(table.lines), rpm=np.empty(0), rpm_column="")
-    if dropped:
-        series.notes.append(f"{dropped} rows with only a time stamp / app message and no readings skipped")
-    i_rpm, rpm, unit = _choose_rpm(table, spec, series)
-    series.rpm, series.rpm_column = rpm, table.header[i_rpm]
-    series.units["rpm"] = unit
-    if np.all(rpm == 0.0):
-        raise CalibrationInputError(table.path, table.lines[0],
-                                    f"every RPM reading is zero (lines {table.lines[0]}-{table.lines[-1]}); "
-                                    "is the speed probe connected?", table.header[i_rpm], i_rpm)
-    if np.any(rpm < 0):
-        k = int(np.argmax(rpm < 0))
-        raise CalibrationInputError(table.path, table.lines[k], f"negative RPM {rpm[k]:g}",
-                                    table.header[i_rpm], i_rpm)
-    if "thrust" in need or spec.thrust_col is not None:
-        i = _locate(table, "thrust", spec.thrust_col, ("thrust",))
-        series.thrust_N, series.units["thrust"] = _series(table, i, "thrust", spec.thrust_unit)
-        series.thrust_column = table.header[i]
-    if "torque" in need or spec.torque_col is not None:
-        i = _locate(table, "torque", spec.torque_col, ("torque",))
-        series.torque_Nm, series.units["torque"] = _series(table, i, "torque", spec.torque_unit)
-        series.torque_column = table.header[i]
-    i = _locate(table, "pwm", spec.pwm_col, ("esc signal", "esc", "pwm", "throttle signal"),
-                exclude=("efficiency",), required="pwm" in need)
-    if i is not None:
-        series.pwm_us, series.units["pwm"] = _series(table, i, "pwm", spec.pwm_unit)
-        series.pwm_column = table.header[i]
-    i = _locate(table, "voltage", spec.voltage_col, ("voltage",), required=False)
-    if i is not None:
-        v, series.units["voltage"] = _series(table, i, "voltage", None, allow_empty=True)
-        series.voltage_V, series.voltage_column = v, table.header[i]
+    table = table if table is not None else open_table(path)
+    cands = _rpm_candidates(table, spec)
+    want: dict[str, tuple[int, float, str]] = {}
+    for q, col, prefixes, excl, req in (
+            ("thrust", spec.thrust_col, ("thrust",), (), "thrust" in need or spec.thrust_col is not None),
+            ("torque", spec.torque_col, ("torque",), (), "torque" in need or spec.torque_col is not None),
+            ("pwm", spec.pwm_col, ("esc signal", "esc", "pwm", "throttle signal"), ("efficiency",), "pwm" in need)):
+        if not req and q != "pwm":
+            continue
+        i = _locate(table, q, col, prefixes, exclude=excl, required=req)
+        if i is None:
+            continue
+        try:
+            f, unit = _factor(table, i, q, getattr(spec, f"{q}_unit"))
+        except CalibrationInputError:
+            if not req:
+                continue         # an optional PWM column we cannot read: leave it out
+            raise
+        want[q] = (i, f, unit)
+    iv = _locate(table, "voltage", spec.voltage_col, ("voltage",), required=False)
+    if iv is not None:
+        want["voltage"] = (iv, *_factor(table, iv, "voltage", None))
+    if "column" in cands:     # fail on a unit-less RPM column before streaming the file
+        _factor(table, cands["column"], "rpm", spec.rpm_unit)
+    ex = table.extract(list(cands.values()) + [w[0] for w in want.values()])
+    series = StandSeries(path=table.path, lines=ex.lines, rpm=np.empty(0), rpm_column="")
+    series.notes.extend(table.notes)
+    _choose_rpm(table, ex, cands, spec, series)
+    for q, (i, f, unit) in want.items():
+        v = _values(table, ex, i, q, f, unit, allow_empty=(q == "voltage"))
+        setattr(series, {"thrust": "thrust_N", "torque": "torque_Nm", "pwm": "pwm_us", "voltage": "voltage_V"}[q], v)
+        setattr(series, f"{q}_column", table.header[i])
+        series.units[q] = unit
     return series
 
 
@@ -460,6 +438,7 @@ class StrobeTable:
     motor_columns: list[str]
     voltage_V: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def rpm_mean(self) -> np.ndarray:
@@ -493,35 +472,48 @@ def read_strobe(path: str | Path, *, pwm_col: str | None = None, motor_cols: Seq
     Raises
     ------
     CalibrationInputError
-        Missing PWM/motor columns, non-numeric cells, rows without readings, all-zero RPM.
+        Missing, duplicated or unit-less PWM/motor columns, non-numeric or
+        implausible cells, rows without readings, all-zero RPM.
     """
-    table = table if table is not None else read_table(path)
+    table = table if table is not None else open_table(path)
     i_pwm = _locate(table, "pwm", pwm_col, ("pwm", "esc signal", "esc", "signal"))
     if motor_cols:
         idx = [_locate(table, "rpm", c, ()) for c in motor_cols]
+        if len(set(idx)) != len(idx):
+            raise CalibrationInputError(table.path, table.header_line, "--motor-cols names one column twice")
     else:
         idx = [i for i, h in enumerate(table.header) if i != i_pwm and _MOTOR_RE.match(split_header(h)[0])]
         if not idx:
             raise CalibrationInputError(table.path, table.header_line, "missing motor RPM columns: no header like 'Motor 1 (RPM)'; "
                                         f"name them with --motor-cols (columns: {', '.join(table.header)})")
-    pwm, _ = _series(table, i_pwm, "pwm", pwm_unit)
-    cols = []
-    for i in idx:
-        v, _ = _series(table, i, "rpm", rpm_unit, allow_empty=True)
-        cols.append(v)
-    rpm = np.column_stack(cols)
+        seen: dict[str, int] = {}
+        for i in idx:
+            key = canonical_header(table.header[i])
+            if key in seen:
+                raise _ambiguous(table, "motor", [seen[key], i], flag=False)
+            seen[key] = i
+    f_pwm, u_pwm = _factor(table, i_pwm, "pwm", pwm_unit)
+    f_rpm = [_factor(table, i, "rpm", rpm_unit) for i in idx]
+    i_v = _find_one(table, "voltage", ("voltage",))
+    ex = table.extract([i_pwm] + idx + ([i_v] if i_v is not None else []))
+    pwm = _values(table, ex, i_pwm, "pwm", f_pwm, u_pwm)
+    rpm = np.column_stack([_values(table, ex, i, "rpm", f, u, allow_empty=True) for i, (f, u) in zip(idx, f_rpm)])
+    lines = ex.lines
     for k in range(rpm.shape[0]):
         if np.all(np.isnan(rpm[k])):
-            raise CalibrationInputError(table.path, table.lines[k], "row has no RPM reading",
+            raise CalibrationInputError(table.path, int(lines[k]), "row has no RPM reading",
                                         table.header[idx[0]], idx[0])
         if np.any(rpm[k] < 0):
             m = int(np.nanargmin(rpm[k]))
-            raise CalibrationInputError(table.path, table.lines[k], f"negative RPM {rpm[k, m]:g}",
+            raise CalibrationInputError(table.path, int(lines[k]), f"negative RPM {rpm[k, m]:g}",
                                         table.header[idx[m]], idx[m])
     if np.all(np.nan_to_num(rpm) == 0.0):
-        raise CalibrationInputError(table.path, table.lines[0],
-                                    f"every RPM reading is zero (lines {table.lines[0]}-{table.lines[-1]})",
+        raise CalibrationInputError(table.path, int(lines[0]),
+                                    f"every RPM reading is zero (lines {lines[0]}-{lines[-1]})",
                                     table.header[idx[0]], idx[0])
-    i_v = _find_by_prefix(table, ("voltage",))
-    volt = _series(table, i_v, "voltage", None, allow_empty=True)[0] if i_v is not None else None
-    return StrobeTable(table.path, np.asarray(table.lines), pwm, rpm, [table.header[i] for i in idx], volt)
+    volt = None
+    if i_v is not None:
+        fv, uv = _factor(table, i_v, "voltage", None)
+        volt = _values(table, ex, i_v, "voltage", fv, uv, allow_empty=True)
+    return StrobeTable(table.path, np.asarray(lines), pwm, rpm, [table.header[i] for i in idx], volt,
+                       notes=list(table.notes))

@@ -104,12 +104,12 @@ HEADER = "\ufeffTime (s),ESC signal (µs),Torque (N·m),Thrust (kgf),Motor Optic
     ("missing column", "\ufeffTime (s),ESC signal (µs),Torque (N·m),Motor Optical Speed (RPM),\n"
      + "".join(f"{i},1500,-0.05,5000,\n" for i in range(200)), r"bad\.csv:1: missing thrust column"),
     ("non-numeric cell", HEADER + _rows(150) + "3.750,1500,-0.05,0.4x,5000,\n" + _rows(50),
-     r"bad\.csv:152: column 'Thrust \(kgf\)' \(column 4\): non-numeric cell '0.4x'"),
+     r"bad\.csv:152:4: column 'Thrust \(kgf\)': non-numeric cell '0.4x'"),
     ("empty file", "", r"bad\.csv:1: empty file"),
     ("too few rows", HEADER + _rows(60),
      r"bad\.csv:61: column 'Torque \(N·m\)': only 60 data rows, fewer than the Savitzky-Golay frame of 101"),
     ("all-zero RPM", HEADER + _rows(200, rpm="0"),
-     r"bad\.csv:2: column 'Motor Optical Speed \(RPM\)' \(column 5\): every RPM reading is zero"),
+     r"bad\.csv:2:5: column 'Motor Optical Speed \(RPM\)': every RPM reading is zero"),
 ])
 def test_bad_input_one_line_error_exit_2_nothing_written(tmp_path, capsys, case, content, expect):
     """Bad input: exit status 2, a single stderr line naming file, line and column, and neither the
@@ -139,7 +139,7 @@ def test_esc_bad_input_exit_2(tmp_path, capsys):
     rc = main(["calibrate", "esc", str(bad), "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1
-    assert "s.csv:3: column 'Motor 2 (RPM)' (column 3): non-numeric cell 'fast'" in err[0]
+    assert "s.csv:3:3: column 'Motor 2 (RPM)': non-numeric cell 'fast'" in err[0]
     assert not out.exists()
 
 
@@ -169,7 +169,7 @@ def test_plain_csv_through_cli(tmp_path, capsys):
     lines = ["w,F,Q"] + [f"{r + rng.normal(0, 20):.1f},{2e-7 * r * r * 1000 / 9.80665 + rng.normal(0, 2):.3f},"
                          f"{3e-9 * r * r * 1000 + rng.normal(0, 1):.4f}" for r in rpm]
     p.write_text("\n".join(lines) + "\n")
-    args = ["calibrate", "propeller", str(p), "--rpm-col", "w", "--thrust-col", "F", "--thrust-unit", "gf",
+    args = ["calibrate", "propeller", str(p), "--rpm-col", "w", "--rpm-unit", "RPM", "--thrust-col", "F", "--thrust-unit", "gf",
             "--torque-col", "Q", "--torque-unit", "N.mm", "--no-plots"]
     assert main(args + ["--out", str(tmp_path / "o1")]) == 0
     rep1 = json.loads((tmp_path / "o1" / "propeller.json").read_text())

@@ -23,9 +23,10 @@ def test_tyto_export_quirks_are_parsed(tmp_path):
     assert first.endswith(",")
     t = read_table(p)
     assert t.header[0] == "Time (s)" and t.header[-1] == "App message"
-    assert t.lines[0] == 2
+    assert t.header_line == 1 and t.separator == ","
     s = read_stand(p, need=("thrust", "torque", "pwm"))
-    assert s.rpm_column == "Motor Optical Speed (RPM)"
+    assert s.lines[0] == 2
+    assert s.rpm_column == "Motor Optical Speed (RPM)" and s.rpm_source == "optical"
     assert s.thrust_column == "Thrust (kgf)" and s.torque_column == "Torque (N\u00b7m)"
     assert s.units["thrust"] == "kgf" and s.units["pwm"] == "\u00b5s"
     # 6 significant digits written: conversion exact to that precision
@@ -137,10 +138,10 @@ def test_table_errors_name_line_and_column(tmp_path):
     with pytest.raises(CalibrationInputError, match=r"e.csv:2: no data rows"):
         read_table(p)
     p.write_text("RPM,Thrust (N),Torque (N·m),\n1000,0.2,0.003,\n2000,abc,0.01,\n")
-    with pytest.raises(CalibrationInputError, match=r"e.csv:3: column 'Thrust \(N\)' \(column 2\): non-numeric cell 'abc'"):
+    with pytest.raises(CalibrationInputError, match=r"e.csv:3:2: column 'Thrust \(N\)': non-numeric cell 'abc'"):
         read_stand(p)
     p.write_text("RPM,Thrust (N),Torque (N·m),\n1000,0.2,0.003,\n2000,0.8,,\n")
-    with pytest.raises(CalibrationInputError, match=r"e.csv:3: column 'Torque \(N·m\)' \(column 3\): empty cell"):
+    with pytest.raises(CalibrationInputError, match=r"e.csv:3:3: column 'Torque \(N·m\)': empty cell"):
         read_stand(p)
 
 
@@ -160,7 +161,7 @@ def test_message_only_rows_are_skipped(tmp_path):
     p = tmp_path / "m.csv"
     p.write_text("\ufeffTime (s),RPM,Thrust (N),Torque (N·m),App message,\n"
                  "0.0,1000,0.2,-0.003,,\n0.1,,,,\"Step 2, hold 4 s\",\n0.2,2000,0.8,oops,,\n")
-    with pytest.raises(CalibrationInputError, match=r"m.csv:4: column 'Torque"):
+    with pytest.raises(CalibrationInputError, match=r"m.csv:4:4: column 'Torque"):
         read_stand(p)
     p.write_text("\ufeffTime (s),RPM,Thrust (N),Torque (N·m),App message,\n"
                  "0.0,1000,0.2,-0.003,,\n0.1,,,,\"Step 2, hold 4 s\",\n0.2,2000,0.8,-0.013,,\n")

@@ -258,13 +258,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pole-ratio", type=float, default=1.0,
                    help="electrical/optical RPM ratio (not 1 = wrong pole count in the software)")
     p.add_argument("--voltage-drop", type=float, default=0.0, help="supply sag over the run [V]")
+    p.add_argument("--step-s", type=float, default=4.0, help="tyto: seconds each PWM step is held (4)")
+    p.add_argument("--rate-hz", type=float, default=40.0, help="tyto: samples per second (40)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     if a.format == "tyto":
         make_tyto_csv(a.out, k_t=a.k_t, k_q=a.k_q, pwm_coefficients=a.pwm_coefficients,
                       thrust_unit=a.thrust_unit, torque_unit=a.torque_unit, rpm_noise=a.rpm_noise,
                       thrust_noise_N=a.thrust_noise, torque_noise_Nm=a.torque_noise,
-                      pole_ratio=a.pole_ratio, voltage_drop_V=a.voltage_drop, seed=a.seed)
+                      pole_ratio=a.pole_ratio, voltage_drop_V=a.voltage_drop, step_s=a.step_s,
+                      rate_hz=a.rate_hz, seed=a.seed)
     else:
         make_strobe_csv(a.out, pwm_coefficients=a.pwm_coefficients, seed=a.seed)
     print(f"wrote {a.out}")
