@@ -136,15 +136,17 @@ def _values(table: Table, ex: Extract, col: int, quantity: str, factor: float, u
         line = table.first_empty_line(ex, col)
         raise CalibrationInputError(table.path, line, "empty cell", c.name, col)
     with np.errstate(invalid="ignore", over="ignore"):
-        v = c.values * factor if factor != 1.0 else c.values
-        big = np.abs(v) > PLAUSIBLE_LIMIT[quantity]
+        big = np.abs(c.values) > PLAUSIBLE_LIMIT[quantity] / factor
     if np.any(big):
         k = int(np.argmax(big))
         raw = c.values[k]
         raise CalibrationInputError(
             table.path, int(ex.lines[k]), f"value {raw:g} {unit} is not a plausible {quantity} "
             f"(|{quantity}| > {PLAUSIBLE_LIMIT[quantity]:g} {SI_NAME[quantity]})", c.name, col)
-    return v
+    if factor != 1.0:          # in place: the extracted column is ours, and used once
+        c.values *= factor
+        c.values.flags.writeable = False
+    return c.values
 
 
 # ---------------------------------------------------------------------------
@@ -394,8 +396,9 @@ def read_stand(path: str | Path, spec: ColumnSpec = ColumnSpec(), *, need: Seque
     for q, col, prefixes, excl, req in (
             ("thrust", spec.thrust_col, ("thrust",), (), "thrust" in need or spec.thrust_col is not None),
             ("torque", spec.torque_col, ("torque",), (), "torque" in need or spec.torque_col is not None),
-            ("pwm", spec.pwm_col, ("esc signal", "esc", "pwm", "throttle signal"), ("efficiency",), "pwm" in need)):
-        if not req and q != "pwm":
+            ("pwm", spec.pwm_col, ("esc signal", "esc", "pwm", "throttle signal"), ("efficiency",),
+             "pwm" in need or spec.pwm_col is not None)):
+        if not req:
             continue
         i = _locate(table, q, col, prefixes, exclude=excl, required=req)
         if i is None:
