@@ -164,19 +164,71 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
 
 
 def test_url_parsing_and_errors():
-    """URL forms of the module docstring; bad ones raise ValueError naming the URL."""
+    """URL forms of the module docstring; bad ones raise ValueError naming the URL and every accepted form."""
     a = parse_url("udpout://127.0.0.1:14540?local_port=14580")
     assert (a.scheme, a.host, a.port, a.local_port) == ("udpout", "127.0.0.1", 14540, 14580)
     assert parse_url("udpin://0.0.0.0:14540").scheme == "udpin"
     assert parse_url("udp://:14540").host == "0.0.0.0"
     s = parse_url("serial:///dev/ttyACM0:921600")
     assert (s.device, s.baud) == ("/dev/ttyACM0", 921600)
-    for bad in ("14540", "foo://x:1", "udpin://host", "udpout://h:1?bogus=1", "udpin://h:1?local_port=2"):
-        with pytest.raises(ValueError, match="url"):
+    for bad in ("14540", "foo://x:1", "udpin://host", "udpout://h:1?bogus=1", "udpin://h:1?local_port=2",
+                "bogus:1.2.3.4:5", ""):
+        with pytest.raises(ValueError, match="url") as ei:
             parse_url(bad)
+        for form in ("udpin://", "udp://", "udpout://", "tcp://", "tcpin://", "serial://", "udpin:HOST:PORT",
+                     "udp:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "/dev/ttyACM0"):
+            assert form in str(ei.value), (bad, form)
     assert parse_signing_key(KEY.hex()) == KEY
     with pytest.raises(ValueError):
         parse_signing_key("abcd")
+
+
+@pytest.mark.parametrize("mavsdk,pymav", [
+    ("udpin://0.0.0.0:14540", "udpin:0.0.0.0:14540"),
+    ("udp://:14540", "udpin:0.0.0.0:14540"),
+    ("udp://127.0.0.1:14550", "udp:127.0.0.1:14550"),
+    ("udpout://127.0.0.1:14550", "udpout:127.0.0.1:14550"),
+    ("tcp://10.0.0.2:5760", "tcp:10.0.0.2:5760"),
+    ("tcpout://10.0.0.2:5760", "tcp:10.0.0.2:5760"),
+    ("tcpin://0.0.0.0:5760", "tcpin:0.0.0.0:5760"),
+    ("serial:///dev/ttyACM0:57600", "/dev/ttyACM0"),
+    ("serial:///dev/ttyUSB0:921600", "/dev/ttyUSB0,921600"),
+    ("serial:///dev/ttyUSB0:921600", "serial:/dev/ttyUSB0:921600"),
+])
+def test_mavsdk_and_pymavlink_forms_parse_to_the_same_link(mavsdk, pymav):
+    """MAVSDK-style and pymavlink/MAVProxy-style connection strings name the same link."""
+    assert parse_url(mavsdk) == parse_url(pymav)
+    assert parse_url("/dev/ttyACM0", baud=115200).baud == 115200      # --baud for a bare device
+
+
+def test_taken_port_names_url_port_and_hint():
+    """A port already in use (PX4 SITL, a ground station) gives one line with the URL, the port and a hint."""
+    import socket
+
+    from companion.mavlink.transport import LinkOpenError
+
+    async def main():
+        first = await open_link("udpin://127.0.0.1:0", source_system=1, source_component=1)
+        port = first.local_address[1]
+        try:
+            with pytest.raises(LinkOpenError) as ei:
+                await open_link(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1)
+            msg = str(ei.value)
+            assert f"udpin://127.0.0.1:{port}" in msg and f"(port {port})" in msg
+            assert "is PX4 SITL or a ground station already using it? use --listen/--connect" in msg
+            assert "\n" not in msg and isinstance(ei.value, OSError)
+        finally:
+            first.close()
+        tcp = socket.socket()
+        tcp.bind(("127.0.0.1", 0))
+        tcp.listen()
+        tport = tcp.getsockname()[1]
+        try:
+            with pytest.raises(LinkOpenError, match=f"port {tport}"):
+                await open_link(f"tcpin://127.0.0.1:{tport}", source_system=1, source_component=1)
+        finally:
+            tcp.close()
+    asyncio.run(main())
 
 
 def test_px4_custom_mode_layout():
@@ -239,3 +291,141 @@ def test_serial_link_on_a_pseudo_terminal():
             os.close(master)
             os.close(slave)
     asyncio.run(main())
+
+
+# --------------------------------------------------------------------------- resynchronisation
+def _bare_link(**kw):
+    """A MavlinkLink that is never opened: its parser is fed directly (no sockets)."""
+    from companion.mavlink.transport import LinkAddress, MavlinkLink
+    return MavlinkLink(LinkAddress("tcp", "127.0.0.1", 1), source_system=1, source_component=1, **kw)
+
+
+def _frames(n, seed=0):
+    import random
+    rng = random.Random(seed)
+    enc = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    out = []
+    for k in range(n):
+        m = (enc.ping_encode(rng.getrandbits(48), k, 0, 0) if k % 3 == 0 else
+             enc.command_long_encode(1, 1, 400, 0, *[rng.uniform(-5, 5) for _ in range(7)]) if k % 3 == 1 else
+             enc.local_position_ned_encode(k, *[rng.uniform(-50, 50) for _ in range(6)]))
+        out.append(bytes(m.pack(enc)))
+        enc.seq = (enc.seq + 1) % 256
+    return out
+
+
+def test_stream_resync_never_loses_the_frame_after_a_truncated_one():
+    """2000 seeded cases: [A truncated at a random byte][B] fed as a stream (in random chunks) and
+    as one datagram: B is always delivered (the parser restarts at the byte after A's start)."""
+    import random
+    rng = random.Random(14)
+    frames = _frames(60)
+    for case in range(2000):
+        a, b = rng.sample(frames, 2)
+        cut = rng.randrange(1, len(a))
+        data = a[:cut] + b
+        for datagram in (False, True):
+            link = _bare_link(queue_size=16)
+            got = []
+            link.add_listener(got.append)
+            if datagram:
+                link._feed(data, None, datagram=True)
+            else:
+                k = 0
+                while k < len(data):
+                    step = rng.randrange(1, 40)
+                    link._feed(data[k:k + step])
+                    k += step
+            assert [bytes(m.get_msgbuf()) for m in got] == [b], (case, cut, datagram)
+
+
+def test_tcp_resync_answers_the_valid_frame():
+    """The vehicle on tcpin: a truncated COMMAND_LONG, then a valid PING on the same TCP stream,
+    and nothing after it: the vehicle answers the PING (the truncated frame does not swallow it)."""
+    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+
+    async def main():
+        probe = await open_link("tcpin://127.0.0.1:0", source_system=1, source_component=1)
+        port = probe.local_address[1]
+        probe.close()
+        v = SimVehicle(config=VehicleConfig(links=(f"tcpin://127.0.0.1:{port}",), lockstep=True))
+        await v.start()
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        enc = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        cmd = bytes(enc.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc))
+        ping = bytes(enc.ping_encode(123456, 77, 0, 0).pack(enc))
+        writer.write(cmd[:9] + ping)
+        await writer.drain()
+        dec = mavlink2.MAVLink(None)
+        answered = None
+        for _ in range(100):
+            await v.advance(0.02)
+            try:
+                data = await asyncio.wait_for(reader.read(65536), 0.05)
+            except asyncio.TimeoutError:
+                continue
+            for m in dec.parse_buffer(data) or []:
+                if m.get_type() == "PING" and m.seq == 77 and m.target_system == 255:
+                    answered = m
+            if answered:
+                break
+        assert answered is not None and answered.time_usec == 123456
+        assert v.links[0].stats.parse_errors >= 1
+        writer.close()
+        await v.stop()
+    asyncio.run(main())
+
+
+def test_serial_resync_after_truncated_frame():
+    """serial (pyserial on a pseudo-terminal): a truncated frame then a valid one: the valid one arrives."""
+    import os
+
+    async def main():
+        master, slave = os.openpty()
+        try:
+            link = await open_link(os.ttyname(slave), source_system=1, source_component=1)
+            a, b = _frames(2, seed=3)
+            os.write(master, a[:len(a) // 2] + b)
+            m = await link.recv(2.0)
+            assert bytes(m.get_msgbuf()) == b
+            link.close()
+        finally:
+            os.close(master)
+            os.close(slave)
+    asyncio.run(main())
+
+
+# --------------------------------------------------------------------------- accounting
+def test_lost_reordered_duplicated_counted_separately():
+    """Sequence numbers: a 2-frame gap is 2 lost; a late frame is reordered (not lost); a repeat is
+    a duplicate; counts per stream and in the link's stats (issue: reorders were counted as lost)."""
+    link = _bare_link(queue_size=0)
+    frames = _frames(20)
+    order = [0, 1, 2, 5, 3, 4, 6, 6, 7, 10, 11, 11, 12]     # 8, 9 lost; 3, 4 late; 6, 11 twice
+    for k in order:
+        link._feed(frames[k])
+    c = link.stream_counts()["7/1"]
+    assert c == {"received": 11, "lost": 2, "reordered": 2, "duplicated": 2}
+    st = link.stats
+    assert (st.rx_lost, st.rx_reordered, st.rx_duplicated) == (2, 2, 2)
+    # wrap-around is in order
+    link2 = _bare_link(queue_size=0)
+    many = _frames(300)
+    for f in many:
+        link2._feed(f)
+    assert link2.stream_counts()["7/1"] == {"received": 300, "lost": 0, "reordered": 0, "duplicated": 0}
+
+
+def test_listener_exceptions_are_counted_by_kind():
+    """An exception in a listener never stops the link; it is counted by where and kind."""
+    link = _bare_link(queue_size=0)
+    seen = []
+
+    def bad(m):
+        seen.append(m)
+        raise KeyError("body_rate_des_rad_s")
+    link.add_listener(bad)
+    for f in _frames(3):
+        link._feed(f)
+    assert len(seen) == 3
+    assert link.stats.errors == {"listener:KeyError": 3}

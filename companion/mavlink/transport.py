@@ -1,70 +1,106 @@
 """The one asyncio MAVLink transport of slungload (vehicle and companion use it alike).
 
 pymavlink has no asyncio API, so this module owns the sockets (asyncio
-datagram/stream protocols, or a non-blocking serial file descriptor watched with
-``loop.add_reader``) and feeds the received bytes to ``MAVLink.parse_char``.
-Nothing here ever blocks the event loop, and nothing a peer sends can raise out
-of the reader: malformed bytes, truncated frames, bad CRCs and rejected
-signatures are counted in :class:`LinkStats` and skipped.
+stream protocols for TCP, non-blocking UDP sockets and serial ports watched with
+``loop.add_reader``), frames the received bytes itself and hands each complete
+frame to pymavlink's ``decode``. Nothing here ever blocks the event loop, and
+nothing a peer sends can raise out of the reader: malformed bytes, truncated
+frames, bad CRCs and rejected signatures are counted in :class:`LinkStats` and
+skipped; an exception in a listener is counted by kind (``stats.errors``).
 
-Connection URLs (the MAVSDK spellings, plus two options)
---------------------------------------------------------
-``udpin://HOST:PORT``
-    Bind HOST:PORT and listen; replies go to the last peer that sent an
-    accepted message (as PX4 and MAVSDK do).
-``udpout://HOST:PORT[?local_port=P][&local_host=H]``
-    Send to HOST:PORT from an ephemeral local port, or from ``local_port`` if
-    given. PX4 SITL's offboard link is ``udpout://127.0.0.1:14540?local_port=14580``
-    (it sends to 14540 from 14580). Replies from anyone are accepted; replies
-    keep going to HOST:PORT.
-``tcp://HOST:PORT``
-    TCP client.
-``tcpin://HOST:PORT``
-    TCP server; talks to the most recently connected client.
-``serial:///dev/ttyACM0:921600``
-    Serial port in raw 8N1 mode at the given baud (default 57600), via termios
-    (POSIX); no pyserial needed.
+Connection strings
+------------------
+MAVSDK style (``udpin://``, ``udp://``, ``udpout://``, ``tcp://``, ``tcpin://``,
+``serial://DEVICE:BAUD``) and pymavlink/MAVProxy style (``udpin:HOST:PORT``,
+``udp:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, a bare serial device
+``/dev/ttyACM0[,BAUD]``) parse to the same link; the table is in
+:mod:`companion.mavlink.transport_url`. ``udpin`` replies to the last peer that
+sent an accepted message (as PX4 and MAVSDK do); ``udpout`` sends to HOST:PORT from
+an ephemeral port or ``?local_port=P``; ``tcpin`` talks to the latest client.
+Serial ports are opened with pyserial (raw 8N1, what pymavlink uses). A link that
+cannot open raises :class:`LinkOpenError` naming the URL and port with a hint.
 
-UDP datagrams are parsed independently (the parser is reset at each datagram
-boundary), so a truncated frame in one datagram cannot swallow the start of
-the next one. Streams (TCP, serial) are parsed continuously.
+Framing and resynchronisation
+-----------------------------
+The parser looks for a magic byte (0xFD MAVLink 2, 0xFE MAVLink 1), takes the
+frame length from the header, and decodes the frame when it is complete. A frame
+that fails (bad CRC, impossible header, unknown message id, bad signature) is
+skipped by **one byte**: scanning starts again at the byte after its start, so a
+truncated frame can never swallow the valid frame behind it. While a frame is
+incomplete, the bytes already received are searched for a later complete frame
+with a good CRC; if there is one, the incomplete frame was truncated and is
+dropped (so on a quiet TCP or serial link the valid frame after a truncated one
+is delivered at once, not when more bytes happen to arrive). UDP datagrams are
+parsed independently: what is left incomplete at a datagram's end is dropped.
+
+Flood control
+-------------
+A UDP wake-up reads at most ``UDP_MAX_READS_PER_WAKEUP`` datagrams. Datagrams
+whose first frame is a HEARTBEAT, PING, SET_MODE or COMMAND_* are decoded at once;
+the others go to a bounded backlog of which at most ``BULK_BUDGET_PER_TICK`` are
+decoded per event-loop iteration, the oldest being shed (``stats.shed``) when the
+backlog is full. Commands and PINGs are thus answered under any load, and memory
+stays bounded.
+
+Link accounting
+---------------
+Every accepted frame updates a :class:`SequenceTracker` of its (system,
+component) stream: lost, reordered and duplicated frames are counted separately
+(``stats.rx_lost``, ``rx_reordered``, ``rx_duplicated``, and per stream in
+:meth:`MavlinkLink.stream_counts`).
 
 Signing (MAVLink 2, ``signing_key``)
 ------------------------------------
 With a 32-byte key every outgoing frame is signed (link id ``link_id``,
-timestamp in 10 us units since 2015-01-01 as the MAVLink spec defines). Incoming
-frames that are unsigned or carry a wrong signature or a replayed timestamp are
-dropped and counted in ``stats.dropped_unsigned``, except the message ids
-listed in ``allow_unsigned`` (default: none, so a signed link accepts nothing
-unsigned). The HMAC is verified before the per-stream replay timestamp is
-advanced, so a forged frame cannot lock a real sender out.
+timestamp in 10 us units since 2015-01-01). Incoming frames are accepted per the
+MAVLink 2 signing specification (:func:`transport_frames.check_signed_frame`):
+HMAC first (a wrong-key frame changes no state), then a frame more than a minute
+ahead of our own clock is refused (it cannot lock anybody out), then the
+timestamp must increase per (link id, system, component) stream -- one table per
+key, shared by every link in the process, whatever socket a frame arrives on.
+Unsigned, wrongly signed, replayed, stale and future frames are dropped and
+counted (``stats.dropped_unsigned`` in total, ``sig_*`` by reason), except the
+message ids in ``allow_unsigned``.
 
 tlog
 ----
 With ``tlog_path`` every frame sent or accepted is appended as a pymavlink
 telemetry log record: 8-byte big-endian microseconds since the Unix epoch,
-followed by the raw frame (``mavlogdump.py`` reads it).
+followed by the raw frame (``mavlogdump.py`` reads it). The stamp comes from
+``tlog_clock`` (seconds since the epoch): wall time by default (real flights), or
+a clock that follows the vehicle's time in lockstep runs
+(:meth:`MavlinkLink.set_tlog_clock`), so log tools show the true flight duration.
 """
 from __future__ import annotations
 
 import asyncio
+import collections
 import math
-import os
 import socket
 import struct
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
-from urllib.parse import parse_qs, urlsplit
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-#: Seconds between 1970-01-01 and 2015-01-01 (the MAVLink signing epoch).
-SIGNING_EPOCH_UNIX_S = 1420070400
+from companion.mavlink.transport_frames import (
+    MAGIC_V1, MAGIC_V2, SIGNING_EPOCH_UNIX_S, ErrorCounts, SequenceTracker, check_signed_frame, frame_extent,
+    msg_id_of, shared_streams, signing_timestamp_now,
+)
+from companion.mavlink.transport_url import (  # noqa: F401  (re-exported: the transport's API)
+    ACCEPTED_FORMS, DEFAULT_BAUD, LinkAddress, open_error_message, parse_url,
+)
+
 #: Receive buffer requested for UDP sockets [bytes] and datagrams read per wake-up.
 UDP_RCVBUF_BYTES = 1 << 20
 UDP_MAX_READS_PER_WAKEUP = 512
+#: Non-priority datagrams decoded per event-loop iteration, and the backlog kept beyond that.
+BULK_BUDGET_PER_TICK = 256
+BULK_BACKLOG_MAX = 2048
+#: Message ids decoded ahead of the backlog: HEARTBEAT, PING, SET_MODE, COMMAND_INT/LONG/ACK.
+PRIORITY_MSG_IDS = frozenset({0, 4, 11, 75, 76, 77})
 #: Maximum number of messages buffered for ``recv`` before the oldest is dropped.
 DEFAULT_QUEUE_SIZE = 4096
 
@@ -73,22 +109,28 @@ MAVLinkMessage = mavlink2.MAVLink_message
 
 @dataclass
 class LinkStats:
-    """Counters of one link (all monotonically increasing).
+    """Counters of one link (all monotonically increasing, except as noted).
 
     Attributes
     ----------
-    rx_messages : messages decoded and accepted (delivered to ``recv``)
+    rx_messages : messages decoded and accepted (delivered to ``recv``/listeners)
     rx_bytes : bytes received
     tx_messages, tx_bytes : frames sent
     tx_errors : frames the OS refused (transient socket errors; never raised)
     tx_no_peer : frames dropped because a udpin/tcpin link had no peer yet
     bad_crc : frames with a wrong checksum
-    parse_errors : other malformed input (bad prefix, truncated frame, bad length...)
-    dropped_unsigned : frames dropped because signing is on and they were
-        unsigned or wrongly signed or replayed
-    unknown_messages : well-formed frames of message ids not in the common dialect
+    parse_errors : other malformed input (bad prefix run, truncated frame, impossible header)
+    dropped_unsigned : frames dropped because signing is on and they were unsigned,
+        wrongly signed, replayed, stale or too far in the future (sum of the ``sig_*``
+        counters and the unsigned ones)
+    sig_bad, sig_replay, sig_stale, sig_future : signed frames refused, by reason
+    unknown_messages : frames of message ids not in the common dialect
     refused_nonfinite : outgoing messages refused because a float field was NaN/inf
     queue_overflow : received messages dropped because nobody read them
+    shed : datagrams dropped from a full flood backlog (never commands or PINGs)
+    rx_lost, rx_reordered, rx_duplicated : from sequence numbers, over all streams
+        (``rx_lost`` decreases when a frame counted lost arrives late)
+    errors : exceptions caught and carried on from, ``{"where:Kind": count}``
     """
 
     rx_messages: int = 0
@@ -100,99 +142,32 @@ class LinkStats:
     bad_crc: int = 0
     parse_errors: int = 0
     dropped_unsigned: int = 0
+    sig_bad: int = 0
+    sig_replay: int = 0
+    sig_stale: int = 0
+    sig_future: int = 0
     unknown_messages: int = 0
     refused_nonfinite: int = 0
     queue_overflow: int = 0
+    shed: int = 0
+    rx_lost: int = 0
+    rx_reordered: int = 0
+    rx_duplicated: int = 0
+    errors: dict = field(default_factory=dict)
 
-    def as_dict(self) -> dict[str, int]:
+    def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-@dataclass(frozen=True)
-class LinkAddress:
-    """A parsed connection URL (see the module docstring)."""
+class LinkOpenError(OSError):
+    """A link that cannot open; ``str()`` is one line naming the URL, the port and a hint."""
 
-    scheme: str
-    host: str
-    port: int
-    local_host: str = "0.0.0.0"
-    local_port: int = 0
-    device: str = ""
-    baud: int = 57600
+    def __init__(self, address: LinkAddress, exc: OSError):
+        super().__init__(exc.errno, open_error_message(address, exc))
+        self.address = address
 
     def __str__(self) -> str:
-        if self.scheme == "serial":
-            return f"serial://{self.device}:{self.baud}"
-        s = f"{self.scheme}://{self.host}:{self.port}"
-        if self.scheme == "udpout" and self.local_port:
-            s += f"?local_port={self.local_port}"
-        return s
-
-
-def parse_url(url: str) -> LinkAddress:
-    """Parse a connection URL.
-
-    Parameters
-    ----------
-    url : str
-        ``udpin://``, ``udpout://``, ``tcp://``, ``tcpin://`` or ``serial://``
-        (see the module docstring). ``udp://`` is accepted as MAVSDK's legacy
-        spelling of ``udpin://``.
-
-    Returns
-    -------
-    LinkAddress
-
-    Raises
-    ------
-    ValueError
-        Naming the URL and what is wrong with it.
-    """
-    if not isinstance(url, str) or "://" not in url:
-        raise ValueError(f"connection url {url!r}: expected SCHEME://HOST:PORT "
-                         "(udpin, udpout, tcp, tcpin, serial)")
-    scheme, rest = url.split("://", 1)
-    scheme = scheme.lower()
-    if scheme == "udp":
-        scheme = "udpin"
-    if scheme == "serial":
-        dev, _, baud = rest.rpartition(":")
-        if not dev:
-            dev, baud = rest, "57600"
-        try:
-            b = int(baud)
-        except ValueError:
-            raise ValueError(f"connection url {url!r}: baud rate {baud!r} is not an integer") from None
-        if b <= 0:
-            raise ValueError(f"connection url {url!r}: baud rate must be positive")
-        return LinkAddress("serial", "", 0, device=dev, baud=b)
-    if scheme not in ("udpin", "udpout", "tcp", "tcpin"):
-        raise ValueError(f"connection url {url!r}: unknown scheme {scheme!r} "
-                         "(use udpin, udpout, tcp, tcpin or serial)")
-    parts = urlsplit(f"{scheme}://{rest}")
-    try:
-        port = parts.port
-    except ValueError as exc:
-        raise ValueError(f"connection url {url!r}: {exc}") from None
-    if port is None:
-        raise ValueError(f"connection url {url!r}: missing :PORT")
-    host = parts.hostname or ("0.0.0.0" if scheme in ("udpin", "tcpin") else "127.0.0.1")
-    query = parse_qs(parts.query)
-    unknown = set(query) - {"local_port", "local_host"}
-    if unknown:
-        raise ValueError(f"connection url {url!r}: unknown option(s) {sorted(unknown)}")
-    local_port = 0
-    if "local_port" in query:
-        if scheme != "udpout":
-            raise ValueError(f"connection url {url!r}: local_port only applies to udpout")
-        try:
-            local_port = int(query["local_port"][0])
-        except ValueError:
-            raise ValueError(f"connection url {url!r}: local_port is not an integer") from None
-        if not 0 <= local_port <= 65535:
-            raise ValueError(f"connection url {url!r}: local_port out of range")
-    local_host = query.get("local_host", ["0.0.0.0"])[0]
-    return LinkAddress(scheme, host, port, local_host=local_host, local_port=local_port)
+        return self.strerror
 
 
 def nonfinite_fields(msg: MAVLinkMessage) -> list[str]:
@@ -217,11 +192,6 @@ def nonfinite_fields(msg: MAVLinkMessage) -> list[str]:
             if any(isinstance(x, float) and not math.isfinite(x) for x in v):
                 bad.append(name)
     return bad
-
-
-def signing_timestamp_now() -> int:
-    """Current MAVLink signing timestamp: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
 def parse_signing_key(text: str) -> bytes:
@@ -253,47 +223,39 @@ def parse_signing_key(text: str) -> bytes:
 
 
 class _MAVLink(mavlink2.MAVLink):
-    """pymavlink's MAVLink with a signature check that verifies the HMAC *before*
-    it advances the per-stream timestamp (pymavlink advances it first, so a
-    forged frame with a future timestamp would lock the real sender out)."""
+    """pymavlink's MAVLink whose signature check follows the MAVLink 2 signing
+    specification with one stream table per key (:func:`transport_frames.check_signed_frame`);
+    the reason of the last refusal is kept for the counters."""
+
+    streams = None
+    last_sig_reject: str | None = None
 
     def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:  # noqa: N803 (pymavlink API)
-        import hashlib
         s = self.signing
-        if s.secret_key is None or len(msgbuf) < 13:
+        if s.secret_key is None or self.streams is None:
             return False
-        h = hashlib.new("sha256")
-        h.update(s.secret_key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
+        why = check_signed_frame(s.secret_key, self.streams, msgbuf, srcSystem, srcComponent)
+        self.last_sig_reject = why
+        if why is not None:
             return False
-        link_id = msgbuf[-13]
-        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        key = (link_id, srcSystem, srcComponent)
-        last = s.stream_timestamps.get(key)
-        if last is not None:
-            if timestamp <= last:
-                return False  # replay
-        elif timestamp + 6000 * 1000 < s.timestamp:
-            return False  # a new stream more than a minute old
-        s.stream_timestamps[key] = timestamp
-        s.timestamp = max(s.timestamp, timestamp)
+        ts = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        s.timestamp = max(s.timestamp, ts)   # the specification: follow the last accepted timestamp
         return True
 
 
 class _TlogWriter:
     """pymavlink-compatible telemetry log: ``>Q`` microseconds then the raw frame."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, clock: Callable[[], float] = time.time):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "ab")
+        self.clock = clock
 
     def write(self, frame: bytes | bytearray) -> None:
         if self._f is None:
             return
-        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
+        self._f.write(struct.pack(">Q", int(self.clock() * 1e6)) + bytes(frame))
 
     def close(self) -> None:
         if self._f is not None:
@@ -318,7 +280,7 @@ class MavlinkLink:
     def __init__(self, address: LinkAddress, *, source_system: int, source_component: int,
                  signing_key: bytes | None = None, link_id: int = 0,
                  allow_unsigned: Iterable[int] = (), tlog_path: str | Path | None = None,
-                 queue_size: int = DEFAULT_QUEUE_SIZE):
+                 queue_size: int = DEFAULT_QUEUE_SIZE, tlog_clock: Callable[[], float] | None = None):
         for name, v in (("source_system", source_system), ("source_component", source_component)):
             if not (isinstance(v, int) and 0 <= v <= 255):
                 raise ValueError(f"{name} must be an integer 0..255, got {v!r}")
@@ -326,6 +288,7 @@ class MavlinkLink:
         self.mav = _MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         self.stats = LinkStats()
+        self.errors = ErrorCounts(self.stats.errors)
         self.peer: Any = None
         if queue_size < 0:
             raise ValueError(f"queue_size must be >= 0, got {queue_size}")
@@ -335,12 +298,19 @@ class MavlinkLink:
         self._closed_event = asyncio.Event()
         self._transport: Any = None       # asyncio transport (tcp)
         self._udp_sock: socket.socket | None = None
+        self._serial: Any = None          # pyserial Serial
         self._serial_fd: int | None = None
         self._tcp_server: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._listeners: list[Callable[[MAVLinkMessage], None]] = []
-        self._tlog = _TlogWriter(tlog_path) if tlog_path else None
+        self._tlog = _TlogWriter(tlog_path, tlog_clock or time.time) if tlog_path else None
         self._signing = signing_key is not None
         self._allow_unsigned = frozenset(int(i) for i in allow_unsigned)
+        self._rxbuf = bytearray()
+        self._streams: dict[tuple[int, int], SequenceTracker] = {}
+        self._backlog: collections.deque = collections.deque()
+        self._drain_scheduled = False
+        self._probe = mavlink2.MAVLink(None)
         if signing_key is not None:
             if not isinstance(signing_key, (bytes, bytearray)) or len(signing_key) != 32:
                 raise ValueError("signing_key must be 32 bytes")
@@ -349,6 +319,7 @@ class MavlinkLink:
             s.link_id = int(link_id) & 0xFF
             s.sign_outgoing = True
             s.timestamp = signing_timestamp_now()
+            self.mav.streams = shared_streams(s.secret_key)
             # Accept everything in the decoder; classify signed/unsigned here so it can be counted.
             s.allow_unsigned_callback = lambda _mav, _msgid: True
 
@@ -357,6 +328,12 @@ class MavlinkLink:
     def signing(self) -> bool:
         """True when this link signs outgoing and requires signed incoming frames."""
         return self._signing
+
+    def set_tlog_clock(self, clock: Callable[[], float]) -> None:
+        """Stamp tlog records with ``clock()`` [s since the Unix epoch] from now on (lockstep runs:
+        the start's wall time plus the vehicle's time, so log tools show the flight's true duration)."""
+        if self._tlog is not None:
+            self._tlog.clock = clock
 
     def send(self, msg: MAVLinkMessage, *, allow_nonfinite: bool = False) -> bool:
         """Encode and send ``msg`` without blocking; never raises on socket errors.
@@ -384,8 +361,9 @@ class MavlinkLink:
             s.timestamp = max(s.timestamp, signing_timestamp_now())
         try:
             frame = msg.pack(self.mav)
-        except Exception:  # struct.error on out-of-range ints etc.: the caller's bug, but never crash a loop
+        except Exception as exc:  # struct.error on out-of-range ints etc.: the caller's bug, but never crash a loop
             self.stats.tx_errors += 1
+            self.errors.count("pack", exc)
             return False
         self.mav.seq = (self.mav.seq + 1) % 256
         ok = self._write(frame)
@@ -414,69 +392,137 @@ class MavlinkLink:
                     return False
                 self._transport.write(frame)
             else:
-                if self._serial_fd is None:
+                if self._serial is None:
                     self.stats.tx_no_peer += 1
                     return False
-                n = os.write(self._serial_fd, frame)
-                if n != len(frame):
+                n = self._serial.write(frame)
+                if n is not None and n != len(frame):
                     self.stats.tx_errors += 1
                     return False
             return True
-        except (OSError, RuntimeError, AttributeError):
+        except Exception as exc:   # OSError, serial.SerialException...: transient, counted
             self.stats.tx_errors += 1
+            self.errors.count("write", exc)
             return False
 
     # ---------------------------------------------------------------- receiving
     def add_listener(self, callback: Callable[[MAVLinkMessage], None]) -> None:
-        """Call ``callback(msg)`` synchronously for each accepted message (exceptions are swallowed)."""
+        """Call ``callback(msg)`` synchronously for each accepted message (exceptions are counted
+        by kind in ``stats.errors`` as ``listener:Kind`` and never stop the link)."""
         self._listeners.append(callback)
 
+    def stream_counts(self) -> dict[str, dict[str, int]]:
+        """Sequence accounting per ``"SYSID/COMPID"`` stream: received, lost, reordered, duplicated."""
+        return {f"{k[0]}/{k[1]}": asdict(t.counts) for k, t in sorted(self._streams.items())}
+
     def _reset_parser(self) -> None:
-        mav = self.mav
-        if mav.buf_len() > 0:
-            self.stats.parse_errors += 1  # truncated frame at the end of a datagram
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        mav.have_prefix_error = False
+        if self._rxbuf:
+            self.stats.parse_errors += 1  # a truncated frame left over
+        self._rxbuf = bytearray()
 
-    def _feed(self, data: bytes, addr: Any = None, datagram: bool = False) -> None:
-        """Parse received bytes; never raises."""
-        self.stats.rx_bytes += len(data)
+    def _decode(self, frame: bytearray) -> MAVLinkMessage | None:
+        """Decode one complete frame; None (counted) when it is bad."""
         mav = self.mav
-        chunk: bytes = data
-        guard = len(data) + 8
-        while guard > 0:
-            guard -= 1
-            try:
-                m = mav.parse_char(chunk)
-            except Exception:
-                self.stats.parse_errors += 1
-                m = None
-                if chunk == b"" and mav.buf_len() > 0:
-                    # drop one byte and resynchronise
-                    mav.buf_index += 1
-                    mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-                    chunk = b""
-                    continue
-            chunk = b""
-            if m is None:
-                break
-            self._classify(m, addr)
-        if datagram:
-            self._reset_parser()
-
-    def _classify(self, m: MAVLinkMessage, addr: Any) -> None:
-        t = m.get_type()
-        if t == "BAD_DATA":
-            if "CRC" in str(getattr(m, "reason", "")):
+        mav.last_sig_reject = None
+        try:
+            m = mav.decode(frame)
+        except mavlink2.MAVError as exc:
+            text = str(getattr(exc, "message", exc))
+            if "CRC" in text:
                 self.stats.bad_crc += 1
+            elif "signature" in text.lower():
+                self._count_sig_reject()
             else:
                 self.stats.parse_errors += 1
-            return
-        if t.startswith("UNKNOWN"):
+            return None
+        except Exception as exc:    # pymavlink bug on hostile input: counted, never raised
+            self.stats.parse_errors += 1
+            self.errors.count("decode", exc)
+            return None
+        if m.get_type().startswith("UNKNOWN"):
             self.stats.unknown_messages += 1
+            return None
+        return m
+
+    def _count_sig_reject(self) -> None:
+        self.stats.dropped_unsigned += 1
+        why = self.mav.last_sig_reject
+        if why == "replay":
+            self.stats.sig_replay += 1
+        elif why == "stale":
+            self.stats.sig_stale += 1
+        elif why == "future":
+            self.stats.sig_future += 1
+        else:
+            self.stats.sig_bad += 1
+
+    def _complete_frame_after(self, buf: bytearray, start: int) -> int:
+        """Index of the first complete, decodable frame starting after ``start`` (or -1)."""
+        n = len(buf)
+        j = start + 1
+        while j < n:
+            j2 = buf.find(MAGIC_V2, j)
+            j1 = buf.find(MAGIC_V1, j)
+            cands = [x for x in (j1, j2) if x >= 0]
+            if not cands:
+                return -1
+            j = min(cands)
+            size = frame_extent(buf, j)
+            if size is not None and size > 0 and j + size <= n and msg_id_of(buf[j:j + 10]) in mavlink2.mavlink_map:
+                try:   # a probe without signing state: it touches no stream timestamps
+                    self._probe.decode(bytearray(buf[j:j + size]))
+                    return j
+                except Exception:
+                    pass
+            j += 1
+        return -1
+
+    def _feed(self, data: bytes, addr: Any = None, datagram: bool = False) -> None:
+        """Frame and decode received bytes (see "Framing and resynchronisation"); never raises."""
+        self.stats.rx_bytes += len(data)
+        if datagram:
+            buf = bytearray(data)
+        else:
+            buf = self._rxbuf
+            buf += data
+        pos, n = 0, len(buf)
+        while pos < n:
+            b = buf[pos]
+            if b != MAGIC_V2 and b != MAGIC_V1:
+                j2, j1 = buf.find(MAGIC_V2, pos), buf.find(MAGIC_V1, pos)
+                nxt = min([x for x in (j1, j2) if x >= 0], default=n)
+                self.stats.parse_errors += 1     # one run of bytes before a magic byte
+                pos = nxt
+                continue
+            size = frame_extent(buf, pos)
+            if size == -1:
+                self.stats.parse_errors += 1
+                pos += 1
+                continue
+            if size is None or pos + size > n:
+                later = self._complete_frame_after(buf, pos)
+                if later >= 0:                    # this frame was truncated: the next one is whole
+                    self.stats.parse_errors += 1
+                    pos = later
+                    continue
+                break                             # wait for more bytes (streams)
+            frame = buf[pos:pos + size]
+            m = self._decode(frame)
+            if m is None:
+                pos += 1                          # resynchronise from the byte after this start
+                continue
+            pos += size
+            self._classify(m, addr)
+        if datagram:
+            if pos < n:
+                self.stats.parse_errors += 1      # truncated frame at the end of a datagram
             return
+        if pos:
+            del buf[:pos]
+        if self._closed:
+            self._rxbuf = bytearray()
+
+    def _classify(self, m: MAVLinkMessage, addr: Any) -> None:
         if self._signing and not m.get_signed() and m.get_msgId() not in self._allow_unsigned:
             self.stats.dropped_unsigned += 1
             return
@@ -484,13 +530,25 @@ class MavlinkLink:
         if addr is not None and self.address.scheme == "udpin":
             self.peer = addr
         self.stats.rx_messages += 1
+        key = (m.get_srcSystem(), m.get_srcComponent())
+        tr = self._streams.get(key)
+        if tr is None:
+            tr = self._streams[key] = SequenceTracker()
+        lost0 = tr.counts.lost
+        kind = tr.update(m.get_seq())
+        st = self.stats
+        st.rx_lost += tr.counts.lost - lost0
+        if kind == "reordered":
+            st.rx_reordered += 1
+        elif kind == "duplicate":
+            st.rx_duplicated += 1
         if self._tlog:
             self._tlog.write(m.get_msgbuf())
         for cb in self._listeners:
             try:
                 cb(m)
-            except Exception:
-                pass
+            except Exception as exc:   # a listener bug never stops the link; counted by kind
+                self.errors.count("listener", exc)
         if not self._use_queue:
             return
         if self._queue.full():
@@ -500,6 +558,26 @@ class MavlinkLink:
                 pass
             self.stats.queue_overflow += 1
         self._queue.put_nowait(m)
+
+    # flood control (udp) -----------------------------------------------------
+    def _on_datagram(self, data: bytes, addr: Any) -> None:
+        if msg_id_of(data) in PRIORITY_MSG_IDS:
+            self._feed(data, addr, datagram=True)
+            return
+        if len(self._backlog) >= BULK_BACKLOG_MAX:
+            self._backlog.popleft()
+            self.stats.shed += 1
+        self._backlog.append((data, addr))
+
+    def _drain_backlog(self) -> None:
+        self._drain_scheduled = False
+        q = self._backlog
+        for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
+            data, addr = q.popleft()
+            self._feed(data, addr, datagram=True)
+        if q and not self._closed and self._loop is not None:
+            self._drain_scheduled = True
+            self._loop.call_soon(self._drain_backlog)
 
     async def recv(self, timeout: float | None = None) -> MAVLinkMessage:
         """Next accepted message.
@@ -558,35 +636,35 @@ class MavlinkLink:
         return None
 
     def close(self) -> None:
-        """Close the socket/fd and the tlog; pending ``recv`` calls raise ConnectionError."""
+        """Close the socket/port and the tlog; pending ``recv`` calls raise ConnectionError."""
         if self._closed:
             return
         self._closed = True
         self._closed_event.set()
+        self._backlog.clear()
+        loop = self._loop
         if self._transport is not None:
             try:
                 self._transport.close()
-            except Exception:
-                pass
+            except Exception as exc:
+                self.errors.count("close", exc)
         if self._tcp_server is not None:
             self._tcp_server.close()
-        if self._udp_sock is not None:
+        for fd_owner in ("_udp_sock", "_serial"):
+            obj = getattr(self, fd_owner)
+            if obj is None:
+                continue
             try:
-                asyncio.get_event_loop().remove_reader(self._udp_sock.fileno())
-            except Exception:
-                pass
-            self._udp_sock.close()
-            self._udp_sock = None
-        if self._serial_fd is not None:
+                if loop is not None and not loop.is_closed():
+                    loop.remove_reader(obj.fileno())
+            except Exception as exc:
+                self.errors.count("close", exc)
             try:
-                asyncio.get_event_loop().remove_reader(self._serial_fd)
-            except Exception:
-                pass
-            try:
-                os.close(self._serial_fd)
-            except OSError:
-                pass
-            self._serial_fd = None
+                obj.close()
+            except Exception as exc:
+                self.errors.count("close", exc)
+            setattr(self, fd_owner, None)
+        self._serial_fd = None
         if self._tlog:
             self._tlog.close()
 
@@ -600,8 +678,10 @@ class MavlinkLink:
 def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractEventLoop) -> None:
     """Bind a non-blocking UDP socket and drain it from ``loop.add_reader``.
 
-    All pending datagrams are read per readiness event (asyncio's datagram
-    transport reads one per loop iteration, which drops bursts at high rates).
+    Up to ``UDP_MAX_READS_PER_WAKEUP`` datagrams are read per readiness event
+    (asyncio's datagram transport reads one per loop iteration, which drops
+    bursts at high rates); priority ones are decoded at once, the rest through
+    the bounded backlog (module docstring, "Flood control").
     """
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -622,11 +702,13 @@ def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractE
             try:
                 data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
-                return
+                break
             except OSError:           # e.g. ECONNREFUSED reported by ICMP; never fatal
                 link.stats.tx_errors += 1
-                return
-            link._feed(data, addr, datagram=True)
+                break
+            link._on_datagram(data, addr)
+        if link._backlog and not link._drain_scheduled:
+            link._drain_backlog()
 
     loop.add_reader(sock.fileno(), _on_readable)
 
@@ -651,38 +733,32 @@ class _StreamProtocol(asyncio.Protocol):
         pass
 
 
-def _open_serial_fd(device: str, baud: int) -> int:
-    import termios
-    name = f"B{baud}"
-    if not hasattr(termios, name):
-        raise ValueError(f"serial {device}: unsupported baud rate {baud}")
-    fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+def _open_serial(device: str, baud: int):
+    """A pyserial port in raw 8N1, non-blocking (``timeout=0``), as pymavlink opens it."""
+    import serial   # pyserial
+
     try:
-        attrs = termios.tcgetattr(fd)
-        iflag, oflag, cflag, lflag, ispeed, ospeed, cc = attrs
-        iflag = 0
-        oflag = 0
-        lflag = 0
-        cflag = termios.CS8 | termios.CREAD | termios.CLOCAL
-        speed = getattr(termios, name)
-        cc[termios.VMIN] = 0
-        cc[termios.VTIME] = 0
-        termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, speed, speed, cc])
-    except Exception:
-        os.close(fd)
-        raise
-    return fd
+        return serial.Serial(device, baudrate=baud, timeout=0, write_timeout=0,
+                             bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
+                             stopbits=serial.STOPBITS_ONE, rtscts=False, dsrdtr=False, xonxoff=False)
+    except serial.SerialException as exc:
+        err = exc.errno if isinstance(getattr(exc, "errno", None), int) else None
+        raise OSError(err, getattr(exc, "strerror", None) or str(exc)) from None
+    except ValueError as exc:
+        raise ValueError(f"serial {device}: {exc}") from None
 
 
 async def open_link(url: str, *, source_system: int, source_component: int,
                     signing_key: bytes | None = None, link_id: int = 0,
                     allow_unsigned: Iterable[int] = (), tlog_path: str | Path | None = None,
-                    queue_size: int = DEFAULT_QUEUE_SIZE) -> MavlinkLink:
+                    queue_size: int = DEFAULT_QUEUE_SIZE, baud: int = DEFAULT_BAUD,
+                    tlog_clock: Callable[[], float] | None = None) -> MavlinkLink:
     """Open a MAVLink 2 link on ``url`` (see the module docstring for the URL forms).
 
     Parameters
     ----------
     url : str
+        MAVSDK or pymavlink style connection string (``transport_url``).
     source_system, source_component : int
         Our MAVLink identity (0..255).
     signing_key : bytes, optional
@@ -698,6 +774,10 @@ async def open_link(url: str, *, source_system: int, source_component: int,
         Receive queue length; the oldest message is dropped when full. 0: no
         queue at all (messages only reach :meth:`MavlinkLink.add_listener`
         callbacks, synchronously, as they are parsed; ``recv`` then never returns).
+    baud : int
+        Baud rate of a serial device given without one (``--baud``).
+    tlog_clock : callable, optional
+        Seconds since the Unix epoch for tlog stamps (default wall time).
 
     Returns
     -------
@@ -706,13 +786,15 @@ async def open_link(url: str, *, source_system: int, source_component: int,
     Raises
     ------
     ValueError
-        Bad URL or key. ``OSError`` when the socket cannot be bound/connected.
+        Bad URL or key. :class:`LinkOpenError` (an ``OSError``) when the socket
+        or device cannot be bound/connected: one line with the URL, port and a hint.
     """
-    address = parse_url(url)
+    address = parse_url(url, baud=baud)
     link = MavlinkLink(address, source_system=source_system, source_component=source_component,
                        signing_key=signing_key, link_id=link_id, allow_unsigned=allow_unsigned,
-                       tlog_path=tlog_path, queue_size=queue_size)
+                       tlog_path=tlog_path, queue_size=queue_size, tlog_clock=tlog_clock)
     loop = asyncio.get_running_loop()
+    link._loop = loop
     try:
         if address.scheme == "udpin":
             _open_udp(link, address.host, address.port, loop)
@@ -722,28 +804,34 @@ async def open_link(url: str, *, source_system: int, source_component: int,
             _open_udp(link, address.local_host, address.local_port, loop)
             link.peer = (peer_ip, address.port)
         elif address.scheme == "tcp":
-            transport, _ = await loop.create_connection(lambda: _StreamProtocol(link),
-                                                        address.host, address.port)
+            await loop.create_connection(lambda: _StreamProtocol(link), address.host, address.port)
         elif address.scheme == "tcpin":
             link._tcp_server = await loop.create_server(lambda: _StreamProtocol(link),
                                                         address.host, address.port,
                                                         reuse_address=True)
         else:
-            fd = _open_serial_fd(address.device, address.baud)
-            link._serial_fd = fd
+            ser = _open_serial(address.device, address.baud)
+            link._serial = ser
+            link._serial_fd = ser.fileno()
+            link.peer = address.device
 
             def _on_readable():
                 try:
-                    data = os.read(fd, 4096)
-                except (BlockingIOError, InterruptedError):
-                    return
-                except OSError:
-                    link.stats.parse_errors += 1
+                    data = ser.read(max(1, ser.in_waiting))
+                except Exception as exc:   # device gone, EIO on a closed pty: counted, link stays
+                    link.errors.count("serial-read", exc)
+                    try:
+                        loop.remove_reader(ser.fileno())
+                    except Exception as exc2:
+                        link.errors.count("serial-read", exc2)
                     return
                 if data:
                     link._feed(data, None, datagram=False)
 
-            loop.add_reader(fd, _on_readable)
+            loop.add_reader(ser.fileno(), _on_readable)
+    except OSError as exc:
+        link.close()
+        raise LinkOpenError(address, exc) from None
     except BaseException:
         link.close()
         raise
