@@ -524,7 +524,10 @@ class MavlinkLink:
 
     def _classify(self, m: MAVLinkMessage, addr: Any) -> None:
         if self._signing and not m.get_signed() and m.get_msgId() not in self._allow_unsigned:
-            self.stats.dropped_unsigned += 1
+            if self.mav.last_sig_reject is not None:    # signed, but refused: count the reason
+                self._count_sig_reject()
+            else:
+                self.stats.dropped_unsigned += 1
             return
         # accepted
         if addr is not None and self.address.scheme == "udpin":
