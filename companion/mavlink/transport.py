@@ -37,9 +37,11 @@ Flood control
 -------------
 A UDP wake-up reads at most ``UDP_MAX_READS_PER_WAKEUP`` datagrams. Datagrams
 whose first frame is a HEARTBEAT, PING, SET_MODE or COMMAND_* are decoded at once;
-the others go to a bounded backlog of which at most ``BULK_BUDGET_PER_TICK`` are
-decoded per event-loop iteration, the oldest being shed (``stats.shed``) when the
-backlog is full. Commands and PINGs are thus answered under any load, and memory
+the others go to a bounded backlog per sender, of which at most ``BULK_BUDGET_PER_TICK`` are decoded per
+event-loop iteration (round robin over senders), the oldest being shed
+(``stats.shed``) when a sender's backlog is full. A priority frame first flushes its
+own sender's backlog (boundedly), so frames of one sender are never reordered
+(signed streams need their timestamps in order). Commands and PINGs are thus answered under any load, and memory
 stays bounded.
 
 Link accounting
@@ -98,7 +100,8 @@ UDP_RCVBUF_BYTES = 1 << 20
 UDP_MAX_READS_PER_WAKEUP = 512
 #: Non-priority datagrams decoded per event-loop iteration, and the backlog kept beyond that.
 BULK_BUDGET_PER_TICK = 256
-BULK_BACKLOG_MAX = 2048
+BULK_BACKLOG_MAX = 2048          # per sender
+BULK_MAX_SENDERS = 16
 #: Message ids decoded ahead of the backlog: HEARTBEAT, PING, SET_MODE, COMMAND_INT/LONG/ACK.
 PRIORITY_MSG_IDS = frozenset({0, 4, 11, 75, 76, 77})
 #: Maximum number of messages buffered for ``recv`` before the oldest is dropped.
@@ -308,7 +311,8 @@ class MavlinkLink:
         self._allow_unsigned = frozenset(int(i) for i in allow_unsigned)
         self._rxbuf = bytearray()
         self._streams: dict[tuple[int, int], SequenceTracker] = {}
-        self._backlog: collections.deque = collections.deque()
+        self._backlog: dict[Any, collections.deque] = {}
+        self._backlog_len = 0
         self._drain_scheduled = False
         self._probe = mavlink2.MAVLink(None)
         if signing_key is not None:
@@ -564,21 +568,45 @@ class MavlinkLink:
 
     # flood control (udp) -----------------------------------------------------
     def _on_datagram(self, data: bytes, addr: Any) -> None:
+        """Priority datagrams now, others to a per-sender backlog (order per sender is kept:
+        a signed stream's timestamps must arrive in order, and reordering would drop them)."""
+        q = self._backlog.get(addr)
         if msg_id_of(data) in PRIORITY_MSG_IDS:
+            if q:                                  # this sender's earlier frames first, boundedly
+                for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
+                    self._feed(q.popleft(), addr, datagram=True)
+                self.stats.shed += len(q)
+                del self._backlog[addr]
+                self._backlog_len = sum(len(x) for x in self._backlog.values())
             self._feed(data, addr, datagram=True)
             return
-        if len(self._backlog) >= BULK_BACKLOG_MAX:
-            self._backlog.popleft()
+        if q is None:
+            if len(self._backlog) >= BULK_MAX_SENDERS:
+                self.stats.shed += 1               # too many senders queued: drop, never grow
+                return
+            q = self._backlog[addr] = collections.deque()
+        if len(q) >= BULK_BACKLOG_MAX:
+            q.popleft()
             self.stats.shed += 1
-        self._backlog.append((data, addr))
+        else:
+            self._backlog_len += 1
+        q.append(data)
 
     def _drain_backlog(self) -> None:
+        """Decode at most ``BULK_BUDGET_PER_TICK`` backlog datagrams, round robin over senders."""
         self._drain_scheduled = False
-        q = self._backlog
-        for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
-            data, addr = q.popleft()
-            self._feed(data, addr, datagram=True)
-        if q and not self._closed and self._loop is not None:
+        budget = BULK_BUDGET_PER_TICK
+        while budget > 0 and self._backlog:
+            for addr in list(self._backlog):
+                q = self._backlog[addr]
+                self._feed(q.popleft(), addr, datagram=True)
+                self._backlog_len -= 1
+                budget -= 1
+                if not q:
+                    del self._backlog[addr]
+                if budget <= 0 or self._closed:
+                    break
+        if self._backlog and not self._closed and self._loop is not None:
             self._drain_scheduled = True
             self._loop.call_soon(self._drain_backlog)
 
@@ -645,6 +673,7 @@ class MavlinkLink:
         self._closed = True
         self._closed_event.set()
         self._backlog.clear()
+        self._backlog_len = 0
         loop = self._loop
         if self._transport is not None:
             try:
