@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -375,11 +376,15 @@ class SimVehicle:
             return
         self._stopped = asyncio.Event()
         cfg = self.config
+        tlog_clock = None
+        if cfg.lockstep:      # tlog stamps in vehicle time (wall time for real-time runs)
+            wall0 = time.time() - self.time_s
+            tlog_clock = lambda: wall0 + self.time_s  # noqa: E731
         try:
             for i, url in enumerate(cfg.links):
                 link = await open_link(url, source_system=cfg.system_id, source_component=cfg.component_id,
                                        signing_key=cfg.signing_key, queue_size=0,
-                                       tlog_path=cfg.tlog_path if i == 0 else None)
+                                       tlog_path=cfg.tlog_path if i == 0 else None, tlog_clock=tlog_clock)
                 link.add_listener(lambda msg, link=link: self._on_message(msg, link))
                 self.links.append(link)
                 self._link_states.append(_LinkState(link, self._rates))

@@ -837,6 +837,7 @@ class Flight:
     def _link_summary(self) -> dict[str, Any]:
         vl = self.vlink
         d = {"rx_from_vehicle": vl.rx_count, "rx_lost": vl.rx_lost, "loss_fraction": vl.loss_fraction,
+             "rx_reordered": vl.rx_reordered, "rx_duplicated": vl.rx_duplicated,
              "heartbeats": vl.heartbeats, "camera_samples": vl.telemetry.camera_samples}
         try:
             d.update({f"transport_{k}": v for k, v in vl.link.stats.as_dict().items()})
@@ -868,7 +869,8 @@ class Flight:
         cam = "cam ok" if r.get("camera_ok", 0.0) else "cam --"
         return (f"{self.phase:<9} {ts} maneuver {k}/{n}  swing {r.get('swing_angle_deg', math.nan):5.1f} deg  "
                 f"xy err {r.get('xy_error_m', math.nan):5.2f} m  {cam}  link {self.vlink.rx_rate_hz():4.0f} msg/s "
-                f"loss {100 * self.vlink.loss_fraction:4.1f}%  mode {self.vlink.telemetry.mode}")
+                f"loss {100 * self.vlink.loss_fraction:4.1f}% (reord {self.vlink.rx_reordered} dup "
+                f"{self.vlink.rx_duplicated})  mode {self.vlink.telemetry.mode}")
 
     def _print_status(self, tty: bool) -> None:
         line = self.status_line()

@@ -170,6 +170,9 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                                                         if not is_schedule else (0.0, 0.0, 0.0)),
                          **cam_cfg)
     sim = SimVehicle(vehicle, vcfg)
+    if speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
+        wall0 = time.time()
+        link.set_tlog_clock(lambda: wall0 + sim.time_s)
     got_setpoint = asyncio.Event()
     last_cmd_t = {"t": -1.0}
 

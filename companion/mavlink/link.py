@@ -45,6 +45,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
+from companion.mavlink.transport_frames import SequenceTracker
 
 #: Default telemetry rates [Hz] requested from the vehicle.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -150,8 +151,10 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
         self._rx_times: deque[float] = deque(maxlen=400)
-        self._seq_last: int | None = None
+        self._seq = SequenceTracker()
         self.rx_lost = 0
+        self.rx_reordered = 0
+        self.rx_duplicated = 0
         self.rx_count = 0
         self.statustexts: list[str] = []
         self._camera_listeners = []
@@ -196,8 +199,10 @@ class VehicleLink:
     def _on_message(self, msg) -> None:
         try:
             self.handle(msg)
-        except Exception:  # a malformed message must never break the link
-            pass
+        except Exception as exc:  # a malformed message must never break the link: counted by kind
+            errors = getattr(self.link, "errors", None)
+            if errors is not None:
+                errors.count("telemetry", exc)
 
     def _is_vehicle(self, msg) -> bool:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
@@ -305,12 +310,10 @@ class VehicleLink:
     def _count(self, msg, now: float) -> None:
         self._rx_times.append(now)
         self.rx_count += 1
-        seq = msg.get_seq()
-        if self._seq_last is not None:
-            gap = (seq - self._seq_last - 1) % 256
-            if gap < 128:  # larger gaps are reorders / restarts, not losses
-                self.rx_lost += gap
-        self._seq_last = seq
+        # lost, reordered and duplicated counted apart (a late frame is not a loss)
+        self._seq.update(msg.get_seq())
+        c = self._seq.counts
+        self.rx_lost, self.rx_reordered, self.rx_duplicated = c.lost, c.reordered, c.duplicated
 
     # ----------------------------------------------------------- quality
     def rx_rate_hz(self, window_s: float = 1.0) -> float:
