@@ -121,6 +121,27 @@ class Telemetry:
                     and math.isfinite(self.attitude_t_s))
 
 
+#: State fields that must be finite for a telemetry message to be used (covariances may be NaN: unknown).
+_FINITE_FIELDS = {
+    "ODOMETRY": ("x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed"),
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+    "ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed"),
+    "DEBUG_VECT": ("x", "y", "z"),
+}
+
+
+def _nonfinite_state(msg) -> bool:
+    names = _FINITE_FIELDS.get(msg.get_type())
+    if not names:
+        return False
+    for n in names:
+        v = getattr(msg, n, 0.0)
+        for x in (v if isinstance(v, (list, tuple)) else (v,)):
+            if isinstance(x, float) and not math.isfinite(x):
+                return True
+    return False
+
+
 class VehicleLink:
     """One PX4-style vehicle on a MAVLink link (see the module docstring).
 
@@ -155,6 +176,7 @@ class VehicleLink:
         self.rx_lost = 0
         self.rx_reordered = 0
         self.rx_duplicated = 0
+        self.nonfinite_telemetry = 0
         self.rx_count = 0
         self.statustexts: list[str] = []
         self._camera_listeners = []
@@ -231,6 +253,9 @@ class VehicleLink:
             self._heartbeat_event.set()
         self.last_rx_monotonic = now
         self._count(msg, now)
+        if _nonfinite_state(msg):     # a NaN/inf state never replaces the last good one (counted)
+            self.nonfinite_telemetry += 1
+            return
         tel = self.telemetry
         if mtype == "ODOMETRY":
             self._odometry(msg, now)
