@@ -38,7 +38,8 @@ Flood control
 A UDP wake-up reads at most ``UDP_MAX_READS_PER_WAKEUP`` datagrams. Datagrams
 whose first frame is a HEARTBEAT, PING, SET_MODE or COMMAND_* are decoded at once;
 the others go to a bounded backlog per sender, of which at most ``BULK_BUDGET_PER_TICK`` are decoded per
-event-loop iteration (round robin over senders), the oldest being shed
+event-loop iteration (round robin over senders, in slices with the socket read in
+between, and at most ``BULK_RATE_PER_S`` per second), the newest being shed
 (``stats.shed``) when a sender's backlog is full. A priority frame first flushes its
 own sender's backlog (boundedly), so frames of one sender are never reordered
 (signed streams need their timestamps in order). Commands and PINGs are thus answered under any load, and memory
@@ -96,10 +97,13 @@ from companion.mavlink.transport_url import (  # noqa: F401  (re-exported: the t
 )
 
 #: Receive buffer requested for UDP sockets [bytes] and datagrams read per wake-up.
-UDP_RCVBUF_BYTES = 1 << 20
-UDP_MAX_READS_PER_WAKEUP = 512
+UDP_RCVBUF_BYTES = 1 << 22
+UDP_MAX_READS_PER_WAKEUP = 4096
 #: Non-priority datagrams decoded per event-loop iteration, and the backlog kept beyond that.
 BULK_BUDGET_PER_TICK = 256
+BULK_SLICE = 16                  # backlog datagrams decoded between two reads of the socket
+BULK_RATE_PER_S = 20_000.0       # backlog decodes per second at most (a link carries 1-5 k msg/s)
+BULK_BURST = 4096.0
 BULK_BACKLOG_MAX = 2048          # per sender
 BULK_MAX_SENDERS = 16
 #: Message ids decoded ahead of the backlog: HEARTBEAT, PING, SET_MODE, COMMAND_INT/LONG/ACK.
@@ -315,6 +319,9 @@ class MavlinkLink:
         self._backlog_len = 0
         self._drain_scheduled = False
         self._probe = mavlink2.MAVLink(None)
+        self._scratch = bytearray(65536)
+        self._tokens = BULK_BURST
+        self._tokens_t = 0.0
         if signing_key is not None:
             if not isinstance(signing_key, (bytes, bytearray)) or len(signing_key) != 32:
                 raise ValueError("signing_key must be 32 bytes")
@@ -570,45 +577,103 @@ class MavlinkLink:
     def _on_datagram(self, data: bytes, addr: Any) -> None:
         """Priority datagrams now, others to a per-sender backlog (order per sender is kept:
         a signed stream's timestamps must arrive in order, and reordering would drop them)."""
-        q = self._backlog.get(addr)
         if msg_id_of(data) in PRIORITY_MSG_IDS:
-            if q:                                  # this sender's earlier frames first, boundedly
-                for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
-                    self._feed(q.popleft(), addr, datagram=True)
-                self.stats.shed += len(q)
-                del self._backlog[addr]
-                self._backlog_len = sum(len(x) for x in self._backlog.values())
-            self._feed(data, addr, datagram=True)
-            return
+            self._priority(data, addr)
+        else:
+            self._enqueue(data, addr)
+
+    def _priority(self, data: bytes, addr: Any) -> None:
+        q = self._backlog.pop(addr, None)
+        if q:                                      # this sender's earlier frames first, boundedly
+            for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
+                self._feed(q.popleft(), addr, datagram=True)
+            self.stats.shed += len(q)
+            self._backlog_len = sum(len(x) for x in self._backlog.values())
+        self._feed(data, addr, datagram=True)
+
+    def _enqueue(self, data: bytes, addr: Any) -> None:
+        q = self._backlog.get(addr)
         if q is None:
             if len(self._backlog) >= BULK_MAX_SENDERS:
                 self.stats.shed += 1               # too many senders queued: drop, never grow
                 return
             q = self._backlog[addr] = collections.deque()
         if len(q) >= BULK_BACKLOG_MAX:
-            q.popleft()
-            self.stats.shed += 1
-        else:
-            self._backlog_len += 1
+            self.stats.shed += 1                   # full: the newest is dropped (tail drop)
+            return
+        self._backlog_len += 1
         q.append(data)
 
+    def _read_udp(self, limit: int = UDP_MAX_READS_PER_WAKEUP) -> int:
+        """Move what the socket holds into the link: priority frames decoded now, the rest to
+        the backlog. Cheap per datagram (a scratch buffer; a datagram that would be shed is
+        never copied), so the socket is emptied faster than a flood fills it."""
+        sock = self._udp_sock
+        buf = self._scratch
+        mv = memoryview(buf)
+        prio = PRIORITY_MSG_IDS
+        backlog = self._backlog
+        n = 0
+        while sock is not None and n < limit:
+            try:
+                nbytes, addr = sock.recvfrom_into(buf)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:           # e.g. ECONNREFUSED reported by ICMP; never fatal
+                self.stats.tx_errors += 1
+                break
+            n += 1
+            b0 = buf[0] if nbytes else 0
+            if b0 == MAGIC_V2 and nbytes >= 10:
+                mid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+            elif b0 == MAGIC_V1 and nbytes >= 6:
+                mid = buf[5]
+            else:
+                mid = -1
+            if mid in prio:
+                self._priority(bytes(mv[:nbytes]), addr)
+                sock = self._udp_sock     # a listener may have closed the link
+                continue
+            q = backlog.get(addr)
+            if q is not None and len(q) >= BULK_BACKLOG_MAX:
+                self.stats.shed += 1
+                continue
+            self._enqueue(bytes(mv[:nbytes]), addr)
+        return n
+
     def _drain_backlog(self) -> None:
-        """Decode at most ``BULK_BUDGET_PER_TICK`` backlog datagrams, round robin over senders."""
+        """Decode backlog datagrams, round robin over senders, in slices of ``BULK_SLICE`` with
+        the socket read in between (so the kernel's buffer does not overflow while we decode and
+        a PING behind a flood is seen): at most ``BULK_BUDGET_PER_TICK`` per loop iteration and
+        ``BULK_RATE_PER_S`` per second (a token bucket of ``BULK_BURST``), so a flood can take
+        only a bounded share of the CPU."""
         self._drain_scheduled = False
-        budget = BULK_BUDGET_PER_TICK
-        while budget > 0 and self._backlog:
+        loop = self._loop
+        now = loop.time() if loop is not None else 0.0
+        self._tokens = min(BULK_BURST, self._tokens + (now - self._tokens_t) * BULK_RATE_PER_S)
+        self._tokens_t = now
+        budget = min(BULK_BUDGET_PER_TICK, int(self._tokens))
+        used = 0
+        while used < budget and self._backlog and not self._closed:
+            k = 0
             for addr in list(self._backlog):
                 q = self._backlog[addr]
                 self._feed(q.popleft(), addr, datagram=True)
                 self._backlog_len -= 1
-                budget -= 1
+                k += 1
                 if not q:
                     del self._backlog[addr]
-                if budget <= 0 or self._closed:
+                if k >= BULK_SLICE or used + k >= budget or self._closed:
                     break
-        if self._backlog and not self._closed and self._loop is not None:
+            used += k
+            self._read_udp()
+        self._tokens -= used
+        if self._backlog and not self._closed and loop is not None:
             self._drain_scheduled = True
-            self._loop.call_soon(self._drain_backlog)
+            if self._tokens >= 1.0:
+                loop.call_soon(self._drain_backlog)
+            else:
+                loop.call_later(BULK_SLICE / BULK_RATE_PER_S, self._drain_backlog)
 
     async def recv(self, timeout: float | None = None) -> MAVLinkMessage:
         """Next accepted message.
@@ -730,15 +795,7 @@ def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractE
     link._udp_sock = sock
 
     def _on_readable() -> None:
-        for _ in range(UDP_MAX_READS_PER_WAKEUP):
-            try:
-                data, addr = sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:           # e.g. ECONNREFUSED reported by ICMP; never fatal
-                link.stats.tx_errors += 1
-                break
-            link._on_datagram(data, addr)
+        link._read_udp()
         if link._backlog and not link._drain_scheduled:
             link._drain_backlog()
 
