@@ -23,7 +23,7 @@ import numpy as np
 FLOOD_CODE = r"""
 import socket, sys, time
 from pymavlink.dialects.v20 import common as m
-port, seconds = int(sys.argv[1]), float(sys.argv[2])
+port, seconds, rate = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 enc = m.MAVLink(None, srcSystem=77, srcComponent=1)
 frames = []
 for k in range(256):
@@ -38,20 +38,29 @@ s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setblocking(False)
 addr = ("127.0.0.1", port)
 n = sent = 0
-end = time.perf_counter() + seconds
+t0 = time.perf_counter()
+end = t0 + seconds
 L = len(frames)
 while True:
-    for _ in range(1000):
+    now = time.perf_counter()
+    if now >= end:
+        break
+    due = int((now - t0) * rate) if rate > 0 else n + 1000   # paced (rate > 0) or as fast as possible
+    while n < due:
         try:
             s.sendto(frames[n % L], addr)
             sent += 1
         except (BlockingIOError, OSError):
             pass
         n += 1
-    if time.perf_counter() >= end:
-        break
+        if n % 1000 == 0 and time.perf_counter() >= end:
+            break
 print(sent / seconds)
 """
+
+
+#: Flood rates [msg/s]: paced, and 0 = as fast as one Python process can send.
+FLOOD_RATES = (100_000.0, 0.0)
 
 
 def _free_port() -> int:
@@ -126,30 +135,31 @@ def run(quick: bool = False) -> list[dict]:
         sock.setblocking(False)
         enc = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
         pid = vehicle.pid
-        sent0, ans0, rtt0, rss0, seq = _phase(sock, enc, calm_s, pid, 0)
-        flooder = subprocess.Popen([sys.executable, "-c", FLOOD_CODE, str(port), str(flood_s)],
-                                   stdout=subprocess.PIPE, text=True)
-        time.sleep(0.2)                       # flood under way
-        sent1, ans1, rtt1, rss1, seq = _phase(sock, enc, flood_s - 0.4, pid, seq)
-        rate = float(flooder.communicate(timeout=60)[0].strip() or "nan")
-        time.sleep(0.5)
-        sent2, ans2, rtt2, rss2, seq = _phase(sock, enc, calm_s, pid, seq)
-        sock.close()
+        seq = 0
         pct = (lambda a: float(np.percentile(a, 99)) if a else float("nan"))
         med = (lambda a: float(np.median(a)) if a else float("nan"))
-        note = f"flood {rate / 1e3:.0f} k msg/s from another process for {flood_s:g} s; PING every 50 ms"
-        rows += [
-            {"name": "flood: PINGs answered before / during / after", "value": ans1 / max(sent1, 1),
-             "unit": "fraction", "note": f"{ans0}/{sent0}, {ans1}/{sent1}, {ans2}/{sent2}; {note}"},
-            {"name": "flood: PING round trip during flood p50", "value": med(rtt1), "unit": "ms",
-             "note": f"before flood p50 {med(rtt0):.2f} ms"},
-            {"name": "flood: PING round trip during flood p99", "value": pct(rtt1), "unit": "ms",
-             "note": f"before flood p99 {pct(rtt0):.2f} ms"},
-            {"name": "flood: vehicle RSS before flood", "value": float(np.nanmedian(rss0)), "unit": "MB"},
-            {"name": "flood: vehicle RSS peak during flood", "value": float(np.nanmax(rss1)), "unit": "MB"},
-            {"name": "flood: vehicle RSS after flood", "value": float(np.nanmedian(rss2)), "unit": "MB",
-             "note": "0.5-2.5 s after the flood ended"},
-        ]
+        sent0, ans0, rtt0, rss0, seq = _phase(sock, enc, calm_s, pid, seq)
+        rows.append({"name": "flood: vehicle RSS before any flood", "value": float(np.nanmedian(rss0)),
+                     "unit": "MB", "note": f"PINGs answered {ans0}/{sent0}, round trip p50 {med(rtt0):.2f} ms"})
+        for target in FLOOD_RATES:
+            flooder = subprocess.Popen([sys.executable, "-c", FLOOD_CODE, str(port), str(flood_s), str(target)],
+                                       stdout=subprocess.PIPE, text=True)
+            time.sleep(0.2)                       # flood under way
+            sent1, ans1, rtt1, rss1, seq = _phase(sock, enc, flood_s - 0.4, pid, seq)
+            rate = float(flooder.communicate(timeout=60)[0].strip() or "nan")
+            time.sleep(0.5)
+            sent2, ans2, rtt2, rss2, seq = _phase(sock, enc, calm_s, pid, seq)
+            label = f"{target / 1e3:.0f}k/s" if target > 0 else "max"
+            note = f"flood {label}: {rate / 1e3:.0f} k msg/s achieved for {flood_s:g} s; PING every 50 ms"
+            rows += [
+                {"name": f"flood {label}: PINGs answered during flood", "value": ans1 / max(sent1, 1),
+                 "unit": "fraction", "note": f"{ans1}/{sent1} (after: {ans2}/{sent2}); {note}"},
+                {"name": f"flood {label}: PING round trip p50 / p99", "value": med(rtt1), "unit": "ms",
+                 "note": f"p99 {pct(rtt1):.1f} ms"},
+                {"name": f"flood {label}: vehicle RSS peak during / after", "value": float(np.nanmax(rss1)),
+                 "unit": "MB", "note": f"after: {float(np.nanmedian(rss2)):.1f} MB (0.5-{0.5 + calm_s:g} s later)"},
+            ]
+        sock.close()
     finally:
         vehicle.terminate()
         try:
