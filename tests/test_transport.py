@@ -429,3 +429,22 @@ def test_listener_exceptions_are_counted_by_kind():
         link._feed(f)
     assert len(seen) == 3
     assert link.stats.errors == {"listener:KeyError": 3}
+
+
+def test_serve_on_a_taken_port_names_the_port(tmp_path):
+    """`slungload serve --listen udpin://127.0.0.1:PORT` with PORT taken: one line naming URL and port."""
+    import socket
+    import subprocess
+    import sys
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    try:
+        p = subprocess.run([sys.executable, "-m", "companion.cli", "serve", "--listen", f"udpin:127.0.0.1:{port}",
+                            "--status-interval", "0"], capture_output=True, text=True, timeout=60)
+    finally:
+        s.close()
+    err = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode != 0 and len(err) == 1, p.stderr
+    assert f"port {port}" in err[0] and "already using it? use --listen/--connect" in err[0]
