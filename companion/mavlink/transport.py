@@ -483,8 +483,10 @@ class MavlinkLink:
                 try:   # a probe without signing state: it touches no stream timestamps
                     self._probe.decode(bytearray(buf[j:j + size]))
                     return j
-                except Exception:
-                    pass
+                except mavlink2.MAVError:
+                    pass                        # not a frame: the expected outcome of most probes
+                except Exception as exc:        # pymavlink bug on hostile input: counted
+                    self.errors.count("probe", exc)
             j += 1
         return -1
 
