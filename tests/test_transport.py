@@ -267,7 +267,7 @@ def test_tcp_client_server_round_trip():
 
 
 def test_serial_link_on_a_pseudo_terminal():
-    """serial://DEVICE:BAUD (termios raw mode, loop.add_reader): frames split across reads still parse."""
+    """serial://DEVICE:BAUD (pyserial raw 8N1, loop.add_reader): frames split across reads still parse."""
     import os
 
     async def main():
