@@ -80,6 +80,9 @@ class LineFit:
     n: int
 
 
+_CHUNK = 1 << 16
+
+
 def fit_through_origin(x: np.ndarray, y: np.ndarray) -> LineFit:
     """Least squares ``y = k x`` with no intercept: ``k = sum(x y) / sum(x^2)``.
 
@@ -94,9 +97,13 @@ def fit_through_origin(x: np.ndarray, y: np.ndarray) -> LineFit:
     if x.size < 2 or sxx == 0.0:
         raise ValueError("zero-intercept fit needs at least two samples with x != 0")
     k = float(np.dot(x, y)) / sxx
-    res = y - k * x
-    ss_res = float(np.dot(res, res))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    ym = float(y.mean())
+    ss_res = ss_tot = 0.0
+    for a in range(0, x.size, _CHUNK):   # in chunks: no temporaries the size of a large stand file
+        res = y[a:a + _CHUNK] - k * x[a:a + _CHUNK]
+        dev = y[a:a + _CHUNK] - ym
+        ss_res += float(np.dot(res, res))
+        ss_tot += float(np.dot(dev, dev))
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
     se = math.sqrt(ss_res / (x.size - 1) / sxx)
     return LineFit(k, se, r2, math.sqrt(ss_res / x.size), int(x.size))
@@ -229,18 +236,20 @@ def fit_propeller(rpm: np.ndarray, thrust_N: np.ndarray, torque_Nm: np.ndarray,
     torque_Nm = np.asarray(torque_Nm, dtype=float)
     if not (rpm.shape == thrust_N.shape == torque_Nm.shape) or rpm.ndim != 1:
         raise ValueError("rpm, thrust_N and torque_Nm must be 1-D arrays of one length")
+    x_raw = rpm ** 2
+    ft_raw, fq_raw = fit_through_origin(x_raw, thrust_N), fit_through_origin(x_raw, torque_Nm)
+    del x_raw                      # large files: one data-sized temporary at a time
     r = savgol(rpm, frames.rpm, frames.rpm_passes, frames.order)
     f = savgol(thrust_N, frames.thrust, 1, frames.order)
     q = savgol(torque_Nm, frames.torque, 1, frames.order)
     x = r ** 2
     ft = fit_through_origin(x, f)
     fq = fit_through_origin(x, q)
+    del x
     if ft.slope <= 0:
         raise ValueError(f"thrust does not grow with RPM^2 (k_t = {ft.slope:.4g}); check the thrust sign/column")
     sign = 1 if fq.slope >= 0 else -1
-    x_raw = rpm ** 2
-    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, fit_through_origin(x_raw, thrust_N),
-                        fit_through_origin(x_raw, torque_Nm), frames, r, f, q)
+    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, ft_raw, fq_raw, frames, r, f, q)
 
 
 
