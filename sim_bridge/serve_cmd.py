@@ -37,6 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="run X times faster than real time")
     p.add_argument("--altitude", type=float, default=10.0, metavar="M", help="start altitude above home [m]")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
+    p.add_argument("--baud", type=int, default=57600, metavar="BAUD",
+                   help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key: 64 hex digits or a key file")
     p.add_argument("--camera-rate", type=float, default=50.0, metavar="HZ", help="payload camera frame rate")
     p.add_argument("--camera-noise", type=float, default=0.0, metavar="STD", help="camera noise, std of tan(theta)")
@@ -85,13 +87,14 @@ def build(args) -> tuple["object", "object"]:
         if not args.cable_length > 0:
             raise ValueError("--cable-length must be > 0")
         vehicle = vehicle.with_cable(0, unstretched_length_m=float(args.cable_length))
-    links = [*args.listen, *args.connect] or [DEFAULT_OFFBOARD_URL]
-    for url in links:
-        a = parse_url(url)
+    links = []
+    for url in [*args.listen, *args.connect] or [DEFAULT_OFFBOARD_URL]:
+        a = parse_url(url, baud=getattr(args, "baud", 57600))   # MAVSDK or pymavlink spelling
         if url in args.listen and a.scheme not in ("udpin", "tcpin", "serial"):
-            raise ValueError(f"--listen {url}: use udpin://, tcpin:// or serial://")
+            raise ValueError(f"--listen {url}: use udpin://, tcpin:// or serial:// (or udpin:, tcpin:, a device)")
         if url in args.connect and a.scheme not in ("udpout", "tcp"):
-            raise ValueError(f"--connect {url}: use udpout:// or tcp://")
+            raise ValueError(f"--connect {url}: use udpout:// or tcp:// (or udpout:, tcp:)")
+        links.append(str(a) if a.scheme == "serial" else url)
     if not args.no_gcs:
         gcs = args.gcs or DEFAULT_GCS_URL
         parse_url(gcs)

@@ -53,6 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
     p.add_argument("--hold-s", type=float, default=2.0,
                    help="hold at the end of the schedule before handing back [s] (default: %(default)s)")
+    p.add_argument("--baud", type=int, default=57600,
+                   help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or 32 bytes)")
     p.add_argument("--clock", choices=("wall", "vehicle"), default="wall",
                    help="time base of the control task: this computer's clock (real vehicles) or the "
@@ -97,9 +99,9 @@ async def _main(args: argparse.Namespace) -> int:
     try:
         link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
                                source_component=COMPANION_COMPONENT_ID, signing_key=key,
-                               tlog_path=log_dir / "flight.tlog", queue_size=0)
-    except (ValueError, OSError) as exc:
-        print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
+                               tlog_path=log_dir / "flight.tlog", queue_size=0, baud=args.baud)
+    except (ValueError, OSError) as exc:   # both name the URL (and the port, with a hint)
+        print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
