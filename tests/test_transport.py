@@ -448,3 +448,24 @@ def test_serve_on_a_taken_port_names_the_port(tmp_path):
     err = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode != 0 and len(err) == 1, p.stderr
     assert f"port {port}" in err[0] and "already using it? use --listen/--connect" in err[0]
+
+
+def test_vehicle_link_counts_reordered_not_lost():
+    """The companion's VehicleLink: a vehicle stream delivered with every pair swapped (nothing
+    dropped) has loss 0 and is counted as reordered (it used to read as 87.5 % loss)."""
+    from companion.mavlink.link import VehicleLink
+
+    link = _bare_link(queue_size=0)
+    vl = VehicleLink(link)
+    enc = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = []
+    for k in range(64):
+        msgs.append(enc.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0)
+                    if k == 0 else enc.local_position_ned_encode(k, 0, 0, -10, 0, 0, 0))
+        msgs[-1].pack(enc)
+        enc.seq = (enc.seq + 1) % 256
+    order = [0] + [j for k in range(1, 63, 2) for j in (k + 1, k)] + [63]
+    for k in order:
+        vl.handle(msgs[k])
+    assert vl.rx_lost == 0 and vl.loss_fraction == 0.0
+    assert vl.rx_reordered == 31 and vl.rx_duplicated == 0
