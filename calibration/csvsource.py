@@ -12,7 +12,8 @@ What is understood
 * encodings: UTF-8 with or without a byte-order mark, UTF-16 LE/BE with or
   without a BOM (detected from the NUL-byte pattern), cp1252 (old Windows
   exports: ``µ`` = 0xB5, ``·`` = 0xB7);
-* separators: ``,``, ``;`` or tab, sniffed from the header row; with ``;`` or
+* separators: ``,``, ``;`` or tab, sniffed from the header row (or given by Excel's
+  ``sep=;`` first line); with ``;`` or
   tab a decimal comma is accepted in numbers (``0,52`` and ``1.234,5``);
 * RFC 4180 quoting: ``"..."`` cells holding separators, doubled quotes and
   line breaks (line numbers are then those of the physical file);
@@ -324,7 +325,18 @@ def open_table(path: str | Path) -> Table:
             raise CalibrationInputError(shown, 1, "empty file (no header row)")
         if "\x00" in first:
             raise CalibrationInputError(shown, phys.lineno, "binary data (NUL bytes), not a CSV text file")
-        sep = sniff_separator(first)
+        hint = first.strip()
+        if len(hint) == 5 and hint.lower().startswith("sep="):   # Excel's separator line, e.g. 'sep=;'
+            sep = hint[4]
+            first = None
+            for raw in phys:
+                if raw.strip():
+                    first = raw
+                    break
+            if first is None:
+                raise CalibrationInputError(shown, phys.lineno, "no header row after the 'sep=' line")
+        else:
+            sep = sniff_separator(first)
         t.separator, t.header_line = sep, phys.lineno
         try:
             header = next(csv.reader([first], delimiter=sep, quotechar='"'))

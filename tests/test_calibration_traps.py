@@ -158,6 +158,10 @@ def test_semicolon_separator_and_decimal_comma(tmp_path, export_text):
     s = read_stand(p)
     _same_series(s, read_stand(ref))
     assert any("separator ';'" in n for n in s.notes)
+    p.write_text("sep=;\n" + eu)             # Excel's separator line first: lines shift by one
+    s2 = read_stand(p)
+    np.testing.assert_array_equal(s2.thrust_N, s.thrust_N)
+    assert s2.lines[0] == s.lines[0] + 1
 
 
 def test_rfc4180_quoted_cells(tmp_path, export_text):
