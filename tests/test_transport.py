@@ -469,3 +469,35 @@ def test_vehicle_link_counts_reordered_not_lost():
         vl.handle(msgs[k])
     assert vl.rx_lost == 0 and vl.loss_fraction == 0.0
     assert vl.rx_reordered == 31 and vl.rx_duplicated == 0
+
+
+def test_priority_flood_is_bounded_too():
+    """A flood of heartbeats (a priority message) cannot take unbounded CPU: from empty token
+    buckets, one read of the socket decodes at most what the buckets refill over the elapsed
+    loop time; the rest queues (bounded) or is shed."""
+    import socket
+
+    from companion.mavlink.transport import BULK_BACKLOG_MAX, BULK_RATE_PER_S, PRIORITY_RATE_PER_S
+
+    async def main():
+        link = await open_link("udpin://127.0.0.1:0", source_system=1, source_component=1, queue_size=0)
+        loop = asyncio.get_running_loop()
+        loop.remove_reader(link._udp_sock.fileno())          # read by hand below
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        enc = mavlink2.MAVLink(None, srcSystem=9, srcComponent=1)
+        hb = bytes(_heartbeat(enc).pack(enc))
+        for _ in range(3000):
+            tx.sendto(hb, link.local_address)
+        await asyncio.sleep(0.05)
+        t0 = loop.time()
+        link._tokens, link._ptokens, link._tokens_t = 0.0, 10.0, t0     # empty buckets but 10 priority
+        n = link._read_udp(10_000)
+        elapsed = loop.time() - t0
+        assert n == 3000
+        bound = 10 + (PRIORITY_RATE_PER_S + BULK_RATE_PER_S) * elapsed + 2
+        assert link.stats.rx_messages <= bound, (link.stats.rx_messages, elapsed)
+        assert link._backlog_len + link.stats.shed + link.stats.rx_messages == 3000
+        assert link._backlog_len <= BULK_BACKLOG_MAX
+        tx.close()
+        link.close()
+    asyncio.run(main())

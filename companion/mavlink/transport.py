@@ -35,15 +35,18 @@ parsed independently: what is left incomplete at a datagram's end is dropped.
 
 Flood control
 -------------
-A UDP wake-up reads at most ``UDP_MAX_READS_PER_WAKEUP`` datagrams. Datagrams
-whose first frame is a HEARTBEAT, PING, SET_MODE or COMMAND_* are decoded at once;
-the others go to a bounded backlog per sender, of which at most ``BULK_BUDGET_PER_TICK`` are decoded per
-event-loop iteration (round robin over senders, in slices with the socket read in
-between, and at most ``BULK_RATE_PER_S`` per second), the newest being shed
-(``stats.shed``) when a sender's backlog is full. A priority frame first flushes its
-own sender's backlog (boundedly), so frames of one sender are never reordered
-(signed streams need their timestamps in order). Commands and PINGs are thus answered under any load, and memory
-stays bounded.
+A UDP wake-up empties the socket cheaply (up to ``UDP_MAX_READS_PER_WAKEUP``
+datagrams; the message id is read from the header). Datagrams whose first frame
+is a HEARTBEAT, PING, SET_MODE or COMMAND_* are decoded at once, after their own
+sender's queued frames (so one sender's frames are never reordered: signed streams
+need their timestamps in order; if some must still wait, the priority frame waits
+behind them). The others go to a bounded backlog per sender, decoded round robin
+over senders in slices with the socket read in between: at most
+``BULK_BUDGET_PER_TICK`` per event-loop iteration and ``BULK_RATE_PER_S`` per
+second (token bucket), the newest being shed (``stats.shed``) when a sender's
+backlog is full. Priority frames are themselves limited to ``PRIORITY_RATE_PER_S``
+(beyond it, a flood of PINGs or heartbeats queues like the rest). Commands and PINGs
+are thus answered under load, the CPU a flood takes is bounded, and so is memory.
 
 Link accounting
 ---------------
@@ -93,7 +96,7 @@ from companion.mavlink.transport_frames import (  # noqa: F401  (SIGNING_EPOCH_U
 )
 from companion.mavlink.transport_rx import (  # noqa: F401  (the flood-control constants re-exported)
     BULK_BACKLOG_MAX, BULK_BUDGET_PER_TICK, BULK_BURST, BULK_MAX_SENDERS, BULK_RATE_PER_S, BULK_SLICE,
-    PRIORITY_MSG_IDS, UDP_MAX_READS_PER_WAKEUP, UDP_RCVBUF_BYTES, ReceivePath,
+    PRIORITY_BURST, PRIORITY_MSG_IDS, PRIORITY_RATE_PER_S, UDP_MAX_READS_PER_WAKEUP, UDP_RCVBUF_BYTES, ReceivePath,
 )
 from companion.mavlink.transport_url import (  # noqa: F401  (re-exported: the transport's API)
     ACCEPTED_FORMS, DEFAULT_BAUD, LinkAddress, open_error_message, parse_url,
@@ -312,6 +315,7 @@ class MavlinkLink(ReceivePath):
         self._probe = mavlink2.MAVLink(None)
         self._scratch = bytearray(65536)
         self._tokens = BULK_BURST
+        self._ptokens = PRIORITY_BURST
         self._tokens_t = 0.0
         if signing_key is not None:
             if not isinstance(signing_key, (bytes, bytearray)) or len(signing_key) != 32:

@@ -7,7 +7,7 @@ flood control. The behaviour is described in the ``transport`` module docstring
 ``__init__`` creates: ``mav``, ``stats``, ``errors``, ``address``, ``peer``, ``_signing``,
 ``_allow_unsigned``, ``_listeners``, ``_tlog``, ``_use_queue``, ``_queue``, ``_closed``,
 ``_loop``, ``_udp_sock``, ``_rxbuf``, ``_streams``, ``_backlog``, ``_backlog_len``,
-``_drain_scheduled``, ``_probe``, ``_scratch``, ``_tokens``, ``_tokens_t``.
+``_drain_scheduled``, ``_probe``, ``_scratch``, ``_tokens``, ``_ptokens``, ``_tokens_t``.
 """
 from __future__ import annotations
 
@@ -29,6 +29,10 @@ BULK_BUDGET_PER_TICK = 256
 BULK_SLICE = 16                  # backlog datagrams decoded between two reads of the socket
 BULK_RATE_PER_S = 20_000.0       # backlog decodes per second at most (a link carries 1-5 k msg/s)
 BULK_BURST = 4096.0
+#: Priority decodes per second at most, and burst (legitimate commands, PINGs and heartbeats
+#: come at a few per second; beyond this a flood of them is queued like other frames).
+PRIORITY_RATE_PER_S = 2000.0
+PRIORITY_BURST = 500.0
 BULK_BACKLOG_MAX = 2048          # per sender
 BULK_MAX_SENDERS = 16
 #: Message ids decoded ahead of the backlog: HEARTBEAT, PING, SET_MODE, COMMAND_INT/LONG/ACK.
@@ -196,13 +200,35 @@ class ReceivePath:
         else:
             self._enqueue(data, addr)
 
+    def _refill(self) -> None:
+        """Top up the two token buckets (backlog decodes, priority decodes) for the time passed."""
+        now = self._loop.time() if self._loop is not None else self._tokens_t
+        dt = max(0.0, now - self._tokens_t)
+        self._tokens = min(BULK_BURST, self._tokens + dt * BULK_RATE_PER_S)
+        self._ptokens = min(PRIORITY_BURST, self._ptokens + dt * PRIORITY_RATE_PER_S)
+        self._tokens_t = now
+
     def _priority(self, data: bytes, addr: Any) -> None:
-        q = self._backlog.pop(addr, None)
-        if q:                                      # this sender's earlier frames first, boundedly
-            for _ in range(min(len(q), BULK_BUDGET_PER_TICK)):
+        """Decode a priority frame now, after its sender's queued frames (within the backlog's
+        token budget; if some of them must still wait, the priority frame waits behind them, so
+        one sender's frames keep their order). Beyond ``PRIORITY_RATE_PER_S`` (a flood of PINGs
+        or heartbeats) priority frames queue like the others."""
+        self._refill()
+        if self._ptokens < 1.0:
+            self._enqueue(data, addr)
+            return
+        self._ptokens -= 1.0
+        q = self._backlog.get(addr)
+        if q:
+            n = min(len(q), BULK_BUDGET_PER_TICK, int(self._tokens))
+            for _ in range(n):
                 self._feed(q.popleft(), addr, datagram=True)
-            self.stats.shed += len(q)
-            self._backlog_len = sum(len(x) for x in self._backlog.values())
+            self._tokens -= n
+            self._backlog_len -= n
+            if q:                  # still behind its sender's own frames: keep the order, wait in line
+                self._enqueue(data, addr)
+                return
+            del self._backlog[addr]
         self._feed(data, addr, datagram=True)
 
     def _enqueue(self, data: bytes, addr: Any) -> None:
@@ -263,9 +289,7 @@ class ReceivePath:
         only a bounded share of the CPU."""
         self._drain_scheduled = False
         loop = self._loop
-        now = loop.time() if loop is not None else 0.0
-        self._tokens = min(BULK_BURST, self._tokens + (now - self._tokens_t) * BULK_RATE_PER_S)
-        self._tokens_t = now
+        self._refill()
         budget = min(BULK_BUDGET_PER_TICK, int(self._tokens))
         used = 0
         while used < budget and self._backlog and not self._closed:
