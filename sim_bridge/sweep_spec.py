@@ -43,7 +43,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from companion.config import Reader as _Reader, load_toml
+from companion.config import Reader, load_toml
 
 #: bump when the meaning of a parameter changes, so old results are not resumed as new ones
 CASE_HASH_VERSION = 1
@@ -397,7 +397,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | 
     rnd_raw = data.get("random", {})
     if not isinstance(rnd_raw, Mapping):
         raise ValueError(f"{source}: [random] must be a table")
-    r = _Reader({"random": rnd_raw}, source)
+    r = Reader({"random": rnd_raw}, source)
     samples = r.nonnegative("random", "samples", 0)
     seed = r.nonnegative("random", "seed", 0)
     for key, v in (("samples", samples), ("seed", seed)):

@@ -46,6 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
+from companion.mavlink.transport_frames import SequenceTracker
 
 #: Default telemetry rates [Hz] requested from the vehicle.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -121,6 +122,27 @@ class Telemetry:
                     and math.isfinite(self.attitude_t_s))
 
 
+#: State fields that must be finite for a telemetry message to be used (covariances may be NaN: unknown).
+_FINITE_FIELDS = {
+    "ODOMETRY": ("x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed"),
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+    "ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed"),
+    "DEBUG_VECT": ("x", "y", "z"),
+}
+
+
+def _nonfinite_state(msg) -> bool:
+    names = _FINITE_FIELDS.get(msg.get_type())
+    if not names:
+        return False
+    for n in names:
+        v = getattr(msg, n, 0.0)
+        for x in (v if isinstance(v, (list, tuple)) else (v,)):
+            if isinstance(x, float) and not math.isfinite(x):
+                return True
+    return False
+
+
 class VehicleLink:
     """One PX4-style vehicle on a MAVLink link (see the module docstring).
 
@@ -152,8 +174,11 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
         self._rx_times: deque[float] = deque(maxlen=400)
-        self._seq_last: int | None = None
+        self._seq = SequenceTracker()
         self.rx_lost = 0
+        self.rx_reordered = 0
+        self.rx_duplicated = 0
+        self.nonfinite_telemetry = 0
         self.rx_count = 0
         self.statustexts: list[str] = []
         self._camera_listeners = []
@@ -223,6 +248,9 @@ class VehicleLink:
             self._heartbeat_event.set()
         self.last_rx_monotonic = now
         self._count(msg, now)
+        if _nonfinite_state(msg):     # a NaN/inf state never replaces the last good one (counted)
+            self.nonfinite_telemetry += 1
+            return
         tel = self.telemetry
         if mtype == "ODOMETRY":
             self._odometry(msg, now)
@@ -308,12 +336,10 @@ class VehicleLink:
     def _count(self, msg, now: float) -> None:
         self._rx_times.append(now)
         self.rx_count += 1
-        seq = msg.get_seq()
-        if self._seq_last is not None:
-            gap = (seq - self._seq_last - 1) % 256
-            if gap < 128:  # larger gaps are reorders / restarts, not losses
-                self.rx_lost += gap
-        self._seq_last = seq
+        # lost, reordered and duplicated counted apart (a late frame is not a loss)
+        self._seq.update(msg.get_seq())
+        c = self._seq.counts
+        self.rx_lost, self.rx_reordered, self.rx_duplicated = c.lost, c.reordered, c.duplicated
 
     # ----------------------------------------------------------- quality
     def rx_rate_hz(self, window_s: float = 1.0) -> float:
