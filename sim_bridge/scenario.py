@@ -17,7 +17,8 @@ Scenario TOML (all keys optional except where noted; SI, NED)::
     attitude_rate_hz = 1000.0      # optional: attitude stage (inner loop) at a higher rate
     physics_dt_s = 0.001           # plant RK4 step (1 kHz)
     record_rate_hz = 200.0         # history rows per second (the thesis's 200 points/s)
-    payload_source = "direct"      # "direct" (noisy measurement, sec. 3.4.3) or "camera" (sec. 5.3)
+    payload_source = "direct"      # "direct" (noisy measurement, sec. 3.4.3), "camera" (angles, sec. 5.3)
+                                   # or "image" (rendered frames, marker detection: sim_bridge.camera_image)
     [vehicle]
     file = "pelican.toml"          # relative to this file; default: the shipped Pelican (Table 3.1)
     gravity_m_s2 = 9.8             # overrides
@@ -71,7 +72,7 @@ def _builtin_names() -> tuple[str, ...]:
 
 #: built-in scenarios: every TOML file in sim_bridge/scenarios/ (sim1-sim3: sec. 3.4.3)
 BUILTIN = _builtin_names()
-PAYLOAD_SOURCES = ("direct", "camera")
+PAYLOAD_SOURCES = ("direct", "camera", "image")
 
 _TOP = {"name", "description", "duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz",
         "payload_source", "vehicle", "controller", "initial", "noise", "plant", "schedule", "shaper",
@@ -305,8 +306,9 @@ def _hold_reference(r0):
             "snap": z, "maneuvering": False}
 
 
-def _make_payload_source(scenario: Scenario, vehicle, noise):
-    """Callable ``(t, state, last_output, last_sample) -> measurement dict`` for the payload source.
+def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapping | None = None):
+    """``(measure, stats)``: ``measure(t, state, last_output, last_sample) -> measurement dict`` for the
+    payload source and ``stats() -> dict`` of metrics it adds.
 
     ``"direct"``: the plant's payload state plus the sec. 3.4.3 noise.
     ``"camera"``: the downward camera of sec. 5.3 (``sim_bridge.camera.CameraModel``,
@@ -314,14 +316,22 @@ def _make_payload_source(scenario: Scenario, vehicle, noise):
     ``dropout_probability``, ``seed``) feeding ``CameraPayloadSource`` (eqs. (5.1)-(5.10)
     with its stale-data fallback; options in ``[camera.estimator]``:
     ``velocity_filter_tau_s``, ``max_stale_s``).
+    ``"image"``: rendered frames, marker detection and estimation
+    (``sim_bridge.camera_image.ImageLoop``; ``image_options``: ``camera_file``,
+    ``measurement``, ``estimator``; ``[camera.estimator]`` as for ``"camera"``).
     """
     if scenario.payload_source == "direct":
-        return lambda t, state, last_out, last_sample: noise.measure(t, state)
+        return (lambda t, state, last_out, last_sample: noise.measure(t, state)), dict
+    cam_opts = dict(scenario.camera)
+    est_opts = dict(cam_opts.pop("estimator", {}))
+    if scenario.payload_source == "image":
+        from sim_bridge.camera_image import ImageLoop
+        loop = ImageLoop(vehicle, ground_down_m=None, start_down_m=scenario.quad_position_m[2],
+                         estimator_options=est_opts, **dict(image_options or {}))
+        return loop.measure, loop.stats
     from companion.estimation.camera import CameraPayloadSource
     from sim_bridge.camera import CameraModel
 
-    cam_opts = dict(scenario.camera)
-    est_opts = dict(cam_opts.pop("estimator", {}))
     cam = CameraModel(vehicle, **cam_opts)
     src = CameraPayloadSource(vehicle, **est_opts)
 
@@ -336,12 +346,12 @@ def _make_payload_source(scenario: Scenario, vehicle, noise):
         m["payload_position"], m["payload_velocity"] = pos, vel
         return m
 
-    return measure
+    return measure, dict
 
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
-             payload_source: str | None = None) -> RunResult:
+             payload_source: str | None = None, image_options: Mapping | None = None) -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -363,8 +373,12 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         Called with the completed fraction (0..1) about 20 times.
     controller_options : mapping, optional
         Extra keyword arguments for ``make_controller``.
-    payload_source : {"direct", "camera"}, optional
+    payload_source : {"direct", "camera", "image"}, optional
         Override the scenario's payload source.
+    image_options : mapping, optional
+        For ``"image"``: ``camera_file`` (camera TOML, default the shipped one),
+        ``measurement`` (``"angles"`` or ``"pnp"``), ``estimator`` (``"thesis"`` or
+        ``"kalman"``), ``seed`` (frame noise/dropouts).
 
     Returns
     -------
@@ -405,7 +419,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                                      sigma_position_m=scenario.sigma_position_m,
                                      sigma_velocity_m_s=scenario.sigma_velocity_m_s,
                                      cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
-    measure = _make_payload_source(scenario, vehicle, sensor)
+    measure, source_stats = _make_payload_source(scenario, vehicle, sensor, image_options)
     r0 = np.array(scenario.quad_position_m, dtype=float)
     if scheduler is not None:
         scheduler.start(r0)
@@ -483,4 +497,5 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
                               maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
                               wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
+    metrics.update(source_stats())
     return RunResult(history=history, metrics=metrics, error=error)

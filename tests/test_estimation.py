@@ -199,3 +199,80 @@ def test_fallback_makes_oscillation_error_zero(pelican):
     src.camera_sample(0.7, 0.0, 0.0, z, z, [1, 0, 0, 0], z)
     assert src.measurement(0.7, z, z, [1, 0, 0, 0], z)[2]
     assert src.events[-1] == (0.7, "regained")
+
+
+# -- Kalman filter on the pendulum model (companion.estimation.kalman) --------------------------------
+
+def _pendulum_samples(pelican, amp_rad=0.05, t_end=4.0, rate=50.0, noise_m=0.002, seed=0):
+    """A small-angle pendulum (eq. (3.20)) hanging from a fixed, level quadrotor; r_C^{pc} per frame."""
+    from companion.estimation.camera import taut_cable_length_m
+    from companion.pendulum import point_mass_frequency
+    l = taut_cable_length_m(pelican)
+    w = point_mass_frequency(l, pelican.gravity_m_s2)
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(int(t_end * rate) + 1):
+        t = k / rate
+        th, thd = amp_rad * np.sin(w * t), amp_rad * w * np.cos(w * t)
+        d = l * np.array([np.sin(th), 0.0, np.cos(th)])
+        dd = l * thd * np.array([np.cos(th), 0.0, -np.sin(th)])
+        out.append((t, d + rng.normal(0, noise_m, 3), d, dd))
+    return out
+
+
+def test_kalman_velocity_beats_finite_difference(pelican):
+    """With the same noisy camera positions the pendulum Kalman filter's payload velocity error is well
+    below the thesis's low-pass-filtered finite difference (eqs. (5.9)-(5.10)), which lags by its 0.125 s
+    time constant (1 mm camera noise, about the angle path's at 1.2 m); the position stays within 3 mm."""
+    from companion.estimation.camera import CameraPayloadEstimator
+    from companion.estimation.kalman import PendulumKalmanEstimator
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    mount = np.array(pelican.cables[0].quad_attachment_m)
+    kf, fd = PendulumKalmanEstimator(pelican), CameraPayloadEstimator(pelican)
+    ekf, efd, epos = [], [], []
+    for t, meas, d, dd in _pendulum_samples(pelican, amp_rad=0.1, noise_m=0.001):
+        pk, vk = kf.update_relative(t, meas, z, z, q, z)
+        _, vf = fd.update_relative(t, meas, z, z, q, z)
+        if t > 1.0:
+            ekf.append(np.linalg.norm(vk - dd))
+            efd.append(np.linalg.norm(vf - dd))
+            epos.append(np.linalg.norm(pk - (mount + d)))
+    assert np.sqrt(np.mean(np.square(ekf))) < 0.6 * np.sqrt(np.mean(np.square(efd)))
+    assert np.sqrt(np.mean(np.square(epos))) < 0.003
+
+
+def test_kalman_predicts_through_gaps_then_declares_dropout(pelican):
+    """Between frames and over a short gap the filter predicts with the pendulum model (the position after
+    a 0.3 s gap is within 1 cm of the truth); after max_stale_s it returns None (dropout)."""
+    from companion.estimation.kalman import PendulumKalmanEstimator
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    mount = np.array(pelican.cables[0].quad_attachment_m)
+    kf = PendulumKalmanEstimator(pelican, max_stale_s=0.5)
+    samples = _pendulum_samples(pelican, noise_m=0.0005, t_end=6.0)
+    for t, meas, d, dd in samples:
+        if t <= 3.0:
+            kf.update_relative(t, meas, z, z, q, z)
+    for t, meas, d, dd in samples:
+        if 3.0 < t <= 3.3:
+            pos, _ = kf.estimate(t, z, z, q, z)
+            assert np.linalg.norm(pos - (mount + d)) < 0.01
+    assert kf.estimate(3.51, z, z, q, z) is None
+
+
+def test_kalman_pendulum_transition_is_exact():
+    """F of d_ddot = -w^2 d over dt is the exact harmonic solution (and composes: F(a) F(b) = F(a + b))."""
+    from companion.estimation.kalman import pendulum_transition
+    a, b = pendulum_transition(3.0, 0.1), pendulum_transition(3.0, 0.25)
+    np.testing.assert_allclose(a @ b, pendulum_transition(3.0, 0.35), atol=1e-12)
+    x = pendulum_transition(3.0, 0.2) @ np.array([0.1, 0.0])
+    np.testing.assert_allclose(x, [0.1 * np.cos(0.6), -0.3 * np.sin(0.6)], atol=1e-12)
+
+
+def test_source_selects_estimator(pelican):
+    """CameraPayloadSource takes the thesis estimator or the Kalman filter; anything else is refused."""
+    from companion.estimation.camera import CameraPayloadEstimator, CameraPayloadSource
+    from companion.estimation.kalman import PendulumKalmanEstimator
+    assert isinstance(CameraPayloadSource(pelican).estimator, CameraPayloadEstimator)
+    assert isinstance(CameraPayloadSource(pelican, estimator="kalman").estimator, PendulumKalmanEstimator)
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        CameraPayloadSource(pelican, estimator="ekf")

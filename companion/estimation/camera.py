@@ -164,9 +164,20 @@ class CameraPayloadEstimator:
         """
         if not (math.isfinite(tan_x) and math.isfinite(tan_y) and math.isfinite(t_s)):
             raise ValueError(f"camera sample must be finite, got t={t_s!r}, tan=({tan_x!r}, {tan_y!r})")
+        r_pc, _ = self.relative_position(tan_x, tan_y)
+        return self.update_relative(t_s, r_pc, quad_position, quad_velocity, quad_quaternion, quad_body_rate)
+
+    def update_relative(self, t_s: float, r_pc, quad_position, quad_velocity, quad_quaternion,
+                        quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
+        """Take one camera sample given as ``r_C^{pc}`` [m] (the payload in ``F_C``, e.g. from a
+        marker's pose) and return the payload ``(r^p, v^p)``: eqs. (5.2), (5.8)-(5.10) without the
+        depth solve of (5.5)-(5.7)."""
+        r_pc = np.asarray(r_pc, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(r_pc)) and math.isfinite(t_s)):
+            raise ValueError(f"camera sample must be finite, got t={t_s!r}, r_pc={r_pc!r}")
         if self.last_sample_t_s is not None and t_s < self.last_sample_t_s:
             raise ValueError(f"camera sample time went backwards: {t_s} < {self.last_sample_t_s}")
-        r_pc, r_pq1 = self.relative_position(tan_x, tan_y)
+        r_pq1 = self.offset_m + self.r_qc @ r_pc                                                # eq. (5.2)
         if self._r_pc_prev is not None and self.last_sample_t_s is not None:
             dt = t_s - self.last_sample_t_s
             if dt > 0.0:
@@ -257,9 +268,23 @@ class CameraPayloadSource:
     report (this class does no I/O).
     """
 
+    #: estimators: the thesis's finite difference + low-pass filter (eqs. (5.9)-(5.10)) or the
+    #: Kalman filter on the pendulum model (``companion.estimation.kalman``)
+    ESTIMATORS = ("thesis", "kalman")
+
     def __init__(self, vehicle: VehicleParams, velocity_filter_tau_s: float = 0.125, max_stale_s: float = 0.5,
-                 cable_length_m: float | None = None):
-        self.estimator = CameraPayloadEstimator(vehicle, velocity_filter_tau_s, max_stale_s, cable_length_m)
+                 cable_length_m: float | None = None, estimator: str = "thesis", **kalman_options):
+        if estimator == "thesis":
+            if kalman_options:
+                raise ValueError(f"options {sorted(kalman_options)} apply to the kalman estimator only")
+            self.estimator = CameraPayloadEstimator(vehicle, velocity_filter_tau_s, max_stale_s, cable_length_m)
+        elif estimator == "kalman":
+            from companion.estimation.kalman import PendulumKalmanEstimator
+            self.estimator = PendulumKalmanEstimator(vehicle, max_stale_s=max_stale_s, cable_length_m=cable_length_m,
+                                                     **kalman_options)
+        else:
+            raise ValueError(f"estimator must be one of {self.ESTIMATORS}, got {estimator!r}")
+        self.estimator_name = estimator
         self.fallback = False
         self.fallback_ticks = 0
         self.ticks = 0
@@ -270,6 +295,12 @@ class CameraPayloadSource:
         """One camera frame (see :meth:`CameraPayloadEstimator.update`)."""
         return self.estimator.update(t_s, tan_x, tan_y, quad_position, quad_velocity, quad_quaternion,
                                      quad_body_rate)
+
+    def relative_sample(self, t_s: float, r_pc, quad_position, quad_velocity, quad_quaternion,
+                        quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
+        """One camera frame as the payload's position ``r_C^{pc}`` in ``F_C`` (e.g. a marker's pose)."""
+        return self.estimator.update_relative(t_s, r_pc, quad_position, quad_velocity, quad_quaternion,
+                                              quad_body_rate)
 
     def measurement(self, t_s: float, quad_position, quad_velocity, quad_quaternion, quad_body_rate,
                     controller_output=None, reference=None) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -1,0 +1,1 @@
+"""Downward camera on the companion: camera model (intrinsics, TOML), ArUco marker detection, frame sources."""
