@@ -82,12 +82,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="continuous sweep: PWM bin width for averaging [us] (10)")
     e.add_argument("--supply-voltage", type=float, metavar="V",
                    help="nominal supply voltage to record when the file has no voltage column")
+    from calibration.camera import add_camera_parser   # `calibrate camera`: calibration/camera.py
+    add_camera_parser(sub)
     parser.set_defaults(_calibrate_parser=parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``calibrate propeller`` or ``calibrate esc``; 2 on bad input (one-line message)."""
     kind = getattr(args, "calibrate_kind", None)
+    if kind == "camera":
+        from calibration.camera import run as run_camera
+        return run_camera(args)
     if kind is None:
         args._calibrate_parser.print_help()
         return EXIT_BAD_INPUT
