@@ -379,3 +379,72 @@ class RenderedCamera:
             self.frames_dropped += 1
             return None
         return self.renderer.render(t_s, state, index=k)
+
+
+# -- calibration targets --------------------------------------------------------------------------
+def chessboard_texture(size: tuple[int, int], square_px: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """A chessboard with ``size`` = (cols, rows) inner corners and a one-square white margin.
+
+    Returns ``(image, A)`` with ``A`` mapping texel centres ``(j, i, 1)`` to board coordinates in squares
+    ``(x, y, 1)``, origin at the first inner corner (OpenCV's ``findChessboardCorners`` order: x along a row).
+    """
+    cols, rows = size
+    nx, ny = cols + 1 + 2, rows + 1 + 2
+    img = np.full((ny * square_px, nx * square_px), 235, np.uint8)
+    for r in range(rows + 1):
+        for c in range(cols + 1):
+            if (r + c) % 2 == 0:
+                y0, x0 = (r + 1) * square_px, (c + 1) * square_px
+                img[y0:y0 + square_px, x0:x0 + square_px] = 20
+    s = 1.0 / square_px
+    a = np.array([[s, 0.0, 0.5 * s - 2.0], [0.0, s, 0.5 * s - 2.0], [0.0, 0.0, 1.0]])
+    return img, a
+
+
+def render_target(renderer: CameraRenderer, texture: np.ndarray, texel_to_plane_m: np.ndarray, r_ct: np.ndarray,
+                  t_ct: np.ndarray, background: int = 128) -> np.ndarray:
+    """A planar target (texture; ``texel_to_plane_m`` maps texel centres to plane metres) at pose ``(R, t)``
+    in ``F_C``, drawn with the renderer's intrinsics, distortion and noise over a uniform background."""
+    cw, ch = renderer.canvas_size
+    h = renderer.K_canvas @ np.column_stack([r_ct[:, 0], r_ct[:, 1], t_ct]) @ texel_to_plane_m
+    canvas = cv2.warpPerspective(texture, h, (cw, ch), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                 borderValue=int(background))
+    img = canvas if renderer._maps is None else cv2.remap(canvas, renderer._maps[0], renderer._maps[1],
+                                                         cv2.INTER_LINEAR)
+    if renderer._noise is not None:
+        m = renderer._noise_margin
+        k = int(renderer.rng.integers(renderer._noise.shape[0]))
+        ox, oy = (int(v) for v in renderer.rng.integers(0, m, 2))
+        w, hh = renderer.size
+        img = np.clip(img.astype(np.int16) + renderer._noise[k, oy:oy + hh, ox:ox + w], 0, 255).astype(np.uint8)
+    return img
+
+
+def chessboard_views(vehicle: VehicleParams, config: CameraConfig, size: tuple[int, int], square_m: float,
+                     n_views: int, seed: int = 0, tilt_max_rad: float = 0.6) -> list[tuple[np.ndarray, np.ndarray,
+                                                                                          np.ndarray]]:
+    """``n_views`` synthetic calibration images of a chessboard seen by the camera of ``config``.
+
+    Each view places the board at a random distance (filling about half the image), position across the
+    field of view and tilt up to ``tilt_max_rad``; returns ``(image, R_CT, t_CT)`` per view.
+    """
+    rng = np.random.default_rng(seed)
+    rend = CameraRenderer(vehicle, config, ground_down_m=10.0, seed=seed)
+    tex, a = chessboard_texture(size)
+    a_m = np.diag([square_m, square_m, 1.0]) @ a
+    cols, rows = size
+    centre = np.array([(cols - 1) / 2.0 * square_m, (rows - 1) / 2.0 * square_m, 0.0])
+    intr = config.intrinsics
+    board_w = (cols + 1) * square_m
+    views = []
+    while len(views) < n_views:
+        dist = intr.fx_px * board_w / (rng.uniform(0.35, 0.6) * intr.width_px)
+        ax, ay = rng.uniform(-0.6, 0.6, 2) * 0.5 * np.array([intr.width_px / intr.fx_px, intr.height_px / intr.fy_px])
+        c_pos = np.array([ax * dist, ay * dist, dist])
+        rx, ry = rng.uniform(-tilt_max_rad, tilt_max_rad, 2)
+        rz = rng.uniform(-0.3, 0.3)
+        r_ct, _ = cv2.Rodrigues(np.array([rx, ry, rz]))
+        t_ct = c_pos - r_ct @ centre
+        img = render_target(rend, tex, a_m, r_ct, t_ct)
+        views.append((img, r_ct, t_ct))
+    return views
