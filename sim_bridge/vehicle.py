@@ -282,6 +282,7 @@ class SimVehicle:
         self._camera = None
         self._camera_key = None
         self._listeners: list[Callable[[Any, MavlinkLink], None]] = []
+        self._tick_hooks: list[Callable[["SimVehicle"], None]] = []
         self.statustexts: list[tuple[float, int, str]] = []
         self.mode_history: list[tuple[float, str]] = []
         self._scenario_start: dict | None = None
@@ -429,6 +430,10 @@ class SimVehicle:
         """Call ``callback(msg, link)`` for every accepted incoming message (for tests and logging)."""
         self._listeners.append(callback)
 
+    def add_tick_hook(self, callback: Callable[["SimVehicle"], None]) -> None:
+        """Call ``callback(vehicle)`` after each tick's telemetry (e.g. the rendered camera's frames)."""
+        self._tick_hooks.append(callback)
+
     # ------------------------------------------------------------------ clocks
     async def advance(self, seconds: float) -> None:
         """Lockstep: run ``seconds`` of vehicle time, letting the event loop deliver messages each tick."""
@@ -522,6 +527,8 @@ class SimVehicle:
                     self._send_one(ls.link, "HEARTBEAT")
             self._send_telemetry()
             self._send_camera()
+            for hook in self._tick_hooks:
+                hook(self)
 
     # --------------------------------------------------------------- receiving
     def _targets_us(self, msg) -> bool:

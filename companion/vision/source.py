@@ -1,0 +1,264 @@
+"""Camera frame sources on the companion: the simulated vehicle's MJPEG stream, or anything ``cv2.VideoCapture`` opens.
+
+This module is I/O (sockets, devices, files), like ``companion/mavlink/``: the
+camera is the companion's second input from the vehicle, and it sits next to the
+detector it feeds (docs/architecture.md lists it among the companion's I/O
+modules). Everything downstream (``marker``, ``pipeline``, the estimators) is
+pure and gets ``(t_s, image)`` pairs.
+
+Sources (``open_source(SPEC)``):
+
+* ``http://HOST:PORT/PATH`` -- an MJPEG stream (``multipart/x-mixed-replace``)
+  read by :class:`MjpegHttpSource`: ``slungload serve``/``hitl``'s simulated
+  camera (``sim_bridge.camera_stream``), mjpg-streamer, IP cameras. A part's
+  ``X-Vehicle-Time-Us`` header, when present, is the frame's exposure time on
+  the vehicle clock; otherwise the frame is stamped on arrival.
+* anything else -- :class:`VideoCaptureSource`, ``cv2.VideoCapture(SPEC)``: a
+  device number (``0``) or path (``/dev/video0``), a video file, an RTSP/UDP
+  URL or a GStreamer pipeline where the OpenCV build has it. ``cv2:URL``
+  forces VideoCapture for an http URL. Frames are stamped on arrival.
+
+"Stamped on arrival" uses the ``clock`` given to :func:`open_source` (the
+flight passes its vehicle-clock estimate), so every frame has a time in the
+controller's time base. Both readers run in a daemon thread and keep at most
+``max_queue`` undelivered frames (older ones are dropped and counted: a late
+frame is worth less than a fresh one); :meth:`FrameSource.poll` returns those
+waiting, oldest first.
+
+A source that cannot be opened, or delivers no frame within ``timeout_s``,
+raises :class:`CameraSourceError` with one line saying why -- before the
+vehicle is armed.
+"""
+from __future__ import annotations
+
+import collections
+import socket
+import threading
+import time
+import urllib.parse
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+class CameraSourceError(RuntimeError):
+    """The camera source could not be opened or delivered no frame (message: ``SPEC: reason``)."""
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One received frame: exposure (or arrival) time ``t_s`` in the caller's time base, grey image."""
+
+    t_s: float
+    index: int
+    image: np.ndarray
+    received_s: float          # clock() when it arrived
+    stamped: bool              # True: t_s is the sender's exposure time stamp
+
+
+class FrameSource:
+    """Base: a reader thread filling a bounded queue. Counters: ``frames_received``, ``frames_dropped``,
+    ``errors`` (by kind)."""
+
+    def __init__(self, spec: str, clock: Callable[[], float] | None = None, max_queue: int = 4):
+        self.spec = str(spec)
+        self.clock = clock or time.monotonic
+        self._queue: collections.deque[CameraFrame] = collections.deque()
+        self._max_queue = int(max_queue)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._first = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames_received = 0
+        self.frames_dropped = 0
+        self.errors: dict[str, int] = {}
+        self.failure: str | None = None
+
+    # -- subclass API ----------------------------------------------------------------
+    def _connect(self, timeout_s: float) -> None:       # raise CameraSourceError
+        raise NotImplementedError
+
+    def _run(self) -> None:                              # reader loop, calls self._push
+        raise NotImplementedError
+
+    # -- common ------------------------------------------------------------------------
+    def _count(self, kind: str) -> None:
+        self.errors[kind] = self.errors.get(kind, 0) + 1
+
+    def _push(self, frame: CameraFrame) -> None:
+        with self._lock:
+            self._queue.append(frame)
+            while len(self._queue) > self._max_queue:
+                self._queue.popleft()
+                self.frames_dropped += 1
+        self.frames_received += 1
+        self._first.set()
+
+    def _thread_main(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:          # reported through .failure and the error counter
+            self.failure = f"{type(exc).__name__}: {exc}"
+            self._count(type(exc).__name__)
+        finally:
+            self._first.set()
+
+    def open(self, timeout_s: float = 5.0) -> "FrameSource":
+        """Connect and wait for the first frame; raises :class:`CameraSourceError`."""
+        self._connect(timeout_s)
+        self._thread = threading.Thread(target=self._thread_main, name=f"camera {self.spec}", daemon=True)
+        self._thread.start()
+        if not self._first.wait(timeout_s) or self.frames_received == 0:
+            self.close()
+            why = self.failure or f"no frame within {timeout_s:g} s"
+            raise CameraSourceError(f"{self.spec}: opened but {why}")
+        return self
+
+    def poll(self) -> list[CameraFrame]:
+        """Frames received since the last poll, oldest first."""
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+        return out
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        self._stop.set()
+
+    def stats(self) -> dict:
+        return {"camera_source": self.spec, "camera_frames_received": self.frames_received,
+                "camera_frames_dropped_in_queue": self.frames_dropped,
+                "camera_source_errors": dict(self.errors), "camera_source_failure": self.failure}
+
+
+class MjpegHttpSource(FrameSource):
+    """``multipart/x-mixed-replace`` JPEG stream over HTTP (see the module docstring)."""
+
+    def _connect(self, timeout_s: float) -> None:
+        u = urllib.parse.urlsplit(self.spec)
+        if u.scheme != "http" or not u.hostname:
+            raise CameraSourceError(f"{self.spec}: not an http://HOST:PORT/PATH URL")
+        try:
+            self._sock = socket.create_connection((u.hostname, u.port or 80), timeout=timeout_s)
+        except OSError as exc:
+            raise CameraSourceError(f"{self.spec}: cannot connect: {exc.strerror or exc}") from None
+        path = (u.path or "/") + (f"?{u.query}" if u.query else "")
+        self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {u.hostname}\r\nUser-Agent: slungload\r\n\r\n".encode())
+        self._file = self._sock.makefile("rb")
+        try:
+            status = self._file.readline(1024).decode("latin-1").strip()
+            headers = self._headers()
+        except OSError as exc:
+            self._sock.close()
+            raise CameraSourceError(f"{self.spec}: no HTTP answer: {exc}") from None
+        parts = status.split()
+        if len(parts) < 2 or parts[1] != "200":
+            self._sock.close()
+            raise CameraSourceError(f"{self.spec}: HTTP answer {status!r}, expected 200")
+        ctype = headers.get("content-type", "")
+        if "multipart/x-mixed-replace" not in ctype.lower() or "boundary=" not in ctype:
+            self._sock.close()
+            raise CameraSourceError(f"{self.spec}: not an MJPEG stream (Content-Type {ctype!r})")
+        self._boundary = ctype.split("boundary=", 1)[1].split(";")[0].strip().strip('"')
+        if self._boundary.startswith("--"):
+            self._boundary = self._boundary[2:]
+        self._sock.settimeout(None)
+
+    def _headers(self) -> dict[str, str]:
+        out = {}
+        while True:
+            line = self._file.readline(4096)
+            if not line:
+                raise ConnectionError("stream ended")
+            line = line.decode("latin-1").strip()
+            if not line:
+                return out
+            if ":" in line:
+                k, v = line.split(":", 1)
+                out[k.strip().lower()] = v.strip()
+
+    def _run(self) -> None:
+        import cv2
+
+        marker = f"--{self._boundary}"
+        try:
+            while not self._stop.is_set():
+                line = self._file.readline(4096)
+                if not line:
+                    raise ConnectionError("stream ended")
+                if line.decode("latin-1").strip() != marker:
+                    continue
+                h = self._headers()
+                n = int(h.get("content-length", "-1"))
+                if n <= 0:
+                    self._count("part_without_length")
+                    continue
+                data = self._file.read(n)
+                if len(data) != n:
+                    raise ConnectionError("stream ended inside a frame")
+                arrival = self.clock()
+                img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+                if img is None:
+                    self._count("jpeg_decode_failed")
+                    continue
+                stamp = h.get("x-vehicle-time-us")
+                t = int(stamp) * 1e-6 if stamp is not None else arrival
+                self._push(CameraFrame(t_s=t, index=int(h.get("x-frame-index", self.frames_received)), image=img,
+                                       received_s=arrival, stamped=stamp is not None))
+        finally:
+            try:
+                self._sock.close()
+            except OSError as exc:
+                self._count(type(exc).__name__)
+
+    def close(self) -> None:
+        super().close()
+        sock = getattr(self, "_sock", None)
+        if sock is not None:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                self._count("shutdown_on_closed_socket")
+            sock.close()
+
+
+class VideoCaptureSource(FrameSource):
+    """``cv2.VideoCapture(SPEC)``: a device, file or URL; frames stamped on arrival."""
+
+    def _connect(self, timeout_s: float) -> None:
+        import cv2
+
+        spec = self.spec[4:] if self.spec.startswith("cv2:") else self.spec
+        target = int(spec) if spec.isdigit() else spec
+        self._cap = cv2.VideoCapture(target)
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise CameraSourceError(f"{self.spec}: cv2.VideoCapture cannot open it")
+
+    def _run(self) -> None:
+        import cv2
+
+        k = 0
+        try:
+            while not self._stop.is_set():
+                ok, img = self._cap.read()
+                if not ok or img is None:
+                    raise ConnectionError("no more frames")
+                grey = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+                t = self.clock()
+                self._push(CameraFrame(t_s=t, index=k, image=grey, received_s=t, stamped=False))
+                k += 1
+        finally:
+            self._cap.release()
+
+
+def open_source(spec: str, clock: Callable[[], float] | None = None, timeout_s: float = 5.0,
+                max_queue: int = 4) -> FrameSource:
+    """Open a camera source (see the module docstring) and wait for its first frame."""
+    spec = str(spec)
+    cls = MjpegHttpSource if spec.startswith("http://") else VideoCaptureSource
+    return cls(spec, clock=clock, max_queue=max_queue).open(timeout_s)
