@@ -42,6 +42,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera-noise", type=float, default=0.0, metavar="STD", help="camera noise, std of tan(theta)")
     p.add_argument("--camera-dropout", type=float, default=0.0, metavar="P", help="camera frame dropout probability")
     p.add_argument("--seed", type=int, default=0, help="seed of the camera noise/dropouts")
+    p.add_argument("--camera-stream", type=int, default=None, metavar="PORT",
+                   help="also serve the rendered camera (marker on the payload) as MJPEG on "
+                        "http://127.0.0.1:PORT/stream.mjpg (0: any free port); see docs/camera.md")
+    p.add_argument("--camera-file", metavar="TOML", help="camera file of the rendered camera "
+                   "(default: companion/data/camera.toml; `slungload calibrate camera` writes one)")
     p.add_argument("--swing", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
                    help="initial payload velocity relative to the quadrotor [m/s] (swing disturbance)")
     p.add_argument("--velocity", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
@@ -116,6 +121,10 @@ def run(args) -> int:
         vehicle_params, config = build(args)
         from sim_bridge.vehicle import SimVehicle
         vehicle = SimVehicle(vehicle_params, config)
+        camera_config = None
+        if args.camera_stream is not None:
+            from companion.vision.camera_model import CameraConfig
+            camera_config = CameraConfig.from_toml(args.camera_file)
     except ValueError as exc:
         print(f"slungload serve: {exc}", file=sys.stderr)
         return 2
@@ -133,6 +142,18 @@ def run(args) -> int:
         except OSError as exc:
             print(f"slungload serve: cannot open link: {exc}", file=sys.stderr)
             return 1
+        server = None
+        if camera_config is not None:
+            from sim_bridge.camera_stream import MjpegServer, attach_image_camera
+            server = MjpegServer(port=args.camera_stream, jpeg_quality=camera_config.sensor.jpeg_quality)
+            try:
+                await server.start()
+            except OSError as exc:
+                print(f"slungload serve: cannot serve the camera on port {args.camera_stream}: {exc}", file=sys.stderr)
+                await vehicle.stop()
+                return 1
+            attach_image_camera(vehicle, camera_config, server, seed=args.seed)
+            print(f"  camera: {server.url} (MJPEG, X-Vehicle-Time-Us stamps)", flush=True)
         signing = " (MAVLink 2 signing on)" if config.signing_key else ""
         print(f"slungload vehicle: system {config.system_id} component {config.component_id}, "
               f"PX4-like quadrotor with a {vehicle_params.payload_mass_kg:g} kg slung payload, "
@@ -150,6 +171,8 @@ def run(args) -> int:
                     print(vehicle.status_line(), flush=True)
         finally:
             await vehicle.stop()
+            if server is not None:
+                await server.stop()
             print(f"stopped at t={vehicle.time_s:.2f} s", flush=True)
         return 0
 
