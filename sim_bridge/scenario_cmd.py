@@ -30,8 +30,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--no-noise", action="store_true", help="exact payload measurements")
     p.add_argument("--seed", type=int, default=None, help="measurement-noise seed (default: the scenario's)")
-    p.add_argument("--payload-source", choices=("direct", "camera"), default=None,
-                   help="payload measurement: noisy direct (thesis sec. 3.4.3, default) or the camera of sec. 5.3")
+    p.add_argument("--payload-source", choices=("direct", "camera", "image"), default=None,
+                   help="payload measurement: noisy direct (thesis sec. 3.4.3, default), the camera's angles of "
+                        "sec. 5.3, or image (rendered frames, ArUco detection; docs/camera.md)")
+    p.add_argument("--camera-file", metavar="TOML", help="--payload-source image: camera file "
+                   "(default companion/data/camera.toml)")
+    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
+                   help="--payload-source image: marker centre's tan angles into eqs. 5.1-5.10, or solvePnP 3-D")
+    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
+                   help="--payload-source camera/image: finite difference + low-pass (thesis) or pendulum Kalman")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -50,6 +57,19 @@ def run(args: argparse.Namespace) -> int:
         sc = sc.replace(duration_s=float(args.duration))
     if args.rate is not None:
         sc = sc.replace(controller_rate_hz=float(args.rate))
+    image_options = None
+    if args.payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        try:
+            image_options = {"camera": CameraConfig.from_toml(args.camera_file), "measurement": args.measurement,
+                             "estimator": args.estimator}
+        except ValueError as exc:
+            print(f"slungload sim: {exc}", file=sys.stderr)
+            return 2
+    elif args.estimator != "thesis":
+        cam = dict(sc.camera)
+        cam["estimator"] = {**dict(cam.get("estimator", {})), "estimator": args.estimator}
+        sc = sc.replace(camera=cam)
     controllers = [c.strip().upper() for c in str(args.controller).split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("A", "B", "C", "D", "E")]
     if bad or not controllers:
@@ -63,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
             sys.stderr.flush()
         res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source)
+                       payload_source=args.payload_source, image_options=image_options)
         sys.stderr.write("\n")
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
