@@ -27,7 +27,10 @@ about 0.2 deg (docs/camera.md).
     instead of assumed.
 
 To keep detection fast, the search starts in a window around the last
-detection and falls back to the whole image when the marker is not found there.
+detection and falls back to the whole image when the marker is not found there
+(cheapest first: half resolution with one adaptive threshold, full resolution
+with one, then OpenCV's default three); the sub-pixel pass always runs on a
+window around the find at full resolution.
 
 Pure computation on arrays (no I/O).
 """
@@ -123,10 +126,17 @@ class MarkerDetector:
         fine.cornerRefinementWinSize = 4
         fine.cornerRefinementMaxIterations = 30
         fine.cornerRefinementMinAccuracy = 0.01
-        coarse = cv2.aruco.DetectorParameters()
-        coarse.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        quick = cv2.aruco.DetectorParameters()
+        quick.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        quick.adaptiveThreshWinSizeMin = quick.adaptiveThreshWinSizeMax = 15    # one threshold pass
+        thorough = cv2.aruco.DetectorParameters()
+        thorough.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         self._detector = cv2.aruco.ArucoDetector(dictionary, fine)      # sub-pixel, run on a window
-        self._coarse = cv2.aruco.ArucoDetector(dictionary, coarse)      # whole-image search
+        # whole-image search, cheapest first: half resolution with one threshold, full resolution with
+        # one threshold, then OpenCV's default three thresholds
+        self._searches = (("half", cv2.aruco.ArucoDetector(dictionary, quick)),
+                          ("full", cv2.aruco.ArucoDetector(dictionary, quick)),
+                          ("full", cv2.aruco.ArucoDetector(dictionary, thorough)))
         self.use_roi = bool(roi)
         self._last_box: tuple[int, int, int, int] | None = None
         self.frames = 0
@@ -159,12 +169,20 @@ class MarkerDetector:
         if corners is None:
             # whole image without refinement, then the sub-pixel pass on a window around the find
             self.full_searches += 1
-            rough = self._find(grey, detector=self._coarse)
-            if rough is None:
-                self._last_box = None
-                return None
-            x0, y0, x1, y1 = self._box(rough, w, h)
-            corners = self._find(np.ascontiguousarray(grey[y0:y1, x0:x1]), x0, y0)
+            half = None
+            for scale, detector in self._searches:
+                if scale == "half":
+                    half = cv2.pyrDown(grey) if half is None else half
+                    rough = self._find(half, detector=detector)
+                    rough = None if rough is None else 2.0 * rough + 0.5
+                else:
+                    rough = self._find(grey, detector=detector)
+                if rough is None:
+                    continue
+                x0, y0, x1, y1 = self._box(rough, w, h)
+                corners = self._find(np.ascontiguousarray(grey[y0:y1, x0:x1]), x0, y0)
+                if corners is not None:
+                    break
             if corners is None:
                 self._last_box = None
                 return None
