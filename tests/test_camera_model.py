@@ -25,8 +25,8 @@ def test_shipped_camera_is_640x480_90deg():
     ("[sensor]\nrate_hz = 50\nexposure_s = 0.05\n", "[sensor] exposure_s: must be shorter than the frame interval"),
     ("[marker]\ndictionary = \"DICT_9X9_1\"\n", "[marker] dictionary: not an OpenCV ArUco dictionary"),
     ("[marker]\nside_m = 0.2\nface_side_m = 0.1\n", "[marker] face_side_m: must be >= side_m"),
-    ("[camera]\nfocal = 3\n", "[camera] focal: unknown key"),
-    ("[lens]\nx = 1\n", "unknown table [lens]"),
+    ("[camera]\nfocal = 3\n", "[camera]: unknown key(s) ['focal']"),
+    ("[lens]\nx = 1\n", "unknown table(s) ['lens']"),
     ("[camera\n", "not valid TOML"),
 ])
 def test_bad_camera_file_names_file_table_and_key(tmp_path, text, message):

@@ -49,19 +49,19 @@ TOML (units in the key names; every table and key optional except as noted)::
     texture_seed = 7
     metres_per_texel = 0.02
 
-Loading is the only I/O here (through ``companion.params.load_toml``).
+Loading is the only I/O here (through ``companion.config``: ``load_toml`` and ``Reader``).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from companion.params import CameraParams, VehicleParams, _Reader, load_toml
+from companion.config import Reader, data_path, load_toml
+from companion.params import CameraParams, VehicleParams
 
 DISTORTION_NAMES = ("k1", "k2", "p1", "p2", "k3")
 _TABLES = {
@@ -75,7 +75,7 @@ _TABLES = {
 
 def default_camera_path() -> Path:
     """Path of the shipped camera file (640 x 480, 90 deg HFOV, thesis mount)."""
-    return Path(str(resources.files("companion") / "data" / "camera.toml"))
+    return data_path("camera.toml")
 
 
 @dataclass(frozen=True)
@@ -167,23 +167,19 @@ class CameraConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<camera>") -> "CameraConfig":
         """Build and validate; errors read ``FILE: [table] key: message``."""
-        for key, val in data.items():
-            if key not in _TABLES:
-                raise ValueError(f"{source}: unknown table [{key}]; known: {sorted(_TABLES)}")
-            if not isinstance(val, Mapping):
-                raise ValueError(f"{source}: [{key}] must be a table")
-            unknown = sorted(set(val) - _TABLES[key])
-            if unknown:
-                raise ValueError(f"{source}: [{key}] {unknown[0]}: unknown key; known: {sorted(_TABLES[key])}")
-        r = _Reader(data, source)
+        r = Reader(data, source)
+        unknown = sorted(set(data) - set(_TABLES))
+        if unknown:
+            raise ValueError(f"{source}: unknown table(s) {unknown}; known: {sorted(_TABLES)}")
+        for name, keys in _TABLES.items():
+            r.section(name, allowed=keys)
         d = CameraIntrinsics()
-        width = _integer(r, "camera", "width_px", d.width_px, minimum=16)
-        height = _integer(r, "camera", "height_px", d.height_px, minimum=16)
-        dist = data.get("camera", {}).get("distortion", list(d.distortion))
+        width = r.integer("camera", "width_px", d.width_px, minimum=16)
+        height = r.integer("camera", "height_px", d.height_px, minimum=16)
+        dist = r.raw("camera", "distortion", list(d.distortion))
         if (not isinstance(dist, (list, tuple)) or len(dist) not in (4, 5)
                 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in dist)):
-            raise ValueError(f"{source}: [camera] distortion: expected [k1, k2, p1, p2, k3] (5 finite numbers), "
-                             f"got {dist!r}")
+            raise r.error("camera", "distortion", f"expected [k1, k2, p1, p2, k3] (5 finite numbers), got {dist!r}")
         dist = tuple(float(c) for c in dist) + ((0.0,) if len(dist) == 4 else ())
         intr = CameraIntrinsics(
             width_px=width, height_px=height,
@@ -194,37 +190,35 @@ class CameraConfig:
             distortion=dist)
         for key, val, size in (("cx_px", intr.cx_px, width), ("cy_px", intr.cy_px, height)):
             if not 0.0 <= val <= size - 1:
-                raise ValueError(f"{source}: [camera] {key}: must lie inside the image (0 .. {size - 1}), got {val}")
-        rms = r.nonnegative("camera", "rms_reprojection_px", None) if "rms_reprojection_px" in data.get(
-            "camera", {}) else None
+                raise r.error("camera", key, f"must lie inside the image (0 .. {size - 1}), got {val}")
+        rms = r.nonnegative("camera", "rms_reprojection_px", None)
         s = SensorParams()
         rate = r.positive("sensor", "rate_hz", s.rate_hz)
         drop = r.nonnegative("sensor", "dropout_probability", s.dropout_probability)
         if drop >= 1.0:
-            raise ValueError(f"{source}: [sensor] dropout_probability: must be in [0, 1), got {drop}")
-        quality = _integer(r, "sensor", "jpeg_quality", s.jpeg_quality, minimum=1)
+            raise r.error("sensor", "dropout_probability", f"must be in [0, 1), got {drop}")
+        quality = r.integer("sensor", "jpeg_quality", s.jpeg_quality, minimum=1)
         if quality > 100:
-            raise ValueError(f"{source}: [sensor] jpeg_quality: must be in 1 .. 100, got {quality}")
+            raise r.error("sensor", "jpeg_quality", f"must be in 1 .. 100, got {quality}")
         sensor = SensorParams(rate_hz=rate, exposure_s=r.nonnegative("sensor", "exposure_s", s.exposure_s),
                               noise_std_dn=r.nonnegative("sensor", "noise_std_dn", s.noise_std_dn),
-                              dropout_probability=drop, seed=_integer(r, "sensor", "seed", s.seed, minimum=0),
+                              dropout_probability=drop, seed=r.integer("sensor", "seed", s.seed, minimum=0),
                               jpeg_quality=quality)
         if sensor.exposure_s >= 1.0 / rate:
-            raise ValueError(f"{source}: [sensor] exposure_s: must be shorter than the frame interval "
-                             f"1 / rate_hz = {1.0 / rate:g} s, got {sensor.exposure_s}")
+            raise r.error("sensor", "exposure_s", f"must be shorter than the frame interval 1 / rate_hz = "
+                                                  f"{1.0 / rate:g} s, got {sensor.exposure_s}")
         m = MarkerParams()
-        dictionary = data.get("marker", {}).get("dictionary", m.dictionary)
-        if not isinstance(dictionary, str) or not dictionary.startswith("DICT_") or not _known_dictionary(dictionary):
-            raise ValueError(f"{source}: [marker] dictionary: not an OpenCV ArUco dictionary: {dictionary!r}")
-        marker = MarkerParams(dictionary=dictionary, id=_integer(r, "marker", "id", m.id, minimum=0),
+        dictionary = r.string("marker", "dictionary", m.dictionary)
+        if not dictionary.startswith("DICT_") or not _known_dictionary(dictionary):
+            raise r.error("marker", "dictionary", f"not an OpenCV ArUco dictionary: {dictionary!r}")
+        marker = MarkerParams(dictionary=dictionary, id=r.integer("marker", "id", m.id, minimum=0),
                               side_m=r.positive("marker", "side_m", m.side_m),
                               face_side_m=r.positive("marker", "face_side_m", m.face_side_m))
         if marker.face_side_m < marker.side_m:
-            raise ValueError(f"{source}: [marker] face_side_m: must be >= side_m ({marker.side_m}), "
-                             f"got {marker.face_side_m}")
+            raise r.error("marker", "face_side_m", f"must be >= side_m ({marker.side_m}), got {marker.face_side_m}")
         g = GroundParams()
         ground = GroundParams(below_start_m=r.positive("ground", "below_start_m", g.below_start_m),
-                              texture_seed=_integer(r, "ground", "texture_seed", g.texture_seed, minimum=0),
+                              texture_seed=r.integer("ground", "texture_seed", g.texture_seed, minimum=0),
                               metres_per_texel=r.positive("ground", "metres_per_texel", g.metres_per_texel))
         mount = None
         if "mount" in data:
@@ -232,15 +226,6 @@ class CameraConfig:
                                  yaw_rad=r.number("mount", "yaw_rad", 0.0))
         return cls(intrinsics=intr, sensor=sensor, marker=marker, ground=ground, mount=mount,
                    rms_reprojection_px=rms, source=source)
-
-
-def _integer(r: _Reader, table: str, key: str, default: int, minimum: int) -> int:
-    v = r._get(table, key, default)
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ValueError(f"{r.source}: [{table}] {key}: expected an integer, got {v!r}")
-    if v < minimum:
-        raise ValueError(f"{r.source}: [{table}] {key}: must be >= {minimum}, got {v}")
-    return int(v)
 
 
 def _known_dictionary(name: str) -> bool:
