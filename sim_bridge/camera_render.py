@@ -179,11 +179,17 @@ class CameraRenderer:
             res = res * n / n2
             face = cv2.resize(face, (n2, n2), interpolation=cv2.INTER_AREA)
         g = config.ground
-        self._ground = ground_texture(g.texture_seed, 2048, g.metres_per_texel)
-        tg = self._ground.shape[0]
-        cg = (0.5 - tg / 2.0) * g.metres_per_texel
-        res = g.metres_per_texel
-        self._ground_M = np.array([[0.0, -res, -cg], [res, 0.0, cg], [0.0, 0.0, self.ground_down_m]])
+        # the ground texture and its area-averaged halvings (a mip-map against aliasing at altitude)
+        tex, res = ground_texture(g.texture_seed, 2048, g.metres_per_texel), g.metres_per_texel
+        self._ground_levels = []
+        while True:
+            tg = tex.shape[0]
+            cg = (0.5 - tg / 2.0) * res
+            self._ground_levels.append((tex, np.array([[0.0, -res, -cg], [res, 0.0, cg],
+                                                       [0.0, 0.0, self.ground_down_m]]), res))
+            if tg <= 256:
+                break
+            tex, res = cv2.resize(tex, (tg // 2, tg // 2), interpolation=cv2.INTER_AREA), res * 2.0
         self._object_points = marker_object_points(config.marker.side_m)
         self._build_distortion_map()
         self._build_noise_bank()
@@ -283,9 +289,14 @@ class CameraRenderer:
                                             _get(state, "payload_position"), _get(state, "payload_quaternion"))
         d_marker, d_ground = self._displacements(state, r_c, r_ic, t_ca)
         cw, ch = self.canvas_size
-        # ground: homography texture -> ideal canvas
-        h_g = self.K_canvas @ r_ic.T @ (self._ground_M - np.outer(r_c, [0.0, 0.0, 1.0]))
-        canvas = cv2.warpPerspective(self._ground, h_g, (cw, ch), flags=cv2.INTER_LINEAR,
+        # ground: homography texture -> ideal canvas, from the level with about one texel per pixel
+        footprint_m = max(self.ground_down_m - float(r_c[2]), 0.1) / self.K[0, 0]
+        level = 0
+        while level + 1 < len(self._ground_levels) and self._ground_levels[level + 1][2] <= footprint_m:
+            level += 1
+        ground_tex, ground_m, _ = self._ground_levels[level]
+        h_g = self.K_canvas @ r_ic.T @ (ground_m - np.outer(r_c, [0.0, 0.0, 1.0]))
+        canvas = cv2.warpPerspective(ground_tex, h_g, (cw, ch), flags=cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_WRAP)
         kg = _line_kernel(d_ground)
         if kg is not None:

@@ -63,6 +63,7 @@ class MjpegServer:
         self.max_buffer_bytes = int(max_buffer_bytes)
         self._server: asyncio.AbstractServer | None = None
         self._clients: list[asyncio.StreamWriter] = []
+        self._handlers: set[asyncio.Task] = set()
         self.frames_published = 0
         self.clients_served = 0
         self.frames_skipped = 0
@@ -77,15 +78,32 @@ class MjpegServer:
         self.port = self._server.sockets[0].getsockname()[1]
 
     async def stop(self) -> None:
+        """Close every client and wait for their handlers to end (none is left for the loop to cancel)."""
+        if self._server is not None:
+            self._server.close()
         for w in list(self._clients):
             w.close()
         self._clients.clear()
+        if self._handlers:
+            done, pending = await asyncio.wait(set(self._handlers), timeout=2.0)
+            for t in pending:
+                t.cancel()
+                self._count("handler_cancelled")
+            if pending:
+                await asyncio.wait(pending, timeout=1.0)
         if self._server is not None:
-            self._server.close()
             await self._server.wait_closed()
             self._server = None
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.current_task()
+        self._handlers.add(task)
+        try:
+            await self._serve(reader, writer)
+        finally:
+            self._handlers.discard(task)
+
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         try:
             request = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), 5.0)
         except (asyncio.TimeoutError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, ConnectionError) as exc:

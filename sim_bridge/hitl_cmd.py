@@ -59,6 +59,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
+                   help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
+                        "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
+    p.add_argument("--camera-file", metavar="TOML", help="--payload-source image: camera file "
+                   "(default companion/data/camera.toml)")
+    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
+                   help="--payload-source image: marker centre's tan angles (eqs. 5.1-5.10) or solvePnP 3-D")
+    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
+                   help="--payload-source image: finite difference + low-pass (thesis) or pendulum Kalman filter")
 
 
 def parse_speed(text: str) -> float | None:
@@ -100,7 +109,9 @@ def load_target(target: str, hold_s: float = 2.0):
 
 async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator", out_dir: str | Path | None = None,
                    speed: float | None = None, rate_hz: float | None = None, status: bool = True,
-                   plots: bool = True, is_schedule: bool = False, status_stream=None):
+                   plots: bool = True, is_schedule: bool = False, status_stream=None,
+                   payload_source: str = "camera", camera=None, measurement: str = "angles",
+                   estimator: str = "thesis"):
     """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
 
     Parameters
@@ -114,6 +125,11 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         None: lockstep (as fast as possible); else the vehicle runs at this multiple of real time.
     rate_hz : float, optional
         Control rate (default: the scenario's controller rate).
+    payload_source : {"camera", "image"}
+        ``"image"``: the vehicle renders its camera (``camera``, a ``CameraConfig``; default the
+        shipped file) and serves it as MJPEG on loopback (``sim_bridge.camera_stream``); the companion
+        opens it (``companion.vision.source``) and flies on the detected marker (``measurement``,
+        ``estimator`` of ``companion.vision.pipeline.ImagePayloadSource``).
 
     Returns
     -------
@@ -205,6 +221,25 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
 
     driver = asyncio.create_task(drive()) if speed is None else None
     driver_errors = ErrorCounts()
+    server = frames = None
+    if payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        from companion.vision.source import CameraSourceError, open_source
+        from sim_bridge.camera_stream import MjpegServer, attach_image_camera
+        camera = camera if camera is not None else CameraConfig.from_toml()
+        server = MjpegServer(jpeg_quality=camera.sensor.jpeg_quality)
+        await server.start()
+        attach_image_camera(sim, camera, server)
+        try:     # the companion opens the camera like a real one, before the flight (the vehicle ticks meanwhile)
+            frames = await asyncio.get_running_loop().run_in_executor(None, open_source, server.url)
+        except CameraSourceError as exc:
+            stop_driver.set()
+            await sim.stop()
+            await server.stop()
+            link.close()
+            raise ValueError(f"camera: {exc}") from None
+    elif payload_source != "camera":
+        raise ValueError(f"payload_source must be 'camera' or 'image', got {payload_source!r}")
     rates = dict(DEFAULT_RATES_HZ)
     rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
     rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
@@ -212,7 +247,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
-                          label=f"hitl {scenario.name}",
+                          label=f"hitl {scenario.name}", camera_source=frames, camera=camera,
+                          camera_measurement=measurement, camera_estimator=estimator,
                           start_gate=None if is_schedule else
                           (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
@@ -230,12 +266,20 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             except Exception as exc:     # the flight's result stands; the error is counted in the metrics
                 driver_errors.record("driver", exc)
         await sim.stop()
+        if frames is not None:
+            frames.close()
+        if server is not None:
+            await server.stop()
         link.close()
     wall = time.perf_counter() - wall0
     extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
              "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
              "hitl_speed": "max (lockstep)" if speed is None else speed,
-             **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()}}
+             **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
+             **_estimate_errors(result.history, vehicle)}
+    if server is not None:
+        extra.update({"camera_stream_frames_published": server.frames_published,
+                      "camera_stream_frames_skipped": server.frames_skipped})
     if out_dir is not None:
         write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
                           maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
@@ -260,10 +304,20 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"hitl-{name}-{args.controller}-{args.output}"
     print(f"slungload hitl: {scenario.name} with Controller {args.controller}, output {args.output}, "
           f"speed {args.speed}, over MAVLink/UDP on loopback -> {out}", file=sys.stderr, flush=True)
+    camera = None
+    if args.payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        try:
+            camera = CameraConfig.from_toml(args.camera_file)
+        except ValueError as exc:
+            print(f"slungload hitl: {exc}", file=sys.stderr)
+            return 2
     try:
         result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
                                                speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
-                                               plots=not args.no_plots, is_schedule=is_schedule))
+                                               plots=not args.no_plots, is_schedule=is_schedule,
+                                               payload_source=args.payload_source, camera=camera,
+                                               measurement=args.measurement, estimator=args.estimator))
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:
@@ -276,6 +330,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"      jitter p50 {_fmt(metrics.get('jitter_p50_ms'))} ms, p99 {_fmt(metrics.get('jitter_p99_ms'))} ms "
           f"(wall clock, vehicle-clock ticks), camera fallback {_fmt(metrics.get('camera_fallback_fraction'))}, "
           f"wall {_fmt(metrics.get('wall_time_s'))} s")
+    if args.payload_source == "image":
+        print(f"      camera: detection rate {_fmt(metrics.get('camera_detection_rate'))}, latency mean "
+              f"{_fmt(metrics.get('camera_latency_mean_ms'))} ms (vehicle clock), estimate error "
+              f"{_fmt(metrics.get('payload_estimate_error_rms_m'))} m RMS, swing "
+              f"{_fmt(metrics.get('swing_estimate_error_rms_deg'))} deg RMS")
     if not args.no_compare and not is_schedule and args.controller in CONTROLLERS:
         from companion.flightlog import write_json
         from sim_bridge.scenario import simulate
@@ -286,6 +345,27 @@ def run(args: argparse.Namespace) -> int:
                                              "delta_max_swing_deg": _delta(metrics, sim, "max_swing_deg"),
                                              "delta_max_xy_error_m": _delta(metrics, sim, "max_xy_error_m")})
     return result.exit_code
+
+
+def _estimate_errors(hist, vehicle) -> dict:
+    """Payload estimate vs the simulator's true payload (DEBUG_VECT evaluation channel) over the flight."""
+    import numpy as np
+
+    if not hist or "payload_est_x_m" not in hist or "payload_x_m" not in hist:
+        return {}
+    est = np.column_stack([hist[f"payload_est_{a}_m"] for a in "xyz"])
+    true = np.column_stack([hist[f"payload_{a}_m"] for a in "xyz"])
+    vest = np.column_stack([hist[f"payload_est_v{a}_m_s"] for a in "xyz"])
+    vtrue = np.column_stack([hist[f"payload_v{a}_m_s"] for a in "xyz"])
+    ok = np.all(np.isfinite(true), axis=1) & np.all(np.isfinite(est), axis=1) & (hist["camera_ok"] > 0.5)
+    if not ok.any():
+        return {}
+    e = np.linalg.norm(est[ok] - true[ok], axis=1)
+    ev = np.linalg.norm(vest[ok] - vtrue[ok], axis=1)
+    ds = hist["swing_angle_est_deg"][ok] - hist["swing_angle_deg"][ok]
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))
+    return {"payload_estimate_error_rms_m": rms(e), "payload_estimate_error_max_m": float(e.max()),
+            "payload_velocity_estimate_error_rms_m_s": rms(ev), "swing_estimate_error_rms_deg": rms(ds)}
 
 
 def _delta(a, b, k):

@@ -95,6 +95,13 @@ class FlightConfig:
     link_timeout_s: float = 0.5
     camera_max_stale_s: float = 0.5
     camera_filter_tau_s: float = 0.125
+    #: Camera images instead of LANDING_TARGET angles: an opened ``companion.vision.source.FrameSource``
+    #: and the camera file (``CameraConfig``) it was calibrated with; frames are detected and estimated
+    #: by ``companion.vision.pipeline.ImagePayloadSource`` (``camera_measurement``, ``camera_estimator``).
+    camera_source: Any = None
+    camera: Any = None
+    camera_measurement: str = "angles"
+    camera_estimator: str = "thesis"
     heartbeat_timeout_s: float = 10.0
     status: bool = True
     status_stream: Any = None
@@ -195,8 +202,18 @@ class Flight:
         self.commands_sent = 0
         self.fallback_warned = False
         self.loop = RateLoop(self.clock, config.rate_hz)
-        self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
-                                           max_stale_s=config.camera_max_stale_s)
+        self.frames = config.camera_source
+        if self.frames is not None:
+            from companion.vision.camera_model import CameraConfig
+            from companion.vision.pipeline import ImagePayloadSource
+            self.payload = ImagePayloadSource(config.vehicle, config.camera or CameraConfig.from_toml(),
+                                              measurement=config.camera_measurement,
+                                              estimator=config.camera_estimator,
+                                              max_stale_s=config.camera_max_stale_s,
+                                              velocity_filter_tau_s=config.camera_filter_tau_s)
+        else:
+            self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
+                                               max_stale_s=config.camera_max_stale_s)
         self.controller = None
         if config.output in ("attitude", "actuator"):
             from companion.control.factory import make_controller
@@ -236,7 +253,8 @@ class Flight:
         self._canceller: asyncio.Task | None = None
         self._background: list[asyncio.Task] = []
         self._stream = config.status_stream if config.status_stream is not None else sys.stderr
-        self.vlink.on_camera(self._on_camera)
+        if self.frames is None:
+            self.vlink.on_camera(self._on_camera)
 
     # ---------------------------------------------------------------- logging
     def log(self, text: str) -> None:
@@ -265,6 +283,14 @@ class Flight:
                                        tel.quaternion, tel.body_rate)
         except ValueError as exc:             # out-of-order sample (reordered datagram): ignored, counted
             self.errors.record("camera", exc)
+
+    def _camera_frames(self, tel) -> None:
+        """Detect the marker in the frames received since the last tick (camera images)."""
+        for f in self.frames.poll():
+            try:
+                self.payload.frame(f.t_s, f.image, tel.position, tel.velocity, tel.quaternion, tel.body_rate)
+            except ValueError as exc:         # a frame the estimator refuses: ignored, counted
+                self.errors.record("camera", exc)
 
     # ------------------------------------------------------------------ abort
     def abort(self, code: int, reason: str) -> None:
@@ -490,6 +516,8 @@ class Flight:
         self._sched_out = sched_out
         # payload from the camera (eqs. 5.1-5.10), vehicle time base
         # (the swing-free fallback uses the previous controller output with the reference it was for)
+        if self.frames is not None:
+            self._camera_frames(tel)
         pay_p, pay_v, from_cam = self.payload.measurement(
             tel.t_s, tel.position, tel.velocity, tel.quaternion, tel.body_rate, self._ctrl_out, self._ctrl_ref)
         if flying:
@@ -499,6 +527,8 @@ class Flight:
             self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, ref.maneuvering)
             if t_flight >= self._end_s - 1e-6:
                 self._finished.set()           # the last row is at (or just past) the end
+                if self.frames is not None:
+                    self.payload.end_stats()
 
     def _start_due(self, tel) -> bool:
         gate = self.config.start_gate
@@ -515,7 +545,9 @@ class Flight:
         # the camera estimator starts afresh with the flight (as in ``slungload sim``): its
         # filter is initialised from the first two frames of the flight, not from the hover
         self.payload.estimator.reset()
-        cam = tel.camera
+        if self.frames is not None:
+            self.payload.begin_stats()          # detection rate and latency of the flown part only
+        cam = tel.camera if self.frames is None else None
         if cam is not None and cam.t_s >= tel.t_s - 1e-9:      # this tick's frame counts
             self._on_camera(cam)
         if self.controller is not None:
@@ -666,6 +698,8 @@ class Flight:
     def _counters(self) -> dict[str, Any]:
         return {"commands_sent": self.commands_sent, "nonfinite_commands": self.nonfinite_commands,
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
+                **(self.payload.stats() if self.frames is not None else {}),
+                **(self.frames.stats() if self.frames is not None else {}),
                 "output": self.config.output, "controller": self.config.controller if self.controller else "PX4",
                 **self.errors.as_metrics()}
 

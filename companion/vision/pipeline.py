@@ -126,9 +126,22 @@ class ImagePayloadSource:
         return self.payload.measurement(t_s, quad_position, quad_velocity, quad_quaternion, quad_body_rate,
                                         controller_output, reference)
 
+    def begin_stats(self) -> None:
+        """Start the statistics afresh (e.g. at the flight's t = 0: pre-flight frames do not count)."""
+        self.frames = self.detections = self.rejected = 0
+        self.latencies_s = []
+        self._frozen_stats = None
+
+    def end_stats(self) -> None:
+        """Freeze the statistics (e.g. at the end of the flown schedule; later frames do not count)."""
+        if getattr(self, "_frozen_stats", None) is None:
+            self._frozen_stats = self.stats()
+
     def stats(self) -> dict:
         """Flat metrics: ``camera_frames``, ``camera_detections``, ``camera_detection_rate``,
         ``camera_latency_mean_ms``, ``camera_latency_p99_ms``, ``camera_latency_max_ms``."""
+        if getattr(self, "_frozen_stats", None) is not None:
+            return dict(self._frozen_stats)
         lat = np.asarray(self.latencies_s, dtype=float) * 1e3
         return {"camera_frames": self.frames, "camera_detections": self.detections,
                 "camera_detection_rate": self.detection_rate,
