@@ -380,7 +380,8 @@ class RenderedCamera:
     def reset(self) -> None:
         self._last_frame = -1
 
-    def observe(self, t_s: float, state: Any) -> Frame | None:
+    def due(self, t_s: float) -> int | None:
+        """Index ``k`` of a new frame due at ``t_s`` that is not dropped, else None (clock and dropouts)."""
         k = self.frame_index(t_s)
         if k <= self._last_frame:
             return None
@@ -389,7 +390,11 @@ class RenderedCamera:
         if self._drop_rng.random() < self.dropout_probability:
             self.frames_dropped += 1
             return None
-        return self.renderer.render(t_s, state, index=k)
+        return k
+
+    def observe(self, t_s: float, state: Any) -> Frame | None:
+        k = self.due(t_s)
+        return None if k is None else self.renderer.render(t_s, state, index=k)
 
 
 # -- calibration targets --------------------------------------------------------------------------

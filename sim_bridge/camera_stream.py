@@ -131,16 +131,26 @@ class MjpegServer:
     def _count(self, kind: str) -> None:
         self.errors[kind] = self.errors.get(kind, 0) + 1
 
-    def publish(self, image: np.ndarray, t_s: float, index: int) -> None:
-        """JPEG-encode ``image`` once and queue it to every client (no waiting)."""
-        self.frames_published += 1
-        if not self._clients:
-            return
+    def encode(self, image: np.ndarray, t_s: float, index: int) -> bytes | None:
+        """The multipart part of one frame (JPEG-encoded; thread-safe, no I/O)."""
         ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
+            return None
+        return encode_part(buf.tobytes(), t_s, index)
+
+    def publish(self, image: np.ndarray, t_s: float, index: int) -> None:
+        """JPEG-encode ``image`` once and queue it to every client (no waiting)."""
+        if not self._clients:
+            self.frames_published += 1
+            return
+        self.publish_part(self.encode(image, t_s, index))
+
+    def publish_part(self, part: bytes | None) -> None:
+        """Queue an encoded part (:meth:`encode`) to every client; event-loop thread only."""
+        self.frames_published += 1
+        if part is None:
             self._count("encode_failed")
             return
-        part = encode_part(buf.tobytes(), t_s, index)
         for w in list(self._clients):
             if w.is_closing():
                 self._clients.remove(w)
@@ -151,22 +161,57 @@ class MjpegServer:
             w.write(part)
 
 
-def attach_image_camera(sim: Any, config, server: MjpegServer, seed: int | None = None):
+def attach_image_camera(sim: Any, config, server: MjpegServer, seed: int | None = None, threaded: bool = False):
     """Render frames on ``sim``'s camera clock and publish them on ``server``; returns the ``RenderedCamera``.
 
     ``sim`` is a ``sim_bridge.vehicle.SimVehicle``; frames are rendered from its true plant state
     after each tick while it is airborne, with the ground at its home (NED z = 0).
+
+    ``threaded``: render and JPEG-encode in a worker thread (OpenCV releases the GIL), so that a
+    real-time vehicle keeps its tick rate on a busy computer; a frame due while the previous one is
+    still being drawn is dropped (``cam.frames_busy``), as a camera that cannot keep its frame rate
+    drops frames. Without it (lockstep runs) each frame is drawn inside the tick that exposes it.
     """
     from sim_bridge.camera_render import RenderedCamera
 
     cam = RenderedCamera(sim.vehicle, config, ground_down_m=0.0, seed=seed)
+    cam.frames_busy = 0
+    if not threaded:
+        def on_tick(vehicle) -> None:
+            if vehicle.autopilot.landed:
+                return
+            frame = cam.observe(vehicle.time_s, vehicle.plant.state)
+            if frame is not None:
+                server.publish(frame.image, frame.t_s, frame.index)
 
-    def on_tick(vehicle) -> None:
+        sim.add_tick_hook(on_tick)
+        return cam
+
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera")
+    busy = {"future": None}
+    loop = asyncio.get_running_loop()
+
+    def draw(t_s, state, k):
+        frame = cam.renderer.render(t_s, state, index=k)
+        part = server.encode(frame.image, frame.t_s, frame.index)
+        loop.call_soon_threadsafe(server.publish_part, part)
+
+    def on_tick_threaded(vehicle) -> None:
         if vehicle.autopilot.landed:
             return
-        frame = cam.observe(vehicle.time_s, vehicle.plant.state)
-        if frame is not None:
-            server.publish(frame.image, frame.t_s, frame.index)
+        k = cam.due(vehicle.time_s)
+        if k is None:
+            return
+        fut = busy["future"]
+        if fut is not None and not fut.done():
+            cam.frames_busy += 1                                     # still drawing the last one: lost
+            return
+        if fut is not None and fut.exception() is not None:
+            server._count(f"render_{type(fut.exception()).__name__}")
+        busy["future"] = pool.submit(draw, vehicle.time_s, vehicle.plant.state, k)
 
-    sim.add_tick_hook(on_tick)
+    sim.add_tick_hook(on_tick_threaded)
+    cam.executor = pool
     return cam

@@ -221,7 +221,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
 
     driver = asyncio.create_task(drive()) if speed is None else None
     driver_errors = ErrorCounts()
-    server = frames = None
+    server = frames = cam_render = None
     if payload_source == "image":
         from companion.vision.camera_model import CameraConfig
         from companion.vision.source import CameraSourceError, open_source
@@ -229,7 +229,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         camera = camera if camera is not None else CameraConfig.from_toml()
         server = MjpegServer(jpeg_quality=camera.sensor.jpeg_quality)
         await server.start()
-        attach_image_camera(sim, camera, server)
+        cam_render = attach_image_camera(sim, camera, server, threaded=speed is not None)
         try:     # the companion opens the camera like a real one, before the flight (the vehicle ticks meanwhile)
             frames = await asyncio.get_running_loop().run_in_executor(None, open_source, server.url)
         except CameraSourceError as exc:
@@ -269,6 +269,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         if frames is not None:
             frames.close()
         if server is not None:
+            getattr(cam_render, "executor", None) and cam_render.executor.shutdown(wait=True)
             await server.stop()
         link.close()
     wall = time.perf_counter() - wall0
@@ -279,7 +280,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
              **_estimate_errors(result.history, vehicle)}
     if server is not None:
         extra.update({"camera_stream_frames_published": server.frames_published,
-                      "camera_stream_frames_skipped": server.frames_skipped})
+                      "camera_stream_frames_skipped": server.frames_skipped,
+                      "camera_render_frames_busy": getattr(cam_render, "frames_busy", 0)})
     if out_dir is not None:
         write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
                           maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,

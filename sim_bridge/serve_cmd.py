@@ -152,7 +152,7 @@ def run(args) -> int:
                 print(f"slungload serve: cannot serve the camera on port {args.camera_stream}: {exc}", file=sys.stderr)
                 await vehicle.stop()
                 return 1
-            attach_image_camera(vehicle, camera_config, server, seed=args.seed)
+            attach_image_camera(vehicle, camera_config, server, seed=args.seed, threaded=True)
             print(f"  camera: {server.url} (MJPEG, X-Vehicle-Time-Us stamps)", flush=True)
         signing = " (MAVLink 2 signing on)" if config.signing_key else ""
         print(f"slungload vehicle: system {config.system_id} component {config.component_id}, "

@@ -203,6 +203,7 @@ class Flight:
         self.fallback_warned = False
         self.loop = RateLoop(self.clock, config.rate_hz)
         self.frames = config.camera_source
+        self.camera_frames_skipped = 0
         if self.frames is not None:
             from companion.vision.camera_model import CameraConfig
             from companion.vision.pipeline import ImagePayloadSource
@@ -211,6 +212,7 @@ class Flight:
                                               estimator=config.camera_estimator,
                                               max_stale_s=config.camera_max_stale_s,
                                               velocity_filter_tau_s=config.camera_filter_tau_s)
+            self.frames.process = self.payload.detect        # detection in the camera's reader thread
         else:
             self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
                                                max_stale_s=config.camera_max_stale_s)
@@ -285,10 +287,19 @@ class Flight:
             self.errors.record("camera", exc)
 
     def _camera_frames(self, tel) -> None:
-        """Detect the marker in the frames received since the last tick (camera images)."""
-        for f in self.frames.poll():
+        """Detect the marker in the newest frame received since the last tick (camera images); older
+        ones waiting with it are skipped (counted): a late control tick must not fall further behind."""
+        waiting = self.frames.poll()
+        done = [f for f in waiting if f.processed]          # detected in the reader thread: all used
+        rest = [f for f in waiting if not f.processed]
+        self.camera_frames_skipped += max(0, len(rest) - 1)
+        q = (tel.position, tel.velocity, tel.quaternion, tel.body_rate)
+        for f in done + rest[-1:]:
             try:
-                self.payload.frame(f.t_s, f.image, tel.position, tel.velocity, tel.quaternion, tel.body_rate)
+                if f.processed:
+                    self.payload.detected(f.t_s, f.result, *q)
+                else:
+                    self.payload.frame(f.t_s, f.image, *q)
             except ValueError as exc:         # a frame the estimator refuses: ignored, counted
                 self.errors.record("camera", exc)
 
@@ -700,6 +711,7 @@ class Flight:
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
                 **(self.payload.stats() if self.frames is not None else {}),
                 **(self.frames.stats() if self.frames is not None else {}),
+                **({"camera_frames_skipped_late": self.camera_frames_skipped} if self.frames is not None else {}),
                 "output": self.config.output, "controller": self.config.controller if self.controller else "PX4",
                 **self.errors.as_metrics()}
 

@@ -21,7 +21,12 @@ landed in EXTENDED_SYS_STATE and disarms, and exits 0).
 --output actuator   all of the controller incl. allocation -> SET_ACTUATOR_CONTROL_TARGET
                     (PX4 <= v1.13 with a passthrough mixer, and sim_bridge).
 
-Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10).
+Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10), or with
+--camera SOURCE from camera images: SOURCE is anything cv2.VideoCapture opens (a device such
+as /dev/video0 or 0, a video file, an RTSP/UDP/GStreamer URL) or an MJPEG http:// stream
+(`slungload serve --camera-stream`); the ArUco marker on the payload is detected with the
+calibration of --camera-file (docs/camera.md). A source that cannot be opened is refused
+(exit 2) before anything is sent to the vehicle.
 Safety: telemetry silent > 0.5 s -> HOLD and exit 3 ("link lost"); Ctrl-C ->
 hold position, leave OFFBOARD (HOLD), exit 130; vehicle leaving OFFBOARD -> exit 4.
 Every flight writes DIR/flight.tlog, history.csv, metrics.json and plots.
@@ -59,6 +64,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "vehicle's telemetry time (simulators running faster than real time)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--camera", metavar="SOURCE", help="payload from camera images: a cv2.VideoCapture source "
+                   "(device, file, URL) or an MJPEG http:// stream, instead of LANDING_TARGET")
+    p.add_argument("--camera-file", metavar="TOML", help="with --camera: the camera's calibration file "
+                   "(default companion/data/camera.toml; `slungload calibrate camera` writes one)")
+    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
+                   help="with --camera: marker centre's tan angles (eqs. 5.1-5.10) or solvePnP 3-D position")
+    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
+                   help="with --camera: finite difference + low-pass (thesis) or pendulum Kalman filter")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _main(args: argparse.Namespace) -> int:
+    import asyncio
     from pathlib import Path
 
     import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
@@ -83,15 +97,28 @@ async def _main(args: argparse.Namespace) -> int:
     from companion.params import VehicleParams
     from companion.schedule import load_schedule
 
+    frames = None
     try:
         vehicle = VehicleParams.from_toml(args.vehicle)
         schedule = load_schedule(args.schedule)
         key = parse_signing_key(args.signing_key) if args.signing_key else None
+        camera = None
+        if args.camera:
+            from companion.vision.camera_model import CameraConfig
+            from companion.vision.source import CameraSourceError, open_source
+            camera = CameraConfig.from_toml(args.camera_file)
+            try:     # before the link: a camera that cannot be opened stops us before anything is armed
+                frames = await asyncio.get_running_loop().run_in_executor(None, open_source, args.camera)
+            except CameraSourceError as exc:
+                raise ValueError(f"--camera {exc}") from None
         config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
                               rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
                               land_timeout_s=args.land_timeout_s,
-                              hold_s=args.hold_s, status=not args.quiet)
+                              hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
+                              camera_measurement=args.measurement, camera_estimator=args.estimator)
     except ValueError as exc:
+        if frames is not None:
+            frames.close()
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
     log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
@@ -106,6 +133,11 @@ async def _main(args: argparse.Namespace) -> int:
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    if frames is not None:
+        # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
+        # estimated from the latest telemetry; those queued before the link was up are dropped
+        frames.clock = lambda: vlink.telemetry.t_s + (time.monotonic() - vlink.last_state_monotonic)
+        frames.poll()
     try:
         flight = Flight(vlink, schedule, config, clock)
         print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
@@ -115,6 +147,8 @@ async def _main(args: argparse.Namespace) -> int:
     finally:
         await vlink.stop()
         link.close()
+        if frames is not None:
+            frames.close()
     # a lost link must end the process quickly: no plots then
     plots = not args.no_plots and result.exit_code == 0
     write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots, scenario=Path(args.schedule).stem,

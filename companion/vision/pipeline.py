@@ -27,6 +27,7 @@ Pure computation (no I/O).
 """
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -79,6 +80,11 @@ class ImagePayloadSource:
         self.latencies_s: list[float] = []
         self._pending_t: float | None = None
         self.last_detection: MarkerDetection | None = None
+        # the vehicle's states of the last controller ticks: a frame is combined with the state of its
+        # exposure time (eqs. (5.8)-(5.9) rotate the camera vector with the attitude *then*), not with the
+        # state at the tick it arrives at -- with 50 ms of camera latency on a rotating vehicle that is
+        # degrees of swing
+        self._states: collections.deque = collections.deque(maxlen=64)
 
     @property
     def estimator(self):
@@ -99,8 +105,18 @@ class ImagePayloadSource:
     def frame(self, t_s: float, image: np.ndarray, quad_position, quad_velocity, quad_quaternion,
               quad_body_rate) -> MarkerDetection | None:
         """Process one frame exposed at ``t_s``; the quadrotor state is the vehicle's estimate at that time."""
+        return self.detected(t_s, self.detect(image, t_s), quad_position, quad_velocity, quad_quaternion,
+                             quad_body_rate)
+
+    def detect(self, image: np.ndarray, t_s: float) -> MarkerDetection | None:
+        """The marker detection of one frame (pure; may run in another thread than the rest, one at a time)."""
+        return self.detector.detect(image, t_s)
+
+    def detected(self, t_s: float, det: MarkerDetection | None, quad_position, quad_velocity, quad_quaternion,
+                 quad_body_rate) -> MarkerDetection | None:
+        """Feed a frame's detection (or None: marker not found) exposed at ``t_s`` to the estimator."""
         self.frames += 1
-        det = self.detector.detect(image, t_s)
+        q = self._state_at(t_s, (quad_position, quad_velocity, quad_quaternion, quad_body_rate))
         self.last_detection = det
         if det is None:
             return None
@@ -109,7 +125,6 @@ class ImagePayloadSource:
             self.rejected += 1
             return None
         self.detections += 1
-        q = (quad_position, quad_velocity, quad_quaternion, quad_body_rate)
         if self.measurement_kind == "angles":
             self.payload.camera_sample(t_s, float(det.tan_xy[0]), float(det.tan_xy[1]), *q)
         else:
@@ -123,6 +138,8 @@ class ImagePayloadSource:
         if self._pending_t is not None:
             self.latencies_s.append(max(0.0, t_s - self._pending_t))
             self._pending_t = None
+        if not self._states or t_s > self._states[-1][0]:
+            self._states.append((float(t_s), quad_position, quad_velocity, quad_quaternion, quad_body_rate))
         return self.payload.measurement(t_s, quad_position, quad_velocity, quad_quaternion, quad_body_rate,
                                         controller_output, reference)
 
@@ -136,6 +153,17 @@ class ImagePayloadSource:
         """Freeze the statistics (e.g. at the end of the flown schedule; later frames do not count)."""
         if getattr(self, "_frozen_stats", None) is None:
             self._frozen_stats = self.stats()
+
+    def _state_at(self, t_s: float, given):
+        """The recorded vehicle state nearest to ``t_s`` (within 25 ms), else ``given``."""
+        best, err = None, 0.025
+        for st in reversed(self._states):
+            e = abs(st[0] - t_s)
+            if e <= err:
+                best, err = st, e
+            elif st[0] < t_s:
+                break
+        return tuple(best[1:]) if best is not None else given
 
     def stats(self) -> dict:
         """Flat metrics: ``camera_frames``, ``camera_detections``, ``camera_detection_rate``,

@@ -20,7 +20,9 @@ Sources (``open_source(SPEC)``):
 
 "Stamped on arrival" uses the ``clock`` given to :func:`open_source` (the
 flight passes its vehicle-clock estimate), so every frame has a time in the
-controller's time base. Both readers run in a daemon thread and keep at most
+controller's time base. ``FrameSource.process`` (if set) runs on every frame
+in the reader thread -- the flight puts the marker detection there, so that a
+slow detection never stalls the control loop. Both readers run in a daemon thread and keep at most
 ``max_queue`` undelivered frames (older ones are dropped and counted: a late
 frame is worth less than a fresh one); :meth:`FrameSource.poll` returns those
 waiting, oldest first.
@@ -32,12 +34,13 @@ vehicle is armed.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import socket
 import threading
 import time
 import urllib.parse
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -55,6 +58,8 @@ class CameraFrame:
     image: np.ndarray
     received_s: float          # clock() when it arrived
     stamped: bool              # True: t_s is the sender's exposure time stamp
+    processed: bool = False    # True: ``FrameSource.process`` ran on it in the reader thread
+    result: Any = None         # what it returned (e.g. the marker detection)
 
 
 class FrameSource:
@@ -74,6 +79,9 @@ class FrameSource:
         self.frames_dropped = 0
         self.errors: dict[str, int] = {}
         self.failure: str | None = None
+        #: optional ``process(image, t_s)`` run on each frame in the reader thread (e.g. marker detection,
+        #: so that the control loop only takes the result); its exceptions are counted, not raised
+        self.process: Callable[[np.ndarray, float], Any] | None = None
 
     # -- subclass API ----------------------------------------------------------------
     def _connect(self, timeout_s: float) -> None:       # raise CameraSourceError
@@ -87,6 +95,12 @@ class FrameSource:
         self.errors[kind] = self.errors.get(kind, 0) + 1
 
     def _push(self, frame: CameraFrame) -> None:
+        proc = self.process
+        if proc is not None:
+            try:
+                frame = dataclasses.replace(frame, processed=True, result=proc(frame.image, frame.t_s))
+            except Exception as exc:          # counted by kind; the frame goes on unprocessed
+                self._count(f"process_{type(exc).__name__}")
         with self._lock:
             self._queue.append(frame)
             while len(self._queue) > self._max_queue:
