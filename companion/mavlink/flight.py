@@ -297,9 +297,9 @@ class Flight:
         for f in done + rest[-1:]:
             try:
                 if f.processed:
-                    self.payload.detected(f.t_s, f.result, *q)
+                    self.payload.detected(f.t_s, f.result, *q, state_t_s=tel.t_s)
                 else:
-                    self.payload.frame(f.t_s, f.image, *q)
+                    self.payload.frame(f.t_s, f.image, *q, state_t_s=tel.t_s)
             except ValueError as exc:         # a frame the estimator refuses: ignored, counted
                 self.errors.record("camera", exc)
 

@@ -103,20 +103,22 @@ class ImagePayloadSource:
         return self.detections / self.frames if self.frames else None
 
     def frame(self, t_s: float, image: np.ndarray, quad_position, quad_velocity, quad_quaternion,
-              quad_body_rate) -> MarkerDetection | None:
-        """Process one frame exposed at ``t_s``; the quadrotor state is the vehicle's estimate at that time."""
+              quad_body_rate, state_t_s: float | None = None) -> MarkerDetection | None:
+        """Process one frame exposed at ``t_s`` with the vehicle's state estimate; ``state_t_s`` is the time of
+        that state (None: it is the state at ``t_s``). A recorded state nearer to ``t_s`` is used instead."""
         return self.detected(t_s, self.detect(image, t_s), quad_position, quad_velocity, quad_quaternion,
-                             quad_body_rate)
+                             quad_body_rate, state_t_s)
 
     def detect(self, image: np.ndarray, t_s: float) -> MarkerDetection | None:
         """The marker detection of one frame (pure; may run in another thread than the rest, one at a time)."""
         return self.detector.detect(image, t_s)
 
     def detected(self, t_s: float, det: MarkerDetection | None, quad_position, quad_velocity, quad_quaternion,
-                 quad_body_rate) -> MarkerDetection | None:
-        """Feed a frame's detection (or None: marker not found) exposed at ``t_s`` to the estimator."""
+                 quad_body_rate, state_t_s: float | None = None) -> MarkerDetection | None:
+        """Feed a frame's detection (or None: marker not found) exposed at ``t_s`` to the estimator
+        (``state_t_s`` as for :meth:`frame`)."""
         self.frames += 1
-        q = self._state_at(t_s, (quad_position, quad_velocity, quad_quaternion, quad_body_rate))
+        q = self._state_at(t_s, (quad_position, quad_velocity, quad_quaternion, quad_body_rate), state_t_s)
         self.last_detection = det
         if det is None:
             return None
@@ -154,16 +156,19 @@ class ImagePayloadSource:
         if getattr(self, "_frozen_stats", None) is None:
             self._frozen_stats = self.stats()
 
-    def _state_at(self, t_s: float, given):
-        """The recorded vehicle state nearest to ``t_s`` (within 25 ms), else ``given``."""
-        best, err = None, 0.025
+    def _state_at(self, t_s: float, given, given_t_s: float | None):
+        """The vehicle state nearest in time to ``t_s``: ``given`` (at ``given_t_s``; None = at ``t_s``)
+        or one recorded at an earlier controller tick."""
+        if given_t_s is None:
+            return given
+        best, err = given, abs(given_t_s - t_s)
         for st in reversed(self._states):
             e = abs(st[0] - t_s)
-            if e <= err:
-                best, err = st, e
+            if e < err:
+                best, err = tuple(st[1:]), e
             elif st[0] < t_s:
                 break
-        return tuple(best[1:]) if best is not None else given
+        return best
 
     def stats(self) -> dict:
         """Flat metrics: ``camera_frames``, ``camera_detections``, ``camera_detection_rate``,
