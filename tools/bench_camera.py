@@ -1,7 +1,8 @@
 """Camera speed (and accuracy) figures: rendering, marker detection, JPEG transport, on one core.
 
 Frames are the shipped camera's (640 x 480, 90 deg, distortion, noise, motion blur) of a swinging
-payload 1.2 m below the lens. OpenCV runs with one thread (``cv2.setNumThreads(1)``).
+payload 1.2 m below the lens. OpenCV runs with one thread (``cv2.setNumThreads(1)``) and rates are per
+second of this process's CPU time, i.e. on one core, whatever else runs on the machine.
 
 * render: ``CameraRenderer.render`` per frame;
 * detect (tracked): ``MarkerDetector.detect`` when the marker was found in the previous frame
@@ -37,14 +38,16 @@ def _states(n: int, depth_m: float = 1.2, seed: int = 0):
 
 
 def _rate(fn, items, min_s: float) -> float:
-    n, t0 = 0, time.perf_counter()
+    """Calls per second of CPU time of this process (one OpenCV thread: one core), so that the figure is
+    the cost on one core even when other processes share the machine (wall-clock rates then are lower)."""
+    n, t0, w0 = 0, time.process_time(), time.perf_counter()
     while True:
         for it in items:
             fn(it)
             n += 1
-        el = time.perf_counter() - t0
-        if el >= min_s:
-            return n / el
+        el = time.process_time() - t0
+        if el >= min_s or time.perf_counter() - w0 > 20 * min_s:
+            return n / max(el, 1e-9)
 
 
 def run(quick: bool = False) -> list[dict]:
