@@ -59,6 +59,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
+                   "--payload-source image, camera.mp4 (the companion's camera view with the detection overlay)")
     p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
                    help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
                         "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
@@ -111,7 +113,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                    speed: float | None = None, rate_hz: float | None = None, status: bool = True,
                    plots: bool = True, is_schedule: bool = False, status_stream=None,
                    payload_source: str = "camera", camera=None, measurement: str = "angles",
-                   estimator: str = "thesis"):
+                   estimator: str = "thesis", video: bool = False):
     """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
 
     Parameters
@@ -240,6 +242,11 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             raise ValueError(f"camera: {exc}") from None
     elif payload_source != "camera":
         raise ValueError(f"payload_source must be 'camera' or 'image', got {payload_source!r}")
+    cam_video = None
+    if video and frames is not None and out_dir is not None:
+        from companion.vision.video import CameraVideo
+        cam_video = CameraVideo(out_dir / "camera.mp4", camera.sensor.rate_hz,
+                                (camera.intrinsics.width_px, camera.intrinsics.height_px))
     rates = dict(DEFAULT_RATES_HZ)
     rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
     rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
@@ -247,6 +254,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
+                          camera_frame_hook=cam_video.add if cam_video is not None else None,
                           label=f"hitl {scenario.name}", camera_source=frames, camera=camera,
                           camera_measurement=measurement, camera_estimator=estimator,
                           start_gate=None if is_schedule else
@@ -273,6 +281,12 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             await server.stop()
         link.close()
     wall = time.perf_counter() - wall0
+    if cam_video is not None:
+        cam_video.close()
+    if video and out_dir is not None:
+        from companion.vision.video import write_scene_video
+        write_scene_video(result.history, out_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
+                          arm_m=vehicle.arm_length_m)
     extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
              "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
              "hitl_speed": "max (lockstep)" if speed is None else speed,
@@ -319,7 +333,8 @@ def run(args: argparse.Namespace) -> int:
                                                speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
                                                plots=not args.no_plots, is_schedule=is_schedule,
                                                payload_source=args.payload_source, camera=camera,
-                                               measurement=args.measurement, estimator=args.estimator))
+                                               measurement=args.measurement, estimator=args.estimator,
+                                               video=args.video))
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:

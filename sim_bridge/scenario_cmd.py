@@ -42,6 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
+                   "--payload-source image, camera.mp4 (camera view with the detection overlay)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,12 +84,27 @@ def run(args: argparse.Namespace) -> int:
         def progress(f, c=c):
             sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
             sys.stderr.flush()
+        d = out if len(controllers) == 1 else out / c
+        cam_video = None
+        opts = image_options
+        if args.video and image_options is not None:
+            from companion.vision.video import CameraVideo
+            intr = image_options["camera"].intrinsics
+            cam_video = CameraVideo(d / "camera.mp4", image_options["camera"].sensor.rate_hz,
+                                    (intr.width_px, intr.height_px))
+            opts = {**image_options, "on_frame": lambda f, det: cam_video.add(f.image, det, f.t_s)}
         res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source, image_options=image_options)
+                       payload_source=args.payload_source, image_options=opts)
+        if args.video:
+            from companion.vision.video import write_scene_video
+            veh = sc.vehicle()
+            write_scene_video(res.history, d / "scene.mp4", mount_m=veh.cables[0].quad_attachment_m,
+                              arm_m=veh.arm_length_m)
+            if cam_video is not None:
+                cam_video.close()
         sys.stderr.write("\n")
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
-        d = out if len(controllers) == 1 else out / c
         write_history_csv(d / "history.csv", res.history)
         write_json(d / "metrics.json", res.metrics)
         histories[c], all_metrics[c] = res.history, res.metrics

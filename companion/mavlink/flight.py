@@ -102,6 +102,8 @@ class FlightConfig:
     camera: Any = None
     camera_measurement: str = "angles"
     camera_estimator: str = "thesis"
+    #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
+    camera_frame_hook: Any = None
     heartbeat_timeout_s: float = 10.0
     status: bool = True
     status_stream: Any = None
@@ -300,6 +302,9 @@ class Flight:
                     self.payload.detected(f.t_s, f.result, *q, state_t_s=tel.t_s)
                 else:
                     self.payload.frame(f.t_s, f.image, *q, state_t_s=tel.t_s)
+                if self.config.camera_frame_hook is not None:
+                    self.config.camera_frame_hook(f.image, f.result if f.processed else self.payload.last_detection,
+                                                  f.t_s)
             except ValueError as exc:         # a frame the estimator refuses: ignored, counted
                 self.errors.record("camera", exc)
 

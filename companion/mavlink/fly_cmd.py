@@ -64,6 +64,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "vehicle's telemetry time (simulators running faster than real time)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view from the log) "
+                   "and, with --camera, camera.mp4 (camera view with the detection overlay) in the log directory")
     p.add_argument("--camera", metavar="SOURCE", help="payload from camera images: a cv2.VideoCapture source "
                    "(device, file, URL) or an MJPEG http:// stream, instead of LANDING_TARGET")
     p.add_argument("--camera-file", metavar="TOML", help="with --camera: the camera's calibration file "
@@ -116,12 +118,18 @@ async def _main(args: argparse.Namespace) -> int:
                               land_timeout_s=args.land_timeout_s,
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator)
-    except ValueError as exc:
+        log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
+        cam_video = None
+        if args.video and frames is not None:
+            from companion.vision.video import CameraVideo
+            cam_video = CameraVideo(log_dir / "camera.mp4", camera.sensor.rate_hz,
+                                    (camera.intrinsics.width_px, camera.intrinsics.height_px))
+            config.camera_frame_hook = cam_video.add
+    except (ValueError, OSError) as exc:
         if frames is not None:
             frames.close()
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
-    log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
     log_dir.mkdir(parents=True, exist_ok=True)
     try:
         link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
@@ -129,6 +137,10 @@ async def _main(args: argparse.Namespace) -> int:
                                tlog_path=log_dir / "flight.tlog", queue_size=0)
     except (ValueError, OSError) as exc:
         print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
+        if cam_video is not None:
+            cam_video.close()
+        if frames is not None:
+            frames.close()
         return 2
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
@@ -153,6 +165,12 @@ async def _main(args: argparse.Namespace) -> int:
     plots = not args.no_plots and result.exit_code == 0
     write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots, scenario=Path(args.schedule).stem,
                       maneuver_end_s=schedule.end_time_s, duration_s=schedule.end_time_s + args.hold_s)
+    if cam_video is not None:
+        cam_video.close()
+    if args.video and result.exit_code == 0:
+        from companion.vision.video import write_scene_video
+        write_scene_video(result.history, log_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
+                          arm_m=vehicle.arm_length_m)
     j = result.jitter
     if "jitter_p50_ms" in j:
         print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "
