@@ -25,8 +25,9 @@ check raises :class:`FlightAbort` with the exit code. After an abort the
 control task keeps streaming the hold while OFFBOARD is handed back to HOLD.
 
 Modules: ``clocks`` (clocks and the rate loop), ``messages`` (the command
-encoders), ``flight_report`` (history.csv, metrics.json, plots), this module
-(the sequence and the control task).
+encoders), ``flight_config`` (FlightConfig, FlightResult, FlightAbort, exit codes),
+``flight_report`` (history.csv, metrics.json, plots), this module (the sequence
+and the control task).
 
 Output levels (``FlightConfig.output``):
 
@@ -55,101 +56,21 @@ import math
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion import history_schema as hs
 from companion.control.interface import ControlOutput, Reference
 from companion.estimation.camera import CameraPayloadSource
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
 from companion.mavlink.clocks import RateLoop, RealtimeClock, VehicleClock
+from companion.mavlink.flight_config import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_OK,
+                                             FlightAbort, FlightConfig, FlightResult)
 from companion.mavlink.messages import (actuator_target_message, all_finite, attitude_target_message,
                                         position_target_message, restamp)
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
-from companion.params import VehicleParams
-
-OUTPUTS = ("setpoint", "attitude", "actuator")
-
-EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
-
-
-@dataclass
-class FlightConfig:
-    """Settings of one offboard flight (see the module docstring)."""
-
-    vehicle: VehicleParams
-    output: str = "setpoint"
-    controller: str = "C"
-    rate_hz: float = 100.0
-    gains: Any = None
-    model_scale: float = 0.9
-    arm: bool = False
-    land: bool = False
-    #: With ``land``: how long to wait for the vehicle to report ON_GROUND and disarm [s] (flight clock).
-    land_timeout_s: float = 120.0
-    hold_s: float = 2.0
-    duration_s: float | None = None
-    prestream_s: float = 0.5
-    link_timeout_s: float = 0.5
-    camera_max_stale_s: float = 0.5
-    camera_filter_tau_s: float = 0.125
-    #: Camera images instead of LANDING_TARGET angles: an opened ``companion.vision.source.FrameSource``
-    #: and the camera file (``CameraConfig``) it was calibrated with; frames are detected and estimated
-    #: by ``companion.vision.pipeline.ImagePayloadSource`` (``camera_measurement``, ``camera_estimator``).
-    camera_source: Any = None
-    camera: Any = None
-    camera_measurement: str = "angles"
-    camera_estimator: str = "thesis"
-    #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
-    camera_frame_hook: Any = None
-    heartbeat_timeout_s: float = 10.0
-    status: bool = True
-    status_stream: Any = None
-    shaper_period_s: float | None = None
-    plan_from_measured_acceleration: bool = False
-    telemetry_rates_hz: dict | None = None
-    label: str = "flight"
-    #: Optional ``gate(telemetry) -> bool`` deciding the tick at which the schedule's t = 0 is (used by
-    #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
-    #: first tick with telemetry newer than the OFFBOARD confirmation.
-    start_gate: Any = None
-
-    def __post_init__(self):
-        if self.output not in OUTPUTS:
-            raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
-        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not (self.hold_s >= 0):
-            raise ValueError(f"hold_s must be >= 0, got {self.hold_s!r}")
-
-
-@dataclass
-class FlightResult:
-    """What a flight did: exit code and reason, its history and statistics."""
-
-    exit_code: int
-    reason: str
-    history: dict[str, np.ndarray]
-    jitter: dict[str, float]
-    link: dict[str, Any]
-    counters: dict[str, Any]
-    events: list[tuple[float, str]] = field(default_factory=list)
-    final_mode: str = "UNKNOWN"
-    metrics: dict[str, Any] = field(default_factory=dict)
-    wall_time_s: float | None = None     # wall-clock duration of Flight.run [s]
-
-
-class FlightAbort(Exception):
-    """End the flight early with exit ``code`` (raised by a pre-flight check, a monitor or the sequence)."""
-
-    def __init__(self, code: int, reason: str):
-        super().__init__(reason)
-        self.code, self.reason = code, reason
-
 
 #: a per-tick monitor: ``monitor(flight, telemetry, t_flight_s)``; raises FlightAbort to end the flight
 Monitor = Callable[["Flight", Any, float], None]
@@ -496,8 +417,7 @@ class Flight:
             return                       # OFFBOARD never ours (or taken back): leave the mode alone
         self.phase = "handback"
         try:
-            await asyncio.wait_for(vl.set_mode("LAND" if (self.config.land and code == EXIT_OK) else "HOLD",
-                                               timeout_s=0.3, retries=3), 1.5)
+            await asyncio.wait_for(vl.set_mode("HOLD", timeout_s=0.3, retries=3), 1.5)
             await vl.wait_mode("HOLD", 1.0)
         except Exception as exc:         # reported and counted; the flight's exit code stands
             self.errors.record("handback", exc)
@@ -638,68 +558,47 @@ class Flight:
 
     # ------------------------------------------------------------------ history
     def _record(self, t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, maneuvering) -> None:
-        """One history row; column names as ``slungload sim`` (sim_bridge.history) where they mean the same."""
+        """One history row (``companion.history_schema.FLIGHT_COLUMNS``; the names of ``slungload sim``)."""
         if not math.isfinite(t_flight):
             return
-        row: dict[str, float] = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
-        for name, vec in (("quad_{}_m", tel.position), ("quad_v{}_m_s", tel.velocity)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
-        for k, c in enumerate("wxyz"):
-            row[f"quad_q{c}"] = tel.quaternion[k]
-        for k, c in enumerate("pqr"):
-            row[f"quad_{c}_rad_s"] = tel.body_rate[k]
         tp, tv = tel.true_payload_position, tel.true_payload_velocity
         if tp is not None and not abs(tel.t_s - tel.true_payload_t_s) <= 0.6 / self.config.rate_hz:
             tp = tv = None                  # the evaluation channel is not of this tick: not used
-        for k, ax in enumerate("xyz"):
-            row[f"payload_{ax}_m"] = tp[k] if tp is not None else math.nan
-        for k, ax in enumerate("xyz"):
-            row[f"payload_v{ax}_m_s"] = tv[k] if tv is not None else math.nan
+        nan3 = (math.nan,) * 3
         mount = quat_to_rotation(tel.quaternion) @ np.asarray(self.config.vehicle.cables[0].quad_attachment_m)
         est_angle = float(angle_from_down_deg(np.asarray(pay_p) - tel.position - mount))       # eq. (3.49)
+        row: dict[str, float] = {"t_s": t_flight, "vehicle_t_s": tel.t_s}
+        row.update(zip(hs.rigid_body_columns("quad"),
+                       (*tel.position, *tel.velocity, *tel.quaternion, *tel.body_rate)))
+        row.update(zip(hs.position_columns("payload"), tp if tp is not None else nan3))
+        row.update(zip(hs.velocity_columns("payload"), tv if tv is not None else nan3))
         row["swing_angle_deg"] = (float(angle_from_down_deg(np.asarray(tp) - tel.position - mount))
                                   if tp is not None else est_angle)
         row["swing_angle_est_deg"] = est_angle
-        for name, vec in (("ref_{}_m", sample.position), ("ref_v{}_m_s", sample.velocity),
-                          ("ref_a{}_m_s2", sample.acceleration)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
+        row.update(zip(hs.position_columns("ref"), sample.position))
+        row.update(zip(hs.velocity_columns("ref"), sample.velocity))
+        row.update(zip(hs.acceleration_columns("ref"), sample.acceleration))
         row["xy_error_m"] = float(np.hypot(sample.position[0] - tel.position[0], sample.position[1] - tel.position[1]))
-        for name, vec in (("payload_est_{}_m", pay_p), ("payload_est_v{}_m_s", pay_v)):
-            for k, ax in enumerate("xyz"):
-                row[name.format(ax)] = vec[k]
+        row.update(zip(hs.position_columns("payload_est"), pay_p))
+        row.update(zip(hs.velocity_columns("payload_est"), pay_v))
         row["camera_ok"] = 1.0 if from_cam else 0.0
         row["true_payload_age_s"] = tel.t_s - tel.true_payload_t_s
         row["maneuvering"] = 1.0 if maneuvering else 0.0
         row["maneuver_index"] = float(sched_out.maneuver_index) if sched_out is not None else 0.0
         if out is not None:
-            diag = out.diagnostics
-            for k in range(4):
-                row[f"rpm_cmd_{k}"] = out.rpm[k]
-            row["thrust_cmd_N"] = out.thrust_N
-            for key, col in (("f_des_N", "f_des_{}_N"), ("f_oscil_N", "f_oscil_{}_N"), ("f_path_N", "f_path_{}_N")):
-                vec = diag.get(key, (math.nan,) * 3)
-                for k in range(3):
-                    row[col.format(k)] = vec[k]
-            for k in range(3):
-                row[f"payload_ref_{k}_m"] = out.payload_ref_position[k]
-            row["ref_swing_angle_deg"] = diag.get("ref_swing_angle_deg", math.nan)
-            row["saturated"] = float(out.saturated)
-            row["held"] = float(out.held)
-        row["thrust_normalized"] = out.thrust_normalized if out is not None else math.nan
+            row.update(zip(hs.CONTROL_COLUMNS, hs.control_values(out)))
+            row["ref_swing_angle_deg"] = out.diagnostics.get("ref_swing_angle_deg", math.nan)
+            row["thrust_normalized"] = out.thrust_normalized
         self._rows.append(row)
 
     def history(self) -> dict[str, np.ndarray]:
-        """The flight's history as named columns (units in the names)."""
+        """The flight's history as named columns (``history_schema.FLIGHT_COLUMNS``; the controller's
+        columns only when a controller ran on the companion)."""
         if not self._rows:
             return {}
-        names: list[str] = []
-        for r in self._rows:
-            for k in r:
-                if k not in names:
-                    names.append(k)
-        return {n: np.array([float(r.get(n, math.nan)) for r in self._rows]) for n in names}
+        present = set().union(*self._rows)
+        return {n: np.array([float(r.get(n, math.nan)) for r in self._rows])
+                for n in hs.FLIGHT_COLUMNS if n in present}
 
     def _link_summary(self) -> dict[str, Any]:
         vl = self.vlink
