@@ -120,12 +120,6 @@ async def _main(args: argparse.Namespace) -> int:
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator)
         log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
-        cam_video = None
-        if args.video and frames is not None:
-            from companion.vision.video import CameraVideo
-            cam_video = CameraVideo(log_dir / "camera.mp4", camera.sensor.rate_hz,
-                                    (camera.intrinsics.width_px, camera.intrinsics.height_px))
-            config.camera_frame_hook = cam_video.add
     except (ValueError, OSError) as exc:
         if frames is not None:
             frames.close()
@@ -138,19 +132,21 @@ async def _main(args: argparse.Namespace) -> int:
                                tlog_path=log_dir / "flight.tlog", queue_size=0)
     except (ValueError, OSError) as exc:
         print(f"slungload fly: cannot open {args.connect}: {exc}", file=sys.stderr)
-        if cam_video is not None:
-            cam_video.close()
-        if frames is not None:
-            frames.close()
         return 2
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    cam_video = None
     if frames is not None:
         # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
         # estimated from the latest telemetry; those queued before the link was up are dropped
         frames.clock = lambda: vlink.telemetry.t_s + (time.monotonic() - vlink.last_state_monotonic)
         frames.poll()
+        if args.video:
+            from companion.vision.video import CameraVideo
+            cam_video = CameraVideo(log_dir / "camera.mp4", camera.sensor.rate_hz,
+                                    (camera.intrinsics.width_px, camera.intrinsics.height_px))
+            config.camera_frame_hook = cam_video.add
     try:
         flight = Flight(vlink, schedule, config, clock)
         local = link.local_address
