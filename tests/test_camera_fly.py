@@ -66,7 +66,7 @@ def test_fly_on_the_detected_marker_of_the_camera_stream(tmp_path):
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
             "--output", "setpoint", "--clock", "vehicle", "--camera", server.url,
-            "--estimator", "kalman", "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet",
+            "--estimator", "kalman", "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet", "--video",
             stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
         try:
             _, err = await asyncio.wait_for(proc.communicate(), 90.0)
@@ -84,3 +84,8 @@ def test_fly_on_the_detected_marker_of_the_camera_stream(tmp_path):
     assert m["camera_source"].startswith("http://127.0.0.1:")
     assert m["max_swing_est_deg"] is not None and abs(m["max_swing_est_deg"] - m["max_swing_deg"]) < 3.0, m
     assert m["stable"]
+    import cv2
+    for name in ("camera.mp4", "scene.mp4"):       # --video: the camera view and the view from the log
+        cap = cv2.VideoCapture(str(tmp_path / "log" / name))
+        assert cap.get(cv2.CAP_PROP_FRAME_COUNT) >= 20, name
+        cap.release()
