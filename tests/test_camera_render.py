@@ -7,7 +7,6 @@ import cv2
 import numpy as np
 import pytest
 
-from companion.frames import euler_to_quat
 from companion.params import VehicleParams
 from companion.vision.camera_model import CameraConfig
 from sim_bridge.camera_render import CameraRenderer, RenderedCamera, camera_pose
