@@ -2,7 +2,9 @@
 
 Pinhole intrinsics and OpenCV distortion ``[k1, k2, p1, p2, k3]`` of the
 downward camera from views of a chessboard: ``cv2.findChessboardCorners``,
-``cv2.cornerSubPix``, ``cv2.calibrateCameraExtended``. Writes
+``cv2.cornerSubPix``, ``cv2.calibrateCameraExtended`` (or of a ChArUco board,
+``--pattern charuco --size SQUARESxSQUARES --marker-mm M``: ``cv2.aruco.CharucoDetector``,
+views with at least 8 interpolated corners; partly visible boards count). Writes
 
 * ``DIR/camera.toml``: the ``[camera]`` table of a camera file
   (``companion.vision.camera_model``), read by the detector and by the
@@ -107,10 +109,74 @@ def find_corners(grey: np.ndarray, size: tuple[int, int]) -> np.ndarray | None:
     return corners.reshape(-1, 2)
 
 
+class ChessboardPattern:
+    """A chessboard of ``size`` = (cols, rows) inner corners and ``square_m`` squares."""
+
+    name = "chessboard"
+
+    def __init__(self, size: tuple[int, int], square_m: float):
+        self.size, self.square_m = size, square_m
+        self._obj = board_points(size, square_m)
+
+    def describe(self) -> str:
+        return f"{self.size[0]}x{self.size[1]} chessboard"
+
+    def find(self, grey: np.ndarray):
+        """``(object points, image points)`` of a view, or None when the whole pattern is not found."""
+        c = find_corners(grey, self.size)
+        return None if c is None else (self._obj, c.astype(np.float32))
+
+    def draw(self, bgr: np.ndarray, img_pts: np.ndarray) -> None:
+        import cv2
+        cv2.drawChessboardCorners(bgr, self.size, img_pts.reshape(-1, 1, 2).astype(np.float32), True)
+
+
+class CharucoPattern:
+    """A ChArUco board of ``size`` = (cols, rows) squares, ``square_m`` squares, ``marker_m`` markers of
+    ``dictionary`` (``cv2.aruco.CharucoDetector``; a view needs ``min_corners`` interpolated corners)."""
+
+    name = "charuco"
+
+    def __init__(self, size: tuple[int, int], square_m: float, marker_m: float, dictionary: str = "DICT_4X4_50",
+                 min_corners: int = 8):
+        import cv2
+        if not 0 < marker_m < square_m:
+            raise CameraCalibrationError(f"--marker-mm must be > 0 and smaller than --square-mm, got "
+                                         f"{marker_m * 1000:g} mm for {square_m * 1000:g} mm squares")
+        d = getattr(cv2.aruco, dictionary, None)
+        if not isinstance(d, int):
+            raise CameraCalibrationError(f"--dictionary: not an OpenCV ArUco dictionary: {dictionary!r}")
+        self.size, self.square_m = size, square_m
+        self.board = cv2.aruco.CharucoBoard(size, square_m, marker_m, cv2.aruco.getPredefinedDictionary(d))
+        self._det = cv2.aruco.CharucoDetector(self.board)
+        self.min_corners = int(min_corners)
+
+    def describe(self) -> str:
+        return f"{self.size[0]}x{self.size[1]}-square ChArUco board"
+
+    def find(self, grey: np.ndarray):
+        corners, ids, _, _ = self._det.detectBoard(grey)
+        if ids is None or len(ids) < self.min_corners:
+            return None
+        obj, img = self.board.matchImagePoints(corners, ids)
+        return obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)
+
+    def draw(self, bgr: np.ndarray, img_pts: np.ndarray) -> None:
+        import cv2
+        for p in img_pts.reshape(-1, 2):
+            cv2.circle(bgr, (int(round(p[0])), int(round(p[1]))), 4, (0, 0, 255), 1, cv2.LINE_AA)
+
+
 def calibrate_views(views: list[tuple[str, np.ndarray]], size: tuple[int, int], square_m: float, *,
-                    min_views: int = 5, max_rms_px: float = 1.0, max_focal_std_pct: float = 2.0) -> CameraCalibration:
-    """Calibrate from ``(name, grey image)`` views; raises :class:`CameraCalibrationError` when refused."""
+                    min_views: int = 5, max_rms_px: float = 1.0, max_focal_std_pct: float = 2.0,
+                    pattern=None) -> CameraCalibration:
+    """Calibrate from ``(name, grey image)`` views; raises :class:`CameraCalibrationError` when refused.
+
+    ``pattern``: a :class:`ChessboardPattern` (default, from ``size`` and ``square_m``) or :class:`CharucoPattern`.
+    """
     import cv2
+
+    pattern = pattern or ChessboardPattern(size, square_m)
 
     if not views:
         raise CameraCalibrationError("no images given")
@@ -120,22 +186,22 @@ def calibrate_views(views: list[tuple[str, np.ndarray]], size: tuple[int, int], 
         odd = [n for n, v in views if v.shape[:2] != first]
         raise CameraCalibrationError(f"images differ in size ({views[0][0]} is {first[1]}x{first[0]}): {_names(odd)}")
     h, w = views[0][1].shape[:2]
-    used, skipped, img_pts, corners = [], [], [], {}
+    used, skipped, img_pts, obj, corners = [], [], [], [], {}
     for name, grey in views:
-        c = find_corners(grey, size)
-        if c is None:
+        found = pattern.find(grey)
+        if found is None:
             skipped.append(name)
             continue
         used.append(name)
-        img_pts.append(c.astype(np.float32).reshape(-1, 1, 2))
-        corners[name] = c
+        obj.append(found[0])
+        img_pts.append(found[1].reshape(-1, 1, 2))
+        corners[name] = found[1]
     if len(used) < min_views:
-        msg = (f"{len(used)} of {len(views)} images show the whole {size[0]}x{size[1]} chessboard, "
+        msg = (f"{len(used)} of {len(views)} images show the {pattern.describe()}, "
                f"--min-views is {min_views}")
         if skipped:
             msg += f"; no pattern found in: {_names(skipped)}"
         raise CameraCalibrationError(msg)
-    obj = [board_points(size, square_m)] * len(used)
     rms, k, dist, _, _, std_int, _, per_view = cv2.calibrateCameraExtended(
         obj, img_pts, (w, h), None, None, flags=0,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
@@ -155,7 +221,7 @@ def calibrate_views(views: list[tuple[str, np.ndarray]], size: tuple[int, int], 
                              std_intrinsics=std_int, corners=corners)
 
 
-def corners_mosaic(views: dict, result: CameraCalibration, size: tuple[int, int], max_views: int = 12) -> np.ndarray:
+def corners_mosaic(views: dict, result: CameraCalibration, pattern, max_views: int = 12) -> np.ndarray:
     """A BGR mosaic of up to ``max_views`` views with their detected corners drawn."""
     import cv2
 
@@ -168,7 +234,7 @@ def corners_mosaic(views: dict, result: CameraCalibration, size: tuple[int, int]
     mosaic = np.zeros((rows * th, cols * tw, 3), np.uint8)
     for i, name in enumerate(names):
         img = cv2.cvtColor(views[name], cv2.COLOR_GRAY2BGR)
-        cv2.drawChessboardCorners(img, size, result.corners[name].reshape(-1, 1, 2).astype(np.float32), True)
+        pattern.draw(img, result.corners[name])
         img = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
         cv2.putText(img, Path(name).name[:40], (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1)
         r, c = divmod(i, cols)
@@ -185,9 +251,12 @@ def add_camera_parser(sub) -> argparse.ArgumentParser:
                                    "DIR/camera.toml (read by the detector and the simulated camera), "
                                    "DIR/camera.json and DIR/corners.png. Refused sets exit 2, nothing written.")
     c.add_argument("images", nargs="+", metavar="IMAGE", help="calibration images (PNG, JPEG, ...)")
-    c.add_argument("--pattern", choices=("chessboard",), default="chessboard", help="calibration target")
-    c.add_argument("--size", required=True, metavar="COLSxROWS", help="inner corners, e.g. 9x6")
-    c.add_argument("--square-mm", type=float, required=True, metavar="S", help="chessboard square side [mm]")
+    c.add_argument("--pattern", choices=("chessboard", "charuco"), default="chessboard", help="calibration target")
+    c.add_argument("--size", required=True, metavar="COLSxROWS",
+                   help="chessboard: inner corners, e.g. 9x6; charuco: squares, e.g. 7x5")
+    c.add_argument("--square-mm", type=float, required=True, metavar="S", help="square side [mm]")
+    c.add_argument("--marker-mm", type=float, metavar="M", help="charuco: marker side [mm]")
+    c.add_argument("--dictionary", default="DICT_4X4_50", help="charuco: ArUco dictionary (default %(default)s)")
     c.add_argument("--out", required=True, metavar="DIR", help="output directory")
     c.add_argument("--min-views", type=int, default=5, metavar="N",
                    help="refuse with fewer views showing the whole pattern (default 5)")
@@ -224,9 +293,16 @@ def run(args: argparse.Namespace) -> int:
         size = parse_size(args.size)
         if not (args.square_mm > 0 and math.isfinite(args.square_mm)):
             raise CameraCalibrationError(f"--square-mm must be > 0, got {args.square_mm}")
+        if args.pattern == "charuco":
+            if args.marker_mm is None:
+                raise CameraCalibrationError("--pattern charuco needs --marker-mm")
+            pattern = CharucoPattern(size, args.square_mm / 1000.0, args.marker_mm / 1000.0, args.dictionary)
+        else:
+            pattern = ChessboardPattern(size, args.square_mm / 1000.0)
         views = _read_images(args.images)
         result = calibrate_views(views, size, args.square_mm / 1000.0, min_views=args.min_views,
-                                 max_rms_px=args.max_rms_px, max_focal_std_pct=args.max_focal_std_pct)
+                                 max_rms_px=args.max_rms_px, max_focal_std_pct=args.max_focal_std_pct,
+                                 pattern=pattern)
     except CameraCalibrationError as exc:
         print(f"slungload calibrate camera: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -236,11 +312,11 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        mosaic = corners_mosaic(dict(views), result, size)
+        mosaic = corners_mosaic(dict(views), result, pattern)
         tmp = out / ".corners.png.tmp.png"
         if not cv2.imwrite(str(tmp), mosaic):
             raise OSError(f"cannot write {tmp}")
-        comment = (f"slungload calibrate camera: {len(result.used)} views of a {size[0]}x{size[1]} chessboard, "
+        comment = (f"slungload calibrate camera: {len(result.used)} views of a {pattern.describe()}, "
                    f"{args.square_mm:g} mm squares; RMS reprojection {result.rms_reprojection_px:.3f} px")
         text = intrinsics_toml(intr, result.rms_reprojection_px, comment)
         ttmp = out / ".camera.toml.tmp"

@@ -436,31 +436,60 @@ def render_target(renderer: CameraRenderer, texture: np.ndarray, texel_to_plane_
     return img
 
 
-def chessboard_views(vehicle: VehicleParams, config: CameraConfig, size: tuple[int, int], square_m: float,
-                     n_views: int, seed: int = 0, tilt_max_rad: float = 0.6) -> list[tuple[np.ndarray, np.ndarray,
-                                                                                          np.ndarray]]:
-    """``n_views`` synthetic calibration images of a chessboard seen by the camera of ``config``.
+def charuco_texture(board, square_px: int = 40, margin_squares: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """A ``cv2.aruco.CharucoBoard`` image with a white margin; ``(image, A)`` with ``A`` mapping texel centres to
+    board coordinates in squares, origin at the board's corner (``board.getChessboardCorners()`` / square)."""
+    cols, rows = board.getChessboardSize()
+    img = board.generateImage((cols * square_px, rows * square_px), marginSize=0)
+    m = margin_squares * square_px
+    img = cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_CONSTANT, value=255)
+    img = np.where(img > 127, 235, 20).astype(np.uint8)
+    s = 1.0 / square_px
+    a = np.array([[s, 0.0, (0.5 - m) * s], [0.0, s, (0.5 - m) * s], [0.0, 0.0, 1.0]])
+    return img, a
 
-    Each view places the board at a random distance (filling about half the image), position across the
-    field of view and tilt up to ``tilt_max_rad``; returns ``(image, R_CT, t_CT)`` per view.
+
+def board_views(vehicle: VehicleParams, config: CameraConfig, texture: np.ndarray, texel_to_board_m: np.ndarray,
+                centre_m: np.ndarray, width_m: float, n_views: int, seed: int = 0,
+                tilt_max_rad: float = 0.6) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``n_views`` synthetic images of a planar calibration board (``texture``) seen by the camera of ``config``.
+
+    Each view places the board (``width_m`` wide, centred at ``centre_m`` of its own frame) at a random distance
+    (filling 35-60 % of the image width), position across the field of view and tilt up to ``tilt_max_rad``;
+    returns ``(image, R_CT, t_CT)`` per view.
     """
     rng = np.random.default_rng(seed)
     rend = CameraRenderer(vehicle, config, ground_down_m=10.0, seed=seed)
-    tex, a = chessboard_texture(size)
-    a_m = np.diag([square_m, square_m, 1.0]) @ a
-    cols, rows = size
-    centre = np.array([(cols - 1) / 2.0 * square_m, (rows - 1) / 2.0 * square_m, 0.0])
     intr = config.intrinsics
-    board_w = (cols + 1) * square_m
     views = []
     while len(views) < n_views:
-        dist = intr.fx_px * board_w / (rng.uniform(0.35, 0.6) * intr.width_px)
+        dist = intr.fx_px * width_m / (rng.uniform(0.35, 0.6) * intr.width_px)
         ax, ay = rng.uniform(-0.6, 0.6, 2) * 0.5 * np.array([intr.width_px / intr.fx_px, intr.height_px / intr.fy_px])
         c_pos = np.array([ax * dist, ay * dist, dist])
         rx, ry = rng.uniform(-tilt_max_rad, tilt_max_rad, 2)
         rz = rng.uniform(-0.3, 0.3)
         r_ct, _ = cv2.Rodrigues(np.array([rx, ry, rz]))
-        t_ct = c_pos - r_ct @ centre
-        img = render_target(rend, tex, a_m, r_ct, t_ct)
-        views.append((img, r_ct, t_ct))
+        t_ct = c_pos - r_ct @ np.asarray(centre_m, dtype=float)
+        views.append((render_target(rend, texture, texel_to_board_m, r_ct, t_ct), r_ct, t_ct))
     return views
+
+
+def chessboard_views(vehicle: VehicleParams, config: CameraConfig, size: tuple[int, int], square_m: float,
+                     n_views: int, seed: int = 0, tilt_max_rad: float = 0.6) -> list[tuple[np.ndarray, np.ndarray,
+                                                                                          np.ndarray]]:
+    """``n_views`` synthetic calibration images of a chessboard (``size`` inner corners) (:func:`board_views`)."""
+    tex, a = chessboard_texture(size)
+    cols, rows = size
+    centre = np.array([(cols - 1) / 2.0 * square_m, (rows - 1) / 2.0 * square_m, 0.0])
+    return board_views(vehicle, config, tex, np.diag([square_m, square_m, 1.0]) @ a, centre,
+                       (cols + 1) * square_m, n_views, seed, tilt_max_rad)
+
+
+def charuco_views(vehicle: VehicleParams, config: CameraConfig, board, n_views: int, seed: int = 0,
+                  tilt_max_rad: float = 0.6) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``n_views`` synthetic calibration images of a ``cv2.aruco.CharucoBoard`` (:func:`board_views`)."""
+    tex, a = charuco_texture(board)
+    cols, rows = board.getChessboardSize()
+    sq = board.getSquareLength()
+    return board_views(vehicle, config, tex, np.diag([sq, sq, 1.0]) @ a, np.array([cols * sq / 2, rows * sq / 2, 0.0]),
+                       cols * sq, n_views, seed, tilt_max_rad)

@@ -96,3 +96,30 @@ def test_unreadable_image_refused(views, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not_an_image.png" in err and "missing.png" in err
     assert not out.exists()
+
+
+def test_charuco_recovers_known_intrinsics(known_camera, tmp_path):
+    """--pattern charuco: a 7x5-square ChArUco board (30 mm squares, 22 mm DICT_4X4_50 markers) rendered with the
+    known camera gives fx, fy, cx, cy within 1 %."""
+    from sim_bridge.camera_render import charuco_views
+    board = cv2.aruco.CharucoBoard((7, 5), 0.03, 0.022, cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    paths = []
+    for i, (img, _, _) in enumerate(charuco_views(VehicleParams.from_toml(), known_camera, board, 12, seed=5)):
+        p = tmp_path / f"c{i:02d}.png"
+        cv2.imwrite(str(p), img)
+        paths.append(str(p))
+    out = tmp_path / "cal"
+    assert main(["calibrate", "camera", *paths, "--pattern", "charuco", "--size", "7x5", "--square-mm", "30",
+                 "--marker-mm", "22", "--out", str(out)]) == 0
+    d = json.loads((out / "camera.json").read_text())
+    k = known_camera.intrinsics
+    for key in ("fx_px", "fy_px", "cx_px", "cy_px"):
+        assert abs(d[key] - getattr(k, key)) < 0.01 * getattr(k, key), key
+    assert d["pattern"] == "charuco"
+
+
+def test_charuco_needs_marker_size(views, tmp_path, capsys):
+    paths, _ = views
+    assert main(["calibrate", "camera", *paths[:2], "--pattern", "charuco", "--size", "7x5", "--square-mm", "30",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "--marker-mm" in capsys.readouterr().err and not (tmp_path / "o").exists()
