@@ -132,8 +132,20 @@ class Flight:
         self.commands_sent = 0
         self.fallback_warned = False
         self.loop = RateLoop(self.clock, config.rate_hz)
-        self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
-                                           max_stale_s=config.camera_max_stale_s)
+        self.frames = config.camera_source
+        self.camera_frames_skipped = 0
+        if self.frames is not None:
+            from companion.vision.camera_model import CameraConfig
+            from companion.vision.pipeline import ImagePayloadSource
+            self.payload = ImagePayloadSource(config.vehicle, config.camera or CameraConfig.from_toml(),
+                                              measurement=config.camera_measurement,
+                                              estimator=config.camera_estimator,
+                                              max_stale_s=config.camera_max_stale_s,
+                                              velocity_filter_tau_s=config.camera_filter_tau_s)
+            self.frames.process = self.payload.detect        # detection in the camera's reader thread
+        else:
+            self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
+                                               max_stale_s=config.camera_max_stale_s)
         self.controller = None
         if config.output in ("attitude", "actuator"):
             from companion.control.factory import make_controller
@@ -179,7 +191,8 @@ class Flight:
         self._canceller: asyncio.Task | None = None
         self._background: list[asyncio.Task] = []
         self._stream = config.status_stream if config.status_stream is not None else sys.stderr
-        self.vlink.on_camera(self._on_camera)
+        if self.frames is None:
+            self.vlink.on_camera(self._on_camera)
         #: mode commanded after an abort (an envelope breach with on_breach = "LAND" sets "LAND")
         self.abort_mode = "HOLD"
         #: monotonic time of the watchdog's last round (a jump means this process stalled)
@@ -214,6 +227,26 @@ class Flight:
                                        tel.quaternion, tel.body_rate)
         except ValueError as exc:             # out-of-order sample (reordered datagram): ignored, counted
             self.errors.record("camera", exc)
+
+    def _camera_frames(self, tel) -> None:
+        """Detect the marker in the newest frame received since the last tick (camera images); older
+        ones waiting with it are skipped (counted): a late control tick must not fall further behind."""
+        waiting = self.frames.poll()
+        done = [f for f in waiting if f.processed]          # detected in the reader thread: all used
+        rest = [f for f in waiting if not f.processed]
+        self.camera_frames_skipped += max(0, len(rest) - 1)
+        q = (tel.position, tel.velocity, tel.quaternion, tel.body_rate)
+        for f in done + rest[-1:]:
+            try:
+                if f.processed:
+                    self.payload.detected(f.t_s, f.result, *q, state_t_s=tel.t_s)
+                else:
+                    self.payload.frame(f.t_s, f.image, *q, state_t_s=tel.t_s)
+                if self.config.camera_frame_hook is not None:
+                    self.config.camera_frame_hook(f.image, f.result if f.processed else self.payload.last_detection,
+                                                  f.t_s)
+            except ValueError as exc:         # a frame the estimator refuses: ignored, counted
+                self.errors.record("camera", exc)
 
     # ------------------------------------------------------------------ abort
     def abort(self, code: int, reason: str) -> None:
@@ -447,6 +480,8 @@ class Flight:
         self._sched_out = sched_out
         # payload from the camera (eqs. 5.1-5.10), vehicle time base
         # (the swing-free fallback uses the previous controller output with the reference it was for)
+        if self.frames is not None:
+            self._camera_frames(tel)
         pay_p, pay_v, from_cam = self.payload.measurement(
             tel.t_s, tel.position, tel.velocity, tel.quaternion, tel.body_rate, self._ctrl_out, self._ctrl_ref)
         if flying:
@@ -463,6 +498,8 @@ class Flight:
             self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, ref.maneuvering)
             if t_flight >= self._end_s - 1e-6:
                 self._finished.set()           # the last row is at (or just past) the end
+                if self.frames is not None:
+                    self.payload.end_stats()
 
     def _start_due(self, tel) -> bool:
         gate = self.config.start_gate
@@ -479,7 +516,9 @@ class Flight:
         # the camera estimator starts afresh with the flight (as in ``slungload sim``): its
         # filter is initialised from the first two frames of the flight, not from the hover
         self.payload.estimator.reset()
-        cam = tel.camera
+        if self.frames is not None:
+            self.payload.begin_stats()          # detection rate and latency of the flown part only
+        cam = tel.camera if self.frames is None else None
         if cam is not None and cam.t_s >= tel.t_s - 1e-9:      # this tick's frame counts
             self._on_camera(cam)
         if self.controller is not None:
@@ -621,6 +660,9 @@ class Flight:
     def _counters(self) -> dict[str, Any]:
         return {"commands_sent": self.commands_sent, "nonfinite_commands": self.nonfinite_commands,
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
+                **(self.payload.stats() if self.frames is not None else {}),
+                **(self.frames.stats() if self.frames is not None else {}),
+                **({"camera_frames_skipped_late": self.camera_frames_skipped} if self.frames is not None else {}),
                 "output": self.config.output, "controller": self.config.controller if self.controller else "PX4",
                 **(self.adaptive.metrics() if self.adaptive is not None else {}),
                 **self.errors.as_metrics()}

@@ -42,6 +42,15 @@ class FlightConfig:
     link_timeout_s: float = 0.5
     camera_max_stale_s: float = 0.5
     camera_filter_tau_s: float = 0.125
+    #: Camera images instead of LANDING_TARGET angles: an opened ``companion.vision.source.FrameSource``
+    #: and the camera file (``CameraConfig``) it was calibrated with; frames are detected and estimated
+    #: by ``companion.vision.pipeline.ImagePayloadSource`` (``camera_measurement``, ``camera_estimator``).
+    camera_source: Any = None
+    camera: Any = None
+    camera_measurement: str = "angles"
+    camera_estimator: str = "thesis"
+    #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
+    camera_frame_hook: Any = None
     heartbeat_timeout_s: float = 10.0
     status: bool = True
     status_stream: Any = None
