@@ -75,7 +75,10 @@ async def _main(args: argparse.Namespace) -> int:
 
     import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
     import companion.metrics  # noqa: F401
-    from companion.mavlink.flight import Flight, FlightConfig, RealtimeClock, VehicleClock, write_flight_logs
+    from companion.mavlink.clocks import RealtimeClock, VehicleClock
+    from companion.mavlink.flight import Flight
+    from companion.mavlink.flight_config import FlightConfig
+    from companion.mavlink.flight_report import write_flight_logs
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key
     from companion.params import VehicleParams
@@ -106,7 +109,9 @@ async def _main(args: argparse.Namespace) -> int:
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
     try:
         flight = Flight(vlink, schedule, config, clock)
-        print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
+        local = link.local_address
+        print(f"slungload fly: {args.schedule} on {args.connect}"
+              + (f" [local {local[0]}:{local[1]}]" if local else "") + f", output {args.output}"
               + (f", controller {args.controller}" if args.output != "setpoint" else "")
               + f", logging to {log_dir}", file=sys.stderr, flush=True)
         result = await flight.run()

@@ -23,6 +23,7 @@ from companion.control.allocation import Allocator
 from companion.control.attitude import AttitudePID
 from companion.control.gains import ControllerGains
 from companion.control.geometric import GeometricController
+from companion.control.interface import Reference
 from companion.frames import quat_to_rows
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
@@ -79,13 +80,13 @@ class ThesisCascade:
         return out
 
     def position(self, t_s: float, state, ref: dict) -> tuple[np.ndarray, dict]:
-        """Motor speeds [RPM] and Controller A's output for a (limited) reference."""
-        out = self.position_controller.update(t_s, state, self.limit(ref, state))
-        rpm = np.asarray(out["rpm"], dtype=float)
+        """Motor speeds [RPM] and Controller A's output (``ControlOutput``) for a (limited) reference."""
+        out = self.position_controller.update(t_s, state, Reference(**self.limit(ref, state)))
+        rpm = np.asarray(out.rpm, dtype=float)
         if not np.all(np.isfinite(rpm)):
-            rpm = np.asarray(self.position_controller.hover_output()["rpm"], dtype=float)
-        self.thrust = output_mapping.thrust_N_to_normalized(float(out.get("thrust_N", 0.0)), self.vehicle)
-        return rpm, out
+            rpm = np.asarray(self.position_controller.hover_output().rpm, dtype=float)
+        self.thrust = output_mapping.thrust_N_to_normalized(float(out.thrust_N), self.vehicle)
+        return rpm, {"rpm": rpm, "output": out}
 
     def attitude(self, dt: float, state, quaternion, body_rate, thrust: float) -> np.ndarray:
         """Attitude PID (eqs. (3.42)-(3.45)) for SET_ATTITUDE_TARGET; ``quaternion`` None: hold the attitude."""
