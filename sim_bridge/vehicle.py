@@ -210,7 +210,6 @@ class SimVehicle:
         cfg = self.config
         self.params = ParamStore({"SLG_CAM_RATE": cfg.camera_rate_hz, "SLG_CAM_NOISE": cfg.camera_noise_std_tan,
                                   "SLG_CAM_DROP": cfg.camera_dropout_probability, **dict(cfg.params)})
-        from companion.geo import GeoReference
         from sim_bridge.plant_config import PlantConfig
         pcfg = cfg.plant_config if cfg.plant_config is not None else PlantConfig()
         if pcfg.ground_z_m is None:     # the ground at home: the quadrotor's CoM is at z = 0 standing on it

@@ -4,7 +4,6 @@ Unit claims come from PX4's source (PositionControl.cpp, ControlMath.cpp, Attitu
 rate_control.cpp, ControlAllocationPseudoInverse.cpp, MulticopterLandDetector.cpp); vehicle
 claims run the simulated vehicle in lockstep (no wall clock).
 """
-import asyncio
 import math
 
 import numpy as np

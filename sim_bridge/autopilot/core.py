@@ -18,8 +18,8 @@ Modes (PX4 user guide; px4_custom_mode.h)
 -----------------------------------------
 HOLD (AUTO.LOITER), POSCTL (holds position: there are no sticks), TAKEOFF,
 LAND, OFFBOARD, MISSION, RTL. OFFBOARD is entered only while the setpoint
-stream is valid (two setpoints in the last second, the newest younger than
-min(0.5 s, COM_OF_LOSS_T)); when it goes stale for COM_OF_LOSS_T the vehicle
+stream is valid (the newest setpoint younger than min(0.5 s, COM_OF_LOSS_T):
+PX4 makes offboard available with the first setpoint); when it goes stale for COM_OF_LOSS_T the vehicle
 switches to the COM_OBL_RC_ACT action. Offboard position setpoints follow
 PX4's ``trajectory_setpoint`` semantics: position, velocity and acceleration
 components that the type_mask ignores are not controlled (NaN), the others
@@ -54,11 +54,12 @@ from companion.frames import quat_to_euler, quat_to_rotation
 from companion.geo import GeoReference
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
+from sim_bridge.autopilot.failsafes import GF_ACTIONS, FailureMonitor
 from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S, LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
 from sim_bridge.autopilot.setpoints import (
-    SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint, STREAM_PERIOD_S, STREAM_WINDOW_S,
+    SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint, STREAM_PERIOD_S,
 )
 from sim_bridge.autopilot.smoothing import PositionSmoother, SmoothingLimits
 from sim_bridge.autopilot.thesis import ThesisCascade
@@ -70,8 +71,6 @@ POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
 SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",)
 #: takeoff ramp of the vertical speed limit [s] (PX4's MPC_TKO_RAMP_T default)
 TAKEOFF_RAMP_S = 3.0
-#: lowest foot this close to the ground counts as touching [m]
-CONTACT_TOLERANCE_M = 0.003
 _DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
 
 
@@ -110,7 +109,7 @@ class EmulatedAutopilot:
         self.rate_hz = float(rate_hz)
         self.home = home if home is not None else _DEFAULT_HOME
         self.ground_z_m = ground_z_m
-        self._gear = (gear_height_m, gear_half_width_m)
+        self.failures = FailureMonitor(ground_z_m, gear_height_m, gear_half_width_m)
         self.gains = gains if gains is not None else ControllerGains()
         params.derive_default("MPC_THR_HOVER", round(output_mapping.hover_thrust_normalized(vehicle), 3))
         self.thesis = ThesisCascade(vehicle, params, self.gains, rate_hz)
@@ -143,10 +142,6 @@ class EmulatedAutopilot:
         self._liftoff_s = -math.inf
         self._land_start_z = 0.0
         self._landed_since: float | None = None
-        self._fd_since = [None, None]
-        self._fence_breached = False
-        self._in_contact = False
-        self._vz_prev = 0.0
         self._path = "position"
         self._landing = False              # this tick flies a landing descent (AUTO.LAND, mission/RTL land)
         self._flew = False                 # took off since arming (which auto-disarm delay applies)
@@ -184,7 +179,7 @@ class EmulatedAutopilot:
         self.px4.reset()
         self.land_detector.reset(landed)
         self._landed_since = None
-        self._in_contact = landed
+        self.failures.reset(landed)
         self._enter("HOLD", t_s, state)
         self._t_prev = None
 
@@ -229,13 +224,17 @@ class EmulatedAutopilot:
         self.counters["setpoints_rejected"] += 1
 
     def offboard_stream_ok(self, t_s: float) -> bool:
-        """True while setpoints arrive at >= 2 Hz and fresher than COM_OF_LOSS_T (see module docstring)."""
+        """True while the newest setpoint is younger than min(0.5 s, COM_OF_LOSS_T).
+
+        PX4's commander (``offboard_control_update``) makes offboard available with
+        the first setpoint (its hysteresis acts only on the loss), which is why
+        MAVSDK's examples may set one setpoint and start offboard at once; a
+        setpoint older than the 2 Hz period (0.5 s) is not a stream.
+        """
         if self.setpoint is None:
             return False
         age = t_s - self.setpoint_time_s
-        if age > min(STREAM_PERIOD_S, self.params["COM_OF_LOSS_T"]) or age < -1e-9:
-            return False
-        return sum(1 for s in self._sp_times if t_s - s <= STREAM_WINDOW_S) >= 2
+        return -1e-9 <= age <= min(STREAM_PERIOD_S, self.params["COM_OF_LOSS_T"])
 
     # --------------------------------------------------------------- commands
     def request_mode(self, mode: str, t_s: float, state) -> tuple[int, str]:
@@ -416,40 +415,20 @@ class EmulatedAutopilot:
             self.mission.events.clear()
 
     def _touching(self, state) -> bool:
-        if self.ground_z_m is None:
-            return False
-        h, w = self._gear
-        R = quat_to_rotation(state.quad_quaternion)
-        z = float(state.quad_position[2])
-        low = max(z + float(R[2] @ np.array([bx, by, h])) for bx in (w, -w) for by in (w, -w))
-        return low >= self.ground_z_m - CONTACT_TOLERANCE_M
+        return self.failures.touching(state)
 
     def _check_ground_impact(self, state, events: list) -> None:
-        vz = float(state.quad_velocity[2])
-        touching = self._touching(state)
-        if touching and not self._in_contact:
-            speed = max(vz, self._vz_prev)
-            if speed > self.params["SLG_CRASH_SPD"] and not self.crashed:
-                self.crashed = True
-                self.armed = False
-                self.landed = True
-                events.append(Event(SEV_CRITICAL, f"Crash detected: ground impact at {speed:.1f} m/s, disarmed"))
-        self._in_contact = touching
-        self._vz_prev = vz
+        speed = self.failures.impact_speed(state)
+        if speed is not None and speed > self.params["SLG_CRASH_SPD"] and not self.crashed:
+            self.crashed = True
+            self.armed = False
+            self.landed = True
+            events.append(Event(SEV_CRITICAL, f"Crash detected: ground impact at {speed:.1f} m/s, disarmed"))
 
     def _check_attitude_failure(self, t_s: float, state, events: list) -> None:
-        roll, pitch, _ = quat_to_euler(state.quad_quaternion)
-        for i, (angle, lim, ttri) in enumerate(((roll, self.params["FD_FAIL_R"], self.params["FD_FAIL_R_TTRI"]),
-                                                (pitch, self.params["FD_FAIL_P"], self.params["FD_FAIL_P_TTRI"]))):
-            if lim > 0 and abs(math.degrees(angle)) > lim:
-                if self._fd_since[i] is None:
-                    self._fd_since[i] = t_s
-                if t_s - self._fd_since[i] >= ttri - 1e-9:
-                    self._terminate(events, f"Attitude failure ({'roll' if i == 0 else 'pitch'} "
-                                            f"{math.degrees(angle):.0f} deg): flight terminated")
-                    return
-            else:
-                self._fd_since[i] = None
+        what = self.failures.attitude_failure(t_s, state, self.params)
+        if what is not None:
+            self._terminate(events, f"Attitude failure ({what}): flight terminated")
 
     def _terminate(self, events: list, text: str) -> None:
         self.terminated = True
@@ -458,21 +437,11 @@ class EmulatedAutopilot:
         events.append(Event(SEV_CRITICAL, text))
 
     def _check_geofence(self, t_s: float, state, events: list) -> None:
-        r = state.quad_position
-        hor, ver = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
-        out = (hor > 0 and math.hypot(r[0], r[1]) > hor) or (ver > 0 and -float(r[2]) > ver)
-        if not out:
-            self._fence_breached = False
-            return
-        if self._fence_breached:
-            return
-        self._fence_breached = True
-        action = int(self.params["GF_ACTION"])
-        if action == 0:
+        action = self.failures.geofence_action(state, self.params)
+        if not action:
             return
         self.counters["failsafes"] += 1
-        names = {1: "warning only", 2: "holding", 3: "returning", 4: "terminating", 5: "landing"}
-        events.append(Event(SEV_CRITICAL, f"Geofence breached: {names[action]}"))
+        events.append(Event(SEV_CRITICAL, f"Geofence breached: {GF_ACTIONS[action]}"))
         if action == 2:
             self._enter("HOLD", t_s, state)
         elif action == 3:
