@@ -10,8 +10,8 @@ reproducible.
 
 Speed limits act as in PX4's position loop: the position error handed to
 Controller A is clipped so that its steady velocity (``K_p e = K_d v``,
-eq. (3.35)) does not exceed MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, and the
-velocity feed-forward is clipped to the limits.
+eq. (3.35)) does not exceed MPC_XY_VEL_MAX and MPC_Z_VEL_MAX_UP / _DN (the latter
+at most :data:`THESIS_Z_VEL_MAX_M_S`), and the velocity feed-forward is clipped to the limits.
 """
 from __future__ import annotations
 
@@ -27,6 +27,12 @@ from companion.control.interface import Reference
 from companion.frames import quat_to_rows
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
+
+
+#: Vertical speed limit of the thesis cascade [m/s] (the emulated vehicle's limit before PX4's cascade):
+#: with PX4's 3 / 1.5 m/s defaults Table 3.2's loop loses the payload on the shipped example schedule
+#: (swing 179 deg, measured), with 1 m/s it tracks it within 0.10 m.
+THESIS_Z_VEL_MAX_M_S = 1.0
 
 
 class ThesisCascade:
@@ -60,7 +66,8 @@ class ThesisCascade:
         g = self.gains
         r = np.asarray(state.quad_position, dtype=float)
         vxy = self.params["MPC_XY_VEL_MAX"]
-        vup, vdn = self.params["MPC_Z_VEL_MAX_UP"], self.params["MPC_Z_VEL_MAX_DN"]
+        vup = min(self.params["MPC_Z_VEL_MAX_UP"], THESIS_Z_VEL_MAX_M_S)
+        vdn = min(self.params["MPC_Z_VEL_MAX_DN"], THESIS_Z_VEL_MAX_M_S)
         kp, kd = g.pos_kp_N_per_m, g.pos_kd_N_s_per_m
         e = ref["position"] - r
         exy_max = vxy * min(kd[0] / kp[0] if kp[0] > 0 else math.inf, kd[1] / kp[1] if kp[1] > 0 else math.inf)
