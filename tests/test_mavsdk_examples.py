@@ -11,9 +11,10 @@ offboard examples, which end hovering, with ``action.land()`` as a user would).
 
 Claims, checked on every physics tick: the tilt never exceeds MPC_TILTMAX_AIR + 5 deg and
 neither the landing gear nor the payload goes below the ground (more than 5 mm of contact
-compression). Margins: SPEED 3 keeps MAVSDK's 20 Hz offboard stream at >= 6 Hz of vehicle
-time against PX4's 2 Hz minimum and COM_OF_LOSS_T = 1 s (0.33 s of wall time); waits are
-upper bounds of hung runs, not speed claims.
+compression). Margins: SPEED 2 keeps MAVSDK's 20 Hz offboard stream at 10 Hz of vehicle
+time against PX4's 2 Hz minimum, and COM_OF_LOSS_T = 1 s is 0.5 s of wall time (a stall of
+the event loop longer than that would trip the offboard failsafe); the mission, which
+streams nothing, runs at 5x. Waits are upper bounds of hung runs, not speed claims.
 """
 import asyncio
 import math
@@ -31,7 +32,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from companion.frames import quat_to_rotation
 from sim_bridge.vehicle import SimVehicle, VehicleConfig
 
-SPEED = 3.0
+SPEED = 2.0
 PENETRATION_M = 0.005
 
 

@@ -498,8 +498,11 @@ class EmulatedAutopilot:
     def _limits(self) -> SmoothingLimits:
         p = self.params
         cruise = self._speed_override or self.mission.speed_m_s if self.mode == "MISSION" else self._speed_override
-        return SmoothingLimits(min(cruise or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"]), p["MPC_Z_V_AUTO_UP"],
-                               p["MPC_Z_V_AUTO_DN"], p["MPC_ACC_HOR"], p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"],
+        # speeds capped by the absolute limits MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*, acceleration by MPC_ACC_HOR_MAX
+        return SmoothingLimits(min(cruise or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"]),
+                               min(p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"]),
+                               min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"]),
+                               min(p["MPC_ACC_HOR"], p["MPC_ACC_HOR_MAX"]), p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"],
                                p["MPC_JERK_AUTO"])
 
     def _auto_yaw(self, dt: float, state, target_yaw: float, towards: np.ndarray | None) -> tuple[float, float]:
