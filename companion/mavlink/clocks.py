@@ -5,12 +5,22 @@
 * :class:`VehicleClock`: the vehicle's own clock, the time stamps of its state telemetry
   (lockstep or faster-than-real-time simulated vehicles);
 * :class:`RateLoop`: ticks at a fixed rate on either clock, with the wall-clock jitter of
-  every wake-up measured (``slungload bench``, metrics ``jitter_*``).
+  every wake-up measured (``slungload bench``, metrics ``jitter_*``) into fixed-size
+  histograms (:class:`WakeupHistogram`), so a flight of any length keeps the same memory.
+
+Real-time ticks are deadline-scheduled: the loop sleeps (asyncio) until ``spin_s``
+before the deadline and then spins on ``time.monotonic`` until the deadline itself, so a
+wake-up the operating system delivers late by less than ``spin_s`` still lands on time
+(``slungload bench``: p99 |interval - period| at 100 and 250 Hz with the other core busy;
+figures in docs/companion.md). :func:`request_realtime_priority` additionally asks the
+kernel for a real-time (SCHED_FIFO) priority where that is permitted. The vehicle clock
+(lockstep) is unchanged: it waits for telemetry, never spins.
 """
 from __future__ import annotations
 
 import asyncio
 import math
+import os
 import time
 
 import numpy as np
@@ -23,21 +33,50 @@ class RealtimeClock:
     second passes in 1/X wall seconds (the vehicle must run at the same speed).
     """
 
-    def __init__(self, speed: float = 1.0):
+    #: default spin before a deadline [s] (wall): covers the wake-up delay of a timer on a busy
+    #: machine (measured, docs/companion.md) at the cost of at most this much CPU per tick
+    SPIN_S = 0.002
+
+    def __init__(self, speed: float = 1.0, spin_s: float | None = None):
         if not (speed > 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a positive number, got {speed!r}")
+        spin = self.SPIN_S if spin_s is None else float(spin_s)
+        if not (0.0 <= spin < 1.0):
+            raise ValueError(f"spin_s must be in [0, 1) s, got {spin_s!r}")
         self.speed = float(speed)
+        self.spin_s = spin
         self._t0 = time.monotonic()
 
     def now(self) -> float:
         return (time.monotonic() - self._t0) * self.speed
 
     async def sleep_until(self, t: float) -> None:
-        dt = (t - self.now()) / self.speed
-        if dt > 0:
-            await asyncio.sleep(dt)
+        """Sleep until clock time ``t``: asyncio until ``spin_s`` (wall) before it, then spin to it."""
+        deadline = self._t0 + t / self.speed          # wall (monotonic) time of t
+        coarse = deadline - self.spin_s - time.monotonic()
+        if coarse > 0:
+            await asyncio.sleep(coarse)
         else:
-            await asyncio.sleep(0)
+            await asyncio.sleep(0)                    # a late tick still lets the loop read its sockets
+        while time.monotonic() < deadline:            # bounded by spin_s (plus an early wake-up)
+            pass
+
+
+def request_realtime_priority(priority: int = 10) -> str:
+    """Ask for SCHED_FIFO ``priority`` for this process (Linux, needs CAP_SYS_NICE).
+
+    Returns what was obtained (``"SCHED_FIFO 10"``) or why not (``"not permitted: ..."``);
+    never raises. The kernel's real-time throttling (sched_rt_runtime_us) still leaves
+    other processes their share, and :class:`RealtimeClock`'s spin is bounded per tick.
+    """
+    setter = getattr(os, "sched_setscheduler", None)
+    if setter is None:
+        return "not available on this platform"
+    try:
+        setter(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, ValueError) as exc:
+        return f"not permitted: {exc}"
+    return f"SCHED_FIFO {int(priority)}"
 
 
 class VehicleClock:
@@ -96,6 +135,54 @@ class VehicleClock:
                 quiet = 0
 
 
+class WakeupHistogram:
+    """Fixed-size histogram of wake-up times [s] (``bin_s`` resolution, ``lo_s`` .. ``hi_s``, the rest
+    clamped to the end bins) with the exact count, minimum and maximum: the jitter statistics of a
+    flight of any length in constant memory (about 1 MB per histogram at the defaults)."""
+
+    def __init__(self, bin_s: float = 1e-5, lo_s: float = -0.1, hi_s: float = 1.0):
+        self.bin_s, self.lo_s = float(bin_s), float(lo_s)
+        self.counts = np.zeros(int(math.ceil((hi_s - lo_s) / bin_s)) + 1, dtype=np.int64)
+        self.n = 0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, x: float) -> None:
+        i = int((x - self.lo_s) / self.bin_s)
+        self.counts[min(max(i, 0), len(self.counts) - 1)] += 1
+        self.n += 1
+        if x < self.min:
+            self.min = x
+        if x > self.max:
+            self.max = x
+
+    def __len__(self) -> int:
+        return self.n
+
+    def centres(self) -> np.ndarray:
+        return self.lo_s + (np.arange(len(self.counts)) + 0.5) * self.bin_s
+
+    def percentile(self, q: float, values: np.ndarray | None = None, counts: np.ndarray | None = None) -> float:
+        """``q``-th percentile (bin centre, within ``bin_s``; the exact min/max at 0/100)."""
+        if self.n == 0:
+            return math.nan
+        if values is None:
+            values, counts = self.centres(), self.counts
+            if q <= 0:
+                return self.min
+            if q >= 100:
+                return self.max
+        order = np.argsort(values, kind="stable")
+        cum = np.cumsum(counts[order])
+        k = int(np.searchsorted(cum, q / 100.0 * cum[-1], side="left"))
+        return float(values[order][min(k, len(order) - 1)])
+
+    def deviation_percentile(self, q: float, nominal: float) -> float:
+        """``q``-th percentile of ``|x - nominal|``."""
+        nz = np.nonzero(self.counts)[0]
+        return self.percentile(q, np.abs(self.centres()[nz] - nominal), self.counts[nz])
+
+
 class RateLoop:
     """Fixed-rate ticks on a clock, with the wall-clock jitter of each wake-up measured.
 
@@ -103,7 +190,8 @@ class RateLoop:
     loop sleeps until the next one; a tick that is late by more than a whole
     period is skipped (counted in ``overruns``) rather than bunched.
     Jitter is measured as the wall-clock interval between successive wake-ups
-    minus the nominal wall period (real-time clocks only).
+    minus the nominal wall period (real-time clocks only), into
+    :class:`WakeupHistogram` s of constant size (10 us resolution).
     """
 
     def __init__(self, clock, rate_hz: float):
@@ -114,8 +202,8 @@ class RateLoop:
         self.period = 1.0 / self.rate_hz
         self._next: float | None = None
         self._last_wall: float | None = None
-        self.intervals_s: list[float] = []
-        self.lateness_s: list[float] = []
+        self.intervals_s = WakeupHistogram()
+        self.lateness_s = WakeupHistogram()
         self.overruns = 0
         self.ticks = 0
 
@@ -133,26 +221,27 @@ class RateLoop:
             await self.clock.sleep_until(self._next)
         wall = time.monotonic()
         if self._last_wall is not None:
-            self.intervals_s.append(wall - self._last_wall)
+            self.intervals_s.add(wall - self._last_wall)
         speed = getattr(self.clock, "speed", 1.0)
         if math.isfinite(speed):
-            self.lateness_s.append((self.clock.now() - self._next) / speed)
+            self.lateness_s.add((self.clock.now() - self._next) / speed)
         self._last_wall = wall
         self.ticks += 1
         return self._next
 
     def jitter(self) -> dict[str, float]:
-        """Wake-up statistics [ms]: interval p50/p99/max, |interval - period| p50/p99, lateness p50/p99."""
+        """Wake-up statistics [ms]: interval p50/p99/max, |interval - period| p50/p99/max, lateness p50/p99
+        (percentiles within the histograms' 10 us bins)."""
         out: dict[str, float] = {"rate_hz": self.rate_hz, "ticks": self.ticks, "overruns": self.overruns}
-        if len(self.intervals_s) >= 2:
-            iv = np.asarray(self.intervals_s) * 1e3
+        iv = self.intervals_s
+        if len(iv) >= 2:
             speed = getattr(self.clock, "speed", 1.0)
-            nominal = self.period / speed * 1e3 if math.isfinite(speed) else float(np.median(iv))
-            dev = np.abs(iv - nominal)
-            out.update(interval_p50_ms=float(np.percentile(iv, 50)), interval_p99_ms=float(np.percentile(iv, 99)),
-                       interval_max_ms=float(iv.max()), jitter_p50_ms=float(np.percentile(dev, 50)),
-                       jitter_p99_ms=float(np.percentile(dev, 99)), jitter_max_ms=float(dev.max()))
-        if self.lateness_s:
-            la = np.asarray(self.lateness_s) * 1e3
-            out.update(lateness_p50_ms=float(np.percentile(la, 50)), lateness_p99_ms=float(np.percentile(la, 99)))
+            nominal = self.period / speed if math.isfinite(speed) else iv.percentile(50)
+            out.update(interval_p50_ms=iv.percentile(50) * 1e3, interval_p99_ms=iv.percentile(99) * 1e3,
+                       interval_max_ms=iv.max * 1e3, jitter_p50_ms=iv.deviation_percentile(50, nominal) * 1e3,
+                       jitter_p99_ms=iv.deviation_percentile(99, nominal) * 1e3,
+                       jitter_max_ms=max(abs(iv.max - nominal), abs(iv.min - nominal)) * 1e3)
+        la = self.lateness_s
+        if len(la):
+            out.update(lateness_p50_ms=la.percentile(50) * 1e3, lateness_p99_ms=la.percentile(99) * 1e3)
         return out

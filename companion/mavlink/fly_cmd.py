@@ -61,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=("wall", "vehicle"), default="wall",
                    help="time base of the control task: this computer's clock (real vehicles) or the "
                         "vehicle's telemetry time (simulators running faster than real time)")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="PRIO",
+                   help="ask for SCHED_FIFO priority PRIO (1-99; needs CAP_SYS_NICE) for the control loop's "
+                        "timing on a busy computer (default 0: normal scheduling)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
 
@@ -121,6 +124,10 @@ async def _main(args: argparse.Namespace) -> int:
         payload_link.add_listener(vlink.camera_message)
     vlink.start()
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    if args.realtime_priority > 0:
+        from companion.mavlink.clocks import request_realtime_priority
+        print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
+              file=sys.stderr, flush=True)
     try:
         flight = Flight(vlink, schedule, config, clock)
         print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
