@@ -1,9 +1,17 @@
 """Histories as plain arrays with named columns, written as CSV (units in headers).
 
 A history is a mapping ``column name -> 1-D array`` of equal length, with the
-unit as the name's suffix (``t_s``, ``quad_x_m``, ``swing_angle_deg``). Files
-are written atomically: a temporary file beside the target, renamed into place,
-so a crash never leaves a half-written log.
+unit as the name's suffix (``t_s``, ``quad_x_m``, ``swing_angle_deg``). Whole
+files (:func:`write_history_csv`, :func:`write_json`) are written atomically: a
+temporary file beside the target, renamed into place, so a crash never leaves a
+half-written file.
+
+A history of any length is streamed instead (:class:`RowLog`): the header when the
+first row comes, then rows appended in whole lines (one ``write`` per flush, at
+least every ``flush_interval_s``), so ``kill -9`` leaves every row up to the last
+flush and memory stays constant. :func:`read_history_csv` reads such a file
+(optionally some columns, every k-th row) and ignores a last line cut short;
+:class:`HistoryFile` is a lazily read, read-only mapping of one.
 """
 from __future__ import annotations
 
@@ -12,8 +20,10 @@ import json
 import math
 import os
 import tempfile
+import time
+from collections.abc import Mapping as _MappingABC
 from pathlib import Path
-from typing import Mapping
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,7 +49,7 @@ def write_history_csv(path: str | Path, columns: Mapping[str, np.ndarray]) -> Pa
             w = csv.writer(fh)
             w.writerow(names)
             for row in zip(*arrays):
-                w.writerow([repr(float(v)) if math.isfinite(v) else "nan" for v in row])
+                w.writerow([_cell(v) for v in row])
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -47,15 +57,229 @@ def write_history_csv(path: str | Path, columns: Mapping[str, np.ndarray]) -> Pa
     return path
 
 
-def read_history_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a CSV written by :func:`write_history_csv` back into named arrays."""
+def _cell(v) -> str:
+    v = float(v)
+    return repr(v) if math.isfinite(v) else "nan"
+
+
+def read_header(path: str | Path) -> list[str]:
+    """The column names of a history CSV (its first line)."""
     with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
+        header = next(csv.reader(fh), None)
+    if not header:
         raise ValueError(f"{path}: empty history file")
-    names, body = rows[0], rows[1:]
-    data = np.array([[float(v) for v in r] for r in body], dtype=float).reshape(len(body), len(names))
-    return {n: data[:, i] for i, n in enumerate(names)}
+    return header
+
+
+def read_history_csv(path: str | Path, columns: Iterable[str] | None = None,
+                     every: int = 1) -> dict[str, np.ndarray]:
+    """Read a history CSV (:func:`write_history_csv`, :class:`RowLog`) back into named arrays.
+
+    Streams the file: only ``columns`` (default all) of every ``every``-th row are kept. A last
+    line without its newline or with too few cells (a stream cut by a crash) is ignored; any
+    other malformed line is a ``ValueError`` naming file and line.
+    """
+    every = max(1, int(every))
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        names = next(reader, None)
+        if not names:
+            raise ValueError(f"{path}: empty history file")
+        want = list(names) if columns is None else [c for c in columns if c in names]
+        idx = [names.index(c) for c in want]
+        chunks: list[np.ndarray] = []
+        buf: list[list[float]] = []
+        pending = None                       # (line number, cells) of the line before the current one
+        k = 0
+        for cells in reader:
+            if pending is not None:
+                buf.append(_parse(path, pending, names, idx))
+                if len(buf) >= 8192:
+                    chunks.append(np.array(buf, dtype=float).reshape(len(buf), len(idx)))
+                    buf = []
+                pending = None
+            if k % every == 0:
+                pending = (reader.line_num, cells)
+            k += 1
+        if pending is not None:
+            fh.seek(0, os.SEEK_END)
+            complete = fh.tell() > 0 and _ends_with_newline(path)
+            if complete and len(pending[1]) == len(names):
+                buf.append(_parse(path, pending, names, idx))
+        if buf:
+            chunks.append(np.array(buf, dtype=float).reshape(len(buf), len(idx)))
+    data = np.concatenate(chunks) if chunks else np.zeros((0, len(idx)))
+    return {n: data[:, i].copy() for i, n in enumerate(want)}
+
+
+def _ends_with_newline(path) -> bool:
+    with open(path, "rb") as fh:
+        fh.seek(-1, os.SEEK_END)
+        return fh.read(1) == b"\n"
+
+
+def _parse(path, pending, names, idx) -> list[float]:
+    line, cells = pending
+    if len(cells) != len(names):
+        raise ValueError(f"{path}:{line}: {len(cells)} cells, the header has {len(names)} columns")
+    try:
+        return [float(cells[i]) for i in idx]
+    except ValueError as exc:
+        raise ValueError(f"{path}:{line}: {exc}") from None
+
+
+class RowLog:
+    """The rows of a history with fixed columns ``names``, in memory or streamed to ``path``.
+
+    ``path=None``: rows are kept in a compact float array (grown by doubling) and
+    :meth:`history` returns the arrays. With a ``path``: the file is created with the header
+    when the first row comes; rows are buffered as text and written in whole lines, flushed when
+    ``flush_interval_s`` (wall) has passed since the last flush (checked per row) and by
+    :meth:`flush` (call it at least once a second from a timer when rows may stop coming);
+    :meth:`history` returns a :class:`HistoryFile`. Memory is constant: one flush worth of lines.
+
+    ``track`` names columns whose running maximum and mean square are kept (``summary()``:
+    metrics of the rows so far without reading the file back).
+    """
+
+    def __init__(self, names: Sequence[str], path: str | Path | None = None, flush_interval_s: float = 0.5,
+                 track: Iterable[str] = ()):
+        self.names = list(names)
+        self.path = Path(path) if path is not None else None
+        self.flush_interval_s = float(flush_interval_s)
+        self.rows = 0
+        self.last: dict[str, float] = {}
+        self._fd: int | None = None
+        self._lines: list[str] = []
+        self._last_flush = time.monotonic()
+        self._mem: np.ndarray | None = None
+        self._track = {n: self.names.index(n) for n in track if n in self.names}
+        self._max = {n: -math.inf for n in self._track}
+        self._sumsq = {n: 0.0 for n in self._track}
+        self._finite = {n: 0 for n in self._track}
+        self.closed = False
+
+    def append_mapping(self, row: Mapping[str, float]) -> None:
+        """Append ``row`` (missing columns NaN)."""
+        self.append([row.get(n, math.nan) for n in self.names])
+
+    def append(self, values: Sequence[float]) -> None:
+        """Append one row of ``len(names)`` values."""
+        if self.closed:
+            raise ValueError("RowLog: append after close")
+        if len(values) != len(self.names):
+            raise ValueError(f"RowLog: {len(values)} values for {len(self.names)} columns")
+        vals = [float(v) for v in values]
+        for n, i in self._track.items():
+            v = vals[i]
+            if math.isfinite(v):
+                self._finite[n] += 1
+                self._sumsq[n] += v * v
+                if v > self._max[n]:
+                    self._max[n] = v
+        self.last = dict(zip(self.names, vals))
+        self.rows += 1
+        if self.path is None:
+            self._append_memory(vals)
+            return
+        self._lines.append(",".join(_cell(v) for v in vals))
+        if time.monotonic() - self._last_flush >= self.flush_interval_s or len(self._lines) >= 4096:
+            self.flush()
+
+    def _append_memory(self, vals: list[float]) -> None:
+        n = self.rows - 1
+        if self._mem is None:
+            self._mem = np.full((1024, len(self.names)), np.nan)
+        elif n >= len(self._mem):
+            grown = np.full((2 * len(self._mem), len(self.names)), np.nan)
+            grown[:n] = self._mem[:n]
+            self._mem = grown
+        self._mem[n] = vals
+
+    def flush(self) -> None:
+        """Write the buffered rows to the file in whole lines (a no-op in memory)."""
+        self._last_flush = time.monotonic()
+        if self.path is None or (not self._lines and self._fd is not None):
+            return
+        if self._fd is None:
+            if not self._lines:
+                return
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._lines.insert(0, ",".join(self.names))
+        data = ("\n".join(self._lines) + "\n").encode()
+        self._lines = []
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view):]
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if self.closed:
+            return
+        self.flush()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        self.closed = True
+
+    def summary(self) -> dict[str, float]:
+        """``rows``, ``t_s`` of the last row and, per tracked column, ``max_<name>`` and ``rms_<name>``."""
+        out: dict[str, float] = {"rows": self.rows, "t_s": self.last.get("t_s", math.nan)}
+        for n in self._track:
+            out[f"max_{n}"] = self._max[n] if self._finite[n] else math.nan
+            out[f"rms_{n}"] = math.sqrt(self._sumsq[n] / self._finite[n]) if self._finite[n] else math.nan
+        return out
+
+    def history(self, keep: Iterable[str] | None = None):
+        """The rows as a history mapping (``{}`` before the first row): arrays in memory, or a
+        :class:`HistoryFile` of the streamed file. ``keep``: in memory, only these columns."""
+        if self.rows == 0:
+            return {}
+        if self.path is not None:
+            self.flush()
+            return HistoryFile(self.path)
+        names = self.names if keep is None else [n for n in self.names if n in set(keep)]
+        return {n: self._mem[:self.rows, self.names.index(n)].copy() for n in names}
+
+
+class HistoryFile(_MappingABC):
+    """A history CSV as a read-only ``name -> array`` mapping, read from disk on first use.
+
+    The first column asked for is read together with ``preload`` (by default every column)
+    in one pass; further columns one pass each. ``rows`` reads only ``t_s``'s count.
+    """
+
+    def __init__(self, path: str | Path, preload: Iterable[str] | None = None):
+        self.path = Path(path)
+        self.names = read_header(self.path)
+        self.preload = None if preload is None else list(preload)
+        self._cache: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._cache:
+            if name not in self.names:
+                raise KeyError(name)
+            want = self.names if self.preload is None else list(dict.fromkeys([name, *self.preload]))
+            want = [c for c in want if c not in self._cache]
+            self._cache.update(read_history_csv(self.path, want))
+        return self._cache[name]
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def decimated(self, max_rows: int = 20000, columns: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+        """Every k-th row (k so that at most ``max_rows`` remain) of ``columns`` (default all): for plots."""
+        n = len(self["t_s"]) if "t_s" in self._cache else _count_rows(self.path)
+        return read_history_csv(self.path, columns, every=max(1, -(-n // max(1, max_rows))))
+
+
+def _count_rows(path) -> int:
+    with open(path, "rb") as fh:
+        return max(0, sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b"")) - 1)
 
 
 def _json_default(o):

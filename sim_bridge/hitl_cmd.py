@@ -126,8 +126,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
 
     from companion.mavlink.clocks import VehicleClock
     from companion.mavlink.flight import Flight, FlightConfig
-    from companion.mavlink.flight_report import flight_metrics, write_flight_logs
-    from companion.mavlink.tasks import ErrorCounts
+    from companion.mavlink.flight_report import flight_metrics, report_progress, write_flight_logs
+    from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
     from companion.mavlink.transport import open_link
     from companion.schedule import Schedule
@@ -213,6 +213,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           label=f"hitl {scenario.name}",
+                          # history.csv streamed as it is recorded (constant memory, survives a kill)
+                          history_path=(out_dir / "history.csv") if out_dir is not None else None,
                           start_gate=None if is_schedule else
                           (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
@@ -220,7 +222,12 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     wall0 = time.perf_counter()
     try:
         flight = Flight(vlink, schedule, config, VehicleClock(vlink))
-        result = await flight.run()
+        progress = (asyncio.create_task(report_progress(flight, out_dir, extra_metrics={"scenario": scenario.name}),
+                                        name="progress") if out_dir is not None else None)
+        try:
+            result = await flight.run()
+        finally:
+            await cancel_and_reap(progress)
     finally:
         await vlink.stop()
         stop_driver.set()

@@ -107,6 +107,11 @@ class FlightConfig:
     #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
     #: first tick with telemetry newer than the OFFBOARD confirmation.
     start_gate: Any = None
+    #: Stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``: whole lines,
+    #: flushed at least every ``history_flush_s``), so a flight of any length keeps constant memory and
+    #: a killed process leaves its rows; None: the history is kept in memory.
+    history_path: Any = None
+    history_flush_s: float = 0.5
 
     def __post_init__(self):
         if self.output not in OUTPUTS:
@@ -231,7 +236,12 @@ class Flight:
         self._sched_out = None
         self._ctrl_out: ControlOutput | None = None
         self._ctrl_ref = None
-        self._rows: list[dict[str, float]] = []
+        from companion.flightlog import RowLog
+        no_ctrl = set() if self.controller is not None else {*hs.CONTROL_COLUMNS, "ref_swing_angle_deg",
+                                                                "thrust_normalized"}
+        self.history_log = RowLog([c for c in hs.FLIGHT_COLUMNS if c not in no_ctrl], config.history_path,
+                                  flush_interval_s=config.history_flush_s,
+                                  track=("swing_angle_deg", "xy_error_m"))
         # tasks
         self._sequence_task: asyncio.Task | None = None
         self._canceller: asyncio.Task | None = None
@@ -319,6 +329,7 @@ class Flight:
                 loop.remove_signal_handler(signal.SIGINT)
         self.phase = "done" if code == EXIT_OK else self.phase
         self.log(f"flight {'done' if code == EXIT_OK else 'ended'}: {reason}")
+        self.history_log.close()
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0)
@@ -621,16 +632,13 @@ class Flight:
             row.update(zip(hs.CONTROL_COLUMNS, hs.control_values(out)))
             row["ref_swing_angle_deg"] = out.diagnostics.get("ref_swing_angle_deg", math.nan)
             row["thrust_normalized"] = out.thrust_normalized
-        self._rows.append(row)
+        self.history_log.append_mapping(row)
 
-    def history(self) -> dict[str, np.ndarray]:
+    def history(self):
         """The flight's history as named columns (``history_schema.FLIGHT_COLUMNS``; the controller's
-        columns only when a controller ran on the companion)."""
-        if not self._rows:
-            return {}
-        present = set().union(*self._rows)
-        return {n: np.array([float(r.get(n, math.nan)) for r in self._rows])
-                for n in hs.FLIGHT_COLUMNS if n in present}
+        columns only when a controller ran on the companion): arrays, or with
+        ``FlightConfig.history_path`` a ``companion.flightlog.HistoryFile`` read from the stream."""
+        return self.history_log.history()
 
     def _link_summary(self) -> dict[str, Any]:
         vl = self.vlink
@@ -658,7 +666,7 @@ class Flight:
 
     def status_line(self) -> str:
         """Phase, maneuver k of n, swing angle, XY error, link quality, errors survived (if any)."""
-        r = self._rows[-1] if self._rows else {}
+        r = self.history_log.last
         so = self._sched_out
         k = so.maneuver_index if so is not None else 0
         n = so.n_maneuvers if so is not None else (self.scheduler.n_maneuvers if self.scheduler else 0)

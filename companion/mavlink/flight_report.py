@@ -3,10 +3,20 @@
 The metrics are ``companion.metrics.compute_metrics`` of the flown part (the keys of
 ``slungload sim``) plus exit code, control-loop jitter, link and command statistics and
 the errors survived by kind (``errors_*``, ``link_errors_*``).
+
+During a flight whose history is streamed (``FlightConfig.history_path``),
+:func:`report_progress` flushes the history and replaces metrics.json (atomically)
+every ``period_s`` with the metrics so far (``in_progress: true``: rows, time, maximum
+swing and XY error, RMS XY error, jitter, link and command statistics), so a killed
+process leaves a readable history up to the last second and a metrics.json. At the
+end :func:`write_flight_logs` computes the metrics from the file (the columns they
+need, one pass) and draws the figures from it decimated; nothing is held in memory.
 """
 from __future__ import annotations
 
+import asyncio
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,12 +26,22 @@ from companion.params import VehicleParams
 
 _CONTROLLER_LABELS = ("A", "B", "C", "D", "E")
 
+#: the history columns the metrics read (``compute_metrics`` and the flight's own keys)
+METRIC_COLUMNS = ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m", "ref_x_m", "ref_y_m", "xy_error_m",
+                  "f_oscil_0_N", "f_oscil_1_N", "f_oscil_2_N", "saturated", "quad_qw", "quad_qx", "quad_qy",
+                  "quad_qz", "swing_angle_est_deg", "camera_ok")
+#: rows a figure is drawn from at most (a longer history is decimated)
+PLOT_MAX_ROWS = 20000
+
 
 def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
                    maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Any]:
     """Metrics of ``result`` (a ``companion.mavlink.flight.FlightResult``)."""
+    from companion.flightlog import HistoryFile
     from companion.metrics import compute_metrics
     hist = result.history
+    if isinstance(hist, HistoryFile):
+        hist.preload = list(METRIC_COLUMNS)     # one pass over the file for every column the metrics use
     controller = str(result.counters.get("controller", ""))
     m: dict[str, Any] = {}
     if hist and len(hist.get("t_s", ())) > 1:
@@ -33,6 +53,7 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
+    m["in_progress"] = False
     m["exit_code"] = result.exit_code
     m["exit_reason"] = result.reason
     m["final_mode"] = result.final_mode
@@ -46,12 +67,15 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
                       extra_metrics: dict | None = None, scenario: str = "flight",
                       maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Path]:
     """history.csv, metrics.json and (``plots``) the figures of ``companion.plots.plot_flight`` in ``log_dir``."""
-    from companion.flightlog import write_history_csv, write_json
+    from companion.flightlog import HistoryFile, write_history_csv, write_json
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     hist = result.history
-    if hist:
+    streamed = isinstance(hist, HistoryFile)
+    if streamed and hist.path.resolve() == (log_dir / "history.csv").resolve():
+        paths["history"] = hist.path                 # already on disk, row by row
+    elif hist:
         paths["history"] = write_history_csv(log_dir / "history.csv", hist)
     metrics = flight_metrics(result, vehicle, scenario=scenario, maneuver_end_s=maneuver_end_s,
                              duration_s=duration_s)
@@ -61,7 +85,7 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
         from companion.plots import plot_flight
         label = str(result.counters.get("controller", "C"))
         try:
-            paths.update(plot_flight(hist, log_dir, label=label if label in _CONTROLLER_LABELS else "PX4",
+            paths.update(plot_flight(hist.decimated(PLOT_MAX_ROWS) if streamed else hist, log_dir, label=label if label in _CONTROLLER_LABELS else "PX4",
                                      title=scenario))
         except Exception as exc:  # plotting must never lose a flight's log: reported and counted
             print(f"plots skipped: {exc}", file=sys.stderr)
@@ -69,3 +93,39 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
     paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
     result.metrics = metrics
     return paths
+
+
+def progress_metrics(flight) -> dict[str, Any]:
+    """The metrics of a flight still flying (``in_progress: true``), from the rows so far without
+    reading the history back: rows, time, max swing, max and RMS XY error, jitter, link, counters."""
+    summ = flight.history_log.summary()
+    m: dict[str, Any] = {"in_progress": True, "exit_code": None, "phase": flight.phase,
+                         "history_rows": summ["rows"], "sim_time_s": summ["t_s"],
+                         "max_swing_deg": summ.get("max_swing_angle_deg"),
+                         "max_xy_error_m": summ.get("max_xy_error_m"), "rms_xy_error_m": summ.get("rms_xy_error_m")}
+    m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in flight.loop.jitter().items()})
+    m.update({f"link_{k}": v for k, v in flight._link_summary().items()})
+    m.update(flight._counters())
+    return m
+
+
+async def report_progress(flight, log_dir: str | Path, period_s: float = 1.0, extra_metrics: dict | None = None,
+                          errors=None) -> None:
+    """Until cancelled: every ``period_s`` (wall) flush the flight's streamed history and replace
+    ``log_dir/metrics.json`` with :func:`progress_metrics` (atomic). A failed write is counted in
+    ``errors`` (an ``ErrorCounts``; default the flight's) and retried next period."""
+    from companion.flightlog import write_json
+    path = Path(log_dir) / "metrics.json"
+    errors = errors if errors is not None else flight.errors
+    t0 = time.monotonic()
+    while True:
+        await asyncio.sleep(period_s)
+        try:
+            flight.history_log.flush()
+            m = progress_metrics(flight)
+            m["wall_time_s"] = time.monotonic() - t0
+            if extra_metrics:
+                m.update(extra_metrics)
+            write_json(path, m)
+        except (OSError, ValueError, TypeError) as exc:     # the flight goes on; counted, reported at the end
+            errors.record("progress", exc)

@@ -84,7 +84,9 @@ async def _main(args: argparse.Namespace) -> int:
     import companion.metrics  # noqa: F401
     from companion.mavlink.clocks import RealtimeClock, VehicleClock
     from companion.mavlink.flight import Flight, FlightConfig
-    from companion.mavlink.flight_report import write_flight_logs
+    from companion.mavlink.flight_report import report_progress, write_flight_logs
+    from companion.mavlink.tasks import cancel_and_reap
+    import asyncio
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key
     from companion.params import VehicleParams
@@ -103,6 +105,7 @@ async def _main(args: argparse.Namespace) -> int:
         return 2
     log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
     log_dir.mkdir(parents=True, exist_ok=True)
+    config.history_path = log_dir / "history.csv"     # streamed as recorded (constant memory, survives a kill)
     try:
         link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
                                source_component=COMPANION_COMPONENT_ID, signing_key=key,
@@ -133,7 +136,11 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
               + (f", controller {args.controller}" if args.output != "setpoint" else "")
               + f", logging to {log_dir}", file=sys.stderr, flush=True)
-        result = await flight.run()
+        progress = asyncio.create_task(report_progress(flight, log_dir), name="progress")
+        try:
+            result = await flight.run()
+        finally:
+            await cancel_and_reap(progress)
     finally:
         await vlink.stop()
         link.close()

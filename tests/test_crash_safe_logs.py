@@ -1,0 +1,98 @@
+"""Issue 14 item 2: a flight's history is streamed to disk as it is recorded and metrics.json is
+replaced as the flight goes, so `kill -9` of a running `hitl` or `fly` leaves a readable history
+(whole rows, the schema's columns) and a metrics.json. Bounded waits, no timing assertions."""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from companion import history_schema as hs
+from companion.flightlog import read_history_csv
+
+ROWS = 150          # wait for this many rows (1.5 s of flight at 100 Hz) before the kill
+BOUND_S = 120.0     # generous bound on the wait (a loaded machine), not a timing assertion
+
+
+def _rows(path: Path) -> int:
+    try:
+        with open(path, "rb") as fh:
+            return max(0, fh.read().count(b"\n") - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def _wait_for_logs(log: Path, alive) -> None:
+    deadline = time.monotonic() + BOUND_S
+    while time.monotonic() < deadline and alive():
+        if _rows(log / "history.csv") >= ROWS and (log / "metrics.json").exists():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"no {ROWS} history rows and metrics.json in {log} within {BOUND_S:g} s")
+
+
+def _check_left_behind(log: Path) -> None:
+    h = read_history_csv(log / "history.csv")
+    assert set(h) <= set(hs.FLIGHT_COLUMNS) and "t_s" in h and "swing_angle_deg" in h
+    assert len(h["t_s"]) >= ROWS
+    assert np.all(np.diff(h["t_s"]) > 0) and np.all(np.isfinite(h["quad_x_m"]))
+    # every line is whole: the file ends with a newline and every row has the header's cells
+    raw = (log / "history.csv").read_bytes()
+    assert raw.endswith(b"\n")
+    lines = raw.decode().splitlines()
+    assert {len(line.split(",")) for line in lines} == {len(lines[0].split(","))}
+    m = json.loads((log / "metrics.json").read_text())
+    assert m["in_progress"] is True and m["exit_code"] is None
+    assert m["history_rows"] >= 1 and m["max_swing_deg"] is not None
+
+
+def test_kill_9_of_running_hitl_leaves_history_and_metrics(tmp_path):
+    log = tmp_path / "hitl"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "hitl", "sim1", "--out", str(log),
+                             "--no-compare", "--no-plots", "--quiet"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for_logs(log, lambda: proc.poll() is None)
+        assert proc.poll() is None, "hitl ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=30) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    _check_left_behind(log)
+
+
+def test_kill_9_of_running_fly_leaves_history_and_metrics(tmp_path):
+    from test_fly import _free_udp_port, _start_fly, _vehicle
+
+    async def main():
+        port = _free_udp_port()
+        proc = await _start_fly(tmp_path, port)
+        vehicle = await _vehicle(port)
+        log = tmp_path / "log"
+        try:
+            deadline = time.monotonic() + BOUND_S
+            while time.monotonic() < deadline and proc.returncode is None:
+                if _rows(log / "history.csv") >= ROWS and (log / "metrics.json").exists():
+                    break
+                await asyncio.sleep(0.1)
+            assert proc.returncode is None, "fly ended before it could be killed"
+            proc.send_signal(signal.SIGKILL)
+            assert await asyncio.wait_for(proc.wait(), 30) == -signal.SIGKILL
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+            await vehicle.stop()
+        return log
+
+    _check_left_behind(asyncio.run(main()))
