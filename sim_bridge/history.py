@@ -103,6 +103,12 @@ class HistoryRecorder:
                     self._extra_column(name)[i] = v
         self._n += 1
 
+    def last_row(self) -> np.ndarray:
+        """The plant columns of the last recorded row (a view; ``plant_columns`` order)."""
+        if self._n == 0:
+            raise ValueError("last_row: nothing recorded")
+        return self._plant[self._n - 1]
+
     def columns(self) -> dict[str, np.ndarray]:
         """``name -> 1-D array`` of the recorded rows (copies), plant columns first."""
         if self._plant is None:

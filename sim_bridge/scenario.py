@@ -281,7 +281,7 @@ def _make_payload_source(scenario: Scenario, vehicle, noise):
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
-             payload_source: str | None = None) -> RunResult:
+             payload_source: str | None = None, history_path=None) -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -305,6 +305,9 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         Extra keyword arguments for ``make_controller``.
     payload_source : {"direct", "camera"}, optional
         Override the scenario's payload source.
+    history_path : path, optional
+        Also stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``,
+        ``history_schema.sim_columns``; flushed at least every 0.5 s), so a killed run leaves its rows.
 
     Returns
     -------
@@ -315,6 +318,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     """
     from companion.control.factory import make_controller
     from companion import history_schema as hs
+    from companion.flightlog import RowLog
     from companion.control.interface import Reference
     from companion.metrics import compute_metrics
     from sim_bridge.history import HistoryRecorder
@@ -370,6 +374,11 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
     extras = np.full((n_rows, len(cols)), np.nan)
     ex_row = np.full(len(cols), np.nan)
+    stream = RowLog(hs.sim_columns(plant.n_cables), history_path) if history_path is not None else None
+
+    def streamed():
+        if stream is not None:
+            stream.append(np.concatenate([rec.last_row(), ex_row]))
     n_rec = 0
     ctrl.reset(0.0, None, None)
     error = None
@@ -400,6 +409,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
             rec.record(t, plant)
             extras[n_rec] = ex_row
             n_rec += 1
+            streamed()
         if k == n_ticks:
             break
         try:
@@ -411,12 +421,15 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                     rec.record(t + (j + 1) * dt_sub, plant)
                     extras[n_rec] = ex_row
                     n_rec += 1
+                    streamed()
         except (RuntimeError, ValueError) as exc:
             error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
             break
         if progress is not None and (k + 1) / n_ticks >= next_progress:
             progress((k + 1) / n_ticks)
             next_progress += 0.05
+    if stream is not None:
+        stream.close()
     history = rec.columns()
     for c, name in enumerate(cols):
         history[name] = extras[:n_rec, c].copy()

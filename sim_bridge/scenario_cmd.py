@@ -38,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.flightlog import write_history_csv, write_json
+    from companion.flightlog import write_json
     from sim_bridge.scenario import Scenario, simulate
 
     try:
@@ -62,13 +62,13 @@ def run(args: argparse.Namespace) -> int:
         def progress(f, c=c):
             sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
             sys.stderr.flush()
+        d = out if len(controllers) == 1 else out / c
+        # history.csv streamed as it is recorded (a killed run leaves its rows)
         res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source)
+                       payload_source=args.payload_source, history_path=d / "history.csv")
         sys.stderr.write("\n")
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
-        d = out if len(controllers) == 1 else out / c
-        write_history_csv(d / "history.csv", res.history)
         write_json(d / "metrics.json", res.metrics)
         histories[c], all_metrics[c] = res.history, res.metrics
         m = res.metrics

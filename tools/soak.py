@@ -33,6 +33,8 @@ DESCRIPTION = __doc__
 
 #: vehicle time before the reference RSS sample [s] (imports, first allocations, caches warm)
 WARMUP_S = 10.0
+#: the columns of soak.csv
+SAMPLE_COLUMNS = ("wall_s", "vehicle_s", "rss_mb", "tick_wall_ms")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -98,7 +100,9 @@ def soak(vehicle_hours: float, out: str | Path, controller: str = "C", sample_s:
     log = out / "hitl"
     cmd = [sys.executable, "-m", "companion.cli", "hitl", str(scen), "--controller", controller,
            "--out", str(log), "--no-compare", "--no-plots", "--quiet"]
+    from companion.flightlog import RowLog
     samples: list[tuple[float, float, float, float]] = []      # wall_s, vehicle_s, rss_mb, tick_wall_ms
+    csv_log = RowLog(SAMPLE_COLUMNS, out / "soak.csv", flush_interval_s=0.0)   # streamed: a killed soak keeps it
     wall0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     last_report = wall0
@@ -113,6 +117,7 @@ def soak(vehicle_hours: float, out: str | Path, controller: str = "C", sample_s:
             if prev is not None and math.isfinite(veh) and math.isfinite(prev[1]) and veh > prev[1]:
                 tick_ms = (wall - prev[0]) / (veh - prev[1]) * 10.0        # wall ms per 10 ms of vehicle time
             samples.append((wall, veh, rss, tick_ms))
+            csv_log.append(samples[-1])
             prev = (wall, veh)
             if stream is not None and time.monotonic() - last_report >= 30.0:
                 last_report = time.monotonic()
@@ -120,6 +125,7 @@ def soak(vehicle_hours: float, out: str | Path, controller: str = "C", sample_s:
                       f"{tick_ms:5.2f} ms per tick", file=stream, flush=True)
         _, err = proc.communicate()
     finally:
+        csv_log.close()
         if proc.poll() is None:
             proc.kill()
             proc.wait()
@@ -157,11 +163,10 @@ def summarize(samples, duration_s: float) -> dict:
 
 
 def write_outputs(out: Path, samples, summary: dict, plot: bool) -> None:
-    from companion.flightlog import write_history_csv, write_json
+    """soak.json and soak.png (soak.csv is streamed during the run)."""
+    from companion.flightlog import write_json
     import numpy as np
     a = np.array(samples, dtype=float).reshape(-1, 4)
-    write_history_csv(out / "soak.csv", {"wall_s": a[:, 0], "vehicle_s": a[:, 1], "rss_mb": a[:, 2],
-                                         "tick_wall_ms": a[:, 3]})
     write_json(out / "soak.json", summary)
     if plot and len(a):
         import matplotlib
