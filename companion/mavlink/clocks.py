@@ -10,11 +10,12 @@
 
 Real-time ticks are deadline-scheduled: the loop sleeps (asyncio) until ``spin_s``
 before the deadline and then spins on ``time.monotonic`` until the deadline itself, so a
-wake-up the operating system delivers late by less than ``spin_s`` still lands on time
-(``slungload bench``: p99 |interval - period| at 100 and 250 Hz with the other core busy;
-figures in docs/companion.md). :func:`request_realtime_priority` additionally asks the
-kernel for a real-time (SCHED_FIFO) priority where that is permitted. The vehicle clock
-(lockstep) is unchanged: it waits for telemetry, never spins.
+wake-up delivered late by less than ``spin_s`` still lands on time. On a busy machine
+the delay that matters is the scheduler's: :func:`request_realtime_priority` asks the
+kernel for SCHED_FIFO where permitted (``fly --realtime-priority``), and the spin is on by
+default only then (``slungload bench``: p99 |interval - period| at 100 and 250 Hz with the
+other core busy; figures in docs/companion.md). The vehicle clock (lockstep) is
+unchanged: it waits for telemetry, never spins.
 """
 from __future__ import annotations
 
@@ -33,14 +34,19 @@ class RealtimeClock:
     second passes in 1/X wall seconds (the vehicle must run at the same speed).
     """
 
-    #: default spin before a deadline [s] (wall): covers the wake-up delay of a timer on a busy
-    #: machine (measured, docs/companion.md) at the cost of at most this much CPU per tick
+    #: spin before a deadline [s] (wall) under a real-time priority: covers asyncio's and the kernel's
+    #: timer wake-up delay (about 0.3 ms, measured: docs/companion.md) at the cost of at most this much
+    #: CPU per tick. Without a real-time priority the default is no spin: a process that is not even
+    #: scheduled gains nothing from spinning (measured), and it would cost the other processes CPU.
     SPIN_S = 0.002
 
     def __init__(self, speed: float = 1.0, spin_s: float | None = None):
         if not (speed > 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a positive number, got {speed!r}")
-        spin = self.SPIN_S if spin_s is None else float(spin_s)
+        if spin_s is None:
+            spin = self.SPIN_S if realtime_scheduled() else 0.0
+        else:
+            spin = float(spin_s)
         if not (0.0 <= spin < 1.0):
             raise ValueError(f"spin_s must be in [0, 1) s, got {spin_s!r}")
         self.speed = float(speed)
@@ -60,6 +66,17 @@ class RealtimeClock:
             await asyncio.sleep(0)                    # a late tick still lets the loop read its sockets
         while time.monotonic() < deadline:            # bounded by spin_s (plus an early wake-up)
             pass
+
+
+def realtime_scheduled() -> bool:
+    """This process runs under a real-time policy (SCHED_FIFO or SCHED_RR)."""
+    getter = getattr(os, "sched_getscheduler", None)
+    if getter is None:
+        return False
+    try:
+        return getter(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except OSError:
+        return False
 
 
 def request_realtime_priority(priority: int = 10) -> str:
@@ -166,12 +183,14 @@ class WakeupHistogram:
         """``q``-th percentile (bin centre, within ``bin_s``; the exact min/max at 0/100)."""
         if self.n == 0:
             return math.nan
-        if values is None:
-            values, counts = self.centres(), self.counts
+        if values is None:                    # the bins themselves: already in order
             if q <= 0:
                 return self.min
             if q >= 100:
                 return self.max
+            cum = np.cumsum(self.counts)
+            k = int(np.searchsorted(cum, q / 100.0 * cum[-1], side="left"))
+            return float(self.lo_s + (k + 0.5) * self.bin_s)
         order = np.argsort(values, kind="stable")
         cum = np.cumsum(counts[order])
         k = int(np.searchsorted(cum, q / 100.0 * cum[-1], side="left"))

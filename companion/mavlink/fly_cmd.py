@@ -126,11 +126,11 @@ async def _main(args: argparse.Namespace) -> int:
             return 2
         payload_link.add_listener(vlink.camera_message)
     vlink.start()
-    clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
-    if args.realtime_priority > 0:
+    if args.realtime_priority > 0:      # before the clock: under a real-time priority it spins to each deadline
         from companion.mavlink.clocks import request_realtime_priority
         print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
               file=sys.stderr, flush=True)
+    clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
     try:
         flight = Flight(vlink, schedule, config, clock)
         print(f"slungload fly: {args.schedule} on {args.connect}, output {args.output}"
