@@ -75,11 +75,13 @@ def read_history_csv(path: str | Path, columns: Iterable[str] | None = None,
                      every: int = 1) -> dict[str, np.ndarray]:
     """Read a history CSV (:func:`write_history_csv`, :class:`RowLog`) back into named arrays.
 
-    Streams the file: only ``columns`` (default all) of every ``every``-th row are kept. A last
-    line without its newline or with too few cells (a stream cut by a crash) is ignored; any
-    other malformed line is a ``ValueError`` naming file and line.
+    Streams the file into one preallocated array: only ``columns`` (default all) of every
+    ``every``-th row are kept, so memory is the kept numbers (8 bytes each) and no more. A last
+    line without its newline (a stream cut by a crash) is ignored; a malformed line is a
+    ``ValueError`` naming file and line.
     """
     every = max(1, int(every))
+    n_lines = _count_rows(path)              # whole data lines (each ends with a newline)
     with open(path, newline="") as fh:
         reader = csv.reader(fh)
         names = next(reader, None)
@@ -87,45 +89,22 @@ def read_history_csv(path: str | Path, columns: Iterable[str] | None = None,
             raise ValueError(f"{path}: empty history file")
         want = list(names) if columns is None else [c for c in columns if c in names]
         idx = [names.index(c) for c in want]
-        chunks: list[np.ndarray] = []
-        buf: list[list[float]] = []
-        pending = None                       # (line number, cells) of the line before the current one
-        k = 0
-        for cells in reader:
-            if pending is not None:
-                buf.append(_parse(path, pending, names, idx))
-                if len(buf) >= 8192:
-                    chunks.append(np.array(buf, dtype=float).reshape(len(buf), len(idx)))
-                    buf = []
-                pending = None
-            if k % every == 0:
-                pending = (reader.line_num, cells)
-            k += 1
-        if pending is not None:
-            fh.seek(0, os.SEEK_END)
-            complete = fh.tell() > 0 and _ends_with_newline(path)
-            if complete and len(pending[1]) == len(names):
-                buf.append(_parse(path, pending, names, idx))
-        if buf:
-            chunks.append(np.array(buf, dtype=float).reshape(len(buf), len(idx)))
-    data = np.concatenate(chunks) if chunks else np.zeros((0, len(idx)))
-    return {n: data[:, i].copy() for i, n in enumerate(want)}
-
-
-def _ends_with_newline(path) -> bool:
-    with open(path, "rb") as fh:
-        fh.seek(-1, os.SEEK_END)
-        return fh.read(1) == b"\n"
-
-
-def _parse(path, pending, names, idx) -> list[float]:
-    line, cells = pending
-    if len(cells) != len(names):
-        raise ValueError(f"{path}:{line}: {len(cells)} cells, the header has {len(names)} columns")
-    try:
-        return [float(cells[i]) for i in idx]
-    except ValueError as exc:
-        raise ValueError(f"{path}:{line}: {exc}") from None
+        data = np.full((-(-n_lines // every), len(idx)), np.nan)
+        r = 0
+        for k, cells in enumerate(reader):
+            if k >= n_lines:
+                break                        # the last line, cut short
+            if k % every:
+                continue
+            if len(cells) != len(names):
+                raise ValueError(f"{path}:{reader.line_num}: {len(cells)} cells, the header has "
+                                 f"{len(names)} columns")
+            try:
+                data[r] = [float(cells[i]) for i in idx]
+            except ValueError as exc:
+                raise ValueError(f"{path}:{reader.line_num}: {exc}") from None
+            r += 1
+    return {n: data[:r, i] for i, n in enumerate(want)}
 
 
 class RowLog:

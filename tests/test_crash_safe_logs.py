@@ -96,3 +96,25 @@ def test_kill_9_of_running_fly_leaves_history_and_metrics(tmp_path):
         return log
 
     _check_left_behind(asyncio.run(main()))
+
+
+def test_rowlog_streamed_file_equals_memory_and_cut_last_line_is_ignored(tmp_path):
+    from companion.flightlog import HistoryFile, RowLog
+    rng = np.random.default_rng(7)
+    names = ["t_s", "swing_angle_deg", "xy_error_m"]
+    rows = np.column_stack([np.arange(500) * 0.01, rng.normal(0, 5, 500), np.abs(rng.normal(0, 1, 500))])
+    rows[10, 1] = np.nan
+    mem, disk = RowLog(names, track=names[1:]), RowLog(names, tmp_path / "h.csv", track=names[1:])
+    for r in rows:
+        mem.append(r)
+        disk.append(r)
+    assert mem.summary() == disk.summary()
+    assert disk.summary()["max_swing_angle_deg"] == np.nanmax(rows[:, 1])
+    disk.close()
+    with open(tmp_path / "h.csv", "a") as fh:
+        fh.write("5.0,1.2")                         # a row cut by a kill: no newline
+    h, m = HistoryFile(tmp_path / "h.csv"), mem.history()
+    for n in names:
+        assert np.array_equal(h[n], m[n], equal_nan=True)
+    d = h.decimated(max_rows=100, columns=["t_s"])
+    assert list(d) == ["t_s"] and len(d["t_s"]) == 100 and d["t_s"][1] == rows[5, 0]
