@@ -42,6 +42,12 @@ HITL_XY_VEL_MAX_M_S = 12.0
 #: Controllers the companion can fly (companion.control.factory.make_controller).
 CONTROLLERS = ("A", "B", "C", "D", "E")
 
+#: The companion's link watchdog in lockstep [s of wall-clock silence]. In lockstep the in-process
+#: vehicle's clock stops whenever this host stalls, so wall-clock silence measures the host's
+#: scheduling, not a lost vehicle: on a loaded machine the 0.5 s of a real flight ended hour-long
+#: soaks after 2.5 and 36 vehicle-minutes (exit 3, measured). A hung vehicle is still caught.
+LOCKSTEP_LINK_TIMEOUT_S = 5.0
+
 SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
 
@@ -211,6 +217,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     config = FlightConfig(vehicle=vehicle, output=output, controller=controller, rate_hz=rate,
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
+                          **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if speed is None else {}),
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           label=f"hitl {scenario.name}",
                           # history.csv streamed as it is recorded (constant memory, survives a kill)
