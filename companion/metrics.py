@@ -42,8 +42,10 @@ SWING_NOT_DECAYED_DEG = 10.0
 SWING_DECAY_RATIO = 0.8
 
 
-def _swing_not_decaying(t: np.ndarray, swing: np.ndarray) -> bool:
-    if len(t) < 2 or t[-1] - t[0] < 2.0 * SWING_WINDOW_S:
+def _swing_not_decaying(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0) -> bool:
+    """True when the swing after the maneuvers is still large and not decaying (both windows after
+    ``maneuver_end_s``: a run that ends mid-maneuver is not judged by this test)."""
+    if len(t) < 2 or t[-1] - max(t[0], maneuver_end_s) < 2.0 * SWING_WINDOW_S:
         return False
     last = swing[t >= t[-1] - SWING_WINDOW_S]
     before = swing[(t >= t[-1] - 2.0 * SWING_WINDOW_S) & (t < t[-1] - SWING_WINDOW_S)]
@@ -130,7 +132,7 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
         r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
         if np.any(~(r33 > 0.0)):
             stable = False
-    if finite and _swing_not_decaying(t, swing):
+    if finite and _swing_not_decaying(t, swing, maneuver_end_s or 0.0):
         stable = False
     if n:
         last_s = t >= t[-1] - 1.0

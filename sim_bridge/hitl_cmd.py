@@ -42,6 +42,12 @@ HITL_XY_VEL_MAX_M_S = 12.0
 #: Controllers the companion can fly (companion.control.factory.make_controller).
 CONTROLLERS = ("A", "B", "C", "D", "E")
 
+#: The companion's link watchdog in lockstep [s of wall-clock silence]. In lockstep the in-process
+#: vehicle's clock stops whenever this host stalls, so wall-clock silence measures the host's
+#: scheduling, not a lost vehicle: on a loaded machine the 0.5 s of a real flight ended hour-long
+#: soaks after 2.5 and 36 vehicle-minutes (exit 3, measured). A hung vehicle is still caught.
+LOCKSTEP_LINK_TIMEOUT_S = 5.0
+
 SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
 
@@ -152,8 +158,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     from companion.mavlink.clocks import VehicleClock
     from companion.mavlink.flight import Flight
     from companion.mavlink.flight_config import FlightConfig
-    from companion.mavlink.flight_report import flight_metrics, write_flight_logs
-    from companion.mavlink.tasks import ErrorCounts
+    from companion.mavlink.flight_report import flight_metrics, report_progress, write_flight_logs
+    from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
     from companion.mavlink.transport import open_link
     from companion.schedule import Schedule
@@ -265,11 +271,14 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     config = FlightConfig(vehicle=vehicle, output=output, controller=controller, rate_hz=rate,
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
+                          **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if speed is None else {}),
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           camera_frame_hook=cam_video.add if cam_video is not None else None,
                           label=f"hitl {scenario.name}", force=force, camera_source=frames, camera=camera,
                           camera_measurement=measurement, camera_estimator=estimator,
                           check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
+                          # history.csv streamed as it is recorded (constant memory, survives a kill)
+                          history_path=(out_dir / "history.csv") if out_dir is not None else None,
                           start_gate=None if is_schedule else
                           (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
@@ -277,7 +286,12 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     wall0 = time.perf_counter()
     try:
         flight = Flight(vlink, schedule, config, VehicleClock(vlink))
-        result = await flight.run()
+        progress = (asyncio.create_task(report_progress(flight, out_dir, extra_metrics={"scenario": scenario.name}),
+                                        name="progress") if out_dir is not None else None)
+        try:
+            result = await flight.run()
+        finally:
+            await cancel_and_reap(progress)
     finally:
         await vlink.stop()
         stop_driver.set()

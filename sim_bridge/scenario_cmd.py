@@ -50,7 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.flightlog import write_history_csv, write_json
+    from companion.flightlog import write_json
     from sim_bridge.scenario import Scenario, simulate
 
     try:
@@ -105,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
                                     (intr.width_px, intr.height_px))
             opts = {**image_options, "on_frame": lambda f, det: cam_video.add(f.image, det, f.t_s)}
         res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source, image_options=opts)
+                       payload_source=args.payload_source, image_options=opts,
+                       history_path=d / "history.csv")   # streamed as it is recorded (a killed run leaves its rows)
         if args.video:
             from companion.vision.video import write_scene_video
             veh = sc.vehicle()
@@ -116,7 +117,6 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write("\n")
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
-        write_history_csv(d / "history.csv", res.history)
         write_json(d / "metrics.json", res.metrics)
         histories[c], all_metrics[c] = res.history, res.metrics
         m = res.metrics

@@ -62,6 +62,11 @@ class FlightConfig:
     #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
     #: first tick with telemetry newer than the OFFBOARD confirmation.
     start_gate: Any = None
+    #: Stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``: whole lines,
+    #: flushed at least every ``history_flush_s``), so a flight of any length keeps constant memory and
+    #: a killed process leaves its rows; None: the history is kept in memory.
+    history_path: Any = None
+    history_flush_s: float = 0.5
     #: fly a schedule that fails the pre-flight check anyway (``--force``); replans are then not checked
     force: bool = False
     #: velocity the pre-flight check plans maneuver 1 from when it is due at t = 0 (a scenario's start) [m/s]

@@ -144,9 +144,9 @@ class FlightGuard:
         """Tracking error, swing, tilt, quadrotor and payload floors (exit 6; HOLD, or LAND if configured)."""
         from companion.mavlink.flight_config import FlightAbort
 
-        if self.monitor is None or not flight.rows:
+        r = flight.last_row                    # the previous tick's estimate and reference (10 ms old)
+        if self.monitor is None or r is None:
             return
-        r = flight.rows[-1]                    # the previous tick's estimate and reference (10 ms old)
         cam = r.get("camera_ok", 0.0) > 0.5
         pay = np.array([r.get("payload_est_x_m"), r.get("payload_est_y_m"), r.get("payload_est_z_m")], float)
         ref = np.array([r.get("ref_x_m"), r.get("ref_y_m"), r.get("ref_z_m")], float)

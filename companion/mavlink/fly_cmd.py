@@ -73,6 +73,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "vehicle's telemetry time (simulators running faster than real time)")
     p.add_argument("--force", action="store_true",
                    help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="PRIO",
+                   help="ask for SCHED_FIFO priority PRIO (1-99; needs CAP_SYS_NICE) for the control loop's "
+                        "timing on a busy computer (default 0: normal scheduling)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view from the log) "
@@ -105,8 +108,9 @@ async def _main(args: argparse.Namespace) -> int:
     from companion.mavlink.clocks import RealtimeClock, VehicleClock
     from companion.mavlink.flight import Flight
     from companion.mavlink.flight_config import FlightConfig
-    from companion.mavlink.flight_report import write_flight_logs
+    from companion.mavlink.flight_report import report_progress, write_flight_logs
     from companion.mavlink.flight_safety import summary_lines
+    from companion.mavlink.tasks import cancel_and_reap
     from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
     from companion.mavlink.transport import open_link, parse_signing_key
     from companion.params import VehicleParams
@@ -139,6 +143,7 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
     log_dir.mkdir(parents=True, exist_ok=True)
+    config.history_path = log_dir / "history.csv"     # streamed as recorded (constant memory, survives a kill)
     try:
         link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
                                source_component=COMPANION_COMPONENT_ID, signing_key=key,
@@ -159,6 +164,10 @@ async def _main(args: argparse.Namespace) -> int:
             return 2
         payload_link.add_listener(vlink.camera_message)
     vlink.start()
+    if args.realtime_priority > 0:      # before the clock: under a real-time priority it spins to each deadline
+        from companion.mavlink.clocks import request_realtime_priority
+        print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
+              file=sys.stderr, flush=True)
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
     cam_video = None
     if frames is not None:
@@ -178,7 +187,11 @@ async def _main(args: argparse.Namespace) -> int:
               + (f" [local {local[0]}:{local[1]}]" if local else "") + f", output {args.output}"
               + (f", controller {args.controller}" if args.output != "setpoint" else "")
               + f", logging to {log_dir}", file=sys.stderr, flush=True)
-        result = await flight.run()
+        progress = asyncio.create_task(report_progress(flight, log_dir), name="progress")
+        try:
+            result = await flight.run()
+        finally:
+            await cancel_and_reap(progress)
     finally:
         await vlink.stop()
         link.close()
