@@ -31,14 +31,21 @@ def make_controller(name: str, vehicle, *, model_scale: float = 0.9, rate_hz: fl
         Keyword arguments of that controller's constructor (``GeometricController``:
         ``swing_period_s``, ``pendulum_length_m``, ``attitude_rate_hz``; ``MPCController``:
         ``weights``, ``horizon``, ...). An option the controller does not take is a ``TypeError``.
+        A-C also take ``compiled`` (default True): build ``kernel_c.KernelGeometricController``,
+        whose single-rate step is one compiled call with the Python path's outputs
+        (tests/test_control_kernel_c.py, tests/test_fast_loop.py); False: the Python
+        ``GeometricController``.
     """
     key = str(name).strip().upper()
     if key in ("A", "B", "C"):
         from companion.control.gains import ControllerGains
-        from companion.control.geometric import GeometricController
+        from companion.control import geometric
+        cls = geometric.GeometricController
+        if options.pop("compiled", True):
+            from companion.control.kernel_c import KernelGeometricController as cls
         if gains is None or isinstance(gains, (str, bytes)) or hasattr(gains, "__fspath__"):
             gains = ControllerGains.from_toml(gains)
-        return GeometricController(vehicle, gains, variant=key, model_scale=model_scale,
+        return cls(vehicle, gains, variant=key, model_scale=model_scale,
                                    rate_hz=rate_hz, **options)
     if key in ("D", "E"):
         from companion.control.mpc import MPCController
