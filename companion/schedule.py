@@ -561,6 +561,11 @@ class ManeuverScheduler:
         return self.schedule.end_time_s
 
     @property
+    def maneuvers_planned(self) -> int:
+        """1-based index of the maneuver planned last (0: none yet; the reference holds ``r_start``)."""
+        return self._index
+
+    @property
     def start_position(self) -> np.ndarray | None:
         """``r_start`` recorded by :meth:`start` (NED, m), or None before it."""
         return None if self._r_start is None else self._r_start.copy()

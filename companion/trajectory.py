@@ -373,6 +373,28 @@ class ShapedTrajectory:
 
     __call__ = sample
 
+    def sample_rows(self, t) -> np.ndarray:
+        """:meth:`sample` at many scalar times, as one ``(N, 15)`` array (position, velocity,
+        acceleration, jerk, snap; 3 columns each), with the scalar path's arithmetic (the same
+        powers of ``u`` and one 6-by-15 product per time), so each row equals ``sample(t[i])``
+        bit for bit (tests/test_fast_loop.py). For loops that take a block of references at once.
+        """
+        ta = np.ascontiguousarray(t, dtype=float).ravel()
+        if not np.all(np.isfinite(ta)):
+            raise ValueError("t must be finite (no NaN/inf)")
+        k = np.searchsorted(self.breakpoints_s, ta, side="right")     # bisect_right of sample()
+        u = ta - self.piece_origins_s[k]
+        u2 = u * u
+        powers = np.empty((ta.size, 1, _NCOEF))
+        powers[:, 0, 0] = 1.0
+        powers[:, 0, 1] = u
+        powers[:, 0, 2] = u2
+        powers[:, 0, 3] = u2 * u
+        powers[:, 0, 4] = u2 * u2
+        powers[:, 0, 5] = u2 * u2 * u
+        return np.matmul(powers, self._table[k])[:, 0, :]
+
+
     def sample_unshaped(self, t) -> TrajectorySample:
         """The extended unshaped trajectory ``x_ex(t)`` and its derivatives, eqs. (2.30), (2.45)-(2.47).
 

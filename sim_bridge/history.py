@@ -17,10 +17,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from numba import njit
 
 from companion.flightlog import write_history_csv
 from companion.history_schema import BODIES, plant_columns
-from sim_bridge.plant import OM, QP, QQ, RP, RQ, VP, VQ, WP, WQ
+from sim_bridge.plant import OM, QP, QQ, RP, RQ, VP, VQ, WP, WQ, _diagnostics
 
 #: state-vector layout of each body in sim_bridge.plant: (position, velocity, quaternion, body rate) offsets
 _LAYOUT = {"quad": (RQ, VQ, QQ, WQ), "payload": (RP, VP, QP, WP)}
@@ -29,6 +30,24 @@ _STATE_COLS = np.concatenate([np.r_[r:r + 3, v:v + 3, q:q + 4, w:w + 3]
                               for r, v, q, w in (_LAYOUT[b] for b in BODIES)])
 #: rotor speeds in the state vector
 _MOTOR_COLS = np.r_[OM:OM + 4]
+
+
+@njit(cache=True)
+def fill_plant_row(t_s, x, p, u, n_cables, diag, row):
+    """The plant columns of one row (``history_schema.plant_columns`` order) from the plant's arrays:
+    time, ``x[_STATE_COLS]``, tensions, swing angle (``Plant.diagnostics``), rotor speeds, thrusts."""
+    row[0] = t_s
+    ns = _STATE_COLS.shape[0]
+    for i in range(ns):
+        row[1 + i] = x[_STATE_COLS[i]]
+    _diagnostics(x, p, u, diag)         # [swing, thrust x4, tensions (N), lengths (N)]
+    j = 1 + ns
+    for c in range(n_cables):
+        row[j + c] = diag[5 + c]
+    row[j + n_cables] = diag[0]
+    for i in range(4):
+        row[j + n_cables + 1 + i] = x[_MOTOR_COLS[i]]
+        row[j + n_cables + 5 + i] = diag[1 + i]
 
 
 class HistoryRecorder:
@@ -47,6 +66,7 @@ class HistoryRecorder:
         self._plant: np.ndarray | None = None
         self._extra: dict[str, np.ndarray] = {}
         self._n_cables = 0
+        self._diag: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self._n
@@ -75,22 +95,12 @@ class HistoryRecorder:
             self._n_cables = plant.n_cables
             self._plant_names = plant_columns(self._n_cables)
             self._plant = np.full((self._cap, len(self._plant_names)), np.nan)
+            self._diag = np.zeros(5 + 2 * self._n_cables)
         elif plant.n_cables != self._n_cables:
             raise ValueError("record: plant cable count changed during the history")
         if self._n == self._cap:
             self._grow()
-        row = self._plant[self._n]
-        row[0] = t_s
-        x = plant._x
-        ns = len(_STATE_COLS)
-        row[1:1 + ns] = x[_STATE_COLS]
-        d = plant.diagnostics()        # Plant.diagnostics: [swing, thrust x4, tensions (N), lengths (N)]
-        nc = self._n_cables
-        j = 1 + ns
-        row[j:j + nc] = d[5:5 + nc]
-        row[j + nc] = d[0]
-        row[j + nc + 1:j + nc + 5] = x[_MOTOR_COLS]
-        row[j + nc + 5:j + nc + 9] = d[1:5]
+        fill_plant_row(float(t_s), plant._x, plant._p, plant._u, self._n_cables, self._diag, self._plant[self._n])
         if extra:
             i = self._n
             for key, value in extra.items():
@@ -102,6 +112,26 @@ class HistoryRecorder:
                     name = key.format(i=j) if "{i}" in key else f"{key}_{j}"
                     self._extra_column(name)[i] = v
         self._n += 1
+
+    def record_rows(self, plant, rows: np.ndarray) -> None:
+        """Append plant rows already filled by :func:`fill_plant_row` (a compiled loop's block; no extras)."""
+        rows = np.asarray(rows, dtype=float)
+        if self._plant is None:
+            self._n_cables = plant.n_cables
+            self._plant_names = plant_columns(self._n_cables)
+            self._plant = np.full((self._cap, len(self._plant_names)), np.nan)
+            self._diag = np.zeros(5 + 2 * self._n_cables)
+        if rows.ndim != 2 or rows.shape[1] != self._plant.shape[1]:
+            raise ValueError(f"record_rows: expected rows of {self._plant.shape[1]} plant columns, got {rows.shape}")
+        while self._n + len(rows) > self._cap:
+            self._grow()
+        self._plant[self._n:self._n + len(rows)] = rows
+        self._n += len(rows)
+
+    @property
+    def n_plant_columns(self) -> int | None:
+        """Number of plant columns (None before the first row)."""
+        return None if self._plant is None else self._plant.shape[1]
 
     def columns(self) -> dict[str, np.ndarray]:
         """``name -> 1-D array`` of the recorded rows (copies), plant columns first."""

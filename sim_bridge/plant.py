@@ -1163,6 +1163,27 @@ class Plant:
         x[QP:QP + 4] /= np.linalg.norm(x[QP:QP + 4])
         self._x[:] = x
 
+    # -- compiled loops that step the plant themselves (sim_bridge.fast_loop) ------------
+    def compiled_arrays(self):
+        """``(x, p, u, work, h_max)``: what ``_rk4_advance`` advances in place, for a compiled loop that
+        steps the plant between controller ticks exactly as :meth:`step` would; None in the reference
+        mode or while an impulse is due (:meth:`step` splits the segment at it). End the loop with
+        :meth:`end_compiled_segment`."""
+        if not self._fast or self._impulse_pending:
+            return None
+        return self._x, self._p, self._u, self._work, self._h_max
+
+    def end_compiled_segment(self, time_s: float, rpm) -> None:
+        """After a compiled loop advanced the arrays of :meth:`compiled_arrays`: the plant's time [s] and
+        the last RPM commands, as :meth:`step` leaves them."""
+        self.time_s = float(time_s)
+        self._rpm[:] = rpm
+        self._cache = None
+
+    def raise_step_status(self, status: int, dt: Any) -> None:
+        """The exception :meth:`step` raises for a nonzero ``_rk4_advance`` status."""
+        self._raise(status, dt)
+
     # -- outputs ---------------------------------------------------------------
     @property
     def state(self) -> PlantState:

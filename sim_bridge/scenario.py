@@ -281,7 +281,7 @@ def _make_payload_source(scenario: Scenario, vehicle, noise):
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
-             payload_source: str | None = None) -> RunResult:
+             payload_source: str | None = None, compiled_loop: bool | None = None) -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -305,6 +305,10 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         Extra keyword arguments for ``make_controller``.
     payload_source : {"direct", "camera"}, optional
         Override the scenario's payload source.
+    compiled_loop : bool, optional
+        None (default): run the ticks in compiled blocks (``sim_bridge.fast_loop``, the same
+        numbers) when the run allows it (``fast_loop.eligible``), else the Python loop below;
+        False: the Python loop; True: the compiled loop or ``ValueError``.
 
     Returns
     -------
@@ -378,10 +382,18 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     n_rec = 0
     ctrl.reset(0.0, None, None)
     error = None
+    from sim_bridge import fast_loop
+    use_fast = compiled_loop is not False and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every)
+    if compiled_loop and not use_fast:
+        raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.fast_loop.eligible)")
+    if use_fast:
+        n_rec, error = fast_loop.run(plant=plant, ctrl=ctrl, sensor=sensor, scheduler=scheduler, r0=r0, rec=rec,
+                                     extras=extras, cols=cols, n_ticks=n_ticks, tick_rate=tick_rate, sub=sub,
+                                     rec_every=rec_every, dt_sub=dt_sub, progress=progress)
     next_progress = 0.05
     ref, sample, maneuvering = hold_ref, None, False
     out = None
-    for k in range(n_ticks + 1):
+    for k in range(0 if not use_fast else n_ticks + 1, n_ticks + 1):
         t = k / tick_rate
         state = plant.state
         meas = measure(t, state, out, sample)

@@ -165,6 +165,28 @@ class PayloadMeasurementNoise:
             return y0.copy()
         return y0 + frac * (self._sample(k0 + 1) - y0)
 
+    def noise_rows(self, times_s) -> np.ndarray:
+        """:meth:`noise` at many times as one ``(N, 6)`` array, with its arithmetic (same sample
+        index, same interpolation), so each row equals ``noise(times_s[i])`` bit for bit
+        (tests/test_fast_loop.py). Zeros when disabled.
+        """
+        t = np.ascontiguousarray(times_s, dtype=float).ravel()
+        if not np.all(np.isfinite(t)) or np.any(t < 0.0):
+            raise ValueError("times_s: expected finite times >= 0 [s]")
+        if not self.enabled or t.size == 0:
+            return np.zeros((t.size, 6))
+        kf = t * self.sample_rate_hz
+        k0 = (kf + 1e-9).astype(np.int64)              # int() of noise(): truncation, t >= 0
+        frac = kf - k0
+        first = int(k0.min())
+        table = self.samples(int(k0.max()) + 2 - first, start=first)
+        y0 = table[k0 - first]
+        y1 = table[k0 + 1 - first]
+        out = y0 + frac[:, None] * (y1 - y0)
+        exact = frac <= 1e-9
+        out[exact] = y0[exact]
+        return out
+
     def measure(self, t_s: float, state: Any) -> dict[str, np.ndarray]:
         """The controller's measurement dict (architecture.md) at time ``t_s``.
 

@@ -63,7 +63,8 @@ P_KPATH, P_KOSC, P_M, P_G = 18, 19, 20, 21
 P_KR, P_KW, P_KIA, P_C2, P_J = 22, 25, 28, 31, 34
 P_KT, P_KQ, P_A, P_W2MIN, P_W2MAX = 37, 38, 39, 40, 41
 P_USE_OSC, P_USE_PRED, P_DTN, P_ATT_RATE = 42, 43, 44, 45
-NP = 46
+P_HALF = 46       # 0.5 at run time: ``c ** p[P_HALF]`` calls libm pow as Python's ``c ** 0.5`` does
+NP = 47           # (a literal 0.5 lets LLVM emit sqrt, which differs from pow in the last bit)
 # -- layout of the state array ---------------------------------------------------------------------
 S_ACTIVE, S_EX, S_EY, S_VX, S_VY, S_AXP, S_AYP, S_TP, S_HAS_TP = 0, 1, 2, 3, 4, 5, 6, 7, 8
 S_EINT, S_EI = 9, 12                       # position and attitude integrals
@@ -259,7 +260,7 @@ def controller_step(t, r, v, q, w, rp, vp, rd, vd, ad, jd, sd, yaw, yaw_rate, ya
         return HOLD
     st[S_TPREV], st[S_HAS_TPREV] = t, 1.0
     for i in range(4):
-        rpm = cc[i] ** 0.5
+        rpm = cc[i] ** p[P_HALF]              # Allocator.allocate: c ** 0.5 (libm pow, see P_HALF)
         out[O_RPM + i] = rpm
         out[O_MT + i] = kt * rpm ** 2
     out[O_F] = f_ach
@@ -320,6 +321,7 @@ class KernelGeometricController(GeometricController):
         p[P_USE_OSC] = 1.0 if self.use_oscillation else 0.0
         p[P_USE_PRED] = 1.0 if self.use_prediction else 0.0
         p[P_DTN], p[P_ATT_RATE] = self.dt_nominal, self.attitude_rate_hz
+        p[P_HALF] = 0.5
         self._p = p
         self._st = np.zeros(NS)
         self._o = np.empty(NO)
