@@ -179,8 +179,9 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     k = 0
     seg = None                                   # (trajectory, maneuver) in force, None: hold
     next_progress = 0.05
+    block = BLOCK_TICKS if progress is None else max(1, min(BLOCK_TICKS, math.ceil(n_ticks / 20)))
     while k <= n_ticks:
-        k_end = min(n_ticks + 1, k + BLOCK_TICKS)
+        k_end = min(n_ticks + 1, k + block)
         ks = np.arange(k, k_end)
         ts = ks / tick_rate
         if scheduler is not None:
@@ -220,9 +221,10 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
                 error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
             break
         k = int(io[1])
-        if progress is not None and min(k, n_ticks) / n_ticks >= next_progress:
-            progress(min(k, n_ticks) / n_ticks)
-            while next_progress <= min(k, n_ticks) / n_ticks:
+        done = min(k, n_ticks) / n_ticks
+        if progress is not None and (done >= next_progress or k > n_ticks):
+            progress(done)
+            while next_progress <= done:
                 next_progress += 0.05
     else:
         plant.end_compiled_segment(time_s[0], co[K.O_RPM:K.O_RPM + 4])
