@@ -151,7 +151,8 @@ def _hover_attitude_mode(variant, cable_length_m, rate_hz, gains=None):
     veh = VEH.with_cable(0, unstretched_length_m=cable_length_m)
     plant = Plant(veh)
     plant.reset()
-    ctrl = make_controller(variant, veh, model_scale=0.9, rate_hz=rate_hz, gains=gains)
+    # the Python controller: its integrators are set below (the compiled kernel keeps them in one array)
+    ctrl = make_controller(variant, veh, model_scale=0.9, rate_hz=rate_hz, gains=gains, compiled=False)
     T = 1.0 / rate_hz
     x0 = plant.state_vector.copy()
     g = veh.gravity_m_s2

@@ -74,8 +74,8 @@ def test_long_run_crosses_blocks_and_reports_progress():
     sc = Scenario.from_dict({
         "name": "two", "duration_s": 3.0, "controller_rate_hz": 1000.0, "vehicle": {"gravity_m_s2": 9.8},
         "initial": {"quad_velocity_m_s": [1.0, 0.0, 0.0]}, "shaper": {"kind": "zv"},
-        "maneuver": [{"start_s": 0.3005, "duration_s": 1.5, "position_m": [1.0, 0.5, 0.0]},
-                     {"start_s": 1.9, "duration_s": 1.5, "position_m": [0.0, 1.0, -0.5],
+        "maneuver": [{"start_s": 0.3005, "duration_s": 2.2, "position_m": [1.0, 0.5, 0.0]},
+                     {"start_s": 1.9, "duration_s": 2.2, "position_m": [0.0, 1.0, -0.5],
                       "velocity_m_s": [0.5, 0.0, 0.0]}]})
     assert sc.duration_s * 1000.0 > fast_loop.BLOCK_TICKS
     seen = []

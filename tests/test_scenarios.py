@@ -186,7 +186,8 @@ def test_command_from_state_at_t_is_applied_over_the_next_period(monkeypatch):
     monkeypatch.setattr(geometric.GeometricController, "update", update)
     monkeypatch.setattr(plant_mod.Plant, "step", step)
     sc = Scenario.load("sim1").replace(duration_s=0.2)
-    simulate(sc, "C")
+    # the Python loop, whose calls can be watched; the compiled loop equals it bit for bit (test_fast_loop.py)
+    simulate(sc, "C", compiled_loop=False, controller_options={"compiled": False})
     assert len(seen) == 21
     assert max(abs(t - ts) for t, ts in seen) < 1e-12
     assert len(segs) == 40                       # 200 Hz history rows: two plant segments per tick
