@@ -299,6 +299,20 @@ def _flat_rates(ad, jd, sd, yaw, yaw_rate, yaw_acc, g):
     return True, om, omd
 
 
+_WARM = []
+
+
+def _warm(p) -> None:
+    """Load (or compile) :func:`controller_step` once per process, on scratch state, so the first
+    control tick of a flight does not wait for it (~1 s on a busy machine)."""
+    if _WARM:
+        return
+    z3, q = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    controller_step(0.0, z3, z3, q, z3, np.array([0.0, 0.0, 1.0]), z3, z3, z3, z3, z3, z3, 0.0, 0.0, 0.0, True,
+                    p.copy(), np.zeros(NS), np.empty(NO))
+    _WARM.append(True)
+
+
 class KernelGeometricController(GeometricController):
     """Controller A, B or C with the single-rate step compiled (module docstring); same arguments.
 
@@ -327,6 +341,7 @@ class KernelGeometricController(GeometricController):
         self._o = np.empty(NO)
         self._nan3 = np.full(3, np.nan)
         self._load_swing_model()
+        _warm(self._p)
 
     @property
     def compiled(self) -> bool:
@@ -361,7 +376,7 @@ class KernelGeometricController(GeometricController):
                     continue
                 return None
             try:
-                a = np.asarray(val, dtype=np.float64)
+                a = np.array(val, dtype=np.float64)     # writable, contiguous: the one compiled signature
             except (TypeError, ValueError):
                 return None
             if a.shape != (n,):
