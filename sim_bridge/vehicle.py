@@ -8,16 +8,23 @@ MAV_AUTOPILOT_PX4, and talks on one or more links at once (by default the two
 PX4 SITL links: offboard API on udp 14540 sent from 14580, ground station on
 udp 14550 sent from 18570).
 
-Start of a flight: airborne, armed, HOLD, at ``altitude_m`` above home (NED
-z = -altitude) with the payload hanging at rest (Algorithm 3 hover settling),
+Start of a flight (``VehicleConfig.start``): "ground" (default, like PX4
+SITL) at home on the ground, disarmed, the payload resting on the ground
+under the vehicle with the cable slack, LOCAL_POSITION origin at home; or
+"air": airborne, armed, HOLD, at ``altitude_m`` above home (NED z =
+-altitude) with the payload hanging at rest (Algorithm 3 hover settling),
 like the thesis's flights that begin from a manually reached hover (sec. 5.1).
+The plant has ground contact (the ground plane at home), so landing,
+take-off and falling are physics.
 
 Clock: ``speed`` times real time (default 1), or ``lockstep=True``, where the
 vehicle only advances when :meth:`SimVehicle.advance` is awaited (tests).
 
 Responsibilities are split: telemetry builders and per-link schedules in
 ``sim_bridge.telemetry``, the MAV_CMD table in ``sim_bridge.commands``, the
-battery in ``sim_bridge.battery``; this module runs the clock, the tick and
+mission and parameter services in ``sim_bridge.services`` (the mission protocol
+itself in ``sim_bridge.mission``), the battery in ``sim_bridge.battery``; this
+module runs the clock, the tick and
 the table of incoming message types, and announces mode/arming changes (one place,
 :meth:`SimVehicle._announce_changes`).
 
@@ -37,15 +44,18 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.geo import GeoReference
 from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
-    SEV_CRITICAL, SEV_WARNING, EmulatedAutopilot, Event, SetpointRejected,
+    SEV_CRITICAL, EmulatedAutopilot, Event, SetpointRejected,
     decode_actuator_target, decode_attitude_target, decode_position_target,
 )
 from sim_bridge.battery import Battery
 from sim_bridge.commands import CommandHandler
-from sim_bridge.params_px4 import ParamStore, decode_param_value
+from sim_bridge.mission import MissionEvent, MissionProtocol
+from sim_bridge.params_px4 import ParamStore
+from sim_bridge.services import MissionService, ParamService, ftp_nak
 from sim_bridge.telemetry import (  # noqa: F401  (re-exported: the vehicle's public names)
     BUILDERS, CAPABILITIES, DEFAULT_RATES_HZ, FLIGHT_SW_VERSION, PAYLOAD_POSITION_NAME, PAYLOAD_VELOCITY_NAME,
     LinkSchedule, boot_us, msg_name, statustext_chunks,
@@ -60,6 +70,7 @@ DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
+
 
 
 @dataclass(frozen=True)
@@ -107,6 +118,12 @@ class VehicleConfig:
         tlog of the first link.
     rates_hz : mapping or None
         Overrides of :data:`DEFAULT_RATES_HZ`.
+    start : {"ground", "air"}
+        "ground" (default, like PX4 SITL): at home on the ground, disarmed,
+        the payload resting on the ground under the vehicle, cable slack.
+        "air": airborne, armed, HOLD at ``altitude_m`` with the payload hanging at rest.
+    autopilot : {"px4", "thesis"}
+        The emulated autopilot's cascade: PX4's (default) or the thesis's Table 3.2 cascade.
     """
 
     links: tuple[str, ...] = (DEFAULT_OFFBOARD_URL, DEFAULT_GCS_URL)
@@ -131,8 +148,14 @@ class VehicleConfig:
     gains_path: str | None = None
     tlog_path: str | None = None
     rates_hz: Mapping[str, float] | None = None
+    start: str = "ground"
+    autopilot: str = "px4"
 
     def __post_init__(self):
+        if self.start not in ("ground", "air"):
+            raise ValueError(f"VehicleConfig.start must be 'ground' or 'air', got {self.start!r}")
+        if self.autopilot not in ("px4", "thesis"):
+            raise ValueError(f"VehicleConfig.autopilot must be 'px4' or 'thesis', got {self.autopilot!r}")
         if isinstance(self.links, str):
             object.__setattr__(self, "links", (self.links,))
         for name in ("altitude_m", "speed", "rate_hz"):
@@ -187,9 +210,16 @@ class SimVehicle:
         cfg = self.config
         self.params = ParamStore({"SLG_CAM_RATE": cfg.camera_rate_hz, "SLG_CAM_NOISE": cfg.camera_noise_std_tan,
                                   "SLG_CAM_DROP": cfg.camera_dropout_probability, **dict(cfg.params)})
-        self.plant = Plant(vehicle, cfg.plant_config)
+        from companion.geo import GeoReference
+        from sim_bridge.plant_config import PlantConfig
+        pcfg = cfg.plant_config if cfg.plant_config is not None else PlantConfig()
+        if pcfg.ground_z_m is None:     # the ground at home: the quadrotor's CoM is at z = 0 standing on it
+            pcfg = pcfg.replace(ground_z_m=pcfg.gear_height_m)
+        self.plant = Plant(vehicle, pcfg)
         gains = ControllerGains.from_toml(cfg.gains_path)
-        self.autopilot = EmulatedAutopilot(vehicle, self.params, gains, rate_hz=cfg.rate_hz)
+        self.autopilot = EmulatedAutopilot(vehicle, self.params, gains, rate_hz=cfg.rate_hz, cascade=cfg.autopilot,
+                                           home=GeoReference(*cfg.home), ground_z_m=pcfg.ground_z_m,
+                                           gear_height_m=pcfg.gear_height_m, gear_half_width_m=pcfg.gear_half_width_m)
         rates = dict(DEFAULT_RATES_HZ)
         rates.update(cfg.rates_hz or {})
         unknown = set(rates) - set(DEFAULT_RATES_HZ)
@@ -206,7 +236,8 @@ class SimVehicle:
         self._stopped: asyncio.Event | None = None
         self.counters = {"commands": 0, "commands_unsupported": 0, "ignored_other_target": 0,
                          "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0,
-                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0}
+                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0,
+                         "commands_denied_input": 0, "ftp_naks": 0}
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
         self.battery = Battery()
@@ -220,14 +251,27 @@ class SimVehicle:
         self._scenario_start: dict | None = None
         self.scenario_start_t_s: float | None = None
         self._announced = (self.autopilot.mode, self.autopilot.armed)   # last announced (mode, armed)
+        self.geo = GeoReference(*cfg.home)    # home: origin of LOCAL_POSITION_NED, PX4's map projection
         self.commands = CommandHandler(self)
+        self.missions = MissionProtocol(cfg.system_id, cfg.component_id)
+        self.mission_service = MissionService(self)
+        self.param_service = ParamService(self)
+        self.last_landing_target = None                 # last LANDING_TARGET sent (REQUEST_MESSAGE resends it)
         self._messages = self._message_table()
         self.reset()
 
     # --------------------------------------------------------------- lifecycle
     def reset(self) -> None:
-        """Start state: airborne, armed, HOLD at ``altitude_m``, payload at rest."""
+        """Start state: on the ground, disarmed (``start="ground"``), or airborne, armed, HOLD at ``altitude_m``."""
         cfg = self.config
+        if cfg.start == "ground":
+            self.plant.reset_on_ground()
+            self.autopilot.reset(0.0, self.plant.state, armed=False, landed=True)
+            self.time_s = 0.0
+            self.mode_history.append((self.time_s, self.autopilot.mode))
+            self._announced = (self.autopilot.mode, self.autopilot.armed)
+            self._v_prev = np.array(self.plant.state.quad_velocity)
+            return
         start = (0.0, 0.0, -float(cfg.altitude_m))
         # warm up the autopilot's integrators (its model mass is 0.9 of the truth, sec. 3.4.3)
         # by hovering before boot, so that the vehicle really holds its altitude from t = 0
@@ -409,11 +453,6 @@ class SimVehicle:
         t = self.time_s
         state = self.plant.state
         mode_before = ap.mode
-        if ap.takeoff_from_ground:
-            # no contact model: restart from a hover at the landing spot
-            ap.takeoff_from_ground = False
-            self.plant.reset(quad_position=np.array(state.quad_position))
-            state = self.plant.state
         try:
             rpm, events = ap.update(t, state)
         except Exception as exc:  # a controller bug must not stop the vehicle: hold the last command
@@ -424,28 +463,31 @@ class SimVehicle:
         if st is not None and not st["due"] and mode_before == "OFFBOARD":
             st["due"] = True              # OFFBOARD was accepted since the last tick
         restarted = False
-        if not ap.landed:
-            try:
-                self.plant.step(self.dt, rpm)
-                v_stepped = np.array(self.plant.state.quad_velocity)
-                restarted = self._apply_scenario_start(round(t + self.dt, 9))
-            except (RuntimeError, ValueError) as exc:
-                self.counters["plant_errors"] += 1
-                ap.landed, ap.armed = True, False
-                events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
+        v_stepped = None
+        self.plant.motors_stopped = not ap.armed      # disarmed: rotors off, physics goes on (it falls)
+        try:
+            self.plant.step(self.dt, rpm)
+            v_stepped = np.array(self.plant.state.quad_velocity)
+            restarted = self._apply_scenario_start(round(t + self.dt, 9))
+        except (RuntimeError, ValueError) as exc:
+            self.counters["plant_errors"] += 1
+            ap.landed, ap.armed = True, False
+            events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
         self.rpm_cmd = np.asarray(rpm, dtype=float)
         self.battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
         self.time_s = round(t + self.dt, 9)
         self.tick_count += 1
         new_state = self.plant.state
         v = np.asarray(new_state.quad_velocity)
-        if ap.landed:
-            self.accel_m_s2 = np.zeros(3)
-        else:   # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
-            self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
+        # a scenario start is a re-initialisation, not an acceleration: the IMU sees the step
+        self.accel_m_s2 = ((v_stepped if restarted else v) - self._v_prev) / self.dt
         self._v_prev = v.copy()
         for ev in events:
-            self.statustext(ev.severity, ev.text)
+            if isinstance(ev, MissionEvent):
+                self.mission_service.event(ev)
+            else:
+                self.statustext(ev.severity, ev.text)
+        self.mission_service.poll()
         self._announce_changes()
         if self._running:
             self._send_telemetry()
@@ -483,13 +525,16 @@ class SimVehicle:
                 True, lambda m, lk: self._setpoint(lambda: decode_actuator_target(m, self.vehicle))),
             "COMMAND_LONG": (True, self.commands.handle),
             "COMMAND_INT": (True, self.commands.handle),
-            "PARAM_REQUEST_LIST": (True, self._param_request_list),
-            "PARAM_REQUEST_READ": (True, self._param_request_read),
-            "PARAM_SET": (True, self._param_set),
+            "PARAM_REQUEST_LIST": (True, self.param_service.request_list),
+            "PARAM_REQUEST_READ": (True, self.param_service.request_read),
+            "PARAM_SET": (True, self.param_service.set),
             "TIMESYNC": (False, self._timesync),
             "PING": (False, self._ping),
-            "MISSION_REQUEST_LIST": (True, self._mission_request_list),
-            "MISSION_COUNT": (True, self._mission_count),
+            **{name: (False, self.mission_service.handle) for name in (   # MissionProtocol checks the target itself
+                "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+                "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL")},
+            "MISSION_SET_CURRENT": (True, self.mission_service.set_current_msg),
+            "FILE_TRANSFER_PROTOCOL": (False, self._ftp),
         }
 
     def _handle(self, msg, link: MavlinkLink) -> None:
@@ -519,47 +564,12 @@ class SimVehicle:
         if msg.target_system == 0 and msg.target_component == 0:   # a request: answer it
             link.send(link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
 
-    def _mission_request_list(self, msg, link: MavlinkLink) -> None:
-        # no mission storage: an empty list (ground stations ask at connect)
-        link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
-
-    def _mission_count(self, msg, link: MavlinkLink) -> None:
-        link.send(link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                              mavlink2.MAV_MISSION_UNSUPPORTED, msg.mission_type))
-
-    # -------------------------------------------------------------- parameters
-    def _param_request_list(self, msg, link: MavlinkLink) -> None:
-        for name in self.params.names:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-
-    def _param_request_read(self, msg, link: MavlinkLink) -> None:
-        name = self._param_name(msg.param_id, msg.param_index)
-        if name is not None:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
-
-    def _param_name(self, raw_id, index: int) -> str | None:
-        if index is not None and 0 <= index < len(self.params):
-            return self.params.names[index]
-        name = raw_id.decode("ascii", "replace") if isinstance(raw_id, (bytes, bytearray)) else str(raw_id)
-        name = name.rstrip("\x00")
-        return name if name in self.params.specs else None
-
-    def _param_set(self, msg, link: MavlinkLink) -> None:
-        name = self._param_name(msg.param_id, -1)
-        if name is None:
-            self.statustext(SEV_WARNING, f"Unknown parameter {msg.param_id!r}"[:50], link)
-            return
-        spec = self.params.specs[name]
-        try:
-            if msg.param_type not in (spec.type, 0):
-                raise ValueError(f"parameter {name}: wrong type {msg.param_type}")
-            self.params.set(name, decode_param_value(msg.param_value, spec.type))
-        except ValueError as exc:
-            self.statustext(SEV_WARNING, str(exc)[:50], link)
-        # PX4 answers a set (accepted or not) with the current value, on all links
-        fields = self.params.param_value_fields(name)
-        for ls in self._link_states:
-            ls.link.send(ls.link.mav.param_value_encode(*fields))
+    def _ftp(self, msg, link: MavlinkLink) -> None:
+        """MAVFTP is not offered: every request gets a NAK (UnknownCommand), so clients fall back at once."""
+        if msg.target_system in (0, self.config.system_id) and msg.target_component in (0, self.config.component_id):
+            self.counters["ftp_naks"] += 1
+            link.send(link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                             ftp_nak(msg.payload)))
 
     # --------------------------------------------------------------- telemetry
     def _link_state(self, link: MavlinkLink) -> LinkSchedule:
@@ -568,32 +578,28 @@ class SimVehicle:
                 return ls
         raise KeyError("unknown link")
 
+    def running_links(self) -> list[MavlinkLink]:
+        """The links to send on (none before start / after stop)."""
+        return [ls.link for ls in self._link_states] if self._running else []
+
+    def can_send(self, name: str | None) -> bool:
+        """True for every message the vehicle can send on request or as a stream."""
+        return name in BUILDERS or name == "LANDING_TARGET"
+
     def set_message_interval(self, link: MavlinkLink, msg_id: float, interval_us: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link``: -1 disables, 0 restores the default; returns MAV_RESULT."""
-        name = msg_name(msg_id)
-        if name not in self._rates or not math.isfinite(interval_us):
-            return mavlink2.MAV_RESULT_UNSUPPORTED if name not in self._rates else mavlink2.MAV_RESULT_DENIED
-        ls = self._link_state(link)
-        if interval_us == -1:
-            ls.interval_s[name] = None
-        elif interval_us == 0:
-            r = self._rates[name]
-            ls.interval_s[name] = 1.0 / r if r > 0 else None
-        elif interval_us > 0:
-            ls.interval_s[name] = max(interval_us * 1e-6, self.dt)
-            ls.next_due[name] = self.time_s
-        else:
-            return mavlink2.MAV_RESULT_DENIED
-        return mavlink2.MAV_RESULT_ACCEPTED
+        """MAV_CMD_SET_MESSAGE_INTERVAL on ``link`` (:meth:`telemetry.LinkSchedule.set_interval`); MAV_RESULT."""
+        return self._link_state(link).set_interval(msg_name(msg_id), interval_us, self.time_s, self.dt)
 
     def message_interval(self, link: MavlinkLink, name: str | None) -> float | None | bool:
-        """Current interval [s] of ``name`` on ``link``; None when off; False when the vehicle cannot send it."""
-        if name not in self._rates:
-            return False
-        return self._link_state(link).interval_s.get(name)
+        """MAV_CMD_GET_MESSAGE_INTERVAL on ``link`` (:meth:`telemetry.LinkSchedule.interval`)."""
+        return self._link_state(link).interval(name, 1.0 / float(self.params["SLG_CAM_RATE"]))
 
     def statustext(self, severity: int, text: str, link: MavlinkLink | None = None) -> None:
-        """Send STATUSTEXT (chunked at 50 characters) to ``link`` or all links; also kept in ``statustexts``."""
+        """Send STATUSTEXT to ``link`` or all links; also kept in ``statustexts``.
+
+        Longer than 50 characters: MAVLink 2 chunks with one non-zero ``id`` and ``chunk_seq`` 0, 1, ...
+        (``telemetry.statustext_chunks``: a text of exactly 50 k characters ends with an empty chunk).
+        """
         self.statustexts.append((self.time_s, severity, text))
         if not self._running:
             return
@@ -622,6 +628,10 @@ class SimVehicle:
 
     def send_message(self, link: MavlinkLink, name: str) -> None:
         """Build and send one telemetry message (``telemetry.BUILDERS``) on ``link``; errors are counted."""
+        if name == "LANDING_TARGET":
+            if self.last_landing_target is not None:
+                link.send(self.last_landing_target)
+            return
         build = BUILDERS.get(name)
         if build is None:
             return
@@ -647,10 +657,13 @@ class SimVehicle:
         if obs is None:
             return
         tx, ty = obs
+        m = None
         for ls in self._link_states:
             m = ls.link.mav.landing_target_encode(boot_us(self), 0, mavlink2.MAV_FRAME_BODY_FRD,
                                                   math.atan(tx), math.atan(ty), 0.0, 0.0, 0.0)
-            ls.link.send(m)
+            if ls.landing_target_due(self.time_s):
+                ls.link.send(m)
+        self.last_landing_target = m
 
     # ------------------------------------------------------------------ status
     def status_line(self) -> str:

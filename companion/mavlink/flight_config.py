@@ -11,11 +11,15 @@ from typing import Any
 
 import numpy as np
 
+from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
 
 OUTPUTS = ("setpoint", "attitude", "actuator")
 
-EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
+#: the codes of companion/exitcodes.py the sequence itself uses (the gates use ExitCode directly)
+EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = (
+    int(ExitCode.OK), int(ExitCode.FAILED), int(ExitCode.LINK_LOST), int(ExitCode.MODE_LOST),
+    int(ExitCode.INTERRUPTED))
 
 
 @dataclass
@@ -49,6 +53,12 @@ class FlightConfig:
     #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
     #: first tick with telemetry newer than the OFFBOARD confirmation.
     start_gate: Any = None
+    #: fly a schedule that fails the pre-flight check anyway (``--force``); replans are then not checked
+    force: bool = False
+    #: velocity the pre-flight check plans maneuver 1 from when it is due at t = 0 (a scenario's start) [m/s]
+    check_start_velocity_m_s: Any = None
+    #: how long to wait for the vehicle's PX4 parameters at connect [s] (wall clock)
+    param_timeout_s: float = 0.6
 
     def __post_init__(self):
         if self.output not in OUTPUTS:
@@ -75,6 +85,8 @@ class FlightResult:
     final_mode: str = "UNKNOWN"
     metrics: dict[str, Any] = field(default_factory=dict)
     wall_time_s: float | None = None     # wall-clock duration of Flight.run [s]
+    #: the safety gates' record (``FlightGuard.metrics``: pre-flight report, replans, margins, ...)
+    safety: dict[str, Any] = field(default_factory=dict)
 
 
 class FlightAbort(Exception):
