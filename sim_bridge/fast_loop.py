@@ -167,9 +167,9 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     io = np.zeros(5, dtype=np.int64)
     diag = np.zeros(5 + 2 * n_cables)
     ex_row = np.full(len(cols), np.nan)
-    rows_cap = (BLOCK_TICKS // rec_every + 2) * sub
-    prow = np.full((rows_cap, rec.n_plant_columns or _plant_width(plant)), np.nan)
-    erow = np.full((rows_cap, len(cols)), np.nan)
+    rows_cap = (min(BLOCK_TICKS, n_ticks + 1) // rec_every + 2) * sub
+    prow = np.empty((rows_cap, rec.n_plant_columns or _plant_width(plant)))    # rows are written whole
+    erow = np.empty((rows_cap, len(cols)))
     # ticks where a maneuver comes due (the scheduler plans there, from the measured state)
     if scheduler is not None:
         starts = np.sort(np.array([m.start_s for m in scheduler.schedule.maneuvers], dtype=float))

@@ -53,17 +53,22 @@ def _one_core():
     return before
 
 
-def closed_loop_rtf(scenario, controller: str = "C", repeats: int = 5, **kw) -> tuple[float, float]:
-    """(best, median) real-time factor of ``simulate(scenario, controller, **kw)`` over ``repeats`` runs."""
+def closed_loop_rtf(scenario, controller: str = "C", repeats: int = 5, **kw) -> tuple[float, float, float]:
+    """(best, median, best per CPU second) real-time factor of ``simulate(scenario, controller, **kw)``
+    over ``repeats`` runs. The last divides by this process's CPU time instead of the wall time: on a
+    shared machine it approximates what an idle core gives (the wall-time figures count the time the
+    other processes hold the core)."""
     from sim_bridge.scenario import simulate
 
     simulate(scenario.replace(duration_s=0.1), controller, **kw)     # warm caches (numba, hover settling)
-    rtf = []
+    rtf, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = simulate(scenario, controller, **kw)
-        rtf.append(res.metrics["sim_time_s"] / (time.perf_counter() - t0))
-    return max(rtf), statistics.median(rtf)
+        t1, c1 = time.perf_counter(), time.process_time()
+        rtf.append(res.metrics["sim_time_s"] / (t1 - t0))
+        cpu.append(res.metrics["sim_time_s"] / max(c1 - c0, 1e-9))
+    return max(rtf), statistics.median(rtf), max(cpu)
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -85,17 +90,18 @@ def run(quick: bool = False) -> list[dict]:
         for label, kw in (("compiled tick loop (default)", {}),
                           ("Python loop + Python controller (before)",
                            {"compiled_loop": False, "controller_options": {"compiled": False}})):
-            best, med = closed_loop_rtf(sim2, "C", repeats, **kw)
+            best, med, cpu = closed_loop_rtf(sim2, "C", repeats, **kw)
             rows.append({"name": f"closed-loop sim2, C at 100 Hz, RK4 1 kHz, noise: {label}", "value": best,
                          "unit": "x real time",
-                         "note": f"best of {repeats}, median {med:.0f}x; one core; load average {load:.1f}; "
-                                 "goal >= 300x (stretch 800x)"})
+                         "note": f"best of {repeats}, median {med:.0f}x, per CPU second {cpu:.0f}x; one core; "
+                                 f"load average {load:.1f}; goal >= 300x (stretch 800x)"})
         sim1 = Scenario.load("sim1").replace(controller_rate_hz=1000.0)
         if quick:
             sim1 = sim1.replace(duration_s=3.0)
-        best, med = closed_loop_rtf(sim1, "C", repeats)
+        best, med, cpu = closed_loop_rtf(sim1, "C", repeats)
         rows.append({"name": "closed-loop sim1, C at 1000 Hz, RK4 1 kHz, noise (compiled loop)", "value": best,
-                     "unit": "x real time", "note": f"best of {repeats}, median {med:.0f}x; one core"})
+                     "unit": "x real time",
+                     "note": f"best of {repeats}, median {med:.0f}x, per CPU second {cpu:.0f}x; one core"})
     finally:
         if before is not None:
             os.sched_setaffinity(0, before)
