@@ -24,7 +24,11 @@ def _rss_mb():
     return psutil.Process().memory_info().rss / 2 ** 20
 
 
-def _throughput(n_workers: int, n_cases: int, duration_s: float) -> tuple[float, float, float]:
+def _cpu_s():
+    return time.process_time()
+
+
+def _throughput(n_workers: int, n_cases: int, duration_s: float) -> tuple[float, float, float, float]:
     from sim_bridge.sweep import Progress, ResultStore, execute, open_client
     from sim_bridge.sweep_spec import parse_spec
 
@@ -37,13 +41,16 @@ def _throughput(n_workers: int, n_cases: int, duration_s: float) -> tuple[float,
         with open_client(n_workers, dashboard_address=None, log=lambda s: None) as client:
             client.run(_warm)
             prog = Progress(total=len(cases))
+            cpu0 = client.run(_cpu_s)
             t0 = time.perf_counter()
             lost = execute(client, spec, cases, store, prog, lambda line, final: None)
             wall = time.perf_counter() - t0
+            cpu1 = client.run(_cpu_s)
             rss = max(client.run(_rss_mb).values())
         store.close()
     assert not lost and prog.counts["error"] == 0, prog.counts
-    return prog.sim_s / wall, wall, rss
+    cpu = sum(cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0)
+    return prog.sim_s / wall, wall, rss, prog.sim_s / max(cpu, 1e-9)
 
 
 def _in_process(n_cases: int, duration_s: float) -> float:
@@ -68,11 +75,12 @@ def run(quick: bool = False) -> list[dict]:
              "unit": "sim s / wall s", "note": f"{n_cases} cases of {dur:g} s; load average {load:.1f} at start"}]
     rates = {}
     for n in (1, 2):
-        rate, wall, rss = _throughput(n, n_cases, dur)
+        rate, wall, rss, per_cpu = _throughput(n, n_cases, dur)
         rates[n] = rate
         rows.append({"name": f"sweep throughput, {n} LocalCluster worker{'s' if n > 1 else ''} (sim1, C at 100 Hz)",
                      "value": rate, "unit": "sim s / wall s",
-                     "note": f"{n_cases} cases of {dur:g} s in {wall:.2f} s; max worker RSS {rss:.0f} MiB"})
+                     "note": f"{n_cases} cases of {dur:g} s in {wall:.2f} s; {per_cpu:.0f} sim s per worker CPU s; "
+                             f"max worker RSS {rss:.0f} MiB"})
     rows.append({"name": "sweep scaling, 2 workers vs 1", "value": rates[2] / rates[1], "unit": "x",
                  "note": "goal >= 1.8x on an idle 2-core machine"})
     return rows
