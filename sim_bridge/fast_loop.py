@@ -178,7 +178,7 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     error = None
     k = 0
     seg = None                                   # (trajectory, maneuver) in force, None: hold
-    next_progress = 0.05
+    next_progress, reported = 0.05, 0.0
     block = BLOCK_TICKS if progress is None else max(1, min(BLOCK_TICKS, math.ceil(n_ticks / 20)))
     while k <= n_ticks:
         k_end = min(n_ticks + 1, k + block)
@@ -222,8 +222,9 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
             break
         k = int(io[1])
         done = min(k, n_ticks) / n_ticks
-        if progress is not None and (done >= next_progress or k > n_ticks):
+        if progress is not None and done > reported and (done >= next_progress or k > n_ticks):
             progress(done)
+            reported = done
             while next_progress <= done:
                 next_progress += 0.05
     else:
