@@ -80,6 +80,9 @@ class LineFit:
     n: int
 
 
+_CHUNK = 1 << 16
+
+
 def fit_through_origin(x: np.ndarray, y: np.ndarray) -> LineFit:
     """Least squares ``y = k x`` with no intercept: ``k = sum(x y) / sum(x^2)``.
 
@@ -94,12 +97,47 @@ def fit_through_origin(x: np.ndarray, y: np.ndarray) -> LineFit:
     if x.size < 2 or sxx == 0.0:
         raise ValueError("zero-intercept fit needs at least two samples with x != 0")
     k = float(np.dot(x, y)) / sxx
-    res = y - k * x
-    ss_res = float(np.dot(res, res))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    ym = float(y.mean())
+    ss_res = ss_tot = 0.0
+    for a in range(0, x.size, _CHUNK):   # in chunks: no temporaries the size of a large stand file
+        res = y[a:a + _CHUNK] - k * x[a:a + _CHUNK]
+        dev = y[a:a + _CHUNK] - ym
+        ss_res += float(np.dot(res, res))
+        ss_tot += float(np.dot(dev, dev))
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
     se = math.sqrt(ss_res / (x.size - 1) / sxx)
     return LineFit(k, se, r2, math.sqrt(ss_res / x.size), int(x.size))
+
+
+#: Default lowest R^2 a fit must reach before its constants are written (``--min-r2``).
+#: Stand data that follow eqs. (5.11)-(5.13) give R^2 > 0.99 (thesis sec. 5.4); below 0.95
+#: the columns, units or the test itself are wrong.
+DEFAULT_MIN_R2 = 0.95
+#: Default fewest distinct operating points (``--min-operating-points``): a line through the
+#: origin needs several RPM levels to be told from noise; a quadratic (eq. 5.13) needs more
+#: than its three coefficients.
+DEFAULT_MIN_POINTS_PROPELLER = 3
+DEFAULT_MIN_POINTS_ESC = 4
+#: Width of an operating-point bin as a fraction of the largest RPM.
+OPERATING_POINT_BIN_FRACTION = 0.10
+
+
+def operating_points(rpm: np.ndarray, bin_fraction: float = OPERATING_POINT_BIN_FRACTION,
+                     min_share: float = 0.01) -> int:
+    """Number of distinct RPM operating points in a series.
+
+    RPM readings are binned in bins of ``bin_fraction`` times the largest reading;
+    a bin counts when it holds at least ``min_share`` of the samples (and at least
+    one). A constant speed with realistic noise (60 RPM at 5000 RPM) occupies at
+    most two bins; a step test over the range occupies about ten.
+    """
+    r = np.abs(np.asarray(rpm, dtype=float))
+    r = r[np.isfinite(r)]
+    if r.size == 0 or float(r.max()) <= 0.0:
+        return 0
+    key = np.floor(r / (bin_fraction * float(r.max()))).astype(np.int64)
+    _, counts = np.unique(key, return_counts=True)
+    return int(np.count_nonzero(counts >= max(1.0, min_share * r.size)))
 
 
 # ---------------------------------------------------------------------------
@@ -198,18 +236,20 @@ def fit_propeller(rpm: np.ndarray, thrust_N: np.ndarray, torque_Nm: np.ndarray,
     torque_Nm = np.asarray(torque_Nm, dtype=float)
     if not (rpm.shape == thrust_N.shape == torque_Nm.shape) or rpm.ndim != 1:
         raise ValueError("rpm, thrust_N and torque_Nm must be 1-D arrays of one length")
+    x_raw = rpm ** 2
+    ft_raw, fq_raw = fit_through_origin(x_raw, thrust_N), fit_through_origin(x_raw, torque_Nm)
+    del x_raw                      # large files: one data-sized temporary at a time
     r = savgol(rpm, frames.rpm, frames.rpm_passes, frames.order)
     f = savgol(thrust_N, frames.thrust, 1, frames.order)
     q = savgol(torque_Nm, frames.torque, 1, frames.order)
     x = r ** 2
     ft = fit_through_origin(x, f)
     fq = fit_through_origin(x, q)
+    del x
     if ft.slope <= 0:
         raise ValueError(f"thrust does not grow with RPM^2 (k_t = {ft.slope:.4g}); check the thrust sign/column")
     sign = 1 if fq.slope >= 0 else -1
-    x_raw = rpm ** 2
-    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, fit_through_origin(x_raw, thrust_N),
-                        fit_through_origin(x_raw, torque_Nm), frames, r, f, q)
+    return PropellerFit(ft.slope, abs(fq.slope), sign, ft, fq, ft_raw, fq_raw, frames, r, f, q)
 
 
 

@@ -30,14 +30,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--no-noise", action="store_true", help="exact payload measurements")
     p.add_argument("--seed", type=int, default=None, help="measurement-noise seed (default: the scenario's)")
-    p.add_argument("--payload-source", choices=("direct", "camera"), default=None,
-                   help="payload measurement: noisy direct (thesis sec. 3.4.3, default) or the camera of sec. 5.3")
+    p.add_argument("--payload-source", choices=("direct", "camera", "image"), default=None,
+                   help="payload measurement: noisy direct (thesis sec. 3.4.3, default), the camera's angles of "
+                        "sec. 5.3, or image (rendered frames, ArUco detection; docs/camera.md)")
+    p.add_argument("--camera-file", metavar="TOML", help="--payload-source image: camera file "
+                   "(default companion/data/camera.toml)")
+    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
+                   help="--payload-source image: marker centre's tan angles into eqs. 5.1-5.10, or solvePnP 3-D")
+    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
+                   help="--payload-source camera/image: finite difference + low-pass (thesis) or pendulum Kalman")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="controller gains TOML for A-C (default: the scenario's, Table 3.2); "
                         "companion/data/gains_sampled.toml keeps C stable at 100-250 Hz (docs/controllers.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
+                   "--payload-source image, camera.mp4 (camera view with the detection overlay)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +70,19 @@ def run(args: argparse.Namespace) -> int:
             print(f"slungload sim: {exc}", file=sys.stderr)
             return 2
         sc = sc.replace(gains_file=str(Path(args.gains).resolve()))
+    image_options = None
+    if args.payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        try:
+            image_options = {"camera": CameraConfig.from_toml(args.camera_file), "measurement": args.measurement,
+                             "estimator": args.estimator}
+        except ValueError as exc:
+            print(f"slungload sim: {exc}", file=sys.stderr)
+            return 2
+    elif args.estimator != "thesis":
+        cam = dict(sc.camera)
+        cam["estimator"] = {**dict(cam.get("estimator", {})), "estimator": args.estimator}
+        sc = sc.replace(camera=cam)
     controllers = [c.strip().upper() for c in str(args.controller).split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("A", "B", "C", "D", "E")]
     if bad or not controllers:
@@ -73,12 +95,27 @@ def run(args: argparse.Namespace) -> int:
         def progress(f, c=c):
             sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
             sys.stderr.flush()
+        d = out if len(controllers) == 1 else out / c
+        cam_video = None
+        opts = image_options
+        if args.video and image_options is not None:
+            from companion.vision.video import CameraVideo
+            intr = image_options["camera"].intrinsics
+            cam_video = CameraVideo(d / "camera.mp4", image_options["camera"].sensor.rate_hz,
+                                    (intr.width_px, intr.height_px))
+            opts = {**image_options, "on_frame": lambda f, det: cam_video.add(f.image, det, f.t_s)}
         res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source)
+                       payload_source=args.payload_source, image_options=opts)
+        if args.video:
+            from companion.vision.video import write_scene_video
+            veh = sc.vehicle()
+            write_scene_video(res.history, d / "scene.mp4", mount_m=veh.cables[0].quad_attachment_m,
+                              arm_m=veh.arm_length_m)
+            if cam_video is not None:
+                cam_video.close()
         sys.stderr.write("\n")
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
-        d = out if len(controllers) == 1 else out / c
         write_history_csv(d / "history.csv", res.history)
         write_json(d / "metrics.json", res.metrics)
         histories[c], all_metrics[c] = res.history, res.metrics

@@ -43,11 +43,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
                    help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
+    p.add_argument("--baud", type=int, default=57600, metavar="BAUD",
+                   help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key: 64 hex digits or a key file")
     p.add_argument("--camera-rate", type=float, default=50.0, metavar="HZ", help="payload camera frame rate")
     p.add_argument("--camera-noise", type=float, default=0.0, metavar="STD", help="camera noise, std of tan(theta)")
     p.add_argument("--camera-dropout", type=float, default=0.0, metavar="P", help="camera frame dropout probability")
     p.add_argument("--seed", type=int, default=0, help="seed of the camera noise/dropouts")
+    p.add_argument("--camera-stream", type=int, default=None, metavar="PORT",
+                   help="also serve the rendered camera (marker on the payload) as MJPEG on "
+                        "http://127.0.0.1:PORT/stream.mjpg (0: any free port); see docs/camera.md")
+    p.add_argument("--camera-file", metavar="TOML", help="camera file of the rendered camera "
+                   "(default: companion/data/camera.toml; `slungload calibrate camera` writes one)")
     p.add_argument("--swing", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
                    help="initial payload velocity relative to the quadrotor [m/s] (swing disturbance)")
     p.add_argument("--velocity", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "VZ"),
@@ -91,13 +98,14 @@ def build(args) -> tuple["object", "object"]:
         if not args.cable_length > 0:
             raise ValueError("--cable-length must be > 0")
         vehicle = vehicle.with_cable(0, unstretched_length_m=float(args.cable_length))
-    links = [*args.listen, *args.connect] or [DEFAULT_OFFBOARD_URL]
-    for url in links:
-        a = parse_url(url)
+    links = []
+    for url in [*args.listen, *args.connect] or [DEFAULT_OFFBOARD_URL]:
+        a = parse_url(url, baud=getattr(args, "baud", 57600))   # MAVSDK or pymavlink spelling
         if url in args.listen and a.scheme not in ("udpin", "tcpin", "serial"):
-            raise ValueError(f"--listen {url}: use udpin://, tcpin:// or serial://")
+            raise ValueError(f"--listen {url}: use udpin://, tcpin:// or serial:// (or udpin:, tcpin:, a device)")
         if url in args.connect and a.scheme not in ("udpout", "tcp"):
-            raise ValueError(f"--connect {url}: use udpout:// or tcp://")
+            raise ValueError(f"--connect {url}: use udpout:// or tcp:// (or udpout:, tcp:)")
+        links.append(str(a) if a.scheme == "serial" else url)
     if not args.no_gcs:
         gcs = args.gcs or DEFAULT_GCS_URL
         parse_url(gcs)
@@ -123,6 +131,10 @@ def run(args) -> int:
         vehicle_params, config = build(args)
         from sim_bridge.vehicle import SimVehicle
         vehicle = SimVehicle(vehicle_params, config)
+        camera_config = None
+        if args.camera_stream is not None:
+            from companion.vision.camera_model import CameraConfig
+            camera_config = CameraConfig.from_toml(args.camera_file)
     except ValueError as exc:
         print(f"slungload serve: {exc}", file=sys.stderr)
         return 2
@@ -140,6 +152,18 @@ def run(args) -> int:
         except OSError as exc:
             print(f"slungload serve: cannot open link: {exc}", file=sys.stderr)
             return 1
+        server = None
+        if camera_config is not None:
+            from sim_bridge.camera_stream import MjpegServer, attach_image_camera
+            server = MjpegServer(port=args.camera_stream, jpeg_quality=camera_config.sensor.jpeg_quality)
+            try:
+                await server.start()
+            except OSError as exc:
+                print(f"slungload serve: cannot serve the camera on port {args.camera_stream}: {exc}", file=sys.stderr)
+                await vehicle.stop()
+                return 1
+            attach_image_camera(vehicle, camera_config, server, seed=args.seed, threaded=True)
+            print(f"  camera: {server.url} (MJPEG, X-Vehicle-Time-Us stamps)", flush=True)
         signing = " (MAVLink 2 signing on)" if config.signing_key else ""
         print(f"slungload vehicle: system {config.system_id} component {config.component_id}, "
               f"PX4-like quadrotor with a {vehicle_params.payload_mass_kg:g} kg slung payload, "
@@ -158,6 +182,8 @@ def run(args) -> int:
                     print(vehicle.status_line(), flush=True)
         finally:
             await vehicle.stop()
+            if server is not None:
+                await server.stop()
             print(f"stopped at t={vehicle.time_s:.2f} s", flush=True)
         return 0
 

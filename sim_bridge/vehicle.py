@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -210,7 +211,6 @@ class SimVehicle:
         cfg = self.config
         self.params = ParamStore({"SLG_CAM_RATE": cfg.camera_rate_hz, "SLG_CAM_NOISE": cfg.camera_noise_std_tan,
                                   "SLG_CAM_DROP": cfg.camera_dropout_probability, **dict(cfg.params)})
-        from companion.geo import GeoReference
         from sim_bridge.plant_config import PlantConfig
         pcfg = cfg.plant_config if cfg.plant_config is not None else PlantConfig()
         if pcfg.ground_z_m is None:     # the ground at home: the quadrotor's CoM is at z = 0 standing on it
@@ -246,6 +246,7 @@ class SimVehicle:
         self._camera = None
         self._camera_key = None
         self._listeners: list[Callable[[Any, MavlinkLink], None]] = []
+        self._tick_hooks: list[Callable[["SimVehicle"], None]] = []
         self.statustexts: list[tuple[float, int, str]] = []
         self.mode_history: list[tuple[float, str]] = []
         self._scenario_start: dict | None = None
@@ -352,11 +353,15 @@ class SimVehicle:
             return
         self._stopped = asyncio.Event()
         cfg = self.config
+        tlog_clock = None
+        if cfg.lockstep:      # tlog stamps in vehicle time (wall time for real-time runs)
+            wall0 = time.time() - self.time_s
+            tlog_clock = lambda: wall0 + self.time_s  # noqa: E731
         try:
             for i, url in enumerate(cfg.links):
                 link = await open_link(url, source_system=cfg.system_id, source_component=cfg.component_id,
                                        signing_key=cfg.signing_key, queue_size=0,
-                                       tlog_path=cfg.tlog_path if i == 0 else None)
+                                       tlog_path=cfg.tlog_path if i == 0 else None, tlog_clock=tlog_clock)
                 link.add_listener(lambda msg, link=link: self._on_message(msg, link))
                 self.links.append(link)
                 self._link_states.append(LinkSchedule(link, self._rates))
@@ -405,6 +410,10 @@ class SimVehicle:
     def add_listener(self, callback: Callable[[Any, MavlinkLink], None]) -> None:
         """Call ``callback(msg, link)`` for every accepted incoming message (for tests and logging)."""
         self._listeners.append(callback)
+
+    def add_tick_hook(self, callback: Callable[["SimVehicle"], None]) -> None:
+        """Call ``callback(vehicle)`` after each tick's telemetry (e.g. the rendered camera's frames)."""
+        self._tick_hooks.append(callback)
 
     # ------------------------------------------------------------------ clocks
     async def advance(self, seconds: float) -> None:
@@ -492,6 +501,8 @@ class SimVehicle:
         if self._running:
             self._send_telemetry()
             self._send_camera()
+            for hook in self._tick_hooks:
+                hook(self)
 
     # --------------------------------------------------------------- receiving
     def _targets_us(self, msg) -> bool:

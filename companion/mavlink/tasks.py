@@ -30,13 +30,14 @@ class ErrorCounts:
     symptom ("link lost").
     """
 
-    def __init__(self) -> None:
-        self.counts: Counter[str] = Counter()
+    def __init__(self, counts: dict[str, int] | None = None) -> None:
+        #: ``counts`` may be another object's table (the transport shares its ``LinkStats.errors``)
+        self.counts: dict[str, int] = Counter() if counts is None else counts
         self.last: dict[str, str] = {}
 
     def record(self, where: str, exc: BaseException) -> None:
         key = f"{where}:{type(exc).__name__}"
-        self.counts[key] += 1
+        self.counts[key] = self.counts.get(key, 0) + 1
         self.last[key] = str(exc)[:200]
 
     @property
