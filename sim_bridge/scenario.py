@@ -291,7 +291,8 @@ def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapp
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
-             payload_source: str | None = None, image_options: Mapping | None = None, history_path=None) -> RunResult:
+             payload_source: str | None = None, image_options: Mapping | None = None, history_path=None,
+             compiled_loop: bool | None = None) -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -322,6 +323,10 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     history_path : path, optional
         Also stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``,
         ``history_schema.sim_columns``; flushed at least every 0.5 s), so a killed run leaves its rows.
+    compiled_loop : bool, optional
+        None (default): run the ticks in compiled blocks (``sim_bridge.fast_loop``, the same
+        numbers) when the run allows it (``fast_loop.eligible``), else the Python loop below;
+        False: the Python loop; True: the compiled loop or ``ValueError``.
 
     Returns
     -------
@@ -401,10 +406,18 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     n_rec = 0
     ctrl.reset(0.0, None, None)
     error = None
+    from sim_bridge import fast_loop
+    use_fast = compiled_loop is not False and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every)
+    if compiled_loop and not use_fast:
+        raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.fast_loop.eligible)")
+    if use_fast:
+        n_rec, error = fast_loop.run(plant=plant, ctrl=ctrl, sensor=sensor, scheduler=scheduler, r0=r0, rec=rec,
+                                     extras=extras, cols=cols, n_ticks=n_ticks, tick_rate=tick_rate, sub=sub,
+                                     rec_every=rec_every, dt_sub=dt_sub, progress=progress)
     next_progress = 0.05
     ref, sample, maneuvering = hold_ref, None, False
     out = None
-    for k in range(n_ticks + 1):
+    for k in range(0 if not use_fast else n_ticks + 1, n_ticks + 1):
         t = k / tick_rate
         state = plant.state
         meas = measure(t, state, out, sample)
@@ -451,11 +464,14 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         if progress is not None and (k + 1) / n_ticks >= next_progress:
             progress((k + 1) / n_ticks)
             next_progress += 0.05
-    if stream is not None:
-        stream.close()
     history = rec.columns()
     for c, name in enumerate(cols):
         history[name] = extras[:n_rec, c].copy()
+    if stream is not None:
+        if use_fast:   # the compiled blocks ran in a few ms per simulated minute: their rows are written now
+            for row in np.column_stack([history[name] for name in stream.names]):
+                stream.append(row)
+        stream.close()
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
                               maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
                               wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
