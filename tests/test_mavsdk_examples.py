@@ -31,6 +31,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from companion.frames import quat_to_rotation
 from sim_bridge.vehicle import SimVehicle, VehicleConfig
+from mavsdk_util import first as _first
 
 SPEED = 2.0
 PENETRATION_M = 0.005
@@ -40,17 +41,6 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-async def _first(gen, predicate, timeout_s):
-    async def inner():
-        async for item in gen:
-            if predicate(item):
-                return item
-    try:
-        return await asyncio.wait_for(inner(), timeout_s)
-    finally:
-        await gen.aclose()
 
 
 class Recorder:

@@ -26,6 +26,7 @@ from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPla
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from sim_bridge.vehicle import DEFAULT_HOME
+from mavsdk_util import first as _first
 
 WAIT_S = 30.0    # upper bound for one protocol exchange (a hung run), not a speed claim
 
@@ -98,17 +99,6 @@ def test_mavsdk_mission_upload_download_clear_and_geofence(serve_port):
             assert err.value.result not in (FtpResult.TIMEOUT, FtpResult.SUCCESS), err.value
 
     asyncio.run(main())
-
-
-async def _first(gen, predicate, timeout_s):
-    async def inner():
-        async for item in gen:
-            if predicate(item):
-                return item
-    try:
-        return await asyncio.wait_for(inner(), timeout_s)
-    finally:
-        await gen.aclose()
 
 
 def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):

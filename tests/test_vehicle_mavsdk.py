@@ -19,19 +19,9 @@ from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, Posi
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from sim_bridge.vehicle import SimVehicle, VehicleConfig
+from mavsdk_util import first as _first
 
 SPEED = 2.0
-
-
-async def _first(gen, predicate, timeout_s):
-    async def inner():
-        async for item in gen:
-            if predicate(item):
-                return item
-    try:
-        return await asyncio.wait_for(inner(), timeout_s)
-    finally:
-        await gen.aclose()
 
 
 def test_mavsdk_offboard_step_and_failsafe(udp_port):
