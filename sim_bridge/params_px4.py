@@ -103,6 +103,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_THR_HOVER", REAL32, 0.5, 0.1, 0.8, "hover thrust [norm] (vehicle-derived, see module doc)"),
     ParamSpec("MPC_THR_MIN", REAL32, 0.12, 0.05, 0.5, "minimum collective thrust [norm]"),
     ParamSpec("MPC_THR_MAX", REAL32, 1.0, 0.0, 1.0, "maximum collective thrust [norm]"),
+    ParamSpec("MPC_THR_XY_MARG", REAL32, 0.3, 0.0, 0.5, "horizontal thrust margin kept in vertical saturation [norm]"),
     ParamSpec("MPC_ACC_HOR_MAX", REAL32, 5.0, 2.0, 15.0, "max horizontal acceleration: caps MPC_ACC_HOR [m/s^2]"),
     ParamSpec("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "horizontal acceleration in auto modes [m/s^2]"),
     ParamSpec("MPC_ACC_UP_MAX", REAL32, 4.0, 1.0, 15.0, "max upward acceleration [m/s^2]"),

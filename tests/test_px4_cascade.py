@@ -73,6 +73,41 @@ def test_position_control_setpoint_semantics():
     assert pc.vel_sp[2] == pytest.approx(-g.vel_max_up_m_s)
 
 
+def test_position_control_saturation_and_anti_windup_as_px4():
+    """PositionControl.cpp (current PX4): tilt-limited thrust, MPC_THR_XY_MARG, tracking anti-windup in m/s^2."""
+    G = 9.80665
+    h = 0.4
+    g = PositionGains(hover_thrust=h, vel_i=(0.4, 0.4, 2.0), vel_d=(0.0, 0.0, 0.0))
+    zero = np.zeros(3)
+    # 10 m/s north velocity error: P * 10 = 18 m/s^2 asks for 61 deg, the tilt limit gives 45 deg
+    pc = PositionControl()
+    dt = 0.01
+    thr = pc.update(dt, g, zero, zero, zero, NAN3, np.array([10.0, 0.0, 0.0]), NAN3)
+    assert math.degrees(math.atan2(thr[0], -thr[2])) == pytest.approx(45.0)
+    assert -thr[2] == pytest.approx(h)                         # vertical thrust still holds the weight
+    produced = thr[0] * G / h                                  # = g tan(45 deg)
+    assert produced == pytest.approx(G)
+    # integrator: I * dt * (e - 2 / P * (a_sp - a_produced)): the saturation unwinds it
+    expected = 0.4 * dt * (10.0 - 2.0 / 1.8 * (1.8 * 10.0 - produced))
+    assert pc.vel_int[0] == pytest.approx(expected)
+    assert pc.vel_int[0] < 0.4 * dt * 10.0
+    # unsaturated and level: produced = demanded, the integrator sees the plain error
+    pc = PositionControl()
+    pc.update(dt, g, zero, zero, zero, NAN3, np.array([0.5, 0.0, 0.0]), NAN3)
+    assert pc.vel_int[0] == pytest.approx(0.4 * dt * 0.5)
+    # full climb demand with a horizontal demand: the vertical thrust leaves MPC_THR_XY_MARG (0.3) horizontally
+    pc = PositionControl()
+    thr = pc.update(dt, g, zero, zero, zero, NAN3, np.array([2.0, 0.0, -3.0]), np.array([0.0, 0.0, -40.0]))
+    assert -thr[2] == pytest.approx(math.sqrt(1.0 - 0.3 ** 2))
+    assert math.hypot(thr[0], thr[1]) == pytest.approx(0.3)
+    # the vertical integral is limited to one g (thrust limits out of the way)
+    pc = PositionControl()
+    g_wide = PositionGains(hover_thrust=h, thrust_max=100.0)
+    for _ in range(2000):
+        pc.update(0.04, g_wide, zero, np.array([0.0, 0.0, 1.0]), zero, NAN3, np.array([0.0, 0.0, -0.5]), NAN3)
+    assert abs(pc.vel_int[2]) == pytest.approx(G)
+
+
 def test_attitude_rate_setpoint_yaw_weight_and_limits():
     g = AttitudeGains()
     q = np.array([1.0, 0.0, 0.0, 0.0])

@@ -13,9 +13,11 @@ MPC_Z_VEL_MAX_UP / _DN. The velocity PID (gains in m/s^2 per m/s) gives an
 acceleration added to the acceleration setpoint (the thrust is then
 ``MPC_THR_HOVER`` per g); the acceleration becomes a thrust vector with the body z axis
 tilted at most MPC_TILTMAX_AIR, the vertical thrust saturated to
-[MPC_THR_MIN, MPC_THR_MAX] and the horizontal part to what is left. Anti-windup
-as PX4: vertical integration stops in saturation, horizontal uses tracking
-anti-windup (gain 2 / MPC_XY_VEL_P_ACC).
+[MPC_THR_MIN, MPC_THR_MAX] keeping a horizontal margin MPC_THR_XY_MARG, and the
+horizontal part to what is left. Anti-windup as PX4: vertical integration stops in
+saturation (and the vertical integral is limited to one g), horizontal uses tracking
+anti-windup in acceleration units (gain 2 / MPC_XY_VEL_P_ACC times the acceleration
+setpoint the limited thrust does not produce).
 
 Thrust is normalised (0..1 of full collective thrust, the scale of
 ``companion.mavlink.output_mapping``); NED frame, so "up" thrust is negative z.
@@ -47,6 +49,7 @@ class PositionGains:
     hover_thrust: float = 0.5                                     # MPC_THR_HOVER
     thrust_min: float = 0.12                                      # MPC_THR_MIN
     thrust_max: float = 1.0                                       # MPC_THR_MAX
+    thrust_xy_margin: float = 0.3                                 # MPC_THR_XY_MARG
 
     @classmethod
     def from_params(cls, p) -> "PositionGains":
@@ -56,7 +59,8 @@ class PositionGains:
                    (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"]),
                    (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"]),
                    p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
-                   math.radians(p["MPC_TILTMAX_AIR"]), p["MPC_THR_HOVER"], p["MPC_THR_MIN"], p["MPC_THR_MAX"])
+                   math.radians(p["MPC_TILTMAX_AIR"]), p["MPC_THR_HOVER"], p["MPC_THR_MIN"], p["MPC_THR_MAX"],
+                   p["MPC_THR_XY_MARG"])
 
 
 def _add_if_not_nan(sp: np.ndarray, add: np.ndarray) -> np.ndarray:
@@ -170,22 +174,28 @@ class PositionControl:
         body_z = limit_tilt(body_z, np.array([0.0, 0.0, 1.0]), g.tilt_max_rad)
         collective = a_sp[2] * (g.hover_thrust / G) - g.hover_thrust
         collective /= float(body_z[2])
-        thr = body_z * collective
-        # vertical anti-windup and saturation
         thr_min = max(g.thrust_min, -10e-4)
+        collective = min(collective, -thr_min)
+        thr = body_z * collective
+        # vertical anti-windup: no integration while the vertical thrust is at a limit
         if (thr[2] >= -thr_min and vel_err[2] >= 0.0) or (thr[2] <= -g.thrust_max and vel_err[2] <= 0.0):
             vel_err[2] = 0.0
-        thr[2] = min(max(thr[2], -g.thrust_max), -thr_min)
+        # vertical priority, keeping MPC_THR_XY_MARG of horizontal thrust
+        thr_xy_norm = math.hypot(thr[0], thr[1])
+        allocated_xy = min(thr_xy_norm, g.thrust_xy_margin)
+        thr[2] = max(thr[2], -math.sqrt(max(g.thrust_max ** 2 - allocated_xy ** 2, 0.0)))
         thr_xy_max = math.sqrt(max(g.thrust_max ** 2 - thr[2] ** 2, 0.0))
-        thr_xy = thr[0:2].copy()
-        n = math.hypot(thr_xy[0], thr_xy[1])
-        if n > thr_xy_max:
-            thr_xy = thr_xy / n * thr_xy_max
-        # horizontal tracking anti-windup (Rundqwist 1990, as PX4): saturation unwinds the integrator
+        if thr_xy_norm > thr_xy_max:
+            thr[0:2] = thr[0:2] / thr_xy_norm * thr_xy_max
+        # horizontal tracking anti-windup (Rundqwist 1990, as PX4), in acceleration units: the part of the
+        # acceleration setpoint that the (tilt- and thrust-limited) thrust does not produce unwinds the integrator
+        acc_xy_produced = thr[0:2] * (G / g.hover_thrust)
         arw = 2.0 / g.vel_p[0] if g.vel_p[0] > 0 else 0.0
-        vel_err[0:2] -= arw * (thr_xy - thr[0:2])
-        thr[0:2] = thr_xy
+        vel_err[0:2] -= arw * (a_sp[0:2] - acc_xy_produced)
+        vel_err = np.where(np.isfinite(vel_err), vel_err, 0.0)
         self.vel_int += vel_err * np.asarray(g.vel_i) * dt
+        # the vertical integral is limited to one g
+        self.vel_int[2] = min(abs(self.vel_int[2]), G) * math.copysign(1.0, self.vel_int[2])
         self.vel_int = np.where(np.isfinite(self.vel_int), self.vel_int, 0.0)
         self.vel_sp, self.acc_sp, self.thr_sp = v_sp, a_sp, thr
         return thr
