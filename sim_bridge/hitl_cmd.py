@@ -120,7 +120,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                    speed: float | None = None, rate_hz: float | None = None, status: bool = True,
                    plots: bool = True, is_schedule: bool = False, status_stream=None, force: bool = False,
                    payload_source: str = "camera", camera=None, measurement: str = "angles",
-                   estimator: str = "thesis", video: bool = False):
+                   estimator: str = "thesis", video: bool = False, start: str = "air", autopilot: str = "thesis",
+                   arm: bool = False, land: bool = False, vehicle_params: dict | None = None):
     """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
 
     Parameters
@@ -139,6 +140,13 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         shipped file) and serves it as MJPEG on loopback (``sim_bridge.camera_stream``); the companion
         opens it (``companion.vision.source``) and flies on the detected marker (``measurement``,
         ``estimator`` of ``companion.vision.pipeline.ImagePayloadSource``).
+
+    start, autopilot, vehicle_params : str, str, dict
+        The vehicle's boot (``"air"``: the thesis's hover; ``"ground"``: as plain ``serve``), its
+        cascade (``"thesis"`` or ``"px4"``) and PARAM values (default: MPC_XY_VEL_MAX 12 m/s).
+        ``start="ground", autopilot="px4", vehicle_params={}`` is plain ``slungload serve``.
+    arm, land : bool
+        ``fly --arm`` (on the ground: take off first) and ``fly --land``.
 
     Returns
     -------
@@ -186,8 +194,9 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             cam_cfg[name] = cam[key]
     vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
                          rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
-                         params={"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S},
-                         start="air", autopilot="thesis",      # the thesis's setup: airborne, its own cascade
+                         params=({"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S} if vehicle_params is None
+                                 else dict(vehicle_params)),
+                         start=start, autopilot=autopilot,      # default the thesis's setup: airborne, its own cascade
                          # a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)
                          initial_state_on_offboard=not is_schedule,
                          quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if not is_schedule else (0.0, 0.0, 0.0),
@@ -267,7 +276,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           camera_frame_hook=cam_video.add if cam_video is not None else None,
-                          label=f"hitl {scenario.name}", force=force, camera_source=frames, camera=camera,
+                          label=f"hitl {scenario.name}", force=force, arm=arm, land=land, camera_source=frames, camera=camera,
                           camera_measurement=measurement, camera_estimator=estimator,
                           check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
                           start_gate=None if is_schedule else

@@ -334,6 +334,9 @@ class Flight:
         if refused:
             self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
         tel = await vl.wait_state(5.0)
+        if cfg.arm and await self._on_ground():
+            await self._takeoff()
+            tel = await vl.wait_state(5.0)
         self._hold_position = tel.position.copy()
         self._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
         self.phase = "preflight"
@@ -378,6 +381,46 @@ class Flight:
                 return EXIT_FAILED, (f"vehicle did not report landed and disarmed within {cfg.land_timeout_s:g} s "
                                      f"of LAND (left in {vl.telemetry.mode})")
         return EXIT_OK, "done"
+
+    async def _on_ground(self, timeout_s: float = 1.5) -> bool:
+        """EXTENDED_SYS_STATE says ON_GROUND (waits up to ``timeout_s`` for its first report)."""
+        tel = self.vlink.telemetry
+        wall0 = time.monotonic()
+        while tel.landed_state == mavlink2.MAV_LANDED_STATE_UNDEFINED and time.monotonic() - wall0 < timeout_s:
+            await asyncio.sleep(0.02)
+        return tel.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+
+    async def _takeoff(self) -> None:
+        """``--arm`` on the ground: arm, AUTO.TAKEOFF (PX4 climbs to MIS_TAKEOFF_ALT), wait for its HOLD.
+
+        PX4's own sequence (what MAVSDK's ``arm()`` + ``takeoff()`` and QGroundControl do): the
+        vehicle leaves TAKEOFF for HOLD (AUTO.LOITER) when the takeoff altitude is reached; then
+        ``takeoff_settle_s`` of hover let the lifted payload settle before OFFBOARD.
+        """
+        cfg, vl = self.config, self.vlink
+        self.phase = "takeoff"
+        await vl.arm(True)
+        if not await vl.wait_armed(True, 1.5):
+            raise FlightAbort(EXIT_FAILED, "vehicle did not arm for the takeoff")
+        await vl.set_mode("TAKEOFF")
+        self._event("armed on the ground: taking off (AUTO.TAKEOFF to MIS_TAKEOFF_ALT)")
+        tel = vl.telemetry
+        t0, wall0 = self.clock.now(), time.monotonic()
+        seen_takeoff = False
+        while True:
+            seen_takeoff = seen_takeoff or tel.mode == "TAKEOFF" or tel.landed_state == mavlink2.MAV_LANDED_STATE_TAKEOFF
+            if seen_takeoff and tel.mode == "HOLD" and tel.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR:
+                break
+            if not tel.armed and self.clock.now() - t0 > 1.0:
+                raise FlightAbort(EXIT_FAILED, "vehicle disarmed during the takeoff")
+            if self.clock.now() - t0 > cfg.takeoff_timeout_s or time.monotonic() - wall0 > cfg.takeoff_timeout_s:
+                raise FlightAbort(EXIT_FAILED, f"takeoff not complete within {cfg.takeoff_timeout_s:g} s "
+                                  f"(mode {tel.mode})")
+            await asyncio.sleep(0.02)
+        self._event(f"takeoff complete at {-tel.position[2]:.2f} m after {self.clock.now() - t0:.1f} s, holding")
+        t1 = self.clock.now()
+        while self.clock.now() - t1 < cfg.takeoff_settle_s and time.monotonic() - wall0 < cfg.takeoff_timeout_s:
+            await asyncio.sleep(0.02)
 
     def _start_background(self) -> None:
         """The control task, the link watchdog and the status line (reaped by :meth:`run`)."""

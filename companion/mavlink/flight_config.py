@@ -36,6 +36,9 @@ class FlightConfig:
     land: bool = False
     #: With ``land``: how long to wait for the vehicle to report ON_GROUND and disarm [s] (flight clock).
     land_timeout_s: float = 120.0
+    #: ``arm`` on the ground: AUTO.TAKEOFF first; its time limit and the hover before OFFBOARD [s]
+    takeoff_timeout_s: float = 60.0
+    takeoff_settle_s: float = 3.0
     hold_s: float = 2.0
     duration_s: float | None = None
     prestream_s: float = 0.5
