@@ -11,7 +11,7 @@ Cascades
 --------
 ``cascade="px4"`` (default): PX4's own multicopter controllers with PX4's
 parameters (:mod:`px4_cascade`); autonomous modes move a jerk-limited virtual
-setpoint (:mod:`smoothing`). ``cascade="thesis"``: the thesis's Controller A
+setpoint (:mod:`smoothing`; the setpoints of each mode: :mod:`navigation`). ``cascade="thesis"``: the thesis's Controller A
 and attitude PID (:mod:`thesis`), what ``hitl`` flies.
 
 Modes (PX4 user guide; px4_custom_mode.h)
@@ -25,8 +25,8 @@ PX4's ``trajectory_setpoint`` semantics: position, velocity and acceleration
 components that the type_mask ignores are not controlled (NaN), the others
 combine as feed-forward; a yaw or a yaw rate.
 
-Ground, takeoff, landing, failures (as PX4)
--------------------------------------------
+Ground, takeoff, landing, failures (as PX4; the logic: :mod:`supervision`)
+---------------------------------------------------------------------------
 * On the ground and armed the motors idle until a mode asks to climb
   (TAKEOFF, MISSION, an offboard setpoint above the vehicle): then the
   vertical speed limit ramps up over MPC_TKO_RAMP_T-like 3 s.
@@ -50,18 +50,18 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.control.gains import ControllerGains
-from companion.frames import quat_to_euler, quat_to_rotation
+from companion.frames import quat_to_euler
 from companion.geo import GeoReference
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
-from sim_bridge.autopilot.failsafes import GF_ACTIONS, FailureMonitor
-from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S, LandDetector
+from sim_bridge.autopilot.failsafes import FailureMonitor
+from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
+from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
-from sim_bridge.autopilot.setpoints import (
-    SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint, STREAM_PERIOD_S,
-)
-from sim_bridge.autopilot.smoothing import PositionSmoother, SmoothingLimits
+from sim_bridge.autopilot.setpoints import SEV_WARNING, Event, STREAM_PERIOD_S
+from sim_bridge.autopilot.smoothing import PositionSmoother
+from sim_bridge.autopilot.supervision import Supervision
 from sim_bridge.autopilot.thesis import ThesisCascade
 from sim_bridge.params_px4 import OFFBOARD_LOSS_ACTIONS, ParamStore
 
@@ -69,13 +69,15 @@ ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
 CASCADES = ("px4", "thesis")
 POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
 SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",)
-#: takeoff ramp of the vertical speed limit [s] (PX4's MPC_TKO_RAMP_T default)
-TAKEOFF_RAMP_S = 3.0
 _DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
 
 
-class EmulatedAutopilot:
+class EmulatedAutopilot(Navigation, Supervision):
     """PX4-like mode logic, failsafes and one of two control cascades.
+
+    The mode setpoints are :class:`~sim_bridge.autopilot.navigation.Navigation`'s, the
+    ground/landing/failsafe logic :class:`~sim_bridge.autopilot.supervision.Supervision`'s;
+    this class holds the state, the vehicle contract (commands) and the control tick.
 
     Parameters
     ----------
@@ -414,190 +416,6 @@ class EmulatedAutopilot:
             events.extend(self.mission.events)
             self.mission.events.clear()
 
-    def _touching(self, state) -> bool:
-        return self.failures.touching(state)
-
-    def _check_ground_impact(self, state, events: list) -> None:
-        speed = self.failures.impact_speed(state)
-        if speed is not None and speed > self.params["SLG_CRASH_SPD"] and not self.crashed:
-            self.crashed = True
-            self.armed = False
-            self.landed = True
-            events.append(Event(SEV_CRITICAL, f"Crash detected: ground impact at {speed:.1f} m/s, disarmed"))
-
-    def _check_attitude_failure(self, t_s: float, state, events: list) -> None:
-        what = self.failures.attitude_failure(t_s, state, self.params)
-        if what is not None:
-            self._terminate(events, f"Attitude failure ({what}): flight terminated")
-
-    def _terminate(self, events: list, text: str) -> None:
-        self.terminated = True
-        self.armed = False
-        self.counters["failsafes"] += 1
-        events.append(Event(SEV_CRITICAL, text))
-
-    def _check_geofence(self, t_s: float, state, events: list) -> None:
-        action = self.failures.geofence_action(state, self.params)
-        if not action:
-            return
-        self.counters["failsafes"] += 1
-        events.append(Event(SEV_CRITICAL, f"Geofence breached: {GF_ACTIONS[action]}"))
-        if action == 2:
-            self._enter("HOLD", t_s, state)
-        elif action == 3:
-            self._enter("RTL", t_s, state)
-        elif action == 4:
-            self._terminate(events, "Geofence: flight terminated")
-        elif action == 5:
-            self._enter("LAND", t_s, state)
-
-    def _wants_climb(self, state) -> bool:
-        """On the ground: does the active mode ask to lift off (PX4's takeoff trigger)?"""
-        z = float(state.quad_position[2])
-        if self._task == "takeoff":
-            return True
-        if self._task == "mission" and self.mode == "MISSION":
-            return self.mission.current < len(self.mission.items)
-        if self.mode == "OFFBOARD" and self.setpoint is not None:
-            sp = self.setpoint
-            if isinstance(sp, PositionSetpoint):
-                return ((math.isfinite(sp.position[2]) and sp.position[2] < z - 0.2)
-                        or (math.isfinite(sp.velocity[2]) and sp.velocity[2] < -0.3)
-                        or (math.isfinite(sp.acceleration[2]) and sp.acceleration[2] < -0.5))
-            if isinstance(sp, AttitudeSetpoint):
-                return sp.thrust > self.params["MPC_THR_HOVER"] * 0.5
-            return True
-        return False
-
-    def _auto_disarm(self, t_s: float, events: list) -> None:
-        """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed on the ground and never taken off."""
-        delay = self.params["COM_DISARM_LAND" if self._flew else "COM_DISARM_PRFLT"]
-        if delay <= 0 or self._landed_since is None:
-            return
-        if t_s - self._landed_since >= delay - 1e-9:
-            self.armed = False
-            events.append(Event(SEV_INFO, "Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming"))
-
-    def _detect_landing(self, t_s: float, state, events: list) -> None:
-        descending = self._task == "land" or self._landing or (
-            self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint)
-            and ((math.isfinite(self.setpoint.velocity[2]) and self.setpoint.velocity[2] > DESCENT_VZ_THRESHOLD_M_S)
-                 or (math.isfinite(self.setpoint.position[2]) and self.setpoint.position[2] > state.quad_position[2])))
-        R = quat_to_rotation(state.quad_quaternion)
-        f_spec = R.T @ (self.px4.acceleration - np.array([0.0, 0.0, self.vehicle.gravity_m_s2]))
-        thrust = self.px4.thrust if self.cascade == "px4" else self.thesis.thrust
-        landed = self.land_detector.update(t_s, self.params, True, thrust, state.quad_velocity, state.quad_body_rate,
-                                           f_spec, descending)
-        if landed and self._touching(state) or (landed and self.ground_z_m is None):
-            self.landed = True
-            self._landed_since = t_s
-            self.thesis.reset()
-            self.px4.reset()
-            events.append(Event(SEV_INFO, "Landing detected"))
-
-    def _limits(self) -> SmoothingLimits:
-        p = self.params
-        cruise = self._speed_override or self.mission.speed_m_s if self.mode == "MISSION" else self._speed_override
-        # speeds capped by the absolute limits MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*, acceleration by MPC_ACC_HOR_MAX
-        return SmoothingLimits(min(cruise or p["MPC_XY_CRUISE"], p["MPC_XY_VEL_MAX"]),
-                               min(p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"]),
-                               min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"]),
-                               min(p["MPC_ACC_HOR"], p["MPC_ACC_HOR_MAX"]), p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"],
-                               p["MPC_JERK_AUTO"])
-
-    def _auto_yaw(self, dt: float, state, target_yaw: float, towards: np.ndarray | None) -> tuple[float, float]:
-        """Heading setpoint moved towards ``target_yaw`` (NaN: face ``towards``) at most MPC_YAWRAUTO_MAX."""
-        r = np.asarray(state.quad_position, dtype=float)
-        if not math.isfinite(target_yaw) and towards is not None and math.hypot(*(towards[0:2] - r[0:2])) > 2.0:
-            target_yaw = math.atan2(towards[1] - r[1], towards[0] - r[0])
-        if not math.isfinite(target_yaw):
-            return self._yaw_sp, 0.0
-        rate = math.radians(self.params["MPC_YAWRAUTO_MAX"])
-        err = math.remainder(target_yaw - self._yaw_sp, 2 * math.pi)
-        step = max(-rate * dt, min(rate * dt, err))
-        self._yaw_sp = math.remainder(self._yaw_sp + step, 2 * math.pi)
-        return self._yaw_sp, (step / dt if dt > 0 else 0.0) if abs(err) > rate * dt else 0.0
-
-    def _auto_setpoint(self, t_s: float, dt: float, state, events: list):
-        """(pos, vel, acc, yaw, yawspeed) of the autonomous task; NaN where uncontrolled."""
-        nan3 = np.full(3, np.nan)
-        r = np.asarray(state.quad_position, dtype=float)
-        lim = self._limits()
-        task = self._task
-        yaw_target = self._hold_yaw
-        if task == "takeoff":
-            lim = SmoothingLimits(lim.speed_xy_m_s, self.params["MPC_TKO_SPEED"], lim.speed_down_m_s,
-                                  lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
-            if (abs(self.smoother.position[2] - self._takeoff_target_z) < 0.05
-                    and abs(r[2] - self._takeoff_target_z) < self.params["NAV_MC_ALT_RAD"]):
-                # the virtual setpoint arrived and the vehicle is close: HOLD there (the trajectory goes on smoothly)
-                self.mode, self._task, task = "HOLD", "hold", "hold"
-                self.mode_entered_s = t_s
-                events.append(Event(SEV_INFO, "Takeoff complete, holding"))
-        nav = None
-        if task == "mission":
-            nav = self.mission.step(t_s, r, self.home, self.params)
-            if nav.kind == "rtl":
-                self._enter("RTL", t_s, state)
-                task = "rtl"
-            else:
-                self._target = nav.target
-                yaw_target = nav.yaw_rad
-                if math.isfinite(nav.climb_speed_m_s):
-                    lim = SmoothingLimits(lim.speed_xy_m_s, nav.climb_speed_m_s, lim.speed_down_m_s,
-                                          lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
-        if task == "rtl":
-            nav = self.rtl.step(t_s, r, self.params)
-            self._target = nav.target
-            yaw_target = math.nan
-        if task == "land" or (nav is not None and nav.kind == "land"):
-            return self._land_setpoint(state)
-        if task == "orbit" and self._orbit is not None:
-            pos, vel, acc, yaw = self._orbit.setpoint(dt)
-            if float(np.linalg.norm(self.smoother.position - pos)) > 0.5:     # get onto the circle first
-                p, v, a = self.smoother.update(dt, pos, lim)
-                y, ys = self._auto_yaw(dt, state, yaw, None)
-                return p, v, a, y, ys
-            self.smoother.reset(pos, vel)
-            y, ys = self._auto_yaw(dt, state, yaw, None)
-            return pos, vel, acc, y, ys
-        if self._liftoff_s > -math.inf and t_s - self._liftoff_s < TAKEOFF_RAMP_S:
-            k = max((t_s - self._liftoff_s) / TAKEOFF_RAMP_S, 0.1)
-            lim = SmoothingLimits(lim.speed_xy_m_s, lim.speed_up_m_s * k, lim.speed_down_m_s,
-                                  lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
-        p, v, a = self.smoother.update(dt, self._target, lim)
-        y, ys = self._auto_yaw(dt, state, yaw_target, self._target if task in ("mission", "rtl") else None)
-        return p, v, a, y, ys if task != "hold" or True else nan3
-
-    def _land_setpoint(self, state):
-        """AUTO.LAND: hold the horizontal position, descend at the altitude-dependent landing speed."""
-        self._landing = True
-        p = self.params
-        alt = -float(state.quad_position[2])
-        a1, a2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
-        v_fast, v_slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
-        if alt <= a2:
-            vz = v_slow
-        elif alt >= a1 or a1 <= a2:
-            vz = v_fast
-        else:
-            vz = v_slow + (v_fast - v_slow) * (alt - a2) / (a1 - a2)
-        pos = np.array([self._target[0], self._target[1], np.nan])
-        vel = np.array([np.nan, np.nan, vz])
-        return pos, vel, np.full(3, np.nan), self._hold_yaw, 0.0
-
-    def _offboard_setpoint(self, dt: float, state):
-        sp = self.setpoint
-        yaw, yawspeed = math.nan, 0.0
-        if math.isfinite(sp.yaw_rad):
-            yaw = sp.yaw_rad
-            yawspeed = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
-        elif math.isfinite(sp.yaw_rate_rad_s):
-            yawspeed = sp.yaw_rate_rad_s
-        else:
-            yaw = self._hold_yaw
-        return sp.position, sp.velocity, sp.acceleration, yaw, yawspeed
-
     def _control(self, t_s: float, dt: float, state, events: list) -> np.ndarray:
         self._landing = False
         path = "position"
@@ -646,44 +464,3 @@ class EmulatedAutopilot:
                 rpm = self.px4.position(dt, state, pos, vel, acc, yaw, ys, tilt_max_deg=tilt, speed_up_max=up)
         self.last_output = {"rpm": rpm, "path": path}
         return rpm
-
-    # the thesis cascade's references for HOLD / TAKEOFF / LAND / OFFBOARD (as before the PX4 cascade)
-    def _thesis_reference(self, t_s: float, state) -> dict:
-        zero = np.zeros(3)
-        if self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint):
-            sp = self.setpoint
-            r = np.asarray(state.quad_position, dtype=float)
-            pos = np.where(np.isnan(sp.position), r, sp.position)
-            vel = np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
-            acc = np.where(np.isnan(sp.acceleration), 0.0, sp.acceleration)
-            if math.isfinite(sp.yaw_rad):
-                self._yaw_ref = sp.yaw_rad
-                yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
-            elif math.isfinite(sp.yaw_rate_rad_s):
-                self._yaw_ref = math.remainder(self._yaw_ref + sp.yaw_rate_rad_s / self.rate_hz, 2 * math.pi)
-                yaw_rate = sp.yaw_rate_rad_s
-            else:
-                yaw_rate = 0.0
-            return {"position": pos, "velocity": vel, "acceleration": acc, "jerk": zero, "snap": zero,
-                    "yaw_rad": self._yaw_ref, "yaw_rate_rad_s": yaw_rate, "maneuvering": False}
-        pos = self._target.copy() if self._task == "hold" else self._hold.copy()
-        vel = zero.copy()
-        if self._task == "land":
-            speed = self.params["MPC_LAND_SPEED"]
-            pos[2] = self._land_start_z + speed * (t_s - self.mode_entered_s)
-            vel[2] = speed
-        elif self._task == "takeoff":
-            speed = self.params["MPC_TKO_SPEED"]
-            z = self._hold[2] - speed * (t_s - self.mode_entered_s)
-            if z > self._takeoff_target_z:
-                pos[2], vel[2] = z, -speed
-            else:
-                pos[2] = self._takeoff_target_z
-        return {"position": pos, "velocity": vel, "acceleration": zero, "jerk": zero, "snap": zero,
-                "yaw_rad": self._hold_yaw, "maneuvering": False}
-
-    def _thesis_transitions(self, t_s: float, state, events: list) -> None:
-        if self._task == "takeoff" and float(state.quad_position[2]) <= self._takeoff_target_z + 0.1:
-            self._enter("HOLD", t_s, state)
-            self._target[2] = self._hold[2] = self._takeoff_target_z
-            events.append(Event(SEV_INFO, "Takeoff complete, holding"))

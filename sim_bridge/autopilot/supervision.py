@@ -1,0 +1,104 @@
+"""The emulated PX4's supervision of a flight (a mixin of ``EmulatedAutopilot``). No I/O.
+
+Ground and failures as PX4 handles them: the takeoff trigger on the ground, the land
+detector's verdict and auto-disarm (COM_DISARM_LAND / COM_DISARM_PRFLT), a crash on
+ground impact (SLG_CRASH_SPD), the attitude failure detector (FD_FAIL_R / FD_FAIL_P)
+and the geofence actions (GF_ACTION). The geometry and thresholds are
+:class:`sim_bridge.autopilot.failsafes.FailureMonitor`'s and
+:class:`sim_bridge.autopilot.land_detector.LandDetector`'s; this is the mode logic.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.frames import quat_to_rotation
+from sim_bridge.autopilot.failsafes import GF_ACTIONS
+from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
+from sim_bridge.autopilot.setpoints import SEV_CRITICAL, SEV_INFO, AttitudeSetpoint, Event, PositionSetpoint
+
+
+class Supervision:
+    """Ground, landing and failsafe logic (mixed into :class:`sim_bridge.autopilot.core.EmulatedAutopilot`)."""
+
+    def _touching(self, state) -> bool:
+        return self.failures.touching(state)
+
+    def _check_ground_impact(self, state, events: list) -> None:
+        speed = self.failures.impact_speed(state)
+        if speed is not None and speed > self.params["SLG_CRASH_SPD"] and not self.crashed:
+            self.crashed = True
+            self.armed = False
+            self.landed = True
+            events.append(Event(SEV_CRITICAL, f"Crash detected: ground impact at {speed:.1f} m/s, disarmed"))
+
+    def _check_attitude_failure(self, t_s: float, state, events: list) -> None:
+        what = self.failures.attitude_failure(t_s, state, self.params)
+        if what is not None:
+            self._terminate(events, f"Attitude failure ({what}): flight terminated")
+
+    def _terminate(self, events: list, text: str) -> None:
+        self.terminated = True
+        self.armed = False
+        self.counters["failsafes"] += 1
+        events.append(Event(SEV_CRITICAL, text))
+
+    def _check_geofence(self, t_s: float, state, events: list) -> None:
+        action = self.failures.geofence_action(state, self.params)
+        if not action:
+            return
+        self.counters["failsafes"] += 1
+        events.append(Event(SEV_CRITICAL, f"Geofence breached: {GF_ACTIONS[action]}"))
+        if action == 2:
+            self._enter("HOLD", t_s, state)
+        elif action == 3:
+            self._enter("RTL", t_s, state)
+        elif action == 4:
+            self._terminate(events, "Geofence: flight terminated")
+        elif action == 5:
+            self._enter("LAND", t_s, state)
+
+    def _wants_climb(self, state) -> bool:
+        """On the ground: does the active mode ask to lift off (PX4's takeoff trigger)?"""
+        z = float(state.quad_position[2])
+        if self._task == "takeoff":
+            return True
+        if self._task == "mission" and self.mode == "MISSION":
+            return self.mission.current < len(self.mission.items)
+        if self.mode == "OFFBOARD" and self.setpoint is not None:
+            sp = self.setpoint
+            if isinstance(sp, PositionSetpoint):
+                return ((math.isfinite(sp.position[2]) and sp.position[2] < z - 0.2)
+                        or (math.isfinite(sp.velocity[2]) and sp.velocity[2] < -0.3)
+                        or (math.isfinite(sp.acceleration[2]) and sp.acceleration[2] < -0.5))
+            if isinstance(sp, AttitudeSetpoint):
+                return sp.thrust > self.params["MPC_THR_HOVER"] * 0.5
+            return True
+        return False
+
+    def _auto_disarm(self, t_s: float, events: list) -> None:
+        """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed on the ground and never taken off."""
+        delay = self.params["COM_DISARM_LAND" if self._flew else "COM_DISARM_PRFLT"]
+        if delay <= 0 or self._landed_since is None:
+            return
+        if t_s - self._landed_since >= delay - 1e-9:
+            self.armed = False
+            events.append(Event(SEV_INFO, "Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming"))
+
+    def _detect_landing(self, t_s: float, state, events: list) -> None:
+        descending = self._task == "land" or self._landing or (
+            self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint)
+            and ((math.isfinite(self.setpoint.velocity[2]) and self.setpoint.velocity[2] > DESCENT_VZ_THRESHOLD_M_S)
+                 or (math.isfinite(self.setpoint.position[2]) and self.setpoint.position[2] > state.quad_position[2])))
+        R = quat_to_rotation(state.quad_quaternion)
+        f_spec = R.T @ (self.px4.acceleration - np.array([0.0, 0.0, self.vehicle.gravity_m_s2]))
+        thrust = self.px4.thrust if self.cascade == "px4" else self.thesis.thrust
+        landed = self.land_detector.update(t_s, self.params, True, thrust, state.quad_velocity, state.quad_body_rate,
+                                           f_spec, descending)
+        if landed and self._touching(state) or (landed and self.ground_z_m is None):
+            self.landed = True
+            self._landed_since = t_s
+            self.thesis.reset()
+            self.px4.reset()
+            events.append(Event(SEV_INFO, "Landing detected"))
