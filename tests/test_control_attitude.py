@@ -114,3 +114,42 @@ def test_pid_sampled_at_100hz_is_the_plain_zoh_loop():
     sc = np.linalg.eigvals(Ac)
     osc_c = sc[sc.imag > 1e-6][0]
     assert -osc_c.real / abs(osc_c) == pytest.approx(0.218, abs=0.002)
+
+
+# ---- added for the mutation report (docs/testing.md)
+def test_desired_attitude_for_a_thrust_straight_down_is_a_proper_rotation():
+    """(3.39)-(3.41) at theta = pi (f^des along +e3, the degenerate axis): still a unit quaternion whose
+    thrust axis -R e3 points along f^des."""
+    from companion.control.attitude import desired_attitude_scalar
+    q, rows = desired_attitude_scalar(0.0, 0.0, 5.0, 0.3)
+    assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
+    R = np.array(rows)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(-R[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+
+
+def test_pid_moment_matches_independent_matrix_form_on_random_inputs():
+    """Eqs. (3.42)-(3.45) in matrix form (numpy, written independently of the scalar core) on random
+    attitudes, rates and feedforwards over 5 steps: e_R = (R_d^T R - R^T R_d)^vee / 2, e_Omega =
+    Omega - R^T R_d Omega_d, e_I += dt (e_Omega + C_2 e_R), m = -K_R e_R - K_Omega e_Omega - K_I e_I
+    + J R^T R_d Omegadot_d + (R^T R_d Omega_d) x J (R^T R_d Omega_d)."""
+    from companion.frames import vee
+    g = ControllerGains()
+    J = np.array([0.05, 0.06, 0.09])
+    pid = AttitudePID(g, tuple(J))
+    rng = np.random.default_rng(7)
+    e_i = np.zeros(3)
+    dt = 0.01
+    for _ in range(5):
+        R = euler_to_rotation(*rng.uniform(-0.6, 0.6, 3))
+        Rd = euler_to_rotation(*rng.uniform(-0.6, 0.6, 3))
+        w, wff, wdff = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        m, er = pid.update_rows(dt, R.tolist(), w.tolist(), Rd.tolist(), wff.tolist(), wdff.tolist())
+        e_R = 0.5 * vee(Rd.T @ R - R.T @ Rd)
+        wd = R.T @ Rd @ wff
+        e_w = w - wd
+        e_i += dt * (e_w + np.array(g.att_c2_per_s) * e_R)
+        want = (-np.array(g.att_kr_Nm) * e_R - np.array(g.att_komega_Nm_s) * e_w - np.array(g.att_ki_Nm) * e_i
+                + J * (R.T @ Rd @ wdff) + np.cross(wd, J * wd))
+        np.testing.assert_allclose(er, e_R, atol=1e-12)
+        np.testing.assert_allclose(m, want, rtol=1e-10, atol=1e-12)

@@ -131,3 +131,29 @@ def test_shaped_quintic_acceleration_and_its_zero_residual():
     after = times > 7.0
     amplitude = np.sqrt(got[after, 0] ** 2 + got[after, 1] ** 2 / W2)
     assert np.max(np.abs(e)) > 0.1 and np.max(amplitude) < 0.01 * np.max(np.abs(e)) + 1e-3
+
+
+# ---- added for the mutation report (docs/testing.md)
+@pytest.mark.parametrize("bad", [(0.0, 2.0), (1.0, 0.0), (-1.0, 2.0)])
+def test_non_positive_length_or_period_is_refused(bad):
+    with pytest.raises(ValueError):
+        SwingPredictor(*bad)
+
+
+def test_swing_angle_and_the_89_deg_clamp_of_eqs_3_31_3_32():
+    """swing_angle_deg = asin(|e_xy| / l); an offset beyond 89 deg is scaled back to |e_xy|^2 = 0.9999 l^2
+    keeping its direction, and (3.31)-(3.32) then hold on the clamped offset."""
+    l = 1.5
+    p = SwingPredictor(l, 2.0)
+    p.active = True
+    p.ex, p.ey, p.vx, p.vy = l * math.sin(math.radians(30.0)) * 0.6, l * math.sin(math.radians(30.0)) * 0.8, 0.4, -0.2
+    assert p.swing_angle_deg == pytest.approx(30.0, abs=1e-12)
+    (x, y, z), (vx, vy, vz) = p.payload_reference((1.0, 2.0, -3.0), (0.1, 0.2, 0.3))
+    ex, ey, ez = x - 1.0, y - 2.0, z + 3.0
+    assert math.hypot(ex, ey, ez) == pytest.approx(l, rel=1e-12)
+    assert ex * 0.4 + ey * -0.2 + ez * (vz - 0.3) == pytest.approx(0.0, abs=1e-12)
+    p.ex, p.ey = 3.0 * l, -4.0 * l                      # |e| = 5 l: beyond the cable
+    (x, y, z), _ = p.payload_reference((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert math.hypot(x, y) == pytest.approx(l * math.sqrt(0.9999), rel=1e-12)
+    assert (x / math.hypot(x, y), y / math.hypot(x, y)) == pytest.approx((0.6, -0.8), abs=1e-12)
+    assert z == pytest.approx(l * 0.01, rel=1e-9)

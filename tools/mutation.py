@@ -44,10 +44,13 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/pendulum.py": ("tests/test_pendulum.py",),
     "companion/control/swing_prediction.py": ("tests/test_control_swing_prediction.py",),
     "companion/control/oscillation.py": ("tests/test_control_oscillation.py",),
-    "companion/control/position.py": ("tests/test_control_geometric.py",),
+    "companion/control/position.py": ("tests/test_control_position.py", "tests/test_control_geometric.py"),
     "companion/control/attitude.py": ("tests/test_control_attitude.py",),
     "companion/control/flatness.py": ("tests/test_control_flatness.py",),
     "companion/control/allocation.py": ("tests/test_control_allocation.py",),
+    "companion/control/geometric.py": ("tests/test_control_geometric.py", "tests/test_golden_closed_loop.py"),
+    "companion/control/hold_compensation.py": ("tests/test_hold_compensation.py",),
+    "companion/control/gains.py": ("tests/test_gains_sampled.py",),
     "companion/estimation/camera.py": ("tests/test_estimation.py",),
     "companion/estimation/swing_frequency.py": ("tests/test_swing_frequency.py",),
     "sim_bridge/plant.py": ("tests/test_plant.py",),
@@ -202,7 +205,6 @@ def _copy_checkout(dest: Path) -> None:
 def run(modules: list[str], max_per_module: int, budget_s: float, seed: int,
         progress=None) -> list[Outcome]:
     """Mutate, test and classify; stops starting new mutants when ``budget_s`` is spent."""
-    rng = random.Random(seed)
     outcomes: list[Outcome] = []
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="slungload-mutation-") as tmp:
@@ -218,6 +220,7 @@ def run(modules: list[str], max_per_module: int, budget_s: float, seed: int,
             if status != "survived":
                 raise RuntimeError(f"{module}: its tests fail before any mutation ({status}); fix them first")
             sites = find_sites(module, original)
+            rng = random.Random(f"{seed}:{module}")   # per module: a module's sample does not depend on the list
             sample = sites if len(sites) <= max_per_module else sorted(rng.sample(sites, max_per_module),
                                                                      key=lambda s: (s.line, s.col))
             for site in sample:
