@@ -30,6 +30,7 @@ async def _setup(signing_key=None, client_key="same", **cfg):
     ck = signing_key if client_key == "same" else client_key
     client = await open_link("udpin://127.0.0.1:0", source_system=255, source_component=190, signing_key=ck)
     port = client.local_address[1]
+    cfg.setdefault("start", "air")      # these tests fly from an airborne hover (serve's default boots on the ground)
     v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=True,
                                         signing_key=signing_key, **cfg))
     await v.start()
@@ -215,7 +216,9 @@ def test_params_list_read_set_and_land_failsafe():
 
 
 def test_land_until_payload_touches_ground_then_disarm():
-    """NAV_LAND descends at MPC_LAND_SPEED (0.7 m/s); landed when the payload reaches z = 0; then disarmed."""
+    """NAV_LAND descends at MPC_LAND_SPEED (0.7 m/s) below MPC_LAND_ALT2; the payload is set down first, then
+    the vehicle; PX4's land detector declares the landing and COM_DISARM_LAND (2 s) later it disarms.
+    Both bodies then rest on the ground (contact physics, no freezing)."""
     async def main():
         v, c = await _setup(altitude_m=4.0)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
@@ -224,15 +227,19 @@ def test_land_until_payload_touches_ground_then_disarm():
         await v.advance(1.0)
         assert v.plant.state.quad_velocity[2] == pytest.approx(0.7, abs=0.05)
         assert v.plant.state.quad_position[2] - z0 == pytest.approx(0.7, abs=0.05)
-        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
-        assert v.plant.state.payload_position[2] == pytest.approx(0.0, abs=0.02)
-        await v.advance(1.1)
+        assert await v.run_until(lambda s: s.autopilot.landed, 15.0)
+        foot, bottom = v.plant.ground_clearance_m()
+        assert abs(foot) < 0.002 and abs(bottom) < 0.002          # both on the ground, within millimetres
+        t_landed = v.time_s
+        assert await v.run_until(lambda s: not s.autopilot.armed, 3.0)
+        assert v.time_s - t_landed == pytest.approx(v.params["COM_DISARM_LAND"], abs=0.02)
+        await v.advance(0.5)
         msgs = _drain(c)
         assert _of(msgs, "EXTENDED_SYS_STATE")[-1].landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
         assert not _of(msgs, "HEARTBEAT")[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
         z_landed = v.plant.state.quad_position[2]
         await v.advance(0.5)
-        assert v.plant.state.quad_position[2] == z_landed       # frozen on the ground
+        assert v.plant.state.quad_position[2] == pytest.approx(z_landed, abs=1e-4)   # at rest on its gear
         await v.stop(); c.close()
     _run(main())
 
@@ -361,7 +368,7 @@ def test_rearm_and_takeoff_after_landing():
     async def main():
         v, c = await _setup(altitude_m=2.0)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
-        assert await v.run_until(lambda s: s.autopilot.landed, 10.0)
+        assert await v.run_until(lambda s: s.autopilot.landed and not s.autopilot.armed, 15.0)
         _drain(c)
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF))               # disarmed: denied
         c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
@@ -515,5 +522,363 @@ def test_time_stamps_are_rounded_not_truncated():
             assert len(stamps) >= 5, name
             ticks = stamps * 100.0                       # 100 Hz tick grid
             assert np.all(np.abs(ticks - np.round(ticks)) < 1e-9), (name, stamps[:5])
+        await v.stop(); c.close()
+    _run(main())
+
+
+# ------------------------------------------------------------------ services (issue: PX4's services)
+def test_autopilot_version_reports_px4s_capabilities():
+    """AUTOPILOT_VERSION has PX4's bits (mavlink_main.cpp) that clients check: MISSION_INT, fences, rally, ..."""
+    async def main():
+        v, c = await _setup()
+        c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
+        await v.advance(0.05)
+        caps = _of(_drain(c), "AUTOPILOT_VERSION")[0].capabilities
+        for bit in ("MISSION_INT", "MISSION_FLOAT", "MISSION_FENCE", "MISSION_RALLY", "COMMAND_INT", "PARAM_FLOAT",
+                    "SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "MAVLINK2"):
+            assert caps & getattr(mavlink2, "MAV_PROTOCOL_CAPABILITY_" + bit), bit
+        assert caps & telemetry.CAPABILITY_SET_ACTUATOR_TARGET
+        assert not caps & mavlink2.MAV_PROTOCOL_CAPABILITY_FTP        # MAVFTP is refused (NAK), not offered
+        await v.stop(); c.close()
+    _run(main())
+
+
+def _mission_item(c, seq, cmd=mavlink2.MAV_CMD_NAV_WAYPOINT, north=0.0, alt=10.0, mtype=0, v=None, p1=0.0):
+    lat, lon, _ = v.geo.to_mavlink_int(north, 0.0, 0.0)
+    return c.mav.mission_item_int_encode(1, 1, seq, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
+                                         p1, 0.0, 0.0, math.nan, lat, lon, alt, mtype)
+
+
+async def _upload(v, c, items, mtype=0):
+    c.send(c.mav.mission_count_encode(1, 1, len(items), mtype))
+    acks = []
+    for _ in range(len(items) + 2):
+        await v.advance(0.02)
+        for m in _drain(c):
+            if m.get_type() == "MISSION_REQUEST_INT":
+                c.send(items[m.seq], allow_nonfinite=True)
+            elif m.get_type() == "MISSION_ACK":
+                acks.append(m)
+    return acks
+
+
+def test_mission_upload_download_set_current_and_clear_over_udp():
+    """Mission protocol on a real link: upload (MISSION_INT), MISSION_CURRENT, download, set current, clear."""
+    async def main():
+        v, c = await _setup()
+        items = [_mission_item(c, 0, mavlink2.MAV_CMD_NAV_TAKEOFF, v=v),
+                 _mission_item(c, 1, north=20.0, v=v), _mission_item(c, 2, mavlink2.MAV_CMD_NAV_LAND, v=v)]
+        acks = await _upload(v, c, items)
+        assert [(a.type, a.target_system, a.target_component) for a in acks] == [(0, 255, 190)]
+        assert len(v.missions.plans[0]) == 3
+        await v.advance(1.1)
+        mc = _of(_drain(c), "MISSION_CURRENT")
+        assert mc and mc[-1].seq == 0 and mc[-1].total == 3
+        # download
+        c.send(c.mav.mission_request_list_encode(1, 1, 0))
+        await v.advance(0.02)
+        assert _of(_drain(c), "MISSION_COUNT")[0].count == 3
+        got = []
+        for s in range(3):
+            c.send(c.mav.mission_request_int_encode(1, 1, s, 0))
+            await v.advance(0.02)
+            got += _of(_drain(c), "MISSION_ITEM_INT")
+        c.send(c.mav.mission_ack_encode(1, 1, 0, 0))
+        assert [(m.seq, m.command, m.x, m.y) for m in got] == [(m.seq, m.command, m.x, m.y) for m in items]
+        north, east = v.geo.project(got[1].x * 1e-7, got[1].y * 1e-7)
+        assert (north, east) == pytest.approx((20.0, 0.0), abs=0.02)
+        # set current: the message and the command; out of range is refused
+        c.send(c.mav.mission_set_current_encode(1, 1, 2))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, 7.0))
+        await v.advance(0.02)
+        msgs = _drain(c)
+        assert [m.seq for m in _of(msgs, "MISSION_CURRENT")][:2] == [2, 1]
+        assert [a.result for a in _of(msgs, "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED,
+                                                                 mavlink2.MAV_RESULT_DENIED]
+        assert v.autopilot.mission_current_seq == 1
+        # clear
+        c.send(c.mav.mission_clear_all_encode(1, 1, 0))
+        await v.advance(0.02)
+        assert _of(_drain(c), "MISSION_ACK")[0].type == 0 and v.missions.plans[0] == ()
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_geofence_and_rally_upload():
+    async def main():
+        v, c = await _setup()
+        fence = [c.mav.mission_item_int_encode(1, 1, 0, mavlink2.MAV_FRAME_GLOBAL_INT,
+                                               mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 50.0, 0, 0, 0,
+                                               *v.geo.to_mavlink_int(0, 0, 0)[:2], 0.0, 1)]
+        assert [a.type for a in await _upload(v, c, fence, 1)] == [0]
+        rally = [_mission_item(c, 0, mavlink2.MAV_CMD_NAV_RALLY_POINT, north=5.0, v=v, mtype=2)]
+        assert [a.type for a in await _upload(v, c, rally, 2)] == [0]
+        assert len(v.missions.plans[1]) == 1 and len(v.missions.plans[2]) == 1
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_long_statustext_goes_out_in_chunks():
+    """STATUSTEXT longer than 50 characters: chunks with one id and chunk_seq 0, 1, ...; 100 characters end
+    with an empty chunk (the receiver sees the end at the NUL)."""
+    async def main():
+        v, c = await _setup()
+        for text in ("A" * 50 + "B" * 50 + "tail", "x" * 100, "short"):
+            v.statustext(mavlink2.MAV_SEVERITY_WARNING, text)
+            await v.advance(0.02)
+            st = _of(_drain(c), "STATUSTEXT")
+            joined = "".join(m.text for m in st)
+            assert joined == text
+            assert [m.chunk_seq for m in st] == list(range(len(st)))
+            assert len({m.id for m in st}) == 1 and (st[0].id != 0) == (len(text) > 50)
+            if text == "x" * 100:
+                assert len(st) == 3 and st[-1].text == ""
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_set_message_interval_and_request_message_for_every_message_the_vehicle_sends():
+    """Every streamed message and LANDING_TARGET: SET_MESSAGE_INTERVAL ACCEPTED, REQUEST_MESSAGE answered."""
+    async def main():
+        v, c = await _setup()
+        names = list(telemetry.DEFAULT_RATES_HZ) + ["AUTOPILOT_VERSION", "LANDING_TARGET"]
+        await v.advance(0.1)                      # a camera frame exists
+        for name in names:
+            mid = float(getattr(mavlink2, "MAVLINK_MSG_ID_" + name))
+            _drain(c)
+            c.send(_cmd(c, mavlink2.MAV_CMD_REQUEST_MESSAGE, mid))
+            await v.advance(0.03)
+            msgs = _drain(c)
+            assert [a.result for a in _of(msgs, "COMMAND_ACK")] == [0], name
+            assert _of(msgs, name), name
+            if name != "AUTOPILOT_VERSION":
+                c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 200000.0))
+                await v.advance(0.03)
+                assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [0], name
+        await v.advance(2.0)
+        msgs = _drain(c)
+        assert 9 <= len(_of(msgs, "LANDING_TARGET")) <= 11        # 5 Hz instead of 50 Hz
+        assert 9 <= len(_of(msgs, "HEARTBEAT")) <= 11
+        c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET), -1.0))
+        await v.advance(0.5)
+        assert not _of(_drain(c), "LANDING_TARGET")
+        # replies and events are not streams: UNSUPPORTED (docs/sim_bridge.md)
+        for name in telemetry.EVENT_MESSAGES:
+            c.send(_cmd(c, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, float(getattr(mavlink2, "MAVLINK_MSG_ID_" + name)),
+                        100000.0))
+        await v.advance(0.05)
+        acks = _of(_drain(c), "COMMAND_ACK")
+        assert [a.result for a in acks] == [mavlink2.MAV_RESULT_UNSUPPORTED] * len(telemetry.EVENT_MESSAGES)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_mavftp_requests_get_a_nak():
+    async def main():
+        v, c = await _setup()
+        req = bytearray(251)
+        req[0:2] = (7).to_bytes(2, "little"); req[3] = 3          # seq 7, ListDirectory
+        c.send(c.mav.file_transfer_protocol_encode(0, 1, 1, req))
+        await v.advance(0.02)
+        ftp = _of(_drain(c), "FILE_TRANSFER_PROTOCOL")
+        assert len(ftp) == 1 and (ftp[0].target_system, ftp[0].target_component) == (255, 190)
+        p = bytes(ftp[0].payload)
+        assert int.from_bytes(p[0:2], "little") == 8 and p[3] == 129 and p[5] == 3 and p[4] == 1 and p[12] > 0
+        await v.stop(); c.close()
+    _run(main())
+
+
+# ------------------------------------------------------------------ inputs checked (docs/sim_bridge.md)
+ACTUATOR_REFUSED = [[1.5, 0, 0, 0], [0, 1e9, 0, 0], [0, 0, -1.01, 0], [math.nan, 0, 0, 0], [0, 0, 0, math.inf]]
+
+
+def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted():
+    """SET_ACTUATOR_CONTROL_TARGET outside PX4's [-1, 1] or non-finite: rejected and counted, never clipped."""
+    async def main():
+        v, c = await _setup()
+        for k, controls in enumerate(ACTUATOR_REFUSED, start=1):
+            c.send(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls + [0.0] * 4),
+                   allow_nonfinite=True)
+            await v.advance(0.05)
+            assert v.counters["setpoints_rejected"] == k, controls
+            assert v.autopilot.setpoint is None and v.last_reject_reason
+        await v.stop(); c.close()
+    _run(main())
+
+
+COMMANDS_DENIED = [
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, math.inf)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, -math.inf)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 2.0e4)),
+    (mavlink2.MAV_CMD_NAV_TAKEOFF, (math.inf,)),
+    (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (math.nan,)),
+    (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, math.inf)),
+    (mavlink2.MAV_CMD_DO_SET_MODE, (1.0, 300.0)),
+    (mavlink2.MAV_CMD_DO_SET_MODE, (1.0, math.nan, 0)),
+    (mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.inf)),
+    (mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH, (math.inf,)),
+    (mavlink2.MAV_CMD_MISSION_START, (-3.0,)),
+    (mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, (math.nan,)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 95.0, 8.5, 500.0)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 47.4, 200.0, 500.0)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (-1, 1, 0, math.nan, 47.4, 8.5, math.inf)),
+    (mavlink2.MAV_CMD_DO_REPOSITION, (1e6, 1, 0, math.nan, 47.4, 8.5, 500.0)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (1, math.nan)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (1, 1e4)),
+    (mavlink2.MAV_CMD_DO_CHANGE_SPEED, (7, 5.0)),
+    (mavlink2.MAV_CMD_DO_ORBIT, (math.inf, 1.0)),
+    (mavlink2.MAV_CMD_DO_ORBIT, (10.0, 1.0, 9.0)),
+    (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (30.0, math.nan)),
+    (mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (-5.0, 1000.0)),
+    (mavlink2.MAV_CMD_REQUEST_MESSAGE, (math.inf,)),
+    (mavlink2.MAV_CMD_GET_HOME_POSITION, (0, 0, 0, 0, 0, -math.inf)),
+]
+
+
+def test_commands_with_nonfinite_or_out_of_range_params_are_denied():
+    """Every supported command: an infinite parameter, NaN where NaN means nothing, or a value out of range
+    is DENIED and counted before it reaches the autopilot; the vehicle keeps its mode and arming."""
+    async def main():
+        v, c = await _setup()
+        mode, armed = v.autopilot.mode, v.autopilot.armed
+        for k, (command, params) in enumerate(COMMANDS_DENIED, start=1):
+            c.send(_cmd(c, command, *params), allow_nonfinite=True)
+            await v.advance(0.05)
+            acks = _of(_drain(c), "COMMAND_ACK")
+            assert [(a.command, a.result) for a in acks] == [(command, mavlink2.MAV_RESULT_DENIED)], params
+            assert v.counters["commands_denied_input"] == k, params
+            assert (v.autopilot.mode, v.autopilot.armed) == (mode, armed), params
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_mission_items_with_nonfinite_or_out_of_range_fields_are_refused():
+    async def main():
+        v, c = await _setup()
+        bad = c.mav.mission_item_int_encode(1, 1, 0, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                            mavlink2.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                            950_000_000, 85455940, 10.0, 0)
+        acks = await _upload(v, c, [bad])
+        assert [a.type for a in acks] == [mavlink2.MAV_MISSION_INVALID_PARAM5_X] and v.missions.plans[0] == ()
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_param_set_refusals_keep_the_value_and_say_why():
+    """PARAM_SET: unknown name (STATUSTEXT, no echo), wrong type, out of range (STATUSTEXT + unchanged echo)."""
+    async def main():
+        v, c = await _setup()
+        before = v.params["MPC_LAND_SPEED"]
+        c.send(c.mav.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, mavlink2.MAV_PARAM_TYPE_REAL32))
+        c.send(c.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", 1.0, mavlink2.MAV_PARAM_TYPE_INT32))
+        c.send(c.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", -5.0, mavlink2.MAV_PARAM_TYPE_REAL32))
+        await v.advance(0.05)
+        msgs = _drain(c)
+        assert [p.param_value for p in _of(msgs, "PARAM_VALUE")] == [pytest.approx(before)] * 2
+        texts = [m.text for m in _of(msgs, "STATUSTEXT")]
+        assert len(texts) == 3 and "NO_SUCH_PARAM" in texts[0]
+        assert v.params["MPC_LAND_SPEED"] == before
+        await v.stop(); c.close()
+    _run(main())
+
+
+# ------------------------------------------------------------------ commands routed to the autopilot
+def _cmd_int(c, command, frame, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0):
+    return c.mav.command_int_encode(1, 1, frame, command, 0, 0, p1, p2, p3, p4, x, y, z)
+
+
+async def _airborne(v, c):
+    """The vehicle flying in HOLD (armed and climbed if it booted on the ground)."""
+    if v.autopilot.landed:
+        c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                    v.config.home[2] + 10.0), allow_nonfinite=True)
+        assert await v.run_until(lambda s: s.autopilot.mode == "HOLD" and not s.autopilot.landed
+                                 and s.plant.state.quad_position[2] < -9.0, 40.0)
+    _drain(c)
+
+
+def test_reposition_with_command_int_flies_to_the_global_point():
+    """DO_REPOSITION as MAVSDK's goto_location sends it (COMMAND_INT, GLOBAL_INT, AMSL) arrives there."""
+    async def main():
+        v, c = await _setup()
+        await _airborne(v, c)
+        lat, lon, _ = v.geo.to_mavlink_int(8.0, -4.0, 0.0)
+        c.send(_cmd_int(c, mavlink2.MAV_CMD_DO_REPOSITION, mavlink2.MAV_FRAME_GLOBAL_INT, -1.0, 1.0, 0.0,
+                        math.nan, lat, lon, v.config.home[2] + 12.0), allow_nonfinite=True)
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert await v.run_until(lambda s: np.linalg.norm(np.asarray(s.plant.state.quad_position)
+                                                          - [8.0, -4.0, -12.0]) < 0.5, 40.0)
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_orbit_change_speed_rtl_and_mission_start_reach_the_autopilot():
+    async def main():
+        v, c = await _setup()
+        await _airborne(v, c)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1.0, 3.0, -1.0))
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_ORBIT, 5.0, 1.0, 0.0, math.nan, math.nan, math.nan, math.nan),
+               allow_nonfinite=True)
+        await v.advance(0.05)
+        assert [(a.command, a.result) for a in _of(_drain(c), "COMMAND_ACK")] == [
+            (mavlink2.MAV_CMD_DO_CHANGE_SPEED, mavlink2.MAV_RESULT_ACCEPTED),
+            (mavlink2.MAV_CMD_DO_ORBIT, mavlink2.MAV_RESULT_ACCEPTED)]
+        await v.advance(8.0)
+        r = np.asarray(v.plant.state.quad_position)
+        assert 3.5 < math.hypot(r[0], r[1]) < 6.5          # circling the point it was at, 5 m out
+        # a mission: MISSION_START flies it (MISSION_CURRENT / MISSION_ITEM_REACHED come from the autopilot)
+        items = [_mission_item(c, 0, north=10.0, v=v), _mission_item(c, 1, north=20.0, v=v)]
+        assert [a.type for a in await _upload(v, c, items)] == [0]
+        c.send(_cmd(c, mavlink2.MAV_CMD_MISSION_START, 0.0, 0.0))
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert v.autopilot.mode == "MISSION"
+        reached = []
+        for _ in range(60):
+            await v.advance(1.0)
+            reached += [m.seq for m in _of(_drain(c), "MISSION_ITEM_REACHED")]
+            if 1 in reached:
+                break
+        assert reached[:1] == [0] and 1 in reached
+        # RTL: NAV_RETURN_TO_LAUNCH
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+        await v.advance(0.05)
+        assert [a.result for a in _of(_drain(c), "COMMAND_ACK")] == [mavlink2.MAV_RESULT_ACCEPTED]
+        assert v.autopilot.mode == "RTL"
+        await v.stop(); c.close()
+    _run(main())
+
+
+def test_every_documented_setpoint_refusal():
+    """docs/sim_bridge.md, 'What the vehicle refuses', setpoints: each rule rejects and counts one message."""
+    async def main():
+        v, c = await _setup()
+        m = c.mav
+        F, nan, inf = mavlink2.MAV_FRAME_LOCAL_NED, math.nan, math.inf
+        sp = lambda frame=F, mask=POS_ONLY, x=0.0, yaw_rate=0.0, ax=0.0: m.set_position_target_local_ned_encode(  # noqa: E731
+            0, 1, 1, frame, mask, x, 0.0, -10.0, 0, 0, 0, ax, 0, 0, 0.0, yaw_rate)
+        att = lambda q=(1, 0, 0, 0), thrust=0.5, mask=0: m.set_attitude_target_encode(  # noqa: E731
+            0, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust)
+        act = lambda u, group=0: m.set_actuator_control_target_encode(0, group, 1, 1, u)  # noqa: E731
+        refused = [
+            sp(x=inf), sp(x=2.0e4),                                   # non-finite / beyond 1e4 m
+            sp(mask=0b0000_1001_1111_1000 & ~0b0100_0000, ax=60.0),   # acceleration beyond 50 m/s^2
+            sp(mask=POS_ONLY & ~0b1000_0000_0000, yaw_rate=25.0),     # yaw rate beyond 20 rad/s
+            sp(frame=mavlink2.MAV_FRAME_BODY_NED),                    # frame other than LOCAL_NED
+            sp(mask=POS_ONLY | 512),                                  # force setpoint
+            att(q=(2.0, 0, 0, 0)), att(thrust=1.5), att(thrust=nan),  # |q| != 1, thrust outside [0, 1]
+            act([1.5, 0, 0, 0, 0, 0, 0, 0]), act([0.5] * 4 + [0] * 4, group=1),  # range, group
+            act([0.5] * 4 + [0.5, 0, 0, 0]),                          # channels 4..7 not 0
+        ]
+        why = ["x is not finite", "x = 20000.0 exceeds", "afx = 60.0 exceeds", "yaw_rate", "coordinate_frame",
+               "force", "norm", "thrust 1.5", "thrust nan", "[-1, 1]", "group_mlx", "controls[4..7]"]
+        for k, (msg, reason) in enumerate(zip(refused, why), start=1):
+            c.send(msg, allow_nonfinite=True)
+            await v.advance(0.03)
+            assert v.counters["setpoints_rejected"] == k and reason in v.last_reject_reason, v.last_reject_reason
+        assert v.autopilot.setpoint is None and v.state_is_finite()
         await v.stop(); c.close()
     _run(main())
