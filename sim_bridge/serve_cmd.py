@@ -145,8 +145,9 @@ def run(args) -> int:
               f"PX4-like quadrotor with a {vehicle_params.payload_mass_kg:g} kg slung payload, "
               + (f"HOLD at {config.altitude_m:g} m" if config.start == "air" else "on the ground, disarmed")
               + f", {config.autopilot} autopilot, speed x{config.speed:g}{signing}", flush=True)
-        for url in config.links:
-            print(f"  link: {url}", flush=True)
+        for url, link in zip(config.links, vehicle.links):
+            local = link.local_address          # the bound address (a port-0 link shows the port it got)
+            print(f"  link: {url}" + (f" [local {local[0]}:{local[1]}]" if local else ""), flush=True)
         if not (args.listen or args.connect):
             print("  connect a client with udpin://0.0.0.0:14540 (MAVSDK's default)", flush=True)
         print("  Ctrl-C stops.", flush=True)

@@ -1,51 +1,21 @@
-"""Shared fixtures: a free UDP port handed over safely, a run directory.
+"""Shared fixtures and helpers: a run directory, and the port a program bound itself.
 
-Ports: a program that can bind port 0 itself should (``udpin://127.0.0.1:0``, then read the
-bound port back: ``slungload fly`` prints it, ``open_link`` has ``local_address``). For one that
-cannot (MAVSDK's server listens on the port it is given), :func:`udp_port` reserves a port by
-keeping a socket bound to it until :meth:`PortReservation.release` is called right before the
-program binds it, and never hands out the same port twice in a session.
+Ports: every program binds port 0 itself and the test reads the bound port back (``slungload fly``
+and ``slungload serve`` print ``[local HOST:PORT]``, ``open_link`` and ``SimVehicle.links`` have
+``local_address``); the other side then connects to it. A client that can only listen on a port it
+is given (MAVSDK's ``udpin://``, MAVProxy's ``udpin:``) is made the connecting side instead
+(``udpout://``): its own heartbeat tells the listener where to reply. So no test reserves a port,
+closes it and hands the number on (the bind-close-reuse race: another process may take the port
+in between).
 """
 from __future__ import annotations
 
 import re
-import socket
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
-
-_HANDED_OUT: set[int] = set()
-
-
-class PortReservation:
-    """A UDP port on 127.0.0.1 held by a bound socket until :meth:`release`."""
-
-    def __init__(self) -> None:
-        while True:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-            if port not in _HANDED_OUT:
-                break
-            s.close()
-        _HANDED_OUT.add(port)
-        self._sock: socket.socket | None = s
-        self.port = port
-
-    def release(self) -> int:
-        """Close the holding socket (just before the program binds the port); returns the port."""
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
-        return self.port
-
-
-@pytest.fixture
-def udp_port():
-    """A :class:`PortReservation`; released at the end of the test if the test did not."""
-    r = PortReservation()
-    yield r
-    r.release()
 
 
 @pytest.fixture
@@ -64,3 +34,19 @@ def bound_port(line: str) -> int | None:
     """The port of a ``[local HOST:PORT]`` mark in a command's output line, or None."""
     m = LOCAL_ADDRESS.search(line)
     return int(m.group(1)) if m else None
+
+
+def serve_bound_port(proc: subprocess.Popen, timeout_s: float = 60.0) -> int:
+    """The port a ``slungload serve --listen udpin://127.0.0.1:0`` process bound, from its ``link:`` line
+    (read from its text stdout; the lines read are lost to the caller). ``timeout_s`` only bounds a hung
+    start (a blocked readline is not interrupted, but a dead process ends it with EOF)."""
+    seen = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        if "link:" in line and (port := bound_port(line)):
+            return port
+    raise AssertionError("serve printed no bound port:\n" + "".join(seen))

@@ -21,7 +21,6 @@ import queue
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -29,16 +28,12 @@ import time
 
 import pytest
 
+from conftest import serve_bound_port
 from sim_bridge.vehicle import DEFAULT_HOME
 
 MAVPROXY = shutil.which("mavproxy.py") or os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
 WAIT_S = 60.0     # upper bound for one expected line (a hung run), not a speed claim
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Console:
@@ -88,14 +83,15 @@ class Console:
 
 @pytest.fixture
 def served(tmp_path):
-    """A plain ``slungload serve`` sending to a MAVProxy on a free UDP port, and that MAVProxy."""
+    """A plain ``slungload serve`` listening on a port it bound itself, and a MAVProxy connected to it."""
     if not os.path.exists(MAVPROXY):
         pytest.fail("MAVProxy is not installed: pip install -e '.[test]'")
-    port = _free_udp_port()
-    serve = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--connect",
-                              f"udpout://127.0.0.1:{port}", "--no-gcs", "--status-interval", "0"],
+    # serve binds port 0 itself and prints it; MAVProxy connects out to it (its heartbeat gives serve the peer)
+    serve = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--listen",
+                              "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0"],
                              cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    console = Console([sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{port}",
+    port = serve_bound_port(serve)
+    console = Console([sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{port}",
                        "--default-modules=param,mode,arm,cmdlong,misc,wp,fence,rally,log",
                        "--state-basedir", str(tmp_path)], cwd=tmp_path)
     try:
@@ -140,8 +136,12 @@ def test_mavproxy_sees_the_vehicle_and_flies_it(served):
     # arm throttle -> ACCEPTED and HEARTBEAT armed
     c.send("arm throttle")
     c.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
-    c.send("status HEARTBEAT")
-    base = int(c.expect(r"HEARTBEAT \{.*base_mode : (\d+)").group(1))
+    for _ in range(50):       # the HEARTBEAT MAVProxy shows may predate the ACK (1 Hz stream): ask again
+        c.send("status HEARTBEAT")
+        base = int(c.expect(r"HEARTBEAT \{.*base_mode : (\d+)").group(1))
+        if base & 128:
+            break
+        time.sleep(0.2)
     assert base & 128                                  # MAV_MODE_FLAG_SAFETY_ARMED
     # takeoff: PX4's altitude is AMSL -> home + 5 m; the vehicle ends at least 4.5 m up
     c.send(f"takeoff {DEFAULT_HOME[2] + 5.0:.1f}")

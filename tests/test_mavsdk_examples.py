@@ -4,7 +4,8 @@
 and ``mission.py`` of mavlink/MAVSDK-Python: the same plugin calls with the same values,
 through MAVSDK 4 (``mavsdk.asyncio``, a client nobody here wrote), against the vehicle as
 ``slungload serve`` runs it with no options (``VehicleConfig()``: on the ground, disarmed,
-PX4 cascade, PX4 defaults) except that it sends to a free UDP port and runs at ``SPEED``
+PX4 cascade, PX4 defaults) except that it listens on a port it binds itself (port 0, MAVSDK
+connects to it with ``udpout://``) and runs at ``SPEED``
 times real time; the examples' ``asyncio.sleep(S)`` become ``S / SPEED`` so that the
 vehicle sees the examples' timing. Each flight ends landed and disarmed (after the
 offboard examples, which end hovering, with ``action.land()`` as a user would).
@@ -17,7 +18,6 @@ upper bounds of hung runs, not speed claims.
 """
 import asyncio
 import math
-import socket
 
 import numpy as np
 import pytest
@@ -34,11 +34,6 @@ from sim_bridge.vehicle import SimVehicle, VehicleConfig
 SPEED = 3.0
 PENETRATION_M = 0.005
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def _first(gen, predicate, timeout_s):
@@ -74,14 +69,15 @@ class Recorder:
 
 async def _fly(sequence, speed=SPEED, timeout_s=240.0):
     """Run ``sequence(drone_plugins, vehicle)`` against a default vehicle; return the recorder and the vehicle."""
-    port = _free_udp_port()
-    vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=speed))
+    # the vehicle binds port 0 itself; MAVSDK connects out to it (no port reserved and re-bound)
+    vehicle = SimVehicle(config=VehicleConfig(links=("udpin://127.0.0.1:0",), speed=speed))
     rec = Recorder(vehicle)
     await vehicle.start()
     try:
+        port = vehicle.links[0].local_address[1]
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:
-            await mv.add_any_connection(f"udpin://0.0.0.0:{port}")
+            await mv.add_any_connection(f"udpout://127.0.0.1:{port}")
             drone = await mv.first_autopilot(timeout_s=10.0)
             assert drone is not None, "MAVSDK found no autopilot"
             plugins = {"action": ActionAsync(drone), "offboard": OffboardAsync(drone),

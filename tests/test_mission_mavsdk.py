@@ -3,8 +3,9 @@ mission and uploads a geofence on a plain ``slungload serve``, its guided action
 (goto_location, set_current_speed, do_orbit, return_to_launch) are accepted and flown, it
 takes off again after a landing, and its MAVFTP request gets an answer (the NAK) instead of a timeout.
 
-``serve`` runs as users run it, as a separate process that sends to a free UDP port
-where MAVSDK listens (``udpin://0.0.0.0:PORT``, as with PX4 SITL on 14540). MAVSDK 4
+``serve`` runs as users run it, as a separate process; it listens on a port it binds itself
+(``--listen udpin://127.0.0.1:0``, the port read from its ``[local HOST:PORT]`` line) and MAVSDK
+connects to it (``udpout://``), so no port is reserved, released and re-bound. MAVSDK 4
 refuses missions of a vehicle without the MISSION_INT capability bit
 (INT_MESSAGES_NOT_SUPPORTED), so this also proves AUTOPILOT_VERSION, the
 custom-mode HEARTBEAT from component 1 and COMMAND_ACKs addressed back to MAVSDK.
@@ -13,7 +14,6 @@ The items are those of MAVSDK's shipped ``mission.py`` example.
 import asyncio
 import math
 import signal
-import socket
 import subprocess
 import sys
 
@@ -25,15 +25,11 @@ from mavsdk.asyncio.plugins.geofence import Circle, FenceType, GeofenceAsync, Ge
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
+from conftest import serve_bound_port
 from sim_bridge.vehicle import DEFAULT_HOME
 
 WAIT_S = 30.0    # upper bound for one protocol exchange (a hung run), not a speed claim
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _item(lat, lon):
@@ -45,12 +41,11 @@ def _item(lat, lon):
 def serve_port(tmp_path, request):
     """A plain ``slungload serve`` (extra options from ``@pytest.mark.parametrize("serve_port", [...])``)."""
     extra = list(getattr(request, "param", ()))
-    port = _free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--connect",
-                             f"udpout://127.0.0.1:{port}", "--no-gcs", "--status-interval", "0", *extra],
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--listen",
+                             "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0", *extra],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        yield port
+        yield serve_bound_port(proc)
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -65,7 +60,7 @@ def test_mavsdk_mission_upload_download_clear_and_geofence(serve_port):
     async def main():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:
-            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            await mv.add_any_connection(f"udpout://127.0.0.1:{serve_port}")
             drone = await mv.first_autopilot(timeout_s=WAIT_S)
             assert drone is not None, "MAVSDK found no autopilot"
             mission = MissionAsync(drone)
@@ -117,7 +112,7 @@ def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):
     async def main():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:
-            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            await mv.add_any_connection(f"udpout://127.0.0.1:{serve_port}")
             drone = await mv.first_autopilot(timeout_s=WAIT_S)
             assert drone is not None
             action, telemetry = ActionAsync(drone), TelemetryAsync(drone)
@@ -155,7 +150,7 @@ def test_mavsdk_takes_off_again_after_landing(serve_port):
     async def main():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:
-            await mv.add_any_connection(f"udpin://0.0.0.0:{serve_port}")
+            await mv.add_any_connection(f"udpout://127.0.0.1:{serve_port}")
             drone = await mv.first_autopilot(timeout_s=WAIT_S)
             assert drone is not None
             action, telemetry = ActionAsync(drone), TelemetryAsync(drone)

@@ -1,12 +1,14 @@
 """Acceptance: the real MAVSDK (v4, ``mavsdk.asyncio``) flies the simulated vehicle as it would PX4.
 
-The vehicle runs at 2x real time and sends to a free UDP port, as PX4 SITL sends
-to 14540; MAVSDK listens there with ``udpin://0.0.0.0:PORT``. Claims checked:
+The vehicle runs at 2x real time. Ports: the vehicle binds port 0 itself (``udpin://127.0.0.1:0``)
+and MAVSDK connects out to the port it got (``udpout://127.0.0.1:PORT``; MAVSDK binds its own
+ephemeral port and its ground-station heartbeat tells the vehicle where to reply), so no port is
+ever reserved, released and re-bound (the race of a bind-close-reuse hand-over). Claims checked:
 MAVSDK discovers an autopilot, arms it, starts offboard after a setpoint, the
 3 m position step flown with ``set_position_velocity_acceleration_ned`` arrives
 within 0.2 m (reported by MAVSDK's ``position_velocity_ned``), and when the
 setpoint stream stops the PX4 failsafe (COM_OF_LOSS_T, HOLD) shows in MAVSDK's
-flight mode within COM_OF_LOSS_T + 0.5 s of vehicle time.
+flight mode (the autopilot switched at the first tick past COM_OF_LOSS_T of vehicle time).
 """
 import asyncio
 import math
@@ -34,18 +36,17 @@ async def _first(gen, predicate, timeout_s):
         await gen.aclose()
 
 
-def test_mavsdk_offboard_step_and_failsafe(udp_port):
+def test_mavsdk_offboard_step_and_failsafe():
     """MAVSDK: arm, offboard 3 m step arrives within 0.2 m; stream loss -> HOLD within COM_OF_LOSS_T + 0.5 s."""
-    port = udp_port.port
 
     async def main():
-        vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=SPEED, start="air"))
+        vehicle = SimVehicle(config=VehicleConfig(links=("udpin://127.0.0.1:0",), speed=SPEED, start="air"))
         await vehicle.start()
         try:
+            port = vehicle.links[0].local_address[1]          # bound by the vehicle itself
             config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
             async with Mavsdk(config) as mv:
-                udp_port.release()                            # handed over: MAVSDK binds it now
-                await mv.add_any_connection(f"udpin://0.0.0.0:{port}")
+                await mv.add_any_connection(f"udpout://127.0.0.1:{port}")
                 drone = await mv.first_autopilot(timeout_s=10.0)
                 assert drone is not None, "MAVSDK found no autopilot"
                 action, offboard, telemetry = ActionAsync(drone), OffboardAsync(drone), TelemetryAsync(drone)
@@ -75,14 +76,19 @@ def test_mavsdk_offboard_step_and_failsafe(udp_port):
                 assert t_arrived < 15.0
                 # stop streaming (as if the companion died): the offboard plugin goes away
                 offboard._plugin.destroy()
-                t_stop = vehicle.autopilot.setpoint_time_s
                 mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m != FlightMode.OFFBOARD,
                                     5.0)
                 t_seen = vehicle.time_s
                 assert mode == FlightMode.HOLD
                 loss = vehicle.params["COM_OF_LOSS_T"]
-                assert t_seen - t_stop <= loss + 0.5
-                assert t_seen - t_stop >= loss - 0.1
+                # the switch itself, in vehicle time: at the first autopilot tick after the last setpoint's
+                # age exceeds COM_OF_LOSS_T (tick-exact in lockstep: tests/test_failsafe_timing.py)
+                ap = vehicle.autopilot
+                t_stop = ap.setpoint_time_s                          # the last setpoint that arrived
+                assert loss < ap.mode_entered_s - t_stop <= loss + 1.0 / ap.rate_hz + 1e-6
+                # MAVSDK sees it one HEARTBEAT later plus its own wall-clock latency (x SPEED in vehicle
+                # time): a generous bound against a hang, not a latency claim on a shared machine
+                assert loss < t_seen - t_stop <= loss + 3.0
                 print(f"arrival error {abs(arrived.position.north_m - target.north_m):.3f} m after "
                       f"{t_arrived:.1f} s; failsafe seen {t_seen - t_stop:.2f} s after the last setpoint")
         finally:
