@@ -153,3 +153,61 @@ def test_steady_levels_drop_spin_up():
     lv = fits.steady_levels(pwm, rpm, settle_fraction=0.5)
     np.testing.assert_array_equal(lv["rpm_mean"], [2000.0, 4000.0])
     np.testing.assert_array_equal(lv["n"], [5, 5])
+
+
+# ---- added for the mutation report (docs/testing.md): each pins a survivor of tools/mutation.py
+def test_fit_through_origin_statistics_against_their_definitions():
+    """k = x.y / x.x; r^2 = 1 - SS_res / SS_tot (about the mean of y); rms = sqrt(SS_res / n);
+    se = sqrt(SS_res / (n - 1) / x.x)."""
+    rng = np.random.default_rng(11)
+    x = np.linspace(1.0, 10.0, 40)
+    y = 2.5 * x + rng.normal(0.0, 0.7, x.size) + 3.0
+    fit = fits.fit_through_origin(x, y)
+    k = x @ y / (x @ x)
+    res = y - k * x
+    assert fit.slope == pytest.approx(k, rel=1e-14)
+    assert fit.r2 == pytest.approx(1.0 - res @ res / np.sum((y - y.mean()) ** 2), rel=1e-12)
+    assert fit.rms_residual == pytest.approx(math.sqrt(np.mean(res ** 2)), rel=1e-12)
+    assert fit.slope_se == pytest.approx(math.sqrt(res @ res / (x.size - 1) / (x @ x)), rel=1e-12)
+    assert fit.n == x.size
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_propeller_torque_sign_follows_the_data(sign):
+    """The reaction-torque sign is that of the fitted slope, for a realistic (tiny) k_q."""
+    rpm = np.linspace(2000.0, 7000.0, 400)
+    fit = fits.fit_propeller(rpm, THESIS_K_T_N_PER_RPM2 * rpm ** 2, sign * THESIS_K_Q_NM_PER_RPM2 * rpm ** 2)
+    assert fit.torque_sign == sign
+    assert fit.k_q_Nm_per_rpm2 == pytest.approx(THESIS_K_Q_NM_PER_RPM2, rel=1e-2)   # smoothing ends: 0.3 %
+
+
+def test_steady_levels_keeps_minimal_steps_from_the_first_sample():
+    """Steps of 6 samples keep their last 3 (settle 0.5, default min_samples 3); the first step starts at
+    index 0; a one-sample level (min_samples=1) has scatter 0."""
+    pwm = np.repeat([1100.0, 1200.0, 1300.0], 6)
+    rpm = np.concatenate([[0, 0, 0, 10, 20, 30], [0, 0, 0, 40, 50, 60], [0, 0, 0, 70, 80, 90]]).astype(float)
+    lv = fits.steady_levels(pwm, rpm)
+    assert lv["pwm_us"].tolist() == [1100.0, 1200.0, 1300.0] and lv["start"].tolist() == [0, 6, 12]
+    assert lv["rpm_mean"].tolist() == [20.0, 50.0, 80.0] and lv["n"].tolist() == [3, 3, 3]
+    assert lv["rpm_std"] == pytest.approx([10.0, 10.0, 10.0])
+    one = fits.steady_levels(np.array([1100.0, 1100.0, 1200.0, 1200.0]), np.array([0.0, 5.0, 0.0, 7.0]),
+                             min_samples=1)
+    assert one["rpm_mean"].tolist() == [5.0, 7.0] and one["rpm_std"].tolist() == [0.0, 0.0]
+
+
+def test_bin_by_pwm_bins_and_drops_transients():
+    """Mean RPM per 10 us bin; a bin whose scatter exceeds 2x the median scatter is dropped, one at 1.5x
+    is kept; a zero width is refused."""
+    pwm = np.repeat([1105.0, 1115.0, 1125.0, 1135.0, 1145.0], 2)
+    rpm = np.array([990, 1010, 1990, 2010, 2985, 3015, 3950, 4050, 4990, 5010], dtype=float)
+    b = fits.bin_by_pwm(pwm, rpm)
+    # scatters (std): 14.1, 14.1, 21.2 (1.5x median), 70.7 (5x: dropped), 14.1
+    assert b["pwm_us"].tolist() == [1105.0, 1115.0, 1125.0, 1145.0]
+    assert b["rpm_mean"].tolist() == [1000.0, 2000.0, 3000.0, 5000.0] and b["n_dropped"] == 1
+    with pytest.raises(ValueError, match="width_us"):
+        fits.bin_by_pwm(pwm, rpm, width_us=0.0)
+
+
+def test_is_stepped_at_exactly_min_run_samples_per_level():
+    assert fits.is_stepped(np.repeat([1100.0, 1200.0], 5))          # 10 samples / 2 levels = 5
+    assert not fits.is_stepped(np.repeat([1100.0, 1200.0, 1300.0], 4))

@@ -50,7 +50,7 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/control/allocation.py": ("tests/test_control_allocation.py",),
     "companion/control/geometric.py": ("tests/test_control_geometric.py", "tests/test_golden_closed_loop.py"),
     "companion/control/hold_compensation.py": ("tests/test_hold_compensation.py",),
-    "companion/control/gains.py": ("tests/test_gains_sampled.py",),
+    "companion/control/gains.py": ("tests/test_control_gains.py", "tests/test_gains_sampled.py"),
     "companion/estimation/camera.py": ("tests/test_estimation.py",),
     "companion/estimation/swing_frequency.py": ("tests/test_swing_frequency.py",),
     "sim_bridge/plant.py": ("tests/test_plant.py",),
