@@ -200,3 +200,51 @@ def test_fallback_makes_oscillation_error_zero(pelican):
     src.camera_sample(0.7, 0.0, 0.0, z, z, [1, 0, 0, 0], z)
     assert src.measurement(0.7, z, z, [1, 0, 0, 0], z)[2]
     assert src.events[-1] == (0.7, "regained")
+
+
+# ---- added for the mutation report (docs/testing.md): each pins a survivor of tools/mutation.py
+@pytest.mark.parametrize("tan_x,tan_y,offset,yaw", [(0.0, 0.0, (0.999, 0.0, 0.0), 0.0),      # grazing: disc < 0.05
+                                                    (0.3, -0.2, (0.02, 0.01, 0.1), 0.4),
+                                                    (-0.5, 0.1, (0.0, 0.0, -0.3), -1.0)])
+def test_depth_solves_eq_5_6_also_for_a_lens_near_the_cable_sphere(tan_x, tan_y, offset, yaw):
+    """delta > 0 is a root of (1 + a^2 + b^2) delta^2 + 2 (a Dx + b Dy + Dz) delta + |D|^2 - l^2 = 0."""
+    l = 1.0
+    d = solve_depth(tan_x, tan_y, offset, yaw, l)
+    c, s = math.cos(yaw), math.sin(yaw)
+    a, b = c * tan_x - s * tan_y, s * tan_x + c * tan_y
+    dx, dy, dz = offset
+    assert d > 0
+    assert (1 + a * a + b * b) * d * d + 2 * (a * dx + b * dy + dz) * d + dx * dx + dy * dy + dz * dz - l * l \
+        == pytest.approx(0.0, abs=1e-12)
+
+
+def test_swing_free_payload_is_c_des_and_its_rate_or_straight_below(pelican):
+    """Fallback: r^p = r^q + (r^dp - r^dq), v^p = v^q + (v^dp - v^dq); without a controller output the payload
+    hangs straight below at rest relative to the quadrotor."""
+    from collections import namedtuple
+
+    from companion.estimation.camera import swing_free_payload
+    r_q, v_q = np.array([1.1, -0.2, 0.05]), np.array([1.9, 0.1, 0.0])
+    pos, vel = swing_free_payload(r_q, v_q, 0.9)
+    np.testing.assert_allclose(pos, r_q + [0.0, 0.0, 0.9]) and np.testing.assert_allclose(vel, v_q)
+    Ref = namedtuple("Ref", "position velocity")
+    Out = namedtuple("Out", "payload_ref_position payload_ref_velocity")
+    ref, out = Ref(np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.5, 0.0])), Out(np.array([0.8, 0.1, 1.0]),
+                                                                             np.array([2.1, 0.3, 0.2]))
+    pos, vel = swing_free_payload(r_q, v_q, 0.9, out, ref)
+    np.testing.assert_allclose(pos, r_q + out.payload_ref_position - ref.position, atol=1e-15)
+    np.testing.assert_allclose(vel, v_q + out.payload_ref_velocity - ref.velocity, atol=1e-15)
+
+
+def test_repeated_frame_time_is_accepted_and_ticks_count_requests(pelican):
+    """Two frames with the same timestamp are not 'time going backwards'; every measurement request is a tick."""
+    from companion.estimation.camera import CameraPayloadSource
+    src = CameraPayloadSource(pelican)
+    z = np.zeros(3)
+    src.camera_sample(0.1, 0.05, 0.0, z, z, [1, 0, 0, 0], z)
+    src.camera_sample(0.1, 0.05, 0.0, z, z, [1, 0, 0, 0], z)
+    with pytest.raises(ValueError, match="backwards"):
+        src.camera_sample(0.05, 0.05, 0.0, z, z, [1, 0, 0, 0], z)
+    for k in range(3):
+        src.measurement(0.1 + 0.01 * k, z, z, [1, 0, 0, 0], z)
+    assert src.ticks == 3

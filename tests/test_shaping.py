@@ -182,3 +182,23 @@ def test_damped_ei_tends_to_the_closed_form():
         b = make_shaper(kind, 1.0)
         assert np.allclose(a.amplitudes, b.amplitudes, atol=1e-5)
         assert np.allclose(a.times, b.times, atol=1e-5)
+
+
+# ---- added for the mutation report (docs/testing.md)
+def test_insensitivity_width_search_limit_is_exact():
+    """The upper edge search stops at max_ratio: an edge within the last grid steps below the limit is
+    still found (width unchanged), an edge beyond it is cut to the limit (width = max_ratio - lower edge).
+    The upper edge comes from an independent root search of PRV(r) = V on (1, 1.5) (ZV: PRV rises there)."""
+    from scipy.optimize import brentq
+
+    from companion.shaping import prv_vs_frequency_ratio
+    s = make_shaper("zv", T_D)
+    hi = brentq(lambda r: float(prv_vs_frequency_ratio(s, r, 0.0)) - s.vtol, 1.0 + 1e-9, 1.5, xtol=1e-14)
+    full = insensitivity_width(s)
+    lo = hi - full
+    step = 1e-3
+    for extra in (0.1, 0.6, 1.2, 1.8, 2.5):                      # limit 0.1 to 2.5 grid steps above the edge
+        assert insensitivity_width(s, max_ratio=hi + extra * step) == pytest.approx(full, abs=1e-10), extra
+    for short in (0.02, 0.005):
+        m = hi - short
+        assert insensitivity_width(s, max_ratio=m) == pytest.approx(m - lo, abs=1e-10), short

@@ -61,3 +61,37 @@ def test_closed_loop_estimate_within_2_percent_after_two_periods(length_m, mass_
     assert row["stable"]
     assert abs(row["error_after_two_periods"]) < 0.02
     assert row["confident_after_two_periods"]
+
+
+# ---- added for the mutation report (docs/testing.md): each pins a survivor of tools/mutation.py
+def test_filter_is_unit_dc_gain_triple_pole_and_level_payload_is_skipped():
+    """F(s) = lambda^3 / (s + lambda)^3: triple pole at -lambda, DC gain 1 (the filters start at steady
+    state on that assumption). A payload level with the quadrotor (r_d = 0) is not 'below' and is skipped;
+    min_periods = 0 is allowed."""
+    from companion.estimation.swing_frequency import SwingFrequencyEstimator
+    est = SwingFrequencyEstimator(2.0, filter_rad_s=20.0, min_periods=0.0)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(est._a).real), [-20.0] * 3, rtol=1e-4)
+    np.testing.assert_allclose(np.abs(np.linalg.eigvals(est._a).imag), 0.0, atol=1e-2)
+    np.testing.assert_allclose(-np.linalg.solve(est._a, est._b), [1.0, 0.0, 0.0], atol=1e-12)
+    ref = SwingFrequencyEstimator(2.0, filter_rad_s=20.0, min_periods=0.0)
+    est.update(0.0, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0])              # level: skipped
+    for k in range(1, 200):
+        t = 0.01 * k
+        r = [0.3 * math.sin(math.pi * t), 0.1 * math.cos(math.pi * t), 1.0]
+        a, b = est.update(t, r, [0.0, 0.0, 0.0]), ref.update(t, r, [0.0, 0.0, 0.0])
+    assert a == b and a.samples == b.samples > 0
+
+
+def test_estimate_falls_back_to_the_prior_and_clamps_damping():
+    """A non-positive omega^2 estimate reports the prior frequency 1 / T0; zeta is clamped to [0, 0.99];
+    the residual variance divides by max(weight - 2, 1)."""
+    from companion.estimation.swing_frequency import SwingFrequencyEstimator
+    est = SwingFrequencyEstimator(2.0)
+    est._theta = np.array([-1.0, 0.0])
+    assert est.estimate().frequency_hz == pytest.approx(0.5, rel=1e-12)
+    w = 3.0
+    est._theta = np.array([w * w, 2.0 * 1.5 * w])                  # zeta 1.5: clamped
+    assert est.estimate().damping_ratio == 0.99
+    est._theta = np.array([w * w, 0.0])
+    est._weight, est._resid_ss, est._p = 2.5, 4.0, np.diag([9.0, 1.0])
+    assert est.estimate().relative_std == pytest.approx(0.5 * math.sqrt(9.0 * 4.0 / 1.0) / (w * w), rel=1e-12)

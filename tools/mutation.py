@@ -262,7 +262,7 @@ def write_report(per: dict[str, dict], out: Path, meta: dict) -> None:
     lines += ["", "Survivors:", ""]
     for mod, d in per.items():
         for s in d["survivors"]:
-            lines.append(f"- `{mod}:{s['line']}` {s['operator']}: `{s['original']}` -> `{s['mutant']}`")
+            lines.append(f"- `{mod}:{s['line']}:{s['col']}` {s['operator']}: `{s['original']}` -> `{s['mutant']}`")
     (out / "mutation.md").write_text("\n".join(lines) + "\n")
 
 
