@@ -113,7 +113,12 @@ def test_sigint_leaves_vehicle_in_hold(run_dir):
         vehicle = await _vehicle(port, key)
         try:
             assert await _read_until(proc, "OFFBOARD", lines, 30.0), "".join(lines)
-            await asyncio.sleep(1.5)                      # inside the maneuver
+            # inside the maneuver: wait for the vehicle to be 0.3 m into the 2 m hop (its state, not the
+            # wall clock: a stalled machine must not let the hop finish before the SIGINT)
+            for _ in range(3000):
+                if float(vehicle.plant.state.quad_position[0]) > 0.3:
+                    break
+                await asyncio.sleep(0.01)
             x_at_sigint = float(vehicle.plant.state.quad_position[0])
             proc.send_signal(signal.SIGINT)
             rc = await asyncio.wait_for(proc.wait(), 10.0)
