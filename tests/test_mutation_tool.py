@@ -38,3 +38,20 @@ def test_bounded_run_on_a_core_module_kills_real_mutants():
     per = summarise(outcomes)["companion/pendulum.py"]
     assert per["killed"] + per["survived"] + per["timeout"] + per["error"] == 4
     assert per["killed"] >= 3
+
+
+def test_survivors_of_an_earlier_report_are_retested_alone(tmp_path):
+    """--survivors-of: exactly the listed sites run again (the iteration after adding tests)."""
+    import json
+    from dataclasses import asdict
+    from pathlib import Path
+
+    from tools.mutation import survivors_of
+    src = Path("companion/pendulum.py").read_text()
+    site = find_sites("companion/pendulum.py", src)[0]
+    report = tmp_path / "mutation.json"
+    report.write_text(json.dumps({"meta": {}, "modules": {"companion/pendulum.py": {"survivors": [asdict(site)]}}}))
+    only = survivors_of(report)
+    assert only == {"companion/pendulum.py": [site]}
+    outcomes = run(list(only), max_per_module=30, budget_s=120.0, seed=1, only=only)
+    assert [o.site for o in outcomes] == [site]

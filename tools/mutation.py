@@ -1,6 +1,7 @@
 """Mutation testing of the core math: plant small plausible bugs, one at a time, and see which tests notice.
 
-``python -m tools.mutation [MODULE ...] [--max-per-module N] [--budget-s S] [--seed K] [--out DIR]``
+``python -m tools.mutation [MODULE ...] [--max-per-module N] [--budget-s S] [--seed K] [--out DIR]
+[--survivors-of DIR/mutation.json]``
 
 For each module (default: the core list below) every mutable site is found in
 its syntax tree, a seeded sample of at most ``--max-per-module`` sites is taken,
@@ -53,7 +54,7 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/control/gains.py": ("tests/test_control_gains.py", "tests/test_gains_sampled.py"),
     "companion/estimation/camera.py": ("tests/test_estimation.py",),
     "companion/estimation/swing_frequency.py": ("tests/test_swing_frequency.py",),
-    "sim_bridge/plant.py": ("tests/test_plant.py",),
+    "sim_bridge/plant.py": ("tests/test_plant.py", "tests/test_ground.py"),
     "calibration/fits.py": ("tests/test_calibration_fits.py",),
 }
 
@@ -202,9 +203,17 @@ def _copy_checkout(dest: Path) -> None:
             shutil.copy2(src, dest / name)
 
 
+def survivors_of(report_json: str | Path) -> dict[str, list[Site]]:
+    """module -> the surviving sites of an earlier run's ``mutation.json`` (to re-test after new tests)."""
+    data = json.loads(Path(report_json).read_text())
+    return {mod: [Site(**s) for s in d["survivors"]] for mod, d in data["modules"].items()}
+
+
 def run(modules: list[str], max_per_module: int, budget_s: float, seed: int,
-        progress=None) -> list[Outcome]:
-    """Mutate, test and classify; stops starting new mutants when ``budget_s`` is spent."""
+        progress=None, only: dict[str, list[Site]] | None = None) -> list[Outcome]:
+    """Mutate, test and classify; stops starting new mutants when ``budget_s`` is spent.
+
+    ``only``: module -> sites to test instead of a fresh sample (e.g. :func:`survivors_of`)."""
     outcomes: list[Outcome] = []
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="slungload-mutation-") as tmp:
@@ -221,8 +230,15 @@ def run(modules: list[str], max_per_module: int, budget_s: float, seed: int,
                 raise RuntimeError(f"{module}: its tests fail before any mutation ({status}); fix them first")
             sites = find_sites(module, original)
             rng = random.Random(f"{seed}:{module}")   # per module: a module's sample does not depend on the list
-            sample = sites if len(sites) <= max_per_module else sorted(rng.sample(sites, max_per_module),
-                                                                     key=lambda s: (s.line, s.col))
+            if only is not None:
+                known = set(sites)
+                sample = [s for s in only.get(module, []) if s in known]
+                if len(sample) != len(only.get(module, [])):
+                    raise ValueError(f"{module}: some listed sites no longer exist (the source changed)")
+            elif len(sites) <= max_per_module:
+                sample = sites
+            else:
+                sample = sorted(rng.sample(sites, max_per_module), key=lambda s: (s.line, s.col))
             for site in sample:
                 if time.perf_counter() - t_start > budget_s:
                     break
@@ -274,8 +290,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-s", type=float, default=3600.0, help="wall-time budget [s] (default %(default)s)")
     ap.add_argument("--seed", type=int, default=1, help="sampling seed (default %(default)s)")
     ap.add_argument("--out", default="runs/mutation", help="report folder (default %(default)s)")
+    ap.add_argument("--survivors-of", metavar="JSON", help="re-test only the survivors listed in an earlier "
+                    "mutation.json (after adding tests); modules default to those it lists")
     args = ap.parse_args(argv)
-    modules = args.modules or list(MODULE_TESTS)
+    only = None
+    if args.survivors_of:
+        try:
+            only = survivors_of(args.survivors_of)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"mutation: {args.survivors_of}: cannot read survivors: {exc}", file=sys.stderr)
+            return 2
+    modules = args.modules or (list(only) if only is not None else list(MODULE_TESTS))
     unknown = [m for m in modules if m not in MODULE_TESTS]
     if unknown:
         print(f"mutation: unknown module(s) {unknown}; known: {', '.join(MODULE_TESTS)}", file=sys.stderr)
@@ -289,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{o.status} ({o.seconds:.1f} s)", file=sys.stderr)
 
     t0 = time.perf_counter()
-    outcomes = run(modules, args.max_per_module, args.budget_s, args.seed, progress)
+    outcomes = run(modules, args.max_per_module, args.budget_s, args.seed, progress, only=only)
     per = summarise(outcomes)
     write_report(per, Path(args.out), {"seed": args.seed, "max_per_module": args.max_per_module,
                                        "wall_s": round(time.perf_counter() - t0, 1)})
