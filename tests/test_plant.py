@@ -406,3 +406,29 @@ def test_reset_with_a_posed_quadrotor_keeps_cables_at_their_settled_length():
         plant.reset(quad_quaternion=q)
         np.testing.assert_allclose(plant.cable_lengths_m(), l_level, atol=1e-12)
         np.testing.assert_allclose(plant.cable_tensions(), t_level, rtol=1e-9, atol=1e-9)
+
+
+# ---- added for the mutation report (docs/testing.md)
+def test_cable_rate_bound_is_the_larger_of_damping_and_stiffness_rates():
+    """max(sum b_N / m_eff, sqrt(sum k_N / m_eff), 1) with 1/m_eff = 1/m^q + 1/m^p + |r^q|^2/min J^q
+    + |r^p|^2/min J^p: for the shipped cable (stiffness dominates) and a heavily damped, soft one."""
+    import math
+
+    from companion.params import VehicleParams
+    from sim_bridge.plant import cable_rate_bound
+    v0 = VehicleParams.from_toml()
+
+    def bound(v):
+        beta = om2 = 0.0
+        for c in v.cables:
+            inv_m = (1 / v.quad_mass_kg + 1 / v.payload_mass_kg
+                     + np.dot(c.quad_attachment_m, c.quad_attachment_m) / min(v.quad_inertia_kg_m2)
+                     + np.dot(c.payload_attachment_m, c.payload_attachment_m) / min(v.payload_inertia_kg_m2))
+            beta, om2 = beta + c.damping_N_s_per_m * inv_m, om2 + c.stiffness_N_per_m * inv_m
+        return beta, math.sqrt(om2)
+
+    for v in (v0, v0.with_cable(0, damping_N_s_per_m=500.0, stiffness_N_per_m=10.0)):
+        beta, om = bound(v)
+        assert cable_rate_bound(v) == pytest.approx(max(beta, om, 1.0), rel=1e-12)
+    beta, om = bound(v0.with_cable(0, damping_N_s_per_m=500.0, stiffness_N_per_m=10.0))
+    assert beta > om                                  # the damped case really exercises the damping term
