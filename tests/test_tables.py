@@ -2,7 +2,8 @@
 
 The thesis evaluated its control law inside ode15s (continuous time). A sampled controller
 converges to it as its rate rises; at the sweep's default rate (TABLE_RATE_HZ = 400 Hz, the
-lowest rate tried that reproduces both tables within 5 %) every entry is within 5 %.
+lowest rate tried that reproduces both tables within 5 %) every entry is within 5 %; the
+1 m and 0.4 kg rows checked here are within 0.32 % (tested at 1 %).
 """
 import pytest
 
@@ -16,14 +17,15 @@ def _case(target, key, controller):
 @pytest.mark.slow
 @pytest.mark.parametrize("target,key", [("table3.3", 1.0), ("table3.4", 0.4)])
 @pytest.mark.parametrize("controller", ["A", "C"])
-def test_row_within_5_percent(target, key, controller):
+def test_row_within_1_percent(target, key, controller):
     """Table 3.3 row l0 = 1 m (v = sqrt(2 g l0)) and Table 3.4 row m_p = 0.4 kg (0.5 m_p v^2 = 5 J):
-    max swing, max x displacement and time to damp to +-3 deg within 5% of the thesis."""
+    max swing, max x displacement and time to damp to +-3 deg within 1 % of the thesis (measured:
+    at most 0.32 %, C's 0.633 m against 0.635 m; the thesis prints 2-4 digits)."""
     r = run_case(_case(target, key, controller))
     assert r["stable"]
     for name, _, _, idx in METRICS:
         th = thesis_value(target, key, idx, controller)
-        assert r[name] == pytest.approx(th, rel=0.05), (name, r[name], th)
+        assert r[name] == pytest.approx(th, rel=0.01), (name, r[name], th)
 
 
 @pytest.mark.slow
