@@ -287,3 +287,23 @@ def test_bad_input_raises_value_error_naming_argument():
         plan({"positon": [0, 0, 0]}, ok, 5.0)
     with pytest.raises(ValueError, match="t must be finite"):
         plan(ok, ok, 5.0).sample(float("nan"))
+
+
+# ---- added for the mutation report (docs/testing.md)
+def test_unshaped_derivatives_are_consistent_and_match_its_boundary_states():
+    """sample_unshaped (the quintic (2.45)-(2.47) with its (2.30) extensions): every derivative is the
+    central difference of the one before it on [0, T_U] and beyond, and the ends are the boundary states."""
+    rng = np.random.default_rng(5)
+    start, end = _random_state(rng), _random_state(rng)
+    tr = plan(start, end, 8.0, make_shaper("zv", T_D))
+    t_u = tr.unshaped_duration_s
+    h = 1e-5
+    for t in np.concatenate([np.linspace(0.05, t_u - 0.05, 23), [-0.5, t_u + 0.7]]):
+        s0, sp, sm = tr.sample_unshaped(t), tr.sample_unshaped(t + h), tr.sample_unshaped(t - h)
+        for lower, upper in ((0, 1), (1, 2), (2, 3), (3, 4)):
+            fd = (sp[lower] - sm[lower]) / (2 * h)
+            assert np.allclose(fd, s0[upper], rtol=1e-5, atol=1e-4 * (1 + np.abs(s0[upper]).max())), (t, upper)
+    for t, state in ((0.0, tr.unshaped_start), (t_u, tr.unshaped_end)):
+        s = tr.sample_unshaped(t)
+        for i, key in enumerate(("position", "velocity", "acceleration")):
+            np.testing.assert_allclose(s[i], state[key], atol=1e-9)
