@@ -205,3 +205,16 @@ def test_sampling_and_oscillation_feedback_take_damping_from_the_attitude_mode()
     assert zc_100 == pytest.approx(0.049, abs=0.005)
     assert za_100 == pytest.approx(0.096, abs=0.005)
     assert zc_nokd == pytest.approx(za_100, abs=0.005)
+
+
+# ---- added for the mutation report (docs/testing.md)
+def test_hover_output_is_the_model_weight_straight_up_with_zero_moment():
+    """The safe command before any valid update: F^thrust = (scaled) model weight along -e3, zero body moment,
+    four equal rotor speeds, held."""
+    c = GeometricController(VEH, ControllerGains(), variant="C", model_scale=0.9)
+    out = c.hover_output()
+    w = c.model_mass_kg * c.g
+    assert out.held and out.thrust_N == pytest.approx(w, rel=1e-12)
+    np.testing.assert_allclose(out.moment_Nm, 0.0, atol=1e-12)
+    np.testing.assert_allclose(out.rpm, np.full(4, out.rpm[0]), rtol=1e-12)
+    np.testing.assert_allclose(out.diagnostics["f_des_N"], [0.0, 0.0, -w], atol=1e-12)
