@@ -211,3 +211,21 @@ def test_bin_by_pwm_bins_and_drops_transients():
 def test_is_stepped_at_exactly_min_run_samples_per_level():
     assert fits.is_stepped(np.repeat([1100.0, 1200.0], 5))          # 10 samples / 2 levels = 5
     assert not fits.is_stepped(np.repeat([1100.0, 1200.0, 1300.0], 4))
+
+
+def test_fit_esc_thr_mdl_fac_is_the_one_implied_by_the_true_thrust_curve():
+    """Static thrust goes with RPM^2 (eq. (3.48)): for a stand whose RPM(PWM) is the known thesis curve
+    (eq. (5.13) inverted), the fitted THR_MDL_FAC equals the least-squares fit of PX4's
+    T = (1 - f) u + f u^2 to T = (RPM / RPM(PWM_MAX))^2 computed here from the true curve, with a zero-thrust
+    point where the motor does not turn (issue 20: thrust ~ RPM^1 instead of RPM^2 went unnoticed)."""
+    pwm = np.linspace(1000.0, 2000.0, 41)
+    rpm = true_rpm_from_pwm(pwm, THESIS_PWM_COEFFICIENTS)
+    rpm = np.where(pwm < 1080.0, 0.0, rpm)                       # below the ESC's start: not turning
+    esc = fits.fit_esc(pwm, rpm, pwm_min_us=1000.0, pwm_max_us=2000.0)
+    t_true = (rpm / true_rpm_from_pwm(2000.0, THESIS_PWM_COEFFICIENTS)) ** 2
+    u = (pwm - 1000.0) / 1000.0
+    g = u * u - u
+    f_true = float(g @ (t_true - u) / (g @ g))
+    assert 0.0 < f_true < 1.0
+    assert esc.thr_mdl_fac_unclipped == pytest.approx(f_true, abs=2e-3)
+    assert esc.thr_mdl_fac == pytest.approx(f_true, abs=2e-3)
