@@ -25,20 +25,11 @@ position_m = [0.6, 0.0, 0.0]        # gentle: PX4's own cascade (setpoint output
 """
 
 
-def _free_udp_port() -> int:
-    import socket
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_camera_that_cannot_open_is_refused_before_flight(tmp_path, capsys):
     sched = tmp_path / "s.toml"
     sched.write_text(SCHEDULE)
     log = tmp_path / "log"
-    rc = main(["fly", str(sched), "--connect", f"udpin://127.0.0.1:{_free_udp_port()}", "--camera",
+    rc = main(["fly", str(sched), "--connect", "udpin://127.0.0.1:0", "--camera",
                str(tmp_path / "no_such_camera.mp4"), "--log", str(log), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2
@@ -56,16 +47,16 @@ def test_fly_on_the_detected_marker_of_the_camera_stream(tmp_path):
     sched.write_text(SCHEDULE)
 
     async def run():
-        port = _free_udp_port()
-        vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=1.0, altitude_m=4.0,
+        vehicle = SimVehicle(config=VehicleConfig(links=("udpin://127.0.0.1:0",), speed=1.0, altitude_m=4.0,
                                                   start="air"))  # the thesis start: hovering
         server = MjpegServer()
         await server.start()
         await vehicle.start()
+        port = vehicle.links[0].local_address[1]          # bound by the vehicle itself; fly connects out
         attach_image_camera(vehicle, CameraConfig.from_toml(), server, threaded=True)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpin://127.0.0.1:{port}",
+            sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", f"udpout://127.0.0.1:{port}",
             "--output", "setpoint", "--clock", "vehicle", "--camera", server.url,
             "--estimator", "kalman", "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet", "--video",
             stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
