@@ -137,7 +137,8 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
         try:
             os.chmod(tmp, os.stat(path).st_mode & 0o777)
         except FileNotFoundError:
-            pass
+            from companion.flightlog import new_file_mode
+            os.chmod(tmp, new_file_mode())          # mkstemp gives 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

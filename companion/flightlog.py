@@ -21,7 +21,15 @@ import numpy as np
 def _atomic_writer(path: Path, mode: str = "w"):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.fchmod(fd, new_file_mode())        # mkstemp gives 0600; be readable like the PNGs and the tlog
     return fd, Path(tmp)
+
+
+def new_file_mode() -> int:
+    """The mode ``open()`` gives a new file: 0o666 minus the umask (0644 with the usual 022)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def write_history_csv(path: str | Path, columns: Mapping[str, np.ndarray]) -> Path:

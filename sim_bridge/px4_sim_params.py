@@ -113,6 +113,8 @@ def write_qgc_params(path: str | Path, vehicle: VehicleParams, source: str = "")
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        from companion.flightlog import new_file_mode
+        os.chmod(tmp, new_file_mode())              # mkstemp gives 0600
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

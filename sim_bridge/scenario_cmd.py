@@ -40,7 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
                    help="--payload-source camera/image: finite difference + low-pass (thesis) or pendulum Kalman")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
-    p.add_argument("--rate", type=float, default=None, help="override the controller rate [Hz]")
+    p.add_argument("--rate-hz", type=float, default=None, help="override the controller rate [Hz]")
+    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling (issue #19)
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="controller gains TOML for A-C (default: the scenario's, Table 3.2); "
                         "companion/data/gains_sampled.toml keeps C stable at 100-250 Hz (docs/controllers.md)")
@@ -60,8 +61,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.duration is not None:
         sc = sc.replace(duration_s=float(args.duration))
-    if args.rate is not None:
-        sc = sc.replace(controller_rate_hz=float(args.rate))
+    if args.rate_hz is not None:
+        sc = sc.replace(controller_rate_hz=float(args.rate_hz))
     if args.gains is not None:
         from companion.control.gains import ControllerGains
         try:

@@ -42,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--altitude", type=float, default=10.0, metavar="M", help="start altitude above home with --start air [m]")
     p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
                    help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
-    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
+    p.add_argument("--rate-hz", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
+    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling (issue #19)
     p.add_argument("--baud", type=int, default=57600, metavar="BAUD",
                    help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key: 64 hex digits or a key file")
@@ -112,7 +113,7 @@ def build(args) -> tuple["object", "object"]:
         links.append(gcs)
     key = parse_signing_key(args.signing_key) if args.signing_key else None
     config = VehicleConfig(
-        links=tuple(links), altitude_m=args.altitude, speed=args.speed, rate_hz=args.rate, signing_key=key,
+        links=tuple(links), altitude_m=args.altitude, speed=args.speed, rate_hz=args.rate_hz, signing_key=key,
         camera_rate_hz=args.camera_rate, camera_noise_std_tan=args.camera_noise,
         camera_dropout_probability=args.camera_dropout, camera_seed=args.seed,
         payload_relative_velocity_m_s=tuple(float(v) for v in args.swing),

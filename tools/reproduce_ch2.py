@@ -14,7 +14,8 @@ Writes into ``DIR``:
 * ``metrics.json`` -- flat: residual swing (largest swing angle in the 10 s after
   the maneuver ends) of every run, the same with the exact pendulum as a
   cross-check of the model, ratios shaped/unshaped, insensitivity widths at
-  ``V_tol = 0.05``, the periods used.
+  ``V_tol = 0.05``, the periods used; ``thesis_KEY`` and ``diff_KEY`` (ours - thesis) beside
+  every value sec. 2.3.3 states (:data:`THESIS_VALUES`), also printed as a table.
 
 The gantry (``sim_bridge.gantry``, eqs. (2.53)-(2.54)) tracks the trajectory
 perfectly; ``l = 0.5 m`` and ``g = 9.80 m/s^2`` as in the thesis.
@@ -46,6 +47,30 @@ CASES = {
     "non_rest_to_rest": (([0.0, 0.0, 0.0], [-3.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
                          ([20.0, -15.0, 0.0], [-2.0, 3.0, 0.0], [0.0, 0.0, 0.0]), 10.0),
 }
+
+#: metrics key -> (value the thesis states in sec. 2.3.3, its words); printed and stored beside ours.
+THESIS_VALUES = {
+    "omega_rad_s": (4.427, "omega = 4.427 1/s"),
+    "period_s": (1.4192, "T_d = 1.4192 s"),
+    "shaper_duration_zv_s": (0.7096, "ZV: T_s = 0.7096 s"),
+    "shaper_duration_2ei_s": (2.1288, "two-hump EI: T_s = 2.1288 s"),
+    "safe_min_duration_2ei_s": (4.26, "2EI trajectories safely longer than 4.26 s (2 T_s)"),
+    "design_error_period_s": (1.1354, "shapers designed for T_d = 1.1354 s"),
+    "rest_to_rest_zv_residual_ratio": (0.25, "roughly fourfold decrease (Fig. 2.8), ZV"),
+    "rest_to_rest_2ei_residual_ratio": (0.25, "roughly fourfold decrease (Fig. 2.8), 2EI"),
+}
+
+
+def add_thesis_comparison(metrics: dict) -> list[str]:
+    """Store ``thesis_KEY`` and ``diff_KEY`` (ours - thesis) beside each stated value; the printed lines."""
+    lines = [f"ch2: {'quantity':32s} {'ours':>10s} {'thesis':>10s} {'diff':>10s}  thesis's words"]
+    for key, (value, words) in THESIS_VALUES.items():
+        ours = metrics[key]
+        metrics[f"thesis_{key}"] = value
+        metrics[f"diff_{key}"] = round(ours - value, 10)
+        lines.append(f"ch2: {key:32s} {ours:10.4f} {value:10.4f} {ours - value:+10.4f}  {words}")
+    return lines
+
 
 LABELS = {"unshaped": "unshaped", "zv": "ZV", "zvd": "ZVD", "zvdd": "ZVDD", "zvddd": "ZVDDD",
           "ei": "EI", "2ei": "two-hump EI", "3ei": "three-hump EI"}
@@ -113,6 +138,7 @@ def compute(cable_length_m: float | None = None, g_m_s2: float | None = None,
         sh = make_shaper(kind, 2 * math.pi / PRV_OMEGA_RAD_S)
         metrics[f"insensitivity_width_{kind}"] = insensitivity_width(sh, vtol=0.05)
         metrics[f"shaper_duration_{kind}_s"] = make_shaper(kind, period).duration
+    metrics["safe_min_duration_2ei_s"] = 2.0 * metrics["shaper_duration_2ei_s"]      # sec. 2.3.3: 2 T_s
     progress(f"ch2: T_d = {period:.4f} s (l = {l} m, g = {g} m/s^2); insensitivity widths "
              + ", ".join(f"{k.upper()} {metrics[f'insensitivity_width_{k}']:.3f}" for k in WIDTH_SHAPERS))
 
@@ -329,6 +355,7 @@ def run(args: argparse.Namespace) -> int:
     if not getattr(args, "no_plots", False):
         for p in write_figures(out, metrics, runs):
             print(f"ch2: wrote {p}")
+    comparison = add_thesis_comparison(metrics)
     metrics["wall_time_s"] = time.perf_counter() - t0
     path = write_json(out / "metrics.json", metrics)
     print(f"ch2: wrote {path} ({len(metrics)} metrics) in {metrics['wall_time_s']:.1f} s")
@@ -338,4 +365,5 @@ def run(args: argparse.Namespace) -> int:
           f"2EI {metrics['non_rest_to_rest_2ei_residual_ratio']:.3f}; design error / no error: "
           f"ZV {metrics['design_error_zv_residual_vs_no_error']:.2f}, "
           f"2EI {metrics['design_error_2ei_residual_vs_no_error']:.2f}")
+    print("\n".join(comparison))
     return 0

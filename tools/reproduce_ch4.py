@@ -31,6 +31,14 @@ from pathlib import Path
 import numpy as np
 
 SIMS = ("sim4", "sim5", "sim6")
+#: acceptance check -> what sec. 4.3 says (it gives no numbers for Sims 4-6, only these statements)
+THESIS_STATEMENTS = {
+    "sim4_D_equals_E": "Figs. 4.1-4.3: D and E identical (no motion requested)",
+    "sim4_C_damps_faster_than_D": "Fig. 4.1: C dampens the disturbance faster than either MPC",
+    "sim5_max_error_D_lt_C_lt_E": "Fig. 4.6: D lower error than C, E much larger",
+    "sim6_mean_error_D_lowest": "Fig. 4.10: D better than C through most of the run, E higher",
+    "mpc_thrust_bounds_and_rate_ok": "sec. 4.2: D and E respect thrust bounds and input-rate limit",
+}
 CONTROLLERS = ("C", "D", "E")
 HORIZONS = (10, 20, 40)
 CONTROL_HORIZONS = (1, 3, 5)
@@ -112,7 +120,8 @@ def _fmt(v, d=3):
         return "never"
     if isinstance(v, bool):
         return "yes" if v else "NO"
-    return f"{v:.{d}f}"
+    text = f"{v:.{d}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text      # no "-0.000"
 
 
 def _write_figures(out: Path, main: dict) -> list[Path]:
@@ -194,7 +203,11 @@ def run(args: argparse.Namespace) -> int:
     }
     for k, v in acc.items():
         metrics[f"acceptance_{k}"] = bool(v)
-    lines += ["", "## Acceptance (sec. 4.3)", ""] + [f"- {k}: {_fmt(bool(v))}" for k, v in acc.items()]
+    lines += ["", "## Acceptance (sec. 4.3): ours beside the thesis's statements", "",
+              "Sec. 4.3 states no numbers for Sims 4-6 (its results are Figs. 4.1-4.11); these are its "
+              "statements, each checked on our runs.", "",
+              "| check | ours | thesis |", "|---|---|---|"]
+    lines += [f"| {k} | {_fmt(bool(v))} | {THESIS_STATEMENTS[k]} |" for k, v in acc.items()]
     (out / "table_ch4.md").write_text("\n".join(lines) + "\n")
     if not getattr(args, "no_plots", False):
         for p in _write_figures(out, main):
@@ -226,5 +239,5 @@ def run(args: argparse.Namespace) -> int:
     path = write_json(out / "metrics.json", metrics)
     print(f"ch4: wrote {out / 'table_ch4.md'}, {out / 'studies.md'}, {path} in {metrics['wall_time_s']:.0f} s")
     for k, v in acc.items():
-        print(f"ch4: acceptance {k}: {'yes' if v else 'NO'}")
+        print(f"ch4: acceptance {k}: {'yes' if v else 'NO'} (thesis: {THESIS_STATEMENTS[k]})")
     return 0 if all(acc.values()) else 1
