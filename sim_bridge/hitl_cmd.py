@@ -52,7 +52,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="A, B, C (geometric, ch. 3) or D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
                    help="companion output level (default: %(default)s)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT, "
+                   "numbered -2, -3, ... instead of overwriting an earlier run)")
     p.add_argument("--speed", default="max", help="'max' (lockstep, default) or a factor of real time, e.g. 1, 5")
     p.add_argument("--rate-hz", type=float, default=None, help="control rate [Hz] (default: the scenario's, 100)")
     p.add_argument("--no-compare", action="store_true",
@@ -332,7 +333,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"slungload hitl: {exc}", file=sys.stderr)
         return 2
     name = Path(args.target).stem if not is_schedule else scenario.name
-    out = Path(args.out) if args.out else Path("runs") / f"hitl-{name}-{args.controller}-{args.output}"
+    from companion.run_dir import run_dir
+    out = run_dir(args.out, "hitl", name, args.controller, args.output)
     print(f"slungload hitl: {scenario.name} with Controller {args.controller}, output {args.output}, "
           f"speed {args.speed}, over MAVLink/UDP on loopback -> {out}", file=sys.stderr, flush=True)
     camera = None

@@ -18,7 +18,8 @@ SCENARIO is a built-in (sim1-sim3: thesis sec. 3.4.3; sim4-sim6: sec. 4.3, noise
 or a scenario TOML file (format: sim_bridge/scenario.py).
 With several controllers (--controller A,B,C) each run's metrics.json and history.csv
 go in DIR/<controller>/, a side-by-side metrics_all.json and the shared plots in DIR.
-Outputs in --out: metrics.json, history.csv, swing_angle.png, xy_error.png,
+Outputs in --out (default runs/sim-SCENARIO-CONTROLLERS, a new numbered folder
+per rerun): metrics.json, history.csv, swing_angle.png, xy_error.png,
 top_view.png, oscillation_force.png, position_force.png, motor_thrusts.png.
 """
 
@@ -27,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="sim1 ... sim6 or a scenario TOML file")
     p.add_argument("--controller", default="C",
                    help="A, B, C (ch. 3) or D, E (ch. 4 MPC); a comma list (A,B,C) compares them (default C)")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/sim-SCENARIO-CONTROLLER, "
+                   "numbered -2, -3, ... instead of overwriting an earlier run)")
     p.add_argument("--no-noise", action="store_true", help="exact payload measurements")
     p.add_argument("--seed", type=int, default=None, help="measurement-noise seed (default: the scenario's)")
     p.add_argument("--payload-source", choices=("direct", "camera", "image"), default=None,
@@ -90,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"slungload sim: --controller must be A, B, C, D or E (comma list), got {args.controller!r}",
               file=sys.stderr)
         return 2
-    out = Path(args.out)
+    from companion.run_dir import run_dir
+    out = run_dir(args.out, "sim", Path(args.scenario).stem, "".join(controllers))
     histories, all_metrics = {}, {}
     for c in controllers:
         def progress(f, c=c):

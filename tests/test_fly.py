@@ -90,7 +90,7 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
     rc, t_exit, err = asyncio.run(main())
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
     assert rc == 3, err
-    assert "link lost" in err
+    assert err.count("link lost") == 1, err          # issue #19: each message printed once
     # the watchdog's limit is 0.5 s of silence; the whole shutdown is bounded by 1 s (docs/companion.md)
     assert t_exit < 1.0, f"fly took {t_exit:.2f} s to exit after the vehicle died\n{err}"
     assert (run_dir / "log" / "history.csv").exists() and (run_dir / "log" / "metrics.json").exists()
@@ -135,6 +135,11 @@ def test_sigint_leaves_vehicle_in_hold(run_dir):
     assert x1 < 1.9, (x0, x1)
     metrics = json.loads((run_dir / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 130 and metrics["final_mode"] == "HOLD"
+    # issue #19: an interruption is reported as one, not as a control failure
+    assert metrics["completed"] is False and metrics["stable"] is None
+    from companion.flightlog import new_file_mode
+    for name in ("metrics.json", "history.csv"):      # readable like the tlog (not mkstemp's 0600)
+        assert (run_dir / "log" / name).stat().st_mode & 0o777 == new_file_mode(), name
 
 
 def test_vehicle_link_decodes_px4_telemetry():

@@ -299,7 +299,8 @@ class Flight:
             if sigint_installed:
                 loop.remove_signal_handler(signal.SIGINT)
         self.phase = "done" if code == EXIT_OK else self.phase
-        self.log(f"flight {'done' if code == EXIT_OK else 'ended'}: {reason}")
+        # the reason of a flight that ended early is printed once, in the summary (issue #19)
+        self.log("flight done" if code == EXIT_OK else f"flight ended (exit {code})")
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
                             self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0,
@@ -430,7 +431,8 @@ class Flight:
         vl = self.vlink
         if vl.target_system is None:
             return
-        self.log(reason)
+        # the reason itself is printed once, in the end-of-flight summary (issue #19)
+        self.log(f"aborting (exit {code}): holding position, leaving OFFBOARD")
         if code == EXIT_LINK_LOST:
             # the vehicle is silent: one DO_SET_MODE HOLD (twice), without waiting for an ACK
             from companion.mavlink import px4_modes

@@ -35,6 +35,9 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
     # honest outcome (companion/exitcodes.py): a flight flown to its end that is not stable is not 0
     from companion.exitcodes import ExitCode, with_stability
+    m["completed"] = int(result.exit_code) == ExitCode.OK          # flown to its end
+    if int(result.exit_code) == ExitCode.INTERRUPTED:
+        m["stable"] = None      # an interrupted run is not judged (it is not a control failure)
     code = with_stability(result.exit_code, bool(m.get("stable")))
     if code != result.exit_code:
         result.exit_code = code

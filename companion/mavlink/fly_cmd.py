@@ -54,7 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
     p.add_argument("--gains", metavar="FILE", help="controller gains TOML (default: Table 3.2)")
-    p.add_argument("--log", metavar="DIR", help="log directory (default: ./logs/fly-YYYYmmdd-HHMMSS)")
+    p.add_argument("--log", metavar="DIR", help="log directory (default: runs/fly-SCHEDULE-OUTPUT, "
+                   "numbered -2, -3, ... instead of overwriting an earlier flight's)")
     p.add_argument("--arm", action="store_true",
                    help="arm the vehicle after entering OFFBOARD (accepted by an armed vehicle, as PX4 does)")
     p.add_argument("--land", action="store_true",
@@ -132,7 +133,8 @@ async def _main(args: argparse.Namespace) -> int:
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator,
                               force=args.force)
-        log_dir = Path(args.log) if args.log else Path("logs") / time.strftime("fly-%Y%m%d-%H%M%S", time.gmtime())
+        from companion.run_dir import run_dir
+        log_dir = run_dir(args.log, "fly", Path(args.schedule).stem, args.output)
     except (ValueError, OSError) as exc:
         if frames is not None:
             frames.close()
@@ -200,8 +202,6 @@ async def _main(args: argparse.Namespace) -> int:
     if "jitter_p50_ms" in j:
         print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "
               f"p99 {j['jitter_p99_ms']:.2f} ms, {int(j['overruns'])} overruns", file=sys.stderr)
-    for line in summary_lines(result.metrics):
+    for line in summary_lines(result.metrics):     # its first line is the reason, printed once
         print(line, file=sys.stderr)
-    if result.exit_code != 0:
-        print(f"slungload fly: {result.reason}", file=sys.stderr)
     return result.exit_code
