@@ -60,7 +60,7 @@ def _time_to_damp(t: np.ndarray, angle: np.ndarray, threshold: float):
     last = int(np.nonzero(outside)[0][-1])
     if last + 1 >= len(t):
         return None
-    return float(t[last + 1])
+    return round(float(t[last + 1]), 6)        # a sample time, for people: 6.525, not 6.5249999999999995
 
 
 def _rms(x: np.ndarray, mask=None) -> float | None:
@@ -149,6 +149,6 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
         "max_oscil_force_n": max_fo,
         "motor_saturation_fraction": float(np.mean(sat > 0.5)) if n else None,
         "stable": bool(stable),
-        "sim_time_s": float(t[-1]) if n else 0.0,
+        "sim_time_s": round(float(t[-1]), 6) if n else 0.0,
         "wall_time_s": None if wall_time_s is None else float(wall_time_s),
     }

@@ -55,7 +55,7 @@ def plot_swing_angle(histories: Mapping[str, Mapping[str, np.ndarray]], path, ti
     ref = histories.get(reference_from)
     if ref is not None and np.any(ref["ref_swing_angle_deg"] > 0):
         ax.plot(ref["t_s"], ref["ref_swing_angle_deg"], "k--", lw=1.0, label=reference_label)
-    ax.axhline(3.0, color="grey", lw=0.5)
+    ax.axhline(3.0, color="grey", lw=0.5, label="3 deg (time-to-damp threshold)")
     return _finish(plt, fig, ax, path, "time (s)", "swing angle (deg)", title)
 
 
