@@ -30,7 +30,8 @@ TARGETS: dict[str, str] = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", choices=sorted(TARGETS), help="what to reproduce")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/reproduce-TARGET, numbered "
+                   "-2, -3, ... instead of overwriting an earlier run)")
     p.add_argument("--jobs", type=int, default=None,
                    help="worker processes for sweeps (default: number of cores)")
     p.add_argument("--no-plots", action="store_true", help="skip PNG figures")
@@ -40,5 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.out:
+        from companion.run_dir import default_run_dir
+        args.out = str(default_run_dir("reproduce", args.target))
     mod = importlib.import_module(TARGETS[args.target])
     return int(mod.run(args) or 0)
