@@ -369,7 +369,8 @@ def run(args: argparse.Namespace) -> int:
               f"{_fmt(metrics.get('camera_latency_mean_ms'))} ms (vehicle clock), estimate error "
               f"{_fmt(metrics.get('payload_estimate_error_rms_m'))} m RMS, swing "
               f"{_fmt(metrics.get('swing_estimate_error_rms_deg'))} deg RMS")
-    if not args.no_compare and not is_schedule and args.controller in CONTROLLERS:
+    interrupted = result.exit_code == 130          # Ctrl-C: report it, no comparison run
+    if not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS:
         from companion.flightlog import write_json
         from sim_bridge.scenario import simulate
         sim = simulate(scenario.replace(payload_source="camera"), args.controller).metrics
