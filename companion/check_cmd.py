@@ -134,9 +134,9 @@ def plot_planned(report, envelope, path, title: str = ""):
     ax.set_xlabel("t [s]")
     ax.set_ylabel("height above ground [m]")
     ax.set_title("height")
-    for v in report.violations:
+    for i, v in enumerate(report.violations):
         for a in axes[1:]:
-            a.axvline(v.t_s, color="red", lw=0.6, alpha=0.6)
+            a.axvline(v.t_s, color="red", lw=0.6, alpha=0.6, label="check failed" if i == 0 else None)
     for a in axes:
         a.grid(True, alpha=0.3)
         a.legend(loc="best", fontsize=7)

@@ -269,7 +269,7 @@ def _fig_trajectories(out: Path, runs: dict, label: str, name: str, title: str,
                 axs[i, j].set_ylabel(f"{('position', 'velocity', 'acceleration')[i]} {axis_names[ax_i]} [{unit}]")
     t_f = runs[(label, "unshaped")][0].duration
     for ax in axs.ravel():
-        ax.axvline(t_f, color="k", lw=0.8, ls=":")
+        ax.axvline(t_f, color="k", lw=0.8, ls=":", label="maneuver end")
         ax.grid(alpha=0.3)
     for j in range(len(axes_idx)):
         axs[-1, j].set_xlabel("time [s]")
@@ -295,7 +295,7 @@ def _fig_swing(out: Path, runs: dict, metrics: dict, label: str, name: str, titl
         ax1.plot(res.t_s[m], res.swing_angle_deg[m], color=COLORS[kind],
                  label=f"{LABELS[kind]}: max {res_deg:.2f} deg")
     for ax in (ax0, ax1):
-        ax.axvline(t_f, color="k", lw=0.8, ls=":")
+        ax.axvline(t_f, color="k", lw=0.8, ls=":", label="maneuver end")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("swing angle [deg]")
         ax.grid(alpha=0.3)
