@@ -7,6 +7,10 @@ stopped (``serve``) is stopped with SIGINT after a few seconds and must exit 0; 
 minutes are run by ``python -m tools.check_docs --all``; the ones that need a PX4 build or a board
 are listed with the reason in ``tools.check_docs.SKIP``. Nothing is skipped silently: an extracted
 command the tables do not know is run.
+
+The documented commands use the documented ports (fly on udp 14540, serve sending from 14580 and
+18570): they are run as written, so a machine with PX4 SITL or a ground station on those ports
+fails here with the port named in the message (the rest of the suite binds port 0).
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ def tree(tmp_path_factory):
 
 def test_every_skip_and_long_entry_is_still_in_the_docs():
     """The tables of tools/check_docs.py name only commands the docs show (no stale reasons)."""
-    texts = {text for _, text, _ in check_docs.extract()}
+    texts = {e[1] for e in check_docs.extract()}
     stale = [t for t in (*check_docs.SKIP, *check_docs.LONG, *check_docs.BOUNDED, *check_docs.MENTIONS)
              if t not in texts]
     assert not stale, stale

@@ -6,10 +6,10 @@ is run in a fresh copy of the source tree (the shipped sample files included, no
 the tables below do not know is an error (so a new doc command is never skipped silently):
 
 * ``run``: run as written, within a time limit (the default treatment of a concrete command);
-* ``bounded``: a command that runs until stopped (a simulator, a server): started, must still be
-  running after ``BOUNDED_RUN_S``, then stopped with SIGINT, and must exit 0;
-* ``long``: run as written, but only with ``--all`` (minutes: full sweeps, benchmarks, the test
-  suite's own hitl default); ``tests/test_docs_commands.py`` runs the rest;
+* ``bounded``: a command that runs until stopped (``serve``): started, must print its first
+  status line (its loop runs), is then stopped with SIGINT, and must exit 0;
+* ``long``: run as written, but only with ``--all`` (minutes: full sweeps, benchmarks, the other
+  hitl targets); ``tests/test_docs_commands.py`` runs the rest;
 * ``help``: a synopsis (placeholders such as ``DIR``, ``[--opt]``, ``a|b``, ``...``) or a bare
   command name in prose: ``slungload COMMAND --help`` must exit 0;
 * ``skip``: needs what this machine does not have (a PX4 build, a serial port), with the reason.
@@ -24,13 +24,14 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-#: Seconds a ``bounded`` command must keep running before it is stopped with SIGINT.
-BOUNDED_RUN_S = 2.0
+#: Longest wait for a ``bounded`` command's first status line (``t= ...``: it runs) [s].
+READY_TIMEOUT_S = 60.0
 
 #: Concrete commands that are not run in the suite, with the reason (exact text after extraction).
 SKIP = {
@@ -41,12 +42,11 @@ SKIP = {
     "slungload px4-sim --serial /dev/ttyACM0:921600": "needs a PX4 board on a serial port (HITL)",
     "slungload px4-sim --tlog sim.tlog": "waits for PX4 SITL to connect on TCP 4560; needs a PX4 build",
     "python -m pip install -e . && slungload hitl": "installs the package (done by the test setup); "
-                                                    "`slungload hitl` alone is run with --all",
+                                                    "`slungload hitl` alone is run (~8 s)",
     'python -m pip install -e ".[test]" && python -m pytest -q': "the test suite itself (recursive)",
 }
 #: Commands run only with ``--all`` (minutes each).
 LONG = {
-    "slungload hitl": "thesis Sim 2 end to end over MAVLink, ~1 min on 2 cores",
     "slungload hitl sim3 --controller C --output actuator --out runs/sim3 --speed max": "Sim 3 end to end, ~1 min",
     "slungload sim sim5 --controller C,D,E --out out/": "three MPC runs of Sim 5, ~1 min",
     "slungload reproduce ch4 --out out/ch4": "Sims 4-6 and the ch. 4 studies, minutes",
@@ -117,8 +117,8 @@ def _fenced_blocks(text: str) -> list[tuple[str, str]]:
     return blocks
 
 
-def extract(root: Path = REPO) -> list[tuple[str, str, str | None]]:
-    """(source file, command, background command) of every command the docs show, in order.
+def extract(root: Path = REPO) -> list[tuple[str, str, str | None, bool]]:
+    """(source file, command, background command, in a code block) of every command the docs show.
 
     Every line of a fenced ``bash``/``sh`` block; the ``slungload``/``python -m`` lines of an
     unlabelled block; every inline ``slungload`` span. In a block, ``CMD &`` is the background
@@ -142,15 +142,16 @@ def extract(root: Path = REPO) -> list[tuple[str, str, str | None]]:
                 if line.endswith("&"):
                     background = line[:-1].strip()
                     continue
-                out.append((rel, line, background))
+                out.append((rel, line, background, True))
                 background = None
         for m in re.finditer(r"`(slungload [^`]+)`", text):
             if not _is_message(m.group(1)):
-                out.append((rel, " ".join(m.group(1).split()), None))
+                out.append((rel, " ".join(m.group(1).split()), None, False))
     return out
 
 
-def classify(source: str, text: str, background: str | None = None) -> DocCommand:
+def classify(source: str, text: str, background: str | None = None, in_block: bool = False) -> DocCommand:
+    """The treatment of one command; a bare ``slungload CMD`` is run in a code block, --help'ed in prose."""
     if background is not None:
         return DocCommand(source, text, "long" if text in LONG else "run",
                           f"with `{background}` in the background", background)
@@ -159,20 +160,21 @@ def classify(source: str, text: str, background: str | None = None) -> DocComman
     if text in LONG:
         return DocCommand(source, text, "long", LONG[text])
     if text in BOUNDED:
-        return DocCommand(source, text, "bounded", f"stopped with SIGINT after {BOUNDED_RUN_S:g} s")
+        return DocCommand(source, text, "bounded", "stopped with SIGINT after its first status line")
     words = text.split()
-    if words[0] == "slungload" and (len(words) == 2 or text in MENTIONS or _PLACEHOLDER.search(text)):
+    if words[0] == "slungload" and ((len(words) == 2 and not in_block) or text in MENTIONS
+                                    or _PLACEHOLDER.search(text)):
         return DocCommand(source, text, "help", "synopsis or command name: --help checked")
     if words[:2] == ["slungload", "serve"]:             # a simulated vehicle runs until stopped
-        return DocCommand(source, text, "bounded", f"stopped with SIGINT after {BOUNDED_RUN_S:g} s")
+        return DocCommand(source, text, "bounded", "stopped with SIGINT after its first status line")
     return DocCommand(source, text, "run")
 
 
 def commands(root: Path = REPO) -> list[DocCommand]:
     """Every distinct documented command with its treatment (first source wins)."""
     seen, out = set(), []
-    for source, text, background in extract(root):
-        c = classify(source, text, background)
+    for source, text, background, in_block in extract(root):
+        c = classify(source, text, background, in_block)
         if c.bash not in seen:
             seen.add(c.bash)
             out.append(c)
@@ -216,18 +218,32 @@ def run_command(c: DocCommand, cwd: Path) -> tuple[bool, str]:
     if c.kind == "bounded":
         proc = subprocess.Popen(["bash", "-c", f"exec {c.bash}"], cwd=cwd, env=_env(),
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        time.sleep(BOUNDED_RUN_S)
+        lines: list[str] = []
+        running = threading.Event()
+
+        def read():
+            for line in proc.stdout:
+                lines.append(line)
+                if line.startswith("t="):          # serve's first status line: its loop is running
+                    running.set()
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not running.is_set() and proc.poll() is None and time.monotonic() < deadline:
+            running.wait(0.05)
         early = proc.poll()
         if early is None:
             proc.send_signal(signal.SIGINT)
         try:
-            out, _ = proc.communicate(timeout=30.0)
+            proc.wait(timeout=30.0)
         except subprocess.TimeoutExpired:
             proc.kill()
-            out, _ = proc.communicate()
-            return False, f"did not stop within 30 s of SIGINT\n{out}"
-        if early is not None:
-            return False, f"exited {early} before {BOUNDED_RUN_S:g} s\n{out}"
+            proc.wait()
+            return False, "did not stop within 30 s of SIGINT\n" + "".join(lines)
+        reader.join(5.0)
+        out = "".join(lines)
+        if early is not None or not running.is_set():
+            return False, f"exit {proc.returncode} before its first status line\n{out[-2000:]}"
         return proc.returncode == 0, f"exit {proc.returncode} after SIGINT\n{out[-2000:]}"
     try:
         r = subprocess.run(["bash", "-c", c.bash], cwd=cwd, env=_env(), capture_output=True, text=True,
