@@ -49,7 +49,9 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     m["exit_reason"] = result.reason
     m["final_mode"] = result.final_mode
     m.update(getattr(result, "safety", {}) or {})
-    m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in result.jitter.items()})
+    # wall-clock intervals in ms: 0.1 us is below the clock's resolution here (no 24.86257900000055)
+    m.update({(k if k.startswith("jitter") else f"loop_{k}"): (round(v, 4) if isinstance(v, float) else v)
+              for k, v in result.jitter.items()})
     m.update({f"link_{k}": v for k, v in result.link.items()})
     m.update(result.counters)
     return m
