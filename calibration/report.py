@@ -137,7 +137,8 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
         try:
             os.chmod(tmp, os.stat(path).st_mode & 0o777)
         except FileNotFoundError:
-            pass
+            from companion.flightlog import new_file_mode
+            os.chmod(tmp, new_file_mode())          # mkstemp gives 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -217,7 +218,8 @@ def plot_line_fit(path: Path, x, y, slope: float, *, title: str, xlabel: str, yl
     axr.plot(x[::step], (y - slope * x)[::step], ".", ms=2, alpha=0.5)
     axr.axhline(0.0, color="r", lw=1)
     axr.set_xlabel(xlabel)
-    axr.set_ylabel("residual")
+    unit = ylabel[ylabel.rfind("[") + 1:ylabel.rfind("]")] if ylabel.endswith("]") and "[" in ylabel else "-"
+    axr.set_ylabel(f"residual [{unit}]")
     axr.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -264,14 +266,14 @@ def plot_thrust_curve(path: Path, pwm, thrust_norm, pwm_min: float, pwm_max: flo
     uu = np.linspace(0, 1, 101)
     ax.plot(uu, (1 - fac) * uu + fac * uu ** 2, "r-", label=f"PX4: (1 - f) u + f u$^2$, f = {fac:.3f}")
     ax.plot(uu, uu, "k:", lw=0.8, label="linear (f = 0)")
-    ax.set_ylabel("normalised thrust")
+    ax.set_ylabel("normalised thrust [-]")
     ax.set_title(f"THR_MDL_FAC fit, u = (PWM - {pwm_min:g}) / ({pwm_max:g} - {pwm_min:g})")
     ax.legend(loc="upper left")
     ax.grid(True, alpha=0.3)
     axr.plot(u[keep], y[keep] - ((1 - fac) * u[keep] + fac * u[keep] ** 2), "o", ms=4)
     axr.axhline(0.0, color="r", lw=1)
-    axr.set_xlabel("normalised command u")
-    axr.set_ylabel("residual")
+    axr.set_xlabel("normalised command u [-]")
+    axr.set_ylabel("residual [-]")
     axr.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
