@@ -1,6 +1,6 @@
 """Sweep throughput on Dask: simulated seconds per wall second with 1 and 2 LocalCluster workers.
 
-The same cases (sim1, 60 s, Controller C at 100 Hz, plant RK4 at 1 kHz, noise on, different noise
+The same cases (sim1, 300 s, Controller C at 100 Hz, plant RK4 at 1 kHz, noise on, different noise
 seeds) run through the sweep engine (``sim_bridge.sweep.execute``: one task per case, each result
 journalled at once) on an embedded LocalCluster of 1 and of 2 single-threaded worker processes.
 Each worker is warmed first (imports, numba cache, hover settling) so the figure is the steady
@@ -67,9 +67,9 @@ def _in_process(n_cases: int, duration_s: float) -> float:
 def run(quick: bool = False) -> list[dict]:
     import os
 
-    # cases of 60 s: with the compiled loop a 10 s case takes ~20-40 ms, where Dask's and the result
+    # cases of 300 s: with the compiled loop a 10 s case takes ~10-40 ms, where Dask's and the result
     # journal's few milliseconds per case would be measured instead of the simulation
-    n_cases, dur = (4, 4.0) if quick else (16, 60.0)
+    n_cases, dur = (4, 4.0) if quick else (32, 300.0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     rows = [{"name": "sweep cases in process, no Dask (sim1, C at 100 Hz)", "value": _in_process(n_cases, dur),
              "unit": "sim s / wall s", "note": f"{n_cases} cases of {dur:g} s; load average {load:.1f} at start"}]
