@@ -43,11 +43,12 @@ def _drop_stale_cache() -> None:
     import companion.control.attitude as a
     import companion.control.flatness as f
     import companion.control.oscillation as o
+    import companion.control.swing_prediction as sp
     import companion.frames as fr
     import sim_bridge.history as h
     import sim_bridge.plant as p
 
-    newest = max(os.path.getmtime(m.__file__) for m in (K, a, f, o, fr, h, p))
+    newest = max(os.path.getmtime(m.__file__) for m in (K, a, f, o, sp, fr, h, p))
     newest = max(newest, os.path.getmtime(__file__))
     for mod in ("fast_loop", "history"):
         for path in glob.glob(os.path.join(os.path.dirname(__file__), "__pycache__", f"{mod}.*.nb[ic]")):

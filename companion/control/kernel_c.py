@@ -36,6 +36,7 @@ from numba import njit
 from companion.control import attitude as _attitude
 from companion.control import flatness as _flatness
 from companion.control import oscillation as _oscillation
+from companion.control import swing_prediction as _swing
 from companion.control.geometric import GeometricController
 from companion.control.interface import ControlOutput, Reference
 from companion import frames as _frames
@@ -53,6 +54,7 @@ _quat_to_rows = _compiled(_frames.quat_to_rows)
 _unit_and_rate = _compiled(_oscillation.unit_and_rate)
 _oscillation_force = _compiled(_oscillation.oscillation_force_scalar, unit_and_rate=_unit_and_rate)
 _desired_attitude = _compiled(_attitude.desired_attitude_scalar, quat_to_rows=_quat_to_rows)
+_advance = _compiled(_swing.advance_offset)       # eq. (3.30), the predictor's own step
 _flat_state = _compiled(_flatness.flat_state, _cross=_compiled(_flatness._cross), _dot=_compiled(_flatness._dot))
 
 # -- layout of the parameter array ---------------------------------------------------------------
@@ -76,18 +78,6 @@ O_RPM, O_F, O_M, O_MT, O_FDES, O_FOSC, O_FPATH, O_Q, O_WFF, O_RDP, O_VDP, O_ANG,
 NO = 37
 
 HOLD = 1
-
-
-@njit(cache=True)
-def _advance(w, w2, h, a0, a1, e, v):
-    """``SwingPredictor._advance``: exact solution over h of e'' = -w^2 e - a(t), a linear (eq. (3.30))."""
-    s = (a1 - a0) / h
-    u0 = e + a0 / w2
-    ud0 = v + s / w2
-    c, sn = math.cos(w * h), math.sin(w * h)
-    u = u0 * c + ud0 / w * sn
-    ud = -u0 * w * sn + ud0 * c
-    return u - a1 / w2, ud - s / w2
 
 
 @njit(cache=True)

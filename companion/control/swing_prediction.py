@@ -22,6 +22,22 @@ from __future__ import annotations
 import math
 
 
+def advance_offset(w, w2, h, a0, a1, e, v):
+    """Exact solution over ``h`` of eq. (3.30) for the offset, ``e'' = -w^2 e - a(t)``, with the
+    reference acceleration ``a`` linear from ``a0`` to ``a1``; returns ``(e, edot)`` at the end.
+
+    Scalar and plain, so that the compiled Controller C (``companion.control.kernel_c``) compiles
+    this same function instead of keeping a copy.
+    """
+    s = (a1 - a0) / h
+    u0 = e + a0 / w2
+    ud0 = v + s / w2
+    c, sn = math.cos(w * h), math.sin(w * h)
+    u = u0 * c + ud0 / w * sn
+    ud = -u0 * w * sn + ud0 * c
+    return u - a1 / w2, ud - s / w2
+
+
 class SwingPredictor:
     """Online swing-reference model of eqs. (3.28)-(3.33).
 
@@ -57,15 +73,8 @@ class SwingPredictor:
         self.ax_prev, self.ay_prev, self.t_prev = ax, ay, t
 
     def _advance(self, h, a0, a1, e, v):
-        """Exact solution over h of e'' = -w^2 e - a(t), a linear from a0 to a1."""
-        w, w2 = self.w, self.w2
-        s = (a1 - a0) / h
-        u0 = e + a0 / w2
-        ud0 = v + s / w2
-        c, sn = math.cos(w * h), math.sin(w * h)
-        u = u0 * c + ud0 / w * sn
-        ud = -u0 * w * sn + ud0 * c
-        return u - a1 / w2, ud - s / w2
+        """Exact solution over h of e'' = -w^2 e - a(t), a linear from a0 to a1 (:func:`advance_offset`)."""
+        return advance_offset(self.w, self.w2, h, a0, a1, e, v)
 
     def update(self, t_s, ref_position, ref_velocity, ref_acceleration, maneuvering=True):
         """Advance to ``t_s`` and return the payload reference (r^dp, v^dp) as tuples.
