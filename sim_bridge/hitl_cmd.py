@@ -73,12 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
                    help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
                         "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
-    p.add_argument("--camera-file", metavar="TOML", help="--payload-source image: camera file "
-                   "(default companion/data/camera.toml)")
-    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
-                   help="--payload-source image: marker centre's tan angles (eqs. 5.1-5.10) or solvePnP 3-D")
-    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
-                   help="--payload-source image: finite difference + low-pass (thesis) or pendulum Kalman filter")
+    from companion.vision.options import add_image_payload_arguments
+    add_image_payload_arguments(p, "with --payload-source image")
 
 
 def parse_speed(text: str) -> float | None:

@@ -35,12 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--payload-source", choices=("direct", "camera", "image"), default=None,
                    help="payload measurement: noisy direct (thesis sec. 3.4.3, default), the camera's angles of "
                         "sec. 5.3, or image (rendered frames, ArUco detection; docs/camera.md)")
-    p.add_argument("--camera-file", metavar="TOML", help="--payload-source image: camera file "
-                   "(default companion/data/camera.toml)")
-    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
-                   help="--payload-source image: marker centre's tan angles into eqs. 5.1-5.10, or solvePnP 3-D")
-    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
-                   help="--payload-source camera/image: finite difference + low-pass (thesis) or pendulum Kalman")
+    from companion.vision.options import add_image_payload_arguments
+    add_image_payload_arguments(p, "with --payload-source camera/image (--estimator) or image")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate-hz", type=float, default=None, help="override the controller rate [Hz]")
     p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling (issue #19)

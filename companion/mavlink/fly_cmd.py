@@ -83,12 +83,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "and, with --camera, camera.mp4 (camera view with the detection overlay) in the log directory")
     p.add_argument("--camera", metavar="SOURCE", help="payload from camera images: a cv2.VideoCapture source "
                    "(device, file, URL) or an MJPEG http:// stream, instead of LANDING_TARGET")
-    p.add_argument("--camera-file", metavar="TOML", help="with --camera: the camera's calibration file "
-                   "(default companion/data/camera.toml; `slungload calibrate camera` writes one)")
-    p.add_argument("--measurement", choices=("angles", "pnp"), default="angles",
-                   help="with --camera: marker centre's tan angles (eqs. 5.1-5.10) or solvePnP 3-D position")
-    p.add_argument("--estimator", choices=("thesis", "kalman"), default="thesis",
-                   help="with --camera: finite difference + low-pass (thesis) or pendulum Kalman filter")
+    from companion.vision.options import add_image_payload_arguments
+    add_image_payload_arguments(p, "with --camera")
 
 
 def run(args: argparse.Namespace) -> int:
