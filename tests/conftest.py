@@ -10,12 +10,25 @@ in between).
 """
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto``: the usable cores plus one (3 on the 2-core reference machine), at most 8.
+
+    The extra worker fills the time the real-time tests spend waiting on their vehicles; no test
+    asserts a duration, so a busier machine makes the suite slower, not wrong."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return min(cores + 1, 8)
 
 
 @pytest.fixture

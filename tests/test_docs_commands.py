@@ -18,6 +18,9 @@ import pytest
 
 from tools import check_docs
 
+# the documented ports are fixed: under pytest-xdist these tests share one worker, one at a time
+pytestmark = pytest.mark.xdist_group("documented_ports")
+
 COMMANDS = check_docs.commands()
 SUITE = [c for c in COMMANDS if c.kind in ("run", "bounded", "help")]
 

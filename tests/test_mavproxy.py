@@ -72,13 +72,19 @@ class Console:
         raise AssertionError(f"MAVProxy never printed /{pattern}/; transcript:\n" + "\n".join(self.transcript[-60:]))
 
     def close(self):
+        # MAVProxy's "exit" leaves its module threads running for ~10 s; nothing here depends on how it
+        # ends, so a short grace, then SIGTERM, then SIGKILL
         if self.proc.poll() is None:
             try:
                 self.send("exit")
-                self.proc.wait(timeout=10)
+                self.proc.wait(timeout=1.0)
             except (subprocess.TimeoutExpired, BrokenPipeError, OSError):
-                self.proc.kill()
-                self.proc.wait()
+                self.proc.terminate()
+                try:
+                    self.proc.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait()
 
 
 @pytest.fixture

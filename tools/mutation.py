@@ -173,7 +173,7 @@ def mutate(source: str, site: Site) -> str:
 
 def _pytest(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[str, float]:
     t0 = time.perf_counter()
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", *tests]
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p", "no:cacheprovider", "--no-header", *tests]
     try:
         proc = subprocess.run(cmd, cwd=copy, capture_output=True, text=True, timeout=timeout_s,
                               env={**_env(), "PYTHONDONTWRITEBYTECODE": "1", "NUMBA_CACHE_DIR": str(copy / ".numba")})
