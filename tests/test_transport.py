@@ -471,6 +471,40 @@ def test_vehicle_link_counts_reordered_not_lost():
     assert vl.rx_reordered == 31 and vl.rx_duplicated == 0
 
 
+def test_late_heartbeat_does_not_undo_a_mode_change():
+    """A reordering link (the lossy-link safety test's proxy, 50 ms jitter) can deliver the HOLD heartbeat
+    sent just before the switch after the OFFBOARD one PX4 sends on it; taken at face value it read as
+    'vehicle left OFFBOARD' (exit 4) with nothing flown. A heartbeat behind its stream keeps the newer
+    mode; a component's own sequence (the camera's) does not make the autopilot's look late."""
+    from companion.mavlink.link import VehicleLink
+    from companion.mavlink.px4_modes import heartbeat_mode_name
+
+    vl = VehicleLink(_bare_link(queue_size=0))
+    ap = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    cam = mavlink2.MAVLink(None, srcSystem=1, srcComponent=100)
+    flags = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+
+    def hb(enc, custom):
+        m = enc.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, flags, custom, 4)
+        m.pack(enc)
+        enc.seq = (enc.seq + 1) % 256
+        return m
+
+    hold, offboard = 50593792, 393216          # PX4 custom modes AUTO.LOITER and OFFBOARD (main mode 6)
+    old, new = hb(ap, hold), hb(ap, offboard)
+    for _ in range(30):                        # the camera's stream is ahead of the autopilot's
+        m = cam.landing_target_encode(0, 0, 12, 0.0, 0.0, 1.0, 0.1, 0.1)
+        m.pack(cam)
+        cam.seq = (cam.seq + 1) % 256
+        vl.handle(m)
+    vl.handle(new)
+    vl.handle(old)                             # delivered late
+    assert vl.telemetry.mode == heartbeat_mode_name(flags, offboard) and vl.telemetry.armed
+    assert vl.stale_heartbeats == 1 and vl.rx_reordered == 1 and vl.rx_lost == 0
+    vl.handle(hb(ap, hold))                    # a newer HOLD heartbeat is a mode change
+    assert vl.telemetry.mode == heartbeat_mode_name(flags, hold)
+
+
 def test_priority_flood_is_bounded_too():
     """A flood of heartbeats (a priority message) cannot take unbounded CPU: from empty token
     buckets, one read of the socket decodes at most what the buckets refill over the elapsed

@@ -698,7 +698,8 @@ class Flight:
         vl = self.vlink
         d = {"rx_from_vehicle": vl.rx_count, "rx_lost": vl.rx_lost, "loss_fraction": vl.loss_fraction,
              "rx_reordered": vl.rx_reordered, "rx_duplicated": vl.rx_duplicated,
-             "heartbeats": vl.heartbeats, "camera_samples": vl.telemetry.camera_samples}
+             "heartbeats": vl.heartbeats, "stale_heartbeats": vl.stale_heartbeats,
+             "camera_samples": vl.telemetry.camera_samples}
         d.update(vl.errors.as_metrics())
         stats = getattr(vl.link, "stats", None)
         if stats is not None:

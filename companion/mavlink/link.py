@@ -174,7 +174,11 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future] = {}
         self._tasks: list[asyncio.Task] = []
         self._rx_times: deque[float] = deque(maxlen=400)
-        self._seq = SequenceTracker()
+        #: sequence accounting per (system, component) stream: MAVLink's seq counts per sender
+        self._seqs: dict[tuple[int, int], SequenceTracker] = {}
+        #: HEARTBEATs that arrived behind a newer frame of their stream (a reordering link): their mode
+        #: and armed state are older than what is known, so they do not replace it
+        self.stale_heartbeats = 0
         self.rx_lost = 0
         self.rx_reordered = 0
         self.rx_duplicated = 0
@@ -233,21 +237,26 @@ class VehicleLink:
         if not self._is_vehicle(msg):
             return
         now = time.monotonic()
+        if mtype == "HEARTBEAT" and msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+            return  # another GCS/companion on the same system id
+        self.last_rx_monotonic = now
+        order = self._count(msg, now)
         if mtype == "HEARTBEAT":
-            if msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
-                return  # another GCS/companion on the same system id
             if self.target_system is None:
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
             tel = self.telemetry
-            tel.mode = px4_modes.heartbeat_mode_name(msg.base_mode, msg.custom_mode)
-            tel.armed = px4_modes.is_armed(msg.base_mode)
-            tel.system_status = msg.system_status
+            if order in ("reordered", "duplicate"):
+                # e.g. the 1 Hz HEARTBEAT sent just before a mode change, delivered after the one PX4
+                # sends on the change: it would read as the vehicle leaving the mode it just entered
+                self.stale_heartbeats += 1
+            else:
+                tel.mode = px4_modes.heartbeat_mode_name(msg.base_mode, msg.custom_mode)
+                tel.armed = px4_modes.is_armed(msg.base_mode)
+                tel.system_status = msg.system_status
             self.heartbeats += 1
             self.last_heartbeat_monotonic = now
             self._heartbeat_event.set()
-        self.last_rx_monotonic = now
-        self._count(msg, now)
         if _nonfinite_state(msg):     # a NaN/inf state never replaces the last good one (counted)
             self.nonfinite_telemetry += 1
             return
@@ -333,13 +342,21 @@ class VehicleLink:
         self.last_state_monotonic = now
         self.state_event.set()
 
-    def _count(self, msg, now: float) -> None:
+    def _count(self, msg, now: float) -> str:
+        """Account one frame of its (system, component) stream; returns its order (``SequenceTracker.update``)."""
         self._rx_times.append(now)
         self.rx_count += 1
         # lost, reordered and duplicated counted apart (a late frame is not a loss)
-        self._seq.update(msg.get_seq())
-        c = self._seq.counts
-        self.rx_lost, self.rx_reordered, self.rx_duplicated = c.lost, c.reordered, c.duplicated
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        tracker = self._seqs.get(key)
+        if tracker is None:
+            tracker = self._seqs[key] = SequenceTracker()
+        order = tracker.update(msg.get_seq())
+        counts = [t.counts for t in self._seqs.values()]
+        self.rx_lost = sum(c.lost for c in counts)
+        self.rx_reordered = sum(c.reordered for c in counts)
+        self.rx_duplicated = sum(c.duplicated for c in counts)
+        return order
 
     # ----------------------------------------------------------- quality
     def rx_rate_hz(self, window_s: float = 1.0) -> float:
