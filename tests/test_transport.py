@@ -503,6 +503,28 @@ def test_late_heartbeat_does_not_undo_a_mode_change():
     assert vl.stale_heartbeats == 1 and vl.rx_reordered == 1 and vl.rx_lost == 0
     vl.handle(hb(ap, hold))                    # a newer HOLD heartbeat is a mode change
     assert vl.telemetry.mode == heartbeat_mode_name(flags, hold)
+    # 50 ms of jitter on a 700 frames/s stream: the newest heartbeat arrives after frames sent after it
+    # (so it is "reordered" in the stream); it is still newer than the last heartbeat, and is taken
+    newest = hb(ap, offboard)
+    later = []
+    for k in range(20):
+        m = ap.local_position_ned_encode(k, 0, 0, -10, 0, 0, 0)
+        m.pack(ap)
+        ap.seq = (ap.seq + 1) % 256
+        later.append(m)
+    for m in later:
+        vl.handle(m)
+    vl.handle(newest)
+    assert vl.telemetry.mode == heartbeat_mode_name(flags, offboard) and vl.stale_heartbeats == 1
+    # a heartbeat after more than half a sequence cycle of frames is not judged by seq: taken
+    for k in range(200):
+        m = ap.local_position_ned_encode(k, 0, 0, -10, 0, 0, 0)
+        m.pack(ap)
+        ap.seq = (ap.seq + 1) % 256
+        vl.handle(m)
+    ap.seq = (ap.seq - 150) % 256              # its seq reads as 'behind' modulo 256
+    vl.handle(hb(ap, hold))
+    assert vl.telemetry.mode == heartbeat_mode_name(flags, hold) and vl.stale_heartbeats == 1
 
 
 def test_priority_flood_is_bounded_too():

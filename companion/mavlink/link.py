@@ -176,9 +176,10 @@ class VehicleLink:
         self._rx_times: deque[float] = deque(maxlen=400)
         #: sequence accounting per (system, component) stream: MAVLink's seq counts per sender
         self._seqs: dict[tuple[int, int], SequenceTracker] = {}
-        #: HEARTBEATs that arrived behind a newer frame of their stream (a reordering link): their mode
+        #: HEARTBEATs older than the last one taken from their sender (a reordering link): their mode
         #: and armed state are older than what is known, so they do not replace it
         self.stale_heartbeats = 0
+        self._last_heartbeat: dict[tuple[int, int], tuple[int, int]] = {}   # stream -> (seq, frames then)
         self.rx_lost = 0
         self.rx_reordered = 0
         self.rx_duplicated = 0
@@ -240,13 +241,13 @@ class VehicleLink:
         if mtype == "HEARTBEAT" and msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
             return  # another GCS/companion on the same system id
         self.last_rx_monotonic = now
-        order = self._count(msg, now)
+        self._count(msg, now)
         if mtype == "HEARTBEAT":
             if self.target_system is None:
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
             tel = self.telemetry
-            if order in ("reordered", "duplicate"):
+            if self._heartbeat_is_stale(msg):
                 # e.g. the 1 Hz HEARTBEAT sent just before a mode change, delivered after the one PX4
                 # sends on the change: it would read as the vehicle leaving the mode it just entered
                 self.stale_heartbeats += 1
@@ -341,6 +342,29 @@ class VehicleLink:
         tel.position_t_s = tel.attitude_t_s = tel.t_s = t
         self.last_state_monotonic = now
         self.state_event.set()
+
+    def _heartbeat_is_stale(self, msg) -> bool:
+        """True for a HEARTBEAT sent before the last one taken from the same sender.
+
+        MAVLink's 8-bit ``seq`` orders two frames of one stream only while they are less than half a
+        cycle apart. So a heartbeat counts as older only when its ``seq`` is behind the last taken
+        heartbeat's and fewer than 64 frames of the stream arrived in between (a frame that far behind
+        with so few frames since cannot be a newer one); otherwise it is taken. A heartbeat is not
+        judged against the stream's other messages: on a jittery link most frames arrive after a
+        later one, and the newest heartbeat is still the newest mode.
+        """
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        tracker = self._seqs[key]
+        frames = tracker.counts.received + tracker.counts.duplicated
+        seq = msg.get_seq() & 0xFF
+        last = self._last_heartbeat.get(key)
+        if last is not None:
+            last_seq, last_frames = last
+            behind = (seq - last_seq) & 0xFF >= 128 or seq == last_seq
+            if behind and frames - last_frames < 64:
+                return True
+        self._last_heartbeat[key] = (seq, frames)
+        return False
 
     def _count(self, msg, now: float) -> str:
         """Account one frame of its (system, component) stream; returns its order (``SequenceTracker.update``)."""
