@@ -525,6 +525,14 @@ def test_late_heartbeat_does_not_undo_a_mode_change():
     ap.seq = (ap.seq - 150) % 256              # its seq reads as 'behind' modulo 256
     vl.handle(hb(ap, hold))
     assert vl.telemetry.mode == heartbeat_mode_name(flags, hold) and vl.stale_heartbeats == 1
+    # after an outage (the last heartbeat taken longer ago than the window) seq says nothing about age
+    import companion.mavlink.link as link_mod
+    key = (1, 1)
+    s_last, f_last, t_last = vl._last_heartbeat[key]
+    vl._last_heartbeat[key] = (s_last, f_last, t_last - link_mod.STALE_HEARTBEAT_WINDOW_S - 0.1)
+    ap.seq = (s_last - 5) % 256                # 'behind', and no frames since
+    vl.handle(hb(ap, offboard))
+    assert vl.telemetry.mode == heartbeat_mode_name(flags, offboard) and vl.stale_heartbeats == 1
 
 
 def test_priority_flood_is_bounded_too():

@@ -78,6 +78,9 @@ def telemetry_rates(control_rate_hz: float, base: dict[int, float] | None = None
 
 COMPANION_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 COMPANION_SYSTEM_ID = 245
+#: A heartbeat behind the last one taken is stale only within this time of it [s] (a reordering link
+#: delays by its jitter; a longer gap is an outage, after which seq says nothing about age).
+STALE_HEARTBEAT_WINDOW_S = 0.5
 
 
 class CommandError(RuntimeError):
@@ -179,7 +182,7 @@ class VehicleLink:
         #: HEARTBEATs older than the last one taken from their sender (a reordering link): their mode
         #: and armed state are older than what is known, so they do not replace it
         self.stale_heartbeats = 0
-        self._last_heartbeat: dict[tuple[int, int], tuple[int, int]] = {}   # stream -> (seq, frames then)
+        self._last_heartbeat: dict[tuple[int, int], tuple[int, int, float]] = {}  # stream -> (seq, frames, monotonic)
         self.rx_lost = 0
         self.rx_reordered = 0
         self.rx_duplicated = 0
@@ -348,22 +351,24 @@ class VehicleLink:
 
         MAVLink's 8-bit ``seq`` orders two frames of one stream only while they are less than half a
         cycle apart. So a heartbeat counts as older only when its ``seq`` is behind the last taken
-        heartbeat's and fewer than 64 frames of the stream arrived in between (a frame that far behind
-        with so few frames since cannot be a newer one); otherwise it is taken. A heartbeat is not
-        judged against the stream's other messages: on a jittery link most frames arrive after a
-        later one, and the newest heartbeat is still the newest mode.
+        heartbeat's, fewer than 64 frames of the stream arrived in between, and that heartbeat was
+        taken less than ``STALE_HEARTBEAT_WINDOW_S`` ago (a late frame arrives within the link's
+        jitter; after an outage the sender's ``seq`` has moved on by an unknown amount); otherwise it
+        is taken. A heartbeat is not judged against the stream's other messages: on a jittery link
+        most frames arrive after a later one, and the newest heartbeat is still the newest mode.
         """
         key = (msg.get_srcSystem(), msg.get_srcComponent())
         tracker = self._seqs[key]
         frames = tracker.counts.received + tracker.counts.duplicated
         seq = msg.get_seq() & 0xFF
+        now = time.monotonic()
         last = self._last_heartbeat.get(key)
         if last is not None:
-            last_seq, last_frames = last
+            last_seq, last_frames, last_t = last
             behind = (seq - last_seq) & 0xFF >= 128 or seq == last_seq
-            if behind and frames - last_frames < 64:
+            if behind and frames - last_frames < 64 and now - last_t < STALE_HEARTBEAT_WINDOW_S:
                 return True
-        self._last_heartbeat[key] = (seq, frames)
+        self._last_heartbeat[key] = (seq, frames, now)
         return False
 
     def _count(self, msg, now: float) -> str:
