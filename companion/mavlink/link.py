@@ -183,9 +183,6 @@ class VehicleLink:
         #: and armed state are older than what is known, so they do not replace it
         self.stale_heartbeats = 0
         self._last_heartbeat: dict[tuple[int, int], tuple[int, int, float]] = {}  # stream -> (seq, frames, monotonic)
-        self.rx_lost = 0
-        self.rx_reordered = 0
-        self.rx_duplicated = 0
         self.nonfinite_telemetry = 0
         self.rx_count = 0
         self.statustexts: list[str] = []
@@ -244,13 +241,13 @@ class VehicleLink:
         if mtype == "HEARTBEAT" and msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
             return  # another GCS/companion on the same system id
         self.last_rx_monotonic = now
-        self._count(msg, now)
+        stream = self._count(msg, now)
         if mtype == "HEARTBEAT":
             if self.target_system is None:
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
             tel = self.telemetry
-            if self._heartbeat_is_stale(msg):
+            if self._heartbeat_is_stale(msg, stream, now):
                 # e.g. the 1 Hz HEARTBEAT sent just before a mode change, delivered after the one PX4
                 # sends on the change: it would read as the vehicle leaving the mode it just entered
                 self.stale_heartbeats += 1
@@ -346,7 +343,7 @@ class VehicleLink:
         self.last_state_monotonic = now
         self.state_event.set()
 
-    def _heartbeat_is_stale(self, msg) -> bool:
+    def _heartbeat_is_stale(self, msg, stream: SequenceTracker, now: float) -> bool:
         """True for a HEARTBEAT sent before the last one taken from the same sender.
 
         MAVLink's 8-bit ``seq`` orders two frames of one stream only while they are less than half a
@@ -358,10 +355,8 @@ class VehicleLink:
         most frames arrive after a later one, and the newest heartbeat is still the newest mode.
         """
         key = (msg.get_srcSystem(), msg.get_srcComponent())
-        tracker = self._seqs[key]
-        frames = tracker.counts.received + tracker.counts.duplicated
+        frames = stream.counts.received + stream.counts.duplicated
         seq = msg.get_seq() & 0xFF
-        now = time.monotonic()
         last = self._last_heartbeat.get(key)
         if last is not None:
             last_seq, last_frames, last_t = last
@@ -371,8 +366,8 @@ class VehicleLink:
         self._last_heartbeat[key] = (seq, frames, now)
         return False
 
-    def _count(self, msg, now: float) -> str:
-        """Account one frame of its (system, component) stream; returns its order (``SequenceTracker.update``)."""
+    def _count(self, msg, now: float) -> SequenceTracker:
+        """Account one frame of its (system, component) stream; returns that stream's tracker."""
         self._rx_times.append(now)
         self.rx_count += 1
         # lost, reordered and duplicated counted apart (a late frame is not a loss)
@@ -380,12 +375,23 @@ class VehicleLink:
         tracker = self._seqs.get(key)
         if tracker is None:
             tracker = self._seqs[key] = SequenceTracker()
-        order = tracker.update(msg.get_seq())
-        counts = [t.counts for t in self._seqs.values()]
-        self.rx_lost = sum(c.lost for c in counts)
-        self.rx_reordered = sum(c.reordered for c in counts)
-        self.rx_duplicated = sum(c.duplicated for c in counts)
-        return order
+        tracker.update(msg.get_seq())
+        return tracker
+
+    @property
+    def rx_lost(self) -> int:
+        """Frames from the vehicle lost, over its (system, component) streams (``SequenceTracker``)."""
+        return sum(t.counts.lost for t in self._seqs.values())
+
+    @property
+    def rx_reordered(self) -> int:
+        """Frames from the vehicle that arrived after a later one."""
+        return sum(t.counts.reordered for t in self._seqs.values())
+
+    @property
+    def rx_duplicated(self) -> int:
+        """Frames from the vehicle received twice."""
+        return sum(t.counts.duplicated for t in self._seqs.values())
 
     # ----------------------------------------------------------- quality
     def rx_rate_hz(self, window_s: float = 1.0) -> float:
