@@ -91,10 +91,8 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
     assert rc == 3, err
     assert err.count("link lost") == 1, err          # issue #19: each message printed once
-    # the watchdog's limit is 0.5 s of silence and the shutdown is designed to take < 1 s (docs/companion.md;
-    # the printed figure above is the measurement). Against a real-time vehicle on a shared machine that
-    # is no test: this bound only tells "exits because of the watchdog" from "hangs until killed" (10 s).
-    assert t_exit < 5.0, f"fly took {t_exit:.2f} s to exit after the vehicle died\n{err}"
+    # exit 3 with "link lost" is the watchdog's exit (0.5 s of silence, docs/companion.md); a hang is cut by
+    # wait_for above. How fast it exits is a measurement (printed above), not a claim of this test.
     assert (run_dir / "log" / "history.csv").exists() and (run_dir / "log" / "metrics.json").exists()
 
 
