@@ -60,7 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="companion output level (default: %(default)s)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT, "
                    "numbered -2, -3, ... instead of overwriting an earlier run)")
-    p.add_argument("--speed", default="max", help="'max' (lockstep, default) or a factor of real time, e.g. 1, 5")
+    p.add_argument("--speed", default="max", help="'max' (lockstep, default) or a factor of real time, e.g. 1, 2; free-running needs about 0.4 of a core per 1x (it warns when the companion fell behind)")
     p.add_argument("--rate-hz", type=float, default=None, help="control rate [Hz] (default: the scenario's, 100)")
     p.add_argument("--no-compare", action="store_true",
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
@@ -289,7 +289,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
-    wall0 = time.perf_counter()
+    wall0, vehicle_t0 = time.perf_counter(), sim.time_s
     try:
         flight = Flight(vlink, schedule, config, VehicleClock(vlink))
         progress = (asyncio.create_task(report_progress(flight, out_dir, extra_metrics={"scenario": scenario.name}),
@@ -314,6 +314,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
             await server.stop()
         link.close()
     wall = time.perf_counter() - wall0
+    vehicle_s = sim.time_s - vehicle_t0
     if cam_video is not None:
         cam_video.close()
     if video and out_dir is not None:
@@ -323,6 +324,10 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
              "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
              "hitl_speed": "max (lockstep)" if speed is None else speed,
+             # vehicle seconds per wall second over the flight; free-running, below `speed` when the
+             # machine cannot run both sides that fast (the vehicle then drops its backlog: overruns)
+             "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
+             "vehicle_clock_overruns": sim.counters.get("overruns", 0),
              **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
              **_estimate_errors(result.history, vehicle)}
     if server is not None:
@@ -388,6 +393,14 @@ def run(args: argparse.Namespace) -> int:
               f"{_fmt(metrics.get('camera_latency_mean_ms'))} ms (vehicle clock), estimate error "
               f"{_fmt(metrics.get('payload_estimate_error_rms_m'))} m RMS, swing "
               f"{_fmt(metrics.get('swing_estimate_error_rms_deg'))} deg RMS")
+    rtf = metrics.get("hitl_real_time_factor")
+    ticks, skipped = metrics.get("loop_ticks") or 0, metrics.get("loop_overruns") or 0
+    if speed is not None and ((rtf is not None and rtf < 0.9 * speed) or skipped > 0.05 * (ticks + skipped)):
+        print(f"slungload hitl: warning: at --speed {speed:g} the vehicle ran at {_fmt(rtf)}x real time "
+              f"({metrics.get('vehicle_clock_overruns', 0)} backlogs dropped) and the companion skipped "
+              f"{skipped} of {ticks + skipped} control ticks: this machine cannot run both sides that fast, so "
+              "commands came late. A lower --speed, or 'max' (lockstep), flies the timing the flight was "
+              "designed for.", file=sys.stderr)
     interrupted = result.exit_code == 130          # Ctrl-C: report it, no comparison run
     if not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS:
         from companion.flightlog import write_json

@@ -112,14 +112,20 @@ def test_setpoint_and_attitude_outputs_complete_sim2(output):
 
 
 def test_hitl_at_speed_over_udp_sockets():
-    """A free-running vehicle at 2x real time (not lockstep) flown over real UDP datagrams:
-    the companion ticks on the vehicle's clock and still damps Sim 2's swing; the bytes went
-    through the sockets (transport counters)."""
-    result, m = _hitl("sim2", controller="C", output="actuator", speed=2.0, plots=False)
+    """A free-running vehicle at real time (not lockstep) flown over real UDP datagrams: the companion
+    ticks on the vehicle's clock and still damps Sim 2's swing; the bytes went through the sockets
+    (transport counters).
+
+    Margin (documented in docs/companion.md): both sides in this one process cost about 0.4 CPU-s per
+    vehicle second, so 1x needs ~0.4 of a core. This test ran at 2x before (~0.8 of a core), and CI,
+    3 test workers on 2 cores, starved it: commands came late, exit 6 at 53.9 deg tilt. At 1x it passed
+    5 of 5 with three busy loops beside it on the 2 cores."""
+    result, m = _hitl("sim2", controller="C", output="actuator", speed=1.0, plots=False)
     assert result.exit_code == 0, result.reason
     assert m["stable"] and m["residual_swing_deg"] < 3.0
     assert m["link_transport_rx_bytes"] > 100_000 and m["link_transport_tx_bytes"] > 10_000
     assert m["link_rx_lost"] == 0
+    assert m["hitl_speed"] == 1.0 and m["vehicle_clock_overruns"] >= 0 and m["hitl_real_time_factor"] > 0
 
 
 def test_nonfinite_command_is_never_sent(monkeypatch):
