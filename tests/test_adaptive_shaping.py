@@ -4,6 +4,10 @@ Issue acceptance: a schedule shaped for the wrong cable (cable_length_m = 0.7 or
 the default 1.0 m cable; 8 m north at 2 s and back at 20 s, 6 s each). The first maneuver flies with the wrong
 T_d and its swing lets the estimator converge; with adapt the residual swing after the second maneuver comes
 within 20 % (+0.5 deg) of the same schedule configured with the true 1.0 m.
+
+"Back" is ``position_m = [0, 0, 0]``: a schedule's positions are relative to its start position, not to the
+previous maneuver (companion/schedule.py). Until 2026-12-24 these tests flew ``[-8, 0, 0]``, a 16 m traverse
+to 8 m south of the start; docs/shaping_trajectory.md keeps that harder flight's table.
 """
 import warnings
 
@@ -20,7 +24,7 @@ def _scenario(kind: str, cable_m: float, adapt: bool) -> Scenario:
     base = Scenario.load("sim2")
     sched = {"shaper": shaper, "maneuver": [
         {"start_s": 2.0, "duration_s": 6.0, "position_m": [8.0, 0.0, 0.0]},
-        {"start_s": 20.0, "duration_s": 6.0, "position_m": [-8.0, 0.0, 0.0]}], "__source__": "<adapt test>"}
+        {"start_s": 20.0, "duration_s": 6.0, "position_m": [0.0, 0.0, 0.0]}], "__source__": "<adapt test>"}
     return base.replace(name=f"adapt-{kind}-{cable_m}", duration_s=32.0, schedule=sched,
                         payload_relative_velocity_m_s=(0.0, 0.0, 0.0), quad_velocity_m_s=(0.0, 0.0, 0.0))
 
@@ -60,7 +64,7 @@ def test_without_adapt_the_wrong_cable_stays_wrong(baselines):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = simulate(_scenario("2ei", 1.3, False), "C")
-    assert _residual_after_second(res) > 2.0 * baselines["2ei"]      # today: 6.8 deg against 2.2
+    assert _residual_after_second(res) > 2.0 * baselines["2ei"]      # measured: 3.33 deg against 1.09
     assert "maneuver_swing_periods_s" not in res.metrics
 
 
