@@ -8,6 +8,9 @@ import pytest
 
 from sim_bridge.scenario import Scenario, simulate
 
+# one worker runs the module, so the two flights of the fixture (~7 s) run once, not once per worker
+pytestmark = pytest.mark.xdist_group("camera_loop")
+
 
 @pytest.fixture(scope="module")
 def runs():

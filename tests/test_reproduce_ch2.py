@@ -10,6 +10,9 @@ FIGURES = ("fig2_3_prv_vs_frequency_ratio.png", "fig2_4_prv_vs_damping.png",
            "fig2_9_non_rest_to_rest_trajectories.png", "fig2_10_non_rest_to_rest_swing.png",
            "fig2_11_design_error_swing.png")
 
+# one worker runs the whole module, so the ~13 s `reproduce ch2` fixture runs once, not once per worker
+pytestmark = pytest.mark.xdist_group("reproduce_ch2")
+
 
 @pytest.fixture(scope="module")
 def ch2(tmp_path_factory):
