@@ -60,6 +60,7 @@ def test_every_controller_meets_the_output_contract(name):
         held = c.update(0.31, dropout, Reference.hold(np.zeros(3)))
     _check(held)
     assert held.held and np.array_equal(held.rpm, out.rpm)
+    assert np.array_equal(held.motor_thrust_N, out.motor_thrust_N) and held.thrust_N == out.thrust_N
     bad_ref = Reference(np.array([math.nan, 0.0, 0.0]), np.zeros(3))
     _check(c.update(0.32, _meas(), bad_ref))
 

@@ -627,14 +627,18 @@ class MPCController:
         """Map thrusts to RPM (f = k_t Omega^2, clipped to the motor limits) and pack the output."""
         u = np.asarray(u, dtype=float)
         kt = self.vehicle.k_t_N_per_rpm2
-        rpm = np.clip(np.sqrt(np.maximum(u, 0.0) / kt), self.vehicle.rpm_min, self.vehicle.rpm_max)
-        u_act = kt * rpm ** 2
+        prev = self._last_out
+        if held and prev is not None:
+            # repeat the last command bit for bit: the RPM -> thrust -> RPM round trip is not exact
+            rpm, u_act = prev.rpm.copy(), prev.motor_thrust_N.copy()
+        else:
+            rpm = np.clip(np.sqrt(np.maximum(u, 0.0) / kt), self.vehicle.rpm_min, self.vehicle.rpm_max)
+            u_act = kt * rpm ** 2
         wrench = self.model.mixer_thrust @ u_act
         saturated = bool(np.any(u_act <= self.f_min_N * (1 + 1e-9))
                          or np.any(u_act >= self.f_max_N * (1 - 1e-9)))
         rate_limited = bool(np.any(np.abs(u_act - self._u_prev) >= self.du_max_N * (1 - 1e-6)))
         self._u_prev = u_act.copy()
-        prev = self._last_out
         if q_des is None:
             if prev is not None:
                 q_des, w_des, rdp, vdp = (prev.q_des, prev.body_rate_des_rad_s, prev.payload_ref_position,
