@@ -329,10 +329,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None,
             raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}", code=3) from None
     else:
         n = int(workers or os.cpu_count() or 1)
+        # With the dashboard off, distributed's scheduler still serves its HTTP routes (health,
+        # metrics) on 8787 by default; bind those to a free port so 'none' takes no fixed port.
+        off = {} if dashboard_address else {"scheduler_kwargs": {"dashboard": False,
+                                                                 "dashboard_address": "127.0.0.1:0"}}
         try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=dashboard_address or None,
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.ERROR, **off)
         except (RuntimeError, OSError, TimeoutError) as exc:
             cause = exc.__cause__ or exc.__context__
             raise SweepError(f"cannot start the embedded LocalCluster: {exc}"

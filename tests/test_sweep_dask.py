@@ -160,3 +160,28 @@ def test_real_scheduler_and_two_workers(local_run, spec_path, tmp_path, capsys):
             if k != "wall_time_s":
                 assert r[k] == local[r["case_id"]][k], (k, r["case_id"])
         assert r["status"] == local[r["case_id"]]["status"]
+
+
+def test_dashboard_none_takes_no_fixed_port():
+    """``--dashboard-address none``: distributed's scheduler still serves its HTTP routes (health,
+    metrics), on 8787 unless told otherwise; ours go to a free port, so a second sweep, a Jupyter
+    dashboard or a parallel test on 8787 neither collides nor draws "Port 8787 is already in use"."""
+    import socket
+    import warnings
+
+    from sim_bridge.sweep import open_client
+
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))          # taken by us, or already by someone else: either way taken
+        holder.listen()
+    except OSError:
+        pass
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("error", message="Port 8787")
+            with open_client(workers=1, dashboard_address=None, log=lambda _: None) as client:
+                port = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.http_server.port)
+    finally:
+        holder.close()
+    assert port != 8787 and port > 0
