@@ -49,13 +49,13 @@ class _Fly:
         self.proc, self.port, self.lines = proc, port, lines
 
 
-async def _fly(tmp_path: Path, text: str, *args: str) -> _Fly:
+async def _fly(tmp_path: Path, text: str, *args: str, hold_s: float = 1.0) -> _Fly:
     sched = tmp_path / "schedule.toml"
     sched.write_text(text)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.cli", "fly", str(sched), "--connect", "udpin://127.0.0.1:0",
-        "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", "1.0", "--quiet", *args,
+        "--log", str(tmp_path / "log"), "--no-plots", "--hold-s", f"{hold_s:g}", "--quiet", *args,
         stderr=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, env=env)
     lines: list[str] = []
     assert await _read_until(proc, "[local ", lines, 30.0), "".join(lines)
@@ -184,7 +184,7 @@ def test_lossy_link_loss_of_control_is_a_breach_not_0(tmp_path):
     a growing 23 deg swing. At 100 ms (here) 8 of 8 breached the tilt limit at 1.15-1.42 s. The maneuver
     ends at 4.5 s and the flight at 8.5 s (--hold-s 4)."""
     async def go():
-        proc = await _fly(tmp_path, HOP, "--output", "actuator", "--hold-s", "4.0")
+        proc = await _fly(tmp_path, HOP, "--output", "actuator", hold_s=4.0)
         proxy = await ImpairmentProxy.start(proc.port, loss=0.05, duplicate=0.05, jitter_s=0.1, seed=1)
         vehicle = await _vehicle(proxy.vehicle_port)
         try:
