@@ -53,13 +53,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-report", action="store_true", help="skip report.md and the PNG figures")
 
 
-def run(args: argparse.Namespace) -> int:
-    from sim_bridge.sweep import SweepError, run_sweep
-    from sim_bridge.sweep_spec import load_spec
+#: what the ``[sweep]`` extra installs and this command imports (pyproject.toml)
+SWEEP_EXTRA_MODULES = ("dask", "distributed", "pyarrow")
 
+
+def missing_sweep_modules() -> list[str]:
+    """The modules of the ``[sweep]`` extra that cannot be imported here (empty when installed)."""
+    import importlib.util
+    missing = []
+    for m in SWEEP_EXTRA_MODULES:
+        try:
+            if importlib.util.find_spec(m) is None:
+                missing.append(m)
+        except (ImportError, ValueError):
+            missing.append(m)
+    return missing
+
+
+def run(args: argparse.Namespace) -> int:
     def fail(msg: str, code: int = 2) -> int:
         print(f"slungload sweep: {msg}", file=sys.stderr)
         return code
+
+    missing = missing_sweep_modules()
+    if missing:
+        return fail(f"needs the sweep extra ({', '.join(missing)} not installed): "
+                    "python -m pip install 'slungload[sweep]' (from a checkout: python -m pip install -e '.[sweep]')")
+    from sim_bridge.sweep import SweepError, run_sweep
+    from sim_bridge.sweep_spec import load_spec
 
     if args.workers is not None and args.workers < 1:
         return fail(f"--workers: must be >= 1, got {args.workers}")
