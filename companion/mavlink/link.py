@@ -196,7 +196,10 @@ class VehicleLink:
         """Start the intake and heartbeat tasks on the running loop."""
         if self._tasks:
             return
-        self.link.add_listener(self._on_message)
+        try:      # frames of ids the dialect cannot decode too: their sequence numbers count (no false loss)
+            self.link.add_listener(self._on_message, unknown=True)
+        except TypeError:                    # a transport without that option
+            self.link.add_listener(self._on_message)
         self._tasks.append(asyncio.create_task(self._intake(), name="vehicle-intake"))
         self._tasks.append(asyncio.create_task(self._heartbeats(heartbeat_hz), name="companion-heartbeat"))
 

@@ -24,7 +24,7 @@ Framing and resynchronisation
 -----------------------------
 The parser looks for a magic byte (0xFD MAVLink 2, 0xFE MAVLink 1), takes the
 frame length from the header, and decodes the frame when it is complete. A frame
-that fails (bad CRC, impossible header, unknown message id, bad signature) is
+that fails (bad CRC, impossible header, bad signature) is
 skipped by **one byte**: scanning starts again at the byte after its start, so a
 truncated frame can never swallow the valid frame behind it. While a frame is
 incomplete, the bytes already received are searched for a later complete frame
@@ -32,6 +32,13 @@ with a good CRC; if there is one, the incomplete frame was truncated and is
 dropped (so on a quiet TCP or serial link the valid frame after a truncated one
 is delivered at once, not when more bytes happen to arrive). UDP datagrams are
 parsed independently: what is left incomplete at a datagram's end is dropped.
+A frame of a message id the dialect (``companion.mavlink.dialect``: MAVLink's
+``development``, as PX4 is built) does not define cannot have its CRC checked; it is
+skipped whole when it ends where the input ends or another frame starts (else by one
+byte, as above), counted in ``unknown_messages`` (``unknown_ids`` by id), and its
+sequence number is accounted like any other frame's, so messages we cannot decode
+never read as loss. Listeners added with ``unknown=True`` receive it as pymavlink's
+``MAVLink_unknown`` (type ``UNKNOWN_<id>``).
 
 Flood control
 -------------
@@ -50,7 +57,7 @@ are thus answered under load, the CPU a flood takes is bounded, and so is memory
 
 Link accounting
 ---------------
-Every accepted frame updates a :class:`SequenceTracker` of its (system,
+Every accepted frame (decodable or not) updates a :class:`SequenceTracker` of its (system,
 component) stream: lost, reordered and duplicated frames are counted separately
 (``stats.rx_lost``, ``rx_reordered``, ``rx_duplicated``, and per stream in
 :meth:`MavlinkLink.stream_counts`).
@@ -89,7 +96,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from pymavlink.dialects.v20 import common as mavlink2
+from companion.mavlink.dialect import mavlink2  # MAVLink's development dialect, as PX4 is built
 
 from companion.mavlink.tasks import ErrorCounts
 from companion.mavlink.transport_frames import (  # noqa: F401  (SIGNING_EPOCH_UNIX_S re-exported)
@@ -126,7 +133,8 @@ class LinkStats:
         wrongly signed, replayed, stale or too far in the future (sum of the ``sig_*``
         counters and the unsigned ones)
     sig_bad, sig_replay, sig_stale, sig_future : signed frames refused, by reason
-    unknown_messages : frames of message ids not in the common dialect
+    unknown_messages : frames of message ids not in the dialect (skipped whole, sequence counted)
+    unknown_ids : those frames by message id, ``{id: count}``
     refused_nonfinite : outgoing messages refused because a float field was NaN/inf
     queue_overflow : received messages dropped because nobody read them
     shed : datagrams dropped from a full flood backlog (never commands or PINGs)
@@ -149,6 +157,7 @@ class LinkStats:
     sig_stale: int = 0
     sig_future: int = 0
     unknown_messages: int = 0
+    unknown_ids: dict = field(default_factory=dict)
     refused_nonfinite: int = 0
     queue_overflow: int = 0
     shed: int = 0
@@ -266,7 +275,7 @@ class _TlogWriter:
 
 
 class MavlinkLink(ReceivePath):
-    """One MAVLink 2 link (common dialect). Create it with :func:`open_link`.
+    """One MAVLink 2 link (development dialect, ``companion.mavlink.dialect``). Create it with :func:`open_link`.
 
     Attributes
     ----------
@@ -305,6 +314,7 @@ class MavlinkLink(ReceivePath):
         self._tcp_server: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._listeners: list[Callable[[MAVLinkMessage], None]] = []
+        self._unknown_listeners: list[Callable[[MAVLinkMessage], None]] = []
         self._tlog = _TlogWriter(tlog_path, tlog_clock or time.time) if tlog_path else None
         self._signing = signing_key is not None
         self._allow_unsigned = frozenset(int(i) for i in allow_unsigned)
@@ -413,10 +423,13 @@ class MavlinkLink(ReceivePath):
             return False
 
     # ---------------------------------------------------------------- receiving
-    def add_listener(self, callback: Callable[[MAVLinkMessage], None]) -> None:
+    def add_listener(self, callback: Callable[[MAVLinkMessage], None], unknown: bool = False) -> None:
         """Call ``callback(msg)`` synchronously for each accepted message (exceptions are counted
-        by kind in ``stats.errors`` as ``listener:Kind`` and never stop the link)."""
+        by kind in ``stats.errors`` as ``listener:Kind`` and never stop the link); with ``unknown``
+        also for each frame of a message id the dialect does not define (a ``MAVLink_unknown``)."""
         self._listeners.append(callback)
+        if unknown:
+            self._unknown_listeners.append(callback)
 
     def stream_counts(self) -> dict[str, dict[str, int]]:
         """Sequence accounting per ``"SYSID/COMPID"`` stream: received, lost, reordered, duplicated."""

@@ -15,7 +15,7 @@ import asyncio
 import collections
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
+from companion.mavlink.dialect import mavlink2
 
 from companion.mavlink.transport_frames import MAGIC_V1, MAGIC_V2, SequenceTracker, frame_extent, msg_id_of
 
@@ -66,10 +66,46 @@ class ReceivePath:
             self.stats.parse_errors += 1
             self.errors.record("decode", exc)
             return None
-        if m.get_type().startswith("UNKNOWN"):
-            self.stats.unknown_messages += 1
-            return None
+        if isinstance(m, mavlink2.MAVLink_unknown):     # pymavlink leaves its header empty: from the frame
+            if frame[0] == MAGIC_V2:
+                m._header = mavlink2.MAVLink_header(msg_id_of(frame), frame[2], frame[3], frame[1], frame[4],
+                                                    frame[5], frame[6])
+            else:
+                m._header = mavlink2.MAVLink_header(frame[5], 0, 0, frame[1], frame[2], frame[3], frame[4])
         return m
+
+    def _unknown_fits(self, buf, pos: int, size: int, datagram: bool) -> bool | None:
+        """Is the frame of an unknown message id at ``buf[pos]`` (its CRC cannot be checked) a frame?
+
+        True when it ends where a datagram ends or another frame starts, and no decodable frame
+        starts inside it (else it is the start of a truncated frame or noise: False, resync by one
+        byte); None on a stream while that cannot be told yet (a frame starting inside it, or the
+        byte after it, has not arrived): wait for more bytes."""
+        end, n = pos + size, len(buf)
+        wait = False
+        j = pos + 1
+        while j < end:
+            j2, j1 = buf.find(MAGIC_V2, j, end), buf.find(MAGIC_V1, j, end)
+            cands = [x for x in (j1, j2) if x >= 0]
+            if not cands:
+                break
+            j = min(cands)
+            inner = frame_extent(buf, j)
+            if inner is not None and inner > 0 and j + inner <= n:
+                if msg_id_of(buf[j:j + 10]) in mavlink2.mavlink_map:
+                    try:
+                        self._probe.decode(bytearray(buf[j:j + inner]))
+                        return False              # a whole frame inside it: it was truncated
+                    except mavlink2.MAVError:
+                        pass
+                    except Exception as exc:      # pymavlink bug on hostile input: counted
+                        self.errors.record("probe", exc)
+            elif inner is None or (inner > 0 and not datagram):
+                wait = True                       # the inner candidate is not complete yet
+            j += 1
+        if wait or (end >= n and not datagram):
+            return None
+        return end >= n or buf[end] in (MAGIC_V2, MAGIC_V1)
 
     def _count_sig_reject(self) -> None:
         self.stats.dropped_unsigned += 1
@@ -137,6 +173,13 @@ class ReceivePath:
                 break                             # wait for more bytes (streams)
             frame = buf[pos:pos + size]
             m = self._decode(frame)
+            if m is not None and isinstance(m, mavlink2.MAVLink_unknown):
+                fits = self._unknown_fits(buf, pos, size, datagram)
+                if fits is None:
+                    break                         # wait for the byte after it (streams)
+                if not fits:
+                    self.stats.parse_errors += 1
+                    m = None
             if m is None:
                 pos += 1                          # resynchronise from the byte after this start
                 continue
@@ -159,9 +202,15 @@ class ReceivePath:
                 self.stats.dropped_unsigned += 1
             return
         # accepted
-        if addr is not None and self.address.scheme == "udpin":
-            self.peer = addr
-        self.stats.rx_messages += 1
+        unknown = isinstance(m, mavlink2.MAVLink_unknown)
+        if unknown:           # a message id the dialect does not define: counted, its seq accounted below
+            self.stats.unknown_messages += 1
+            ids = self.stats.unknown_ids
+            ids[m.get_msgId()] = ids.get(m.get_msgId(), 0) + 1
+        else:
+            if addr is not None and self.address.scheme == "udpin":
+                self.peer = addr
+            self.stats.rx_messages += 1
         key = (m.get_srcSystem(), m.get_srcComponent())
         tr = self._streams.get(key)
         if tr is None:
@@ -176,12 +225,12 @@ class ReceivePath:
             st.rx_duplicated += 1
         if self._tlog:
             self._tlog.write(m.get_msgbuf())
-        for cb in self._listeners:
+        for cb in (self._unknown_listeners if unknown else self._listeners):
             try:
                 cb(m)
             except Exception as exc:   # a listener bug never stops the link; counted by kind
                 self.errors.record("listener", exc)
-        if not self._use_queue:
+        if not self._use_queue or unknown:
             return
         if self._queue.full():
             try:
