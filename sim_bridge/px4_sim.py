@@ -16,9 +16,15 @@ Written from PX4-Autopilot ``src/modules/simulation/simulator_mavlink/SimulatorM
   (``px4_clock_settime``): **PX4's clock is the simulator's time_usec**; in
   lockstep it runs until its modules waited for that sample, then sends
   HIL_ACTUATOR_CONTROLS stamped with that time (``flags`` bit 0: lockstep).
-* HIL_ACTUATOR_CONTROLS ``controls[i]`` is ``actuator_outputs_sim``: for a
-  non-reversible motor ``(pwm - PWM_MAIN_MINi) / (PWM_MAIN_MAXi - PWM_MAIN_MINi)``
-  in [0, 1]; all zero while disarmed; ``mode`` = 1 | 128 when armed.
+* HIL_ACTUATOR_CONTROLS ``controls[i]`` is ``actuator_outputs_sim``
+  (``src/modules/simulation/pwm_out_sim/PWMSim.cpp``): for a non-reversible motor
+  ``(pwm - min_i) / (max_i - min_i)`` in [0, 1]; all zero while disarmed; ``mode`` =
+  1 | 128 when armed. In SITL (``CONFIG_ARCH_BOARD_PX4_SITL``) the prefix is PWM_MAIN,
+  but PWM_MAIN_MINn/MAXn do not exist in the SITL build (the real v1.17 binary:
+  "Parameter PWM_MAIN_MIN1 not found"): the simulated pulse is always 1000-2000 us
+  (``PWM_SIM_PWM_MIN/MAX_MAGIC``), whatever ESC the vehicle has. In HITL the
+  prefix is HIL_ACT (its own 0-1000 range, also normalised); the flight
+  controller's real PWM_MAIN_MIN/MAXn are then the ESC's calibrated range.
 
 This module turns those into physics (:class:`Px4Simulator`, no I/O) and
 serves PX4 over TCP in lockstep (:class:`Px4SimServer`) or in real time over a
@@ -31,8 +37,12 @@ serial link for HITL (:func:`run_realtime`):
   after the actuator message for the last HIL_SENSOR (``time_usec`` >= that
   sample's) arrived. ``speed`` paces the lockstep at most X times real time
   (``None``: as fast as PX4 answers).
-* **Motors**: control ``u_i`` -> PWM ``pwm_min + u (pwm_max - pwm_min)`` ->
-  rotor speed through the vehicle's ESC curve, eq. (5.13) inverted
+* **Motors**: control ``u_i`` -> PWM ``p_min + u (p_max - p_min)`` with
+  ``(p_min, p_max)`` = (1000, 2000) us in SITL (what PX4 SITL's simulated PWM
+  is) and the vehicle file's ``[esc]`` range for HITL (``target="hitl"``, what
+  the flight controller's PWM_MAIN_MIN/MAX are set to), clipped to the ESC's
+  ``[esc]`` range (an ESC saturates outside its calibration) -> rotor speed
+  through the vehicle's ESC curve, eq. (5.13) inverted
   (:func:`companion.control.allocation.rpm_from_pwm`). PX4's quad-X order
   (airframe 4001 / SITL 10016 ``none_iris``: CA_ROTOR0 front-right CCW,
   CA_ROTOR1 rear-left CCW, CA_ROTOR2 front-left CW, CA_ROTOR3 rear-right CW;
@@ -83,6 +93,10 @@ MODE_FLAG_ARMED = 128
 ACCEL_RANGE_M_S2 = 16.0 * 9.80665
 #: HIL_STATE_QUATERNION message id (asked for with MAV_CMD_SET_MESSAGE_INTERVAL)
 HIL_STATE_QUATERNION_ID = mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+#: what px4-sim can be the simulator of: PX4 SITL (TCP, lockstep) or a flight controller in HITL (serial)
+TARGETS = ("sitl", "hitl")
+#: PX4 SITL's simulated PWM range [us] (PWMSim's PWM_SIM_PWM_MIN/MAX_MAGIC): SITL has no PWM_MAIN_MIN/MAXn
+SITL_PWM_RANGE_US = (1000.0, 2000.0)
 
 
 @dataclass(frozen=True)
@@ -97,19 +111,38 @@ class Px4SimConfig:
     system_id: int = 1                    # our MAVLink ids (PX4's simulator_mavlink checks none)
     component_id: int = 51
     heartbeat_period_s: float = 1.0
+    target: str = "sitl"                  # "sitl" or "hitl": how PX4's outputs map to pulses (output_pwm_range_us)
+
+    def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ValueError(f"target {self.target!r}: expected one of {', '.join(TARGETS)}")
 
 
-def rpm_from_controls(controls, vehicle: VehicleParams) -> np.ndarray:
+def output_pwm_range_us(vehicle: VehicleParams, target: str = "sitl") -> tuple[float, float]:
+    """The pulse range ``(min, max)`` [us] PX4's normalised motor output ``u`` in [0, 1] stands for.
+
+    ``sitl``: PX4 SITL's simulated PWM, always 1000-2000 us (PWMSim's magic values; SITL has no
+    PWM_MAIN_MIN/MAXn). ``hitl``: the vehicle file's ``[esc]`` range, which ``--export-params
+    --target hitl`` writes as the flight controller's PWM_MAIN_MIN/MAX.
+    """
+    if target == "sitl":
+        return SITL_PWM_RANGE_US
+    if target == "hitl":
+        return float(vehicle.pwm_min_us), float(vehicle.pwm_max_us)
+    raise ValueError(f"target {target!r}: expected one of {', '.join(TARGETS)}")
+
+
+def rpm_from_controls(controls, vehicle: VehicleParams, target: str = "sitl") -> np.ndarray:
     """Rotor speeds [RPM] of motors 0..3 from PX4's HIL_ACTUATOR_CONTROLS outputs in [0, 1].
 
-    ``PWM = pwm_min + u (pwm_max - pwm_min)`` (PWMSim's scaling inverted, with the
-    vehicle file's ``[esc]`` range, which ``--export-params`` writes as
-    PWM_MAIN_MIN/MAX) and ``RPM`` from eq. (5.13) on its rising branch; a PWM
-    past the parabola's vertex gives ``rpm_max``. The plant clips to
-    ``[rpm_min, rpm_max]``.
+    ``PWM = p_min + u (p_max - p_min)`` (PWMSim's scaling inverted, ``(p_min, p_max)``
+    from :func:`output_pwm_range_us` for the ``target``), clipped to the ESC's
+    ``[esc]`` range, and ``RPM`` from eq. (5.13) on its rising branch; a PWM past
+    the parabola's vertex gives ``rpm_max``. The plant clips to ``[rpm_min, rpm_max]``.
     """
     u = np.clip(np.asarray([controls[i] for i in PX4_OUTPUT_OF_MOTOR], dtype=float), 0.0, 1.0)
-    pwm = vehicle.pwm_min_us + u * (vehicle.pwm_max_us - vehicle.pwm_min_us)
+    p_min, p_max = output_pwm_range_us(vehicle, target)
+    pwm = np.clip(p_min + u * (p_max - p_min), vehicle.pwm_min_us, vehicle.pwm_max_us)
     rpm = np.asarray(rpm_from_pwm(pwm, vehicle.pwm_coefficients), dtype=float)
     return np.where(np.isfinite(rpm), rpm, vehicle.rpm_max)
 
@@ -199,7 +232,7 @@ class Px4Simulator:
             return False
         self.controls = np.asarray(controls, dtype=float)
         self.armed = bool(int(msg.mode) & MODE_FLAG_ARMED)
-        self.rpm_cmd = rpm_from_controls(self.controls, self.vehicle) if self.armed else np.zeros(4)
+        self.rpm_cmd = rpm_from_controls(self.controls, self.vehicle, self.config.target) if self.armed else np.zeros(4)
         self.plant.motors_stopped = not self.armed
         return True
 

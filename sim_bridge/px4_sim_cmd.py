@@ -20,7 +20,12 @@ companion on a second link, not through PX4:
   slungload fly SCHEDULE.toml --connect udpin://0.0.0.0:14540 --payload-link udpin://0.0.0.0:14541
 
 --export-params FILE.params writes the PX4 parameters matching the vehicle file
-(QGroundControl format) and exits. See docs/px4_sim.md for the recipes.
+(QGroundControl format) and exits, only those the target has: --target sitl
+(default with --listen) or hitl (default with --serial), --px4-version 1.17
+(control allocation, CA_*) or 1.13 (mixer files; adds COM_RC_IN_MODE 4 and
+COM_RCL_EXCEPT 7 for a companion-only setup). The target also decides how
+PX4's motor outputs become pulses: 1000-2000 us in SITL (PX4 SITL's simulated
+PWM), the vehicle file's [esc] range in HITL. See docs/px4_sim.md.
 
 exit codes: 0 done (--duration-s reached, --export-params written, Ctrl-C), 2 bad input
 or a link that cannot be opened.
@@ -57,6 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tlog", metavar="PATH", help="tlog of the simulator link (both directions)")
     p.add_argument("--export-params", metavar="FILE.params",
                    help="write the PX4 parameters matching the vehicle file (QGroundControl format) and exit")
+    p.add_argument("--target", choices=("sitl", "hitl"),
+                   help="the PX4 served: sitl (default; its PWM is always 1000-2000 us) or hitl (default with "
+                        "--serial; outputs scale to the vehicle file's [esc] range); decides --export-params' set")
+    p.add_argument("--px4-version", choices=("1.17", "1.13"), default="1.17",
+                   help="PX4 version for --export-params: 1.17 (control allocation) or 1.13 (mixers) "
+                        "(default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no status lines")
 
 
@@ -108,8 +119,9 @@ def build(args):
             raise ValueError(f"{name} {v}: out of range")
     if args.duration_s is not None and not (math.isfinite(args.duration_s) and args.duration_s > 0):
         raise ValueError(f"--duration-s {args.duration_s}: expected a time > 0 [s]")
+    target = args.target or ("hitl" if args.serial else "sitl")
     config = Px4SimConfig(sensors=HilSensorConfig(**sensor_kw), seed=args.seed, camera_rate_hz=args.camera_rate,
-                          camera_noise_std_tan=args.camera_noise)
+                          camera_noise_std_tan=args.camera_noise, target=target)
     return vehicle, config, speed
 
 
@@ -120,8 +132,10 @@ def run(args: argparse.Namespace) -> int:
         vehicle, config, speed = build(args)
         if args.export_params:
             from sim_bridge.px4_sim_params import write_qgc_params
-            params = write_qgc_params(args.export_params, vehicle, source=args.vehicle or "the shipped Pelican")
-            print(f"slungload px4-sim: wrote {len(params)} PX4 parameters to {args.export_params}", file=sys.stderr)
+            params = write_qgc_params(args.export_params, vehicle, source=args.vehicle or "the shipped Pelican",
+                                      target=config.target, px4_version=args.px4_version)
+            print(f"slungload px4-sim: wrote {len(params)} PX4 parameters for PX4 {args.px4_version} "
+                  f"{config.target.upper()} to {args.export_params}", file=sys.stderr)
             return 0
     except (ValueError, OSError) as exc:
         print(f"slungload px4-sim: {exc}", file=sys.stderr)

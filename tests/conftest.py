@@ -63,3 +63,28 @@ def serve_bound_port(proc: subprocess.Popen, timeout_s: float = 60.0) -> int:
         if "link:" in line and (port := bound_port(line)):
             return port
     raise AssertionError("serve printed no bound port:\n" + "".join(seen))
+
+
+# ---------------------------------------------------------------------------------- real PX4 SITL
+from px4_sitl import (CACHE_KEY, annotate_report, px4_sitl, px4_sitl_factory,  # noqa: E402,F401  (fixtures)
+                      px4_sitl_module, record_outcome)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """PX4's console, px4-sim's log and the ULog path in a failing real-PX4 test's report (tests/px4_sitl.py)."""
+    outcome = yield
+    annotate_report(item, outcome.get_result())
+
+
+_REAL_PX4_COUNTS: dict = {}
+
+
+def pytest_runtest_logreport(report):
+    record_outcome(_REAL_PX4_COUNTS, report)
+
+
+def pytest_sessionfinish(session):
+    """The controller (not an xdist worker) keeps the real-PX4 outcome counts for .ci/run's check."""
+    if not hasattr(session.config, "workerinput") and getattr(session.config, "cache", None) is not None:
+        session.config.cache.set(CACHE_KEY, dict(_REAL_PX4_COUNTS))

@@ -75,13 +75,33 @@ def test_export_params_is_a_qgc_params_file_matching_the_vehicle(tmp_path):
         assert (sysid, compid) == ("1", "1") and ptype in ("6", "9")
         rows[name] = float(value) if ptype == "9" else int(value)
     assert [rows[f"PWM_MAIN_FUNC{i}"] for i in range(1, 5)] == [101, 102, 103, 104]
-    assert rows["PWM_MAIN_MIN1"] == 1000 and rows["PWM_MAIN_MAX4"] == 2000 and rows["CA_ROTOR_COUNT"] == 4
+    assert rows["CA_ROTOR_COUNT"] == 4
+    # PX4 SITL has neither (its simulated PWM is always 1000-2000 us; HIL_ACT_* are HITL builds')
+    assert not [n for n in rows if n.startswith(("PWM_MAIN_MIN", "PWM_MAIN_MAX", "HIL_ACT_"))]
     f, t = rows["THR_MDL_FAC"], rows["MPC_THR_HOVER"]
     assert f == pytest.approx(thrust_model_factor(VEHICLE), rel=1e-6) and 0.1 < t < 0.8
     u = (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * t)) / (2 * f)      # PX4: solve f u^2 + (1-f) u = t
     assert u == pytest.approx(hover_output(VEHICLE), abs=1e-6)
     assert rows["CA_ROTOR0_KM"] > 0 and rows["CA_ROTOR2_KM"] < 0       # motors 0, 1 CCW; 2, 3 CW
     assert rows["CA_ROTOR0_PX"] > 0 and rows["CA_ROTOR0_PY"] > 0       # motor 0 front-right
+
+
+def _params(path):
+    return {line.split("\t")[2]: line.split("\t")[3] for line in path.read_text().splitlines()
+            if not line.startswith("#")}
+
+
+def test_export_params_per_target_and_px4_version(tmp_path):
+    """HITL adds the flight controller's pulse range and HIL_ACT_FUNCn; v1.13 (mixers) has no CA_*/PWM_MAIN_FUNCn
+    but needs COM_RC_IN_MODE 4 and COM_RCL_EXCEPT 7 for a companion-only setup."""
+    hitl, v113 = tmp_path / "hitl.params", tmp_path / "v113.params"
+    assert main(["px4-sim", "--export-params", str(hitl), "--target", "hitl"]) == 0
+    assert main(["px4-sim", "--export-params", str(v113), "--px4-version", "1.13"]) == 0
+    h, o = _params(hitl), _params(v113)
+    assert [h[f"PWM_MAIN_MIN{i}"] for i in range(1, 5)] == ["1000"] * 4 and h["PWM_MAIN_MAX4"] == "2000"
+    assert [h[f"HIL_ACT_FUNC{i}"] for i in range(1, 5)] == ["101", "102", "103", "104"]
+    assert o["COM_RC_IN_MODE"] == "4" and o["COM_RCL_EXCEPT"] == "7"
+    assert not [n for n in o if n.startswith(("CA_", "PWM_MAIN_FUNC", "HIL_ACT_"))]
 
 
 def test_payload_camera_reaches_the_companion_stamped_in_px4s_clock():
