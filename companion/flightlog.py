@@ -22,6 +22,7 @@ import os
 import tempfile
 import time
 from collections.abc import Mapping as _MappingABC
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
@@ -33,6 +34,21 @@ def _atomic_writer(path: Path, mode: str = "w"):
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.fchmod(fd, new_file_mode())        # mkstemp gives 0600; be readable like the PNGs and the tlog
     return fd, Path(tmp)
+
+
+@contextmanager
+def atomic_file(path: str | Path, mode: str = "wb"):
+    """``with atomic_file(p) as fh``: write a file beside ``p`` and rename it into place when the block
+    ends without an exception (then nothing is left behind); readable like the other logs."""
+    path = Path(path)
+    fd, tmp = _atomic_writer(path)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def new_file_mode() -> int:

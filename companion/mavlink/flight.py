@@ -218,7 +218,7 @@ class Flight:
             return False
 
     def _event(self, text: str) -> None:
-        t = self.clock.now()
+        t = self.vlink.telemetry.t_s    # the vehicle's clock, as the camera's events (NaN before its first state)
         self.events.append((t, text))
         self.log(f"[{self.phase}] {text}")
 

@@ -111,7 +111,42 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
             metrics["errors_plots_" + type(exc).__name__] = metrics.get("errors_plots_" + type(exc).__name__, 0) + 1
     paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
     result.metrics = metrics
+    if "history" in paths:
+        try:     # flight.ulg beside history.csv (docs/logs.md); like the plots, never at the cost of the log
+            paths["ulog"] = write_flight_ulog_of(result, log_dir, paths["history"], vehicle=vehicle, scenario=scenario)
+        except (OSError, ValueError) as exc:
+            print(f"flight.ulg not written: {exc}", file=sys.stderr)
     return paths
+
+
+def write_flight_ulog_of(result, log_dir: Path, history_path: Path, *, vehicle: VehicleParams,
+                         scenario: str) -> Path:
+    """``log_dir/flight.ulg`` of a finished flight (``companion.ulog``): the history's columns as topics, the
+    vehicle's parameters, the vehicle's STATUSTEXT (from ``log_dir/flight.tlog``) and the flight's events as
+    logged strings, all in the vehicle's clock; ``boot_time_utc_us`` from the tlog when it has state messages."""
+    from importlib.metadata import PackageNotFoundError, version
+    from companion.analysis.tlog_events import vehicle_messages
+    from companion.mavlink.link import COMPANION_SYSTEM_ID
+    from companion.ulog import LOG_LEVELS, flat_parameters, write_flight_ulog
+    texts, boot_utc_us = vehicle_messages(log_dir / "flight.tlog", COMPANION_SYSTEM_ID)
+    messages = [(t, sev, f"[vehicle] {text}") for t, sev, text in texts]
+    messages += [(t, LOG_LEVELS["INFO"], f"[slungload] {text}") for t, text in result.events]
+    params = flat_parameters(vehicle)
+    params["swing_period_s"] = float(vehicle.swing_period_s)
+    if isinstance(result.jitter.get("rate_hz"), (int, float)):
+        params["rate_hz"] = float(result.jitter["rate_hz"])
+    try:
+        release = version("slungload")
+    except PackageNotFoundError:
+        release = "unknown"
+    info: dict[str, object] = {"sys_name": "slungload", "ver_sw_release_str": release,
+                               "slungload_scenario": scenario,
+                               "slungload_output": str(result.counters.get("output", "")),
+                               "slungload_controller": str(result.counters.get("controller", "")),
+                               "slungload_exit_code": int(result.exit_code)}
+    if boot_utc_us is not None:
+        info["boot_time_utc_us"] = boot_utc_us
+    return write_flight_ulog(log_dir / "flight.ulg", history_path, parameters=params, info=info, messages=messages)
 
 
 def progress_metrics(flight) -> dict[str, Any]:
