@@ -1,0 +1,179 @@
+"""MAVSDK-Python's example sequences on a real PX4 v1.17 SITL flying px4-sim's slung-load vehicle (issue 24 item 4).
+
+``examples/takeoff_and_land.py``, ``offboard_position_ned.py``, ``offboard_velocity_ned.py`` and
+``mission.py`` of mavlink/MAVSDK-Python, the same plugin calls with the same values as
+tests/test_mavsdk_examples.py flies on ``serve``, through MAVSDK 4 on PX4's offboard link
+(``udpin://0.0.0.0:14540+N``, tests/px4_sitl.py). Each flight ends landed and disarmed (the offboard
+examples end hovering: ``action.land()`` as a user would).
+
+Clock: PX4 runs in lockstep on px4-sim's clock at up to ``SPEED`` times real time. A loaded machine
+makes it slower, never faster, so each of the examples' fixed ``asyncio.sleep(S)`` becomes a wait for
+the state the example waits for (position reached, climb speed reached; bounded by a generous
+timeout) instead of a wall-clock guess. MAVSDK streams offboard setpoints at 20 Hz of wall time, 5 Hz
+of vehicle time at ``SPEED`` 4, above PX4's 2 Hz minimum; ``COM_OF_LOSS_T`` 3 s (PX4's default 1 s)
+lets the test's event loop stall for 0.75 s of wall time without tripping the offboard failsafe.
+
+Judged by PX4 itself: its landed state and armed flag (MAVSDK telemetry), its position estimate,
+its mission progress, and its console (no sensor failure, no failsafe).
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import LandedState, TelemetryAsync
+from mavsdk_util import first as _first
+
+pytestmark = pytest.mark.real_px4
+
+SPEED = "4"
+PARAMS = {"COM_OF_LOSS_T": 3.0}
+#: upper bound of one wait in wall seconds (a hung run, not a speed claim)
+WAIT_S = 120.0
+
+
+async def _fly(run, sequence):
+    """Connect MAVSDK to ``run``'s offboard link, run ``sequence(plugins)``, then wait for landed and disarmed."""
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as mv:
+        await mv.add_any_connection(run.mavsdk_url)
+        drone = await mv.first_autopilot(timeout_s=30.0)
+        assert drone is not None, "MAVSDK found no autopilot on " + run.mavsdk_url
+        p = {"action": ActionAsync(drone), "offboard": OffboardAsync(drone),
+             "telemetry": TelemetryAsync(drone), "mission": MissionAsync(drone)}
+        await _first(p["telemetry"].subscribe_health(),
+                     lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, WAIT_S)
+        result = await asyncio.wait_for(sequence(p), 4 * WAIT_S)
+        tel = p["telemetry"]
+        await _first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, WAIT_S)
+        await _first(tel.subscribe_armed(), lambda a: not a, WAIT_S)
+        return result
+
+
+async def _until_position(tel, north, east, down, tol_m, timeout_s=WAIT_S):
+    """PX4's local position estimate within ``tol_m`` of (north, east, down)."""
+    def near(pv):
+        p = pv.position
+        return math.dist((p.north_m, p.east_m, p.down_m), (north, east, down)) < tol_m
+    return await _first(tel.subscribe_position_velocity_ned(), near, timeout_s)
+
+
+def _assert_px4_healthy(run):
+    console = run.console_text()
+    for bad in ("STALE", "Failsafe", "failsafe activated", "crash", "Crash"):
+        assert bad not in console, f"PX4 said {bad!r}"
+    assert "Landing detected" in console and "Disarmed by landing" in console
+
+
+@pytest.fixture
+def px4(px4_sitl_factory):
+    return px4_sitl_factory(params=PARAMS, speed=SPEED)
+
+
+def test_takeoff_and_land_example_on_real_px4(px4):
+    """takeoff_and_land.py: arm, takeoff to MIS_TAKEOFF_ALT (2.5 m), hold, land: PX4 lands and disarms."""
+    log = {}
+
+    async def sequence(p):
+        tel, action = p["telemetry"], p["action"]
+        await action.arm()
+        await action.takeoff()
+        log["top"] = await _until_position(tel, 0.0, 0.0, -2.5, 0.4)
+        await asyncio.sleep(10 / float(SPEED))
+        await action.land()
+
+    asyncio.run(_fly(px4, sequence))
+    assert log["top"].position.down_m == pytest.approx(-2.5, abs=0.4)
+    _assert_px4_healthy(px4)
+
+
+def test_offboard_position_ned_example_on_real_px4(px4):
+    """offboard_position_ned.py: climb to 5 m, north 5 m with yaw 90, east 10 m, down to z = 0 with yaw 180; land."""
+    async def sequence(p):
+        tel, action, offboard = p["telemetry"], p["action"], p["offboard"]
+        await action.arm()
+        await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -5.0, 0.0))
+        await _until_position(tel, 0.0, 0.0, -5.0, 0.3)
+        await offboard.set_position_ned(PositionNedYaw(5.0, 0.0, -5.0, 90.0))
+        await _until_position(tel, 5.0, 0.0, -5.0, 0.5)
+        await offboard.set_position_ned(PositionNedYaw(5.0, 10.0, -5.0, 90.0))
+        await _until_position(tel, 5.0, 10.0, -5.0, 0.5)
+        await offboard.set_position_ned(PositionNedYaw(0.0, 10.0, 0.0, 180.0))
+        await _until_position(tel, 0.0, 10.0, -0.5, 1.0)        # down to the ground (the gear stops it)
+        await offboard.stop()
+        await action.land()
+        return await _first(tel.subscribe_position_velocity_ned(), lambda pv: True, WAIT_S)
+
+    end = asyncio.run(_fly(px4, sequence))
+    assert math.hypot(end.position.north_m - 0.0, end.position.east_m - 10.0) < 1.0
+    _assert_px4_healthy(px4)
+
+
+def test_offboard_velocity_ned_example_on_real_px4(px4):
+    """offboard_velocity_ned.py: up at 2 m/s, north/south/west/east at 2 m/s with yaw turns, down at 1 m/s; land."""
+    log = {}
+
+    async def sequence(p):
+        tel, action, offboard = p["telemetry"], p["action"], p["offboard"]
+        pv = tel.subscribe_position_velocity_ned
+        await action.arm()
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -2.0, 0.0))
+        log["up"] = await _first(pv(), lambda s: abs(s.velocity.down_m_s + 2.0) < 0.3, WAIT_S)
+        await _first(pv(), lambda s: s.position.down_m < -6.0, WAIT_S)
+        for vn, ve, yaw in ((2.0, 0.0, 90.0), (-2.0, 0.0, 270.0), (0.0, -2.0, 90.0), (0.0, 2.0, 90.0)):
+            await offboard.set_velocity_ned(VelocityNedYaw(vn, ve, 0.0, yaw))
+            s = await _first(pv(), lambda s: math.hypot(s.velocity.north_m_s - vn, s.velocity.east_m_s - ve) < 0.3,
+                             WAIT_S)
+            log.setdefault("horizontal", []).append(s)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 180.0))
+        await _first(pv(), lambda s: math.hypot(s.velocity.north_m_s, s.velocity.east_m_s) < 0.3, WAIT_S)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 1.0, 0.0))
+        log["down"] = await _first(pv(), lambda s: abs(s.velocity.down_m_s - 1.0) < 0.2, WAIT_S)
+        await offboard.stop()
+        await action.land()
+
+    asyncio.run(_fly(px4, sequence))
+    assert len(log["horizontal"]) == 4 and log["up"].velocity.down_m_s == pytest.approx(-2.0, abs=0.3)
+    _assert_px4_healthy(px4)
+
+
+def test_mission_example_on_real_px4(px4):
+    """mission.py: three waypoints at 25 m and 10 m/s, return to launch after the mission; PX4 lands it home."""
+    reached = []
+
+    async def sequence(p):
+        tel, action, mission = p["telemetry"], p["action"], p["mission"]
+        items = []
+        for lat, lon in ((47.398039859999997, 8.5455725400000002), (47.398036222362471, 8.5450146439425509),
+                         (47.397825620791885, 8.5450092830163271)):
+            items.append(MissionItem(lat, lon, 25, 10, True, float('nan'), float('nan'),
+                                     MissionItem.CameraAction.NONE, float('nan'), float('nan'), float('nan'),
+                                     float('nan'), float('nan'), MissionItem.VehicleAction.NONE))
+        await mission.set_return_to_launch_after_mission(True)
+        await mission.upload_mission(MissionPlan(items))
+        await action.arm()
+        await mission.start_mission()
+
+        async def progress():
+            async for prog in mission.subscribe_mission_progress():
+                reached.append((prog.current, prog.total))
+        task = asyncio.ensure_future(progress())
+        await _first(tel.subscribe_in_air(), lambda a: a, WAIT_S)
+        await _first(tel.subscribe_in_air(), lambda a: not a, 4 * WAIT_S)
+        task.cancel()
+        return await _first(tel.subscribe_position_velocity_ned(), lambda pv: True, WAIT_S)
+
+    end = asyncio.run(_fly(px4, sequence))
+    assert reached and max(c for c, _ in reached) >= 2 and reached[-1][1] == 3
+    assert math.hypot(end.position.north_m, end.position.east_m) < 2.0      # landed back home (RTL)
+    _assert_px4_healthy(px4)
