@@ -38,8 +38,9 @@ def open_ulog(path: str | Path, topics: Iterable[str] | None = None):
         raise
     except (ULogException, OSError, ValueError, KeyError, IndexError, struct.error) as exc:
         raise LogError(f"{path}: not a readable ULog ({type(exc).__name__}: {exc})") from None
-    if not ulog.data_list and topics is None:
-        raise LogError(f"{path}: a ULog without any data (cut short?)")
+    if not ulog.data_list:
+        what = "any data" if topics is None else "data of " + ", ".join(topics)
+        raise LogError(f"{path}: a ULog without {what} (cut short, or not a flight log)")
     return ulog
 
 
