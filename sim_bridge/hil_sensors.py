@@ -68,6 +68,7 @@ ISA_SEA_LEVEL_TEMPERATURE_K = 288.15
 ISA_LAPSE_RATE_K_PER_M = 0.0065
 ISA_GAS_CONSTANT_J_KG_K = 287.05287
 ISA_GRAVITY_M_S2 = 9.80665
+ISA_TROPOPAUSE_M = 11000.0
 _ISA_EXPONENT = ISA_GRAVITY_M_S2 / (ISA_GAS_CONSTANT_J_KG_K * ISA_LAPSE_RATE_K_PER_M)   # 5.25588
 
 #: PX4 SITL's default home (PX4_HOME_LAT/LON/ALT): Zurich, 488 m AMSL
@@ -267,6 +268,8 @@ class HilSensorModel:
             self._last_mag = m
             bits |= MAG_BITS
         if sample_due(k, c.sensor_period_us, c.baro_rate_hz):
+            # the troposphere model holds up to 11 km (ISA_TROPOPAUSE_M); a vehicle above it reads 11 km
+            altitude_amsl_m = min(float(altitude_amsl_m), ISA_TROPOPAUSE_M)
             p = isa_pressure_pa(altitude_amsl_m)
             if c.noise:
                 p += c.baro_noise_pa * float(rng.standard_normal())

@@ -63,6 +63,13 @@ serial link for HITL (:func:`run_realtime`):
   ``angle_y`` (:mod:`sim_bridge.camera`, sec. 5.3) on a second link to the
   companion, stamped with the same ``time_usec`` (PX4's clock).
 
+Packed fields: every value px4-sim sends goes through :func:`saturate_fields`, which clamps each
+integer field to its MAVLink type's range (HIL_STATE_QUATERNION's int16 ``vz`` in cm/s ends at
+327.67 m/s, HIL_GPS's int32 altitude in mm at 2147 km) and each float to float32's finite range,
+and counts every clamped value (``counters["saturated_values"]``, per field in
+:attr:`Px4Simulator.saturations`): a vehicle out of control is reported, never a ``struct.error``
+that ends the connection.
+
 Times: ``time_usec = (k + 1) * period_us`` for sensor step ``k`` (never 0,
 which PX4 treats as "no timestamp"); the plant's time is ``k * period``.
 """
@@ -93,6 +100,13 @@ MODE_FLAG_ARMED = 128
 ACCEL_RANGE_M_S2 = 16.0 * 9.80665
 #: HIL_STATE_QUATERNION message id (asked for with MAV_CMD_SET_MESSAGE_INTERVAL)
 HIL_STATE_QUATERNION_ID = mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+#: largest finite float32 (MAVLink's ``float`` fields)
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: ranges of MAVLink's integer field types
+INT_RANGES = {f"{u}int{b}_t": ((0, 2 ** b - 1) if u else (-2 ** (b - 1), 2 ** (b - 1) - 1))
+              for u in ("", "u") for b in (8, 16, 32, 64)}
+#: longest SET_MESSAGE_INTERVAL accepted [us] (1000 s; longer or non-finite: MAV_RESULT_DENIED)
+MAX_MESSAGE_INTERVAL_US = 1e9
 #: what px4-sim can be the simulator of: PX4 SITL (TCP, lockstep) or a flight controller in HITL (serial)
 TARGETS = ("sitl", "hitl")
 #: PX4 SITL's simulated PWM range [us] (PWMSim's PWM_SIM_PWM_MIN/MAX_MAGIC): SITL has no PWM_MAIN_MIN/MAXn
@@ -116,6 +130,43 @@ class Px4SimConfig:
     def __post_init__(self):
         if self.target not in TARGETS:
             raise ValueError(f"target {self.target!r}: expected one of {', '.join(TARGETS)}")
+
+
+def _saturate(value, ftype: str):
+    """(value clamped to ``ftype``, True if it had to be); NaN in an integer field becomes 0 (counted)."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        pairs = [_saturate(v, ftype) for v in value]
+        return [v for v, _ in pairs], any(c for _, c in pairs)
+    if ftype in INT_RANGES:
+        lo, hi = INT_RANGES[ftype]
+        v = float(value) if not isinstance(value, (int, np.integer)) else int(value)
+        if isinstance(v, float):
+            if math.isnan(v):
+                return 0, True
+            if not lo <= v <= hi:
+                return (lo if v < lo else hi), True
+            return int(round(v)), False
+        return (min(max(v, lo), hi), True) if not lo <= v <= hi else (v, False)
+    if ftype in ("float", "double"):
+        v = float(value)
+        if abs(v) > FLOAT32_MAX:            # +-inf and finite values float32 cannot hold
+            return math.copysign(FLOAT32_MAX, v), True
+        return v, False
+    return value, False
+
+
+def saturate_fields(name: str, args, saturations: dict | None = None) -> list:
+    """The arguments of MAVLink message ``name`` (e.g. ``"hil_gps"``, in ``MAV.<name>_encode`` order), each
+    clamped to its field's type (module docstring); clamped values are counted in ``saturations[name.field]``."""
+    cls = getattr(mavlink2, f"MAVLink_{name}_message")
+    out = []
+    for field_name, ftype, value in zip(cls.fieldnames, cls.fieldtypes, args):
+        v, clamped = _saturate(value, ftype)
+        if clamped and saturations is not None:
+            key = f"{name.upper()}.{field_name}"
+            saturations[key] = saturations.get(key, 0) + 1
+        out.append(v)
+    return out
 
 
 def output_pwm_range_us(vehicle: VehicleParams, target: str = "sitl") -> tuple[float, float]:
@@ -181,7 +232,8 @@ class Px4Simulator:
                                   seed=self.config.seed + 1)
         self.counters: dict[str, int] = {
             "steps": 0, "actuator_messages": 0, "nonfinite_controls": 0, "short_controls": 0,
-            "hil_state_requests": 0, "plant_errors": 0}
+            "hil_state_requests": 0, "plant_errors": 0, "saturated_values": 0, "denied_commands": 0}
+        self.saturations: dict[str, int] = {}
         self.armed = False
         self.controls = np.zeros(16)
         self.hil_state_interval_us: int | None = None
@@ -236,16 +288,34 @@ class Px4Simulator:
         self.plant.motors_stopped = not self.armed
         return True
 
-    def set_message_interval(self, message_id: int, interval_us: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL from PX4; returns the MAV_RESULT."""
-        if int(message_id) != HIL_STATE_QUATERNION_ID:
+    def set_message_interval(self, message_id: float, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL from PX4; returns the MAV_RESULT.
+
+        MAVLink's interval: -1 disables the stream, 0 asks for the default rate, > 0 is the interval [us].
+        A message id that is not a whole finite number, a non-finite interval, one below -1 or other
+        negatives, or one above :data:`MAX_MESSAGE_INTERVAL_US` is MAV_RESULT_DENIED (invalid parameters,
+        counted in ``denied_commands``); a message px4-sim does not stream is MAV_RESULT_UNSUPPORTED.
+        """
+        mid, iv = float(message_id), float(interval_us)
+        if not (math.isfinite(mid) and mid == int(mid) and math.isfinite(iv)
+                and (iv in (-1.0, 0.0) or 0.0 < iv <= MAX_MESSAGE_INTERVAL_US)):
+            self.counters["denied_commands"] += 1
+            return mavlink2.MAV_RESULT_DENIED
+        if int(mid) != HIL_STATE_QUATERNION_ID:
             return mavlink2.MAV_RESULT_UNSUPPORTED
         self.counters["hil_state_requests"] += 1
-        if interval_us < 0:
+        if iv < 0:
             self.hil_state_interval_us = None
         else:
-            self.hil_state_interval_us = max(int(interval_us), self.period_us) if interval_us > 0 else self.period_us
+            self.hil_state_interval_us = max(int(iv), self.period_us) if iv > 0 else self.period_us
         return mavlink2.MAV_RESULT_ACCEPTED
+
+    def encode(self, mav, name: str, *args):
+        """``mav.<name>_encode(*args)`` with every field saturated to its type (counted)."""
+        before = sum(self.saturations.values())
+        values = saturate_fields(name, args, self.saturations)
+        self.counters["saturated_values"] += sum(self.saturations.values()) - before
+        return getattr(mav, f"{name}_encode")(*values)
 
     # ------------------------------------------------------------------ physics
     def step(self) -> None:
@@ -284,14 +354,13 @@ class Px4Simulator:
         smp = self.sensors.sample(self.k, r_iq, self._specific_force, s.quad_body_rate, alt)
         t = self.time_usec
         a, g, m = smp.accel_m_s2, smp.gyro_rad_s, smp.mag_gauss
-        out = [mav.hil_sensor_encode(t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
-                                     smp.abs_pressure_hpa, 0.0, smp.pressure_alt_m, smp.temperature_c,
-                                     smp.fields_updated, 0)]
+        out = [self.encode(mav, "hil_sensor", t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2],
+                           smp.abs_pressure_hpa, 0.0, smp.pressure_alt_m, smp.temperature_c,
+                           smp.fields_updated, 0)]
         if self.sensors.gps_due(self.k):
             p = self.sensors.gps(s.quad_position, s.quad_velocity)
-            out.append(mav.hil_gps_encode(t, p.fix_type, p.lat_e7, p.lon_e7, p.alt_mm, p.eph_cm, p.epv_cm,
-                                          p.vel_cm_s, p.vn_cm_s, p.ve_cm_s, p.vd_cm_s, p.cog_cdeg,
-                                          p.satellites, 0, 0))
+            out.append(self.encode(mav, "hil_gps", t, p.fix_type, p.lat_e7, p.lon_e7, p.alt_mm, p.eph_cm, p.epv_cm,
+                                   p.vel_cm_s, p.vn_cm_s, p.ve_cm_s, p.vd_cm_s, p.cog_cdeg, p.satellites, 0, 0))
         iv = self.hil_state_interval_us
         if iv is not None and sample_due(self.k, self.period_us, 1e6 / iv):
             out.append(self.ground_truth_message(mav))
@@ -305,18 +374,17 @@ class Px4Simulator:
         w = s.quad_body_rate
         f_mg = self._specific_force / 9.80665 * 1000.0
         q = [float(c) for c in s.quad_quaternion]
-        return mav.hil_state_quaternion_encode(
-            self.time_usec, q, float(w[0]), float(w[1]), float(w[2]), lat, lon, alt,
-            int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), 0, 0,
-            int(round(f_mg[0])), int(round(f_mg[1])), int(round(f_mg[2])))
+        return self.encode(
+            mav, "hil_state_quaternion", self.time_usec, q, float(w[0]), float(w[1]), float(w[2]), lat, lon, alt,
+            v[0] * 100.0, v[1] * 100.0, v[2] * 100.0, 0, 0, f_mg[0], f_mg[1], f_mg[2])
 
     def camera_message(self, mav):
         """LANDING_TARGET of the payload camera when a frame is due (and sees the payload), else None."""
         obs = self.camera.observe(self.plant.time_s, self.plant.state)
         if obs is None:
             return None
-        return mav.landing_target_encode(self.time_usec, 0, mavlink2.MAV_FRAME_BODY_FRD,
-                                         math.atan(obs[0]), math.atan(obs[1]), 0.0, 0.0, 0.0)
+        return self.encode(mav, "landing_target", self.time_usec, 0, mavlink2.MAV_FRAME_BODY_FRD,
+                           math.atan(obs[0]), math.atan(obs[1]), 0.0, 0.0, 0.0)
 
     def heartbeat_message(self, mav):
         """The simulator's HEARTBEAT (not an autopilot: MAV_AUTOPILOT_INVALID)."""

@@ -27,8 +27,11 @@ COM_RCL_EXCEPT 7 for a companion-only setup). The target also decides how
 PX4's motor outputs become pulses: 1000-2000 us in SITL (PX4 SITL's simulated
 PWM), the vehicle file's [esc] range in HITL. See docs/px4_sim.md.
 
-exit codes: 0 done (--duration-s reached, --export-params written, Ctrl-C), 2 bad input
-or a link that cannot be opened.
+Values that do not fit their MAVLink field (a vehicle out of control: HIL_STATE_QUATERNION's
+int16 vz ends at 327.67 m/s) are saturated and counted ("saturated" in the status line).
+
+exit codes: 0 done (--duration-s reached, --export-params written, Ctrl-C), 1 the
+connection task failed (the reason is printed), 2 bad input or a link that cannot be opened.
 
 examples:
   slungload px4-sim
@@ -178,6 +181,9 @@ async def _main(args, vehicle, config, speed) -> int:
         say(f"slungload px4-sim: HITL on {args.serial} (real time); camera to {args.payload_link}")
         try:
             await run_realtime(sim, link, payload, duration_s=args.duration_s)
+        except Exception as exc:       # no traceback and no hang: the reason and exit 1
+            print(f"slungload px4-sim: HITL link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 1
         finally:
             link.close()
             if payload is not None:
@@ -194,7 +200,8 @@ async def _main(args, vehicle, config, speed) -> int:
             say(f"t={sim.plant.time_s:8.2f} s  {'connected' if server.connected else 'waiting  '} "
                 f"{'armed' if sim.armed else 'disarmed'}  z={s.quad_position[2]:+7.2f} m  "
                 f"payload z={s.payload_position[2]:+7.2f} m  lockstep {c['lockstep_steps']} "
-                f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']}")
+                f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']} "
+                f"saturated {sim.counters['saturated_values']}")
 
     task = None if args.quiet else asyncio.create_task(status())
     t0 = time.monotonic()
@@ -207,5 +214,8 @@ async def _main(args, vehicle, config, speed) -> int:
         if payload is not None:
             payload.close()
     say(f"slungload px4-sim: {sim.plant.time_s:.2f} s simulated in {time.monotonic() - t0:.2f} s; "
-        f"{server.counters}; {sim.counters}")
+        f"{server.counters}; {sim.counters}" + (f"; saturated {sim.saturations}" if sim.saturations else ""))
+    if server.failure is not None:
+        print(f"slungload px4-sim: {server.failure}; stopped", file=sys.stderr, flush=True)
+        return 1
     return 0

@@ -9,6 +9,13 @@ receives sensors from the same state with ``time_usec`` continuing, and the
 lockstep gate is armed again (free-run until its first actuator message).
 Bytes that are not MAVLink are skipped and counted (``bad_data``).
 
+Hostile input: a HIL_ACTUATOR_CONTROLS stamped later than the last HIL_SENSOR sent (PX4's clock is
+that sample's ``time_usec``; PX4 never answers ahead of it) is taken as an answer to that sample only
+(clamped, counted in ``future_actuator_times``), so one ``time_usec = 2^64-1`` cannot switch the
+lockstep gate off. A message whose handling raises is skipped and counted (``handler_errors``). An
+error in the server's own connection task ends :meth:`Px4SimServer.run` with :attr:`failure` set
+(``slungload px4-sim`` prints it and exits 1) instead of leaving a process that waits for ever.
+
 :func:`run_realtime` drives the same :class:`~sim_bridge.px4_sim.Px4Simulator`
 over any :mod:`companion.mavlink.transport` link in real time, with the latest
 actuator controls held: PX4 in HITL mode (``SYS_HITL=1``) keeps its own clock
@@ -52,6 +59,7 @@ class _Peer:
         self.started = asyncio.Event()          # first message (PX4 sends its HEARTBEAT first)
         self.actuator = asyncio.Event()
         self.actuator_time_usec = -1
+        self.sensor_time_usec = -1              # time_usec of the last HIL_SENSOR sent
         self.first_actuator = False
         self.heartbeats = 0
         self.px4_armed = False
@@ -112,7 +120,10 @@ class Px4SimServer:
         self.counters: dict[str, int] = {"connections": 0, "disconnects": 0, "rejected_clients": 0,
                                          "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0,
                                          "free_run_steps": 0, "sensor_messages": 0, "gps_messages": 0,
-                                         "ground_truth_messages": 0, "camera_messages": 0}
+                                         "ground_truth_messages": 0, "camera_messages": 0,
+                                         "future_actuator_times": 0, "handler_errors": 0}
+        #: why the server stopped on its own (an error in its connection task), or None
+        self.failure: str | None = None
 
     @property
     def connected(self) -> bool:
@@ -171,6 +182,9 @@ class Px4SimServer:
             await self._serve(peer)
         except (ConnectionError, OSError):
             pass
+        except Exception as exc:       # our own bug or an input we did not bound: stop, say why
+            self.failure = f"connection task failed: {type(exc).__name__}: {exc}"
+            self._done.set()
         finally:
             self._handlers.discard(me)
             reading.cancel()
@@ -212,10 +226,19 @@ class Px4SimServer:
             if self._tlog is not None:
                 self._tlog.write(m.get_msgbuf())
             peer.started.set()
-            mtype = handle_px4_message(self.sim, m, lambda build: peer.mav.send(build(peer.mav)), self.counters)
+            try:
+                mtype = handle_px4_message(self.sim, m, lambda build: peer.mav.send(build(peer.mav)), self.counters)
+            except Exception as exc:       # one bad message never ends PX4's connection
+                self.counters["handler_errors"] += 1
+                self.sim.last_error = f"{m.get_type()}: {type(exc).__name__}: {exc}"
+                continue
             if mtype == "HIL_ACTUATOR_CONTROLS":
                 peer.first_actuator = True
-                peer.actuator_time_usec = max(peer.actuator_time_usec, int(m.time_usec))
+                t = int(m.time_usec)
+                if t > peer.sensor_time_usec:      # PX4 answers at its clock, never ahead of our last sample
+                    self.counters["future_actuator_times"] += 1
+                    t = peer.sensor_time_usec
+                peer.actuator_time_usec = max(peer.actuator_time_usec, t)
                 peer.actuator.set()
             elif mtype == "HEARTBEAT":
                 peer.heartbeats += 1
@@ -244,6 +267,7 @@ class Px4SimServer:
         while not peer.closed.is_set() and not self._done.is_set():
             t_k = sim.time_usec
             msgs = sim.sensor_messages(peer.mav)
+            peer.sensor_time_usec = t_k
             if sim.k >= next_heartbeat_k:
                 msgs.append(sim.heartbeat_message(peer.mav))
                 next_heartbeat_k = sim.k + hb_every

@@ -167,6 +167,12 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
               file=sys.stderr, flush=True)
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
+        from companion.flightlog import utc_plus_vehicle_time
+        tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
+        for lk in (link, payload_link):
+            if lk is not None:
+                lk.set_tlog_clock(tlog_clock)
     cam_video = None
     if frames is not None:
         # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
