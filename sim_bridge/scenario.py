@@ -40,6 +40,10 @@ Scenario TOML (all keys optional except where noted; SI, NED)::
     sigma_velocity_m_s = 0.02
     cutoff_hz = 31.8
     [plant]                        # sim_bridge.plant_config.PlantConfig fields (wind, impulse, ...)
+    [stop]                         # sim_bridge.stop: how the flight stops moving (issue 27)
+    mode = "shaped"                # "shaped" (default), "hold" (PX4-like braking) or "none"
+    at_s = 6.0                     # interrupt here (as Ctrl-C); default: the end of a schedule ending moving
+    kind = "schedule"              # the stop's shaper: the schedule's, or zv, 2ei, ...
     schedule = "file.toml"         # or inline [shaper] and [[maneuver]] tables (companion.schedule)
 
 The shaper's period defaults to the vehicle's T_d of eq. (3.20), the same value
@@ -75,12 +79,16 @@ PAYLOAD_SOURCES = ("direct", "camera", "image")
 
 _TOP = {"name", "description", "duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz",
         "payload_source", "vehicle", "controller", "initial", "noise", "plant", "schedule", "shaper",
-        "maneuver", "camera"}
+        "maneuver", "camera", "stop"}
 _VEHICLE = {"file", "gravity_m_s2", "cable_length_m", "payload_mass_kg", "quad_mass_kg",
             "motor_tau_up_s", "motor_tau_down_s"}
 _CONTROLLER = {"gains_file", "model_scale"}
 _INITIAL = {"quad_position_m", "quad_velocity_m_s", "payload_relative_velocity_m_s"}
 _NOISE = {"enabled", "seed", "sigma_position_m", "sigma_velocity_m_s", "cutoff_hz"}
+_STOP = {"mode", "at_s", "kind", "max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"}
+#: ``[stop] mode``: shaped stop (companion.shaped_stop), PX4-like HOLD braking, or none (the last
+#: maneuver's constant-acceleration extension, eq. (2.30), as the thesis's Sims 3, 5, 6 fly)
+STOP_MODES = ("shaped", "hold", "none")
 
 
 def builtin_path(name: str) -> Path:
@@ -115,6 +123,8 @@ class Scenario:
     plant: Mapping[str, Any] = field(default_factory=dict)
     schedule: Mapping[str, Any] | None = None       # {"shaper": {...}, "maneuver": [...]} or None = hold
     camera: Mapping[str, Any] = field(default_factory=dict)
+    #: ``[stop]``: ``mode`` (STOP_MODES), ``at_s`` (interrupt time), ``kind`` (stop shaper), ``max_duration_s``
+    stop: Mapping[str, Any] = field(default_factory=dict)
     source: str = "<scenario>"
 
     def replace(self, **changes: Any) -> "Scenario":
@@ -184,6 +194,19 @@ class Scenario:
             PlantConfig.from_dict(plant, source=source)                   # validate now
         kw["plant"] = dict(plant)
         kw["camera"] = dict(r.section("camera"))
+        st = r.section("stop", _STOP)
+        stop: dict[str, Any] = {}
+        if "mode" in st:
+            stop["mode"] = r.choice("stop", "mode", STOP_MODES)
+        if "at_s" in st:
+            stop["at_s"] = r.nonnegative("stop", "at_s")
+        if "kind" in st:
+            from companion.shaping import SHAPER_KINDS
+            stop["kind"] = r.choice("stop", "kind", ("schedule",) + SHAPER_KINDS)
+        for key in ("max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"):
+            if key in st:
+                stop[key] = r.positive("stop", key)
+        kw["stop"] = stop
         sched = data.get("schedule")
         if sched is not None and ("maneuver" in data or "shaper" in data):
             raise ValueError(f"{source}: give either schedule = FILE or inline [shaper]/[[maneuver]], not both")
@@ -344,6 +367,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     from sim_bridge.history import HistoryRecorder
     from sim_bridge.plant import Plant
     from sim_bridge.sensors import PayloadMeasurementNoise
+    from sim_bridge.stop import Stopper
 
     wall0 = time.perf_counter()
     if payload_source is not None:
@@ -407,7 +431,9 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     ctrl.reset(0.0, None, None)
     error = None
     from sim_bridge import fast_loop
-    use_fast = compiled_loop is not False and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every)
+    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / rate)
+    use_fast = (compiled_loop is not False and not stopper.due_within(n_ticks / tick_rate)
+                and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every))
     if compiled_loop and not use_fast:
         raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.fast_loop.eligible)")
     if use_fast:
@@ -424,7 +450,9 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         if k % outer_every == 0:
             if adaptive is not None:
                 adaptive.update(t, meas)
-            if scheduler is not None:
+            if stopper.active(t):
+                ref, sample, maneuvering = stopper.reference(t, meas, sample)
+            elif scheduler is not None:
                 sched_out = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
                 ref = Reference.from_scheduler(sched_out)
                 sample, maneuvering = sched_out.sample, sched_out.maneuvering
@@ -473,9 +501,12 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
                 stream.append(row)
         stream.close()
     metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
-                              maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
+                              maneuver_end_s=stopper.maneuver_end_s(scenario.maneuver_end_s),
+                              duration_s=scenario.duration_s,
                               wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
     metrics.update(source_stats())
     if adaptive is not None:
         metrics.update(adaptive.metrics())
+    metrics.update(stopper.metrics(history))
     return RunResult(history=history, metrics=metrics, error=error)
+
