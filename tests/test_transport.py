@@ -565,3 +565,55 @@ def test_priority_flood_is_bounded_too():
         tx.close()
         link.close()
     asyncio.run(main())
+
+
+def _unknown_frame(seq: int, msg_id: int = 290, payload: bytes = bytes(range(46)), sysid: int = 7) -> bytes:
+    """A MAVLink 2 frame of an id the dialect does not define (its CRC cannot be checked: any two bytes)."""
+    hdr = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, sysid, 1, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16])
+    return hdr + payload + b"\x12\x34"
+
+
+def test_unknown_message_frames_are_skipped_whole_and_their_sequence_counted():
+    """PX4 sends ids pymavlink cannot decode (ESC_INFO 290, EVENT 410, ...): such a frame is skipped
+    whole (never resynchronised into, where a 0xFD/0xFE byte of its payload would read as a frame),
+    counted by id, and its seq is accounted: known frames around it show no loss."""
+    enc = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    ping = lambda: bytes(enc.ping_encode(1, 2, 0, 0).pack(enc))       # noqa: E731
+    a = ping()                                                          # seq 0
+    u = _unknown_frame(1, payload=bytes([0xFD, 0xFE] * 23))             # seq 1, magic bytes inside
+    enc.seq = 2
+    b = ping()                                                          # seq 2
+    for datagram in (True, False):
+        link = _bare_link(queue_size=16)
+        got, unknown = [], []
+        link.add_listener(got.append)
+        link.add_listener(lambda m: unknown.append(m) if m.get_type().startswith("UNKNOWN") else None, unknown=True)
+        if datagram:
+            link._feed(a + u + b, None, datagram=True)
+            link._feed(u, None, datagram=True)         # a datagram of one unknown frame (seq 1 again)
+        else:
+            for k in range(0, len(a + u + b), 7):
+                link._feed((a + u + b)[k:k + 7])
+        assert [m.get_type() for m in got if not m.get_type().startswith("UNKNOWN")] == ["PING", "PING"]
+        assert unknown and unknown[0].get_msgId() == 290 and unknown[0].get_seq() == 1
+        assert link.stats.unknown_ids[290] >= 1
+        assert link.stats.parse_errors == 0 and link.stats.bad_crc == 0
+        assert link.stats.rx_lost == 0, link.stats
+
+
+def test_unknown_id_header_of_a_truncated_frame_does_not_swallow_the_next():
+    """A truncated frame whose cut header reads as an unknown id spanning the next (valid) frame:
+    the valid frame inside is delivered (the unknown 'frame' is resynchronised by one byte)."""
+    frames = _frames(3)
+    b = frames[1]
+    head = bytes([0xFD, len(b) + 4, 0, 0])       # 4 bytes of a cut header; the rest reads from b
+    for datagram in (True, False):
+        link = _bare_link(queue_size=16)
+        got = []
+        link.add_listener(got.append)
+        if datagram:
+            link._feed(head + b, None, datagram=True)
+        else:
+            link._feed(head + b)
+            link._feed(frames[2])
+        assert bytes(got[0].get_msgbuf()) == b

@@ -79,6 +79,11 @@ from companion.mavlink.messages import (actuator_target_message, all_finite, att
                                         position_target_message, restamp)
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
 
+def _version_text(v):
+    from companion.mavlink.autopilot import version_text
+    return version_text(v)
+
+
 #: a per-tick monitor: ``monitor(flight, telemetry, t_flight_s)``; raises FlightAbort to end the flight
 Monitor = Callable[["Flight", Any, float], None]
 #: a pre-flight check: ``check(flight, telemetry)`` (may be async); raises FlightAbort to refuse the flight
@@ -180,6 +185,9 @@ class Flight:
         self._end_s = math.inf
         self._offboard_entered = False
         self._handed_back = False
+        #: where heights are measured from ("home", "takeoff point", "EKF origin"; _set_height_reference)
+        self.height_reference = "EKF origin"
+        self._height_fixed = False
         # control task state
         self._last_cmd = None
         self._sched_out = None
@@ -335,6 +343,7 @@ class Flight:
         self.phase = "connect"
         await vl.wait_heartbeat(cfg.heartbeat_timeout_s)
         self._event(f"vehicle {vl.target_system}/{vl.target_component} heartbeat, mode {vl.telemetry.mode}")
+        await self._check_autopilot()
         from companion.mavlink.link import telemetry_rates
         res = await vl.request_telemetry(telemetry_rates(cfg.rate_hz, cfg.telemetry_rates_hz))
         refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
@@ -342,8 +351,11 @@ class Flight:
             self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
         tel = await vl.wait_state(5.0)
         if cfg.arm and await self._on_ground():
+            await self._wait_ready()
+            self._set_height_reference(tel.position[2])        # home, or here (the takeoff point)
             await self._takeoff()
             tel = await vl.wait_state(5.0)
+        self._set_height_reference(None, final=True)           # home as PX4 re-set it at arming
         self._hold_position = tel.position.copy()
         self._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
         self.phase = "preflight"
@@ -389,6 +401,103 @@ class Flight:
                                      f"of LAND (left in {vl.telemetry.mode})")
         return EXIT_OK, "done"
 
+    async def _check_autopilot(self) -> None:
+        """AUTOPILOT_VERSION at connect (MAV_CMD_REQUEST_MESSAGE); refuse an output level the vehicle
+        cannot take before anything is armed (``companion.mavlink.autopilot.output_refusal``: exit 2)."""
+        from companion.mavlink.autopilot import output_refusal, version_text
+        vl = self.vlink
+        if await vl.request_autopilot_version(1.0):
+            self._event(f"autopilot version {version_text(vl.telemetry.flight_sw_version)}")
+        else:
+            self._event("no AUTOPILOT_VERSION from the vehicle (version unknown)")
+        why = output_refusal(self.config.output, vl.telemetry.flight_sw_version, vl.telemetry.capabilities)
+        if why is not None:
+            raise FlightAbort(int(ExitCode.BAD_INPUT), f"{why}; nothing armed")
+
+    async def _wait_ready(self) -> None:
+        """Before arming on the ground: wait until the vehicle is ready (``readiness_missing``: system
+        status, pre-arm checks, home, GPS fix), saying what it waits for; at most ``ready_timeout_s``."""
+        from companion.mavlink.autopilot import readiness_missing
+        cfg, tel = self.config, self.vlink.telemetry
+        self.phase = "ready"
+        self._ready_t0 = (self.clock.now(), time.monotonic())
+        said = None
+        while True:
+            missing = readiness_missing(tel)
+            if not missing:
+                break
+            if missing != said:
+                self._event("waiting for " + ", ".join(missing))
+                said = missing
+            if self._ready_expired():
+                raise FlightAbort(EXIT_FAILED, f"vehicle not ready to arm within {cfg.ready_timeout_s:g} s: "
+                                  f"no {', '.join(missing)}" + self._texts_since(0, " (vehicle: ", ")"))
+            await asyncio.sleep(0.05)
+        if said is not None:
+            self._event("vehicle ready to arm")
+
+    def _ready_expired(self) -> bool:
+        t0, wall0 = getattr(self, "_ready_t0", (self.clock.now(), time.monotonic()))
+        limit = self.config.ready_timeout_s
+        return self.clock.now() - t0 > limit or time.monotonic() - wall0 > limit
+
+    def _texts_since(self, index: int, before: str = "", after: str = "") -> str:
+        texts = self.vlink.statustexts[index:][-3:]
+        return (before + "; ".join(texts) + after) if texts else ""
+
+    async def _arm_when_accepted(self) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM, repeated every second while the vehicle answers
+        TEMPORARILY_REJECTED (PX4 while its checks settle), until ``ready_timeout_s`` from the readiness wait."""
+        from companion.mavlink.link import CommandError
+        vl = self.vlink
+        n_texts = len(vl.statustexts)
+        while True:
+            try:
+                await vl.arm(True)
+                return
+            except CommandError as exc:
+                if exc.result != mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
+                    raise CommandError(f"{exc}{self._texts_since(n_texts, ' (vehicle: ', ')')}", exc.result,
+                                       exc.command) from None
+                if self._ready_expired():
+                    raise FlightAbort(EXIT_FAILED, f"arming still TEMPORARILY_REJECTED after "
+                                      f"{self.config.ready_timeout_s:g} s" + self._texts_since(n_texts, " (vehicle: ", ")"))
+                self.log(f"arming temporarily rejected{self._texts_since(n_texts, ' (vehicle: ', ')')}; retrying")
+                n_texts = len(vl.statustexts)
+            t1, wall1 = self.clock.now(), time.monotonic()
+            while self.clock.now() - t1 < 1.0 and time.monotonic() - wall1 < 1.0:
+                await asyncio.sleep(0.02)
+
+    def _set_height_reference(self, takeoff_z: float | None, final: bool = False) -> None:
+        """Measure every height from home: slungload's frame origin (``VehicleLink.frame_origin_z_m``)
+        at HOME_POSITION's z, else at the takeoff point (``takeoff_z``, in slungload's frame), else
+        PX4's EKF origin (warned). Positions, the pre-flight check, the envelope, the history and
+        the metrics then all read heights above that point. ``final``: fixed for the flight."""
+        if self._height_fixed:
+            return
+        vl, tel = self.vlink, self.vlink.telemetry
+        old = vl.frame_origin_z_m
+        if tel.has_home:
+            new, ref = float(tel.home_position_local[2]), "home"
+        elif takeoff_z is not None and math.isfinite(takeoff_z):
+            new, ref = old + float(takeoff_z), "takeoff point"
+        elif self.height_reference in ("home", "takeoff point"):
+            new, ref = old, self.height_reference
+        else:
+            new, ref = 0.0, "EKF origin"
+        vl.frame_origin_z_m = new
+        if tel.valid:
+            tel.position[2] -= new - old          # the state already received, in the new frame
+        self.height_reference = ref
+        if final:
+            self._height_fixed = True
+            if ref == "EKF origin":
+                self.log("warning: no HOME_POSITION from the vehicle and no takeoff seen: heights are "
+                         "measured from PX4's EKF origin (not the ground)")
+            else:
+                self._event(f"heights from {ref}: EKF origin {new:+.2f} m above it; vehicle at "
+                            f"{-tel.position[2]:.2f} m")
+
     async def _on_ground(self, timeout_s: float = 1.5) -> bool:
         """EXTENDED_SYS_STATE says ON_GROUND (waits up to ``timeout_s`` for its first report)."""
         tel = self.vlink.telemetry
@@ -406,7 +515,7 @@ class Flight:
         """
         cfg, vl = self.config, self.vlink
         self.phase = "takeoff"
-        await vl.arm(True)
+        await self._arm_when_accepted()
         if not await vl.wait_armed(True, 1.5):
             raise FlightAbort(EXIT_FAILED, "vehicle did not arm for the takeoff")
         await vl.set_mode("TAKEOFF")
@@ -480,6 +589,8 @@ class Flight:
         vl = self.vlink
         if vl.target_system is None:
             return
+        if code != EXIT_LINK_LOST and (code == EXIT_MODE_LOST or not self._offboard_entered):
+            return                       # OFFBOARD never ours (or taken back): leave the mode alone
         # the reason itself is printed once, in the end-of-flight summary (issue #19)
         self.log(f"aborting (exit {code}): holding position, leaving OFFBOARD")
         if code == EXIT_LINK_LOST:
@@ -620,8 +731,8 @@ class Flight:
         msg = None
         if cfg.output == "setpoint":
             if all_finite(sample.position, sample.velocity, sample.acceleration, self._hold_yaw):
-                msg = position_target_message(vl.mav, target, t_ms, sample.position, sample.velocity,
-                                              sample.acceleration, self._hold_yaw)
+                msg = position_target_message(vl.mav, target, t_ms, vl.to_vehicle_frame(sample.position),
+                                              sample.velocity, sample.acceleration, self._hold_yaw)
         else:
             meas = {"quad_position": tel.position, "quad_velocity": tel.velocity,
                     "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
@@ -713,6 +824,10 @@ class Flight:
                 **(self.frames.stats() if self.frames is not None else {}),
                 **({"camera_frames_skipped_late": self.camera_frames_skipped} if self.frames is not None else {}),
                 "output": self.config.output, "controller": self.config.controller if self.controller else "PX4",
+                "height_reference": self.height_reference,
+                # PX4's EKF origin above the point heights are measured from [m] (NED z of that point)
+                "ekf_origin_height_above_home_m": self.vlink.frame_origin_z_m,
+                "autopilot_version": _version_text(self.vlink.telemetry.flight_sw_version),
                 **(self.adaptive.metrics() if self.adaptive is not None else {}),
                 **self.errors.as_metrics()}
 
@@ -736,7 +851,7 @@ class Flight:
         n_err = self.errors.total + self.vlink.errors.total
         err = f"  err {n_err}" if n_err else ""
         return (f"{self.phase:<9} {ts} maneuver {k}/{n}  swing {r.get('swing_angle_deg', math.nan):5.1f} deg  "
-                f"xy err {r.get('xy_error_m', math.nan):5.2f} m  {cam}  link {self.vlink.rx_rate_hz():4.0f} msg/s "
+                f"xy err {r.get('xy_error_m', math.nan):5.2f} m  h {-self.vlink.telemetry.position[2]:5.2f} m  {cam}  link {self.vlink.rx_rate_hz():4.0f} msg/s "
                 f"loss {100 * self.vlink.loss_fraction:4.1f}% (reord {self.vlink.rx_reordered} dup "
                 f"{self.vlink.rx_duplicated})  mode {self.vlink.telemetry.mode}{err}")
 

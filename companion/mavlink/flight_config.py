@@ -55,6 +55,10 @@ class FlightConfig:
     #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
     camera_frame_hook: Any = None
     heartbeat_timeout_s: float = 10.0
+    #: ``arm`` on the ground: longest wait for the vehicle to be ready to arm (system status, pre-arm
+    #: checks, home, GPS fix; ``companion.mavlink.autopilot.readiness_missing``) and for arming to stop
+    #: being TEMPORARILY_REJECTED [s] (flight clock, and wall clock)
+    ready_timeout_s: float = 60.0
     status: bool = True
     status_stream: Any = None
     shaper_period_s: float | None = None
@@ -80,7 +84,7 @@ class FlightConfig:
     def __post_init__(self):
         if self.output not in OUTPUTS:
             raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
-        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s"):
+        for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s", "ready_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")

@@ -8,18 +8,27 @@ import time
 HELP = "fly a maneuver schedule offboard (PX4 over MAVLink): setpoints, attitude or actuator commands"
 DESCRIPTION = """Fly SCHEDULE.toml (thesis Algorithm 4) on a PX4 vehicle over MAVLink.
 
-Sequence: wait for the heartbeat, request telemetry (SET_MESSAGE_INTERVAL),
-pre-stream setpoints at the current position, switch to OFFBOARD, arm if
---arm, fly the schedule planned from the measured state, hold, hand back to
-HOLD (or LAND with --land: fly then waits until the vehicle reports
-landed in EXTENDED_SYS_STATE and disarms, and exits 0).
+Sequence: wait for the heartbeat, read AUTOPILOT_VERSION (an output level the
+vehicle cannot take is refused here, exit 2, before anything arms), request
+telemetry (SET_MESSAGE_INTERVAL); with --arm on the ground: wait until the
+vehicle is ready to arm (HEARTBEAT system status, SYS_STATUS pre-arm checks,
+HOME_POSITION, GPS 3D fix; at most --ready-timeout-s, printing what it waits
+for), arm (retried while the vehicle answers TEMPORARILY_REJECTED), take off
+(AUTO.TAKEOFF to MIS_TAKEOFF_ALT); pre-stream setpoints at the current
+position, switch to OFFBOARD, fly the schedule planned from the measured
+state, hold, hand back to HOLD (or LAND with --land: fly then waits until the
+vehicle reports landed in EXTENDED_SYS_STATE and disarms, and exits 0).
+Every height (pre-flight check, envelope, status line, history, metrics) is
+measured from home (HOME_POSITION; else the takeoff point), not from PX4's EKF
+origin; metrics.json records the origin's offset (ekf_origin_height_above_home_m).
 
 --output setpoint   SET_POSITION_TARGET_LOCAL_NED (shaped position/velocity/acceleration);
                     PX4's own controllers track it. Current PX4.
 --output attitude   Controller stages on the companion -> SET_ATTITUDE_TARGET
                     (attitude, flatness body rates, thrust). Current PX4.
 --output actuator   all of the controller incl. allocation -> SET_ACTUATOR_CONTROL_TARGET
-                    (PX4 <= v1.13 with a passthrough mixer, and sim_bridge).
+                    (PX4 <= v1.13 with a passthrough mixer, and sim_bridge). PX4 >= 1.14
+                    removed the message: refused there, exit 2.
 
 Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10), or with
 --camera SOURCE from camera images: SOURCE is anything cv2.VideoCapture opens (a device such
@@ -61,6 +70,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--land", action="store_true",
                    help="hand back to LAND instead of HOLD at the end, and wait until the vehicle reports "
                         "landed (EXTENDED_SYS_STATE) and disarms")
+    p.add_argument("--ready-timeout-s", type=float, default=60.0,
+                   help="with --arm on the ground: longest wait for the vehicle to be ready to arm and for arming "
+                        "to stop being TEMPORARILY_REJECTED [s] (PX4 needs about 10 s after boot) "
+                        "(default: %(default)s)")
     p.add_argument("--land-timeout-s", type=float, default=120.0,
                    help="with --land: longest wait for landed and disarmed [s] (default: %(default)s)")
     p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
@@ -129,7 +142,7 @@ async def _main(args: argparse.Namespace) -> int:
                 raise ValueError(f"--camera {exc}") from None
         config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
                               rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
-                              land_timeout_s=args.land_timeout_s,
+                              land_timeout_s=args.land_timeout_s, ready_timeout_s=args.ready_timeout_s,
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator,
                               force=args.force)

@@ -55,11 +55,17 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 100.0,
     mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
     mavlink2.MAVLINK_MSG_ID_LANDING_TARGET: 50.0,
-    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 2.0,
+    # heights are measured from home: a home PX4 moves (it re-sets it at arming) is seen within 0.5 s
+    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
     # the simulator's true payload state, evaluation only (PX4 sends DEBUG_VECT only when
     # something publishes it, so asking costs nothing on a real vehicle)
     mavlink2.MAVLINK_MSG_ID_DEBUG_VECT: 100.0,
 }
+
+#: Not asked for: HEARTBEAT (PX4 sends it at 1 Hz and on every mode change; it answers ACCEPTED to
+#: SET_MESSAGE_INTERVAL but keeps 1 Hz, MESSAGE_INTERVAL 1000000 us, measured on v1.17), SYS_STATUS,
+#: GPS_RAW_INT and EXTENDED_SYS_STATE (PX4's onboard link streams them by default at about 5, 10 and
+#: 5 Hz; v1.17 answers MAV_RESULT_FAILED to an interval for EXTENDED_SYS_STATE).
 
 #: Messages that carry the state the control task needs on every tick.
 STATE_MESSAGES = (mavlink2.MAVLINK_MSG_ID_ODOMETRY, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -84,7 +90,11 @@ STALE_HEARTBEAT_WINDOW_S = 0.5
 
 
 class CommandError(RuntimeError):
-    """A COMMAND_LONG was refused or never acknowledged."""
+    """A COMMAND_LONG was refused (``result``: the MAV_RESULT) or never acknowledged (``result`` None)."""
+
+    def __init__(self, text: str, result: int | None = None, command: int | None = None):
+        super().__init__(text)
+        self.result, self.command = result, command
 
 
 @dataclass
@@ -117,6 +127,22 @@ class Telemetry:
     true_payload_position: np.ndarray | None = None
     true_payload_velocity: np.ndarray | None = None
     true_payload_t_s: float = math.nan
+    #: HOME_POSITION in the vehicle's local NED frame [m] (PX4's EKF origin frame), NaN until received
+    home_position_local: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    home_updates: int = 0
+    #: SYS_STATUS: the MAV_SYS_STATUS_PREARM_CHECK bit of onboard_control_sensors_health (None: not seen)
+    prearm_ok: bool | None = None
+    #: the vehicle ever reported the pre-arm bit (present, enabled or healthy): it uses it
+    prearm_reported: bool = False
+    #: GPS_RAW_INT.fix_type (GPS_FIX_TYPE_*; None until received)
+    gps_fix_type: int | None = None
+    #: AUTOPILOT_VERSION (None until received): flight_sw_version and capabilities bit fields
+    flight_sw_version: int | None = None
+    capabilities: int | None = None
+
+    @property
+    def has_home(self) -> bool:
+        return bool(np.all(np.isfinite(self.home_position_local)))
 
     @property
     def valid(self) -> bool:
@@ -188,6 +214,11 @@ class VehicleLink:
         self.statustexts: list[str] = []
         self._camera_listeners = []
         self.odometry_seen = False
+        #: NED z [m] in the vehicle's local frame of the origin slungload measures from (home: every
+        #: height is measured from it, ``companion.mavlink.flight``); positions received are shifted by it,
+        #: setpoints sent are shifted back (:meth:`to_vehicle_frame`). 0: the vehicle's own local origin.
+        self.frame_origin_z_m = 0.0
+        self._autopilot_version = asyncio.Event()
         #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``)
         self.errors = ErrorCounts()
 
@@ -268,7 +299,7 @@ class VehicleLink:
         if mtype == "ODOMETRY":
             self._odometry(msg, now)
         elif mtype == "LOCAL_POSITION_NED" and not self.odometry_seen:
-            tel.position = np.array([msg.x, msg.y, msg.z], dtype=float)
+            tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
             tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
             tel.position_t_s = msg.time_boot_ms * 1e-3
             tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
@@ -286,6 +317,24 @@ class VehicleLink:
             self.state_event.set()
         elif mtype == "EXTENDED_SYS_STATE":
             tel.landed_state = int(msg.landed_state)
+        elif mtype == "HOME_POSITION":
+            home = np.array([msg.x, msg.y, msg.z], dtype=float)
+            if np.all(np.isfinite(home)):
+                if not np.array_equal(home, tel.home_position_local):
+                    tel.home_updates += 1
+                tel.home_position_local = home
+        elif mtype == "SYS_STATUS":
+            bit = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+            tel.prearm_reported = tel.prearm_reported or bool(
+                (msg.onboard_control_sensors_present | msg.onboard_control_sensors_enabled
+                 | msg.onboard_control_sensors_health) & bit)
+            tel.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
+        elif mtype == "GPS_RAW_INT":
+            tel.gps_fix_type = int(msg.fix_type)
+        elif mtype == "AUTOPILOT_VERSION":
+            tel.flight_sw_version = int(msg.flight_sw_version)
+            tel.capabilities = int(msg.capabilities)
+            self._autopilot_version.set()
         elif mtype == "HIGHRES_IMU":
             f = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
             if np.all(np.isfinite(f)):
@@ -337,7 +386,7 @@ class VehicleLink:
             return
         tel = self.telemetry
         self.odometry_seen = True
-        tel.position = np.array([msg.x, msg.y, msg.z], dtype=float)
+        tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
         tel.velocity = v
         tel.quaternion = q
         tel.body_rate = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
@@ -533,17 +582,41 @@ class VehicleLink:
                     del self._acks[command]
             if check and result != mavlink2.MAV_RESULT_ACCEPTED:
                 rname = mavlink2.enums["MAV_RESULT"][result].name if result in mavlink2.enums["MAV_RESULT"] else result
-                raise CommandError(f"{name} refused by the vehicle: {rname}")
+                raise CommandError(f"{name} refused by the vehicle: {rname}", int(result), command)
             return int(result)
-        raise CommandError(f"{name}: no COMMAND_ACK after {max(1, retries)} attempts")
+        raise CommandError(f"{name}: no COMMAND_ACK after {max(1, retries)} attempts", None, command)
 
     async def set_message_interval(self, message_id: int, rate_hz: float, **kw) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: ask for ``message_id`` at ``rate_hz`` (interval in us)."""
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
         return await self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us, **kw)
 
+    async def request_autopilot_version(self, timeout_s: float = 1.0) -> bool:
+        """MAV_CMD_REQUEST_MESSAGE AUTOPILOT_VERSION (PX4 answers with the message); True once it arrived."""
+        if self.telemetry.flight_sw_version is not None:
+            return True
+        try:
+            await self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                    timeout_s=min(0.5, timeout_s), retries=2, check=False)
+        except CommandError:
+            pass                          # no ACK: a vehicle without the command may still send it
+        try:
+            await asyncio.wait_for(self._autopilot_version.wait(), timeout_s)
+        except asyncio.TimeoutError:
+            return False
+        return True
+
+    def to_vehicle_frame(self, position_ned) -> np.ndarray:
+        """A position of slungload's frame (``frame_origin_z_m``) in the vehicle's local NED frame."""
+        p = np.array(position_ned, dtype=float)
+        p[2] += self.frame_origin_z_m
+        return p
+
     async def request_telemetry(self, rates_hz: dict[int, float] | None = None) -> dict[str, int]:
-        """Request every needed stream; returns message name -> MAV_RESULT (refusals are not fatal)."""
+        """Request every needed stream; returns message name -> MAV_RESULT (refusals are not fatal).
+
+        One request at a time (each COMMAND_ACK of SET_MESSAGE_INTERVAL carries only the command id, so a
+        late ACK of one request would otherwise be taken for the next's)."""
         out = {}
         for mid, hz in (rates_hz or DEFAULT_RATES_HZ).items():
             name = mavlink2.mavlink_map[mid].msgname if mid in mavlink2.mavlink_map else str(mid)

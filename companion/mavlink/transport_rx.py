@@ -74,38 +74,49 @@ class ReceivePath:
                 m._header = mavlink2.MAVLink_header(frame[5], 0, 0, frame[1], frame[2], frame[3], frame[4])
         return m
 
+    def _decodes(self, buf, j: int, size: int) -> bool:
+        """The complete frame ``buf[j:j + size]`` has a known id and decodes (a probe without signing state)."""
+        if msg_id_of(buf[j:j + 10]) not in mavlink2.mavlink_map:
+            return False
+        try:
+            self._probe.decode(bytearray(buf[j:j + size]))
+            return True
+        except mavlink2.MAVError:
+            return False
+        except Exception as exc:      # pymavlink bug on hostile input: counted
+            self.errors.record("probe", exc)
+            return False
+
     def _unknown_fits(self, buf, pos: int, size: int, datagram: bool) -> bool | None:
         """Is the frame of an unknown message id at ``buf[pos]`` (its CRC cannot be checked) a frame?
 
-        True when it ends where a datagram ends or another frame starts, and no decodable frame
-        starts inside it (else it is the start of a truncated frame or noise: False, resync by one
-        byte); None on a stream while that cannot be told yet (a frame starting inside it, or the
-        byte after it, has not arrived): wait for more bytes."""
+        False when a complete, decodable frame starts inside it (it is the cut header of a truncated
+        frame) or something other than a frame follows it; True when it ends where a datagram ends or
+        where a complete frame starts (on a stream: wait, None, until that next frame is complete)."""
         end, n = pos + size, len(buf)
-        wait = False
         j = pos + 1
-        while j < end:
+        while j < min(end, n):
             j2, j1 = buf.find(MAGIC_V2, j, end), buf.find(MAGIC_V1, j, end)
             cands = [x for x in (j1, j2) if x >= 0]
             if not cands:
                 break
             j = min(cands)
             inner = frame_extent(buf, j)
-            if inner is not None and inner > 0 and j + inner <= n:
-                if msg_id_of(buf[j:j + 10]) in mavlink2.mavlink_map:
-                    try:
-                        self._probe.decode(bytearray(buf[j:j + inner]))
-                        return False              # a whole frame inside it: it was truncated
-                    except mavlink2.MAVError:
-                        pass
-                    except Exception as exc:      # pymavlink bug on hostile input: counted
-                        self.errors.record("probe", exc)
-            elif inner is None or (inner > 0 and not datagram):
-                wait = True                       # the inner candidate is not complete yet
+            if inner is not None and inner > 0 and j + inner <= n and self._decodes(buf, j, inner):
+                return False
             j += 1
-        if wait or (end >= n and not datagram):
-            return None
-        return end >= n or buf[end] in (MAGIC_V2, MAGIC_V1)
+        if end >= n:
+            return True if datagram else None
+        if buf[end] not in (MAGIC_V2, MAGIC_V1):
+            return False
+        if datagram:
+            return True
+        nxt = frame_extent(buf, end)
+        if nxt is not None and nxt <= 0:
+            return False
+        if nxt is None or end + nxt > n:
+            return None                               # wait for the frame after it
+        return msg_id_of(buf[end:end + 10]) not in mavlink2.mavlink_map or self._decodes(buf, end, nxt)
 
     def _count_sig_reject(self) -> None:
         self.stats.dropped_unsigned += 1
