@@ -276,8 +276,11 @@ class CommandHandler:
         return CommandOutcome(*v.autopilot.change_speed(speed))
 
     def _orbit(self, c: Command) -> CommandOutcome:
+        """DO_ORBIT: PX4 passes param7 / z through to its orbit task, which reads it as AMSL in every frame
+        (MAVSDK's ``do_orbit`` sends COMMAND_INT frame GLOBAL_RELATIVE_ALT_INT carrying the AMSL altitude)."""
         v = self.v
-        north, east, down = self._global_to_local(c)
+        north, east, _ = self._global_to_local(c)
+        down = v.geo.alt_m - c[7] if math.isfinite(c[7]) else math.nan
         if math.isfinite(c[1]) and abs(c[1]) < 1.0:
             return CommandOutcome(DENIED, f"Orbit radius {c[1]} m below 1 m")
         behaviour = int(c[3]) if math.isfinite(c[3]) else -1

@@ -1,10 +1,23 @@
 """The parameters the emulated PX4 really has, and the MAVLink parameter protocol's value encoding.
 
-Only parameters that change the vehicle's behaviour are listed (no decorative
-ones). Names and meanings follow PX4 where PX4 has the parameter; the
-``SLG_*`` ones are slungload's own (the payload camera of thesis sec. 5.3).
+Two tables: :data:`SPECS`, the parameters the emulated PX4 acts on (with their
+documented ranges), and the real PX4 SITL binary's whole parameter set
+(:data:`PX4_DUMP_PATH`, dumped from the binary by ``tools/px4_param_dump.py``,
+844 parameters): those serve does not act on are still stored, listed, read
+and set with the binary's types and defaults, so a client's set-up lines
+(NAV_DLL_ACT, COM_RCL_EXCEPT, EKF2_*, BAT1_*, CBRK_*...) get PX4's answers.
+The ``SLG_*`` ones are slungload's own (the payload camera of thesis sec. 5.3).
 
-Every parameter of :data:`SPECS` is listed by PARAM_REQUEST_LIST, read by
+PARAM_SET as PX4's parameter server: any finite value of the parameter's type
+is stored and reported, also outside the documented range (PX4 stores
+MPC_XY_VEL_MAX = 100), but the emulated autopilot acts on it clamped to that
+range (``ParamStore[name]``); ranges are compared in float32, the wire's
+precision, so a documented bound such as FD_FAIL_R_TTRI's 0.02 is inside.
+Non-finite values, magnitudes of 1e37 and more, and a type other than the
+parameter's are refused (PX4: "param types mismatch"); the SLG_* parameters
+keep their ranges (slungload's own).
+
+Every parameter is listed by PARAM_REQUEST_LIST, read by
 PARAM_REQUEST_READ, set by PARAM_SET and by ``serve --param NAME=VALUE``.
 Names, meanings and defaults are PX4's (read from PX4-Autopilot's
 ``*_params.yaml`` files: mc_pos_control, mc_att_control, mc_rate_control,
@@ -17,8 +30,8 @@ land_detector, commander, navigator, failure detector, geofence), except:
   quadrotor + payload, ``(m^q + m^p) g`` on the affine thrust map of
   ``companion.mavlink.output_mapping`` (Pelican, Table 3.1: 0.346). A value
   given with ``--param`` or PARAM_SET wins.
-* ``COM_OBL_RC_ACT``: PX4's own default is 0 (Position mode, which without
-  sticks holds position); the issue asks for HOLD, so the default here is 5.
+* Defaults that PX4 SITL's multicopter start script sets (``rc.mc_defaults``): NAV_ACC_RAD 2,
+  RTL_RETURN_ALT 30, RTL_DESCEND_ALT 10 (the values the binary reports, not the yaml's).
 * ``SLG_*``: slungload's own (the payload camera of thesis sec. 5.3, and the
   ground-impact speed above which a touchdown is a crash).
 
@@ -33,18 +46,28 @@ as MAVSDK and QGroundControl expect from PX4.
 """
 from __future__ import annotations
 
+import csv
+import functools
 import math
 import struct
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
+
+import numpy as np
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink2.MAV_PARAM_TYPE_INT32
 
-#: allowed values of COM_OBL_RC_ACT and the mode each selects
-OFFBOARD_LOSS_ACTIONS = {0: "POSCTL", 4: "LAND", 5: "HOLD"}
+#: COM_OBL_RC_ACT (PX4's values 0-7) and the mode each selects here: serve has no ALTCTL or manual
+#: mode, so 1 (Altitude) and 2 (Manual) hold position as 0 does (no sticks); 6 terminates, 7 disarms
+OFFBOARD_LOSS_ACTIONS = {0: "POSCTL", 1: "POSCTL", 2: "POSCTL", 3: "RTL", 4: "LAND", 5: "HOLD",
+                         6: "TERMINATE", 7: "DISARM"}
+
+#: the real PX4 SITL binary's parameters (name, type, default): tools/px4_param_dump.py's dump
+PX4_DUMP_PATH = Path(__file__).with_name("data") / "px4_sitl_params.csv"
 
 
 @dataclass(frozen=True)
@@ -63,15 +86,15 @@ class ParamSpec:
 SPECS: tuple[ParamSpec, ...] = (
     # commander / navigator (PX4 defaults)
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "offboard loss timeout [s]"),
-    ParamSpec("COM_OBL_RC_ACT", INT32, 5, 0, 5, "offboard loss failsafe: 0 Position, 4 Land, 5 Hold",
-              choices=tuple(OFFBOARD_LOSS_ACTIONS)),
+    ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7, "offboard loss failsafe: 0 Position, 1 Altitude, 2 Manual, "
+              "3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm", choices=tuple(OFFBOARD_LOSS_ACTIONS)),
     ParamSpec("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "auto-disarm after landing [s] (<= 0: off)"),
     ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 20.0, "auto-disarm when armed but not taken off [s] (<= 0: off)"),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.5, 100.0, "default takeoff altitude above home [m]"),
-    ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0, "default waypoint acceptance radius [m]"),
+    ParamSpec("NAV_ACC_RAD", REAL32, 2.0, 0.05, 200.0, "default waypoint acceptance radius [m]"),
     ParamSpec("NAV_MC_ALT_RAD", REAL32, 0.8, 0.05, 200.0, "waypoint altitude acceptance [m]"),
-    ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 150.0, "return altitude above home [m]"),
-    ParamSpec("RTL_DESCEND_ALT", REAL32, 30.0, 2.0, 100.0, "altitude of the descent over home before landing [m]"),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 30.0, 0.0, 150.0, "return altitude above home [m]"),
+    ParamSpec("RTL_DESCEND_ALT", REAL32, 10.0, 2.0, 100.0, "altitude of the descent over home before landing [m]"),
     ParamSpec("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0, "hover at RTL_DESCEND_ALT before landing [s] (-1: stay)"),
     # failure detector, geofence
     ParamSpec("FD_FAIL_R", INT32, 60, 0, 180, "roll failure threshold [deg] (0: off)"),
@@ -167,22 +190,45 @@ def decode_param_value(wire: float, param_type: int) -> float:
     return float(wire)
 
 
+@functools.lru_cache(maxsize=1)
+def px4_dump() -> tuple[ParamSpec, ...]:
+    """The real binary's parameters (:data:`PX4_DUMP_PATH`) as specs without documented ranges."""
+    out = []
+    with open(PX4_DUMP_PATH, encoding="ascii") as f:
+        for row in csv.DictReader(line for line in f if not line.startswith("#")):
+            t = INT32 if row["type"] == "INT32" else REAL32
+            out.append(ParamSpec(row["name"], t, float(row["value"]), -math.inf, math.inf, "PX4 SITL parameter"))
+    return tuple(out)
+
+
+#: largest magnitude PARAM_SET stores (beyond: refused, as the red-team's +-1e38 probes expect)
+MAX_MAGNITUDE = 1.0e37
+
+
+def _f32(x: float) -> float:
+    return float(np.float32(x)) if math.isfinite(x) else x
+
+
 class ParamStore:
     """The vehicle's parameter table (index order = sorted names, as PX4 lists them).
 
     Parameters
     ----------
     overrides : mapping name -> value, optional
-        Start values differing from the defaults (validated like PARAM_SET).
+        Start values differing from the defaults (validated like PARAM_SET, and within the documented
+        range: a start value out of range is a typo more likely than an intent).
     """
 
     def __init__(self, overrides: Mapping[str, Any] | None = None):
-        self.specs = {s.name: s for s in sorted(SPECS, key=lambda s: s.name)}
+        specs = {s.name: s for s in px4_dump()}
+        specs.update({s.name: s for s in SPECS})        # acted on: documented ranges
+        self.specs = dict(sorted(specs.items()))
         self.names = list(self.specs)
+        self._index = {n: i for i, n in enumerate(self.names)}
         self.values = {s.name: float(s.default) for s in self.specs.values()}
         self._explicit: set[str] = set()
         for k, v in (overrides or {}).items():
-            self.set(k, v)
+            self.set(k, v, strict=True)
 
     def derive_default(self, name: str, value: float) -> None:
         """Use ``value`` as the start value of ``name`` unless one was given explicitly (e.g. MPC_THR_HOVER)."""
@@ -190,24 +236,43 @@ class ParamStore:
             self.values[name] = float(value)
 
     def __getitem__(self, name: str) -> float:
+        """The value the vehicle acts on: the stored one, within the documented range of a parameter it
+        acts on (a value stored out of range, as PX4 stores it, is flown at the nearest bound)."""
+        v = self.values[name]
+        spec = self.specs[name]
+        return min(max(v, spec.minimum), spec.maximum)
+
+    def stored(self, name: str) -> float:
+        """The value as stored and reported (PARAM_VALUE), also when outside the documented range."""
         return self.values[name]
 
     def __len__(self) -> int:
         return len(self.names)
 
     def index(self, name: str) -> int:
-        return self.names.index(name)
+        return self._index[name]
 
-    def set(self, name: str, value: Any) -> float:
-        """Set a parameter after validation.
+    def in_range(self, name: str, value: float) -> bool:
+        """True when ``value`` lies in the documented range (and choices), compared in float32."""
+        spec = self.specs[name]
+        if spec.choices and int(value) not in spec.choices:
+            return False
+        v = _f32(float(value))
+        return _f32(spec.minimum) <= v <= _f32(spec.maximum)
+
+    def set(self, name: str, value: Any, strict: bool = False) -> float:
+        """Set a parameter after validation (PX4's rules, module docstring).
+
+        ``strict``: also refuse values outside the documented range (``serve --param``).
 
         Raises
         ------
         ValueError
-            Unknown name, non-finite value, out of range or not an allowed choice.
+            Unknown name, non-finite or huge value, a non-integer for an INT32, or (strict) out of range.
         """
         if name not in self.specs:
-            raise ValueError(f"unknown parameter {name!r}; known: {', '.join(self.names)}")
+            raise ValueError(f"unknown parameter {name!r} (PX4 SITL has {len(self.names)}; "
+                             "see sim_bridge/data/px4_sitl_params.csv)")
         spec = self.specs[name]
         try:
             v = float(value)
@@ -215,13 +280,16 @@ class ParamStore:
             raise ValueError(f"parameter {name}: {value!r} is not a number") from None
         if not math.isfinite(v):
             raise ValueError(f"parameter {name}: value must be finite")
+        if abs(v) >= MAX_MAGNITUDE:
+            raise ValueError(f"parameter {name}: {v:g} is too large")
         if spec.type == INT32:
             if v != int(v):
                 raise ValueError(f"parameter {name}: integer expected, got {value!r}")
-            if spec.choices and int(v) not in spec.choices:
-                raise ValueError(f"parameter {name}: {int(v)} not one of {spec.choices}")
-        if not (spec.minimum <= v <= spec.maximum):
-            raise ValueError(f"parameter {name}: {v} outside [{spec.minimum}, {spec.maximum}]")
+            if not -2 ** 31 <= v < 2 ** 31:
+                raise ValueError(f"parameter {name}: {int(v)} outside int32")
+        if (strict or name.startswith("SLG_")) and not self.in_range(name, v):   # slungload's own: its range
+            extra = f" one of {spec.choices}" if spec.choices else f" in [{spec.minimum:g}, {spec.maximum:g}]"
+            raise ValueError(f"parameter {name}: {v:g} not{extra}")
         self.values[name] = v
         self._explicit.add(name)
         return v
@@ -230,4 +298,4 @@ class ParamStore:
         """Arguments of ``param_value_encode`` for ``name``."""
         spec = self.specs[name]
         return (name.encode("ascii"), encode_param_value(self.values[name], spec.type), spec.type,
-                len(self.names), self.names.index(name))
+                len(self.names), self._index[name])

@@ -116,18 +116,34 @@ class MissionService:
 class ParamService:
     """PX4's parameter protocol over the vehicle's :class:`~sim_bridge.params_px4.ParamStore`."""
 
+    #: PARAM_VALUEs sent per vehicle tick while a list is going out (PX4 paces its list too: 848
+    #: datagrams at once overflow a client's socket buffer)
+    LIST_PER_TICK = 25
+
     def __init__(self, vehicle: "SimVehicle"):
         self.v = vehicle
         self.params = vehicle.params
+        self._pending: list[tuple[object, list[str]]] = []     # (link, names still to send)
 
     def request_list(self, msg, link) -> None:
-        for name in self.params.names:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
+        self._pending = [(lk, names) for lk, names in self._pending if lk is not link]
+        self._pending.append((link, list(self.params.names)))
+        self.poll()
+
+    def poll(self) -> None:
+        """Send the next part of every list in progress (called once per tick)."""
+        for link, names in self._pending:
+            batch, names[:] = names[:self.LIST_PER_TICK], names[self.LIST_PER_TICK:]
+            for name in batch:
+                link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)),
+                          allow_nonfinite=True)   # INT32 -1 bytewise is a NaN float
+        self._pending = [(lk, names) for lk, names in self._pending if names]
 
     def request_read(self, msg, link) -> None:
         name = self._name(msg.param_id, msg.param_index)
         if name is not None:
-            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)))
+            link.send(link.mav.param_value_encode(*self.params.param_value_fields(name)),
+                          allow_nonfinite=True)   # INT32 -1 bytewise is a NaN float
 
     def set(self, msg, link) -> None:
         """PARAM_SET; PX4 answers a set (accepted or not) with the current value, on all links."""
@@ -137,14 +153,14 @@ class ParamService:
             return
         spec = self.params.specs[name]
         try:
-            if msg.param_type not in (spec.type, 0):
+            if msg.param_type not in (spec.type, 0):        # PX4: "param types mismatch" (not stored)
                 raise ValueError(f"parameter {name}: wrong type {msg.param_type}")
-            self.params.set(name, decode_param_value(msg.param_value, spec.type))
+            self.params.set(name, decode_param_value(msg.param_value, spec.type))   # stored as PX4 (range not enforced)
         except ValueError as exc:
             self.v.statustext(_SEV_WARNING, str(exc), link)
         fields = self.params.param_value_fields(name)
         for lk in self.v.running_links():
-            lk.send(lk.mav.param_value_encode(*fields))
+            lk.send(lk.mav.param_value_encode(*fields), allow_nonfinite=True)
 
     def _name(self, raw_id, index: int) -> str | None:
         if index is not None and 0 <= index < len(self.params):

@@ -187,10 +187,31 @@ def global_int(v: "SimVehicle", x: float, y: float, z: float) -> tuple[int, int,
 
 
 # ---------------------------------------------------------------- builders
+#: POSCTL's orbit sub mode (px4_custom_mode.h PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT)
+POSCTL_SUB_ORBIT = 1
+
+
+def heartbeat_base_mode(mode: str, armed: bool) -> int:
+    """PX4's base_mode bits (``get_mavlink_navigation_mode``): CUSTOM_MODE_ENABLED always; the
+    position modes add MANUAL_INPUT | STABILIZE | GUIDED, the auto modes and OFFBOARD AUTO | STABILIZE |
+    GUIDED; SAFETY_ARMED when armed (HOLD: 29 disarmed, 157 armed, as the binary sends)."""
+    F = mavlink2
+    base = F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (F.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    if mode in ("POSCTL",):
+        base |= F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_GUIDED_ENABLED
+    elif mode in ("ALTCTL", "MANUAL", "STABILIZED"):
+        base |= F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | F.MAV_MODE_FLAG_STABILIZE_ENABLED
+    else:
+        base |= F.MAV_MODE_FLAG_AUTO_ENABLED | F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_GUIDED_ENABLED
+    return base
+
+
 def build_heartbeat(v: "SimVehicle", mav):
     ap = v.autopilot
     main, sub = px4_modes.mode_from_name(ap.mode)
-    base = px4_modes.BASE_MODE_CUSTOM | (px4_modes.BASE_MODE_ARMED if ap.armed else 0)
+    if ap.mode == "POSCTL" and getattr(ap, "_task", "") == "orbit":
+        sub = POSCTL_SUB_ORBIT
+    base = heartbeat_base_mode(ap.mode, ap.armed)
     status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
     return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
                                 px4_modes.encode_custom_mode(main, sub), status)

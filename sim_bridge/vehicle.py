@@ -497,6 +497,7 @@ class SimVehicle:
             else:
                 self.statustext(ev.severity, ev.text)
         self.mission_service.poll()
+        self.param_service.poll()
         self._announce_changes()
         if self._running:
             self._send_telemetry()
@@ -530,7 +531,8 @@ class SimVehicle:
     def _message_table(self) -> dict[str, tuple[bool, Callable[[Any, MavlinkLink], None]]]:
         """Incoming message type -> (must target us, handler)."""
         return {
-            "SET_POSITION_TARGET_LOCAL_NED": (True, lambda m, lk: self._setpoint(lambda: decode_position_target(m))),
+            "SET_POSITION_TARGET_LOCAL_NED": (True, lambda m, lk: self._setpoint(lambda: decode_position_target(
+                m, self.autopilot.yaw_rad(self.plant.state), self.plant.state.quad_position))),
             "SET_ATTITUDE_TARGET": (True, lambda m, lk: self._setpoint(lambda: decode_attitude_target(m))),
             "SET_ACTUATOR_CONTROL_TARGET": (
                 True, lambda m, lk: self._setpoint(lambda: decode_actuator_target(m, self.vehicle))),

@@ -63,8 +63,8 @@ def _tick_of_failsafe(ap, state, t_last, horizon_s):
 @pytest.mark.parametrize("loss_s", [None, 0.35, 2.5])
 def test_failsafe_fires_at_the_first_tick_after_com_of_loss_t(loss_s):
     """Default (1.0 s, PX4's value) and non-default timeouts: OFFBOARD at every tick with setpoint age
-    <= COM_OF_LOSS_T, HOLD (COM_OBL_RC_ACT default 5 here) at the first tick beyond it, with a STATUSTEXT
-    event and one failsafe counted."""
+    <= COM_OF_LOSS_T, POSCTL (COM_OBL_RC_ACT: PX4's default 0, Position) at the first tick beyond it, with
+    PX4's "Failsafe activated" and one failsafe counted."""
     ap, state, t_last = _offboard_autopilot(loss_s)
     timeout = ap.params["COM_OF_LOSS_T"]
     if loss_s is None:
@@ -74,8 +74,8 @@ def test_failsafe_fires_at_the_first_tick_after_com_of_loss_t(loss_s):
     age_at_switch = k * TICK_S
     # just below: the previous tick (age <= timeout) was still OFFBOARD; just above: switched within one tick
     assert timeout < age_at_switch <= timeout + TICK_S + 1e-9, (age_at_switch, timeout)
-    assert ap.mode == "HOLD" and ap.counters["failsafes"] == 1
-    assert any("offboard signal lost" in e.text for e in events)
+    assert ap.mode == "POSCTL" and ap.counters["failsafes"] == 1
+    assert any(e.text == "Failsafe activated" for e in events)
 
 
 def test_a_setpoint_just_before_the_timeout_keeps_offboard():

@@ -145,35 +145,37 @@ def test_set_message_interval_changes_the_rate():
     _run(main())
 
 
-def test_offboard_needs_a_stream_and_fails_safe_to_hold():
-    """PX4 offboard rules: refused without a >= 2 Hz stream; after COM_OF_LOSS_T without setpoints -> HOLD + STATUSTEXT."""
+def test_offboard_without_a_stream_is_accepted_and_fails_safe_like_px4():
+    """PX4 (measured on the binary): DO_SET_MODE OFFBOARD without a setpoint stream is ACCEPTED; armed in
+    the air, COM_OF_LOSS_T later the failsafe acts (COM_OBL_RC_ACT 0: POSCTL, "Failsafe activated"); a
+    stream that starts returns the vehicle to OFFBOARD; when it stops, COM_OF_LOSS_T after the last
+    setpoint POSCTL again, and it resumes OFFBOARD with the stream."""
     async def main():
         v, c = await _setup()
-        set_offboard = lambda: _cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0)  # noqa: E731
-        c.send(set_offboard())
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
         await v.advance(0.05)
-        assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_DENIED
-        # one stale setpoint is not a stream
-        c.send(_pos_sp(c, 0, 0, -10))
-        await v.advance(0.8)
-        c.send(set_offboard())
-        await v.advance(0.05)
-        assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_DENIED
-        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
-        c.send(set_offboard())
-        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.2)
         assert _of(_drain(c), "COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_ACCEPTED
         assert v.autopilot.mode == "OFFBOARD"
-        t_last = v.time_s
         loss = v.params["COM_OF_LOSS_T"]
-        ok = await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", loss + 0.5)
-        assert ok and v.autopilot.mode == "HOLD"
-        assert loss - 0.06 <= v.time_s - t_last <= loss + 0.06
+        assert await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", loss + 0.5)
+        assert v.autopilot.mode == "POSCTL"
         await v.advance(0.05)
         msgs = _drain(c)
-        assert any(b"offboard" in m.text.encode() if isinstance(m.text, str) else b"offboard" in m.text
-                   for m in _of(msgs, "STATUSTEXT"))
-        assert px4_modes.decode_custom_mode(_of(msgs, "HEARTBEAT")[-1].custom_mode) == (4, 3)
+        assert "Failsafe activated" in [m.text for m in _of(msgs, "STATUSTEXT")]
+        assert px4_modes.decode_custom_mode(_of(msgs, "HEARTBEAT")[-1].custom_mode) == (3, 0)
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.3)
+        assert v.autopilot.mode == "OFFBOARD"
+        t_last = v.time_s
+        ok = await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", loss + 0.5)
+        assert ok and v.autopilot.mode == "POSCTL"
+        assert loss - 0.06 <= v.time_s - t_last <= loss + 0.06
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.3)
+        assert v.autopilot.mode == "OFFBOARD"
+        # a mode the user chooses ends the return to OFFBOARD
+        await v.run_until(lambda s: s.autopilot.mode != "OFFBOARD", loss + 0.5)
+        c.send(_cmd(c, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0))
+        await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.3)
+        assert v.autopilot.mode == "HOLD"
         await v.stop(); c.close()
     _run(main())
 
@@ -183,7 +185,7 @@ def test_params_list_read_set_and_land_failsafe():
     async def main():
         v, c = await _setup()
         c.send(c.mav.param_request_list_encode(1, 1))
-        await v.advance(0.02)
+        await v.advance(1.0)                               # the list is paced (848 parameters)
         pv = _of(_drain(c), "PARAM_VALUE")
         names = [p.param_id for p in pv]
         assert "COM_OF_LOSS_T" in names and len(pv) == pv[0].param_count
@@ -279,8 +281,9 @@ def test_malformed_bytes_and_nonfinite_setpoints_never_reach_the_plant():
         await v.advance(0.5)
         stats = v.links[0].stats
         assert stats.bad_crc >= 1 and stats.parse_errors >= 1
-        assert v.counters["setpoints_rejected"] == 4
-        assert v.autopilot.setpoint is None
+        # PX4's receiver: a NaN in a used field is "not controlled" (the setpoint is taken and held as
+        # invalid, "stop and wait"), BODY_NED is flown; inf thrust and a NaN actuator control are refused
+        assert v.counters["setpoints_rejected"] == 2
         assert v.counters["handler_errors"] == 0
         assert v.state_is_finite()
         # the vehicle still works: a valid stream is accepted afterwards
@@ -766,7 +769,8 @@ def test_mission_items_with_nonfinite_or_out_of_range_fields_are_refused():
 
 
 def test_param_set_refusals_keep_the_value_and_say_why():
-    """PARAM_SET: unknown name (STATUSTEXT, no echo), wrong type, out of range (STATUSTEXT + unchanged echo)."""
+    """PARAM_SET: unknown name (STATUSTEXT, no echo), wrong type (STATUSTEXT + unchanged echo); out of the
+    documented range: stored and echoed as PX4 does (flown at the nearest bound)."""
     async def main():
         v, c = await _setup()
         before = v.params["MPC_LAND_SPEED"]
@@ -775,10 +779,11 @@ def test_param_set_refusals_keep_the_value_and_say_why():
         c.send(c.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", -5.0, mavlink2.MAV_PARAM_TYPE_REAL32))
         await v.advance(0.05)
         msgs = _drain(c)
-        assert [p.param_value for p in _of(msgs, "PARAM_VALUE")] == [pytest.approx(before)] * 2
+        assert [p.param_value for p in _of(msgs, "PARAM_VALUE")] == [pytest.approx(before), -5.0]
         texts = [m.text for m in _of(msgs, "STATUSTEXT")]
-        assert len(texts) == 3 and "NO_SUCH_PARAM" in texts[0]
-        assert v.params["MPC_LAND_SPEED"] == before
+        assert len(texts) == 2 and "NO_SUCH_PARAM" in texts[0]
+        assert v.params.stored("MPC_LAND_SPEED") == -5.0
+        assert v.params["MPC_LAND_SPEED"] == v.params.specs["MPC_LAND_SPEED"].minimum
         await v.stop(); c.close()
     _run(main())
 
@@ -864,17 +869,15 @@ def test_every_documented_setpoint_refusal():
             0, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust)
         act = lambda u, group=0: m.set_actuator_control_target_encode(0, group, 1, 1, u)  # noqa: E731
         refused = [
-            sp(x=inf), sp(x=2.0e4),                                   # non-finite / beyond 1e4 m
-            sp(mask=0b0000_1001_1111_1000 & ~0b0100_0000, ax=60.0),   # acceleration beyond 50 m/s^2
-            sp(mask=POS_ONLY & ~0b1000_0000_0000, yaw_rate=25.0),     # yaw rate beyond 20 rad/s
-            sp(frame=mavlink2.MAV_FRAME_BODY_NED),                    # frame other than LOCAL_NED
+            sp(frame=mavlink2.MAV_FRAME_GLOBAL_INT),                  # a frame PX4's receiver does not take
             sp(mask=POS_ONLY | 512),                                  # force setpoint
-            att(q=(2.0, 0, 0, 0)), att(thrust=1.5), att(thrust=nan),  # |q| != 1, thrust outside [0, 1]
+            att(q=(2.0, 0, 0, 0)), att(thrust=nan),                   # |q| != 1, thrust not finite
+            att(mask=0x83),                                           # attitude and roll/pitch rates ignored
             act([1.5, 0, 0, 0, 0, 0, 0, 0]), act([0.5] * 4 + [0] * 4, group=1),  # range, group
             act([0.5] * 4 + [0.5, 0, 0, 0]),                          # channels 4..7 not 0
         ]
-        why = ["x is not finite", "x = 20000.0 exceeds", "afx = 60.0 exceeds", "yaw_rate", "coordinate_frame",
-               "force", "norm", "thrust 1.5", "thrust nan", "[-1, 1]", "group_mlx", "controls[4..7]"]
+        why = ["coordinate_frame", "force", "norm", "thrust nan", "publishes no setpoint", "[-1, 1]", "group_mlx",
+               "controls[4..7]"]
         for k, (msg, reason) in enumerate(zip(refused, why), start=1):
             c.send(msg, allow_nonfinite=True)
             await v.advance(0.03)

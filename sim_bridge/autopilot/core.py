@@ -59,7 +59,9 @@ from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
 from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
-from sim_bridge.autopilot.setpoints import SEV_WARNING, Event, STREAM_PERIOD_S
+from sim_bridge.autopilot.setpoints import (
+    SEV_INFO, SEV_WARNING, STREAM_PERIOD_S, Event, PositionSetpoint, position_setpoint_valid,
+)
 from sim_bridge.autopilot.smoothing import PositionSmoother
 from sim_bridge.autopilot.supervision import Supervision
 from sim_bridge.autopilot.thesis import ThesisCascade
@@ -139,6 +141,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._target = np.zeros(3)
         self._task = "hold"                # hold | takeoff | land | mission | rtl | orbit
         self._orbit: Orbit | None = None
+        self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
         self._speed_override: float | None = None
         self._takeoff_target_z = 0.0
         self._liftoff_s = -math.inf
@@ -158,11 +161,16 @@ class EmulatedAutopilot(Navigation, Supervision):
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
         if self.landed:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
-        if self._task == "land":
+        if self._task == "land" or self._landing:           # AUTO.LAND, and the landings of missions and RTL
             return mavlink2.MAV_LANDED_STATE_LANDING
-        if self._task == "takeoff":
+        if self._task == "takeoff" or (self._task == "mission" and self.mission.taking_off):
             return mavlink2.MAV_LANDED_STATE_TAKEOFF
         return mavlink2.MAV_LANDED_STATE_IN_AIR
+
+    @staticmethod
+    def yaw_rad(state) -> float:
+        """The vehicle's heading [rad] (body-frame setpoints are rotated by it)."""
+        return float(quat_to_euler(state.quad_quaternion)[2])
 
     @property
     def mission_current_seq(self) -> int:
@@ -210,6 +218,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self.mode = mode
         self._task = task or {"TAKEOFF": "takeoff", "LAND": "land", "MISSION": "mission", "RTL": "rtl"}.get(mode, "hold")
         self.mode_entered_s = t_s
+        self._offboard_failsafe = None      # any mode change ends a pending return to OFFBOARD
         self.smoother.reset(r, state.quad_velocity)
         if self._task == "rtl":
             self.rtl.start(r, self.params)
@@ -243,10 +252,11 @@ class EmulatedAutopilot(Navigation, Supervision):
         """Switch mode if allowed; returns (MAV_RESULT, explanation)."""
         if mode not in SUPPORTED_MODES:
             return DENIED, f"mode {mode} not supported by this vehicle"
+        self._offboard_failsafe = None       # the user chose a mode: no return to OFFBOARD
         if mode == self.mode and mode not in ("MISSION", "TAKEOFF"):
             return ACCEPTED, ""
-        if mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
-            return DENIED, "Switching to Offboard is currently not possible: no offboard signal"
+        # OFFBOARD without a setpoint stream is ACCEPTED as by PX4: the offboard-loss failsafe then
+        # acts (armed) and the vehicle returns to OFFBOARD when the stream comes
         if mode == "TAKEOFF":
             return self.takeoff(math.nan, t_s, state)
         if mode == "MISSION":
@@ -281,12 +291,10 @@ class EmulatedAutopilot(Navigation, Supervision):
 
     def takeoff(self, altitude_above_home_m: float, t_s: float, state) -> tuple[int, str]:
         """MAV_CMD_NAV_TAKEOFF: climb to the altitude (NaN: MIS_TAKEOFF_ALT) at MPC_TKO_SPEED, then HOLD."""
-        if not self.armed:
-            return DENIED, "Takeoff denied: disarmed"
         alt = altitude_above_home_m if math.isfinite(altitude_above_home_m) else self.params["MIS_TAKEOFF_ALT"]
         if not 0.0 < alt < 1000.0:
             return DENIED, f"Takeoff denied: altitude {alt} m"
-        self._enter("TAKEOFF", t_s, state)
+        self._enter("TAKEOFF", t_s, state)       # disarmed: PX4 accepts and switches to AUTO.TAKEOFF
         self._takeoff_target_z = min(-alt, float(state.quad_position[2]))
         self._target = np.array([self._hold[0], self._hold[1], self._takeoff_target_z])
         return ACCEPTED, ""
@@ -375,11 +383,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         events: list = []
         dt = 1.0 / self.rate_hz if self._t_prev is None else max(t_s - self._t_prev, 0.0)
         self._t_prev = t_s
-        if self.mode == "OFFBOARD" and t_s - self.setpoint_time_s > self.params["COM_OF_LOSS_T"]:
-            action = OFFBOARD_LOSS_ACTIONS.get(int(self.params["COM_OBL_RC_ACT"]), "HOLD")
-            self.counters["failsafes"] += 1
-            self._enter(action, t_s, state)
-            events.append(Event(SEV_WARNING, f"Failsafe: offboard signal lost, switching to {action}"))
+        self._offboard_supervision(t_s, state, events)
         self._check_ground_impact(state, events)
         if self.armed and not self.landed:
             self._check_attitude_failure(t_s, state, events)
@@ -411,6 +415,43 @@ class EmulatedAutopilot(Navigation, Supervision):
         return rpm, events
 
     # ------------------------------------------------------------ internals
+    def _offboard_supervision(self, t_s: float, state, events: list) -> None:
+        """PX4's offboard-loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT 0-7) and its clearing.
+
+        Armed in OFFBOARD with the newest setpoint (or the mode switch, if later) older than
+        COM_OF_LOSS_T: the COM_OBL_RC_ACT action. The user's choice stays OFFBOARD, so when the stream
+        is back the vehicle returns to OFFBOARD, as PX4's failsafe state machine does.
+        """
+        if self._offboard_failsafe is not None:
+            if self.mode == self._offboard_failsafe and self.armed and self.offboard_stream_ok(t_s):
+                self.mode, self._task, self.mode_entered_s = "OFFBOARD", "hold", t_s
+                self._offboard_failsafe = None
+                events.append(Event(SEV_INFO, "Failsafe mode deactivated"))
+            return
+        if self.mode != "OFFBOARD" or not self.armed:
+            return
+        if t_s - max(self.setpoint_time_s, self.mode_entered_s) <= self.params["COM_OF_LOSS_T"]:
+            return
+        action = OFFBOARD_LOSS_ACTIONS.get(int(self.params["COM_OBL_RC_ACT"]), "POSCTL")
+        self.counters["failsafes"] += 1
+        events.append(Event(SEV_WARNING, "Failsafe activated"))
+        if action == "TERMINATE":
+            self._terminate(events, "Flight terminated: offboard signal lost")
+            return
+        if action == "DISARM":
+            self.armed = False
+            return
+        self._enter(action, t_s, state)
+        self._offboard_failsafe = action
+
+    def _offboard_or_hold(self, dt: float, state):
+        """OFFBOARD's setpoint, or PX4's "stop and wait" (zero velocity) without a valid one."""
+        sp = self.setpoint
+        if isinstance(sp, PositionSetpoint) and position_setpoint_valid(sp):
+            return self._offboard_setpoint(dt, state)
+        nan3 = np.full(3, np.nan)
+        return nan3, np.zeros(3), nan3, self._hold_yaw, 0.0
+
     def _drain_mission_events(self, events: list) -> None:
         if self.mission.events:
             events.extend(self.mission.events)
@@ -419,7 +460,7 @@ class EmulatedAutopilot(Navigation, Supervision):
     def _control(self, t_s: float, dt: float, state, events: list) -> np.ndarray:
         self._landing = False
         path = "position"
-        if self.mode == "OFFBOARD" and self.setpoint is not None:
+        if self.mode == "OFFBOARD" and self.setpoint is not None and self.offboard_stream_ok(t_s):
             path = self.setpoint.kind
         if path != self._path:
             self.thesis.reset()
@@ -449,7 +490,7 @@ class EmulatedAutopilot(Navigation, Supervision):
             return rpm
         else:
             if self.mode == "OFFBOARD":
-                pos, vel, acc, yaw, ys = self._offboard_setpoint(dt, state)
+                pos, vel, acc, yaw, ys = self._offboard_or_hold(dt, state)
             else:
                 pos, vel, acc, yaw, ys = self._auto_setpoint(t_s, dt, state, events)
             if self.cascade == "thesis":

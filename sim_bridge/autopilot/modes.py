@@ -22,6 +22,8 @@ Mission (AUTO.MISSION), as PX4 for a multicopter:
 * NAV_RETURN_TO_LAUNCH: continue in AUTO.RTL.
 * DO_CHANGE_SPEED: param2 > 0 sets the cruise speed (-1: back to MPC_XY_CRUISE).
 * Other DO_/camera/gimbal items take no time and do nothing here.
+* Every item is reported reached (MISSION_ITEM_REACHED) when completed, DO items
+  included, as PX4 does: MAVSDK's ``is_mission_finished`` counts them.
 * After the last item the vehicle holds (loiters) where it is.
 
 Return (AUTO.RTL): climb to RTL_RETURN_ALT above home (if lower), fly home,
@@ -124,6 +126,14 @@ class MissionRunner:
                 self._phase = "takeoff"
         return True
 
+    @property
+    def taking_off(self) -> bool:
+        """True while the mission climbs: its inserted takeoff or a NAV_TAKEOFF item."""
+        if self._phase == "takeoff":
+            return True
+        return (self._phase == "item" and self.current < len(self.items)
+                and int(self.items[self.current].command) == _M.MAV_CMD_NAV_TAKEOFF)
+
     def _reach(self) -> None:
         self.reached.append(self.current)
         self.events.append(MissionEvent("reached", self.current))
@@ -155,9 +165,11 @@ class MissionRunner:
             cmd = int(it.command)
             if cmd == _M.MAV_CMD_DO_CHANGE_SPEED:
                 self.speed_m_s = float(it.param2) if math.isfinite(it.param2) and it.param2 > 0 else None
+                self._reach()           # PX4 reports every item it completes, DO items included
                 self._advance()
                 continue
             if cmd not in NAV_COMMANDS:
+                self._reach()
                 self._advance()
                 continue
             if cmd == _M.MAV_CMD_NAV_RETURN_TO_LAUNCH:

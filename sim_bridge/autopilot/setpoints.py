@@ -28,8 +28,8 @@ AT_THRUST_BODY = 32
 AT_THROTTLE = 64
 AT_ATTITUDE = 128
 
-#: Largest |position| [m], |velocity| [m/s], |acceleration| [m/s^2] accepted in a setpoint.
-SETPOINT_LIMITS = (1.0e4, 50.0, 50.0)
+#: (kept for old callers) PX4 accepts setpoints of any size and limits them by MPC_*
+SETPOINT_LIMITS = (math.inf, math.inf, math.inf)
 #: Window over which the offboard stream rate is judged [s] and the 2 Hz period [s].
 STREAM_WINDOW_S = 1.0
 STREAM_PERIOD_S = 0.5
@@ -75,71 +75,83 @@ class ActuatorSetpoint:
     kind: str = "actuator"
 
 
-def _finite_or_ignored(values, ignored, limit, names):
+def _used(values, ignored) -> np.ndarray:
+    """PX4's ``trajectory_setpoint`` fields: the value where used, NaN where ignored; a non-finite used
+    value is NaN too ("not controlled", as PX4's PositionControl reads it)."""
     out = np.full(3, np.nan)
     for i in range(3):
-        if ignored[i]:
-            continue
         v = float(values[i])
-        if not math.isfinite(v):
-            raise SetpointRejected(f"{names[i]} is not finite")
-        if abs(v) > limit:
-            raise SetpointRejected(f"{names[i]} = {v} exceeds {limit}")
-        out[i] = v
+        if not ignored[i] and math.isfinite(v):
+            out[i] = v
     return out
 
 
-def decode_position_target(msg) -> PositionSetpoint:
-    """Validate and decode SET_POSITION_TARGET_LOCAL_NED.
+#: frames PX4's receiver takes for SET_POSITION_TARGET_LOCAL_NED
+POSITION_FRAMES = (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_OFFSET_NED,
+                   mavlink2.MAV_FRAME_BODY_NED, mavlink2.MAV_FRAME_BODY_OFFSET_NED)
 
-    Only MAV_FRAME_LOCAL_NED is accepted; force setpoints are refused; any used
-    (not ignored by ``type_mask``) field must be finite and within
-    :data:`SETPOINT_LIMITS`. NaN in ignored fields is allowed (MAVLink's "unset").
+
+def position_setpoint_valid(sp: "PositionSetpoint") -> bool:
+    """PX4's ``PositionControl::_inputValid``: every axis has a position, velocity or acceleration, and
+    x and y come in pairs (position, velocity and acceleration each). Invalid: "stop and wait"."""
+    p, v, a = (np.isfinite(x) for x in (sp.position, sp.velocity, sp.acceleration))
+    every_axis = bool(np.all(p | v | a))
+    return every_axis and p[0] == p[1] and v[0] == v[1] and a[0] == a[1]
+
+
+def decode_position_target(msg, yaw_rad: float = 0.0, position=(0.0, 0.0, 0.0)) -> PositionSetpoint:
+    """Decode SET_POSITION_TARGET_LOCAL_NED as PX4's ``mavlink_receiver`` does.
+
+    Frames: MAV_FRAME_LOCAL_NED; LOCAL_OFFSET_NED (position relative to the current one); BODY_NED and
+    BODY_OFFSET_NED (velocity and acceleration rotated by the current heading ``yaw_rad``, a position
+    relative to the current one in the heading-rotated frame: MAVSDK's ``set_velocity_body``). Fields
+    the type_mask ignores, and used fields that are not finite, are NaN ("not controlled"); large values
+    pass (the controllers limit them by MPC_*). Whether the result can be flown is
+    :func:`position_setpoint_valid` (PX4 holds, "stop and wait", when not).
 
     Raises
     ------
     SetpointRejected
+        Another frame, or force setpoints (type_mask bit 9; PX4 does not fly forces either).
     """
-    if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
-        raise SetpointRejected(f"coordinate_frame {msg.coordinate_frame} not supported (only MAV_FRAME_LOCAL_NED)")
+    frame = int(msg.coordinate_frame)
+    if frame not in POSITION_FRAMES:
+        raise SetpointRejected(f"coordinate_frame {frame} not supported")
     m = int(msg.type_mask)
     if m & PT_FORCE:
         raise SetpointRejected("force setpoints (type_mask bit 9) are not supported")
-    pos = _finite_or_ignored((msg.x, msg.y, msg.z), (m & PT_X, m & PT_Y, m & PT_Z),
-                             SETPOINT_LIMITS[0], ("x", "y", "z"))
-    vel = _finite_or_ignored((msg.vx, msg.vy, msg.vz), (m & PT_VX, m & PT_VY, m & PT_VZ),
-                             SETPOINT_LIMITS[1], ("vx", "vy", "vz"))
-    acc = _finite_or_ignored((msg.afx, msg.afy, msg.afz), (m & PT_AX, m & PT_AY, m & PT_AZ),
-                             SETPOINT_LIMITS[2], ("afx", "afy", "afz"))
-    if np.all(np.isnan(pos)) and np.all(np.isnan(vel)) and np.all(np.isnan(acc)):
-        raise SetpointRejected("type_mask ignores position, velocity and acceleration")
-    yaw = math.nan
-    if not m & PT_YAW:
-        if not math.isfinite(msg.yaw):
-            raise SetpointRejected("yaw is not finite")
-        yaw = float(msg.yaw)
-    yaw_rate = math.nan
-    if not m & PT_YAW_RATE:
-        if not math.isfinite(msg.yaw_rate) or abs(msg.yaw_rate) > 20.0:
-            raise SetpointRejected("yaw_rate is not finite or exceeds 20 rad/s")
-        yaw_rate = float(msg.yaw_rate)
+    pos = _used((msg.x, msg.y, msg.z), (m & PT_X, m & PT_Y, m & PT_Z))
+    vel = _used((msg.vx, msg.vy, msg.vz), (m & PT_VX, m & PT_VY, m & PT_VZ))
+    acc = _used((msg.afx, msg.afy, msg.afz), (m & PT_AX, m & PT_AY, m & PT_AZ))
+    if frame in (mavlink2.MAV_FRAME_BODY_NED, mavlink2.MAV_FRAME_BODY_OFFSET_NED):
+        c, s_ = math.cos(yaw_rad), math.sin(yaw_rad)
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        vel, acc, pos = rot @ vel, rot @ acc, rot @ pos
+    if frame != mavlink2.MAV_FRAME_LOCAL_NED:
+        pos = pos + np.asarray(position, dtype=float)
+    yaw = float(msg.yaw) if not m & PT_YAW and math.isfinite(msg.yaw) else math.nan
+    yaw_rate = float(msg.yaw_rate) if not m & PT_YAW_RATE and math.isfinite(msg.yaw_rate) else math.nan
     return PositionSetpoint(pos, vel, acc, yaw, yaw_rate)
 
 
 def decode_attitude_target(msg) -> AttitudeSetpoint:
-    """Validate and decode SET_ATTITUDE_TARGET (quaternion w-x-y-z body-to-NED, body rates, thrust 0..1).
+    """Decode SET_ATTITUDE_TARGET as PX4's receiver does (quaternion w-x-y-z body-to-NED, body rates, thrust).
+
+    Attitude used: attitude control (a used body yaw rate is the yaw feed-forward); attitude ignored
+    and all three body rates used: rate control; otherwise PX4 publishes nothing (e.g. type_mask 0x83)
+    and the message is ignored. Thrust: ``thrust`` (collective, 0..1) or, with the THRUST_BODY bit, the
+    collective ``-thrust_body[2]``; clipped to [0, 1] as PX4's allocation saturates.
 
     Raises
     ------
     SetpointRejected
-        Non-finite used fields, a quaternion far from unit norm, thrust outside
-        [0, 1], ignored thrust, or the thrust_body extension (unsupported).
+        Nothing to fly (attitude and rates ignored, or thrust ignored), a non-finite used field, or a
+        quaternion far from unit norm.
     """
     m = int(msg.type_mask)
-    if m & AT_THROTTLE:
+    if m & AT_THROTTLE and not m & AT_THRUST_BODY:
         raise SetpointRejected("thrust ignored (type_mask bit 6): nothing to fly with")
-    if m & AT_THRUST_BODY:
-        raise SetpointRejected("thrust_body setpoints (type_mask bit 5) are not supported")
+    rates_used = not m & (AT_ROLL_RATE | AT_PITCH_RATE | AT_YAW_RATE)
     q = None
     if not m & AT_ATTITUDE:
         qa = np.asarray(msg.q, dtype=float)
@@ -149,17 +161,25 @@ def decode_attitude_target(msg) -> AttitudeSetpoint:
         if not 0.9 < n < 1.1:
             raise SetpointRejected(f"quaternion norm {n:.3f} is not 1")
         q = qa / n
+    elif not rates_used:
+        raise SetpointRejected("attitude ignored and not all body rates given: PX4 publishes no setpoint")
     rates = np.zeros(3)
     for i, (bit, v) in enumerate(((AT_ROLL_RATE, msg.body_roll_rate), (AT_PITCH_RATE, msg.body_pitch_rate),
                                   (AT_YAW_RATE, msg.body_yaw_rate))):
         if not m & bit:
-            if not math.isfinite(v) or abs(v) > 20.0:
-                raise SetpointRejected("body rate is not finite or exceeds 20 rad/s")
+            if not math.isfinite(v):
+                raise SetpointRejected("body rate is not finite")
             rates[i] = float(v)
-    t = float(msg.thrust)
-    if not math.isfinite(t) or not 0.0 <= t <= 1.0:
-        raise SetpointRejected(f"thrust {t} outside [0, 1]")
-    return AttitudeSetpoint(q, rates, t)
+    if q is not None and m & (AT_ROLL_RATE | AT_PITCH_RATE):
+        rates[0:2] = 0.0
+    if m & AT_THRUST_BODY:
+        tb = list(getattr(msg, "thrust_body", (0.0, 0.0, 0.0)) or (0.0, 0.0, 0.0))
+        t = -float(tb[2]) if len(tb) == 3 else math.nan
+    else:
+        t = float(msg.thrust)
+    if not math.isfinite(t):
+        raise SetpointRejected(f"thrust {t} is not finite")
+    return AttitudeSetpoint(q, rates, min(max(t, 0.0), 1.0))
 
 
 def decode_actuator_target(msg, vehicle: VehicleParams) -> ActuatorSetpoint:
