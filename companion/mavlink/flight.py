@@ -188,6 +188,9 @@ class Flight:
         #: where heights are measured from ("home", "takeoff point", "EKF origin"; _set_height_reference)
         self.height_reference = "EKF origin"
         self._height_fixed = False
+        #: the stream keeper's record: measured rates [Hz] (last window) and re-requests, by message name
+        self.stream_rates_hz: dict[str, float] = {}
+        self.stream_rerequests: dict[str, int] = {}
         # control task state
         self._last_cmd = None
         self._sched_out = None
@@ -542,7 +545,8 @@ class Flight:
         """The control task, the link watchdog and the status line (reaped by :meth:`run`)."""
         control = asyncio.create_task(self._control_task(), name="control")
         control.add_done_callback(self._on_control_done)
-        self._background += [control, asyncio.create_task(self._watchdog(), name="link-watchdog")]
+        self._background += [control, asyncio.create_task(self._watchdog(), name="link-watchdog"),
+                             asyncio.create_task(self._stream_keeper(), name="stream-keeper")]
         if self.config.status:
             self._background.append(asyncio.create_task(self._status_task(), name="status"))
 
@@ -565,6 +569,38 @@ class Flight:
 
     def _flight_time(self) -> float:
         return -math.inf if self._t_flight0 is None else self.clock.now() - self._t_flight0
+
+    async def _stream_keeper(self, period_s: float = 2.0) -> None:
+        """Keep the streams the flight needs at the rates it asked for: every ``period_s`` (flight clock),
+        a stream the vehicle sends (it was seen) at less than half its accepted SET_MESSAGE_INTERVAL rate
+        is asked for again (counted in ``stream_rerequests``; a vehicle may restart its link or another
+        client may change the rate)."""
+        from companion.mavlink.dialect import message_name
+        vl = self.vlink
+        t0, n0 = self.clock.now(), dict(vl.msg_counts)
+        while True:
+            t1, w1 = self.clock.now(), time.monotonic()
+            while self.clock.now() - t1 < period_s and time.monotonic() - w1 < 2 * period_s:
+                await asyncio.sleep(0.05)
+            t, counts = self.clock.now(), dict(vl.msg_counts)
+            dt = t - t0
+            if dt <= 0:
+                continue
+            for mid, hz in vl.requested_rates_hz.items():
+                if mid not in counts:
+                    continue             # never sent (e.g. LANDING_TARGET by PX4): nothing to keep
+                rate = (counts[mid] - n0.get(mid, 0)) / dt
+                self.stream_rates_hz[message_name(mid)] = round(rate, 1)
+                if rate < 0.5 * hz:
+                    name = message_name(mid)
+                    self.stream_rerequests[name] = self.stream_rerequests.get(name, 0) + 1
+                    if self.stream_rerequests[name] == 1:
+                        self.log(f"{name} at {rate:.0f} Hz (asked {hz:g} Hz): asked again")
+                    try:
+                        await vl.set_message_interval(mid, hz, check=False, retries=1)
+                    except Exception as exc:        # counted; the next round asks again
+                        self.errors.record("stream_keeper", exc)
+            t0, n0 = t, counts
 
     async def _watchdog(self) -> None:
         from companion.mavlink.flight_safety import stall_reason
@@ -828,6 +864,7 @@ class Flight:
                 # PX4's EKF origin above the point heights are measured from [m] (NED z of that point)
                 "ekf_origin_height_above_home_m": self.vlink.frame_origin_z_m,
                 "autopilot_version": _version_text(self.vlink.telemetry.flight_sw_version),
+                "stream_rates_hz": dict(self.stream_rates_hz), "stream_rerequests": dict(self.stream_rerequests),
                 **(self.adaptive.metrics() if self.adaptive is not None else {}),
                 **self.errors.as_metrics()}
 

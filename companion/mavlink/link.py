@@ -211,6 +211,10 @@ class VehicleLink:
         self._last_heartbeat: dict[tuple[int, int], tuple[int, int, float]] = {}  # stream -> (seq, frames, monotonic)
         self.nonfinite_telemetry = 0
         self.rx_count = 0
+        #: frames received from the vehicle per message id (the stream keeper's rates)
+        self.msg_counts: dict[int, int] = {}
+        #: the rates asked for with SET_MESSAGE_INTERVAL and accepted, message id -> Hz
+        self.requested_rates_hz: dict[int, float] = {}
         self.statustexts: list[str] = []
         self._camera_listeners = []
         self.odometry_seen = False
@@ -422,6 +426,8 @@ class VehicleLink:
         """Account one frame of its (system, component) stream; returns that stream's tracker."""
         self._rx_times.append(now)
         self.rx_count += 1
+        mid = msg.get_msgId()
+        self.msg_counts[mid] = self.msg_counts.get(mid, 0) + 1
         # lost, reordered and duplicated counted apart (a late frame is not a loss)
         key = (msg.get_srcSystem(), msg.get_srcComponent())
         tracker = self._seqs.get(key)
@@ -624,6 +630,8 @@ class VehicleLink:
                 out[name] = await self.set_message_interval(mid, hz, check=False)
             except CommandError:
                 out[name] = -1
+            if out[name] == mavlink2.MAV_RESULT_ACCEPTED:
+                self.requested_rates_hz[mid] = float(hz)
         return out
 
     async def set_mode(self, name: str, timeout_s: float = 0.5, retries: int = 3) -> None:
