@@ -12,7 +12,12 @@ import sys
 from pathlib import Path
 
 HELP = "check a maneuver schedule before flight (feasibility and envelope) and plot the planned trajectory"
+#: the highest start hover ``--altitude`` takes [m]
+MAX_ALTITUDE_M = 10000.0
+
 DESCRIPTION = __doc__ + """
+A schedule whose last maneuver ends moving (a velocity or acceleration other than zero) is
+refused: the vehicle would be handed back at speed (companion.schedule.end_motion_problem).
 The envelope's PX4 limits (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, MPC_TILTMAX_AIR) are PX4's
 defaults here, unless given with --param NAME=VALUE (fly and hitl read them from the vehicle).
 A schedule's [limits] table may tighten any limit (docs/schedule.md).
@@ -69,12 +74,19 @@ def run(args: argparse.Namespace) -> int:
     from companion.exitcodes import ExitCode
     from companion.params import VehicleParams
     from companion.preflight import check_schedule
+    from companion.schedule import MAX_HOLD_S, end_motion_problem
 
     try:
         if not (math.isfinite(args.altitude) and math.isfinite(args.hold_s) and args.hold_s >= 0):
             raise ValueError("--altitude and --hold-s must be finite (--hold-s >= 0)")
+        if args.hold_s > MAX_HOLD_S or abs(args.altitude) > MAX_ALTITUDE_M:
+            raise ValueError(f"--hold-s at most {MAX_HOLD_S:g} s and --altitude within {MAX_ALTITUDE_M:g} m "
+                             f"(got {args.hold_s:g} s, {args.altitude:g} m)")
         vehicle = VehicleParams.from_toml(args.vehicle)
         schedule, envelope = prepare(args.schedule, vehicle, _params(args.param))
+        moving = end_motion_problem(schedule, shaped_stop=bool(getattr(args, "shaped_stop", False)))
+        if moving:
+            raise ValueError(moving)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             report = check_schedule(schedule, envelope, period_s=vehicle.swing_period_s, g=vehicle.gravity_m_s2,

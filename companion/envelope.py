@@ -15,11 +15,18 @@ One frozen :class:`Envelope` holds every limit, with where its value came from:
 | ``max_distance_from_start_m`` | 200 m | slungload |
 | ``max_tracking_error_m`` | 5 m | slungload (in flight only) |
 | ``max_swing_deg`` | 80 deg | slungload (in flight only) |
+| ``max_telemetry_age_s`` | 0.4 s | slungload (in flight only: older telemetry is a breach) |
 | ``on_breach`` | ``"HOLD"`` | slungload (``"LAND"`` possible) |
 
 The PX4 defaults are PX4's own (``src/modules/mc_pos_control/multicopter_position_control_limits_params.c``,
 ``src/modules/mc_rate_control/mc_rate_control_params.c``); ``fly`` and ``hitl`` replace them by the
-values read from the vehicle at connect (:meth:`Envelope.from_vehicle` ``px4_params``). The slungload
+values read from the vehicle at connect (:meth:`Envelope.from_vehicle` ``px4_params``), with two
+ceilings (issue 26): a value outside PX4's documented range (:data:`PX4_RANGES`, the ``@min``/``@max``
+of those files) is not taken (PX4's default is used and the origin says so), and no value is taken
+looser than slungload's hard limit for a vehicle carrying a slung payload (:data:`HARD_LIMITS`:
+60 deg of tilt, 20 m/s horizontal, 8 m/s climb, 4 m/s descent, 720 deg/s body rate). A vehicle
+reporting ``MPC_TILTMAX_AIR = 89`` thus flies with a 60 deg limit, one reporting 1e30 with the default.
+The slungload
 defaults were chosen with margin over thesis Simulations 1-6 (max swing 65.5 deg, max tilt 25 deg,
 max XY error 0.6 m in ``slungload sim``, docs/schedule.md).
 
@@ -57,6 +64,23 @@ PX4_DEFAULTS: dict[str, float] = {
 }
 #: PX4 parameter names the companion reads at connect.
 PX4_PARAMS = tuple(PX4_DEFAULTS)
+#: PX4's documented range (``@min``, ``@max``) of each parameter the envelope reads
+PX4_RANGES: dict[str, tuple[float, float]] = {
+    "MPC_XY_VEL_MAX": (0.0, 20.0),
+    "MPC_Z_VEL_MAX_UP": (0.5, 8.0),
+    "MPC_Z_VEL_MAX_DN": (0.5, 4.0),
+    "MPC_TILTMAX_AIR": (20.0, 89.0),
+    "MC_ROLLRATE_MAX": (0.0, 1800.0),
+    "MC_PITCHRATE_MAX": (0.0, 1800.0),
+}
+#: slungload's hard limits: no value read from a vehicle is taken looser than these
+HARD_LIMITS: dict[str, float] = {
+    "max_horizontal_speed_m_s": 20.0,
+    "max_climb_speed_m_s": 8.0,
+    "max_descent_speed_m_s": 4.0,
+    "max_tilt_deg": 60.0,
+    "max_body_rate_deg_s": 720.0,
+}
 
 #: Envelope field -> PX4 parameter it defaults to.
 _PX4_FIELD = {
@@ -74,6 +98,7 @@ DEFAULT_MIN_PAYLOAD_HEIGHT_M = 0.5
 DEFAULT_MAX_DISTANCE_FROM_START_M = 200.0
 DEFAULT_MAX_TRACKING_ERROR_M = 5.0
 DEFAULT_MAX_SWING_DEG = 80.0
+DEFAULT_MAX_TELEMETRY_AGE_S = 0.4
 
 
 @dataclass(frozen=True)
@@ -92,6 +117,7 @@ class Envelope:
     max_distance_from_start_m: float = DEFAULT_MAX_DISTANCE_FROM_START_M
     max_tracking_error_m: float = DEFAULT_MAX_TRACKING_ERROR_M
     max_swing_deg: float = DEFAULT_MAX_SWING_DEG
+    max_telemetry_age_s: float = DEFAULT_MAX_TELEMETRY_AGE_S
     #: not a limit: how far the hanging payload's centre is below the quadrotor's [m]
     payload_below_quad_m: float = 0.0
     on_breach: str = "HOLD"
@@ -127,18 +153,30 @@ class Envelope:
         given = dict(px4_params or {})
         origins = []
         vals: dict[str, float] = {}
+
+        def read(name: str) -> tuple[float, str]:
+            v = given.get(name)
+            lo, hi = PX4_RANGES[name]
+            if v is None:
+                return PX4_DEFAULTS[name], f"{name}, PX4 default"
+            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0 \
+                and lo <= v <= hi
+            if not ok:
+                return PX4_DEFAULTS[name], (f"{name}, PX4 default (the vehicle's {v!r} is outside PX4's "
+                                            f"range [{lo:g}, {hi:g}])")
+            return float(v), f"{name} from the vehicle"
+
+        def ceiling(fld: str, v: float, origin: str) -> None:
+            hard = HARD_LIMITS[fld]
+            if v > hard:
+                v, origin = hard, f"slungload hard limit (below {origin}: {v:g})"
+            vals[fld] = v
+            origins.append((fld, origin))
+
         for fld, name in _PX4_FIELD.items():
-            v = given.get(name)
-            ok = v is not None and not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and v > 0
-            vals[fld] = float(v) if ok else PX4_DEFAULTS[name]
-            origins.append((fld, f"{name} from the vehicle" if ok else f"{name}, PX4 default"))
-        rates = []
-        for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX"):
-            v = given.get(name)
-            ok = v is not None and isinstance(v, (int, float)) and math.isfinite(v) and v > 0
-            rates.append(float(v) if ok else PX4_DEFAULTS[name])
-        vals["max_body_rate_deg_s"] = min(rates)
-        origins.append(("max_body_rate_deg_s", "MC_ROLLRATE_MAX/MC_PITCHRATE_MAX"))
+            ceiling(fld, *read(name))
+        (roll, o_roll), (pitch, o_pitch) = read("MC_ROLLRATE_MAX"), read("MC_PITCHRATE_MAX")
+        ceiling("max_body_rate_deg_s", *((roll, o_roll) if roll <= pitch else (pitch, o_pitch)))
         m = vehicle.total_mass_kg
         vals["thrust_min_m_s2"] = 4.0 * vehicle.thrust_min_N / m
         vals["thrust_max_m_s2"] = 4.0 * vehicle.thrust_max_N / m
@@ -147,7 +185,7 @@ class Envelope:
         c = vehicle.cables[0]
         below = c.quad_attachment_m[2] + c.unstretched_length_m - c.payload_attachment_m[2]
         for fld in ("min_quad_height_m", "min_payload_height_m", "max_distance_from_start_m",
-                    "max_tracking_error_m", "max_swing_deg"):
+                    "max_tracking_error_m", "max_swing_deg", "max_telemetry_age_s"):
             origins.append((fld, "slungload default"))
         return cls(**vals, payload_below_quad_m=max(0.0, float(below)), origins=tuple(origins))
 
@@ -192,7 +230,8 @@ LIMIT_KEYS = tuple(f.name for f in dataclasses.fields(Envelope)
                    if f.name not in ("payload_below_quad_m", "on_breach", "origins"))
 #: units of each limit, for messages
 UNITS = {k: ("deg" if k.endswith("_deg") else "deg/s" if k.endswith("_deg_s") else "m/s^2"
-             if k.endswith("_m_s2") else "m/s" if k.endswith("_m_s") else "m") for k in LIMIT_KEYS}
+             if k.endswith("_m_s2") else "m/s" if k.endswith("_m_s") else "s" if k.endswith("_s")
+             else "m") for k in LIMIT_KEYS}
 
 
 def tilt_deg(acceleration, g: float) -> np.ndarray:
@@ -250,7 +289,10 @@ class EnvelopeMonitor:
         self.worst: dict[str, float] = {}
 
     def update(self, t_s: float, quad_position, quad_quaternion, reference_position,
-               swing_deg: float | None = None, payload_position=None) -> Breach | None:
+               swing_deg: float | None = None, payload_position=None,
+               telemetry_age_s: float | None = None) -> Breach | None:
+        """``telemetry_age_s``: how old the state telemetry is (the limit ``max_telemetry_age_s``):
+        a state that old cannot show a vehicle out of control, so it is a breach in itself."""
         e = self.envelope
         p = np.asarray(quad_position, dtype=float)
         r = np.asarray(reference_position, dtype=float)
@@ -264,6 +306,8 @@ class EnvelopeMonitor:
         else:
             h_pay = float(-p[2]) - e.payload_below_quad_m
         checks.append(("payload_height_m", h_pay, e.min_payload_height_m, "m", True))
+        if telemetry_age_s is not None and not math.isnan(telemetry_age_s):
+            checks.insert(0, ("telemetry_age_s", float(telemetry_age_s), e.max_telemetry_age_s, "s", False))
         breach = None
         for what, value, limit, unit, floor in checks:
             if not math.isfinite(value):
@@ -280,6 +324,7 @@ class EnvelopeMonitor:
         e = self.envelope
         limits = {"tracking_error_m": (e.max_tracking_error_m, False), "tilt_deg": (e.max_tilt_deg, False),
                   "swing_deg": (e.max_swing_deg, False), "quad_height_m": (e.min_quad_height_m, True),
+                  "telemetry_age_s": (e.max_telemetry_age_s, False),
                   "payload_height_m": (e.min_payload_height_m, True)}
         out = {}
         for what, (limit, floor) in limits.items():

@@ -20,14 +20,26 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
   axis (Tables 3.3/3.4: the reference is the held start position).
 * ``max_oscil_force_n``: maximum of ``|k^oscil f^oscil|`` (Fig. 3.10).
 * ``motor_saturation_fraction``: fraction of rows with a clipped motor command.
-* ``stable``: False if the run diverged (``diverged=True`` or non-finite
-  values), the quadrotor flipped (body z axis above the horizon), the motors
-  were saturated during the whole last second, or the swing never decays: in
-  the last ``SWING_WINDOW_S`` of the run it still exceeds
-  ``SWING_NOT_DECAYED_DEG`` and is at least ``SWING_DECAY_RATIO`` of its maximum
-  in the window before (thesis Table 3.3 calls Controller C on a 0.2 m cable,
-  whose swing stays near 69 deg, unstable; a decaying swing, e.g. Controller A
-  on a 2 m cable, falls to about 0.6 of its value every 2 s).
+* ``stable``: judged on every run from the whole history (docs/schedule.md "Stable"):
+
+  - False at any time: the run diverged (``diverged=True`` or non-finite values), stopped before
+    ``duration_s``, the quadrotor flipped (body z axis above the horizon), or the motors were
+    saturated during the whole last second;
+  - False at the end, over the part after the last maneuver (``maneuver_end_s``): with the judging
+    window ``W = min(SWING_WINDOW_S, span / 2)`` (``span``: the time after the last maneuver), the
+    swing in the last ``W`` is above ``SWING_END_LIMIT_DEG`` (large at the end, decaying or not),
+    or above ``SWING_NOT_DECAYED_DEG`` and at least ``SWING_DECAY_RATIO`` of its maximum in the
+    ``W`` before (not decaying: thesis Table 3.3 calls Controller C on a 0.2 m cable, whose swing
+    stays near 69 deg, unstable; Controller A on a 2 m cable falls to about 0.6 of its value every
+    2 s), or above ``SWING_GROWING_FLOOR_DEG`` and more than ``SWING_GROWTH_RATIO`` of its maximum
+    in the ``W`` before (growing);
+  - None (not judged) when ``span < MIN_JUDGE_S`` and nothing above made it False: a run too short
+    to judge is not a success (``companion.exitcodes.with_stability`` gives it exit 7). ``fly``
+    holds at least ``MIN_JUDGE_S`` after the last maneuver so that its runs can be judged.
+* ``handback_*`` (when the history has them): the state at the last row, when the vehicle is
+  handed back to PX4: ``handback_speed_m_s`` (horizontal and vertical speed of the quadrotor,
+  from ``quad_vx_m_s..quad_vz_m_s``), ``handback_tilt_deg`` (``quad_qw..quad_qz``, eq. (3.2)),
+  ``handback_swing_deg``.
 """
 from __future__ import annotations
 
@@ -36,23 +48,52 @@ from typing import Any, Mapping
 import numpy as np
 
 
-#: "a swing that never decays" (module docstring): window [s], threshold [deg], ratio
+#: the end-of-run swing rules (module docstring): window [s], bounds [deg], ratios, minimum span [s]
 SWING_WINDOW_S = 2.0
+SWING_END_LIMIT_DEG = 30.0
 SWING_NOT_DECAYED_DEG = 10.0
 SWING_DECAY_RATIO = 0.8
+SWING_GROWING_FLOOR_DEG = 5.0
+SWING_GROWTH_RATIO = 1.25
+MIN_JUDGE_S = 2.0
+#: slack on MIN_JUDGE_S for a history sampled at the control rate (last row at 3.99999 s of 4 s)
+_SPAN_SLACK_S = 0.05
+
+
+def swing_verdict(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0) -> tuple[bool | None, str]:
+    """The end-of-run swing rules of the module docstring: ``(True | False | None, why)``.
+
+    True: judged and fine; False: large, not decaying or growing at the end; None: fewer than
+    ``MIN_JUDGE_S`` after the last maneuver (not judged)."""
+    t = np.asarray(t, dtype=float)
+    swing = np.asarray(swing, dtype=float)
+    if len(t) < 2:
+        return None, "no history"
+    start = max(float(t[0]), float(maneuver_end_s))
+    span = float(t[-1]) - start
+    if span < MIN_JUDGE_S - _SPAN_SLACK_S:
+        return None, (f"{max(span, 0.0):.2f} s after the last maneuver, fewer than the {MIN_JUDGE_S:g} s "
+                      "needed to judge the swing")
+    w = min(SWING_WINDOW_S, span / 2.0)
+    last = swing[t >= t[-1] - w]
+    before = swing[(t >= t[-1] - 2.0 * w) & (t < t[-1] - w)]
+    last, before = last[np.isfinite(last)], before[np.isfinite(before)]
+    if not (last.size and before.size):
+        return None, "no finite swing samples at the end"
+    m_last, m_before = float(last.max()), float(before.max())
+    if m_last > SWING_END_LIMIT_DEG:
+        return False, f"swing {m_last:.3g} deg in the last {w:.2g} s > {SWING_END_LIMIT_DEG:g} deg"
+    if m_last > SWING_NOT_DECAYED_DEG and m_last >= SWING_DECAY_RATIO * m_before:
+        return False, (f"swing {m_last:.3g} deg in the last {w:.2g} s, not decaying ({m_before:.3g} deg "
+                       "before)")
+    if m_last > SWING_GROWING_FLOOR_DEG and m_last > SWING_GROWTH_RATIO * m_before:
+        return False, f"swing growing: {m_before:.3g} -> {m_last:.3g} deg over the last {2 * w:.2g} s"
+    return True, f"swing {m_last:.3g} deg at the end ({m_before:.3g} deg before)"
 
 
 def _swing_not_decaying(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0) -> bool:
-    """True when the swing after the maneuvers is still large and not decaying (both windows after
-    ``maneuver_end_s``: a run that ends mid-maneuver is not judged by this test)."""
-    if len(t) < 2 or t[-1] - max(t[0], maneuver_end_s) < 2.0 * SWING_WINDOW_S:
-        return False
-    last = swing[t >= t[-1] - SWING_WINDOW_S]
-    before = swing[(t >= t[-1] - 2.0 * SWING_WINDOW_S) & (t < t[-1] - SWING_WINDOW_S)]
-    if not (last.size and before.size):
-        return False
-    m_last, m_before = float(np.nanmax(last)), float(np.nanmax(before))
-    return m_last > SWING_NOT_DECAYED_DEG and m_last >= SWING_DECAY_RATIO * m_before
+    """True when :func:`swing_verdict` finds the end of the run large, not decaying or growing."""
+    return swing_verdict(t, swing, maneuver_end_s)[0] is False
 
 
 def _time_to_damp(t: np.ndarray, angle: np.ndarray, threshold: float):
@@ -75,7 +116,8 @@ def _rms(x: np.ndarray, mask=None) -> float | None:
 
 def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scenario: str,
                     maneuver_end_s: float = 0.0, duration_s: float | None = None,
-                    wall_time_s: float | None = None, diverged: bool = False) -> dict[str, Any]:
+                    wall_time_s: float | None = None, diverged: bool = False,
+                    details: bool = False) -> dict[str, Any]:
     """Metrics of one run (module docstring for the definitions).
 
     Parameters
@@ -91,13 +133,17 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
         Wall-clock time the run took [s].
     diverged : bool
         The simulation stopped because the plant diverged.
+    details : bool
+        Add ``stable_reason`` (why ``stable`` is what it is) and the ``handback_*`` keys (the
+        keys of ``slungload sim``'s metrics.json stay as they are without it).
 
     Returns
     -------
     dict with keys controller, scenario, max_swing_deg, residual_swing_deg,
     time_to_damp_3deg_s, time_to_damp_1deg_s, max_xy_error_m, rms_xy_error_m,
     max_quad_displacement_m, max_oscil_force_n, motor_saturation_fraction,
-    stable, sim_time_s, wall_time_s (None where undefined).
+    stable (True, False or None: not judged), with ``details`` stable_reason and handback_*,
+    sim_time_s, wall_time_s (None where undefined).
     """
     t = np.asarray(history["t_s"], dtype=float)
     n = len(t)
@@ -124,20 +170,31 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
     sat = np.asarray(history["saturated"], dtype=float) if "saturated" in history else np.zeros(n)
     finite = bool(n) and all(np.all(np.isfinite(np.asarray(history[k], dtype=float)))
                              for k in ("swing_angle_deg", "quad_x_m", "quad_y_m"))
-    stable = finite and not diverged
+    stable: bool | None = finite and not diverged
+    why = "" if stable else ("diverged" if diverged else "non-finite values")
     if duration_s is not None and n and t[-1] < duration_s - 1e-6:
-        stable = False
+        stable, why = False, f"stopped at {t[-1]:.3g} s of {duration_s:.3g} s"
+    tilt = None
     if all(k in history for k in ("quad_qw", "quad_qx", "quad_qy", "quad_qz")) and n:
-        qx_, qy_ = np.asarray(history["quad_qx"]), np.asarray(history["quad_qy"])
+        qx_, qy_ = np.asarray(history["quad_qx"], dtype=float), np.asarray(history["quad_qy"], dtype=float)
         r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
+        tilt = np.degrees(np.arccos(np.clip(r33, -1.0, 1.0)))
         if np.any(~(r33 > 0.0)):
-            stable = False
-    if finite and _swing_not_decaying(t, swing, maneuver_end_s or 0.0):
-        stable = False
+            stable, why = False, "flipped (body z axis above the horizon)"
     if n:
         last_s = t >= t[-1] - 1.0
         if t[-1] >= 1.0 and np.all(sat[last_s] > 0.5):
-            stable = False
+            stable, why = False, "motors saturated for the whole last second"
+    if stable:
+        stable, why = swing_verdict(t, swing, maneuver_end_s or 0.0) if n else (None, "no history")
+    handback: dict[str, Any] = {}
+    if n:
+        if all(f"quad_v{a}_m_s" in history for a in "xyz"):
+            v = np.array([float(np.asarray(history[f"quad_v{a}_m_s"], dtype=float)[-1]) for a in "xyz"])
+            handback["handback_speed_m_s"] = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else None
+        if tilt is not None:
+            handback["handback_tilt_deg"] = float(tilt[-1]) if np.isfinite(tilt[-1]) else None
+        handback["handback_swing_deg"] = float(swing[-1]) if np.isfinite(swing[-1]) else None
     return {
         "controller": controller,
         "scenario": scenario,
@@ -150,7 +207,8 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
         "max_quad_displacement_m": fmax(np.abs(qx - rx)),
         "max_oscil_force_n": max_fo,
         "motor_saturation_fraction": float(np.mean(sat > 0.5)) if n else None,
-        "stable": bool(stable),
+        "stable": None if stable is None else bool(stable),
+        **({"stable_reason": why, **handback} if details else {}),
         "sim_time_s": round(float(t[-1]), 6) if n else 0.0,
         "wall_time_s": None if wall_time_s is None else float(wall_time_s),
     }

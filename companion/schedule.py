@@ -83,6 +83,15 @@ _MANEUVER_KEYS = {"start_s", "duration_s", "position_m", "velocity_m_s", "accele
 
 Vec3 = tuple[float, float, float]
 
+#: the longest schedule [s]: no start time, duration or maneuver end beyond it, checked on load
+#: (before anything is planned: the pre-flight check samples the whole schedule every 10 ms)
+MAX_SCHEDULE_TIME_S = 3600.0
+#: the longest hold after the last maneuver that ``check`` and ``fly`` accept [s]
+MAX_HOLD_S = 3600.0
+#: below these the last maneuver ends at rest (m/s, m/s^2): see :func:`end_motion_problem`
+AT_REST_SPEED_M_S = 1e-6
+AT_REST_ACCELERATION_M_S2 = 1e-6
+
 
 def example_schedule_path() -> Path:
     """Path of the shipped example schedule (``companion/data/example_schedule.toml``)."""
@@ -289,8 +298,11 @@ class Schedule:
             for key in ("start_s", "duration_s", "position_m"):
                 if key not in m:
                     fail(where, f"{key}: missing")
-            start = number(where, "start_s", m["start_s"], low=0.0)
-            duration = number(where, "duration_s", m["duration_s"], low=0.0, low_open=True)
+            start = number(where, "start_s", m["start_s"], low=0.0, high=MAX_SCHEDULE_TIME_S)
+            duration = number(where, "duration_s", m["duration_s"], low=0.0, low_open=True,
+                              high=MAX_SCHEDULE_TIME_S)
+            if start + duration > MAX_SCHEDULE_TIME_S:
+                fail(where, f"ends at {start + duration:g} s, after the longest schedule ({MAX_SCHEDULE_TIME_S:g} s)")
             if start <= prev_start:
                 fail(where, f"start_s: start times must increase; {start!r} does not follow "
                             f"maneuver {i - 1}'s {prev_start!r}")
@@ -304,6 +316,30 @@ class Schedule:
             ))
         limits = _parse_limits(data.get("limits", {}), fail, number)
         return cls(spec, tuple(maneuvers), name, description, source, limits)
+
+
+def end_motion_problem(schedule: Schedule, *, shaped_stop: bool = False) -> str | None:
+    """Why ``schedule`` would hand the vehicle back moving, or None when it ends at rest.
+
+    The last maneuver's end velocity and acceleration must be zero (within
+    :data:`AT_REST_SPEED_M_S`, :data:`AT_REST_ACCELERATION_M_S2`): past its end the reference
+    keeps flying at that velocity and acceleration (eq. (2.30)), and at hand-back PX4's HOLD
+    brakes as hard as its limits allow (issue 26: handed back at 8 m/s, 52 deg of tilt and a
+    92 deg swing within 6 s). ``check``, ``fly`` and ``hitl SCHEDULE.toml`` refuse such a schedule.
+
+    ``shaped_stop``: the seam for a shaped stop (issue 27): a caller that brings the vehicle to
+    rest itself after the last maneuver passes True, and the schedule may end moving.
+    """
+    if shaped_stop:
+        return None
+    last = schedule.maneuvers[-1]
+    v = float(np.linalg.norm(last.velocity_m_s))
+    a = float(np.linalg.norm(last.acceleration_m_s2))
+    if v <= AT_REST_SPEED_M_S and a <= AT_REST_ACCELERATION_M_S2:
+        return None
+    return (f"{schedule.source}: maneuver {len(schedule.maneuvers)} (the last) ends moving ({v:.3g} m/s, "
+            f"{a:.3g} m/s^2): the vehicle would be handed back at speed; end the schedule with a maneuver "
+            "to velocity_m_s = acceleration_m_s2 = [0, 0, 0]")
 
 
 def _parse_limits(raw, fail, number) -> tuple[tuple[str, Any], ...]:

@@ -109,3 +109,64 @@ def test_check_command(tmp_path, capsys):
     assert main(["check", str(loose), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert f"{loose}: [limits] max_tilt_deg: 60 is looser than 45" in err and "Traceback" not in err
+
+
+MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 4.0\nposition_m = [4.0, 0.0, 0.0]\n'
+              'velocity_m_s = [2.0, 0.0, 0.0]\nacceleration_m_s2 = [3.0, 0.0, 0.0]\n')
+
+
+def test_schedule_ending_moving_is_refused(tmp_path, capsys):
+    """Issue 26 item 3: a schedule whose last maneuver ends at 2 m/s and 3 m/s^2 passed `check` (and fly/hitl
+    handed the vehicle back at 8 m/s). It is refused with one line naming the file and the last maneuver;
+    hitl flies nothing (exit 2)."""
+    import json
+    f = tmp_path / "moving.toml"
+    f.write_text(MOVING_END)
+    assert main(["check", str(f), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if str(f) in line]
+    assert len(lines) == 1 and "ends moving" in lines[0] and "maneuver 1 (the last)" in lines[0], err
+    rc = main(["hitl", str(f), "--out", str(tmp_path / "o"), "--quiet", "--no-plots", "--no-compare"])
+    err = capsys.readouterr().err
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert rc == 2 and m["exit_code"] == 2 and "ends moving" in m["exit_reason"], (rc, err)
+    assert not m.get("sim_time_s")           # nothing flown
+    # ending at rest after a maneuver at speed passes
+    f.write_text(MOVING_END + '[[maneuver]]\nstart_s = 5.0\nduration_s = 6.0\nposition_m = [14.0, 0.0, 0.0]\n')
+    assert main(["check", str(f), "--no-plots"]) == 0, capsys.readouterr()
+
+
+def test_shaped_stop_seam_lets_a_moving_end_through():
+    """The seam for issue 27's shaped stop: a caller that brings the vehicle to rest itself passes
+    shaped_stop=True and the moving end is not a problem."""
+    from companion.schedule import end_motion_problem
+    s = Schedule.from_dict({"shaper": {"kind": "zv"}, "maneuver": [
+        {"start_s": 0.5, "duration_s": 4.0, "position_m": [4.0, 0, 0], "velocity_m_s": [2.0, 0, 0]}]},
+        source="s.toml")
+    assert "ends moving" in end_motion_problem(s)
+    assert end_motion_problem(s, shaped_stop=True) is None
+
+
+@pytest.mark.parametrize("maneuver, what", [
+    ("start_s = 1e9\nduration_s = 4.0", "start_s: must be <= 3600"),
+    ("start_s = 0.5\nduration_s = 1e7", "duration_s: must be <= 3600"),
+    ("start_s = 0.5\nduration_s = 1e5", "duration_s: must be <= 3600"),
+    ("start_s = 3000.0\nduration_s = 3000.0", "after the longest schedule"),
+])
+def test_absurd_times_are_refused_before_planning(tmp_path, capsys, maneuver, what):
+    """Issue 26: start_s = 1e9 or duration_s of 1e5-1e7 made check and fly's pre-flight check die with
+    ArrayMemoryError (check on 1e7 was killed by the OOM killer; fly left metrics.json with exit_code null).
+    They are refused on load, one line naming the file, exit 2, in check and fly."""
+    import json
+    f = tmp_path / "long.toml"
+    f.write_text(f'[shaper]\nkind = "zv"\n[[maneuver]]\n{maneuver}\nposition_m = [2.0, 0.0, 0.0]\n')
+    for argv in (["check", str(f), "--no-plots"],
+                 ["fly", str(f), "--connect", "udpin://127.0.0.1:0", "--log", str(tmp_path / "log")]):
+        rc = main(argv)
+        err = capsys.readouterr().err
+        lines = [line for line in err.splitlines() if str(f) in line]
+        assert rc == 2 and len(lines) == 1 and what in lines[0] and "Traceback" not in err, (argv, err)
+    mj = tmp_path / "log" / "metrics.json"
+    assert not mj.exists() or json.loads(mj.read_text())["exit_code"] == 2
+    assert main(["check", str(example_schedule_path()), "--no-plots", "--hold-s", "1e9"]) == 2
+    assert "--hold-s at most" in capsys.readouterr().err

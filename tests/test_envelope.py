@@ -64,3 +64,35 @@ def test_monitor_breach_message_and_margins():
     assert m["envelope_margin_tracking_error_m"] == pytest.approx(4.5)
     assert m["envelope_margin_swing_deg"] == pytest.approx(80.0 - 148.0)
     assert np.isfinite(m["envelope_margin_payload_height_m"])
+
+
+def test_vehicle_values_have_ceilings():
+    """Issue 26 item 4: `serve --param MPC_TILTMAX_AIR=89` made fly accept 88 deg of tilt, and a vehicle
+    reporting 1e30 removed a limit. A value inside PX4's range is taken up to slungload's hard limit; one
+    outside it is not taken (PX4's default, the origin says why)."""
+    from companion.envelope import HARD_LIMITS, PX4_RANGES
+    e = Envelope.from_vehicle(V, {"MPC_TILTMAX_AIR": 89.0, "MPC_XY_VEL_MAX": 1e30, "MC_ROLLRATE_MAX": 1800.0,
+                                  "MC_PITCHRATE_MAX": 1000.0, "MPC_Z_VEL_MAX_UP": 8.0, "MPC_Z_VEL_MAX_DN": 0.1})
+    assert e.max_tilt_deg == HARD_LIMITS["max_tilt_deg"] == 60.0
+    assert "hard limit" in e.origin("max_tilt_deg") and "89" in e.origin("max_tilt_deg")
+    assert e.max_horizontal_speed_m_s == PX4_DEFAULTS["MPC_XY_VEL_MAX"]
+    assert "outside PX4's range" in e.origin("max_horizontal_speed_m_s")
+    assert e.max_body_rate_deg_s == HARD_LIMITS["max_body_rate_deg_s"]
+    assert e.max_climb_speed_m_s == 8.0 and e.max_descent_speed_m_s == PX4_DEFAULTS["MPC_Z_VEL_MAX_DN"]
+    assert PX4_RANGES["MPC_TILTMAX_AIR"] == (20.0, 89.0)
+    # the tilt monitor now breaches at 60 deg, not 89
+    q = [np.cos(np.radians(65.0) / 2), np.sin(np.radians(65.0) / 2), 0.0, 0.0]
+    b = EnvelopeMonitor(e).update(1.0, [0, 0, -10], q, [0, 0, -10])
+    assert b is not None and b.what == "tilt_deg"
+
+
+def test_stale_telemetry_is_a_breach():
+    """Issue 26 item 4: telemetry older than max_telemetry_age_s during a flight is a breach in itself (the
+    vehicle may be flipping while its last state still looks fine)."""
+    e = Envelope.from_vehicle(V)
+    mon = EnvelopeMonitor(e)
+    level = [1.0, 0.0, 0.0, 0.0]
+    assert mon.update(1.0, [0, 0, -10], level, [0, 0, -10], telemetry_age_s=0.05) is None
+    b = mon.update(1.1, [0, 0, -10], level, [0, 0, -10], telemetry_age_s=e.max_telemetry_age_s + 0.05)
+    assert b is not None and b.what == "telemetry_age_s" and b.unit == "s"
+    assert "telemetry_age_s" in b.message and mon.margins()["envelope_margin_telemetry_age_s"] < 0

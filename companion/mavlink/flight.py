@@ -383,7 +383,9 @@ class Flight:
         if not vl.telemetry.armed:
             raise FlightAbort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
         self._event("OFFBOARD" + (", armed" if vl.telemetry.armed else ""))
-        self._end_s = cfg.duration_s if cfg.duration_s is not None else self._schedule_end_s() + cfg.hold_s
+        from companion.metrics import MIN_JUDGE_S   # hold long enough for the run to be judged (issue 26)
+        self._end_s = cfg.duration_s if cfg.duration_s is not None else \
+            self._schedule_end_s() + max(cfg.hold_s, MIN_JUDGE_S)
         # the control task starts the schedule on its first tick with telemetry newer than the
         # OFFBOARD confirmation (the state the vehicle is in once it obeys us)
         self._start_after_t = vl.telemetry.t_s

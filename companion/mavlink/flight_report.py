@@ -29,7 +29,7 @@ _CONTROLLER_LABELS = ("A", "B", "C", "D", "E")
 #: the history columns the metrics read (``compute_metrics`` and the flight's own keys)
 METRIC_COLUMNS = ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m", "ref_x_m", "ref_y_m", "xy_error_m",
                   "f_oscil_0_N", "f_oscil_1_N", "f_oscil_2_N", "saturated", "quad_qw", "quad_qx", "quad_qy",
-                  "quad_qz", "swing_angle_est_deg", "camera_ok")
+                  "quad_qz", "swing_angle_est_deg", "camera_ok", "quad_vx_m_s", "quad_vy_m_s", "quad_vz_m_s")
 #: rows a figure is drawn from at most (a longer history is decimated)
 PLOT_MAX_ROWS = 20000
 
@@ -47,7 +47,7 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     if hist and len(hist.get("t_s", ())) > 1:
         m.update(compute_metrics(hist, controller=controller, scenario=scenario,
                                  maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s,
-                                 wall_time_s=result.wall_time_s))
+                                 wall_time_s=result.wall_time_s, details=True))
         m["max_swing_est_deg"] = float(np.nanmax(hist["swing_angle_est_deg"]))
         m["camera_fallback_fraction"] = float(1.0 - np.mean(hist["camera_ok"]))
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
@@ -64,7 +64,8 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
         result.exit_code = code
         result.reason = (f"flown to the end, but the run is not stable (companion.metrics): max swing "
                          f"{_num(m.get('max_swing_deg'))} deg, residual {_num(m.get('residual_swing_deg'))} deg, "
-                         f"max XY error {_num(m.get('max_xy_error_m'))} m")
+                         f"max XY error {_num(m.get('max_xy_error_m'))} m"
+                         + (f"; {m['stable_reason']}" if m.get("stable_reason") else ""))
     m["exit_code"] = result.exit_code
     m["exit_name"] = ExitCode(result.exit_code).name if result.exit_code in set(ExitCode) else None
     m["exit_reason"] = result.reason

@@ -22,7 +22,7 @@ import numpy as np
 from companion.exitcodes import ExitCode
 
 
-async def preflight(vlink, schedule, config, start_position, log) -> tuple[Any, Any, dict]:
+async def preflight(vlink, schedule, config, start_position, log, *, force: bool = False) -> tuple[Any, Any, dict]:
     """Envelope and pre-flight report for ``schedule`` flown from ``start_position``.
 
     Returns ``(envelope, report, px4_params)``; ``report`` is None without a schedule.
@@ -39,6 +39,16 @@ async def preflight(vlink, schedule, config, start_position, log) -> tuple[Any, 
     if schedule is None:
         return envelope, None, px4
     envelope = envelope.tightened(schedule.limits_dict, schedule.source)
+    from companion.schedule import MAX_HOLD_S, end_motion_problem
+    if config.duration_s is None and not config.hold_s <= MAX_HOLD_S:
+        raise ValueError(f"--hold-s: at most {MAX_HOLD_S:g} s, got {config.hold_s:g}")
+    if config.duration_s is not None and not config.duration_s <= schedule.end_time_s + MAX_HOLD_S:
+        raise ValueError(f"duration {config.duration_s:g} s: at most {MAX_HOLD_S:g} s after the last maneuver")
+    # a schedule flown from hover is handed back at its end: it must end at rest (a thesis scenario,
+    # started at its own velocity and ended at its fixed duration, is the thesis's run and is judged)
+    moving = end_motion_problem(schedule, shaped_stop=bool(getattr(config, "shaped_stop", False)))
+    if config.check_start_velocity_m_s is not None:
+        moving = None
     log(f"limits: horizontal {envelope.max_horizontal_speed_m_s:g} m/s, climb {envelope.max_climb_speed_m_s:g} "
         f"m/s, descent {envelope.max_descent_speed_m_s:g} m/s, tilt {envelope.max_tilt_deg:g} deg"
         + (f" (PX4 defaults for {', '.join(missing)}: not reported by the vehicle)" if missing else ""))
@@ -47,6 +57,11 @@ async def preflight(vlink, schedule, config, start_position, log) -> tuple[Any, 
     report = check_schedule(schedule, envelope, period_s=period, g=vehicle.gravity_m_s2,
                             start_position=start_position,
                             start_velocity=config.check_start_velocity_m_s or (0.0, 0.0, 0.0), end_s=end_s)
+    if moving:
+        if force or not report.ok:      # --force flies it; a failing check is refused with its own lines
+            log(("WARNING (--force): " if force else "") + moving)
+        else:
+            raise ValueError(moving + "; nothing flown (--force flies it anyway)")
     return envelope, report, px4
 
 
@@ -77,7 +92,7 @@ class FlightGuard:
 
         try:
             self.envelope, self.report, self.px4_params = await preflight(
-                flight.vlink, flight.schedule, flight.config, tel.position.copy(), flight.log)
+                flight.vlink, flight.schedule, flight.config, tel.position.copy(), flight.log, force=self.force)
         except ValueError as exc:              # a [limits] value looser than the vehicle's, ...
             raise FlightAbort(int(ExitCode.BAD_INPUT), str(exc)) from None
         self.monitor = EnvelopeMonitor(self.envelope)
@@ -141,7 +156,8 @@ class FlightGuard:
                               f"vehicle left OFFBOARD for {tel.mode}: {said}; companion stopped")
 
     def envelope_monitor(self, flight, tel, t_flight: float) -> None:
-        """Tracking error, swing, tilt, quadrotor and payload floors (exit 6; HOLD, or LAND if configured)."""
+        """Tracking error, swing, tilt, quadrotor and payload floors, telemetry age (wall clock since the last
+        state message, ``max_telemetry_age_s``) (exit 6; HOLD, or LAND if configured)."""
         from companion.mavlink.flight_config import FlightAbort
 
         r = flight.last_row                    # the previous tick's estimate and reference (10 ms old)
@@ -152,7 +168,8 @@ class FlightGuard:
         ref = np.array([r.get("ref_x_m"), r.get("ref_y_m"), r.get("ref_z_m")], float)
         b = self.monitor.update(t_flight, tel.position, tel.quaternion, ref,
                                 swing_deg=r.get("swing_angle_est_deg") if cam else None,
-                                payload_position=pay if cam else None)
+                                payload_position=pay if cam else None,
+                                telemetry_age_s=flight.vlink.silence_s())
         if b is not None:
             self.breach = b
             if self.envelope.on_breach == "LAND":
@@ -214,7 +231,9 @@ def summary_lines(m: dict[str, Any]) -> list[str]:
         f"summary: exit {code} ({name}): {m.get('exit_reason')}",
         f"  XY error max {f('max_xy_error_m', unit=' m')}, RMS {f('rms_xy_error_m', unit=' m')}; "
         f"swing max {f('max_swing_deg', unit=' deg')}, residual {f('residual_swing_deg', unit=' deg')}; "
-        f"stable {m.get('stable')}",
+        f"stable {m.get('stable')}" + (f" ({m['stable_reason']})" if m.get("stable_reason") else ""),
+        f"  hand-back: speed {f('handback_speed_m_s', unit=' m/s')}, tilt {f('handback_tilt_deg', unit=' deg')}, "
+        f"swing {f('handback_swing_deg', unit=' deg')}",
         f"  link loss {f('link_loss_fraction', '{:.1%}')}; replans {m.get('replans', 0)}; "
         f"final mode {m.get('final_mode')}",
         f"  envelope margins (limit - worst): {margins or '--'}",
