@@ -163,12 +163,17 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    tlog_clock = None
+    if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
+        from companion.flightlog import utc_plus_vehicle_time
+        tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
+        link.set_tlog_clock(tlog_clock)
     payload_link = None
     if args.payload_link:
         try:
             payload_link = await open_link(args.payload_link, source_system=COMPANION_SYSTEM_ID,
                                            source_component=COMPANION_COMPONENT_ID,
-                                           tlog_path=log_dir / "payload.tlog", queue_size=0)
+                                           tlog_path=log_dir / "payload.tlog", queue_size=0, tlog_clock=tlog_clock)
         except (ValueError, OSError) as exc:
             link.close()
             print(f"slungload fly: cannot open --payload-link {args.payload_link}: {exc}", file=sys.stderr)
@@ -180,12 +185,6 @@ async def _main(args: argparse.Namespace) -> int:
         print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
               file=sys.stderr, flush=True)
     clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
-    if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
-        from companion.flightlog import utc_plus_vehicle_time
-        tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
-        for lk in (link, payload_link):
-            if lk is not None:
-                lk.set_tlog_clock(tlog_clock)
     cam_video = None
     if frames is not None:
         # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
