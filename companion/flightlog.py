@@ -24,7 +24,7 @@ import time
 from collections.abc import Mapping as _MappingABC
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -49,6 +49,24 @@ def atomic_file(path: str | Path, mode: str = "wb"):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def utc_plus_vehicle_time(vehicle_time_s: Callable[[], float]) -> Callable[[], float]:
+    """A tlog clock [s since the Unix epoch] for a vehicle whose clock is not the wall's (lockstep, faster than
+    real time): the UTC when the vehicle's first time stamp was seen, plus the vehicle time since, as PX4's own
+    logs are stamped (boot UTC + boot time). ``vehicle_time_s()`` is the latest vehicle time [s] (NaN before
+    the first); until it is finite the clock is the wall's, so the stamps never go backwards."""
+    base: list[float] = []
+
+    def clock() -> float:
+        t = vehicle_time_s()
+        if not math.isfinite(t):
+            return time.time()
+        if not base:
+            base.append(time.time() - t)
+        return base[0] + t
+
+    return clock
 
 
 def new_file_mode() -> int:
