@@ -40,6 +40,15 @@ EKF is tuned against):
   horizontal, 0.5 m vertical std, tau 60 s) and 0.05 m/s white velocity noise;
   eph/epv 100 cm as PX4's Gazebo GPS reports, 10 satellites, 3-D fix.
 
+Without noise (``noise=False``, ``px4-sim --no-noise``) the magnetometer and barometer carry a
+minimal deterministic dither instead: each sample alternates ``+-dither`` (1e-5 gauss on every
+mag axis, 0.05 Pa on the pressure, i.e. about 4 mm of altitude). PX4's data validator
+(``src/lib/sensor/data_validator/DataValidator.hpp``) counts a sample "equal" when
+``|value - previous| < 1e-6`` and declares the sensor STALE after a run of equal samples ("MAG #0
+failed: STALE!", "BARO #0 failed: STALE!" on the real v1.17 binary with perfectly constant values);
+the dither changes every sample by twice its amplitude, far above that threshold and far below
+any noise PX4's estimator would notice (docs/px4_sim.md: measured on the binary).
+
 Every random number comes from the one seeded generator given to
 :class:`HilSensorModel`. Pure computation, no I/O.
 """
@@ -135,6 +144,8 @@ class HilSensorConfig:
     gps_eph_cm: int = 100
     gps_epv_cm: int = 100
     gps_satellites: int = 10
+    dither_mag_gauss: float = 1e-5         # with noise=False only: +- per sample, so PX4 never sees STALE
+    dither_baro_pa: float = 0.05
 
     def __post_init__(self):
         for name in ("sensor_rate_hz", "mag_rate_hz", "baro_rate_hz", "gps_rate_hz"):
@@ -235,6 +246,7 @@ class HilSensorModel:
         if noisy:   # start the GPS error from its stationary distribution
             self._gps_error.value = self.rng.standard_normal(3)
         self._last_mag = self.field_ned_gauss.copy()
+        self._dither_sign = {"mag": 1.0, "baro": 1.0}
         self._last_baro = (math.nan, math.nan, math.nan)
 
     # ------------------------------------------------------------------ HIL_SENSOR
@@ -265,6 +277,8 @@ class HilSensorModel:
             m = r_iq.T @ self.field_ned_gauss
             if c.noise:
                 m = m + c.mag_noise_density_gauss_rthz * math.sqrt(c.mag_rate_hz) * rng.standard_normal(3)
+            else:
+                m = m + self._dither("mag") * c.dither_mag_gauss
             self._last_mag = m
             bits |= MAG_BITS
         if sample_due(k, c.sensor_period_us, c.baro_rate_hz):
@@ -273,10 +287,18 @@ class HilSensorModel:
             p = isa_pressure_pa(altitude_amsl_m)
             if c.noise:
                 p += c.baro_noise_pa * float(rng.standard_normal())
+            else:
+                p += self._dither("baro") * c.dither_baro_pa
             self._last_baro = (p / 100.0, isa_altitude_m(p), isa_temperature_k(altitude_amsl_m) - 273.15)
             bits |= BARO_BITS
         p_hpa, alt, temp = self._last_baro
         return SensorSample(acc, gyro, self._last_mag, p_hpa, alt, temp, bits)
+
+    def _dither(self, sensor: str) -> float:
+        """+1, -1, +1, ... for successive samples of ``sensor`` (the no-noise dither's sign)."""
+        sign = self._dither_sign[sensor]
+        self._dither_sign[sensor] = -sign
+        return sign
 
     # ------------------------------------------------------------------ HIL_GPS
     def gps_due(self, k: int) -> bool:

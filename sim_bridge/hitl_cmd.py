@@ -23,6 +23,11 @@ TOML is flown from the hover. Controllers: A, B, C (ch. 3) and the MPCs D, E
 Clock: ``--speed max`` (default) runs the vehicle in lockstep, one 10 ms tick
 after each command it receives (the companion ticks on the vehicle's clock);
 ``--speed X`` runs it free at X times real time.
+
+``--autopilot px4-sitl[=LAUNCHER]`` flies a real PX4 SITL instead of the in-process vehicle:
+``slungload px4-sim`` (the plant, lockstep at ``--speed``), PX4 SITL on a free instance and
+``slungload fly ... --arm --land --clock vehicle`` run together and report like ``hitl``
+(sim_bridge/hitl_px4.py; docs/px4_sim.md).
 """
 from __future__ import annotations
 
@@ -73,6 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
                    help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
                         "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
+    p.add_argument("--autopilot", default="sim", metavar="sim|px4-sitl[=LAUNCHER]",
+                   help="sim: the in-process vehicle (default); px4-sitl: a real PX4 SITL flying px4-sim, the "
+                        "launcher given, else $SLUNGLOAD_PX4_SITL, else ../shared/px4-sitl/px4-sitl (PX4 boots on "
+                        "the ground: the companion arms, takes off, flies the schedule, lands)")
     from companion.vision.options import add_image_payload_arguments
     add_image_payload_arguments(p, "with --payload-source image")
 
@@ -350,9 +359,13 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
 
 def run(args: argparse.Namespace) -> int:
     import asyncio
+    from sim_bridge.hitl_px4 import AUTOPILOT, parse_autopilot, run_px4_sitl
     try:
         speed = parse_speed(args.speed)
         scenario, is_schedule = load_target(args.target)
+        autopilot, launcher = parse_autopilot(getattr(args, "autopilot", "sim"))
+        if autopilot == AUTOPILOT and (args.payload_source != "camera" or args.video):
+            raise ValueError("--autopilot px4-sitl takes the payload camera angles (--payload-source camera), no --video")
     except ValueError as exc:
         print(f"slungload hitl: {exc}", file=sys.stderr)
         return 2
@@ -360,7 +373,9 @@ def run(args: argparse.Namespace) -> int:
     from companion.run_dir import run_dir
     out = run_dir(args.out, "hitl", name, args.controller, args.output)
     print(f"slungload hitl: {scenario.name} with Controller {args.controller}, output {args.output}, "
-          f"speed {args.speed}, over MAVLink/UDP on loopback -> {out}", file=sys.stderr, flush=True)
+          f"speed {args.speed}, over MAVLink/UDP on loopback"
+          + (" to a real PX4 SITL on px4-sim" if autopilot == AUTOPILOT else "") + f" -> {out}",
+          file=sys.stderr, flush=True)
     camera = None
     if args.payload_source == "image":
         from companion.vision.camera_model import CameraConfig
@@ -369,6 +384,16 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"slungload hitl: {exc}", file=sys.stderr)
             return 2
+    if autopilot == AUTOPILOT:
+        try:
+            exit_code, metrics = run_px4_sitl(args, scenario, is_schedule, out, launcher,
+                                              say=lambda text: print(text, file=sys.stderr, flush=True))
+        except KeyboardInterrupt:
+            return 130
+        except (ValueError, OSError) as exc:
+            print(f"slungload hitl: {exc}", file=sys.stderr)
+            return 2
+        return _report(args, scenario, is_schedule, metrics, exit_code, None, out)
     try:
         result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
                                                speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
@@ -381,6 +406,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"slungload hitl: {exc}", file=sys.stderr)
         return 2
+    return _report(args, scenario, is_schedule, metrics, result.exit_code, speed, out)
+
+
+def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
+    """hitl's summary lines (and the comparison run for a scenario); returns ``exit_code``."""
     keys = ("max_swing_deg", "residual_swing_deg", "time_to_damp_1deg_s", "max_xy_error_m", "rms_xy_error_m",
             "stable")
     print(f"hitl  {scenario.name} {args.controller}/{args.output}: "
@@ -401,7 +431,10 @@ def run(args: argparse.Namespace) -> int:
               f"{skipped} of {ticks + skipped} control ticks: this machine cannot run both sides that fast, so "
               "commands came late. A lower --speed, or 'max' (lockstep), flies the timing the flight was "
               "designed for.", file=sys.stderr)
-    interrupted = result.exit_code == 130          # Ctrl-C: report it, no comparison run
+    if metrics.get("px4_console"):
+        print(f"      PX4 SITL instance {metrics.get('px4_sitl_instance')}: console {metrics['px4_console']}, "
+              f"ULog {', '.join(metrics.get('px4_ulog') or []) or 'none'}")
+    interrupted = exit_code == 130          # Ctrl-C: report it, no comparison run
     if not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS:
         from companion.flightlog import write_json
         from sim_bridge.scenario import simulate
@@ -411,10 +444,11 @@ def run(args: argparse.Namespace) -> int:
         write_json(out / "comparison.json", {"hitl": metrics, "sim_camera": sim,
                                              "delta_max_swing_deg": _delta(metrics, sim, "max_swing_deg"),
                                              "delta_max_xy_error_m": _delta(metrics, sim, "max_xy_error_m")})
-    from companion.mavlink.flight_safety import summary_lines
-    for line in summary_lines(metrics):
-        print(line, file=sys.stderr)
-    return result.exit_code
+    if not metrics.get("px4_console"):          # px4-sitl: fly printed its own summary already
+        from companion.mavlink.flight_safety import summary_lines
+        for line in summary_lines(metrics):
+            print(line, file=sys.stderr)
+    return exit_code
 
 
 def _estimate_errors(hist, vehicle) -> dict:

@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
 
 async def _main(args, vehicle, config, speed) -> int:
     import asyncio
+    import signal
     import time
 
     from companion.mavlink.transport import open_link, parse_url
@@ -177,10 +178,18 @@ async def _main(args, vehicle, config, speed) -> int:
             payload.close()
         return 2
     say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    # SIGINT/SIGTERM end the run normally (summary line, exit 0), e.g. from the real-PX4 runner's teardown
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, stop.set if args.serial else server.stop)
+        except (NotImplementedError, RuntimeError, ValueError):     # not the main thread (tests)
+            pass
     if args.serial:
         say(f"slungload px4-sim: HITL on {args.serial} (real time); camera to {args.payload_link}")
         try:
-            await run_realtime(sim, link, payload, duration_s=args.duration_s)
+            await run_realtime(sim, link, payload, duration_s=args.duration_s, stop=stop)
         except Exception as exc:       # no traceback and no hang: the reason and exit 1
             print(f"slungload px4-sim: HITL link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
             return 1

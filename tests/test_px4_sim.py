@@ -328,7 +328,25 @@ def test_magnetometer_and_accelerometer_are_resolved_in_the_body_frame():
     m_ned = earth_field_ned_gauss(3.0, 63.5, 0.483)
     r = euler_to_rotation(0.0, 0.0, math.pi / 2)
     s = model.sample(0, r, specific_force_frd(r, [0.0, 0.0, -9.81], 9.81), [0.0, 0.0, 0.0], 488.0)
-    assert s.mag_gauss == pytest.approx([m_ned[1], -m_ned[0], m_ned[2]], abs=1e-12)
+    dither = model.config.dither_mag_gauss                          # noise-free: only the +- dither
+    assert s.mag_gauss == pytest.approx([m_ned[1], -m_ned[0], m_ned[2]], abs=dither * 1.001)
     assert s.accel_m_s2 == pytest.approx([0.0, 0.0, -2 * 9.81])
-    assert s.abs_pressure_hpa == pytest.approx(isa_pressure_pa(488.0) / 100.0)
-    assert s.pressure_alt_m == pytest.approx(488.0) and s.temperature_c == pytest.approx(15.0 - 0.0065 * 488.0)
+    assert s.abs_pressure_hpa == pytest.approx(isa_pressure_pa(488.0) / 100.0, abs=1e-3)
+    assert s.pressure_alt_m == pytest.approx(488.0, abs=0.01) and s.temperature_c == pytest.approx(15.0 - 0.0065 * 488.0)
+
+
+def test_noise_free_mag_and_baro_change_every_sample_by_more_than_px4s_stale_threshold():
+    """--no-noise: PX4's DataValidator counts |value - previous| < 1e-6 as equal and flags STALE; the dither
+    moves every mag axis by 2e-5 gauss and the pressure by 0.1 Pa per sample, alternating around the truth."""
+    from sim_bridge.hil_sensors import HilSensorModel
+    c = HilSensorConfig(noise=False)
+    model = HilSensorModel(c)
+    samples = [model.sample(k, np.eye(3), [0.0, 0.0, -9.81], [0.0, 0.0, 0.0], 488.0) for k in range(0, 250)]
+    mags = np.array([s.mag_gauss for s in samples if s.fields_updated & MAG_BITS])
+    baros = np.array([s.abs_pressure_hpa for s in samples if s.fields_updated & BARO_BITS == BARO_BITS]) * 100.0
+    assert len(mags) == 100 and len(baros) == 50
+    for series in (mags, baros[:, None]):
+        step = np.abs(np.diff(np.float32(series), axis=0))        # as float32, as HIL_SENSOR carries them
+        assert step.min() > 1e-6
+    assert np.abs(np.diff(mags, axis=0)).max() == pytest.approx(2 * c.dither_mag_gauss)
+    assert baros.mean() == pytest.approx(isa_pressure_pa(488.0), abs=1e-9 + c.dither_baro_pa / 25)
