@@ -217,8 +217,9 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                          **cam_cfg)
     sim = SimVehicle(vehicle, vcfg)
     if speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
-        wall0 = time.time()
-        link.set_tlog_clock(lambda: wall0 + sim.time_s)
+        # UTC base + vehicle time (a closure over a local `wall0` was re-bound below to perf_counter: 1970 dates)
+        from companion.flightlog import utc_plus_vehicle_time
+        link.set_tlog_clock(utc_plus_vehicle_time(lambda: sim.time_s))
     got_setpoint = asyncio.Event()
     last_cmd_t = {"t": -1.0}
 

@@ -350,3 +350,40 @@ def test_noise_free_mag_and_baro_change_every_sample_by_more_than_px4s_stale_thr
         assert step.min() > 1e-6
     assert np.abs(np.diff(mags, axis=0)).max() == pytest.approx(2 * c.dither_mag_gauss)
     assert baros.mean() == pytest.approx(isa_pressure_pa(488.0), abs=1e-9 + c.dither_baro_pa / 25)
+
+
+def test_sitl_outputs_scale_1000_2000_us_and_hitl_outputs_the_esc_range():
+    """PX4 SITL's simulated PWM is always 1000-2000 us (PWMSim, no PWM_MAIN_MIN/MAXn in SITL): with an ESC
+    calibrated to 1100-1900 us, u = 0.25 is 1250 us in SITL but 1300 us in HITL (the flight controller's
+    PWM_MAIN_MIN/MAX = the ESC range); below the ESC's minimum the ESC saturates. The exported thrust model
+    follows the target, so PX4's hover thrust maps to each target's own hover output."""
+    from companion.control.allocation import rpm_from_pwm
+    from sim_bridge.px4_sim_params import px4_parameters
+    esc = VEHICLE.replace(pwm_min_us=1100.0, pwm_max_us=1900.0)
+    rpm = lambda pwm: rpm_from_pwm(pwm, esc.pwm_coefficients)
+    assert rpm_from_controls([0.25] * 4, esc, "sitl")[0] == pytest.approx(rpm(1250.0))
+    assert rpm_from_controls([0.25] * 4, esc, "hitl")[0] == pytest.approx(rpm(1300.0))
+    assert rpm_from_controls([0.05] * 4, esc, "sitl")[0] == pytest.approx(rpm(1100.0))     # ESC minimum
+    assert rpm_from_controls([0.97] * 4, esc, "sitl")[0] == pytest.approx(rpm(1900.0))     # ESC maximum
+    for target in ("sitl", "hitl"):
+        u_h = hover_output(esc, target)
+        assert 4 * rotor_thrust_N(esc, u_h, target)[0] == pytest.approx(esc.total_mass_kg * esc.gravity_m_s2)
+        p = {n: v for n, v, _ in px4_parameters(esc, target)}
+        f, t = p["THR_MDL_FAC"], p["MPC_THR_HOVER"]
+        assert (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * t)) / (2 * f) == pytest.approx(u_h, abs=1e-6)
+    assert hover_output(esc, "sitl") != pytest.approx(hover_output(esc, "hitl"), abs=1e-3)
+    sim = Px4Simulator(esc, Px4SimConfig(target="sitl"))
+    assert sim.config.target == "sitl"
+    with pytest.raises(ValueError):
+        Px4SimConfig(target="gazebo")
+
+
+def test_px4_sim_target_defaults_to_hitl_over_serial():
+    import argparse
+
+    from sim_bridge.px4_sim_cmd import add_arguments, build
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert build(p.parse_args([]))[1].target == "sitl"
+    assert build(p.parse_args(["--serial", "/dev/ttyACM0:921600"]))[1].target == "hitl"
+    assert build(p.parse_args(["--serial", "/dev/ttyACM0:921600", "--target", "sitl"]))[1].target == "sitl"
