@@ -7,6 +7,7 @@ true duration (they read the 8-byte tlog stamps)."""
 from __future__ import annotations
 
 import asyncio
+import datetime
 import re
 import subprocess
 import sys
@@ -32,6 +33,7 @@ def _mmss(text: str, label: str) -> int:
 
 def test_lockstep_tlog_spans_vehicle_time(tmp_path):
     sc, is_sched = load_target("sim2")
+    started = datetime.datetime.now()
     t0 = time.monotonic()
     result, metrics = asyncio.run(run_hitl(sc, status=False, plots=False, out_dir=tmp_path, is_schedule=is_sched))
     wall = time.monotonic() - t0
@@ -52,6 +54,20 @@ def test_lockstep_tlog_spans_vehicle_time(tmp_path):
     summ = subprocess.run(_tool("mavsummarize.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
     total = _mmss(summ.stdout, r"Total time \(mm:ss\)")
     assert abs(total - span) <= 1.0, summ.stdout
+    # UTC base + vehicle time: mavlogdump prints the dates of this run (a late-bound closure once gave 1970)
+    dump = subprocess.run(_tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,
+                          text=True, timeout=120)
+    lines = [ln for ln in dump.stdout.splitlines() if "ATTITUDE" in ln]
+    first, last = (datetime.datetime.strptime(ln.split(": ", 1)[0], "%Y-%m-%d %H:%M:%S.%f")
+                   for ln in (lines[0], lines[-1]))
+    assert started - datetime.timedelta(seconds=1) < first <= last, (started, lines[0])
+    assert abs((last - first).total_seconds() - vehicle_span) < 0.05
+    assert f"Log started at about {first:%Y-%m-%d}" in summ.stdout, summ.stdout
+    # autonomous time: mavsummarize counts every non-GCS HEARTBEAT, the companion's own
+    # (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 8) too; the vehicle's alone: OFFBOARD throughout
+    auto = subprocess.run(_tool("mavsummarize.py") + ["--condition", "HEARTBEAT.autopilot != 8", str(tlog)],
+                          capture_output=True, text=True, timeout=120)
+    assert _mmss(auto.stdout, r"Autonomous time \(mm:ss\)") >= total - 1, auto.stdout
     ft = subprocess.run(_tool("mavflighttime.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
     in_air = _mmss(ft.stdout, "Total time in air")
     # Simulation 2 flies above 3 m/s (mavflighttime's default threshold) for several seconds
