@@ -188,6 +188,8 @@ class CommandHandler:
         v = self.v
         if not math.isfinite(c[1]) or c[1] not in (0.0, 1.0):
             return CommandOutcome(DENIED)
+        if c[1] == 1.0 and not v.booted() and not v.autopilot.armed:
+            return CommandOutcome(_C.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: system not ready (booting)")
         return CommandOutcome(*v.autopilot.arm(c[1] == 1.0, c[2] == 21196.0, v.time_s, v.plant.state))
 
     def _set_mode(self, c: Command) -> CommandOutcome:

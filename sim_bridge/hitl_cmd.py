@@ -284,7 +284,9 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
     rates = dict(DEFAULT_RATES_HZ)
     rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
     rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
-    config = FlightConfig(vehicle=vehicle, output=output, controller=controller, rate_hz=rate,
+    # hitl's "actuator" is Controller C's motors: serve's vehicle takes group 0 as motors (fly --output motors)
+    config = FlightConfig(vehicle=vehicle, output="motors" if output == "actuator" else output,
+                          controller=controller, rate_hz=rate,
                           gains=scenario.gains_file, model_scale=scenario.model_scale,
                           duration_s=scenario.duration_s, status=status, status_stream=status_stream,
                           **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if speed is None else {}),

@@ -164,7 +164,7 @@ def check_item(item: MissionItem, mission_type: int) -> int:
             return _M.MAV_MISSION_INVALID_PARAM5_X
         if not -1_800_000_000 <= item.y <= 1_800_000_000:
             return _M.MAV_MISSION_INVALID_PARAM6_Y
-        if not math.isfinite(item.z):
+        if not math.isfinite(item.z) or abs(item.z) > MAX_ALTITUDE_M:
             return _M.MAV_MISSION_INVALID_PARAM7
     elif item.frame == _M.MAV_FRAME_MISSION:
         if item.command not in MISSION_FRAME_COMMANDS:
@@ -180,6 +180,36 @@ def check_item(item: MissionItem, mission_type: int) -> int:
         return _M.MAV_MISSION_ERROR
     if mission_type == FENCE and item.command in _POLYGON and not item.param1 >= 2.5:   # rounds to >= 3
         return _M.MAV_MISSION_ERROR
+    return _M.MAV_MISSION_ACCEPTED
+
+
+#: largest |altitude| [m] a global mission item may carry (a waypoint at 1e30 m is refused, not flown)
+MAX_ALTITUDE_M = 1.0e4
+_CIRCLE = (_M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, _M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
+
+
+def check_fence_plan(items: Sequence[MissionItem]) -> int:
+    """MAV_MISSION_RESULT of a whole geofence plan: polygons whose vertex groups are complete (as many
+    consecutive vertices of one kind as each declares), with distinct vertices (a polygon of repeated
+    points encloses nothing); circles with a finite positive radius (param1)."""
+    k = 0
+    while k < len(items):
+        it = items[k]
+        if it.command in _CIRCLE:
+            if not (math.isfinite(it.param1) and it.param1 > 0):
+                return _M.MAV_MISSION_INVALID_PARAM1
+            k += 1
+            continue
+        if it.command in _POLYGON:
+            n = int(round(it.param1))
+            group = items[k:k + n]
+            if len(group) < n or any(g.command != it.command or int(round(g.param1)) != n for g in group):
+                return _M.MAV_MISSION_ERROR
+            if len({(g.x, g.y) for g in group}) < 3:
+                return _M.MAV_MISSION_ERROR
+            k += n
+            continue
+        k += 1
     return _M.MAV_MISSION_ACCEPTED
 
 
@@ -345,6 +375,10 @@ class MissionProtocol:
         if self._seq < self._count:
             return [self._request(now_s)]
         self.state = self.IDLE
+        if self._type == FENCE:
+            result = check_fence_plan(self._received)
+            if result != _M.MAV_MISSION_ACCEPTED:
+                return [self._text("Geofence rejected: invalid polygon or circle"), self._ack(src, result)]
         self._store(self._type, self._received)
         if self._type == MISSION:
             marked = [it.seq for it in self._received if it.current]

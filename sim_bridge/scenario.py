@@ -315,7 +315,7 @@ def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapp
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
              payload_source: str | None = None, image_options: Mapping | None = None, history_path=None,
-             compiled_loop: bool | None = None) -> RunResult:
+             compiled_loop: bool | None = None, adapt_target: str = "closed_loop") -> RunResult:
     """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
 
     The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
@@ -350,6 +350,10 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         None (default): run the ticks in compiled blocks (``sim_bridge.fast_loop``, the same
         numbers) when the run allows it (``fast_loop.eligible``), else the Python loop below;
         False: the Python loop; True: the compiled loop or ``ValueError``.
+
+    adapt_target : {"closed_loop", "pendulum"}
+        ``[shaper] adapt = true``: shape for the closed loop's swing mode of the estimated pendulum
+        (``companion.closed_loop_mode``, default) or for the pendulum's own period.
 
     Returns
     -------
@@ -401,9 +405,15 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         scheduler.start(r0)
     hold_ref = Reference.hold(r0)
     # beyond the thesis: [shaper] adapt = true shapes each maneuver with the in-flight T_d estimate
-    adaptive = (AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
-                                true_period_s=vehicle.swing_period_s)
-                if scheduler is not None and scheduler.adapt else None)
+    adaptive = None
+    if scheduler is not None and scheduler.adapt:
+        predictor = None
+        if adapt_target == "closed_loop":    # issue 27: shape for the closed loop's swing mode
+            from companion.closed_loop_mode import ClosedLoopPredictor
+            predictor = ClosedLoopPredictor(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
+                                            model_scale=scenario.model_scale, gains=gains)
+        adaptive = AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
+                                   true_period_s=vehicle.swing_period_s, closed_loop=predictor)
 
     rate = scenario.controller_rate_hz
     tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls

@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", choices=("ground", "air"), default="ground",
                    help="boot on the ground, disarmed (default, like PX4 SITL) or airborne, armed, HOLD at --altitude")
     p.add_argument("--altitude", type=float, default=10.0, metavar="M", help="start altitude above home with --start air [m]")
+    p.add_argument("--ready-delay-s", type=float, default=None, metavar="S",
+                   help="boot time before the vehicle can arm, like PX4 SITL's estimator and checks "
+                        "(default 10 s; arming before is TEMPORARILY_REJECTED; 0: ready at once)")
     p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
                    help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
     p.add_argument("--rate-hz", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
@@ -88,7 +91,7 @@ def build(args) -> tuple["object", "object"]:
     """(VehicleParams, VehicleConfig) from the parsed arguments (raises ValueError on bad input)."""
     from companion.mavlink.transport import parse_signing_key, parse_url
     from companion.params import VehicleParams
-    from sim_bridge.vehicle import DEFAULT_GCS_URL, DEFAULT_OFFBOARD_URL, VehicleConfig
+    from sim_bridge.vehicle import DEFAULT_GCS_URL, DEFAULT_OFFBOARD_URL, PX4_READY_DELAY_S, VehicleConfig
 
     vehicle = VehicleParams.from_toml(args.vehicle)
     if args.payload_mass is not None:
@@ -119,7 +122,8 @@ def build(args) -> tuple["object", "object"]:
         payload_relative_velocity_m_s=tuple(float(v) for v in args.swing),
         quad_velocity_m_s=tuple(float(v) for v in args.velocity), initial_state_on_offboard=args.start_on_offboard,
         params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog,
-        start=args.start, autopilot=args.autopilot)
+        start=args.start, autopilot=args.autopilot,
+        ready_delay_s=PX4_READY_DELAY_S if args.ready_delay_s is None else args.ready_delay_s)
     return vehicle, config
 
 

@@ -40,12 +40,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-from sim_bridge.sweep_spec import AXES, Case, SweepSpec
+from sim_bridge.sweep_spec import AXES, MAX_CASES, Case, SweepSpec
 
 JOURNAL = "cases.jsonl"
 RESULTS_CSV = "results.csv"
 RESULTS_PARQUET = "results.parquet"
 META = "sweep.json"
+#: what a sweep writes besides its journal: in a folder without a journal these are someone else's
+OUTPUT_FILES = (RESULTS_CSV, RESULTS_PARQUET, META, "report.md")
 STATUSES = ("ok", "unstable", "error")
 
 
@@ -162,6 +164,12 @@ class ResultStore:
         if j.exists() and not resume:
             raise SweepError(f"{self.dir}: holds the results of a sweep ({JOURNAL}); pass --resume to continue "
                              "it, or choose another --out")
+        if not j.exists() and self.dir.is_dir():
+            # files this sweep would write, in a folder that holds no sweep: someone else's (never overwritten)
+            theirs = sorted(n for n in OUTPUT_FILES if (self.dir / n).exists())
+            if theirs:
+                raise SweepError(f"{self.dir}: holds {', '.join(theirs)} but no sweep journal ({JOURNAL}): not "
+                                 "written by a sweep, not overwritten; choose another --out")
         meta_path = self.dir / META
         if resume and meta_path.exists():
             try:
@@ -441,7 +449,7 @@ def execute(client, spec: SweepSpec, todo: list[Case], store: ResultStore, progr
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, dashboard_address: str | None = "127.0.0.1:8787", report: bool = True,
               heatmaps: list[tuple[str, str]] | None = None,
-              log: Callable[[str], None] | None = None) -> SweepResult:
+              log: Callable[[str], None] | None = None, max_cases: int | None = None) -> SweepResult:
     """Run (or continue) a sweep into ``out_dir`` (module docstring); raises :class:`SweepError`."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     tty = sys.stderr.isatty()
@@ -453,6 +461,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
         else:
             log(line)
 
+    try:
+        spec.check_size(MAX_CASES if max_cases is None else int(max_cases))     # before expanding a case
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
     cases = spec.cases()
     store = ResultStore(out_dir, spec, cases, resume=resume)
     done = store.done_ids

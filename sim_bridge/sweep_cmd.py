@@ -51,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="draw a heatmap over grid axes X (columns) and Y (rows); repeatable "
                         "(default: the first 3 pairs of grid axes with several values)")
     p.add_argument("--no-report", action="store_true", help="skip report.md and the PNG figures")
+    p.add_argument("--max-cases", type=int, default=None, metavar="N",
+                   help="refuse a spec of more than N cases before expanding any (default: 100000); a case "
+                        "costlier than 5e7 steps (duration x its highest rate) is refused as well")
 
 
 #: what the ``[sweep]`` extra installs and this command imports (pyproject.toml)
@@ -86,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"--workers: must be >= 1, got {args.workers}")
     if args.workers is not None and args.scheduler:
         return fail("--workers applies to the embedded cluster; with --scheduler the cluster's workers are used")
+    if args.max_cases is not None and args.max_cases < 1:
+        return fail(f"--max-cases: must be >= 1, got {args.max_cases}")
     if args.scheduler and "://" not in args.scheduler:
         return fail(f"--scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
     try:
@@ -104,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     prev = signal.signal(signal.SIGTERM, _raise_interrupt)      # a terminated sweep ends like Ctrl-C
     try:
         res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        dashboard_address=dash, report=not args.no_report, heatmaps=heatmaps or None)
+                        dashboard_address=dash, report=not args.no_report, heatmaps=heatmaps or None,
+                        max_cases=args.max_cases)
     except SweepError as exc:
         return fail(str(exc), exc.code)
     except KeyboardInterrupt:

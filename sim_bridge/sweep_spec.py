@@ -183,17 +183,25 @@ def _eval_node(node: ast.AST, env: Mapping[str, float]) -> float:
                      f"(numbers, + - * / **, {', '.join(_FUNCS)})")
 
 
+#: the longest expression a spec may hold (characters): parsing is bounded before it starts
+MAX_EXPRESSION_CHARS = 256
+
+
 def evaluate_expression(expr: str, env: Mapping[str, float]) -> float:
     """Value of an arithmetic expression (or a named rule) over ``env``; ValueError if malformed."""
     expr = SWING_VELOCITY_RULES.get(expr.strip(), expr)
+    if len(expr) > MAX_EXPRESSION_CHARS:
+        raise _ExpressionError(f"expression of {len(expr)} characters: at most {MAX_EXPRESSION_CHARS}")
     try:
         tree = ast.parse(expr.strip(), mode="eval")
-    except SyntaxError:
-        raise _ExpressionError(f"not a valid expression: {expr!r}") from None
+    except (SyntaxError, RecursionError, MemoryError):
+        raise _ExpressionError(f"not a valid expression: {expr[:40]!r}{'...' if len(expr) > 40 else ''}") from None
     try:
         v = _eval_node(tree, env)
     except _ExpressionError:
         raise
+    except (RecursionError, MemoryError):
+        raise _ExpressionError(f"expression nested too deeply: {expr[:40]!r}...") from None
     except (ArithmeticError, TypeError, ValueError) as exc:   # e.g. sqrt of a negative number
         raise ValueError(f"{expr!r}: {exc}") from None
     if not math.isfinite(v):
@@ -210,6 +218,28 @@ def _check_expression(expr: str) -> None:
     except ValueError:
         pass
 
+
+
+# -- sizes ----------------------------------------------------------------------------------------
+#: default ``--max-cases``: more cases are refused before any is expanded
+MAX_CASES = 100_000
+#: the costliest case accepted: duration x the highest of its controller, attitude, record and
+#: physics rates (a 60 s case at 1 kHz physics is 6e4; 1e9 Hz or 1e-12 s steps are refused)
+MAX_CASE_STEPS = 5e7
+
+
+def case_steps(base, duration_s: float, params: Mapping[str, Any]) -> float:
+    """Steps one case takes: ``duration_s`` x the highest of its rates (base scenario's where not given)."""
+    def num(key, default):
+        v = params.get(key, default)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float(default or 0.0)
+    rates = [num("controller_rate_hz", getattr(base, "controller_rate_hz", 100.0)),
+             num("attitude_rate_hz", getattr(base, "attitude_rate_hz", None) or 0.0),
+             num("record_rate_hz", getattr(base, "record_rate_hz", None) or 0.0)]
+    dt = num("physics_dt_s", getattr(base, "physics_dt_s", None) or 0.0)
+    if dt > 0:
+        rates.append(1.0 / dt)
+    return float(duration_s) * max(rates)
 
 
 # -- the spec -------------------------------------------------------------------------------------
@@ -249,6 +279,31 @@ class SweepSpec:
     @property
     def n_cases(self) -> int:
         return math.prod(len(v) for v in self.grid.values()) * max(1, self.samples)
+
+    def check_size(self, max_cases: int = MAX_CASES) -> None:
+        """Refuse (ValueError, before any case is expanded) more than ``max_cases`` cases, or a case whose
+        cost (:func:`case_steps`) exceeds :data:`MAX_CASE_STEPS` at the largest rates of its axes."""
+        n = self.n_cases
+        if n > max_cases:
+            raise ValueError(f"{self.source}: {n} cases, more than --max-cases {max_cases}; "
+                             "shrink the grid or raise --max-cases")
+        worst = {}
+        for axis in ("controller_rate_hz", "attitude_rate_hz", "record_rate_hz"):
+            vals = list(self.grid.get(axis, ())) + [self.random[axis].get("high")] if axis in self.random \
+                else list(self.grid.get(axis, ()))
+            nums = [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]
+            if nums:
+                worst[axis] = max(nums)
+        dts = [v for v in self.grid.get("physics_dt_s", ()) if isinstance(v, (int, float))]
+        if "physics_dt_s" in self.random and isinstance(self.random["physics_dt_s"].get("low"), (int, float)):
+            dts.append(self.random["physics_dt_s"]["low"])
+        if dts:
+            worst["physics_dt_s"] = min(dts)
+        steps = case_steps(self.base_scenario, self.duration_s, worst)
+        if steps > MAX_CASE_STEPS:
+            raise ValueError(f"{self.source}: a case would take {steps:.3g} steps (duration x the highest of the "
+                             f"controller, attitude, record and physics rates {worst or ''}), more than "
+                             f"{MAX_CASE_STEPS:.3g}; refused before starting")
 
     def cases(self) -> list[Case]:
         """Every case, grid points in file order (last axis fastest), draws innermost."""

@@ -213,6 +213,8 @@ def build_heartbeat(v: "SimVehicle", mav):
         sub = POSCTL_SUB_ORBIT
     base = heartbeat_base_mode(ap.mode, ap.armed)
     status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
+    if not ap.armed and not v.booted("standby"):
+        status = mavlink2.MAV_STATE_UNINIT          # PX4 while its checks have not run
     return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
                                 px4_modes.encode_custom_mode(main, sub), status)
 
@@ -227,6 +229,8 @@ def build_sys_status(v: "SimVehicle", mav):
                | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
     healthy = sensors
+    if not v.booted("prearm"):
+        healthy &= ~S.MAV_SYS_STATUS_PREARM_CHECK
     if v.counters["plant_errors"]:
         healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
     b = v.battery
@@ -240,6 +244,8 @@ def build_extended_sys_state(v: "SimVehicle", mav):
 
 
 def build_home_position(v: "SimVehicle", mav):
+    if not v.booted("home"):
+        return []                                   # no home yet (PX4: set once the estimator has GPS)
     lat, lon, alt = global_int(v, 0.0, 0.0, 0.0)
     return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us(v))
 
@@ -275,7 +281,8 @@ def build_gps_raw_int(v: "SimVehicle", mav):
     s = v.plant.state
     lat, lon, alt = global_int(v, *s.quad_position)
     speed = int(round(float(np.hypot(*s.quad_velocity[:2])) * 100))
-    return mav.gps_raw_int_encode(boot_us(v), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 80, 120, speed, 65535, 12)
+    fix = mavlink2.GPS_FIX_TYPE_3D_FIX if v.booted("gps") else mavlink2.GPS_FIX_TYPE_NO_FIX
+    return mav.gps_raw_int_encode(boot_us(v), fix, lat, lon, alt, 80, 120, speed, 65535, 12)
 
 
 def build_attitude(v: "SimVehicle", mav):
@@ -355,9 +362,11 @@ def build_autopilot_version(v: "SimVehicle", mav):
 def build_mission_current(v: "SimVehicle", mav):
     """MISSION_CURRENT as PX4 sends it: seq, total (UINT16_MAX without a mission) and the mission state."""
     n = len(v.missions.plans[0])
-    seq = v.autopilot.mission_current_seq
+    seq = min(v.autopilot.mission_current_seq, max(n - 1, 0))
     if n == 0:
         state = mavlink2.MISSION_STATE_NO_MISSION
+    elif v.autopilot.mission.finished:
+        state = mavlink2.MISSION_STATE_COMPLETE
     elif v.autopilot.mode == "MISSION":
         state = mavlink2.MISSION_STATE_ACTIVE
     else:

@@ -69,6 +69,13 @@ DEFAULT_GCS_URL = "udpout://127.0.0.1:14550?local_port=18570"
 #: PX4 SITL's default home (Zurich), used to publish global positions.
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
+#: PX4 SITL's boot until "Ready for takeoff!" on px4-sim [s] (``serve --ready-delay-s``'s default)
+PX4_READY_DELAY_S = 10.0
+#: when each readiness sign appears, as a fraction of the ready delay (PX4 v1.17 SITL measured, PX4 time
+#: from its start: GPS 3D fix 4.1 s, first HOME_POSITION 4.8 s, system_status STANDBY 7.8 s, SYS_STATUS
+#: pre-arm bit and arming 9.4 s; companion/mavlink/autopilot.py)
+BOOT_STAGES = {"gps": 0.44, "home": 0.51, "standby": 0.83, "prearm": 1.0}
+
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
 
@@ -125,6 +132,11 @@ class VehicleConfig:
         "air": airborne, armed, HOLD at ``altitude_m`` with the payload hanging at rest.
     autopilot : {"px4", "thesis"}
         The emulated autopilot's cascade: PX4's (default) or the thesis's Table 3.2 cascade.
+    ready_delay_s : float
+        Boot time before the vehicle can arm (``start="ground"`` only), as PX4 SITL's estimator and
+        checks take about 10 s (``serve``'s default, :data:`PX4_READY_DELAY_S`): until then arming is
+        TEMPORARILY_REJECTED and the readiness signs come in PX4's order (:data:`BOOT_STAGES`). 0 (the
+        in-process default, for ``hitl`` and tests): ready at once.
     """
 
     links: tuple[str, ...] = (DEFAULT_OFFBOARD_URL, DEFAULT_GCS_URL)
@@ -151,6 +163,7 @@ class VehicleConfig:
     rates_hz: Mapping[str, float] | None = None
     start: str = "ground"
     autopilot: str = "px4"
+    ready_delay_s: float = 0.0
 
     def __post_init__(self):
         if self.start not in ("ground", "air"):
@@ -159,6 +172,8 @@ class VehicleConfig:
             raise ValueError(f"VehicleConfig.autopilot must be 'px4' or 'thesis', got {self.autopilot!r}")
         if isinstance(self.links, str):
             object.__setattr__(self, "links", (self.links,))
+        if not (isinstance(self.ready_delay_s, (int, float)) and 0 <= self.ready_delay_s <= 600):
+            raise ValueError(f"VehicleConfig.ready_delay_s must be in [0, 600] s, got {self.ready_delay_s!r}")
         for name in ("altitude_m", "speed", "rate_hz"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -679,6 +694,13 @@ class SimVehicle:
         self.last_landing_target = m
 
     # ------------------------------------------------------------------ status
+    def booted(self, stage: str = "prearm") -> bool:
+        """True once the boot stage (:data:`BOOT_STAGES`) is reached; "prearm": ready to arm."""
+        cfg = self.config
+        if cfg.start != "ground" or cfg.ready_delay_s <= 0:
+            return True
+        return self.time_s + 1e-9 >= BOOT_STAGES[stage] * cfg.ready_delay_s
+
     def status_line(self) -> str:
         """One line for humans: time, mode, armed, position, swing angle, link counters."""
         s = self.plant.state

@@ -94,7 +94,7 @@ def served(tmp_path):
         pytest.fail("MAVProxy is not installed: pip install -e '.[test]'")
     # serve binds port 0 itself and prints it; MAVProxy connects out to it (its heartbeat gives serve the peer)
     serve = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--listen",
-                              "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0"],
+                              "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0", "--ready-delay-s", "0"],
                              cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     port = serve_bound_port(serve)
     console = Console([sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{port}",

@@ -43,7 +43,7 @@ def serve_port(tmp_path, request):
     """A plain ``slungload serve`` (extra options from ``@pytest.mark.parametrize("serve_port", [...])``)."""
     extra = list(getattr(request, "param", ()))
     proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "serve", "--listen",
-                             "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0", *extra],
+                             "udpin://127.0.0.1:0", "--no-gcs", "--status-interval", "0", "--ready-delay-s", "0", *extra],
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         yield serve_bound_port(proc)
@@ -126,6 +126,12 @@ def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):
             await _first(telemetry.subscribe_position(),
                          lambda p: abs(math.hypot((p.latitude_deg - home[0]) * 111195.0,
                                                   (p.longitude_deg - home[1]) * 75000.0) - 5.0) < 0.5, 60.0)
+            # at the commanded altitude: MAVSDK sends frame GLOBAL_RELATIVE_ALT_INT with the AMSL value,
+            # which PX4's orbit reads as AMSL (issue 25: serve climbed without limit)
+            for _ in range(3):
+                p = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)
+                assert abs(p.relative_altitude_m - 12.0) < 1.0, p
+                await asyncio.sleep(0.5)
             await action.return_to_launch()
             mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH,
                                 WAIT_S)
@@ -152,5 +158,72 @@ def test_mavsdk_takes_off_again_after_landing(serve_port):
                 await action.land()
                 await _first(telemetry.subscribe_in_air(), lambda air: not air, 60.0)
                 await _first(telemetry.subscribe_armed(), lambda armed: not armed, 60.0)   # COM_DISARM_LAND
+
+    asyncio.run(main())
+
+
+@pytest.mark.parametrize("serve_port", [("--speed", "5")], indirect=True)
+def test_mavsdk_mission_with_rtl_after_mission_finishes(serve_port):
+    """Issue 25's first measurement: 3 waypoints 20 m apart at 10 m, set_return_to_launch_after_mission(True),
+    is_mission_finished() then the disarm. On PX4 it finishes, returns and lands; MAVSDK counts the
+    MISSION_ITEM_REACHED of every item it uploaded (its DO_CHANGE_SPEED items included)."""
+    async def main():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mv:
+            await mv.add_any_connection(f"udpout://127.0.0.1:{serve_port}")
+            drone = await mv.first_autopilot(timeout_s=WAIT_S)
+            assert drone is not None
+            mission, action, telemetry = MissionAsync(drone), ActionAsync(drone), TelemetryAsync(drone)
+            lat0, lon0 = DEFAULT_HOME[0], DEFAULT_HOME[1]
+            d = 20.0 / 111195.0
+            items = [MissionItem(lat0 + k * d, lon0, 10, 5, True, math.nan, math.nan,
+                                 MissionItem.CameraAction.NONE, math.nan, math.nan, math.nan, math.nan, math.nan,
+                                 MissionItem.VehicleAction.NONE) for k in (1, 2, 3)]
+            await asyncio.wait_for(mission.set_return_to_launch_after_mission(True), WAIT_S)
+            await asyncio.wait_for(mission.upload_mission(MissionPlan(items)), WAIT_S)
+            await _first(telemetry.subscribe_health_all_ok(), bool, WAIT_S)
+            await action.arm()
+            await mission.start_mission()
+            for _ in range(240):                       # MAVSDK's own verdict, polled (0.5 s wall = 2.5 s here)
+                if await asyncio.wait_for(mission.is_mission_finished(), WAIT_S):
+                    break
+                await asyncio.sleep(0.5)
+            assert await asyncio.wait_for(mission.is_mission_finished(), WAIT_S), "is_mission_finished() never true"
+            await _first(telemetry.subscribe_armed(), lambda a: not a, 120.0)
+            pos = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)
+            assert math.hypot((pos.latitude_deg - lat0) * 111195.0, (pos.longitude_deg - lon0) * 75000.0) < 1.0
+
+    asyncio.run(main())
+
+
+def test_mavsdk_polygon_fence_breach_triggers_gf_action(serve_port):
+    """An inclusion polygon of +-11 m around home (MAVSDK's geofence plugin) and goto 40 m north: the
+    breach triggers GF_ACTION (PX4's default 2, HOLD) before the vehicle is far outside (issue 25: serve
+    stored the plan and flew 50 m outside)."""
+    async def main():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mv:
+            await mv.add_any_connection(f"udpout://127.0.0.1:{serve_port}")
+            drone = await mv.first_autopilot(timeout_s=WAIT_S)
+            assert drone is not None
+            action, telemetry, fence = ActionAsync(drone), TelemetryAsync(drone), GeofenceAsync(drone)
+            lat0, lon0, alt0 = DEFAULT_HOME
+            dn, de = 11.0 / 111195.0, 11.0 / 75000.0
+            square = [Point(lat0 - dn, lon0 - de), Point(lat0 + dn, lon0 - de),
+                      Point(lat0 + dn, lon0 + de), Point(lat0 - dn, lon0 + de)]
+            await asyncio.wait_for(fence.upload_geofence(GeofenceData([Polygon(square, FenceType.INCLUSION)], [])),
+                                   WAIT_S)
+            await _first(telemetry.subscribe_health_all_ok(), bool, WAIT_S)
+            await action.arm()
+            await action.set_takeoff_altitude(5.0)
+            await action.takeoff()
+            await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 4.5, 60.0)
+            await action.goto_location(lat0 + 40.0 / 111195.0, lon0, alt0 + 5.0, math.nan)
+            await _first(telemetry.subscribe_position(), lambda p: (p.latitude_deg - lat0) * 111195.0 > 11.0, 60.0)
+            await asyncio.sleep(6.0)
+            pos = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)
+            north = (pos.latitude_deg - lat0) * 111195.0
+            assert 10.0 < north < 20.0, north
+            assert (await _first(telemetry.subscribe_flight_mode(), lambda m: True, WAIT_S)) == FlightMode.HOLD
 
     asyncio.run(main())

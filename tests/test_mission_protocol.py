@@ -89,6 +89,32 @@ def test_count_zero_clears_too_many_is_no_space_and_a_fence_polygon_needs_three_
     assert p.plans[FENCE] == () and p.state == p.IDLE
 
 
+V_IN = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+C_IN = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+
+
+@pytest.mark.parametrize("plan, result", [
+    ([(V_IN, 3.0, 0), (V_IN, 3.0, 1)], M.MAV_MISSION_ERROR),                  # 3 vertices declared, 2 sent
+    ([(V_IN, 3.0, 0), (V_IN, 3.0, 0), (V_IN, 3.0, 0)], M.MAV_MISSION_ERROR),  # identical vertices
+    ([(V_IN, 3.0, 0), (V_IN, 4.0, 1), (V_IN, 3.0, 2)], M.MAV_MISSION_ERROR),  # counts disagree
+    ([(C_IN, math.nan, 0)], M.MAV_MISSION_INVALID_PARAM1),                     # NaN radius
+    ([(C_IN, -5.0, 0)], M.MAV_MISSION_INVALID_PARAM1),                         # negative radius
+])
+def test_broken_geofences_are_refused_on_upload(plan, result):
+    """Issue 26: broken geofences were ACCEPTED; the whole plan is checked when its last item arrives."""
+    p = MissionProtocol()
+    items = [item(k, cmd, p=(p1, 0, 0, 0), mtype=FENCE) for k, (cmd, p1, off) in enumerate(plan)]
+    items = [wire(_client.mission_item_int_encode(1, 1, k, it.frame, it.command, 0, 1, it.param1, 0, 0, 0,
+                                                  HOME[0] + 100 * plan[k][2], HOME[1], 10.0, FENCE))
+             for k, it in enumerate(items)]
+    out = upload(p, items, FENCE)
+    assert out[-1].fields["type"] == result and p.plans[FENCE] == ()
+    good = [wire(_client.mission_item_int_encode(1, 1, k, M.MAV_FRAME_GLOBAL_INT, V_IN, 0, 1, 3.0, 0, 0, 0,
+                                                 HOME[0] + dx, HOME[1] + dy, 0.0, FENCE))
+            for k, (dx, dy) in enumerate(((0, 0), (1000, 0), (0, 1000)))]
+    assert upload(p, good, FENCE)[-1].fields["type"] == M.MAV_MISSION_ACCEPTED and len(p.plans[FENCE]) == 3
+
+
 @pytest.mark.parametrize("kw, result", [
     ({"cmd": M.MAV_CMD_DO_SET_ROI_LOCATION + 1000}, M.MAV_MISSION_UNSUPPORTED),
     ({"frame": M.MAV_FRAME_LOCAL_NED}, M.MAV_MISSION_UNSUPPORTED_FRAME),
@@ -96,6 +122,7 @@ def test_count_zero_clears_too_many_is_no_space_and_a_fence_polygon_needs_three_
     ({"y": -1_900_000_000}, M.MAV_MISSION_INVALID_PARAM6_Y),
     ({"z": math.inf}, M.MAV_MISSION_INVALID_PARAM7),
     ({"z": math.nan}, M.MAV_MISSION_INVALID_PARAM7),
+    ({"z": 1e30}, M.MAV_MISSION_INVALID_PARAM7),                        # issue 26: flown toward before
     ({"p": (math.inf, 0, 0, 0)}, M.MAV_MISSION_INVALID_PARAM1),
     ({"p": (0, 0, 0, -math.inf)}, M.MAV_MISSION_INVALID_PARAM4),
     ({"cmd": M.MAV_CMD_NAV_RALLY_POINT}, M.MAV_MISSION_ERROR),           # rally point in a mission

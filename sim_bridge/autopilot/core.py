@@ -363,8 +363,9 @@ class EmulatedAutopilot(Navigation, Supervision):
         return self.mission.set_current(int(seq))
 
     def set_geofence(self, items: Sequence) -> None:
-        """Store the geofence plan (the limits that act are GF_MAX_HOR_DIST / GF_MAX_VER_DIST)."""
+        """Store the geofence plan; its polygons and circles act with GF_ACTION as GF_MAX_HOR/VER_DIST do."""
         self.geofence_items = list(items)
+        self.failures.set_fence(self.geofence_items, self.home)
 
     def set_rally(self, items: Sequence) -> None:
         """Store the rally points (Return flies home: rally points are not used)."""

@@ -4,9 +4,10 @@
   landing-gear foot reaching the ground plane faster than SLG_CRASH_SPD is a crash.
 * Attitude failure detector (PX4 ``src/modules/commander/failure_detector``):
   |roll| > FD_FAIL_R or |pitch| > FD_FAIL_P for FD_FAIL_R_TTRI / FD_FAIL_P_TTRI.
-* Geofence (PX4 ``src/modules/navigator/geofence``, the parameter limits only):
-  beyond GF_MAX_HOR_DIST from home or GF_MAX_VER_DIST above it (0 = off), once per
-  breach, GF_ACTION (0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land).
+* Geofence (PX4 ``src/modules/navigator/geofence``): beyond GF_MAX_HOR_DIST from home or
+  GF_MAX_VER_DIST above it (0 = off), or against the uploaded fence plan (outside every
+  inclusion polygon/circle when there is one, or inside an exclusion one), once per breach,
+  GF_ACTION (0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land).
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ class FailureMonitor:
         self._vz_prev = 0.0
         self._fd_since: list[float | None] = [None, None]
         self._fence_breached = False
+        self.fence_shapes: list = []
 
     def reset(self, on_ground: bool) -> None:
         self._in_contact = on_ground
@@ -81,11 +83,48 @@ class FailureMonitor:
                 self._fd_since[i] = None
         return None
 
+    def set_fence(self, items, home) -> None:
+        """The uploaded fence plan as local shapes: (inclusion?, polygon (n, 2) NED m or None, centre, radius)."""
+        shapes = []
+        k = 0
+        items = list(items)
+        while k < len(items):
+            it = items[k]
+            cmd = int(it.command)
+            if cmd in (5003, 5004):          # MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION / _EXCLUSION
+                c = np.array(home.project(it.x * 1e-7, it.y * 1e-7))
+                shapes.append((cmd == 5003, None, c, float(it.param1)))
+                k += 1
+            elif cmd in (5001, 5002):        # POLYGON_VERTEX_INCLUSION / _EXCLUSION
+                n = max(int(round(it.param1)), 1)
+                pts = np.array([home.project(g.x * 1e-7, g.y * 1e-7) for g in items[k:k + n]])
+                shapes.append((cmd == 5001, pts, None, 0.0))
+                k += n
+            else:
+                k += 1
+        self.fence_shapes = shapes
+
+    def outside_fence(self, north_m: float, east_m: float) -> bool:
+        """PX4's polygon rule: outside when inclusion shapes exist and none contains the point, or when an
+        exclusion shape contains it."""
+        shapes = getattr(self, "fence_shapes", [])
+        inside_incl, any_incl = False, False
+        for incl, poly, centre, radius in shapes:
+            inside = (_in_polygon(poly, north_m, east_m) if poly is not None
+                      else math.hypot(north_m - centre[0], east_m - centre[1]) <= radius)
+            if incl:
+                any_incl = True
+                inside_incl = inside_incl or inside
+            elif inside:
+                return True
+        return any_incl and not inside_incl
+
     def geofence_action(self, state, params) -> int | None:
         """GF_ACTION on a new breach (0: none configured), else None."""
         r = state.quad_position
         hor, ver = params["GF_MAX_HOR_DIST"], params["GF_MAX_VER_DIST"]
-        out = (hor > 0 and math.hypot(r[0], r[1]) > hor) or (ver > 0 and -float(r[2]) > ver)
+        out = ((hor > 0 and math.hypot(r[0], r[1]) > hor) or (ver > 0 and -float(r[2]) > ver)
+               or self.outside_fence(float(r[0]), float(r[1])))
         if not out:
             self._fence_breached = False
             return None
@@ -93,3 +132,14 @@ class FailureMonitor:
             return None
         self._fence_breached = True
         return int(params["GF_ACTION"])
+
+
+def _in_polygon(pts: np.ndarray, x: float, y: float) -> bool:
+    """Even-odd ray casting (PX4 ``Geofence::insidePolygon``'s rule) in the local plane."""
+    inside = False
+    n = len(pts)
+    for i in range(n):
+        (x1, y1), (x2, y2) = pts[i], pts[(i + 1) % n]
+        if (y1 > y) != (y2 > y) and x < (x2 - x1) * (y - y1) / (y2 - y1) + x1:
+            inside = not inside
+    return inside

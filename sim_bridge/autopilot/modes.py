@@ -127,6 +127,11 @@ class MissionRunner:
         return True
 
     @property
+    def finished(self) -> bool:
+        """True once the mission has been flown to its end (or handed over to Return by its RTL item)."""
+        return bool(self.items) and self._phase == "done"
+
+    @property
     def taking_off(self) -> bool:
         """True while the mission climbs: its inserted takeoff or a NAV_TAKEOFF item."""
         if self._phase == "takeoff":
@@ -173,7 +178,10 @@ class MissionRunner:
                 self._advance()
                 continue
             if cmd == _M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                # the mission hands over to Return: the item is reached and the mission is complete
+                # (MISSION_CURRENT mission_state COMPLETE, which MAVSDK's is_mission_finished reads)
                 self._reach()
+                self._phase = "done"
                 return Nav("rtl", pos.copy())
             if self._target is None:
                 self._target = item_position(it, home, pos)
