@@ -15,6 +15,7 @@ need, one pass) and draws the figures from it decimated; nothing is held in memo
 from __future__ import annotations
 
 import asyncio
+import struct
 import sys
 import time
 from pathlib import Path
@@ -110,13 +111,15 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
         except Exception as exc:  # plotting must never lose a flight's log: reported and counted
             print(f"plots skipped: {exc}", file=sys.stderr)
             metrics["errors_plots_" + type(exc).__name__] = metrics.get("errors_plots_" + type(exc).__name__, 0) + 1
-    paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
-    result.metrics = metrics
     if "history" in paths:
         try:     # flight.ulg beside history.csv (docs/logs.md); like the plots, never at the cost of the log
             paths["ulog"] = write_flight_ulog_of(result, log_dir, paths["history"], vehicle=vehicle, scenario=scenario)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, struct.error) as exc:        # reported and counted in metrics.json
             print(f"flight.ulg not written: {exc}", file=sys.stderr)
+            key = "errors_ulog_" + type(exc).__name__
+            metrics[key] = metrics.get(key, 0) + 1
+    paths["metrics"] = write_json(log_dir / "metrics.json", metrics)
+    result.metrics = metrics
     return paths
 
 
