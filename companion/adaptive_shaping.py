@@ -11,6 +11,12 @@ new period, Controller C's swing prediction (eqs. (3.28)-(3.33)) is given the
 same ``T_d`` and ``l = g (T_d / 2 pi)^2`` (sec. 3.3.1.1: the prediction must match
 the shaper's design).
 
+With a ``closed_loop`` predictor (``companion.closed_loop_mode.ClosedLoopPredictor``, issue 27) the
+shaper aims at the swing mode the controller actually excites instead of the pendulum's: the
+estimated pendulum period ``T_p`` gives ``l = g (T_p / 2 pi)^2``, the predictor the damped period of the
+closed loop's swing pole pair for that pendulum, and the maneuver is shaped for it, while Controller
+C's swing prediction keeps the pendulum (``T_p``, ``l``): it models the payload, the shaper the loop.
+
 The same object serves ``slungload sim`` (in process) and the flight sequence
 (``hitl``, ``fly``). Pure logic, no I/O.
 """
@@ -60,9 +66,13 @@ class AdaptiveShaping:
         Gravitational acceleration [m/s^2].
     true_period_s : float, optional
         The plant's true ``T_d`` (simulation only), reported beside the estimate.
+    closed_loop : ClosedLoopPredictor, optional
+        Shape for the closed-loop swing mode of the estimated pendulum (module docstring); None: for
+        the pendulum's own period.
     """
 
-    def __init__(self, scheduler, quad_attachment_m, g: float, true_period_s: float | None = None):
+    def __init__(self, scheduler, quad_attachment_m, g: float, true_period_s: float | None = None,
+                 closed_loop=None):
         if not getattr(scheduler, "adapt", False):
             raise ValueError("AdaptiveShaping needs a schedule with [shaper] adapt = true")
         if scheduler.period_s is None:
@@ -74,6 +84,16 @@ class AdaptiveShaping:
         self.estimator = SwingFrequencyEstimator(scheduler.period_s, g=self.g)
         self.estimate: FrequencyEstimate = self.estimator.estimate()
         self.handed_over = 0
+        self.closed_loop = closed_loop
+        #: the pendulum period behind the shaper period handed over last (the swing prediction's T_d)
+        self._pendulum_period_s: float | None = None
+        #: pendulum T_d [s] each planned maneuver's prediction was given (None: the configured one)
+        self.maneuver_pendulum_periods_s: list[float | None] = []
+        if closed_loop is not None and scheduler.shaper is not None and scheduler.shaper.kind != "si":
+            # until the estimate is confident: the closed-loop mode of the configured pendulum
+            prior = float(scheduler.period_s)
+            scheduler.set_swing_period(closed_loop.shaper_period_s(prior))
+            self._pendulum_period_s = prior
 
     def update(self, t_s: float, measurement: Mapping[str, Any]) -> FrequencyEstimate:
         """One control tick: estimate, and once confident hand the period to the scheduler."""
@@ -81,16 +101,27 @@ class AdaptiveShaping:
         if rel is not None:
             self.estimate = self.estimator.update(t_s, rel[0], rel[1])
             if self.estimate.confident and math.isfinite(self.estimate.period_s):
-                self.scheduler.set_swing_period(self.estimate.period_s)
+                pendulum = self.estimate.period_s
+                target = pendulum if self.closed_loop is None else self.closed_loop.shaper_period_s(pendulum)
+                self.scheduler.set_swing_period(target)
+                self._pendulum_period_s = pendulum
                 self.handed_over += 1
         return self.estimate
 
     def on_new_maneuver(self, controller) -> None:
-        """After the scheduler planned a maneuver: Controller C's prediction gets the shaper's T_d."""
+        """After the scheduler planned a maneuver: Controller C's prediction gets the shaper's T_d, or with a
+        closed-loop predictor the pendulum period the shaper's T_d was derived from."""
         periods = self.scheduler.maneuver_periods_s
         set_model = getattr(controller, "set_swing_model", None)   # A-C have it; the MPC (D, E) has no prediction
-        if periods and periods[-1] is not None and set_model is not None:
-            set_model(periods[-1], point_mass_length(periods[-1], self.g))
+        if not periods or periods[-1] is None:
+            return
+        adapted = self._pendulum_period_s is not None
+        period = self._pendulum_period_s if (self.closed_loop is not None and adapted) else periods[-1]
+        if self.closed_loop is not None and not adapted:
+            period = None                        # not adapted yet: the prediction keeps its configured model
+        self.maneuver_pendulum_periods_s.append(None if period is None else float(period))
+        if period is not None and set_model is not None:
+            set_model(period, point_mass_length(period, self.g))
 
     def metrics(self) -> dict[str, Any]:
         """Flat metrics: the T_d each maneuver was shaped with, the estimate, the truth when known."""
@@ -103,4 +134,12 @@ class AdaptiveShaping:
                "swing_estimate_relative_std": None if not math.isfinite(e.relative_std) else round(e.relative_std, 5)}
         if self.true_period_s is not None:
             out["true_swing_period_s"] = round(float(self.true_period_s), 4)
+        if self.closed_loop is not None:
+            out["shaping_target"] = "closed_loop"
+            if math.isfinite(e.period_s):
+                t_cl, z_cl = self.closed_loop.mode(e.period_s)
+                out["closed_loop_swing_period_s"] = round(t_cl, 4)
+                out["closed_loop_swing_damping_ratio"] = round(z_cl, 4)
+            out["maneuver_pendulum_periods_s"] = [None if p is None else round(p, 4)
+                                                  for p in self.maneuver_pendulum_periods_s]
         return out

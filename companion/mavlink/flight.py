@@ -169,8 +169,9 @@ class Flight:
         self.adaptive = None
         if self.scheduler is not None and self.scheduler.adapt:
             from companion.adaptive_shaping import AdaptiveShaping
+            from companion.closed_loop_mode import predictor_for_flight   # issue 27: the closed loop's mode
             self.adaptive = AdaptiveShaping(self.scheduler, config.vehicle.cables[0].quad_attachment_m,
-                                            config.vehicle.gravity_m_s2)
+                                            config.vehicle.gravity_m_s2, closed_loop=predictor_for_flight(config))
         # flight state
         self._abort: FlightAbort | None = None
         self._frozen = False                           # an abort froze the reference at the hold position
