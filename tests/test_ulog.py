@@ -95,6 +95,11 @@ def test_flight_ulog_round_trip_and_format_rules(tmp_path):
     for k, p in kinds:
         if k == "F":
             assert p.split(b":", 1)[1].startswith(b"uint64_t timestamp;")
+            assert {f.split(b" ")[0] for f in p.split(b":", 1)[1].split(b";") if f} == {b"uint64_t", b"double"}
+        if k in "IP":     # PlotJuggler's parser: parameters int32_t/float only; information char[n] or numbers
+            key_type = p[1:1 + p[0]].split(b" ")[0]
+            assert key_type in ((b"int32_t", b"float") if k == "P" else (b"int32_t", b"uint64_t")) \
+                or (k == "I" and key_type.startswith(b"char[")), (k, p)
     stamps = [struct.unpack_from("<Q", p, 2 if k == "D" else 1)[0] for k, p in kinds if k in "DL"]
     assert stamps == sorted(stamps)
     # pyulog's own command-line tools open it
