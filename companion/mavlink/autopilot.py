@@ -70,6 +70,13 @@ def output_refusal(output: str, flight_sw_version: int | None, capabilities: int
     return None
 
 
+def sends_statustext_to_gcs_only(flight_sw_version: int | None) -> bool:
+    """PX4 before v1.14 sends STATUSTEXT on a link only after a ground-station (MAV_TYPE_GCS) heartbeat
+    there (measured on v1.13.3: a companion-only link got no reasons); None version: False."""
+    v = px4_version(flight_sw_version)
+    return v is not None and v[:2] < ACTUATOR_REMOVED_IN
+
+
 def readiness_missing(tel, require_prearm: bool | None = None) -> list[str]:
     """What ``tel`` (a ``companion.mavlink.link.Telemetry``) still lacks before arming (empty: ready).
 

@@ -151,8 +151,13 @@ class Flight:
         else:
             self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
                                                max_stale_s=config.camera_max_stale_s)
+        self._mix = None
+        self._thr_mdl_fac = 0.0
+        if config.output == "actuator":
+            from companion.mavlink.output_mapping import px4_mix
+            self._mix = px4_mix(config.px4_mixer)
         self.controller = None
-        if config.output in ("attitude", "actuator"):
+        if config.output in ("attitude", "actuator", "motors"):
             from companion.control.factory import make_controller
             self.controller = make_controller(config.controller, config.vehicle, model_scale=config.model_scale,
                                               rate_hz=config.rate_hz, gains=config.gains)
@@ -356,6 +361,8 @@ class Flight:
         tel = await vl.wait_state(5.0)
         if cfg.arm and await self._on_ground():
             await self._wait_ready()
+            if cfg.output in ("actuator", "motors") and not vl.telemetry.armed:
+                await self._probe_actuator_offboard()
             self._set_height_reference(tel.position[2])        # home, or here (the takeoff point)
             await self._takeoff()
             tel = await vl.wait_state(5.0)
@@ -419,6 +426,62 @@ class Flight:
         why = output_refusal(self.config.output, vl.telemetry.flight_sw_version, vl.telemetry.capabilities)
         if why is not None:
             raise FlightAbort(int(ExitCode.BAD_INPUT), f"{why}; nothing armed")
+        from companion.mavlink.autopilot import sends_statustext_to_gcs_only
+        if sends_statustext_to_gcs_only(vl.telemetry.flight_sw_version):
+            vl.announce_gcs = True       # PX4 v1.13 sends STATUSTEXT (its reasons) only to a ground station link
+            self._event("PX4 < 1.14: announcing a ground-station heartbeat on this link for its STATUSTEXTs")
+        if self.config.output == "actuator":
+            from companion.mavlink.px4_params import read_params
+            p = await read_params(vl, ["THR_MDL_FAC"], timeout_s=self.config.param_timeout_s)
+            self._thr_mdl_fac = float(p.get("THR_MDL_FAC", 0.0))
+            self._event(f"actuator output: PX4 v1.13 mixer {self.config.px4_mixer}, THR_MDL_FAC "
+                        f"{self._thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
+
+    async def _probe_actuator_offboard(self) -> None:
+        """On the ground, disarmed, before arming: does the vehicle take SET_ACTUATOR_CONTROL_TARGET?
+
+        Zero commands (no thrust; the motors are disarmed) are streamed for 0.5 s and OFFBOARD is
+        requested: PX4 enters OFFBOARD only with a live offboard setpoint stream, and a PX4 v1.13
+        built with the lockstep scheduler drops the message ("SET_ACTUATOR_CONTROL_TARGET not
+        supported with lockstep enabled", its console only), so OFFBOARD is refused there: exit 2,
+        nothing armed. Accepted: the vehicle is put back in the mode it was in."""
+        from companion.mavlink.link import CommandError
+        vl, cfg = self.vlink, self.config
+        self.phase = "probe"
+        mode0 = vl.telemetry.mode
+        target = (vl.target_system, vl.target_component or 1)
+
+        async def stream():
+            while True:
+                vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), [0.0] * 8))
+                await asyncio.sleep(0.01)
+
+        task = asyncio.create_task(stream(), name="actuator-probe")
+        refused = None
+        try:
+            t1, w1 = self.clock.now(), time.monotonic()
+            while self.clock.now() - t1 < cfg.prestream_s and time.monotonic() - w1 < 2 * cfg.prestream_s + 1.0:
+                await asyncio.sleep(0.02)
+            try:
+                await vl.set_mode("OFFBOARD")
+                if not await vl.wait_mode("OFFBOARD", 2.0):
+                    refused = f"the vehicle stayed in {vl.telemetry.mode}"
+            except CommandError as exc:
+                if exc.result is None:
+                    raise
+                refused = str(exc)
+        finally:
+            await cancel_and_reap(task)
+        if refused is not None:
+            raise FlightAbort(int(ExitCode.BAD_INPUT),
+                              f"--output {cfg.output}: this vehicle does not take SET_ACTUATOR_CONTROL_TARGET "
+                              f"(OFFBOARD with actuator commands streaming: {refused}; a PX4 v1.13 built with "
+                              f"lockstep drops the message); fly --output attitude instead, or a PX4 v1.13 built "
+                              f"without lockstep; nothing armed")
+        back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
+        await vl.set_mode(back)
+        await vl.wait_mode(back, 2.0)
+        self._event(f"vehicle takes actuator commands (OFFBOARD accepted while disarmed); back in {vl.telemetry.mode}")
 
     async def _wait_ready(self) -> None:
         """Before arming on the ground: wait until the vehicle is ready (``readiness_missing``: system
@@ -783,11 +846,13 @@ class Flight:
                 if all_finite(out.q_des, out.body_rate_des_rad_s, out.thrust_normalized):
                     msg = attitude_target_message(vl.mav, target, t_ms, out.q_des, out.body_rate_des_rad_s,
                                                   out.thrust_normalized)
-            else:
-                from companion.mavlink.output_mapping import rpm_to_actuator_controls
-                if all_finite(out.rpm):
-                    msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)),
-                                                  rpm_to_actuator_controls(out.rpm, cfg.vehicle))
+            elif all_finite(out.rpm):
+                from companion.mavlink.output_mapping import rpm_to_actuator_controls, rpm_to_mixer_controls
+                if cfg.output == "actuator":      # PX4 v1.13's mixer input: roll, pitch, yaw, thrust
+                    controls = rpm_to_mixer_controls(out.rpm, cfg.vehicle, self._mix, self._thr_mdl_fac)
+                else:                             # "motors": controls[i] = motor i (passthrough, serve)
+                    controls = rpm_to_actuator_controls(out.rpm, cfg.vehicle)
+                msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)), controls)
         if msg is None:
             # never send a non-finite command: repeat the last finite one, stamped with this tick's time
             self.nonfinite_commands += 1
@@ -859,6 +924,7 @@ class Flight:
     def _counters(self) -> dict[str, Any]:
         return {"commands_sent": self.commands_sent, "nonfinite_commands": self.nonfinite_commands,
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
+                **self.payload.clock_stats(),     # camera samples from the future, vehicle clock resets
                 **(self.payload.stats() if self.frames is not None else {}),
                 **(self.frames.stats() if self.frames is not None else {}),
                 **({"camera_frames_skipped_late": self.camera_frames_skipped} if self.frames is not None else {}),

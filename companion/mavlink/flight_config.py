@@ -14,7 +14,9 @@ import numpy as np
 from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
 
-OUTPUTS = ("setpoint", "attitude", "actuator")
+#: output levels (``fly --output``): ``actuator`` = PX4 v1.13's group 0 as its mixer reads it (roll, pitch,
+#: yaw, thrust); ``motors`` = per-motor commands in group 0 (a passthrough mixer, ``serve``), never the default
+OUTPUTS = ("setpoint", "attitude", "actuator", "motors")
 
 #: the codes of companion/exitcodes.py the sequence itself uses (the gates use ExitCode directly)
 EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = (
@@ -78,6 +80,9 @@ class FlightConfig:
     force: bool = False
     #: velocity the pre-flight check plans maneuver 1 from when it is due at t = 0 (a scenario's start) [m/s]
     check_start_velocity_m_s: Any = None
+    #: ``output = "actuator"``: the PX4 v1.13 mixer geometry the vehicle flies with
+    #: (``companion.mavlink.output_mapping.PX4_GEOMETRIES``; quad_w: v1.13 SITL iris)
+    px4_mixer: str = "quad_w"
     #: how long to wait for the vehicle's PX4 parameters at connect [s] (wall clock)
     param_timeout_s: float = 0.6
 
@@ -88,6 +93,9 @@ class FlightConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
+        from companion.mavlink.output_mapping import PX4_GEOMETRIES
+        if self.px4_mixer not in PX4_GEOMETRIES:
+            raise ValueError(f"--mixer must be one of {', '.join(PX4_GEOMETRIES)}, got {self.px4_mixer!r}")
         if not (self.hold_s >= 0):
             raise ValueError(f"hold_s must be >= 0, got {self.hold_s!r}")
 

@@ -27,8 +27,13 @@ origin; metrics.json records the origin's offset (ekf_origin_height_above_home_m
 --output attitude   Controller stages on the companion -> SET_ATTITUDE_TARGET
                     (attitude, flatness body rates, thrust). Current PX4.
 --output actuator   all of the controller incl. allocation -> SET_ACTUATOR_CONTROL_TARGET
-                    (PX4 <= v1.13 with a passthrough mixer, and sim_bridge). PX4 >= 1.14
-                    removed the message: refused there, exit 2.
+                    group 0 as PX4 v1.13's mixer reads it: normalised roll, pitch, yaw
+                    torque and thrust that make its --mixer drive each motor at the
+                    pulse Controller C asked for (companion/mavlink/output_mapping.py).
+                    PX4 >= 1.14 removed the message: refused, exit 2; a v1.13 built with
+                    lockstep drops it: found on the ground before arming, exit 2.
+--output motors     the same controller, group 0 = per-motor commands (controls[i] =
+                    motor i): for targets that take them (a passthrough mixer, serve).
 
 Payload state comes from the downward camera (LANDING_TARGET), eqs. (5.1)-(5.10), or with
 --camera SOURCE from camera images: SOURCE is anything cv2.VideoCapture opens (a device such
@@ -56,8 +61,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--payload-link", metavar="URL",
                    help="separate link carrying the payload camera (LANDING_TARGET), e.g. from slungload px4-sim: "
                         "udpin://0.0.0.0:14541 (default: the camera comes on --connect)")
-    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="setpoint",
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator", "motors"), default="setpoint",
                    help="what the companion sends (default: %(default)s)")
+    p.add_argument("--mixer", choices=("quad_w", "quad_x"), default="quad_w",
+                   help="with --output actuator: the PX4 v1.13 mixer the vehicle flies with (quad_w: v1.13 SITL "
+                        "iris; quad_x: airframe 4001) (default: %(default)s)")
     p.add_argument("--controller", choices=("A", "B", "C", "D", "E"), default="C",
                    help="controller for --output attitude/actuator: A, B, C (geometric, ch. 3) or "
                         "D, E (MPC, ch. 4) (default: %(default)s)")
@@ -145,7 +153,7 @@ async def _main(args: argparse.Namespace) -> int:
                               land_timeout_s=args.land_timeout_s, ready_timeout_s=args.ready_timeout_s,
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator,
-                              force=args.force)
+                              force=args.force, px4_mixer=args.mixer)
         from companion.run_dir import run_dir
         log_dir = run_dir(args.log, "fly", Path(args.schedule).stem, args.output)
     except (ValueError, OSError) as exc:

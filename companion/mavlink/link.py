@@ -222,6 +222,9 @@ class VehicleLink:
         #: height is measured from it, ``companion.mavlink.flight``); positions received are shifted by it,
         #: setpoints sent are shifted back (:meth:`to_vehicle_frame`). 0: the vehicle's own local origin.
         self.frame_origin_z_m = 0.0
+        #: also send a ground-station HEARTBEAT (MAV_TYPE_GCS, component MAV_COMP_ID_MISSIONPLANNER) each
+        #: second: PX4 v1.13 sends STATUSTEXT on a link only after one (``autopilot.sends_statustext_to_gcs_only``)
+        self.announce_gcs = False
         self._autopilot_version = asyncio.Event()
         #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``)
         self.errors = ErrorCounts()
@@ -533,10 +536,19 @@ class VehicleLink:
             await asyncio.sleep(period)
 
     def send_heartbeat(self) -> None:
-        """Send the companion's HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID)."""
+        """Send the companion's HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID); with
+        ``announce_gcs`` also a MAV_TYPE_GCS one from component MAV_COMP_ID_MISSIONPLANNER."""
         self.link.send(self.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink2.MAV_STATE_ACTIVE))
+        if self.announce_gcs:
+            comp = self.mav.srcComponent
+            try:
+                self.mav.srcComponent = mavlink2.MAV_COMP_ID_MISSIONPLANNER
+                self.link.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,
+                                                         0, 0, mavlink2.MAV_STATE_ACTIVE))
+            finally:
+                self.mav.srcComponent = comp
 
     def send(self, msg) -> bool:
         """Send a message (non-finite floats are refused by the transport)."""
