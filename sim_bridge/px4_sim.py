@@ -61,7 +61,8 @@ serial link for HITL (:func:`run_realtime`):
   ground, arms, takes off (the payload lifts once the cable is taut) and lands.
 * **Payload camera**: LANDING_TARGET ``angle_x = atan(tan theta_x)``,
   ``angle_y`` (:mod:`sim_bridge.camera`, sec. 5.3) on a second link to the
-  companion, stamped with the same ``time_usec`` (PX4's clock).
+  companion, stamped in PX4's clock: the same ``time_usec`` in lockstep, plus
+  :attr:`Px4Simulator.px4_clock_offset_us` when PX4 runs without lockstep.
 
 Packed fields: every value px4-sim sends goes through :func:`saturate_fields`, which clamps each
 integer field to its MAVLink type's range (HIL_STATE_QUATERNION's int16 ``vz`` in cm/s ends at
@@ -237,6 +238,9 @@ class Px4Simulator:
         self.armed = False
         self.controls = np.zeros(16)
         self.hil_state_interval_us: int | None = None
+        #: PX4's clock minus ours [us]: 0 in lockstep (PX4's clock is our time_usec); estimated by the link
+        #: from HIL_ACTUATOR_CONTROLS when PX4 runs without lockstep (sim_bridge.px4_sim_link)
+        self.px4_clock_offset_us = 0
         self.last_error = ""
         self.reset()
 
@@ -383,7 +387,8 @@ class Px4Simulator:
         obs = self.camera.observe(self.plant.time_s, self.plant.state)
         if obs is None:
             return None
-        return self.encode(mav, "landing_target", self.time_usec, 0, mavlink2.MAV_FRAME_BODY_FRD,
+        return self.encode(mav, "landing_target", self.time_usec + self.px4_clock_offset_us, 0,
+                           mavlink2.MAV_FRAME_BODY_FRD,
                            math.atan(obs[0]), math.atan(obs[1]), 0.0, 0.0, 0.0)
 
     def heartbeat_message(self, mav):

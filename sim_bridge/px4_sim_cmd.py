@@ -208,7 +208,9 @@ async def _main(args, vehicle, config, speed) -> int:
             c = server.counters
             say(f"t={sim.plant.time_s:8.2f} s  {'connected' if server.connected else 'waiting  '} "
                 f"{'armed' if sim.armed else 'disarmed'}  z={s.quad_position[2]:+7.2f} m  "
-                f"payload z={s.payload_position[2]:+7.2f} m  lockstep {c['lockstep_steps']} "
+                f"payload z={s.payload_position[2]:+7.2f} m  "
+                + (f"real time (PX4 without lockstep) {c['real_time_steps']} " if c["real_time_steps"]
+                   else f"lockstep {c['lockstep_steps']} ") +
                 f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']} "
                 f"saturated {sim.counters['saturated_values']}")
 

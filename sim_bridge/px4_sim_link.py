@@ -9,6 +9,15 @@ receives sensors from the same state with ``time_usec`` continuing, and the
 lockstep gate is armed again (free-run until its first actuator message).
 Bytes that are not MAVLink are skipped and counted (``bad_data``).
 
+PX4 without lockstep (``flags`` bit 0 of its HIL_ACTUATOR_CONTROLS clear: a build without the lockstep
+scheduler, e.g. ``px4-sitl -V 1.13-nolockstep``) runs on its own real-time clock and ignores
+``time_usec``: px4-sim then runs in real time (1x whatever ``speed``, ``real_time_steps``) with the
+latest controls held, and estimates PX4's clock from the actuator messages' ``time_usec`` (PX4's clock
+when sent) against its own: the offset is the largest of the last :data:`OFFSET_WINDOW` samples (a
+message's transit only makes a sample smaller), kept in ``Px4Simulator.px4_clock_offset_us``, so the
+payload camera's LANDING_TARGET is stamped in PX4's clock as in lockstep (the companion's vehicle
+clock is PX4's).
+
 Hostile input: a HIL_ACTUATOR_CONTROLS stamped later than the last HIL_SENSOR sent (PX4's clock is
 that sample's ``time_usec``; PX4 never answers ahead of it) is taken as an answer to that sample only
 (clamped, counted in ``future_actuator_times``), so one ``time_usec = 2^64-1`` cannot switch the
@@ -34,8 +43,15 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from collections import deque
+
 from companion.mavlink.transport import _TlogWriter  # the project's one tlog format
 from sim_bridge.px4_sim import Px4Simulator
+
+#: actuator messages over which PX4's clock offset is estimated without lockstep (about 0.25 s at 250 Hz)
+OFFSET_WINDOW = 64
+#: HIL_ACTUATOR_CONTROLS flags bit: PX4 runs the lockstep scheduler (SimulatorMavlink.cpp)
+FLAG_LOCKSTEP = 1
 
 
 class _Writer:
@@ -60,6 +76,9 @@ class _Peer:
         self.actuator = asyncio.Event()
         self.actuator_time_usec = -1
         self.sensor_time_usec = -1              # time_usec of the last HIL_SENSOR sent
+        self.sensor_sent_wall_s = 0.0           # when it was sent (monotonic)
+        self.lockstep: bool | None = None       # PX4's first actuator message decides
+        self.offsets: deque = deque(maxlen=OFFSET_WINDOW)
         self.first_actuator = False
         self.heartbeats = 0
         self.px4_armed = False
@@ -121,7 +140,7 @@ class Px4SimServer:
                                          "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0,
                                          "free_run_steps": 0, "sensor_messages": 0, "gps_messages": 0,
                                          "ground_truth_messages": 0, "camera_messages": 0,
-                                         "future_actuator_times": 0, "handler_errors": 0}
+                                         "future_actuator_times": 0, "handler_errors": 0, "real_time_steps": 0}
         #: why the server stopped on its own (an error in its connection task), or None
         self.failure: str | None = None
 
@@ -234,7 +253,14 @@ class Px4SimServer:
                 continue
             if mtype == "HIL_ACTUATOR_CONTROLS":
                 peer.first_actuator = True
+                if peer.lockstep is None:
+                    peer.lockstep = bool(int(m.flags) & FLAG_LOCKSTEP)
                 t = int(m.time_usec)
+                if not peer.lockstep:              # PX4's own clock: estimate its offset from ours
+                    ours = peer.sensor_time_usec + (time.monotonic() - peer.sensor_sent_wall_s) * 1e6
+                    peer.offsets.append(t - ours)
+                    self.sim.px4_clock_offset_us = int(round(max(peer.offsets)))
+                    continue
                 if t > peer.sensor_time_usec:      # PX4 answers at its clock, never ahead of our last sample
                     self.counters["future_actuator_times"] += 1
                     t = peer.sensor_time_usec
@@ -280,8 +306,17 @@ class Px4SimServer:
                     self.counters["gps_messages"] += 1
                 elif name == "HIL_STATE_QUATERNION":
                     self.counters["ground_truth_messages"] += 1
+            peer.sensor_sent_wall_s = time.monotonic()
             await peer.writer.drain()
-            if peer.first_actuator:
+            if peer.first_actuator and not peer.lockstep:
+                # PX4 without lockstep: real time on PX4's clock, the latest controls held
+                lag = wall0 + (sim.k + 1 - k0) * sim.dt - time.monotonic()
+                if lag > 0:
+                    await asyncio.sleep(lag)
+                elif lag < -0.5:                  # fell behind (a stall): do not race to catch up
+                    wall0, k0 = time.monotonic(), sim.k
+                self.counters["real_time_steps"] += 1
+            elif peer.first_actuator:
                 # lockstep: the actuator message answering this sample must arrive before physics moves
                 deadline = time.monotonic() + self.lockstep_timeout_s
                 while peer.actuator_time_usec < t_k:
@@ -302,7 +337,7 @@ class Px4SimServer:
                 await asyncio.sleep(sim.dt / (self.speed or 1.0))
                 self.counters["free_run_steps"] += 1
                 wall0, k0 = time.monotonic(), sim.k
-            if self.speed is not None and peer.first_actuator:
+            if self.speed is not None and peer.first_actuator and peer.lockstep:
                 lag = wall0 + (sim.k + 1 - k0) * sim.dt / self.speed - time.monotonic()
                 if lag > 0:
                     await asyncio.sleep(lag)

@@ -23,7 +23,8 @@ Instance and ports (PX4's ``init.d-posix/px4-rc.mavlink`` numbering)
 Readiness
     v1.17: PX4's console prints "Ready for takeoff!" (commander, once EKF2 and the pre-arm checks pass;
     before that arming is answered TEMPORARILY_REJECTED). v1.13 prints no such line:
-    ``bin/px4-commander --instance N check`` is polled until it says "Preflight check: OK".
+    ``bin/px4-commander --instance N check`` is polled until it says "Preflight check: OK" and
+    "Prearm check: OK" (right after boot it may still say "Arming denied! manual control lost").
 
 Teardown
     SIGTERM to the launcher (it stops PX4 and cleans up), SIGINT to px4-sim, then SIGKILL to each
@@ -60,6 +61,7 @@ LOCK_PATH = "/tmp/slungload-px4-sitl-{n}.lock"
 READY_TEXT = "Ready for takeoff!"
 #: v1.13's answer to ``commander check`` when the pre-arm checks pass
 PREFLIGHT_OK_TEXT = "Preflight check: OK"
+PREARM_OK_TEXT = "Prearm check: OK"
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
@@ -340,7 +342,7 @@ class Px4SitlRun:
             return False
         r = self.shell("commander", "check", timeout_s=10.0)
         time.sleep(0.2)
-        return PREFLIGHT_OK_TEXT in r.stdout
+        return PREFLIGHT_OK_TEXT in r.stdout and PREARM_OK_TEXT in r.stdout
 
     def _wait_for(self, predicate, what: str, deadline: float) -> None:
         while True:

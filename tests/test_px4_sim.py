@@ -387,3 +387,30 @@ def test_px4_sim_target_defaults_to_hitl_over_serial():
     assert build(p.parse_args([]))[1].target == "sitl"
     assert build(p.parse_args(["--serial", "/dev/ttyACM0:921600"]))[1].target == "hitl"
     assert build(p.parse_args(["--serial", "/dev/ttyACM0:921600", "--target", "sitl"]))[1].target == "sitl"
+
+
+def test_px4_without_lockstep_gets_real_time_physics_and_a_camera_in_its_clock(quiet_sim):
+    """flags bit 0 clear (a build without the lockstep scheduler): sensors flow without waiting for answers, and
+    the camera's LANDING_TARGET is stamped in PX4's own clock (here 5000 s ahead of px4-sim's) within 20 ms."""
+    from pymavlink.dialects.v20 import common as mavlink2
+    run = Running(quiet_sim)
+    try:
+        peer = Px4Peer(run.port)
+        peer.boot()
+        offset_us = 5_000_000_000
+        for _ in range(20):       # PX4 on its own clock: time_usec = its clock, flags 0 (no lockstep)
+            assert peer.next_sensor() is not None
+            peer.conn.mav.hil_actuator_controls_send(peer.clock_us + offset_us, [0.0] * 16, 1, 0)
+        n = sum(peer.next_sensor(2.0) is not None for _ in range(25))    # no answers at all now
+        assert n == 25 and run.server.counters["lockstep_steps"] == 0
+        assert run.server.counters["real_time_steps"] >= 25
+        assert abs(quiet_sim.px4_clock_offset_us - offset_us) < 20_000
+        peer.close()
+    finally:
+        run.close()
+    quiet_sim.camera.reset()                     # the server is stopped: step the simulator here
+    m = None
+    while m is None:
+        quiet_sim.step()
+        m = quiet_sim.camera_message(mavlink2.MAVLink(None))
+    assert m.time_usec == quiet_sim.time_usec + quiet_sim.px4_clock_offset_us

@@ -100,3 +100,48 @@ def test_no_noise_hover_output_and_lockstep_against_the_binary(px4_sitl_factory)
     c = _summary_counters(run)
     assert c["lockstep_timeouts"] == 0 and c["future_actuator_times"] == 0 and c["disconnects"] == 1
     assert c["lockstep_steps"] > 5000 and c["sensor_messages"] == c["lockstep_steps"] + c["free_run_steps"]
+
+
+def _camera_minus_px4_clock_s(run, listen_s: float = 2.0) -> float:
+    """Median over ``listen_s`` of wall seconds of (LANDING_TARGET time_usec from px4-sim's payload link) minus
+    (PX4's own clock: time_boot_ms of the ATTITUDE PX4 sent on its offboard link last before it), in seconds."""
+    import statistics
+    import time
+
+    from pymavlink import mavutil
+    port = int(run.payload_link_url.rsplit(":", 1)[1])
+    cam = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    px4 = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + run.instance}", source_system=255)
+    diffs, px4_s = [], None
+    try:
+        end = time.monotonic() + listen_s
+        while time.monotonic() < end:
+            m = px4.recv_match(type="ATTITUDE", blocking=False)
+            if m is not None:
+                px4_s = m.time_boot_ms * 1e-3
+            c = cam.recv_match(type="LANDING_TARGET", blocking=False)
+            if c is not None and px4_s is not None:
+                diffs.append(c.time_usec * 1e-6 - px4_s)
+            if m is None and c is None:
+                time.sleep(0.001)
+    finally:
+        cam.close()
+        px4.close()
+    assert len(diffs) > 10, f"{len(diffs)} camera frames with PX4 time beside them"
+    return statistics.median(diffs)
+
+
+@pytest.mark.parametrize("version", ["1.17", "1.13", "1.13-nolockstep"])
+def test_each_px4_build_boots_ready_with_its_parameters_and_the_camera_in_its_clock(px4_sitl_factory, version):
+    """v1.17 and v1.13.3 (lockstep and without): PX4 is ready on px4-sim; every parameter exported for that
+    version exists in PX4 with its value; the payload camera is stamped in PX4's clock: within 0.1 s of the
+    time_boot_ms of PX4's ATTITUDE received just before it -- without lockstep from px4-sim's estimate of PX4's
+    clock (before, px4-sim stepped ahead of a real-time PX4 and the two clocks ran seconds apart)."""
+    run = px4_sitl_factory(version=version)
+    for name, value in _exported(run).items():
+        got = run.param(name)
+        assert got is not None and float(got) == pytest.approx(float(value), rel=1e-3, abs=1e-3), name
+    assert abs(_camera_minus_px4_clock_s(run)) < 0.1
+    if version == "1.13-nolockstep":
+        assert abs(_camera_minus_px4_clock_s(run)) < 0.1              # and stays there in real time
+        assert "real time (PX4 without lockstep)" in run.px4_sim_text()
