@@ -70,6 +70,10 @@ def run(args) -> int:
     if "aligned_position_rms_m" in m:
         print(f"  clocks: companion vs PX4 position {m['aligned_position_rms_m']:.4f} m RMS at offset 0 "
               f"(best offset {m['clock_offset_s']:+.3f} s)", file=sys.stderr)
+    if m.get("clock_check_ok") is False:
+        print(f"slungload analyze: warning: {m['companion_log']} and {args.ulog} do not line up on PX4's clock "
+              f"({m['aligned_position_rms_m']:.3f} m RMS at offset 0, best offset {m['clock_offset_s']:+.3f} s): "
+              "not the same flight, or a log not stamped in the vehicle's clock", file=sys.stderr)
     if m.get("swing_frequency_hz") is not None:
         print(f"  swing frequency {m['swing_frequency_hz']:.4f} Hz (period {m['swing_period_s']:.3f} s, "
               f"{'confident' if m.get('swing_frequency_confident') else 'not confident'})", file=sys.stderr)

@@ -89,7 +89,7 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     m = json.loads((out / "metrics.json").read_text())
     own = json.loads((log / "metrics.json").read_text())
     # one clock: the companion's quadrotor position is PX4's estimate at the same time stamp
-    assert m["aligned_position_rms_m"] < 1e-3 and abs(m["clock_offset_s"]) <= 0.004, m
+    assert m["aligned_position_rms_m"] < 1e-3 and abs(m["clock_offset_s"]) <= 0.004 and m["clock_check_ok"], m
     assert m["px4_sys_name"] == "PX4" and m["px4_offboard_s"] > 15.0
     # residual swing: analyze's (from the log) agrees with the companion's own within 0.2 deg
     assert own["residual_swing_deg"] is not None
@@ -110,6 +110,17 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     for c in hist:
         assert np.array_equal(back[c], hist[c], equal_nan=True), c
     assert m["companion_start_s"] >= 0 and m["companion_end_s"] <= m["px4_duration_s"] + 2.0
+    # the clock check sees a companion log that is not on PX4's clock: the same rows 0.3 s late
+    shifted = tmp_path / "shifted"
+    shifted.mkdir()
+    late = dict(hist)
+    late["vehicle_t_s"] = hist["vehicle_t_s"] + 0.3
+    from companion.flightlog import write_history_csv
+    write_history_csv(shifted / "history.csv", late)
+    an2 = _slungload("analyze", ulogs[0], "--companion", shifted, "--out", tmp_path / "a2", "--no-plots")
+    m2 = json.loads((tmp_path / "a2" / "metrics.json").read_text())
+    assert an2.returncode == 0 and "do not line up" in an2.stderr, an2.stderr
+    assert m2["clock_offset_s"] == pytest.approx(-0.3, abs=0.004) and not m2["clock_check_ok"]
     # the tlog: UTC base + vehicle time, so pymavlink's tools see the flight's vehicle-time duration and today
     tlog = log / "flight.tlog"
     dump = subprocess.run(_tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,

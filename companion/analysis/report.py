@@ -23,6 +23,9 @@ from companion.analysis.logs import LogError, has_topic, open_ulog, read_compani
 #: the PX4 topics read (others are not loaded)
 PX4_TOPICS = ("vehicle_local_position", "trajectory_setpoint", "actuator_motors", "hover_thrust_estimate",
               "vehicle_status")
+#: the shared-clock check passes below this RMS position difference at offset 0 [m] and best offset [s]
+CLOCK_CHECK_RMS_M = 0.25
+CLOCK_CHECK_OFFSET_S = 0.05
 #: PX4's nav_state of OFFBOARD (vehicle_status.msg NAVIGATION_STATE_OFFBOARD)
 NAV_STATE_OFFBOARD = 14
 
@@ -109,6 +112,10 @@ def _companion_metrics(m, hist, px4, folder: Path, vehicle) -> None:
         m.update(fa.clock_check(t, hist["quad_x_m"], hist["quad_y_m"], px4["t"], px4["pos"][:, 0], px4["pos"][:, 1]))
     except ValueError as exc:
         raise LogError(f"{folder}: {exc}") from None
+    # one clock: the positions agree at offset 0 (measured: 0.0000 m on PX4 v1.17 SITL); a log of another
+    # flight, or one not stamped in the vehicle's clock, does not
+    m["clock_check_ok"] = bool(m["aligned_position_rms_m"] <= CLOCK_CHECK_RMS_M
+                               and abs(m["clock_offset_s"]) <= CLOCK_CHECK_OFFSET_S)
     m["companion_start_s"], m["companion_end_s"] = float(t[0]), float(t[-1])
     swing = hist.get("swing_angle_deg")
     est = hist.get("swing_angle_est_deg")
