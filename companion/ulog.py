@@ -34,6 +34,8 @@ import struct
 from pathlib import Path
 from typing import BinaryIO, Iterable, Mapping, Sequence
 
+import numpy as np
+
 from companion import history_schema as hs
 
 MAGIC = b"ULog\x01\x12\x35"
@@ -130,6 +132,24 @@ class ULogWriter:
         """One sample of subscription ``msg_id``."""
         self._message("D", self._subs[msg_id].pack(msg_id, int(timestamp_us), *values))
 
+    def data_block(self, timestamps_us: np.ndarray, topics: Sequence[tuple[int, np.ndarray]]) -> np.ndarray:
+        """Data messages of many samples at once, as a packed record array (``.tobytes()`` writes them):
+        record ``i`` holds sample ``i`` of every topic ``(msg_id, values (n, fields))``, in that order."""
+        fields: list = []
+        for j, (msg_id, vals) in enumerate(topics):
+            if self._subs[msg_id].size != 2 + 8 + 8 * vals.shape[1]:
+                raise ValueError(f"ULog: {vals.shape[1]} values for subscription {msg_id}")
+            fields += [(f"size{j}", "<u2"), (f"kind{j}", "u1"), (f"id{j}", "<u2"), (f"t{j}", "<u8"),
+                       (f"v{j}", "<f8", (vals.shape[1],))]
+        rec = np.zeros(len(timestamps_us), dtype=np.dtype(fields))
+        for j, (msg_id, vals) in enumerate(topics):
+            rec[f"size{j}"] = self._subs[msg_id].size
+            rec[f"kind{j}"] = ord("D")
+            rec[f"id{j}"] = msg_id
+            rec[f"t{j}"] = timestamps_us
+            rec[f"v{j}"] = vals
+        return rec
+
     def log(self, level: int, timestamp_us: int, text: str) -> None:
         """A logged string at ``level`` (0 EMERGENCY .. 7 DEBUG, as MAV_SEVERITY)."""
         self._data_started = True
@@ -169,7 +189,7 @@ def _timestamp_us(t_s: float) -> int:
 def write_flight_ulog(path: str | Path, history_csv: str | Path, *, parameters: Mapping[str, int | float] = {},
                       info: Mapping[str, object] = {},
                       messages: Iterable[tuple[float, int, str]] = ()) -> Path:
-    """Write ``path`` (``flight.ulg``) from a history CSV, streamed row by row (constant memory).
+    """Write ``path`` (``flight.ulg``) from a history CSV, streamed row by row (memory: one chunk of 4096 rows).
 
     ``parameters``: ULog parameters (name -> int or float). ``info``: information messages
     (strings, ints; an int key ending in ``_us`` is written ``uint64_t``, as PX4's ``boot_time_utc_us``).
@@ -205,26 +225,46 @@ def write_flight_ulog(path: str | Path, history_csv: str | Path, *, parameters: 
             for topic, cols in layout:
                 w.format(topic, cols)
             subs = [(w.subscribe(topic), [names.index(c) for c in cols]) for topic, cols in layout]
-            k = 0
-            last_us = t0
             rows = [first_row] if first_row else []
-            n_cells = len(names)
-            for row in _chain(rows, reader):
-                if len(row) != n_cells:
-                    break                            # a line cut short by a kill: the file ends there
-                vals = [float(c) for c in row]
-                t = vals[time_col]
-                t_us = _timestamp_us(t) if math.isfinite(t) else last_us
-                t_us = max(t_us, last_us)
-                while k < len(msgs) and msgs[k][0] <= t_us:
+            k, last_us = 0, t0
+            for vals in _chunks(_chain(rows, reader), len(names)):
+                t = vals[:, time_col]
+                t_us = _monotonic_us(t, last_us)
+                block = w.data_block(t_us, [(msg_id, vals[:, idx]) for msg_id, idx in subs])
+                start = 0
+                while k < len(msgs) and msgs[k][0] <= t_us[-1]:
+                    pos = int(np.searchsorted(t_us, msgs[k][0], side="left"))
+                    out.write(block[start:pos].tobytes())
                     w.log(msgs[k][1], msgs[k][0], msgs[k][2])
-                    k += 1
-                for msg_id, idx in subs:
-                    w.data(msg_id, t_us, [vals[i] for i in idx])
-                last_us = t_us
-            for t_us, lvl, txt in msgs[k:]:
-                w.log(lvl, max(t_us, last_us), txt)
+                    start, k = pos, k + 1
+                out.write(block[start:].tobytes())
+                last_us = int(t_us[-1])
+            for t_us_msg, lvl, txt in msgs[k:]:
+                w.log(lvl, max(t_us_msg, last_us), txt)
     return path
+
+
+def _chunks(rows, n_cells: int, size: int = 4096):
+    """``(rows, n_cells)`` float arrays of ``size`` rows at most; stops at a row cut short (a killed flight)."""
+    buf = []
+    for row in rows:
+        if len(row) != n_cells:
+            break
+        buf.append(row)
+        if len(buf) == size:
+            yield np.array(buf, dtype=float)
+            buf = []
+    if buf:
+        yield np.array(buf, dtype=float)
+
+
+def _monotonic_us(t_s: np.ndarray, last_us: int) -> np.ndarray:
+    """Times [s] as ULog timestamps [us]: a non-finite time takes the one before it, and none goes back."""
+    finite = np.isfinite(t_s)
+    raw = np.where(finite, np.round(np.where(finite, t_s, 0.0) * 1e6), float(last_us))
+    idx = np.maximum.accumulate(np.where(finite, np.arange(len(t_s)), 0))
+    filled = np.where(finite[idx], raw[idx], float(last_us))
+    return np.maximum.accumulate(np.maximum(filled, float(last_us))).astype(np.uint64)
 
 
 def _row_time(row: Sequence[str] | None, col: int) -> float:

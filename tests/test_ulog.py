@@ -38,6 +38,7 @@ def _synthetic_history(path: Path, rows: int = 300) -> dict[str, np.ndarray]:
     log = RowLog(hs.FLIGHT_COLUMNS, path)
     vt = 12.345 + np.floor(np.arange(rows) * 10.0) * 1e-3     # 100 Hz rows in ms
     vt[5] = vt[4]                                            # a repeated vehicle stamp
+    vt[9] = np.nan                                           # a row without one: stamped as the row before
     for i in range(rows):
         row = rng.normal(size=len(hs.FLIGHT_COLUMNS)) * 10.0 ** rng.integers(-6, 4, size=len(hs.FLIGHT_COLUMNS))
         row[0], row[1] = i * 0.01, vt[i]
@@ -73,8 +74,10 @@ def test_flight_ulog_round_trip_and_format_rules(tmp_path):
     for c in hist:
         assert np.array_equal(back[c], hist[c], equal_nan=True), c
     u = ULog(str(out))
+    expect = np.round(hist["vehicle_t_s"] * 1e6)
+    expect[9] = expect[8]
     for d in u.data_list:
-        assert np.array_equal(d.data["timestamp"], np.round(hist["vehicle_t_s"] * 1e6).astype(np.uint64))
+        assert np.array_equal(d.data["timestamp"], expect.astype(np.uint64))
     assert u.msg_info_dict["sys_name"] == "slungload"
     assert u.msg_info_dict["boot_time_utc_us"] == 1798121007118424
     assert u.initial_parameters["rpm_max"] == 9500
