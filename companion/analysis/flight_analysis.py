@@ -105,12 +105,13 @@ def offline_swing_frequency(t_s, payload_position_m, quad_position_m, quad_veloc
                             g: float) -> dict[str, float | bool | int]:
     """The in-flight estimator (``companion.estimation.swing_frequency``, the one adaptive shaping runs) over
     the log's rows: the camera's payload estimate relative to the cable's mount
-    (``companion.adaptive_shaping.pivot_relative``) and the mount's velocity; rows without a camera
-    estimate are gaps. Returns its last estimate."""
+    (``companion.adaptive_shaping.pivot_relative``, eqs. (3.2), (3.4)) and the mount's velocity; rows without
+    a camera estimate are gaps. The prior ``initial_period_s`` is the vehicle's T_d (eq. (3.20)). Returns its
+    last estimate."""
     from companion.adaptive_shaping import pivot_relative
     from companion.estimation.swing_frequency import SwingFrequencyEstimator
     est = SwingFrequencyEstimator(initial_period_s, g=g)
-    e = est.estimate() if hasattr(est, "estimate") else None
+    e = est.estimate()
     for i in range(len(t_s)):
         if not camera_ok[i] > 0.5:
             continue
@@ -120,8 +121,6 @@ def offline_swing_frequency(t_s, payload_position_m, quad_position_m, quad_veloc
         if rel is None:
             continue
         e = est.update(float(t_s[i]), rel[0], rel[1])
-    if e is None:
-        return {}
     return {"swing_frequency_hz": e.frequency_hz, "swing_period_s": e.period_s, "swing_damping_ratio": e.damping_ratio,
             "swing_cable_length_m": e.cable_length_m, "swing_frequency_relative_std": e.relative_std,
             "swing_excitation_periods": e.excitation_periods, "swing_frequency_confident": bool(e.confident),

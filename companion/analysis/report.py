@@ -164,8 +164,10 @@ def _companion_metrics(m, hist, px4, folder: Path, vehicle) -> None:
     # the swing frequency identified offline: the in-flight estimator over the log
     if all(c in hist for c in ("payload_est_x_m", "camera_ok", "quad_qw")):
         vel = np.column_stack([np.interp(t, px4["t"], px4["vel"][:, i]) for i in range(3)])   # PX4's, aligned
-        cols = lambda names: np.column_stack([hist[c] for c in names])  # noqa: E731
         from companion import history_schema as hs
+
+        def cols(names):
+            return np.column_stack([hist[c] for c in names])
         m["swing_period_prior_s"] = period
         m.update(fa.offline_swing_frequency(
             t, cols(hs.position_columns("payload_est")), cols(hs.position_columns("quad")), vel,

@@ -12,7 +12,8 @@ import math
 from pathlib import Path
 
 #: vehicle state message id -> (its name, the scale of its first field, the boot time, to seconds)
-#: ATTITUDE, LOCAL_POSITION_NED, ATTITUDE_QUATERNION: ``uint32 time_boot_ms``; HIGHRES_IMU, ODOMETRY: ``uint64 time_usec``
+#: ATTITUDE, LOCAL_POSITION_NED, ATTITUDE_QUATERNION: ``uint32 time_boot_ms``;
+#: HIGHRES_IMU, ODOMETRY: ``uint64 time_usec``
 STATE_TIME_FIELDS = {30: ("ATTITUDE", 1e-3), 32: ("LOCAL_POSITION_NED", 1e-3), 31: ("ATTITUDE_QUATERNION", 1e-3),
                      105: ("HIGHRES_IMU", 1e-6), 331: ("ODOMETRY", 1e-6)}
 STATUSTEXT_ID = 253
