@@ -68,15 +68,15 @@ def _slungload(*args: str, timeout_s: float = TIMEOUT_S) -> subprocess.Completed
                           timeout=timeout_s, stdin=subprocess.DEVNULL)
 
 
-def _fly(run, schedule, log_dir, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+def _fly(run, schedule, log_dir, *extra: str, clock: str = "vehicle") -> tuple[subprocess.CompletedProcess, dict]:
     r = _slungload("fly", str(schedule), "--connect", run.offboard_url, "--payload-link", run.payload_link_url,
-                   "--arm", "--land", "--clock", "vehicle", "--quiet", "--no-plots", "--log", str(log_dir), *extra)
+                   "--arm", "--land", "--clock", clock, "--quiet", "--no-plots", "--log", str(log_dir), *extra)
     path = Path(log_dir) / "metrics.json"
     return r, (json.loads(path.read_text()) if path.exists() else {})
 
 
-def _start(factory):
-    return factory(params=PARAMS, speed=SPEED)
+def _start(factory, version: str = "1.17", speed: str = SPEED):
+    return factory(version=version, params=PARAMS, speed=speed)
 
 
 @pytest.mark.parametrize("output", ["setpoint", "attitude"])
@@ -139,3 +139,47 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
           f"max swing PX4 {m['max_swing_deg']:.2f}, hitl {hm['max_swing_deg']:.2f}")
     assert abs(m["residual_swing_deg"] - hm["residual_swing_deg"]) <= 1.5, (m["residual_swing_deg"],
                                                                              hm["residual_swing_deg"])
+
+
+# ------------------------------------------------------------------------------------- PX4 v1.13.3 (issue 31)
+@pytest.mark.parametrize("output", ["setpoint", "attitude"])
+def test_fly_the_example_on_px4_1_13_lockstep(px4_sitl_factory, tmp_path, output):
+    """PX4 v1.13.3 (lockstep build): setpoint and attitude levels fly the example, exit 0, XY <= 0.3 m. v1.13 has
+    no "Ready for takeoff!": fly waits for its SYS_STATUS pre-arm bit; its STATUSTEXTs reach fly through the
+    ground-station heartbeat fly announces to PX4 < 1.14."""
+    run = _start(px4_sitl_factory, "1.13")
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", output)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert m["autopilot_version"] == "1.13.3" and m["max_xy_error_m"] <= 0.3, m["max_xy_error_m"]
+    assert m["link_loss_fraction"] == 0.0
+    assert "Disarmed by landing" in " ".join(m["vehicle_statustexts"]), m["vehicle_statustexts"]
+
+
+def test_actuator_output_is_refused_on_px4_1_13_lockstep_before_anything_arms(px4_sitl_factory, tmp_path):
+    """A v1.13 built with lockstep drops SET_ACTUATOR_CONTROL_TARGET ("not supported with lockstep enabled"):
+    fly finds that on the ground (zero commands streamed, OFFBOARD refused) and exits 2; PX4 never armed."""
+    run = _start(px4_sitl_factory, "1.13")
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "actuator")
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert "does not take SET_ACTUATOR_CONTROL_TARGET" in r.stderr and "--output attitude" in r.stderr
+    console = run.console_text()
+    assert "not supported with lockstep enabled" in console
+    assert "Armed by external command" not in console and "Takeoff detected" not in console
+
+
+def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_factory, tmp_path):
+    """Issue 31's acceptance: PX4 v1.13.3 without lockstep, its stock quad_w mixer unchanged: Controller C's
+    --output actuator (group 0 = the mixer input of output_mapping) flies the example, exit 0, XY <= 0.3 m,
+    the camera used, residual swing within 1 deg of the attitude level's on the same PX4 (flown first).
+    Real time (no lockstep): about two minutes."""
+    run = _start(px4_sitl_factory, "1.13-nolockstep", speed="1")
+    ra, ma = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude", clock="wall")
+    assert ra.returncode == 0, ra.stderr[-3000:]
+    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator", clock="wall")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "vehicle takes actuator commands" in r.stderr
+    assert m["max_xy_error_m"] <= 0.3, m["max_xy_error_m"]
+    assert m["camera_fallback_fraction"] < 0.05, m["camera_fallback_fraction"]
+    print(f"v1.13 no-lockstep: actuator XY {m['max_xy_error_m']:.3f} m residual {m['residual_swing_deg']:.2f} deg; "
+          f"attitude XY {ma['max_xy_error_m']:.3f} m residual {ma['residual_swing_deg']:.2f} deg")
+    assert abs(m["residual_swing_deg"] - ma["residual_swing_deg"]) <= 1.0
