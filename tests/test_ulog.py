@@ -105,6 +105,11 @@ def test_flight_ulog_round_trip_and_format_rules(tmp_path):
                 or (k == "I" and key_type.startswith(b"char[")), (k, p)
     stamps = [struct.unpack_from("<Q", p, 2 if k == "D" else 1)[0] for k, p in kinds if k in "DL"]
     assert stamps == sorted(stamps)
+    # pyulog's PX4 helper, which Flight Review runs on every log it shows
+    from pyulog.px4 import PX4ULog
+    px4 = PX4ULog(u)
+    assert px4.get_mav_type() and px4.get_estimator()
+    px4.add_roll_pitch_yaw()
     # pyulog's own command-line tools open it
     info = subprocess.run([_tool("ulog_info"), str(out)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0 and "slungload_quad" in info.stdout, info.stderr
