@@ -35,10 +35,13 @@ READY_TIMEOUT_S = 60.0
 
 #: Concrete commands that are not run in the suite, with the reason (exact text after extraction).
 SKIP = {
-    "cd PX4-Autopilot && make px4_sitl none_iris": "needs a PX4-Autopilot checkout and its build toolchain",
-    "slungload fly companion/data/example_schedule.toml --connect udpin://0.0.0.0:14540 "
-    "--payload-link udpin://0.0.0.0:14541 --arm --land --clock vehicle":
-        "flies PX4 SITL driven by `slungload px4-sim` (docs/px4_sim.md); needs a PX4 build",
+    "slungload px4-sim --speed max --listen tcpin://0.0.0.0:4561 --payload-link udpout://127.0.0.1:20100":
+        "waits for PX4 SITL instance 1; the real-PX4 tests run this pair on a free instance (tests/px4_sitl.py)",
+    "slungload fly companion/data/example_schedule.toml --connect udpin://0.0.0.0:14541 "
+    "--payload-link udpin://0.0.0.0:20100 --output setpoint --arm --land --clock vehicle":
+        "flies PX4 SITL instance 1 started by hand; tests/test_real_px4_fly.py flies it through the fixture",
+    "slungload hitl companion/data/example_schedule.toml --autopilot px4-sitl=/opt/px4/px4-sitl --output attitude":
+        "an example launcher path; tests/test_real_px4_hitl.py flies this with the shared launcher",
     "slungload px4-sim --serial /dev/ttyACM0:921600": "needs a PX4 board on a serial port (HITL)",
     "slungload px4-sim --tlog sim.tlog": "waits for PX4 SITL to connect on TCP 4560; needs a PX4 build",
     "python -m pip install -e . && slungload hitl": "installs the package (done by the test setup); "
@@ -60,6 +63,8 @@ LONG = {
     "slungload bench --only sweep": "benchmark",
     "slungload fly companion/data/example_schedule.toml --output setpoint --arm --land":
         "the documented serve + fly flight in real time, ~50 s (tests/test_serve_fly_documented.py flies it in lockstep)",
+    "slungload hitl companion/data/example_schedule.toml --autopilot px4-sitl --output setpoint":
+        "a real PX4 SITL flight, ~45 s (tests/test_real_px4_hitl.py flies it at attitude level)",
     "slungload soak --vehicle-hours 1": "one vehicle-hour of lockstep hitl, ~16 min (tests/test_soak.py runs 45 s of it)",
 }
 #: Names in prose that are not meant to run as written: their --help is checked.
