@@ -102,3 +102,62 @@ def test_a_telemetry_handler_error_is_counted_not_swallowed():
     vl = VehicleLink(_Transport())
     vl._on_message(_Broken())
     assert vl.errors.as_metrics()["errors_telemetry_RuntimeError"] == 1
+
+
+# ------------------------------------------------------------------ what the vehicle is, whether it is ready
+def test_px4_version_and_the_output_levels_it_takes():
+    """AUTOPILOT_VERSION.flight_sw_version as PX4 packs it; actuator/motors refused on PX4 >= 1.14 (naming
+    --output attitude and why) and on a vehicle without the SET_ACTUATOR_TARGET capability; v1.13 takes them."""
+    from companion.mavlink import autopilot as ap
+    v117, v113 = 0x01110040, 0x010D03FF               # measured: PX4 v1.17.0-alpha1 SITL, v1.13.3
+    assert ap.px4_version(v117) == (1, 17, 0, 64) and ap.version_text(v117) == "1.17.0-alpha"
+    assert ap.version_text(v113) == "1.13.3" and ap.version_text(None) == "unknown"
+    for out in ("actuator", "motors"):
+        why = ap.output_refusal(out, v117, 0xE8FF)
+        assert why and "removed in v1.14" in why and "--output attitude" in why and "1.17" in why
+        assert ap.output_refusal(out, v113, 0xE4FF) is None
+        assert "capability" in ap.output_refusal(out, v113, 0xE4FF & ~ap.CAPABILITY_SET_ACTUATOR_TARGET)
+    assert ap.output_refusal("attitude", v117) is None and ap.output_refusal("setpoint", v117) is None
+    assert ap.sends_statustext_to_gcs_only(v113) and not ap.sends_statustext_to_gcs_only(v117)
+    assert not ap.sends_statustext_to_gcs_only(None)
+
+
+def test_readiness_names_what_is_missing_in_px4s_order():
+    """Boot state, pre-arm bit (once the vehicle reports it, or on PX4 >= 1.14), home, GPS 3D fix."""
+    import numpy as np
+    from pymavlink.dialects.v20 import common as c
+    from companion.mavlink.autopilot import readiness_missing
+    from companion.mavlink.link import Telemetry
+    tel = Telemetry(system_status=c.MAV_STATE_UNINIT, gps_fix_type=1)
+    miss = readiness_missing(tel)
+    assert [m.split(" (")[0] for m in miss] == ["system status past boot", "home position", "GPS 3D fix"]
+    tel.flight_sw_version = 0x01110040
+    assert any("pre-arm" in m for m in readiness_missing(tel))
+    tel.system_status, tel.gps_fix_type, tel.prearm_ok = c.MAV_STATE_STANDBY, 3, True
+    tel.home_position_local = np.zeros(3)
+    assert readiness_missing(tel) == []
+
+
+def test_positions_are_measured_from_home_and_setpoints_sent_back_in_the_vehicles_frame():
+    """With the frame origin at home's z, LOCAL_POSITION_NED / ODOMETRY z are shifted by it and a setpoint
+    position is shifted back (PX4's EKF origin sat 0.9-1.2 m off the ground)."""
+    import numpy as np
+    from pymavlink.dialects.v20 import common as c
+    from companion.mavlink.link import VehicleLink
+
+    class _Link:
+        mav = c.MAVLink(None, srcSystem=1, srcComponent=1)
+        address = "test"
+
+    vl = VehicleLink(_Link(), target_system=1, target_component=1)
+    mav = c.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def feed(m):
+        vl.handle(c.MAVLink(None, srcSystem=1, srcComponent=1).decode(bytearray(m.pack(mav))))
+
+    feed(mav.home_position_encode(0, 0, 0, 0.0, 0.0, 0.95, [1, 0, 0, 0], 0, 0, 0))
+    assert vl.telemetry.has_home and vl.telemetry.home_position_local[2] == np.float32(0.95)
+    vl.frame_origin_z_m = float(vl.telemetry.home_position_local[2])
+    feed(mav.local_position_ned_encode(1000, 1.0, 2.0, -1.55, 0.0, 0.0, 0.0))
+    assert vl.telemetry.position[2] == pytest.approx(-1.55 - 0.95, abs=1e-6)      # 2.5 m above home
+    assert vl.to_vehicle_frame([0.0, 0.0, -2.5])[2] == pytest.approx(-2.5 + 0.95, abs=1e-6)
