@@ -21,10 +21,10 @@ def _exported(run) -> dict[str, str]:
     return rows
 
 
-def test_px4_boots_ready_with_every_exported_parameter_known_and_no_stale_sensor(px4_sitl):
+def test_px4_boots_ready_with_every_exported_parameter_known_and_no_stale_sensor(px4_sitl_module):
     """PX4 reaches "Ready for takeoff!" on px4-sim; every parameter --export-params wrote exists in PX4 and holds
-    the exported value; PX4 reports no parameter missing and no sensor failure."""
-    run = px4_sitl
+    the exported value; PX4 reports no parameter missing and no sensor failure. (Read-only: the module's PX4.)"""
+    run = px4_sitl_module
     console = run.console_text()
     assert "Simulator connected on TCP port" in console and "Ready for takeoff!" in console
     exported = _exported(run)
