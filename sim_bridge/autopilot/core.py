@@ -68,6 +68,7 @@ from sim_bridge.autopilot.thesis import ThesisCascade
 from sim_bridge.params_px4 import OFFBOARD_LOSS_ACTIONS, ParamStore
 
 ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 CASCADES = ("px4", "thesis")
 POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
 SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",)
@@ -142,6 +143,8 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._task = "hold"                # hold | takeoff | land | mission | rtl | orbit
         self._orbit: Orbit | None = None
         self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
+        self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
+        self._armed_s = -math.inf
         self._speed_override: float | None = None
         self._takeoff_target_z = 0.0
         self._liftoff_s = -math.inf
@@ -265,6 +268,8 @@ class EmulatedAutopilot(Navigation, Supervision):
         if mode == "RTL" and not self.armed:
             return DENIED, "Return denied: disarmed"
         self._enter(mode, t_s, state)
+        if mode in ("HOLD", "POSCTL", "OFFBOARD"):
+            self._user_mode = mode
         if self.landed and mode in ("HOLD", "POSCTL", "LAND", "RTL"):
             self._task = "hold" if mode != "LAND" else "land"
         return ACCEPTED, ""
@@ -274,8 +279,11 @@ class EmulatedAutopilot(Navigation, Supervision):
         if arm:
             if self.crashed and not force:
                 return DENIED, "Arming denied: the vehicle crashed (restart the simulation)"
+            if not self.armed and self.mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
+                return TEMPORARILY_REJECTED, "Arming denied: offboard mode without a setpoint stream"
             if not self.armed:
                 self.armed = True
+                self._armed_s = t_s
                 self._flew = not self.landed
                 self.terminated = False
                 self._landed_since = t_s if self.landed else None
@@ -396,7 +404,8 @@ class EmulatedAutopilot(Navigation, Supervision):
             self.last_output = {"rpm": idle, "path": "off"}
             self._drain_mission_events(events)
             return idle, events
-        if self.landed and not self._wants_climb(state):
+        spooling = self.cascade == "px4" and t_s - self._armed_s < self.params["COM_SPOOLUP_TIME"]
+        if self.landed and (spooling or not self._wants_climb(state)):     # PX4 spools up before a takeoff
             rpm = self.px4.idle()
             self.thesis.reset()
             self.last_output = {"rpm": rpm, "path": "idle"}
@@ -416,6 +425,27 @@ class EmulatedAutopilot(Navigation, Supervision):
         return rpm, events
 
     # ------------------------------------------------------------ internals
+    def _takeoff_ramp(self, t_s: float, state, pos, vel, acc):
+        """PX4's takeoff ramp (mc_pos_control ``TakeoffHandling``): over MPC_TKO_RAMP_T after lift-off is
+        asked, the vertical velocity setpoint goes from g / MPC_Z_VEL_P_ACC downwards (the thrust starts at
+        zero) to the climb the mode asks for (MPC_TKO_SPEED when none); the vertical position is not
+        controlled meanwhile, and the auto trajectory restarts from the state the ramp ends in."""
+        progress = (t_s - self._liftoff_s) / max(self.params["MPC_TKO_RAMP_T"], 1e-6)
+        vz_init = self.vehicle.gravity_m_s2 / self.params["MPC_Z_VEL_P_ACC"]
+        z = float(state.quad_position[2])
+        if self.mode == "OFFBOARD":
+            want = float(vel[2]) if math.isfinite(vel[2]) else 0.0
+            if math.isfinite(pos[2]) and pos[2] < z - 0.05:
+                want = min(want, -self.params["MPC_TKO_SPEED"])
+        else:
+            want = -self.params["MPC_TKO_SPEED"] if self._target[2] < z - 0.05 else 0.0
+        pos, vel, acc = np.array(pos, dtype=float), np.array(vel, dtype=float), np.array(acc, dtype=float)
+        pos[2], acc[2] = np.nan, np.nan
+        vel[2] = vz_init + (want - vz_init) * progress
+        if self.mode != "OFFBOARD":
+            self.smoother.reset(state.quad_position, state.quad_velocity)
+        return pos, vel, acc, None
+
     def _offboard_supervision(self, t_s: float, state, events: list) -> None:
         """PX4's offboard-loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT 0-7) and its clearing.
 
@@ -494,6 +524,8 @@ class EmulatedAutopilot(Navigation, Supervision):
                 pos, vel, acc, yaw, ys = self._offboard_or_hold(dt, state)
             else:
                 pos, vel, acc, yaw, ys = self._auto_setpoint(t_s, dt, state, events)
+            if self.cascade == "px4" and t_s - self._liftoff_s < self.params["MPC_TKO_RAMP_T"]:
+                pos, vel, acc, up = self._takeoff_ramp(t_s, state, pos, vel, acc)
             if self.cascade == "thesis":
                 zero = np.zeros(3)
                 r = np.asarray(state.quad_position, dtype=float)

@@ -77,6 +77,15 @@ class Supervision:
             return True
         return False
 
+    def _revert_after_disarm(self, t_s: float) -> None:
+        """PX4's user mode intention on disarm: out of an automatic LAND / TAKEOFF / RTL / MISSION the
+        mode returns to the last one the user chose otherwise (HOLD after a takeoff, OFFBOARD if the flight
+        was offboard; measured on the binary)."""
+        if self.mode in ("LAND", "TAKEOFF", "RTL", "MISSION"):
+            self.mode = self._user_mode
+            self._task = "hold"
+            self.mode_entered_s = t_s
+
     def _auto_disarm(self, t_s: float, events: list) -> None:
         """COM_DISARM_LAND after a landing; COM_DISARM_PRFLT when armed on the ground and never taken off."""
         delay = self.params["COM_DISARM_LAND" if self._flew else "COM_DISARM_PRFLT"]
@@ -84,6 +93,7 @@ class Supervision:
             return
         if t_s - self._landed_since >= delay - 1e-9:
             self.armed = False
+            self._revert_after_disarm(t_s)
             events.append(Event(SEV_INFO, "Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming"))
 
     def _detect_landing(self, t_s: float, state, events: list) -> None:

@@ -1,0 +1,38 @@
+"""Differential tests (issue 25): each scenario of tests/differential/scenarios.py on ``serve`` and on real
+PX4 SITL (one PX4 v1.17 on px4-sim per module), traces compared by tests/differential/harness.py.
+
+A difference fails unless docs/sim_bridge.md's table "Differences from PX4 SITL" lists it with its
+reason. The serve runs are in-process lockstep; PX4 runs in lockstep with ``px4-sim --speed max``.
+"""
+from __future__ import annotations
+
+import asyncio
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from differential.harness import (  # noqa: E402
+    compare, documented_differences, run_on_px4, run_on_serve, track_summary, undocumented,
+)
+from differential.scenarios import SCENARIOS  # noqa: E402
+
+pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("differential")]
+
+
+@pytest.mark.parametrize("name, scenario, opts", SCENARIOS, ids=[s[0] for s in SCENARIOS])
+def test_serve_behaves_like_px4(name, scenario, opts, px4_sitl_module):
+    serve = asyncio.run(run_on_serve(scenario))
+    px4 = asyncio.run(run_on_px4(scenario, px4_sitl_module))
+    diffs = compare(name, serve, px4, **opts)
+    missing = undocumented(diffs, documented_differences())
+    assert not missing, ("undocumented differences from PX4:\n" + "\n".join(missing)
+                         + "\nserve track: " + track_summary(serve) + "\nPX4 track:   " + track_summary(px4)
+                         + f"\nserve texts: {serve.texts}\nPX4 texts: {px4.texts}")
+
+
+def test_documented_differences_table_is_read():
+    table = documented_differences()
+    assert table, "docs/sim_bridge.md has no 'Differences from PX4 SITL' table"
+    assert all(reason.strip() for reason in table.values())
