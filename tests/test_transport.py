@@ -567,16 +567,16 @@ def test_priority_flood_is_bounded_too():
     asyncio.run(main())
 
 
-def _unknown_frame(seq: int, msg_id: int = 290, payload: bytes = bytes(range(46)), sysid: int = 7) -> bytes:
+def _unknown_frame(seq: int, msg_id: int = 60001, payload: bytes = bytes(range(46)), sysid: int = 7) -> bytes:
     """A MAVLink 2 frame of an id the dialect does not define (its CRC cannot be checked: any two bytes)."""
     hdr = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, sysid, 1, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16])
     return hdr + payload + b"\x12\x34"
 
 
 def test_unknown_message_frames_are_skipped_whole_and_their_sequence_counted():
-    """PX4 sends ids pymavlink cannot decode (ESC_INFO 290, EVENT 410, ...): such a frame is skipped
-    whole (never resynchronised into, where a 0xFD/0xFE byte of its payload would read as a frame),
-    counted by id, and its seq is accounted: known frames around it show no loss."""
+    """A frame of an id the dialect does not define (PX4 sent six such before companion/mavlink/px4_messages.xml)
+    is skipped whole (never resynchronised into, where a 0xFD/0xFE byte of its payload would read as a
+    frame), counted by id, and its seq is accounted: known frames around it show no loss."""
     enc = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
     ping = lambda: bytes(enc.ping_encode(1, 2, 0, 0).pack(enc))       # noqa: E731
     a = ping()                                                          # seq 0
@@ -595,8 +595,8 @@ def test_unknown_message_frames_are_skipped_whole_and_their_sequence_counted():
             for k in range(0, len(a + u + b), 7):
                 link._feed((a + u + b)[k:k + 7])
         assert [m.get_type() for m in got if not m.get_type().startswith("UNKNOWN")] == ["PING", "PING"]
-        assert unknown and unknown[0].get_msgId() == 290 and unknown[0].get_seq() == 1
-        assert link.stats.unknown_ids[290] >= 1
+        assert unknown and unknown[0].get_msgId() == 60001 and unknown[0].get_seq() == 1
+        assert link.stats.unknown_ids[60001] >= 1
         assert link.stats.parse_errors == 0 and link.stats.bad_crc == 0
         assert link.stats.rx_lost == 0, link.stats
 
@@ -617,3 +617,30 @@ def test_unknown_id_header_of_a_truncated_frame_does_not_swallow_the_next():
             link._feed(head + b)
             link._feed(frames[2])
         assert bytes(got[0].get_msgbuf()) == b
+
+
+#: one frame of each message PX4 v1.17 SITL sent that pymavlink 2.4.50 does not define (from a fly tlog)
+PX4_FRAMES = {
+    "LINK_NODE_STATUS": "fd150000981701080000a066300000000000cf4c00000000000098020000014cf6",
+    "ESC_INFO": "fd2e0000f31701220100204c2a00000000000000000000000000000000000000000000000000000000000000"
+                "d007d007d007d0070004000f19e8",
+    "ESC_STATUS": "fd280000f41701230100204c2a0000000000000000000000000000000000000000009a9981419a9981419a99"
+                  "81419a9981418d9b",
+    "TIME_ESTIMATE_TO_TARGET": "fd140000dd17017c010000000000ffffffffffffffffffffffffffffffffcbb4",
+    "EVENT": "fd1e0000d017019a0100e093a801d40f00000000000088000000120180000000803a0180803a0180c0ff",
+    "CURRENT_EVENT_SEQUENCE": "fd0100005317019b0100070f83",
+}
+
+
+@pytest.mark.parametrize("name", sorted(PX4_FRAMES))
+def test_every_message_px4_sends_decodes_with_its_crc(name):
+    """PX4's own frames of the six messages companion/mavlink/px4_messages.xml adds decode: their CRC (with
+    the CRC_EXTRA mavgen computes from the fields) is valid, so the field definitions are PX4's."""
+    link = _bare_link(queue_size=16)
+    got = []
+    link.add_listener(got.append)
+    link._feed(bytes.fromhex(PX4_FRAMES[name]), None, datagram=True)
+    assert [m.get_type() for m in got] == [name]
+    assert link.stats.bad_crc == 0 and link.stats.unknown_messages == 0 and link.stats.parse_errors == 0
+    if name == "ESC_STATUS":
+        assert got[0].voltage == pytest.approx([16.2] * 4, abs=1e-5)      # the Pelican's 4S battery
