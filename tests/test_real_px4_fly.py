@@ -97,6 +97,7 @@ def test_fly_the_example_right_after_px4_is_ready(px4_sitl_factory, tmp_path, ou
     # loopback: every frame PX4 sent counted by its sequence number, decodable or not
     assert m["link_loss_fraction"] == 0.0 and m["link_rx_lost"] == 0, m["link_loss_fraction"]
     assert m["link_transport_parse_errors"] == 0 and m["link_transport_bad_crc"] == 0
+    assert m["link_transport_unknown_messages"] == 0, m["link_transport_unknown_ids"]    # every message decoded
     assert m["stream_rates_hz"].get("ODOMETRY", 0.0) >= 90.0, m["stream_rates_hz"]
     console = run.console_text()
     assert "Armed by external command" in console and "Disarmed by landing" in console, console[-2000:]
