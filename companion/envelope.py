@@ -90,7 +90,7 @@ _PX4_FIELD = {
     "max_tilt_deg": "MPC_TILTMAX_AIR",
 }
 
-BREACH_ACTIONS = ("HOLD", "LAND")
+BREACH_ACTIONS = ("HOLD", "LAND", "STOP")     # STOP: a shaped stop, then HOLD (issue 27)
 
 #: slungload's own defaults (module docstring).
 DEFAULT_MIN_QUAD_HEIGHT_M = 2.0

@@ -117,20 +117,15 @@ MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 
 
 def test_schedule_ending_moving_is_refused(tmp_path, capsys):
     """Issue 26 item 3: a schedule whose last maneuver ends at 2 m/s and 3 m/s^2 passed `check` (and fly/hitl
-    handed the vehicle back at 8 m/s). It is refused with one line naming the file and the last maneuver;
-    hitl flies nothing (exit 2)."""
-    import json
+    handed the vehicle back at 8 m/s). `check` refuses it with one line naming the file and the last maneuver
+    (fly and hitl stop it shaped since issue 27)."""
     f = tmp_path / "moving.toml"
     f.write_text(MOVING_END)
     assert main(["check", str(f), "--no-plots"]) == 2
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if str(f) in line]
     assert len(lines) == 1 and "ends moving" in lines[0] and "maneuver 1 (the last)" in lines[0], err
-    rc = main(["hitl", str(f), "--out", str(tmp_path / "o"), "--quiet", "--no-plots", "--no-compare"])
-    err = capsys.readouterr().err
-    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert rc == 2 and m["exit_code"] == 2 and "ends moving" in m["exit_reason"], (rc, err)
-    assert not m.get("sim_time_s")           # nothing flown
+    # fly/hitl fly it with a shaped stop before HOLD (issue 27): tests/test_shaped_stop_flight.py
     # ending at rest after a maneuver at speed passes
     f.write_text(MOVING_END + '[[maneuver]]\nstart_s = 5.0\nduration_s = 6.0\nposition_m = [14.0, 0.0, 0.0]\n')
     assert main(["check", str(f), "--no-plots"]) == 0, capsys.readouterr()

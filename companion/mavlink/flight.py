@@ -221,6 +221,8 @@ class Flight:
         self.watchdog_beat = time.monotonic()
         from companion.mavlink.flight_safety import install
         self.guard = install(self, force=config.force)
+        from companion.mavlink.flight_stop import FlightStopper   # issue 27: shaped stops
+        self.stopper = FlightStopper(self)
 
     # ---------------------------------------------------------------- logging
     def log(self, text: str) -> None:
@@ -288,6 +290,8 @@ class Flight:
         self._frozen = True
 
     def _on_sigint(self) -> None:
+        if self.stopper.on_sigint():     # issue 27: a first Ctrl-C stops shaped, a second one holds at once
+            return
         self.abort(EXIT_INTERRUPTED, "interrupted (SIGINT): maneuvers stopped, position held, OFFBOARD left")
 
     def _on_control_done(self, task: asyncio.Task) -> None:
@@ -740,6 +744,8 @@ class Flight:
                     monitor(self, tel, t_flight)
             except FlightAbort as exc:
                 self.abort(exc.code, exc.reason)
+        if flying:
+            self.stopper.tick(t_flight, tel)     # issue 27: start a shaped stop, or end one at rest
         ref, sample, sched_out = self._reference(t_flight, tel)
         self._sched_out = sched_out
         # payload from the camera (eqs. 5.1-5.10), vehicle time base
@@ -798,6 +804,8 @@ class Flight:
             p = self._hold_position if self._hold_position is not None else tel.position
             sample = TrajectorySample(np.asarray(p, float), z, z, z, z)
             return Reference.from_sample(sample, maneuvering=False, yaw_rad=self._hold_yaw), sample, None
+        if self.stopper.active:          # issue 27: the shaped stop's reference
+            return self.stopper.reference(t_flight, self._hold_yaw)
         if self.scheduler is None:       # no schedule: hold the start position (as ``slungload sim``)
             sample = TrajectorySample(np.asarray(self._start_position, float), z, z, z, z)
             return Reference.from_sample(sample, maneuvering=False, yaw_rad=self._hold_yaw), sample, None
@@ -805,8 +813,11 @@ class Flight:
         acc = tel.acceleration if self.config.plan_from_measured_acceleration else None
         try:
             out = self.scheduler.reference(t_flight, tel.position, tel.velocity, acc)
-        except ReplanRejected as exc:    # the replan from the measured state failed the check: hold here
-            self.abort(int(ExitCode.REPLAN_REFUSED), f"{exc}; position held")
+        except ReplanRejected as exc:    # the replan from the measured state failed the check: stop here
+            if self.stopper.request(int(ExitCode.REPLAN_REFUSED), f"{exc}; shaped stop flown, then HOLD", "replan"):
+                self.stopper.tick(t_flight, tel)
+            if not self.stopper.active:
+                self.abort(int(ExitCode.REPLAN_REFUSED), f"{exc}; position held")
             return self._reference(t_flight, tel)
         # with the scheduler's active trajectory (as ``slungload sim``): an MPC (D/E) samples it
         # over its horizon instead of extrapolating this tick's sample
@@ -934,6 +945,7 @@ class Flight:
                 "ekf_origin_height_above_home_m": self.vlink.frame_origin_z_m,
                 "autopilot_version": _version_text(self.vlink.telemetry.flight_sw_version),
                 "stream_rates_hz": dict(self.stream_rates_hz), "stream_rerequests": dict(self.stream_rerequests),
+                **self.stopper.metrics(),
                 **(self.adaptive.metrics() if self.adaptive is not None else {}),
                 **self.errors.as_metrics()}
 

@@ -42,6 +42,9 @@ class FlightConfig:
     takeoff_timeout_s: float = 60.0
     takeoff_settle_s: float = 3.0
     hold_s: float = 2.0
+    #: issue 27: stop shaped (companion.mavlink.flight_stop) at the end of a schedule ending moving, on a first
+    #: Ctrl-C, on a refused replan and on a breach with on_breach = "STOP"; False: hold at once, as before
+    shaped_stop: bool = True
     duration_s: float | None = None
     prestream_s: float = 0.5
     link_timeout_s: float = 0.5

@@ -171,6 +171,9 @@ class FlightGuard:
                                 payload_position=pay if cam else None,
                                 telemetry_age_s=flight.vlink.silence_s())
         if b is not None:
+            if self.envelope.on_breach == "STOP" and flight.stopper.on_breach(b):   # issue 27: stop shaped
+                self.breach = self.breach or b
+                return
             self.breach = b
             if self.envelope.on_breach == "LAND":
                 flight.abort_mode = "LAND"

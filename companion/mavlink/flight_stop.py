@@ -1,0 +1,227 @@
+"""Shaped stops in ``fly`` and ``hitl`` (issue 27): the flight's stop paths, as hooks of ``companion.mavlink.flight``.
+
+When the flight has to stop while the vehicle moves, the companion flies a shaped stop
+(``companion.shaped_stop``: Algorithm 1 from the measured state to rest, shaped, checked by the
+feasibility and envelope gates) at the flight's output level before it hands back to HOLD:
+
+* the end of a schedule whose last maneuver ends moving (a schedule flown from hover; a thesis
+  scenario's run from its own start velocity, ``check_start_velocity_m_s``, stays the thesis's); the
+  flight then holds at rest for ``max(hold_s, MIN_JUDGE_S)`` and ends normally (exit 0 if all else is well);
+* Ctrl-C (SIGINT): a first one stops shaped, then exit 1 (interrupted); a second one holds at once;
+* an envelope breach with ``on_breach = "STOP"`` (``[limits]``; ``"HOLD"`` and ``"LAND"`` as before)
+  while the vehicle is controllable (tilt within the envelope, telemetry fresh), then exit 6;
+* a replan refused by the check (exit 5 after the stop).
+
+The stop is planned from the state measured at the request, extrapolated ``LEAD_S`` (0.3 s) ahead,
+in a worker thread while the control loop flies on (a refused replan: at once). A stop the gates
+refuse (``StopRefused``: position held, the end of a schedule then exits 1), a flight without a
+schedule, or ``FlightConfig.shaped_stop = False`` fall back to holding at once. PX4's own failsafes (offboard loss) stay PX4's. While a stop is
+flown for a breach the envelope monitor does not end the flight again for the same excursion (the
+stop started from it), but the tilt, floors and telemetry age still do: those abort at once.
+
+The stop's braking limits are PX4's for its autonomous modes, MPC_ACC_HOR 3 m/s^2 and MPC_JERK_AUTO
+4 m/s^3 (its defaults; the same limits PX4's HOLD brakes with), docs/shaping_trajectory.md.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: PX4's MPC_ACC_HOR and MPC_JERK_AUTO defaults [m/s^2], [m/s^3]: the stop's braking limits
+STOP_ACCELERATION_M_S2 = 3.0
+STOP_JERK_M_S3 = 4.0
+#: how far ahead of the request the stop begins [s]: its plan is computed meanwhile, off the control loop
+LEAD_S = 0.3
+#: breaches that are not "still controllable": the stop is not tried, the flight holds at once
+UNCONTROLLABLE = ("tilt_deg", "quad_height_m", "payload_height_m", "telemetry_age_s")
+
+
+class FlightStopper:
+    """The stop state of one flight (see the module docstring)."""
+
+    def __init__(self, flight):
+        self.flight = flight
+        self.plan = None
+        self.reason: str | None = None           # why the stop was flown: end, interrupt, breach, replan
+        self.pending: tuple[int, str, str] | None = None     # (exit code, reason, why) requested for the next tick
+        self.after: tuple[int, str] | None = None            # the abort once at rest (None: finish normally)
+        self.refused: str | None = None
+        self.end_checked = False
+        self._job = None                         # (future of the plan, flight time it begins)
+        #: plan in a worker thread, the stop beginning LEAD_S later (False: at once, in the control loop)
+        self.asynchronous = True
+
+    @property
+    def enabled(self) -> bool:
+        f = self.flight
+        return bool(getattr(f.config, "shaped_stop", True)) and f.scheduler is not None
+
+    @property
+    def active(self) -> bool:
+        return self.plan is not None
+
+    # -- requests ---------------------------------------------------------------
+    def request(self, code: int, reason: str, why: str) -> bool:
+        """Ask for a shaped stop before ending with ``code`` (False: not possible now, the caller aborts)."""
+        f = self.flight
+        if not self.enabled or f._t_flight0 is None or f._abort is not None or f._frozen:
+            return False
+        if self.active or self.pending is not None:
+            return True                                  # already stopping: the first reason stands
+        self.pending = (int(code), reason, why)
+        f._event(f"shaped stop requested ({why}): {reason}")
+        return True
+
+    def on_sigint(self) -> bool:
+        """First Ctrl-C: stop shaped (True); a second one (or none possible): the caller holds at once."""
+        from companion.mavlink.flight_config import EXIT_INTERRUPTED
+
+        if self.active or self.pending is not None:
+            return False
+        return self.request(EXIT_INTERRUPTED, "interrupted (SIGINT): shaped stop flown, then HOLD "
+                            "(a second Ctrl-C holds at once)", "interrupt")
+
+    def on_breach(self, breach) -> bool:
+        """A breach with ``on_breach = "STOP"``: stop shaped if the vehicle is still controllable."""
+        from companion.exitcodes import ExitCode
+
+        if breach.what in UNCONTROLLABLE:
+            return False
+        if self.active:
+            return True                                  # the stop started from this excursion
+        return self.request(int(ExitCode.ENVELOPE_BREACH), breach.message + "; shaped stop flown, then HOLD",
+                            "breach")
+
+    # -- per tick ---------------------------------------------------------------
+    def tick(self, t_flight: float, tel) -> None:
+        """Start a requested (or end-of-schedule) stop from this tick's measured state; end it at rest."""
+        f = self.flight
+        if f._t_flight0 is None or f._abort is not None or not self.enabled:
+            return
+        if (not self.end_checked and self.pending is None and not self.active
+                and t_flight >= f.scheduler.end_time_s and f.config.check_start_velocity_m_s is None):
+            self.end_checked = True
+            last = f.scheduler.schedule.maneuvers[-1]
+            if any(c != 0.0 for c in (*last.velocity_m_s, *last.acceleration_m_s2)):
+                self.pending = (0, "done", "end of a schedule ending moving")
+        if self.pending is not None and not self.active:
+            if self._job is None:
+                # a refused replan plans at once: the scheduler has no reference to fly on meanwhile
+                self._start_job(t_flight, tel, wait=not self.asynchronous or self.pending[2] == "replan")
+                if self._job is None:
+                    return
+            job, t_plan = self._job
+            if not job.done() or t_flight < t_plan - 1e-9:
+                if f._end_s - 1e-6 <= t_flight:          # the flight must not finish while the plan is computed
+                    f._end_s = t_flight + 1.0
+                return                                   # the current reference flies on meanwhile
+            self._job = None
+            code, reason, why = self.pending
+            self.pending = None
+            self._adopt(job, why)
+            if self.plan is None:                        # refused: hold at once
+                f.abort(code or int(_exit_failed()), reason + f" (shaped stop refused: {self.refused}; position held)")
+                return
+            self.reason = why
+            self.after = None if code == 0 else (code, reason)
+            from companion.metrics import MIN_JUDGE_S
+            f._end_s = max(f._end_s, self.plan.end_s + max(f.config.hold_s, MIN_JUDGE_S)) if code == 0 else math.inf
+        if self.active and self.after is not None and t_flight >= self.plan.end_s:
+            code, reason = self.after
+            self.after = None
+            f.abort(code, reason)
+
+    def _start_job(self, t_flight: float, tel, wait: bool) -> None:
+        """Plan the stop from the state measured now, extrapolated ``LEAD_S`` ahead with the reference's
+        acceleration (Algorithm 4's rule for an unmeasured acceleration), in a worker thread: the control
+        loop keeps flying the current reference until the stop begins at ``t + LEAD_S``."""
+        import concurrent.futures
+
+        from companion.shaped_stop import plan_shaped_stop
+
+        f = self.flight
+        env = getattr(f.guard, "envelope", None)
+        if env is None:
+            code, reason, _ = self.pending
+            self.pending = None
+            self.refused = "no envelope (pre-flight check not run)"
+            f.abort(code or int(_exit_failed()), reason + f" (shaped stop refused: {self.refused}; position held)")
+            return
+        s = f.scheduler
+        acc = getattr(tel, "acceleration", None) if f.config.plan_from_measured_acceleration else None
+        if acc is None or not np.all(np.isfinite(acc)):
+            ref = f._sched_out.sample if f._sched_out is not None else None
+            acc = np.zeros(3) if ref is None else np.asarray(ref.acceleration, dtype=float)
+        lead = 0.0 if wait else LEAD_S
+        p0 = np.asarray(tel.position, float) + np.asarray(tel.velocity, float) * lead + 0.5 * acc * lead * lead
+        v0 = np.asarray(tel.velocity, float) + acc * lead
+        t_plan = t_flight + lead
+        kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f._start_position, shaper=_current_shaper(s),
+                      period_s=s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s,
+                      g=f.config.vehicle.gravity_m_s2, max_horizontal_acceleration_m_s2=STOP_ACCELERATION_M_S2,
+                      max_jerk_m_s3=STOP_JERK_M_S3, index=s.n_maneuvers + 1)
+        job: concurrent.futures.Future = concurrent.futures.Future()
+        def run():
+            try:
+                job.set_result(plan_shaped_stop(p0, v0, acc, **kwargs))
+            except BaseException as exc:         # noqa: BLE001 - handed to the control loop
+                job.set_exception(exc)
+        if wait:
+            run()
+        else:
+            import threading
+            threading.Thread(target=run, name="shaped-stop-plan", daemon=True).start()
+        self._job = (job, t_plan)
+
+    def _adopt(self, job, why: str) -> None:
+        from companion.shaped_stop import StopRefused
+
+        f = self.flight
+        try:
+            self.plan = job.result()
+        except (StopRefused, ValueError) as exc:
+            self.refused = str(exc)
+            f._event(f"shaped stop refused: {exc}")
+            return
+        p = self.plan
+        f._event(f"shaped stop ({why}): {p.kind} {p.duration_s:.2f} s from {p.start_speed_m_s:.2f} m/s, "
+                 f"{p.stopping_distance_m:.1f} m, planned tilt {p.peak_tilt_deg:.1f} deg")
+        f.phase = "stop"
+
+    def reference(self, t_flight: float, yaw_rad: float):
+        """``(Reference, TrajectorySample, None)`` of the stop at this tick (as ``Flight._reference``)."""
+        from companion.control.interface import Reference
+        from companion.shaped_stop import stop_reference
+
+        smp, maneuvering, t_eval = stop_reference(self.plan, t_flight)
+        return (Reference.from_sample(smp, maneuvering=maneuvering, yaw_rad=yaw_rad, trajectory=self.plan.trajectory,
+                                      t_maneuver_s=t_eval), smp, None)
+
+    def metrics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"stop_mode": "shaped" if self.plan is not None else None, "stop_reason": self.reason}
+        if self.refused:
+            out["stop_refused"] = self.refused
+        if self.plan is not None:
+            out.update(self.plan.summary())
+        return out
+
+
+def _current_shaper(scheduler):
+    """The shaper the last maneuver was planned with (adaptive shaping may have changed its period)."""
+    from companion.shaping import make_shaper
+
+    sh = scheduler.shaper
+    periods = scheduler.maneuver_periods_s
+    if sh is None or sh.kind == "si" or not periods or periods[-1] is None:
+        return sh
+    if abs(periods[-1] - sh.period_s) < 1e-12:
+        return sh
+    spec = scheduler.schedule.shaper
+    return make_shaper(spec.kind, periods[-1], zeta=spec.zeta, vtol=spec.vtol)
+
+
+def _exit_failed() -> int:
+    from companion.mavlink.flight_config import EXIT_FAILED
+    return int(EXIT_FAILED)
