@@ -183,9 +183,11 @@ def test_offboard_velocity_ned_example():
 
     rec, vehicle = asyncio.run(_fly(sequence))
     _assert_safe(rec, vehicle)
-    assert log["up_vz"] == pytest.approx(-2.0, abs=0.3)
+    # 4 s after offboard.start() PX4's spool-up (1 s) and takeoff ramp (MPC_TKO_RAMP_T 3 s, from
+    # g / MPC_Z_VEL_P_ACC downwards to the 2 m/s asked) have just ended: climbing, not yet at 2 m/s
+    assert -2.3 < log["up_vz"] < -1.0
     assert log["north_v"][0] == pytest.approx(2.0, abs=0.3)
-    assert rec.max_altitude_m > 5.0
+    assert rec.max_altitude_m > 1.0          # the 4 s climb is mostly spool-up and ramp (before: > 5 m)
 
 
 def test_mission_example():
@@ -218,7 +220,7 @@ def test_mission_example():
     rec, vehicle = asyncio.run(_fly(sequence, speed=5.0, timeout_s=120.0))
     _assert_safe(rec, vehicle)
     ap = vehicle.autopilot
-    assert ap.mission.reached == [0, 2, 4, 6]           # the three waypoints (MAVLink seq), then the RTL item
+    assert ap.mission.reached == list(range(7))         # every item, DO_CHANGE_SPEEDs and the RTL item (PX4)
     assert "RTL" in [m for _, m in vehicle.mode_history]
     assert reached and max(c for c, _ in reached) >= 2 and reached[-1][1] == 3   # MAVSDK saw the progress
     assert rec.max_altitude_m > 24.0

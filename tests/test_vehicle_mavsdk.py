@@ -69,7 +69,7 @@ def test_mavsdk_offboard_step_and_failsafe():
                 mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m != FlightMode.OFFBOARD,
                                     5.0)
                 t_seen = vehicle.time_s
-                assert mode == FlightMode.HOLD
+                assert mode == FlightMode.POSCTL             # COM_OBL_RC_ACT 0 (PX4's default): Position
                 loss = vehicle.params["COM_OF_LOSS_T"]
                 # the switch itself, in vehicle time: at the first autopilot tick after the last setpoint's
                 # age exceeds COM_OF_LOSS_T (tick-exact in lockstep: tests/test_failsafe_timing.py)

@@ -373,7 +373,7 @@ def test_rearm_and_takeoff_after_landing():
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_LAND))
         assert await v.run_until(lambda s: s.autopilot.landed and not s.autopilot.armed, 15.0)
         _drain(c)
-        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF))               # disarmed: denied
+        c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF))               # param7 0 m AMSL: below home, denied
         c.send(_cmd(c, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
         c.send(_cmd(c, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                     v.config.home[2] + 3.0), allow_nonfinite=True)   # NaN = "unset", as MAVSDK sends
@@ -382,8 +382,9 @@ def test_rearm_and_takeoff_after_landing():
         assert acks == [(mavlink2.MAV_CMD_NAV_TAKEOFF, mavlink2.MAV_RESULT_DENIED),
                         (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_RESULT_ACCEPTED),
                         (mavlink2.MAV_CMD_NAV_TAKEOFF, mavlink2.MAV_RESULT_ACCEPTED)]
-        assert not v.autopilot.landed and v.autopilot.mode == "TAKEOFF"
-        assert await v.run_until(lambda s: s.autopilot.mode == "HOLD", 10.0)
+        assert v.autopilot.mode == "TAKEOFF"
+        assert await v.run_until(lambda s: not s.autopilot.landed, 1.5)     # after PX4's 1 s spool-up
+        assert await v.run_until(lambda s: s.autopilot.mode == "HOLD", 12.0)
         await v.advance(3.0)
         assert v.plant.state.quad_position[2] == pytest.approx(-3.0, abs=0.15)
         assert v.state_is_finite()

@@ -68,6 +68,17 @@ class Driver:
         self._origin = None
         self._tilt = 0.0
         self._next_hb = self._next_sp = -math.inf
+        self._upload = None
+        self.mission_acks: list = []
+
+    async def upload(self, items, mission_type: int = 0, timeout_s: float = 10.0) -> int | None:
+        """Upload a plan (items: (frame, command, p1, p2, p3, p4, x, y, z)); the MISSION_ACK result."""
+        self._upload = (list(items), mission_type)
+        n = len(self.mission_acks)
+        self.send(self.mav.mission_count_encode(self.sys, 1, len(items), mission_type))
+        await self.wait_until(lambda d: len(d.mission_acks) > n, timeout_s)
+        self.trace.acks.append(("MISSION_ACK", self.mission_acks[-1] if len(self.mission_acks) > n else None))
+        return self.trace.acks[-1][1]
 
     # ------------------------------------------------------------------ sending
     def send(self, msg) -> None:
@@ -113,6 +124,15 @@ class Driver:
             tr.add(tr.landed, msg.landed_state)
         elif t == "MISSION_ITEM_REACHED":
             tr.add(tr.reached, msg.seq)
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and self._upload is not None:
+            items, mtype = self._upload
+            if msg.mission_type == mtype and msg.seq < len(items):
+                f, cmd, p1, p2, p3, p4, x, y, z = items[msg.seq]
+                self.send(self.mav.mission_item_int_encode(self.sys, 1, msg.seq, f, cmd, 0, 1, p1, p2, p3, p4,
+                                                           x, y, z, mtype))
+        elif t == "MISSION_ACK" and self._upload is not None:
+            self.mission_acks.append(msg.type)
+            self._upload = None
         elif t == "STATUSTEXT":
             tr.texts.append((msg.severity, msg.text))
         elif t == "PARAM_VALUE":

@@ -118,6 +118,137 @@ async def body_velocity(d):
     await _land_and_disarm(d)
 
 
+def _one_command(command, *params, wait_s=0.6):
+    async def scenario(d):
+        d.command(command, *params)
+        await d.wait(wait_s)
+        if d.mode != "HOLD":
+            d.set_mode("HOLD")
+            await d.wait(0.6)
+        if d.trace.armed and d.trace.armed[-1]:
+            d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            await d.wait(0.6)
+    return scenario
+
+
+def _mode_request(name):
+    async def scenario(d):
+        d.set_mode(name)
+        await d.wait(1.0)
+        d.set_mode("HOLD")
+        await d.wait(1.0)
+    return scenario
+
+
+async def arm_twice(d):
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait(0.5)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait(0.5)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    await d.wait(0.5)
+
+
+async def armed_on_ground_auto_disarms(d):
+    """COM_DISARM_PRFLT: armed without taking off, PX4 disarms by itself."""
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait_until(lambda d: d.trace.armed[-1] is False and len(d.trace.armed) > 2, 15.0)
+
+
+MORE_PARAMS = ("NAV_RCL_ACT", "COM_ARM_WO_GPS", "CBRK_SUPPLY_CHK", "EKF2_HGT_REF", "BAT1_N_CELLS", "COM_DISARM_LAND",
+               "COM_DISARM_PRFLT", "MPC_Z_VEL_MAX_UP", "MPC_XY_CRUISE", "LNDMC_TRIG_TIME", "FD_FAIL_R", "GF_MAX_HOR_DIST")
+
+
+async def params_read_more(d):
+    for name in MORE_PARAMS:
+        d.param_read(name)
+    await d.wait(1.0)
+
+
+async def param_set_at_float32_bound(d):
+    """Issue 26: a documented bound not exact in float32 (FD_FAIL_R_TTRI's minimum 0.02) is stored."""
+    d.send(d.mav.param_set_encode(d.sys, 1, b"FD_FAIL_R_TTRI", 0.02, M.MAV_PARAM_TYPE_REAL32))
+    await d.wait(0.5)
+    d.param_read("FD_FAIL_R_TTRI")
+    await d.wait(0.5)
+    d.trace.params["FD_FAIL_R_TTRI@set"] = d.trace.params.get("FD_FAIL_R_TTRI")
+    d.send(d.mav.param_set_encode(d.sys, 1, b"FD_FAIL_R_TTRI", 0.3, M.MAV_PARAM_TYPE_REAL32))
+    await d.wait(0.5)
+
+
+async def param_set_int(d):
+    import struct
+    wire = struct.unpack("<f", struct.pack("<i", 4))[0]
+    d.send(d.mav.param_set_encode(d.sys, 1, b"COM_OBL_RC_ACT", wire, M.MAV_PARAM_TYPE_INT32))
+    await d.wait(0.5)
+    d.param_read("COM_OBL_RC_ACT")
+    await d.wait(0.5)
+    d.trace.params["COM_OBL_RC_ACT@set"] = d.trace.params.get("COM_OBL_RC_ACT")
+    d.send(d.mav.param_set_encode(d.sys, 1, b"COM_OBL_RC_ACT", 0.0, M.MAV_PARAM_TYPE_INT32))
+    await d.wait(0.5)
+
+
+HOME = (473977420, 85455940, 488.0)          # PX4 SITL's home (1e-7 deg, m AMSL)
+D_LAT_PER_M = 1e7 / 111195.0
+
+
+def _wp(north_m, alt_m, cmd=M.MAV_CMD_NAV_WAYPOINT, p2=0.0):
+    return (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0.0, p2, 0.0, NAN,
+            HOME[0] + int(round(north_m * D_LAT_PER_M)), HOME[1], alt_m)
+
+
+async def mission_with_rtl(d):
+    """Issue 25's mission: three waypoints 20 m apart (here 8 m, the suite's time) at 5 m, then RTL."""
+    items = [_wp(8, 5), (M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, 1, 5, -1, 0, 0, 0, NAN),
+             _wp(16, 5), _wp(24, 5), (M.MAV_FRAME_MISSION, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0.0)]
+    for name, value in (("RTL_RETURN_ALT", 6.0), ("RTL_DESCEND_ALT", 4.0)):    # a short Return (both sides)
+        d.send(d.mav.param_set_encode(d.sys, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))
+    await d.upload(items)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait(0.5)
+    d.command(M.MAV_CMD_MISSION_START, 0, 0)
+    await d.wait_until(lambda d: d.trace.armed and not d.trace.armed[-1] and d.t_s - d.t0_s > 5, 120.0)
+    await d.upload([])                   # clear (MISSION_COUNT 0)
+    for name, value in (("RTL_RETURN_ALT", 30.0), ("RTL_DESCEND_ALT", 10.0)):
+        d.send(d.mav.param_set_encode(d.sys, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))
+    await d.wait(0.3)
+
+
+async def geofence_polygon_breach(d):
+    """An inclusion polygon of +-11 m; goto 30 m north: GF_ACTION (2, HOLD) stops the vehicle."""
+    dn, de = int(11 * D_LAT_PER_M), int(11 * 1e7 / 75000.0)
+    fence = [(M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
+              HOME[0] + a * dn, HOME[1] + b * de, 0.0) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    await d.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)
+    await _takeoff(d)
+    d.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, -1, 1, 0, NAN,
+                  HOME[0] + int(30 * D_LAT_PER_M), HOME[1], HOME[2] + 2.5)
+    await d.wait(12.0)
+    d.trace.params["north_after_breach"] = float(d.position[0])
+    await _land_and_disarm(d)
+    await d.upload([], mission_type=M.MAV_MISSION_TYPE_FENCE)
+
+
+async def orbit_at_amsl_altitude(d):
+    """MAVSDK's do_orbit: COMMAND_INT frame GLOBAL_RELATIVE_ALT_INT carrying the AMSL altitude."""
+    await _takeoff(d)
+    d.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 5.0, 1.0, 0, NAN,
+                  HOME[0], HOME[1], HOME[2] + 2.5)
+    await d.wait(10.0)
+    d.trace.params["orbit_height_m"] = float(-d.position[2])
+    await _land_and_disarm(d)
+
+
+async def offboard_velocity_ned(d):
+    await _takeoff(d)
+    d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, vy=1.0)
+    await d.wait(0.5)
+    d.set_mode("OFFBOARD")
+    await d.wait(4.0)
+    d.trace.params["east_after_4s"] = float(d.position[1])
+    await _land_and_disarm(d)
+
+
 GROUND = dict(fields=("acks", "modes", "armed", "landed"))
 FLIGHT = dict(fields=("acks", "modes", "armed", "landed"), samples_s=(4.0, 8.0))
 
@@ -129,7 +260,39 @@ SCENARIOS = [
     ("param_set_above_max", param_set_above_max, dict(fields=("acks",), params=("MPC_XY_VEL_MAX@set",))),
     ("param_set_wrong_type", param_set_wrong_type, dict(fields=("acks",), params=("MPC_TKO_SPEED",))),
     ("unsupported_command", unsupported_command, dict(fields=("acks",))),
+    ("arm_twice", arm_twice, GROUND),
+    ("armed_on_ground_auto_disarms", armed_on_ground_auto_disarms, GROUND),
+    ("params_read_more", params_read_more, dict(fields=("acks",), params=MORE_PARAMS)),
+    ("param_set_at_float32_bound", param_set_at_float32_bound, dict(fields=("acks",), params=("FD_FAIL_R_TTRI@set",))),
+    ("param_set_int", param_set_int, dict(fields=("acks",), params=("COM_OBL_RC_ACT@set",))),
+    ("disarm_when_disarmed", _one_command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0), GROUND),
+    ("land_on_ground", _one_command(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN), GROUND),
+    ("rtl_disarmed", _one_command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH), GROUND),
+    ("mission_start_without_mission", _one_command(M.MAV_CMD_MISSION_START, 0, 0), GROUND),
+    ("change_speed_on_ground", _one_command(M.MAV_CMD_DO_CHANGE_SPEED, 1, 3, -1), GROUND),
+    ("reposition_on_ground", _one_command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, NAN), GROUND),
+    ("orbit_on_ground", _one_command(M.MAV_CMD_DO_ORBIT, 5, 1, 0, NAN, NAN, NAN, NAN), GROUND),
+    ("get_home_position", _one_command(M.MAV_CMD_GET_HOME_POSITION), GROUND),
+    ("request_autopilot_version", _one_command(M.MAV_CMD_REQUEST_MESSAGE, 148), GROUND),
+    ("request_capabilities", _one_command(M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1), GROUND),
+    ("set_message_interval", _one_command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 100000), GROUND),
+    ("set_message_interval_default", _one_command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 0), GROUND),
+    ("get_message_interval", _one_command(M.MAV_CMD_GET_MESSAGE_INTERVAL, 30), GROUND),
+    ("preflight_calibration", _one_command(M.MAV_CMD_PREFLIGHT_CALIBRATION, 0, 0, 0, 0, 0, 0, 0), GROUND),
+    ("set_mode_posctl_disarmed", _mode_request("POSCTL"), GROUND),
+    ("set_mode_mission_without_mission", _mode_request("MISSION"), GROUND),
+    ("set_mode_rtl_disarmed", _mode_request("RTL"), GROUND),
+    ("set_mode_land_disarmed", _mode_request("LAND"), GROUND),
+    ("set_mode_altctl", _mode_request("ALTCTL"), GROUND),
+    ("set_mode_stabilized", _mode_request("STABILIZED"), GROUND),
     ("takeoff_and_land", takeoff_and_land, FLIGHT),
+    ("mission_with_rtl", mission_with_rtl, dict(fields=("acks", "modes", "armed", "landed", "reached"))),
+    ("geofence_polygon_breach", geofence_polygon_breach,
+     dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",))),
+    ("orbit_at_amsl_altitude", orbit_at_amsl_altitude, dict(fields=("acks", "modes", "armed", "landed"),
+                                                            params=("orbit_height_m",))),
+    ("offboard_velocity_ned", offboard_velocity_ned, dict(fields=("acks", "modes", "armed", "landed"),
+                                                          params=("east_after_4s",))),
     ("offboard_loss_and_resume", offboard_loss_and_resume, FLIGHT),
     ("z_only_setpoint_holds", z_only_setpoint_holds, FLIGHT),
     ("body_velocity", body_velocity, dict(FLIGHT, samples_s=(4.0, 8.0, 12.0))),
