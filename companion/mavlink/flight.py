@@ -3,9 +3,12 @@
 One :class:`Flight` flies one maneuver schedule (Algorithm 4) against one
 vehicle on a :class:`companion.mavlink.link.VehicleLink`, all in asyncio:
 
-1. wait for the vehicle's heartbeat, request the telemetry it needs
-   (MAV_CMD_SET_MESSAGE_INTERVAL) and wait for a complete state; run the
-   pre-flight checks (``Flight.preflight_checks``);
+1. wait for the vehicle's heartbeat, read AUTOPILOT_VERSION (an output level the vehicle cannot
+   take: exit 2), request the telemetry it needs (MAV_CMD_SET_MESSAGE_INTERVAL; kept at rate in
+   flight by the stream keeper) and wait for a complete state; with ``arm`` on the ground wait
+   until the vehicle is ready (``companion.mavlink.autopilot.readiness_missing``), arm (retried
+   while TEMPORARILY_REJECTED) and take off; measure heights from home from then on
+   (``Flight._set_height_reference``); run the pre-flight checks (``Flight.preflight_checks``);
 2. pre-stream setpoints holding the current position (PX4 refuses OFFBOARD
    without a live setpoint stream), then switch to OFFBOARD (MAV_CMD_DO_SET_MODE
    with the PX4 custom mode) and arm if asked;
@@ -39,8 +42,13 @@ Output levels (``FlightConfig.output``):
   SET_ATTITUDE_TARGET with ``q^Qd``, the flatness body rates ``omega^Qdf`` and
   the normalised thrust of ``F^thrust = f^des . h`` (eq. (3.38)).
 * ``actuator``: all of the controller including allocation and saturation
-  (eq. (3.48)); SET_ACTUATOR_CONTROL_TARGET with the four motor commands
-  (``companion.mavlink.output_mapping``; PX4 <= v1.13 and sim_bridge).
+  (eq. (3.48)); SET_ACTUATOR_CONTROL_TARGET group 0 as PX4 v1.13's mixer reads it (roll,
+  pitch, yaw, thrust that make its stock mixer drive each motor at the commanded pulse;
+  ``companion.mavlink.output_mapping`` section 3). Refused before arming (exit 2) on PX4 >= 1.14
+  (AUTOPILOT_VERSION) and on a v1.13 lockstep build (OFFBOARD refused on the ground with zero
+  actuator commands streaming, :meth:`Flight._probe_actuator_offboard`).
+* ``motors``: the same controller, group 0 = the four motor commands (a passthrough mixer,
+  sim_bridge's vehicle).
 
 A command that is not finite is never sent: the last finite command is
 repeated instead and counted (``nonfinite_commands``).
