@@ -1,0 +1,30 @@
+"""Shaped stop on a real PX4 v1.17 SITL (issue 27 item 4): `fly` flies issue 26's schedule that ends at 2 m/s and
+3 m/s^2 against PX4 + px4-sim (tests/px4_sitl.py) at setpoint and attitude level, stops it shaped before LAND,
+and PX4 lands and disarms. Before issue 27 that vehicle was handed back at speed (8 m/s in hitl)."""
+from __future__ import annotations
+
+import pytest
+
+from test_real_px4_fly import _fly, _start
+
+pytestmark = pytest.mark.real_px4
+
+MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 4.0\nposition_m = [4.0, 0.0, 0.0]\n'
+              'velocity_m_s = [2.0, 0.0, 0.0]\nacceleration_m_s2 = [3.0, 0.0, 0.0]\n')
+
+
+@pytest.mark.parametrize("output", ["setpoint", "attitude"])
+def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, output):
+    schedule = tmp_path / "moving.toml"
+    schedule.write_text(MOVING_END)
+    run = _start(px4_sitl_factory)
+    r, m = _fly(run, schedule, tmp_path / "log", "--output", output)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert m["stop_mode"] == "shaped" and m["stop_reason"] == "end of a schedule ending moving", m.get("stop_refused")
+    assert m["stop_start_speed_m_s"] > 1.5
+    assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
+    assert m["handback_swing_deg"] < 5.0, m["handback_swing_deg"]
+    console = run.console_text()
+    assert "Disarmed by landing" in console and "Failsafe activated" not in console, console[-2000:]
+    print(f"{output}: hand-back {m['handback_speed_m_s']:.3f} m/s, tilt {m['handback_tilt_deg']:.2f} deg, "
+          f"swing {m['handback_swing_deg']:.2f} deg; stop {m['stop_duration_s']} s from {m['stop_start_speed_m_s']} m/s")
