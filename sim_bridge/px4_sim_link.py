@@ -55,15 +55,34 @@ FLAG_LOCKSTEP = 1
 
 
 class _Writer:
-    """File-like sink for pymavlink's ``MAVLink.send``: the TCP stream and the tlog."""
+    """File-like sink for pymavlink's ``MAVLink.send``: the TCP stream and the tlog.
+
+    Between :meth:`hold` and :meth:`flush` the frames are collected and written to the stream at once:
+    one ``send`` system call per sensor period instead of one per message (under cProfile against PX4
+    v1.17, 11,526 sends took 4.3 of px4-sim's 17.4 s; without the profiler the wall-clock gain is within
+    this loaded machine's noise: 25 s simulated in 6.2-8.9 s before, 6.8-7.7 s after, PX4 sets the pace).
+    """
 
     def __init__(self, writer: asyncio.StreamWriter, tlog: _TlogWriter | None):
         self.writer, self.tlog = writer, tlog
+        self._held: bytearray | None = None
 
     def write(self, data: bytes) -> None:
-        self.writer.write(data)
+        if self._held is not None:
+            self._held += data
+        else:
+            self.writer.write(data)
         if self.tlog is not None:
             self.tlog.write(data)
+
+    def hold(self) -> None:
+        if self._held is None:
+            self._held = bytearray()
+
+    def flush(self) -> None:
+        held, self._held = self._held, None
+        if held:
+            self.writer.write(bytes(held))
 
 
 class _Peer:
@@ -79,9 +98,14 @@ class _Peer:
         self.sensor_sent_wall_s = 0.0           # when it was sent (monotonic)
         self.lockstep: bool | None = None       # PX4's first actuator message decides
         self.offsets: deque = deque(maxlen=OFFSET_WINDOW)
+        self.waiter: asyncio.Future | None = None     # the lockstep gate's wait (woken by an answer or a close)
         self.first_actuator = False
         self.heartbeats = 0
         self.px4_armed = False
+
+    def wake(self) -> None:
+        if self.waiter is not None and not self.waiter.done():
+            self.waiter.set_result(None)
 
 
 def handle_px4_message(sim: Px4Simulator, msg, send: Callable, counters: dict) -> str:
@@ -163,15 +187,18 @@ class Px4SimServer:
 
     def stop(self) -> None:
         self._done.set()
+        if self._peer is not None:
+            self._peer.wake()
 
     async def close(self) -> None:
-        self._done.set()
+        self.stop()
         if self._server is not None:
             self._server.close()
             await self._server.wait_closed()
             self._server = None
         if self._peer is not None:
             self._peer.closed.set()
+            self._peer.wake()
         if self._handlers:
             await asyncio.wait(set(self._handlers), timeout=2.0)
         if self._tlog is not None:
@@ -203,7 +230,7 @@ class Px4SimServer:
             pass
         except Exception as exc:       # our own bug or an input we did not bound: stop, say why
             self.failure = f"connection task failed: {type(exc).__name__}: {exc}"
-            self._done.set()
+            self.stop()
         finally:
             self._handlers.discard(me)
             reading.cancel()
@@ -226,6 +253,7 @@ class Px4SimServer:
             pass
         finally:
             peer.closed.set()
+            peer.wake()
 
     def _feed(self, peer: _Peer, data: bytes) -> None:
         try:
@@ -266,6 +294,7 @@ class Px4SimServer:
                     t = peer.sensor_time_usec
                 peer.actuator_time_usec = max(peer.actuator_time_usec, t)
                 peer.actuator.set()
+                peer.wake()
             elif mtype == "HEARTBEAT":
                 peer.heartbeats += 1
                 peer.px4_armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -297,6 +326,8 @@ class Px4SimServer:
             if sim.k >= next_heartbeat_k:
                 msgs.append(sim.heartbeat_message(peer.mav))
                 next_heartbeat_k = sim.k + hb_every
+            out = peer.mav.file
+            out.hold()                      # one write for the whole sensor period
             for m in msgs:
                 peer.mav.send(m)
                 name = m.get_type()
@@ -306,6 +337,7 @@ class Px4SimServer:
                     self.counters["gps_messages"] += 1
                 elif name == "HIL_STATE_QUATERNION":
                     self.counters["ground_truth_messages"] += 1
+            out.flush()
             peer.sensor_sent_wall_s = time.monotonic()
             await peer.writer.drain()
             if peer.first_actuator and not peer.lockstep:
@@ -319,14 +351,20 @@ class Px4SimServer:
             elif peer.first_actuator:
                 # lockstep: the actuator message answering this sample must arrive before physics moves
                 deadline = time.monotonic() + self.lockstep_timeout_s
+                loop = asyncio.get_running_loop()
                 while peer.actuator_time_usec < t_k:
-                    peer.actuator.clear()
+                    if peer.closed.is_set() or self._done.is_set():
+                        return      # an answer that arrived before the close still counts
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break
-                    await self._wait(peer, peer.actuator, left)
-                    if peer.actuator_time_usec < t_k and (peer.closed.is_set() or self._done.is_set()):
-                        return      # an answer that arrived before the close still counts
+                    peer.waiter = loop.create_future()
+                    timer = loop.call_later(left, peer.wake)
+                    try:
+                        await peer.waiter
+                    finally:
+                        timer.cancel()
+                        peer.waiter = None
                 if peer.actuator_time_usec < t_k:
                     self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
                     wall0, k0 = time.monotonic(), sim.k

@@ -99,7 +99,9 @@ def test_no_noise_hover_output_and_lockstep_against_the_binary(px4_sitl_factory)
     run.stop()
     c = _summary_counters(run)
     assert c["lockstep_timeouts"] == 0 and c["future_actuator_times"] == 0 and c["disconnects"] == 1
-    assert c["lockstep_steps"] > 5000 and c["sensor_messages"] == c["lockstep_steps"] + c["free_run_steps"]
+    # every sample answered; at most the one in flight when px4-sim was stopped is not
+    assert c["lockstep_steps"] > 5000
+    assert c["sensor_messages"] - (c["lockstep_steps"] + c["free_run_steps"]) in (0, 1)
 
 
 def _camera_minus_px4_clock_s(run, listen_s: float = 2.0) -> float:
