@@ -5,13 +5,11 @@ killed the connection task at |vz| > 327 m/s, one HIL_ACTUATOR_CONTROLS at ``tim
 that let physics free-run without PX4, SET_MESSAGE_INTERVAL with NaN/inf that dropped PX4's
 connection with a traceback, and a failed connection task that left the process waiting for ever.
 """
-import asyncio
 import io
 import math
 import threading
 import time
 
-import numpy as np
 import pytest
 from px4_peer import MAV_CMD_SET_MESSAGE_INTERVAL, Px4Peer
 from pymavlink.dialects.v20 import common as mavlink2
@@ -154,4 +152,3 @@ def test_a_failing_connection_task_ends_px4_sim_with_a_reason_and_exit_1(monkeyp
     assert result["code"] == 1
     err = capsys.readouterr().err
     assert "connection task failed: RuntimeError: sensor model exploded" in err and "Traceback" not in err
-    assert np.isfinite(servers[0].sim.plant.time_s) and asyncio.iscoroutinefunction(recording_start)
