@@ -267,9 +267,72 @@ def add_camera_parser(sub) -> argparse.ArgumentParser:
     return c
 
 
+#: the largest calibration image taken (pixels of one image, and its longest side), read from the
+#: file's header before anything is decoded; more is refused (a 60000 x 60000 PNG header, issue 26)
+MAX_IMAGE_PIXELS = 64_000_000
+MAX_IMAGE_SIDE_PX = 16384
+#: the most views one calibration takes
+MAX_VIEWS = 500
+
+
+def image_header_size(path) -> tuple[int, int] | None:
+    """``(width, height)`` from a PNG, JPEG or BMP file's header (no decoding), None if not one of those."""
+    import struct
+
+    with open(path, "rb") as fh:
+        head = fh.read(32)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            w, h = struct.unpack(">II", head[16:24])
+            return int(w), int(h)
+        if head[:2] == b"BM" and len(head) >= 26:
+            w, h = struct.unpack("<ii", head[18:26])
+            return abs(int(w)), abs(int(h))
+        if head[:2] == b"\xff\xd8":                     # JPEG: walk the markers to a start of frame
+            fh.seek(2)
+            for _ in range(1000):
+                b = fh.read(2)
+                if len(b) < 2 or b[0] != 0xFF:
+                    return None
+                marker = b[1]
+                if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                    continue
+                seg = fh.read(2)
+                if len(seg) < 2:
+                    return None
+                length = struct.unpack(">H", seg)[0]
+                if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                    sof = fh.read(5)
+                    if len(sof) < 5:
+                        return None
+                    h, w = struct.unpack(">HH", sof[1:5])
+                    return int(w), int(h)
+                fh.seek(length - 2, 1)
+    return None
+
+
+def _check_image_size(p) -> str | None:
+    """Why image ``p`` is refused before decoding (its header claims too many pixels), or None."""
+    try:
+        wh = image_header_size(p)
+    except OSError:
+        return None                 # unreadable: cv2 says so below
+    if wh is None:
+        return None
+    w, h = wh
+    if w > MAX_IMAGE_SIDE_PX or h > MAX_IMAGE_SIDE_PX or w * h > MAX_IMAGE_PIXELS:
+        return f"{p}: {w}x{h} pixels (header), more than {MAX_IMAGE_SIDE_PX} per side or {MAX_IMAGE_PIXELS} in all"
+    return None
+
+
 def _read_images(paths) -> list[tuple[str, np.ndarray]]:
     import cv2
 
+    if len(paths) > MAX_VIEWS:
+        raise CameraCalibrationError(f"{len(paths)} images, at most {MAX_VIEWS}")
+    for p in paths:
+        big = _check_image_size(p) if Path(p).is_file() else None
+        if big:
+            raise CameraCalibrationError(f"image too large: {big}; refused before decoding")
     views, bad = [], []
     for p in paths:
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) if Path(p).is_file() else None
@@ -293,6 +356,8 @@ def run(args: argparse.Namespace) -> int:
         size = parse_size(args.size)
         if not (args.square_mm > 0 and math.isfinite(args.square_mm)):
             raise CameraCalibrationError(f"--square-mm must be > 0, got {args.square_mm}")
+        if not 3 <= args.min_views <= MAX_VIEWS:     # calibrateCamera needs views; 0 gave a cv2 traceback
+            raise CameraCalibrationError(f"--min-views must be between 3 and {MAX_VIEWS}, got {args.min_views}")
         if args.pattern == "charuco":
             if args.marker_mm is None:
                 raise CameraCalibrationError("--pattern charuco needs --marker-mm")

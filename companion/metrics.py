@@ -91,6 +91,22 @@ def swing_verdict(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0)
     return True, f"swing {m_last:.3g} deg at the end ({m_before:.3g} deg before)"
 
 
+#: a flight flown with a camera whose swing feedback was off (the swing-free fallback) for at least this
+#: fraction of its rows is not judged: the camera delivered nothing usable (``camera_verdict``)
+CAMERA_UNUSABLE_FRACTION = 0.5
+
+
+def camera_verdict(camera_used: bool, fallback_fraction: float | None) -> str | None:
+    """Why a camera flight's outcome cannot be a success, or None: a camera was configured (frames or
+    LANDING_TARGET samples arrived, or an image stream was opened) and the estimator fell back to the
+    swing-free payload for at least :data:`CAMERA_UNUSABLE_FRACTION` of the rows (a marker never found:
+    1.0). Such a flight is ``stable: None`` (exit 7), ``camera_usable: false`` in metrics.json."""
+    if not camera_used or fallback_fraction is None or not fallback_fraction >= CAMERA_UNUSABLE_FRACTION:
+        return None
+    return (f"the camera delivered nothing usable for {fallback_fraction:.0%} of the flight (swing feedback "
+            "off, Controller A behaviour): not judged")
+
+
 def _swing_not_decaying(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0) -> bool:
     """True when :func:`swing_verdict` finds the end of the run large, not decaying or growing."""
     return swing_verdict(t, swing, maneuver_end_s)[0] is False

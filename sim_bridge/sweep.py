@@ -48,7 +48,7 @@ RESULTS_PARQUET = "results.parquet"
 META = "sweep.json"
 #: what a sweep writes besides its journal: in a folder without a journal these are someone else's
 OUTPUT_FILES = (RESULTS_CSV, RESULTS_PARQUET, META, "report.md")
-STATUSES = ("ok", "unstable", "error")
+STATUSES = ("ok", "unstable", "unjudged", "error")
 
 
 class SweepError(Exception):
@@ -80,6 +80,9 @@ def run_case(base, params: Mapping[str, Any]) -> dict:
     m = res.metrics
     if m["stable"]:
         status, msg = "ok", ""
+    elif m["stable"] is None:       # too short to judge (companion.metrics): neither ok nor unstable
+        status = "unjudged"
+        msg = res.error or "not judged: too short after the last maneuver to judge the swing (companion.metrics)"
     else:
         status = "unstable"
         msg = res.error or ("not stable: diverged, flipped or motors saturated through the last second "

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler and "://" not in args.scheduler:
         return fail(f"--scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(args.spec, **({} if args.max_cases is None else {"max_cases": args.max_cases}))
     except ValueError as exc:
         return fail(str(exc))
     heatmaps = []

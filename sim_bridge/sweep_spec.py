@@ -390,16 +390,18 @@ def builtin_specs() -> dict[str, Path]:
         return {}
 
 
-def load_spec(path_or_name: str | Path) -> SweepSpec:
-    """Read and validate a spec file (or a shipped spec by name); ValueError ``FILE: [section] field: ...``."""
+def load_spec(path_or_name: str | Path, max_cases: int = MAX_CASES) -> SweepSpec:
+    """Read and validate a spec file (or a shipped spec by name); ValueError ``FILE: [section] field: ...``
+    (also for more than ``max_cases`` cases or a case too costly: :meth:`SweepSpec.check_size`)."""
     s = str(path_or_name)
     builtins = builtin_specs()
     path = builtins[s] if s in builtins else Path(s)
     data = load_toml(path, f"sweep spec (shipped: {', '.join(sorted(builtins))})")
-    return parse_spec(data, source=str(path), base_dir=path.parent)
+    return parse_spec(data, source=str(path), base_dir=path.parent, max_cases=max_cases)
 
 
-def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | Path | None = None) -> SweepSpec:
+def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | Path | None = None,
+               max_cases: int = MAX_CASES) -> SweepSpec:
     """Validate the mapping of a spec file (module docstring for the format)."""
     from sim_bridge.scenario import BUILTIN, Scenario
 
@@ -476,6 +478,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | 
                              "a shaper needs a base with [[maneuver]]s (sim2, sim3, ...)")
     spec = SweepSpec(name=name.strip(), base=base, base_scenario=sc, duration_s=duration, grid=grid,
                      random=random, samples=int(samples), seed=int(seed), source=source)
+    spec.check_size(max_cases)        # sizes first: nothing expanded for a spec too large
     spec.cases()                      # every combination valid and distinct, expressions evaluable
     return spec
 

@@ -123,3 +123,47 @@ def test_charuco_needs_marker_size(views, tmp_path, capsys):
     assert main(["calibrate", "camera", *paths[:2], "--pattern", "charuco", "--size", "7x5", "--square-mm", "30",
                  "--out", str(tmp_path / "o")]) == 2
     assert "--marker-mm" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def _png_header(path, width, height):
+    """A PNG whose IHDR claims ``width`` x ``height`` (grey, 8 bit) and holds one tiny IDAT: a decoder that
+    trusts the header allocates width x height bytes."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64))
+                     + chunk(b"IEND", b""))
+    return str(path)
+
+
+def test_huge_image_header_refused_before_decoding(views, tmp_path, capsys):
+    """Issue 26: a PNG header claiming 60000^2 pixels gave a cv2 traceback and exit 1 (five 20000^2 PNGs ran past
+    60 s at 4.2 GB). The header is read first: exit 2, one line naming the file, nothing written."""
+    paths, _ = views
+    from calibration.camera import image_header_size
+    for side in (60000, 20000):
+        big = _png_header(tmp_path / f"big{side}.png", side, side)
+        assert image_header_size(big) == (side, side)
+        out = tmp_path / f"o{side}"
+        assert _cmd(paths[:5] + [big], out) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"big{side}.png: {side}x{side} pixels" in err and "\n" not in err and "Traceback" not in err, err
+        assert not out.exists()
+    assert image_header_size(paths[0]) == (640, 480)
+    jpg = tmp_path / "v.jpg"
+    cv2.imwrite(str(jpg), cv2.imread(paths[0]))
+    assert image_header_size(jpg) == (640, 480)
+
+
+@pytest.mark.parametrize("n", ["0", "-1", "1"])
+def test_min_views_out_of_range_refused(views, tmp_path, capsys, n):
+    """--min-views 0 gave a cv2 traceback."""
+    paths, _ = views
+    out = tmp_path / "o"
+    assert _cmd(paths, out, "--min-views", n) == 2
+    err = capsys.readouterr().err
+    assert "--min-views must be between 3" in err and "Traceback" not in err
+    assert not out.exists()

@@ -172,32 +172,53 @@ def test_envelope_breach_in_hitl_holds_and_exits_6(tmp_path):
     assert m["vehicle_final_mode"] == "HOLD"
 
 
-def test_lossy_link_loss_of_control_is_a_breach_not_0(tmp_path):
-    """Issue 13: under 5 % loss + 5 % duplicates + jitter (a seeded impairment proxy, both directions)
-    Controller C's actuator commands arrive late and out of order; the swing grows past any sane value.
-    Before, fly exited 0 ("flight done: done"); now the envelope monitor ends it: exit 6, vehicle in HOLD.
+#: issue 26's lossy link: 5 % loss, 5 % duplicates and 35-50 ms of jitter, both directions; seeds 13 and 18
+#: at 40 ms are the two of 68 flights that exited 0 with a growing swing (2.6 -> 11.5, 5.6 -> 14.2 deg)
+LOSSY_CASES = ((0.040, 13), (0.040, 18), (0.035, 5), (0.050, 1))
 
-    The jitter is wall-clock (a real-time vehicle), so the margin is generous and documented. Issue 13's
-    50 ms sits near the edge where Controller C loses the loop. With this hop, measured on 2 cores with
-    the other core busy: at 20 and 35 ms it flew 10 of 10 flights (swing <= 8 deg). At 42 ms 6 of 8 tipped
-    past 45 deg, between 3.0 and 11.5 s. At 50 ms one suite run in about 20 ended at 5.5 s with exit 0 and
-    a growing 23 deg swing. At 100 ms (here) 8 of 8 breached the tilt limit at 1.15-1.42 s. The maneuver
-    ends at 4.5 s and the flight at 8.5 s (--hold-s 4)."""
-    async def go():
-        proc = await _fly(tmp_path, HOP, "--output", "actuator", hold_s=4.0)
-        proxy = await ImpairmentProxy.start(proc.port, loss=0.05, duplicate=0.05, jitter_s=0.1, seed=1)
+
+def _end_of_swing(log_dir: Path) -> tuple[float, float]:
+    """Max swing (the plant's, as logged) in the last second and in the second before."""
+    from companion.flightlog import read_history_csv
+    h = read_history_csv(log_dir / "history.csv")
+    t, sw = np.asarray(h["t_s"], float), np.asarray(h["swing_angle_deg"], float)
+    last = sw[t >= t[-1] - 1.0]
+    before = sw[(t >= t[-1] - 2.0) & (t < t[-1] - 1.0)]
+    return float(np.nanmax(last)), float(np.nanmax(before)) if before.size else 0.0
+
+
+def test_lossy_link_never_exits_0_with_a_growing_or_large_swing(tmp_path):
+    """Issue 26 (was issue 13's test, moved to 100 ms of jitter, which hid the class): at the issue's 35-50 ms
+    jitter Controller C sometimes keeps the loop and sometimes loses it; whatever happens, a flight that exits
+    0 ends with the swing below 10 deg in the last second and not growing (at most 1.25x the second before,
+    or below 5 deg). A loss of control is 6 (breach) or 7 (unstable), never 0 (3 if the loaded machine starved
+    the link). Four seeded flights, one after the other (real time: the jitter is wall clock; two at once
+    starved the vehicles of CPU), default hold (2 s after the maneuver)."""
+    async def one(jitter_s, seed):
+        d = tmp_path / f"j{int(jitter_s * 1000)}-s{seed}"
+        d.mkdir()
+        proc = await _fly(d, HOP, "--output", "motors", hold_s=2.0)     # serve takes group 0 as motors
+        proxy = await ImpairmentProxy.start(proc.port, loss=0.05, duplicate=0.05, jitter_s=jitter_s, seed=seed)
         vehicle = await _vehicle(proxy.vehicle_port)
         try:
             rc, err = await _run(proc, vehicle, 40.0)
-            return rc, err, vehicle.autopilot.mode, dict(proxy.counts)
+            return rc, err, vehicle.autopilot.mode, dict(proxy.counts), d / "log"
         finally:
             await vehicle.stop()
             proxy.close()
-    rc, err, mode, counts = asyncio.run(go())
-    assert counts["dropped"] > 0 and counts["duplicated"] > 0
-    assert rc == 6, err
-    assert "envelope: " in err
-    assert mode == "HOLD"
+
+    async def go():
+        return [await one(j, s) for j, s in LOSSY_CASES]
+    for (jitter_s, seed), (rc, err, mode, counts, log) in zip(LOSSY_CASES, asyncio.run(go())):
+        assert counts["dropped"] > 0 and counts["duplicated"] > 0
+        assert rc in (0, 3, 6, 7), (jitter_s, seed, err)
+        assert mode == "HOLD" and "Traceback" not in err, (jitter_s, seed, err)
+        m = json.loads((log / "metrics.json").read_text())
+        assert m["exit_code"] == rc
+        if rc == 0:
+            last, before = _end_of_swing(log)
+            assert last < 10.0 and (last <= 1.25 * before or last < 5.0), (jitter_s, seed, last, before, err)
+            assert m["stable"] is True
 
 
 def test_short_cable_run_is_not_stable(tmp_path):

@@ -265,6 +265,13 @@ class CameraPayloadSource:
     report (this class does no I/O).
     """
 
+    #: a camera sample stamped more than this after the vehicle's latest time is from the future [s]
+    #: (rejected and counted: accepted, its age would stay negative and freeze the estimate)
+    MAX_AHEAD_S = 0.25
+    #: the vehicle's clock going back by more than this is a reset (reboot, simulator restart) [s]:
+    #: the estimator starts afresh
+    CLOCK_RESET_S = 1.0
+
     #: estimators: the thesis's finite difference + low-pass filter (eqs. (5.9)-(5.10)) or the
     #: Kalman filter on the pendulum model (``companion.estimation.kalman``)
     ESTIMATORS = ("thesis", "kalman")
@@ -286,16 +293,55 @@ class CameraPayloadSource:
         self.fallback_ticks = 0
         self.ticks = 0
         self.events: list[tuple[float, str]] = []
+        #: the vehicle's latest time seen (:meth:`measurement`), samples from the future, clock resets
+        self.vehicle_t_s: float | None = None
+        self.future_rejected = 0
+        self.clock_resets = 0
+
+    def accept_time(self, t_s: float) -> bool:
+        """False (counted in ``future_rejected``) for a sample stamped more than :data:`MAX_AHEAD_S` after
+        the vehicle's latest time; True otherwise (before the first tick every finite time is taken)."""
+        if self.vehicle_t_s is not None and math.isfinite(t_s) and t_s > self.vehicle_t_s + self.MAX_AHEAD_S:
+            self.future_rejected += 1
+            return False
+        return True
+
+    def _check_time(self, t_s: float) -> None:
+        if not self.accept_time(t_s):
+            raise ValueError(f"camera sample from the future: t = {t_s:.3f} s, vehicle clock {self.vehicle_t_s:.3f} s "
+                             f"(more than {self.MAX_AHEAD_S:g} s ahead): rejected")
+
+    def _vehicle_clock(self, t_s: float) -> None:
+        """Track the vehicle's clock: a reset restarts the estimator; a sample already taken that is
+        from the future of this clock (taken before any tick) is dropped with it."""
+        if not math.isfinite(t_s):
+            return
+        if self.vehicle_t_s is not None and t_s < self.vehicle_t_s - self.CLOCK_RESET_S:
+            self.clock_resets += 1
+            self.estimator.reset()
+            self.events.append((float(t_s), "clock reset"))
+        last = self.estimator.last_sample_t_s
+        if last is not None and last > t_s + self.MAX_AHEAD_S:
+            self.future_rejected += 1
+            self.estimator.reset()
+        self.vehicle_t_s = float(t_s)
+
+    def clock_stats(self) -> dict:
+        """``camera_future_rejected``, ``camera_clock_resets`` (metrics.json)."""
+        return {"camera_future_rejected": self.future_rejected, "camera_clock_resets": self.clock_resets}
 
     def camera_sample(self, t_s: float, tan_x: float, tan_y: float, quad_position, quad_velocity,
                       quad_quaternion, quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
-        """One camera frame (see :meth:`CameraPayloadEstimator.update`)."""
+        """One camera frame (see :meth:`CameraPayloadEstimator.update`); a sample from the future of the
+        vehicle's clock is a ``ValueError`` (counted)."""
+        self._check_time(t_s)
         return self.estimator.update(t_s, tan_x, tan_y, quad_position, quad_velocity, quad_quaternion,
                                      quad_body_rate)
 
     def relative_sample(self, t_s: float, r_pc, quad_position, quad_velocity, quad_quaternion,
                         quad_body_rate) -> tuple[np.ndarray, np.ndarray]:
         """One camera frame as the payload's position ``r_C^{pc}`` in ``F_C`` (e.g. a marker's pose)."""
+        self._check_time(t_s)
         return self.estimator.update_relative(t_s, r_pc, quad_position, quad_velocity, quad_quaternion,
                                               quad_body_rate)
 
@@ -306,6 +352,7 @@ class CameraPayloadSource:
         ``from_camera`` is False when the swing-free fallback is in use.
         """
         self.ticks += 1
+        self._vehicle_clock(t_s)
         est = self.estimator.estimate(t_s, quad_position, quad_velocity, quad_quaternion, quad_body_rate)
         if est is not None:
             if self.fallback:

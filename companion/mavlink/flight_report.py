@@ -54,6 +54,12 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
+    from companion.metrics import camera_verdict     # a camera that delivered nothing usable (issue 26)
+    cam_used = "camera_frames" in result.counters or bool((result.link or {}).get("camera_samples"))
+    cam_problem = camera_verdict(cam_used, m.get("camera_fallback_fraction"))
+    m["camera_usable"] = None if not cam_used else cam_problem is None
+    if cam_problem and m.get("stable") is not False:
+        m["stable"], m["stable_reason"] = None, cam_problem
     m["in_progress"] = False
     # honest outcome (companion/exitcodes.py): a flight flown to its end that is not stable is not 0
     from companion.exitcodes import ExitCode, with_stability

@@ -94,6 +94,9 @@ class ImagePayloadSource:
     def events(self):
         return self.payload.events
 
+    def clock_stats(self) -> dict:
+        return self.payload.clock_stats()
+
     @property
     def fallback_ticks(self) -> int:
         return self.payload.fallback_ticks
@@ -123,8 +126,8 @@ class ImagePayloadSource:
         if det is None:
             return None
         last = self.payload.estimator.last_sample_t_s
-        if last is not None and t_s < last:
-            self.rejected += 1
+        if (last is not None and t_s < last) or not self.payload.accept_time(t_s):
+            self.rejected += 1      # behind the last sample, or from the future of the vehicle's clock
             return None
         self.detections += 1
         if self.measurement_kind == "angles":
@@ -181,7 +184,8 @@ class ImagePayloadSource:
                 "camera_latency_mean_ms": float(lat.mean()) if lat.size else None,
                 "camera_latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
                 "camera_latency_max_ms": float(lat.max()) if lat.size else None,
-                "camera_measurement": self.measurement_kind, "camera_estimator": self.payload.estimator_name}
+                "camera_measurement": self.measurement_kind, "camera_estimator": self.payload.estimator_name,
+                "camera_rejected": self.rejected, **self.payload.clock_stats()}
 
 
 def swing_angle_deg(d: np.ndarray) -> float:
