@@ -80,6 +80,7 @@ from companion.control.interface import ControlOutput, Reference
 from companion.estimation.camera import CameraPayloadSource
 from companion.exitcodes import ExitCode
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
+from companion.mavlink import flight_prepare
 from companion.mavlink.clocks import RateLoop, RealtimeClock, VehicleClock
 from companion.mavlink.flight_config import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_OK,
                                              FlightAbort, FlightConfig, FlightResult)
@@ -426,158 +427,21 @@ class Flight:
                                      f"of LAND (left in {vl.telemetry.mode})")
         return EXIT_OK, "done"
 
+    # ------------------------------------------------ getting the vehicle ready (companion.mavlink.flight_prepare)
     async def _check_autopilot(self) -> None:
-        """AUTOPILOT_VERSION at connect (MAV_CMD_REQUEST_MESSAGE); refuse an output level the vehicle
-        cannot take before anything is armed (``companion.mavlink.autopilot.output_refusal``: exit 2)."""
-        from companion.mavlink.autopilot import output_refusal, version_text
-        vl = self.vlink
-        if await vl.request_autopilot_version(1.0):
-            self._event(f"autopilot version {version_text(vl.telemetry.flight_sw_version)}")
-        else:
-            self._event("no AUTOPILOT_VERSION from the vehicle (version unknown)")
-        why = output_refusal(self.config.output, vl.telemetry.flight_sw_version, vl.telemetry.capabilities)
-        if why is not None:
-            raise FlightAbort(int(ExitCode.BAD_INPUT), f"{why}; nothing armed")
-        from companion.mavlink.autopilot import sends_statustext_to_gcs_only
-        if sends_statustext_to_gcs_only(vl.telemetry.flight_sw_version):
-            vl.announce_gcs = True       # PX4 v1.13 sends STATUSTEXT (its reasons) only to a ground station link
-            self._event("PX4 < 1.14: announcing a ground-station heartbeat on this link for its STATUSTEXTs")
-        if self.config.output == "actuator":
-            from companion.mavlink.px4_params import read_params
-            p = await read_params(vl, ["THR_MDL_FAC"], timeout_s=self.config.param_timeout_s)
-            self._thr_mdl_fac = float(p.get("THR_MDL_FAC", 0.0))
-            self._event(f"actuator output: PX4 v1.13 mixer {self.config.px4_mixer}, THR_MDL_FAC "
-                        f"{self._thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
+        await flight_prepare.check_autopilot(self)
 
     async def _probe_actuator_offboard(self) -> None:
-        """On the ground, disarmed, before arming: does the vehicle take SET_ACTUATOR_CONTROL_TARGET?
-
-        Zero commands (no thrust; the motors are disarmed) are streamed for 0.5 s and OFFBOARD is
-        requested: PX4 enters OFFBOARD only with a live offboard setpoint stream, and a PX4 v1.13
-        built with the lockstep scheduler drops the message ("SET_ACTUATOR_CONTROL_TARGET not
-        supported with lockstep enabled", its console only), so OFFBOARD is refused there: exit 2,
-        nothing armed. Accepted: the vehicle is put back in the mode it was in."""
-        from companion.mavlink.link import CommandError
-        vl, cfg = self.vlink, self.config
-        self.phase = "probe"
-        mode0 = vl.telemetry.mode
-        target = (vl.target_system, vl.target_component or 1)
-
-        async def stream():
-            while True:
-                vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), [0.0] * 8))
-                await asyncio.sleep(0.01)
-
-        task = asyncio.create_task(stream(), name="actuator-probe")
-        refused = None
-        try:
-            t1, w1 = self.clock.now(), time.monotonic()
-            while self.clock.now() - t1 < cfg.prestream_s and time.monotonic() - w1 < 2 * cfg.prestream_s + 1.0:
-                await asyncio.sleep(0.02)
-            try:
-                await vl.set_mode("OFFBOARD")
-                if not await vl.wait_mode("OFFBOARD", 2.0):
-                    refused = f"the vehicle stayed in {vl.telemetry.mode}"
-            except CommandError as exc:
-                if exc.result is None:
-                    raise
-                refused = str(exc)
-        finally:
-            await cancel_and_reap(task)
-        if refused is not None:
-            raise FlightAbort(int(ExitCode.BAD_INPUT),
-                              f"--output {cfg.output}: this vehicle does not take SET_ACTUATOR_CONTROL_TARGET "
-                              f"(OFFBOARD with actuator commands streaming: {refused}; a PX4 v1.13 built with "
-                              f"lockstep drops the message); fly --output attitude instead, or a PX4 v1.13 built "
-                              f"without lockstep; nothing armed")
-        back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
-        await vl.set_mode(back)
-        await vl.wait_mode(back, 2.0)
-        self._event(f"vehicle takes actuator commands (OFFBOARD accepted while disarmed); back in {vl.telemetry.mode}")
+        await flight_prepare.probe_actuator_offboard(self)
 
     async def _wait_ready(self) -> None:
-        """Before arming on the ground: wait until the vehicle is ready (``readiness_missing``: system
-        status, pre-arm checks, home, GPS fix), saying what it waits for; at most ``ready_timeout_s``."""
-        from companion.mavlink.autopilot import readiness_missing
-        cfg, tel = self.config, self.vlink.telemetry
-        self.phase = "ready"
-        self._ready_t0 = (self.clock.now(), time.monotonic())
-        said = None
-        while True:
-            missing = readiness_missing(tel)
-            if not missing:
-                break
-            if missing != said:
-                self._event("waiting for " + ", ".join(missing))
-                said = missing
-            if self._ready_expired():
-                raise FlightAbort(EXIT_FAILED, f"vehicle not ready to arm within {cfg.ready_timeout_s:g} s: "
-                                  f"no {', '.join(missing)}" + self._texts_since(0, " (vehicle: ", ")"))
-            await asyncio.sleep(0.05)
-        if said is not None:
-            self._event("vehicle ready to arm")
-
-    def _ready_expired(self) -> bool:
-        t0, wall0 = getattr(self, "_ready_t0", (self.clock.now(), time.monotonic()))
-        limit = self.config.ready_timeout_s
-        return self.clock.now() - t0 > limit or time.monotonic() - wall0 > limit
-
-    def _texts_since(self, index: int, before: str = "", after: str = "") -> str:
-        texts = self.vlink.statustexts[index:][-3:]
-        return (before + "; ".join(texts) + after) if texts else ""
+        await flight_prepare.wait_ready(self)
 
     async def _arm_when_accepted(self) -> None:
-        """MAV_CMD_COMPONENT_ARM_DISARM, repeated every second while the vehicle answers
-        TEMPORARILY_REJECTED (PX4 while its checks settle), until ``ready_timeout_s`` from the readiness wait."""
-        from companion.mavlink.link import CommandError
-        vl = self.vlink
-        n_texts = len(vl.statustexts)
-        while True:
-            try:
-                await vl.arm(True)
-                return
-            except CommandError as exc:
-                if exc.result != mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
-                    raise CommandError(f"{exc}{self._texts_since(n_texts, ' (vehicle: ', ')')}", exc.result,
-                                       exc.command) from None
-                if self._ready_expired():
-                    raise FlightAbort(EXIT_FAILED, f"arming still TEMPORARILY_REJECTED after "
-                                      f"{self.config.ready_timeout_s:g} s" + self._texts_since(n_texts, " (vehicle: ", ")"))
-                self.log(f"arming temporarily rejected{self._texts_since(n_texts, ' (vehicle: ', ')')}; retrying")
-                n_texts = len(vl.statustexts)
-            t1, wall1 = self.clock.now(), time.monotonic()
-            while self.clock.now() - t1 < 1.0 and time.monotonic() - wall1 < 1.0:
-                await asyncio.sleep(0.02)
+        await flight_prepare.arm_when_accepted(self)
 
     def _set_height_reference(self, takeoff_z: float | None, final: bool = False) -> None:
-        """Measure every height from home: slungload's frame origin (``VehicleLink.frame_origin_z_m``)
-        at HOME_POSITION's z, else at the takeoff point (``takeoff_z``, in slungload's frame), else
-        PX4's EKF origin (warned). Positions, the pre-flight check, the envelope, the history and
-        the metrics then all read heights above that point. ``final``: fixed for the flight."""
-        if self._height_fixed:
-            return
-        vl, tel = self.vlink, self.vlink.telemetry
-        old = vl.frame_origin_z_m
-        if tel.has_home:
-            new, ref = float(tel.home_position_local[2]), "home"
-        elif takeoff_z is not None and math.isfinite(takeoff_z):
-            new, ref = old + float(takeoff_z), "takeoff point"
-        elif self.height_reference in ("home", "takeoff point"):
-            new, ref = old, self.height_reference
-        else:
-            new, ref = 0.0, "EKF origin"
-        vl.frame_origin_z_m = new
-        if tel.valid:
-            tel.position[2] -= new - old          # the state already received, in the new frame
-        self.height_reference = ref
-        if final:
-            self._height_fixed = True
-            if ref == "EKF origin":
-                self.log("warning: no HOME_POSITION from the vehicle and no takeoff seen: heights are "
-                         "measured from PX4's EKF origin (not the ground)")
-            else:
-                self._event(f"heights from {ref}: EKF origin {new:+.2f} m above it; vehicle at "
-                            f"{-tel.position[2]:.2f} m")
+        flight_prepare.set_height_reference(self, takeoff_z, final)
 
     async def _on_ground(self, timeout_s: float = 1.5) -> bool:
         """EXTENDED_SYS_STATE says ON_GROUND (waits up to ``timeout_s`` for its first report)."""
@@ -649,36 +513,7 @@ class Flight:
         return -math.inf if self._t_flight0 is None else self.clock.now() - self._t_flight0
 
     async def _stream_keeper(self, period_s: float = 2.0) -> None:
-        """Keep the streams the flight needs at the rates it asked for: every ``period_s`` (flight clock),
-        a stream the vehicle sends (it was seen) at less than half its accepted SET_MESSAGE_INTERVAL rate
-        is asked for again (counted in ``stream_rerequests``; a vehicle may restart its link or another
-        client may change the rate)."""
-        from companion.mavlink.dialect import message_name
-        vl = self.vlink
-        t0, n0 = self.clock.now(), dict(vl.msg_counts)
-        while True:
-            t1, w1 = self.clock.now(), time.monotonic()
-            while self.clock.now() - t1 < period_s and time.monotonic() - w1 < 2 * period_s:
-                await asyncio.sleep(0.05)
-            t, counts = self.clock.now(), dict(vl.msg_counts)
-            dt = t - t0
-            if dt <= 0:
-                continue
-            for mid, hz in vl.requested_rates_hz.items():
-                if mid not in counts:
-                    continue             # never sent (e.g. LANDING_TARGET by PX4): nothing to keep
-                rate = (counts[mid] - n0.get(mid, 0)) / dt
-                self.stream_rates_hz[message_name(mid)] = round(rate, 1)
-                if rate < 0.5 * hz:
-                    name = message_name(mid)
-                    self.stream_rerequests[name] = self.stream_rerequests.get(name, 0) + 1
-                    if self.stream_rerequests[name] == 1:
-                        self.log(f"{name} at {rate:.0f} Hz (asked {hz:g} Hz): asked again")
-                    try:
-                        await vl.set_message_interval(mid, hz, check=False, retries=1)
-                    except Exception as exc:        # counted; the next round asks again
-                        self.errors.record("stream_keeper", exc)
-            t0, n0 = t, counts
+        await flight_prepare.stream_keeper(self, period_s)
 
     async def _watchdog(self) -> None:
         from companion.mavlink.flight_safety import stall_reason
