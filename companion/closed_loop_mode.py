@@ -248,9 +248,13 @@ class ClosedLoopPredictor:
 
 def predictor_for_flight(config) -> "ClosedLoopPredictor | None":
     """The closed-loop predictor for a ``fly``/``hitl`` flight (``FlightConfig``): the companion's controller as
-    configured when it closes the loop (``--output attitude`` / ``actuator`` / ``motors``); None at ``--output setpoint``
-    (PX4's cascade is the controller, not linearised here: adaptive shaping then aims at the pendulum)."""
+    configured when it closes the loop (``--output attitude`` / ``actuator`` / ``motors``); None at
+    ``--output setpoint`` (PX4's cascade is the controller, not linearised here: adaptive shaping then aims at
+    the pendulum), and None when the controller's loop has no swing pole pair to predict."""
     if getattr(config, "output", None) not in ("attitude", "actuator", "motors"):
         return None
-    return ClosedLoopPredictor(config.vehicle, config.controller, rate_hz=config.rate_hz,
-                               model_scale=config.model_scale, gains=config.gains)
+    try:
+        return ClosedLoopPredictor(config.vehicle, config.controller, rate_hz=config.rate_hz,
+                                   model_scale=config.model_scale, gains=config.gains)
+    except ValueError:
+        return None

@@ -27,4 +27,5 @@ def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, ou
     console = run.console_text()
     assert "Disarmed by landing" in console and "Failsafe activated" not in console, console[-2000:]
     print(f"{output}: hand-back {m['handback_speed_m_s']:.3f} m/s, tilt {m['handback_tilt_deg']:.2f} deg, "
-          f"swing {m['handback_swing_deg']:.2f} deg; stop {m['stop_duration_s']} s from {m['stop_start_speed_m_s']} m/s")
+          f"swing {m['handback_swing_deg']:.2f} deg; stop {m['stop_duration_s']} s "
+          f"from {m['stop_start_speed_m_s']} m/s")

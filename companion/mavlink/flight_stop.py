@@ -15,8 +15,8 @@ feasibility and envelope gates) at the flight's output level before it hands bac
 The stop is planned from the state measured at the request, extrapolated ``LEAD_S`` (0.3 s) ahead,
 in a worker thread while the control loop flies on (a refused replan: at once). A stop the gates
 refuse (``StopRefused``: position held, the end of a schedule then exits 1), a flight without a
-schedule, or ``FlightConfig.shaped_stop = False`` fall back to holding at once. PX4's own failsafes (offboard loss) stay PX4's. While a stop is
-flown for a breach the envelope monitor does not end the flight again for the same excursion (the
+schedule, or ``FlightConfig.shaped_stop = False`` fall back to holding at once. PX4's own failsafes
+(offboard loss) stay PX4's. While a stop is flown for a breach the envelope monitor does not end the flight again for the same excursion (the
 stop started from it), but the tilt, floors and telemetry age still do: those abort at once.
 
 The stop's braking limits are PX4's for its autonomous modes, MPC_ACC_HOR 3 m/s^2 and MPC_JERK_AUTO
