@@ -29,3 +29,47 @@ def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, ou
     print(f"{output}: hand-back {m['handback_speed_m_s']:.3f} m/s, tilt {m['handback_tilt_deg']:.2f} deg, "
           f"swing {m['handback_swing_deg']:.2f} deg; stop {m['stop_duration_s']} s "
           f"from {m['stop_start_speed_m_s']} m/s")
+
+
+def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
+    """A real SIGINT to `fly` mid-traverse (setpoint level, PX4 at 2x): the shaped stop is flown, then HOLD;
+    exit 130 and the vehicle handed back at rest, PX4 without a failsafe."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    schedule = tmp_path / "traverse.toml"
+    schedule.write_text('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 8.0\n'
+                        'position_m = [10.0, 0.0, 0.0]\n')
+    run = _start(px4_sitl_factory)
+    log = tmp_path / "log"
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect", run.offboard_url,
+                             "--payload-link", run.payload_link_url, "--arm", "--clock", "vehicle", "--no-plots",
+                             "--log", str(log), "--output", "setpoint"],
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 300.0
+        while time.monotonic() < deadline:          # the status line says where the schedule is
+            line = proc.stderr.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "maneuver 1/1" in line and "t=  4." in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=120.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = "".join(lines) + (rest or "")
+    m = json.loads((log / "metrics.json").read_text())
+    assert proc.returncode == 130, err[-3000:]
+    assert m["stop_mode"] == "shaped" and m["stop_reason"] == "interrupt", err[-3000:]
+    assert m["stop_start_speed_m_s"] > 1.0
+    assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
+    assert "Failsafe activated" not in run.console_text()
+    print(f"Ctrl-C on PX4: stop {m['stop_duration_s']} s from {m['stop_start_speed_m_s']} m/s, hand-back "
+          f"{m['handback_speed_m_s']:.3f} m/s, swing {m['handback_swing_deg']:.2f} deg")
