@@ -28,7 +28,8 @@ Readiness
 
 Teardown
     SIGTERM to the launcher (it stops PX4 and cleans up), SIGINT to px4-sim, then SIGKILL to each
-    process group that is still alive after a grace period. Every process runs in its own session.
+    process group that is still alive after a grace period. Every process runs in its own session,
+    and gets SIGTERM from the kernel if the process that started it dies first (``PR_SET_PDEATHSIG``).
 
 Outputs kept in the run's folder: ``vehicle.params`` (what PX4 was given), ``px4-console.log``
 (PX4's stdout and stderr), ``px4-sim.log``, ``px4/`` (PX4's working directory, ULog under ``log/``).
@@ -189,6 +190,16 @@ def _tail(path: Path, lines: int) -> str:
     return "\n".join(text.splitlines()[-lines:])
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started it dies (Linux ``PR_SET_PDEATHSIG``),
+    so a killed test worker or ``hitl`` never leaves a PX4 or px4-sim running."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)      # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 def _signal_group(proc: subprocess.Popen, sig: int) -> None:
     try:
         os.killpg(proc.pid, sig)
@@ -317,13 +328,13 @@ class Px4SitlRun:
                 sim_cmd += ["--vehicle", str(self.vehicle)]
             with open(self.px4_sim_log_path, "wb") as log:
                 self.sim = subprocess.Popen(sim_cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                            start_new_session=True, cwd=self.folder)
+                                            start_new_session=True, cwd=self.folder, preexec_fn=_die_with_parent)
             self._wait_for(lambda: "waiting for PX4" in self.px4_sim_text(), "px4-sim to listen", t0 + 30.0)
             px4_cmd = [str(self.launcher), "-V", self.version, "-i", str(self.instance),
                        "-p", str(self.params_path), "-w", str(self.workdir)]
             with open(self.console_path, "wb") as log:
                 self.px4 = subprocess.Popen(px4_cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                            start_new_session=True, cwd=self.folder)
+                                            start_new_session=True, cwd=self.folder, preexec_fn=_die_with_parent)
             self._wait_for(self._ready, "PX4 to be ready for takeoff", t0 + timeout_s)
             self.ready_wall_s = time.monotonic() - t0
         except BaseException:
