@@ -438,7 +438,9 @@ def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
         print(f"      PX4 SITL instance {metrics.get('px4_sitl_instance')}: console {metrics['px4_console']}, "
               f"ULog {', '.join(metrics.get('px4_ulog') or []) or 'none'}")
     interrupted = exit_code == 130          # Ctrl-C: report it, no comparison run
-    if not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS:
+    # no comparison for px4-sitl: PX4 flew the scenario's schedule from a hover, not from its initial state
+    if (not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS
+            and not metrics.get("px4_console")):
         from companion.flightlog import write_json
         from sim_bridge.scenario import simulate
         sim = simulate(scenario.replace(payload_source="camera"), args.controller).metrics
