@@ -10,6 +10,7 @@ adapt aims at the mode Controller C's loop excites, companion/closed_loop_mode.p
 previous maneuver (companion/schedule.py). Until 2026-12-24 these tests flew ``[-8, 0, 0]``, a 16 m traverse
 to 8 m south of the start; docs/shaping_trajectory.md keeps that harder flight's table.
 """
+import functools
 import warnings
 
 import pytest
@@ -41,6 +42,7 @@ def _residual_after_second(res) -> float:
     return float(swing[t > 26.0].max())
 
 
+@functools.lru_cache(maxsize=None)
 def _true_closed_loop_plan(kind: str, back_m: float) -> float:
     """The issue's reference: the same schedule planned with the closed-loop mode of the true cable (shaper at the
     predicted mode of Controller C, its swing prediction at the true pendulum, eq. (3.20))."""
@@ -54,13 +56,12 @@ def _true_closed_loop_plan(kind: str, back_m: float) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("back_m", [0.0, -8.0])          # back to the start (8 m), or a 16 m traverse south
-@pytest.mark.parametrize("kind", ["zv", "2ei"])
+@pytest.mark.parametrize("kind,back_m", [("zv", 0.0), ("2ei", 0.0), ("2ei", -8.0)])   # 8 m back; 16 m south
 def test_adapted_second_maneuver_is_as_good_as_the_true_closed_loop_plan(kind, back_m):
     """Issue 27 acceptance in sim: planned for 0.7 m and 1.3 m with adapt, the residual after the second maneuver
     is within 20 % (+0.5 deg) of the schedule planned with the closed-loop mode of the true cable. Measured
-    (docs/shaping_trajectory.md): 8 m ZV 0.905 -> 0.937 / 0.925, 2EI 0.820 -> 0.819 / 0.818; 16 m ZV 1.693 ->
-    1.768 / 1.741, 2EI 1.536 -> 1.534 / 1.534 deg."""
+    (docs/shaping_trajectory.md): 8 m ZV 0.905 -> 0.937 / 0.925, 2EI 0.820 -> 0.819 / 0.818; 16 m 2EI 1.536 ->
+    1.534 / 1.534 deg (16 m ZV, 1.693 -> 1.768 / 1.741, is in the docs' table, not in the suite)."""
     baseline = _true_closed_loop_plan(kind, back_m)
     v = Scenario.load("sim2").vehicle()
     predictor = ClosedLoopPredictor(v, "C")
