@@ -16,7 +16,7 @@ One frozen :class:`Envelope` holds every limit, with where its value came from:
 | ``max_tracking_error_m`` | 5 m | slungload (in flight only) |
 | ``max_swing_deg`` | 80 deg | slungload (in flight only) |
 | ``max_telemetry_age_s`` | 0.4 s | slungload (in flight only: older telemetry is a breach) |
-| ``on_breach`` | ``"HOLD"`` | slungload (``"LAND"`` possible) |
+| ``on_breach`` | ``"HOLD"`` | slungload (``"LAND"``, or ``"STOP"``: a shaped stop, then HOLD) |
 
 The PX4 defaults are PX4's own (``src/modules/mc_pos_control/multicopter_position_control_limits_params.c``,
 ``src/modules/mc_rate_control/mc_rate_control_params.c``); ``fly`` and ``hitl`` replace them by the
