@@ -270,3 +270,29 @@ def test_fly_arm_and_land_end_to_end(run_dir):
     # after the disarm PX4 v1.17 SITL reports OFFBOARD (disarmed) while the companion still streams (measured:
     # HEARTBEAT custom mode 0x60000, base mode 17); serve answers the same
     assert metrics["exit_code"] == 0 and metrics["final_mode"] in ("LAND", "OFFBOARD")
+
+
+def test_fly_started_right_after_boot_waits_until_the_vehicle_is_ready(run_dir):
+    """Issue 24: `fly --arm` started as the vehicle boots (serve's PX4 readiness: GPS fix, HOME_POSITION,
+    STANDBY, pre-arm bit over 4 s, arming TEMPORARILY_REJECTED before) says what it waits for, arms once
+    ready, flies and lands: exit 0, and heights are measured from home."""
+    import json
+
+    async def main():
+        proc, port, lines = await _start_fly(run_dir, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
+        vehicle = await _vehicle(port, speed=4.0, start="ground", ready_delay_s=4.0)
+        try:
+            rc = await asyncio.wait_for(proc.wait(), 120.0)
+            err = "".join(lines) + (await proc.stderr.read()).decode(errors="replace")
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+            await vehicle.stop()
+        return rc, err
+
+    rc, err = asyncio.run(main())
+    assert rc == 0, err
+    assert "waiting for" in err and "vehicle ready to arm" in err, err
+    assert err.index("vehicle ready to arm") < err.index("armed on the ground")
+    m = json.loads((run_dir / "log" / "metrics.json").read_text())
+    assert m["height_reference"] == "home" and m["ekf_origin_height_above_home_m"] == 0.0
