@@ -161,3 +161,47 @@ def test_positions_are_measured_from_home_and_setpoints_sent_back_in_the_vehicle
     feed(mav.local_position_ned_encode(1000, 1.0, 2.0, -1.55, 0.0, 0.0, 0.0))
     assert vl.telemetry.position[2] == pytest.approx(-1.55 - 0.95, abs=1e-6)      # 2.5 m above home
     assert vl.to_vehicle_frame([0.0, 0.0, -2.5])[2] == pytest.approx(-2.5 + 0.95, abs=1e-6)
+
+
+def test_arming_is_retried_while_temporarily_rejected_and_refused_after_the_timeout():
+    """PX4 answers TEMPORARILY_REJECTED while its checks settle: fly re-sends the arm command each second
+    until it is accepted; past ``ready_timeout_s`` it gives up (exit 1) naming the vehicle's reason; any
+    other refusal is not retried."""
+    import types
+    from pymavlink.dialects.v20 import common as c
+    from companion.mavlink import flight_prepare as fp
+    from companion.mavlink.link import CommandError
+
+    class _Clock:                       # a vehicle clock running fast: each look at it is 0.1 s later
+        t = 0.0
+
+        def now(self):
+            self.t += 0.1
+            return self.t
+
+    def make(results, timeout_s=5.0):
+        clock = _Clock()
+
+        async def arm(_on=True):
+            clock.t += 0.5
+            r = results.pop(0)
+            if r != c.MAV_RESULT_ACCEPTED:
+                vl.statustexts.append("Arming denied: ekf2 missing data")
+                raise CommandError("MAV_CMD_COMPONENT_ARM_DISARM refused by the vehicle", r, 400)
+        vl = types.SimpleNamespace(arm=arm, statustexts=[])
+        flight = types.SimpleNamespace(vlink=vl, clock=clock, log=lambda text: None, _ready_t0=(0.0, float("inf")),
+                                       config=types.SimpleNamespace(ready_timeout_s=timeout_s))
+        return flight
+
+    T, A, D = c.MAV_RESULT_TEMPORARILY_REJECTED, c.MAV_RESULT_ACCEPTED, c.MAV_RESULT_DENIED
+    results = [T, T, A]
+    asyncio.run(fp.arm_when_accepted(make(results)))
+    assert results == []                                     # three attempts, the third accepted
+    with pytest.raises(FlightAbort) as exc:
+        asyncio.run(fp.arm_when_accepted(make([T] * 50, timeout_s=2.0)))
+    assert exc.value.code == EXIT_FAILED and "TEMPORARILY_REJECTED" in exc.value.reason
+    assert "ekf2 missing data" in exc.value.reason
+    denied = [D, A]
+    with pytest.raises(CommandError, match="ekf2 missing data"):
+        asyncio.run(fp.arm_when_accepted(make(denied)))
+    assert denied == [A]                                     # not retried
