@@ -62,6 +62,7 @@ class VehicleParams(FromToml):
     pwm_max_us: float = 2000.0
     camera: CameraParams = field(default_factory=CameraParams)
     gravity_m_s2: float = GRAVITY_M_S2
+    quad_drag_coefficient_N_s2_m2: float = 0.0   # [aerodynamics]: quadratic airframe drag (0: the thesis's plant)
 
     # -- derived quantities -------------------------------------------------
     @property
@@ -138,6 +139,7 @@ class VehicleParams(FromToml):
                 yaw_rad=r.number("camera", "yaw_rad", 0.0),
             ),
             gravity_m_s2=r.positive("environment", "gravity_m_s2", GRAVITY_M_S2),
+            quad_drag_coefficient_N_s2_m2=r.nonnegative("aerodynamics", "quad_drag_coefficient_N_s2_m2", 0.0),
         )
         if params.rpm_min >= params.rpm_max:
             raise r.error("motor", "rpm_min", "must be below rpm_max")

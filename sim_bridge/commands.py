@@ -117,6 +117,7 @@ class CommandHandler:
             _C.MAV_CMD_REQUEST_MESSAGE: (self._request_message, {1: msg_id}),
             _C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: (self._request_capabilities, {}),
             _C.MAV_CMD_GET_HOME_POSITION: (self._get_home_position, {}),
+            _C.MAV_CMD_PREFLIGHT_CALIBRATION: (self._preflight_calibration, {}),
         }
 
     def handle(self, msg, link) -> None:
@@ -238,7 +239,14 @@ class CommandHandler:
 
     def _return_to_launch(self, c: Command) -> CommandOutcome:
         v = self.v
+        if not v.autopilot.armed:
+            return CommandOutcome(ACCEPTED)            # PX4: accepted disarmed, the mode stays
         return CommandOutcome(*v.autopilot.request_mode("RTL", v.time_s, v.plant.state))
+
+    def _preflight_calibration(self, c: Command) -> CommandOutcome:
+        """PX4 accepts a PREFLIGHT_CALIBRATION that asks for nothing (all zero); a simulated vehicle has
+        no sensors to calibrate, so any real request is UNSUPPORTED."""
+        return CommandOutcome(ACCEPTED if all(x == 0 for x in c.params) else UNSUPPORTED)
 
     def _mission_start(self, c: Command) -> CommandOutcome:
         v = self.v

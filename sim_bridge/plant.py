@@ -68,6 +68,7 @@ P_GEAR_K, P_GEAR_B = 46, 47       # per-foot normal stiffness [N/m] and damping 
 P_GEAR_H, P_GEAR_W = 48, 49       # feet at (+-w, +-w, h) in the quadrotor body frame [m]
 P_MU, P_CFR = 50, 51              # Coulomb friction coefficient, largest friction slope [N s/m]
 P_PL_R, P_PL_K, P_PL_B = 52, 53, 54   # payload bottom below its CoM [m], stiffness, damping
+P_QDRAG = 55         # quadrotor quadratic airframe drag coefficient (vehicle file [aerodynamics]; 0: off)
 P_CAB = 56           # cables: l0, k, b, r_Q^{qN} (3), r_P^{pN} (3)
 CAB_STRIDE = 9
 
@@ -124,6 +125,7 @@ def pack_parameters(vehicle: VehicleParams, config: PlantConfig, settling: bool 
     p[P_GUST:P_GUST + 3] = config.gust_vector_m_s
     p[P_GUSTW] = 2.0 * math.pi / config.wind_gust_period_s
     p[P_DRAG] = config.payload_drag_coefficient_N_s2_m2
+    p[P_QDRAG] = getattr(vehicle, "quad_drag_coefficient_N_s2_m2", 0.0)
     p[P_TAUUP], p[P_TAUDN] = vehicle.motor_tau_up_s, vehicle.motor_tau_down_s
     lag = config.motor_lag
     if lag is None:
@@ -375,6 +377,18 @@ def _rhs(t, x, p, u, dx):
             fpx = sp * ax
             fpy = sp * ay
             fpz = sp * az
+        cq = p[P_QDRAG]
+        if cq > 0.0:
+            # airframe drag of the quadrotor against the air (wind included), f = c |v_air| v_air: not a
+            # thesis model (its plant has none, c = 0); PX4's own simulators have some
+            sg = math.sin(p[P_GUSTW] * t)
+            ax = p[P_WIND] + p[P_GUST] * sg - x[VQ]
+            ay = p[P_WIND + 1] + p[P_GUST + 1] * sg - x[VQ + 1]
+            az = p[P_WIND + 2] + p[P_GUST + 2] * sg - x[VQ + 2]
+            sq = cq * math.sqrt(ax * ax + ay * ay + az * az)
+            fqx += sq * ax
+            fqy += sq * ay
+            fqz += sq * az
         if p[P_GROUND] > 0.5:
             # ground contact: landing gear of the quadrotor, the payload's bottom (force at its CoM)
             gfx, gfy, gfz, gmx, gmy, gmz = _gear_wrench(x, p, a00, a01, a02, a10, a11, a12, a20, a21, a22,
@@ -694,6 +708,10 @@ def reference_rhs(t: float, x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.n
             wind = p[P_WIND:P_WIND + 3] + p[P_GUST:P_GUST + 3] * math.sin(p[P_GUSTW] * t)
             v_air = wind - v_p
             f_p_ext = p[P_DRAG] * math.sqrt(float(v_air @ v_air)) * v_air
+        if p[P_QDRAG] > 0.0:
+            wind = p[P_WIND:P_WIND + 3] + p[P_GUST:P_GUST + 3] * math.sin(p[P_GUSTW] * t)
+            v_air_q = wind - v_q
+            f_q_ext = f_q_ext + p[P_QDRAG] * math.sqrt(float(v_air_q @ v_air_q)) * v_air_q
         if p[P_GROUND] > 0.5:
             f_g, m_g = reference_gear_wrench(x, p, r_iq)
             f_q_ext = f_q_ext + f_g

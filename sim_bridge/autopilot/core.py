@@ -71,7 +71,9 @@ ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
 TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 CASCADES = ("px4", "thesis")
 POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
-SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",)
+#: manual modes PX4 accepts without sticks; flown as POSCTL (no RC: the vehicle holds)
+MANUAL_MODES = ("ALTCTL", "STABILIZED", "MANUAL")
+SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",) + MANUAL_MODES
 _DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
 
 
@@ -263,12 +265,10 @@ class EmulatedAutopilot(Navigation, Supervision):
         if mode == "TAKEOFF":
             return self.takeoff(math.nan, t_s, state)
         if mode == "MISSION":
-            if not self.mission.start(self.landed, np.asarray(state.quad_position), self.home, self.params):
-                return DENIED, "Mission rejected: no mission or mission finished"
-        if mode == "RTL" and not self.armed:
-            return DENIED, "Return denied: disarmed"
+            # PX4 accepts the mode without a (valid) mission; MISSION_START is what it refuses
+            self.mission.start(self.landed, np.asarray(state.quad_position), self.home, self.params)
         self._enter(mode, t_s, state)
-        if mode in ("HOLD", "POSCTL", "OFFBOARD"):
+        if mode in ("HOLD", "POSCTL", "OFFBOARD") + MANUAL_MODES:
             self._user_mode = mode
         if self.landed and mode in ("HOLD", "POSCTL", "LAND", "RTL"):
             self._task = "hold" if mode != "LAND" else "land"
@@ -309,6 +309,8 @@ class EmulatedAutopilot(Navigation, Supervision):
 
     def land(self, t_s: float, state) -> tuple[int, str]:
         """MAV_CMD_NAV_LAND: descend (MPC_LAND_SPEED near the ground) until the land detector says landed."""
+        if self.landed and not self.armed:
+            return ACCEPTED, ""                    # PX4: accepted, the disarmed vehicle stays in its mode
         if self.landed:
             self.mode = "LAND"
             self._task = "land"
@@ -320,7 +322,7 @@ class EmulatedAutopilot(Navigation, Supervision):
                    ground_speed_m_s: float = math.nan, yaw_rad: float = math.nan) -> tuple[int, str]:
         """MAV_CMD_DO_REPOSITION: HOLD at a new point (NaN components keep the current value)."""
         if not self.armed or self.landed:
-            return DENIED, "Reposition denied: not flying"
+            return ACCEPTED, ""                    # PX4 accepts it on the ground; nothing flies
         vals = [north_m, east_m, down_m, ground_speed_m_s, yaw_rad]
         if any(math.isinf(v) for v in vals):
             return DENIED, "Reposition denied: infinite parameter"
@@ -348,7 +350,7 @@ class EmulatedAutopilot(Navigation, Supervision):
               radius_m: float, velocity_m_s: float, yaw_behaviour: int = 0) -> tuple[int, str]:
         """MAV_CMD_DO_ORBIT: circle a centre (NaN: around the current position) at a radius and speed."""
         if not self.armed or self.landed:
-            return DENIED, "Orbit denied: not flying"
+            return ACCEPTED, ""                    # PX4 accepts it on the ground; nothing flies
         if not (math.isfinite(radius_m) and 1.0 <= abs(radius_m) <= 1000.0):
             return DENIED, f"Orbit denied: radius {radius_m}"
         v = velocity_m_s if math.isfinite(velocity_m_s) else 1.0

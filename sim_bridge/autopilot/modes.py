@@ -93,6 +93,7 @@ class MissionRunner:
         self._hold_until = math.inf
         self._target: np.ndarray | None = None
         self._inserted_takeoff: np.ndarray | None = None
+        self._first_nav_pending = False
 
     def set_items(self, items) -> None:
         self.items = [it for it in items if int(getattr(it, "mission_type", 0)) == _M.MAV_MISSION_TYPE_MISSION]
@@ -117,6 +118,7 @@ class MissionRunner:
         self._phase = "item"
         self._target = None
         self._inserted_takeoff = None
+        self._first_nav_pending = False
         if landed:
             nav = next((it for it in self.items[self.current:] if int(it.command) in NAV_COMMANDS), None)
             if nav is not None and int(nav.command) != _M.MAV_CMD_NAV_TAKEOFF:
@@ -124,6 +126,7 @@ class MissionRunner:
                 alt = max(alt, params["MIS_TAKEOFF_ALT"])
                 self._inserted_takeoff = np.array([position[0], position[1], -alt])
                 self._phase = "takeoff"
+                self._first_nav_pending = int(nav.command) == _M.MAV_CMD_NAV_WAYPOINT and nav is self.items[self.current]
         return True
 
     @property
@@ -140,6 +143,10 @@ class MissionRunner:
                 and int(self.items[self.current].command) == _M.MAV_CMD_NAV_TAKEOFF)
 
     def _reach(self) -> None:
+        if self._inserted_takeoff is not None and self._first_nav_pending:
+            # PX4 flies a first waypoint from the ground as its takeoff and reports no REACHED for it
+            self._first_nav_pending = False
+            return
         self.reached.append(self.current)
         self.events.append(MissionEvent("reached", self.current))
 

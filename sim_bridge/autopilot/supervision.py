@@ -81,7 +81,7 @@ class Supervision:
         """PX4's user mode intention on disarm: out of an automatic LAND / TAKEOFF / RTL / MISSION the
         mode returns to the last one the user chose otherwise (HOLD after a takeoff, OFFBOARD if the flight
         was offboard; measured on the binary)."""
-        if self.mode in ("LAND", "TAKEOFF", "RTL", "MISSION"):
+        if self.mode in ("LAND", "TAKEOFF", "RTL", "MISSION") and self._user_mode != self.mode:
             self.mode = self._user_mode
             self._task = "hold"
             self.mode_entered_s = t_s

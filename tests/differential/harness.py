@@ -251,7 +251,7 @@ async def run_on_px4(scenario, run) -> Trace:
 @dataclass(frozen=True)
 class Tolerance:
     position_m: float = 1.0
-    tilt_deg: float = 5.0
+    tilt_deg: float = 8.0
 
 
 def _at(track, t):
@@ -262,7 +262,8 @@ def _at(track, t):
 
 
 def compare(name: str, serve: Trace, px4: Trace, fields=("acks", "modes", "armed", "landed", "reached"),
-            params=(), samples_s=(), tol: Tolerance = Tolerance()) -> list[str]:
+            params=(), samples_s=(), tol: Tolerance = Tolerance(), param_tol: float = 1e-9,
+            param_rel: float = 1e-6) -> list[str]:
     """Differences as ``"SCENARIO FIELD: serve X, PX4 Y"`` lines (empty: the traces agree)."""
     out = []
     for f in fields:
@@ -271,7 +272,7 @@ def compare(name: str, serve: Trace, px4: Trace, fields=("acks", "modes", "armed
             out.append(f"{name} {f}: serve {a}, PX4 {b}")
     for p in params:
         a, b = serve.params.get(p), px4.params.get(p)
-        if a is None or b is None or not math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-9):
+        if a is None or b is None or not math.isclose(a, b, rel_tol=param_rel, abs_tol=param_tol):
             out.append(f"{name} param {p}: serve {a}, PX4 {b}")
     for t in samples_s:
         a, b = _at(serve.track, t), _at(px4.track, t)

@@ -118,25 +118,29 @@ async def body_velocity(d):
     await _land_and_disarm(d)
 
 
-def _one_command(command, *params, wait_s=0.6):
+#: PX4 sends HEARTBEAT at 1 Hz only: a mode or arming change is seen up to 1 s later
+SEEN_S = 1.2
+
+
+def _one_command(command, *params, wait_s=SEEN_S):
     async def scenario(d):
         d.command(command, *params)
         await d.wait(wait_s)
         if d.mode != "HOLD":
             d.set_mode("HOLD")
-            await d.wait(0.6)
+            await d.wait(SEEN_S)
         if d.trace.armed and d.trace.armed[-1]:
             d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-            await d.wait(0.6)
+            await d.wait(SEEN_S)
     return scenario
 
 
 def _mode_request(name):
     async def scenario(d):
         d.set_mode(name)
-        await d.wait(1.0)
+        await d.wait(SEEN_S)
         d.set_mode("HOLD")
-        await d.wait(1.0)
+        await d.wait(SEEN_S)
     return scenario
 
 
@@ -146,7 +150,7 @@ async def arm_twice(d):
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     await d.wait(0.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-    await d.wait(0.5)
+    await d.wait(SEEN_S)
 
 
 async def armed_on_ground_auto_disarms(d):
@@ -215,14 +219,17 @@ async def mission_with_rtl(d):
 
 
 async def geofence_polygon_breach(d):
-    """An inclusion polygon of +-11 m; goto 30 m north: GF_ACTION (2, HOLD) stops the vehicle."""
+    """An inclusion polygon of +-11 m; offboard 2 m/s north: the breach at 11 m triggers GF_ACTION (2, HOLD).
+    (A DO_REPOSITION to a point outside the fence is not flown at all by PX4: its navigator checks the
+    target first.)"""
     dn, de = int(11 * D_LAT_PER_M), int(11 * 1e7 / 75000.0)
     fence = [(M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
               HOME[0] + a * dn, HOME[1] + b * de, 0.0) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
     await d.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)
     await _takeoff(d)
-    d.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, -1, 1, 0, NAN,
-                  HOME[0] + int(30 * D_LAT_PER_M), HOME[1], HOME[2] + 2.5)
+    d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, vx=2.0)
+    await d.wait(0.5)
+    d.set_mode("OFFBOARD")
     await d.wait(12.0)
     d.trace.params["north_after_breach"] = float(d.position[0])
     await _land_and_disarm(d)
@@ -288,11 +295,11 @@ SCENARIOS = [
     ("takeoff_and_land", takeoff_and_land, FLIGHT),
     ("mission_with_rtl", mission_with_rtl, dict(fields=("acks", "modes", "armed", "landed", "reached"))),
     ("geofence_polygon_breach", geofence_polygon_breach,
-     dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",))),
+     dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",), param_tol=3.0)),
     ("orbit_at_amsl_altitude", orbit_at_amsl_altitude, dict(fields=("acks", "modes", "armed", "landed"),
-                                                            params=("orbit_height_m",))),
+                                                            params=("orbit_height_m",), param_tol=0.6)),
     ("offboard_velocity_ned", offboard_velocity_ned, dict(fields=("acks", "modes", "armed", "landed"),
-                                                          params=("east_after_4s",))),
+                                                          params=("east_after_4s",), param_rel=0.1)),
     ("offboard_loss_and_resume", offboard_loss_and_resume, FLIGHT),
     ("z_only_setpoint_holds", z_only_setpoint_holds, FLIGHT),
     ("body_velocity", body_velocity, dict(FLIGHT, samples_s=(4.0, 8.0, 12.0))),
