@@ -145,7 +145,9 @@ def test_refused_replan_and_refused_stop_logic():
     assert s.active and s.plan.start_speed_m_s == pytest.approx(3.0) and not aborted
     ref, smp, _ = s.reference(4.0, 0.0)
     np.testing.assert_allclose(smp.velocity, [3.0, 0.0, 0.0], atol=1e-9)
-    s.tick(s.plan.end_s + 0.01, tel)
+    s.tick(s.plan.end_s + 0.5, tel)
+    assert not aborted                        # held at rest SETTLE_S before the hand-back
+    s.tick(s.plan.end_s + 1.01, tel)
     assert aborted == [(5, "replan refused")]
     # uncontrollable breach: no shaped stop
     s2 = FlightStopper(f)

@@ -7,7 +7,8 @@ feasibility and envelope gates) at the flight's output level before it hands bac
 * the end of a schedule whose last maneuver ends moving (a schedule flown from hover; a thesis
   scenario's run from its own start velocity, ``check_start_velocity_m_s``, stays the thesis's); the
   flight then holds at rest for ``max(hold_s, MIN_JUDGE_S)`` and ends normally (exit 0 if all else is well);
-* Ctrl-C (SIGINT): a first one stops shaped, then exit 1 (interrupted); a second one holds at once;
+* Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest, then exit 130
+  (interrupted); a second one holds at once (also after a breach or a refused replan);
 * an envelope breach with ``on_breach = "STOP"`` (``[limits]``; ``"HOLD"`` and ``"LAND"`` as before)
   while the vehicle is controllable (tilt within the envelope, telemetry fresh), then exit 6;
 * a replan refused by the check (exit 5 after the stop).
@@ -32,6 +33,9 @@ import numpy as np
 #: PX4's MPC_ACC_HOR and MPC_JERK_AUTO defaults [m/s^2], [m/s^3]: the stop's braking limits
 STOP_ACCELERATION_M_S2 = 3.0
 STOP_JERK_M_S3 = 4.0
+#: held at the stop's rest position before an interrupted / breached / refused flight hands back [s]
+#: (the vehicle settles on it: PX4's cascade at setpoint level lags the reference by a few tenths of a second)
+SETTLE_S = 1.0
 #: how far ahead of the request the stop begins [s]: its plan is computed meanwhile, off the control loop
 LEAD_S = 0.3
 #: breaches that are not "still controllable": the stop is not tried, the flight holds at once
@@ -128,7 +132,7 @@ class FlightStopper:
             self.after = None if code == 0 else (code, reason)
             from companion.metrics import MIN_JUDGE_S
             f._end_s = max(f._end_s, self.plan.end_s + max(f.config.hold_s, MIN_JUDGE_S)) if code == 0 else math.inf
-        if self.active and self.after is not None and t_flight >= self.plan.end_s:
+        if self.active and self.after is not None and t_flight >= self.plan.end_s + SETTLE_S:
             code, reason = self.after
             self.after = None
             f.abort(code, reason)
