@@ -33,9 +33,13 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
     stays near 69 deg, unstable; Controller A on a 2 m cable falls to about 0.6 of its value every
     2 s), or above ``SWING_GROWING_FLOOR_DEG`` and more than ``SWING_GROWTH_RATIO`` of its maximum
     in the ``W`` before (growing);
-  - None (not judged) when ``span < MIN_JUDGE_S`` and nothing above made it False: a run too short
-    to judge is not a success (``companion.exitcodes.with_stability`` gives it exit 7). ``fly``
-    holds at least ``MIN_JUDGE_S`` after the last maneuver so that its runs can be judged.
+  - a run that ends before its last maneuver does (a ``sim``/``hitl`` scenario shorter than its
+    schedule; ``fly`` never does: it holds after the schedule) has no end to judge: the rules at
+    any time above decide;
+  - a run with ``0 < span < MIN_JUDGE_S`` (too short to see a decay) is judged by its end only: True
+    when the swing in its last second stays within ``SWING_GROWING_FLOOR_DEG``, else None (not
+    judged): not a success (``companion.exitcodes.with_stability`` gives it exit 7). ``fly``
+    holds at least ``MIN_JUDGE_S`` after the last maneuver so that its runs are always judged.
 * ``handback_*`` (when the history has them): the state at the last row, when the vehicle is
   handed back to PX4: ``handback_speed_m_s`` (horizontal and vertical speed of the quadrotor,
   from ``quad_vx_m_s..quad_vz_m_s``), ``handback_tilt_deg`` (``quad_qw..quad_qz``, eq. (3.2)),
@@ -43,6 +47,7 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import numpy as np
@@ -71,9 +76,20 @@ def swing_verdict(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0)
         return None, "no history"
     start = max(float(t[0]), float(maneuver_end_s))
     span = float(t[-1]) - start
+    if float(maneuver_end_s) > 0 and float(t[-1]) <= float(maneuver_end_s) + 1e-9:
+        # a scenario cut before its last maneuver ends: the swing is the maneuver's, there is no end to judge
+        return True, (f"ended mid-maneuver (at {t[-1]:.3g} s of {maneuver_end_s:.3g} s): judged by the rules at any "
+                      "time only")
     if span < MIN_JUDGE_S - _SPAN_SLACK_S:
+        # too short to see a decay: judged by its end only (a small swing there cannot hide a large one)
+        tail = swing[t >= t[-1] - 1.0]
+        tail = tail[np.isfinite(tail)]
+        m_tail = float(tail.max()) if tail.size else math.inf
+        if m_tail <= SWING_GROWING_FLOOR_DEG:
+            return True, (f"short run ({max(span, 0.0):.2f} s after the last maneuver): swing {m_tail:.3g} deg "
+                          f"at the end, within {SWING_GROWING_FLOOR_DEG:g} deg")
         return None, (f"{max(span, 0.0):.2f} s after the last maneuver, fewer than the {MIN_JUDGE_S:g} s "
-                      "needed to judge the swing")
+                      f"needed to judge a swing of {m_tail:.3g} deg (> {SWING_GROWING_FLOOR_DEG:g} deg) at the end")
     w = min(SWING_WINDOW_S, span / 2.0)
     last = swing[t >= t[-1] - w]
     before = swing[(t >= t[-1] - 2.0 * w) & (t < t[-1] - w)]

@@ -100,3 +100,46 @@ def test_source_that_cannot_open_is_refused(tmp_path):
     missing = tmp_path / "nothing.mp4"
     with pytest.raises(CameraSourceError, match="cv2.VideoCapture cannot open it"):
         open_source(str(missing), timeout_s=1.0)
+
+
+def test_trickling_http_camera_is_refused_at_the_deadline():
+    """Issue 26: an HTTP camera sending one byte a second held `fly --camera` for 676 s (the socket timeout
+    bounds one recv, not the answer). The whole answer is due within the open timeout; the open is refused
+    with one line. (The 60 s join is only a hang guard; the refusal itself comes at the 1.5 s deadline.)"""
+    import socket as _socket
+    import threading
+
+    srv = _socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+    stop = threading.Event()
+
+    def trickle():
+        conn, _ = srv.accept()
+        conn.recv(1024)
+        try:
+            for b in b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=x\r\nX-Pad: " + b"a" * 1000:
+                if stop.wait(0.5):
+                    break
+                conn.sendall(bytes([b]))
+        except OSError:
+            pass
+        finally:
+            conn.close()
+    t = threading.Thread(target=trickle, daemon=True)
+    t.start()
+    result = {}
+
+    def opener():
+        try:
+            open_source(f"http://127.0.0.1:{port}/stream.mjpg", timeout_s=1.5)
+        except CameraSourceError as exc:
+            result["error"] = str(exc)
+    o = threading.Thread(target=opener, daemon=True)
+    o.start()
+    o.join(60.0)
+    stop.set()
+    srv.close()
+    assert not o.is_alive(), "open_source still blocked on a trickling server"
+    assert result.get("error", "").endswith("no complete HTTP answer within 1.5 s"), result

@@ -70,9 +70,12 @@ def test_small_constant_swing_is_stable():
 def test_too_short_to_judge_is_none_and_not_0():
     """Fewer than MIN_JUDGE_S after the last maneuver: stable None (not judged), never exit 0."""
     end = 4.5
-    h = _history(end + 0.5 * MIN_JUDGE_S, _pendulum(lambda t: np.full_like(t, 1.0)))
+    h = _history(end + 0.5 * MIN_JUDGE_S, _pendulum(lambda t: np.full_like(t, 8.0)))
     m = compute_metrics(h, controller="C", scenario="short", maneuver_end_s=end, details=True)
     assert m["stable"] is None and "needed to judge" in m["stable_reason"]
+    # judged by its end only: a swing within 5 deg in its last second is stable
+    h1 = _history(end + 0.5 * MIN_JUDGE_S, _pendulum(lambda t: np.full_like(t, 1.0)))
+    assert compute_metrics(h1, controller="C", scenario="short", maneuver_end_s=end)["stable"] is True
     assert with_stability(ExitCode.OK, m["stable"]) == ExitCode.UNSTABLE
     # ... unless something at any time already says False: a flip is judged however short the run
     h["quad_qx"] = np.where(h["t_s"] > 4.6, 1.0, 0.0)
@@ -89,3 +92,14 @@ def test_handback_state_is_reported():
     assert m["handback_speed_m_s"] == pytest.approx(8.0)
     assert m["handback_tilt_deg"] == pytest.approx(10.0)
     assert m["handback_swing_deg"] == pytest.approx(4.0)
+
+
+def test_scenario_cut_mid_maneuver_is_judged_by_the_rules_at_any_time():
+    """A sim/hitl scenario shorter than its schedule (e.g. sim2 cut at 2 s, Controller C's deliberate 18 deg
+    reference swing) has no end to judge; a flip during it is still unstable."""
+    h = _history(2.0, _pendulum(lambda t: np.full_like(t, 18.0)))
+    m = compute_metrics(h, controller="C", scenario="cut", maneuver_end_s=7.0, details=True)
+    assert m["stable"] is True and "mid-maneuver" in m["stable_reason"]
+    h["quad_qx"] = np.where(h["t_s"] > 1.5, 1.0, 0.0)
+    h["quad_qw"] = np.where(h["t_s"] > 1.5, 0.0, 1.0)
+    assert compute_metrics(h, controller="C", scenario="cut", maneuver_end_s=7.0)["stable"] is False

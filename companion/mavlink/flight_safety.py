@@ -83,6 +83,7 @@ class FlightGuard:
         self.breach = None
         self.statustext_index = 0
         self.mode_lost_texts: list[str] = []
+        self._min_offset: float | None = None
 
     # -- pre-flight ----------------------------------------------------------------
     async def preflight_check(self, flight, tel) -> None:
@@ -156,8 +157,8 @@ class FlightGuard:
                               f"vehicle left OFFBOARD for {tel.mode}: {said}; companion stopped")
 
     def envelope_monitor(self, flight, tel, t_flight: float) -> None:
-        """Tracking error, swing, tilt, quadrotor and payload floors, telemetry age (wall clock since the last
-        state message, ``max_telemetry_age_s``) (exit 6; HOLD, or LAND if configured)."""
+        """Tracking error, swing, tilt, quadrotor and payload floors, telemetry age (how late the last state
+        arrived, :meth:`telemetry_lag_s`, against ``max_telemetry_age_s``) (exit 6; HOLD, or LAND if configured)."""
         from companion.mavlink.flight_config import FlightAbort
 
         r = flight.last_row                    # the previous tick's estimate and reference (10 ms old)
@@ -169,7 +170,7 @@ class FlightGuard:
         b = self.monitor.update(t_flight, tel.position, tel.quaternion, ref,
                                 swing_deg=r.get("swing_angle_est_deg") if cam else None,
                                 payload_position=pay if cam else None,
-                                telemetry_age_s=flight.vlink.silence_s())
+                                telemetry_age_s=self.telemetry_lag_s(flight, tel))
         if b is not None:
             if self.envelope.on_breach == "STOP" and flight.stopper.on_breach(b):   # issue 27: stop shaped
                 self.breach = self.breach or b
@@ -178,6 +179,24 @@ class FlightGuard:
             if self.envelope.on_breach == "LAND":
                 flight.abort_mode = "LAND"
             raise FlightAbort(int(ExitCode.ENVELOPE_BREACH), b.message)
+
+    def telemetry_lag_s(self, flight, tel) -> float | None:
+        """How late the latest state telemetry arrived [s]: its (arrival wall time - vehicle time stamp)
+        minus the smallest such offset of the flight (the link's fastest delivery). A state that arrived
+        ``max_telemetry_age_s`` late is too old to show a vehicle losing control (issue 26). Only on the
+        wall clock at real-time speed (elsewhere the two clocks do not run together: None, not checked).
+        A link that falls silent is the watchdog's (exit 3), not this."""
+        from companion.mavlink.clocks import RealtimeClock
+
+        clock = flight.clock
+        arrival = getattr(flight.vlink, "last_state_monotonic", math.nan)
+        if not (isinstance(clock, RealtimeClock) and clock.speed == 1.0 and math.isfinite(arrival)
+                and math.isfinite(tel.t_s)):
+            return None
+        offset = arrival - float(tel.t_s)
+        if self._min_offset is None or offset < self._min_offset:
+            self._min_offset = offset
+        return offset - self._min_offset
 
     # -- outcome -----------------------------------------------------------------------
     def metrics(self) -> dict[str, Any]:

@@ -119,11 +119,17 @@ class FrameSource:
             self._first.set()
 
     def open(self, timeout_s: float = 5.0) -> "FrameSource":
-        """Connect and wait for the first frame; raises :class:`CameraSourceError`."""
+        """Connect and wait for the first frame, both within ``timeout_s`` in all (a server that trickles
+        one byte a second is cut off at the deadline); raises :class:`CameraSourceError`."""
+        deadline = time.monotonic() + timeout_s
         self._connect(timeout_s)
         self._thread = threading.Thread(target=self._thread_main, name=f"camera {self.spec}", daemon=True)
         self._thread.start()
-        if not self._first.wait(timeout_s) or self.frames_received == 0:
+        # short waits: the main thread stays responsive (a Ctrl-C is taken between them)
+        while not self._first.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
+            if time.monotonic() >= deadline:
+                break
+        if not self._first.is_set() or self.frames_received == 0:
             self.close()
             why = self.failure or f"no frame within {timeout_s:g} s"
             raise CameraSourceError(f"{self.spec}: opened but {why}")
@@ -161,14 +167,36 @@ class MjpegHttpSource(FrameSource):
         except OSError as exc:
             raise CameraSourceError(f"{self.spec}: cannot connect: {exc.strerror or exc}") from None
         path = (u.path or "/") + (f"?{u.query}" if u.query else "")
-        self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {u.hostname}\r\nUser-Agent: slungload\r\n\r\n".encode())
-        self._file = self._sock.makefile("rb")
+        # the whole answer (status line and headers) within timeout_s: the socket timeout bounds one recv
+        # only, so a server sending a byte a second would hold us for ever; at the deadline the socket is
+        # shut down, which ends the blocked read
+        cut = threading.Event()
+
+        def cut_off():
+            cut.set()
+            try:
+                self._sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        timer = threading.Timer(max(0.0, timeout_s), cut_off)
+        timer.daemon = True
+        timer.start()
         try:
+            self._sock.sendall(f"GET {path} HTTP/1.0\r\nHost: {u.hostname}\r\nUser-Agent: slungload\r\n\r\n"
+                               .encode())
+            self._file = self._sock.makefile("rb")
             status = self._file.readline(1024).decode("latin-1").strip()
             headers = self._headers()
-        except OSError as exc:
+        except (OSError, ConnectionError) as exc:
             self._sock.close()
+            if cut.is_set():
+                raise CameraSourceError(f"{self.spec}: no complete HTTP answer within {timeout_s:g} s") from None
             raise CameraSourceError(f"{self.spec}: no HTTP answer: {exc}") from None
+        finally:
+            timer.cancel()
+        if cut.is_set():
+            self._sock.close()
+            raise CameraSourceError(f"{self.spec}: no complete HTTP answer within {timeout_s:g} s")
         parts = status.split()
         if len(parts) < 2 or parts[1] != "200":
             self._sock.close()
