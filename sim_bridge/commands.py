@@ -239,8 +239,6 @@ class CommandHandler:
 
     def _return_to_launch(self, c: Command) -> CommandOutcome:
         v = self.v
-        if not v.autopilot.armed:
-            return CommandOutcome(ACCEPTED)            # PX4: accepted disarmed, the mode stays
         return CommandOutcome(*v.autopilot.request_mode("RTL", v.time_s, v.plant.state))
 
     def _preflight_calibration(self, c: Command) -> CommandOutcome:
@@ -251,6 +249,8 @@ class CommandHandler:
     def _mission_start(self, c: Command) -> CommandOutcome:
         v = self.v
         first = c[1]
+        if not v.missions.plans[0]:
+            return CommandOutcome(DENIED, "Mission start denied! No valid mission")
         if math.isfinite(first) and first > 0 and not v.mission_service.set_current(int(first)):
             return CommandOutcome(DENIED, f"Mission start denied: item {int(first)} not in the mission")
         return CommandOutcome(*v.autopilot.request_mode("MISSION", v.time_s, v.plant.state))

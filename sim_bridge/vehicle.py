@@ -76,6 +76,9 @@ PX4_READY_DELAY_S = 10.0
 #: pre-arm bit and arming 9.4 s; companion/mavlink/autopilot.py)
 BOOT_STAGES = {"gps": 0.44, "home": 0.51, "standby": 0.83, "prearm": 1.0}
 
+#: Largest initial quadrotor velocity or swing (payload relative velocity) a start may ask [m/s]
+MAX_START_SPEED_M_S = 20.0
+
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
 
@@ -182,6 +185,9 @@ class VehicleConfig:
             raise ValueError("VehicleConfig.altitude_m must be <= 1000 m")
         for name in ("payload_relative_velocity_m_s", "quad_velocity_m_s"):
             object.__setattr__(self, name, _finite3(getattr(self, name), f"VehicleConfig.{name}"))
+            speed = math.sqrt(sum(x * x for x in getattr(self, name)))
+            if speed > MAX_START_SPEED_M_S:      # issue 26: -1000 m/s was accepted and failed later
+                raise ValueError(f"VehicleConfig.{name}: {speed:g} m/s exceeds {MAX_START_SPEED_M_S:g} m/s")
 
 
 class SimVehicle:

@@ -220,7 +220,9 @@ def test_mission_example():
     rec, vehicle = asyncio.run(_fly(sequence, speed=5.0, timeout_s=120.0))
     _assert_safe(rec, vehicle)
     ap = vehicle.autopilot
-    assert ap.mission.reached == list(range(7))         # every item, DO_CHANGE_SPEEDs and the RTL item (PX4)
+    # every item, DO_CHANGE_SPEEDs and the RTL item, but the first waypoint: from the ground PX4 flies it as
+    # the takeoff and reports no REACHED for it (measured, docs/sim_bridge.md "Differential tests")
+    assert ap.mission.reached == list(range(1, 7))
     assert "RTL" in [m for _, m in vehicle.mode_history]
     assert reached and max(c for c, _ in reached) >= 2 and reached[-1][1] == 3   # MAVSDK saw the progress
     assert rec.max_altitude_m > 24.0

@@ -41,7 +41,9 @@ def test_options_map_to_the_config():
 
 @pytest.mark.parametrize("argv", [("--listen", "udpout://1.2.3.4:5"), ("--connect", "udpin://0.0.0.0:5"),
                                   ("--param", "COM_OF_LOSS_T"), ("--signing-key", "xyz"),
-                                  ("--payload-mass", "-1"), ("--listen", "bogus")])
+                                  ("--payload-mass", "-1"), ("--listen", "bogus"),
+                                  ("--swing", "-1000", "0", "0"), ("--velocity", "0", "0", "1e9"),
+                                  ("--ready-delay-s", "-1")])
 def test_bad_options_raise_value_error(argv):
     """Bad input is a ValueError naming the option, never a traceback later."""
     with pytest.raises(ValueError):

@@ -284,39 +284,40 @@ class EmulatedAutopilot(Navigation, Supervision):
             if not self.armed:
                 self.armed = True
                 self._armed_s = t_s
+                text = "Armed by external command"
                 self._flew = not self.landed
                 self.terminated = False
                 self._landed_since = t_s if self.landed else None
                 self.thesis.reset()
                 self.px4.reset()
+                return ACCEPTED, text
             return ACCEPTED, ""
         if not self.armed:
             return ACCEPTED, ""
         if not self.landed and not force:
             return DENIED, "Disarming denied: not landed"
         self.armed = False
-        return ACCEPTED, ""
+        return ACCEPTED, "Disarmed by external command"
 
     def takeoff(self, altitude_above_home_m: float, t_s: float, state) -> tuple[int, str]:
         """MAV_CMD_NAV_TAKEOFF: climb to the altitude (NaN: MIS_TAKEOFF_ALT) at MPC_TKO_SPEED, then HOLD."""
         alt = altitude_above_home_m if math.isfinite(altitude_above_home_m) else self.params["MIS_TAKEOFF_ALT"]
+        text = "" if math.isfinite(altitude_above_home_m) else f"Using default takeoff altitude: {alt:.1f} m"
         if not 0.0 < alt < 1000.0:
             return DENIED, f"Takeoff denied: altitude {alt} m"
         self._enter("TAKEOFF", t_s, state)       # disarmed: PX4 accepts and switches to AUTO.TAKEOFF
         self._takeoff_target_z = min(-alt, float(state.quad_position[2]))
         self._target = np.array([self._hold[0], self._hold[1], self._takeoff_target_z])
-        return ACCEPTED, ""
+        return ACCEPTED, text
 
     def land(self, t_s: float, state) -> tuple[int, str]:
         """MAV_CMD_NAV_LAND: descend (MPC_LAND_SPEED near the ground) until the land detector says landed."""
-        if self.landed and not self.armed:
-            return ACCEPTED, ""                    # PX4: accepted, the disarmed vehicle stays in its mode
         if self.landed:
             self.mode = "LAND"
             self._task = "land"
             return ACCEPTED, ""
         self._enter("LAND", t_s, state)
-        return ACCEPTED, ""
+        return ACCEPTED, "Landing at current position"
 
     def reposition(self, t_s: float, state, north_m: float, east_m: float, down_m: float,
                    ground_speed_m_s: float = math.nan, yaw_rad: float = math.nan) -> tuple[int, str]:
@@ -349,8 +350,9 @@ class EmulatedAutopilot(Navigation, Supervision):
     def orbit(self, t_s: float, state, centre_north_m: float, centre_east_m: float, centre_down_m: float,
               radius_m: float, velocity_m_s: float, yaw_behaviour: int = 0) -> tuple[int, str]:
         """MAV_CMD_DO_ORBIT: circle a centre (NaN: around the current position) at a radius and speed."""
-        if not self.armed or self.landed:
-            return ACCEPTED, ""                    # PX4 accepts it on the ground; nothing flies
+        if not self.armed or self.landed:           # PX4 accepts it on the ground and shows the orbit mode
+            self._enter("POSCTL", t_s, state)
+            return ACCEPTED, ""
         if not (math.isfinite(radius_m) and 1.0 <= abs(radius_m) <= 1000.0):
             return DENIED, f"Orbit denied: radius {radius_m}"
         v = velocity_m_s if math.isfinite(velocity_m_s) else 1.0
@@ -419,6 +421,7 @@ class EmulatedAutopilot(Navigation, Supervision):
             self._flew = True
             self._landed_since = None
             self._liftoff_s = t_s
+            events.append(Event(SEV_INFO, "Takeoff detected"))
             self.land_detector.reset(False)
             self.smoother.reset(state.quad_position, (0.0, 0.0, 0.0))
         rpm = self._control(t_s, dt, state, events)

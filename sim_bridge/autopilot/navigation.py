@@ -61,7 +61,7 @@ class Navigation:
                 # the virtual setpoint arrived and the vehicle is close: HOLD there (the trajectory goes on smoothly)
                 self.mode, self._task, task = "HOLD", "hold", "hold"
                 self.mode_entered_s = t_s
-                events.append(Event(SEV_INFO, "Takeoff complete, holding"))
+                # (PX4 says nothing here: its "Takeoff detected" came at lift-off)
         nav = None
         if task == "mission":
             nav = self.mission.step(t_s, r, self.home, self.params)
@@ -165,4 +165,4 @@ class Navigation:
         if self._task == "takeoff" and float(state.quad_position[2]) <= self._takeoff_target_z + 0.1:
             self._enter("HOLD", t_s, state)
             self._target[2] = self._hold[2] = self._takeoff_target_z
-            events.append(Event(SEV_INFO, "Takeoff complete, holding"))
+            # (PX4 says nothing here: its "Takeoff detected" came at lift-off)

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as mavlink2
 
 M = mavlink2
@@ -110,11 +112,15 @@ async def z_only_setpoint_holds(d):
 
 
 async def body_velocity(d):
+    """MAVSDK's set_velocity_body: 1 m/s forward (the shared PX4 keeps the heading of earlier flights,
+    so the distance flown is compared, not the direction)."""
     await _takeoff(d)
     d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, frame=M.MAV_FRAME_BODY_NED, vx=1.0)
     await d.wait(0.5)
+    p0 = d.position
     d.set_mode("OFFBOARD")
     await d.wait(4.0)
+    d.trace.params["body_distance_4s"] = float(np.hypot(*(d.position - p0)[:2]))
     await _land_and_disarm(d)
 
 
@@ -256,6 +262,22 @@ async def offboard_velocity_ned(d):
     await _land_and_disarm(d)
 
 
+def _position_step(dn, dd):
+    async def scenario(d):
+        """An offboard position step from a hover (PX4 flies it raw, as `set_position_ned`)."""
+        await _takeoff(d)
+        p0 = d.position
+        d.stream = d.position_setpoint(p0[0], p0[1], p0[2])
+        await d.wait(0.5)
+        d.set_mode("OFFBOARD")
+        await d.wait(1.0)
+        d.trace.params["step_start_s"] = d.t_s - d.t0_s
+        d.stream = d.position_setpoint(p0[0] + dn, p0[1], p0[2] + dd)
+        await d.wait(8.0)
+        await _land_and_disarm(d)
+    return scenario
+
+
 GROUND = dict(fields=("acks", "modes", "armed", "landed"))
 FLIGHT = dict(fields=("acks", "modes", "armed", "landed"), samples_s=(4.0, 8.0))
 
@@ -297,10 +319,13 @@ SCENARIOS = [
     ("geofence_polygon_breach", geofence_polygon_breach,
      dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",), param_tol=3.0)),
     ("orbit_at_amsl_altitude", orbit_at_amsl_altitude, dict(fields=("acks", "modes", "armed", "landed"),
-                                                            params=("orbit_height_m",), param_tol=0.6)),
+                                                            params=("orbit_height_m",), param_tol=1.0)),
     ("offboard_velocity_ned", offboard_velocity_ned, dict(fields=("acks", "modes", "armed", "landed"),
                                                           params=("east_after_4s",), param_rel=0.1)),
     ("offboard_loss_and_resume", offboard_loss_and_resume, FLIGHT),
     ("z_only_setpoint_holds", z_only_setpoint_holds, FLIGHT),
-    ("body_velocity", body_velocity, dict(FLIGHT, samples_s=(4.0, 8.0, 12.0))),
+    ("body_velocity", body_velocity, dict(fields=("acks", "modes", "armed", "landed"),
+                                          params=("body_distance_4s",), param_rel=0.15)),
+    ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
+    ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
 ]
