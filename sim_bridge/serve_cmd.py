@@ -43,6 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ready-delay-s", type=float, default=None, metavar="S",
                    help="boot time before the vehicle can arm, like PX4 SITL's estimator and checks "
                         "(default 10 s; arming before is TEMPORARILY_REJECTED; 0: ready at once)")
+    p.add_argument("--actuator-input", choices=("motors", "mixer", "refuse"), default="motors",
+                   help="SET_ACTUATOR_CONTROL_TARGET group 0 (PX4 v1.13 personality): motors (controls[i] = motor i, "
+                        "a passthrough mixer; default), mixer (PX4 v1.13's mixer input roll/pitch/yaw/thrust, mixed "
+                        "by --mixer), refuse (a v1.13 build with lockstep: dropped with PX4's text)")
+    p.add_argument("--mixer", choices=("quad_w", "quad_x"), default="quad_w",
+                   help="PX4 v1.13 multirotor mixer of --actuator-input mixer (default quad_w, v1.13 SITL's iris)")
     p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
                    help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
     p.add_argument("--rate-hz", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
@@ -123,7 +129,8 @@ def build(args) -> tuple["object", "object"]:
         quad_velocity_m_s=tuple(float(v) for v in args.velocity), initial_state_on_offboard=args.start_on_offboard,
         params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog,
         start=args.start, autopilot=args.autopilot,
-        ready_delay_s=PX4_READY_DELAY_S if args.ready_delay_s is None else args.ready_delay_s)
+        ready_delay_s=PX4_READY_DELAY_S if args.ready_delay_s is None else args.ready_delay_s,
+        actuator_input=args.actuator_input, px4_mixer=args.mixer)
     return vehicle, config
 
 

@@ -49,8 +49,8 @@ from companion.geo import GeoReference
 from companion.mavlink.transport import MavlinkLink, open_link
 from companion.params import VehicleParams
 from sim_bridge.autopilot import (
-    SEV_CRITICAL, EmulatedAutopilot, Event, SetpointRejected,
-    decode_actuator_target, decode_attitude_target, decode_position_target,
+    LOCKSTEP_REFUSAL, SEV_CRITICAL, EmulatedAutopilot, Event, SetpointRejected,
+    decode_actuator_mixer_input, decode_actuator_target, decode_attitude_target, decode_position_target,
 )
 from sim_bridge.battery import Battery
 from sim_bridge.commands import CommandHandler
@@ -140,6 +140,11 @@ class VehicleConfig:
         checks take about 10 s (``serve``'s default, :data:`PX4_READY_DELAY_S`): until then arming is
         TEMPORARILY_REJECTED and the readiness signs come in PX4's order (:data:`BOOT_STAGES`). 0 (the
         in-process default, for ``hitl`` and tests): ready at once.
+    actuator_input : {"motors", "mixer", "refuse"}
+        How SET_ACTUATOR_CONTROL_TARGET group 0 is read (a PX4 v1.13 personality): "motors" (default,
+        controls[i] = motor i, as through a passthrough mixer), "mixer" (PX4 v1.13's mixer input, mixed
+        by ``px4_mixer``, "quad_w" as v1.13's SITL iris or "quad_x"), "refuse" (a lockstep build: dropped
+        with PX4's text).
     """
 
     links: tuple[str, ...] = (DEFAULT_OFFBOARD_URL, DEFAULT_GCS_URL)
@@ -167,6 +172,8 @@ class VehicleConfig:
     start: str = "ground"
     autopilot: str = "px4"
     ready_delay_s: float = 0.0
+    actuator_input: str = "motors"
+    px4_mixer: str = "quad_w"
 
     def __post_init__(self):
         if self.start not in ("ground", "air"):
@@ -175,6 +182,8 @@ class VehicleConfig:
             raise ValueError(f"VehicleConfig.autopilot must be 'px4' or 'thesis', got {self.autopilot!r}")
         if isinstance(self.links, str):
             object.__setattr__(self, "links", (self.links,))
+        if self.actuator_input not in ("motors", "mixer", "refuse"):
+            raise ValueError(f"VehicleConfig.actuator_input must be motors, mixer or refuse, got {self.actuator_input!r}")
         if not (isinstance(self.ready_delay_s, (int, float)) and 0 <= self.ready_delay_s <= 600):
             raise ValueError(f"VehicleConfig.ready_delay_s must be in [0, 600] s, got {self.ready_delay_s!r}")
         for name in ("altitude_m", "speed", "rate_hz"):
@@ -279,6 +288,8 @@ class SimVehicle:
         self.mission_service = MissionService(self)
         self.param_service = ParamService(self)
         self.last_landing_target = None                 # last LANDING_TARGET sent (REQUEST_MESSAGE resends it)
+        self._mix = None                                # PX4 v1.13 mixer of actuator_input "mixer"
+        self._last_refusal_s = -math.inf
         self._messages = self._message_table()
         self.reset()
 
@@ -555,8 +566,7 @@ class SimVehicle:
             "SET_POSITION_TARGET_LOCAL_NED": (True, lambda m, lk: self._setpoint(lambda: decode_position_target(
                 m, self.autopilot.yaw_rad(self.plant.state), self.plant.state.quad_position))),
             "SET_ATTITUDE_TARGET": (True, lambda m, lk: self._setpoint(lambda: decode_attitude_target(m))),
-            "SET_ACTUATOR_CONTROL_TARGET": (
-                True, lambda m, lk: self._setpoint(lambda: decode_actuator_target(m, self.vehicle))),
+            "SET_ACTUATOR_CONTROL_TARGET": (True, self._actuator_target),
             "COMMAND_LONG": (True, self.commands.handle),
             "COMMAND_INT": (True, self.commands.handle),
             "PARAM_REQUEST_LIST": (True, self.param_service.request_list),
@@ -589,6 +599,24 @@ class SimVehicle:
             self.last_reject_reason = str(exc)
             return
         self.autopilot.accept_setpoint(self.time_s, sp)
+
+    def _actuator_target(self, msg, link: MavlinkLink) -> None:
+        """SET_ACTUATOR_CONTROL_TARGET in the configured personality (``VehicleConfig.actuator_input``)."""
+        mode = self.config.actuator_input
+        if mode == "refuse":          # PX4 v1.13 with lockstep: the receiver returns early, once a second said
+            self.counters["setpoints_rejected"] += 1
+            self.last_reject_reason = LOCKSTEP_REFUSAL
+            if self.time_s - self._last_refusal_s >= 1.0:
+                self._last_refusal_s = self.time_s
+                self.statustext(mavlink2.MAV_SEVERITY_ERROR, LOCKSTEP_REFUSAL)
+            return
+        if mode == "mixer":
+            if self._mix is None:
+                from companion.mavlink.output_mapping import px4_mix
+                self._mix = px4_mix(self.config.px4_mixer)
+            self._setpoint(lambda: decode_actuator_mixer_input(msg, self.vehicle, self._mix))
+            return
+        self._setpoint(lambda: decode_actuator_target(msg, self.vehicle))
 
     def _timesync(self, msg, link: MavlinkLink) -> None:
         if msg.tc1 == 0:

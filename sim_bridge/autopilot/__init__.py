@@ -14,5 +14,8 @@ from sim_bridge.autopilot.setpoints import (
     SEV_NOTICE, SEV_WARNING, STREAM_PERIOD_S, STREAM_WINDOW_S, ActuatorSetpoint, AttitudeSetpoint, Event,
     PositionSetpoint, SetpointRejected, decode_actuator_target, decode_attitude_target, decode_position_target,
 )
+from sim_bridge.autopilot.setpoints import (  # noqa: E402
+    ACTUATOR_INPUTS, LOCKSTEP_REFUSAL, decode_actuator_mixer_input,
+)
 
 __all__ = [n for n in dir() if not n.startswith("_")]

@@ -182,6 +182,35 @@ def decode_attitude_target(msg) -> AttitudeSetpoint:
     return AttitudeSetpoint(q, rates, min(max(t, 0.0), 1.0))
 
 
+#: SET_ACTUATOR_CONTROL_TARGET personalities: "motors" (group 0 = motor i, a passthrough mixer; the
+#: default), "mixer" (group 0 = PX4 v1.13's mixer input roll, pitch, yaw, thrust, mixed like its
+#: multirotor mixer), "refuse" (a v1.13 build with lockstep: PX4 drops the message)
+ACTUATOR_INPUTS = ("motors", "mixer", "refuse")
+LOCKSTEP_REFUSAL = "SET_ACTUATOR_CONTROL_TARGET not supported with lockstep enabled"
+
+
+def decode_actuator_mixer_input(msg, vehicle: VehicleParams, mix) -> ActuatorSetpoint:
+    """Group 0 as PX4 v1.13 reads it: controls[0..2] roll, pitch, yaw in [-1, 1], controls[3] thrust in
+    [0, 1], mixed by PX4's normalised multirotor mix ``mix`` (``output_mapping.px4_mix``: out = M c,
+    saturated to [0, 1]) into motor outputs, PWM 1000 + 1000 out, RPM by eq. (5.13) inverted.
+
+    Raises
+    ------
+    SetpointRejected
+        Wrong group or non-finite controls.
+    """
+    if msg.group_mlx != output_mapping.ACTUATOR_GROUP:
+        raise SetpointRejected(f"group_mlx {msg.group_mlx} not supported (only {output_mapping.ACTUATOR_GROUP})")
+    c = np.asarray(list(msg.controls), dtype=float)
+    if c.shape != (8,) or not np.all(np.isfinite(c)):
+        raise SetpointRejected("controls must be 8 finite numbers")
+    c[:3] = np.clip(c[:3], -1.0, 1.0)
+    c[3] = min(max(c[3], 0.0), 1.0)
+    out = output_mapping.mixer_controls_to_motor_outputs(c, mix)
+    pwm = vehicle.pwm_min_us + (vehicle.pwm_max_us - vehicle.pwm_min_us) * out
+    return ActuatorSetpoint(np.asarray(output_mapping.pwm_us_to_rpm(pwm, vehicle), dtype=float))
+
+
 def decode_actuator_target(msg, vehicle: VehicleParams) -> ActuatorSetpoint:
     """Validate and decode SET_ACTUATOR_CONTROL_TARGET with the mapping of ``output_mapping``.
 
