@@ -20,7 +20,7 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
   axis (Tables 3.3/3.4: the reference is the held start position).
 * ``max_oscil_force_n``: maximum of ``|k^oscil f^oscil|`` (Fig. 3.10).
 * ``motor_saturation_fraction``: fraction of rows with a clipped motor command.
-* ``stable``: judged on every run from the whole history (docs/schedule.md "Stable"):
+* ``stable``: judged on every run from the whole history (docs/reliability.md, "Honest outcomes"):
 
   - False at any time: the run diverged (``diverged=True`` or non-finite values), stopped before
     ``duration_s``, the quadrotor flipped (body z axis above the horizon), or the motors were

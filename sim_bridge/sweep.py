@@ -48,7 +48,7 @@ RESULTS_PARQUET = "results.parquet"
 META = "sweep.json"
 #: what a sweep writes besides its journal: in a folder without a journal these are someone else's
 OUTPUT_FILES = (RESULTS_CSV, RESULTS_PARQUET, META, "report.md")
-STATUSES = ("ok", "unstable", "unjudged", "error")
+STATUSES = ("ok", "unstable", "unjudged", "timeout", "error")
 
 
 class SweepError(Exception):
@@ -60,8 +60,18 @@ class SweepError(Exception):
 
 
 # -- one case (runs on a worker) -------------------------------------------------------------------
-def run_case(base, params: Mapping[str, Any]) -> dict:
-    """Simulate one case; never raises: ``{status, message, worker, **metrics}``."""
+#: wall-time limit of one case [s]: checked at the simulation's progress reports (about 20 per case);
+#: a case past it is stopped and recorded with status "timeout"
+CASE_TIME_LIMIT_S = 900.0
+
+
+class _CaseTimeLimit(Exception):
+    pass
+
+
+def run_case(base, params: Mapping[str, Any], time_limit_s: float = CASE_TIME_LIMIT_S) -> dict:
+    """Simulate one case; never raises: ``{status, message, worker, **metrics}`` (status ``timeout`` for a
+    case stopped at ``time_limit_s`` of wall time)."""
     import socket
     import warnings
 
@@ -69,11 +79,19 @@ def run_case(base, params: Mapping[str, Any]) -> dict:
     from sim_bridge.sweep_spec import case_inputs
 
     worker = f"{socket.gethostname()}:{os.getpid()}"
+    t0 = time.monotonic()
+
+    def watch(fraction: float) -> None:
+        if time.monotonic() - t0 > time_limit_s:
+            raise _CaseTimeLimit(f"stopped at {100 * fraction:.0f} % after {time.monotonic() - t0:.0f} s "
+                                 f"(the per-case limit is {time_limit_s:g} s)")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             sc, controller, kw = case_inputs(base, params)
-            res = simulate(sc, controller, **kw)
+            res = simulate(sc, controller, progress=watch, **kw)
+        except _CaseTimeLimit as exc:
+            return {"status": "timeout", "message": str(exc), "worker": worker, "warnings": _warning_text(caught)}
         except Exception as exc:       # recorded as the case's result, never swallowed
             return {"status": "error", "message": f"{type(exc).__name__}: {exc}", "worker": worker,
                     "warnings": _warning_text(caught)}

@@ -33,7 +33,9 @@ SPEC is a sweep TOML file or a shipped spec (table3_3, table3_4: thesis Tables 3
 Writes DIR/results.parquet, DIR/results.csv (one row per case: parameters, status,
 message, metrics.json keys), DIR/cases.jsonl (the journal --resume reads), and
 DIR/report.md with PNG heatmaps and box plots. Axes and distributions: docs/sweep.md.
-Exit codes: 0 all cases recorded, 1 some cases errored/lost, 2 bad input, 3 cluster, 130 interrupted.
+Exit codes: 0 all cases recorded, 1 some cases errored/timed out/lost, 2 bad input, 3 cluster, 130 interrupted.
+Bounded before starting: at most --max-cases cases, none costlier than 5e7 steps; a case running longer
+than 900 s of wall time is stopped and recorded with status "timeout".
 """
 
 
@@ -126,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
           + (f", {res.lost} lost (rerun with --resume)" if res.lost else ""), file=sys.stderr)
     print(f"wrote {args.out}/results.parquet, results.csv"
           + ("" if args.no_report else ", report.md"), file=sys.stderr)
-    return 1 if (c["error"] or res.lost) else 0
+    if c.get("timeout"):
+        print(f"[sweep] {c['timeout']} case(s) stopped at the per-case time limit (status timeout)", file=sys.stderr)
+    return 1 if (c["error"] or c.get("timeout") or res.lost) else 0
 
 
 def _raise_interrupt(signum, frame):

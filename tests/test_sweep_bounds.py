@@ -61,3 +61,12 @@ def test_out_never_overwrites_files_a_sweep_did_not_write(tmp_path, capsys):
     assert "not written by a sweep, not overwritten" in err and "Traceback" not in err
     for name in ("results.csv", "results.parquet", "report.md"):
         assert (out / name).read_text() == f"the user's {name}\n"
+
+
+def test_case_past_its_time_limit_is_a_timeout_row():
+    """A case that runs past the per-case wall-time limit is stopped at its next progress report and
+    recorded (status timeout, a message saying where), not run for ever."""
+    from sim_bridge.scenario import Scenario
+    from sim_bridge.sweep import STATUSES, run_case
+    row = run_case(Scenario.load("sim1").replace(duration_s=0.5), {"controller": "C"}, time_limit_s=0.0)
+    assert row["status"] == "timeout" and "per-case limit is 0 s" in row["message"] and "timeout" in STATUSES
