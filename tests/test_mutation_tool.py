@@ -116,7 +116,8 @@ def test_every_module_of_the_three_packages_has_its_own_tests():
     # commands whose only tests are end-to-end flights (too slow per mutant); listed so a new gap shows
     assert set(unmapped) <= {"companion/mavlink/fly_cmd.py", "companion/analyze_cmd.py",
                              "companion/analysis/flight_analysis.py", "companion/analysis/report.py",
-                             "sim_bridge/px4_sitl_runner.py", "sim_bridge/hitl_px4.py"}, unmapped
+                             "sim_bridge/px4_sitl_runner.py", "sim_bridge/hitl_px4.py",
+                             "sim_bridge/impairment.py"}, unmapped
 
 
 def test_a_fixed_sample_of_field_mutants_stays_killed():

@@ -81,7 +81,9 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
 #: importers are these needs an entry in MODULE_TESTS
 _SLOW_TESTS = ("test_hitl", "test_fly", "test_mavsdk", "test_mavproxy", "test_real_px4", "test_docs_commands",
                "test_soak", "test_sweep_dask", "test_reproduce", "test_camera_hitl", "test_adaptive_hitl",
-               "test_serve_fly", "test_safety_flight", "test_differential", "test_lean_install")
+               "test_serve_fly", "test_safety_flight", "test_differential", "test_lean_install", "test_camera_fly",
+               "test_shaped_stop_real_px4", "test_shaped_stop_flight", "test_hitl_px4", "test_analyze",
+               "test_outcome_campaign")
 
 
 def mutable_modules() -> list[str]:
