@@ -3,7 +3,7 @@ did, during the flight and after hand-back (issue 26).
 
     python tools/outcome_campaign.py --flights 20 --out runs/campaign [--jitter-ms 35,50] [--after-s 6]
 
-Each flight is a real ``slungload fly`` process (Controller C at the actuator level unless ``--output``
+Each flight is a real ``slungload fly`` process (Controller C at the motors level unless ``--output``
 says otherwise, the default hold)
 against ``sim_bridge.vehicle.SimVehicle`` in real time, over a seeded impairment proxy
 (``sim_bridge.impairment``: 5 % loss, 5 % duplicates and a jitter drawn from ``--jitter-ms``, both
@@ -95,7 +95,7 @@ class _Watch:
 
 
 async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: str, blackout_s: float,
-                  after_s: float, loss: float = 0.05, duplicate: float = 0.05, output: str = "actuator") -> dict:
+                  after_s: float, loss: float = 0.05, duplicate: float = 0.05, output: str = "motors") -> dict:
     """One faulted flight and its aftermath (module docstring)."""
     from sim_bridge.impairment import ImpairmentProxy
     from sim_bridge.vehicle import SimVehicle, VehicleConfig
@@ -214,8 +214,8 @@ def main(argv=None) -> int:
                    help="lossy only; with a link outage (blackout) or 1 s of late delivery (delay) mid-maneuver")
     p.add_argument("--blackout-s", type=float, default=0.45,
                    help="--fault blackout: the outage [s]; --fault delay: how late the datagrams arrive [s]")
-    p.add_argument("--output", choices=("actuator", "attitude", "setpoint"), default="actuator",
-                   help="fly's output level (default actuator: Controller C computes the motor commands)")
+    p.add_argument("--output", choices=("motors", "actuator", "attitude", "setpoint"), default="motors",
+                   help="fly's output level (default motors: Controller C computes the per-motor commands the simulated vehicle takes)")
     p.add_argument("--after-s", type=float, default=6.0, help="how long the vehicle is watched after hand-back [s]")
     args = p.parse_args(argv)
     try:
