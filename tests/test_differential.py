@@ -21,10 +21,20 @@ from differential.scenarios import SCENARIOS  # noqa: E402
 pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("differential")]
 
 
+@pytest.fixture(scope="module")
+def px4_differential(tmp_path_factory):
+    """One PX4 v1.17 on px4-sim for the module, unpaced: the scenarios are not a ``fly --clock vehicle``
+    companion, so px4-sim's companion pacing (tests/px4_sitl.py's default) would only slow it down."""
+    from px4_sitl import start_run, stop_run
+    run = start_run(tmp_path_factory.mktemp("px4-differential"), pace_companion=False)
+    yield run
+    stop_run(run)
+
+
 @pytest.mark.parametrize("name, scenario, opts", SCENARIOS, ids=[s[0] for s in SCENARIOS])
-def test_serve_behaves_like_px4(name, scenario, opts, px4_sitl_module):
+def test_serve_behaves_like_px4(name, scenario, opts, px4_differential):
     serve = asyncio.run(run_on_serve(scenario))
-    px4 = asyncio.run(run_on_px4(scenario, px4_sitl_module))
+    px4 = asyncio.run(run_on_px4(scenario, px4_differential))
     diffs = compare(name, serve, px4, **opts)
     missing = undocumented(diffs, documented_differences())
     assert not missing, ("undocumented differences from PX4:\n" + "\n".join(missing)

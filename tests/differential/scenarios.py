@@ -31,7 +31,7 @@ async def _takeoff(d):
 
 async def arm_disarm(d):
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    await d.wait(1.0)
+    await d.wait(3.0)          # (a disarm within ~1 s of arming stalled PX4 + px4-sim's lockstep for minutes)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     await d.wait(1.0)
 
@@ -152,9 +152,9 @@ def _mode_request(name):
 
 async def arm_twice(d):
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    await d.wait(0.5)
+    await d.wait(1.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    await d.wait(0.5)
+    await d.wait(1.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     await d.wait(SEEN_S)
 
