@@ -43,7 +43,7 @@ def main() -> int:
     wanted = {"takeoff_and_land", "north_step_5m", "climb_5m", "mission_with_rtl"}
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        with Px4SitlRun(Path(tmp)) as run:
+        with Px4SitlRun(Path(tmp), pace_companion=False) as run:
             for name, scenario, _ in SCENARIOS:
                 if name in wanted:
                     runs[name] = (asyncio.run(run_on_serve(scenario)), asyncio.run(run_on_px4(scenario, run)))
