@@ -27,6 +27,13 @@ COM_RCL_EXCEPT 7 for a companion-only setup). The target also decides how
 PX4's motor outputs become pulses: 1000-2000 us in SITL (PX4 SITL's simulated
 PWM), the vehicle file's [esc] range in HITL. See docs/px4_sim.md.
 
+--pace-companion: companion-paced lockstep. `fly --clock vehicle` reports each finished control tick
+on the payload link (SYSTEM_TIME, time_boot_ms = that tick's vehicle time); once it has, physics (and
+PX4, which waits for each HIL_SENSOR) runs at most --companion-lead-s of vehicle time ahead of it, so a
+companion short of CPU slows the world instead of falling behind it. A companion silent for
+--companion-timeout-s wall seconds (not started yet, finished) releases the pace. The status line and
+the summary count the waits ("paced"). Not with --serial (HITL keeps its own clock) or PX4 without lockstep.
+
 Values that do not fit their MAVLink field (a vehicle out of control: HIL_STATE_QUATERNION's
 int16 vz ends at 327.67 m/s) are saturated and counted ("saturated" in the status line).
 
@@ -71,6 +78,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--px4-version", choices=("1.17", "1.13"), default="1.17",
                    help="PX4 version for --export-params: 1.17 (control allocation) or 1.13 (mixers) "
                         "(default: %(default)s)")
+    p.add_argument("--pace-companion", action="store_true",
+                   help="companion-paced lockstep: wait for fly's SYSTEM_TIME progress reports on the payload link "
+                        "(see above)")
+    p.add_argument("--companion-lead-s", type=float, default=None, metavar="S",
+                   help="with --pace-companion: how far physics may run ahead of the companion's last finished "
+                        "tick [s of vehicle time] (default: 0.03, three 100 Hz ticks)")
+    p.add_argument("--companion-timeout-s", type=float, default=None, metavar="S",
+                   help="with --pace-companion: wall seconds of companion silence after which physics runs "
+                        "unpaced (default: 1.0)")
     p.add_argument("--quiet", action="store_true", help="no status lines")
 
 
@@ -122,6 +138,19 @@ def build(args):
             raise ValueError(f"{name} {v}: out of range")
     if args.duration_s is not None and not (math.isfinite(args.duration_s) and args.duration_s > 0):
         raise ValueError(f"--duration-s {args.duration_s}: expected a time > 0 [s]")
+    pace = getattr(args, "pace_companion", False)
+    lead, silence = getattr(args, "companion_lead_s", None), getattr(args, "companion_timeout_s", None)
+    if not pace and (lead is not None or silence is not None):
+        raise ValueError("--companion-lead-s/--companion-timeout-s: only with --pace-companion")
+    if pace:
+        if args.serial:
+            raise ValueError("--pace-companion: not with --serial (HITL runs in real time on PX4's own clock)")
+        if args.payload_link == "none":
+            raise ValueError("--pace-companion: the companion reports on the payload link; --payload-link none has none")
+        if lead is not None and not (math.isfinite(lead) and 0 <= lead < 10):
+            raise ValueError(f"--companion-lead-s {lead}: expected a time in [0, 10) s")
+        if silence is not None and not (math.isfinite(silence) and 0 < silence < 3600):
+            raise ValueError(f"--companion-timeout-s {silence}: expected a time in (0, 3600) s")
     target = args.target or ("hitl" if args.serial else "sitl")
     config = Px4SimConfig(sensors=HilSensorConfig(**sensor_kw), seed=args.seed, camera_rate_hz=args.camera_rate,
                           camera_noise_std_tan=args.camera_noise, target=target)
@@ -169,8 +198,12 @@ async def _main(args, vehicle, config, speed) -> int:
                                    source_component=config.component_id, tlog_path=args.tlog, queue_size=0)
         else:
             addr = parse_url(args.listen)
+            from sim_bridge.px4_sim_link import COMPANION_LEAD_S, COMPANION_TIMEOUT_S
+            pace = getattr(args, "pace_companion", False)
+            lead = (args.companion_lead_s if args.companion_lead_s is not None else COMPANION_LEAD_S) if pace else None
+            silence = getattr(args, "companion_timeout_s", None) or COMPANION_TIMEOUT_S
             server = Px4SimServer(sim, addr.host, addr.port, speed=speed, payload_link=payload,
-                                  tlog_path=args.tlog)
+                                  tlog_path=args.tlog, companion_lead_s=lead, companion_timeout_s=silence)
             port = await server.start()
     except (ValueError, OSError) as exc:
         print(f"slungload px4-sim: cannot open link: {exc}", file=sys.stderr)
@@ -199,7 +232,9 @@ async def _main(args, vehicle, config, speed) -> int:
                 payload.close()
         return 0
     say(f"slungload px4-sim: waiting for PX4 on tcp port {port} (lockstep, sensors {config.sensors.sensor_rate_hz:g} Hz, "
-        f"speed {'max' if speed is None else f'{speed:g}x'}); camera to {args.payload_link}")
+        f"speed {'max' if speed is None else f'{speed:g}x'}"
+        + (f", paced by the companion, lead {server.companion_lead_s:g} s" if server.companion_lead_s is not None
+           else "") + f"); camera to {args.payload_link}")
 
     async def status() -> None:
         while True:
@@ -211,6 +246,8 @@ async def _main(args, vehicle, config, speed) -> int:
                 f"payload z={s.payload_position[2]:+7.2f} m  "
                 + (f"real time (PX4 without lockstep) {c['real_time_steps']} " if c["real_time_steps"]
                    else f"lockstep {c['lockstep_steps']} ") +
+                (f"paced {c['paced_waits']} ({server.paced_wait_s:.1f} s) " if server.companion_lead_s is not None
+                   else "") +
                 f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']} "
                 f"saturated {sim.counters['saturated_values']}")
 
@@ -225,7 +262,9 @@ async def _main(args, vehicle, config, speed) -> int:
         if payload is not None:
             payload.close()
     say(f"slungload px4-sim: {sim.plant.time_s:.2f} s simulated in {time.monotonic() - t0:.2f} s; "
-        f"{server.counters}; {sim.counters}" + (f"; saturated {sim.saturations}" if sim.saturations else ""))
+        f"{server.counters}; {sim.counters}"
+        + (f"; paced by the companion: {server.counters['paced_waits']} waits, {server.paced_wait_s:.2f} s"
+           if server.companion_lead_s is not None else "") + (f"; saturated {sim.saturations}" if sim.saturations else ""))
     if server.failure is not None:
         print(f"slungload px4-sim: {server.failure}; stopped", file=sys.stderr, flush=True)
         return 1

@@ -30,6 +30,18 @@ over any :mod:`companion.mavlink.transport` link in real time, with the latest
 actuator controls held: PX4 in HITL mode (``SYS_HITL=1``) keeps its own clock
 and does not lockstep.
 
+Companion-paced lockstep (``companion_lead_s``, ``slungload px4-sim --pace-companion``): PX4 waits for
+each HIL_SENSOR, but the companion (``slungload fly --clock vehicle``) is a third process nobody waited
+for; starved of CPU it fell behind PX4's clock. ``fly`` reports on the payload link, after each control
+tick, MAVLink SYSTEM_TIME with ``time_boot_ms`` = the vehicle time of that tick (PX4's clock).
+Once a report has come, physics does not step (no next HIL_SENSOR, so PX4 does not move either) beyond
+the companion's time plus ``companion_lead_s`` (PX4's clock; default :data:`COMPANION_LEAD_S`): the
+setpoints reach PX4 as they would in real time, whoever is short of CPU. A companion silent for
+``companion_timeout_s`` wall seconds (not started, finished, killed) releases the pace: physics runs
+unpaced again (counted in ``companion_timeouts``) until the next report; nothing deadlocks. Counted:
+``companion_reports``, ``paced_waits`` (steps that waited) and ``paced_wait_s`` (their wall time). PX4
+without lockstep keeps its own clock: no pacing then.
+
 ``tlog_path`` writes every frame of the simulator link, both directions, as a
 pymavlink telemetry log (the transport's writer), for reports of a mismatch
 with a real PX4.
@@ -37,6 +49,7 @@ with a real PX4.
 from __future__ import annotations
 
 import asyncio
+import math
 import socket
 import time
 from typing import Callable
@@ -52,6 +65,12 @@ from sim_bridge.px4_sim import Px4Simulator
 OFFSET_WINDOW = 64
 #: HIL_ACTUATOR_CONTROLS flags bit: PX4 runs the lockstep scheduler (SimulatorMavlink.cpp)
 FLAG_LOCKSTEP = 1
+#: how far (PX4's clock) physics may run ahead of the companion's last finished tick [s] (companion-paced
+#: lockstep): fly's 100 Hz tick k+1 needs a state stamped at or after its time, so at least one control
+#: period plus the telemetry's interval and age must fit in it
+COMPANION_LEAD_S = 0.03
+#: a companion silent for this long [s] (wall) no longer paces physics
+COMPANION_TIMEOUT_S = 1.0
 
 
 class _Writer:
@@ -145,12 +164,31 @@ class Px4SimServer:
         Wall time to wait for PX4's answer to one HIL_SENSOR. If it never comes (lost on the link),
         physics steps on with the held controls after this, as PX4's Gazebo bridge does after
         its 1 s poll timeout (counted in ``lockstep_timeouts``).
+    companion_lead_s : float or None
+        Companion-paced lockstep (module docstring): physics stays within this much vehicle time of the
+        companion's last SYSTEM_TIME report on ``payload_link``; None: not paced.
+    companion_timeout_s : float
+        Wall seconds of companion silence after which physics runs unpaced again.
     """
 
     def __init__(self, sim: Px4Simulator, host: str = "0.0.0.0", port: int = 4560, speed: float | None = 1.0,
-                 payload_link=None, tlog_path=None, lockstep_timeout_s: float = 1.0):
+                 payload_link=None, tlog_path=None, lockstep_timeout_s: float = 1.0,
+                 companion_lead_s: float | None = None, companion_timeout_s: float = COMPANION_TIMEOUT_S):
         if speed is not None and not (speed > 0):
             raise ValueError(f"speed: must be > 0 or None (as fast as PX4), got {speed!r}")
+        if companion_lead_s is not None and not (0 <= companion_lead_s < 10):
+            raise ValueError(f"companion_lead_s: must be in [0, 10) s or None, got {companion_lead_s!r}")
+        if not (0 < companion_timeout_s < 3600):
+            raise ValueError(f"companion_timeout_s: must be in (0, 3600) s, got {companion_timeout_s!r}")
+        if companion_lead_s is not None and payload_link is None:
+            raise ValueError("companion_lead_s: pacing needs the payload link the companion reports on")
+        self.companion_lead_s = companion_lead_s
+        self.companion_timeout_s = float(companion_timeout_s)
+        self._companion_us = -1                  # vehicle time [us] of the companion's last finished tick
+        self._companion_wall_s = -math.inf       # when that report came (monotonic)
+        self._pace_waiter: asyncio.Future | None = None
+        #: wall seconds physics waited for the companion (companion-paced lockstep)
+        self.paced_wait_s = 0.0
         self.sim, self.host, self.port, self.speed = sim, host, int(port), speed
         self.lockstep_timeout_s = float(lockstep_timeout_s)
         self.payload_link = payload_link
@@ -164,9 +202,61 @@ class Px4SimServer:
                                          "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0,
                                          "free_run_steps": 0, "sensor_messages": 0, "gps_messages": 0,
                                          "ground_truth_messages": 0, "camera_messages": 0,
-                                         "future_actuator_times": 0, "handler_errors": 0, "real_time_steps": 0}
+                                         "future_actuator_times": 0, "handler_errors": 0, "real_time_steps": 0,
+                                         "companion_reports": 0, "paced_waits": 0, "companion_timeouts": 0}
         #: why the server stopped on its own (an error in its connection task), or None
         self.failure: str | None = None
+        if companion_lead_s is not None:
+            payload_link.add_listener(self._on_payload_message)
+
+    # ------------------------------------------------------------------ companion-paced lockstep
+    def _on_payload_message(self, msg) -> None:
+        """The companion's SYSTEM_TIME: the vehicle time [ms] of its last finished control tick."""
+        if msg.get_type() != "SYSTEM_TIME":
+            return
+        self.counters["companion_reports"] += 1
+        self._companion_us = int(msg.time_boot_ms) * 1000
+        self._companion_wall_s = time.monotonic()
+        self._wake_pace()
+
+    def _wake_pace(self) -> None:
+        w = self._pace_waiter
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    async def _pace(self, peer: _Peer) -> bool:
+        """Before the next physics step: wait while it would run more than the lead ahead of the companion.
+        Returns True if it waited."""
+        sim = self.sim
+        lead_us = int(round(self.companion_lead_s * 1e6))
+        step_us = int(round(sim.dt * 1e6))
+        loop = asyncio.get_running_loop()
+        waited = False
+        t0 = time.monotonic()
+        while not (peer.closed.is_set() or self._done.is_set()):
+            if self._companion_us < 0:
+                break                                       # no companion has reported yet
+            silent_until = self._companion_wall_s + self.companion_timeout_s
+            if time.monotonic() >= silent_until:
+                if waited:
+                    self.counters["companion_timeouts"] += 1
+                self._companion_us = -1                     # unpaced until the next report
+                break
+            # PX4's clock of the next sample vs the companion's (PX4's clock) plus the lead
+            if sim.time_usec + step_us + sim.px4_clock_offset_us <= self._companion_us + lead_us:
+                break
+            waited = True
+            self._pace_waiter = loop.create_future()
+            timer = loop.call_later(max(0.0, silent_until - time.monotonic()), self._wake_pace)
+            try:
+                await self._pace_waiter
+            finally:
+                timer.cancel()
+                self._pace_waiter = None
+        if waited:
+            self.counters["paced_waits"] += 1
+            self.paced_wait_s += time.monotonic() - t0
+        return waited
 
     @property
     def connected(self) -> bool:
@@ -187,6 +277,7 @@ class Px4SimServer:
 
     def stop(self) -> None:
         self._done.set()
+        self._wake_pace()
         if self._peer is not None:
             self._peer.wake()
 
@@ -254,6 +345,7 @@ class Px4SimServer:
         finally:
             peer.closed.set()
             peer.wake()
+            self._wake_pace()
 
     def _feed(self, peer: _Peer, data: bytes) -> None:
         try:
@@ -375,6 +467,11 @@ class Px4SimServer:
                 await asyncio.sleep(sim.dt / (self.speed or 1.0))
                 self.counters["free_run_steps"] += 1
                 wall0, k0 = time.monotonic(), sim.k
+            if self.companion_lead_s is not None and peer.first_actuator and peer.lockstep:
+                if await self._pace(peer):
+                    wall0, k0 = time.monotonic(), sim.k     # no race to catch up after waiting
+                if peer.closed.is_set() or self._done.is_set():
+                    return
             if self.speed is not None and peer.first_actuator and peer.lockstep:
                 lag = wall0 + (sim.k + 1 - k0) * sim.dt / self.speed - time.monotonic()
                 if lag > 0:

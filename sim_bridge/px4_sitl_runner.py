@@ -220,6 +220,10 @@ class Px4SitlRun:
     params : extra PX4 parameters ``{NAME: value}`` (override the exported ones)
     px4_sim_args : extra ``slungload px4-sim`` arguments (e.g. ``("--no-noise",)``)
     speed : px4-sim ``--speed`` (``max``: as fast as PX4 answers, lockstep)
+    pace_companion : px4-sim ``--pace-companion`` (default on for the lockstep versions): a companion that
+        flies with ``--clock vehicle --payload-link`` :attr:`payload_link_url` paces physics and PX4 (it
+        reports each finished tick); before it reports, and a second after it stops, px4-sim runs unpaced,
+        so runs without a companion (MAVSDK, PX4's shell) are not affected
     """
 
     folder: Path
@@ -229,6 +233,7 @@ class Px4SitlRun:
     params: dict = field(default_factory=dict)
     px4_sim_args: tuple = ()
     speed: str = "max"
+    pace_companion: bool = True
 
     def __post_init__(self):
         if self.version not in VERSIONS:
@@ -324,6 +329,8 @@ class Px4SitlRun:
                        "--listen", f"tcpin://127.0.0.1:{4560 + self.instance}",
                        "--payload-link", f"udpout://127.0.0.1:{self.claim.payload_port}",
                        "--px4-version", target_version, *self.px4_sim_args]
+            if self.pace_companion and self.version != "1.13-nolockstep" and "--pace-companion" not in sim_cmd:
+                sim_cmd.append("--pace-companion")
             if self.vehicle:
                 sim_cmd += ["--vehicle", str(self.vehicle)]
             with open(self.px4_sim_log_path, "wb") as log:

@@ -16,6 +16,13 @@ kernel for SCHED_FIFO where permitted (``fly --realtime-priority``), and the spi
 default only then (``slungload bench``: p99 |interval - period| at 100 and 250 Hz with the
 other core busy; figures in docs/companion.md). The vehicle clock (lockstep) is
 unchanged: it waits for telemetry, never spins.
+
+Companion-paced lockstep: a :class:`VehicleClock` given ``progress`` calls it after every finished
+control tick with that tick's vehicle time (:meth:`RateLoop.tick` reports the previous tick before
+waiting for the next one). ``slungload fly --clock vehicle`` sends it on the payload link as MAVLink
+SYSTEM_TIME (``time_boot_ms``: the vehicle time [ms] up to which the companion has done its ticks),
+so ``slungload px4-sim --pace-companion`` holds the simulated world (and PX4 with it) within a small
+lead of the companion instead of running away from a companion that gets too little CPU.
 """
 from __future__ import annotations
 
@@ -115,10 +122,19 @@ class VehicleClock:
     #: at or after the tick time; one that falls silent is covered by ``stall_s``.
     TOLERANCE_S = 1e-6
 
-    def __init__(self, vlink, stall_s: float = 0.25):
+    def __init__(self, vlink, stall_s: float = 0.25, progress=None):
         self.vlink = vlink
         self.stall_s = float(stall_s)
         self.speed = math.nan
+        #: ``progress(t_s)`` after each finished tick (vehicle time of the tick), or None
+        self.progress = progress
+        #: ticks that went ahead after ``stall_s`` without the vehicle time reaching them
+        self.stalls = 0
+
+    def tick_done(self, t_s: float) -> None:
+        """The control tick due at vehicle time ``t_s`` is finished: tell ``progress``."""
+        if self.progress is not None:
+            self.progress(t_s)
 
     def now(self) -> float:
         t = self.vlink.telemetry.t_s
@@ -129,12 +145,14 @@ class VehicleClock:
         while self.now() < t - self.TOLERANCE_S:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                self.stalls += 1
                 return
             ev = self.vlink.state_event
             ev.clear()
             try:
                 await asyncio.wait_for(ev.wait(), remaining)
             except asyncio.TimeoutError:
+                self.stalls += 1
                 return
         await self.drain()
 
@@ -228,6 +246,9 @@ class RateLoop:
 
     async def tick(self) -> float:
         """Wait for the next tick; returns its scheduled clock time."""
+        done = getattr(self.clock, "tick_done", None)
+        if done is not None and self._next is not None:
+            done(self._next)                  # the previous tick (due at _next) has finished
         if self._next is None:
             self._next = self.clock.now()
         else:
@@ -252,6 +273,8 @@ class RateLoop:
         """Wake-up statistics [ms]: interval p50/p99/max, |interval - period| p50/p99/max, lateness p50/p99
         (percentiles within the histograms' 10 us bins)."""
         out: dict[str, float] = {"rate_hz": self.rate_hz, "ticks": self.ticks, "overruns": self.overruns}
+        if hasattr(self.clock, "stalls"):
+            out["clock_stalls"] = self.clock.stalls
         iv = self.intervals_s
         if len(iv) >= 2:
             speed = getattr(self.clock, "speed", 1.0)

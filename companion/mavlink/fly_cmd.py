@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -60,7 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="MAVLink connection URL (default: %(default)s)")
     p.add_argument("--payload-link", metavar="URL",
                    help="separate link carrying the payload camera (LANDING_TARGET), e.g. from slungload px4-sim: "
-                        "udpin://0.0.0.0:14541 (default: the camera comes on --connect)")
+                        "udpin://0.0.0.0:14541 (default: the camera comes on --connect). With --clock vehicle "
+                        "fly reports its progress on it: one SYSTEM_TIME per control tick (time_boot_ms = the "
+                        "vehicle time of the tick just finished), which px4-sim --pace-companion waits for")
     p.add_argument("--output", choices=("setpoint", "attitude", "actuator", "motors"), default="setpoint",
                    help="what the companion sends (default: %(default)s)")
     p.add_argument("--mixer", choices=("quad_w", "quad_x"), default="quad_w",
@@ -106,6 +109,47 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(device, file, URL) or an MJPEG http:// stream, instead of LANDING_TARGET")
     from companion.vision.options import add_image_payload_arguments
     add_image_payload_arguments(p, "with --camera")
+
+
+class ProgressReport:
+    """Companion-paced lockstep: how far (vehicle time) this companion has got, told on the payload link.
+
+    One MAVLink SYSTEM_TIME per report (``time_unix_usec`` this computer's UTC, ``time_boot_ms`` the
+    vehicle time [ms]), to whoever sends the payload camera (``slungload px4-sim --pace-companion``
+    holds its physics, and so PX4, within a small lead of it). While the control loop runs, each
+    finished tick is reported with the tick's vehicle time (:meth:`tick`, from the vehicle clock);
+    before its first tick (connect, readiness, arming, takeoff) and once it has not ticked for
+    :data:`IDLE_AFTER_S` (landing, the end), the time of the newest state read from the vehicle
+    (:meth:`on_vehicle_message`, at most one report per 5 ms of vehicle time).
+    """
+
+    #: wall seconds without a tick after which the control loop counts as stopped
+    IDLE_AFTER_S = 0.5
+
+    def __init__(self, payload_link, vlink):
+        self.payload_link, self.vlink = payload_link, vlink
+        self.last_ms = -1
+        self.ticks = 0
+        self._tick_wall_s = -float("inf")
+
+    def _send(self, t_s: float) -> None:
+        ms = max(0, int(t_s * 1000.0 + 1e-6)) & 0xFFFFFFFF
+        self.last_ms = ms
+        self.payload_link.send(self.payload_link.mav.system_time_encode(int(time.time() * 1e6), ms))
+
+    def tick(self, t_s: float) -> None:
+        """The control tick due at vehicle time ``t_s`` has finished."""
+        self.ticks += 1
+        self._tick_wall_s = time.monotonic()
+        self._send(t_s)
+
+    def on_vehicle_message(self, msg) -> None:
+        """Outside the control loop: the newest state read so far."""
+        if time.monotonic() - self._tick_wall_s < self.IDLE_AFTER_S:
+            return
+        t = self.vlink.telemetry.t_s
+        if math.isfinite(t) and int(t * 1000.0) >= self.last_ms + 5:      # 5 ms newer than the last report
+            self._send(t)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -192,7 +236,11 @@ async def _main(args: argparse.Namespace) -> int:
         from companion.mavlink.clocks import request_realtime_priority
         print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
               file=sys.stderr, flush=True)
-    clock = VehicleClock(vlink) if args.clock == "vehicle" else RealtimeClock()
+    report = None
+    if args.clock == "vehicle" and payload_link is not None:
+        report = ProgressReport(payload_link, vlink)
+        link.add_listener(report.on_vehicle_message)
+    clock = VehicleClock(vlink, progress=report.tick if report else None) if args.clock == "vehicle" else RealtimeClock()
     cam_video = None
     if frames is not None:
         # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
