@@ -26,7 +26,7 @@ import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from companion.frames import quat_to_rotation
@@ -188,6 +188,34 @@ def test_offboard_velocity_ned_example():
     assert -2.3 < log["up_vz"] < -1.0
     assert log["north_v"][0] == pytest.approx(2.0, abs=0.3)
     assert rec.max_altitude_m > 1.0          # the 4 s climb is mostly spool-up and ramp (before: > 5 m)
+
+
+def test_offboard_velocity_body_example():
+    """offboard_velocity_body.py (issue 25: start() was DENIED, body velocities dropped to HOLD): climb, then
+    forward at 5 m/s in MAV_FRAME_BODY_NED with a yaw rate, flown; then land."""
+    log = {}
+
+    async def sequence(p, vehicle):
+        tel, action, offboard = p["telemetry"], p["action"], p["offboard"]
+        await _wait_position_ok(tel)
+        await action.arm()
+        await offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        await offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, -1.0, 0.0))
+        await asyncio.sleep(6 / SPEED)
+        assert vehicle.autopilot.mode == "OFFBOARD"
+        r0 = np.array(vehicle.plant.state.quad_position)
+        await offboard.set_velocity_body(VelocityBodyYawspeed(2.0, 0.0, 0.0, 30.0))
+        await asyncio.sleep(5 / SPEED)
+        log["mode"] = vehicle.autopilot.mode
+        log["moved_m"] = float(np.hypot(*(np.array(vehicle.plant.state.quad_position) - r0)[:2]))
+        await offboard.stop()
+        await action.land()
+
+    rec, vehicle = asyncio.run(_fly(sequence))
+    _assert_safe(rec, vehicle)
+    assert log["mode"] == "OFFBOARD"
+    assert log["moved_m"] > 5.0          # about 2 m/s along a turning heading for 5 s
 
 
 def test_mission_example():
