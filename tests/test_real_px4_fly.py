@@ -6,12 +6,14 @@ takes off, measures every height from home (not PX4's EKF origin), flies the sch
 disarms. Judged by the real PX4 (its console, its landed and armed state as ``fly`` reads them) and by
 ``fly``'s own metrics.
 
-Clock: PX4 runs in lockstep on px4-sim's clock at up to ``SPEED`` times real time; ``fly --clock
-vehicle`` ticks on PX4's clock. The companion is not in that lockstep loop (px4-sim paces to PX4 only), so
-it must keep up with PX4's time: at ``--speed 4`` on a loaded 2-core machine (three PX4s and the suite)
-the setpoint flight's companion overran 2226 ticks (p99 wake-up 105 ms) and its XY error reached
-0.48 m; ``SPEED`` 2 halves the CPU PX4 and px4-sim take. ``COM_OF_LOSS_T`` 3 s (PX4's default 1 s, as tests/test_real_px4_mavsdk.py)
-lets a loaded machine stall the companion for 0.75 s of wall time without PX4's offboard-loss failsafe.
+Clock: PX4 runs in lockstep on px4-sim's clock at ``--speed max``, and ``fly --clock vehicle`` ticks on PX4's
+clock. The companion is in that lockstep too (companion-paced lockstep, px4-sim ``--pace-companion``, on
+in the fixture): fly reports each finished control tick on the payload link (SYSTEM_TIME) and px4-sim
+does not step physics, so PX4 does not move, more than 30 ms of vehicle time past it. Unpaced, a companion
+short of CPU fell behind PX4's clock (at ``--speed 4`` on a loaded 2-core machine 2226 overrun ticks and
+0.48 m of XY error; at ``--speed 2`` with two busy loops 379 and 735 overruns); paced, 0 (measured with
+two busy loops beside it). ``COM_OF_LOSS_T`` 3 s (PX4's default 1 s, as tests/test_real_px4_mavsdk.py)
+stays for the real-time v1.13 build without lockstep, where no pacing is possible.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import pytest
 
 pytestmark = pytest.mark.real_px4
 
-SPEED = "2"
+SPEED = "max"
 PARAMS = {"COM_OF_LOSS_T": 3.0}
 EXAMPLE = Path(__file__).resolve().parent.parent / "companion" / "data" / "example_schedule.toml"
 #: upper bound of one command in wall seconds (a hung run, not a speed claim)
