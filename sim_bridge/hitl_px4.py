@@ -1,7 +1,8 @@
 """``slungload hitl --autopilot px4-sitl[=LAUNCHER]``: the companion flies a real PX4 SITL whose simulator is px4-sim.
 
 Three programs, as a user with PX4 would run them (docs/px4_sim.md's recipe in one command):
-``slungload px4-sim --speed max`` (the slung-load plant, lockstep), PX4 SITL on a free instance N
+``slungload px4-sim --speed max --pace-companion`` (the slung-load plant, lockstep with PX4 and paced by the
+companion's SYSTEM_TIME reports: docs/px4_sim.md), PX4 SITL on a free instance N
 (:mod:`sim_bridge.px4_sitl_runner`: the launcher given, else ``$SLUNGLOAD_PX4_SITL``, else
 ``../shared/px4-sitl/px4-sitl``), and ``slungload fly SCHEDULE --connect udpin://0.0.0.0:14540+N
 --payload-link ... --arm --land --clock vehicle`` (the companion, its own process). PX4 boots on the

@@ -26,6 +26,12 @@ Readiness
     ``bin/px4-commander --instance N check`` is polled until it says "Preflight check: OK" and
     "Prearm check: OK" (right after boot it may still say "Arming denied! manual control lost").
 
+Companion-paced lockstep
+    px4-sim runs with ``--pace-companion`` (PX4 builds with lockstep; :attr:`Px4SitlRun.pace_companion`): a
+    ``fly --clock vehicle --payload-link`` :attr:`Px4SitlRun.payload_link_url` reports each finished tick and
+    px4-sim keeps physics and PX4 within 30 ms of vehicle time of it, so the companion keeps up on a loaded
+    machine at ``--speed max``; without reports (MAVSDK, PX4's shell, before fly starts) nothing changes.
+
 Teardown
     SIGTERM to the launcher (it stops PX4 and cleans up), SIGINT to px4-sim, then SIGKILL to each
     process group that is still alive after a grace period. Every process runs in its own session,
