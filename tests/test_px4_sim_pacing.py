@@ -147,3 +147,18 @@ def test_pacing_options_are_checked():
         Px4SimServer(sim, "127.0.0.1", 0, companion_lead_s=-0.01, payload_link=object())
     with pytest.raises(ValueError, match="companion_timeout_s"):
         Px4SimServer(sim, "127.0.0.1", 0, companion_timeout_s=0.0)
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--pace-companion", "--serial", "/dev/null:921600"], "not with --serial"),
+    (["--pace-companion", "--payload-link", "none"], "--payload-link none"),
+    (["--pace-companion", "--companion-lead-s", "-1"], "--companion-lead-s"),
+    (["--pace-companion", "--companion-timeout-s", "0"], "--companion-timeout-s"),
+    (["--companion-lead-s", "0.05"], "only with --pace-companion"),
+])
+def test_px4_sim_refuses_bad_pacing_options(argv, says, capsys):
+    """`slungload px4-sim` names the option and exits 2 before opening anything."""
+    from companion.cli import main
+    assert main(["px4-sim", "--listen", "tcpin://127.0.0.1:0", *argv]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err
