@@ -119,6 +119,7 @@ class _Peer:
         self.offsets: deque = deque(maxlen=OFFSET_WINDOW)
         self.waiter: asyncio.Future | None = None     # the lockstep gate's wait (woken by an answer or a close)
         self.first_actuator = False
+        self.unanswered = False      # the last lockstep sample went unanswered (wait one period, not a timeout)
         self.heartbeats = 0
         self.px4_armed = False
 
@@ -163,7 +164,8 @@ class Px4SimServer:
     lockstep_timeout_s : float
         Wall time to wait for PX4's answer to one HIL_SENSOR. If it never comes (lost on the link),
         physics steps on with the held controls after this, as PX4's Gazebo bridge does after
-        its 1 s poll timeout (counted in ``lockstep_timeouts``).
+        its 1 s poll timeout (counted in ``lockstep_timeouts``); until PX4 answers again each further
+        sample waits one sensor period (``unanswered_steps``), so PX4's clock runs on in real time.
     companion_lead_s : float or None
         Companion-paced lockstep (module docstring): physics stays within this much vehicle time of the
         companion's last SYSTEM_TIME report on ``payload_link``; None: not paced.
@@ -199,7 +201,7 @@ class Px4SimServer:
         self._done = asyncio.Event()
         self.duration_s: float | None = None
         self.counters: dict[str, int] = {"connections": 0, "disconnects": 0, "rejected_clients": 0,
-                                         "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0,
+                                         "bad_data": 0, "parse_errors": 0, "lockstep_steps": 0, "lockstep_timeouts": 0, "unanswered_steps": 0,
                                          "free_run_steps": 0, "sensor_messages": 0, "gps_messages": 0,
                                          "ground_truth_messages": 0, "camera_messages": 0,
                                          "future_actuator_times": 0, "handler_errors": 0, "real_time_steps": 0,
@@ -442,7 +444,12 @@ class Px4SimServer:
                 self.counters["real_time_steps"] += 1
             elif peer.first_actuator:
                 # lockstep: the actuator message answering this sample must arrive before physics moves
-                deadline = time.monotonic() + self.lockstep_timeout_s
+                # after an unanswered sample, wait one sensor period only (real time on PX4's clock) until
+                # PX4 answers again: PX4 v1.17 publishes no actuator outputs for a while after some mode
+                # requests (DO_SET_MODE OFFBOARD while disarmed and without setpoints), and a full timeout
+                # per sample then crawled at 4 ms of PX4 time per wall second (250 s for 1 s of PX4 time)
+                wait_s = sim.dt if peer.unanswered else self.lockstep_timeout_s
+                deadline = time.monotonic() + wait_s
                 loop = asyncio.get_running_loop()
                 while peer.actuator_time_usec < t_k:
                     if peer.closed.is_set() or self._done.is_set():
@@ -458,9 +465,14 @@ class Px4SimServer:
                         timer.cancel()
                         peer.waiter = None
                 if peer.actuator_time_usec < t_k:
-                    self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
+                    if peer.unanswered:
+                        self.counters["unanswered_steps"] += 1
+                    else:
+                        self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
+                    peer.unanswered = True
                     wall0, k0 = time.monotonic(), sim.k
                 else:
+                    peer.unanswered = False
                     self.counters["lockstep_steps"] += 1
             else:
                 # PX4 boots on our clock: free-run in real time until its first actuator message

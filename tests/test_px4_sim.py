@@ -103,6 +103,33 @@ def test_standard_atmosphere():
 
 
 # ------------------------------------------------------------------ lockstep
+def test_a_quiet_px4_keeps_its_clock_running_and_lockstep_resumes(quiet_sim, running):
+    """PX4 v1.17 publishes no actuator outputs for a while after some mode requests (DO_SET_MODE OFFBOARD
+    while disarmed, no setpoints: measured on the binary). The first unanswered sample waits the full lockstep
+    timeout (PX4's Gazebo bridge's poll timeout); the following ones wait one sensor period each, so PX4's
+    clock runs on (a full timeout per sample crawled at 4 ms of PX4 time per wall second); the first answer
+    again restores lockstep (no step without an answer)."""
+    r = running(quiet_sim)
+    r.server.lockstep_timeout_s = 0.3
+    peer = Px4Peer(r.port)
+    peer.boot()
+    assert peer.fly(50) == 50
+    quiet = []
+    for _ in range(60):                      # 60 samples unanswered: they keep coming, one period apart
+        msg = peer.next_sensor(timeout_s=2.0)
+        assert msg is not None, "physics stopped while PX4 was quiet"
+        quiet.append(msg.time_usec)
+    assert np.all(np.diff(quiet) == PERIOD_US)
+    c = r.server.counters
+    assert c["lockstep_timeouts"] == 1 and c["unanswered_steps"] >= 58
+    assert peer.fly(20) == 20                # PX4 answers again: lockstep
+    steps = quiet_sim.counters["steps"]
+    assert peer.next_sensor(timeout_s=0.1) is not None      # the sample after the last answer ...
+    assert peer.next_sensor(timeout_s=0.15) is None         # ... then nothing until it is answered
+    assert quiet_sim.counters["steps"] == steps + 1
+    assert r.server.counters["lockstep_timeouts"] == 1
+
+
 def test_lockstep_time_and_no_step_without_actuator(quiet_sim, running):
     """time_usec rises by exactly one period per HIL_SENSOR; physics waits for PX4's answer."""
     r = running(quiet_sim)
