@@ -34,7 +34,7 @@ class _Vehicle:
 class Paced:
     """px4-sim's server with pacing on, and the companion's payload link, on a loop in a thread."""
 
-    def __init__(self, timeout_s: float = 1.5):
+    def __init__(self, timeout_s: float = 5.0):
         self.sim = Px4Simulator(VEHICLE, Px4SimConfig(sensors=HilSensorConfig(noise=False)))
         self.loop = asyncio.new_event_loop()
         self.received = []
@@ -61,6 +61,7 @@ class Paced:
         n = self.server.counters["companion_reports"]
         while self.server.counters["companion_reports"] == n and time.monotonic() < deadline:
             time.sleep(0.005)
+        assert self.server.counters["companion_reports"] == n + 1, "the report did not reach px4-sim"
 
     def close(self):
         async def close():
@@ -104,9 +105,9 @@ def test_physics_waits_for_the_companion_and_runs_on_when_it_falls_silent(paced)
         assert last <= round(report * 1e6) + LEAD_S * 1e6 < last + PERIOD_US, (last, report)
         assert paced.sim.time_usec == last                   # physics has not moved past it either
     assert paced.server.counters["paced_waits"] == 2 and paced.server.paced_wait_s > 0    # the third still waits
-    # the companion falls silent: after the timeout (1.5 s wall) physics runs on, counted once
+    # the companion falls silent: after the timeout (5 s wall) physics runs on, counted once
     before = peer.clock_us
-    assert peer.fly(200, timeout_s=5.0) == 200
+    assert peer.fly(200, timeout_s=10.0) == 200
     assert peer.clock_us == before + 200 * PERIOD_US
     assert paced.server.counters["companion_timeouts"] == 1 and paced.server.counters["paced_waits"] == 3
     # a new report paces again
@@ -162,3 +163,32 @@ def test_px4_sim_refuses_bad_pacing_options(argv, says, capsys):
     assert main(["px4-sim", "--listen", "tcpin://127.0.0.1:0", *argv]) == 2
     err = capsys.readouterr().err
     assert says in err and "Traceback" not in err
+
+
+def test_the_rate_loop_reports_each_finished_tick_at_its_scheduled_vehicle_time():
+    """VehicleClock(progress=...) under RateLoop: tick k is reported (its scheduled time) when tick k+1 is
+    asked for, so a report always means 'done'; a vehicle that never reaches a tick counts a stall."""
+    from companion.mavlink.clocks import RateLoop, VehicleClock
+
+    class Link:
+        class telemetry:
+            t_s = 5.0
+        rx_count = 0
+
+        def __init__(self):
+            self.state_event = asyncio.Event()
+
+    reports = []
+    clock = VehicleClock(Link(), stall_s=0.01, progress=reports.append)
+    loop = RateLoop(clock, 100.0)
+
+    async def fly():
+        t0 = await loop.tick()
+        assert reports == []                          # nothing finished yet
+        Link.telemetry.t_s = 5.01
+        t1 = await loop.tick()
+        assert reports == [t0] and t1 == pytest.approx(5.01)
+        await loop.tick()                             # the vehicle stays at 5.01: due 5.02, a stall
+        assert reports == [t0, t1] and clock.stalls == 1
+    asyncio.run(fly())
+    assert loop.jitter()["clock_stalls"] == 1

@@ -81,14 +81,10 @@ def _start(factory, version: str = "1.17", speed: str = SPEED):
     return factory(version=version, params=PARAMS, speed=speed)
 
 
-@pytest.mark.parametrize("output", ["setpoint", "attitude"])
-def test_fly_the_example_right_after_px4_is_ready(px4_sitl_factory, tmp_path, output):
-    """The README's flight at setpoint and attitude (Controller C) level, started as soon as PX4 is ready
-    with its default MIS_TAKEOFF_ALT: exit 0 (which needs landed and disarmed after LAND), max XY error
-    <= 0.3 m; heights from home; every frame PX4 sent accounted (loopback loss 0.0 %, no parse error);
-    the telemetry streams at the rates asked for."""
-    run = _start(px4_sitl_factory)
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", output)
+def _check_example_flight(run, r, m) -> None:
+    """The README's flight judged: exit 0 (which needs landed and disarmed after LAND), max XY error <= 0.3 m;
+    heights from home; every frame PX4 sent accounted (loopback loss 0.0 %, no parse error); the telemetry
+    streams at the rates asked for; PX4's console: armed by fly, disarmed by landing, no failsafe."""
     assert r.returncode == 0, r.stderr[-3000:]
     assert "waiting for" in r.stderr or "vehicle ready" in r.stderr or "autopilot version" in r.stderr
     assert m["exit_code"] == 0 and m["completed"] is True
@@ -106,16 +102,28 @@ def test_fly_the_example_right_after_px4_is_ready(px4_sitl_factory, tmp_path, ou
     assert "Failsafe activated" not in console, console[-2000:]
 
 
-def test_actuator_output_is_refused_on_px4_1_17_before_anything_arms(px4_sitl_factory, tmp_path):
-    """PX4 >= 1.14 has no SET_ACTUATOR_CONTROL_TARGET: `fly --output actuator --arm` exits 2 after reading
-    AUTOPILOT_VERSION, names --output attitude and why, and PX4 never armed."""
+def test_fly_the_example_right_after_px4_is_ready(px4_sitl_factory, tmp_path):
+    """The README's flight at setpoint level, started as soon as PX4 is ready with its default MIS_TAKEOFF_ALT
+    (judged by :func:`_check_example_flight`)."""
     run = _start(px4_sitl_factory)
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "actuator")
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "setpoint")
+    _check_example_flight(run, r, m)
+
+
+def test_actuator_output_is_refused_on_px4_1_17_before_anything_arms_then_attitude_flies(px4_sitl_factory, tmp_path):
+    """PX4 >= 1.14 has no SET_ACTUATOR_CONTROL_TARGET: `fly --output actuator --arm` exits 2 after reading
+    AUTOPILOT_VERSION, names --output attitude and why, and PX4 never armed. The same PX4, seconds after its
+    readiness, then flies the README's flight at attitude level (Controller C), judged as the setpoint one
+    (one PX4 boot for both: suite time)."""
+    run = _start(px4_sitl_factory)
+    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator")
     assert r.returncode == 2, r.stderr[-3000:]
     assert "--output attitude" in r.stderr and "removed in v1.14" in r.stderr and "1.17" in r.stderr
     assert m.get("commands_sent", 0) == 0
     console = run.console_text()
     assert "Armed by external command" not in console and "Takeoff detected" not in console
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "attitude")
+    _check_example_flight(run, r, m)
 
 
 def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl_factory, tmp_path):
@@ -128,6 +136,12 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
     on serve): 1.03-1.81 deg apart. Issue 24's "within 1 deg" is therefore not met; the test fails above
     2 deg and reports XFAIL between 1 and 2 deg, so the gap stays visible (PX4's swing here is the camera
     estimate, with the camera's and PX4's attitude noise; hitl's is the true swing).
+    With companion-paced lockstep (no starved companion, 0 overruns): 1.039 deg on PX4 against 0.076 in hitl
+    (gap 0.96 deg). Where the gap comes from, measured in that run's history: over the first second of the
+    schedule, before anything moves, PX4's swing estimate is already 0.66 deg on average and 1.48 deg at
+    most (the swing left by PX4's takeoff and the attitude estimate's error in the camera's angle), against
+    0.0 in hitl, which starts the schedule from rest. The residual after the stop (p50 0.39 deg, max 1.04)
+    is of that size: the two flights do not start alike, so no tolerance is widened here.
     """
     schedule = tmp_path / "sim2_schedule.toml"
     schedule.write_text(SIM2_SCHEDULE)
@@ -150,29 +164,36 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
 
 
 # ------------------------------------------------------------------------------------- PX4 v1.13.3 (issue 31)
-@pytest.mark.parametrize("output", ["setpoint", "attitude"])
-def test_fly_the_example_on_px4_1_13_lockstep(px4_sitl_factory, tmp_path, output):
-    """PX4 v1.13.3 (lockstep build): setpoint and attitude levels fly the example, exit 0, XY <= 0.3 m. v1.13 has
-    no "Ready for takeoff!": fly waits for its SYS_STATUS pre-arm bit; its STATUSTEXTs reach fly through the
-    ground-station heartbeat fly announces to PX4 < 1.14."""
-    run = _start(px4_sitl_factory, "1.13")
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", output)
+def _check_1_13_flight(r, m) -> None:
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["autopilot_version"] == "1.13.3" and m["max_xy_error_m"] <= 0.3, m["max_xy_error_m"]
     assert m["link_loss_fraction"] == 0.0
     assert "Disarmed by landing" in " ".join(m["vehicle_statustexts"]), m["vehicle_statustexts"]
 
 
-def test_actuator_output_is_refused_on_px4_1_13_lockstep_before_anything_arms(px4_sitl_factory, tmp_path):
-    """A v1.13 built with lockstep drops SET_ACTUATOR_CONTROL_TARGET ("not supported with lockstep enabled"):
-    fly finds that on the ground (zero commands streamed, OFFBOARD refused) and exits 2; PX4 never armed."""
+def test_fly_the_example_on_px4_1_13_lockstep(px4_sitl_factory, tmp_path):
+    """PX4 v1.13.3 (lockstep build): the setpoint level flies the example, exit 0, XY <= 0.3 m. v1.13 has
+    no "Ready for takeoff!": fly waits for its SYS_STATUS pre-arm bit; its STATUSTEXTs reach fly through the
+    ground-station heartbeat fly announces to PX4 < 1.14."""
     run = _start(px4_sitl_factory, "1.13")
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "actuator")
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "setpoint")
+    _check_1_13_flight(r, m)
+
+
+def test_actuator_output_is_refused_on_px4_1_13_lockstep_before_anything_arms_then_attitude_flies(
+        px4_sitl_factory, tmp_path):
+    """A v1.13 built with lockstep drops SET_ACTUATOR_CONTROL_TARGET ("not supported with lockstep enabled"):
+    fly finds that on the ground (zero commands streamed, OFFBOARD refused) and exits 2; PX4 never armed.
+    The same PX4 then flies the example at attitude level as the setpoint test (one boot for both)."""
+    run = _start(px4_sitl_factory, "1.13")
+    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator")
     assert r.returncode == 2, r.stderr[-3000:]
     assert "does not take SET_ACTUATOR_CONTROL_TARGET" in r.stderr and "--output attitude" in r.stderr
     console = run.console_text()
     assert "not supported with lockstep enabled" in console
     assert "Armed by external command" not in console and "Takeoff detected" not in console
+    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "attitude")
+    _check_1_13_flight(r, m)
 
 
 def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_factory, tmp_path):
