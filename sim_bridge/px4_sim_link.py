@@ -420,6 +420,10 @@ class Px4SimServer:
             if sim.k >= next_heartbeat_k:
                 msgs.append(sim.heartbeat_message(peer.mav))
                 next_heartbeat_k = sim.k + hb_every
+                if self.payload_link is not None:
+                    # also on the payload link: the companion's udpin end learns where to send its progress
+                    # reports before the camera first sees the payload (on the ground it may not)
+                    self.payload_link.send(sim.heartbeat_message(self.payload_link.mav))
             out = peer.mav.file
             out.hold()                      # one write for the whole sensor period
             for m in msgs:
