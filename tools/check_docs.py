@@ -35,8 +35,12 @@ READY_TIMEOUT_S = 60.0
 
 #: Concrete commands that are not run in the suite, with the reason (exact text after extraction).
 SKIP = {
-    "slungload px4-sim --speed max --listen tcpin://0.0.0.0:4561 --payload-link udpout://127.0.0.1:20100":
+    "slungload px4-sim --speed max --listen tcpin://0.0.0.0:4561 --payload-link udpout://127.0.0.1:20100 "
+    "--pace-companion":
         "waits for PX4 SITL instance 1; the real-PX4 tests run this pair on a free instance (tests/px4_sitl.py)",
+    "slungload hitl sim2 --autopilot px4-sitl --output attitude":
+        "documented as exiting 5 (the u-turn from a 2.5 m hover fails the pre-flight check); "
+        "tests/test_real_px4_fly.py flies Sim 2 from a hover schedule instead",
     "slungload fly companion/data/example_schedule.toml --connect udpin://0.0.0.0:14541 "
     "--payload-link udpin://0.0.0.0:20100 --output setpoint --arm --land --clock vehicle":
         "flies PX4 SITL instance 1 started by hand; tests/test_real_px4_fly.py flies it through the fixture",
