@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from test_real_px4_fly import _fly, _start
+from test_real_px4_fly import PARAMS, SPEED, _fly, _start
 
 pytestmark = pytest.mark.real_px4
 
@@ -17,7 +17,9 @@ MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 
 def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, output):
     schedule = tmp_path / "moving.toml"
     schedule.write_text(MOVING_END)
-    run = _start(px4_sitl_factory)
+    # 4 m takeoff: from PX4's default 2.5 m the attitude-level start dips to the 2 m height floor
+    # (measured: "quad_height_m 2 m < 2 m at t = 1.08 s", exit 6); the stop, not the floor, is under test
+    run = px4_sitl_factory(version="1.17", params={**PARAMS, "MIS_TAKEOFF_ALT": 4.0}, speed=SPEED)
     r, m = _fly(run, schedule, tmp_path / "log", "--output", output)
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["stop_mode"] == "shaped" and m["stop_reason"] == "end of a schedule ending moving", m.get("stop_refused")
@@ -40,10 +42,12 @@ def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
     import sys
     import time
 
+    import re
+
     schedule = tmp_path / "traverse.toml"
     schedule.write_text('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 8.0\n'
                         'position_m = [10.0, 0.0, 0.0]\n')
-    run = _start(px4_sitl_factory)
+    run = _start(px4_sitl_factory, speed="2")
     log = tmp_path / "log"
     proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect", run.offboard_url,
                              "--payload-link", run.payload_link_url, "--arm", "--clock", "vehicle", "--no-plots",
@@ -57,7 +61,10 @@ def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
             if not line:
                 break
             lines.append(line)
-            if "maneuver 1/1" in line and "t=  4." in line:
+            # the status line comes once a wall second: at 2x real time about every 2 s of flight, so the
+            # first one between 3 and 6 s (the traverse's fast middle) triggers the Ctrl-C
+            t_flight = re.search(r"t=\s*([0-9.]+)s maneuver 1/1", line)
+            if t_flight and 3.0 <= float(t_flight.group(1)) <= 6.0:
                 break
         proc.send_signal(signal.SIGINT)
         rest, _ = proc.communicate(timeout=120.0)
