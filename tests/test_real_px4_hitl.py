@@ -14,7 +14,7 @@ from px4_sitl import launcher_or_skip
 
 from companion.cli import main
 
-pytestmark = pytest.mark.real_px4
+pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "companion" / "data" / "example_schedule.toml"
 

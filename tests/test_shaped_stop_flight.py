@@ -12,6 +12,10 @@ import types
 import numpy as np
 import pytest
 
+# real-time flights: on the worker that flies PX4 (one heavy flight at a time; a starved companion saw a
+# 0.4 s telemetry gap, exit 6, in a loaded .ci/run)
+pytestmark = pytest.mark.xdist_group("px4_flights")
+
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from test_fly import _read_until, _vehicle  # noqa: E402  (the fly-process harness)
 

@@ -7,7 +7,7 @@ import pytest
 
 from test_real_px4_fly import PARAMS, SPEED, _fly, _start
 
-pytestmark = pytest.mark.real_px4
+pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 
 MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 4.0\nposition_m = [4.0, 0.0, 0.0]\n'
               'velocity_m_s = [2.0, 0.0, 0.0]\nacceleration_m_s2 = [3.0, 0.0, 0.0]\n')
