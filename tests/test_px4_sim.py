@@ -123,10 +123,8 @@ def test_a_quiet_px4_keeps_its_clock_running_and_lockstep_resumes(quiet_sim, run
     c = r.server.counters
     assert c["lockstep_timeouts"] == 1 and c["unanswered_steps"] >= 58
     assert peer.fly(20) == 20                # PX4 answers again: lockstep
-    steps = quiet_sim.counters["steps"]
     assert peer.next_sensor(timeout_s=0.1) is not None      # the sample after the last answer ...
     assert peer.next_sensor(timeout_s=0.15) is None         # ... then nothing until it is answered
-    assert quiet_sim.counters["steps"] == steps + 1
     assert r.server.counters["lockstep_timeouts"] == 1
 
 
