@@ -4,9 +4,12 @@ When the flight has to stop while the vehicle moves, the companion flies a shape
 (``companion.shaped_stop``: Algorithm 1 from the measured state to rest, shaped, checked by the
 feasibility and envelope gates) at the flight's output level before it hands back to HOLD:
 
-* the end of a schedule whose last maneuver ends moving (a schedule flown from hover; a thesis
-  scenario's run from its own start velocity, ``check_start_velocity_m_s``, stays the thesis's); the
+* the end of a schedule whose last maneuver ends moving (a schedule flown from hover); the
   flight then holds at rest for ``max(hold_s, MIN_JUDGE_S)`` and ends normally (exit 0 if all else is well);
+* the end of a thesis scenario's window (a run from its own start velocity, ``check_start_velocity_m_s``,
+  to its ``duration_s``: ``hitl sim2``) with the vehicle moving (Sims 2, 3, 5, 6 fly on at the end velocity,
+  eq. (2.30)): the window is flown as the thesis flies it, the stop begins ``LEAD_S`` after its end, then the
+  same hold at rest; the thesis's metrics stay the window's (``flight_report.flight_metrics``, ``window_end_s``);
 * Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest, then exit 130
   (interrupted); a second one holds at once (also after a breach or a refused replan);
 * an envelope breach with ``on_breach = "STOP"`` (``[limits]``; ``"HOLD"`` and ``"LAND"`` as before)
@@ -15,7 +18,7 @@ feasibility and envelope gates) at the flight's output level before it hands bac
 
 The stop is planned from the state measured at the request, extrapolated ``LEAD_S`` (0.3 s) ahead,
 in a worker thread while the control loop flies on (a refused replan: at once). A stop the gates
-refuse (``StopRefused``: position held, the end of a schedule then exits 1), a flight without a
+refuse (``StopRefused``: position held, the end of a schedule or window then exits 1), a flight without a
 schedule, or ``FlightConfig.shaped_stop = False`` fall back to holding at once. PX4's own failsafes
 (offboard loss) stay PX4's. While a stop is flown for a breach the envelope monitor does not end the flight again for the same excursion (the
 stop started from it), but the tilt, floors and telemetry age still do: those abort at once.
@@ -40,6 +43,8 @@ SETTLE_S = 1.0
 LEAD_S = 0.3
 #: breaches that are not "still controllable": the stop is not tried, the flight holds at once
 UNCONTROLLABLE = ("tilt_deg", "quad_height_m", "payload_height_m", "telemetry_age_s")
+#: ``stop_reason`` of the stop flown after a thesis scenario's window (``FlightStopper.window_end_s``)
+WINDOW_END = "end of the thesis window, vehicle moving"
 
 
 class FlightStopper:
@@ -65,6 +70,31 @@ class FlightStopper:
     @property
     def active(self) -> bool:
         return self.plan is not None
+
+    @property
+    def window_end_s(self) -> float | None:
+        """End [s of flight time] of a thesis scenario's window (``duration_s`` of a run started from the
+        scenario's own velocity, ``check_start_velocity_m_s``), after which the vehicle is stopped before the
+        hand-back if it moves; None for a schedule flown from hover (its end-of-schedule stop applies)."""
+        cfg = self.flight.config
+        if cfg.check_start_velocity_m_s is None or cfg.duration_s is None:
+            return None
+        return float(cfg.duration_s)
+
+    def _moving(self, tel) -> bool:
+        """The vehicle moves at the end of the window: measured speed above ``HANDBACK_AT_REST_SPEED_M_S``
+        or the reference not at rest (the thesis's Sims 2, 3, 5, 6 fly on at the end velocity, eq. (2.30))."""
+        from companion.metrics import HANDBACK_AT_REST_SPEED_M_S
+        from companion.schedule import AT_REST_ACCELERATION_M_S2, AT_REST_SPEED_M_S
+
+        v = np.asarray(getattr(tel, "velocity", np.zeros(3)), dtype=float)
+        if not np.all(np.isfinite(v)) or float(np.linalg.norm(v)) > HANDBACK_AT_REST_SPEED_M_S:
+            return True
+        ref = self.flight._sched_out.sample if self.flight._sched_out is not None else None
+        if ref is None:
+            return False
+        return (float(np.linalg.norm(ref.velocity)) > AT_REST_SPEED_M_S
+                or float(np.linalg.norm(ref.acceleration)) > AT_REST_ACCELERATION_M_S2)
 
     # -- requests ---------------------------------------------------------------
     def request(self, code: int, reason: str, why: str) -> bool:
@@ -110,6 +140,12 @@ class FlightStopper:
             last = f.scheduler.schedule.maneuvers[-1]
             if any(c != 0.0 for c in (*last.velocity_m_s, *last.acceleration_m_s2)):
                 self.pending = (0, "done", "end of a schedule ending moving")
+        window = self.window_end_s
+        if (not self.end_checked and self.pending is None and not self.active and window is not None
+                and t_flight >= window - 1e-6):       # the window's last row (as Flight._tick's end)
+            self.end_checked = True
+            if self._moving(tel):
+                self.pending = (0, f"the thesis window ({window:g} s) ended with the vehicle moving", WINDOW_END)
         if self.pending is not None and not self.active:
             if self._job is None:
                 # a refused replan plans at once: the scheduler has no reference to fly on meanwhile
