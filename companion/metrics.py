@@ -43,7 +43,8 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
 * ``handback_*`` (when the history has them): the state at the last row, when the vehicle is
   handed back to PX4: ``handback_speed_m_s`` (horizontal and vertical speed of the quadrotor,
   from ``quad_vx_m_s..quad_vz_m_s``), ``handback_tilt_deg`` (``quad_qw..quad_qz``, eq. (3.2)),
-  ``handback_swing_deg``.
+  ``handback_swing_deg``. A flight handed back faster than ``HANDBACK_AT_REST_SPEED_M_S`` was not
+  brought to rest (:func:`handback_problem`; ``fly``/``hitl`` then exit 1, docs/reliability.md).
 """
 from __future__ import annotations
 
@@ -63,6 +64,23 @@ SWING_GROWTH_RATIO = 1.25
 MIN_JUDGE_S = 2.0
 #: slack on MIN_JUDGE_S for a history sampled at the control rate (last row at 3.99999 s of 4 s)
 _SPAN_SLACK_S = 0.05
+#: measured speed [m/s] of the quadrotor at hand-back up to which it counts as at rest. PX4's HOLD stops
+#: it from there at once; a velocity step ``v`` leaves a pendulum of length ``L`` swinging by about
+#: ``v / sqrt(g L)`` rad: 5.4 deg on the 1 m cable, within ``SWING_GROWING_FLOOR_DEG``. (``schedule.
+#: AT_REST_SPEED_M_S``, 1e-6 m/s, is the planned reference's tolerance, not a measurable speed.)
+HANDBACK_AT_REST_SPEED_M_S = 0.3
+
+
+def handback_problem(handback_speed_m_s) -> str | None:
+    """Why the vehicle was not handed back at rest (speed above :data:`HANDBACK_AT_REST_SPEED_M_S`, or not
+    finite), or None. No speed recorded (nothing flown): None, nothing to judge."""
+    if handback_speed_m_s is None:
+        return None
+    v = float(handback_speed_m_s)
+    if math.isfinite(v) and v <= HANDBACK_AT_REST_SPEED_M_S:
+        return None
+    return (f"handed back moving: {v:.3g} m/s at hand-back, above the at-rest bound of "
+            f"{HANDBACK_AT_REST_SPEED_M_S:g} m/s (PX4's HOLD brakes it as hard as its limits allow)")
 
 
 def swing_verdict(t: np.ndarray, swing: np.ndarray, maneuver_end_s: float = 0.0) -> tuple[bool | None, str]:
