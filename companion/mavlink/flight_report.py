@@ -36,8 +36,18 @@ PLOT_MAX_ROWS = 20000
 
 
 def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
-                   maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Any]:
-    """Metrics of ``result`` (a ``companion.mavlink.flight.FlightResult``)."""
+                   maneuver_end_s: float | None = None, duration_s: float | None = None,
+                   window_end_s: float | None = None) -> dict[str, Any]:
+    """Metrics of ``result`` (a ``companion.mavlink.flight.FlightResult``).
+
+    ``window_end_s``: the end of a thesis scenario's window (``hitl SCENARIO``: its ``duration_s``). The
+    keys of ``slungload sim`` (swing, damping, tracking, ``sim_time_s``, ...) are computed over the rows up
+    to it, as the thesis's runs end there; the rows after it (the shaped stop flown because the vehicle
+    was moving, ``companion.mavlink.flight_stop``, and the hold at rest) are reported apart
+    (:func:`stop_metrics`), the hand-back state is the last row's, and ``stable`` also judges the end of the
+    whole flight (after the stop's rest). A vehicle handed back moving (``companion.metrics.handback_problem``)
+    turns an exit 0 into 1 (FAILED: not done; docs/reliability.md).
+    """
     from companion.flightlog import HistoryFile
     from companion.metrics import compute_metrics
     hist = result.history
@@ -46,11 +56,24 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     controller = str(result.counters.get("controller", ""))
     m: dict[str, Any] = {}
     if hist and len(hist.get("t_s", ())) > 1:
-        m.update(compute_metrics(hist, controller=controller, scenario=scenario,
+        window = _window(hist, window_end_s)
+        m.update(compute_metrics(window, controller=controller, scenario=scenario,
                                  maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s,
                                  wall_time_s=result.wall_time_s, details=True))
-        m["max_swing_est_deg"] = float(np.nanmax(hist["swing_angle_est_deg"]))
-        m["camera_fallback_fraction"] = float(1.0 - np.mean(hist["camera_ok"]))
+        m["max_swing_est_deg"] = float(np.nanmax(window["swing_angle_est_deg"]))
+        m["camera_fallback_fraction"] = float(1.0 - np.mean(window["camera_ok"]))
+        m["flight_time_s"] = round(float(hist["t_s"][-1]), 6)
+        m.update(stop_metrics(hist, result.counters))
+        if window is not hist:
+            m["thesis_window_end_s"] = float(window_end_s)
+            stop_end = _stop_end_s(result.counters)
+            whole = compute_metrics(hist, controller=controller, scenario=scenario,
+                                    maneuver_end_s=stop_end if stop_end is not None else float(window_end_s),
+                                    details=True)
+            m.update({k: v for k, v in whole.items() if k.startswith("handback_")})
+            if m.get("stable") is True and whole.get("stable") is not True:
+                m["stable"] = whole.get("stable")
+                m["stable_reason"] = f"after the thesis window: {whole.get('stable_reason')}"
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
@@ -63,9 +86,19 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     m["in_progress"] = False
     # honest outcome (companion/exitcodes.py): a flight flown to its end that is not stable is not 0
     from companion.exitcodes import ExitCode, with_stability
+    from companion.metrics import handback_problem
     m["completed"] = int(result.exit_code) == ExitCode.OK          # flown to its end
     if int(result.exit_code) == ExitCode.INTERRUPTED:
         m["stable"] = None      # an interrupted run is not judged (it is not a control failure)
+    moving = handback_problem(m.get("handback_speed_m_s"))
+    if "handback_speed_m_s" in m:
+        m["handback_at_rest"] = moving is None
+    if moving and int(result.exit_code) == ExitCode.OK:
+        # never a moving vehicle handed back as done (issue 26 item 3): the flight did not do what was asked
+        result.exit_code = int(ExitCode.FAILED)
+        result.reason = moving + (f"; shaped stop refused: {result.counters['stop_refused']}"
+                                  if result.counters.get("stop_refused") else
+                                  "; no shaped stop flown" if not result.counters.get("stop_mode") else "")
     code = with_stability(result.exit_code, bool(m.get("stable")))
     if code != result.exit_code:
         result.exit_code = code
@@ -86,13 +119,65 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     return m
 
 
+def _window(hist, end_s: float | None):
+    """The rows at or before ``end_s`` (the columns the metrics read), or ``hist`` itself when it ends there."""
+    t = np.asarray(hist["t_s"], dtype=float)
+    if end_s is None or not len(t) or t[-1] <= float(end_s) + 1e-6:
+        return hist
+    keep = t <= float(end_s) + 1e-6
+    return {k: np.asarray(hist[k])[keep] for k in METRIC_COLUMNS if k in hist}
+
+
+def _stop_end_s(counters) -> float | None:
+    """Flight time [s] at which the shaped stop's reference comes to rest, or None (no stop flown)."""
+    t0, dur = counters.get("stop_start_s"), counters.get("stop_duration_s")
+    if counters.get("stop_mode") != "shaped" or t0 is None or dur is None:
+        return None
+    return float(t0) + float(dur)
+
+
+def stop_metrics(hist, counters) -> dict[str, Any]:
+    """What the shaped stop did, measured (the plan's own ``stop_*`` keys are in ``counters``).
+
+    ``stop_distance_m``: horizontal distance from the quadrotor's position at the stop's start row to the
+    hand-back (last) row; ``stop_peak_tilt_deg``, ``stop_peak_swing_deg``: largest tilt (eq. (3.2)) and swing
+    (eq. (3.49)) from the stop's start to the hand-back; ``stop_residual_swing_deg``: largest swing from the
+    stop's rest (``stop_start_s + stop_duration_s``) to the hand-back. Empty without a stop.
+    """
+    end = _stop_end_s(counters)
+    if end is None:
+        return {}
+    t = np.asarray(hist["t_s"], dtype=float)
+    during = t >= float(counters["stop_start_s"]) - 1e-6
+    if not during.any():
+        return {}
+    i0 = int(np.argmax(during))
+    qx, qy = np.asarray(hist["quad_x_m"], dtype=float), np.asarray(hist["quad_y_m"], dtype=float)
+    swing = np.asarray(hist["swing_angle_deg"], dtype=float)
+
+    def peak(a, mask):
+        a = a[mask]
+        a = a[np.isfinite(a)]
+        return round(float(a.max()), 3) if a.size else None
+
+    out: dict[str, Any] = {"stop_distance_m": round(float(np.hypot(qx[-1] - qx[i0], qy[-1] - qy[i0])), 3),
+                           "stop_peak_swing_deg": peak(swing, during),
+                           "stop_residual_swing_deg": peak(swing, t >= end - 1e-6)}
+    if all(f"quad_q{a}" in hist for a in "xy"):
+        qx_, qy_ = np.asarray(hist["quad_qx"], dtype=float), np.asarray(hist["quad_qy"], dtype=float)
+        tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2), -1.0, 1.0)))   # eq. (3.2)
+        out["stop_peak_tilt_deg"] = peak(tilt, during)
+    return out
+
+
 def _num(v) -> str:
     return f"{v:.3g}" if isinstance(v, (int, float)) else "--"
 
 
 def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, plots: bool = True,
                       extra_metrics: dict | None = None, scenario: str = "flight",
-                      maneuver_end_s: float | None = None, duration_s: float | None = None) -> dict[str, Path]:
+                      maneuver_end_s: float | None = None, duration_s: float | None = None,
+                      window_end_s: float | None = None) -> dict[str, Path]:
     """history.csv, metrics.json and (``plots``) the figures of ``companion.plots.plot_flight`` in ``log_dir``."""
     from companion.flightlog import HistoryFile, write_history_csv, write_json
     log_dir = Path(log_dir)
@@ -105,7 +190,7 @@ def write_flight_logs(result, log_dir: str | Path, *, vehicle: VehicleParams, pl
     elif hist:
         paths["history"] = write_history_csv(log_dir / "history.csv", hist)
     metrics = flight_metrics(result, vehicle, scenario=scenario, maneuver_end_s=maneuver_end_s,
-                             duration_s=duration_s)
+                             duration_s=duration_s, window_end_s=window_end_s)
     if extra_metrics:
         metrics.update(extra_metrics)
     if plots and hist:
