@@ -16,7 +16,14 @@ disturbance (``VehicleConfig(initial_state_on_offboard=True)``, i.e.
 hover offset, the disturbance as a relative velocity), and the schedule's
 ``t = 0`` is the first control tick with telemetry of that state. A scenario
 without maneuvers (Sims 1 and 4) holds the start position. A plain schedule
-TOML is flown from the hover. Controllers: A, B, C (ch. 3) and the MPCs D, E
+TOML is flown from the hover.
+
+The end: a scenario is flown for its ``duration_s`` (the thesis's window; its metrics, the keys of
+``slungload sim``, are computed over it). If the vehicle still moves then (Sims 2, 3, 5, 6 fly on at
+their end velocity, eq. (2.30)), the companion flies its shaped stop (``companion.mavlink.flight_stop``)
+and holds at rest before handing back to HOLD; the stop is reported apart (``stop_*``), the hand-back
+state at rest (``handback_*``). A vehicle handed back faster than ``HANDBACK_AT_REST_SPEED_M_S``
+(a stop refused by the gates, or none flown) is exit 1, not 0 (docs/reliability.md). Controllers: A, B, C (ch. 3) and the MPCs D, E
 (ch. 4); the MPC gets the scheduler's trajectory over its horizon, as in
 ``slungload sim``.
 
@@ -133,7 +140,8 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                    plots: bool = True, is_schedule: bool = False, status_stream=None, force: bool = False,
                    payload_source: str = "camera", camera=None, measurement: str = "angles",
                    estimator: str = "thesis", video: bool = False, start: str = "air", autopilot: str = "thesis",
-                   arm: bool = False, land: bool = False, vehicle_params: dict | None = None):
+                   arm: bool = False, land: bool = False, vehicle_params: dict | None = None,
+                   shaped_stop: bool = True):
     """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
 
     Parameters
@@ -159,6 +167,12 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         ``start="ground", autopilot="px4", vehicle_params={}`` is plain ``slungload serve``.
     arm, land : bool
         ``fly --arm`` (on the ground: take off first) and ``fly --land``.
+    shaped_stop : bool
+        ``FlightConfig.shaped_stop``: a scenario whose window (``duration_s``) ends with the vehicle moving
+        (Sims 2, 3, 5, 6 fly on at the end velocity, eq. (2.30)) is brought to rest by the companion's shaped
+        stop before the hand-back (``companion.mavlink.flight_stop``); the thesis's metrics stay those of
+        the window, the stop is reported apart (``stop_*``, ``handback_*``). False: handed back as it
+        moves, which is not exit 0 (``companion.metrics.handback_problem``).
 
     Returns
     -------
@@ -293,6 +307,7 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
                           telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
                           camera_frame_hook=cam_video.add if cam_video is not None else None,
                           label=f"hitl {scenario.name}", force=force, arm=arm, land=land, camera_source=frames, camera=camera,
+                          shaped_stop=shaped_stop,
                           camera_measurement=measurement, camera_estimator=estimator,
                           check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
                           # history.csv streamed as it is recorded (constant memory, survives a kill)
@@ -341,21 +356,23 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
              "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
              "vehicle_clock_overruns": sim.counters.get("overruns", 0),
              **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
-             **_estimate_errors(result.history, vehicle)}
+             **_estimate_errors(result.history, vehicle, None if is_schedule else scenario.duration_s)}
     if server is not None:
         extra.update({"camera_stream_frames_published": server.frames_published,
                       "camera_stream_frames_skipped": server.frames_skipped,
                       "camera_render_frames_busy": getattr(cam_render, "frames_busy", 0)})
+    # a thesis scenario's metrics are its window's (the thesis's run); a schedule's are the whole flight's
+    window_end_s = None if is_schedule else scenario.duration_s
     if "maneuver_swing_periods_s" in result.counters:      # adaptive shaping: the truth beside the estimate
         extra["true_swing_period_s"] = round(vehicle.swing_period_s, 4)
     if out_dir is not None:
         write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
                           maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
-                          extra_metrics=extra)
+                          window_end_s=window_end_s, extra_metrics=extra)
         metrics = result.metrics
     else:
         metrics = flight_metrics(result, vehicle, scenario=scenario.name, maneuver_end_s=scenario.maneuver_end_s,
-                                 duration_s=scenario.duration_s)
+                                 duration_s=scenario.duration_s, window_end_s=window_end_s)
         metrics.update(extra)
     return result, metrics
 
@@ -434,6 +451,16 @@ def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
               f"{skipped} of {ticks + skipped} control ticks: this machine cannot run both sides that fast, so "
               "commands came late. A lower --speed, or 'max' (lockstep), flies the timing the flight was "
               "designed for.", file=sys.stderr)
+    if metrics.get("thesis_window_end_s") is not None:       # the scenario's window ended moving: stopped after it
+        print(f"      metrics above over the thesis window (0-{_fmt(metrics['thesis_window_end_s'])} s); then "
+              + (f"shaped stop {metrics.get('stop_shaper')} of {_fmt(metrics.get('stop_duration_s'))} s from "
+                 f"{_fmt(metrics.get('stop_start_speed_m_s'))} m/s at t = {_fmt(metrics.get('stop_start_s'))} s: "
+                 f"{_fmt(metrics.get('stop_distance_m'))} m, peak tilt {_fmt(metrics.get('stop_peak_tilt_deg'))} deg, "
+                 f"swing {_fmt(metrics.get('stop_peak_swing_deg'))} deg, residual "
+                 f"{_fmt(metrics.get('stop_residual_swing_deg'))} deg"
+                 if metrics.get("stop_mode") == "shaped" else
+                 f"no shaped stop ({metrics.get('stop_refused') or 'off'})")
+              + f"; handed back at {_fmt(metrics.get('handback_speed_m_s'))} m/s")
     if metrics.get("px4_console"):
         print(f"      PX4 SITL instance {metrics.get('px4_sitl_instance')}: console {metrics['px4_console']}, "
               f"ULog {', '.join(metrics.get('px4_ulog') or []) or 'none'}")
@@ -456,12 +483,19 @@ def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
     return exit_code
 
 
-def _estimate_errors(hist, vehicle) -> dict:
-    """Payload estimate vs the simulator's true payload (DEBUG_VECT evaluation channel) over the flight."""
+def _estimate_errors(hist, vehicle, window_end_s: float | None = None) -> dict:
+    """Payload estimate vs the simulator's true payload (DEBUG_VECT evaluation channel) over the flight
+    (a thesis scenario: over its window, as the thesis's metrics)."""
     import numpy as np
 
     if not hist or "payload_est_x_m" not in hist or "payload_x_m" not in hist:
         return {}
+    if window_end_s is not None:
+        keep = np.asarray(hist["t_s"], dtype=float) <= float(window_end_s) + 1e-6
+        cols = ("swing_angle_est_deg", "swing_angle_deg", "camera_ok",
+                *(f"payload_est_{a}_m" for a in "xyz"), *(f"payload_{a}_m" for a in "xyz"),
+                *(f"payload_est_v{a}_m_s" for a in "xyz"), *(f"payload_v{a}_m_s" for a in "xyz"))
+        hist = {k: np.asarray(hist[k])[keep] for k in cols}
     est = np.column_stack([hist[f"payload_est_{a}_m"] for a in "xyz"])
     true = np.column_stack([hist[f"payload_{a}_m"] for a in "xyz"])
     vest = np.column_stack([hist[f"payload_est_v{a}_m_s"] for a in "xyz"])
