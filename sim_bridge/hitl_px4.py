@@ -12,7 +12,10 @@ output folder), plus where PX4's console and ULog are. The exit code is ``fly``'
 
 A scenario (``sim1`` ... ``sim6`` or a scenario TOML) gives its schedule (written as
 ``schedule.toml`` in the output folder), vehicle file and gains; its initial state (a velocity, a
-swing) cannot be given to a PX4 that boots on the ground, and is said so.
+swing) cannot be given to a PX4 that boots on the ground, and is said so. Flown from the hover, the
+schedule of a scenario that ends moving (Sims 2, 3, 5, 6) is brought to rest by ``fly``'s shaped stop at
+its end (``companion.mavlink.flight_stop``) before LAND; ``fly``'s exit is not 0 if the vehicle is handed
+back moving (``companion.metrics.handback_problem``).
 """
 from __future__ import annotations
 
