@@ -14,9 +14,12 @@ vehicle on a :class:`companion.mavlink.link.VehicleLink`, all in asyncio:
    with the PX4 custom mode) and arm if asked;
 3. fly the schedule from the measured state (Algorithm 4: every maneuver is
    planned from the state measured when it comes due), hold at the end for
-   ``hold_s``;
+   ``hold_s``; a schedule that ends moving, or a thesis scenario whose window
+   (``duration_s``) ends with the vehicle moving, is first brought to rest by the
+   shaped stop (``companion.mavlink.flight_stop``), then held at rest;
 4. hand back to HOLD (or LAND: then wait until EXTENDED_SYS_STATE reports
-   ON_GROUND and the heartbeat disarmed, at most ``land_timeout_s``).
+   ON_GROUND and the heartbeat disarmed, at most ``land_timeout_s``). A vehicle
+   handed back moving is not exit 0 (``flight_report.flight_metrics``).
 
 Steps 1-4 are one task (the *sequence*). Everything that ends a flight early
 calls :meth:`Flight.abort`, which holds the position where the vehicle is and
