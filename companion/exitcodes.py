@@ -3,7 +3,7 @@
 | code | name | meaning |
 |---|---|---|
 | 0 | OK | the schedule was flown to its end inside the envelope and the run is stable (``check``: the schedule passes) |
-| 1 | FAILED | the flight could not be carried out: no vehicle heartbeat within the timeout, a command refused, the vehicle not armed, no OFFBOARD, an internal error |
+| 1 | FAILED | the flight could not be carried out: no vehicle heartbeat within the timeout, a command refused, the vehicle not armed, no OFFBOARD, an internal error, a shaped stop refused or the vehicle handed back moving (faster than 0.3 m/s, docs/reliability.md) |
 | 2 | BAD_INPUT | bad input (a file, an option) or a schedule refused by the pre-flight check; nothing was flown |
 | 3 | LINK_LOST | telemetry from the vehicle stopped; schedule stopped, HOLD commanded |
 | 4 | MODE_LOST | the vehicle left OFFBOARD (pilot or failsafe); its reason (STATUSTEXT) and new mode are printed |
