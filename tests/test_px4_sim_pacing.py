@@ -56,9 +56,9 @@ class Paced:
 
     def tick(self, t_s: float) -> None:
         """The companion finished its tick at vehicle time t_s (sent from the loop's thread, as fly does)."""
+        n = self.server.counters["companion_reports"]      # read before sending: the loop may answer first
         self.loop.call_soon_threadsafe(self.report.tick, t_s)
         deadline = time.monotonic() + 5.0
-        n = self.server.counters["companion_reports"]
         while self.server.counters["companion_reports"] == n and time.monotonic() < deadline:
             time.sleep(0.005)
         assert self.server.counters["companion_reports"] == n + 1, "the report did not reach px4-sim"
