@@ -152,18 +152,47 @@ def test_nonfinite_command_is_never_sent(monkeypatch):
 
 
 def test_hitl_command_line(tmp_path, capsys):
-    """`slungload hitl sim2 --controller C --output actuator --out DIR` (the README's main job) writes
-    the tlog, history, metrics and the comparison with `slungload sim` (same metrics keys)."""
+    """`slungload hitl --out DIR` (the README's main job: sim2, Controller C, actuator) writes the tlog, history,
+    metrics and the comparison with `slungload sim` (same metrics keys).
+
+    Issue 26 item 3: Sim 2's window ends at 3 m/s (the thesis flies on at the end velocity, eq. (2.30)); the
+    companion then flies its shaped stop and holds at rest before HOLD: handed back below the at-rest bound with
+    the true payload hanging still, exit 0. The thesis's figures (docs/companion.md: 19.85 deg max swing,
+    0.66 deg residual, 0.117 m max XY error) are those of the 10 s window, unchanged by the stop after it."""
     import json
     from companion.cli import main
-    rc = main(["hitl", "sim2", "--controller", "C", "--output", "actuator", "--out", str(tmp_path), "--quiet",
-               "--no-plots"])
+    from companion.flightlog import read_history_csv
+    from companion.mavlink.flight_stop import WINDOW_END
+    from companion.metrics import HANDBACK_AT_REST_SPEED_M_S, compute_metrics
+    rc = main(["hitl", "--out", str(tmp_path), "--quiet", "--no-plots"])
     assert rc == 0
     for f in ("flight.tlog", "history.csv", "metrics.json", "comparison.json"):
         assert (tmp_path / f).exists(), f
     comp = json.loads((tmp_path / "comparison.json").read_text())
     assert set(comp["sim_camera"]) <= set(comp["hitl"])
     assert comp["delta_max_swing_deg"] < 2.0 and comp["delta_max_xy_error_m"] < 0.05
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["exit_code"] == 0 and m["stable"] is True and m["final_mode"] == "HOLD"
+    # the thesis window, as documented
+    assert m["thesis_window_end_s"] == 10.0 and m["sim_time_s"] == pytest.approx(10.0)
+    assert m["max_swing_deg"] == pytest.approx(19.85, abs=0.01) and m["residual_swing_deg"] == pytest.approx(0.66, abs=0.01)
+    assert m["max_xy_error_m"] == pytest.approx(0.117, abs=0.001)
+    # the stop after it: from 3 m/s, shaped with the schedule's 2EI, to rest; the payload (true, DEBUG_VECT) still
+    assert m["stop_reason"] == WINDOW_END and m["stop_shaper"] == "2ei" and m["stop_start_s"] >= 10.0
+    assert m["stop_start_speed_m_s"] == pytest.approx(3.0, abs=0.1)
+    assert m["handback_speed_m_s"] < 0.1 < HANDBACK_AT_REST_SPEED_M_S and m["handback_at_rest"] is True
+    assert m["handback_swing_deg"] < 1.0 and m["stop_residual_swing_deg"] < 3.0 and m["stop_peak_tilt_deg"] < 15.0
+    assert m["flight_time_s"] > m["stop_start_s"] + m["stop_duration_s"] + 1.9     # held at rest before HOLD
+    # the window's keys are compute_metrics of the history's rows up to 10 s (the rows after it are the stop's)
+    h = read_history_csv(tmp_path / "history.csv")
+    keep = h["t_s"] <= 10.0 + 1e-6
+    assert h["t_s"][-1] > 15.0
+    w = compute_metrics({k: np.asarray(h[k])[keep] for k in h}, controller="C", scenario="sim2", maneuver_end_s=7.0,
+                        duration_s=10.0)
+    for k in ("max_swing_deg", "residual_swing_deg", "max_xy_error_m", "rms_xy_error_m", "time_to_damp_1deg_s"):
+        assert m[k] == pytest.approx(w[k], rel=1e-6), k
+    out = capsys.readouterr().out
+    assert "metrics above over the thesis window (0-10 s); then shaped stop 2ei" in out
 
 
 def test_control_task_failure_stops_the_flight(monkeypatch):
