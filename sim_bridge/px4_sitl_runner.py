@@ -42,6 +42,7 @@ Outputs kept in the run's folder: ``vehicle.params`` (what PX4 was given), ``px4
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -405,6 +406,26 @@ class Px4SitlRun:
                 pass
         if self.claim is not None:
             self.claim.release()
+
+    @contextlib.contextmanager
+    def paused(self):
+        """PX4 and px4-sim stopped (SIGSTOP to both process groups) for the block, then continued.
+
+        In lockstep at ``--speed max`` the pair steps physics as fast as PX4 answers, vehicle idle or not:
+        about 0.75 of a core while a test does something else (the differential suite's ``serve`` half:
+        PX4 landed and disarmed). Stopped, neither runs and PX4's clock does not move: in lockstep nothing
+        tells the pause from an instant. Refused for the build without lockstep (its clock is the wall's).
+        """
+        if self.version == "1.13-nolockstep":
+            raise Px4SitlError("paused(): PX4 without lockstep runs on the wall clock; it cannot be paused")
+        procs = [p for p in (self.sim, self.px4) if p is not None and p.poll() is None]
+        for proc in procs:                  # the simulator first: PX4 then has nothing left to answer
+            _signal_group(proc, signal.SIGSTOP)
+        try:
+            yield self
+        finally:
+            for proc in reversed(procs):    # PX4 first, so px4-sim's next sample finds it running
+                _signal_group(proc, signal.SIGCONT)
 
     def __enter__(self) -> "Px4SitlRun":
         return self.start()

@@ -33,7 +33,8 @@ def px4_differential(tmp_path_factory):
 
 @pytest.mark.parametrize("name, scenario, opts", SCENARIOS, ids=[s[0] for s in SCENARIOS])
 def test_serve_behaves_like_px4(name, scenario, opts, px4_differential):
-    serve = asyncio.run(run_on_serve(scenario))
+    with px4_differential.paused():         # landed and disarmed: not spinning lockstep at --speed max meanwhile
+        serve = asyncio.run(run_on_serve(scenario))
     px4 = asyncio.run(run_on_px4(scenario, px4_differential))
     diffs = compare(name, serve, px4, **opts)
     missing = undocumented(diffs, documented_differences())

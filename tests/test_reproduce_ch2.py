@@ -16,6 +16,8 @@ pytestmark = pytest.mark.xdist_group("reproduce_ch2")
 
 @pytest.fixture(scope="module")
 def ch2(tmp_path_factory):
+    """README's ``slungload reproduce ch2 --out results/ch2``, run once (tools/check_docs.py's SKIP names this
+    fixture as the command's run), its folder in a temporary directory."""
     out = tmp_path_factory.mktemp("ch2")
     rc = cli.main(["reproduce", "ch2", "--out", str(out)])
     assert rc == 0

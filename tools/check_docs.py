@@ -51,6 +51,9 @@ SKIP = {
     "python -m pip install -e . && slungload hitl": "installs the package (done by the test setup); "
                                                     "`slungload hitl` alone is run (~8 s)",
     'python -m pip install -e ".[test]" && python -m pytest -q': "the test suite itself (recursive)",
+    "slungload reproduce ch2 --out results/ch2":
+        "tests/test_reproduce_ch2.py runs this command (--out in a temporary folder) and checks every figure "
+        "and number it writes; run here too it cost the suite ~30 s a second time",
 }
 #: Commands run only with ``--all`` (minutes each).
 LONG = {
