@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from companion.estimation import vehicle_time
 from companion.frames import quat_to_rotation, skew
 from companion.params import VehicleParams
 
@@ -266,11 +267,13 @@ class CameraPayloadSource:
     """
 
     #: a camera sample stamped more than this after the vehicle's latest time is from the future [s]
-    #: (rejected and counted: accepted, its age would stay negative and freeze the estimate)
-    MAX_AHEAD_S = 0.25
+    #: (rejected and counted: accepted, its age would stay negative and freeze the estimate); the
+    #: telemetry's rule (``companion.estimation.vehicle_time``)
+    MAX_AHEAD_S = vehicle_time.MAX_AHEAD_S
     #: the vehicle's clock going back by more than this is a reset (reboot, simulator restart) [s]:
-    #: the estimator starts afresh
-    CLOCK_RESET_S = 1.0
+    #: the estimator starts afresh. The tick time given to :meth:`measurement` is the link's checked
+    #: clock (``VehicleLink.timeline``), which goes back only on a reset it confirmed
+    CLOCK_RESET_S = vehicle_time.CLOCK_RESET_S
 
     #: estimators: the thesis's finite difference + low-pass filter (eqs. (5.9)-(5.10)) or the
     #: Kalman filter on the pendulum model (``companion.estimation.kalman``)

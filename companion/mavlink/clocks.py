@@ -113,6 +113,12 @@ class VehicleClock:
     already waiting (the rest of the vehicle's tick: true payload, camera) are
     read before the tick runs. If no newer telemetry arrives for ``stall_s``
     wall seconds (a paused vehicle), the tick happens anyway.
+
+    The vehicle's time is the link's checked clock (``VehicleLink.timeline``: a stamp from the
+    future never moves it). Across a confirmed clock reset (a reboot, a simulator restart) it stays
+    continuous: :meth:`now` adds ``vlink.clock_offset_s`` (the time the clock went back), so the
+    ticks go on from where they were instead of waiting for the old time to come back;
+    ``progress`` is told the vehicle's own time (without the offset).
     """
 
     #: A tick is due once the vehicle time is within this of it [s]: one microsecond, the resolution
@@ -132,13 +138,18 @@ class VehicleClock:
         self.stalls = 0
 
     def tick_done(self, t_s: float) -> None:
-        """The control tick due at vehicle time ``t_s`` is finished: tell ``progress``."""
+        """The control tick due at vehicle time ``t_s`` (of :meth:`now`) is finished: tell ``progress`` (in
+        the vehicle's own time)."""
         if self.progress is not None:
-            self.progress(t_s)
+            self.progress(t_s - self._offset())
+
+    def _offset(self) -> float:
+        off = getattr(self.vlink, "clock_offset_s", 0.0)
+        return off if isinstance(off, float) and math.isfinite(off) else 0.0
 
     def now(self) -> float:
         t = self.vlink.telemetry.t_s
-        return t if math.isfinite(t) else 0.0
+        return t + self._offset() if math.isfinite(t) else 0.0
 
     async def sleep_until(self, t: float) -> None:
         deadline = time.monotonic() + self.stall_s

@@ -31,6 +31,14 @@ Times: ``Telemetry.t_s`` is the vehicle's ``time_boot_ms`` / ``time_usec`` of
 the latest state message [s] (the vehicle's clock; under ``--speed`` this is
 simulated time). ``last_rx_monotonic`` is this process's ``time.monotonic()``
 at reception (used for link-loss detection, in wall-clock time).
+
+Every state message's stamp is checked against the vehicle's clock before its state is used
+(:class:`companion.estimation.vehicle_time.VehicleTimeline`, issue 26): a stamp more than 0.25 s
+ahead of the newest time (plus the wall time since it arrived) or more than 1 s behind it is
+rejected and counted (the state is not used, the clock does not move); three stamps in a row on
+a new clock far behind are a clock reset (vehicle reboot, simulator restart), taken and counted
+(``telemetry_clock_resets``; the estimators restart when the tick time goes back). Counters:
+:meth:`VehicleLink.clock_stats` (metrics.json ``link_telemetry_*``).
 """
 from __future__ import annotations
 
@@ -43,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.estimation.vehicle_time import REJECTED, VehicleTimeline
 from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
@@ -172,6 +181,18 @@ def _nonfinite_state(msg) -> bool:
     return False
 
 
+class _LinkCounts(ErrorCounts):
+    """The telemetry handler's errors by kind plus the vehicle clock's counters (:meth:`VehicleLink.clock_stats`),
+    which reach metrics.json with them (``link_telemetry_future_rejected``, ...)."""
+
+    def __init__(self, timeline: VehicleTimeline):
+        super().__init__()
+        self._timeline = timeline
+
+    def as_metrics(self) -> dict[str, int]:
+        return {**super().as_metrics(), **self._timeline.stats("telemetry")}
+
+
 class VehicleLink:
     """One PX4-style vehicle on a MAVLink link (see the module docstring).
 
@@ -226,8 +247,12 @@ class VehicleLink:
         #: second: PX4 v1.13 sends STATUSTEXT on a link only after one (``autopilot.sends_statustext_to_gcs_only``)
         self.announce_gcs = False
         self._autopilot_version = asyncio.Event()
-        #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``)
-        self.errors = ErrorCounts()
+        #: the vehicle's clock as its state stamps show it: future / far-back stamps rejected, resets
+        #: confirmed (issue 26; ``companion.estimation.vehicle_time``)
+        self.timeline = VehicleTimeline()
+        #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``),
+        #: with the clock's counters (metrics ``link_telemetry_*``)
+        self.errors = _LinkCounts(self.timeline)
 
     # ------------------------------------------------------------ lifecycle
     def start(self, heartbeat_hz: float = 1.0) -> None:
@@ -306,6 +331,8 @@ class VehicleLink:
         if mtype == "ODOMETRY":
             self._odometry(msg, now)
         elif mtype == "LOCAL_POSITION_NED" and not self.odometry_seen:
+            if not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
+                return
             tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
             tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
             tel.position_t_s = msg.time_boot_ms * 1e-3
@@ -313,6 +340,8 @@ class VehicleLink:
             self.last_state_monotonic = now
             self.state_event.set()
         elif mtype == "ATTITUDE_QUATERNION" and not self.odometry_seen:
+            if not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
+                return
             q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
             n = np.linalg.norm(q)
             if np.isfinite(n) and n > 0:
@@ -391,6 +420,8 @@ class VehicleLink:
             v = quat_to_rotation(q) @ v
         elif msg.child_frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
             return
+        if not self._stamp_taken(msg.time_usec * 1e-6, now):
+            return
         tel = self.telemetry
         self.odometry_seen = True
         tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
@@ -401,6 +432,27 @@ class VehicleLink:
         tel.position_t_s = tel.attitude_t_s = tel.t_s = t
         self.last_state_monotonic = now
         self.state_event.set()
+
+    def _stamp_taken(self, t_s: float, now: float) -> bool:
+        """Check a state message's stamp against the vehicle's clock (:attr:`timeline`): False for a stamp
+        from the future or from far back (counted; its state is not used); on a confirmed clock reset the
+        vehicle's time is taken as it now is (it goes back)."""
+        verdict = self.timeline.check(t_s, now)
+        if verdict in REJECTED:
+            return False
+        if verdict == "reset":
+            self.telemetry.t_s = math.nan      # the next assignment takes the new clock (not max with the old)
+        return True
+
+    @property
+    def clock_offset_s(self) -> float:
+        """Added to the vehicle's time for a clock that never goes back across its resets [s] (0 without one)."""
+        return self.timeline.offset_s
+
+    def clock_stats(self) -> dict[str, int]:
+        """``telemetry_future_rejected``, ``telemetry_past_rejected``, ``telemetry_clock_resets``,
+        ``telemetry_clock_jumps`` (metrics.json, with the ``link_`` prefix)."""
+        return self.timeline.stats("telemetry")
 
     def _heartbeat_is_stale(self, msg, stream: SequenceTracker, now: float) -> bool:
         """True for a HEARTBEAT sent before the last one taken from the same sender.
