@@ -90,15 +90,6 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     m["completed"] = int(result.exit_code) == ExitCode.OK          # flown to its end
     if int(result.exit_code) == ExitCode.INTERRUPTED:
         m["stable"] = None      # an interrupted run is not judged (it is not a control failure)
-    moving = handback_problem(m.get("handback_speed_m_s"))
-    if "handback_speed_m_s" in m:
-        m["handback_at_rest"] = moving is None
-    if moving and int(result.exit_code) == ExitCode.OK:
-        # never a moving vehicle handed back as done (issue 26 item 3): the flight did not do what was asked
-        result.exit_code = int(ExitCode.FAILED)
-        result.reason = moving + (f"; shaped stop refused: {result.counters['stop_refused']}"
-                                  if result.counters.get("stop_refused") else
-                                  "; no shaped stop flown" if not result.counters.get("stop_mode") else "")
     code = with_stability(result.exit_code, bool(m.get("stable")))
     if code != result.exit_code:
         result.exit_code = code
@@ -106,6 +97,16 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
                          f"{_num(m.get('max_swing_deg'))} deg, residual {_num(m.get('residual_swing_deg'))} deg, "
                          f"max XY error {_num(m.get('max_xy_error_m'))} m"
                          + (f"; {m['stable_reason']}" if m.get("stable_reason") else ""))
+    # never a moving vehicle handed back as done (issue 26 item 3): a run that would exit 0 did not do what was
+    # asked (an unstable run stays 7: its motion at the end is the instability's)
+    moving = handback_problem(m.get("handback_speed_m_s"))
+    if "handback_speed_m_s" in m:
+        m["handback_at_rest"] = moving is None
+    if moving and int(result.exit_code) == ExitCode.OK:
+        result.exit_code = int(ExitCode.FAILED)
+        result.reason = moving + (f"; shaped stop refused: {result.counters['stop_refused']}"
+                                  if result.counters.get("stop_refused") else
+                                  "; no shaped stop flown" if not result.counters.get("stop_mode") else "")
     m["exit_code"] = result.exit_code
     m["exit_name"] = ExitCode(result.exit_code).name if result.exit_code in set(ExitCode) else None
     m["exit_reason"] = result.reason
