@@ -110,27 +110,36 @@ def _check_example_flight(run, r, m) -> None:
     assert "Failsafe activated" not in console, console[-2000:]
 
 
-def test_fly_the_example_right_after_px4_is_ready(px4_sitl_factory, tmp_path):
-    """The README's flight at setpoint level, started as soon as PX4 is ready with its default MIS_TAKEOFF_ALT
-    (judged by :func:`_check_example_flight`)."""
-    run = _start(px4_sitl_factory)
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "setpoint")
-    _check_example_flight(run, r, m)
-
-
-def test_actuator_output_is_refused_on_px4_1_17_before_anything_arms_then_attitude_flies(px4_sitl_factory, tmp_path):
-    """PX4 >= 1.14 has no SET_ACTUATOR_CONTROL_TARGET: `fly --output actuator --arm` exits 2 after reading
-    AUTOPILOT_VERSION, names --output attitude and why, and PX4 never armed. The same PX4, seconds after its
-    readiness, then flies the README's flight at attitude level (Controller C), judged as the setpoint one
-    (one PX4 boot for both: suite time)."""
-    run = px4_sitl_factory(version="1.17", params={**PARAMS, **ATTITUDE_TAKEOFF}, speed=SPEED)
-    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator")
+def _refused_before_arming(run, log_dir, expect: tuple[str, ...]) -> None:
+    """`fly --output actuator --arm` exits 2 before anything arms (``expect``: texts of its reason), PX4 not
+    armed by it (its console since the call)."""
+    mark = len(run.console_text())
+    r, m = _fly(run, EXAMPLE, log_dir, "--output", "actuator")
     assert r.returncode == 2, r.stderr[-3000:]
-    assert "--output attitude" in r.stderr and "removed in v1.14" in r.stderr and "1.17" in r.stderr
+    for text in expect:
+        assert text in r.stderr, (text, r.stderr[-3000:])
     assert m.get("commands_sent", 0) == 0
-    console = run.console_text()
-    assert "Armed by external command" not in console and "Takeoff detected" not in console
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "attitude")
+    console = run.console_text()[mark:]
+    assert "Armed by external command" not in console and "Takeoff detected" not in console, console
+
+
+def test_fly_the_example_right_after_px4_is_ready_then_actuator_is_refused_then_attitude_flies(
+        px4_sitl_factory, tmp_path):
+    """One PX4 v1.17 boot (suite time: a boot and its readiness cost as much as a flight), three calls as a
+    user would make them:
+
+    1. the README's flight at setpoint level, started as soon as PX4 is ready with its default
+       MIS_TAKEOFF_ALT (judged by :func:`_check_example_flight`);
+    2. PX4 >= 1.14 has no SET_ACTUATOR_CONTROL_TARGET: `fly --output actuator --arm` exits 2 after reading
+       AUTOPILOT_VERSION, names --output attitude and why, and PX4 does not arm;
+    3. the README's flight at attitude level (Controller C), judged as the setpoint one."""
+    run = _start(px4_sitl_factory)
+    r, m = _fly(run, EXAMPLE, tmp_path / "setpoint", "--output", "setpoint")
+    _check_example_flight(run, r, m)
+    _refused_before_arming(run, tmp_path / "actuator", ("--output attitude", "removed in v1.14", "1.17"))
+    for name, value in ATTITUDE_TAKEOFF.items():
+        assert run.shell("param", "set", name, str(value)).returncode == 0
+    r, m = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude")
     _check_example_flight(run, r, m)
 
 
@@ -182,31 +191,29 @@ def _check_1_13_flight(r, m) -> None:
     assert "Disarmed by landing" in " ".join(m["vehicle_statustexts"]), m["vehicle_statustexts"]
 
 
-def test_fly_the_example_on_px4_1_13_lockstep(px4_sitl_factory, tmp_path):
-    """PX4 v1.13.3 (lockstep build): the setpoint level flies the example, exit 0, XY <= 0.3 m. v1.13 has
-    no "Ready for takeoff!": fly waits for its SYS_STATUS pre-arm bit; its STATUSTEXTs reach fly through the
-    ground-station heartbeat fly announces to PX4 < 1.14."""
-    run = _start(px4_sitl_factory, "1.13")
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "setpoint")
-    _check_1_13_flight(r, m)
-
-
-def test_actuator_output_is_refused_on_px4_1_13_lockstep_before_anything_arms_then_attitude_flies(
+def test_px4_1_13_lockstep_flies_the_example_at_setpoint_refuses_actuator_and_flies_attitude(
         px4_sitl_factory, tmp_path):
-    """A v1.13 built with lockstep drops SET_ACTUATOR_CONTROL_TARGET ("not supported with lockstep enabled"):
-    fly finds that on the ground (zero commands streamed, OFFBOARD refused) and exits 2; PX4 never armed.
-    The same PX4 then flies the example at attitude level as the setpoint test (one boot for both)."""
+    """PX4 v1.13.3 (lockstep build), one boot:
+
+    1. the setpoint level flies the example, exit 0, XY <= 0.3 m. v1.13 has no "Ready for takeoff!": fly
+       waits for its SYS_STATUS pre-arm bit; its STATUSTEXTs reach fly through the ground-station heartbeat
+       fly announces to PX4 < 1.14;
+    2. a v1.13 built with lockstep drops SET_ACTUATOR_CONTROL_TARGET ("not supported with lockstep
+       enabled"): fly finds that on the ground (zero commands streamed, OFFBOARD refused) and exits 2; PX4
+       does not arm;
+    3. the attitude level flies the example as the setpoint level."""
     run = _start(px4_sitl_factory, "1.13")
-    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator")
-    assert r.returncode == 2, r.stderr[-3000:]
-    assert "does not take SET_ACTUATOR_CONTROL_TARGET" in r.stderr and "--output attitude" in r.stderr
-    console = run.console_text()
-    assert "not supported with lockstep enabled" in console
-    assert "Armed by external command" not in console and "Takeoff detected" not in console
-    r, m = _fly(run, EXAMPLE, tmp_path / "log", "--output", "attitude")
+    r, m = _fly(run, EXAMPLE, tmp_path / "setpoint", "--output", "setpoint")
+    _check_1_13_flight(r, m)
+    mark = len(run.console_text())
+    _refused_before_arming(run, tmp_path / "actuator",
+                           ("does not take SET_ACTUATOR_CONTROL_TARGET", "--output attitude"))
+    assert "not supported with lockstep enabled" in run.console_text()[mark:]
+    r, m = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude")
     _check_1_13_flight(r, m)
 
 
+@pytest.mark.xdist_group("px4_realtime")
 def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_factory, tmp_path):
     """Issue 31's acceptance: PX4 v1.13.3 without lockstep, its stock quad_w mixer unchanged: Controller C's
     --output actuator (group 0 = the mixer input of output_mapping) flies the example, exit 0, XY <= 0.3 m,

@@ -106,6 +106,14 @@ async def wait_ready(flight) -> None:
     cfg, tel = flight.config, flight.vlink.telemetry
     flight.phase = "ready"
     flight._ready_t0 = (flight.clock.now(), time.monotonic())
+    if tel.mode == "OFFBOARD" and not tel.armed:
+        # PX4 >= 1.14 judges arming for the current mode, and OFFBOARD without a setpoint stream never passes
+        # (measured on v1.17 after a flight: PX4 lands, disarms and returns to the intended mode OFFBOARD,
+        # then reports MAV_STATE_UNINIT and no pre-arm bit until another mode is set; in HOLD: STANDBY, ready)
+        flight._event("vehicle disarmed in OFFBOARD (PX4 checks arming for that mode, which needs a setpoint "
+                      "stream): switching to HOLD before arming")
+        await flight.vlink.set_mode("HOLD")
+        await flight.vlink.wait_mode("HOLD", 2.0)
     said = None
     while True:
         missing = readiness_missing(tel)
