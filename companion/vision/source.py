@@ -29,10 +29,16 @@ waiting, oldest first.
 
 A source that cannot be opened, or delivers no frame within ``timeout_s``,
 raises :class:`CameraSourceError` with one line saying why -- before the
-vehicle is armed.
+vehicle is armed. Time limits (issue 26): the HTTP connect and the whole answer (status line and
+headers) within ``timeout_s``, the first frame within the same deadline, and once streaming no
+``recv`` waits longer than ``timeout_s`` (a stream that stops sending ends the reader: its
+``failure`` says so and the flight falls back). :func:`open_source_async` opens from asyncio so
+that a cancellation (Ctrl-C: ``asyncio.run`` cancels the main task) closes the socket at once
+instead of waiting for the deadline.
 """
 from __future__ import annotations
 
+import asyncio
 import collections
 import dataclasses
 import socket
@@ -208,7 +214,9 @@ class MjpegHttpSource(FrameSource):
         self._boundary = ctype.split("boundary=", 1)[1].split(";")[0].strip().strip('"')
         if self._boundary.startswith("--"):
             self._boundary = self._boundary[2:]
-        self._sock.settimeout(None)
+        # streaming: no single read waits longer than the open's time limit (a stalled stream ends the reader)
+        self._read_timeout_s = max(float(timeout_s), 0.1)
+        self._sock.settimeout(self._read_timeout_s)
 
     def _headers(self) -> dict[str, str]:
         out = {}
@@ -228,34 +236,39 @@ class MjpegHttpSource(FrameSource):
 
         marker = f"--{self._boundary}"
         try:
-            while not self._stop.is_set():
-                line = self._file.readline(4096)
-                if not line:
-                    raise ConnectionError("stream ended")
-                if line.decode("latin-1").strip() != marker:
-                    continue
-                h = self._headers()
-                n = int(h.get("content-length", "-1"))
-                if n <= 0:
-                    self._count("part_without_length")
-                    continue
-                data = self._file.read(n)
-                if len(data) != n:
-                    raise ConnectionError("stream ended inside a frame")
-                arrival = self.clock()
-                img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
-                if img is None:
-                    self._count("jpeg_decode_failed")
-                    continue
-                stamp = h.get("x-vehicle-time-us")
-                t = int(stamp) * 1e-6 if stamp is not None else arrival
-                self._push(CameraFrame(t_s=t, index=int(h.get("x-frame-index", self.frames_received)), image=img,
-                                       received_s=arrival, stamped=stamp is not None))
+            self._stream(cv2, marker)
+        except TimeoutError:           # socket.timeout: nothing for a whole read time limit
+            raise ConnectionError(f"stream stalled: no data for {self._read_timeout_s:g} s") from None
         finally:
             try:
                 self._sock.close()
             except OSError as exc:
                 self._count(type(exc).__name__)
+
+    def _stream(self, cv2, marker: str) -> None:
+        while not self._stop.is_set():
+            line = self._file.readline(4096)
+            if not line:
+                raise ConnectionError("stream ended")
+            if line.decode("latin-1").strip() != marker:
+                continue
+            h = self._headers()
+            n = int(h.get("content-length", "-1"))
+            if n <= 0:
+                self._count("part_without_length")
+                continue
+            data = self._file.read(n)
+            if len(data) != n:
+                raise ConnectionError("stream ended inside a frame")
+            arrival = self.clock()
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                self._count("jpeg_decode_failed")
+                continue
+            stamp = h.get("x-vehicle-time-us")
+            t = int(stamp) * 1e-6 if stamp is not None else arrival
+            self._push(CameraFrame(t_s=t, index=int(h.get("x-frame-index", self.frames_received)), image=img,
+                                   received_s=arrival, stamped=stamp is not None))
 
     def close(self) -> None:
         super().close()
@@ -298,9 +311,31 @@ class VideoCaptureSource(FrameSource):
             self._cap.release()
 
 
+def _source(spec: str, clock, max_queue: int) -> FrameSource:
+    spec = str(spec)
+    cls = MjpegHttpSource if spec.startswith("http://") else VideoCaptureSource
+    return cls(spec, clock=clock, max_queue=max_queue)
+
+
 def open_source(spec: str, clock: Callable[[], float] | None = None, timeout_s: float = 5.0,
                 max_queue: int = 4) -> FrameSource:
     """Open a camera source (see the module docstring) and wait for its first frame."""
-    spec = str(spec)
-    cls = MjpegHttpSource if spec.startswith("http://") else VideoCaptureSource
-    return cls(spec, clock=clock, max_queue=max_queue).open(timeout_s)
+    return _source(spec, clock, max_queue).open(timeout_s)
+
+
+async def open_source_async(spec: str, clock: Callable[[], float] | None = None, timeout_s: float = 5.0,
+                            max_queue: int = 4) -> FrameSource:
+    """:func:`open_source` in a worker thread, from asyncio. Cancelled (Ctrl-C under ``asyncio.run``), the
+    source is closed at once (its socket shut down: the worker's blocked read returns), so the process
+    does not wait for the open's deadline (``asyncio.run`` joins the worker before it returns)."""
+    src = _source(spec, clock, max_queue)
+    fut = asyncio.get_running_loop().run_in_executor(None, src.open, timeout_s)
+    try:
+        return await asyncio.shield(fut)
+    except asyncio.CancelledError:
+        src.close()
+        try:      # the worker ends quickly now (bounded anyway by the open's own deadline)
+            await asyncio.wait_for(asyncio.shield(fut), timeout_s + 1.0)
+        except BaseException:          # its CameraSourceError (or a second cancellation): we are cancelled
+            pass
+        raise
