@@ -186,10 +186,10 @@ async def _main(args: argparse.Namespace) -> int:
         camera = None
         if args.camera:
             from companion.vision.camera_model import CameraConfig
-            from companion.vision.source import CameraSourceError, open_source
+            from companion.vision.source import CameraSourceError, open_source_async
             camera = CameraConfig.from_toml(args.camera_file)
             try:     # before the link: a camera that cannot be opened stops us before anything is armed
-                frames = await asyncio.get_running_loop().run_in_executor(None, open_source, args.camera)
+                frames = await open_source_async(args.camera)     # Ctrl-C closes it at once
             except CameraSourceError as exc:
                 raise ValueError(f"--camera {exc}") from None
         config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
