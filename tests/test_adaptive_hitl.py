@@ -45,15 +45,18 @@ def _fly(tmp_path, kind, cable, adapt, period_s=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["zv", "2ei"])
-def test_hitl_adapted_maneuver_matches_the_true_closed_loop_plan(kind, tmp_path):
+@pytest.mark.parametrize("kind, cable", [("zv", 1.3), ("2ei", 0.7)])
+def test_hitl_adapted_maneuver_matches_the_true_closed_loop_plan(kind, cable, tmp_path):
+    """One planning error per shaper here, the long cable for ZV and the short for 2EI (each case is two ~30 s
+    lockstep flights: suite time); tests/test_adaptive_shaping.py runs all four in sim and
+    docs/shaping_trajectory.md's table has all four in hitl."""
     from companion.closed_loop_mode import ClosedLoopPredictor, closed_loop_mode
     from companion.params import VehicleParams
 
     v = VehicleParams.from_toml(None)
     _, _, baseline, _ = _fly(tmp_path, kind, 1.0, False, period_s=closed_loop_mode(v, "C").period_s)
     predictor = ClosedLoopPredictor(v, "C")
-    for cable in (1.3, 0.7):
+    for cable in (cable,):
         result, metrics, adapted, g = _fly(tmp_path, kind, cable, True)
         assert result.exit_code == 0, (cable, result.reason)
         assert adapted <= 1.2 * baseline + 0.5, (cable, adapted, baseline)       # the issue's bound
