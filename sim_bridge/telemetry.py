@@ -206,6 +206,15 @@ def heartbeat_base_mode(mode: str, armed: bool) -> int:
     return base
 
 
+def _offboard_unarmable(v: "SimVehicle") -> bool:
+    """Disarmed in OFFBOARD without a setpoint stream: PX4 (>= 1.14) checks arming for the current mode and
+    this one cannot pass, so it reports MAV_STATE_UNINIT and no pre-arm bit until a stream comes or another
+    mode is set (measured on v1.17 SITL after a flight: it lands, disarms and returns to the intended mode
+    OFFBOARD; nav_state 14, HEARTBEAT system_status 0; in HOLD: 3, pre-arm healthy)."""
+    ap = v.autopilot
+    return not ap.armed and ap.mode == "OFFBOARD" and not ap.offboard_stream_ok(v.time_s)
+
+
 def build_heartbeat(v: "SimVehicle", mav):
     ap = v.autopilot
     main, sub = px4_modes.mode_from_name(ap.mode)
@@ -213,8 +222,8 @@ def build_heartbeat(v: "SimVehicle", mav):
         sub = POSCTL_SUB_ORBIT
     base = heartbeat_base_mode(ap.mode, ap.armed)
     status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY
-    if not ap.armed and not v.booted("standby"):
-        status = mavlink2.MAV_STATE_UNINIT          # PX4 while its checks have not run
+    if not ap.armed and (not v.booted("standby") or _offboard_unarmable(v)):
+        status = mavlink2.MAV_STATE_UNINIT          # PX4 while its checks have not run, or fail for the mode
     return mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
                                 px4_modes.encode_custom_mode(main, sub), status)
 
@@ -229,7 +238,7 @@ def build_sys_status(v: "SimVehicle", mav):
                | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
     healthy = sensors
-    if not v.booted("prearm"):
+    if not v.booted("prearm") or _offboard_unarmable(v):
         healthy &= ~S.MAV_SYS_STATUS_PREARM_CHECK
     if v.counters["plant_errors"]:
         healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
