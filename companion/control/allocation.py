@@ -136,6 +136,13 @@ def normalized_thrust(thrust_N, vehicle: VehicleParams):
     return float(t) if t.ndim == 0 else t
 
 
+def thrust_from_normalized(thrust_normalized: float, vehicle: VehicleParams) -> float:
+    """Collective thrust [N] of a 0..1 normalised thrust: the inverse of :func:`normalized_thrust`
+    (eqs. (3.48), (5.11)), ``4 k_t Omega_min^2 + t 4 k_t (Omega_max^2 - Omega_min^2)``."""
+    lo, hi = 4.0 * vehicle.thrust_min_N, 4.0 * vehicle.thrust_max_N
+    return lo + float(thrust_normalized) * (hi - lo)
+
+
 def pwm_from_rpm(rpm, coefficients):
     """ESC pulse width [us] for a rotor speed: ``PWM = a RPM^2 + b RPM + c``, eq. (5.13).
 

@@ -128,6 +128,21 @@ class GeometricController:
         self._t_outer = None
         self._outer = None
 
+    def start_from_hover(self, thrust_N: float) -> bool:
+        """Bumpless start at hover (after :meth:`reset`): the position integral of eq. (3.35) set so that,
+        at zero position and velocity error, the thrust of eq. (3.38) on a level vehicle is ``thrust_N``:
+        ``f^des_z = k^path K_i,z e_int,z - (m^p + m^q) g = -thrust_N`` (eqs. (3.34)-(3.36), NED, model masses).
+
+        Used when the controller takes over a vehicle another controller hovers (PX4 at OFFBOARD,
+        ``companion.mavlink.flight_handover``): its first command is that hover, not the model weight.
+        Returns False (nothing set) without a vertical integral (``K_i,z`` or ``k^path`` zero)."""
+        pos = self.position
+        ki = pos.k_path * pos.ki[2]
+        if not (ki > 0 and math.isfinite(thrust_N)):
+            return False
+        pos.e_int[2] = (pos.m * pos.g - float(thrust_N)) / ki
+        return True
+
     def set_swing_model(self, swing_period_s: float, pendulum_length_m: float) -> None:
         """Give the swing prediction (3.28)-(3.33) a new T_d and l, e.g. an in-flight estimate that the
         next maneuver is shaped with (sec. 3.3.1.1: prediction and shaper share T_d). A prediction in

@@ -355,6 +355,13 @@ class KernelGeometricController(GeometricController):
         if hasattr(self, "_st"):
             self._st[:] = 0.0
 
+    def start_from_hover(self, thrust_N: float) -> bool:
+        """``GeometricController.start_from_hover`` (eqs. (3.34)-(3.36)), the compiled state as well."""
+        ok = super().start_from_hover(thrust_N)
+        if ok and hasattr(self, "_st"):
+            self._st[S_EINT + 2] = self.position.e_int[2]
+        return ok
+
     def _arrays(self, measurement):
         out = []
         for key, n in (("quad_position", 3), ("quad_velocity", 3), ("quad_quaternion", 4),
