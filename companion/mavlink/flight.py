@@ -83,7 +83,7 @@ from companion.control.interface import ControlOutput, Reference
 from companion.estimation.camera import CameraPayloadSource
 from companion.exitcodes import ExitCode
 from companion.frames import angle_from_down_deg, quat_to_euler, quat_to_rotation
-from companion.mavlink import flight_prepare
+from companion.mavlink import flight_handover, flight_prepare
 from companion.mavlink.clocks import RateLoop, RealtimeClock, VehicleClock
 from companion.mavlink.flight_config import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_OK,
                                              FlightAbort, FlightConfig, FlightResult)
@@ -203,6 +203,10 @@ class Flight:
         self._end_s = math.inf
         self._offboard_entered = False
         self._handed_back = False
+        #: the handover (companion.mavlink.flight_handover): OFFBOARD requested, PX4's thrust watched, its hover
+        self._handover_requested = False
+        self.thrust_watch = None
+        self.handover_thrust: float | None = None
         #: where heights are measured from ("home", "takeoff point", "EKF origin"; _set_height_reference)
         self.height_reference = "EKF origin"
         self._height_fixed = False
@@ -374,6 +378,7 @@ class Flight:
         refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
         if refused:
             self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
+        await flight_handover.request_thrust_stream(self)      # PX4's hover thrust for the handover
         tel = await vl.wait_state(5.0)
         if cfg.arm and await self._on_ground():
             await self._wait_ready()
@@ -395,6 +400,12 @@ class Flight:
         self.phase = "prestream"
         await asyncio.sleep(cfg.prestream_s)
         self.phase = "offboard"
+        if self.controller is not None:      # bumpless transfer: the controller primed until now flies on
+            self._handover_requested = True
+            thr = self.handover_thrust
+            self._event(f"handover at {-vl.telemetry.position[2]:.2f} m: "
+                        + (f"PX4's hover thrust {thr:.3f} (ATTITUDE_TARGET), the controller starts there"
+                           if thr is not None else "the controller starts at its model weight"))
         await vl.set_mode("OFFBOARD")
         if not await vl.wait_mode("OFFBOARD", 2.0):
             raise FlightAbort(EXIT_FAILED, f"vehicle did not enter OFFBOARD (mode {vl.telemetry.mode})")
@@ -458,8 +469,9 @@ class Flight:
         """``--arm`` on the ground: arm, AUTO.TAKEOFF (PX4 climbs to MIS_TAKEOFF_ALT), wait for its HOLD.
 
         PX4's own sequence (what MAVSDK's ``arm()`` + ``takeoff()`` and QGroundControl do): the
-        vehicle leaves TAKEOFF for HOLD (AUTO.LOITER) when the takeoff altitude is reached; then
-        ``takeoff_settle_s`` of hover let the lifted payload settle before OFFBOARD.
+        vehicle leaves TAKEOFF for HOLD (AUTO.LOITER) when the takeoff altitude is reached (within its
+        acceptance, still climbing); then at least ``takeoff_settle_s`` of hover, until the vehicle has
+        stopped, let the lifted payload settle before OFFBOARD (``flight_handover.wait_settled``).
         """
         cfg, vl = self.config, self.vlink
         self.phase = "takeoff"
@@ -482,9 +494,8 @@ class Flight:
                                   f"(mode {tel.mode})")
             await asyncio.sleep(0.02)
         self._event(f"takeoff complete at {-tel.position[2]:.2f} m after {self.clock.now() - t0:.1f} s, holding")
-        t1 = self.clock.now()
-        while self.clock.now() - t1 < cfg.takeoff_settle_s and time.monotonic() - wall0 < cfg.takeoff_timeout_s:
-            await asyncio.sleep(0.02)
+        # PX4 leaves TAKEOFF within its altitude acceptance, still climbing: hover until it has stopped
+        await flight_handover.wait_settled(self, t0, wall0)
 
     def _start_background(self) -> None:
         """The control task, the link watchdog and the status line (reaped by :meth:`run`)."""
@@ -580,6 +591,9 @@ class Flight:
         """One control tick: start, reference, payload, monitors, command, history row."""
         if self._t_flight0 is None and self._abort is None and self._start_due(tel):
             self._start(t_tick, tel)
+        if (self.controller is not None and self._t_flight0 is None and not self._handover_requested
+                and self._abort is None):
+            flight_handover.prime(self, tel)     # hold here, controller at PX4's hover (bumpless transfer)
         flying = self._t_flight0 is not None and not self._finished.is_set()
         t_flight = t_tick - self._t_flight0 if self._t_flight0 is not None else -math.inf
         if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self._schedule_end_s():
@@ -637,7 +651,9 @@ class Flight:
         cam = tel.camera if self.frames is None else None
         if cam is not None and cam.t_s >= tel.t_s - 1e-9:      # this tick's frame counts
             self._on_camera(cam)
-        if self.controller is not None:
+        if self.controller is not None and self.config.start_gate is not None:
+            # a thesis scenario (hitl) starts from a reset controller, as ``sim``; a flight from hover keeps
+            # the controller that has flown the vehicle since the handover (flight_handover: bumpless)
             self.controller.reset(t_tick, None, None)
         self.phase = "fly"
         self._started.set()
