@@ -206,7 +206,9 @@ class Flight:
         #: the handover (companion.mavlink.flight_handover): OFFBOARD requested, PX4's thrust watched, its hover
         self._handover_requested = False
         self.thrust_watch = None
+        self.hover_thrust_param: float | None = None
         self.handover_thrust: float | None = None
+        self.handover_thrust_source = "model weight"
         #: where heights are measured from ("home", "takeoff point", "EKF origin"; _set_height_reference)
         self.height_reference = "EKF origin"
         self._height_fixed = False
@@ -378,7 +380,7 @@ class Flight:
         refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
         if refused:
             self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
-        await flight_handover.request_thrust_stream(self)      # PX4's hover thrust for the handover
+        await flight_handover.watch_hover_thrust(self)         # PX4's hover thrust for the handover
         tel = await vl.wait_state(5.0)
         if cfg.arm and await self._on_ground():
             await self._wait_ready()
@@ -404,7 +406,7 @@ class Flight:
             self._handover_requested = True
             thr = self.handover_thrust
             self._event(f"handover at {-vl.telemetry.position[2]:.2f} m: "
-                        + (f"PX4's hover thrust {thr:.3f} (ATTITUDE_TARGET), the controller starts there"
+                        + (f"PX4's hover thrust {thr:.3f} ({self.handover_thrust_source}), the controller starts there"
                            if thr is not None else "the controller starts at its model weight"))
         await vl.set_mode("OFFBOARD")
         if not await vl.wait_mode("OFFBOARD", 2.0):

@@ -21,7 +21,8 @@ What this module does instead (a bumpless transfer, as an autopilot's mode switc
 * :func:`wait_settled` -- after PX4's HOLD, hover until the vehicle has stopped (speed at most
   :data:`SETTLED_SPEED_M_S` for :data:`SETTLED_FOR_S`), at least ``takeoff_settle_s``;
 * :class:`ThrustWatch` -- PX4's commanded collective thrust (ATTITUDE_TARGET, asked for at
-  :data:`THRUST_STREAM_HZ`) over the last :data:`HOVER_WINDOW_S` of vehicle time: its hover thrust;
+  :data:`THRUST_STREAM_HZ`) over the last :data:`HOVER_WINDOW_S` of vehicle time: its hover thrust
+  (:func:`hover_thrust`; else its MPC_THR_HOVER parameter, :func:`watch_hover_thrust`);
 * :func:`prime` -- on every control tick until OFFBOARD is requested: the hold reference is the
   measured position and heading, and the controller starts afresh from that state with its
   integral set so that the thrust of eq. (3.38) is PX4's hover thrust
@@ -30,7 +31,8 @@ What this module does instead (a bumpless transfer, as an autopilot's mode switc
   the schedule's t = 0 does not reset it again (``Flight._start``; a thesis scenario gated by
   ``FlightConfig.start_gate``, ``slungload hitl``, still starts from a reset controller, as ``sim``).
 
-Without ATTITUDE_TARGET from the vehicle (``serve`` does not send it), and at the actuator levels
+Without ATTITUDE_TARGET from the vehicle (``serve`` does not send it) MPC_THR_HOVER is taken (``serve``:
+the true hover on its thrust map, 0.346 for the Pelican); without either, and at the actuator levels
 (whose thrust is the companion's own rotor model, not PX4's normalised thrust), the integral starts
 at zero (the thesis's model weight); D and E (no integral of (3.35)) start from their reset.
 """
@@ -52,6 +54,8 @@ SETTLED_SPEED_M_S = 0.1
 SETTLED_FOR_S = 1.0
 #: PX4's hover thrust: the mean of its commanded thrust over this much vehicle time before the handover [s]
 HOVER_WINDOW_S = 0.5
+#: ... unless its newest sample is older than this [s]
+STALE_S = 1.0
 #: ATTITUDE_TARGET rate asked for at the controller output levels [Hz]
 THRUST_STREAM_HZ = 50.0
 
@@ -80,23 +84,44 @@ class ThrustWatch:
         while self.samples and self.samples[0][0] < t - self.window_s:
             self.samples.popleft()
 
-    def hover_thrust(self) -> float | None:
-        """Mean commanded thrust over the window, or None (nothing received)."""
-        if not self.samples:
+    def hover_thrust(self, now_s: float | None = None) -> float | None:
+        """Mean commanded thrust over the window, or None (nothing received, or the newest sample
+        more than :data:`STALE_S` older than ``now_s``, vehicle time)."""
+        if not self.samples or (now_s is not None and self.samples[-1][0] < now_s - STALE_S):
             return None
         return float(sum(s for _, s in self.samples) / len(self.samples))
 
 
-async def request_thrust_stream(flight) -> None:
-    """Ask for ATTITUDE_TARGET (PX4's attitude setpoint and thrust) at the controller output levels,
-    kept at rate by the stream keeper once accepted; start watching it."""
-    if flight.controller is None:
+async def watch_hover_thrust(flight) -> None:
+    """At ``--output attitude``: ask for ATTITUDE_TARGET (PX4's attitude setpoint and thrust; kept at
+    rate by the stream keeper once accepted) and watch it; read MPC_THR_HOVER, PX4's hover thrust
+    parameter (where its hover-thrust estimator starts), for a vehicle that does not send it."""
+    if flight.controller is None or flight.config.output != "attitude":
         return
-    flight.thrust_watch = ThrustWatch(flight.vlink)
-    res = await flight.vlink.request_telemetry({mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: THRUST_STREAM_HZ})
+    from companion.mavlink.px4_params import read_params
+    vl = flight.vlink
+    flight.thrust_watch = ThrustWatch(vl)
+    res = await vl.request_telemetry({mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: THRUST_STREAM_HZ})
+    p = await read_params(vl, ["MPC_THR_HOVER"], timeout_s=flight.config.param_timeout_s)
+    hover = p.get("MPC_THR_HOVER")
+    flight.hover_thrust_param = hover if hover is not None and 0.0 < hover < 1.0 else None
     if any(v != mavlink2.MAV_RESULT_ACCEPTED for v in res.values()):
-        flight._event("ATTITUDE_TARGET not accepted (PX4's hover thrust unknown: the handover starts "
-                      "from the controller's model weight)")
+        flight._event("ATTITUDE_TARGET not accepted: the handover starts at "
+                      + (f"MPC_THR_HOVER {hover:g}" if flight.hover_thrust_param is not None
+                         else "the controller's model weight"))
+
+
+def hover_thrust(flight, now_s: float | None = None) -> tuple[float | None, str]:
+    """PX4's hover thrust (0..1) and where it came from: ATTITUDE_TARGET's mean over the last
+    :data:`HOVER_WINDOW_S`, else MPC_THR_HOVER, else (None, "model weight")."""
+    watch = getattr(flight, "thrust_watch", None)
+    thrust = watch.hover_thrust(now_s) if watch is not None else None
+    if thrust is not None:
+        return thrust, "ATTITUDE_TARGET"
+    param = getattr(flight, "hover_thrust_param", None)
+    if param is not None:
+        return param, "MPC_THR_HOVER"
+    return None, "model weight"
 
 
 async def wait_settled(flight, t_takeoff0: float, wall0: float) -> None:
@@ -134,11 +159,11 @@ def prime(flight, tel) -> None:
     flight._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
     ctrl = flight.controller
     ctrl.reset(tel.t_s, None, None)
+    flight.handover_thrust, flight.handover_thrust_source = None, "model weight"
     start = getattr(ctrl, "start_from_hover", None)
-    watch = getattr(flight, "thrust_watch", None)
-    thrust = watch.hover_thrust() if watch is not None else None
+    thrust, source = hover_thrust(flight, tel.t_s)
     if start is None or thrust is None or flight.config.output != "attitude":
-        flight.handover_thrust = None
         return
     from companion.control.allocation import thrust_from_normalized
-    flight.handover_thrust = thrust if start(thrust_from_normalized(thrust, flight.config.vehicle)) else None
+    if start(thrust_from_normalized(thrust, flight.config.vehicle)):
+        flight.handover_thrust, flight.handover_thrust_source = thrust, source
