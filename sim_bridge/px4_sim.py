@@ -241,6 +241,8 @@ class Px4Simulator:
         #: PX4's clock minus ours [us]: 0 in lockstep (PX4's clock is our time_usec); estimated by the link
         #: from HIL_ACTUATOR_CONTROLS when PX4 runs without lockstep (sim_bridge.px4_sim_link)
         self.px4_clock_offset_us = 0
+        #: the true state for evaluation (``--truth-csv``: a ``sim_bridge.px4_sim_truth.TruthCsv``), or None
+        self.truth = None
         self.last_error = ""
         self.reset()
 
@@ -342,6 +344,8 @@ class Px4Simulator:
         self._specific_force = np.clip(f, -ACCEL_RANGE_M_S2, ACCEL_RANGE_M_S2)
         self.k += 1
         self.counters["steps"] += 1
+        if self.truth is not None:
+            self.truth.record(self)
 
     @property
     def on_ground(self) -> bool:

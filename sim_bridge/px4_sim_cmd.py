@@ -70,6 +70,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera-noise", type=float, default=0.0, metavar="STD", help="camera noise, std of tan(theta)")
     p.add_argument("--duration-s", type=float, metavar="S", help="stop after S simulated seconds")
     p.add_argument("--tlog", metavar="PATH", help="tlog of the simulator link (both directions)")
+    p.add_argument("--truth-csv", metavar="PATH",
+                   help="write the true quadrotor and payload positions and swing angle every 10 ms of PX4's clock "
+                        "(evaluation: fly on PX4 sees only estimates; sim_bridge/px4_sim_truth.py)")
     p.add_argument("--export-params", metavar="FILE.params",
                    help="write the PX4 parameters matching the vehicle file (QGroundControl format) and exit")
     p.add_argument("--target", choices=("sitl", "hitl"),
@@ -188,6 +191,13 @@ async def _main(args, vehicle, config, speed) -> int:
     from sim_bridge.px4_sim_link import Px4SimServer, run_realtime
 
     sim = Px4Simulator(vehicle, config)
+    if getattr(args, "truth_csv", None):
+        from sim_bridge.px4_sim_truth import TruthCsv
+        try:
+            sim.truth = TruthCsv(args.truth_csv)
+        except OSError as exc:
+            print(f"slungload px4-sim: --truth-csv {args.truth_csv}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
     payload = None
     try:
         if args.payload_link != "none":
@@ -209,6 +219,8 @@ async def _main(args, vehicle, config, speed) -> int:
         print(f"slungload px4-sim: cannot open link: {exc}", file=sys.stderr)
         if payload is not None:
             payload.close()
+        if sim.truth is not None:
+            sim.truth.close()
         return 2
     say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     # SIGINT/SIGTERM end the run normally (summary line, exit 0), e.g. from the real-PX4 runner's teardown
@@ -230,6 +242,8 @@ async def _main(args, vehicle, config, speed) -> int:
             link.close()
             if payload is not None:
                 payload.close()
+            if sim.truth is not None:
+                sim.truth.close()
         return 0
     say(f"slungload px4-sim: waiting for PX4 on tcp port {port} (lockstep, sensors {config.sensors.sensor_rate_hz:g} Hz, "
         f"speed {'max' if speed is None else f'{speed:g}x'}"
@@ -261,6 +275,8 @@ async def _main(args, vehicle, config, speed) -> int:
         await server.close()
         if payload is not None:
             payload.close()
+        if sim.truth is not None:
+            sim.truth.close()
     say(f"slungload px4-sim: {sim.plant.time_s:.2f} s simulated in {time.monotonic() - t0:.2f} s; "
         f"{server.counters}; {sim.counters}"
         + (f"; paced by the companion: {server.counters['paced_waits']} waits, {server.paced_wait_s:.2f} s"

@@ -296,6 +296,11 @@ class Px4SitlRun:
         return self.folder / "px4-console.log"
 
     @property
+    def truth_path(self) -> Path:
+        """px4-sim's true state (``--truth-csv``: sim_bridge/px4_sim_truth.py), for evaluating flights."""
+        return self.folder / "truth.csv"
+
+    @property
     def px4_sim_log_path(self) -> Path:
         return self.folder / "px4-sim.log"
 
@@ -335,7 +340,7 @@ class Px4SitlRun:
             sim_cmd = [sys.executable, "-m", "companion.cli", "px4-sim", "--speed", self.speed,
                        "--listen", f"tcpin://127.0.0.1:{4560 + self.instance}",
                        "--payload-link", f"udpout://127.0.0.1:{self.claim.payload_port}",
-                       "--px4-version", target_version, *self.px4_sim_args]
+                       "--px4-version", target_version, "--truth-csv", str(self.truth_path), *self.px4_sim_args]
             if self.pace_companion and self.version != "1.13-nolockstep" and "--pace-companion" not in sim_cmd:
                 sim_cmd.append("--pace-companion")
             if self.vehicle:

@@ -143,6 +143,29 @@ def test_fly_the_example_right_after_px4_is_ready_then_actuator_is_refused_then_
     _check_example_flight(run, r, m)
 
 
+#: the end of SIM2_SCHEDULE's last maneuver [s of schedule time]
+SIM2_END_S = 24.0
+
+
+def _true_swing_deg(run, log_dir, end_s: float) -> tuple[float, float]:
+    """(max true swing from schedule time ``end_s`` to the end of fly's history, max true swing over the schedule's
+    first second) from px4-sim's truth CSV (``run.truth_path``), on fly's ``vehicle_t_s`` clock (PX4's)."""
+    import numpy as np
+
+    from companion.flightlog import read_history_csv
+    from sim_bridge.px4_sim_truth import read_truth_csv
+    h = read_history_csv(Path(log_dir) / "history.csv", ["t_s", "vehicle_t_s"])
+    truth = read_truth_csv(run.truth_path)
+    t, vt = h["t_s"], h["vehicle_t_s"]
+
+    def span(a, b):
+        sel = (truth["t_s"] >= a - 1e-6) & (truth["t_s"] <= b + 1e-6)
+        assert sel.any(), (a, b, truth["t_s"][[0, -1]])
+        return float(truth["swing_angle_deg"][sel].max())
+    after = t >= end_s - 1e-9
+    return span(vt[after][0], vt[-1]), span(vt[0], vt[t <= 1.0][-1])
+
+
 def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl_factory, tmp_path):
     """Thesis Sim 2's u-turn (as a schedule from hover) with Controller C at attitude level, the payload
     camera over --payload-link: exit 0, the camera used, and the residual swing (max after the last
@@ -171,8 +194,10 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["camera_fallback_fraction"] < 0.05, m["camera_fallback_fraction"]
     assert m["link_camera_samples"] > 0
-    print(f"residual swing: PX4 {m['residual_swing_deg']:.3f} deg, hitl {hm['residual_swing_deg']:.3f} deg; "
-          f"max swing PX4 {m['max_swing_deg']:.2f}, hitl {hm['max_swing_deg']:.2f}")
+    true_residual, true_start = _true_swing_deg(run, tmp_path / "log", SIM2_END_S)
+    print(f"residual swing: PX4 {m['residual_swing_deg']:.3f} deg (camera estimate), {true_residual:.3f} deg (true, "
+          f"px4-sim), hitl {hm['residual_swing_deg']:.3f} deg; true swing at the schedule's start {true_start:.3f} "
+          f"deg; max swing PX4 {m['max_swing_deg']:.2f}, hitl {hm['max_swing_deg']:.2f}")
     gap = abs(m["residual_swing_deg"] - hm["residual_swing_deg"])
     assert gap <= 2.0, (m["residual_swing_deg"], hm["residual_swing_deg"])
     if gap > 1.0:   # reported, not hidden: an xfail counts as a skipped real-PX4 test (tests/px4_sitl.py)
