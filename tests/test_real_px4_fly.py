@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -143,6 +142,9 @@ def test_fly_the_example_right_after_px4_is_ready_then_actuator_is_refused_then_
     _check_example_flight(run, r, m)
 
 
+#: Sim 2 on PX4 is compared with hitl's noise-free flight on the same physics: px4-sim without sensor noise
+#: (its documented dither only, so that PX4 judges no sensor stale)
+SIM2_PX4_SIM_ARGS = ("--no-noise",)
 #: the end of SIM2_SCHEDULE's last maneuver [s of schedule time]
 SIM2_END_S = 24.0
 
@@ -169,19 +171,15 @@ def _true_swing_deg(run, log_dir, end_s: float) -> tuple[float, float]:
 def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl_factory, tmp_path):
     """Thesis Sim 2's u-turn (as a schedule from hover) with Controller C at attitude level, the payload
     camera over --payload-link: exit 0, the camera used, and the residual swing (max after the last
-    maneuver) close to `slungload hitl`'s for the same schedule, output and controller.
+    maneuver) within 1 deg of `slungload hitl`'s for the same schedule, output and controller (issue 24),
+    both the camera-estimated one fly reports and the true one px4-sim writes (``--truth-csv``).
 
-    Measured (PX4 v1.17 SITL, px4-sim with its default sensor and camera noise, four runs): residual 1.11,
-    1.23, 1.89 deg (and one starved run) on PX4 against 0.077 deg in hitl (the noise-free schedule flight
-    on serve): 1.03-1.81 deg apart. Issue 24's "within 1 deg" is therefore not met; the test fails above
-    2 deg and reports XFAIL between 1 and 2 deg, so the gap stays visible (PX4's swing here is the camera
-    estimate, with the camera's and PX4's attitude noise; hitl's is the true swing).
-    With companion-paced lockstep (no starved companion, 0 overruns): 1.039 deg on PX4 against 0.076 in hitl
-    (gap 0.96 deg). Where the gap comes from, measured in that run's history: over the first second of the
-    schedule, before anything moves, PX4's swing estimate is already 0.66 deg on average and 1.48 deg at
-    most (the swing left by PX4's takeoff and the attitude estimate's error in the camera's angle), against
-    0.0 in hitl, which starts the schedule from rest. The residual after the stop (p50 0.39 deg, max 1.04)
-    is of that size: the two flights do not start alike, so no tolerance is widened here.
+    Like for like: hitl's vehicle has no sensor noise, so px4-sim runs ``--no-noise`` here. Measured (PX4
+    v1.17, paced lockstep, three runs): residual 0.30 / 0.34 / 0.57 deg estimated, 0.29 / 0.36 / 0.57 deg true,
+    against 0.076 deg in hitl; the true swing over the schedule's first second 0.11-0.18 deg. With px4-sim's default sensor
+    noise the same flight ended at 1.27-1.88 deg true (1.30-2.24 estimated; 1.0-2.35 deg already in the
+    first second): PX4's estimates of noisy sensors, flown by Controller C, keep the payload swinging, which
+    hitl does not model; that is the noise's swing, not a difference between the autopilots.
     """
     schedule = tmp_path / "sim2_schedule.toml"
     schedule.write_text(SIM2_SCHEDULE)
@@ -189,7 +187,8 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
                    "--quiet", "--no-plots", "--no-compare")
     assert h.returncode == 0, h.stderr[-3000:]
     hm = json.loads((tmp_path / "hitl" / "metrics.json").read_text())
-    run = px4_sitl_factory(version="1.17", params={**PARAMS, **ATTITUDE_TAKEOFF}, speed=SPEED)
+    run = px4_sitl_factory(version="1.17", params={**PARAMS, **ATTITUDE_TAKEOFF}, speed=SPEED,
+                           px4_sim_args=SIM2_PX4_SIM_ARGS)
     r, m = _fly(run, schedule, tmp_path / "log", "--output", "attitude", "--controller", "C")
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["camera_fallback_fraction"] < 0.05, m["camera_fallback_fraction"]
@@ -198,12 +197,9 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
     print(f"residual swing: PX4 {m['residual_swing_deg']:.3f} deg (camera estimate), {true_residual:.3f} deg (true, "
           f"px4-sim), hitl {hm['residual_swing_deg']:.3f} deg; true swing at the schedule's start {true_start:.3f} "
           f"deg; max swing PX4 {m['max_swing_deg']:.2f}, hitl {hm['max_swing_deg']:.2f}")
-    gap = abs(m["residual_swing_deg"] - hm["residual_swing_deg"])
-    assert gap <= 2.0, (m["residual_swing_deg"], hm["residual_swing_deg"])
-    if gap > 1.0:   # reported, not hidden: an xfail counts as a skipped real-PX4 test (tests/px4_sitl.py)
-        warnings.warn(f"issue 24's 1 deg not met: residual {m['residual_swing_deg']:.2f} deg on PX4, "
-                      f"{hm['residual_swing_deg']:.3f} deg in hitl (PX4's takeoff leaves the payload swinging: "
-                      "0.66 deg mean camera-estimated swing before the schedule moves, hitl starts at rest)")
+    assert abs(m["residual_swing_deg"] - hm["residual_swing_deg"]) <= 1.0, (m["residual_swing_deg"],
+                                                                             hm["residual_swing_deg"])
+    assert abs(true_residual - hm["residual_swing_deg"]) <= 1.0, (true_residual, hm["residual_swing_deg"])
 
 
 # ------------------------------------------------------------------------------------- PX4 v1.13.3 (issue 31)
