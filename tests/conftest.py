@@ -31,25 +31,6 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return min(cores + 1, 8)
 
 
-#: Test modules that take minutes (or hold one xdist group that does), longest first: collected first, they
-#: start first (pyproject's addopts keep that order: ``--no-loadscope-reorder``), so that no long serial group
-#: starts last and runs alone at the end (longest-processing-time-first scheduling). From the suite's
-#: ``--durations`` on 2 cores; the order changes only when a test runs, never what it checks.
-LONG_FIRST = (
-    "test_real_px4_fly.py", "test_real_px4_hitl.py", "test_shaped_stop_real_px4.py", "test_shaped_stop_flight.py",
-    "test_differential.py",
-    "test_real_px4_mavsdk.py", "test_real_px4_sim.py", "test_analyze.py", "test_safety_flight.py",
-    "test_docs_commands.py", "test_mavsdk_examples.py", "test_mission_mavsdk.py", "test_adaptive_hitl.py",
-    "test_hitl_matrix.py", "test_sweep_dask.py", "test_sweep_resume.py", "test_soak.py", "test_reproduce_ch2.py",
-)
-
-
-def pytest_collection_modifyitems(config, items):
-    """The modules of :data:`LONG_FIRST` first, in that order; every other test after them, as collected."""
-    rank = {name: i for i, name in enumerate(LONG_FIRST)}
-    items.sort(key=lambda item: rank.get(Path(str(item.fspath)).name, len(rank)))     # stable: order kept within
-
-
 @pytest.fixture
 def run_dir(tmp_path) -> Path:
     """An empty directory for a command's outputs (logs, history.csv, metrics.json, plots)."""
