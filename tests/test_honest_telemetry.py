@@ -166,3 +166,25 @@ def test_vehicle_reboot_is_a_reset_the_clock_stays_continuous_and_the_estimators
 def test_the_shared_tolerances():
     """One rule for camera and telemetry stamps."""
     assert CameraPayloadSource.MAX_AHEAD_S == MAX_AHEAD_S and CameraPayloadSource.CLOCK_RESET_S == CLOCK_RESET_S
+
+
+def test_swing_frequency_estimator_restarts_its_filters_on_a_clock_reset():
+    """The in-flight T_d estimate (``[shaper] adapt``) is fed the vehicle's time too. Before: after the clock went
+    back from 30 s to 0 every sample was 'older' and ignored until the new clock passed 30 s (frozen). Now a time
+    more than CLOCK_RESET_S back restarts its filters (the parameters kept, as after a long gap) and the
+    samples of the new clock count."""
+    from companion.estimation.swing_frequency import SwingFrequencyEstimator
+
+    period = 2.2
+    est = SwingFrequencyEstimator(period)
+
+    def feed(t0, t1):
+        for t in np.arange(t0, t1, 0.01):
+            th = math.radians(8.0) * math.sin(2 * math.pi * t / period)
+            est.update(t, [math.sin(th), 0.0, math.cos(th)], [0.0, 0.0, 0.0])
+    feed(20.0, 30.0)
+    before = est.estimate()
+    feed(0.0, 10.0)
+    after = est.estimate()
+    assert after.samples > before.samples + 900       # the new clock's samples were used
+    assert after.period_s == pytest.approx(period, rel=0.02) and after.confident

@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.estimation.vehicle_time import CLOCK_RESET_S
+
 __all__ = ["FrequencyEstimate", "SwingFrequencyEstimator"]
 
 
@@ -167,7 +169,9 @@ class SwingFrequencyEstimator:
         Parameters
         ----------
         t_s : float
-            Sample time [s], increasing (a repeated or older time is ignored).
+            Sample time [s], increasing (a repeated or older time is ignored; one more than
+            ``vehicle_time.CLOCK_RESET_S`` older is the vehicle's clock reset: the filters restart from it,
+            the parameters are kept, as after a long gap).
         payload_relative_position_m : (3,) array_like
             Payload minus quadrotor position, NED [m] (``r_d > 0``: hanging below).
         quad_velocity_m_s : (3,) array_like
@@ -197,6 +201,10 @@ class SwingFrequencyEstimator:
             self._since_prime_s = 0.0
             return self.estimate()
         dt = t - self._t_prev
+        if dt < -CLOCK_RESET_S:  # the vehicle's clock was reset (reboot): restart the filters, keep the parameters
+            self._primed = False
+            self._t_prev = None
+            return self.update(t, r, v)
         if not dt > 0.0:
             return self.estimate()
         if dt > 0.5:  # a long gap: restart the filters, keep the parameters
