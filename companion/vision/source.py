@@ -136,8 +136,9 @@ class FrameSource:
             if time.monotonic() >= deadline:
                 break
         if not self._first.is_set() or self.frames_received == 0:
-            self.close()
+            # the reason before closing: the close itself ends the reader ("stream ended")
             why = self.failure or f"no frame within {timeout_s:g} s"
+            self.close()
             raise CameraSourceError(f"{self.spec}: opened but {why}")
         return self
 
