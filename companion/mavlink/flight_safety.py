@@ -193,7 +193,8 @@ class FlightGuard:
         if not (isinstance(clock, RealtimeClock) and clock.speed == 1.0 and math.isfinite(arrival)
                 and math.isfinite(tel.t_s)):
             return None
-        offset = arrival - float(tel.t_s)
+        # on the link's continuous clock: a vehicle reboot restarts tel.t_s, not the state's lateness
+        offset = arrival - (float(tel.t_s) + float(getattr(flight.vlink, "clock_offset_s", 0.0)))
         if self._min_offset is None or offset < self._min_offset:
             self._min_offset = offset
         return offset - self._min_offset
