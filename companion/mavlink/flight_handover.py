@@ -56,7 +56,7 @@ SETTLED_FOR_S = 1.0
 HOVER_WINDOW_S = 0.5
 #: ... unless its newest sample is older than this [s]
 STALE_S = 1.0
-#: ATTITUDE_TARGET rate asked for at the controller output levels [Hz]
+#: ATTITUDE_TARGET rate asked for at the attitude level [Hz]
 THRUST_STREAM_HZ = 50.0
 
 
