@@ -52,18 +52,34 @@ async def check_autopilot(flight) -> None:
                       f"{flight._thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
 
 
+#: PX4's COM_OF_LOSS_T default (s, v1.13 and v1.17): with no offboard stream PX4 leaves OFFBOARD after it
+ACTUATOR_PROBE_HOLD_S = 1.5
+
+
+def _refusal_text(texts) -> str | None:
+    """A STATUSTEXT in which PX4 says it drops SET_ACTUATOR_CONTROL_TARGET (v1.13 lockstep builds:
+    "SET_ACTUATOR_CONTROL_TARGET not supported with lockstep enabled"), else None."""
+    for text in texts:
+        if "SET_ACTUATOR_CONTROL_TARGET" in text and "not supported" in text:
+            return text
+    return None
+
+
 async def probe_actuator_offboard(flight) -> None:
     """On the ground, disarmed, before arming: does the vehicle take SET_ACTUATOR_CONTROL_TARGET?
 
     Zero commands (no thrust; the motors are disarmed) are streamed for 0.5 s and OFFBOARD is
     requested: PX4 enters OFFBOARD only with a live offboard setpoint stream, and a PX4 v1.13
-    built with the lockstep scheduler drops the message ("SET_ACTUATOR_CONTROL_TARGET not
-    supported with lockstep enabled", its console only), so OFFBOARD is refused there: exit 2,
-    nothing armed. Accepted: the vehicle is put back in the mode it was in."""
+    built with the lockstep scheduler drops the message and says so ("SET_ACTUATOR_CONTROL_TARGET not
+    supported with lockstep enabled", a STATUSTEXT on a ground-station link). The vehicle takes the
+    commands when OFFBOARD is accepted *and* kept for :data:`ACTUATOR_PROBE_HOLD_S` of vehicle time (past
+    PX4's offboard-loss timeout COM_OF_LOSS_T: an OFFBOARD entered on a stale stream is left again) with
+    no such text. Refused: exit 2, nothing armed. Accepted: the vehicle is put back in the mode it was in."""
     from companion.mavlink.link import CommandError
     vl, cfg = flight.vlink, flight.config
     flight.phase = "probe"
     mode0 = vl.telemetry.mode
+    n_texts = len(vl.statustexts)
     target = (vl.target_system, vl.target_component or 1)
 
     async def stream():
@@ -71,23 +87,46 @@ async def probe_actuator_offboard(flight) -> None:
             vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), [0.0] * 8))
             await asyncio.sleep(0.01)
 
+    async def for_vehicle_s(duration_s: float, in_offboard: bool = False) -> None:
+        """Wait ``duration_s`` of vehicle time (at most twice that of wall time), ended early by PX4's
+        refusal text or, ``in_offboard``, by the vehicle leaving OFFBOARD."""
+        t1, w1 = flight.clock.now(), time.monotonic()
+        while flight.clock.now() - t1 < duration_s and time.monotonic() - w1 < 2 * duration_s + 1.0:
+            if _refusal_text(vl.statustexts[n_texts:]) is not None:
+                return
+            if in_offboard and vl.telemetry.mode != "OFFBOARD":
+                return
+            await asyncio.sleep(0.02)
+
     task = asyncio.create_task(stream(), name="actuator-probe")
     refused = None
     try:
-        t1, w1 = flight.clock.now(), time.monotonic()
-        while flight.clock.now() - t1 < cfg.prestream_s and time.monotonic() - w1 < 2 * cfg.prestream_s + 1.0:
-            await asyncio.sleep(0.02)
+        await for_vehicle_s(cfg.prestream_s)
         try:
             await vl.set_mode("OFFBOARD")
             if not await vl.wait_mode("OFFBOARD", 2.0):
                 refused = f"the vehicle stayed in {vl.telemetry.mode}"
+            else:
+                await for_vehicle_s(ACTUATOR_PROBE_HOLD_S, in_offboard=True)
+                if vl.telemetry.mode != "OFFBOARD":
+                    refused = (f"OFFBOARD accepted, then left for {vl.telemetry.mode} within "
+                               f"{ACTUATOR_PROBE_HOLD_S:g} s (no offboard stream seen)")
         except CommandError as exc:
             if exc.result is None:
                 raise
             refused = str(exc)
+        said = _refusal_text(vl.statustexts[n_texts:])
+        if said is not None:
+            refused = f'the vehicle says "{said}"'
     finally:
         await cancel_and_reap(task)
     if refused is not None:
+        if vl.telemetry.mode == "OFFBOARD":
+            back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
+            try:
+                await vl.set_mode(back)
+            except CommandError:
+                pass
         raise FlightAbort(int(ExitCode.BAD_INPUT),
                           f"--output {cfg.output}: this vehicle does not take SET_ACTUATOR_CONTROL_TARGET "
                           f"(OFFBOARD with actuator commands streaming: {refused}; a PX4 v1.13 built with "
@@ -96,7 +135,8 @@ async def probe_actuator_offboard(flight) -> None:
     back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
     await vl.set_mode(back)
     await vl.wait_mode(back, 2.0)
-    flight._event(f"vehicle takes actuator commands (OFFBOARD accepted while disarmed); back in {vl.telemetry.mode}")
+    flight._event(f"vehicle takes actuator commands (OFFBOARD accepted while disarmed and kept "
+                  f"{ACTUATOR_PROBE_HOLD_S:g} s); back in {vl.telemetry.mode}")
 
 
 async def wait_ready(flight) -> None:
