@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -29,11 +30,9 @@ import pytest
 pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 
 SPEED = "max"
-#: attitude-level flights on v1.17 take off to 3.5 m: from PX4's default 2.5 m (EKF origin 0-0.9 m off home)
-#: Controller C's handover dipped to slungload's 2 m height floor in two of three loaded .ci/run runs
-#: ("quad_height_m 2 m < 2 m at t = 0.28 s", exit 6; a Sim 2 replan refused at 1.945 m): issue 24's "default
-#: MIS_TAKEOFF_ALT" is met at setpoint level only (test_fly_the_example_right_after_px4_is_ready)
-ATTITUDE_TAKEOFF = {"MIS_TAKEOFF_ALT": 3.5}
+#: Sim 2's u-turn takes off to 3.5 m: a margin for its height excursion above slungload's 2 m floor (since the
+#: bumpless handover, companion/mavlink/flight_handover.py, it also passed 3 of 3 from PX4's default 2.5 m)
+SIM2_TAKEOFF = {"MIS_TAKEOFF_ALT": 3.5}
 PARAMS = {"COM_OF_LOSS_T": 3.0}
 EXAMPLE = Path(__file__).resolve().parent.parent / "companion" / "data" / "example_schedule.toml"
 #: upper bound of one command in wall seconds (a hung run, not a speed claim)
@@ -122,24 +121,33 @@ def _refused_before_arming(run, log_dir, expect: tuple[str, ...]) -> None:
     assert "Armed by external command" not in console and "Takeoff detected" not in console, console
 
 
-def test_fly_the_example_right_after_px4_is_ready_then_actuator_is_refused_then_attitude_flies(
+def test_fly_the_example_right_after_px4_is_ready_then_actuator_is_refused_then_flies_again(
         px4_sitl_factory, tmp_path):
-    """One PX4 v1.17 boot (suite time: a boot and its readiness cost as much as a flight), three calls as a
-    user would make them:
+    """One PX4 v1.17 boot, three calls as a user would make them:
 
     1. the README's flight at setpoint level, started as soon as PX4 is ready with its default
        MIS_TAKEOFF_ALT (judged by :func:`_check_example_flight`);
     2. PX4 >= 1.14 has no SET_ACTUATOR_CONTROL_TARGET: `fly --output actuator --arm` exits 2 after reading
        AUTOPILOT_VERSION, names --output attitude and why, and PX4 does not arm;
-    3. the README's flight at attitude level (Controller C), judged as the setpoint one."""
+    3. the same flight again: PX4 returned to OFFBOARD after the first landing and reports itself not
+       ready there (MAV_STATE_UNINIT, no pre-arm bit); fly sets HOLD first and flies."""
     run = _start(px4_sitl_factory)
     r, m = _fly(run, EXAMPLE, tmp_path / "setpoint", "--output", "setpoint")
     _check_example_flight(run, r, m)
     _refused_before_arming(run, tmp_path / "actuator", ("--output attitude", "removed in v1.14", "1.17"))
-    for name, value in ATTITUDE_TAKEOFF.items():
-        assert run.shell("param", "set", name, str(value)).returncode == 0
+    r, m = _fly(run, EXAMPLE, tmp_path / "again", "--output", "setpoint")
+    _check_example_flight(run, r, m)
+    assert "switching to HOLD before arming" in r.stderr, r.stderr[-3000:]
+
+
+def test_fly_the_example_at_attitude_level_right_after_px4_is_ready(px4_sitl_factory, tmp_path):
+    """The README's flight at attitude level (Controller C) on a fresh PX4 v1.17, started as soon as it is
+    ready, with its default MIS_TAKEOFF_ALT (2.5 m): the bumpless handover (flight_handover) takes PX4's hover
+    thrust, so the switch to the companion no longer dips to the 2 m floor; judged as the setpoint flight."""
+    run = _start(px4_sitl_factory)
     r, m = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude")
     _check_example_flight(run, r, m)
+    assert "handover at" in r.stderr, r.stderr[-3000:]
 
 
 #: Sim 2 on PX4 is compared with hitl's noise-free flight on the same physics: px4-sim without sensor noise
@@ -187,7 +195,7 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
                    "--quiet", "--no-plots", "--no-compare")
     assert h.returncode == 0, h.stderr[-3000:]
     hm = json.loads((tmp_path / "hitl" / "metrics.json").read_text())
-    run = px4_sitl_factory(version="1.17", params={**PARAMS, **ATTITUDE_TAKEOFF}, speed=SPEED,
+    run = px4_sitl_factory(version="1.17", params={**PARAMS, **SIM2_TAKEOFF}, speed=SPEED,
                            px4_sim_args=SIM2_PX4_SIM_ARGS)
     r, m = _fly(run, schedule, tmp_path / "log", "--output", "attitude", "--controller", "C")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -203,13 +211,19 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
 
 
 # ------------------------------------------------------------------------------------- PX4 v1.13.3 (issue 31)
-def _check_1_13_flight(r, m) -> None:
+def _check_1_13_flight(run, r, m, landings: int) -> None:
+    """exit 0, v1.13.3, XY <= 0.3 m, loopback loss < 1 %, and PX4's ``landings``-th "Disarmed by landing"."""
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["autopilot_version"] == "1.13.3" and m["max_xy_error_m"] <= 0.3, m["max_xy_error_m"]
     # v1.13 on loopback: 0.0 % in most runs, 0.37 % once in an idle suite run (cause not yet traced:
     # v1.17's 0.0 % is asserted exactly above); a lossy link would show percents
     assert m["link_loss_fraction"] < 0.01, m["link_loss_fraction"]
-    assert "Disarmed by landing" in " ".join(m["vehicle_statustexts"]), m["vehicle_statustexts"]
+    # PX4's own console, not fly's STATUSTEXTs: fly exits once it reads landed and disarmed, and v1.13's
+    # "Disarmed by landing" text may come after that (missing from fly's tlog in 1 of 6 fast runs)
+    deadline = time.monotonic() + 10.0
+    while run.console_text().count("Disarmed by landing") < landings and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert run.console_text().count("Disarmed by landing") >= landings, run.console_text()[-2000:]
 
 
 def test_px4_1_13_lockstep_flies_the_example_at_setpoint_refuses_actuator_and_flies_attitude(
@@ -225,13 +239,13 @@ def test_px4_1_13_lockstep_flies_the_example_at_setpoint_refuses_actuator_and_fl
     3. the attitude level flies the example as the setpoint level."""
     run = _start(px4_sitl_factory, "1.13")
     r, m = _fly(run, EXAMPLE, tmp_path / "setpoint", "--output", "setpoint")
-    _check_1_13_flight(r, m)
+    _check_1_13_flight(run, r, m, landings=1)
     mark = len(run.console_text())
     _refused_before_arming(run, tmp_path / "actuator",
                            ("does not take SET_ACTUATOR_CONTROL_TARGET", "--output attitude"))
     assert "not supported with lockstep enabled" in run.console_text()[mark:]
     r, m = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude")
-    _check_1_13_flight(r, m)
+    _check_1_13_flight(run, r, m, landings=2)
 
 
 @pytest.mark.xdist_group("px4_realtime")
