@@ -77,8 +77,11 @@ def _slungload(*args: str, timeout_s: float = TIMEOUT_S) -> subprocess.Completed
 
 
 def _fly(run, schedule, log_dir, *extra: str, clock: str = "vehicle") -> tuple[subprocess.CompletedProcess, dict]:
-    r = _slungload("fly", str(schedule), "--connect", run.offboard_url, "--payload-link", run.payload_link_url,
-                   "--arm", "--land", "--clock", clock, "--quiet", "--no-plots", "--log", str(log_dir), *extra)
+    # PX4 held from fly's start until its banner: no vehicle time idled on the ground meanwhile (the runner)
+    r = run.run_companion([sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect",
+                           run.offboard_url, "--payload-link", run.payload_link_url, "--arm", "--land", "--clock",
+                           clock, "--quiet", "--no-plots", "--log", str(log_dir), *extra],
+                          capture=True, timeout_s=TIMEOUT_S)
     path = Path(log_dir) / "metrics.json"
     return r, (json.loads(path.read_text()) if path.exists() else {})
 
@@ -259,7 +262,9 @@ def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_fa
     assert ra.returncode == 0, ra.stderr[-3000:]
     r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator", clock="wall")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "vehicle takes actuator commands" in r.stderr
+    # the probe's verdict is PX4's echo of the commands in ACTUATOR_CONTROL_TARGET, not OFFBOARD accepted
+    assert "vehicle takes actuator commands (its ACTUATOR_CONTROL_TARGET echoes the commands" in r.stderr, \
+        r.stderr[-3000:]
     assert m["max_xy_error_m"] <= 0.3, m["max_xy_error_m"]
     assert m["camera_fallback_fraction"] < 0.05, m["camera_fallback_fraction"]
     print(f"v1.13 no-lockstep: actuator XY {m['max_xy_error_m']:.3f} m residual {m['residual_swing_deg']:.2f} deg; "

@@ -52,13 +52,19 @@ async def check_autopilot(flight) -> None:
                       f"{flight._thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
 
 
-#: PX4's COM_OF_LOSS_T default (s, v1.13 and v1.17): with no offboard stream PX4 leaves OFFBOARD after it
+#: how long OFFBOARD is kept with the commands streaming [s of vehicle time]: past PX4's COM_OF_LOSS_T
+#: default (1 s on v1.13 and v1.17), and long enough for the echo of :data:`ACTUATOR_PROBE_MARKER`
 ACTUATOR_PROBE_HOLD_S = 1.5
+#: (index, value) put in the probe's otherwise-zero commands: group 0 index 4 (flaps) drives nothing on a
+#: multicopter mixer and nothing moves while disarmed; a vehicle that takes the message echoes it in
+#: ACTUATOR_CONTROL_TARGET group 0 (PX4 v1.13's actuator_controls_0), one that drops it does not
+ACTUATOR_PROBE_MARKER = (4, 0.25)
+#: MAVLink id of ACTUATOR_CONTROL_TARGET (asked for at 50 Hz during the probe)
+ACTUATOR_CONTROL_TARGET_ID = 140
 
 
 def _refusal_text(texts) -> str | None:
-    """A STATUSTEXT in which PX4 says it drops SET_ACTUATOR_CONTROL_TARGET (v1.13 lockstep builds:
-    "SET_ACTUATOR_CONTROL_TARGET not supported with lockstep enabled"), else None."""
+    """A STATUSTEXT in which the vehicle says it drops SET_ACTUATOR_CONTROL_TARGET, else None."""
     for text in texts:
         if "SET_ACTUATOR_CONTROL_TARGET" in text and "not supported" in text:
             return text
@@ -68,39 +74,56 @@ def _refusal_text(texts) -> str | None:
 async def probe_actuator_offboard(flight) -> None:
     """On the ground, disarmed, before arming: does the vehicle take SET_ACTUATOR_CONTROL_TARGET?
 
-    Zero commands (no thrust; the motors are disarmed) are streamed for 0.5 s and OFFBOARD is
-    requested: PX4 enters OFFBOARD only with a live offboard setpoint stream, and a PX4 v1.13
-    built with the lockstep scheduler drops the message and says so ("SET_ACTUATOR_CONTROL_TARGET not
-    supported with lockstep enabled", a STATUSTEXT on a ground-station link). The vehicle takes the
-    commands when OFFBOARD is accepted *and* kept for :data:`ACTUATOR_PROBE_HOLD_S` of vehicle time (past
-    PX4's offboard-loss timeout COM_OF_LOSS_T: an OFFBOARD entered on a stale stream is left again) with
-    no such text. Refused: exit 2, nothing armed. Accepted: the vehicle is put back in the mode it was in."""
+    Commands of zero (no thrust; the motors are disarmed) but for :data:`ACTUATOR_PROBE_MARKER` are
+    streamed for 0.5 s, ACTUATOR_CONTROL_TARGET is asked for, and OFFBOARD is requested. A PX4 v1.13
+    built with the lockstep scheduler drops the message (its console: "SET_ACTUATOR_CONTROL_TARGET not
+    supported with lockstep enabled"; no STATUSTEXT), yet after an earlier flight of the same boot it
+    was seen to accept OFFBOARD while disarmed and keep it. So the verdict is the vehicle's echo: taken
+    when, in OFFBOARD, ACTUATOR_CONTROL_TARGET group 0 carries the marker (measured on v1.13.3: 0.25
+    echoed without lockstep, 0.0 with it). A vehicle that does not stream ACTUATOR_CONTROL_TARGET is
+    judged by OFFBOARD accepted and kept for :data:`ACTUATOR_PROBE_HOLD_S` (past COM_OF_LOSS_T).
+    Refused: exit 2, nothing armed. Taken: the vehicle is put back in the mode it was in."""
     from companion.mavlink.link import CommandError
     vl, cfg = flight.vlink, flight.config
     flight.phase = "probe"
     mode0 = vl.telemetry.mode
     n_texts = len(vl.statustexts)
     target = (vl.target_system, vl.target_component or 1)
+    index, value = ACTUATOR_PROBE_MARKER
+    controls = [0.0] * 8
+    controls[index] = value
+    echo = {"messages": 0, "marked": 0}
+
+    def on_message(msg) -> None:
+        if msg.get_type() == "ACTUATOR_CONTROL_TARGET" and int(getattr(msg, "group_mlx", 0)) == 0:
+            echo["messages"] += 1
+            if vl.telemetry.mode == "OFFBOARD" and abs(float(msg.controls[index]) - value) < 1e-3:
+                echo["marked"] += 1
 
     async def stream():
         while True:
-            vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), [0.0] * 8))
+            vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), controls))
             await asyncio.sleep(0.01)
 
     async def for_vehicle_s(duration_s: float, in_offboard: bool = False) -> None:
-        """Wait ``duration_s`` of vehicle time (at most twice that of wall time), ended early by PX4's
-        refusal text or, ``in_offboard``, by the vehicle leaving OFFBOARD."""
+        """Wait ``duration_s`` of vehicle time (at most twice that of wall time), ended early by a refusal
+        text, the marker echoed or, ``in_offboard``, the vehicle leaving OFFBOARD."""
         t1, w1 = flight.clock.now(), time.monotonic()
         while flight.clock.now() - t1 < duration_s and time.monotonic() - w1 < 2 * duration_s + 1.0:
             if _refusal_text(vl.statustexts[n_texts:]) is not None:
                 return
-            if in_offboard and vl.telemetry.mode != "OFFBOARD":
+            if in_offboard and (vl.telemetry.mode != "OFFBOARD" or echo["marked"]):
                 return
             await asyncio.sleep(0.02)
 
+    vl.link.add_listener(on_message)
     task = asyncio.create_task(stream(), name="actuator-probe")
     refused = None
     try:
+        try:
+            await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 50.0, retries=1)
+        except CommandError:
+            pass                                  # no echo then: judged by OFFBOARD kept
         await for_vehicle_s(cfg.prestream_s)
         try:
             await vl.set_mode("OFFBOARD")
@@ -108,9 +131,12 @@ async def probe_actuator_offboard(flight) -> None:
                 refused = f"the vehicle stayed in {vl.telemetry.mode}"
             else:
                 await for_vehicle_s(ACTUATOR_PROBE_HOLD_S, in_offboard=True)
-                if vl.telemetry.mode != "OFFBOARD":
+                if vl.telemetry.mode != "OFFBOARD" and not echo["marked"]:
                     refused = (f"OFFBOARD accepted, then left for {vl.telemetry.mode} within "
-                               f"{ACTUATOR_PROBE_HOLD_S:g} s (no offboard stream seen)")
+                               f"{ACTUATOR_PROBE_HOLD_S:g} s")
+                elif echo["messages"] and not echo["marked"]:
+                    refused = ("OFFBOARD accepted, but ACTUATOR_CONTROL_TARGET never carried the commands "
+                               f"sent ({echo['messages']} messages without the marker)")
         except CommandError as exc:
             if exc.result is None:
                 raise
@@ -120,9 +146,14 @@ async def probe_actuator_offboard(flight) -> None:
             refused = f'the vehicle says "{said}"'
     finally:
         await cancel_and_reap(task)
+        vl.link.remove_listener(on_message)
+        try:
+            await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 0.0, retries=1)   # stopped again
+        except CommandError:
+            pass
+    back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
     if refused is not None:
         if vl.telemetry.mode == "OFFBOARD":
-            back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
             try:
                 await vl.set_mode(back)
             except CommandError:
@@ -132,11 +163,11 @@ async def probe_actuator_offboard(flight) -> None:
                           f"(OFFBOARD with actuator commands streaming: {refused}; a PX4 v1.13 built with "
                           f"lockstep drops the message); fly --output attitude instead, or a PX4 v1.13 built "
                           f"without lockstep; nothing armed")
-    back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
     await vl.set_mode(back)
     await vl.wait_mode(back, 2.0)
-    flight._event(f"vehicle takes actuator commands (OFFBOARD accepted while disarmed and kept "
-                  f"{ACTUATOR_PROBE_HOLD_S:g} s); back in {vl.telemetry.mode}")
+    how = (f"its ACTUATOR_CONTROL_TARGET echoes the commands ({echo['marked']} messages)" if echo["marked"]
+           else f"OFFBOARD accepted while disarmed and kept {ACTUATOR_PROBE_HOLD_S:g} s")
+    flight._event(f"vehicle takes actuator commands ({how}); back in {vl.telemetry.mode}")
 
 
 async def wait_ready(flight) -> None:

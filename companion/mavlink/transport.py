@@ -431,6 +431,12 @@ class MavlinkLink(ReceivePath):
         if unknown:
             self._unknown_listeners.append(callback)
 
+    def remove_listener(self, callback: Callable[[MAVLinkMessage], None]) -> None:
+        """Stop calling ``callback`` (added by :meth:`add_listener`); unknown callbacks are ignored."""
+        for listeners in (self._listeners, self._unknown_listeners):
+            if callback in listeners:
+                listeners.remove(callback)
+
     def stream_counts(self) -> dict[str, dict[str, int]]:
         """Sequence accounting per ``"SYSID/COMPID"`` stream: received, lost, reordered, duplicated."""
         return {f"{k[0]}/{k[1]}": asdict(t.counts) for k, t in sorted(self._streams.items())}
