@@ -20,7 +20,6 @@ back moving (``companion.metrics.handback_problem``).
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -108,7 +107,7 @@ def run_px4_sitl(args, scenario, is_schedule: bool, out: Path, launcher: str | N
         cmd = fly_command(run, schedule, out, controller=args.controller, output=args.output,
                           vehicle=scenario.vehicle_file, gains=scenario.gains_file, force=args.force,
                           quiet=args.quiet, no_plots=args.no_plots)
-        code = subprocess.run(cmd, stdin=subprocess.DEVNULL).returncode
+        code = run.run_companion(cmd).returncode        # PX4 held until fly is built and talks
     finally:
         run.stop()
     try:

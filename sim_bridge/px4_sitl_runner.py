@@ -51,6 +51,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -431,6 +432,57 @@ class Px4SitlRun:
         finally:
             for proc in reversed(procs):    # PX4 first, so px4-sim's next sample finds it running
                 _signal_group(proc, signal.SIGCONT)
+
+    def run_companion(self, cmd: list[str], *, timeout_s: float | None = None, capture: bool = False,
+                      start_timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+        """Run the companion command ``cmd`` (``slungload fly``) to its end, PX4 and px4-sim stopped
+        (:meth:`paused`) from its start until its first line on stderr (fly's banner, printed once its flight
+        is built and it is about to talk to the vehicle; or its error), so PX4 spends no vehicle time idling
+        on the ground while the companion starts.
+
+        At ``--speed max`` the pair runs 5-30x real time while nobody paces it: the wall seconds a companion
+        takes to start on a busy machine became 20-110 s of vehicle time on the ground, over which EKF2's
+        horizontal accelerometer-bias estimate wandered to its limit (EKF2_ABL_LIM, 0.4 m/s^2; seen once:
+        3.5 deg of attitude error, 0.38 m XY error at attitude level). Once fly talks to the vehicle its
+        progress reports pace px4-sim. Without lockstep the command just runs. ``capture``: stdout and
+        stderr returned as text; otherwise they pass through (stderr line by line)."""
+        hold = self.version != "1.13-nolockstep" and self.alive()
+        started = threading.Event()
+        err_lines: list[str] = []
+
+        def read_stderr(stream) -> None:
+            for line in stream:
+                started.set()
+                if capture:
+                    err_lines.append(line)
+                else:
+                    sys.stderr.write(line)
+                    sys.stderr.flush()
+            started.set()
+
+        with (self.paused() if hold else contextlib.nullcontext()):
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                    stdout=subprocess.PIPE if capture else None)
+            reader = threading.Thread(target=read_stderr, args=(proc.stderr,), daemon=True)
+            reader.start()
+            started.wait(start_timeout_s if hold else 0.0)
+        out_parts: list[str] = []
+        out_reader = None
+        if capture:
+            out_reader = threading.Thread(target=lambda: out_parts.append(proc.stdout.read()), daemon=True)
+            out_reader.start()
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            for thread in (reader, out_reader):
+                if thread is not None:
+                    thread.join(5.0)
+        return subprocess.CompletedProcess(cmd, proc.returncode, "".join(out_parts) if capture else None,
+                                           "".join(err_lines) if capture else None)
 
     def __enter__(self) -> "Px4SitlRun":
         return self.start()

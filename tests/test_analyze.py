@@ -78,9 +78,10 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     run = px4_sitl_factory(params={"MIS_TAKEOFF_ALT": 5.0}, speed="2")
     (tmp_path / "out_and_back.toml").write_text(SCHEDULE)
     log = tmp_path / "fly"
-    fly = _slungload("fly", tmp_path / "out_and_back.toml", "--connect", run.offboard_url, "--payload-link",
-                     run.payload_link_url, "--output", "setpoint", "--arm", "--land", "--clock", "vehicle",
-                     "--hold-s", 6, "--log", log, "--quiet", "--no-plots")
+    fly = run.run_companion([sys.executable, "-m", "companion.cli", "fly", str(tmp_path / "out_and_back.toml"),
+                             "--connect", run.offboard_url, "--payload-link", run.payload_link_url, "--output",
+                             "setpoint", "--arm", "--land", "--clock", "vehicle", "--hold-s", "6", "--log", str(log),
+                             "--quiet", "--no-plots"], capture=True, timeout_s=240)
     assert fly.returncode == 0, fly.stderr + run.failure_report()
     run.stop()                                   # PX4's logger closes its ULog
     ulogs = run.ulog_paths()
