@@ -48,8 +48,8 @@ Output levels (``FlightConfig.output``):
   (eq. (3.48)); SET_ACTUATOR_CONTROL_TARGET group 0 as PX4 v1.13's mixer reads it (roll,
   pitch, yaw, thrust that make its stock mixer drive each motor at the commanded pulse;
   ``companion.mavlink.output_mapping`` section 3). Refused before arming (exit 2) on PX4 >= 1.14
-  (AUTOPILOT_VERSION) and on a v1.13 lockstep build (OFFBOARD refused on the ground with zero
-  actuator commands streaming, :meth:`Flight._probe_actuator_offboard`).
+  (AUTOPILOT_VERSION) and on a v1.13 lockstep build (on the ground, disarmed, in OFFBOARD, its
+  ACTUATOR_CONTROL_TARGET does not echo the commands streamed, :meth:`Flight._probe_actuator_offboard`).
 * ``motors``: the same controller, group 0 = the four motor commands (a passthrough mixer,
   sim_bridge's vehicle).
 
