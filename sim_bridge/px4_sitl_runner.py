@@ -32,6 +32,12 @@ Companion-paced lockstep
     px4-sim keeps physics and PX4 within 30 ms of vehicle time of it, so the companion keeps up on a loaded
     machine at ``--speed max``; without reports (MAVSDK, PX4's shell, before fly starts) nothing changes.
 
+Scheduling
+    Started by root, PX4 SITL runs 27 of its 30 threads under SCHED_FIFO (priorities up to 99), which in
+    lockstep at ``--speed max`` preempt every other process of the machine. The runner starts the
+    launcher without CAP_SYS_NICE (:func:`without_realtime_scheduling`): PX4 then runs ordinary threads,
+    as it does for any user who is not root (:attr:`Px4SitlRun.realtime_threads` to keep them).
+
 Teardown
     SIGTERM to the launcher (it stops PX4 and cleans up), SIGINT to px4-sim, then SIGKILL to each
     process group that is still alive after a grace period. Every process runs in its own session,
@@ -190,6 +196,31 @@ def _px4_binary_of(pid: int) -> Path | None:
     return None
 
 
+def thread_policies(pid: int) -> dict[str, int]:
+    """Scheduling policies of the threads of the ``bin/px4`` process under ``pid`` (the launcher), counted by
+    name (``SCHED_OTHER``, ``SCHED_FIFO``, ...; ``/proc/PID/task/TID/stat`` field 41); empty if none runs."""
+    names = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
+    todo, counts = [pid], {}
+    while todo:
+        p = todo.pop()
+        try:
+            exe = Path(os.readlink(f"/proc/{p}/exe"))
+        except OSError:
+            exe = None
+        if exe is not None and exe.name == "px4" and exe.parent.name == "bin":
+            for task in Path(f"/proc/{p}/task").iterdir():
+                try:
+                    stat = (task / "stat").read_text()
+                except OSError:
+                    continue
+                policy = int(stat[stat.rindex(")") + 2:].split()[38])     # field 41, after "pid (comm) "
+                key = names.get(policy, str(policy))
+                counts[key] = counts.get(key, 0) + 1
+            return counts
+        todo += _children(p)
+    return counts
+
+
 def _tail(path: Path, lines: int) -> str:
     try:
         text = _ANSI.sub("", path.read_text(errors="replace"))
@@ -206,6 +237,29 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)      # PR_SET_PDEATHSIG = 1
     except (OSError, AttributeError):
         pass
+
+
+def without_realtime_scheduling(cmd: list[str]) -> list[str]:
+    """``cmd`` run without CAP_SYS_NICE where this process has it (root): ``setpriv`` drops it from the
+    bounding and inheritable sets, so PX4's SCHED_FIFO thread attributes fail with EPERM and its posix
+    layer creates ordinary threads, as for a user who is not root. Unchanged where the process has no
+    such capability or ``setpriv`` (util-linux) is missing."""
+    import shutil
+    setpriv = shutil.which("setpriv")
+    if setpriv is None or not _has_cap_sys_nice():
+        return list(cmd)
+    return [setpriv, "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice", "--", *map(str, cmd)]
+
+
+def _has_cap_sys_nice() -> bool:
+    """CAP_SYS_NICE (bit 23) in this process's effective set (``/proc/self/status`` CapEff)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("CapEff:"):
+                return bool(int(line.split()[1], 16) >> 23 & 1)
+    except (OSError, ValueError):
+        pass
+    return os.geteuid() == 0
 
 
 def _signal_group(proc: subprocess.Popen, sig: int) -> None:
@@ -232,6 +286,12 @@ class Px4SitlRun:
         flies with ``--clock vehicle --payload-link`` :attr:`payload_link_url` paces physics and PX4 (it
         reports each finished tick); before it reports, and a second after it stops, px4-sim runs unpaced,
         so runs without a companion (MAVSDK, PX4's shell) are not affected
+    realtime_threads : let PX4 run its threads under SCHED_FIFO (default off). Started by root, PX4's posix
+        layer gives its work queues, commander, mavlink and the simulator threads FIFO priorities up to 99
+        (measured: 27 of 30 threads); in lockstep at ``--speed max`` they then preempt every other process
+        of the machine, the companion included (a real-time ``fly`` or ``serve`` beside it stalled 0.6-1.0 s
+        and exited 8). Off, the launcher runs without CAP_SYS_NICE (``setpriv``), PX4 falls back to
+        ordinary threads as it does for any user who is not root, and the machine is shared fairly
     """
 
     folder: Path
@@ -242,6 +302,7 @@ class Px4SitlRun:
     px4_sim_args: tuple = ()
     speed: str = "max"
     pace_companion: bool = True
+    realtime_threads: bool = False
 
     def __post_init__(self):
         if self.version not in VERSIONS:
@@ -352,6 +413,7 @@ class Px4SitlRun:
             self._wait_for(lambda: "waiting for PX4" in self.px4_sim_text(), "px4-sim to listen", t0 + 30.0)
             px4_cmd = [str(self.launcher), "-V", self.version, "-i", str(self.instance),
                        "-p", str(self.params_path), "-w", str(self.workdir)]
+            px4_cmd = without_realtime_scheduling(px4_cmd) if not self.realtime_threads else px4_cmd
             with open(self.console_path, "wb") as log:
                 self.px4 = subprocess.Popen(px4_cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                             start_new_session=True, cwd=self.folder, preexec_fn=_die_with_parent)

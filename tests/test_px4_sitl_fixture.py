@@ -82,3 +82,23 @@ def test_an_instance_is_claimed_once_and_released(monkeypatch, tmp_path):
     a.release()
     c = runner.claim_instance([a.instance], timeout_s=0)
     c.release()
+
+
+
+def test_px4_is_started_without_realtime_scheduling_where_this_process_could_grant_it():
+    """PX4 SITL started by root runs its threads under SCHED_FIFO up to priority 99; the runner drops
+    CAP_SYS_NICE for the launcher (setpriv) so that PX4 at --speed max shares the machine."""
+    import shutil
+
+    from sim_bridge.px4_sitl_runner import _has_cap_sys_nice, without_realtime_scheduling
+    cmd = ["px4-sitl", "-i", "3"]
+    wrapped = without_realtime_scheduling(cmd)
+    if _has_cap_sys_nice() and shutil.which("setpriv"):
+        assert wrapped[0].endswith("setpriv") and wrapped[-3:] == cmd and "-sys_nice" in wrapped
+        # the capability is really gone for the command: its CapEff lacks bit 23
+        import subprocess
+        out = subprocess.run(wrapped[:-3] + ["grep", "CapEff", "/proc/self/status"], capture_output=True,
+                             text=True, check=True).stdout
+        assert not int(out.split()[1], 16) >> 23 & 1, out
+    else:
+        assert wrapped == cmd
