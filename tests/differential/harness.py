@@ -66,6 +66,7 @@ class Driver:
         self.t_s = None                  # vehicle time of the newest message [s]
         self.t0_s = None
         self._origin = None
+        self.altitude_amsl_m = float("nan")
         self._tilt = 0.0
         self._next_hb = self._next_sp = -math.inf
         self._upload = None
@@ -139,6 +140,8 @@ class Driver:
             tr.params[msg.param_id] = msg.param_value
         elif t == "ATTITUDE":
             self._tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
+        elif t == "GLOBAL_POSITION_INT":
+            self.altitude_amsl_m = msg.alt * 1e-3        # the vehicle's own AMSL estimate
         elif t == "LOCAL_POSITION_NED":
             p = np.array([msg.x, msg.y, msg.z])
             if self._origin is None:

@@ -248,7 +248,9 @@ async def orbit_at_amsl_altitude(d):
     d.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 5.0, 1.0, 0, NAN,
                   HOME[0], HOME[1], HOME[2] + 2.5)
     await d.wait(10.0)
-    d.trace.params["orbit_height_m"] = float(-d.position[2])
+    # judged in the vehicle's own AMSL (GLOBAL_POSITION_INT): PX4's is GPS-referenced and sat 1.05 m from
+    # px4-sim's true home altitude in one run, so a height above the start point measured its GPS error
+    d.trace.params["orbit_amsl_error_m"] = float(d.altitude_amsl_m - (HOME[2] + 2.5))
     await _land_and_disarm(d)
 
 
@@ -319,7 +321,7 @@ SCENARIOS = [
     ("geofence_polygon_breach", geofence_polygon_breach,
      dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",), param_tol=3.0)),
     ("orbit_at_amsl_altitude", orbit_at_amsl_altitude, dict(fields=("acks", "modes", "armed", "landed"),
-                                                            params=("orbit_height_m",), param_tol=1.0)),
+                                                            params=("orbit_amsl_error_m",), param_tol=0.5)),
     ("offboard_velocity_ned", offboard_velocity_ned, dict(fields=("acks", "modes", "armed", "landed"),
                                                           params=("east_after_4s",), param_rel=0.1)),
     ("offboard_loss_and_resume", offboard_loss_and_resume, FLIGHT),
