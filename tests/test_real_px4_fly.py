@@ -258,9 +258,13 @@ def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_fa
     the camera used, residual swing within 1 deg of the attitude level's on the same PX4 (flown first).
     Real time (no lockstep): about two minutes."""
     run = _start(px4_sitl_factory, "1.13-nolockstep", speed="1")
-    ra, ma = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude", clock="wall")
+    # on the wall clock PX4 runs its SCHED_FIFO threads (the runner) and the companion its loop at a real-time
+    # priority, as on a flight controller and its companion computer: a loaded CI machine starved fly
+    # for 1.01 s once (exit 8) and PX4's ordinary threads another time (exit 7, swing 13 deg)
+    rt = ("--realtime-priority", "40")
+    ra, ma = _fly(run, EXAMPLE, tmp_path / "attitude", "--output", "attitude", *rt, clock="wall")
     assert ra.returncode == 0, ra.stderr[-3000:]
-    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator", clock="wall")
+    r, m = _fly(run, EXAMPLE, tmp_path / "actuator", "--output", "actuator", *rt, clock="wall")
     assert r.returncode == 0, r.stderr[-3000:]
     # the probe's verdict is PX4's echo of the commands in ACTUATOR_CONTROL_TARGET, not OFFBOARD accepted
     assert "vehicle takes actuator commands (its ACTUATOR_CONTROL_TARGET echoes the commands" in r.stderr, \
