@@ -19,6 +19,20 @@ from pathlib import Path
 import pytest
 
 
+def pytest_configure(config) -> None:
+    """Before any worker starts (the controller process, or the only one with ``-n 0``): compile the
+    numba kernels' on-disk cache once (tools/warm_kernels.py, ~16 s in a fresh checkout, 2 s warm).
+    Without it a fresh checkout compiles them in every worker and every ``fly``/``px4-sim``/``serve``
+    process of the suite's first minute at once, and the real-time flights beside them starve."""
+    if hasattr(config, "workerinput") or config.option.collectonly:
+        return
+    tool = Path(__file__).resolve().parent.parent / "tools" / "warm_kernels.py"
+    import sys
+    r = subprocess.run([sys.executable, str(tool)], capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:       # the tests that need the kernels then fail with the reason themselves
+        print(f"tools/warm_kernels.py exited {r.returncode}: {r.stderr[-500:]}")
+
+
 def pytest_xdist_auto_num_workers(config) -> int:
     """``-n auto``: the usable cores plus one (3 on the 2-core reference machine), at most 8.
 
