@@ -96,6 +96,12 @@ def _version_text(v):
     return version_text(v)
 
 
+#: how long the vehicle has to report OFFBOARD after DO_SET_MODE [s of the flight's clock]
+OFFBOARD_WAIT_S = 2.0
+#: wall-time cap of a wait on the flight's clock [s]: a vehicle whose clock stopped ends the wait
+WALL_CAP_S = 10.0
+
+
 #: a per-tick monitor: ``monitor(flight, telemetry, t_flight_s)``; raises FlightAbort to end the flight
 Monitor = Callable[["Flight", Any, float], None]
 #: a pre-flight check: ``check(flight, telemetry)`` (may be async); raises FlightAbort to refuse the flight
@@ -254,6 +260,19 @@ class Flight:
         except (ValueError, OSError):        # a closed stream
             return False
 
+    async def _wait_on_clock(self, duration_s: float, until=None, wall_cap_s: float = WALL_CAP_S) -> bool:
+        """Wait ``duration_s`` on the flight's clock (the vehicle's with ``--clock vehicle``: in companion-paced
+        lockstep a starved companion slows the vehicle too, so wall seconds say nothing of what the vehicle
+        saw), at most ``wall_cap_s`` of wall time; ``until`` (a predicate) ends it early. Returns whether
+        ``until`` held at the end (True without one)."""
+        t0, w0 = self.clock.now(), time.monotonic()
+        while True:
+            if until is not None and until():
+                return True
+            if self.clock.now() - t0 >= duration_s or time.monotonic() - w0 >= wall_cap_s:
+                return until is None or bool(until())
+            await asyncio.sleep(0.01)
+
     def _event(self, text: str) -> None:
         t = self.vlink.telemetry.t_s    # the vehicle's clock, as the camera's events (NaN before its first state)
         self.events.append((t, text))
@@ -400,7 +419,7 @@ class Flight:
         self._start_background()
 
         self.phase = "prestream"
-        await asyncio.sleep(cfg.prestream_s)
+        await self._wait_on_clock(cfg.prestream_s)         # the vehicle's time: PX4 judges the stream on its own
         self.phase = "offboard"
         if self.controller is not None:      # bumpless transfer: the controller primed until now flies on
             self._handover_requested = True
@@ -409,7 +428,7 @@ class Flight:
                         + (f"PX4's hover thrust {thr:.3f} ({self.handover_thrust_source}), the controller starts there"
                            if thr is not None else "the controller starts at its model weight"))
         await vl.set_mode("OFFBOARD")
-        if not await vl.wait_mode("OFFBOARD", 2.0):
+        if not await self._wait_on_clock(OFFBOARD_WAIT_S, until=lambda: vl.telemetry.mode == "OFFBOARD"):
             raise FlightAbort(EXIT_FAILED, f"vehicle did not enter OFFBOARD (mode {vl.telemetry.mode})")
         self._offboard_entered = True
         if cfg.arm:
