@@ -36,9 +36,10 @@ Scheduling
     Started by root, PX4 SITL runs 27 of its 30 threads under SCHED_FIFO (priorities up to 99), which in
     lockstep at ``--speed max`` preempt every other process of the machine. The runner starts the
     launcher without CAP_SYS_NICE (:func:`without_realtime_scheduling`): PX4 then runs ordinary threads,
-    as it does for any user who is not root. The build without lockstep keeps them
-    (:attr:`Px4SitlRun.realtime_threads`): it runs on the wall clock, and a companion flying it in real time
-    needs a real-time priority too (``fly --realtime-priority``).
+    as it does for any user who is not root. The v1.13.3 builds keep them
+    (:attr:`Px4SitlRun.realtime_threads`): without lockstep PX4 runs on the wall clock (a companion flying it
+    in real time needs a real-time priority too, ``fly --realtime-priority``), and v1.13's lockstep build on
+    ordinary threads ran at half real time.
 
 Teardown
     SIGTERM to the launcher (it stops PX4 and cleans up), SIGINT to px4-sim, then SIGKILL to each
@@ -288,8 +289,10 @@ class Px4SitlRun:
         flies with ``--clock vehicle --payload-link`` :attr:`payload_link_url` paces physics and PX4 (it
         reports each finished tick); before it reports, and a second after it stops, px4-sim runs unpaced,
         so runs without a companion (MAVSDK, PX4's shell) are not affected
-    realtime_threads : let PX4 run its threads under SCHED_FIFO (default: only the build without lockstep,
-        which runs on the wall clock and needs its threads on time as on a flight controller). Started by root, PX4's posix
+    realtime_threads : let PX4 run its threads under SCHED_FIFO (default: the v1.13.3 builds only. Without
+        lockstep it runs on the wall clock and needs its threads on time, as on a flight controller; v1.13's
+        lockstep build on ordinary threads ran at half real time, 111 s simulated in 225 s with the
+        companion's ticks 250 ms apart at p99, measured). Started by root, PX4's posix
         layer gives its work queues, commander, mavlink and the simulator threads FIFO priorities up to 99
         (measured: 27 of 30 threads); in lockstep at ``--speed max`` they then preempt every other process
         of the machine, the companion included (a real-time ``fly`` or ``serve`` beside it stalled 0.6-1.0 s
@@ -312,7 +315,7 @@ class Px4SitlRun:
             raise ValueError(f"version {self.version!r}: expected one of {', '.join(VERSIONS)}")
         self.folder = Path(self.folder)
         if self.realtime_threads is None:
-            self.realtime_threads = self.version == "1.13-nolockstep"
+            self.realtime_threads = self.version.startswith("1.13")
         self.launcher = Path(self.launcher) if self.launcher else find_launcher()
         if self.launcher is None:
             raise Px4SitlError(f"no PX4 SITL launcher (set {LAUNCHER_ENV} or provide {DEFAULT_LAUNCHER})")

@@ -140,11 +140,11 @@ def test_each_px4_build_boots_ready_with_its_parameters_and_the_camera_in_its_cl
     time_boot_ms of PX4's ATTITUDE received just before it -- without lockstep from px4-sim's estimate of PX4's
     clock (before, px4-sim stepped ahead of a real-time PX4 and the two clocks ran seconds apart)."""
     run = px4_sitl_factory(version=version)
-    # lockstep builds started without CAP_SYS_NICE (the runner): no SCHED_FIFO thread preempts the companion
-    # beside them; the build on the wall clock keeps its real-time threads
+    # v1.17 started without CAP_SYS_NICE (the runner): no SCHED_FIFO thread preempts the companion beside it;
+    # the v1.13.3 builds keep their real-time threads (the runner's realtime_threads: why)
     from sim_bridge.px4_sitl_runner import thread_policies
     policies = thread_policies(run.px4.pid)
-    if version == "1.13-nolockstep":
+    if version.startswith("1.13"):
         assert policies.get("SCHED_FIFO", 0) > 10, policies
     else:
         assert policies and set(policies) == {"SCHED_OTHER"}, policies
