@@ -184,8 +184,8 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def _px4_binary_of(pid: int) -> Path | None:
-    """The ``bin/px4`` executable among the descendants of ``pid`` (the launcher), if it runs."""
+def _px4_process_of(pid: int) -> tuple[int, Path] | None:
+    """``(pid, executable)`` of the ``bin/px4`` process among the descendants of ``pid`` (the launcher)."""
     todo = [pid]
     while todo:
         p = todo.pop()
@@ -194,33 +194,32 @@ def _px4_binary_of(pid: int) -> Path | None:
         except OSError:
             exe = None
         if exe is not None and exe.name == "px4" and exe.parent.name == "bin":
-            return exe
+            return p, exe
         todo += _children(p)
     return None
+
+
+def _px4_binary_of(pid: int) -> Path | None:
+    """The ``bin/px4`` executable among the descendants of ``pid`` (the launcher), if it runs."""
+    found = _px4_process_of(pid)
+    return found[1] if found else None
 
 
 def thread_policies(pid: int) -> dict[str, int]:
     """Scheduling policies of the threads of the ``bin/px4`` process under ``pid`` (the launcher), counted by
     name (``SCHED_OTHER``, ``SCHED_FIFO``, ...; ``/proc/PID/task/TID/stat`` field 41); empty if none runs."""
     names = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
-    todo, counts = [pid], {}
-    while todo:
-        p = todo.pop()
+    found, counts = _px4_process_of(pid), {}
+    if found is None:
+        return counts
+    for task in Path(f"/proc/{found[0]}/task").iterdir():
         try:
-            exe = Path(os.readlink(f"/proc/{p}/exe"))
+            stat = (task / "stat").read_text()
         except OSError:
-            exe = None
-        if exe is not None and exe.name == "px4" and exe.parent.name == "bin":
-            for task in Path(f"/proc/{p}/task").iterdir():
-                try:
-                    stat = (task / "stat").read_text()
-                except OSError:
-                    continue
-                policy = int(stat[stat.rindex(")") + 2:].split()[38])     # field 41, after "pid (comm) "
-                key = names.get(policy, str(policy))
-                counts[key] = counts.get(key, 0) + 1
-            return counts
-        todo += _children(p)
+            continue
+        policy = int(stat[stat.rindex(")") + 2:].split()[38])     # field 41, after "pid (comm) "
+        key = names.get(policy, str(policy))
+        counts[key] = counts.get(key, 0) + 1
     return counts
 
 

@@ -260,7 +260,7 @@ class Flight:
         except (ValueError, OSError):        # a closed stream
             return False
 
-    async def _wait_on_clock(self, duration_s: float, until=None, wall_cap_s: float = WALL_CAP_S) -> bool:
+    async def wait_on_clock(self, duration_s: float, until=None, wall_cap_s: float = WALL_CAP_S) -> bool:
         """Wait ``duration_s`` on the flight's clock (the vehicle's with ``--clock vehicle``: in companion-paced
         lockstep a starved companion slows the vehicle too, so wall seconds say nothing of what the vehicle
         saw), at most ``wall_cap_s`` of wall time; ``until`` (a predicate) ends it early. Returns whether
@@ -419,7 +419,7 @@ class Flight:
         self._start_background()
 
         self.phase = "prestream"
-        await self._wait_on_clock(cfg.prestream_s)         # the vehicle's time: PX4 judges the stream on its own
+        await self.wait_on_clock(cfg.prestream_s)         # the vehicle's time: PX4 judges the stream on its own
         self.phase = "offboard"
         if self.controller is not None:      # bumpless transfer: the controller primed until now flies on
             self._handover_requested = True
@@ -428,7 +428,7 @@ class Flight:
                         + (f"PX4's hover thrust {thr:.3f} ({self.handover_thrust_source}), the controller starts there"
                            if thr is not None else "the controller starts at its model weight"))
         await vl.set_mode("OFFBOARD")
-        if not await self._wait_on_clock(OFFBOARD_WAIT_S, until=lambda: vl.telemetry.mode == "OFFBOARD"):
+        if not await self.wait_on_clock(OFFBOARD_WAIT_S, until=lambda: vl.telemetry.mode == "OFFBOARD"):
             raise FlightAbort(EXIT_FAILED, f"vehicle did not enter OFFBOARD (mode {vl.telemetry.mode})")
         self._offboard_entered = True
         if cfg.arm:

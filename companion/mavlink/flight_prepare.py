@@ -105,16 +105,11 @@ async def probe_actuator_offboard(flight) -> None:
             vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), controls))
             await asyncio.sleep(0.01)
 
-    async def for_vehicle_s(duration_s: float, in_offboard: bool = False) -> None:
-        """Wait ``duration_s`` of vehicle time (at most twice that of wall time), ended early by a refusal
-        text, the marker echoed or, ``in_offboard``, the vehicle leaving OFFBOARD."""
-        t1, w1 = flight.clock.now(), time.monotonic()
-        while flight.clock.now() - t1 < duration_s and time.monotonic() - w1 < 2 * duration_s + 1.0:
-            if _refusal_text(vl.statustexts[n_texts:]) is not None:
-                return
-            if in_offboard and (vl.telemetry.mode != "OFFBOARD" or echo["marked"]):
-                return
-            await asyncio.sleep(0.02)
+    def refusal_said() -> bool:
+        return _refusal_text(vl.statustexts[n_texts:]) is not None
+
+    def offboard_judged() -> bool:
+        return refusal_said() or vl.telemetry.mode != "OFFBOARD" or echo["marked"] > 0
 
     vl.link.add_listener(on_message)
     task = asyncio.create_task(stream(), name="actuator-probe")
@@ -124,13 +119,14 @@ async def probe_actuator_offboard(flight) -> None:
             await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 50.0, retries=1)
         except CommandError:
             pass                                  # no echo then: judged by OFFBOARD kept
-        await for_vehicle_s(cfg.prestream_s)
+        await flight.wait_on_clock(cfg.prestream_s, until=refusal_said, wall_cap_s=2 * cfg.prestream_s + 1.0)
         try:
             await vl.set_mode("OFFBOARD")
             if not await vl.wait_mode("OFFBOARD", 2.0):
                 refused = f"the vehicle stayed in {vl.telemetry.mode}"
             else:
-                await for_vehicle_s(ACTUATOR_PROBE_HOLD_S, in_offboard=True)
+                await flight.wait_on_clock(ACTUATOR_PROBE_HOLD_S, until=offboard_judged,
+                                            wall_cap_s=2 * ACTUATOR_PROBE_HOLD_S + 1.0)
                 if vl.telemetry.mode != "OFFBOARD" and not echo["marked"]:
                     refused = (f"OFFBOARD accepted, then left for {vl.telemetry.mode} within "
                                f"{ACTUATOR_PROBE_HOLD_S:g} s")
