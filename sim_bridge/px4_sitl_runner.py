@@ -223,12 +223,19 @@ def thread_policies(pid: int) -> dict[str, int]:
     return counts
 
 
-def _tail(path: Path, lines: int) -> str:
+#: PX4 console lines that say what PX4 decided (its modules' INFO lines for commander, navigator and
+#: failsafe, every WARN and ERROR), as opposed to parameter listings and start-up chatter
+_CONSOLE_EVENT = re.compile(r"^(WARN|ERROR|PANIC)|\[(commander|navigator|failsafe|mavlink)\]")
+
+
+def _tail(path: Path, lines: int, keep: re.Pattern | None = None) -> str:
+    """The last ``lines`` lines of ``path`` (those ``keep`` matches, when given), ANSI colours removed."""
     try:
         text = _ANSI.sub("", path.read_text(errors="replace"))
     except OSError:
         return f"({path} not written)"
-    return "\n".join(text.splitlines()[-lines:])
+    rows = [r for r in text.splitlines() if keep is None or keep.search(r)]
+    return "\n".join(rows[-lines:])
 
 
 def _die_with_parent() -> None:
@@ -580,12 +587,15 @@ class Px4SitlRun:
         return m.group(1) if m else None
 
     # ------------------------------------------------------------------ reports
-    def failure_report(self, lines: int = 60) -> str:
-        """PX4's console tail, px4-sim's log tail and where the ULog is: for a failure message."""
+    def failure_report(self, lines: int = 40) -> str:
+        """Where the ULog is, px4-sim's log tail, then PX4's console events (commander, navigator, failsafe,
+        warnings, errors): for a failure message. The events come last because a truncated report (CI keeps
+        the end) must still say what PX4 decided."""
         inst = self.claim.instance if self.claim is not None else "?"
         ulogs = ", ".join(str(p) for p in self.ulog_paths()) or f"none under {self.workdir / 'log'}"
         return (f"PX4 SITL {self.version} instance {inst} (launcher {self.launcher}, folder {self.folder})\n"
                 f"ULog: {ulogs}\n"
-                f"--- PX4 console ({self.console_path}), last {lines} lines ---\n{_tail(self.console_path, lines)}\n"
-                f"--- px4-sim log ({self.px4_sim_log_path}), last {lines // 3} lines ---\n"
-                f"{_tail(self.px4_sim_log_path, lines // 3)}")
+                f"--- px4-sim log ({self.px4_sim_log_path}), last {lines // 4} lines ---\n"
+                f"{_tail(self.px4_sim_log_path, lines // 4)}\n"
+                f"--- PX4 console events ({self.console_path}), last {lines} ---\n"
+                f"{_tail(self.console_path, lines, _CONSOLE_EVENT)}")

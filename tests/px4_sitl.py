@@ -27,7 +27,7 @@ A run (:class:`sim_bridge.px4_sitl_runner.Px4SitlRun`) exposes
     ``params_path``       the ``.params`` file PX4 booted with
     ``shell(cmd, *args)`` PX4's shell command ``bin/px4-CMD --instance N ARGS`` -> CompletedProcess;
                           ``param(NAME)`` -> PX4's value as text, None if PX4 has no such parameter
-    ``failure_report()``  PX4's console tail, px4-sim's log tail and the ULog paths; added to the report
+    ``failure_report()``  the ULog paths, px4-sim's log tail and PX4's console events; added to the report
                           of every failing test while the run is alive
     ``ready_wall_s``      wall seconds from start to PX4's readiness
 Teardown: SIGTERM to the launcher, SIGINT to px4-sim, SIGKILL to their process groups after 5 s.

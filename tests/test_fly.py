@@ -59,6 +59,13 @@ async def _read_until(proc, needle: str, lines: list[str], timeout_s: float) -> 
     return False
 
 
+#: a free-running vehicle at 4x real time takes PX4's default COM_OF_LOSS_T (1 s) as 0.25 s of wall time: a
+#: companion stalled that long by a loaded machine (fresh-clone run: 459 overruns, p99 31 ms, one stall
+#: longer) trips the offboard-loss failsafe, which is not what these tests judge; 4 s = 1 s of wall time,
+#: as the real-PX4 MAVSDK tests' 3 s at speed 4 (tests/test_real_px4_mavsdk.py)
+LOADED_MACHINE_PARAMS = {"COM_OF_LOSS_T": 4.0}
+
+
 async def _vehicle(port: int, key: bytes | None = None, **config):
     from sim_bridge.vehicle import SimVehicle, VehicleConfig
     config.setdefault("speed", 1.0)
@@ -222,7 +229,7 @@ def test_fly_arm_and_land_end_to_end(run_dir):
 
     async def main():
         proc, port, _ = await _start_fly(run_dir, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
-        vehicle = await _vehicle(port, speed=4.0, altitude_m=4.0)
+        vehicle = await _vehicle(port, speed=4.0, altitude_m=4.0, params=LOADED_MACHINE_PARAMS)
         arm_cmds = []
         vehicle.add_listener(lambda msg, link: arm_cmds.append(msg.param1) if msg.get_type() == "COMMAND_LONG"
                              and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else None)
@@ -280,7 +287,7 @@ def test_fly_started_right_after_boot_waits_until_the_vehicle_is_ready(run_dir):
 
     async def main():
         proc, port, lines = await _start_fly(run_dir, args=("--arm", "--land", "--clock", "vehicle", "--quiet"))
-        vehicle = await _vehicle(port, speed=4.0, start="ground", ready_delay_s=4.0)
+        vehicle = await _vehicle(port, speed=4.0, start="ground", ready_delay_s=4.0, params=LOADED_MACHINE_PARAMS)
         try:
             rc = await asyncio.wait_for(proc.wait(), 120.0)
             err = "".join(lines) + (await proc.stderr.read()).decode(errors="replace")

@@ -161,16 +161,31 @@ def test_mission_example_on_real_px4(px4):
                                      float('nan'), float('nan'), MissionItem.VehicleAction.NONE))
         await mission.set_return_to_launch_after_mission(True)
         await mission.upload_mission(MissionPlan(items))
-        await action.arm()
-        await mission.start_mission()
+        # PX4's states recorded from before the arm, so that neither a short climb nor the order in which
+        # MAVSDK delivers its streams can hide a take-off, and a failure says what PX4 did
+        seen = {"in_air": [], "mode": [], "armed": []}
+
+        async def record(name, gen):
+            async for value in gen:
+                if not seen[name] or seen[name][-1] != value:
+                    seen[name].append(value)
 
         async def progress():
             async for prog in mission.subscribe_mission_progress():
                 reached.append((prog.current, prog.total))
-        task = asyncio.ensure_future(progress())
-        await _first(tel.subscribe_in_air(), lambda a: a, WAIT_S)
-        await _first(tel.subscribe_in_air(), lambda a: not a, 4 * WAIT_S)
-        task.cancel()
+        tasks = [asyncio.ensure_future(c) for c in (
+            record("in_air", tel.subscribe_in_air()), record("mode", tel.subscribe_flight_mode()),
+            record("armed", tel.subscribe_armed()), progress())]
+        try:
+            await action.arm()
+            await mission.start_mission()
+            deadline = asyncio.get_running_loop().time() + 4 * WAIT_S
+            while not (True in seen["in_air"] and seen["in_air"][-1] is False):
+                assert asyncio.get_running_loop().time() < deadline, f"no take-off and landing: {seen}"
+                await asyncio.sleep(0.1)
+        finally:
+            for t in tasks:
+                t.cancel()
         return await _first(tel.subscribe_position_velocity_ned(), lambda pv: True, WAIT_S)
 
     end = asyncio.run(_fly(px4, sequence))

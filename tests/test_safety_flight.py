@@ -15,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import bound_port  # noqa: E402
-from test_fly import _read_until, _vehicle  # noqa: E402
+from test_fly import LOADED_MACHINE_PARAMS, _read_until, _vehicle  # noqa: E402
 from udp_impair import ImpairmentProxy  # noqa: E402
 
 from companion.cli import main  # noqa: E402
@@ -116,7 +116,7 @@ def test_force_flies_a_refused_schedule_loudly(tmp_path):
     45 deg or falls 5 m behind) in HOLD."""
     async def go():
         proc = await _fly(tmp_path, FAST, "--force", "--clock", "vehicle")
-        vehicle = await _vehicle(proc.port, speed=4.0)
+        vehicle = await _vehicle(proc.port, speed=4.0, params=LOADED_MACHINE_PARAMS)
         try:
             rc, err = await _run(proc, vehicle, 60.0)
             return rc, err, _modes(vehicle), vehicle.autopilot.mode
