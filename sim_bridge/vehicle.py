@@ -572,6 +572,7 @@ class SimVehicle:
             "PARAM_REQUEST_LIST": (True, self.param_service.request_list),
             "PARAM_REQUEST_READ": (True, self.param_service.request_read),
             "PARAM_SET": (True, self.param_service.set),
+            "HEARTBEAT": (False, self._heartbeat),
             "TIMESYNC": (False, self._timesync),
             "PING": (False, self._ping),
             **{name: (False, self.mission_service.handle) for name in (   # MissionProtocol checks the target itself
@@ -589,6 +590,11 @@ class SimVehicle:
         if must_target and not self._targets_us(msg):
             return
         handler(msg, link)
+
+    def _heartbeat(self, msg, link: MavlinkLink) -> None:
+        """A ground station's HEARTBEAT (MAV_TYPE_GCS) keeps its link alive for NAV_DLL_ACT, as PX4 counts it."""
+        if msg.type == mavlink2.MAV_TYPE_GCS:
+            self.autopilot.gcs_heartbeat(self.time_s)
 
     def _setpoint(self, decode: Callable[[], Any]) -> None:
         try:

@@ -39,6 +39,8 @@ Ground, takeoff, landing, failures (as PX4; the logic: :mod:`supervision`)
   STATUSTEXT, disarm, arming refused afterwards (the vehicle stays down).
 * Geofence: beyond GF_MAX_HOR_DIST from home or GF_MAX_VER_DIST above it
   (0 = off), GF_ACTION (1 warning, 2 HOLD, 3 RTL, 4 terminate, 5 LAND).
+* Ground station: its HEARTBEATs (:meth:`gcs_heartbeat`) keep the link; lost COM_DL_LOSS_T after
+  PX4's 2.5 s heartbeat timeout, NAV_DLL_ACT acts (and gates arming): :mod:`datalink`.
 """
 from __future__ import annotations
 
@@ -54,6 +56,7 @@ from companion.frames import quat_to_euler
 from companion.geo import GeoReference
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
+from sim_bridge.autopilot.datalink import GcsLink, PendingFailsafe
 from sim_bridge.autopilot.failsafes import FailureMonitor
 from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
@@ -146,6 +149,9 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._orbit: Orbit | None = None
         self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
         self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
+        self.gcs = GcsLink()                          # the ground station's presence (NAV_DLL_ACT)
+        self._dll_failsafe: PendingFailsafe | None = None
+        self._link_events: list = []                  # texts of heartbeats received between ticks
         self._armed_s = -math.inf
         self._speed_override: float | None = None
         self._takeoff_target_z = 0.0
@@ -258,6 +264,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         if mode not in SUPPORTED_MODES:
             return DENIED, f"mode {mode} not supported by this vehicle"
         self._offboard_failsafe = None       # the user chose a mode: no return to OFFBOARD
+        self._dll_failsafe = None            # ... and takes over from a datalink-loss failsafe
         if mode == self.mode and mode not in ("MISSION", "TAKEOFF"):
             return ACCEPTED, ""
         # OFFBOARD without a setpoint stream is ACCEPTED as by PX4: the offboard-loss failsafe then
@@ -281,6 +288,8 @@ class EmulatedAutopilot(Navigation, Supervision):
                 return DENIED, "Arming denied: the vehicle crashed (restart the simulation)"
             if not self.armed and self.mode == "OFFBOARD" and not self.offboard_stream_ok(t_s):
                 return TEMPORARILY_REJECTED, "Arming denied: offboard mode without a setpoint stream"
+            if not self.armed and int(self.params["NAV_DLL_ACT"]) > 0 and self.gcs.lost:
+                return TEMPORARILY_REJECTED, "Arming denied: Resolve system health failures first"  # PX4's
             if not self.armed:
                 self.armed = True
                 self._armed_s = t_s
@@ -383,6 +392,12 @@ class EmulatedAutopilot(Navigation, Supervision):
         """Store the rally points (Return flies home: rally points are not used)."""
         self.rally_items = list(items)
 
+    def gcs_heartbeat(self, t_s: float) -> None:
+        """A HEARTBEAT from a ground station (MAV_TYPE_GCS) at vehicle time ``t_s``."""
+        text = self.gcs.heartbeat(t_s)
+        if text:
+            self._link_events.append(Event(SEV_INFO, text))
+
     # ------------------------------------------------------------------- loop
     def update(self, t_s: float, state) -> tuple[np.ndarray, list]:
         """One control tick: mode logic, failsafes, land detection and motor commands.
@@ -393,10 +408,12 @@ class EmulatedAutopilot(Navigation, Supervision):
             Motor commands [RPM] (``rpm_min`` when disarmed; the vehicle also stops the motors).
         events : list of Event and MissionEvent
         """
-        events: list = []
+        events: list = self._link_events
+        self._link_events = []
         dt = 1.0 / self.rate_hz if self._t_prev is None else max(t_s - self._t_prev, 0.0)
         self._t_prev = t_s
         self._offboard_supervision(t_s, state, events)
+        self._check_datalink(t_s, state, events)
         self._check_ground_impact(state, events)
         if self.armed and not self.landed:
             self._check_attitude_failure(t_s, state, events)

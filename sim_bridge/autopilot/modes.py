@@ -26,9 +26,11 @@ Mission (AUTO.MISSION), as PX4 for a multicopter:
   included, as PX4 does: MAVSDK's ``is_mission_finished`` counts them.
 * After the last item the vehicle holds (loiters) where it is.
 
-Return (AUTO.RTL): climb to RTL_RETURN_ALT above home (if lower), fly home,
-descend to RTL_DESCEND_ALT, wait RTL_LAND_DELAY (-1: stay), land. (PX4's
-return cone RTL_CONE_ANG and rally points are not emulated.)
+Return (AUTO.RTL): climb to the return altitude (if lower), fly home, descend to
+RTL_DESCEND_ALT, wait RTL_LAND_DELAY (-1: stay), land. The return altitude is PX4's
+for a multicopter (navigator ``rtl.cpp``, :func:`rtl_return_altitude_m`): RTL_RETURN_ALT,
+lowered inside RTL_MIN_DIST to the return cone (RTL_CONE_ANG), 2 x the distance within
+NAV_ACC_RAD, never below the current altitude. (Rally points are not emulated.)
 
 Coordinates: global frames through ``companion.geo.GeoReference`` (home);
 MAV_FRAME_GLOBAL(_INT) altitudes are AMSL, the _RELATIVE_ALT frames above home;
@@ -232,6 +234,29 @@ def _yaw_param(item) -> float:
     return math.radians(y) if math.isfinite(y) and int(item.command) != _M.MAV_CMD_NAV_TAKEOFF else math.nan
 
 
+def rtl_return_altitude_m(position: np.ndarray, params) -> float:
+    """The height above home PX4's multicopter RTL returns at, from ``position`` (NED, home at the origin).
+
+    RTL_CONE_ANG > 0 (PX4's default 45 deg): within NAV_ACC_RAD of home 2 x the distance; else
+    RTL_RETURN_ALT, inside RTL_MIN_DIST lowered to the cone's height ``d / tan(angle)`` (the angle
+    clamped to 1..89 deg), and at least 2 x NAV_ACC_RAD. RTL_CONE_ANG 0: RTL_RETURN_ALT. Never below
+    the current height (measured on PX4 v1.17: hovering 2.5 m over home it returns "2 m above
+    destination" and lands, 30 m after a mission 70 m away)."""
+    height = -float(position[2])
+    d = math.hypot(float(position[0]), float(position[1]))
+    alt = float(params["RTL_RETURN_ALT"])
+    cone_deg = float(params["RTL_CONE_ANG"])
+    if cone_deg > 0:
+        acc = float(params["NAV_ACC_RAD"])
+        if d <= acc:
+            alt = 2.0 * d
+        else:
+            if d <= params["RTL_MIN_DIST"]:
+                alt = min(d / math.tan(math.radians(min(max(cone_deg, 1.0), 89.0))), alt)
+            alt = max(alt, 2.0 * acc)
+    return max(alt, height)
+
+
 class RtlRunner:
     """AUTO.RTL phases: climb, return, descend, delay, land (module docstring)."""
 
@@ -243,7 +268,7 @@ class RtlRunner:
 
     def start(self, position: np.ndarray, params) -> None:
         self.phase = "climb"
-        self._alt = max(-float(position[2]), params["RTL_RETURN_ALT"])
+        self._alt = rtl_return_altitude_m(position, params)
         self._climb_xy = np.array(position[0:2], dtype=float)
 
     def step(self, t_s: float, position: np.ndarray, params) -> Nav:

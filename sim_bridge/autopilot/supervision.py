@@ -3,7 +3,8 @@
 Ground and failures as PX4 handles them: the takeoff trigger on the ground, the land
 detector's verdict and auto-disarm (COM_DISARM_LAND / COM_DISARM_PRFLT), a crash on
 ground impact (SLG_CRASH_SPD), the attitude failure detector (FD_FAIL_R / FD_FAIL_P)
-and the geofence actions (GF_ACTION). The geometry and thresholds are
+the geofence actions (GF_ACTION) and the ground-station link loss (NAV_DLL_ACT, COM_DL_LOSS_T,
+COM_FAIL_ACT_T; :mod:`sim_bridge.autopilot.datalink`). The geometry and thresholds are
 :class:`sim_bridge.autopilot.failsafes.FailureMonitor`'s and
 :class:`sim_bridge.autopilot.land_detector.LandDetector`'s; this is the mode logic.
 """
@@ -14,9 +15,12 @@ import math
 import numpy as np
 
 from companion.frames import quat_to_rotation
+from sim_bridge.autopilot.datalink import failsafe_for
 from sim_bridge.autopilot.failsafes import GF_ACTIONS
 from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
-from sim_bridge.autopilot.setpoints import SEV_CRITICAL, SEV_INFO, AttitudeSetpoint, Event, PositionSetpoint
+from sim_bridge.autopilot.setpoints import (
+    SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint,
+)
 
 
 class Supervision:
@@ -58,6 +62,47 @@ class Supervision:
             self._terminate(events, "Geofence: flight terminated")
         elif action == 5:
             self._enter("LAND", t_s, state)
+
+    def _check_datalink(self, t_s: float, state, events: list) -> None:
+        """PX4's ground-station loss and its NAV_DLL_ACT failsafe (module docstring of ``datalink``)."""
+        text = self.gcs.update(t_s, self.params["COM_DL_LOSS_T"])
+        nav_dll_act = int(self.params["NAV_DLL_ACT"])
+        if text:
+            events.append(Event(SEV_INFO, text))
+            if nav_dll_act > 0:
+                events.append(Event(SEV_WARNING, "Preflight Fail: No connection to the GCS"))
+                if self.armed and self.mode != "LAND":
+                    self._dll_failsafe = failsafe_for(nav_dll_act, t_s, self.params["COM_FAIL_ACT_T"])
+                    if self._dll_failsafe is not None:
+                        self.counters["failsafes"] += 1
+                        if self._dll_failsafe.due_s > t_s:
+                            events.append(Event(SEV_CRITICAL, "Failsafe activated: entering Hold for "
+                                                f"{self._dll_failsafe.due_s - t_s:.0f} seconds"))
+                            self._enter_failsafe("HOLD", t_s, state)
+        fs = self._dll_failsafe
+        if fs is None:
+            return
+        if not self.armed:
+            self._dll_failsafe = None
+            return
+        if fs.done or t_s < fs.due_s - 1e-9:
+            return
+        fs.done = True                   # latched: until the user changes mode or the vehicle disarms
+        events.append(Event(SEV_CRITICAL, "Failsafe activated"))
+        if fs.action == "TERMINATE":
+            self._terminate(events, "Flight terminated: ground station lost")
+        elif fs.action == "DISARM":
+            self.armed = False
+        else:
+            self._enter_failsafe(fs.action, t_s, state)
+
+    def _enter_failsafe(self, mode: str, t_s: float, state) -> None:
+        """A failsafe's mode, as PX4 flies it from the air or (armed, not yet taken off) on the ground."""
+        if mode == self.mode:
+            return
+        self._enter(mode, t_s, state)
+        if self.landed:
+            self._task = "land" if mode == "LAND" else "hold"
 
     def _wants_climb(self, state) -> bool:
         """On the ground: does the active mode ask to lift off (PX4's takeoff trigger)?"""

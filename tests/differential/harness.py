@@ -9,7 +9,7 @@ runs against
 * PX4 SITL on ``slungload px4-sim --speed max`` (lockstep with its simulator; ``wait`` pumps the link
   until PX4's ``time_boot_ms`` has advanced by that much), after "Ready for takeoff!".
 
-While waiting the driver sends a ground-station HEARTBEAT at 1 Hz and the scenario's setpoint stream
+While waiting the driver sends a ground-station HEARTBEAT at 1 Hz (unless ``d.gcs_heartbeat`` is False) and the scenario's setpoint stream
 (``d.stream = callable``) at 20 Hz, both in vehicle time, and records a :class:`Trace`:
 COMMAND_ACK results, the mode and arming sequence (HEARTBEAT), EXTENDED_SYS_STATE landed states,
 MISSION_ITEM_REACHED, STATUSTEXT, the parameters read (PARAM_VALUE), and the trajectory
@@ -63,6 +63,7 @@ class Driver:
         self.sys = target_system
         self.trace = Trace()
         self.stream = None
+        self.gcs_heartbeat = True        # False: the ground station falls silent (datalink-loss scenarios)
         self.t_s = None                  # vehicle time of the newest message [s]
         self.t0_s = None
         self._origin = None
@@ -103,6 +104,14 @@ class Driver:
         o = self._origin if self._origin is not None else np.zeros(3)
         return lambda: self.mav.set_position_target_local_ned_encode(
             0, self.sys, 1, frame, mask, x + o[0], y + o[1], z + o[2], vx, vy, vz, 0, 0, 0, yaw, yaw_rate)
+
+    def param_set(self, name: str, value: float, param_type: int = M.MAV_PARAM_TYPE_REAL32) -> None:
+        """PARAM_SET; an integer type goes as its bytes in the float field (PX4's byte-wise encoding)."""
+        wire = float(value)
+        if param_type == M.MAV_PARAM_TYPE_INT32:
+            import struct
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.send(self.mav.param_set_encode(self.sys, 1, name.encode(), wire, param_type))
 
     def param_read(self, name: str) -> None:
         self.send(self.mav.param_request_read_encode(self.sys, 1, name.encode(), -1))
@@ -155,7 +164,7 @@ class Driver:
             self._handle(m)
         if self.t_s is None:
             return
-        if self.t_s >= self._next_hb:
+        if self.gcs_heartbeat and self.t_s >= self._next_hb:
             self.send(self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
             self._next_hb = self.t_s + HEARTBEAT_PERIOD_S
         if self.stream is not None and self.t_s >= self._next_sp:

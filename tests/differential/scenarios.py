@@ -101,6 +101,42 @@ async def offboard_loss_and_resume(d):
     await _land_and_disarm(d)
 
 
+async def arm_without_gcs(d):
+    """NAV_DLL_ACT 2 makes a ground station a pre-arm requirement: silent for 16 s (PX4 counts COM_DL_LOSS_T,
+    10 s, from 2.5 s after the last heartbeat), arming is refused; with the heartbeat back it is accepted."""
+    d.param_set("NAV_DLL_ACT", 2, M.MAV_PARAM_TYPE_INT32)
+    d.gcs_heartbeat = False
+    await d.wait(16.0)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait(1.0)
+    d.gcs_heartbeat = True
+    await d.wait(1.5)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await d.wait(3.0)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    await d.wait(1.0)
+    d.param_set("NAV_DLL_ACT", 0, M.MAV_PARAM_TYPE_INT32)
+    await d.wait(0.5)
+
+
+def _gcs_loss(action: int, silent_s: float):
+    async def scenario(d):
+        """NAV_DLL_ACT ``action``: in a hover the ground station's HEARTBEAT stops for ``silent_s``
+        (COM_DL_LOSS_T is 10 s), then comes back; the vehicle ends landed and disarmed."""
+        d.param_set("NAV_DLL_ACT", action, M.MAV_PARAM_TYPE_INT32)
+        await d.wait(0.5)
+        await _takeoff(d)
+        d.gcs_heartbeat = False
+        await d.wait(silent_s)
+        d.gcs_heartbeat = True
+        await d.wait(4.0)
+        if d.trace.armed[-1]:
+            await _land_and_disarm(d, 60.0)
+        d.param_set("NAV_DLL_ACT", 0, M.MAV_PARAM_TYPE_INT32)
+        await d.wait(0.5)
+    return scenario
+
+
 async def z_only_setpoint_holds(d):
     await _takeoff(d)
     hold = d.position
@@ -328,6 +364,10 @@ SCENARIOS = [
     ("z_only_setpoint_holds", z_only_setpoint_holds, FLIGHT),
     ("body_velocity", body_velocity, dict(fields=("acks", "modes", "armed", "landed"),
                                           params=("body_distance_4s",), param_rel=0.15)),
+    ("gcs_loss_land", _gcs_loss(3, 28.0), FLIGHT),
+    ("gcs_loss_return", _gcs_loss(2, 32.0), FLIGHT),
+    ("gcs_loss_ignored", _gcs_loss(0, 16.0), FLIGHT),
+    ("arm_without_gcs", arm_without_gcs, GROUND),
     ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
 ]
