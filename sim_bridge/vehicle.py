@@ -573,6 +573,7 @@ class SimVehicle:
             "PARAM_REQUEST_READ": (True, self.param_service.request_read),
             "PARAM_SET": (True, self.param_service.set),
             "HEARTBEAT": (False, self._heartbeat),
+            "MANUAL_CONTROL": (False, self._manual_control),
             "TIMESYNC": (False, self._timesync),
             "PING": (False, self._ping),
             **{name: (False, self.mission_service.handle) for name in (   # MissionProtocol checks the target itself
@@ -595,6 +596,13 @@ class SimVehicle:
         """A ground station's HEARTBEAT (MAV_TYPE_GCS) keeps its link alive for NAV_DLL_ACT, as PX4 counts it."""
         if msg.type == mavlink2.MAV_TYPE_GCS:
             self.autopilot.gcs_heartbeat(self.time_s)
+
+    def _manual_control(self, msg, link: MavlinkLink) -> None:
+        """MANUAL_CONTROL (a joystick: QGroundControl, MAVSDK's manual_control): the sticks of POSCTL."""
+        if msg.target not in (0, self.config.system_id):
+            self.counters["ignored_other_target"] += 1
+            return
+        self.autopilot.manual_control(msg.x, msg.y, msg.z, msg.r, self.time_s)
 
     def _setpoint(self, decode: Callable[[], Any]) -> None:
         try:

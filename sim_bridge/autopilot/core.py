@@ -16,7 +16,7 @@ and attitude PID (:mod:`thesis`), what ``hitl`` flies.
 
 Modes (PX4 user guide; px4_custom_mode.h)
 -----------------------------------------
-HOLD (AUTO.LOITER), POSCTL (holds position: there are no sticks), TAKEOFF,
+HOLD (AUTO.LOITER), POSCTL (MANUAL_CONTROL sticks, :mod:`manual`; holds without them), TAKEOFF,
 LAND, OFFBOARD, MISSION, RTL. OFFBOARD is entered only while the setpoint
 stream is valid (the newest setpoint younger than min(0.5 s, COM_OF_LOSS_T):
 PX4 makes offboard available with the first setpoint); when it goes stale for COM_OF_LOSS_T the vehicle
@@ -56,7 +56,8 @@ from companion.frames import quat_to_euler
 from companion.geo import GeoReference
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
-from sim_bridge.autopilot.datalink import GcsLink, PendingFailsafe
+from sim_bridge.autopilot.datalink import GcsLink, ManualControlLink, PendingFailsafe
+from sim_bridge.autopilot.manual import JOYSTICK_MODES, ManualPosition, StickInput
 from sim_bridge.autopilot.failsafes import FailureMonitor
 from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
@@ -74,7 +75,7 @@ ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
 TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 CASCADES = ("px4", "thesis")
 POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
-#: manual modes PX4 accepts without sticks; flown as POSCTL (no RC: the vehicle holds)
+#: manual modes PX4 accepts without sticks; flown as POSCTL (sticks as POSCTL's, none: the vehicle holds)
 MANUAL_MODES = ("ALTCTL", "STABILIZED", "MANUAL")
 SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",) + MANUAL_MODES
 _DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
@@ -150,8 +151,12 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
         self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
         self.gcs = GcsLink()                          # the ground station's presence (NAV_DLL_ACT)
-        self._dll_failsafe: PendingFailsafe | None = None
+        self._link_failsafe: PendingFailsafe | None = None
         self._link_events: list = []                  # texts of heartbeats received between ticks
+        self.manual_link = ManualControlLink()        # MANUAL_CONTROL's presence (NAV_RCL_ACT)
+        self.sticks: StickInput | None = None         # the newest MANUAL_CONTROL
+        self.manual = ManualPosition()                # POSCTL's stick setpoints
+        self._manual_entered_s = math.nan             # mode_entered_s of the mode the sticks last flew
         self._armed_s = -math.inf
         self._speed_override: float | None = None
         self._takeoff_target_z = 0.0
@@ -264,7 +269,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         if mode not in SUPPORTED_MODES:
             return DENIED, f"mode {mode} not supported by this vehicle"
         self._offboard_failsafe = None       # the user chose a mode: no return to OFFBOARD
-        self._dll_failsafe = None            # ... and takes over from a datalink-loss failsafe
+        self._link_failsafe = None            # ... and takes over from a datalink-loss failsafe
         if mode == self.mode and mode not in ("MISSION", "TAKEOFF"):
             return ACCEPTED, ""
         # OFFBOARD without a setpoint stream is ACCEPTED as by PX4: the offboard-loss failsafe then
@@ -391,6 +396,21 @@ class EmulatedAutopilot(Navigation, Supervision):
     def set_rally(self, items: Sequence) -> None:
         """Store the rally points (Return flies home: rally points are not used)."""
         self.rally_items = list(items)
+
+    def manual_control(self, x: int, y: int, z: int, r: int, t_s: float) -> bool:
+        """MANUAL_CONTROL (a joystick) at vehicle time ``t_s``; False when COM_RC_IN_MODE does not take it."""
+        if int(self.params["COM_RC_IN_MODE"]) not in JOYSTICK_MODES:
+            return False
+        self.sticks = StickInput.from_manual_control(x, y, z, r, t_s)
+        text = self.manual_link.received(t_s)
+        if text:
+            self._link_events.append(Event(SEV_INFO, text))
+        return True
+
+    def _sticks_fly(self, t_s: float) -> bool:
+        """POSCTL (and the manual modes flown as POSCTL) with manual control present: the sticks fly."""
+        return (self.mode in ("POSCTL",) + MANUAL_MODES and self.sticks is not None
+                and self.manual_link.present(t_s, self.params["COM_RC_LOSS_T"]))
 
     def gcs_heartbeat(self, t_s: float) -> None:
         """A HEARTBEAT from a ground station (MAV_TYPE_GCS) at vehicle time ``t_s``."""
@@ -544,6 +564,14 @@ class EmulatedAutopilot(Navigation, Supervision):
         else:
             if self.mode == "OFFBOARD":
                 pos, vel, acc, yaw, ys = self._offboard_or_hold(dt, state)
+            elif self._sticks_fly(t_s):
+                if self._manual_entered_s != self.mode_entered_s:
+                    self._manual_entered_s = self.mode_entered_s
+                    self.manual.reset(state.quad_position, state.quad_velocity, self.yaw_rad(state))
+                pos, vel, acc, yaw, ys = self.manual.update(dt, self.sticks, state.quad_position, state.quad_velocity,
+                                                            self.yaw_rad(state), self.params)
+                self.smoother.reset(state.quad_position, state.quad_velocity)
+                self._target = np.array(state.quad_position, dtype=float)
             else:
                 pos, vel, acc, yaw, ys = self._auto_setpoint(t_s, dt, state, events)
             if self.cascade == "px4" and t_s - self._liftoff_s < self.params["MPC_TKO_RAMP_T"]:

@@ -1,4 +1,4 @@
-"""The ground-station link as PX4 supervises it: connection, loss, regain and the NAV_DLL_ACT failsafe. No I/O.
+"""The links PX4 supervises: the ground station (NAV_DLL_ACT) and manual control (NAV_RCL_ACT). No I/O.
 
 PX4 (v1.17, measured on the SITL binary and read in its source):
 
@@ -12,6 +12,11 @@ PX4 (v1.17, measured on the SITL binary and read in its source):
   (not while the user's mode is Land). Return and Land first hold for COM_FAIL_ACT_T (5 s: "Failsafe
   activated: entering Hold for 5 seconds"); the action then runs even if the station came back meanwhile,
   and lasts until the user changes mode or the vehicle disarms.
+* manual control (MANUAL_CONTROL from a joystick, COM_RC_IN_MODE 1..3) is lost COM_RC_LOSS_T (0.5 s)
+  after its newest message; once it has been present, its loss while armed is the NAV_RCL_ACT
+  failsafe (same values and the same Hold first), except in the modes COM_RCL_EXCEPT names
+  (bit 0 Mission, 1 Hold, 2 Offboard). Measured: sticks stopped in POSCTL 3.4 m from home, "Failsafe
+  activated: entering Hold for 5 seconds", then Return at 4 m (2 x NAV_ACC_RAD) and a landing at home.
 """
 from __future__ import annotations
 
@@ -23,6 +28,8 @@ HEARTBEAT_TIMEOUT_S = 2.5
 NAV_DLL_ACTIONS = {1: "HOLD", 2: "RTL", 3: "LAND", 4: "RTL", 5: "TERMINATE", 6: "DISARM"}
 #: actions PX4 delays by COM_FAIL_ACT_T, holding meanwhile
 DELAYED_ACTIONS = ("RTL", "LAND")
+#: COM_RCL_EXCEPT bits: modes in which a manual-control loss is ignored
+RCL_EXCEPT_BITS = {"MISSION": 1, "HOLD": 2, "OFFBOARD": 4}
 
 
 class GcsLink:
@@ -49,6 +56,35 @@ class GcsLink:
         return None
 
 
+class ManualControlLink:
+    """Presence of manual control (PX4's ``manual_control_signal_lost``) from the sticks' vehicle times."""
+
+    def __init__(self):
+        self.last_s: float | None = None
+        self.lost = False                # never present: not "lost" (PX4 ignores what it never had)
+
+    def received(self, t_s: float) -> str | None:
+        regained = self.lost
+        self.last_s = t_s
+        self.lost = False
+        return "Manual control regained" if regained else None
+
+    def present(self, t_s: float, loss_timeout_s: float) -> bool:
+        return self.last_s is not None and not self.lost and t_s - self.last_s <= loss_timeout_s
+
+    def update(self, t_s: float, loss_timeout_s: float) -> str | None:
+        """PX4's text when manual control is declared lost at ``t_s`` (COM_RC_LOSS_T = ``loss_timeout_s``)."""
+        if self.lost or self.last_s is None or t_s - self.last_s <= loss_timeout_s:
+            return None
+        self.lost = True
+        return "Manual control lost"
+
+
+def rc_loss_ignored(mode: str, except_bits: int) -> bool:
+    """True when COM_RCL_EXCEPT exempts ``mode`` from the manual-control-loss failsafe."""
+    return bool(int(except_bits) & RCL_EXCEPT_BITS.get(mode, 0))
+
+
 @dataclass
 class PendingFailsafe:
     """A datalink-loss failsafe that has triggered: ``action`` due at ``due_s`` (holding until then)."""
@@ -59,7 +95,8 @@ class PendingFailsafe:
 
 
 def failsafe_for(nav_dll_act: int, t_s: float, fail_act_delay_s: float) -> PendingFailsafe | None:
-    """The failsafe NAV_DLL_ACT asks for when the link is lost at ``t_s`` (None: disabled)."""
+    """The failsafe NAV_DLL_ACT (or NAV_RCL_ACT: the same values) asks for when its link is lost at
+    ``t_s`` (None: disabled)."""
     action = NAV_DLL_ACTIONS.get(int(nav_dll_act))
     if action is None:
         return None

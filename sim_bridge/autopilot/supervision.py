@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from companion.frames import quat_to_rotation
-from sim_bridge.autopilot.datalink import failsafe_for
+from sim_bridge.autopilot.datalink import failsafe_for, rc_loss_ignored
 from sim_bridge.autopilot.failsafes import GF_ACTIONS
 from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
 from sim_bridge.autopilot.setpoints import (
@@ -64,7 +64,8 @@ class Supervision:
             self._enter("LAND", t_s, state)
 
     def _check_datalink(self, t_s: float, state, events: list) -> None:
-        """PX4's ground-station loss and its NAV_DLL_ACT failsafe (module docstring of ``datalink``)."""
+        """PX4's ground-station and manual-control losses and their failsafes (NAV_DLL_ACT, NAV_RCL_ACT;
+        module docstring of ``datalink``)."""
         text = self.gcs.update(t_s, self.params["COM_DL_LOSS_T"])
         nav_dll_act = int(self.params["NAV_DLL_ACT"])
         if text:
@@ -72,29 +73,38 @@ class Supervision:
             if nav_dll_act > 0:
                 events.append(Event(SEV_WARNING, "Preflight Fail: No connection to the GCS"))
                 if self.armed and self.mode != "LAND":
-                    self._dll_failsafe = failsafe_for(nav_dll_act, t_s, self.params["COM_FAIL_ACT_T"])
-                    if self._dll_failsafe is not None:
-                        self.counters["failsafes"] += 1
-                        if self._dll_failsafe.due_s > t_s:
-                            events.append(Event(SEV_CRITICAL, "Failsafe activated: entering Hold for "
-                                                f"{self._dll_failsafe.due_s - t_s:.0f} seconds"))
-                            self._enter_failsafe("HOLD", t_s, state)
-        fs = self._dll_failsafe
+                    self._start_link_failsafe(nav_dll_act, t_s, state, events)
+        text = self.manual_link.update(t_s, self.params["COM_RC_LOSS_T"])
+        if text:
+            events.append(Event(SEV_CRITICAL, text))
+            if self.armed and not rc_loss_ignored(self.mode, self.params["COM_RCL_EXCEPT"]):
+                self._start_link_failsafe(int(self.params["NAV_RCL_ACT"]), t_s, state, events)
+        fs = self._link_failsafe
         if fs is None:
             return
         if not self.armed:
-            self._dll_failsafe = None
+            self._link_failsafe = None
             return
         if fs.done or t_s < fs.due_s - 1e-9:
             return
         fs.done = True                   # latched: until the user changes mode or the vehicle disarms
         events.append(Event(SEV_CRITICAL, "Failsafe activated"))
         if fs.action == "TERMINATE":
-            self._terminate(events, "Flight terminated: ground station lost")
+            self._terminate(events, "Flight terminated: link lost")
         elif fs.action == "DISARM":
             self.armed = False
         else:
             self._enter_failsafe(fs.action, t_s, state)
+
+    def _start_link_failsafe(self, act_param: int, t_s: float, state, events: list) -> None:
+        pending = failsafe_for(act_param, t_s, self.params["COM_FAIL_ACT_T"])
+        if pending is None:
+            return
+        self._link_failsafe = pending
+        self.counters["failsafes"] += 1
+        if pending.due_s > t_s:
+            events.append(Event(SEV_CRITICAL, f"Failsafe activated: entering Hold for {pending.due_s - t_s:.0f} seconds"))
+            self._enter_failsafe("HOLD", t_s, state)
 
     def _enter_failsafe(self, mode: str, t_s: float, state) -> None:
         """A failsafe's mode, as PX4 flies it from the air or (armed, not yet taken off) on the ground."""

@@ -137,6 +137,59 @@ def _gcs_loss(action: int, silent_s: float):
     return scenario
 
 
+def _sticks(d, x=0, y=0, z=500, r=0):
+    """MANUAL_CONTROL as a joystick sends it (x pitch/forward, y roll/right, z throttle 0..1000, r yaw)."""
+    return lambda: d.mav.manual_control_encode(d.sys, x, y, z, r, 0)
+
+
+async def posctl_sticks(d):
+    """POSCTL flown by MANUAL_CONTROL (COM_RC_IN_MODE 1, joystick): half forward stick for 4 s, centred
+    for 4 s; then HOLD (COM_RCL_EXCEPT's Hold bit set: the sticks' end is not a failsafe here) and land."""
+    d.param_set("COM_RCL_EXCEPT", 2, M.MAV_PARAM_TYPE_INT32)
+    await _takeoff(d)
+    d.stream = _sticks(d)
+    await d.wait(1.0)
+    d.set_mode("POSCTL")
+    await d.wait(1.0)
+    d.trace.params["sticks_start_s"] = d.t_s - d.t0_s
+    p0 = d.position
+    d.stream = _sticks(d, x=500)
+    await d.wait(4.0)
+    d.trace.params["north_after_4s_forward"] = float(d.position[0] - p0[0])
+    d.stream = _sticks(d)
+    await d.wait(4.0)
+    d.trace.params["north_after_4s_centred"] = float(d.position[0] - p0[0])
+    d.stream = _sticks(d, z=800)
+    await d.wait(3.0)
+    d.trace.params["climb_after_3s_up"] = float(p0[2] - d.position[2])
+    d.stream = _sticks(d)
+    await d.wait(2.0)
+    d.set_mode("HOLD")
+    await d.wait(1.0)
+    d.stream = None
+    await d.wait(2.0)
+    await _land_and_disarm(d)
+    d.param_set("COM_RCL_EXCEPT", 0, M.MAV_PARAM_TYPE_INT32)
+    await d.wait(0.5)
+
+
+async def manual_control_loss(d):
+    """POSCTL on MANUAL_CONTROL, 4 m north; then the sticks stop (COM_RC_LOSS_T 0.5 s): NAV_RCL_ACT 2."""
+    await _takeoff(d)
+    d.stream = _sticks(d)
+    await d.wait(1.0)
+    d.set_mode("POSCTL")
+    await d.wait(1.0)
+    d.stream = _sticks(d, x=500)
+    await d.wait(2.5)
+    d.stream = _sticks(d)
+    await d.wait(3.0)
+    d.stream = None
+    await d.wait(25.0)
+    if d.trace.armed[-1]:
+        await _land_and_disarm(d, 60.0)
+
+
 async def z_only_setpoint_holds(d):
     await _takeoff(d)
     hold = d.position
@@ -368,6 +421,10 @@ SCENARIOS = [
     ("gcs_loss_return", _gcs_loss(2, 32.0), FLIGHT),
     ("gcs_loss_ignored", _gcs_loss(0, 16.0), FLIGHT),
     ("arm_without_gcs", arm_without_gcs, GROUND),
+    ("posctl_sticks", posctl_sticks, dict(fields=("acks", "modes", "armed", "landed"),
+                                          params=("north_after_4s_forward", "north_after_4s_centred",
+                                                  "climb_after_3s_up"), param_rel=0.15, param_tol=0.3)),
+    ("manual_control_loss", manual_control_loss, FLIGHT),
     ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
 ]
