@@ -1,6 +1,14 @@
 """The simulated vehicle's flight battery (BATTERY_STATUS, SYS_STATUS voltage/current).
 
-Pure model, no I/O: :class:`Battery` is told the motor speeds each tick.
+Pure models, no I/O, told each tick what they need:
+
+* :class:`SitlBattery` (SIM_BAT_ENABLE 1, PX4's default): PX4 SITL's ``battery_simulator``, so that
+  a client sees on ``serve`` the pack it sees on PX4 SITL: while armed the charge falls linearly,
+  1 per SIM_BAT_DRAIN seconds, never below SIM_BAT_MIN_PCT; full again when disarmed; the cell
+  voltage interpolated between BAT1_V_EMPTY and BAT1_V_CHARGED, BAT1_N_CELLS cells, no current
+  sensor (-1). With PX4's defaults (60 s, 50 %) the pack is at half after 30 s armed and stays there.
+* :class:`Battery` (SIM_BAT_ENABLE 0): a physical 3S 2250 mAh pack drained by the rotors' power,
+  eq. (5.12) (thesis sec. 5.2).
 """
 from __future__ import annotations
 
@@ -9,6 +17,40 @@ import math
 import numpy as np
 
 from companion.params import VehicleParams
+
+
+class SitlBattery:
+    """PX4 SITL's simulated pack (module docstring); the same reading interface as :class:`Battery`."""
+
+    def __init__(self):
+        self.fraction = 1.0
+        self.current_a = -1.0              # PX4 SITL: no current sensor
+        self.used_mah = -1.0
+        self.cells = 4
+        self._v_empty, self._v_charged = 3.6, 4.05
+
+    @property
+    def CELLS(self) -> int:                # the reading interface of Battery
+        return self.cells
+
+    @property
+    def remaining(self) -> float:
+        return self.fraction
+
+    @property
+    def voltage_v(self) -> float:
+        return self.cells * (self._v_empty + (self._v_charged - self._v_empty) * self.fraction)
+
+    def update(self, dt: float, armed: bool, params) -> None:
+        self.cells = max(int(params["BAT1_N_CELLS"]), 1)
+        self._v_empty, self._v_charged = float(params["BAT1_V_EMPTY"]), float(params["BAT1_V_CHARGED"])
+        if not armed:
+            self.fraction = 1.0
+            return
+        drain_s = float(params["SIM_BAT_DRAIN"])
+        if drain_s > 0:
+            self.fraction -= dt / drain_s
+        self.fraction = max(self.fraction, float(params["SIM_BAT_MIN_PCT"]) / 100.0)
 
 
 class Battery:

@@ -75,7 +75,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="start value of a vehicle parameter (e.g. COM_OF_LOSS_T=0.5); repeatable")
     p.add_argument("--gains", metavar="FILE", help="controller gains TOML of the emulated autopilot (Table 3.2)")
-    p.add_argument("--tlog", metavar="PATH", help="write a tlog of the first link")
+    p.add_argument("--tlog", metavar="PATH", help="write a tlog of the first link (listed for log download)")
+    p.add_argument("--log-dir", metavar="DIR",
+                   help="offer the *.ulg / *.tlog files of DIR for log download (LOG_REQUEST_LIST), as PX4 its log/")
     p.add_argument("--status-interval", type=float, default=1.0, metavar="S",
                    help="print a status line every S wall-clock seconds (0: never)")
 
@@ -127,7 +129,7 @@ def build(args) -> tuple["object", "object"]:
         camera_dropout_probability=args.camera_dropout, camera_seed=args.seed,
         payload_relative_velocity_m_s=tuple(float(v) for v in args.swing),
         quad_velocity_m_s=tuple(float(v) for v in args.velocity), initial_state_on_offboard=args.start_on_offboard,
-        params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog,
+        params=_parse_params(args.param), gains_path=args.gains, tlog_path=args.tlog, log_dir=args.log_dir,
         start=args.start, autopilot=args.autopilot,
         ready_delay_s=PX4_READY_DELAY_S if args.ready_delay_s is None else args.ready_delay_s,
         actuator_input=args.actuator_input, px4_mixer=args.mixer)

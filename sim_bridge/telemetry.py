@@ -244,7 +244,7 @@ def build_sys_status(v: "SimVehicle", mav):
         healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
     b = v.battery
     return mav.sys_status_encode(sensors, sensors, healthy, 0, int(b.voltage_v * 1000),
-                                 int(min(b.current_a * 100, 32767)), int(round(b.remaining * 100)),
+                                 _centiamps(b.current_a), int(round(b.remaining * 100)),
                                  0, 0, 0, 0, 0, 0)
 
 
@@ -259,12 +259,17 @@ def build_home_position(v: "SimVehicle", mav):
     return mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us(v))
 
 
+def _centiamps(current_a: float) -> int:
+    """A current in MAVLink's cA; -1 when the pack has no current sensor (PX4 SITL's simulated one)."""
+    return -1 if current_a < 0 else int(min(current_a * 100, 32767))
+
+
 def build_battery_status(v: "SimVehicle", mav):
     b = v.battery
     cell_mv = int(b.voltage_v / b.CELLS * 1000)
     volts = [cell_mv] * b.CELLS + [65535] * 7
     return mav.battery_status_encode(0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO,
-                                     32767, volts, int(min(b.current_a * 100, 32767)), int(b.used_mah),
+                                     32767, volts, _centiamps(b.current_a), int(b.used_mah),
                                      -1, int(round(b.remaining * 100)))
 
 

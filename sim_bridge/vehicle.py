@@ -52,7 +52,8 @@ from sim_bridge.autopilot import (
     LOCKSTEP_REFUSAL, SEV_CRITICAL, EmulatedAutopilot, Event, SetpointRejected,
     decode_actuator_mixer_input, decode_actuator_target, decode_attitude_target, decode_position_target,
 )
-from sim_bridge.battery import Battery
+from sim_bridge.battery import Battery, SitlBattery
+from sim_bridge.log_service import LogService, log_files_of
 from sim_bridge.commands import CommandHandler
 from sim_bridge.mission import MissionEvent, MissionProtocol
 from sim_bridge.params_px4 import ParamStore
@@ -127,6 +128,8 @@ class VehicleConfig:
         Controller gains of the emulated autopilot (Table 3.2 if None).
     tlog_path : path or None
         tlog of the first link.
+    log_dir : path or None
+        ``*.ulg`` / ``*.tlog`` files listed for log download with the tlog (:mod:`sim_bridge.log_service`).
     rates_hz : mapping or None
         Overrides of :data:`DEFAULT_RATES_HZ`.
     start : {"ground", "air"}
@@ -168,6 +171,7 @@ class VehicleConfig:
     plant_config: Any = None
     gains_path: str | None = None
     tlog_path: str | None = None
+    log_dir: str | None = None
     rates_hz: Mapping[str, float] | None = None
     start: str = "ground"
     autopilot: str = "px4"
@@ -270,7 +274,9 @@ class SimVehicle:
                          "commands_denied_input": 0, "ftp_naks": 0}
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
-        self.battery = Battery()
+        self.log_service = LogService(log_files_of(cfg.tlog_path, cfg.log_dir))
+        self.physical_battery = Battery()
+        self.sitl_battery = SitlBattery()
         self.accel_m_s2 = np.zeros(3)      # quadrotor acceleration of the last tick (HIGHRES_IMU) [m/s^2]
         self.rpm_cmd = np.asarray(self.plant.hover_rpm(), dtype=float)   # last motor commands [RPM]
         self._camera = None
@@ -515,7 +521,9 @@ class SimVehicle:
             ap.landed, ap.armed = True, False
             events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
         self.rpm_cmd = np.asarray(rpm, dtype=float)
-        self.battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
+        self.physical_battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
+        self.sitl_battery.update(self.dt, ap.armed, ap.params)
+        ap.battery_remaining = self.battery.remaining
         self.time_s = round(t + self.dt, 9)
         self.tick_count += 1
         new_state = self.plant.state
@@ -534,8 +542,15 @@ class SimVehicle:
         if self._running:
             self._send_telemetry()
             self._send_camera()
+            self.log_service.tick()
             for hook in self._tick_hooks:
                 hook(self)
+
+    @property
+    def battery(self):
+        """The pack the vehicle reports and PX4's battery failsafe reads: PX4 SITL's simulated one
+        (SIM_BAT_ENABLE 1, PX4's default) or the physical one (0); :mod:`sim_bridge.battery`."""
+        return self.sitl_battery if int(self.autopilot.params["SIM_BAT_ENABLE"]) else self.physical_battery
 
     # --------------------------------------------------------------- receiving
     def _targets_us(self, msg) -> bool:
@@ -581,6 +596,9 @@ class SimVehicle:
                 "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL")},
             "MISSION_SET_CURRENT": (True, self.mission_service.set_current_msg),
             "FILE_TRANSFER_PROTOCOL": (False, self._ftp),
+            "LOG_REQUEST_LIST": (True, self.log_service.request_list),
+            "LOG_REQUEST_DATA": (True, self.log_service.request_data),
+            "LOG_REQUEST_END": (True, self.log_service.request_end),
         }
 
     def _handle(self, msg, link: MavlinkLink) -> None:

@@ -157,6 +157,9 @@ class EmulatedAutopilot(Navigation, Supervision):
         self.sticks: StickInput | None = None         # the newest MANUAL_CONTROL
         self.manual = ManualPosition()                # POSCTL's stick setpoints
         self._manual_entered_s = math.nan             # mode_entered_s of the mode the sticks last flew
+        self.battery_remaining = -1.0                 # the pack's state of charge, set by the vehicle (-1: unknown)
+        self._battery_warning = 0                     # PX4's battery warning level (battery_checks)
+        self._battery_warning_at_arming = 0
         self._armed_s = -math.inf
         self._speed_override: float | None = None
         self._takeoff_target_z = 0.0

@@ -3,8 +3,9 @@
 Ground and failures as PX4 handles them: the takeoff trigger on the ground, the land
 detector's verdict and auto-disarm (COM_DISARM_LAND / COM_DISARM_PRFLT), a crash on
 ground impact (SLG_CRASH_SPD), the attitude failure detector (FD_FAIL_R / FD_FAIL_P)
-the geofence actions (GF_ACTION) and the ground-station link loss (NAV_DLL_ACT, COM_DL_LOSS_T,
-COM_FAIL_ACT_T; :mod:`sim_bridge.autopilot.datalink`). The geometry and thresholds are
+the geofence actions (GF_ACTION), the ground-station and manual-control losses (NAV_DLL_ACT,
+NAV_RCL_ACT, COM_FAIL_ACT_T; :mod:`sim_bridge.autopilot.datalink`) and the battery warnings
+(COM_LOW_BAT_ACT; :mod:`sim_bridge.autopilot.battery_checks`). The geometry and thresholds are
 :class:`sim_bridge.autopilot.failsafes.FailureMonitor`'s and
 :class:`sim_bridge.autopilot.land_detector.LandDetector`'s; this is the mode logic.
 """
@@ -15,7 +16,8 @@ import math
 import numpy as np
 
 from companion.frames import quat_to_rotation
-from sim_bridge.autopilot.datalink import failsafe_for, rc_loss_ignored
+from sim_bridge.autopilot import battery_checks
+from sim_bridge.autopilot.datalink import PendingFailsafe, failsafe_for, rc_loss_ignored
 from sim_bridge.autopilot.failsafes import GF_ACTIONS
 from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
 from sim_bridge.autopilot.setpoints import (
@@ -79,6 +81,7 @@ class Supervision:
             events.append(Event(SEV_CRITICAL, text))
             if self.armed and not rc_loss_ignored(self.mode, self.params["COM_RCL_EXCEPT"]):
                 self._start_link_failsafe(int(self.params["NAV_RCL_ACT"]), t_s, state, events)
+        self._check_battery(t_s, state, events)
         fs = self._link_failsafe
         if fs is None:
             return
@@ -96,10 +99,30 @@ class Supervision:
         else:
             self._enter_failsafe(fs.action, t_s, state)
 
+    def _check_battery(self, t_s: float, state, events: list) -> None:
+        """PX4's battery warnings and COM_LOW_BAT_ACT (:mod:`sim_bridge.autopilot.battery_checks`)."""
+        level = battery_checks.warning_level(self.battery_remaining, self.params)
+        if not self.armed:
+            self._battery_warning = level         # what arming starts from
+            self._battery_warning_at_arming = level
+            return
+        if level <= self._battery_warning:
+            return
+        self._battery_warning = level
+        events.append(Event(SEV_CRITICAL, battery_checks.WARNING_TEXTS[level]))
+        action = battery_checks.low_battery_action(self.params["COM_LOW_BAT_ACT"], level)
+        if action is None or level <= self._battery_warning_at_arming:
+            return
+        delay = self.params["COM_FAIL_ACT_T"] if self.params["COM_FAIL_ACT_T"] > 0 else 0.0
+        self._start_failsafe(PendingFailsafe(action, t_s + delay), t_s, state, events)
+
     def _start_link_failsafe(self, act_param: int, t_s: float, state, events: list) -> None:
         pending = failsafe_for(act_param, t_s, self.params["COM_FAIL_ACT_T"])
-        if pending is None:
-            return
+        if pending is not None:
+            self._start_failsafe(pending, t_s, state, events)
+
+    def _start_failsafe(self, pending, t_s: float, state, events: list) -> None:
+        """A failsafe starts: its action now, or PX4's Hold until ``pending.due_s``."""
         self._link_failsafe = pending
         self.counters["failsafes"] += 1
         if pending.due_s > t_s:

@@ -69,6 +69,8 @@ class Driver:
         self._origin = None
         self.altitude_amsl_m = float("nan")
         self._tilt = 0.0
+        self.yaw_rad = 0.0               # the vehicle's heading (ATTITUDE)
+        self.battery_pct = -1            # BATTERY_STATUS battery_remaining [%]
         self._next_hb = self._next_sp = -math.inf
         self._upload = None
         self.mission_acks: list = []
@@ -113,6 +115,18 @@ class Driver:
             wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         self.send(self.mav.param_set_encode(self.sys, 1, name.encode(), wire, param_type))
 
+    def attitude_setpoint(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float,
+                          body_rates=None):
+        """A SET_ATTITUDE_TARGET builder: an attitude (NED, FRD body) and thrust, or with ``body_rates``
+        (rad/s) the rates alone (attitude ignored, type_mask bit 7)."""
+        from companion.frames import euler_to_quat
+        q = [float(v) for v in euler_to_quat(roll_rad, pitch_rad, yaw_rad)]
+        if body_rates is None:
+            mask, rates = 0b0000_0111, (0.0, 0.0, 0.0)
+        else:
+            mask, rates = 0b1000_0000, tuple(float(r) for r in body_rates)
+        return lambda: self.mav.set_attitude_target_encode(0, self.sys, 1, mask, q, *rates, thrust)
+
     def param_read(self, name: str) -> None:
         self.send(self.mav.param_request_read_encode(self.sys, 1, name.encode(), -1))
 
@@ -149,6 +163,9 @@ class Driver:
             tr.params[msg.param_id] = msg.param_value
         elif t == "ATTITUDE":
             self._tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
+            self.yaw_rad = msg.yaw
+        elif t == "BATTERY_STATUS":
+            self.battery_pct = msg.battery_remaining
         elif t == "GLOBAL_POSITION_INT":
             self.altitude_amsl_m = msg.alt * 1e-3        # the vehicle's own AMSL estimate
         elif t == "LOCAL_POSITION_NED":

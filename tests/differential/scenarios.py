@@ -155,10 +155,11 @@ async def posctl_sticks(d):
     p0 = d.position
     d.stream = _sticks(d, x=500)
     await d.wait(4.0)
-    d.trace.params["north_after_4s_forward"] = float(d.position[0] - p0[0])
+    # the stick is in the heading frame and the shared PX4 keeps earlier flights' heading: distances, not north
+    d.trace.params["distance_after_4s_forward"] = float(np.hypot(*(d.position - p0)[:2]))
     d.stream = _sticks(d)
     await d.wait(4.0)
-    d.trace.params["north_after_4s_centred"] = float(d.position[0] - p0[0])
+    d.trace.params["distance_after_4s_centred"] = float(np.hypot(*(d.position - p0)[:2]))
     d.stream = _sticks(d, z=800)
     await d.wait(3.0)
     d.trace.params["climb_after_3s_up"] = float(p0[2] - d.position[2])
@@ -210,6 +211,68 @@ async def body_velocity(d):
     d.set_mode("OFFBOARD")
     await d.wait(4.0)
     d.trace.params["body_distance_4s"] = float(np.hypot(*(d.position - p0)[:2]))
+    await _land_and_disarm(d)
+
+
+async def battery_critical_return(d):
+    """PX4 SITL's simulated pack (SIM_BAT_DRAIN 25 s to SIM_BAT_MIN_PCT 6 %) in a hover: below BAT_LOW_THR
+    a warning, below BAT_CRIT_THR (7 %) COM_LOW_BAT_ACT 3's Return; the vehicle lands home and disarms."""
+    for name, value in (("SIM_BAT_DRAIN", 25.0), ("SIM_BAT_MIN_PCT", 6.0)):
+        d.param_set(name, value)
+    await d.wait(0.5)
+    await _takeoff(d)
+    await d.wait_until(lambda d: d.trace.armed and not d.trace.armed[-1], 60.0)
+    for name, value in (("SIM_BAT_DRAIN", 60.0), ("SIM_BAT_MIN_PCT", 50.0)):
+        d.param_set(name, value)
+    await d.wait(1.5)
+    if d.trace.armed[-1]:
+        await _land_and_disarm(d)
+
+
+async def _hover_thrust(d) -> float:
+    d.param_read("MPC_THR_HOVER")
+    await d.wait(0.3)
+    return float(d.trace.params["MPC_THR_HOVER"])
+
+
+def _attitude_offboard(pitch_deg: float):
+    async def scenario(d):
+        """SET_ATTITUDE_TARGET in OFFBOARD at the vehicle's MPC_THR_HOVER: level for 1 s, pitched
+        ``pitch_deg`` (nose down, forward) for 1.5 s, level again for 2.5 s; the heading kept."""
+        await _takeoff(d)
+        thrust = await _hover_thrust(d)
+        yaw = d.yaw_rad
+        d.stream = d.attitude_setpoint(0.0, 0.0, yaw, thrust)
+        await d.wait(0.5)
+        p0 = d.position
+        d.set_mode("OFFBOARD")
+        await d.wait(1.0)
+        d.stream = d.attitude_setpoint(0.0, math.radians(pitch_deg), yaw, thrust)
+        await d.wait(1.5)
+        d.trace.params["tilt_while_pitched_deg"] = float(d.trace.track[-1][4])
+        d.stream = d.attitude_setpoint(0.0, 0.0, yaw, thrust)
+        await d.wait(2.5)
+        d.trace.params["attitude_distance_5s"] = float(np.hypot(*(d.position - p0)[:2]))
+        d.stream = None
+        d.set_mode("HOLD")
+        await d.wait(3.0)
+        await _land_and_disarm(d)
+    return scenario
+
+
+async def body_rates_zero(d):
+    """SET_ATTITUDE_TARGET with zero body rates (attitude ignored) at MPC_THR_HOVER: the vehicle keeps
+    its (level) attitude for 2 s."""
+    await _takeoff(d)
+    thrust = await _hover_thrust(d)
+    d.stream = d.attitude_setpoint(0.0, 0.0, 0.0, thrust, body_rates=(0.0, 0.0, 0.0))
+    await d.wait(0.5)
+    d.set_mode("OFFBOARD")
+    await d.wait(2.0)
+    d.trace.params["tilt_after_rates_2s_deg"] = float(d.trace.track[-1][4])
+    d.stream = None
+    d.set_mode("HOLD")
+    await d.wait(3.0)
     await _land_and_disarm(d)
 
 
@@ -422,9 +485,15 @@ SCENARIOS = [
     ("gcs_loss_ignored", _gcs_loss(0, 16.0), FLIGHT),
     ("arm_without_gcs", arm_without_gcs, GROUND),
     ("posctl_sticks", posctl_sticks, dict(fields=("acks", "modes", "armed", "landed"),
-                                          params=("north_after_4s_forward", "north_after_4s_centred",
+                                          params=("distance_after_4s_forward", "distance_after_4s_centred",
                                                   "climb_after_3s_up"), param_rel=0.15, param_tol=0.3)),
     ("manual_control_loss", manual_control_loss, FLIGHT),
+    ("attitude_pitch_forward", _attitude_offboard(-5.0), dict(
+        fields=("acks", "modes", "armed", "landed"), params=("tilt_while_pitched_deg", "attitude_distance_5s"),
+        param_rel=0.2, param_tol=0.5)),
+    ("battery_critical_return", battery_critical_return, FLIGHT),
+    ("body_rates_zero", body_rates_zero, dict(fields=("acks", "modes", "armed", "landed"),
+                                              params=("tilt_after_rates_2s_deg",), param_tol=2.0)),
     ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
 ]
