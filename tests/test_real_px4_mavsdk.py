@@ -24,10 +24,11 @@ import math
 import pytest
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
+from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
-from mavsdk.asyncio.plugins.telemetry import LandedState, TelemetryAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 from mavsdk_util import first as _first
 
 pytestmark = pytest.mark.real_px4
@@ -46,7 +47,7 @@ async def _fly(run, sequence):
         drone = await mv.first_autopilot(timeout_s=30.0)
         assert drone is not None, "MAVSDK found no autopilot on " + run.mavsdk_url
         p = {"action": ActionAsync(drone), "offboard": OffboardAsync(drone),
-             "telemetry": TelemetryAsync(drone), "mission": MissionAsync(drone)}
+             "telemetry": TelemetryAsync(drone), "mission": MissionAsync(drone), "geofence": GeofenceAsync(drone)}
         await _first(p["telemetry"].subscribe_health(),
                      lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, WAIT_S)
         result = await asyncio.wait_for(sequence(p), 4 * WAIT_S)
@@ -186,9 +187,65 @@ def test_mission_example_on_real_px4(px4):
         finally:
             for t in tasks:
                 t.cancel()
+        # MAVSDK's own verdict, as issue 25's first measurement waits for it (serve:
+        # tests/test_mission_mavsdk.py::test_mavsdk_mission_with_rtl_after_mission_finishes)
+        reached.append(("finished", await asyncio.wait_for(mission.is_mission_finished(), WAIT_S)))
         return await _first(tel.subscribe_position_velocity_ned(), lambda pv: True, WAIT_S)
 
     end = asyncio.run(_fly(px4, sequence))
+    assert reached.pop() == ("finished", True), "is_mission_finished() not true after the RTL landed"
     assert reached and max(c for c, _ in reached) >= 2 and reached[-1][1] == 3
     assert math.hypot(end.position.north_m, end.position.east_m) < 2.0      # landed back home (RTL)
+    _assert_px4_healthy(px4)
+
+
+def test_orbit_body_velocity_and_fence_breach_on_real_px4(px4):
+    """Issue 25's acceptance on PX4 with MAVSDK (serve: tests/test_mission_mavsdk.py, tests/test_mavsdk_examples.py):
+    ``do_orbit`` (MAVSDK sends the AMSL altitude in frame GLOBAL_RELATIVE_ALT_INT) orbits 5 m around home at
+    the commanded altitude; ``set_velocity_body`` flies forward; an inclusion polygon of +-15 m (MAVSDK's
+    geofence plugin) breached in offboard triggers GF_ACTION 2, Hold."""
+    log = {}
+
+    async def sequence(p):
+        tel, action, offboard, fence = p["telemetry"], p["action"], p["offboard"], p["geofence"]
+        home = await _first(tel.subscribe_home(), lambda h: True, WAIT_S)
+        lat0, lon0, alt0 = home.latitude_deg, home.longitude_deg, home.absolute_altitude_m
+        m_lat, m_lon = 111195.0, 111195.0 * math.cos(math.radians(lat0))
+        dn, de = 15.0 / m_lat, 15.0 / m_lon
+        square = [Point(lat0 - dn, lon0 - de), Point(lat0 + dn, lon0 - de),
+                  Point(lat0 + dn, lon0 + de), Point(lat0 - dn, lon0 + de)]
+        await fence.upload_geofence(GeofenceData([Polygon(square, FenceType.INCLUSION)], []))
+        await action.set_takeoff_altitude(5.0)
+        await action.arm()
+        await action.takeoff()
+        await _first(tel.subscribe_position(), lambda q: q.relative_altitude_m > 4.5, WAIT_S)
+
+        def from_home(q):
+            return math.hypot((q.latitude_deg - lat0) * m_lat, (q.longitude_deg - lon0) * m_lon)
+        await action.do_orbit(5.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat0, lon0, alt0 + 8.0)
+        log["orbit"] = await _first(tel.subscribe_position(), lambda q: abs(from_home(q) - 5.0) < 0.7
+                                    and abs(q.relative_altitude_m - 8.0) < 1.0, WAIT_S)
+        await asyncio.sleep(2.0)
+        log["orbit_later"] = await _first(tel.subscribe_position(), lambda q: True, WAIT_S)
+        pv = tel.subscribe_position_velocity_ned
+        await offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        start = (await _first(pv(), lambda s: True, WAIT_S)).position
+        await offboard.set_velocity_body(VelocityBodyYawspeed(2.0, 0.0, 0.0, 0.0))
+        log["body"] = await _first(pv(), lambda s: math.hypot(s.position.north_m - start.north_m,
+                                                               s.position.east_m - start.east_m) > 3.0, WAIT_S)
+        await offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))        # north, out of the fence
+        log["mode"] = await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, WAIT_S)
+        await asyncio.sleep(3.0)
+        log["held"] = await _first(tel.subscribe_position(), lambda q: True, WAIT_S)
+        log["lat0"], log["m_lat"] = lat0, m_lat
+        await fence.clear_geofence()
+        await action.land()
+
+    asyncio.run(_fly(px4, sequence))
+    assert abs(log["orbit_later"].relative_altitude_m - 8.0) < 1.0, log["orbit_later"]
+    assert math.hypot(log["body"].velocity.north_m_s, log["body"].velocity.east_m_s) > 1.5
+    assert log["mode"] == FlightMode.HOLD
+    north = (log["held"].latitude_deg - log["lat0"]) * log["m_lat"]
+    assert 12.0 < north < 25.0, north          # stopped just past the +-15 m fence, not flown on
     _assert_px4_healthy(px4)

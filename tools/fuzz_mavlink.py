@@ -13,7 +13,10 @@ Two layers, both deterministic for a seed (``random.Random(seed)``):
   swapped magic, splices) followed by a known valid "canary" PING, fed as a TCP-like
   stream (random chunking) and as a UDP datagram. The parser must never raise and
   the canary must always be delivered (resynchronisation from the byte after a bad
-  frame's start).
+  frame's start). In a stream the canary is followed by the stream's continuation
+  (valid HEARTBEATs, at least 280 bytes: the longest MAVLink frame), because a
+  mutated length byte that claims more bytes than the stream has sent can only be
+  found out when they have come (the canary is then delivered late, not lost).
 
 ``python -m tools.fuzz_mavlink --cases N --seed S`` prints a report and exits 1 on
 any finding; the test suite runs a small bounded case count (tests/test_fuzz.py).
@@ -36,6 +39,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Modules whose message handling is fuzzed (their string constants name the messages they parse).
 PARSER_MODULES = ("sim_bridge/vehicle.py", "companion/mavlink/link.py", "companion/mavlink/output_mapping.py",
                   "companion/mavlink/flight.py")
+#: the longest MAVLink frame (v2: 10 header + 255 payload + 2 CRC + 13 signature)
+MAX_FRAME_BYTES = 280
 VEHICLE_SYSID = 1
 VEHICLE_COMPID = mavlink2.MAV_COMP_ID_AUTOPILOT1
 
@@ -220,6 +225,8 @@ async def _run(cases: int, seed: int) -> FuzzReport:
     comp_link._feed(bytes(hb.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0)
                           .pack(hb)))
     canary_enc = mavlink2.MAVLink(None, srcSystem=200, srcComponent=1)
+    beat = bytes(canary_enc.heartbeat_encode(6, 8, 0, 0, 0).pack(canary_enc))
+    continuation = beat * (MAX_FRAME_BYTES // len(beat) + 1)
     types = rep.message_types
     try:
         for case in range(cases):
@@ -252,7 +259,7 @@ async def _run(cases: int, seed: int) -> FuzzReport:
                 probe = _bare_link(queue_size=0)
                 got = []
                 probe.add_listener(lambda m, got=got: got.append(m) if m.get_type() == "PING" else None)
-                data = bad + canary
+                data = bad + canary + (b"" if datagram else continuation)
                 try:
                     if datagram:
                         probe._feed(data, None, datagram=True)
