@@ -65,9 +65,9 @@ async def _until_position(tel, north, east, down, tol_m, timeout_s=WAIT_S):
     return await _first(tel.subscribe_position_velocity_ned(), near, timeout_s)
 
 
-def _assert_px4_healthy(run):
+def _assert_px4_healthy(run, failsafe_expected: bool = False):
     console = run.console_text()
-    for bad in ("STALE", "Failsafe", "failsafe activated", "crash", "Crash"):
+    for bad in ("STALE", "crash", "Crash") + (() if failsafe_expected else ("Failsafe", "failsafe activated")):
         assert bad not in console, f"PX4 said {bad!r}"
     assert "Landing detected" in console and "Disarmed by landing" in console
 
@@ -248,4 +248,5 @@ def test_orbit_body_velocity_and_fence_breach_on_real_px4(px4):
     assert log["mode"] == FlightMode.HOLD
     north = (log["held"].latitude_deg - log["lat0"]) * log["m_lat"]
     assert 12.0 < north < 25.0, north          # stopped just past the +-15 m fence, not flown on
-    _assert_px4_healthy(px4)
+    assert "Geofence" in px4.console_text()     # PX4's own words for the breach
+    _assert_px4_healthy(px4, failsafe_expected=True)
