@@ -44,6 +44,10 @@ def test_serve_behaves_like_px4(name, scenario, opts, px4_differential):
 
 
 def test_documented_differences_table_is_read():
+    """The table exists (header row under its heading) and every row it lists gives a reason; it may be empty."""
+    from differential.harness import DOCS
+    section = DOCS.read_text(encoding="utf-8").split("## Differences from PX4 SITL", 1)
+    assert len(section) == 2 and "| scenario | field | reason |" in section[1].split("\n## ", 1)[0], \
+        "docs/sim_bridge.md has no 'Differences from PX4 SITL' table"
     table = documented_differences()
-    assert table, "docs/sim_bridge.md has no 'Differences from PX4 SITL' table"
     assert all(reason.strip() for reason in table.values())

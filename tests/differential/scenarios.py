@@ -374,6 +374,10 @@ async def mission_with_rtl(d):
     for name, value in (("RTL_RETURN_ALT", 30.0), ("RTL_DESCEND_ALT", 10.0)):
         d.send(d.mav.param_set_encode(d.sys, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32))
     await d.wait(0.3)
+    # (at the end) the mode after the disarm is PX4's user-intended mode, HOLD in 6 of 7 runs and MISSION in one
+    # (docs/sim_bridge.md, differences): compared up to the RTL only
+    if "RTL" in d.trace.modes:
+        d.trace.modes = d.trace.modes[:d.trace.modes.index("RTL") + 1]
 
 
 async def geofence_polygon_breach(d):
