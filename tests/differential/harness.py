@@ -13,7 +13,7 @@ While waiting the driver sends a ground-station HEARTBEAT at 1 Hz (unless ``d.gc
 (``d.stream = callable``) at 20 Hz, both in vehicle time, and records a :class:`Trace`:
 COMMAND_ACK results, the mode and arming sequence (HEARTBEAT), EXTENDED_SYS_STATE landed states,
 MISSION_ITEM_REACHED, STATUSTEXT, the parameters read (PARAM_VALUE), and the trajectory
-(LOCAL_POSITION_NED relative to the scenario start, ATTITUDE tilt).
+(LOCAL_POSITION_NED position relative to the scenario start and velocity, ATTITUDE tilt).
 
 :func:`compare` lists the differences between two traces; a test fails on every difference that
 ``docs/sim_bridge.md``'s table "Differences from PX4 SITL" does not list with its reason.
@@ -47,7 +47,7 @@ class Trace:
     reached: list = field(default_factory=list)       # MISSION_ITEM_REACHED seq
     texts: list = field(default_factory=list)         # (severity, text)
     params: dict = field(default_factory=dict)        # name -> value (last PARAM_VALUE)
-    track: list = field(default_factory=list)         # (t_s, n, e, d, tilt_deg) from the scenario start
+    track: list = field(default_factory=list)         # (t_s, n, e, d, tilt_deg, vn, ve, vd) from the scenario start
 
     def add(self, seq: list, value) -> None:
         if not seq or seq[-1] != value:
@@ -174,7 +174,7 @@ class Driver:
                 self._origin = p
             if self.t0_s is not None:
                 r = p - self._origin
-                tr.track.append((self.t_s - self.t0_s, r[0], r[1], r[2], self._tilt))
+                tr.track.append((self.t_s - self.t0_s, r[0], r[1], r[2], self._tilt, msg.vx, msg.vy, msg.vz))
 
     def _pump(self) -> None:
         while (m := self.link.recv_nowait()) is not None:
@@ -281,6 +281,7 @@ async def run_on_px4(scenario, run) -> Trace:
 class Tolerance:
     position_m: float = 1.0
     tilt_deg: float = 8.0
+    velocity_m_s: float = 1.0
 
 
 def _at(track, t):
@@ -312,6 +313,8 @@ def compare(name: str, serve: Trace, px4: Trace, fields=("acks", "modes", "armed
             out.append(f"{name} position@{t}: serve {np.round(a[1:4], 2).tolist()}, PX4 {np.round(b[1:4], 2).tolist()}")
         if abs(a[4] - b[4]) > tol.tilt_deg:
             out.append(f"{name} tilt@{t}: serve {a[4]:.1f}, PX4 {b[4]:.1f}")
+        if np.linalg.norm(np.subtract(a[5:8], b[5:8])) > tol.velocity_m_s:
+            out.append(f"{name} velocity@{t}: serve {np.round(a[5:8], 2).tolist()}, PX4 {np.round(b[5:8], 2).tolist()}")
     return out
 
 
@@ -345,7 +348,7 @@ def undocumented(diffs: list[str], table: dict) -> list[str]:
 def track_summary(trace: Trace, every_s: float = 1.0) -> str:
     """t:(n, e, d, tilt) once a second, for failure messages and the docs' tables."""
     out, nxt = [], 0.0
-    for t, n, e, dd, tilt in trace.track:
+    for t, n, e, dd, tilt, *_ in trace.track:
         if t >= nxt:
             out.append(f"{t:.0f}:({n:.2f},{e:.2f},{dd:.2f},{tilt:.0f})")
             nxt += every_s
