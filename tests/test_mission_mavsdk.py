@@ -23,6 +23,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync, OrbitYawBehavior
 from mavsdk.asyncio.plugins.ftp import FtpAsync, FtpError, FtpResult
 from mavsdk.asyncio.plugins.geofence import Circle, FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from conftest import serve_bound_port
@@ -197,9 +198,10 @@ def test_mavsdk_mission_with_rtl_after_mission_finishes(serve_port):
 
 
 def test_mavsdk_polygon_fence_breach_triggers_gf_action(serve_port):
-    """An inclusion polygon of +-11 m around home (MAVSDK's geofence plugin) and goto 40 m north: the
-    breach triggers GF_ACTION (PX4's default 2, HOLD) before the vehicle is far outside (issue 25: serve
-    stored the plan and flew 50 m outside)."""
+    """An inclusion polygon of +-11 m around home (MAVSDK's geofence plugin): a goto 40 m north is not flown
+    (PX4's navigator checks the target: "Reposition is outside geofence"); flown out in offboard at 2 m/s
+    north, the breach triggers GF_ACTION (PX4's default 2, HOLD) before the vehicle is far outside (issue 25:
+    serve stored the plan and flew 50 m outside)."""
     async def main():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:
@@ -219,6 +221,12 @@ def test_mavsdk_polygon_fence_breach_triggers_gf_action(serve_port):
             await action.takeoff()
             await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 4.5, 60.0)
             await action.goto_location(lat0 + 40.0 / 111195.0, lon0, alt0 + 5.0, math.nan)
+            await asyncio.sleep(3.0)
+            pos = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)
+            assert abs((pos.latitude_deg - lat0) * 111195.0) < 1.0, "a goto outside the fence was flown"
+            offboard = OffboardAsync(drone)
+            await offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+            await offboard.start()
             await _first(telemetry.subscribe_position(), lambda p: (p.latitude_deg - lat0) * 111195.0 > 11.0, 60.0)
             await asyncio.sleep(6.0)
             pos = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)

@@ -64,7 +64,7 @@ from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
 from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
 from sim_bridge.autopilot.setpoints import (
-    SEV_INFO, SEV_WARNING, STREAM_PERIOD_S, Event, PositionSetpoint, position_setpoint_valid,
+    SEV_CRITICAL, SEV_INFO, SEV_WARNING, STREAM_PERIOD_S, Event, PositionSetpoint, position_setpoint_valid,
 )
 from sim_bridge.autopilot.smoothing import PositionSmoother
 from sim_bridge.autopilot.supervision import Supervision
@@ -349,6 +349,10 @@ class EmulatedAutopilot(Navigation, Supervision):
                            down_m if math.isfinite(down_m) else r[2]])
         if float(np.linalg.norm(target - r)) > 1.0e4:
             return DENIED, "Reposition denied: too far"
+        if self.failures.outside_fence(float(target[0]), float(target[1])):
+            # PX4's navigator checks the target first: ACCEPTED, said, and not flown (measured on v1.17)
+            self._link_events.append(Event(SEV_CRITICAL, "Reposition is outside geofence"))
+            return ACCEPTED, ""
         self._enter("HOLD", t_s, state)
         self._target = target
         if math.isfinite(yaw_rad):

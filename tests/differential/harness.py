@@ -68,6 +68,7 @@ class Driver:
         self.t0_s = None
         self._origin = None
         self.altitude_amsl_m = float("nan")
+        self.lat_lon_e7 = (0, 0)         # the vehicle's own global position (GLOBAL_POSITION_INT) [1e-7 deg]
         self._tilt = 0.0
         self.yaw_rad = 0.0               # the vehicle's heading (ATTITUDE)
         self.battery_pct = -1            # BATTERY_STATUS battery_remaining [%]
@@ -168,6 +169,7 @@ class Driver:
             self.battery_pct = msg.battery_remaining
         elif t == "GLOBAL_POSITION_INT":
             self.altitude_amsl_m = msg.alt * 1e-3        # the vehicle's own AMSL estimate
+            self.lat_lon_e7 = (msg.lat, msg.lon)
         elif t == "LOCAL_POSITION_NED":
             p = np.array([msg.x, msg.y, msg.z])
             if self._origin is None:

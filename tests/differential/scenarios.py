@@ -380,13 +380,21 @@ async def mission_with_rtl(d):
         d.trace.modes = d.trace.modes[:d.trace.modes.index("RTL") + 1]
 
 
+def _fence_around_here(d, half_m: float):
+    """An inclusion square of +-``half_m`` around the vehicle's own position (a shared PX4 starts where the
+    previous scenario landed, and PX4 ignores a fence that does not contain its home: "Geofence invalid,
+    doesn't contain Home position")."""
+    lat, lon = d.lat_lon_e7
+    dn, de = int(half_m * D_LAT_PER_M), int(half_m * 1e7 / 75000.0)
+    return [(M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
+             lat + a * dn, lon + b * de, 0.0) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+
+
 async def geofence_polygon_breach(d):
     """An inclusion polygon of +-11 m; offboard 2 m/s north: the breach at 11 m triggers GF_ACTION (2, HOLD).
     (A DO_REPOSITION to a point outside the fence is not flown at all by PX4: its navigator checks the
     target first.)"""
-    dn, de = int(11 * D_LAT_PER_M), int(11 * 1e7 / 75000.0)
-    fence = [(M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
-              HOME[0] + a * dn, HOME[1] + b * de, 0.0) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    fence = _fence_around_here(d, 11.0)
     await d.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)
     await _takeoff(d)
     d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, vx=2.0)
@@ -394,6 +402,20 @@ async def geofence_polygon_breach(d):
     d.set_mode("OFFBOARD")
     await d.wait(12.0)
     d.trace.params["north_after_breach"] = float(d.position[0])
+    await _land_and_disarm(d)
+    await d.upload([], mission_type=M.MAV_MISSION_TYPE_FENCE)
+
+
+async def reposition_outside_fence(d):
+    """MAVSDK's goto_location (DO_REPOSITION) to 40 m north, outside an inclusion polygon of +-11 m: PX4's
+    navigator checks the target against the fence first."""
+    fence = _fence_around_here(d, 11.0)
+    await d.upload(fence, mission_type=M.MAV_MISSION_TYPE_FENCE)
+    await _takeoff(d)
+    d.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1.0, 1.0, 0.0, NAN,
+                  d.lat_lon_e7[0] + int(40 * D_LAT_PER_M), d.lat_lon_e7[1], d.altitude_amsl_m)
+    await d.wait(8.0)
+    d.trace.params["distance_after_reposition_8s"] = float(np.hypot(*d.position[:2]))
     await _land_and_disarm(d)
     await d.upload([], mission_type=M.MAV_MISSION_TYPE_FENCE)
 
@@ -476,6 +498,8 @@ SCENARIOS = [
     ("mission_with_rtl", mission_with_rtl, dict(fields=("acks", "modes", "armed", "landed", "reached"))),
     ("geofence_polygon_breach", geofence_polygon_breach,
      dict(fields=("acks", "modes", "armed", "landed"), params=("north_after_breach",), param_tol=3.0)),
+    ("reposition_outside_fence", reposition_outside_fence,
+     dict(fields=("acks", "modes", "armed", "landed"), params=("distance_after_reposition_8s",), param_tol=1.0)),
     ("orbit_at_amsl_altitude", orbit_at_amsl_altitude, dict(fields=("acks", "modes", "armed", "landed"),
                                                             params=("orbit_amsl_error_m",), param_tol=0.5)),
     ("offboard_velocity_ned", offboard_velocity_ned, dict(fields=("acks", "modes", "armed", "landed"),
