@@ -18,7 +18,10 @@ from differential.harness import (  # noqa: E402
 )
 from differential.scenarios import SCENARIOS  # noqa: E402
 
-pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("differential")]
+#: one xdist worker (group px4_burst) for this module and the real-time flights (test_fly.py, test_safety_flight.py,
+#: test_real_px4_fly.py's v1.13 no-lockstep flight): PX4
+#: at --speed max here takes a core for 3 minutes, and a real-time flight beside it loses its deadlines
+pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_burst")]
 
 
 @pytest.fixture(scope="module")

@@ -215,6 +215,7 @@ def test_vehicle_link_decodes_px4_telemetry():
     asyncio.run(main())
 
 
+@pytest.mark.xdist_group("px4_burst")     # free-running at 4x: not beside a PX4 at --speed max
 def test_fly_arm_and_land_end_to_end(run_dir):
     """`fly --arm --land` against the simulated vehicle at 4x real time (real UDP sockets, the control
     task on the vehicle's clock): --arm is sent to the already armed vehicle (the thesis's flights start
@@ -233,13 +234,16 @@ def test_fly_arm_and_land_end_to_end(run_dir):
         arm_cmds = []
         vehicle.add_listener(lambda msg, link: arm_cmds.append(msg.param1) if msg.get_type() == "COMMAND_LONG"
                              and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else None)
-        samples = []        # (vehicle time, mode, quad z, quad vz, payload z, landed) while the flight runs
+        samples = []        # (vehicle time, mode, quad z, quad vz, payload z, landed) at every vehicle tick
+
+        def sample(v):      # on the vehicle's own ticks: uniform in vehicle time however loaded the machine is
+            s = v.plant.state
+            samples.append((v.time_s, v.autopilot.mode, float(s.quad_position[2]), float(s.quad_velocity[2]),
+                            float(s.payload_position[2]), v.autopilot.landed))
+        vehicle.add_tick_hook(sample)
         try:
             err_task = asyncio.create_task(proc.stderr.read())
             while proc.returncode is None and vehicle.time_s < 60.0:
-                s = vehicle.plant.state
-                samples.append((vehicle.time_s, vehicle.autopilot.mode, float(s.quad_position[2]),
-                                float(s.quad_velocity[2]), float(s.payload_position[2]), vehicle.autopilot.landed))
                 await asyncio.sleep(0.01)
             if proc.returncode is None:
                 proc.kill()
@@ -279,6 +283,7 @@ def test_fly_arm_and_land_end_to_end(run_dir):
     assert metrics["exit_code"] == 0 and metrics["final_mode"] in ("LAND", "OFFBOARD")
 
 
+@pytest.mark.xdist_group("px4_burst")     # free-running at 4x: not beside a PX4 at --speed max
 def test_fly_started_right_after_boot_waits_until_the_vehicle_is_ready(run_dir):
     """Issue 24: `fly --arm` started as the vehicle boots (serve's PX4 readiness: GPS fix, HOME_POSITION,
     STANDBY, pre-arm bit over 4 s, arming TEMPORARILY_REJECTED before) says what it waits for, arms once

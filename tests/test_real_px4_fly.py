@@ -251,7 +251,7 @@ def test_px4_1_13_lockstep_flies_the_example_at_setpoint_refuses_actuator_and_fl
     _check_1_13_flight(run, r, m, landings=2)
 
 
-@pytest.mark.xdist_group("px4_realtime")
+@pytest.mark.xdist_group("px4_burst")     # not beside the differential suite's PX4 at --speed max (CI: tilt 46 deg)
 def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_factory, tmp_path):
     """Issue 31's acceptance: PX4 v1.13.3 without lockstep, its stock quad_w mixer unchanged: Controller C's
     --output actuator (group 0 = the mixer input of output_mapping) flies the example, exit 0, XY <= 0.3 m,

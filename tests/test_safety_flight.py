@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import bound_port  # noqa: E402
@@ -110,6 +111,7 @@ def test_refused_schedule_never_enters_offboard(tmp_path):
     assert m["exit_code"] == 2 and m["preflight_ok"] is False and m["preflight_violations"]
 
 
+@pytest.mark.xdist_group("px4_burst")     # free-running at 4x: not beside a PX4 at --speed max
 def test_force_flies_a_refused_schedule_loudly(tmp_path):
     """--force flies the refused schedule (the vehicle enters OFFBOARD), warning about each failing
     maneuver; the envelope monitor still ends it (the vehicle cannot follow 80 m/s: it tilts past
