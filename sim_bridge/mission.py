@@ -36,8 +36,6 @@ MISSION_CURRENT / MISSION_ITEM_REACHED come from the autopilot's
 from __future__ import annotations
 
 import math
-import struct
-import zlib
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -211,15 +209,6 @@ def check_fence_plan(items: Sequence[MissionItem]) -> int:
             continue
         k += 1
     return _M.MAV_MISSION_ACCEPTED
-
-
-def plan_crc32(items: Sequence[MissionItem]) -> int:
-    """Opaque id of a plan (CRC-32 of its items' fields, as PX4 identifies plans)."""
-    crc = 0
-    for it in items:
-        crc = zlib.crc32(struct.pack("<HHBffffiif", it.frame, it.command, it.autocontinue, it.param1, it.param2,
-                                     it.param3, it.param4, it.x, it.y, it.z), crc)
-    return crc
 
 
 class MissionProtocol:

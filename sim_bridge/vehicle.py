@@ -83,6 +83,9 @@ MAX_START_SPEED_M_S = 20.0
 #: Hover time before boot that settles the autopilot's integrators [s].
 PREBOOT_HOVER_S = 6.0
 
+#: ticks a free-running vehicle may run back to back to catch up with the wall clock before it sleeps
+#: (beyond 0.25 s of backlog it drops the backlog and counts an overrun: never a spiral)
+MAX_CATCHUP_TICKS = 20
 
 
 @dataclass(frozen=True)
@@ -480,7 +483,7 @@ class SimVehicle:
         loop = asyncio.get_running_loop()
         speed = float(self.config.speed)
         wall0, sim0 = loop.time(), self.time_s
-        max_catchup = 20
+        max_catchup = MAX_CATCHUP_TICKS
         while self._running:
             target = sim0 + speed * (loop.time() - wall0)
             n = 0

@@ -1,7 +1,7 @@
 """Settings and outcome of one offboard flight (``companion.mavlink.flight``): config, result, exit codes.
 
-Exit codes (``FlightResult.exit_code``): 0 done, 1 refused/failed, 3 link lost,
-4 the vehicle left OFFBOARD (pilot or failsafe), 130 interrupted (SIGINT).
+Exit codes (``FlightResult.exit_code``): :class:`companion.exitcodes.ExitCode`, the one table of what
+each means (0 OK to 8 COMPANION_STALLED, 130 INTERRUPTED).
 """
 from __future__ import annotations
 

@@ -48,7 +48,6 @@ class Navigation:
 
     def _auto_setpoint(self, t_s: float, dt: float, state, events: list):
         """(pos, vel, acc, yaw, yawspeed) of the autonomous task; NaN where uncontrolled."""
-        nan3 = np.full(3, np.nan)
         r = np.asarray(state.quad_position, dtype=float)
         lim = self._limits()
         task = self._task
@@ -95,7 +94,7 @@ class Navigation:
                                   lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
         p, v, a = self.smoother.update(dt, self._target, lim)
         y, ys = self._auto_yaw(dt, state, yaw_target, self._target if task in ("mission", "rtl") else None)
-        return p, v, a, y, ys if task != "hold" or True else nan3
+        return p, v, a, y, ys
 
     def _land_setpoint(self, state):
         """AUTO.LAND: hold the horizontal position, descend at the altitude-dependent landing speed."""
