@@ -98,7 +98,10 @@ def test_no_noise_hover_output_and_lockstep_against_the_binary(px4_sitl_factory)
     assert "STALE" not in console and "Disarmed by landing" in console
     run.stop()
     c = _summary_counters(run)
-    assert c["lockstep_timeouts"] == 0 and c["future_actuator_times"] == 0 and c["disconnects"] == 1
+    # PX4 connected once and never came back mid-flight; whether px4-sim saw PX4's disconnect before its own
+    # SIGINT depends on which of the two stop() signals is handled first (fresh-clone CI: 0 once, 1 before)
+    assert c["lockstep_timeouts"] == 0 and c["future_actuator_times"] == 0, c
+    assert c["connections"] == 1 and c["disconnects"] <= 1, c
     # every sample answered; at most the one in flight when px4-sim was stopped is not
     assert c["lockstep_steps"] > 5000
     assert c["sensor_messages"] - (c["lockstep_steps"] + c["free_run_steps"]) in (0, 1)
