@@ -179,7 +179,17 @@ def test_mission_example_on_real_px4(px4):
             record("armed", tel.subscribe_armed()), progress())]
         try:
             await action.arm()
-            await mission.start_mission()
+            for _ in range(10):
+                await mission.start_mission()
+                try:
+                    await _first(tel.subscribe_flight_mode(), lambda m: m == FlightMode.MISSION, 3.0)
+                    break
+                except asyncio.TimeoutError:
+                    # PX4 ACKs the switch but refuses it ("Switching to Mission is currently not available")
+                    # until its navigator has checked the uploaded plan; seen in CI, then auto-disarmed
+                    # (COM_DISARM_PRFLT) and the test waited 480 s. A user's script retries; so does this.
+                    if not await _first(tel.subscribe_armed(), lambda a: True, WAIT_S):
+                        await action.arm()
             deadline = asyncio.get_running_loop().time() + 4 * WAIT_S
             while not (True in seen["in_air"] and seen["in_air"][-1] is False):
                 assert asyncio.get_running_loop().time() < deadline, f"no take-off and landing: {seen}"
