@@ -524,9 +524,12 @@ class SimVehicle:
             ap.landed, ap.armed = True, False
             events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
         self.rpm_cmd = np.asarray(rpm, dtype=float)
-        self.physical_battery.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
-        self.sitl_battery.update(self.dt, ap.armed, ap.params)
-        ap.battery_remaining = self.battery.remaining
+        pack = self.battery                       # only the pack that is reported is drained
+        if pack is self.sitl_battery:
+            pack.update(self.dt, ap.armed, ap.params)
+        else:
+            pack.update(self.dt, self.rpm_cmd if ap.armed else np.zeros(4), self.vehicle)
+        ap.battery_remaining = pack.remaining
         self.time_s = round(t + self.dt, 9)
         self.tick_count += 1
         new_state = self.plant.state

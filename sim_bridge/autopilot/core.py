@@ -152,7 +152,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
         self.gcs = GcsLink()                          # the ground station's presence (NAV_DLL_ACT)
         self._link_failsafe: PendingFailsafe | None = None
-        self._link_events: list = []                  # texts of heartbeats received between ticks
+        self._pending_events: list = []                  # texts due at the next tick (link changes, refusals)
         self.manual_link = ManualControlLink()        # MANUAL_CONTROL's presence (NAV_RCL_ACT)
         self.sticks: StickInput | None = None         # the newest MANUAL_CONTROL
         self.manual = ManualPosition()                # POSCTL's stick setpoints
@@ -351,7 +351,7 @@ class EmulatedAutopilot(Navigation, Supervision):
             return DENIED, "Reposition denied: too far"
         if self.failures.outside_fence(float(target[0]), float(target[1])):
             # PX4's navigator checks the target first: ACCEPTED, said, and not flown (measured on v1.17)
-            self._link_events.append(Event(SEV_CRITICAL, "Reposition is outside geofence"))
+            self._pending_events.append(Event(SEV_CRITICAL, "Reposition is outside geofence"))
             return ACCEPTED, ""
         self._enter("HOLD", t_s, state)
         self._target = target
@@ -411,7 +411,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self.sticks = StickInput.from_manual_control(x, y, z, r, t_s)
         text = self.manual_link.received(t_s)
         if text:
-            self._link_events.append(Event(SEV_INFO, text))
+            self._pending_events.append(Event(SEV_INFO, text))
         return True
 
     def _sticks_fly(self, t_s: float) -> bool:
@@ -423,7 +423,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         """A HEARTBEAT from a ground station (MAV_TYPE_GCS) at vehicle time ``t_s``."""
         text = self.gcs.heartbeat(t_s)
         if text:
-            self._link_events.append(Event(SEV_INFO, text))
+            self._pending_events.append(Event(SEV_INFO, text))
 
     # ------------------------------------------------------------------- loop
     def update(self, t_s: float, state) -> tuple[np.ndarray, list]:
@@ -435,12 +435,12 @@ class EmulatedAutopilot(Navigation, Supervision):
             Motor commands [RPM] (``rpm_min`` when disarmed; the vehicle also stops the motors).
         events : list of Event and MissionEvent
         """
-        events: list = self._link_events
-        self._link_events = []
+        events: list = self._pending_events
+        self._pending_events = []
         dt = 1.0 / self.rate_hz if self._t_prev is None else max(t_s - self._t_prev, 0.0)
         self._t_prev = t_s
         self._offboard_supervision(t_s, state, events)
-        self._check_datalink(t_s, state, events)
+        self._check_link_and_battery_failsafes(t_s, state, events)
         self._check_ground_impact(state, events)
         if self.armed and not self.landed:
             self._check_attitude_failure(t_s, state, events)

@@ -94,11 +94,15 @@ class PendingFailsafe:
     done: bool = False
 
 
+def failsafe_delay_s(action: str, fail_act_delay_s: float) -> float:
+    """PX4's hold before a failsafe action: COM_FAIL_ACT_T for Return and Land, none for the others."""
+    return fail_act_delay_s if action in DELAYED_ACTIONS and fail_act_delay_s > 0 else 0.0
+
+
 def failsafe_for(nav_dll_act: int, t_s: float, fail_act_delay_s: float) -> PendingFailsafe | None:
     """The failsafe NAV_DLL_ACT (or NAV_RCL_ACT: the same values) asks for when its link is lost at
     ``t_s`` (None: disabled)."""
     action = NAV_DLL_ACTIONS.get(int(nav_dll_act))
     if action is None:
         return None
-    delay = fail_act_delay_s if action in DELAYED_ACTIONS and fail_act_delay_s > 0 else 0.0
-    return PendingFailsafe(action, t_s + delay)
+    return PendingFailsafe(action, t_s + failsafe_delay_s(action, fail_act_delay_s))

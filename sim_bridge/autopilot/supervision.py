@@ -17,7 +17,7 @@ import numpy as np
 
 from companion.frames import quat_to_rotation
 from sim_bridge.autopilot import battery_checks
-from sim_bridge.autopilot.datalink import PendingFailsafe, failsafe_for, rc_loss_ignored
+from sim_bridge.autopilot.datalink import PendingFailsafe, failsafe_delay_s, failsafe_for, rc_loss_ignored
 from sim_bridge.autopilot.failsafes import GF_ACTIONS
 from sim_bridge.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
 from sim_bridge.autopilot.setpoints import (
@@ -65,7 +65,7 @@ class Supervision:
         elif action == 5:
             self._enter("LAND", t_s, state)
 
-    def _check_datalink(self, t_s: float, state, events: list) -> None:
+    def _check_link_and_battery_failsafes(self, t_s: float, state, events: list) -> None:
         """PX4's ground-station and manual-control losses and their failsafes (NAV_DLL_ACT, NAV_RCL_ACT;
         module docstring of ``datalink``)."""
         text = self.gcs.update(t_s, self.params["COM_DL_LOSS_T"])
@@ -113,7 +113,7 @@ class Supervision:
         action = battery_checks.low_battery_action(self.params["COM_LOW_BAT_ACT"], level)
         if action is None or level <= self._battery_warning_at_arming:
             return
-        delay = self.params["COM_FAIL_ACT_T"] if self.params["COM_FAIL_ACT_T"] > 0 else 0.0
+        delay = failsafe_delay_s(action, self.params["COM_FAIL_ACT_T"])
         self._start_failsafe(PendingFailsafe(action, t_s + delay), t_s, state, events)
 
     def _start_link_failsafe(self, act_param: int, t_s: float, state, events: list) -> None:
