@@ -38,7 +38,7 @@ import numpy as np
 from companion.pendulum import point_mass_length
 
 __all__ = ["ClosedLoopMode", "ClosedLoopPredictor", "closed_loop_mode", "vehicle_with_pendulum_length",
-           "pendulum_length_from_period"]
+           "pendulum_length_from_period", "closed_loop_period_for_flight"]
 
 #: the model's state indices (eq. (4.17)): c_hat x, y and Omega x, y
 _C, _OM = slice(12, 14), slice(15, 17)
@@ -256,5 +256,23 @@ def predictor_for_flight(config) -> "ClosedLoopPredictor | None":
     try:
         return ClosedLoopPredictor(config.vehicle, config.controller, rate_hz=config.rate_hz,
                                    model_scale=config.model_scale, gains=config.gains)
+    except ValueError:
+        return None
+
+
+def closed_loop_period_for_flight(config, pendulum_period_s: float | None = None) -> float | None:
+    """The damped period ``T_d`` [s] of the closed loop's swing mode for a ``fly``/``hitl`` flight
+    (``FlightConfig``) and a pendulum of ``pendulum_period_s`` (default the vehicle's, eq. (3.20)): the single
+    point :class:`ClosedLoopPredictor` would tabulate, one linearisation (about 10 ms after the first). None
+    where :func:`predictor_for_flight` is None (``--output setpoint``: PX4's cascade is the controller; no
+    swing pole pair)."""
+    if getattr(config, "output", None) not in ("attitude", "actuator", "motors"):
+        return None
+    vehicle = config.vehicle
+    period = vehicle.swing_period_s if pendulum_period_s is None else float(pendulum_period_s)
+    try:
+        return closed_loop_mode(vehicle, config.controller, rate_hz=config.rate_hz, model_scale=config.model_scale,
+                                gains=config.gains,
+                                pendulum_length_m=pendulum_length_from_period(period, vehicle.gravity_m_s2)).period_s
     except ValueError:
         return None

@@ -44,6 +44,7 @@ Scenario TOML (all keys optional except where noted; SI, NED)::
     mode = "shaped"                # "shaped" (default), "hold" (PX4-like braking) or "none"
     at_s = 6.0                     # interrupt here (as Ctrl-C); default: the end of a schedule ending moving
     kind = "schedule"              # the stop's shaper: the schedule's, or zv, 2ei, ...
+    target = "closed_loop"         # the period it shapes for: the closed loop's swing mode, or "schedule"
     schedule = "file.toml"         # or inline [shaper] and [[maneuver]] tables (companion.schedule)
 
 The shaper's period defaults to the vehicle's T_d of eq. (3.20), the same value
@@ -85,10 +86,13 @@ _VEHICLE = {"file", "gravity_m_s2", "cable_length_m", "payload_mass_kg", "quad_m
 _CONTROLLER = {"gains_file", "model_scale"}
 _INITIAL = {"quad_position_m", "quad_velocity_m_s", "payload_relative_velocity_m_s"}
 _NOISE = {"enabled", "seed", "sigma_position_m", "sigma_velocity_m_s", "cutoff_hz"}
-_STOP = {"mode", "at_s", "kind", "max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"}
+_STOP = {"mode", "at_s", "kind", "target", "max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"}
 #: ``[stop] mode``: shaped stop (companion.shaped_stop), PX4-like HOLD braking, or none (the last
 #: maneuver's constant-acceleration extension, eq. (2.30), as the thesis's Sims 3, 5, 6 fly)
 STOP_MODES = ("shaped", "hold", "none")
+#: ``[stop] target``: the period the stop is shaped for, the swing mode of the closed loop with the controller
+#: flown (companion.closed_loop_mode, as adaptive shaping aims) or the schedule's own (the pendulum's)
+STOP_TARGETS = ("closed_loop", "schedule")
 
 
 def builtin_path(name: str) -> Path:
@@ -203,6 +207,8 @@ class Scenario:
         if "kind" in st:
             from companion.shaping import SHAPER_KINDS
             stop["kind"] = r.choice("stop", "kind", ("schedule",) + SHAPER_KINDS)
+        if "target" in st:
+            stop["target"] = r.choice("stop", "target", STOP_TARGETS)
         for key in ("max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"):
             if key in st:
                 stop[key] = r.positive("stop", key)
@@ -310,6 +316,27 @@ def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapp
         return m
 
     return measure, dict
+
+
+def _stop_closed_loop(scenario, vehicle, controller, gains, adaptive):
+    """``[stop] target = "closed_loop"``: pendulum period -> the closed loop's swing period to shape the stop for
+    (None when the schedule's periods already are the closed loop's, adaptive shaping aiming there, or when the
+    target is the schedule's)."""
+    if scenario.stop.get("target", "closed_loop") != "closed_loop":
+        return None
+    if adaptive is not None and adaptive.closed_loop is not None:
+        return None
+
+    def period_for(pendulum_period_s: float) -> float | None:
+        from companion.closed_loop_mode import closed_loop_mode, pendulum_length_from_period
+        try:
+            return closed_loop_mode(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
+                                    model_scale=scenario.model_scale, gains=gains,
+                                    pendulum_length_m=pendulum_length_from_period(
+                                        pendulum_period_s, vehicle.gravity_m_s2)).period_s
+        except ValueError:
+            return None                        # no swing pole pair to aim at: the schedule's period
+    return period_for
 
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
@@ -441,7 +468,8 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     ctrl.reset(0.0, None, None)
     error = None
     from sim_bridge import fast_loop
-    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / rate)
+    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / rate,
+                      closed_loop=_stop_closed_loop(scenario, vehicle, controller, gains, adaptive))
     use_fast = (compiled_loop is not False and not stopper.due_within(n_ticks / tick_rate)
                 and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every))
     if compiled_loop and not use_fast:

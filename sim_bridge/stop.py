@@ -20,14 +20,20 @@ class Stopper:
     Due at ``[stop] at_s`` (an interruption, as Ctrl-C in ``fly``) or, without it, at the end of a
     schedule whose last maneuver ends moving. ``"shaped"``: ``companion.shaped_stop`` from the measured
     position and velocity and the reference's acceleration (Algorithm 4's rule), with the schedule's
-    shaper (``kind = "schedule"``, default) or ``kind``; a refused stop falls back to ``"hold"``.
+    shaper (``kind = "schedule"``, default) or ``kind``, for the period of the closed loop's swing mode with the
+    controller flown (``target = "closed_loop"``, default: ``companion.closed_loop_mode``, as adaptive shaping
+    aims) or the schedule's (``target = "schedule"``); a refused stop falls back to ``"hold"``.
     ``"hold"``: PX4's HOLD braking, the emulated autopilot's jerk-limited virtual setpoint
     (``sim_bridge.autopilot.smoothing``: MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3, PX4's defaults)
-    back to the position where HOLD was entered, flown by the same controller at rest (eq. (3.33)).
+    to PX4's loiter point, the braking distance ahead of where HOLD was entered
+    (``sim_bridge.autopilot.navigation.braking_stop_position``), flown by the same controller at rest
+    (eq. (3.33)).
     """
 
-    def __init__(self, scenario, scheduler, vehicle, r0, dt_s: float):
+    def __init__(self, scenario, scheduler, vehicle, r0, dt_s: float, closed_loop=None):
         cfg = dict(scenario.stop)
+        #: pendulum period -> the closed loop's swing period (``[stop] target = "closed_loop"``), or None
+        self.closed_loop = closed_loop
         self.mode = cfg.get("mode", "shaped")
         self.kind = cfg.get("kind", "schedule")
         self.max_duration_s = float(cfg.get("max_duration_s", 30.0))
@@ -92,7 +98,9 @@ class Stopper:
             self._limits = SmoothingLimits()
             self._smoother = PositionSmoother()
             self._smoother.reset(p, v, self._limits)
-            self._target = p.copy()
+            from sim_bridge.autopilot.navigation import braking_stop_position
+            # PX4's Loiter point: the braking distance ahead (navigator's calculate_breaking_stop)
+            self._target = braking_stop_position(p, v, {"MPC_ACC_HOR": self._limits.acc_xy_m_s2})
 
     def _shaper(self):
         from companion.shaping import make_shaper
@@ -103,6 +111,8 @@ class Stopper:
             period = s.maneuver_periods_s[-1]
         elif s is not None and s.period_s is not None:
             period = s.period_s
+        if self.closed_loop is not None:
+            period = self.closed_loop(period) or period    # the swing mode the controller's loop has
         if self.kind != "schedule":
             return make_shaper(self.kind, period), period
         if s is None or s.shaper is None:

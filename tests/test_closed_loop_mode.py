@@ -80,3 +80,20 @@ def test_predictor_for_flight_output_levels():
     assert predictor_for_flight(FlightConfig(vehicle=V, output="setpoint")) is None
     p = predictor_for_flight(FlightConfig(vehicle=V, output="actuator", controller="C"))
     assert p.shaper_period_s(V.swing_period_s) == pytest.approx(closed_loop_mode(V, "C").period_s, rel=0.005)
+
+
+def test_closed_loop_period_for_flight_is_the_predictors_point_and_none_at_setpoint_level():
+    import types
+
+    from companion.closed_loop_mode import ClosedLoopPredictor, closed_loop_period_for_flight
+    from companion.params import VehicleParams
+
+    v = VehicleParams.from_toml()
+    cfg = types.SimpleNamespace(output="actuator", vehicle=v, controller="C", rate_hz=100.0, model_scale=0.9,
+                                gains=None)
+    t = closed_loop_period_for_flight(cfg)
+    assert t == pytest.approx(ClosedLoopPredictor(v, "C").shaper_period_s(v.swing_period_s), rel=1e-3)
+    assert t < v.swing_period_s                                           # C's loop swings faster than the pendulum
+    longer = closed_loop_period_for_flight(cfg, 1.3 * v.swing_period_s)
+    assert longer > 1.2 * t                                               # follows the pendulum it is given
+    assert closed_loop_period_for_flight(types.SimpleNamespace(**{**vars(cfg), "output": "setpoint"})) is None

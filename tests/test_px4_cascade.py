@@ -294,3 +294,44 @@ def test_setpoint_below_the_ground_cannot_push_into_it():
         clearance.append(min(v.plant.ground_clearance_m()))
     assert min(clearance) > -0.005 and not ap.crashed
     assert ap.landed                                   # PX4's land detector: commanded down, not moving
+
+
+def test_braking_stop_point_is_px4s_navigator_formula():
+    from sim_bridge.autopilot.navigation import BRAKING_DELAY_S, braking_stop_position
+    p = {"MPC_ACC_HOR": 3.0}
+    r = np.array([1.0, 2.0, -5.0])
+    # v (v / (2 MPC_ACC_HOR) + 0.6 s): 3 m/s -> 1.5 + 1.8 = 3.3 m, along the horizontal velocity only
+    assert braking_stop_position(r, [3.0, 0.0, 1.0], p) == pytest.approx([4.3, 2.0, -5.0])
+    assert braking_stop_position(r, [0.0, -6.0, 0.0], p) == pytest.approx([1.0, 2.0 - (6.0 + 3.6), -5.0])
+    d = braking_stop_position(r, [3.0, 4.0, 0.0], {"MPC_ACC_HOR": 5.0}) - r          # 5 m/s at 53.13 deg
+    assert np.hypot(*d[:2]) == pytest.approx(5.0 * (5.0 / 10.0 + BRAKING_DELAY_S))
+    assert d[1] / d[0] == pytest.approx(4.0 / 3.0) and d[2] == 0.0
+    assert braking_stop_position(r, [0.0, 0.0, -2.0], p) == pytest.approx(r)          # hovering or climbing
+
+
+@pytest.mark.parametrize("speed_m_s", [3.0, 6.0])
+def test_hold_entered_at_speed_brakes_ahead_and_never_flies_back(speed_m_s):
+    # PX4 v1.17 SITL (differential scenarios hold_from_3m_s / hold_from_6m_s): rest 3.70 m and 10.77 m
+    # beyond the HOLD entry from 3.19 and 6.31 m/s, the largest excursion only 0.02 m beyond the rest point
+    v = _vehicle(start="air", altitude_m=10.0)
+    ap = v.autopilot
+    north = PositionSetpoint(NAN3, np.array([speed_m_s, 0.0, 0.0]), NAN3, 0.0, math.nan)
+    for k in range(3):
+        ap.accept_setpoint(v.time_s + 0.01 * k, north)
+    _run(v, 0.03)
+    assert ap.request_mode("OFFBOARD", v.time_s, v.plant.state)[0] == 0
+    for _ in range(int(6.0 / v.dt)):
+        ap.accept_setpoint(v.time_s, north)
+        v._tick()
+    s = v.plant.state
+    r0, v0 = s.quad_position.copy(), float(s.quad_velocity[0])
+    assert v0 == pytest.approx(speed_m_s, rel=0.1)
+    assert ap.request_mode("HOLD", v.time_s, s)[0] == 0
+    north_m = []
+    for _ in range(int(10.0 / v.dt)):
+        v._tick()
+        north_m.append(v.plant.state.quad_position[0] - r0[0])
+    expected = v0 * (v0 / (2.0 * v.params["MPC_ACC_HOR"]) + 0.6)
+    assert north_m[-1] == pytest.approx(expected, rel=0.1)
+    assert max(north_m) - north_m[-1] < 0.1                        # brakes onto the point: no fly-back
+    assert np.linalg.norm(v.plant.state.quad_velocity) < 0.1

@@ -124,16 +124,33 @@ def _interrupt(mode: str, distance_m: float = 31.2):
 
 
 def test_closed_loop_stop_at_6_m_s_leaves_a_fifth_of_holds_swing():
-    """Controller C, interrupted mid-maneuver at 6 m/s: the 2EI-shaped stop leaves at least 5x less residual swing
-    than PX4-like HOLD braking (MPC_ACC_HOR, MPC_JERK_AUTO) and stops within HOLD's distance + one shaper length."""
-    shaped, hold = _interrupt("shaped"), _interrupt("hold")
-    assert shaped["stop_mode"] == "shaped" and hold["stop_mode"] == "hold"
+    """Controller C, interrupted mid-maneuver at 6 m/s: the 2EI stop (shaped for C's closed-loop swing mode,
+    ``[stop] target`` default) leaves at least 5x less residual swing than PX4's HOLD (the same state handed to
+    the emulated PX4, which brakes to its loiter point ahead as PX4 v1.17 SITL does) and stops within HOLD's
+    distance + one shaper length, at a lower peak tilt."""
+    from tools.shaped_stop_table import EVENTS, hold_after
+
+    label, maneuver, stop_s, impulse = EVENTS[2]
+    assert label == "interrupt at 6 m/s" and maneuver["position_m"][0] == 31.2 and stop_s == 6.0
+    shaped, hold = _interrupt("shaped"), hold_after(maneuver, stop_s, impulse, "2ei", "px4")
+    assert shaped["stop_mode"] == "shaped" and hold["mode_end"] == "HOLD" and not hold["crashed"]
     assert shaped["stop_start_speed_m_s"] == pytest.approx(6.0, abs=0.2)
-    assert shaped["stop_residual_swing_deg"] * 5.0 <= hold["stop_residual_swing_deg"]
+    assert shaped["stop_period_s"] == pytest.approx(1.969, abs=0.01)       # C's closed-loop mode, not 2.056 s
+    assert shaped["stop_residual_swing_deg"] * 5.0 <= hold["residual_deg"]
     shaper_length_m = shaped["stop_start_speed_m_s"] * make_shaper("2ei", TD).duration
-    assert shaped["stop_max_excursion_m"] <= hold["stop_max_excursion_m"] + shaper_length_m
-    assert shaped["stop_peak_tilt_deg"] < hold["stop_peak_tilt_deg"]
+    assert shaped["stop_max_excursion_m"] <= hold["distance_m"] + shaper_length_m
+    assert shaped["stop_peak_tilt_deg"] < hold["tilt_deg"]
     assert shaped["stable"] is not False
+
+
+def test_sim_hold_brakes_to_px4s_loiter_point():
+    """``[stop] mode = "hold"``: PX4's braking reference (loiter point v (v / (2 MPC_ACC_HOR) + 0.6 s) ahead),
+    here flown by Controller C, whose swing feedback (eq. (3.33)) damps what the braking excites."""
+    hold = _interrupt("hold")
+    v = hold["stop_start_speed_m_s"]
+    assert hold["stop_mode"] == "hold"
+    assert hold["stop_distance_m"] == pytest.approx(v * (v / 6.0 + 0.6), rel=0.05)
+    assert hold["stop_max_excursion_m"] - hold["stop_distance_m"] < 0.1          # no fly-back
 
 
 def test_scenario_stop_table_is_checked():

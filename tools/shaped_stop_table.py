@@ -1,13 +1,16 @@
 """Shaped stop against PX4-like HOLD braking in ``slungload sim`` (issue 27): the table of docs/shaping_trajectory.md.
 
-Each event is flown twice with Controller C in the closed-loop sim (Pelican, 1 m cable, no noise):
-``[stop] mode = "shaped"`` (companion.shaped_stop) and ``mode = "hold"`` (the emulated PX4 HOLD:
-jerk-limited virtual setpoint, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3, back to where HOLD was
-entered). Measured from the event: stopping distance (largest horizontal excursion from the event's
+Each event is flown with Controller C in the closed-loop sim (Pelican, 1 m cable, no noise) to the event,
+then stopped three ways: handed to the emulated PX4 of ``serve``/``hitl`` entering HOLD (PX4's cascade, the
+loiter point the braking distance ahead, as PX4 v1.17 SITL measured in tests/differential), the sim's
+``[stop] mode = "hold"`` (the same jerk-limited braking reference, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO
+4 m/s^3, flown by Controller C) and ``mode = "shaped"`` (companion.shaped_stop, shaped for ``--target``:
+the closed loop's swing mode by default, or the schedule's period). Measured from the event: stopping distance (largest horizontal excursion from the event's
 position), peak quadrotor tilt, peak swing, residual swing (largest swing angle from the moment the
 stop's reference is at rest until 8 s after the event).
 
-    python -m tools.shaped_stop_table            # markdown table on stdout
+    python -m tools.shaped_stop_table            # markdown table on stdout (2EI schedule)
+    python -m tools.shaped_stop_table --kind zv --target schedule
 """
 from __future__ import annotations
 
@@ -29,10 +32,11 @@ EVENTS = (
 )
 
 
-def scenario(maneuver, stop_s, impulse, mode: str, kind: str) -> Scenario:
+def scenario(maneuver, stop_s, impulse, mode: str, kind: str, target: str = "closed_loop",
+             stop_kind: str = "schedule") -> Scenario:
     end = stop_s if stop_s is not None else maneuver["start_s"] + maneuver["duration_s"]
     d = {"name": f"stop-{mode}", "duration_s": end + WINDOW_S, "noise": {"enabled": False},
-         "shaper": {"kind": kind}, "maneuver": [maneuver], "stop": {"mode": mode}}
+         "shaper": {"kind": kind}, "maneuver": [maneuver], "stop": {"mode": mode, "target": target, "kind": stop_kind}}
     if stop_s is not None:
         d["stop"]["at_s"] = stop_s
     if impulse:
@@ -40,14 +44,16 @@ def scenario(maneuver, stop_s, impulse, mode: str, kind: str) -> Scenario:
     return Scenario.from_dict(d)
 
 
-def measure(maneuver, stop_s, impulse, mode: str, kind: str, controller: str = "C") -> dict:
+def measure(maneuver, stop_s, impulse, mode: str, kind: str, controller: str = "C",
+            target: str = "closed_loop", stop_kind: str = "schedule") -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = simulate(scenario(maneuver, stop_s, impulse, mode, kind), controller)
+        r = simulate(scenario(maneuver, stop_s, impulse, mode, kind, target, stop_kind), controller)
     m = r.metrics
     return {"distance_m": m.get("stop_max_excursion_m"), "tilt_deg": m.get("stop_peak_tilt_deg"),
             "peak_swing_deg": m.get("stop_peak_swing_deg"), "residual_deg": m.get("stop_residual_swing_deg"),
             "speed_m_s": m.get("stop_start_speed_m_s"), "shaper": m.get("stop_shaper"),
+            "period_s": m.get("stop_period_s"),
             "duration_s": m.get("stop_duration_s"), "rest_s": m.get("stop_rest_s"), "event_s": m.get("stop_event_s"),
             "stable": m.get("stable")}
 
@@ -114,6 +120,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kind", default="2ei", help="the schedule's shaper (the stop uses it), default 2ei")
     ap.add_argument("--controller", default="C")
+    ap.add_argument("--target", default="closed_loop", choices=("closed_loop", "schedule"),
+                    help="the period the shaped stop aims at ([stop] target), default closed_loop")
+    ap.add_argument("--stop-kind", default="schedule",
+                    help="the shaped stop's shaper ([stop] kind): the schedule's (default), or zv, 2ei, ...")
     args = ap.parse_args(argv)
     print(f"| event | speed [m/s] | stop | distance [m] | peak tilt [deg] | peak swing [deg] | residual [deg] |")
     print("|---|---|---|---|---|---|---|")
@@ -123,9 +133,10 @@ def main(argv=None) -> int:
                 r = hold_after(man, stop_s, imp, args.kind, mode, args.controller)
                 name = "hand-back to HOLD (serve's autopilot, PX4 cascade)"
             else:
-                r = measure(man, stop_s, imp, mode, args.kind, args.controller)
+                r = measure(man, stop_s, imp, mode, args.kind, args.controller, args.target,
+                            args.stop_kind)
                 name = ("sim HOLD braking, Controller " + args.controller if mode == "hold"
-                        else f"shaped stop, {r['shaper']}, {r['duration_s']} s")
+                        else f"shaped stop, {r['shaper']} at {r['period_s']} s, {r['duration_s']} s")
             print(f"| {label} | {r['speed_m_s']} | {name} | {r['distance_m']} | {r['tilt_deg']} | "
                   f"{r['peak_swing_deg']} | {r['residual_deg']} |")
     return 0

@@ -45,6 +45,10 @@ class FlightConfig:
     #: issue 27: stop shaped (companion.mavlink.flight_stop) at the end of a schedule ending moving, on a first
     #: Ctrl-C, on a refused replan and on a breach with on_breach = "STOP"; False: hold at once, as before
     shaped_stop: bool = True
+    #: the period the stop is shaped for: "closed_loop", the swing mode of the companion's closed loop
+    #: (companion.closed_loop_mode; at --output setpoint, where PX4's cascade closes it, the schedule's), or
+    #: "schedule", the schedule's own period (the pendulum's unless adapted)
+    stop_target: str = "closed_loop"
     duration_s: float | None = None
     prestream_s: float = 0.5
     link_timeout_s: float = 0.5

@@ -61,6 +61,36 @@ class FlightStopper:
         self._job = None                         # (future of the plan, flight time it begins)
         #: plan in a worker thread, the stop beginning LEAD_S later (False: at once, in the control loop)
         self.asynchronous = True
+        #: schedule period -> the closed loop's swing period the stop is shaped for (None: the schedule's)
+        self.closed_loop_period_s = self._closed_loop_periods()
+
+    def _closed_loop_periods(self):
+        """``FlightConfig.stop_target = "closed_loop"``: the closed loop's swing period for the schedule's (or the
+        adapted) pendulum period, linearised before the flight (10 ms each after the first, 0.3 s) so the stop's
+        plan does not wait for it; None when adaptive shaping already aims at the closed loop, the target is the
+        schedule's, or no closed-loop mode is predicted (``--output setpoint``)."""
+        from companion.closed_loop_mode import closed_loop_period_for_flight
+
+        f = self.flight
+        if (getattr(f.config, "stop_target", "closed_loop") != "closed_loop" or f.scheduler is None
+                or not getattr(f.config, "shaped_stop", True)):
+            return None
+        adaptive = getattr(f, "adaptive", None)
+        if adaptive is not None and adaptive.closed_loop is not None:
+            return None
+        s = f.scheduler
+        prior = s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s
+        if closed_loop_period_for_flight(f.config, prior) is None:
+            return None
+        cache: dict[float, float | None] = {}
+
+        def period_for(pendulum_period_s: float) -> float:
+            key = round(float(pendulum_period_s), 6)
+            if key not in cache:
+                cache[key] = closed_loop_period_for_flight(f.config, key)
+            return cache[key] or pendulum_period_s
+        period_for(prior)
+        return period_for
 
     @property
     def enabled(self) -> bool:
@@ -198,8 +228,10 @@ class FlightStopper:
         p0 = np.asarray(tel.position, float) + np.asarray(tel.velocity, float) * lead + 0.5 * acc * lead * lead
         v0 = np.asarray(tel.velocity, float) + acc * lead
         t_plan = t_flight + lead
-        kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f._start_position, shaper=_current_shaper(s),
-                      period_s=s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s,
+        period = s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s
+        kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f._start_position,
+                      shaper=_current_shaper(s, self.closed_loop_period_s),
+                      period_s=period if self.closed_loop_period_s is None else self.closed_loop_period_s(period),
                       g=f.config.vehicle.gravity_m_s2, max_horizontal_acceleration_m_s2=STOP_ACCELERATION_M_S2,
                       max_jerk_m_s3=STOP_JERK_M_S3, index=s.n_maneuvers + 1)
         job: concurrent.futures.Future = concurrent.futures.Future()
@@ -248,18 +280,22 @@ class FlightStopper:
         return out
 
 
-def _current_shaper(scheduler):
-    """The shaper the last maneuver was planned with (adaptive shaping may have changed its period)."""
+def _current_shaper(scheduler, closed_loop=None):
+    """The shaper the last maneuver was planned with (adaptive shaping may have changed its period), designed for
+    ``closed_loop(period)`` instead when given (``FlightStopper._closed_loop_periods``)."""
     from companion.shaping import make_shaper
 
     sh = scheduler.shaper
     periods = scheduler.maneuver_periods_s
-    if sh is None or sh.kind == "si" or not periods or periods[-1] is None:
+    if sh is None or sh.kind == "si":
         return sh
-    if abs(periods[-1] - sh.period_s) < 1e-12:
+    period = periods[-1] if periods and periods[-1] is not None else sh.period_s
+    if closed_loop is not None:
+        period = closed_loop(period)
+    if abs(period - sh.period_s) < 1e-12:
         return sh
     spec = scheduler.schedule.shaper
-    return make_shaper(spec.kind, periods[-1], zeta=spec.zeta, vtol=spec.vtol)
+    return make_shaper(spec.kind, period, zeta=spec.zeta, vtol=spec.vtol)
 
 
 def _exit_failed() -> int:

@@ -61,7 +61,7 @@ from sim_bridge.autopilot.manual import JOYSTICK_MODES, ManualPosition, StickInp
 from sim_bridge.autopilot.failsafes import FailureMonitor
 from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
-from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation
+from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation, braking_stop_position
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
 from sim_bridge.autopilot.setpoints import (
     SEV_CRITICAL, SEV_INFO, SEV_WARNING, STREAM_PERIOD_S, Event, PositionSetpoint, position_setpoint_valid,
@@ -232,6 +232,8 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._hold = r.copy()
         self._hold_yaw = self._yaw_ref = self._yaw_sp = yaw
         self._target = r.copy()
+        if mode == "HOLD" and task is None and not self.landed:
+            self._target = braking_stop_position(r, state.quad_velocity, self.params)   # PX4's Loiter
         if mode == "LAND":
             self._land_start_z = float(r[2])
         self.mode = mode
@@ -345,6 +347,9 @@ class EmulatedAutopilot(Navigation, Supervision):
         if any(math.isinf(v) for v in vals):
             return DENIED, "Reposition denied: infinite parameter"
         r = np.asarray(state.quad_position, dtype=float)
+        if not any(math.isfinite(v) for v in (north_m, east_m, down_m)):
+            # all NaN: PX4's "pause", the braking stop ahead (navigator's calculate_breaking_stop)
+            r = braking_stop_position(r, state.quad_velocity, self.params)
         target = np.array([north_m if math.isfinite(north_m) else r[0], east_m if math.isfinite(east_m) else r[1],
                            down_m if math.isfinite(down_m) else r[2]])
         if float(np.linalg.norm(target - r)) > 1.0e4:

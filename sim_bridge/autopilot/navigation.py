@@ -18,6 +18,28 @@ from sim_bridge.autopilot.smoothing import SmoothingLimits
 
 #: takeoff ramp of the vertical speed limit [s] (PX4's MPC_TKO_RAMP_T default)
 TAKEOFF_RAMP_S = 3.0
+#: PX4 navigator's braking-distance delay [s]: the acceleration ramp's ``accel_delay_max / jerk`` with
+#: ``accel_delay_max = 0.6 MPC_JERK_AUTO`` (Navigator::calculate_breaking_stop)
+BRAKING_DELAY_S = 0.6
+
+
+def braking_stop_position(position, velocity, params) -> np.ndarray:
+    """Where a multicopter's HOLD (AUTO.LOITER) holds when entered while moving, NED [m].
+
+    PX4's navigator does not hold where the mode was entered ("otherwise the vehicle will overshoot
+    and go back"): it places the loiter point the braking distance ahead along the horizontal
+    velocity, ``d = v (v / (2 MPC_ACC_HOR) + 0.6 s)`` (TrajMath's computeBrakingDistanceFromVelocity
+    with PX4's arguments), at the current altitude. Measured on PX4 v1.17 SITL (differential scenarios
+    ``hold_from_3m_s``, ``hold_from_6m_s``): from 3.2 m/s it comes to rest 3.73 m ahead (formula
+    3.63 m), from 6.3 m/s 10.7 m ahead (10.4 m).
+    """
+    r = np.asarray(position, dtype=float).copy()
+    v_h = np.asarray(velocity, dtype=float)[:2]
+    speed = float(np.hypot(v_h[0], v_h[1]))
+    if speed > 1e-3:
+        d = speed * (speed / (2.0 * float(params["MPC_ACC_HOR"])) + BRAKING_DELAY_S)
+        r[:2] += v_h / speed * d
+    return r
 
 
 class Navigation:

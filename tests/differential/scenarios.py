@@ -442,6 +442,30 @@ async def offboard_velocity_ned(d):
     await _land_and_disarm(d)
 
 
+def _hold_from_velocity(speed_m_s):
+    async def scenario(d):
+        """OFFBOARD velocity north at ``speed_m_s`` for 6 s (steady), then HOLD: PX4's Loiter sets its point at
+        the braking distance ahead (navigator's calculate_breaking_stop: v (v / (2 MPC_ACC_HOR) + 0.6 s)) and
+        flies there jerk-limited; recorded: how far beyond the HOLD entry it comes to rest and its largest
+        excursion, 10 s after the switch."""
+        await _takeoff(d)
+        d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, vx=speed_m_s)
+        await d.wait(0.5)
+        d.set_mode("OFFBOARD")
+        await d.wait(6.0)
+        p0 = d.position
+        d.trace.params["speed_at_hold_m_s"] = float(np.hypot(*d.trace.track[-1][5:7]))
+        d.stream = None
+        d.set_mode("HOLD")
+        t0 = d.t_s
+        await d.wait(10.0)
+        rows = [r for r in d.trace.track if r[0] >= t0 - d.t0_s]
+        d.trace.params["hold_max_excursion_m"] = float(max(np.hypot(r[1] - p0[0], r[2] - p0[1]) for r in rows))
+        d.trace.params["hold_rest_distance_m"] = float(np.hypot(*(d.position - p0)[:2]))
+        await _land_and_disarm(d)
+    return scenario
+
+
 def _position_step(dn, dd):
     async def scenario(d):
         """An offboard position step from a hover (PX4 flies it raw, as `set_position_ned`)."""
@@ -524,4 +548,10 @@ SCENARIOS = [
                                               params=("tilt_after_rates_2s_deg",), param_tol=2.0)),
     ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
+    ("hold_from_3m_s", _hold_from_velocity(3.0), dict(
+        fields=("acks", "modes", "armed", "landed"), params=("hold_rest_distance_m", "hold_max_excursion_m"),
+        param_rel=0.15, param_tol=0.5)),
+    ("hold_from_6m_s", _hold_from_velocity(6.0), dict(
+        fields=("acks", "modes", "armed", "landed"), params=("hold_rest_distance_m", "hold_max_excursion_m"),
+        param_rel=0.15, param_tol=0.5)),
 ]
