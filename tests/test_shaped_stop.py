@@ -160,4 +160,7 @@ def test_scenario_stop_table_is_checked():
         Scenario.from_dict({"stop": {"mode": "brake"}})
     with pytest.raises(ValueError, match="unknown"):
         Scenario.from_dict({"stop": {"when": 3}})
+    with pytest.raises(ValueError, match="target"):
+        Scenario.from_dict({"stop": {"target": "pendulum"}})
+    assert Scenario.from_dict({"stop": {"target": "schedule"}}).stop == {"target": "schedule"}
     assert Scenario.load("sim3").stop == {"mode": "none"}     # the thesis's Sim 3 flies on at its end velocity
