@@ -78,6 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
     p.add_argument("--force", action="store_true",
                    help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
+    p.add_argument("--stop", choices=("shaped", "hold"), default="shaped",
+                   help="how the flight stops when it must stop moving (a window or schedule ending moving, Ctrl-C, "
+                        "a refused replan, on_breach = \"STOP\"): a shaped stop to rest, then HOLD, or HOLD at once "
+                        "(default: %(default)s)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
@@ -420,7 +424,8 @@ def run(args: argparse.Namespace) -> int:
                                                plots=not args.no_plots, is_schedule=is_schedule,
                                                payload_source=args.payload_source, camera=camera,
                                                measurement=args.measurement, estimator=args.estimator,
-                                               video=args.video, force=args.force))
+                                               video=args.video, force=args.force,
+                                               shaped_stop=args.stop == "shaped"))
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:

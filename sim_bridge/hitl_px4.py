@@ -64,11 +64,11 @@ def write_schedule(scenario, path: Path) -> Path:
 
 
 def fly_command(run, schedule: Path, out: Path, *, controller: str, output: str, vehicle: str | None,
-                gains: str | None, force: bool, quiet: bool, no_plots: bool) -> list[str]:
+                gains: str | None, force: bool, quiet: bool, no_plots: bool, stop: str = "shaped") -> list[str]:
     """The ``slungload fly`` command line for ``run`` (a started :class:`~sim_bridge.px4_sitl_runner.Px4SitlRun`)."""
     cmd = [sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect", run.offboard_url,
            "--payload-link", run.payload_link_url, "--output", output, "--controller", controller,
-           "--arm", "--land", "--clock", "vehicle", "--log", str(out)]
+           "--arm", "--land", "--clock", "vehicle", "--log", str(out), "--stop", stop]
     if vehicle:
         cmd += ["--vehicle", vehicle]
     if gains:
@@ -106,7 +106,7 @@ def run_px4_sitl(args, scenario, is_schedule: bool, out: Path, launcher: str | N
             f"(console {run.console_path}); companion: fly {schedule} --connect {run.offboard_url}")
         cmd = fly_command(run, schedule, out, controller=args.controller, output=args.output,
                           vehicle=scenario.vehicle_file, gains=scenario.gains_file, force=args.force,
-                          quiet=args.quiet, no_plots=args.no_plots)
+                          quiet=args.quiet, no_plots=args.no_plots, stop=getattr(args, "stop", "shaped"))
         code = run.run_companion(cmd).returncode        # PX4 held until fly is built and talks
     finally:
         run.stop()

@@ -14,6 +14,11 @@ from typing import Any
 import numpy as np
 
 
+#: ``mode = "hold"``: the braking reference counts as at rest below this speed [m/s] (as the vehicle's speed
+#: in tools/shaped_stop_table.py's hand-back to HOLD)
+HOLD_REST_M_S = 0.3
+
+
 class Stopper:
     """The scenario's ``[stop]``: when the flight stops moving and what it flies then (issue 27).
 
@@ -23,11 +28,10 @@ class Stopper:
     shaper (``kind = "schedule"``, default) or ``kind``, for the period of the closed loop's swing mode with the
     controller flown (``target = "closed_loop"``, default: ``companion.closed_loop_mode``, as adaptive shaping
     aims) or the schedule's (``target = "schedule"``); a refused stop falls back to ``"hold"``.
-    ``"hold"``: PX4's HOLD braking, the emulated autopilot's jerk-limited virtual setpoint
-    (``sim_bridge.autopilot.smoothing``: MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3, PX4's defaults)
-    to PX4's loiter point, the braking distance ahead of where HOLD was entered
-    (``sim_bridge.autopilot.navigation.braking_stop_position``), flown by the same controller at rest
-    (eq. (3.33)).
+    ``"hold"``: PX4's HOLD braking as the emulated autopilot flies it (``sim_bridge.autopilot.braking``:
+    MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3, PX4's defaults) onto PX4's loiter point, the braking distance
+    ahead of where HOLD was entered (``sim_bridge.autopilot.navigation.braking_stop_position``), flown by the
+    same controller at rest (eq. (3.33)).
     """
 
     def __init__(self, scenario, scheduler, vehicle, r0, dt_s: float, closed_loop=None):
@@ -93,14 +97,14 @@ class Stopper:
                 self.refused = str(exc)
                 mode = "hold"
         if mode == "hold":
-            from sim_bridge.autopilot.smoothing import PositionSmoother, SmoothingLimits
-
-            self._limits = SmoothingLimits()
-            self._smoother = PositionSmoother()
-            self._smoother.reset(p, v, self._limits)
+            from sim_bridge.autopilot.braking import BrakingProfile
             from sim_bridge.autopilot.navigation import braking_stop_position
-            # PX4's Loiter point: the braking distance ahead (navigator's calculate_breaking_stop)
-            self._target = braking_stop_position(p, v, {"MPC_ACC_HOR": self._limits.acc_xy_m_s2})
+            from sim_bridge.autopilot.smoothing import SmoothingLimits
+
+            lim = SmoothingLimits()
+            # PX4's Loiter point, the braking distance ahead (navigator's calculate_breaking_stop), braked onto
+            target = braking_stop_position(p, v, {"MPC_ACC_HOR": lim.acc_xy_m_s2})
+            self._smoother = BrakingProfile(p, v, target, lim.acc_xy_m_s2, lim.jerk_m_s3, acc_z_m_s2=lim.acc_down_m_s2)
 
     def _shaper(self):
         from companion.shaping import make_shaper
@@ -135,10 +139,11 @@ class Stopper:
                                         t_maneuver_s=t_eval)
             return ref, smp, maneuvering
         if t > self.started_s + 1e-9:
-            pos, vel, acc = self._smoother.update(self.dt_s, self._target, self._limits)
+            pos, vel, acc = self._smoother.update(self.dt_s)
         else:
             pos, vel, acc = self._smoother.position, self._smoother.velocity, self._smoother.acceleration
-        if self._rest_s is None and float(np.linalg.norm(vel)) < 0.05 and t > self.started_s:
+        # at rest: the reference below HOLD_REST_M_S (PX4's brake creeps onto its point for seconds)
+        if self._rest_s is None and float(np.linalg.norm(vel)) < HOLD_REST_M_S and t > self.started_s:
             self._rest_s = t
         z = np.zeros(3)
         smp = TrajectorySample(pos, vel, acc, z, z.copy())

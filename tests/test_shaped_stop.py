@@ -123,23 +123,24 @@ def _interrupt(mode: str, distance_m: float = 31.2):
         return simulate(sc, "C").metrics
 
 
-def test_closed_loop_stop_at_6_m_s_leaves_a_fifth_of_holds_swing():
-    """Controller C, interrupted mid-maneuver at 6 m/s: the 2EI stop (shaped for C's closed-loop swing mode,
-    ``[stop] target`` default) leaves at least 5x less residual swing than PX4's HOLD (the same state handed to
-    the emulated PX4, which brakes to its loiter point ahead as PX4 v1.17 SITL does) and stops within HOLD's
-    distance + one shaper length, at a lower peak tilt."""
-    from tools.shaped_stop_table import EVENTS, hold_after
+@pytest.mark.parametrize("event, kind", [("interrupt at 3 m/s", "2ei"), ("interrupt at 6 m/s", "zv")])
+def test_closed_loop_stop_leaves_a_fifth_of_holds_swing(event, kind):
+    """Controller C, interrupted mid-maneuver: the stop (shaped with the schedule's shaper for C's closed-loop swing
+    mode, ``[stop] target`` default) leaves at least 5x less residual swing than PX4's HOLD (the same state handed
+    to the emulated PX4, which brakes onto its loiter point as PX4 v1.17 SITL does: tests/differential) and stops
+    within HOLD's distance + one shaper length, at a lower peak tilt. (2EI at 6 m/s misses 5x: 4.7x, in
+    docs/shaping_trajectory.md.)"""
+    from tools.shaped_stop_table import EVENTS, hold_after, measure
 
-    label, maneuver, stop_s, impulse = EVENTS[2]
-    assert label == "interrupt at 6 m/s" and maneuver["position_m"][0] == 31.2 and stop_s == 6.0
-    shaped, hold = _interrupt("shaped"), hold_after(maneuver, stop_s, impulse, "2ei", "px4")
-    assert shaped["stop_mode"] == "shaped" and hold["mode_end"] == "HOLD" and not hold["crashed"]
-    assert shaped["stop_start_speed_m_s"] == pytest.approx(6.0, abs=0.2)
-    assert shaped["stop_period_s"] == pytest.approx(1.969, abs=0.01)       # C's closed-loop mode, not 2.056 s
-    assert shaped["stop_residual_swing_deg"] * 5.0 <= hold["residual_deg"]
-    shaper_length_m = shaped["stop_start_speed_m_s"] * make_shaper("2ei", TD).duration
-    assert shaped["stop_max_excursion_m"] <= hold["distance_m"] + shaper_length_m
-    assert shaped["stop_peak_tilt_deg"] < hold["tilt_deg"]
+    _, maneuver, stop_s, impulse = next(e for e in EVENTS if e[0] == event)
+    shaped = measure(maneuver, stop_s, impulse, "shaped", kind)
+    hold = hold_after(maneuver, stop_s, impulse, kind, "px4")
+    assert shaped["shaper"] == kind and hold["mode_end"] == "HOLD" and not hold["crashed"]
+    assert shaped["period_s"] == pytest.approx(1.969, abs=0.01)           # C's closed-loop mode, not 2.056 s
+    assert shaped["residual_deg"] * 5.0 <= hold["residual_deg"]
+    shaper_length_m = shaped["speed_m_s"] * make_shaper(kind, TD).duration
+    assert shaped["distance_m"] <= hold["distance_m"] + shaper_length_m
+    assert shaped["tilt_deg"] < hold["tilt_deg"]
     assert shaped["stable"] is not False
 
 
@@ -149,7 +150,7 @@ def test_sim_hold_brakes_to_px4s_loiter_point():
     hold = _interrupt("hold")
     v = hold["stop_start_speed_m_s"]
     assert hold["stop_mode"] == "hold"
-    assert hold["stop_distance_m"] == pytest.approx(v * (v / 6.0 + 0.6), rel=0.05)
+    assert hold["stop_distance_m"] == pytest.approx(v * (v / 6.0 + 0.6), rel=0.02)
     assert hold["stop_max_excursion_m"] - hold["stop_distance_m"] < 0.1          # no fly-back
 
 

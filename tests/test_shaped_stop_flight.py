@@ -167,3 +167,18 @@ def test_refused_replan_and_refused_stop_logic():
     assert s3.request(130, "interrupted", "interrupt")
     s3.tick(4.0, tel)
     assert not s3.active and aborted and aborted[0][0] == 130 and "shaped stop refused" in aborted[0][1]
+
+
+def test_stop_hold_flag_brings_back_the_check_that_refuses_a_schedule_ending_moving(tmp_path):
+    """`hitl --stop hold` (FlightConfig.shaped_stop = False): no stop follows, so the pre-flight check refuses a
+    schedule ending moving as before shaped stops (exit 2 BAD_INPUT, nothing flown, the maneuver named)."""
+    from companion.cli import main
+
+    f = tmp_path / "moving.toml"
+    f.write_text(MOVING_END)
+    out = tmp_path / "o-hold"
+    rc = main(["hitl", str(f), "--out", str(out), "--quiet", "--no-plots", "--no-compare", "--stop", "hold"])
+    m = json.loads((out / "metrics.json").read_text())
+    assert rc == 2 and m["exit_code"] == 2
+    assert "maneuver 1 (the last) ends moving" in m["exit_reason"] and "nothing flown" in m["exit_reason"]
+    assert m["stop_mode"] is None

@@ -5,9 +5,9 @@ then stopped three ways: handed to the emulated PX4 of ``serve``/``hitl`` enteri
 loiter point the braking distance ahead, as PX4 v1.17 SITL measured in tests/differential), the sim's
 ``[stop] mode = "hold"`` (the same jerk-limited braking reference, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO
 4 m/s^3, flown by Controller C) and ``mode = "shaped"`` (companion.shaped_stop, shaped for ``--target``:
-the closed loop's swing mode by default, or the schedule's period). Measured from the event: stopping distance (largest horizontal excursion from the event's
-position), peak quadrotor tilt, peak swing, residual swing (largest swing angle from the moment the
-stop's reference is at rest until 8 s after the event).
+the closed loop's swing mode by default, or the schedule's period). Measured from the event: stopping
+distance (largest horizontal excursion from the event's position), peak quadrotor tilt, peak swing,
+residual swing (largest swing angle from the moment the stop is at rest until 8 s after the event).
 
     python -m tools.shaped_stop_table            # markdown table on stdout (2EI schedule)
     python -m tools.shaped_stop_table --kind zv --target schedule
@@ -91,7 +91,7 @@ def hold_after(maneuver, stop_s, impulse, kind: str, cascade: str, controller: s
                     motor_rpm=[h[f"motor_rpm_{i}"] for i in range(4)], time_s=0.0)
     ap = EmulatedAutopilot(vehicle, ParamStore({}), ControllerGains.from_toml(sc.gains_file), rate_hz=100.0,
                            cascade=cascade)
-    ap.warm_start(0.0, plant.state)                   # HOLD at the hand-back position (as DO_SET_MODE HOLD)
+    ap.warm_start(0.0, plant.state)                   # HOLD entered at the hand-back state (as DO_SET_MODE HOLD)
     p0 = np.array(plant.state.quad_position[:2])
     speed = math.hypot(*plant.state.quad_velocity[:2])
     ts, swing, tilt, dist, vel = [], [], [], [], []

@@ -90,6 +90,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
     p.add_argument("--hold-s", type=float, default=2.0,
                    help="hold at the end of the schedule before handing back [s] (default: %(default)s)")
+    p.add_argument("--stop", choices=("shaped", "hold"), default="shaped",
+                   help="how the flight stops when it must stop moving (a schedule ending moving, the first Ctrl-C, "
+                        "a refused replan, on_breach = \"STOP\"): a shaped stop to rest, then HOLD, or HOLD at once "
+                        "(PX4 brakes) (default: %(default)s)")
     p.add_argument("--baud", type=int, default=57600,
                    help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or 32 bytes)")
@@ -197,7 +201,7 @@ async def _main(args: argparse.Namespace) -> int:
                               land_timeout_s=args.land_timeout_s, ready_timeout_s=args.ready_timeout_s,
                               hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
                               camera_measurement=args.measurement, camera_estimator=args.estimator,
-                              force=args.force, px4_mixer=args.mixer)
+                              force=args.force, px4_mixer=args.mixer, shaped_stop=args.stop == "shaped")
         from companion.run_dir import run_dir
         log_dir = run_dir(args.log, "fly", Path(args.schedule).stem, args.output)
     except (ValueError, OSError) as exc:

@@ -61,6 +61,7 @@ from sim_bridge.autopilot.manual import JOYSTICK_MODES, ManualPosition, StickInp
 from sim_bridge.autopilot.failsafes import FailureMonitor
 from sim_bridge.autopilot.land_detector import LandDetector
 from sim_bridge.autopilot.modes import MissionRunner, Orbit, RtlRunner
+from sim_bridge.autopilot.braking import BrakingProfile
 from sim_bridge.autopilot.navigation import TAKEOFF_RAMP_S, Navigation, braking_stop_position
 from sim_bridge.autopilot.px4_cascade import Px4Cascade
 from sim_bridge.autopilot.setpoints import (
@@ -147,6 +148,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._yaw_sp = 0.0
         self._target = np.zeros(3)
         self._task = "hold"                # hold | takeoff | land | mission | rtl | orbit
+        self._braking: BrakingProfile | None = None     # HOLD entered while moving: onto the loiter point
         self._orbit: Orbit | None = None
         self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
         self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
@@ -232,8 +234,15 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._hold = r.copy()
         self._hold_yaw = self._yaw_ref = self._yaw_sp = yaw
         self._target = r.copy()
+        self._braking = None
         if mode == "HOLD" and task is None and not self.landed:
-            self._target = braking_stop_position(r, state.quad_velocity, self.params)   # PX4's Loiter
+            # PX4's Loiter: the point the braking distance ahead, reached on a jerk-limited brake
+            self._target = braking_stop_position(r, state.quad_velocity, self.params)
+            if float(np.linalg.norm(self._target - r)) > 1e-3:
+                p = self.params
+                self._braking = BrakingProfile(r, state.quad_velocity, self._target,
+                                               min(p["MPC_ACC_HOR"], p["MPC_ACC_HOR_MAX"]), p["MPC_JERK_AUTO"],
+                                               acc_z_m_s2=p["MPC_ACC_DOWN_MAX"])
         if mode == "LAND":
             self._land_start_z = float(r[2])
         self.mode = mode

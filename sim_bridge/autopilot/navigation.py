@@ -114,6 +114,17 @@ class Navigation:
             k = max((t_s - self._liftoff_s) / TAKEOFF_RAMP_S, 0.1)
             lim = SmoothingLimits(lim.speed_xy_m_s, lim.speed_up_m_s * k, lim.speed_down_m_s,
                                   lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
+        br = self._braking
+        if br is not None:
+            if task == "hold" and np.array_equal(self._target, br.target):
+                p, v, a = br.update(dt)                  # HOLD entered while moving: PX4's brake onto the point
+                if not br.done:
+                    y, ys = self._auto_yaw(dt, state, yaw_target, None)
+                    return p, v, a, y, ys
+                self.smoother.reset(p)
+            else:                                        # a new target (reposition, sticks): smoothly from here
+                self.smoother.reset(br.position, br.velocity)
+            self._braking = None
         p, v, a = self.smoother.update(dt, self._target, lim)
         y, ys = self._auto_yaw(dt, state, yaw_target, self._target if task in ("mission", "rtl") else None)
         return p, v, a, y, ys

@@ -446,8 +446,8 @@ def _hold_from_velocity(speed_m_s):
     async def scenario(d):
         """OFFBOARD velocity north at ``speed_m_s`` for 6 s (steady), then HOLD: PX4's Loiter sets its point at
         the braking distance ahead (navigator's calculate_breaking_stop: v (v / (2 MPC_ACC_HOR) + 0.6 s)) and
-        flies there jerk-limited; recorded: how far beyond the HOLD entry it comes to rest and its largest
-        excursion, 10 s after the switch."""
+        brakes onto it jerk-limited; recorded: how far beyond the HOLD entry it comes to rest, its largest
+        excursion (10 s after the switch) and its peak tilt meanwhile (how hard it brakes)."""
         await _takeoff(d)
         d.stream = d.position_setpoint(0, 0, 0, mask=0b0000_1101_1100_0111, vx=speed_m_s)
         await d.wait(0.5)
@@ -462,6 +462,7 @@ def _hold_from_velocity(speed_m_s):
         rows = [r for r in d.trace.track if r[0] >= t0 - d.t0_s]
         d.trace.params["hold_max_excursion_m"] = float(max(np.hypot(r[1] - p0[0], r[2] - p0[1]) for r in rows))
         d.trace.params["hold_rest_distance_m"] = float(np.hypot(*(d.position - p0)[:2]))
+        d.trace.params["hold_peak_tilt_deg"] = float(max(r[4] for r in rows))
         await _land_and_disarm(d)
     return scenario
 
@@ -549,9 +550,11 @@ SCENARIOS = [
     ("north_step_5m", _position_step(5.0, 0.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("climb_5m", _position_step(0.0, -5.0), dict(fields=("acks", "modes", "armed", "landed"))),
     ("hold_from_3m_s", _hold_from_velocity(3.0), dict(
-        fields=("acks", "modes", "armed", "landed"), params=("hold_rest_distance_m", "hold_max_excursion_m"),
+        fields=("acks", "modes", "armed", "landed"),
+        params=("hold_rest_distance_m", "hold_max_excursion_m", "hold_peak_tilt_deg"),
         param_rel=0.15, param_tol=0.5)),
     ("hold_from_6m_s", _hold_from_velocity(6.0), dict(
-        fields=("acks", "modes", "armed", "landed"), params=("hold_rest_distance_m", "hold_max_excursion_m"),
+        fields=("acks", "modes", "armed", "landed"),
+        params=("hold_rest_distance_m", "hold_max_excursion_m", "hold_peak_tilt_deg"),
         param_rel=0.15, param_tol=0.5)),
 ]
