@@ -296,19 +296,6 @@ def test_setpoint_below_the_ground_cannot_push_into_it():
     assert ap.landed                                   # PX4's land detector: commanded down, not moving
 
 
-def test_braking_stop_point_is_px4s_navigator_formula():
-    from sim_bridge.autopilot.navigation import BRAKING_DELAY_S, braking_stop_position
-    p = {"MPC_ACC_HOR": 3.0}
-    r = np.array([1.0, 2.0, -5.0])
-    # v (v / (2 MPC_ACC_HOR) + 0.6 s): 3 m/s -> 1.5 + 1.8 = 3.3 m, along the horizontal velocity only
-    assert braking_stop_position(r, [3.0, 0.0, 1.0], p) == pytest.approx([4.3, 2.0, -5.0])
-    assert braking_stop_position(r, [0.0, -6.0, 0.0], p) == pytest.approx([1.0, 2.0 - (6.0 + 3.6), -5.0])
-    d = braking_stop_position(r, [3.0, 4.0, 0.0], {"MPC_ACC_HOR": 5.0}) - r          # 5 m/s at 53.13 deg
-    assert np.hypot(*d[:2]) == pytest.approx(5.0 * (5.0 / 10.0 + BRAKING_DELAY_S))
-    assert d[1] / d[0] == pytest.approx(4.0 / 3.0) and d[2] == 0.0
-    assert braking_stop_position(r, [0.0, 0.0, -2.0], p) == pytest.approx(r)          # hovering or climbing
-
-
 @pytest.mark.parametrize("speed_m_s", [3.0, 6.0])
 def test_hold_entered_at_speed_brakes_ahead_and_never_flies_back(speed_m_s):
     # PX4 v1.17 SITL (differential scenarios hold_from_3m_s / hold_from_6m_s): rest 3.70 m and 10.77 m
@@ -335,51 +322,3 @@ def test_hold_entered_at_speed_brakes_ahead_and_never_flies_back(speed_m_s):
     assert north_m[-1] == pytest.approx(expected, rel=0.1)
     assert max(north_m) - north_m[-1] < 0.1                        # brakes onto the point: no fly-back
     assert np.linalg.norm(v.plant.state.quad_velocity) < 0.1
-
-
-def test_max_speed_from_distance_is_pxs_trajmath_root():
-    from sim_bridge.autopilot.braking import max_speed_from_distance
-    # v^2 + (4 a^2 / j) v - 2 a d = 0 with j = 4, a = 3, d = 3.63 m: v = (-9 + sqrt(81 + 87.12)) / 2
-    assert max_speed_from_distance(4.0, 3.0, 3.63) == pytest.approx(0.5 * (-9.0 + math.sqrt(81.0 + 87.12)))
-    assert max_speed_from_distance(4.0, 3.0, 0.0) == 0.0
-    assert max_speed_from_distance(4.0, 3.0, 0.0, final_speed_m_s=2.0) == pytest.approx(
-        0.5 * (-9.0 + math.sqrt(81.0 + 16.0)))
-    assert max_speed_from_distance(4.0, 3.0, -1.0) == 0.0                       # behind: no speed towards it
-
-
-@pytest.mark.parametrize("velocity", [(3.2, 0.0, 0.0), (0.0, -6.3, 0.0), (3.0, 4.0, 0.0), (-2.0, 1.0, 0.5)])
-def test_braking_profile_stays_on_the_line_within_px4s_limits_and_ends_on_the_point(velocity):
-    from sim_bridge.autopilot.braking import BrakingProfile
-    from sim_bridge.autopilot.navigation import braking_stop_position
-
-    r = np.array([1.0, -2.0, -10.0])
-    target = braking_stop_position(r, velocity, {"MPC_ACC_HOR": 3.0})
-    b = BrakingProfile(r, velocity, target, 3.0, 4.0, acc_z_m_s2=3.0)
-    path = target[:2] - r[:2]
-    unit = path / np.linalg.norm(path)
-    dt, acc_prev, pos = 0.01, np.zeros(3), []
-    for _ in range(2000):
-        p, v, a = b.update(dt)
-        h = a[:2]
-        assert np.linalg.norm(h) <= 3.0 + 1e-9                                 # MPC_ACC_HOR
-        assert np.linalg.norm(h - acc_prev[:2]) / dt <= 4.0 + 1e-6             # MPC_JERK_AUTO
-        off = (p[:2] - r[:2]) - unit * float((p[:2] - r[:2]) @ unit)
-        assert np.linalg.norm(off) < 1e-6                                      # on the line to the point (1 um)
-        pos.append(float((p[:2] - r[:2]) @ unit))
-        acc_prev = a
-        if b.done:
-            break
-    assert b.done and p == pytest.approx(target) and np.all(v == 0.0)
-    assert max(pos) <= np.linalg.norm(path) + 1e-6                             # never beyond the point
-    assert min(np.diff(pos)) >= -1e-9                                          # and never back
-
-
-def test_hold_brake_decelerates_at_px4s_limit_first():
-    """From 3.2 m/s the stoppable speed of the 3.63 m to the point is 1.98 m/s: PX4 brakes at once, reaching
-    MPC_ACC_HOR after MPC_ACC_HOR / MPC_JERK_AUTO = 0.75 s (15.8 deg of tilt on PX4 v1.17 SITL)."""
-    from sim_bridge.autopilot.braking import BrakingProfile
-
-    b = BrakingProfile(np.zeros(3), (3.2, 0.0, 0.0), (3.626667, 0.0, 0.0), 3.0, 4.0)
-    acc = [b.update(0.01)[2][0] for _ in range(100)]
-    assert acc[0] == pytest.approx(-0.04, abs=1e-3)                           # jerk-limited start
-    assert min(acc) == pytest.approx(-3.0, abs=1e-3) and int(np.argmin(acc)) * 0.01 == pytest.approx(0.75, abs=0.02)

@@ -68,6 +68,7 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/estimation/camera.py": ("tests/test_estimation.py",),
     "companion/estimation/swing_frequency.py": ("tests/test_swing_frequency.py",),
     "sim_bridge/plant.py": ("tests/test_plant.py", "tests/test_ground.py"),
+    "sim_bridge/autopilot/braking.py": ("tests/test_hold_braking.py",),
     "calibration/fits.py": ("tests/test_calibration_fits.py",),
     # modules whose own tests run them as commands or through their package
     "sim_bridge/sweep.py": ("tests/test_sweep_dask.py", "tests/test_sweep_resume.py"),

@@ -30,7 +30,7 @@ def max_speed_from_distance(jerk_m_s3: float, acc_m_s2: float, distance_m: float
     ``computeMaxSpeedFromDistance``; its ``4 a^2 / j`` term is the margin for the acceleration ramp)."""
     b = 4.0 * acc_m_s2 * acc_m_s2 / jerk_m_s3
     c = -2.0 * acc_m_s2 * max(distance_m, 0.0) - final_speed_m_s * final_speed_m_s
-    return 0.5 * (-b + math.sqrt(max(b * b - 4.0 * c, 0.0)))
+    return 0.5 * (-b + math.sqrt(b * b - 4.0 * c))          # c <= 0: the discriminant is at least b^2
 
 
 class BrakingProfile:
@@ -45,10 +45,12 @@ class BrakingProfile:
         self._a = np.zeros(3)
         d = self.target - p
         dxy = math.hypot(d[0], d[1])
-        share = np.array([abs(d[0]) / dxy, abs(d[1]) / dxy]) if dxy > 1e-9 else np.ones(2)
+        share = (abs(d[0]) / dxy, abs(d[1]) / dxy) if dxy > 0.0 else (0.0, 0.0)
         az = acc_xy_m_s2 if acc_z_m_s2 is None else acc_z_m_s2
         self._acc = np.array([acc_xy_m_s2 * share[0], acc_xy_m_s2 * share[1], az])
         self._jerk = np.array([jerk_m_s3 * share[0], jerk_m_s3 * share[1], jerk_m_s3])
+        #: the axes that move: a horizontal axis with no share of the path is on the point already
+        self._axes = [i for i in range(3) if self._jerk[i] > 0.0]
         self.done = False
 
     @property
@@ -65,10 +67,7 @@ class BrakingProfile:
 
     def _step(self, h: float) -> None:
         s, v, a, j, amax = self._s, self._v, self._a, self._jerk, self._acc
-        for i in range(3):
-            if j[i] <= 0.0 or amax[i] <= 0.0:            # an axis with no share of the path stays put
-                s[i], v[i], a[i] = self.target[i], 0.0, 0.0
-                continue
+        for i in self._axes:
             rem = self.target[i] - s[i]
             v_des = math.copysign(max_speed_from_distance(j[i], amax[i], abs(rem)), rem)
             dv = v_des - v[i]
