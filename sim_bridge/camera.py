@@ -28,7 +28,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from companion.estimation.camera import camera_rotation
+from companion.estimation.geometry import camera_rotation
 from companion.frames import quat_to_rotation
 from companion.params import VehicleParams
 

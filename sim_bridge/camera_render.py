@@ -45,7 +45,7 @@ from typing import Any, Mapping
 import cv2
 import numpy as np
 
-from companion.estimation.camera import camera_rotation
+from companion.estimation.geometry import camera_rotation
 from companion.frames import quat_to_rotation, skew
 from companion.params import VehicleParams
 from companion.vision.camera_model import CameraConfig

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.estimation.camera import CameraPayloadEstimator, solve_depth, taut_cable_length_m
+from companion.estimation.camera import CameraPayloadEstimator
+from companion.estimation.geometry import solve_depth, taut_cable_length_m
 from companion.frames import quat_multiply, quat_normalize, quat_to_rotation
 from companion.params import CameraParams, VehicleParams
 from sim_bridge.camera import CameraModel
@@ -206,7 +207,7 @@ def test_fallback_makes_oscillation_error_zero(pelican):
 
 def _pendulum_samples(pelican, amp_rad=0.05, t_end=4.0, rate=50.0, noise_m=0.002, seed=0):
     """A small-angle pendulum (eq. (3.20)) hanging from a fixed, level quadrotor; r_C^{pc} per frame."""
-    from companion.estimation.camera import taut_cable_length_m
+    from companion.estimation.geometry import taut_cable_length_m
     from companion.pendulum import point_mass_frequency
     l = taut_cable_length_m(pelican)
     w = point_mass_frequency(l, pelican.gravity_m_s2)

@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from companion.estimation.camera import camera_rotation, solve_depth, taut_cable_length_m
+from companion.estimation.geometry import camera_rotation, solve_depth, taut_cable_length_m
 from companion.frames import quat_to_rotation, skew
 from companion.params import VehicleParams
 
