@@ -36,6 +36,8 @@ from typing import Iterator
 
 import numpy as np
 
+from calibration.headers import canonical_header
+
 #: Longest physical line accepted [characters]; a stand export's lines are < 1 kB.
 MAX_LINE_CHARS = 65536
 #: Bytes looked at to sniff the encoding.
@@ -182,8 +184,6 @@ class Table:
 
     def index(self, name: str) -> int | None:
         """Column index of header ``name`` (exact, then case- and unit-spelling-insensitive)."""
-        from calibration.readers import canonical_header
-
         if name in self.header:
             return self.header.index(name)
         want = canonical_header(name)

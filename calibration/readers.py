@@ -36,6 +36,7 @@ from typing import Sequence
 import numpy as np
 
 from calibration.csvsource import CalibrationInputError, Extract, Table, open_table
+from calibration.headers import canonical_header, normalise_unit, split_header
 
 __all__ = ["CalibrationInputError", "Table", "read_table", "read_stand", "read_strobe", "ColumnSpec",
            "StandSeries", "StrobeTable", "looks_like_strobe", "unit_factor", "split_header"]
@@ -64,21 +65,6 @@ QUANTITY_UNITS = {"thrust": _FORCE, "torque": _TORQUE, "rpm": _SPEED, "pwm": _PW
 SI_NAME = {"thrust": "N", "torque": "N·m", "rpm": "RPM", "pwm": "µs", "voltage": "V"}
 
 
-def normalise_unit(unit: str) -> str:
-    """Canonical spelling of a unit: lower case, micro sign -> ``u``, no ``·*. -`` separators.
-
-    >>> normalise_unit("N·m"), normalise_unit("µs"), normalise_unit("N.mm")
-    ('nm', 'us', 'nmm')
-    """
-    u = unit.strip().replace("\u00b5", "u").replace("\u03bc", "u")
-    u = u.lower()
-    if u in ("rad/s", "1/s"):
-        return u
-    for ch in ("\u00b7", "\u22c5", "\u2219", "*", ".", " ", "-", "\u00d7", "x"):
-        u = u.replace(ch, "")
-    return u.replace("/", "")
-
-
 def unit_factor(quantity: str, unit: str) -> float:
     """Factor converting ``unit`` to the SI/RPM unit of ``quantity`` (N, N m, RPM, µs, V).
 
@@ -94,27 +80,9 @@ def unit_factor(quantity: str, unit: str) -> float:
     raise ValueError(f"unknown {quantity} unit {unit!r} (known: {', '.join(sorted(table))})")
 
 
-_HEADER_RE = re.compile(r"^(?P<name>.*?)\s*[\(\[](?P<unit>[^\)\]]*)[\)\]]\s*$")
-
-
-def split_header(header: str) -> tuple[str, str | None]:
-    """``"Thrust (kgf)" -> ("Thrust", "kgf")``; a header without a unit gives ``(header, None)``."""
-    m = _HEADER_RE.match(header.strip())
-    if not m:
-        return header.strip(), None
-    return m.group("name").strip(), m.group("unit").strip()
-
-
 # ---------------------------------------------------------------------------
 # table
 # ---------------------------------------------------------------------------
-def canonical_header(header: str) -> str:
-    """Header compared case- and unit-spelling-insensitively (``'Thrust (N)' == 'thrust (n)'``)."""
-    name, unit = split_header(header)
-    key = " ".join(name.lower().split())
-    return f"{key}|{normalise_unit(unit)}" if unit is not None else key
-
-
 def read_table(path: str | Path) -> Table:
     """Open a CSV file (header, encoding, separator); rows are streamed later (``calibration.csvsource``)."""
     return open_table(path)
