@@ -26,7 +26,8 @@ calls :meth:`Flight.abort`, which holds the position where the vehicle is and
 cancels the sequence: the link watchdog (telemetry silent for more than
 ``link_timeout_s`` -> exit 3 "link lost"), Ctrl-C (SIGINT -> exit 130), a crashed
 control task (exit 1), and the per-tick monitors (``Flight.monitors``; the
-built-in one: the vehicle left OFFBOARD -> exit 4). A monitor or a pre-flight
+safety gates' ones: a stalled companion -> exit 8, the vehicle left OFFBOARD -> exit 4, an envelope
+breach -> exit 6). A monitor or a pre-flight
 check raises :class:`FlightAbort` with the exit code. After an abort the
 control task keeps streaming the hold while OFFBOARD is handed back to HOLD.
 
@@ -56,7 +57,8 @@ Output levels (``FlightConfig.output``):
 A command that is not finite is never sent: the last finite command is
 repeated instead and counted (``nonfinite_commands``).
 
-Safety gates (``companion.mavlink.flight_safety``, installed on every flight): the pre-flight
+Safety gates (``companion.mavlink.flight_safety``, a :class:`FlightGuard` built by every flight, which
+takes its pre-flight check, its monitors and its replan validator as hooks): the pre-flight
 check of the schedule before anything is streamed (refused: exit 2 unless ``FlightConfig.force``),
 the same check on every in-flight replan (exit 5, position held), the envelope monitor (exit 6,
 HOLD or LAND), the vehicle's reason when it leaves OFFBOARD (exit 4), a stalled companion (exit 8).
@@ -108,12 +110,6 @@ Monitor = Callable[["Flight", Any, float], None]
 PreflightCheck = Callable[["Flight", Any], Any]
 
 
-def offboard_monitor(flight: "Flight", tel, t_flight: float) -> None:
-    """The vehicle must stay in OFFBOARD while the schedule is flown (pilot or failsafe took it: exit 4)."""
-    if tel.mode != "OFFBOARD":
-        raise FlightAbort(EXIT_MODE_LOST, f"vehicle left OFFBOARD (now {tel.mode}); companion stopped")
-
-
 class Flight:
     """One offboard flight of ``schedule`` (see the module docstring).
 
@@ -136,7 +132,11 @@ class Flight:
     monitors : list of ``monitor(flight, telemetry, t_flight_s)``
         Run on every control tick from the schedule's t = 0 to its end, before the command
         is computed; a monitor raises :class:`FlightAbort` to end the flight with its exit
-        code (the position is held, OFFBOARD handed back). Default: :func:`offboard_monitor`.
+        code (the position is held, OFFBOARD handed back).
+
+    Both lists start with the safety gates' hooks (``self.guard``, a
+    :class:`companion.mavlink.flight_safety.FlightGuard`): its pre-flight check, then its stall,
+    OFFBOARD and envelope monitors; the guard's replan validator is the scheduler's.
     """
 
     def __init__(self, vlink, schedule, config: FlightConfig, clock=None):
@@ -150,7 +150,7 @@ class Flight:
         self.events: list[tuple[float, str]] = []
         self.errors = ErrorCounts()
         self.preflight_checks: list[PreflightCheck] = []
-        self.monitors: list[Monitor] = [offboard_monitor]
+        self.monitors: list[Monitor] = []
         self.nonfinite_commands = 0
         self.commands_sent = 0
         self.fallback_warned = False
@@ -243,8 +243,12 @@ class Flight:
         self.abort_mode = "HOLD"
         #: monotonic time of the watchdog's last round (a jump means this process stalled)
         self.watchdog_beat = time.monotonic()
-        from companion.mavlink.flight_safety import install
-        self.guard = install(self, force=config.force)
+        from companion.mavlink.flight_safety import FlightGuard
+        self.guard = FlightGuard(self, force=config.force)
+        self.preflight_checks.insert(0, self.guard.preflight_check)
+        self.monitors[:0] = self.guard.monitors()
+        if self.scheduler is not None:
+            self.scheduler.validator = self.guard.validate_replan
         from companion.mavlink.flight_stop import FlightStopper   # issue 27: shaped stops
         self.stopper = FlightStopper(self)
 

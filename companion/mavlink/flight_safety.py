@@ -1,4 +1,4 @@
-"""The flight's safety gates and honest outcome (issue 13), used by ``companion.mavlink.flight``.
+"""The flight's safety gates and honest outcome, used by ``companion.mavlink.flight``.
 
 * :func:`preflight` - before OFFBOARD: read the PX4 limits from the vehicle
   (``companion.mavlink.px4_params``), build the envelope (``companion.envelope``, tightened by the
@@ -7,7 +7,10 @@
 * :class:`FlightGuard` - in flight: the replan validator for the scheduler (a replan that fails
   holds position, exit 5), the envelope monitor (breach: HOLD or LAND, exit 6), the reason a
   vehicle left OFFBOARD (its STATUSTEXTs since OFFBOARD and the new mode), and a companion
-  stall (its own monotonic clock jumped: exit 8, not "link lost").
+  stall (its own monotonic clock jumped: exit 8, not "link lost"). The flight takes these as
+  hooks (:meth:`FlightGuard.preflight_check`, :meth:`FlightGuard.monitors`,
+  :meth:`FlightGuard.validate_replan`); the guard sees the flight only through
+  :class:`GuardedFlight` and never imports ``companion.mavlink.flight``.
 * :func:`summary_lines` - the summary printed at the end of every flight (the same keys are in
   metrics.json).
 """
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -65,13 +68,32 @@ async def preflight(vlink, schedule, config, start_position, log, *, force: bool
     return envelope, report, px4
 
 
-class FlightGuard:
-    """The in-flight gates of one :class:`companion.mavlink.flight.Flight` (module docstring).
+class GuardedFlight(Protocol):
+    """What the gates use of the flight (``companion.mavlink.flight.Flight`` has all of it)."""
+    vlink: Any                   # the VehicleLink: statustexts, telemetry, last_state_monotonic, clock_offset_s
+    schedule: Any
+    config: Any                  # FlightConfig
+    clock: Any
+    scheduler: Any               # ManeuverScheduler or None
+    stopper: Any                 # the shaped stop (FlightStopper.on_breach)
+    abort_mode: str
+    #: monotonic time of the flight's watchdog's last round
+    watchdog_beat: float
 
-    Installed by :func:`install` as a pre-flight check and as the first per-tick monitors.
+    @property
+    def last_row(self) -> dict[str, float] | None: ...
+
+    def log(self, text: str) -> None: ...
+
+
+class FlightGuard:
+    """The in-flight gates of one flight (module docstring).
+
+    The flight runs :meth:`preflight_check` first among its pre-flight checks, :meth:`monitors` first
+    on every tick, and :meth:`validate_replan` as its scheduler's validator.
     """
 
-    def __init__(self, flight, *, force: bool = False):
+    def __init__(self, flight: GuardedFlight, *, force: bool = False):
         self.flight = flight
         self.force = bool(force)
         self.envelope = None
@@ -84,6 +106,7 @@ class FlightGuard:
         self.statustext_index = 0
         self.mode_lost_texts: list[str] = []
         self._min_offset: float | None = None
+        self._replan_check = None              # set by the pre-flight check (the envelope is known then)
 
     # -- pre-flight ----------------------------------------------------------------
     async def preflight_check(self, flight, tel) -> None:
@@ -112,11 +135,17 @@ class FlightGuard:
         if flight.scheduler is not None and not self.force:
             end_s = flight.config.duration_s if flight.config.duration_s is not None else \
                 flight.scheduler.end_time_s + flight.config.hold_s
-            flight.scheduler.validator = self.validator(end_s)
+            self._replan_check = self.validator(end_s)
         elif flight.scheduler is not None:
-            flight.scheduler.validator = self._count_only
+            self._replan_check = self._count_only
 
     # -- replans ---------------------------------------------------------------
+    def validate_replan(self, index, traj, t_start_s, t_until_s, start_position) -> list[str]:
+        """The scheduler's validator: before the pre-flight check no replan is checked or counted."""
+        if self._replan_check is None:
+            return []
+        return self._replan_check(index, traj, t_start_s, t_until_s, start_position)
+
     def _count_only(self, index, traj, t_start_s, t_until_s, start_position):
         self.replans += 1
         return []
@@ -136,6 +165,10 @@ class FlightGuard:
         return validate
 
     # -- per-tick monitors ---------------------------------------------------------
+    def monitors(self) -> list:
+        """The per-tick monitors, in order: stall (exit 8), OFFBOARD (exit 4), envelope (exit 6)."""
+        return [self.stall_monitor, self.offboard_monitor, self.envelope_monitor]
+
     def stall_monitor(self, flight, tel, t_flight: float) -> None:
         """The companion's own loop did not run for longer than the link timeout: say so (exit 8)."""
         from companion.mavlink.flight_config import FlightAbort
@@ -221,18 +254,6 @@ class FlightGuard:
 def stall_reason(gap_s: float, flight) -> str:
     return (f"companion stalled: its own clock jumped {gap_s:.2f} s (this process did not run; the link was "
             f"not at fault); schedule stopped, HOLD commanded (vehicle mode {flight.vlink.telemetry.mode})")
-
-
-def install(flight, force: bool = False) -> FlightGuard:
-    """Put the gates on ``flight``: the pre-flight check first, the stall, envelope and OFFBOARD monitors
-    (the last replacing the flight's plain ``offboard_monitor``)."""
-    from companion.mavlink.flight import offboard_monitor
-
-    guard = FlightGuard(flight, force=force)
-    flight.preflight_checks.insert(0, guard.preflight_check)
-    others = [m for m in flight.monitors if m is not offboard_monitor]
-    flight.monitors[:] = [guard.stall_monitor, guard.offboard_monitor, guard.envelope_monitor, *others]
-    return guard
 
 
 def summary_lines(m: dict[str, Any]) -> list[str]:
