@@ -27,7 +27,7 @@ from sim_bridge.autopilot import SEV_INFO, SEV_WARNING
 from sim_bridge.telemetry import msg_name
 
 if TYPE_CHECKING:
-    from sim_bridge.vehicle import SimVehicle
+    from sim_bridge.vehicle_context import VehicleContext
 
 _C = mavlink2
 ACCEPTED, DENIED, UNSUPPORTED = _C.MAV_RESULT_ACCEPTED, _C.MAV_RESULT_DENIED, _C.MAV_RESULT_UNSUPPORTED
@@ -87,9 +87,10 @@ def decode_command(msg, link) -> Command:
 
 
 class CommandHandler:
-    """Command table of a :class:`~sim_bridge.vehicle.SimVehicle`."""
+    """Command table of a vehicle (:class:`sim_bridge.vehicle_context.VehicleContext`, e.g. a
+    :class:`~sim_bridge.vehicle.SimVehicle`)."""
 
-    def __init__(self, vehicle: "SimVehicle"):
+    def __init__(self, vehicle: "VehicleContext"):
         self.v = vehicle
         byte, flag = Rule(0, 255, nan_ok=False), Rule(0, 1, nan_ok=False)
         msg_id = Rule(0, 2 ** 24 - 1, nan_ok=False)

@@ -1,6 +1,7 @@
 """The vehicle's request/reply services on MAVLink: missions, parameters, MAVFTP refusal.
 
-Each service is bound to a :class:`sim_bridge.vehicle.SimVehicle` and handles
+Each service is bound to a vehicle (:class:`sim_bridge.vehicle_context.VehicleContext`: a
+:class:`sim_bridge.vehicle.SimVehicle`, never imported here) and handles
 the messages the vehicle's message table routes to it, answering on the link
 the request came from (as PX4's mavlink module does per instance).
 
@@ -22,7 +23,7 @@ from sim_bridge.mission import FENCE, MISSION, RALLY, MissionEvent, Reply
 from sim_bridge.params_px4 import decode_param_value
 
 if TYPE_CHECKING:
-    from sim_bridge.vehicle import SimVehicle
+    from sim_bridge.vehicle_context import VehicleContext
 
 #: MAVFTP (FILE_TRANSFER_PROTOCOL) opcodes and errors (mavlink.io "File Transfer Protocol").
 FTP_OP_NAK = 129
@@ -48,7 +49,7 @@ def ftp_nak(payload) -> bytearray:
 class MissionService:
     """The mission protocol on the vehicle's links, connected to the autopilot."""
 
-    def __init__(self, vehicle: "SimVehicle"):
+    def __init__(self, vehicle: "VehicleContext"):
         self.v = vehicle
         self.protocol = vehicle.missions
         self._link = None            # link of the running transfer (retries go there)
@@ -120,7 +121,7 @@ class ParamService:
     #: datagrams at once overflow a client's socket buffer)
     LIST_PER_TICK = 25
 
-    def __init__(self, vehicle: "SimVehicle"):
+    def __init__(self, vehicle: "VehicleContext"):
         self.v = vehicle
         self.params = vehicle.params
         self._pending: list[tuple[object, list[str]]] = []     # (link, names still to send)

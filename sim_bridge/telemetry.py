@@ -1,9 +1,9 @@
 """Telemetry of the simulated vehicle: one builder per MAVLink message and the per-link schedule.
 
-Each builder ``build_<name>(v, mav)`` reads a :class:`sim_bridge.vehicle.SimVehicle`
-(plant state, autopilot, battery, configuration) and returns the encoded
-message (or a list of them); :data:`BUILDERS` maps message names to builders and
-is the list of every message the vehicle can send. :class:`LinkSchedule` keeps
+Each builder ``build_<name>(v, mav)`` reads a vehicle
+(:class:`sim_bridge.vehicle_context.VehicleContext`, which :class:`sim_bridge.vehicle.SimVehicle`
+satisfies: plant state, autopilot, battery, configuration) and returns the encoded message (or
+a list of them); :data:`BUILDERS` maps message names to builders and is the list of every message the vehicle can send. :class:`LinkSchedule` keeps
 the message intervals per link, as PX4 does (MAV_CMD_SET_MESSAGE_INTERVAL acts
 on the link it arrived on).
 
@@ -22,7 +22,7 @@ from companion.frames import quat_to_euler, quat_to_rotation
 from companion.mavlink import output_mapping, px4_modes
 
 if TYPE_CHECKING:
-    from sim_bridge.vehicle import SimVehicle
+    from sim_bridge.vehicle_context import VehicleContext
 
 #: DEBUG_VECT names of the true payload state (evaluation only).
 PAYLOAD_POSITION_NAME = "PAYLOAD_P"
@@ -171,17 +171,17 @@ def statustext_chunks(text: str) -> list[bytes]:
 
 
 # ----------------------------------------------------------------- helpers
-def boot_us(v: "SimVehicle") -> int:
+def boot_us(v: "VehicleContext") -> int:
     """Vehicle time since boot [us], rounded (``int()`` would truncate 2.01 s to 2009999 us)."""
     return int(round(v.time_s * 1e6))
 
 
-def boot_ms(v: "SimVehicle") -> int:
+def boot_ms(v: "VehicleContext") -> int:
     """Vehicle time since boot [ms] for ``time_boot_ms``, rounded, wrapped at 2^32."""
     return int(round(v.time_s * 1e3)) & 0xFFFFFFFF
 
 
-def global_int(v: "SimVehicle", x: float, y: float, z: float) -> tuple[int, int, int]:
+def global_int(v: "VehicleContext", x: float, y: float, z: float) -> tuple[int, int, int]:
     """(lat 1e7 deg, lon 1e7 deg, alt mm AMSL) of a local NED point about home (PX4's projection, companion.geo)."""
     return v.geo.to_mavlink_int(float(x), float(y), float(z))
 
@@ -206,7 +206,7 @@ def heartbeat_base_mode(mode: str, armed: bool) -> int:
     return base
 
 
-def _offboard_unarmable(v: "SimVehicle") -> bool:
+def _offboard_unarmable(v: "VehicleContext") -> bool:
     """Disarmed in OFFBOARD without a setpoint stream: PX4 (>= 1.14) checks arming for the current mode and
     this one cannot pass, so it reports MAV_STATE_UNINIT and no pre-arm bit until a stream comes or another
     mode is set (measured on v1.17 SITL after a flight: it lands, disarms and returns to the intended mode
@@ -215,7 +215,7 @@ def _offboard_unarmable(v: "SimVehicle") -> bool:
     return not ap.armed and ap.mode == "OFFBOARD" and not ap.offboard_stream_ok(v.time_s)
 
 
-def build_heartbeat(v: "SimVehicle", mav):
+def build_heartbeat(v: "VehicleContext", mav):
     ap = v.autopilot
     main, sub = px4_modes.mode_from_name(ap.mode)
     if ap.mode == "POSCTL" and getattr(ap, "_task", "") == "orbit":
@@ -228,7 +228,7 @@ def build_heartbeat(v: "SimVehicle", mav):
                                 px4_modes.encode_custom_mode(main, sub), status)
 
 
-def build_sys_status(v: "SimVehicle", mav):
+def build_sys_status(v: "VehicleContext", mav):
     S = mavlink2
     sensors = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                | S.MAV_SYS_STATUS_SENSOR_3D_MAG | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -248,11 +248,11 @@ def build_sys_status(v: "SimVehicle", mav):
                                  0, 0, 0, 0, 0, 0)
 
 
-def build_extended_sys_state(v: "SimVehicle", mav):
+def build_extended_sys_state(v: "VehicleContext", mav):
     return mav.extended_sys_state_encode(mavlink2.MAV_VTOL_STATE_UNDEFINED, v.autopilot.landed_state)
 
 
-def build_home_position(v: "SimVehicle", mav):
+def build_home_position(v: "VehicleContext", mav):
     if not v.booted("home"):
         return []                                   # no home yet (PX4: set once the estimator has GPS)
     lat, lon, alt = global_int(v, 0.0, 0.0, 0.0)
@@ -264,7 +264,7 @@ def _centiamps(current_a: float) -> int:
     return -1 if current_a < 0 else int(min(current_a * 100, 32767))
 
 
-def build_battery_status(v: "SimVehicle", mav):
+def build_battery_status(v: "VehicleContext", mav):
     b = v.battery
     cell_mv = int(b.voltage_v / b.CELLS * 1000)
     volts = [cell_mv] * b.CELLS + [65535] * 7
@@ -273,14 +273,14 @@ def build_battery_status(v: "SimVehicle", mav):
                                      -1, int(round(b.remaining * 100)))
 
 
-def build_local_position_ned(v: "SimVehicle", mav):
+def build_local_position_ned(v: "VehicleContext", mav):
     s = v.plant.state
     r, vel = s.quad_position, s.quad_velocity
     return mav.local_position_ned_encode(boot_ms(v), float(r[0]), float(r[1]), float(r[2]),
                                          float(vel[0]), float(vel[1]), float(vel[2]))
 
 
-def build_global_position_int(v: "SimVehicle", mav):
+def build_global_position_int(v: "VehicleContext", mav):
     s = v.plant.state
     r, vel = s.quad_position, s.quad_velocity
     lat, lon, alt = global_int(v, *r)
@@ -291,7 +291,7 @@ def build_global_position_int(v: "SimVehicle", mav):
                                           int(round(vel[2] * 100)), hdg)
 
 
-def build_gps_raw_int(v: "SimVehicle", mav):
+def build_gps_raw_int(v: "VehicleContext", mav):
     s = v.plant.state
     lat, lon, alt = global_int(v, *s.quad_position)
     speed = int(round(float(np.hypot(*s.quad_velocity[:2])) * 100))
@@ -299,7 +299,7 @@ def build_gps_raw_int(v: "SimVehicle", mav):
     return mav.gps_raw_int_encode(boot_us(v), fix, lat, lon, alt, 80, 120, speed, 65535, 12)
 
 
-def build_attitude(v: "SimVehicle", mav):
+def build_attitude(v: "VehicleContext", mav):
     s = v.plant.state
     roll, pitch, yaw = quat_to_euler(s.quad_quaternion)
     w = s.quad_body_rate
@@ -307,14 +307,14 @@ def build_attitude(v: "SimVehicle", mav):
                                float(w[0]), float(w[1]), float(w[2]))
 
 
-def build_attitude_quaternion(v: "SimVehicle", mav):
+def build_attitude_quaternion(v: "VehicleContext", mav):
     s = v.plant.state
     q, w = s.quad_quaternion, s.quad_body_rate
     return mav.attitude_quaternion_encode(boot_ms(v), float(q[0]), float(q[1]), float(q[2]),
                                           float(q[3]), float(w[0]), float(w[1]), float(w[2]))
 
 
-def build_odometry(v: "SimVehicle", mav):
+def build_odometry(v: "VehicleContext", mav):
     s = v.plant.state
     r, q, w = s.quad_position, s.quad_quaternion, s.quad_body_rate
     v_body = quat_to_rotation(q).T @ np.asarray(s.quad_velocity)   # child frame: body FRD
@@ -326,7 +326,7 @@ def build_odometry(v: "SimVehicle", mav):
                                mavlink2.MAV_ESTIMATOR_TYPE_UNKNOWN, 100)
 
 
-def build_highres_imu(v: "SimVehicle", mav):
+def build_highres_imu(v: "VehicleContext", mav):
     s = v.plant.state
     R = quat_to_rotation(s.quad_quaternion)
     g = v.vehicle.gravity_m_s2
@@ -340,7 +340,7 @@ def build_highres_imu(v: "SimVehicle", mav):
                                   float(mag[2]), float(p_hpa), 0.0, float(h), 20.0, 0x1FFF)
 
 
-def build_servo_output_raw(v: "SimVehicle", mav):
+def build_servo_output_raw(v: "VehicleContext", mav):
     veh = v.vehicle
     if v.autopilot.armed:
         pwm = np.clip(output_mapping.rpm_to_pwm_us(v.rpm_cmd, veh), veh.pwm_min_us, veh.pwm_max_us)
@@ -350,7 +350,7 @@ def build_servo_output_raw(v: "SimVehicle", mav):
     return mav.servo_output_raw_encode(boot_us(v) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
 
 
-def build_vfr_hud(v: "SimVehicle", mav):
+def build_vfr_hud(v: "VehicleContext", mav):
     s = v.plant.state
     vel = s.quad_velocity
     yaw = quat_to_euler(s.quad_quaternion)[2]
@@ -360,7 +360,7 @@ def build_vfr_hud(v: "SimVehicle", mav):
                               float(v.config.home[2] - s.quad_position[2]), float(-vel[2]))
 
 
-def build_debug_vect(v: "SimVehicle", mav):
+def build_debug_vect(v: "VehicleContext", mav):
     s = v.plant.state
     tu = boot_us(v)
     rp, vp = s.payload_position, s.payload_velocity
@@ -368,12 +368,12 @@ def build_debug_vect(v: "SimVehicle", mav):
             mav.debug_vect_encode(PAYLOAD_VELOCITY_NAME.encode(), tu, float(vp[0]), float(vp[1]), float(vp[2]))]
 
 
-def build_autopilot_version(v: "SimVehicle", mav):
+def build_autopilot_version(v: "VehicleContext", mav):
     return mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                         0, 0, 0x534C474C4F414400 + v.config.system_id)
 
 
-def build_mission_current(v: "SimVehicle", mav):
+def build_mission_current(v: "VehicleContext", mav):
     """MISSION_CURRENT as PX4 sends it: seq, total (UINT16_MAX without a mission) and the mission state."""
     n = len(v.missions.plans[0])
     seq = min(v.autopilot.mission_current_seq, max(n - 1, 0))
@@ -389,7 +389,7 @@ def build_mission_current(v: "SimVehicle", mav):
 
 
 #: Every message the vehicle can send on request, by MAVLink name.
-BUILDERS: dict[str, Callable[["SimVehicle", object], object]] = {
+BUILDERS: dict[str, Callable[["VehicleContext", object], object]] = {
     "HEARTBEAT": build_heartbeat,
     "SYS_STATUS": build_sys_status,
     "EXTENDED_SYS_STATE": build_extended_sys_state,

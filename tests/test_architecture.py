@@ -86,3 +86,183 @@ def test_outer_packages_do_not_import_each_other_upwards(pkg):
                     [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else [])
             bad += [f"{f}:{node.lineno}: {m}" for m in mods if m.split(".")[0] in forbidden]
     assert bad == [], "\n".join(bad)
+
+
+# --- No import circles between files -------------------------------------------------------------
+# The file-level import graph of the project's packages, read from the AST: every ``import`` and
+# ``from ... import`` of a project module, at the top of a module or lazily inside a function (and
+# under ``if TYPE_CHECKING:``), relative imports resolved. An import of a package is an edge to its
+# ``__init__.py``; ``from pkg import name`` with ``name`` a submodule is an edge to that submodule.
+GRAPH_PACKAGES = ("companion", "sim_bridge", "calibration", "tools")
+
+
+def _modules_of(root: Path, packages) -> dict[str, Path]:
+    """Dotted module name -> file, for every ``.py`` under ``root/<package>``."""
+    mods = {}
+    for pkg in packages:
+        for f in sorted((root / pkg).rglob("*.py")):
+            parts = list(f.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            mods[".".join(parts)] = f
+    return mods
+
+
+def _imported_modules(name: str, path: Path, mods: dict[str, Path]) -> list[tuple[int, str]]:
+    """(line, module) of every project module ``name`` (at ``path``) imports, anywhere in the file."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = []
+
+    def project(dotted):                       # the longest prefix of ``dotted`` that is a project module
+        parts = dotted.split(".")
+        for n in range(len(parts), 0, -1):
+            if ".".join(parts[:n]) in mods:
+                return ".".join(parts[:n])
+        return None
+
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, m) for a in node.names if (m := project(a.name))]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module or ""
+            for a in node.names:
+                sub = f"{source}.{a.name}"
+                if sub in mods:
+                    found.append((node.lineno, sub))
+                elif (m := project(source)):
+                    found.append((node.lineno, m))
+    return [(line, m) for line, m in found if m != name]
+
+
+def import_graph(root: Path, packages=GRAPH_PACKAGES) -> dict[str, dict[str, int]]:
+    """Module -> {imported project module: first line of that import}."""
+    mods = _modules_of(root, packages)
+    graph = {}
+    for name, path in mods.items():
+        edges = graph.setdefault(name, {})
+        for line, target in _imported_modules(name, path, mods):
+            edges.setdefault(target, line)
+    return graph
+
+
+def import_cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """One cycle (``[a, b, ..., a]``) through each strongly connected group of more than one module
+    (Tarjan's algorithm, iterative), shortest found by breadth-first search from its first member."""
+    index, low, stack, on_stack, groups = {}, {}, [], set(), []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    group = set()
+                    while True:
+                        top = stack.pop()
+                        on_stack.discard(top)
+                        group.add(top)
+                        if top == node:
+                            break
+                    if len(group) > 1:
+                        groups.append(group)
+            elif child not in index:
+                index[child] = low[child] = len(index)
+                stack.append(child)
+                on_stack.add(child)
+                work.append((child, iter(sorted(graph.get(child, {})))))
+            elif child in on_stack:
+                low[node] = min(low[node], index[child])
+    cycles = []
+    for group in groups:
+        first = min(group)
+        parent, frontier = {first: None}, [first]
+        while frontier and first not in [c for n in frontier for c in graph[n]]:
+            nxt = []
+            for n in frontier:
+                for c in sorted(graph[n]):
+                    if c in group and c not in parent:
+                        parent[c] = n
+                        nxt.append(c)
+            frontier = nxt
+        last = next(n for n in frontier if first in graph[n])
+        path = [last]
+        while parent[path[-1]] is not None:
+            path.append(parent[path[-1]])
+        cycles.append([first] + path[::-1][1:] + [first] if path[-1] == first else path[::-1] + [first])
+    return cycles
+
+
+def _describe(cycle, graph):
+    return " -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:])) + f" -> {cycle[-1]}"
+
+
+def test_no_import_circles_between_files():
+    graph = import_graph(ROOT)
+    assert len(graph) > 100
+    cycles = import_cycles(graph)
+    assert cycles == [], "import circles:\n" + "\n".join(_describe(c, graph) for c in cycles)
+
+
+def test_the_cycle_checker_sees_lazy_relative_and_submodule_imports(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.sub import b\n")                    # submodule by name
+    (pkg / "sub" / "b.py").write_text("def f():\n    from ..c import g\n")  # lazy and relative
+    (pkg / "c.py").write_text("import pkg.a as a\ndef g():\n    pass\n")
+    (pkg / "d.py").write_text("from pkg import sub\n")                       # the package's __init__
+    graph = import_graph(tmp_path, ("pkg",))
+    assert graph["pkg.a"] == {"pkg.sub.b": 1} and graph["pkg.sub.b"] == {"pkg.c": 2}
+    assert graph["pkg.d"] == {"pkg.sub": 1}
+    assert import_cycles(graph) == [["pkg.a", "pkg.sub.b", "pkg.c", "pkg.a"]]
+    (pkg / "c.py").write_text("def g():\n    pass\n")
+    assert import_cycles(import_graph(tmp_path, ("pkg",))) == []
+
+
+# --- The vehicle's handlers see it through VehicleContext ---------------------------------------
+HANDLERS = ("sim_bridge/commands.py", "sim_bridge/services.py", "sim_bridge/telemetry.py")
+
+
+def _context_members() -> set[str]:
+    tree = ast.parse((ROOT / "sim_bridge/vehicle_context.py").read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "VehicleContext")
+    return {n.target.id for n in cls.body if isinstance(n, ast.AnnAssign)} | {
+        n.name for n in cls.body if isinstance(n, ast.FunctionDef)}
+
+
+def _vehicle_uses(path: Path) -> set[str]:
+    """Attributes read on the vehicle: ``v.X``, ``vehicle.X``, ``self.v.X``."""
+    used = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute):
+            b = node.value
+            if (isinstance(b, ast.Name) and b.id in ("v", "vehicle")) or (
+                    isinstance(b, ast.Attribute) and b.attr == "v" and isinstance(b.value, ast.Name)
+                    and b.value.id == "self"):
+                used.add(node.attr)
+    return used
+
+
+def test_the_vehicle_handlers_use_exactly_the_vehicle_context():
+    """commands / services / telemetry never import sim_bridge.vehicle; VehicleContext lists exactly
+    what they use of it, and SimVehicle has all of it."""
+    used = set().union(*(_vehicle_uses(ROOT / f) for f in HANDLERS))
+    assert used == _context_members()
+    graph = import_graph(ROOT)
+    assert all("sim_bridge.vehicle" not in graph[f[:-3].replace("/", ".")] for f in HANDLERS)
+    from sim_bridge.vehicle import SimVehicle
+    v = SimVehicle()
+    assert [m for m in sorted(used) if not hasattr(v, m)] == []
