@@ -58,7 +58,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from collections import deque
 
-from companion.mavlink.transport import _TlogWriter  # the project's one tlog format
+from companion.mavlink.transport import TlogWriter  # the project's one tlog format
 from sim_bridge.px4_sim import Px4Simulator
 
 #: actuator messages over which PX4's clock offset is estimated without lockstep (about 0.25 s at 250 Hz)
@@ -82,7 +82,7 @@ class _Writer:
     this loaded machine's noise: 25 s simulated in 6.2-8.9 s before, 6.8-7.7 s after, PX4 sets the pace).
     """
 
-    def __init__(self, writer: asyncio.StreamWriter, tlog: _TlogWriter | None):
+    def __init__(self, writer: asyncio.StreamWriter, tlog: TlogWriter | None):
         self.writer, self.tlog = writer, tlog
         self._held: bytearray | None = None
 
@@ -194,7 +194,7 @@ class Px4SimServer:
         self.sim, self.host, self.port, self.speed = sim, host, int(port), speed
         self.lockstep_timeout_s = float(lockstep_timeout_s)
         self.payload_link = payload_link
-        self._tlog = _TlogWriter(tlog_path) if tlog_path else None
+        self._tlog = TlogWriter(tlog_path) if tlog_path else None
         self._server: asyncio.AbstractServer | None = None
         self._peer: _Peer | None = None
         self._handlers: set[asyncio.Task] = set()

@@ -329,12 +329,12 @@ def test_stream_resync_never_loses_the_frame_after_a_truncated_one():
             got = []
             link.add_listener(got.append)
             if datagram:
-                link._feed(data, None, datagram=True)
+                link.feed(data, None, datagram=True)
             else:
                 k = 0
                 while k < len(data):
                     step = rng.randrange(1, 40)
-                    link._feed(data[k:k + step])
+                    link.feed(data[k:k + step])
                     k += step
             assert [bytes(m.get_msgbuf()) for m in got] == [b], (case, cut, datagram)
 
@@ -403,7 +403,7 @@ def test_lost_reordered_duplicated_counted_separately():
     frames = _frames(20)
     order = [0, 1, 2, 5, 3, 4, 6, 6, 7, 10, 11, 11, 12]     # 8, 9 lost; 3, 4 late; 6, 11 twice
     for k in order:
-        link._feed(frames[k])
+        link.feed(frames[k])
     c = link.stream_counts()["7/1"]
     assert c == {"received": 11, "lost": 2, "reordered": 2, "duplicated": 2}
     st = link.stats
@@ -412,7 +412,7 @@ def test_lost_reordered_duplicated_counted_separately():
     link2 = _bare_link(queue_size=0)
     many = _frames(300)
     for f in many:
-        link2._feed(f)
+        link2.feed(f)
     assert link2.stream_counts()["7/1"] == {"received": 300, "lost": 0, "reordered": 0, "duplicated": 0}
 
 
@@ -426,7 +426,7 @@ def test_listener_exceptions_are_counted_by_kind():
         raise KeyError("body_rate_des_rad_s")
     link.add_listener(bad)
     for f in _frames(3):
-        link._feed(f)
+        link.feed(f)
     assert len(seen) == 3
     assert link.stats.errors == {"listener:KeyError": 3}
 
@@ -555,7 +555,7 @@ def test_priority_flood_is_bounded_too():
         await asyncio.sleep(0.05)
         t0 = loop.time()
         link._tokens, link._ptokens, link._tokens_t = 0.0, 10.0, t0     # empty buckets but 10 priority
-        n = link._read_udp(10_000)
+        n = link.read_udp(10_000)
         elapsed = loop.time() - t0
         assert n == 3000
         bound = 10 + (PRIORITY_RATE_PER_S + BULK_RATE_PER_S) * elapsed + 2
@@ -589,11 +589,11 @@ def test_unknown_message_frames_are_skipped_whole_and_their_sequence_counted():
         link.add_listener(got.append)
         link.add_listener(lambda m: unknown.append(m) if m.get_type().startswith("UNKNOWN") else None, unknown=True)
         if datagram:
-            link._feed(a + u + b, None, datagram=True)
-            link._feed(u, None, datagram=True)         # a datagram of one unknown frame (seq 1 again)
+            link.feed(a + u + b, None, datagram=True)
+            link.feed(u, None, datagram=True)         # a datagram of one unknown frame (seq 1 again)
         else:
             for k in range(0, len(a + u + b), 7):
-                link._feed((a + u + b)[k:k + 7])
+                link.feed((a + u + b)[k:k + 7])
         assert [m.get_type() for m in got if not m.get_type().startswith("UNKNOWN")] == ["PING", "PING"]
         assert unknown and unknown[0].get_msgId() == 60001 and unknown[0].get_seq() == 1
         assert link.stats.unknown_ids[60001] >= 1
@@ -612,10 +612,10 @@ def test_unknown_id_header_of_a_truncated_frame_does_not_swallow_the_next():
         got = []
         link.add_listener(got.append)
         if datagram:
-            link._feed(head + b, None, datagram=True)
+            link.feed(head + b, None, datagram=True)
         else:
-            link._feed(head + b)
-            link._feed(frames[2])
+            link.feed(head + b)
+            link.feed(frames[2])
         assert bytes(got[0].get_msgbuf()) == b
 
 
@@ -639,7 +639,7 @@ def test_every_message_px4_sends_decodes_with_its_crc(name):
     link = _bare_link(queue_size=16)
     got = []
     link.add_listener(got.append)
-    link._feed(bytes.fromhex(PX4_FRAMES[name]), None, datagram=True)
+    link.feed(bytes.fromhex(PX4_FRAMES[name]), None, datagram=True)
     assert [m.get_type() for m in got] == [name]
     assert link.stats.bad_crc == 0 and link.stats.unknown_messages == 0 and link.stats.parse_errors == 0
     if name == "ESC_STATUS":

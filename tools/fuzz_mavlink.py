@@ -222,8 +222,8 @@ async def _run(cases: int, seed: int) -> FuzzReport:
     companion = VehicleLink(comp_link)
     comp_link.add_listener(companion.handle)
     hb = mavlink2.MAVLink(None, srcSystem=VEHICLE_SYSID, srcComponent=VEHICLE_COMPID)
-    comp_link._feed(bytes(hb.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0)
-                          .pack(hb)))
+    comp_link.feed(bytes(hb.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0)
+                         .pack(hb)))
     canary_enc = mavlink2.MAVLink(None, srcSystem=200, srcComponent=1)
     beat = bytes(canary_enc.heartbeat_encode(6, 8, 0, 0, 0).pack(canary_enc))
     continuation = beat * (MAX_FRAME_BYTES // len(beat) + 1)
@@ -237,9 +237,9 @@ async def _run(cases: int, seed: int) -> FuzzReport:
             frame_c = encode(rng, msg, src=(VEHICLE_SYSID, VEHICLE_COMPID))
             if frame_v:
                 rep.semantic_frames += 1
-                vlink._feed(frame_v, ("127.0.0.1", 9), datagram=True)
+                vlink.feed(frame_v, ("127.0.0.1", 9), datagram=True)
                 before = _finite_arrays(companion.telemetry)
-                comp_link._feed(frame_c, None, datagram=True)
+                comp_link.feed(frame_c, None, datagram=True)
                 after = _finite_arrays(companion.telemetry)
                 bad = [k for k, ok in before.items() if ok and not after.get(k, True)]
                 if bad:
@@ -262,12 +262,12 @@ async def _run(cases: int, seed: int) -> FuzzReport:
                 data = bad + canary + (b"" if datagram else continuation)
                 try:
                     if datagram:
-                        probe._feed(data, None, datagram=True)
+                        probe.feed(data, None, datagram=True)
                     else:
                         k = 0
                         while k < len(data):
                             step = rng.randrange(1, 64)
-                            probe._feed(data[k:k + step])
+                            probe.feed(data[k:k + step])
                             k += step
                 except Exception as exc:   # a finding: the parser must never raise
                     key = type(exc).__name__

@@ -254,8 +254,9 @@ class _MAVLink(mavlink2.MAVLink):
         return True
 
 
-class _TlogWriter:
-    """pymavlink-compatible telemetry log: ``>Q`` microseconds then the raw frame."""
+class TlogWriter:
+    """pymavlink-compatible telemetry log (a .tlog, as QGroundControl and ``mavlogdump.py`` read it):
+    ``>Q`` microseconds then the raw frame. The project's one tlog writer (also ``sim_bridge.px4_sim_link``)."""
 
     def __init__(self, path: str | Path, clock: Callable[[], float] = time.time):
         self.path = Path(path)
@@ -315,7 +316,7 @@ class MavlinkLink(ReceivePath):
         self._loop: asyncio.AbstractEventLoop | None = None
         self._listeners: list[Callable[[MAVLinkMessage], None]] = []
         self._unknown_listeners: list[Callable[[MAVLinkMessage], None]] = []
-        self._tlog = _TlogWriter(tlog_path, tlog_clock or time.time) if tlog_path else None
+        self._tlog = TlogWriter(tlog_path, tlog_clock or time.time) if tlog_path else None
         self._signing = signing_key is not None
         self._allow_unsigned = frozenset(int(i) for i in allow_unsigned)
         self._rxbuf = bytearray()
@@ -561,9 +562,9 @@ def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractE
     link._udp_sock = sock
 
     def _on_readable() -> None:
-        link._read_udp()
+        link.read_udp()
         if link._backlog and not link._drain_scheduled:
-            link._drain_backlog()
+            link.drain_backlog()
 
     loop.add_reader(sock.fileno(), _on_readable)
 
@@ -578,11 +579,11 @@ class _StreamProtocol(asyncio.Protocol):
             old.close()
         self.link._transport = transport
         self.link.peer = transport.get_extra_info("peername")
-        self.link._reset_parser()
+        self.link.reset_parser()
 
     def data_received(self, data: bytes) -> None:
         if self.link._transport is not None:
-            self.link._feed(data, None, datagram=False)
+            self.link.feed(data, None, datagram=False)
 
     def connection_lost(self, exc) -> None:
         pass
@@ -681,7 +682,7 @@ async def open_link(url: str, *, source_system: int, source_component: int,
                         link.errors.record("serial-read", exc2)
                     return
                 if data:
-                    link._feed(data, None, datagram=False)
+                    link.feed(data, None, datagram=False)
 
             loop.add_reader(ser.fileno(), _on_readable)
     except OSError as exc:

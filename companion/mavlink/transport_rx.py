@@ -42,7 +42,8 @@ PRIORITY_MSG_IDS = frozenset({0, 4, 11, 75, 76, 77})
 class ReceivePath:
     """Framing, classification and flood control of one link (see the module docstring)."""
 
-    def _reset_parser(self) -> None:
+    def reset_parser(self) -> None:
+        """Drop a partial frame (a new stream connection starts at a frame boundary)."""
         if self._rxbuf:
             self.stats.parse_errors += 1  # a truncated frame left over
         self._rxbuf = bytearray()
@@ -153,8 +154,10 @@ class ReceivePath:
             j += 1
         return -1
 
-    def _feed(self, data: bytes, addr: Any = None, datagram: bool = False) -> None:
-        """Frame and decode received bytes (see "Framing and resynchronisation"); never raises."""
+    def feed(self, data: bytes, addr: Any = None, datagram: bool = False) -> None:
+        """Frame and decode received bytes (see "Framing and resynchronisation"); never raises.
+
+        The one entry of received bytes: the socket readers call it, and so can a test or a fuzzer."""
         self.stats.rx_bytes += len(data)
         if datagram:
             buf = bytearray(data)
@@ -282,14 +285,14 @@ class ReceivePath:
         if q:
             n = min(len(q), BULK_BUDGET_PER_TICK, int(self._tokens))
             for _ in range(n):
-                self._feed(q.popleft(), addr, datagram=True)
+                self.feed(q.popleft(), addr, datagram=True)
             self._tokens -= n
             self._backlog_len -= n
             if q:                  # still behind its sender's own frames: keep the order, wait in line
                 self._enqueue(data, addr)
                 return
             del self._backlog[addr]
-        self._feed(data, addr, datagram=True)
+        self.feed(data, addr, datagram=True)
 
     def _enqueue(self, data: bytes, addr: Any) -> None:
         q = self._backlog.get(addr)
@@ -304,7 +307,7 @@ class ReceivePath:
         self._backlog_len += 1
         q.append(data)
 
-    def _read_udp(self, limit: int = UDP_MAX_READS_PER_WAKEUP) -> int:
+    def read_udp(self, limit: int = UDP_MAX_READS_PER_WAKEUP) -> int:
         """Move what the socket holds into the link: priority frames decoded now, the rest to
         the backlog. Cheap per datagram (a scratch buffer; a datagram that would be shed is
         never copied), so the socket is emptied faster than a flood fills it."""
@@ -341,7 +344,7 @@ class ReceivePath:
             self._enqueue(bytes(mv[:nbytes]), addr)
         return n
 
-    def _drain_backlog(self) -> None:
+    def drain_backlog(self) -> None:
         """Decode backlog datagrams, round robin over senders, in slices of ``BULK_SLICE`` with
         the socket read in between (so the kernel's buffer does not overflow while we decode and
         a PING behind a flood is seen): at most ``BULK_BUDGET_PER_TICK`` per loop iteration and
@@ -356,7 +359,7 @@ class ReceivePath:
             k = 0
             for addr in list(self._backlog):
                 q = self._backlog[addr]
-                self._feed(q.popleft(), addr, datagram=True)
+                self.feed(q.popleft(), addr, datagram=True)
                 self._backlog_len -= 1
                 k += 1
                 if not q:
@@ -364,12 +367,12 @@ class ReceivePath:
                 if k >= BULK_SLICE or used + k >= budget or self._closed:
                     break
             used += k
-            self._read_udp()
+            self.read_udp()
         self._tokens -= used
         if self._backlog and not self._closed and loop is not None:
             self._drain_scheduled = True
             if self._tokens >= 1.0:
-                loop.call_soon(self._drain_backlog)
+                loop.call_soon(self.drain_backlog)
             else:
-                loop.call_later(BULK_SLICE / BULK_RATE_PER_S, self._drain_backlog)
+                loop.call_later(BULK_SLICE / BULK_RATE_PER_S, self.drain_backlog)
 
