@@ -13,7 +13,7 @@ plant's RK4 steps to ``t_{k+1}`` with the command held. In Python that is ~40 ca
   plans it from the measured state (Algorithm 4), so its replanning is unchanged;
 * Controller A/B/C is ``kernel_c.controller_step`` (the compiled stages of
   ``KernelGeometricController``), an invalid tick holds the last command as the Python path does;
-* the plant is advanced by its own ``_rk4_advance`` (``Plant.compiled_arrays``), recorded by
+* the plant is advanced by its own ``rk4_advance`` (``Plant.compiled_arrays``), recorded by
   ``history.fill_plant_row`` (``HistoryRecorder``'s layout) into the recorder's block.
 
 Every number equals the Python loop's (tests/test_fast_loop.py compares whole histories of
@@ -31,7 +31,7 @@ from numba import njit
 
 from companion.control import kernel_c as K
 from sim_bridge.history import fill_plant_row
-from sim_bridge.plant import QQ, RP, RQ, VP, VQ, WQ, _rk4_advance
+from sim_bridge.plant import QQ, RP, RQ, VP, VQ, WQ, rk4_advance
 
 def _drop_stale_cache() -> None:
     """numba's on-disk cache of a function is keyed on its own file only: drop this module's and
@@ -124,7 +124,7 @@ def _run_ticks(k0, k1, n_ticks, tick_rate, sub, rec_every, dt_sub, x, pp, u, wor
             break
         rpm = co[K.O_RPM:K.O_RPM + 4]
         for j in range(sub):
-            status = _rk4_advance(x, pp, rpm, u, time_s[0], dt_sub, h_max, work)
+            status = rk4_advance(x, pp, rpm, u, time_s[0], dt_sub, h_max, work)
             if status != 0:
                 io[0], io[1], io[2] = n_rec, k, status
                 return
@@ -163,7 +163,7 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     c_xy = cols.index("xy_error_m")
     co = np.empty(K.NO)
     _load_output(co, ctrl.hover_output())
-    cst, cp = ctrl._st, ctrl._p
+    cp, cst = ctrl.kernel_arrays()
     time_s = np.array([float(plant.time_s)])
     io = np.zeros(5, dtype=np.int64)
     diag = np.zeros(5 + 2 * n_cables)
@@ -231,7 +231,7 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     else:
         plant.end_compiled_segment(time_s[0], co[K.O_RPM:K.O_RPM + 4])
     if io[4]:
-        ctrl._last = ctrl.output_from_kernel(co).as_held() if io[3] else ctrl.output_from_kernel(co)
+        ctrl.adopt_kernel_output(co, held=bool(io[3]))
     return n_rec, error
 
 

@@ -21,7 +21,7 @@ from numba import njit
 
 from companion.flightlog import write_history_csv
 from companion.history_schema import BODIES, plant_columns
-from sim_bridge.plant import OM, QP, QQ, RP, RQ, VP, VQ, WP, WQ, _diagnostics
+from sim_bridge.plant import OM, QP, QQ, RP, RQ, VP, VQ, WP, WQ, diagnostics_into
 
 #: state-vector layout of each body in sim_bridge.plant: (position, velocity, quaternion, body rate) offsets
 _LAYOUT = {"quad": (RQ, VQ, QQ, WQ), "payload": (RP, VP, QP, WP)}
@@ -40,7 +40,7 @@ def fill_plant_row(t_s, x, p, u, n_cables, diag, row):
     ns = _STATE_COLS.shape[0]
     for i in range(ns):
         row[1 + i] = x[_STATE_COLS[i]]
-    _diagnostics(x, p, u, diag)         # [swing, thrust x4, tensions (N), lengths (N)]
+    diagnostics_into(x, p, u, diag)    # [swing, thrust x4, tensions (N), lengths (N)]
     j = 1 + ns
     for c in range(n_cables):
         row[j + c] = diag[5 + c]
@@ -100,7 +100,8 @@ class HistoryRecorder:
             raise ValueError("record: plant cable count changed during the history")
         if self._n == self._cap:
             self._grow()
-        fill_plant_row(float(t_s), plant._x, plant._p, plant._u, self._n_cables, self._diag, self._plant[self._n])
+        x, p, u = plant.kernel_arrays()
+        fill_plant_row(float(t_s), x, p, u, self._n_cables, self._diag, self._plant[self._n])
         if extra:
             i = self._n
             for key, value in extra.items():

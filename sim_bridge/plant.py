@@ -472,7 +472,7 @@ def _prepare_inputs(x, p, rpm, u):
 
 
 @njit(cache=True)
-def _rk4_advance(x, p, rpm, u, t0, dt, h_max, work):
+def rk4_advance(x, p, rpm, u, t0, dt, h_max, work):
     """Advance ``x`` in place by ``dt`` with classical RK4 in equal steps ``<= h_max``.
 
     Returns 0 on success, -1 for a bad ``dt``, -2 for non-finite commands,
@@ -532,7 +532,7 @@ def _fd_jacobian(t, x, p, u, jac, f0, f1, xp):
 
 
 @njit(cache=True)
-def _rhs_out(t, x, p, u, dx):
+def rhs_out(t, x, p, u, dx):
     """Jitted RHS callable from Python (tests compare it with :func:`reference_rhs`)."""
     _rhs(t, x, p, u, dx)
 
@@ -552,7 +552,7 @@ def _swing_angle_deg(x, p):
 
 
 @njit(cache=True)
-def _diagnostics(x, p, u, out):
+def diagnostics_into(x, p, u, out):
     """``out = [swing_angle_deg, thrust_0..3 [N], T_1..T_N [N], l_1..l_N [m]]``, eqs. (3.9), (3.46), (3.49)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = _dcm(x[QQ], x[QQ + 1], x[QQ + 2], x[QQ + 3])
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = _dcm(x[QP], x[QP + 1], x[QP + 2], x[QP + 3])
@@ -817,12 +817,12 @@ def linearised_eigenvalues(x: np.ndarray, p: np.ndarray, u: np.ndarray) -> np.nd
     """Eigenvalues of the finite-difference Jacobian of the compiled RHS at state ``x``, inputs ``u``."""
     f0, f1 = np.zeros(NX), np.zeros(NX)
     jac = np.zeros((NX, NX))
-    _rhs_out(0.0, x, p, u, f0)
+    rhs_out(0.0, x, p, u, f0)
     for i in range(NX):
         h = 1e-7 * max(1.0, abs(x[i]))
         xp = x.copy()
         xp[i] += h
-        _rhs_out(0.0, xp, p, u, f1)
+        rhs_out(0.0, xp, p, u, f1)
         jac[:, i] = (f1 - f0) / h
     return np.linalg.eigvals(jac)
 
@@ -931,7 +931,7 @@ class Plant:
         d_prev = x[RP:RP + 3] - x[RQ:RQ + 3]
         scale = max(1.0, float(np.linalg.norm(guess)))
         for _ in range(400):                                  # at most 200 s
-            status = _rk4_advance(x, p, zero, u, 0.0, 0.5, h, work)
+            status = rk4_advance(x, p, zero, u, 0.0, 0.5, h, work)
             if status != 0:
                 raise RuntimeError(f"hover settling (Algorithm 3) diverged (status {status})")
             d = x[RP:RP + 3] - x[RQ:RQ + 3]
@@ -1158,8 +1158,8 @@ class Plant:
                 dtf = float(dt)
             except (TypeError, ValueError):
                 dtf = math.nan
-            status = _rk4_advance(self._x, self._p, rpm_arr, self._u, float(self.time_s), dtf, self._h_max,
-                                  self._work)
+            status = rk4_advance(self._x, self._p, rpm_arr, self._u, float(self.time_s), dtf, self._h_max,
+                                 self._work)
             if status == 0:
                 return
             self._raise(status, dt)
@@ -1204,13 +1204,23 @@ class Plant:
 
     # -- compiled loops that step the plant themselves (sim_bridge.fast_loop) ------------
     def compiled_arrays(self):
-        """``(x, p, u, work, h_max)``: what ``_rk4_advance`` advances in place, for a compiled loop that
+        """``(x, p, u, work, h_max)``: what ``rk4_advance`` advances in place, for a compiled loop that
         steps the plant between controller ticks exactly as :meth:`step` would; None in the reference
         mode or while an impulse is due (:meth:`step` splits the segment at it). End the loop with
         :meth:`end_compiled_segment`."""
         if not self._fast or self._impulse_pending:
             return None
         return self._x, self._p, self._u, self._work, self._h_max
+
+    def kernel_arrays(self):
+        """``(x, p, u)``: the live state, parameter and rotor-input arrays the compiled kernels take
+        (:func:`diagnostics_into`, ``sim_bridge.history.fill_plant_row``). Not copies: read, never write."""
+        return self._x, self._p, self._u
+
+    def set_physics_step(self, step_s: float) -> None:
+        """Integrate in RK4 steps of at most ``step_s`` [s] (``physics_step_s``): for a caller that sized
+        the step for another state than the hover linearisation ``Plant()`` sizes it from."""
+        self.physics_step_s = self._h_max = step_s
 
     def end_compiled_segment(self, time_s: float, rpm) -> None:
         """After a compiled loop advanced the arrays of :meth:`compiled_arrays`: the plant's time [s] and
@@ -1220,7 +1230,7 @@ class Plant:
         self._cache = None
 
     def raise_step_status(self, status: int, dt: Any) -> None:
-        """The exception :meth:`step` raises for a nonzero ``_rk4_advance`` status."""
+        """The exception :meth:`step` raises for a nonzero ``rk4_advance`` status."""
         self._raise(status, dt)
 
     # -- outputs ---------------------------------------------------------------
@@ -1244,17 +1254,17 @@ class Plant:
 
     def diagnostics(self) -> np.ndarray:
         """``[swing_angle_deg, motor thrusts (4) [N], tensions (N) [N], lengths (N) [m]]`` in one call."""
-        _diagnostics(self._x, self._p, self._u, self._diag)
+        diagnostics_into(self._x, self._p, self._u, self._diag)
         return self._diag.copy()
 
     def cable_tensions(self) -> np.ndarray:
         """Tension ``T_N`` of each cable [N], eq. (3.9) (never negative)."""
-        _diagnostics(self._x, self._p, self._u, self._diag)
+        diagnostics_into(self._x, self._p, self._u, self._diag)
         return self._diag[5:5 + self.n_cables].copy()
 
     def cable_lengths_m(self) -> np.ndarray:
         """Length ``l_N`` between the attachment points of each cable [m], eq. (3.10)."""
-        _diagnostics(self._x, self._p, self._u, self._diag)
+        diagnostics_into(self._x, self._p, self._u, self._diag)
         return self._diag[5 + self.n_cables:].copy()
 
     def swing_angle_deg(self) -> float:

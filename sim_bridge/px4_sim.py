@@ -223,7 +223,7 @@ class Px4Simulator:
         # step is stable on the ground too (tests/test_px4_sim.py: at rest on the ground).
         airborne = Plant(vehicle, plant_config.replace(ground_z_m=None))
         if self.plant.physics_step_s < airborne.physics_step_s:
-            self.plant.physics_step_s = self.plant._h_max = airborne.physics_step_s
+            self.plant.set_physics_step(airborne.physics_step_s)
         self.period_us = self.config.sensors.sensor_period_us
         self.dt = self.period_us * 1e-6
         self.sensors = HilSensorModel(self.config.sensors, seed=self.config.seed)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from companion.params import VehicleParams
-from sim_bridge.plant import NX, Plant, PlantConfig, _rhs_out, pack_parameters, reference_rhs
+from sim_bridge.plant import NX, Plant, PlantConfig, pack_parameters, reference_rhs, rhs_out
 
 PELICAN = VehicleParams.from_toml()
 GROUND = PlantConfig(ground_z_m=0.30)
@@ -51,8 +51,8 @@ def test_contact_is_exactly_zero_in_the_air():
     x = with_ground.state_vector
     u = with_ground.hover_rpm()
     d1, d2 = np.zeros(NX), np.zeros(NX)
-    _rhs_out(0.0, x, with_ground.parameters, u, d1)
-    _rhs_out(0.0, x, without.parameters, u, d2)
+    rhs_out(0.0, x, with_ground.parameters, u, d1)
+    rhs_out(0.0, x, without.parameters, u, d2)
     assert np.array_equal(d1, d2)
     run(with_ground, 1.0)
     run(without, 1.0)
@@ -73,7 +73,7 @@ def test_compiled_and_numpy_rhs_agree_in_contact():
     x[18:22] = q / np.linalg.norm(q)
     p, u = plant.parameters, np.full(4, 2000.0)
     d = np.zeros(NX)
-    _rhs_out(0.0, x, p, u, d)
+    rhs_out(0.0, x, p, u, d)
     np.testing.assert_allclose(d, reference_rhs(0.0, x, p, u), rtol=1e-9, atol=1e-9)
 
 

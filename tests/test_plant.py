@@ -7,7 +7,7 @@ import pytest
 from companion.control.allocation import mixer_matrix
 from companion.frames import angle_from_down_deg, quat_from_axis_angle, quat_to_rotation, vee
 from companion.params import CableParams, VehicleParams
-from sim_bridge.plant import NX, Plant, PlantConfig, _rhs_out, pack_parameters, reference_rhs
+from sim_bridge.plant import NX, Plant, PlantConfig, pack_parameters, reference_rhs, rhs_out
 
 PELICAN = VehicleParams.from_toml()
 
@@ -83,7 +83,7 @@ def test_compiled_rhs_matches_numpy_reference_rhs():
                     u = rng.uniform(900, 7000, size=4)
                     t = float(rng.uniform(0, 10))
                     fast = np.zeros(NX)
-                    _rhs_out(t, x, p, u, fast)
+                    rhs_out(t, x, p, u, fast)
                     ref = reference_rhs(t, x, p, u)
                     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-9 * np.max(np.abs(ref)))
                     plant._x[:] = x
@@ -289,8 +289,8 @@ def test_motor_forces_and_moments_follow_eq_3_48_and_clip():
     x, p = plant.state_vector, plant.parameters
     u0, u1 = np.full(4, 4000.0), np.array([4200.0, 3900.0, 5000.0, 3000.0])
     d0, d1 = np.zeros(NX), np.zeros(NX)
-    _rhs_out(0.0, x, p, u0, d0)
-    _rhs_out(0.0, x, p, u1, d1)
+    rhs_out(0.0, x, p, u0, d0)
+    rhs_out(0.0, x, p, u1, d1)
     w0, w1 = mixer_matrix(v) @ u0 ** 2, mixer_matrix(v) @ u1 ** 2
     z_body = quat_to_rotation(roll)[:, 2]
     np.testing.assert_allclose(d1[3:6] - d0[3:6], -(w1[0] - w0[0]) * z_body / v.quad_mass_kg, atol=1e-12)
@@ -348,8 +348,8 @@ def test_wind_drag_on_payload_is_quadratic_and_deflects_it_downwind():
     x, p = plant.state_vector, plant.parameters
     p_nowind = pack_parameters(PELICAN, PlantConfig())
     d, d0 = np.zeros(NX), np.zeros(NX)
-    _rhs_out(0.5, x, p, plant.hover_rpm(), d)
-    _rhs_out(0.5, x, p_nowind, plant.hover_rpm(), d0)
+    rhs_out(0.5, x, p, plant.hover_rpm(), d)
+    rhs_out(0.5, x, p_nowind, plant.hover_rpm(), d0)
     np.testing.assert_allclose((d - d0)[9:12] * PELICAN.payload_mass_kg, [c * (w + 1) ** 2, 0, 0], atol=1e-12)
     v = held_vehicle()
     steady = Plant(v, cfg.replace(wind_gust_amplitude_m_s=0.0))

@@ -29,7 +29,7 @@ def _best_of(fn, repeats: int) -> float:
 
 
 def run(quick: bool = False) -> list[dict]:
-    from sim_bridge.plant import NX, Plant, _rhs_out, reference_rhs
+    from sim_bridge.plant import NX, Plant, reference_rhs, rhs_out
 
     rows: list[dict] = []
     sim_s = 2.0 if quick else 10.0
@@ -84,7 +84,7 @@ def run(quick: bool = False) -> list[dict]:
 
     def fast_rhs():
         for _ in range(n_rhs):
-            _rhs_out(0.0, x, p, rpm, dx)
+            rhs_out(0.0, x, p, rpm, dx)
     tf = _best_of(fast_rhs, 2)
     rows.append({"name": "plant RHS evaluation, compiled (incl. Python call)", "value": tf / n_rhs * 1e6,
                  "unit": "us", "note": "one cable"})

@@ -381,6 +381,17 @@ class KernelGeometricController(GeometricController):
             out.append(a)
         return out
 
+    def kernel_arrays(self):
+        """``(p, st)``: the live parameter and state arrays of :func:`controller_step`, for a compiled loop
+        that runs the step itself (``sim_bridge.fast_loop``); the step advances ``st`` in place."""
+        return self._p, self._st
+
+    def adopt_kernel_output(self, o, held: bool = False) -> None:
+        """After such a loop: its last :func:`controller_step` output ``o`` becomes this controller's last
+        output, as :meth:`update` leaves it (``held``: the last command was a hold, which repeats it)."""
+        out = self.output_from_kernel(o)
+        self._last = out.as_held() if held else out
+
     def output_from_kernel(self, o) -> ControlOutput:
         """The :class:`ControlOutput` of a successful :func:`controller_step` (its ``O_*`` array)."""
         rpm = o[O_RPM:O_RPM + 4].tolist()
