@@ -464,7 +464,7 @@ class SimVehicle:
         n = int(round(float(seconds) / self.dt))
         for _ in range(n):
             await asyncio.sleep(0)
-            self._tick()
+            self.step()
         await asyncio.sleep(0)
 
     async def run_until(self, predicate: Callable[["SimVehicle"], bool], timeout_s: float) -> bool:
@@ -474,7 +474,7 @@ class SimVehicle:
         end = self.time_s + float(timeout_s)
         while self.time_s < end - 1e-12:
             await asyncio.sleep(0)
-            self._tick()
+            self.step()
             if predicate(self):
                 return True
         return bool(predicate(self))
@@ -488,7 +488,7 @@ class SimVehicle:
             target = sim0 + speed * (loop.time() - wall0)
             n = 0
             while self.time_s + 0.5 * self.dt <= target and n < max_catchup:
-                self._tick()
+                self.step()
                 n += 1
             if target - self.time_s > 0.25 * speed + 5 * self.dt:
                 # cannot keep up: drop the backlog instead of spiralling
@@ -498,7 +498,9 @@ class SimVehicle:
             await asyncio.sleep(max(0.0, next_wall - loop.time()))
 
     # -------------------------------------------------------------------- tick
-    def _tick(self) -> None:
+    def step(self) -> None:
+        """One tick (``dt``): the emulated PX4's update, the plant's physics step, telemetry due. The
+        run loop calls it; a script that drives the vehicle without links (lockstep) calls it directly."""
         ap = self.autopilot
         t = self.time_s
         state = self.plant.state

@@ -46,7 +46,7 @@ class Recorder:
         self.max_tilt_deg = 0.0
         self.min_clearance_m = math.inf
         self.max_altitude_m = 0.0
-        tick = vehicle._tick
+        tick = vehicle.step
 
         def recorded():
             tick()
@@ -55,7 +55,7 @@ class Recorder:
             self.max_tilt_deg = max(self.max_tilt_deg, math.degrees(math.acos(min(1.0, float(r[2, 2])))))
             self.min_clearance_m = min(self.min_clearance_m, *vehicle.plant.ground_clearance_m())
             self.max_altitude_m = max(self.max_altitude_m, -float(s.quad_position[2]))
-        vehicle._tick = recorded
+        vehicle.step = recorded
 
 
 async def _fly(sequence, speed=SPEED, timeout_s=240.0):

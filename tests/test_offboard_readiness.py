@@ -20,7 +20,7 @@ def _status(v):
 def test_offboard_without_a_stream_is_not_ready_to_arm_and_hold_is():
     v = SimVehicle(config=VehicleConfig(links=(), lockstep=True))
     for _ in range(50):
-        v._tick()
+        v.step()
     assert v.autopilot.mode != "OFFBOARD" and _status(v) == (mavlink2.MAV_STATE_STANDBY, True)
     v.autopilot.mode = "OFFBOARD"                        # where PX4 returns after landing an offboard flight
     assert not v.autopilot.armed and not v.autopilot.offboard_stream_ok(v.time_s)

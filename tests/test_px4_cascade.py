@@ -197,7 +197,7 @@ def _vehicle(**cfg):
 
 def _run(v, seconds, record=None):
     for _ in range(int(round(seconds / v.dt))):
-        v._tick()
+        v.step()
         if record is not None:
             record.append(min(v.plant.ground_clearance_m()))
 
@@ -229,7 +229,7 @@ def test_takeoff_lifts_the_payload_and_land_sets_it_down_first():
     ap.land(v.time_s, v.plant.state)
     payload_down = quad_down = None
     for _ in range(2000):
-        v._tick()
+        v.step()
         clearance.append(min(v.plant.ground_clearance_m()))
         foot, bottom = v.plant.ground_clearance_m()
         if payload_down is None and bottom < 0.001:
@@ -290,7 +290,7 @@ def test_setpoint_below_the_ground_cannot_push_into_it():
     assert ap.request_mode("OFFBOARD", v.time_s, v.plant.state)[0] == 0
     for _ in range(800):
         ap.accept_setpoint(v.time_s, below)
-        v._tick()
+        v.step()
         clearance.append(min(v.plant.ground_clearance_m()))
     assert min(clearance) > -0.005 and not ap.crashed
     assert ap.landed                                   # PX4's land detector: commanded down, not moving

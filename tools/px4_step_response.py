@@ -33,7 +33,7 @@ def _step(axis: int, delta_m: float, seconds: float = 20.0):
     hold = PositionSetpoint(p0.copy(), np.full(3, np.nan), np.full(3, np.nan), 0.0, math.nan)
     for _ in range(3):                      # the stream PX4 wants before OFFBOARD
         ap.accept_setpoint(v.time_s, hold)
-        v._tick()
+        v.step()
     result, text = ap.request_mode("OFFBOARD", v.time_s, v.plant.state)
     if result != 0:
         raise RuntimeError(f"OFFBOARD refused: {text}")
@@ -41,7 +41,7 @@ def _step(axis: int, delta_m: float, seconds: float = 20.0):
     rows = []
     for _ in range(int(seconds / v.dt)):
         ap.accept_setpoint(v.time_s, sp)
-        v._tick()
+        v.step()
         s = v.plant.state
         tilt = math.degrees(math.acos(min(1.0, float(quat_to_rotation(s.quad_quaternion)[2, 2]))))
         rows.append((v.time_s - t0, float(s.quad_position[axis] - p0[axis]), float(s.quad_velocity[axis]), tilt,
