@@ -189,7 +189,7 @@ def test_arming_is_retried_while_temporarily_rejected_and_refused_after_the_time
                 vl.statustexts.append("Arming denied: ekf2 missing data")
                 raise CommandError("MAV_CMD_COMPONENT_ARM_DISARM refused by the vehicle", r, 400)
         vl = types.SimpleNamespace(arm=arm, statustexts=[])
-        flight = types.SimpleNamespace(vlink=vl, clock=clock, log=lambda text: None, _ready_t0=(0.0, float("inf")),
+        flight = types.SimpleNamespace(vlink=vl, clock=clock, log=lambda text: None, ready_t0=(0.0, float("inf")),
                                        config=types.SimpleNamespace(ready_timeout_s=timeout_s))
         return flight
 

@@ -116,7 +116,7 @@ def test_state_stamped_in_the_future_is_rejected_counted_and_never_moves_the_clo
     n = 1 if kind == "odometry" else 2
     assert vl.clock_stats() == {"telemetry_future_rejected": n, "telemetry_past_rejected": 0,
                                 "telemetry_clock_resets": 0, "telemetry_clock_jumps": 0}
-    # the counters reach metrics.json with the link's other counters (Flight._link_summary -> link_*)
+    # the counters reach metrics.json with the link's other counters (Flight.link_summary -> link_*)
     assert vl.errors.as_metrics()["telemetry_future_rejected"] == n and vl.errors.total == 0
 
 

@@ -134,6 +134,13 @@ class Flight:
         is computed; a monitor raises :class:`FlightAbort` to end the flight with its exit
         code (the position is held, OFFBOARD handed back).
 
+    Flight state the helper modules (``flight_prepare``, ``flight_handover``, ``flight_report``,
+    ``flight_stop``) read and set: ``abort_cause`` (the :class:`FlightAbort` that ended the flight,
+    or None), ``frozen`` (an abort froze the reference), ``hold_position`` / ``hold_yaw``,
+    ``t_flight0`` (clock time of schedule t = 0), ``start_position``, ``end_s`` (flight time the
+    flight ends), ``sched_out`` (the scheduler's last output), ``height_fixed``, ``thr_mdl_fac``
+    (PX4 v1.13's THR_MDL_FAC), ``ready_t0``; :meth:`event`, :meth:`counters`, :meth:`link_summary`.
+
     Both lists start with the safety gates' hooks (``self.guard``, a
     :class:`companion.mavlink.flight_safety.FlightGuard`): its pre-flight check, then its stall,
     OFFBOARD and envelope monitors; the guard's replan validator is the scheduler's.
@@ -170,7 +177,7 @@ class Flight:
             self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
                                                max_stale_s=config.camera_max_stale_s)
         self._mix = None
-        self._thr_mdl_fac = 0.0
+        self.thr_mdl_fac = 0.0
         if config.output == "actuator":
             from companion.mavlink.output_mapping import px4_mix
             self._mix = px4_mix(config.px4_mixer)
@@ -196,17 +203,17 @@ class Flight:
             self.adaptive = AdaptiveShaping(self.scheduler, config.vehicle.cables[0].quad_attachment_m,
                                             config.vehicle.gravity_m_s2, closed_loop=predictor_for_flight(config))
         # flight state
-        self._abort: FlightAbort | None = None
-        self._frozen = False                           # an abort froze the reference at the hold position
-        self._hold_position: np.ndarray | None = None
-        self._hold_yaw = 0.0
-        self._t_flight0: float | None = None           # clock time of schedule t = 0
-        self._start_position: np.ndarray | None = None
+        self.abort_cause: FlightAbort | None = None
+        self.frozen = False                            # an abort froze the reference at the hold position
+        self.hold_position: np.ndarray | None = None
+        self.hold_yaw = 0.0
+        self.t_flight0: float | None = None            # clock time of schedule t = 0
+        self.start_position: np.ndarray | None = None
         self._start_requested = False
         self._start_after_t = -math.inf
         self._started = asyncio.Event()
         self._finished = asyncio.Event()
-        self._end_s = math.inf
+        self.end_s = math.inf
         self._offboard_entered = False
         self._handed_back = False
         #: the handover (companion.mavlink.flight_handover): OFFBOARD requested, PX4's thrust watched, its hover
@@ -217,13 +224,13 @@ class Flight:
         self.handover_thrust_source = "model weight"
         #: where heights are measured from ("home", "takeoff point", "EKF origin"; _set_height_reference)
         self.height_reference = "EKF origin"
-        self._height_fixed = False
+        self.height_fixed = False
         #: the stream keeper's record: measured rates [Hz] (last window) and re-requests, by message name
         self.stream_rates_hz: dict[str, float] = {}
         self.stream_rerequests: dict[str, int] = {}
         # control task state
         self._last_cmd = None
-        self._sched_out = None
+        self.sched_out = None
         self._ctrl_out: ControlOutput | None = None
         self._ctrl_ref = None
         from companion.flightlog import RowLog
@@ -277,7 +284,8 @@ class Flight:
                 return until is None or bool(until())
             await asyncio.sleep(0.01)
 
-    def _event(self, text: str) -> None:
+    def event(self, text: str) -> None:
+        """Record ``text`` in ``events`` (at the vehicle's time) and log it with the phase."""
         t = self.vlink.telemetry.t_s    # the vehicle's clock, as the camera's events (NaN before its first state)
         self.events.append((t, text))
         self.log(f"[{self.phase}] {text}")
@@ -316,9 +324,9 @@ class Flight:
     # ------------------------------------------------------------------ abort
     def abort(self, code: int, reason: str) -> None:
         """End the flight: hold where the vehicle is now and cancel the sequence (the first abort wins)."""
-        if self._abort is not None:
+        if self.abort_cause is not None:
             return
-        self._abort = FlightAbort(code, reason)
+        self.abort_cause = FlightAbort(code, reason)
         self._hold_here()
         seq = self._sequence_task
         if seq is not None and not seq.done():
@@ -327,8 +335,8 @@ class Flight:
     def _hold_here(self) -> None:
         tel = self.vlink.telemetry
         if tel.valid:
-            self._hold_position = tel.position.copy()
-        self._frozen = True
+            self.hold_position = tel.position.copy()
+        self.frozen = True
 
     def _on_sigint(self) -> None:
         if self.stopper.on_sigint():     # issue 27: a first Ctrl-C stops shaped, a second one holds at once
@@ -369,8 +377,8 @@ class Flight:
         # the reason of a flight that ended early is printed once, in the summary (issue #19)
         self.log("flight done" if code == EXIT_OK else f"flight ended (exit {code})")
         self.history_log.close()
-        return FlightResult(code, reason, self.history(), self.loop.jitter(), self._link_summary(),
-                            self._counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
+        return FlightResult(code, reason, self.history(), self.loop.jitter(), self.link_summary(),
+                            self.counters(), list(self.events) + [(t, f"camera {e}") for t, e in self.payload.events],
                             self.vlink.telemetry.mode, wall_time_s=time.monotonic() - wall_t0,
                             safety=self.guard.metrics())
 
@@ -378,9 +386,9 @@ class Flight:
         """Exit code and reason of the finished sequence task."""
         from companion.mavlink.link import CommandError
         if seq.cancelled():
-            if self._abort is None:
+            if self.abort_cause is None:
                 raise asyncio.CancelledError()
-            return self._abort.code, self._abort.reason
+            return self.abort_cause.code, self.abort_cause.reason
         exc = seq.exception()
         if exc is None:
             return seq.result()
@@ -396,13 +404,13 @@ class Flight:
         vl = self.vlink
         self.phase = "connect"
         await vl.wait_heartbeat(cfg.heartbeat_timeout_s)
-        self._event(f"vehicle {vl.target_system}/{vl.target_component} heartbeat, mode {vl.telemetry.mode}")
+        self.event(f"vehicle {vl.target_system}/{vl.target_component} heartbeat, mode {vl.telemetry.mode}")
         await self._check_autopilot()
         from companion.mavlink.link import telemetry_rates
         res = await vl.request_telemetry(telemetry_rates(cfg.rate_hz, cfg.telemetry_rates_hz))
         refused = [k for k, v in res.items() if v != mavlink2.MAV_RESULT_ACCEPTED]
         if refused:
-            self._event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
+            self.event(f"SET_MESSAGE_INTERVAL not accepted for {', '.join(refused)} (using default rates)")
         await flight_handover.watch_hover_thrust(self)         # PX4's hover thrust for the handover
         tel = await vl.wait_state(5.0)
         if cfg.arm and await self._on_ground():
@@ -413,8 +421,8 @@ class Flight:
             await self._takeoff()
             tel = await vl.wait_state(5.0)
         self._set_height_reference(None, final=True)           # home as PX4 re-set it at arming
-        self._hold_position = tel.position.copy()
-        self._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
+        self.hold_position = tel.position.copy()
+        self.hold_yaw = float(quat_to_euler(tel.quaternion)[2])
         self.phase = "preflight"
         for check in self.preflight_checks:
             res = check(self, tel)
@@ -428,8 +436,8 @@ class Flight:
         if self.controller is not None:      # bumpless transfer: the controller primed until now flies on
             self._handover_requested = True
             thr = self.handover_thrust
-            self._event(f"handover at {-vl.telemetry.position[2]:.2f} m: "
-                        + (f"PX4's hover thrust {thr:.3f} ({self.handover_thrust_source}), the controller starts there"
+            self.event(f"handover at {-vl.telemetry.position[2]:.2f} m: "
+                       + (f"PX4's hover thrust {thr:.3f} ({self.handover_thrust_source}), the controller starts there"
                            if thr is not None else "the controller starts at its model weight"))
         await vl.set_mode("OFFBOARD")
         if not await self.wait_on_clock(OFFBOARD_WAIT_S, until=lambda: vl.telemetry.mode == "OFFBOARD"):
@@ -442,9 +450,9 @@ class Flight:
             await vl.wait_armed(True, 1.5)
         if not vl.telemetry.armed:
             raise FlightAbort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
-        self._event("OFFBOARD" + (", armed" if vl.telemetry.armed else ""))
+        self.event("OFFBOARD" + (", armed" if vl.telemetry.armed else ""))
         from companion.metrics import MIN_JUDGE_S   # hold long enough for the run to be judged (issue 26)
-        self._end_s = cfg.duration_s if cfg.duration_s is not None else \
+        self.end_s = cfg.duration_s if cfg.duration_s is not None else \
             self._schedule_end_s() + max(cfg.hold_s, MIN_JUDGE_S)
         # the control task starts the schedule on its first tick with telemetry newer than the
         # OFFBOARD confirmation (the state the vehicle is in once it obeys us)
@@ -457,7 +465,7 @@ class Flight:
         target = "LAND" if cfg.land else "HOLD"
         await vl.set_mode(target)
         await vl.wait_mode(target, 2.0)
-        self._event(f"handed back: {vl.telemetry.mode}")
+        self.event(f"handed back: {vl.telemetry.mode}")
         self._handed_back = True
         if cfg.land:
             self.phase = "land"
@@ -504,7 +512,7 @@ class Flight:
         if not await vl.wait_armed(True, 1.5):
             raise FlightAbort(EXIT_FAILED, "vehicle did not arm for the takeoff")
         await vl.set_mode("TAKEOFF")
-        self._event("armed on the ground: taking off (AUTO.TAKEOFF to MIS_TAKEOFF_ALT)")
+        self.event("armed on the ground: taking off (AUTO.TAKEOFF to MIS_TAKEOFF_ALT)")
         tel = vl.telemetry
         t0, wall0 = self.clock.now(), time.monotonic()
         seen_takeoff = False
@@ -518,7 +526,7 @@ class Flight:
                 raise FlightAbort(EXIT_FAILED, f"takeoff not complete within {cfg.takeoff_timeout_s:g} s "
                                   f"(mode {tel.mode})")
             await asyncio.sleep(0.02)
-        self._event(f"takeoff complete at {-tel.position[2]:.2f} m after {self.clock.now() - t0:.1f} s, holding")
+        self.event(f"takeoff complete at {-tel.position[2]:.2f} m after {self.clock.now() - t0:.1f} s, holding")
         # PX4 leaves TAKEOFF within its altitude acceptance, still climbing: hover until it has stopped
         await flight_handover.wait_settled(self, t0, wall0)
 
@@ -545,11 +553,11 @@ class Flight:
             if self.clock.now() - t0 > timeout_s or time.monotonic() - wall0 > timeout_s:
                 return False
             await asyncio.sleep(0.02)
-        self._event(f"landed (EXTENDED_SYS_STATE ON_GROUND) and disarmed after {self.clock.now() - t0:.1f} s")
+        self.event(f"landed (EXTENDED_SYS_STATE ON_GROUND) and disarmed after {self.clock.now() - t0:.1f} s")
         return True
 
     def _flight_time(self) -> float:
-        return -math.inf if self._t_flight0 is None else self.clock.now() - self._t_flight0
+        return -math.inf if self.t_flight0 is None else self.clock.now() - self.t_flight0
 
     async def _stream_keeper(self, period_s: float = 2.0) -> None:
         await flight_prepare.stream_keeper(self, period_s)
@@ -614,16 +622,16 @@ class Flight:
 
     def _tick(self, t_tick: float, tel) -> None:
         """One control tick: start, reference, payload, monitors, command, history row."""
-        if self._t_flight0 is None and self._abort is None and self._start_due(tel):
+        if self.t_flight0 is None and self.abort_cause is None and self._start_due(tel):
             self._start(t_tick, tel)
-        if (self.controller is not None and self._t_flight0 is None and not self._handover_requested
-                and self._abort is None):
+        if (self.controller is not None and self.t_flight0 is None and not self._handover_requested
+                and self.abort_cause is None):
             flight_handover.prime(self, tel)     # hold here, controller at PX4's hover (bumpless transfer)
-        flying = self._t_flight0 is not None and not self._finished.is_set()
-        t_flight = t_tick - self._t_flight0 if self._t_flight0 is not None else -math.inf
-        if self._t_flight0 is not None and self.phase == "fly" and t_flight >= self._schedule_end_s():
+        flying = self.t_flight0 is not None and not self._finished.is_set()
+        t_flight = t_tick - self.t_flight0 if self.t_flight0 is not None else -math.inf
+        if self.t_flight0 is not None and self.phase == "fly" and t_flight >= self._schedule_end_s():
             self.phase = "hold"
-        if flying and self._abort is None:
+        if flying and self.abort_cause is None:
             try:
                 for monitor in self.monitors:
                     monitor(self, tel, t_flight)
@@ -632,7 +640,7 @@ class Flight:
         if flying:
             self.stopper.tick(t_flight, tel)     # issue 27: start a shaped stop, or end one at rest
         ref, sample, sched_out = self._reference(t_flight, tel)
-        self._sched_out = sched_out
+        self.sched_out = sched_out
         # payload from the camera (eqs. 5.1-5.10), vehicle time base
         # (the swing-free fallback uses the previous controller output with the reference it was for)
         if self.frames is not None:
@@ -651,7 +659,7 @@ class Flight:
         out = self._command(t_tick, tel, ref, sample, pay_p, pay_v)
         if flying:
             self._record(t_flight, tel, sample, sched_out, pay_p, pay_v, from_cam, out, ref.maneuvering)
-            if t_flight >= self._end_s - 1e-6:
+            if t_flight >= self.end_s - 1e-6:
                 self._finished.set()           # the last row is at (or just past) the end
                 if self.frames is not None:
                     self.payload.end_stats()
@@ -664,8 +672,8 @@ class Flight:
 
     def _start(self, t_tick: float, tel) -> None:
         """Schedule t = 0: this tick, from the state measured now (Algorithm 4)."""
-        self._t_flight0 = t_tick
-        self._start_position = tel.position.copy()
+        self.t_flight0 = t_tick
+        self.start_position = tel.position.copy()
         if self.scheduler is not None:
             self.scheduler.start(tel.position.copy())
         # the camera estimator starts afresh with the flight (as in ``slungload sim``): its
@@ -687,15 +695,15 @@ class Flight:
         """(Reference, TrajectorySample, scheduler output or None) for this tick."""
         from companion.trajectory import TrajectorySample
         z = np.zeros(3)
-        if self._t_flight0 is None or self._frozen:
-            p = self._hold_position if self._hold_position is not None else tel.position
+        if self.t_flight0 is None or self.frozen:
+            p = self.hold_position if self.hold_position is not None else tel.position
             sample = TrajectorySample(np.asarray(p, float), z, z, z, z)
-            return Reference.from_sample(sample, maneuvering=False, yaw_rad=self._hold_yaw), sample, None
+            return Reference.from_sample(sample, maneuvering=False, yaw_rad=self.hold_yaw), sample, None
         if self.stopper.active:          # issue 27: the shaped stop's reference
-            return self.stopper.reference(t_flight, self._hold_yaw)
+            return self.stopper.reference(t_flight, self.hold_yaw)
         if self.scheduler is None:       # no schedule: hold the start position (as ``slungload sim``)
-            sample = TrajectorySample(np.asarray(self._start_position, float), z, z, z, z)
-            return Reference.from_sample(sample, maneuvering=False, yaw_rad=self._hold_yaw), sample, None
+            sample = TrajectorySample(np.asarray(self.start_position, float), z, z, z, z)
+            return Reference.from_sample(sample, maneuvering=False, yaw_rad=self.hold_yaw), sample, None
         from companion.schedule import ReplanRejected
         acc = tel.acceleration if self.config.plan_from_measured_acceleration else None
         try:
@@ -708,7 +716,7 @@ class Flight:
             return self._reference(t_flight, tel)
         # with the scheduler's active trajectory (as ``slungload sim``): an MPC (D/E) samples it
         # over its horizon instead of extrapolating this tick's sample
-        return Reference.from_scheduler(out, yaw_rad=self._hold_yaw), out.sample, out
+        return Reference.from_scheduler(out, yaw_rad=self.hold_yaw), out.sample, out
 
     def _camera_notice(self, from_cam: bool, t_flight: float) -> None:
         # the estimator starts afresh at t = 0: no frame can have been missing for max_stale_s before then
@@ -730,9 +738,9 @@ class Flight:
         out = None
         msg = None
         if cfg.output == "setpoint":
-            if all_finite(sample.position, sample.velocity, sample.acceleration, self._hold_yaw):
+            if all_finite(sample.position, sample.velocity, sample.acceleration, self.hold_yaw):
                 msg = position_target_message(vl.mav, target, t_ms, vl.to_vehicle_frame(sample.position),
-                                              sample.velocity, sample.acceleration, self._hold_yaw)
+                                              sample.velocity, sample.acceleration, self.hold_yaw)
         else:
             meas = {"quad_position": tel.position, "quad_velocity": tel.velocity,
                     "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
@@ -747,7 +755,7 @@ class Flight:
             elif all_finite(out.rpm):
                 from companion.mavlink.output_mapping import rpm_to_actuator_controls, rpm_to_mixer_controls
                 if cfg.output == "actuator":      # PX4 v1.13's mixer input: roll, pitch, yaw, thrust
-                    controls = rpm_to_mixer_controls(out.rpm, cfg.vehicle, self._mix, self._thr_mdl_fac)
+                    controls = rpm_to_mixer_controls(out.rpm, cfg.vehicle, self._mix, self.thr_mdl_fac)
                 else:                             # "motors": controls[i] = motor i (passthrough, serve)
                     controls = rpm_to_actuator_controls(out.rpm, cfg.vehicle)
                 msg = actuator_target_message(vl.mav, target, int(round(max(tel.t_s, 0.0) * 1e6)), controls)
@@ -807,7 +815,8 @@ class Flight:
         ``FlightConfig.history_path`` a ``companion.flightlog.HistoryFile`` read from the stream."""
         return self.history_log.history()
 
-    def _link_summary(self) -> dict[str, Any]:
+    def link_summary(self) -> dict[str, Any]:
+        """The link's counters (received, lost, reordered, ...), ``link_*`` in metrics.json."""
         vl = self.vlink
         d = {"rx_from_vehicle": vl.rx_count, "rx_lost": vl.rx_lost, "loss_fraction": vl.loss_fraction,
              "rx_reordered": vl.rx_reordered, "rx_duplicated": vl.rx_duplicated,
@@ -819,7 +828,8 @@ class Flight:
             d.update({f"transport_{k}": v for k, v in stats.as_dict().items()})
         return d
 
-    def _counters(self) -> dict[str, Any]:
+    def counters(self) -> dict[str, Any]:
+        """The flight's own counters (commands sent, non-finite commands, control ticks, ...)."""
         return {"commands_sent": self.commands_sent, "nonfinite_commands": self.nonfinite_commands,
                 "camera_fallback_ticks": self.payload.fallback_ticks, "control_ticks": self.loop.ticks,
                 **self.payload.clock_stats(),     # camera samples from the future, vehicle clock resets
@@ -847,7 +857,7 @@ class Flight:
     def status_line(self) -> str:
         """Phase, maneuver k of n, swing angle, XY error, link quality, errors survived (if any)."""
         r = self.history_log.last
-        so = self._sched_out
+        so = self.sched_out
         k = so.maneuver_index if so is not None else 0
         n = so.n_maneuvers if so is not None else (self.scheduler.n_maneuvers if self.scheduler else 0)
         t = self._flight_time()
@@ -866,3 +876,22 @@ class Flight:
             print("\r\033[K" + line, end="", file=self._stream, flush=True)
         else:
             print(line, file=self._stream, flush=True)
+
+    # ------------------------------------------------- old names (pending rename in the stop module)
+    # companion.mavlink.flight_stop still reads the flight state by its former private names; these
+    # aliases go when it uses the public ones (event, abort_cause, frozen, end_s, sched_out,
+    # start_position, t_flight0).
+    _event = event
+    _abort = property(lambda self: self.abort_cause)
+    _frozen = property(lambda self: self.frozen)
+    _sched_out = property(lambda self: self.sched_out)
+    _start_position = property(lambda self: self.start_position)
+    _t_flight0 = property(lambda self: self.t_flight0)
+
+    @property
+    def _end_s(self) -> float:
+        return self.end_s
+
+    @_end_s.setter
+    def _end_s(self, value: float) -> None:
+        self.end_s = value

@@ -106,8 +106,8 @@ async def watch_hover_thrust(flight) -> None:
     hover = p.get("MPC_THR_HOVER")
     flight.hover_thrust_param = hover if hover is not None and 0.0 < hover < 1.0 else None
     if any(v != mavlink2.MAV_RESULT_ACCEPTED for v in res.values()):
-        flight._event("ATTITUDE_TARGET not accepted: the handover starts at "
-                      + (f"MPC_THR_HOVER {hover:g}" if flight.hover_thrust_param is not None
+        flight.event("ATTITUDE_TARGET not accepted: the handover starts at "
+                     + (f"MPC_THR_HOVER {hover:g}" if flight.hover_thrust_param is not None
                          else "the controller's model weight"))
 
 
@@ -143,7 +143,7 @@ async def wait_settled(flight, t_takeoff0: float, wall0: float) -> None:
         else:
             still_since = None
         if now - t1 >= cfg.takeoff_settle_s and still_since is not None and now - still_since >= SETTLED_FOR_S:
-            flight._event(f"vehicle stopped (speed {speed:.2f} m/s) after {now - t1:.1f} s of HOLD")
+            flight.event(f"vehicle stopped (speed {speed:.2f} m/s) after {now - t1:.1f} s of HOLD")
             return
         if now - t_takeoff0 > cfg.takeoff_timeout_s or time.monotonic() - wall0 > cfg.takeoff_timeout_s:
             flight.log(f"warning: vehicle still moving ({speed:.2f} m/s) {now - t1:.1f} s after the takeoff; "
@@ -155,8 +155,8 @@ async def wait_settled(flight, t_takeoff0: float, wall0: float) -> None:
 def prime(flight, tel) -> None:
     """One control tick before OFFBOARD is requested: hold where the vehicle is, the controller
     started afresh from that state at PX4's hover thrust (module docstring; eqs. (3.34)-(3.38))."""
-    flight._hold_position = np.array(tel.position, dtype=float)
-    flight._hold_yaw = float(quat_to_euler(tel.quaternion)[2])
+    flight.hold_position = np.array(tel.position, dtype=float)
+    flight.hold_yaw = float(quat_to_euler(tel.quaternion)[2])
     ctrl = flight.controller
     ctrl.reset(tel.t_s, None, None)
     flight.handover_thrust, flight.handover_thrust_source = None, "model weight"

@@ -34,22 +34,22 @@ async def check_autopilot(flight) -> None:
     from companion.mavlink.autopilot import output_refusal, version_text
     vl = flight.vlink
     if await vl.request_autopilot_version(1.0):
-        flight._event(f"autopilot version {version_text(vl.telemetry.flight_sw_version)}")
+        flight.event(f"autopilot version {version_text(vl.telemetry.flight_sw_version)}")
     else:
-        flight._event("no AUTOPILOT_VERSION from the vehicle (version unknown)")
+        flight.event("no AUTOPILOT_VERSION from the vehicle (version unknown)")
     why = output_refusal(flight.config.output, vl.telemetry.flight_sw_version, vl.telemetry.capabilities)
     if why is not None:
         raise FlightAbort(int(ExitCode.BAD_INPUT), f"{why}; nothing armed")
     from companion.mavlink.autopilot import sends_statustext_to_gcs_only
     if sends_statustext_to_gcs_only(vl.telemetry.flight_sw_version):
         vl.announce_gcs = True       # PX4 v1.13 sends STATUSTEXT (its reasons) only to a ground station link
-        flight._event("PX4 < 1.14: announcing a ground-station heartbeat on this link for its STATUSTEXTs")
+        flight.event("PX4 < 1.14: announcing a ground-station heartbeat on this link for its STATUSTEXTs")
     if flight.config.output == "actuator":
         from companion.mavlink.px4_params import read_params
         p = await read_params(vl, ["THR_MDL_FAC"], timeout_s=flight.config.param_timeout_s)
-        flight._thr_mdl_fac = float(p.get("THR_MDL_FAC", 0.0))
-        flight._event(f"actuator output: PX4 v1.13 mixer {flight.config.px4_mixer}, THR_MDL_FAC "
-                      f"{flight._thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
+        flight.thr_mdl_fac = float(p.get("THR_MDL_FAC", 0.0))
+        flight.event(f"actuator output: PX4 v1.13 mixer {flight.config.px4_mixer}, THR_MDL_FAC "
+                     f"{flight.thr_mdl_fac:g}" + ("" if "THR_MDL_FAC" in p else " (not reported: PX4's default)"))
 
 
 #: how long OFFBOARD is kept with the commands streaming [s of vehicle time]: past PX4's COM_OF_LOSS_T
@@ -163,7 +163,7 @@ async def probe_actuator_offboard(flight) -> None:
     await vl.wait_mode(back, 2.0)
     how = (f"its ACTUATOR_CONTROL_TARGET echoes the commands ({echo['marked']} messages)" if echo["marked"]
            else f"OFFBOARD accepted while disarmed and kept {ACTUATOR_PROBE_HOLD_S:g} s")
-    flight._event(f"vehicle takes actuator commands ({how}); back in {vl.telemetry.mode}")
+    flight.event(f"vehicle takes actuator commands ({how}); back in {vl.telemetry.mode}")
 
 
 async def wait_ready(flight) -> None:
@@ -172,13 +172,13 @@ async def wait_ready(flight) -> None:
     from companion.mavlink.autopilot import readiness_missing
     cfg, tel = flight.config, flight.vlink.telemetry
     flight.phase = "ready"
-    flight._ready_t0 = (flight.clock.now(), time.monotonic())
+    flight.ready_t0 = (flight.clock.now(), time.monotonic())
     if tel.mode == "OFFBOARD" and not tel.armed:
         # PX4 >= 1.14 judges arming for the current mode, and OFFBOARD without a setpoint stream never passes
         # (measured on v1.17 after a flight: PX4 lands, disarms and returns to the intended mode OFFBOARD,
         # then reports MAV_STATE_UNINIT and no pre-arm bit until another mode is set; in HOLD: STANDBY, ready)
-        flight._event("vehicle disarmed in OFFBOARD (PX4 checks arming for that mode, which needs a setpoint "
-                      "stream): switching to HOLD before arming")
+        flight.event("vehicle disarmed in OFFBOARD (PX4 checks arming for that mode, which needs a setpoint "
+                     "stream): switching to HOLD before arming")
         await flight.vlink.set_mode("HOLD")
         await flight.vlink.wait_mode("HOLD", 2.0)
     said = None
@@ -187,18 +187,18 @@ async def wait_ready(flight) -> None:
         if not missing:
             break
         if missing != said:
-            flight._event("waiting for " + ", ".join(missing))
+            flight.event("waiting for " + ", ".join(missing))
             said = missing
         if ready_expired(flight):
             raise FlightAbort(EXIT_FAILED, f"vehicle not ready to arm within {cfg.ready_timeout_s:g} s: "
                               f"no {', '.join(missing)}" + texts_since(flight, 0, " (vehicle: ", ")"))
         await asyncio.sleep(0.05)
     if said is not None:
-        flight._event("vehicle ready to arm")
+        flight.event("vehicle ready to arm")
 
 
 def ready_expired(flight) -> bool:
-    t0, wall0 = getattr(flight, "_ready_t0", (flight.clock.now(), time.monotonic()))
+    t0, wall0 = getattr(flight, "ready_t0", (flight.clock.now(), time.monotonic()))
     limit = flight.config.ready_timeout_s
     return flight.clock.now() - t0 > limit or time.monotonic() - wall0 > limit
 
@@ -237,7 +237,7 @@ def set_height_reference(flight, takeoff_z: float | None, final: bool = False) -
     at HOME_POSITION's z, else at the takeoff point (``takeoff_z``, in slungload's frame), else
     PX4's EKF origin (warned). Positions, the pre-flight check, the envelope, the history and
     the metrics then all read heights above that point. ``final``: fixed for the flight."""
-    if flight._height_fixed:
+    if flight.height_fixed:
         return
     vl, tel = flight.vlink, flight.vlink.telemetry
     old = vl.frame_origin_z_m
@@ -254,12 +254,12 @@ def set_height_reference(flight, takeoff_z: float | None, final: bool = False) -
         tel.position[2] -= new - old          # the state already received, in the new frame
     flight.height_reference = ref
     if final:
-        flight._height_fixed = True
+        flight.height_fixed = True
         if ref == "EKF origin":
             flight.log("warning: no HOME_POSITION from the vehicle and no takeoff seen: heights are "
                      "measured from PX4's EKF origin (not the ground)")
         else:
-            flight._event(f"heights from {ref}: EKF origin {new:+.2f} m above it; vehicle at "
+            flight.event(f"heights from {ref}: EKF origin {new:+.2f} m above it; vehicle at "
                         f"{-tel.position[2]:.2f} m")
 
 

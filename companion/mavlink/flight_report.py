@@ -254,8 +254,8 @@ def progress_metrics(flight) -> dict[str, Any]:
                          "max_swing_deg": summ.get("max_swing_angle_deg"),
                          "max_xy_error_m": summ.get("max_xy_error_m"), "rms_xy_error_m": summ.get("rms_xy_error_m")}
     m.update({(k if k.startswith("jitter") else f"loop_{k}"): v for k, v in flight.loop.jitter().items()})
-    m.update({f"link_{k}": v for k, v in flight._link_summary().items()})
-    m.update(flight._counters())
+    m.update({f"link_{k}": v for k, v in flight.link_summary().items()})
+    m.update(flight.counters())
     return m
 
 
