@@ -232,6 +232,126 @@ def test_the_cycle_checker_sees_lazy_relative_and_submodule_imports(tmp_path):
     assert import_cycles(import_graph(tmp_path, ("pkg",))) == []
 
 
+# --- No module reads another's _private names -----------------------------------------------------
+# A ``_name`` is private to the file that defines it (``def _name``, ``class _Name``, an assignment to
+# ``_name``, ``self._name`` or ``cls._name``, a keyword ``_name=``). Flagged elsewhere: ``from x import
+# _name`` of a project module, ``module._name`` on an imported project module, ``obj._name`` (read or
+# written, or by ``getattr``/``setattr``/``hasattr`` with a literal name) where ``obj`` is not
+# ``self``/``cls``/``super()``. Dunders are public. Each entry below says why it stays.
+PRIVATE_ALLOWED = {
+    # pymavlink's MAVLink_unknown leaves its header empty and has no public setter; the receive path
+    # fills it from the frame as pymavlink's own decode() does for known messages (third-party internals)
+    "companion/mavlink/transport_rx.py:_header": "pymavlink MAVLink_message._header, no public setter",
+    # the emulated PX4's navigator task (its orbit sub-mode of POSCTL) has no public name yet; the
+    # autopilot package is being changed elsewhere: a read-only ``task`` property there retires this
+    "sim_bridge/telemetry.py:_task": "EmulatedAutopilot._task: public property pending in sim_bridge.autopilot",
+    # the shaped-stop module reads the flight state by its old names (Flight keeps aliases for them)
+    "companion/mavlink/flight_stop.py:*": "pending rename in the stop module",
+}
+_ACCESSORS = ("getattr", "setattr", "hasattr", "delattr")
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _own_private_names(tree) -> set[str]:
+    """The private names this file defines itself."""
+    own = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            own.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            own.add(node.id)
+        elif (isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+              and isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+            own.add(node.attr)
+        elif isinstance(node, ast.keyword) and node.arg:
+            own.add(node.arg)
+        elif isinstance(node, ast.arg):
+            own.add(node.arg)
+    return {n for n in own if _private(n)}
+
+
+def private_reads(root: Path, packages=GRAPH_PACKAGES) -> list[tuple[str, str, int, str]]:
+    """(file relative to root, private name, line, what) of every read of another module's private name."""
+    mods = _modules_of(root, packages)
+    found = []
+    for name, path in mods.items():
+        rel = path.relative_to(root).as_posix()
+        tree = ast.parse(path.read_text(), filename=str(path))
+        own = _own_private_names(tree)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        project_modules, other_modules = {}, set()      # local name -> imported project module; the rest
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    local = a.asname or a.name.split(".")[0]
+                    if a.name.split(".")[0] in packages:
+                        project_modules[local] = a.name
+                    else:
+                        other_modules.add(local)
+            elif isinstance(node, ast.ImportFrom):
+                source = (".".join(package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                                   + ([node.module] if node.module else [])) if node.level else node.module or "")
+                if source.split(".")[0] not in packages:
+                    continue
+                for a in node.names:
+                    if _private(a.name):
+                        found.append((rel, a.name, node.lineno, f"from {source} import {a.name}"))
+                    if f"{source}.{a.name}" in mods:
+                        project_modules[a.asname or a.name] = f"{source}.{a.name}"
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and _private(node.attr) and node.attr not in own:
+                base = node.value
+                if isinstance(base, ast.Name) and (base.id in ("self", "cls") or base.id in other_modules):
+                    continue                  # its own, or a third-party module's (not ours to seam)
+                if isinstance(base, ast.Call) and isinstance(base.func, ast.Name) and base.func.id == "super":
+                    continue
+                what = (f"module {project_modules[base.id]}" if isinstance(base, ast.Name)
+                        and base.id in project_modules else "object")
+                found.append((rel, node.attr, node.lineno, f"{what}: {ast.unparse(node)}"))
+            elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _ACCESSORS
+                  and len(node.args) >= 2 and isinstance(node.args[1], ast.Constant)
+                  and isinstance(node.args[1].value, str) and _private(node.args[1].value)
+                  and node.args[1].value not in own
+                  and not (isinstance(node.args[0], ast.Name) and node.args[0].id in ("self", "cls"))):
+                found.append((rel, node.args[1].value, node.lineno, f"object: {ast.unparse(node)}"))
+    return found
+
+
+def _allowed(rel: str, attr: str) -> bool:
+    return f"{rel}:{attr}" in PRIVATE_ALLOWED or f"{rel}:*" in PRIVATE_ALLOWED
+
+
+def test_no_module_reads_another_modules_private_names():
+    found = private_reads(ROOT)
+    bad = [f"{rel}:{line}: {what}" for rel, attr, line, what in found if not _allowed(rel, attr)]
+    assert bad == [], "private names read from outside their module (add a public seam):\n" + "\n".join(bad)
+
+
+def test_the_private_allow_list_is_short_and_every_entry_is_still_needed():
+    assert len(PRIVATE_ALLOWED) <= 12
+    used = {f"{rel}:{attr}" for rel, attr, _, _ in private_reads(ROOT)} | {
+        f"{rel}:*" for rel, _, _, _ in private_reads(ROOT)}
+    assert sorted(set(PRIVATE_ALLOWED) - used) == []
+    assert all(PRIVATE_ALLOWED.values())
+
+
+def test_the_private_checker_sees_imports_modules_objects_and_getattr(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("_secret = 1\nclass A:\n    def __init__(self):\n        self._x = 1\n"
+                              "    def same(self, other):\n        return other._x\n")   # its own name: fine
+    (pkg / "b.py").write_text("from pkg.a import _secret\nfrom pkg import a\nimport os\n"
+                              "def f(obj):\n    obj._x = a._secret\n    os._exit\n"
+                              "    return getattr(obj, '_y'), obj.__class__, super()._z\n")
+    found = sorted((rel, attr, line) for rel, attr, line, _ in private_reads(tmp_path, ("pkg",)))
+    assert found == [("pkg/b.py", "_secret", 1), ("pkg/b.py", "_secret", 5), ("pkg/b.py", "_x", 5),
+                     ("pkg/b.py", "_y", 7)]
+
+
 # --- The vehicle's handlers see it through VehicleContext ---------------------------------------
 HANDLERS = ("sim_bridge/commands.py", "sim_bridge/services.py", "sim_bridge/telemetry.py")
 
