@@ -218,7 +218,7 @@ def _offboard_unarmable(v: "VehicleContext") -> bool:
 def build_heartbeat(v: "VehicleContext", mav):
     ap = v.autopilot
     main, sub = px4_modes.mode_from_name(ap.mode)
-    if ap.mode == "POSCTL" and getattr(ap, "_task", "") == "orbit":
+    if ap.mode == "POSCTL" and getattr(ap, "task", "") == "orbit":
         sub = POSCTL_SUB_ORBIT
     base = heartbeat_base_mode(ap.mode, ap.armed)
     status = mavlink2.MAV_STATE_ACTIVE if ap.armed else mavlink2.MAV_STATE_STANDBY

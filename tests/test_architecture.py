@@ -242,11 +242,6 @@ PRIVATE_ALLOWED = {
     # pymavlink's MAVLink_unknown leaves its header empty and has no public setter; the receive path
     # fills it from the frame as pymavlink's own decode() does for known messages (third-party internals)
     "companion/mavlink/transport_rx.py:_header": "pymavlink MAVLink_message._header, no public setter",
-    # the emulated PX4's navigator task (its orbit sub-mode of POSCTL) has no public name yet; the
-    # autopilot package is being changed elsewhere: a read-only ``task`` property there retires this
-    "sim_bridge/telemetry.py:_task": "EmulatedAutopilot._task: public property pending in sim_bridge.autopilot",
-    # the shaped-stop module reads the flight state by its old names (Flight keeps aliases for them)
-    "companion/mavlink/flight_stop.py:*": "pending rename in the stop module",
 }
 _ACCESSORS = ("getattr", "setattr", "hasattr", "delattr")
 

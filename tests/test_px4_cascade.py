@@ -309,14 +309,14 @@ def test_hold_entered_at_speed_brakes_ahead_and_never_flies_back(speed_m_s):
     assert ap.request_mode("OFFBOARD", v.time_s, v.plant.state)[0] == 0
     for _ in range(int(6.0 / v.dt)):
         ap.accept_setpoint(v.time_s, north)
-        v._tick()
+        v.step()
     s = v.plant.state
     r0, v0 = s.quad_position.copy(), float(s.quad_velocity[0])
     assert v0 == pytest.approx(speed_m_s, rel=0.1)
     assert ap.request_mode("HOLD", v.time_s, s)[0] == 0
     north_m = []
     for _ in range(int(10.0 / v.dt)):
-        v._tick()
+        v.step()
         north_m.append(v.plant.state.quad_position[0] - r0[0])
     expected = v0 * (v0 / (2.0 * v.params["MPC_ACC_HOR"]) + 0.6)
     assert north_m[-1] == pytest.approx(expected, rel=0.1)

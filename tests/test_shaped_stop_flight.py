@@ -140,11 +140,11 @@ def test_refused_replan_and_refused_stop_logic():
     f = types.SimpleNamespace(
         config=types.SimpleNamespace(vehicle=v, shaped_stop=True, hold_s=1.0, check_start_velocity_m_s=None,
                                      plan_from_measured_acceleration=False),
-        scheduler=ManeuverScheduler(sched, period_s=v.swing_period_s, g=v.gravity_m_s2), _t_flight0=0.0,
-        _abort=None, _frozen=False, _sched_out=None, _start_position=np.array([0.0, 0.0, -10.0]), _end_s=10.0,
+        scheduler=ManeuverScheduler(sched, period_s=v.swing_period_s, g=v.gravity_m_s2), t_flight0=0.0,
+        abort_cause=None, frozen=False, sched_out=None, start_position=np.array([0.0, 0.0, -10.0]), end_s=10.0,
         guard=types.SimpleNamespace(envelope=Envelope.from_vehicle(v)), phase="fly",
-        _event=lambda text: None, abort=lambda code, reason: aborted.append((code, reason)))
-    f.scheduler.start(f._start_position)
+        event=lambda text: None, abort=lambda code, reason: aborted.append((code, reason)))
+    f.scheduler.start(f.start_position)
     tel = types.SimpleNamespace(position=np.array([5.0, 0.0, -10.0]), velocity=np.array([3.0, 0.0, 0.0]))
     s = FlightStopper(f)
     assert s.request(5, "replan refused", "replan")

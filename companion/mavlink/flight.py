@@ -876,22 +876,3 @@ class Flight:
             print("\r\033[K" + line, end="", file=self._stream, flush=True)
         else:
             print(line, file=self._stream, flush=True)
-
-    # ------------------------------------------------- old names (pending rename in the stop module)
-    # companion.mavlink.flight_stop still reads the flight state by its former private names; these
-    # aliases go when it uses the public ones (event, abort_cause, frozen, end_s, sched_out,
-    # start_position, t_flight0).
-    _event = event
-    _abort = property(lambda self: self.abort_cause)
-    _frozen = property(lambda self: self.frozen)
-    _sched_out = property(lambda self: self.sched_out)
-    _start_position = property(lambda self: self.start_position)
-    _t_flight0 = property(lambda self: self.t_flight0)
-
-    @property
-    def _end_s(self) -> float:
-        return self.end_s
-
-    @_end_s.setter
-    def _end_s(self, value: float) -> None:
-        self.end_s = value

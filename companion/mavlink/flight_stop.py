@@ -120,7 +120,7 @@ class FlightStopper:
         v = np.asarray(getattr(tel, "velocity", np.zeros(3)), dtype=float)
         if not np.all(np.isfinite(v)) or float(np.linalg.norm(v)) > HANDBACK_AT_REST_SPEED_M_S:
             return True
-        ref = self.flight._sched_out.sample if self.flight._sched_out is not None else None
+        ref = self.flight.sched_out.sample if self.flight.sched_out is not None else None
         if ref is None:
             return False
         return (float(np.linalg.norm(ref.velocity)) > AT_REST_SPEED_M_S
@@ -130,12 +130,12 @@ class FlightStopper:
     def request(self, code: int, reason: str, why: str) -> bool:
         """Ask for a shaped stop before ending with ``code`` (False: not possible now, the caller aborts)."""
         f = self.flight
-        if not self.enabled or f._t_flight0 is None or f._abort is not None or f._frozen:
+        if not self.enabled or f.t_flight0 is None or f.abort_cause is not None or f.frozen:
             return False
         if self.active or self.pending is not None:
             return True                                  # already stopping: the first reason stands
         self.pending = (int(code), reason, why)
-        f._event(f"shaped stop requested ({why}): {reason}")
+        f.event(f"shaped stop requested ({why}): {reason}")
         return True
 
     def on_sigint(self) -> bool:
@@ -162,7 +162,7 @@ class FlightStopper:
     def tick(self, t_flight: float, tel) -> None:
         """Start a requested (or end-of-schedule) stop from this tick's measured state; end it at rest."""
         f = self.flight
-        if f._t_flight0 is None or f._abort is not None or not self.enabled:
+        if f.t_flight0 is None or f.abort_cause is not None or not self.enabled:
             return
         if (not self.end_checked and self.pending is None and not self.active
                 and t_flight >= f.scheduler.end_time_s and f.config.check_start_velocity_m_s is None):
@@ -184,8 +184,8 @@ class FlightStopper:
                     return
             job, t_plan = self._job
             if not job.done() or t_flight < t_plan - 1e-9:
-                if f._end_s - 1e-6 <= t_flight:          # the flight must not finish while the plan is computed
-                    f._end_s = t_flight + 1.0
+                if f.end_s - 1e-6 <= t_flight:          # the flight must not finish while the plan is computed
+                    f.end_s = t_flight + 1.0
                 return                                   # the current reference flies on meanwhile
             self._job = None
             code, reason, why = self.pending
@@ -197,7 +197,7 @@ class FlightStopper:
             self.reason = why
             self.after = None if code == 0 else (code, reason)
             from companion.metrics import MIN_JUDGE_S
-            f._end_s = max(f._end_s, self.plan.end_s + max(f.config.hold_s, MIN_JUDGE_S)) if code == 0 else math.inf
+            f.end_s = max(f.end_s, self.plan.end_s + max(f.config.hold_s, MIN_JUDGE_S)) if code == 0 else math.inf
         if self.active and self.after is not None and t_flight >= self.plan.end_s + SETTLE_S:
             code, reason = self.after
             self.after = None
@@ -222,14 +222,14 @@ class FlightStopper:
         s = f.scheduler
         acc = getattr(tel, "acceleration", None) if f.config.plan_from_measured_acceleration else None
         if acc is None or not np.all(np.isfinite(acc)):
-            ref = f._sched_out.sample if f._sched_out is not None else None
+            ref = f.sched_out.sample if f.sched_out is not None else None
             acc = np.zeros(3) if ref is None else np.asarray(ref.acceleration, dtype=float)
         lead = 0.0 if wait else LEAD_S
         p0 = np.asarray(tel.position, float) + np.asarray(tel.velocity, float) * lead + 0.5 * acc * lead * lead
         v0 = np.asarray(tel.velocity, float) + acc * lead
         t_plan = t_flight + lead
         period = s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s
-        kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f._start_position,
+        kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f.start_position,
                       shaper=_current_shaper(s, self.closed_loop_period_s),
                       period_s=period if self.closed_loop_period_s is None else self.closed_loop_period_s(period),
                       g=f.config.vehicle.gravity_m_s2, max_horizontal_acceleration_m_s2=STOP_ACCELERATION_M_S2,
@@ -255,10 +255,10 @@ class FlightStopper:
             self.plan = job.result()
         except (StopRefused, ValueError) as exc:
             self.refused = str(exc)
-            f._event(f"shaped stop refused: {exc}")
+            f.event(f"shaped stop refused: {exc}")
             return
         p = self.plan
-        f._event(f"shaped stop ({why}): {p.kind} {p.duration_s:.2f} s from {p.start_speed_m_s:.2f} m/s, "
+        f.event(f"shaped stop ({why}): {p.kind} {p.duration_s:.2f} s from {p.start_speed_m_s:.2f} m/s, "
                  f"{p.stopping_distance_m:.1f} m, planned tilt {p.peak_tilt_deg:.1f} deg")
         f.phase = "stop"
 

@@ -194,6 +194,11 @@ class EmulatedAutopilot(Navigation, Supervision):
         return float(quat_to_euler(state.quad_quaternion)[2])
 
     @property
+    def task(self) -> str:
+        """The navigator task flying now: hold, takeoff, land, mission, rtl or orbit (POSCTL's orbit sub mode)."""
+        return self._task
+
+    @property
     def mission_current_seq(self) -> int:
         return self.mission.current
 
