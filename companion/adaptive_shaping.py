@@ -11,7 +11,7 @@ new period, Controller C's swing prediction (eqs. (3.28)-(3.33)) is given the
 same ``T_d`` and ``l = g (T_d / 2 pi)^2`` (sec. 3.3.1.1: the prediction must match
 the shaper's design).
 
-With a ``closed_loop`` predictor (``companion.closed_loop_mode.ClosedLoopPredictor``, issue 27) the
+With a ``closed_loop`` predictor (``companion.closed_loop_mode.ClosedLoopPredictor``) the
 shaper aims at the swing mode the controller actually excites instead of the pendulum's: the
 estimated pendulum period ``T_p`` gives ``l = g (T_p / 2 pi)^2``, the predictor the damped period of the
 closed loop's swing pole pair for that pendulum, and the maneuver is shaped for it, while Controller

@@ -1,4 +1,5 @@
-"""The swing mode of the closed loop: the period and damping the reference actually excites (issue 27).
+"""The swing mode of the closed loop: the period and damping the reference actually excites
+(beyond the thesis: its linear model of sec. 4.2.1 closed with the controller).
 
 Input shaping (eqs. (2.1)-(2.12)) cancels a lightly damped second-order mode. The thesis designs the
 shaper for the pendulum's own period (eq. (2.56) / (3.20)), but with the controller in the loop the

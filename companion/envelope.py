@@ -21,7 +21,7 @@ One frozen :class:`Envelope` holds every limit, with where its value came from:
 The PX4 defaults are PX4's own (``src/modules/mc_pos_control/multicopter_position_control_limits_params.c``,
 ``src/modules/mc_rate_control/mc_rate_control_params.c``); ``fly`` and ``hitl`` replace them by the
 values read from the vehicle at connect (:meth:`Envelope.from_vehicle` ``px4_params``), with two
-ceilings (issue 26): a value outside PX4's documented range (:data:`PX4_RANGES`, the ``@min``/``@max``
+ceilings: a value outside PX4's documented range (:data:`PX4_RANGES`, the ``@min``/``@max``
 of those files) is not taken (PX4's default is used and the origin says so), and no value is taken
 looser than slungload's hard limit for a vehicle carrying a slung payload (:data:`HARD_LIMITS`:
 60 deg of tilt, 20 m/s horizontal, 8 m/s climb, 4 m/s descent, 720 deg/s body rate). A vehicle
@@ -90,7 +90,7 @@ _PX4_FIELD = {
     "max_tilt_deg": "MPC_TILTMAX_AIR",
 }
 
-BREACH_ACTIONS = ("HOLD", "LAND", "STOP")     # STOP: a shaped stop, then HOLD (issue 27)
+BREACH_ACTIONS = ("HOLD", "LAND", "STOP")     # STOP: a shaped stop (companion.shaped_stop), then HOLD
 
 #: slungload's own defaults (module docstring).
 DEFAULT_MIN_QUAD_HEIGHT_M = 2.0

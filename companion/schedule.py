@@ -324,10 +324,10 @@ def end_motion_problem(schedule: Schedule, *, shaped_stop: bool = False) -> str 
     The last maneuver's end velocity and acceleration must be zero (within
     :data:`AT_REST_SPEED_M_S`, :data:`AT_REST_ACCELERATION_M_S2`): past its end the reference
     keeps flying at that velocity and acceleration (eq. (2.30)), and at hand-back PX4's HOLD
-    brakes as hard as its limits allow (issue 26: handed back at 8 m/s, 52 deg of tilt and a
+    brakes as hard as its limits allow (measured: handed back at 8 m/s, 52 deg of tilt and a
     92 deg swing within 6 s). ``check``, ``fly`` and ``hitl SCHEDULE.toml`` refuse such a schedule.
 
-    ``shaped_stop``: the seam for a shaped stop (issue 27): a caller that brings the vehicle to
+    ``shaped_stop``: the seam for a shaped stop (``companion.shaped_stop``): a caller that brings the vehicle to
     rest itself after the last maneuver passes True, and the schedule may end moving.
     """
     if shaped_stop:

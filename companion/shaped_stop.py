@@ -1,6 +1,6 @@
 """Shaped stop: from a measured moving state to rest, input-shaped, at the shortest distance the limits allow.
 
-Beyond the thesis (issue 27). Whenever a flight has to stop while the vehicle moves (a schedule
+Beyond the thesis. Whenever a flight has to stop while the vehicle moves (a schedule
 that ends moving, an interruption, an envelope breach while still controllable, a refused
 replan), the stop is itself a non-rest-to-rest maneuver of Algorithm 1
 (``companion.trajectory.plan``): it starts at the measured position, velocity and acceleration

@@ -1,4 +1,4 @@
-"""The vehicle's clock as its time stamps show it: one rule for every stamp the companion takes (issue 26).
+"""The vehicle's clock as its time stamps show it: one rule for every stamp the companion takes.
 
 A vehicle stamps its state messages (ODOMETRY ``time_usec``, LOCAL_POSITION_NED and ATTITUDE_QUATERNION
 ``time_boot_ms``) and its camera samples (LANDING_TARGET ``time_usec``, MJPEG ``X-Vehicle-Time-Us``) on

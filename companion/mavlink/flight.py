@@ -199,7 +199,7 @@ class Flight:
         self.adaptive = None
         if self.scheduler is not None and self.scheduler.adapt:
             from companion.adaptive_shaping import AdaptiveShaping
-            from companion.closed_loop_mode import predictor_for_flight   # issue 27: the closed loop's mode
+            from companion.closed_loop_mode import predictor_for_flight   # the closed loop's swing mode
             self.adaptive = AdaptiveShaping(self.scheduler, config.vehicle.cables[0].quad_attachment_m,
                                             config.vehicle.gravity_m_s2, closed_loop=predictor_for_flight(config))
         # flight state
@@ -256,7 +256,7 @@ class Flight:
         self.monitors[:0] = self.guard.monitors()
         if self.scheduler is not None:
             self.scheduler.validator = self.guard.validate_replan
-        from companion.mavlink.flight_stop import FlightStopper   # issue 27: shaped stops
+        from companion.mavlink.flight_stop import FlightStopper   # shaped stops (companion.shaped_stop)
         self.stopper = FlightStopper(self)
 
     # ---------------------------------------------------------------- logging
@@ -339,7 +339,7 @@ class Flight:
         self.frozen = True
 
     def _on_sigint(self) -> None:
-        if self.stopper.on_sigint():     # issue 27: a first Ctrl-C stops shaped, a second one holds at once
+        if self.stopper.on_sigint():     # a first Ctrl-C stops shaped, a second one holds at once
             return
         self.abort(EXIT_INTERRUPTED, "interrupted (SIGINT): maneuvers stopped, position held, OFFBOARD left")
 
@@ -374,7 +374,7 @@ class Flight:
             if sigint_installed:
                 loop.remove_signal_handler(signal.SIGINT)
         self.phase = "done" if code == EXIT_OK else self.phase
-        # the reason of a flight that ended early is printed once, in the summary (issue #19)
+        # the reason of a flight that ended early is printed once, in the summary
         self.log("flight done" if code == EXIT_OK else f"flight ended (exit {code})")
         self.history_log.close()
         return FlightResult(code, reason, self.history(), self.loop.jitter(), self.link_summary(),
@@ -451,7 +451,7 @@ class Flight:
         if not vl.telemetry.armed:
             raise FlightAbort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
         self.event("OFFBOARD" + (", armed" if vl.telemetry.armed else ""))
-        from companion.metrics import MIN_JUDGE_S   # hold long enough for the run to be judged (issue 26)
+        from companion.metrics import MIN_JUDGE_S   # hold long enough for the run to be judged (companion.metrics)
         self.end_s = cfg.duration_s if cfg.duration_s is not None else \
             self._schedule_end_s() + max(cfg.hold_s, MIN_JUDGE_S)
         # the control task starts the schedule on its first tick with telemetry newer than the
@@ -587,7 +587,7 @@ class Flight:
             return
         if code != EXIT_LINK_LOST and (code == EXIT_MODE_LOST or not self._offboard_entered):
             return                       # OFFBOARD never ours (or taken back): leave the mode alone
-        # the reason itself is printed once, in the end-of-flight summary (issue #19)
+        # the reason itself is printed once, in the end-of-flight summary
         self.log(f"aborting (exit {code}): holding position, leaving OFFBOARD")
         if code == EXIT_LINK_LOST:
             # the vehicle is silent: one DO_SET_MODE HOLD (twice), without waiting for an ACK
@@ -638,7 +638,7 @@ class Flight:
             except FlightAbort as exc:
                 self.abort(exc.code, exc.reason)
         if flying:
-            self.stopper.tick(t_flight, tel)     # issue 27: start a shaped stop, or end one at rest
+            self.stopper.tick(t_flight, tel)     # start a shaped stop, or end one at rest
         ref, sample, sched_out = self._reference(t_flight, tel)
         self.sched_out = sched_out
         # payload from the camera (eqs. 5.1-5.10), vehicle time base
@@ -699,7 +699,7 @@ class Flight:
             p = self.hold_position if self.hold_position is not None else tel.position
             sample = TrajectorySample(np.asarray(p, float), z, z, z, z)
             return Reference.from_sample(sample, maneuvering=False, yaw_rad=self.hold_yaw), sample, None
-        if self.stopper.active:          # issue 27: the shaped stop's reference
+        if self.stopper.active:          # the shaped stop's reference
             return self.stopper.reference(t_flight, self.hold_yaw)
         if self.scheduler is None:       # no schedule: hold the start position (as ``slungload sim``)
             sample = TrajectorySample(np.asarray(self.start_position, float), z, z, z, z)

@@ -42,7 +42,7 @@ class FlightConfig:
     takeoff_timeout_s: float = 60.0
     takeoff_settle_s: float = 3.0
     hold_s: float = 2.0
-    #: issue 27: stop shaped (companion.mavlink.flight_stop) at the end of a schedule ending moving, on a first
+    #: stop shaped (companion.mavlink.flight_stop) at the end of a schedule ending moving, on a first
     #: Ctrl-C, on a refused replan and on a breach with on_breach = "STOP"; False: hold at once, as before
     shaped_stop: bool = True
     #: the period the stop is shaped for: "closed_loop", the swing mode of the companion's closed loop

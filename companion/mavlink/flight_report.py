@@ -77,7 +77,7 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
-    from companion.metrics import camera_verdict     # a camera that delivered nothing usable (issue 26)
+    from companion.metrics import camera_verdict     # a camera that delivered nothing usable
     cam_used = "camera_frames" in result.counters or bool((result.link or {}).get("camera_samples"))
     cam_problem = camera_verdict(cam_used, m.get("camera_fallback_fraction"))
     m["camera_usable"] = None if not cam_used else cam_problem is None
@@ -97,7 +97,7 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
                          f"{_num(m.get('max_swing_deg'))} deg, residual {_num(m.get('residual_swing_deg'))} deg, "
                          f"max XY error {_num(m.get('max_xy_error_m'))} m"
                          + (f"; {m['stable_reason']}" if m.get("stable_reason") else ""))
-    # never a moving vehicle handed back as done (issue 26 item 3): a run that would exit 0 did not do what was
+    # never a moving vehicle handed back as done (docs/reliability.md): a run that would exit 0 did not do what was
     # asked (an unstable run stays 7: its motion at the end is the instability's)
     moving = handback_problem(m.get("handback_speed_m_s"))
     if "handback_speed_m_s" in m:

@@ -205,7 +205,7 @@ class FlightGuard:
                                 payload_position=pay if cam else None,
                                 telemetry_age_s=self.telemetry_lag_s(flight, tel))
         if b is not None:
-            if self.envelope.on_breach == "STOP" and flight.stopper.on_breach(b):   # issue 27: stop shaped
+            if self.envelope.on_breach == "STOP" and flight.stopper.on_breach(b):   # stop shaped
                 self.breach = self.breach or b
                 return
             self.breach = b
@@ -216,7 +216,7 @@ class FlightGuard:
     def telemetry_lag_s(self, flight, tel) -> float | None:
         """How late the latest state telemetry arrived [s]: its (arrival wall time - vehicle time stamp)
         minus the smallest such offset of the flight (the link's fastest delivery). A state that arrived
-        ``max_telemetry_age_s`` late is too old to show a vehicle losing control (issue 26). Only on the
+        ``max_telemetry_age_s`` late is too old to show a vehicle losing control. Only on the
         wall clock at real-time speed (elsewhere the two clocks do not run together: None, not checked).
         A link that falls silent is the watchdog's (exit 3), not this."""
         from companion.mavlink.clocks import RealtimeClock

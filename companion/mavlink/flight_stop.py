@@ -1,4 +1,5 @@
-"""Shaped stops in ``fly`` and ``hitl`` (issue 27): the flight's stop paths, as hooks of ``companion.mavlink.flight``.
+"""Shaped stops (``companion.shaped_stop``) in ``fly`` and ``hitl``: the flight's stop paths, as hooks of
+``companion.mavlink.flight``.
 
 When the flight has to stop while the vehicle moves, the companion flies a shaped stop
 (``companion.shaped_stop``: Algorithm 1 from the measured state to rest, shaped, checked by the

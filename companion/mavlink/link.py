@@ -33,7 +33,7 @@ simulated time). ``last_rx_monotonic`` is this process's ``time.monotonic()``
 at reception (used for link-loss detection, in wall-clock time).
 
 Every state message's stamp is checked against the vehicle's clock before its state is used
-(:class:`companion.estimation.vehicle_time.VehicleTimeline`, issue 26): a stamp more than 0.25 s
+(:class:`companion.estimation.vehicle_time.VehicleTimeline`): a stamp more than 0.25 s
 ahead of the newest time (plus the wall time since it arrived) or more than 1 s behind it is
 rejected and counted (the state is not used, the clock does not move); three stamps in a row on
 a new clock far behind are a clock reset (vehicle reboot, simulator restart), taken and counted
@@ -248,7 +248,7 @@ class VehicleLink:
         self.announce_gcs = False
         self._autopilot_version = asyncio.Event()
         #: the vehicle's clock as its state stamps show it: future / far-back stamps rejected, resets
-        #: confirmed (issue 26; ``companion.estimation.vehicle_time``)
+        #: confirmed (``companion.estimation.vehicle_time``)
         self.timeline = VehicleTimeline()
         #: errors survived by the telemetry handler, by kind (status line, metrics ``link_errors_*``),
         #: with the clock's counters (metrics ``link_telemetry_*``)

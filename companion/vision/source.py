@@ -29,7 +29,7 @@ waiting, oldest first.
 
 A source that cannot be opened, or delivers no frame within ``timeout_s``,
 raises :class:`CameraSourceError` with one line saying why -- before the
-vehicle is armed. Time limits (issue 26): the HTTP connect and the whole answer (status line and
+vehicle is armed. Time limits: the HTTP connect and the whole answer (status line and
 headers) within ``timeout_s``, the first frame within the same deadline, and once streaming no
 ``recv`` waits longer than ``timeout_s`` (a stream that stops sending ends the reader: its
 ``failure`` says so and the flight falls back). :func:`open_source_async` opens from asyncio so
