@@ -268,7 +268,7 @@ def add_camera_parser(sub) -> argparse.ArgumentParser:
 
 
 #: the largest calibration image taken (pixels of one image, and its longest side), read from the
-#: file's header before anything is decoded; more is refused (a 60000 x 60000 PNG header, issue 26)
+#: file's header before anything is decoded; more is refused (a 60000 x 60000 PNG header, say)
 MAX_IMAGE_PIXELS = 64_000_000
 MAX_IMAGE_SIDE_PX = 16384
 #: the most views one calibration takes

@@ -40,7 +40,7 @@ Scenario TOML (all keys optional except where noted; SI, NED)::
     sigma_velocity_m_s = 0.02
     cutoff_hz = 31.8
     [plant]                        # sim_bridge.plant_config.PlantConfig fields (wind, impulse, ...)
-    [stop]                         # sim_bridge.stop: how the flight stops moving (issue 27)
+    [stop]                         # sim_bridge.stop: how the flight stops moving
     mode = "shaped"                # "shaped" (default), "hold" (PX4-like braking) or "none"
     at_s = 6.0                     # interrupt here (as Ctrl-C); default: the end of a schedule ending moving
     kind = "schedule"              # the stop's shaper: the schedule's, or zv, 2ei, ...
@@ -435,7 +435,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     adaptive = None
     if scheduler is not None and scheduler.adapt:
         predictor = None
-        if adapt_target == "closed_loop":    # issue 27: shape for the closed loop's swing mode
+        if adapt_target == "closed_loop":    # shape for the closed loop's swing mode
             from companion.closed_loop_mode import ClosedLoopPredictor
             predictor = ClosedLoopPredictor(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
                                             model_scale=scenario.model_scale, gains=gains)

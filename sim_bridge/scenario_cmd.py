@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_image_payload_arguments(p, "with --payload-source camera/image (--estimator) or image")
     p.add_argument("--duration", type=float, default=None, help="override the scenario duration [s]")
     p.add_argument("--rate-hz", type=float, default=None, help="override the controller rate [Hz]")
-    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling (issue #19)
+    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling, still accepted
     p.add_argument("--gains", default=None, metavar="FILE",
                    help="controller gains TOML for A-C (default: the scenario's, Table 3.2); "
                         "companion/data/gains_sampled.toml keeps C stable at 100-250 Hz (docs/controllers.md)")

@@ -52,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--autopilot", choices=("px4", "thesis"), default="px4",
                    help="emulated autopilot cascade: PX4's multicopter controllers (default) or the thesis's (Table 3.2)")
     p.add_argument("--rate-hz", type=float, default=100.0, metavar="HZ", help="autopilot/physics tick rate [Hz]")
-    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling (issue #19)
+    p.add_argument("--rate", dest="rate_hz", type=float, help=argparse.SUPPRESS)   # old spelling, still accepted
     p.add_argument("--baud", type=int, default=57600, metavar="BAUD",
                    help="baud rate of a serial device given without one (/dev/ttyACM0) (default: %(default)s)")
     p.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing key: 64 hex digits or a key file")

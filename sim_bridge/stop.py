@@ -1,4 +1,5 @@
-"""How a ``slungload sim`` flight stops moving: the scenario's ``[stop]`` table (issue 27).
+"""How a ``slungload sim`` flight stops moving: the scenario's ``[stop]`` table
+(``companion.shaped_stop``, or PX4-like HOLD braking).
 
 A schedule that ends moving (or an interruption at ``[stop] at_s``) is followed by a stop: the
 shaped stop of ``companion.shaped_stop`` (default), PX4's HOLD braking as the emulated autopilot
@@ -20,7 +21,7 @@ HOLD_REST_M_S = 0.3
 
 
 class Stopper:
-    """The scenario's ``[stop]``: when the flight stops moving and what it flies then (issue 27).
+    """The scenario's ``[stop]``: when the flight stops moving and what it flies then.
 
     Due at ``[stop] at_s`` (an interruption, as Ctrl-C in ``fly``) or, without it, at the end of a
     schedule whose last maneuver ends moving. ``"shaped"``: ``companion.shaped_stop`` from the measured

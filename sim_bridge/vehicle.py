@@ -202,7 +202,7 @@ class VehicleConfig:
         for name in ("payload_relative_velocity_m_s", "quad_velocity_m_s"):
             object.__setattr__(self, name, _finite3(getattr(self, name), f"VehicleConfig.{name}"))
             speed = math.sqrt(sum(x * x for x in getattr(self, name)))
-            if speed > MAX_START_SPEED_M_S:      # issue 26: -1000 m/s was accepted and failed later
+            if speed > MAX_START_SPEED_M_S:      # -1000 m/s was once accepted and failed later
                 raise ValueError(f"VehicleConfig.{name}: {speed:g} m/s exceeds {MAX_START_SPEED_M_S:g} m/s")
 
 

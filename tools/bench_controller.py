@@ -7,8 +7,8 @@ RK4 at 1 kHz, noise on, 10 s) with the compiled tick loop (``sim_bridge.fast_loo
 and with the Python loop and Python controller (the path before, same numbers:
 tests/test_fast_loop.py), and sim1 with C at 1 kHz. The closed-loop rows pin this process to one
 core and give the best and the median of several repeats with the load average (the figures are
-only comparable on an idle machine). Reported, never asserted (issue #17: >= 300x real time,
-stretch 800x).
+only comparable on an idle machine). Reported, never asserted (goal: >= 300x real time,
+stretch 800x; docs/sweep.md).
 """
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """Outcome campaign: N faulted ``slungload fly`` flights, each exit code set against what the vehicle really
-did, during the flight and after hand-back (issue 26).
+did, during the flight and after hand-back
+(docs/reliability.md, "Honest outcomes").
 
     python tools/outcome_campaign.py --flights 20 --out runs/campaign [--jitter-ms 35,50] [--after-s 6]
 

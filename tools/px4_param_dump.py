@@ -1,8 +1,8 @@
 """Dump the parameter set of a running PX4 (name, MAVLink type, value) over MAVLink into a CSV file.
 
 ``serve`` ships the dump of the real PX4 SITL binary (``sim_bridge/data/px4_sitl_params.csv``) so that
-it lists and stores the same parameters with the same defaults as PX4 (issue 25: "dump them from PX4
-SITL, do not retype them from yaml"). The dump is PX4's answer to PARAM_REQUEST_LIST (the
+it lists and stores the same parameters with the same defaults as PX4 (dumped from PX4
+SITL, not retyped from the module yaml files). The dump is PX4's answer to PARAM_REQUEST_LIST (the
 parameters PX4 marks as used, as every ground station sees them); INT32 values are decoded bytewise
 (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), REAL32 values are written with float32 round-trip
 precision.

@@ -1,4 +1,4 @@
-"""Step responses of the slung load under the emulated PX4's own control (issue 12 item 6), measured.
+"""Step responses of the slung load under the emulated PX4's own control, measured.
 
 ``python -m tools.px4_step_response`` hovers the default vehicle (PX4 cascade, PX4
 defaults) airborne at 10 m in lockstep, then holds an offboard position setpoint 5 m

@@ -1,4 +1,4 @@
-"""Shaped stop against PX4-like HOLD braking in ``slungload sim`` (issue 27): the table of docs/shaping_trajectory.md.
+"""Shaped stop against PX4-like HOLD braking in ``slungload sim``: the table of docs/shaping_trajectory.md.
 
 Each event is flown with Controller C in the closed-loop sim (Pelican, 1 m cable, no noise) to the event,
 then stopped three ways: handed to the emulated PX4 of ``serve``/``hitl`` entering HOLD (PX4's cascade, the
