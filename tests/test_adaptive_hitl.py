@@ -1,6 +1,6 @@
 """Adaptive shaping over MAVLink (hitl): the companion estimates T_d from the camera's LANDING_TARGET angles
-(eqs. 5.1-5.10) and shapes the second maneuver for the closed-loop swing mode of that pendulum (issue 27,
-companion/closed_loop_mode.py); acceptance as in test_adaptive_shaping.py (8 m north at 2 s and back to the
+(eqs. 5.1-5.10) and shapes the second maneuver for the closed-loop swing mode of that pendulum
+(companion/closed_loop_mode.py); acceptance as in test_adaptive_shaping.py (8 m north at 2 s and back to the
 start at 20 s, ``position_m = [0, 0, 0]``): within 20 % (+0.5 deg) of the schedule planned with the closed-loop
 mode of the true cable.
 
@@ -59,7 +59,7 @@ def test_hitl_adapted_maneuver_matches_the_true_closed_loop_plan(kind, cable, tm
     for cable in (cable,):
         result, metrics, adapted, g = _fly(tmp_path, kind, cable, True)
         assert result.exit_code == 0, (cable, result.reason)
-        assert adapted <= 1.2 * baseline + 0.5, (cable, adapted, baseline)       # the issue's bound
+        assert adapted <= 1.2 * baseline + 0.5, (cable, adapted, baseline)       # the acceptance bound
         periods, pendulum = metrics["maneuver_swing_periods_s"], metrics["maneuver_pendulum_periods_s"]
         assert metrics["shaping_target"] == "closed_loop" and metrics["swing_estimate_confident"]
         assert periods[0] == pytest.approx(predictor.shaper_period_s(point_mass_period(cable, g)), abs=1e-3)

@@ -3,8 +3,8 @@
 Issue acceptance: a schedule shaped for the wrong cable (cable_length_m = 0.7 or 1.3 while the payload hangs on
 the default 1.0 m cable; 8 m north at 2 s and back at 20 s, 6 s each). The first maneuver flies with the wrong
 T_d and its swing lets the estimator converge; with adapt the residual swing after the second maneuver comes
-within 20 % (+0.5 deg) of the same schedule planned with the closed-loop swing mode of the true cable (issue 27:
-adapt aims at the mode Controller C's loop excites, companion/closed_loop_mode.py).
+within 20 % (+0.5 deg) of the same schedule planned with the closed-loop swing mode of the true cable
+(adapt aims at the mode Controller C's loop excites, companion/closed_loop_mode.py).
 
 "Back" is ``position_m = [0, 0, 0]``: a schedule's positions are relative to its start position, not to the
 previous maneuver (companion/schedule.py). Until 2026-12-24 these tests flew ``[-8, 0, 0]``, a 16 m traverse
@@ -44,7 +44,7 @@ def _residual_after_second(res) -> float:
 
 @functools.lru_cache(maxsize=None)
 def _true_closed_loop_plan(kind: str, back_m: float) -> float:
-    """The issue's reference: the same schedule planned with the closed-loop mode of the true cable (shaper at the
+    """The reference: the same schedule planned with the closed-loop mode of the true cable (shaper at the
     predicted mode of Controller C, its swing prediction at the true pendulum, eq. (3.20))."""
     v = Scenario.load("sim2").vehicle()
     t_cl = closed_loop_mode(v, "C").period_s
@@ -58,7 +58,7 @@ def _true_closed_loop_plan(kind: str, back_m: float) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind,back_m", [("zv", 0.0), ("2ei", 0.0), ("2ei", -8.0)])   # 8 m back; 16 m south
 def test_adapted_second_maneuver_is_as_good_as_the_true_closed_loop_plan(kind, back_m):
-    """Issue 27 acceptance in sim: planned for 0.7 m and 1.3 m with adapt, the residual after the second maneuver
+    """Acceptance in sim: planned for 0.7 m and 1.3 m with adapt, the residual after the second maneuver
     is within 20 % (+0.5 deg) of the schedule planned with the closed-loop mode of the true cable. Measured
     (docs/shaping_trajectory.md): 8 m ZV 0.905 -> 0.937 / 0.925, 2EI 0.820 -> 0.819 / 0.818; 16 m 2EI 1.536 ->
     1.534 / 1.534 deg (16 m ZV, 1.693 -> 1.768 / 1.741, is in the docs' table, not in the suite)."""
@@ -86,7 +86,7 @@ def test_adapted_second_maneuver_is_as_good_as_the_true_closed_loop_plan(kind, b
 @pytest.mark.slow
 def test_pendulum_target_still_available_and_worse_on_the_16_m_traverse():
     """adapt_target="pendulum" shapes the second maneuver for the estimated pendulum itself (the behaviour
-    before issue 27): on the 16 m traverse 2EI from 1.3 m leaves more than the closed-loop target."""
+    before the closed-loop mode): on the 16 m traverse 2EI from 1.3 m leaves more than the closed-loop target."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pend = simulate(_scenario("2ei", 1.3, True, -8.0), "C", adapt_target="pendulum")

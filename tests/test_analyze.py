@@ -1,4 +1,4 @@
-"""``slungload analyze`` on a real PX4 flight, and the fly tlog's time stamps (issue 30).
+"""``slungload analyze`` on a real PX4 flight, and the fly tlog's time stamps.
 
 One flight on real PX4 v1.17 SITL (tests/px4_sitl.py: px4-sim --speed 2, lockstep): ``slungload fly
 --clock vehicle`` out 6 m and back (ZV), then PX4's own ULog is analysed with the companion's log.

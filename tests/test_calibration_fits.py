@@ -217,7 +217,7 @@ def test_fit_esc_thr_mdl_fac_is_the_one_implied_by_the_true_thrust_curve():
     """Static thrust goes with RPM^2 (eq. (3.48)): for a stand whose RPM(PWM) is the known thesis curve
     (eq. (5.13) inverted), the fitted THR_MDL_FAC equals the least-squares fit of PX4's
     T = (1 - f) u + f u^2 to T = (RPM / RPM(PWM_MAX))^2 computed here from the true curve, with a zero-thrust
-    point where the motor does not turn (issue 20: thrust ~ RPM^1 instead of RPM^2 went unnoticed)."""
+    point where the motor does not turn (a thrust ~ RPM^1 instead of RPM^2 once went unnoticed)."""
     pwm = np.linspace(1000.0, 2000.0, 41)
     rpm = true_rpm_from_pwm(pwm, THESIS_PWM_COEFFICIENTS)
     rpm = np.where(pwm < 1080.0, 0.0, rpm)                       # below the ESC's start: not turning

@@ -140,7 +140,7 @@ def _png_header(path, width, height):
 
 
 def test_huge_image_header_refused_before_decoding(views, tmp_path, capsys):
-    """Issue 26: a PNG header claiming 60000^2 pixels gave a cv2 traceback and exit 1 (five 20000^2 PNGs ran past
+    """A PNG header claiming 60000^2 pixels once gave a cv2 traceback and exit 1 (five 20000^2 PNGs ran past
     60 s at 4.2 GB). The header is read first: exit 2, one line naming the file, nothing written."""
     paths, _ = views
     from calibration.camera import image_header_size

@@ -1,4 +1,4 @@
-"""Issue 26 item 5: camera connect and read have time limits and Ctrl-C always works. The red team's `fly --camera`
+"""Camera connect and read have time limits and Ctrl-C always works. The red team's `fly --camera`
 on an HTTP camera that sends one byte a second hung for 676 s and ignored two SIGINTs. Here `slungload fly` runs
 as its own process against a tiny local server that trickles one byte a second (its answer's status line, or
 after the headers its first frame): without a signal it is refused with one line and exit 2 (docs/camera.md: a

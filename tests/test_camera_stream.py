@@ -103,7 +103,7 @@ def test_source_that_cannot_open_is_refused(tmp_path):
 
 
 def test_trickling_http_camera_is_refused_at_the_deadline():
-    """Issue 26: an HTTP camera sending one byte a second held `fly --camera` for 676 s (the socket timeout
+    """An HTTP camera sending one byte a second once held `fly --camera` for 676 s (the socket timeout
     bounds one recv, not the answer). The whole answer is due within the open timeout; the open is refused
     with one line. (The 60 s join is only a hang guard; the refusal itself comes at the 1.5 s deadline.)"""
     import socket as _socket

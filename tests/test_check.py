@@ -1,6 +1,6 @@
 """Pre-flight check (companion/preflight.py) and `slungload check` (companion/check_cmd.py).
 
-Each absurd-but-well-formed schedule of issue 13 is refused with one line per failing maneuver
+Each absurd-but-well-formed schedule is refused with one line per failing maneuver
 naming the limit, the worst value and when; the shipped example and thesis Sims 2, 3, 5, 6
 (sec. 3.4.3, 4.3) pass."""
 import math
@@ -116,23 +116,23 @@ MOVING_END = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 
 
 
 def test_schedule_ending_moving_is_refused(tmp_path, capsys):
-    """Issue 26 item 3: a schedule whose last maneuver ends at 2 m/s and 3 m/s^2 passed `check` (and fly/hitl
+    """A schedule whose last maneuver ends at 2 m/s and 3 m/s^2 once passed `check` (and fly/hitl
     handed the vehicle back at 8 m/s). `check` refuses it with one line naming the file and the last maneuver
-    (fly and hitl stop it shaped since issue 27)."""
+    (fly and hitl now stop it shaped, companion.shaped_stop)."""
     f = tmp_path / "moving.toml"
     f.write_text(MOVING_END)
     assert main(["check", str(f), "--no-plots"]) == 2
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if str(f) in line]
     assert len(lines) == 1 and "ends moving" in lines[0] and "maneuver 1 (the last)" in lines[0], err
-    # fly/hitl fly it with a shaped stop before HOLD (issue 27): tests/test_shaped_stop_flight.py
+    # fly/hitl fly it with a shaped stop before HOLD: tests/test_shaped_stop_flight.py
     # ending at rest after a maneuver at speed passes
     f.write_text(MOVING_END + '[[maneuver]]\nstart_s = 5.0\nduration_s = 6.0\nposition_m = [14.0, 0.0, 0.0]\n')
     assert main(["check", str(f), "--no-plots"]) == 0, capsys.readouterr()
 
 
 def test_shaped_stop_seam_lets_a_moving_end_through():
-    """The seam for issue 27's shaped stop: a caller that brings the vehicle to rest itself passes
+    """The seam for the shaped stop (companion.shaped_stop): a caller that brings the vehicle to rest itself passes
     shaped_stop=True and the moving end is not a problem."""
     from companion.schedule import end_motion_problem
     s = Schedule.from_dict({"shaper": {"kind": "zv"}, "maneuver": [
@@ -149,7 +149,7 @@ def test_shaped_stop_seam_lets_a_moving_end_through():
     ("start_s = 3000.0\nduration_s = 3000.0", "after the longest schedule"),
 ])
 def test_absurd_times_are_refused_before_planning(tmp_path, capsys, maneuver, what):
-    """Issue 26: start_s = 1e9 or duration_s of 1e5-1e7 made check and fly's pre-flight check die with
+    """start_s = 1e9 or duration_s of 1e5-1e7 once made check and fly's pre-flight check die with
     ArrayMemoryError (check on 1e7 was killed by the OOM killer; fly left metrics.json with exit_code null).
     They are refused on load, one line naming the file, exit 2, in check and fly."""
     import json

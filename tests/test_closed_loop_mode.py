@@ -1,4 +1,4 @@
-"""Closed-loop swing mode (companion/closed_loop_mode.py, issue 27): the thesis's linear model (sec. 4.2.1) closed
+"""Closed-loop swing mode (companion/closed_loop_mode.py): the thesis's linear model (sec. 4.2.1) closed
 with the controller as flown, against the swing the full nonlinear plant (eqs. (3.5)-(3.19)) shows in `sim`."""
 import math
 import warnings

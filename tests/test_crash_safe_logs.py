@@ -1,4 +1,4 @@
-"""Issue 14 item 2: a flight's history is streamed to disk as it is recorded and metrics.json is
+"""A flight's history is streamed to disk as it is recorded and metrics.json is
 replaced as the flight goes, so `kill -9` of a running `hitl` or `fly` leaves a readable history
 (whole rows, the schema's columns) and a metrics.json. Bounded waits, no timing assertions."""
 from __future__ import annotations

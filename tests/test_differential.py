@@ -1,4 +1,4 @@
-"""Differential tests (issue 25): each scenario of tests/differential/scenarios.py on ``serve`` and on real
+"""Differential tests: each scenario of tests/differential/scenarios.py on ``serve`` and on real
 PX4 SITL (one PX4 v1.17 on px4-sim per module), traces compared by tests/differential/harness.py.
 
 A difference fails unless docs/sim_bridge.md's table "Differences from PX4 SITL" lists it with its

@@ -1,4 +1,4 @@
-"""Acceptance (issue #19): every command README.md and docs/*.md show runs as written and exits 0.
+"""Acceptance: every command README.md and docs/*.md show runs as written and exits 0.
 
 The commands are extracted by ``tools.check_docs`` (fenced ``bash`` blocks and inline
 ```slungload ...``` spans) and run with ``bash -c`` in a fresh copy of the source tree, on the

@@ -67,7 +67,7 @@ def test_monitor_breach_message_and_margins():
 
 
 def test_vehicle_values_have_ceilings():
-    """Issue 26 item 4: `serve --param MPC_TILTMAX_AIR=89` made fly accept 88 deg of tilt, and a vehicle
+    """`serve --param MPC_TILTMAX_AIR=89` once made fly accept 88 deg of tilt, and a vehicle
     reporting 1e30 removed a limit. A value inside PX4's range is taken up to slungload's hard limit; one
     outside it is not taken (PX4's default, the origin says why)."""
     from companion.envelope import HARD_LIMITS, PX4_RANGES
@@ -87,7 +87,7 @@ def test_vehicle_values_have_ceilings():
 
 
 def test_stale_telemetry_is_a_breach():
-    """Issue 26 item 4: telemetry older than max_telemetry_age_s during a flight is a breach in itself (the
+    """Telemetry older than max_telemetry_age_s during a flight is a breach in itself (the
     vehicle may be flipping while its last state still looks fine)."""
     e = Envelope.from_vehicle(V)
     mon = EnvelopeMonitor(e)

@@ -97,7 +97,7 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
     rc, t_exit, err = asyncio.run(main())
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
     assert rc == 3, err
-    assert err.count("link lost") == 1, err          # issue #19: each message printed once
+    assert err.count("link lost") == 1, err          # each message printed once
     # exit 3 with "link lost" is the watchdog's exit (0.5 s of silence, docs/companion.md); a hang is cut by
     # wait_for above. How fast it exits is a measurement (printed above), not a claim of this test.
     assert (run_dir / "log" / "history.csv").exists() and (run_dir / "log" / "metrics.json").exists()
@@ -147,7 +147,7 @@ def test_sigint_leaves_vehicle_in_hold(run_dir):
     assert x1 < 1.9, (x0, x1)
     metrics = json.loads((run_dir / "log" / "metrics.json").read_text())
     assert metrics["exit_code"] == 130 and metrics["final_mode"] == "HOLD"
-    # issue #19: an interruption is reported as one, not as a control failure
+    # an interruption is reported as one, not as a control failure
     assert metrics["completed"] is False and metrics["stable"] is None
     from companion.flightlog import new_file_mode
     for name in ("metrics.json", "history.csv"):      # readable like the tlog (not mkstemp's 0600)
@@ -285,7 +285,7 @@ def test_fly_arm_and_land_end_to_end(run_dir):
 
 @pytest.mark.xdist_group("px4_burst")     # free-running at 4x: not beside a PX4 at --speed max
 def test_fly_started_right_after_boot_waits_until_the_vehicle_is_ready(run_dir):
-    """Issue 24: `fly --arm` started as the vehicle boots (serve's PX4 readiness: GPS fix, HOME_POSITION,
+    """`fly --arm` started as the vehicle boots (serve's PX4 readiness: GPS fix, HOME_POSITION,
     STANDBY, pre-arm bit over 4 s, arming TEMPORARILY_REJECTED before) says what it waits for, arms once
     ready, flies and lands: exit 0, and heights are measured from home."""
     import json

@@ -155,9 +155,9 @@ def test_hitl_command_line(tmp_path, capsys):
     """`slungload hitl --out DIR` (the README's main job: sim2, Controller C, actuator) writes the tlog, history,
     metrics and the comparison with `slungload sim` (same metrics keys).
 
-    Issue 26 item 3: Sim 2's window ends at 3 m/s (the thesis flies on at the end velocity, eq. (2.30)); the
-    companion then flies its shaped stop and holds at rest before HOLD: handed back below the at-rest bound with
-    the true payload hanging still, exit 0. The thesis's figures (docs/companion.md: 19.85 deg max swing,
+    Never a moving vehicle handed back as done: Sim 2's window ends at 3 m/s (the thesis flies on at the end velocity,
+    eq. (2.30)); the companion then flies its shaped stop and holds at rest before HOLD: handed back below the at-rest
+    bound with the true payload hanging still, exit 0. The thesis's figures (docs/companion.md: 19.85 deg max swing,
     0.66 deg residual, 0.117 m max XY error) are those of the 10 s window, unchanged by the stop after it."""
     import json
     from companion.cli import main

@@ -1,6 +1,7 @@
-"""Issue 26 item 3 in `slungload hitl`: a thesis scenario whose window ends with the vehicle moving (Sim 2 flies on
-at [-3, 0, 0] m/s, eq. (2.30)) is brought to rest by the companion's shaped stop before the hand-back; the thesis's
-metrics stay those of the window; a vehicle handed back moving (no stop flown, or the stop refused) is not exit 0.
+"""Never a moving vehicle handed back as done, in `slungload hitl`: a thesis scenario whose window ends with the
+vehicle moving (Sim 2 flies on at [-3, 0, 0] m/s, eq. (2.30)) is brought to rest by the companion's shaped stop before
+the hand-back; the thesis's metrics stay those of the window; a vehicle handed back moving (no stop flown, or the stop
+refused) is not exit 0.
 
 Lockstep flights of a few seconds each (the default `slungload hitl` itself is in tests/test_hitl.py)."""
 from __future__ import annotations

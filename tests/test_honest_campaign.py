@@ -1,4 +1,4 @@
-"""Issue 26 item 6: the outcome campaign tool (tools/outcome_campaign.py), a short run: real `fly` processes
+"""The outcome campaign tool (tools/outcome_campaign.py), a short run: real `fly` processes
 against the simulated vehicle over a seeded impaired link, each exit code set against what the vehicle really
 did during the flight and after hand-back. No run reports exit 0 for a vehicle that flipped, hit the ground or
 was handed back with a large or growing swing."""

@@ -1,4 +1,4 @@
-"""Issue 26 item 2: clocks that cannot be poisoned. One camera sample stamped 1000 s in the future froze the
+"""Clocks that cannot be poisoned. One camera sample stamped 1000 s in the future once froze the
 payload estimate for the rest of the flight (its age went negative, every later sample was refused as
 'time went backwards'): over MAVLink (LANDING_TARGET, ``CameraPayloadSource.camera_sample``) and over MJPEG
 (``X-Vehicle-Time-Us``, ``ImagePayloadSource.detected``). A vehicle clock reset (reboot, px4-sim restart)

@@ -1,5 +1,5 @@
-"""Issue 26 item 2 for telemetry: the vehicle's state messages (ODOMETRY, LOCAL_POSITION_NED, ATTITUDE_QUATERNION:
-what ``VehicleLink`` takes ``telemetry.t_s`` from) are checked against the vehicle's clock
+"""Clocks that cannot be poisoned, for telemetry: the vehicle's state messages (ODOMETRY, LOCAL_POSITION_NED,
+ATTITUDE_QUATERNION: what ``VehicleLink`` takes ``telemetry.t_s`` from) are checked against the vehicle's clock
 (``companion.estimation.vehicle_time``). Before: one ODOMETRY stamped +1000 s became the vehicle's time
 (``VehicleClock`` ran 1000 s ahead: the flight's tick passed its end at once), one LOCAL_POSITION_NED stamped
 +1000 s held ``telemetry.t_s`` there for good (``max``), and a vehicle reboot froze it the same way."""

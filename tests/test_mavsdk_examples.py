@@ -1,4 +1,4 @@
-"""Acceptance (issue 12): the sequences of MAVSDK-Python's shipped examples fly the plain simulated vehicle.
+"""Acceptance: the sequences of MAVSDK-Python's shipped examples fly the plain simulated vehicle.
 
 ``examples/takeoff_and_land.py``, ``offboard_position_ned.py``, ``offboard_velocity_ned.py``
 and ``mission.py`` of mavlink/MAVSDK-Python: the same plugin calls with the same values,
@@ -193,7 +193,7 @@ def test_offboard_velocity_ned_example():
 
 
 def test_offboard_velocity_body_example():
-    """offboard_velocity_body.py (issue 25: start() was DENIED, body velocities dropped to HOLD): climb, then
+    """offboard_velocity_body.py (once: start() was DENIED, body velocities dropped to HOLD): climb, then
     forward at 5 m/s in MAV_FRAME_BODY_NED with a yaw rate, flown; then land."""
     log = {}
 

@@ -1,4 +1,4 @@
-"""Issue 26 item 1: ``stable`` is judged on every run from the whole history (companion/metrics.py,
+"""``stable`` is judged on every run from the whole history (companion/metrics.py,
 docs/schedule.md "Stable"); a run too short to judge is ``stable: None`` and never exits 0."""
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def _pendulum(amplitude):
 
 @pytest.mark.parametrize("hold_s", [2.0, 4.0])
 def test_growing_swing_over_the_hold_is_not_stable(hold_s):
-    """Issue 26: a swing growing from 10 to 75 deg over a 2 s or 4 s hold was stable=True (the rule
+    """A swing growing from 10 to 75 deg over a 2 s or 4 s hold was once stable=True (the rule
     needed 4.0 s after the last maneuver). The maneuver ends at 3 s."""
     end = 3.0
     h = _history(end + hold_s, _pendulum(lambda t: np.interp(t, [0, end, end + hold_s], [5.0, 10.0, 75.0])))
@@ -37,15 +37,15 @@ def test_growing_swing_over_the_hold_is_not_stable(hold_s):
 
 
 def test_large_swing_cut_before_4s_is_not_stable():
-    """Issue 26: Sim 1 on a 0.2 m cable cut at 3.9 s: swing 69 deg and still 55 deg in the final second
-    was stable. A swing that large at the end is not stable, decaying or not."""
+    """Sim 1 on a 0.2 m cable cut at 3.9 s: swing 69 deg and still 55 deg in the final second
+    was once stable. A swing that large at the end is not stable, decaying or not."""
     h = _history(3.9, lambda t: np.abs((69.4 - 4.0 * t) * np.sin(2 * np.pi * t / 0.9)))
     m = compute_metrics(h, controller="C", scenario="sim1-0.2m", maneuver_end_s=0.0, details=True)
     assert m["stable"] is False and str(SWING_END_LIMIT_DEG).rstrip("0").rstrip(".") in m["stable_reason"]
 
 
 def test_lossy_link_growth_in_the_last_second_is_not_stable():
-    """Issue 26: a lossy-link fly run ended (exit 0) with the swing growing 2.6 -> 11.5 deg within the last
+    """A lossy-link fly run once ended (exit 0) with the swing growing 2.6 -> 11.5 deg within the last
     second of a 2 s hold."""
     end = 4.5
     h = _history(end + 2.0, _pendulum(lambda t: np.interp(t, [0, end, end + 1.0, end + 2.0], [1, 2.6, 2.6, 11.5])))

@@ -128,7 +128,7 @@ def test_mavsdk_guided_actions_are_accepted_and_flown(serve_port):
                          lambda p: abs(math.hypot((p.latitude_deg - home[0]) * 111195.0,
                                                   (p.longitude_deg - home[1]) * 75000.0) - 5.0) < 0.5, 60.0)
             # at the commanded altitude: MAVSDK sends frame GLOBAL_RELATIVE_ALT_INT with the AMSL value,
-            # which PX4's orbit reads as AMSL (issue 25: serve climbed without limit)
+            # which PX4's orbit reads as AMSL (serve once climbed without limit)
             for _ in range(3):
                 p = await _first(telemetry.subscribe_position(), lambda p: True, WAIT_S)
                 assert abs(p.relative_altitude_m - 12.0) < 1.0, p
@@ -165,7 +165,7 @@ def test_mavsdk_takes_off_again_after_landing(serve_port):
 
 @pytest.mark.parametrize("serve_port", [("--speed", "5")], indirect=True)
 def test_mavsdk_mission_with_rtl_after_mission_finishes(serve_port):
-    """Issue 25's first measurement: 3 waypoints 20 m apart at 10 m, set_return_to_launch_after_mission(True),
+    """MAVSDK's mission with RTL: 3 waypoints 20 m apart at 10 m, set_return_to_launch_after_mission(True),
     is_mission_finished() then the disarm. On PX4 it finishes, returns and lands; MAVSDK counts the
     MISSION_ITEM_REACHED of every item it uploaded (its DO_CHANGE_SPEED items included)."""
     async def main():
@@ -200,8 +200,8 @@ def test_mavsdk_mission_with_rtl_after_mission_finishes(serve_port):
 def test_mavsdk_polygon_fence_breach_triggers_gf_action(serve_port):
     """An inclusion polygon of +-11 m around home (MAVSDK's geofence plugin): a goto 40 m north is not flown
     (PX4's navigator checks the target: "Reposition is outside geofence"); flown out in offboard at 2 m/s
-    north, the breach triggers GF_ACTION (PX4's default 2, HOLD) before the vehicle is far outside (issue 25:
-    serve stored the plan and flew 50 m outside)."""
+    north, the breach triggers GF_ACTION (PX4's default 2, HOLD) before the vehicle is far outside (serve once
+    stored the plan and flew 50 m outside)."""
     async def main():
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as mv:

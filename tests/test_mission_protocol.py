@@ -101,7 +101,7 @@ C_IN = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
     ([(C_IN, -5.0, 0)], M.MAV_MISSION_INVALID_PARAM1),                         # negative radius
 ])
 def test_broken_geofences_are_refused_on_upload(plan, result):
-    """Issue 26: broken geofences were ACCEPTED; the whole plan is checked when its last item arrives."""
+    """Broken geofences were once ACCEPTED; the whole plan is checked when its last item arrives."""
     p = MissionProtocol()
     items = [item(k, cmd, p=(p1, 0, 0, 0), mtype=FENCE) for k, (cmd, p1, off) in enumerate(plan)]
     items = [wire(_client.mission_item_int_encode(1, 1, k, it.frame, it.command, 0, 1, it.param1, 0, 0, 0,
@@ -122,7 +122,7 @@ def test_broken_geofences_are_refused_on_upload(plan, result):
     ({"y": -1_900_000_000}, M.MAV_MISSION_INVALID_PARAM6_Y),
     ({"z": math.inf}, M.MAV_MISSION_INVALID_PARAM7),
     ({"z": math.nan}, M.MAV_MISSION_INVALID_PARAM7),
-    ({"z": 1e30}, M.MAV_MISSION_INVALID_PARAM7),                        # issue 26: flown toward before
+    ({"z": 1e30}, M.MAV_MISSION_INVALID_PARAM7),                        # was once flown toward
     ({"p": (math.inf, 0, 0, 0)}, M.MAV_MISSION_INVALID_PARAM1),
     ({"p": (0, 0, 0, -math.inf)}, M.MAV_MISSION_INVALID_PARAM4),
     ({"cmd": M.MAV_CMD_NAV_RALLY_POINT}, M.MAV_MISSION_ERROR),           # rally point in a mission

@@ -1,10 +1,10 @@
-"""Issue 26 item 2 end to end: poisoned stamps on the real link, `slungload fly --clock vehicle` as its own
-process on the simulated vehicle (`serve`'s SimVehicle, lockstep: each vehicle tick waits for the command computed
-from its telemetry, as hitl). Between them a UDP proxy (sim_bridge.impairment's, without impairments) that restamps
-mid-maneuver (one flight: a LANDING_TARGET 1.3 s after OFFBOARD and an ODOMETRY 0.5 s later, each +1000 s;
+"""Clocks that cannot be poisoned, end to end: poisoned stamps on the real link, `slungload fly --clock vehicle` as
+its own process on the simulated vehicle (`serve`'s SimVehicle, lockstep: each vehicle tick waits for the command
+computed from its telemetry, as hitl). Between them a UDP proxy (sim_bridge.impairment's, without impairments) that
+restamps mid-maneuver (one flight: a LANDING_TARGET 1.3 s after OFFBOARD and an ODOMETRY 0.5 s later, each +1000 s;
 another: a reboot):
 
-* (a) one LANDING_TARGET: before issue 26's camera clock check the estimate froze on it (its age negative:
+* (a) one LANDING_TARGET: before the camera clock check the estimate froze on it (its age negative:
   never stale, every later sample refused), the swing feedback was lost while ``camera_ok`` said 100 %
   (alone: residual 41.4 vs 35.4 deg, last second 21.9 vs 5.0 deg, and exit 0, stable);
 * (b) one ODOMETRY (the state ``telemetry.t_s`` comes from): before this change the vehicle clock jumped

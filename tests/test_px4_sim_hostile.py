@@ -1,4 +1,4 @@
-"""px4-sim against hostile or absurd input (issue 26): saturate, clamp, NAK, and end with a reason, never hang.
+"""px4-sim against hostile or absurd input: saturate, clamp, NAK, and end with a reason, never hang.
 
 Each case was a crash, a hang or a lockstep bypass before: an int16 overflow (``struct.error``) that
 killed the connection task at |vz| > 327 m/s, one HIL_ACTUATOR_CONTROLS at ``time_usec = 2^64-1``

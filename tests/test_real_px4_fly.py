@@ -1,4 +1,4 @@
-"""``slungload fly`` on a real PX4 v1.17 SITL flying px4-sim's slung-load vehicle (issue 24 items 2 and 4).
+"""``slungload fly`` on a real PX4 v1.17 SITL flying px4-sim's slung-load vehicle.
 
 Each test starts PX4 + px4-sim (tests/px4_sitl.py) and runs ``fly`` right after PX4 is ready, as a user
 would, with PX4's default MIS_TAKEOFF_ALT (2.5 m): ``fly`` waits for the vehicle's readiness, arms,
@@ -182,7 +182,7 @@ def _true_swing_deg(run, log_dir, end_s: float) -> tuple[float, float]:
 def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl_factory, tmp_path):
     """Thesis Sim 2's u-turn (as a schedule from hover) with Controller C at attitude level, the payload
     camera over --payload-link: exit 0, the camera used, and the residual swing (max after the last
-    maneuver) within 1 deg of `slungload hitl`'s for the same schedule, output and controller (issue 24),
+    maneuver) within 1 deg of `slungload hitl`'s for the same schedule, output and controller,
     both the camera-estimated one fly reports and the true one px4-sim writes (``--truth-csv``).
 
     Like for like: hitl's vehicle has no sensor noise, so px4-sim runs ``--no-noise`` here. Measured (PX4
@@ -213,7 +213,7 @@ def test_sim2_with_controller_c_at_attitude_level_swings_out_as_in_hitl(px4_sitl
     assert abs(true_residual - hm["residual_swing_deg"]) <= 1.0, (true_residual, hm["residual_swing_deg"])
 
 
-# ------------------------------------------------------------------------------------- PX4 v1.13.3 (issue 31)
+# ------------------------------------------------------------------------------------- PX4 v1.13.3
 def _check_1_13_flight(run, r, m, landings: int) -> None:
     """exit 0, v1.13.3, XY <= 0.3 m, loopback loss < 1 %, and PX4's ``landings``-th "Disarmed by landing"."""
     assert r.returncode == 0, r.stderr[-3000:]
@@ -253,7 +253,7 @@ def test_px4_1_13_lockstep_flies_the_example_at_setpoint_refuses_actuator_and_fl
 
 @pytest.mark.xdist_group("px4_burst")     # not beside the differential suite's PX4 at --speed max (CI: tilt 46 deg)
 def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_factory, tmp_path):
-    """Issue 31's acceptance: PX4 v1.13.3 without lockstep, its stock quad_w mixer unchanged: Controller C's
+    """PX4 v1.13.3 without lockstep, its stock quad_w mixer unchanged: Controller C's
     --output actuator (group 0 = the mixer input of output_mapping) flies the example, exit 0, XY <= 0.3 m,
     the camera used, residual swing within 1 deg of the attitude level's on the same PX4 (flown first).
     Real time (no lockstep): about two minutes."""
@@ -273,7 +273,7 @@ def test_actuator_output_flies_px4_1_13_stock_mixer_without_lockstep(px4_sitl_fa
     assert m["camera_fallback_fraction"] < 0.05, m["camera_fallback_fraction"]
     print(f"v1.13 no-lockstep: actuator XY {m['max_xy_error_m']:.3f} m residual {m['residual_swing_deg']:.2f} deg; "
           f"attitude XY {ma['max_xy_error_m']:.3f} m residual {ma['residual_swing_deg']:.2f} deg")
-    # issue 31: the actuator level's residual within 1 deg of the attitude level's; a smaller one is no
+    # the actuator level's residual within 1 deg of the attitude level's; a smaller one is no
     # failure of the actuator path (measured 0.74 vs 1.37 deg, and 0.91 vs 1.94 deg in a loaded CI run)
     assert m["residual_swing_deg"] <= ma["residual_swing_deg"] + 1.0, (m["residual_swing_deg"],
                                                                        ma["residual_swing_deg"])

@@ -3,7 +3,7 @@
 The shipped example schedule at attitude level with Controller C, as a user with PX4 runs it: PX4 boots
 on the ground on px4-sim (lockstep, --speed max), the companion waits for PX4's readiness, arms, takes
 off, flies the three maneuvers with the payload camera over px4-sim's payload link, lands and disarms.
-Judged: hitl's exit 0 (fly's), its report line, metrics.json (max XY error <= 0.3 m as issue 24 asks,
+Judged: hitl's exit 0 (fly's), its report line, metrics.json (max XY error <= 0.3 m,
 the camera used), and PX4's own console and ULog.
 """
 import json

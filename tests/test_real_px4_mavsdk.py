@@ -1,4 +1,4 @@
-"""MAVSDK-Python's example sequences on a real PX4 v1.17 SITL flying px4-sim's slung-load vehicle (issue 24 item 4).
+"""MAVSDK-Python's example sequences on a real PX4 v1.17 SITL flying px4-sim's slung-load vehicle.
 
 ``examples/takeoff_and_land.py``, ``offboard_position_ned.py``, ``offboard_velocity_ned.py`` and
 ``mission.py`` of mavlink/MAVSDK-Python, the same plugin calls with the same values as
@@ -197,8 +197,8 @@ def test_mission_example_on_real_px4(px4):
         finally:
             for t in tasks:
                 t.cancel()
-        # MAVSDK's own verdict, as issue 25's first measurement waits for it (serve:
-        # tests/test_mission_mavsdk.py::test_mavsdk_mission_with_rtl_after_mission_finishes)
+        # MAVSDK's own verdict, as serve's mission with RTL waits for it
+        # (tests/test_mission_mavsdk.py::test_mavsdk_mission_with_rtl_after_mission_finishes)
         reached.append(("finished", await asyncio.wait_for(mission.is_mission_finished(), WAIT_S)))
         return await _first(tel.subscribe_position_velocity_ned(), lambda pv: True, WAIT_S)
 
@@ -210,7 +210,8 @@ def test_mission_example_on_real_px4(px4):
 
 
 def test_orbit_body_velocity_and_fence_breach_on_real_px4(px4):
-    """Issue 25's acceptance on PX4 with MAVSDK (serve: tests/test_mission_mavsdk.py, tests/test_mavsdk_examples.py):
+    """Orbit, body velocity and fence breach on PX4 with MAVSDK (serve: tests/test_mission_mavsdk.py,
+    tests/test_mavsdk_examples.py):
     ``do_orbit`` (MAVSDK sends the AMSL altitude in frame GLOBAL_RELATIVE_ALT_INT) orbits 5 m around home at
     the commanded altitude; ``set_velocity_body`` flies forward; an inclusion polygon of +-15 m (MAVSDK's
     geofence plugin) breached in offboard triggers GF_ACTION 2, Hold."""

@@ -1,4 +1,4 @@
-"""Issue #19: one default output layout (runs/COMMAND-TARGET-..., never overwritten), readable output
+"""One default output layout (runs/COMMAND-TARGET-..., never overwritten), readable output
 files, one spelling per option (the old one a hidden alias)."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 13's measured cases as tests: the pre-flight gate, --force, in-flight replan check, envelope
+"""Measured safety cases as tests: the pre-flight gate, --force, in-flight replan check, envelope
 breach, the lossy link, the 0.2 m cable, reasons instead of symptoms. `fly` runs as a separate process
 against the simulated vehicle over real UDP sockets (as tests/test_fly.py); `hitl` in lockstep."""
 from __future__ import annotations
@@ -174,7 +174,7 @@ def test_envelope_breach_in_hitl_holds_and_exits_6(tmp_path):
     assert m["vehicle_final_mode"] == "HOLD"
 
 
-#: issue 26's lossy link: 5 % loss, 5 % duplicates and 35-50 ms of jitter, both directions; seeds 13 and 18
+#: the lossy link: 5 % loss, 5 % duplicates and 35-50 ms of jitter, both directions; seeds 13 and 18
 #: at 40 ms are the two of 68 flights that exited 0 with a growing swing (2.6 -> 11.5, 5.6 -> 14.2 deg)
 LOSSY_CASES = ((0.040, 13), (0.040, 18), (0.035, 5), (0.050, 1))
 
@@ -190,12 +190,12 @@ def _end_of_swing(log_dir: Path) -> tuple[float, float]:
 
 
 def test_lossy_link_never_exits_0_with_a_growing_or_large_swing(tmp_path):
-    """Issue 26 (was issue 13's test, moved to 100 ms of jitter, which hid the class): at the issue's 35-50 ms
-    jitter Controller C sometimes keeps the loop and sometimes loses it; whatever happens, a flight that exits
-    0 ends with the swing below 10 deg in the last second and not growing (at most 1.25x the second before,
-    or below 5 deg). A loss of control is 6 (breach) or 7 (unstable), never 0 (3 if the loaded machine starved
-    the link). Four seeded flights, one after the other (real time: the jitter is wall clock; two at once
-    starved the vehicles of CPU), default hold (2 s after the maneuver)."""
+    """(This test once ran at 100 ms of jitter, which hid the class.) At 35-50 ms of jitter Controller C sometimes
+    keeps the loop and sometimes loses it; whatever happens, a flight that exits 0 ends with the swing below 10 deg in
+    the last second and not growing (at most 1.25x the second before, or below 5 deg). A loss of control is 6 (breach)
+    or 7 (unstable), never 0 (3 if the loaded machine starved the link). Four seeded flights, one after the other
+    (real time: the jitter is wall clock; two at once starved the vehicles of CPU), default hold (2 s after the
+    maneuver)."""
     async def one(jitter_s, seed):
         d = tmp_path / f"j{int(jitter_s * 1000)}-s{seed}"
         d.mkdir()

@@ -206,5 +206,5 @@ def test_rate_that_does_not_divide_the_duration_covers_it():
     r = simulate(sc, "A")
     assert r.error is None
     assert r.history["t_s"][-1] >= 0.5 - 1e-9
-    # not cut short (False); 0.5 s of Sim 1's 66 deg swing is too short to judge (None, issue 26)
+    # not cut short (False); 0.5 s of Sim 1's 66 deg swing is too short to judge (None, companion.metrics)
     assert r.metrics["stable"] is not False

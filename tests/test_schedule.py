@@ -324,7 +324,7 @@ def test_contract_errors():
         sc.reference(1.0)
 
 
-# ---------------------------------------------------------------- one loader (issue 13, item 8)
+# ---------------------------------------------------------------- one loader
 
 SHAPED = '[shaper]\nkind = "2ei"\n[[maneuver]]\nstart_s = 2.0\nduration_s = DUR\nposition_m = [5.0, 0.0, 0.0]\n'
 

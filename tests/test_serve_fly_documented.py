@@ -1,4 +1,4 @@
-"""The documented ``serve`` + ``fly --arm --output setpoint`` flight of the shipped example (issue 12).
+"""The documented ``serve`` + ``fly --arm --output setpoint`` flight of the shipped example (README.md).
 
 Plain ``slungload serve`` (on the ground, disarmed, PX4's cascade and defaults) and ``fly
 companion/data/example_schedule.toml --output setpoint --arm --land``: the companion arms, takes
@@ -22,7 +22,7 @@ def test_documented_serve_fly_sequence_from_the_ground_tracks_within_0_3_m():
     texts = [t for _, t in result.events]
     assert any(t.startswith("takeoff complete") for t in texts)
     assert any(t.startswith("landed (EXTENDED_SYS_STATE ON_GROUND) and disarmed") for t in texts)
-    # measured 0.123 m max, 0.064 m RMS, swing 7.3 deg (lockstep); the issue's acceptance is 0.3 m
+    # measured 0.123 m max, 0.064 m RMS, swing 7.3 deg (lockstep); the acceptance bound is 0.3 m
     assert m["max_xy_error_m"] < 0.3
     assert m["rms_xy_error_m"] < 0.1
     assert m["max_swing_deg"] < 12.0

@@ -1,4 +1,4 @@
-"""Shaped stop (companion/shaped_stop.py, issue 27): a non-rest-to-rest plan (Algorithms 1, 2) from a measured
+"""Shaped stop (companion/shaped_stop.py, beyond the thesis): a non-rest-to-rest plan (Algorithms 1, 2) from a measured
 moving state to rest, the shortest the gates allow, and what it leaves swinging in closed loop against HOLD."""
 import math
 import warnings

@@ -1,4 +1,4 @@
-"""Shaped stops in `fly` and `hitl` (companion/mavlink/flight_stop.py, issue 27) on serve's emulated PX4: the end of a
+"""Shaped stops in `fly` and `hitl` (companion/mavlink/flight_stop.py) on serve's emulated PX4: the end of a
 schedule that ends moving, Ctrl-C (a second one holds at once), an envelope breach with on_breach = "STOP", a
 refused replan; each brings the vehicle to rest before HOLD instead of handing it back at speed."""
 from __future__ import annotations
@@ -39,7 +39,7 @@ def _hitl(tmp_path, text: str, output: str, name: str):
 @pytest.mark.slow
 @pytest.mark.parametrize("output", ["setpoint", "attitude", "actuator"])
 def test_schedule_ending_moving_is_stopped_before_hold(tmp_path, output):
-    """Issue 26's flight (ends at 2 m/s and 3 m/s^2, was handed back at 8 m/s): now the shaped stop brings it to
+    """The flight that ends at 2 m/s and 3 m/s^2 (once handed back at 8 m/s): now the shaped stop brings it to
     rest first at every output level; hand-back speed, tilt and swing are near zero and the run is stable."""
     rc, m = _hitl(tmp_path, MOVING_END, output, "moving")
     assert rc == 0 and m["exit_code"] == 0, m.get("exit_reason")

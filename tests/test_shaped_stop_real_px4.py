@@ -1,6 +1,6 @@
-"""Shaped stop on a real PX4 v1.17 SITL (issue 27 item 4): `fly` flies issue 26's schedule that ends at 2 m/s and
+"""Shaped stop on a real PX4 v1.17 SITL: `fly` flies the schedule that ends at 2 m/s and
 3 m/s^2 against PX4 + px4-sim (tests/px4_sitl.py) at setpoint and attitude level, stops it shaped before LAND,
-and PX4 lands and disarms. Before issue 27 that vehicle was handed back at speed (8 m/s in hitl)."""
+and PX4 lands and disarms. Without shaped stops that vehicle was handed back at speed (8 m/s in hitl)."""
 from __future__ import annotations
 
 import pytest

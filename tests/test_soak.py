@@ -1,6 +1,7 @@
-"""Issue 14 item 8: a small, bounded soak (45 vehicle-seconds of lockstep hitl): the flight completes
+"""A small, bounded soak (45 vehicle-seconds of lockstep hitl): the flight completes
 and resident memory grows by no more than a bound per vehicle-second after warm-up (the unbounded
-growth measured before issue 14 was about 0.73 MB per vehicle-second). A memory bound, no timing."""
+growth measured before the streamed history of docs/companion.md was about 0.73 MB per vehicle-second).
+A memory bound, no timing."""
 import json
 
 from companion.flightlog import read_history_csv

@@ -1,4 +1,4 @@
-"""Issue 26 item 5: every sweep size is bounded before it starts, deep expressions are refused cleanly, and
+"""Every sweep size is bounded before it starts, deep expressions are refused cleanly, and
 --out never overwrites files a sweep did not write. Nothing is simulated here."""
 from __future__ import annotations
 

@@ -69,7 +69,7 @@ def _check_results(out: Path, spec_path: Path) -> list[dict]:
     ran = [r for r in rows if r["status"] != "error"]
     assert all(r["status"] in ("ok", "unstable", "unjudged") and r["sim_time_s"] == pytest.approx(1.0) for r in ran)
     assert all((r["status"] == "ok") == (r["stable"] is True) for r in ran)
-    # a run not judged (issue 26: stable null) is neither ok nor unstable
+    # a run not judged (stable null) is neither ok nor unstable
     assert all((r["status"] == "unjudged") == (r["stable"] is None) for r in ran)
     # l0 = 0.5 m with a 3x T_d: the shaper fits but leaves a short unshaped part; the warning is recorded
     agg = [r for r in ran if r["td_error_factor"] == 3.0]

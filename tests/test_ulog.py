@@ -1,6 +1,6 @@
 """flight.ulg: the companion's flight as a ULog (companion/ulog.py), read back by programs nobody here wrote.
 
-Contract (issue 30): pyulog (the reader of Flight Review) opens every flight.ulg, its topics match
+Contract: pyulog (the reader of Flight Review) opens every flight.ulg, its topics match
 history.csv to the last sample (bit for bit: the fields are doubles), the flight's parameters are ULog
 parameters and STATUSTEXT / events are logged strings in the vehicle's clock. PX4's format rules (ULog
 File Format spec) are checked on the bytes: header, flag bits first, definitions (F/I/P) before the

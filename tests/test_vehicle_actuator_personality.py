@@ -1,4 +1,4 @@
-"""serve's PX4 v1.13 personalities of SET_ACTUATOR_CONTROL_TARGET (issue 31 item 2).
+"""serve's PX4 v1.13 personalities of SET_ACTUATOR_CONTROL_TARGET (PX4 v1.13's mixer input).
 
 "mixer": group 0 is PX4 v1.13's mixer input (roll, pitch, yaw, thrust), mixed as PX4's multirotor
 mixer (``output_mapping.px4_mix``); "refuse": a lockstep build drops it with PX4's text; "motors"

@@ -1,7 +1,7 @@
-"""Airframe drag of the quadrotor (vehicle file ``[aerodynamics] quad_drag_coefficient_N_s2_m2``, issue 25).
+"""Airframe drag of the quadrotor (vehicle file ``[aerodynamics] quad_drag_coefficient_N_s2_m2``).
 
 Zero (the shipped default) is the thesis's plant bit for bit; a positive coefficient bounds the speed
-that open-loop thrust reaches (issue 25: ``offboard_attitude`` climbed to 470 m at 51 m/s): the
+that open-loop thrust reaches (without it, ``offboard_attitude`` climbed to 470 m at 51 m/s): the
 terminal climb rate of constant collective thrust F is where F - (m^q + m^p) g = c v^2 (the payload's
 own drag left at zero), v_t = sqrt((F - m g) / c).
 """

@@ -51,7 +51,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: module -> the tests that are its own (the issue's "fail at least one test of their own module")
+#: module -> the tests that are its own (each planted bug must "fail at least one test of its own module")
 MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/shaping.py": ("tests/test_shaping.py", "tests/test_shaping_si.py"),
     "companion/trajectory.py": ("tests/test_trajectory.py",),

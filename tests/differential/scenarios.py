@@ -328,7 +328,7 @@ async def params_read_more(d):
 
 
 async def param_set_at_float32_bound(d):
-    """Issue 26: a documented bound not exact in float32 (FD_FAIL_R_TTRI's minimum 0.02) is stored."""
+    """A documented bound not exact in float32 (FD_FAIL_R_TTRI's minimum 0.02) is stored."""
     d.send(d.mav.param_set_encode(d.sys, 1, b"FD_FAIL_R_TTRI", 0.02, M.MAV_PARAM_TYPE_REAL32))
     await d.wait(0.5)
     d.param_read("FD_FAIL_R_TTRI")
@@ -360,7 +360,8 @@ def _wp(north_m, alt_m, cmd=M.MAV_CMD_NAV_WAYPOINT, p2=0.0):
 
 
 async def mission_with_rtl(d):
-    """Issue 25's mission: three waypoints 20 m apart (here 8 m, the suite's time) at 5 m, then RTL."""
+    """The mission of tests/test_mission_mavsdk.py: three waypoints 20 m apart (here 8 m, the suite's time) at 5 m,
+    then RTL."""
     items = [_wp(8, 5), (M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, 1, 5, -1, 0, 0, 0, NAN),
              _wp(16, 5), _wp(24, 5), (M.MAV_FRAME_MISSION, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0.0)]
     for name, value in (("RTL_RETURN_ALT", 6.0), ("RTL_DESCEND_ALT", 4.0)):    # a short Return (both sides)
