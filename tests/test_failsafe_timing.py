@@ -5,8 +5,8 @@ offboard setpoint is older than COM_OF_LOSS_T. The emulation (sim_bridge/autopil
 control tick, so with ticks every 1 / rate_hz the switch must come at the first tick after the timeout:
 still OFFBOARD at the last tick with age <= COM_OF_LOSS_T, switched at the next one. Pure logic in
 lockstep (no sockets, no wall clock); a timeout off by 5 % fails here (it survived the old +-0.06 s
-tolerance of tests/test_vehicle_protocol.py). Written against main's autopilot; to re-run after the
-vehicle/autopilot rewrite of branch ``vehcascade``.
+tolerance of tests/test_vehicle_protocol.py). Written against the first emulated autopilot; to re-run after
+the vehicle/autopilot rewrite (PX4's cascade in ``serve``).
 """
 from __future__ import annotations
 

@@ -4,8 +4,8 @@ The ordering tests (tests/test_sims_ch4.py, tests/test_hitl.py) compare controll
 sim over shared code, so a control-law error present in both is invisible to them. These tests pin the
 absolute values instead.
 
-Where the numbers come from: measured on branch tests20 (main at 8e0c3c5; the same after merging main
-at 12fd2fa), 2026-12-15, with the built-in seeded scenarios (``sim_bridge/scenarios/simN.toml``; Sims 1-3
+Where the numbers come from: measured at commit 8e0c3c5 (the same at 12fd2fa),
+2026-12-15, with the built-in seeded scenarios (``sim_bridge/scenarios/simN.toml``; Sims 1-3
 with their seeded measurement noise) by
 ``simulate(Scenario.from_toml(builtin_path(sim)), controller).metrics`` and, for hitl, by
 ``run_hitl(load_target("sim2")[0], controller="C", output=level)`` (lockstep). The thesis gives no numbers
