@@ -381,3 +381,32 @@ def test_the_vehicle_handlers_use_exactly_the_vehicle_context():
     from sim_bridge.vehicle import SimVehicle
     v = SimVehicle()
     assert [m for m in sorted(used) if not hasattr(v, m)] == []
+
+
+# ------------------------------------------------------------------ sources, not our tracker
+#: a number on our own issue tracker (the word, a space, an optional "#", digits): a reader of the code or the docs
+#: cannot follow it; say what the thing is, or cite the thesis (chapter, equation), PX4 (module, parameter) or
+#: a paper. An upstream citation such as ``PX4-Autopilot#12345`` does not match.
+_TRACKER = re.compile(r"\b[Ii]ssues? #?\d+\b")
+
+
+def _tracker_citations(paths) -> list[str]:
+    return [f"{p.relative_to(ROOT) if p.is_relative_to(ROOT) else p}:{n}: {line.strip()[:100]}"
+            for p in paths for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+            if _TRACKER.search(line)]
+
+
+def test_code_and_docs_cite_sources_not_our_tracker():
+    paths = [p for d in ("companion", "sim_bridge", "calibration", "tools", "tests")
+             for p in sorted((ROOT / d).rglob("*.py"))]
+    paths += [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    bad = _tracker_citations(paths)
+    assert not bad, "tracker numbers instead of sources:\n" + "\n".join(bad)
+
+
+def test_the_tracker_checker_sees_numbers_not_upstream_citations(tmp_path):
+    f = tmp_path / "m.py"
+    word = "iss" + "ue"      # spelled apart so that this file passes its own check
+    f.write_text(f"# {word} 27: x\n# ({word.title()} #19)\n# {word}s 13 and 14\n# PX4-Autopilot#12345\n"
+                 f"# the {word}'s bound\n# tissue 5\n", encoding="utf-8")
+    assert [b.split(":")[1] for b in _tracker_citations([f])] == ["1", "2", "3"]
