@@ -35,11 +35,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from companion.errors import SlungloadError
 
 EXIT_BAD_INPUT = 2
 
 
-class CameraCalibrationError(ValueError):
+class CameraCalibrationError(SlungloadError, ValueError):
     """A refused calibration (the message names the images)."""
 
 

@@ -37,6 +37,7 @@ from typing import Iterator
 import numpy as np
 
 from calibration.headers import canonical_header
+from companion.errors import SlungloadError
 
 #: Longest physical line accepted [characters]; a stand export's lines are < 1 kB.
 MAX_LINE_CHARS = 65536
@@ -44,7 +45,7 @@ MAX_LINE_CHARS = 65536
 SNIFF_BYTES = 1 << 16
 
 
-class CalibrationInputError(ValueError):
+class CalibrationInputError(SlungloadError, ValueError):
     """Bad stand file; the message is one line ``FILE:LINE:COLUMN: column 'NAME': problem``.
 
     ``LINE`` and ``COLUMN`` are omitted when unknown (``FILE: problem``,

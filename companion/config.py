@@ -23,6 +23,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from companion.errors import SlungloadError
+
 __all__ = ["load_toml", "load_file", "data_path", "FromToml", "Reader", "FieldError", "MISSING"]
 
 Vec3 = tuple[float, float, float]
@@ -37,7 +39,7 @@ class _Missing:
 MISSING: Any = _Missing()
 
 
-class FieldError(ValueError):
+class FieldError(SlungloadError, ValueError):
     """A bad value of one named field, raised by a dataclass's own validation.
 
     ``str()`` is ``"Owner.field: message"``; :meth:`Reader.build` re-labels it as

@@ -70,6 +70,7 @@ import numpy as np
 from companion.frames import GRAVITY_M_S2
 from companion.config import load_toml
 from companion.pendulum import point_mass_period
+from companion.errors import SlungloadError
 
 #: Shaper kinds a schedule may name (``"none"`` = unshaped quintic of the same duration).
 SCHEDULE_SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "zvddd", "ei", "2ei", "3ei", "si")
@@ -480,7 +481,7 @@ def load_schedule(path: str | Path, period_s: float | None = None, g: float = GR
     return schedule
 
 
-class ReplanRejected(RuntimeError):
+class ReplanRejected(SlungloadError, RuntimeError):
     """A maneuver planned in flight failed the validator (``ManeuverScheduler(validator=...)``).
 
     Attributes: ``maneuver`` (1-based index), ``t_s`` (flight time), ``problems`` (list of str).

@@ -47,6 +47,7 @@ from companion.frames import GRAVITY_M_S2
 from companion.preflight import check_trajectory
 from companion.shaping import Shaper, make_shaper
 from companion.trajectory import AggressivePlanWarning, ShapedTrajectory, plan, unshaped_boundary_conditions
+from companion.errors import SlungloadError
 
 __all__ = ["StopPlan", "StopRefused", "ROBUST_KINDS", "plan_shaped_stop", "natural_stop_position",
            "stop_shaper_candidates"]
@@ -57,7 +58,7 @@ ROBUST_KINDS = ("2ei", "ei", "zvd")
 SETTLE_S = 1.0
 
 
-class StopRefused(ValueError):
+class StopRefused(SlungloadError, ValueError):
     """No stop plan passes the gates within ``max_duration_s`` (the caller holds instead)."""
 
     def __init__(self, message: str, problems=()):

@@ -65,6 +65,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from companion.errors import SlungloadError
+
 #: environment variable naming the PX4 SITL launcher
 LAUNCHER_ENV = "SLUNGLOAD_PX4_SITL"
 #: the launcher shipped beside the repository (relative to the repository root)
@@ -84,7 +86,7 @@ PREARM_OK_TEXT = "Prearm check: OK"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
-class Px4SitlError(RuntimeError):
+class Px4SitlError(SlungloadError, RuntimeError):
     """PX4 SITL or px4-sim did not start or did not become ready (the message carries their output)."""
 
 

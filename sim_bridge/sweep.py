@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 from sim_bridge.sweep_spec import AXES, MAX_CASES, Case, SweepSpec
+from companion.errors import SlungloadError
 
 JOURNAL = "cases.jsonl"
 RESULTS_CSV = "results.csv"
@@ -51,7 +52,7 @@ OUTPUT_FILES = (RESULTS_CSV, RESULTS_PARQUET, META, "report.md")
 STATUSES = ("ok", "unstable", "unjudged", "timeout", "error")
 
 
-class SweepError(Exception):
+class SweepError(SlungloadError):
     """A sweep that cannot start or continue; ``code`` is the exit code (2 bad input, 3 cluster)."""
 
     def __init__(self, message: str, code: int = 2):

@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from companion.exitcodes import ExitCode, table_markdown, with_stability
 from companion.metrics import compute_metrics
@@ -34,3 +35,46 @@ def test_swing_that_never_decays_is_not_stable():
     assert compute_metrics(_hist(decaying), controller="A", scenario="x")["stable"] is True
     small = 3.0 * np.abs(np.sin(2 * math.pi * t / period))       # sustained but small: still stable
     assert compute_metrics(_hist(small), controller="C", scenario="x")["stable"] is True
+
+
+def test_one_exception_root_and_the_built_in_bases_callers_catch():
+    """Every public exception class of the project derives from ``companion.errors.SlungloadError`` (read from the
+    AST: a class whose name ends in Error, Refused, Rejected or Abort), and the families keep their built-in base:
+    bad input is a ValueError, a refusal a RuntimeError, a link that cannot open an OSError."""
+    import ast
+    from pathlib import Path
+
+    from calibration.csvsource import CalibrationInputError
+    from companion.config import FieldError
+    from companion.errors import SlungloadError
+    from companion.mavlink.flight_config import FlightAbort
+    from companion.mavlink.link import CommandError
+    from companion.mavlink.transport import LinkOpenError
+    from companion.shaped_stop import StopRefused
+
+    root = Path(__file__).resolve().parents[1]
+    missing = []
+    for pkg in ("companion", "sim_bridge", "calibration", "tools"):
+        for f in (root / pkg).rglob("*.py"):
+            for node in ast.walk(ast.parse(f.read_text())):
+                if (isinstance(node, ast.ClassDef) and not node.name.startswith("_")
+                        and node.name.endswith(("Error", "Refused", "Rejected", "Abort"))
+                        and node.name not in ("MAVError", "SlungloadError")   # pymavlink's dialect code; the root
+                        and "SlungloadError" not in {ast.unparse(b) for b in node.bases}):
+                    missing.append(f"{f.relative_to(root)}:{node.lineno} {node.name}")
+    assert missing == [], missing
+    assert issubclass(FieldError, ValueError) and issubclass(StopRefused, ValueError)
+    assert issubclass(CalibrationInputError, ValueError) and issubclass(CommandError, RuntimeError)
+    assert issubclass(LinkOpenError, OSError)
+    for cls in (FieldError, StopRefused, CalibrationInputError, CommandError, LinkOpenError, FlightAbort):
+        assert issubclass(cls, SlungloadError)
+
+
+def test_flight_abort_carries_an_exit_code():
+    from companion.exitcodes import ExitCode
+    from companion.mavlink.flight_config import FlightAbort
+
+    a = FlightAbort(6, "envelope: swing_deg 31 deg > 30 deg")
+    assert a.code is ExitCode.ENVELOPE_BREACH and a.code == 6 and f"{a.code}" == "6" and str(a) == a.reason
+    with pytest.raises(ValueError):
+        FlightAbort(42, "no such exit code")

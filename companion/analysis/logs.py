@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import Iterable
 
 import numpy as np
+from companion.errors import SlungloadError
 
 
-class LogError(ValueError):
+class LogError(SlungloadError, ValueError):
     """A log that cannot be read (missing, not a ULog, cut before its data); the message names the file."""
 
 

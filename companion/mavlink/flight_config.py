@@ -13,6 +13,7 @@ import numpy as np
 
 from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
+from companion.errors import SlungloadError
 
 #: output levels (``fly --output``): ``actuator`` = PX4 v1.13's group 0 as its mixer reads it (roll, pitch,
 #: yaw, thrust); ``motors`` = per-motor commands in group 0 (a passthrough mixer, ``serve``), never the default
@@ -125,9 +126,11 @@ class FlightResult:
     safety: dict[str, Any] = field(default_factory=dict)
 
 
-class FlightAbort(Exception):
-    """End the flight early with exit ``code`` (raised by a pre-flight check, a monitor or the sequence)."""
+class FlightAbort(SlungloadError):
+    """End the flight early with exit ``code`` (raised by a pre-flight check, a monitor or the sequence);
+    ``code`` is a :class:`~companion.exitcodes.ExitCode` (an ``int``: it compares and formats as the number)."""
 
     def __init__(self, code: int, reason: str):
         super().__init__(reason)
-        self.code, self.reason = code, reason
+        self.code: ExitCode = ExitCode(int(code))
+        self.reason = reason

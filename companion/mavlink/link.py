@@ -56,6 +56,7 @@ from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
 from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
 from companion.mavlink.transport_frames import SequenceTracker
+from companion.errors import SlungloadError
 
 #: Default telemetry rates [Hz] requested from the vehicle.
 DEFAULT_RATES_HZ: dict[int, float] = {
@@ -98,7 +99,7 @@ COMPANION_SYSTEM_ID = 245
 STALE_HEARTBEAT_WINDOW_S = 0.5
 
 
-class CommandError(RuntimeError):
+class CommandError(SlungloadError, RuntimeError):
     """A COMMAND_LONG was refused (``result``: the MAV_RESULT) or never acknowledged (``result`` None)."""
 
     def __init__(self, text: str, result: int | None = None, command: int | None = None):

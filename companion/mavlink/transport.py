@@ -96,6 +96,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from companion.errors import SlungloadError
 from companion.mavlink.dialect import mavlink2  # MAVLink's development dialect, as PX4 is built
 
 from companion.mavlink.tasks import ErrorCounts
@@ -170,7 +171,7 @@ class LinkStats:
         return asdict(self)
 
 
-class LinkOpenError(OSError):
+class LinkOpenError(SlungloadError, OSError):
     """A link that cannot open; ``str()`` is one line naming the URL, the port and a hint."""
 
     def __init__(self, address: LinkAddress, exc: OSError):

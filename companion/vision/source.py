@@ -49,9 +49,10 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
+from companion.errors import SlungloadError
 
 
-class CameraSourceError(RuntimeError):
+class CameraSourceError(SlungloadError, RuntimeError):
     """The camera source could not be opened or delivered no frame (message: ``SPEC: reason``)."""
 
 

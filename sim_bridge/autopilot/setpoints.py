@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.mavlink import output_mapping
 from companion.params import VehicleParams
+from companion.errors import SlungloadError
 
 # SET_POSITION_TARGET_*.type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
 PT_X, PT_Y, PT_Z = 1, 2, 4
@@ -41,7 +42,7 @@ SEV_CRITICAL = mavlink2.MAV_SEVERITY_CRITICAL
 
 
 
-class SetpointRejected(ValueError):
+class SetpointRejected(SlungloadError, ValueError):
     """A setpoint message that must not reach the controllers (the reason is the message)."""
 
 
