@@ -205,3 +205,22 @@ def test_arming_is_retried_while_temporarily_rejected_and_refused_after_the_time
     with pytest.raises(CommandError, match="ekf2 missing data"):
         asyncio.run(fp.arm_when_accepted(make(denied)))
     assert denied == [A]                                     # not retried
+
+
+def test_output_level_and_cascade_are_string_enums_that_equal_their_names():
+    """FlightConfig.output becomes an OutputLevel and the emulated PX4's cascade a Cascade: typed, yet equal to
+    (and formatted, and JSON-encoded as) the strings users' scripts and metrics.json use."""
+    import json
+
+    from companion.mavlink.flight_config import OUTPUTS, FlightConfig, OutputLevel
+    from companion.params import VehicleParams
+    from sim_bridge.autopilot import CASCADES, Cascade
+
+    cfg = FlightConfig(vehicle=VehicleParams.from_toml(), output="attitude")
+    assert cfg.output is OutputLevel.ATTITUDE and cfg.output == "attitude" and f"{cfg.output}" == "attitude"
+    assert json.dumps({"output": cfg.output}) == '{"output": "attitude"}'
+    assert FlightConfig(vehicle=VehicleParams.from_toml()).output is OutputLevel.SETPOINT
+    assert OUTPUTS == ("setpoint", "attitude", "actuator", "motors") and CASCADES == ("px4", "thesis")
+    assert Cascade("thesis") is Cascade.THESIS and Cascade.PX4 == "px4"
+    with pytest.raises(ValueError, match="--output must be one of setpoint, attitude, actuator, motors"):
+        FlightConfig(vehicle=VehicleParams.from_toml(), output="thrust")

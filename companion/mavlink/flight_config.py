@@ -7,17 +7,32 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
+from companion.errors import SlungloadError
 from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
-from companion.errors import SlungloadError
 
-#: output levels (``fly --output``): ``actuator`` = PX4 v1.13's group 0 as its mixer reads it (roll, pitch,
-#: yaw, thrust); ``motors`` = per-motor commands in group 0 (a passthrough mixer, ``serve``), never the default
-OUTPUTS = ("setpoint", "attitude", "actuator", "motors")
+
+class OutputLevel(StrEnum):
+    """What the companion sends PX4 (``fly --output``); a member equals its string (``"attitude"``).
+
+    ``setpoint``: SET_POSITION_TARGET_LOCAL_NED, PX4's cascade flies it; ``attitude``: SET_ATTITUDE_TARGET
+    from the companion's controller; ``actuator``: PX4 v1.13's control group 0 as its mixer reads it (roll,
+    pitch, yaw, thrust); ``motors``: per-motor commands in group 0 (a passthrough mixer, ``serve``), never the
+    default."""
+
+    SETPOINT = "setpoint"
+    ATTITUDE = "attitude"
+    ACTUATOR = "actuator"
+    MOTORS = "motors"
+
+
+#: the output levels' names, in order (argparse choices)
+OUTPUTS = tuple(level.value for level in OutputLevel)
 
 #: the codes of companion/exitcodes.py the sequence itself uses (the gates use ExitCode directly)
 EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = (
@@ -30,7 +45,7 @@ class FlightConfig:
     """Settings of one offboard flight (see ``companion.mavlink.flight``)."""
 
     vehicle: VehicleParams
-    output: str = "setpoint"
+    output: OutputLevel = OutputLevel.SETPOINT        # a plain string is taken and checked
     controller: str = "C"
     rate_hz: float = 100.0
     gains: Any = None
@@ -97,6 +112,7 @@ class FlightConfig:
     def __post_init__(self):
         if self.output not in OUTPUTS:
             raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
+        self.output = OutputLevel(self.output)
         for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s", "ready_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -7,7 +7,7 @@ multicopter controllers, ``smoothing`` the auto-mode trajectory generator,
 PX4's land detector, ``thesis`` the thesis's cascade (Table 3.2), and
 ``setpoints`` the decoding of offboard MAVLink setpoints.
 """
-from sim_bridge.autopilot.core import CASCADES, POSITION_MODES, SUPPORTED_MODES, EmulatedAutopilot
+from sim_bridge.autopilot.core import CASCADES, POSITION_MODES, SUPPORTED_MODES, Cascade, EmulatedAutopilot
 from sim_bridge.autopilot.setpoints import (
     AT_ATTITUDE, AT_PITCH_RATE, AT_ROLL_RATE, AT_THROTTLE, AT_THRUST_BODY, AT_YAW_RATE, PT_AX, PT_AY, PT_AZ,
     PT_FORCE, PT_VX, PT_VY, PT_VZ, PT_X, PT_Y, PT_YAW, PT_YAW_RATE, PT_Z, SETPOINT_LIMITS, SEV_CRITICAL, SEV_INFO,

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from enum import StrEnum
 from typing import Sequence
 
 import numpy as np
@@ -74,7 +75,19 @@ from sim_bridge.params_px4 import OFFBOARD_LOSS_ACTIONS, ParamStore
 
 ACCEPTED, DENIED = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
 TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-CASCADES = ("px4", "thesis")
+
+
+class Cascade(StrEnum):
+    """Which controller flies the emulated PX4's setpoints; a member equals its string.
+
+    ``px4``: PX4's own cascade (mc_pos_control, mc_att_control, mc_rate_control, allocation), ``serve``'s
+    default; ``thesis``: the thesis's Controller A (``hitl``'s vehicle side)."""
+
+    PX4 = "px4"
+    THESIS = "thesis"
+
+
+CASCADES = tuple(c.value for c in Cascade)
 POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
 #: manual modes PX4 accepts without sticks; flown as POSCTL (sticks as POSCTL's, none: the vehicle holds)
 MANUAL_MODES = ("ALTCTL", "STABILIZED", "MANUAL")
@@ -117,7 +130,7 @@ class EmulatedAutopilot(Navigation, Supervision):
             raise ValueError(f"autopilot: expected one of {CASCADES}, got {cascade!r}")
         self.vehicle = vehicle
         self.params = params
-        self.cascade = cascade
+        self.cascade = Cascade(cascade)
         self.rate_hz = float(rate_hz)
         self.home = home if home is not None else _DEFAULT_HOME
         self.ground_z_m = ground_z_m
