@@ -8,8 +8,15 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).parents[1]))
 from tools.outcome_campaign import main  # noqa: E402
+
+#: real-time flights with wall-clock jitter: on the worker of the other free-running flights, never beside the
+#: differential PX4 at --speed max (a fresh-clone run saw the 40 ms flight exit 0 with the true swing growing
+#: past 5 deg at hand-back while its camera estimate said it was fine; 3 of 3 pass at idle)
+pytestmark = pytest.mark.xdist_group("px4_burst")
 
 
 def _rows(out: Path) -> list[dict]:
