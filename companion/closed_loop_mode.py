@@ -39,7 +39,8 @@ import numpy as np
 from companion.pendulum import point_mass_length
 
 __all__ = ["ClosedLoopMode", "ClosedLoopPredictor", "closed_loop_mode", "vehicle_with_pendulum_length",
-           "pendulum_length_from_period", "closed_loop_period_for_flight"]
+           "pendulum_length_from_period", "closed_loop_period_s",
+           "closed_loop_period_for_flight"]
 
 #: the model's state indices (eq. (4.17)): c_hat x, y and Omega x, y
 _C, _OM = slice(12, 14), slice(15, 17)
@@ -261,19 +262,26 @@ def predictor_for_flight(config) -> "ClosedLoopPredictor | None":
         return None
 
 
+def closed_loop_period_s(vehicle, controller: str, pendulum_period_s: float, *, rate_hz: float = 100.0,
+                         model_scale: float = 0.9, gains=None) -> float | None:
+    """The damped period ``T_d`` [s] of the closed loop's swing mode with ``controller`` for a pendulum of
+    ``pendulum_period_s`` (the single point :class:`ClosedLoopPredictor` would tabulate: one linearisation, about
+    10 ms after the first); None when the loop has no swing pole pair."""
+    try:
+        return closed_loop_mode(vehicle, str(controller).upper(), rate_hz=rate_hz, model_scale=model_scale,
+                                gains=gains, pendulum_length_m=pendulum_length_from_period(
+                                    float(pendulum_period_s), vehicle.gravity_m_s2)).period_s
+    except ValueError:
+        return None
+
+
 def closed_loop_period_for_flight(config, pendulum_period_s: float | None = None) -> float | None:
-    """The damped period ``T_d`` [s] of the closed loop's swing mode for a ``fly``/``hitl`` flight
-    (``FlightConfig``) and a pendulum of ``pendulum_period_s`` (default the vehicle's, eq. (3.20)): the single
-    point :class:`ClosedLoopPredictor` would tabulate, one linearisation (about 10 ms after the first). None
-    where :func:`predictor_for_flight` is None (``--output setpoint``: PX4's cascade is the controller; no
-    swing pole pair)."""
+    """:func:`closed_loop_period_s` for a ``fly``/``hitl`` flight (``FlightConfig``), the pendulum by default the
+    vehicle's (eq. (3.20)); None where :func:`predictor_for_flight` is None (``--output setpoint``: PX4's
+    cascade is the controller)."""
     if getattr(config, "output", None) not in ("attitude", "actuator", "motors"):
         return None
     vehicle = config.vehicle
-    period = vehicle.swing_period_s if pendulum_period_s is None else float(pendulum_period_s)
-    try:
-        return closed_loop_mode(vehicle, config.controller, rate_hz=config.rate_hz, model_scale=config.model_scale,
-                                gains=config.gains,
-                                pendulum_length_m=pendulum_length_from_period(period, vehicle.gravity_m_s2)).period_s
-    except ValueError:
-        return None
+    period = vehicle.swing_period_s if pendulum_period_s is None else pendulum_period_s
+    return closed_loop_period_s(vehicle, config.controller, period, rate_hz=config.rate_hz,
+                                model_scale=config.model_scale, gains=config.gains)

@@ -327,16 +327,11 @@ def _stop_closed_loop(scenario, vehicle, controller, gains, adaptive):
     if adaptive is not None and adaptive.closed_loop is not None:
         return None
 
-    def period_for(pendulum_period_s: float) -> float | None:
-        from companion.closed_loop_mode import closed_loop_mode, pendulum_length_from_period
-        try:
-            return closed_loop_mode(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
-                                    model_scale=scenario.model_scale, gains=gains,
-                                    pendulum_length_m=pendulum_length_from_period(
-                                        pendulum_period_s, vehicle.gravity_m_s2)).period_s
-        except ValueError:
-            return None                        # no swing pole pair to aim at: the schedule's period
-    return period_for
+    from functools import partial
+
+    from companion.closed_loop_mode import closed_loop_period_s
+    return partial(closed_loop_period_s, vehicle, controller, rate_hz=scenario.controller_rate_hz,
+                   model_scale=scenario.model_scale, gains=gains)
 
 
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,

@@ -63,7 +63,7 @@ class Stopper:
         self.refused = None
         self.started_s: float | None = None
         self.start_position = None
-        self._smoother = None
+        self._brake = None                          # mode = "hold": PX4's brake onto its loiter point
         self._rest_s: float | None = None
 
     def due_within(self, end_s: float) -> bool:
@@ -105,7 +105,7 @@ class Stopper:
             lim = SmoothingLimits()
             # PX4's Loiter point, the braking distance ahead (navigator's calculate_breaking_stop), braked onto
             target = braking_stop_position(p, v, {"MPC_ACC_HOR": lim.acc_xy_m_s2})
-            self._smoother = BrakingProfile(p, v, target, lim.acc_xy_m_s2, lim.jerk_m_s3, acc_z_m_s2=lim.acc_down_m_s2)
+            self._brake = BrakingProfile(p, v, target, lim.acc_xy_m_s2, lim.jerk_m_s3, acc_z_m_s2=lim.acc_down_m_s2)
 
     def _shaper(self):
         from companion.shaping import make_shaper
@@ -140,9 +140,9 @@ class Stopper:
                                         t_maneuver_s=t_eval)
             return ref, smp, maneuvering
         if t > self.started_s + 1e-9:
-            pos, vel, acc = self._smoother.update(self.dt_s)
+            pos, vel, acc = self._brake.update(self.dt_s)
         else:
-            pos, vel, acc = self._smoother.position, self._smoother.velocity, self._smoother.acceleration
+            pos, vel, acc = self._brake.position, self._brake.velocity, self._brake.acceleration
         # at rest: the reference below HOLD_REST_M_S (PX4's brake creeps onto its point for seconds)
         if self._rest_s is None and float(np.linalg.norm(vel)) < HOLD_REST_M_S and t > self.started_s:
             self._rest_s = t

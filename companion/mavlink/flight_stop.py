@@ -81,8 +81,6 @@ class FlightStopper:
             return None
         s = f.scheduler
         prior = s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s
-        if closed_loop_period_for_flight(f.config, prior) is None:
-            return None
         cache: dict[float, float | None] = {}
 
         def period_for(pendulum_period_s: float) -> float:
@@ -90,8 +88,8 @@ class FlightStopper:
             if key not in cache:
                 cache[key] = closed_loop_period_for_flight(f.config, key)
             return cache[key] or pendulum_period_s
-        period_for(prior)
-        return period_for
+        period_for(prior)                                 # linearised now, before the flight
+        return period_for if cache[round(float(prior), 6)] is not None else None
 
     @property
     def enabled(self) -> bool:
