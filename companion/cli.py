@@ -6,7 +6,7 @@ imports light, so that ``slungload --help`` stays fast. Packages register their
 commands as entry points in ``pyproject.toml``::
 
     [project.entry-points."slungload.commands"]
-    sim = "sim_bridge.scenario_cmd"
+    sim = "sim_bridge.sim.command"
 
 (one line per command: NAME = "MODULE"), so this module composes them without
 knowing them: companion does not depend on sim_bridge, calibration or tools.

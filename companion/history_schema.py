@@ -1,6 +1,6 @@
 """The one history schema: column names (units in the names) of ``sim``, ``hitl`` and ``fly`` histories.
 
-``slungload sim`` (``sim_bridge.scenario.simulate`` with ``sim_bridge.history.HistoryRecorder``)
+``slungload sim`` (``sim_bridge.sim.scenario.simulate`` with ``sim_bridge.sim.history.HistoryRecorder``)
 and the offboard flight (``slungload fly`` / ``hitl``, ``companion.mavlink.flight``) write
 history.csv files whose columns mean the same where they are named the same; every
 name is made here. NED, FRD, SI; quaternions w, x, y, z body-to-NED.

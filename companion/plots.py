@@ -1,7 +1,7 @@
 """PNG figures of closed-loop runs in the style of thesis Figs. 3.5-3.15.
 
 Each function takes ``histories``: a mapping ``controller label -> history``
-(history columns as written by ``sim_bridge.scenario.simulate``), draws one
+(history columns as written by ``sim_bridge.sim.scenario.simulate``), draws one
 line per controller and writes ``path``. The swing-angle figure adds Controller
 C's predicted swing as "Reference" (Fig. 3.8). Matplotlib runs headless (Agg).
 """

@@ -377,7 +377,7 @@ class ShapedTrajectory:
         """:meth:`sample` at many scalar times, as one ``(N, 15)`` array (position, velocity,
         acceleration, jerk, snap; 3 columns each), with the scalar path's arithmetic (the same
         powers of ``u`` and one 6-by-15 product per time), so each row equals ``sample(t[i])``
-        bit for bit (tests/test_fast_loop.py). For loops that take a block of references at once.
+        bit for bit (tests/unit/sim_bridge/test_fast_loop.py). For loops that take a block of references at once.
         """
         ta = np.ascontiguousarray(t, dtype=float).ravel()
         if not np.all(np.isfinite(ta)):

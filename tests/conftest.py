@@ -11,9 +11,8 @@ in between).
 from __future__ import annotations
 
 import os
-import re
 import subprocess
-import time
+import sys
 from pathlib import Path
 
 import pytest
@@ -27,7 +26,6 @@ def pytest_configure(config) -> None:
     if hasattr(config, "workerinput") or config.option.collectonly:
         return
     tool = Path(__file__).resolve().parent.parent / "tools" / "warm_kernels.py"
-    import sys
     r = subprocess.run([sys.executable, str(tool)], capture_output=True, text=True, timeout=600)
     if r.returncode != 0:       # the tests that need the kernels then fail with the reason themselves
         print(f"tools/warm_kernels.py exited {r.returncode}: {r.stderr[-500:]}")
@@ -53,40 +51,25 @@ def run_dir(tmp_path) -> Path:
     return d
 
 
-#: the bound address ``slungload fly`` prints on its start line: "... [local 127.0.0.1:PORT] ..."
-LOCAL_ADDRESS = re.compile(r"\[local [^\]]*:(\d+)\]")
-
-
-def bound_port(line: str) -> int | None:
-    """The port of a ``[local HOST:PORT]`` mark in a command's output line, or None."""
-    m = LOCAL_ADDRESS.search(line)
-    return int(m.group(1)) if m else None
-
-
-def serve_bound_port(proc: subprocess.Popen, timeout_s: float = 60.0) -> int:
-    """The port a ``slungload serve --listen udpin://127.0.0.1:0`` process bound, from its ``link:`` line
-    (read from its text stdout; the lines read are lost to the caller). ``timeout_s`` only bounds a hung
-    start (a blocked readline is not interrupted, but a dead process ends it with EOF)."""
-    seen = []
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen.append(line)
-        if "link:" in line and (port := bound_port(line)):
-            return port
-    raise AssertionError("serve printed no bound port:\n" + "".join(seen))
+def pytest_collection_modifyitems(config, items) -> None:
+    """Every test under tests/interop/ carries the ``interop`` marker (``-m "not interop"`` runs the rest)."""
+    interop = Path(__file__).resolve().parent / "interop"
+    for item in items:
+        if Path(str(item.fspath)).resolve().is_relative_to(interop):
+            item.add_marker(pytest.mark.interop)
 
 
 # ---------------------------------------------------------------------------------- real PX4 SITL
+#: tests/support holds the helpers every test imports by module name (ports, fly_process, px4_sitl, ...)
+sys.path.insert(0, str(Path(__file__).resolve().parent / "support"))
+
 from px4_sitl import (CACHE_KEY, annotate_report, px4_sitl, px4_sitl_factory,  # noqa: E402,F401  (fixtures)
                       px4_sitl_module, record_outcome)
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
-    """PX4's console, px4-sim's log and the ULog path in a failing real-PX4 test's report (tests/px4_sitl.py)."""
+    """PX4's console, px4-sim's log and the ULog path in a failing real-PX4 test's report (tests/support/px4_sitl.py)."""
     outcome = yield
     annotate_report(item, outcome.get_result())
 

@@ -56,7 +56,7 @@ def run(quick: bool = False) -> list[dict]:
     from companion.params import VehicleParams
     from companion.vision.camera_model import CameraConfig
     from companion.vision.marker import MarkerDetector
-    from sim_bridge.camera_render import CameraRenderer
+    from sim_bridge.camera.render import CameraRenderer
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)

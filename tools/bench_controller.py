@@ -2,10 +2,10 @@
 
 Rows: one Controller C step through the Python ``GeometricController`` and through the compiled
 ``KernelGeometricController`` (the default of ``make_controller``; equal outputs:
-tests/test_control_kernel_c.py); closed-loop ``simulate`` of sim2 (Controller C at 100 Hz, plant
-RK4 at 1 kHz, noise on, 10 s) with the compiled tick loop (``sim_bridge.fast_loop``, the default)
+tests/unit/companion/test_control_kernel_c.py); closed-loop ``simulate`` of sim2 (Controller C at 100 Hz, plant
+RK4 at 1 kHz, noise on, 10 s) with the compiled tick loop (``sim_bridge.sim.fast_loop``, the default)
 and with the Python loop and Python controller (the path before, same numbers:
-tests/test_fast_loop.py), and sim1 with C at 1 kHz. The closed-loop rows pin this process to one
+tests/unit/sim_bridge/test_fast_loop.py), and sim1 with C at 1 kHz. The closed-loop rows pin this process to one
 core and give the best and the median of several repeats with the load average (the figures are
 only comparable on an idle machine). Reported, never asserted (goal: >= 300x real time,
 stretch 800x; docs/sweep.md).
@@ -58,7 +58,7 @@ def closed_loop_rtf(scenario, controller: str = "C", repeats: int = 5, **kw) -> 
     over ``repeats`` runs. The last divides by this process's CPU time instead of the wall time: on a
     shared machine it approximates what an idle core gives (the wall-time figures count the time the
     other processes hold the core)."""
-    from sim_bridge.scenario import simulate
+    from sim_bridge.sim.scenario import simulate
 
     simulate(scenario.replace(duration_s=0.1), controller, **kw)     # warm caches (numba, hover settling)
     rtf, cpu = [], []
@@ -72,7 +72,7 @@ def closed_loop_rtf(scenario, controller: str = "C", repeats: int = 5, **kw) -> 
 
 
 def run(quick: bool = False) -> list[dict]:
-    from sim_bridge.scenario import Scenario
+    from sim_bridge.sim.scenario import Scenario
 
     rows = []
     n = 2000 if quick else 20000

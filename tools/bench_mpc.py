@@ -19,8 +19,8 @@ import numpy as np
 def _fly(sim: str, seconds: float | None = None):
     from companion.control.factory import make_controller
     from companion.control.interface import Reference
-    from sim_bridge.plant import Plant
-    from sim_bridge.scenario import Scenario, builtin_path
+    from sim_bridge.plant.dynamics import Plant
+    from sim_bridge.sim.scenario import Scenario, builtin_path
 
     sc = Scenario.from_toml(builtin_path(sim))
     vehicle = sc.vehicle()

@@ -1,4 +1,4 @@
-"""Speed of the quadrotor-slung-load plant (sim_bridge.plant): real-time factors, measured on one core.
+"""Speed of the quadrotor-slung-load plant (sim_bridge.plant.dynamics): real-time factors, measured on one core.
 
 Rows:
 * real-time factor of the fixed-step RK4 at 1 kHz physics, driven by ``step(0.001)`` calls
@@ -29,7 +29,7 @@ def _best_of(fn, repeats: int) -> float:
 
 
 def run(quick: bool = False) -> list[dict]:
-    from sim_bridge.plant import NX, Plant, reference_rhs, rhs_out
+    from sim_bridge.plant.dynamics import NX, Plant, reference_rhs, rhs_out
 
     rows: list[dict] = []
     sim_s = 2.0 if quick else 10.0
@@ -55,7 +55,7 @@ def run(quick: bool = False) -> list[dict]:
     rows.append({"name": "plant RK4 1 kHz, step(0.005) calls (200 Hz ctrl): RTF", "value": sim_s / t5,
                  "unit": "x real time", "note": f"{t5 / sim_s * 1e3 * 5:.2f} us per call"})
 
-    from sim_bridge.sensors import PayloadMeasurementNoise
+    from sim_bridge.plant.payload_noise import PayloadMeasurementNoise
     noise = PayloadMeasurementNoise(seed=0)
 
     def lockstep_with_reads():

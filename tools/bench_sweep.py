@@ -1,7 +1,7 @@
 """Sweep throughput on Dask: simulated seconds per wall second with 1 and 2 LocalCluster workers.
 
 The same cases (sim1, 300 s, Controller C at 100 Hz, plant RK4 at 1 kHz, noise on, different noise
-seeds) run through the sweep engine (``sim_bridge.sweep.execute``: one task per case, each result
+seeds) run through the sweep engine (``sim_bridge.sweep.run.execute``: one task per case, each result
 journalled at once) on an embedded LocalCluster of 1 and of 2 single-threaded worker processes.
 Each worker is warmed first (imports, numba cache, hover settling) so the figure is the steady
 rate a long sweep sees. Also the scaling 2 vs 1 worker (goal >= 1.8x on an idle 2-core machine)
@@ -14,7 +14,7 @@ import time
 
 
 def _warm():
-    from sim_bridge.scenario import Scenario, simulate
+    from sim_bridge.sim.scenario import Scenario, simulate
     simulate(Scenario.load("sim1").replace(duration_s=0.2), "C")
     return True
 
@@ -29,8 +29,8 @@ def _cpu_s():
 
 
 def _throughput(n_workers: int, n_cases: int, duration_s: float) -> tuple[float, float, float, float]:
-    from sim_bridge.sweep import Progress, ResultStore, execute, open_client
-    from sim_bridge.sweep_spec import parse_spec
+    from sim_bridge.sweep.run import Progress, ResultStore, execute, open_client
+    from sim_bridge.sweep.spec import parse_spec
 
     spec = parse_spec({"name": f"bench-{n_workers}", "base": "sim1", "duration_s": duration_s,
                        "grid": {"controller": "C", "noise_seed": list(range(1, n_cases + 1))}})
@@ -55,7 +55,7 @@ def _throughput(n_workers: int, n_cases: int, duration_s: float) -> tuple[float,
 
 def _in_process(n_cases: int, duration_s: float) -> float:
     """The same cases one after another in this process, no Dask (the engine's overhead is the gap)."""
-    from sim_bridge.scenario import Scenario, simulate
+    from sim_bridge.sim.scenario import Scenario, simulate
 
     _warm()
     sc = Scenario.load("sim1").replace(duration_s=duration_s)

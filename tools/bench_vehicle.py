@@ -1,4 +1,4 @@
-"""Speed of the simulated vehicle (``sim_bridge.vehicle.SimVehicle``) with one MAVLink link.
+"""Speed of the simulated vehicle (``sim_bridge.vehicle.vehicle.SimVehicle``) with one MAVLink link.
 
 Rows (measured, never asserted):
 
@@ -52,7 +52,7 @@ async def _open_sink():
 
 
 async def _lockstep(seconds: float, rates: dict | None) -> dict:
-    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
     transport, sink, port = await _open_sink()
     v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=True, rates_hz=rates))
     await v.start()
@@ -76,7 +76,7 @@ async def _lockstep(seconds: float, rates: dict | None) -> dict:
 
 
 async def _free(speed: float, wall_s: float) -> dict:
-    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
     transport, sink, port = await _open_sink()
     v = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), speed=speed))
     await v.start()
@@ -95,7 +95,7 @@ def run(quick: bool = False) -> list[dict]:
     """Benchmark rows ``{name, value, unit, note}``."""
     from companion.mavlink.link import telemetry_rates
     from pymavlink.dialects.v20 import common as mavlink2
-    from sim_bridge.vehicle import DEFAULT_RATES_HZ
+    from sim_bridge.vehicle.vehicle import DEFAULT_RATES_HZ
 
     seconds = 3.0 if quick else 15.0
     wall = 2.0 if quick else 6.0

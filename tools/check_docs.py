@@ -9,7 +9,7 @@ the tables below do not know is an error (so a new doc command is never skipped 
 * ``bounded``: a command that runs until stopped (``serve``): started, must print its first
   status line (its loop runs), is then stopped with SIGINT, and must exit 0;
 * ``long``: run as written, but only with ``--all`` (minutes: full sweeps, benchmarks, the other
-  hitl targets); ``tests/test_docs_commands.py`` runs the rest;
+  hitl targets); ``tests/integration/test_docs_commands.py`` runs the rest;
 * ``help``: a synopsis (placeholders such as ``DIR``, ``[--opt]``, ``a|b``, ``...``) or a bare
   command name in prose: ``slungload COMMAND --help`` must exit 0;
 * ``skip``: needs what this machine does not have (a PX4 build, a serial port), with the reason.
@@ -37,22 +37,22 @@ READY_TIMEOUT_S = 60.0
 SKIP = {
     "slungload px4-sim --speed max --listen tcpin://0.0.0.0:4561 --payload-link udpout://127.0.0.1:20100 "
     "--pace-companion":
-        "waits for PX4 SITL instance 1; the real-PX4 tests run this pair on a free instance (tests/px4_sitl.py)",
+        "waits for PX4 SITL instance 1; the real-PX4 tests run this pair on a free instance (tests/support/px4_sitl.py)",
     "slungload hitl sim2 --autopilot px4-sitl --output attitude":
         "documented as exiting 5 (the u-turn from a 2.5 m hover fails the pre-flight check); "
-        "tests/test_real_px4_fly.py flies Sim 2 from a hover schedule instead",
+        "tests/interop/test_real_px4_fly.py flies Sim 2 from a hover schedule instead",
     "slungload fly companion/data/example_schedule.toml --connect udpin://0.0.0.0:14541 "
     "--payload-link udpin://0.0.0.0:20100 --output setpoint --arm --land --clock vehicle":
-        "flies PX4 SITL instance 1 started by hand; tests/test_real_px4_fly.py flies it through the fixture",
+        "flies PX4 SITL instance 1 started by hand; tests/interop/test_real_px4_fly.py flies it through the fixture",
     "slungload hitl companion/data/example_schedule.toml --autopilot px4-sitl=/opt/px4/px4-sitl --output attitude":
-        "an example launcher path; tests/test_real_px4_hitl.py flies this with the shared launcher",
+        "an example launcher path; tests/interop/test_real_px4_hitl.py flies this with the shared launcher",
     "slungload px4-sim --serial /dev/ttyACM0:921600": "needs a PX4 board on a serial port (HITL)",
     "slungload px4-sim --tlog sim.tlog": "waits for PX4 SITL to connect on TCP 4560; needs a PX4 build",
     "python -m pip install -e . && slungload hitl": "installs the package (done by the test setup); "
                                                     "`slungload hitl` alone is run (~8 s)",
     'python -m pip install -e ".[test]" && python -m pytest -q': "the test suite itself (recursive)",
     "slungload reproduce ch2 --out results/ch2":
-        "tests/test_reproduce_ch2.py runs this command (--out in a temporary folder) and checks every figure "
+        "tests/integration/test_reproduce_ch2.py runs this command (--out in a temporary folder) and checks every figure "
         "and number it writes; run here too it cost the suite ~30 s a second time",
 }
 #: Commands run only with ``--all`` (minutes each).
@@ -69,10 +69,10 @@ LONG = {
     "slungload bench --only trajectory": "benchmark", "slungload bench --only vehicle": "benchmark",
     "slungload bench --only sweep": "benchmark",
     "slungload fly companion/data/example_schedule.toml --output setpoint --arm --land":
-        "the documented serve + fly flight in real time, ~50 s (tests/test_serve_fly_documented.py flies it in lockstep)",
+        "the documented serve + fly flight in real time, ~50 s (tests/integration/test_serve_fly_documented.py flies it in lockstep)",
     "slungload hitl companion/data/example_schedule.toml --autopilot px4-sitl --output setpoint":
-        "a real PX4 SITL flight, ~45 s (tests/test_real_px4_hitl.py flies it at attitude level)",
-    "slungload soak --vehicle-hours 1": "one vehicle-hour of lockstep hitl, ~16 min (tests/test_soak.py runs 45 s of it)",
+        "a real PX4 SITL flight, ~45 s (tests/interop/test_real_px4_hitl.py flies it at attitude level)",
+    "slungload soak --vehicle-hours 1": "one vehicle-hour of lockstep hitl, ~16 min (tests/integration/test_soak.py runs 45 s of it)",
 }
 #: Names in prose that are not meant to run as written: their --help is checked.
 MENTIONS = {"slungload calibrate camera", "slungload reproduce ch2"}

@@ -19,7 +19,7 @@ Two layers, both deterministic for a seed (``random.Random(seed)``):
   found out when they have come (the canary is then delivered late, not lost).
 
 ``python -m tools.fuzz_mavlink --cases N --seed S`` prints a report and exits 1 on
-any finding; the test suite runs a small bounded case count (tests/test_fuzz.py).
+any finding; the test suite runs a small bounded case count (tests/integration/test_fuzz.py).
 """
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Modules whose message handling is fuzzed (their string constants name the messages they parse).
-PARSER_MODULES = ("sim_bridge/vehicle.py", "companion/mavlink/link.py", "companion/mavlink/output_mapping.py",
+PARSER_MODULES = ("sim_bridge/vehicle/vehicle.py", "companion/mavlink/link.py", "companion/mavlink/output_mapping.py",
                   "companion/mavlink/flight.py")
 #: the longest MAVLink frame (v2: 10 header + 255 payload + 2 CRC + 13 signature)
 MAX_FRAME_BYTES = 280
@@ -211,7 +211,7 @@ def _state_finite(vehicle) -> bool:
 
 async def _run(cases: int, seed: int) -> FuzzReport:
     from companion.mavlink.link import VehicleLink
-    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
 
     rng = random.Random(seed)
     rep = FuzzReport(cases=cases, message_types=parsed_message_types())

@@ -6,8 +6,8 @@ did, during the flight and after hand-back
 
 Each flight is a real ``slungload fly`` process (Controller C at the motors level unless ``--output``
 says otherwise, the default hold)
-against ``sim_bridge.vehicle.SimVehicle`` in real time, over a seeded impairment proxy
-(``sim_bridge.impairment``: 5 % loss, 5 % duplicates and a jitter drawn from ``--jitter-ms``, both
+against ``sim_bridge.vehicle.vehicle.SimVehicle`` in real time, over a seeded impairment proxy
+(``sim_bridge.hitl.impairment``: 5 % loss, 5 % duplicates and a jitter drawn from ``--jitter-ms``, both
 directions; ``--fault blackout`` adds a link outage of ``--blackout-s`` in mid-maneuver, ``--fault delay``
 delivers every datagram that much late for 1 s). The vehicle
 keeps flying for ``--after-s`` after the companion handed it back (PX4's HOLD of the simulated
@@ -98,8 +98,8 @@ class _Watch:
 async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: str, blackout_s: float,
                   after_s: float, loss: float = 0.05, duplicate: float = 0.05, output: str = "motors") -> dict:
     """One faulted flight and its aftermath (module docstring)."""
-    from sim_bridge.impairment import ImpairmentProxy
-    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+    from sim_bridge.hitl.impairment import ImpairmentProxy
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
 
     d = out / f"flight-{index}"
     d.mkdir(parents=True, exist_ok=True)

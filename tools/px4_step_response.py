@@ -21,8 +21,8 @@ G = 9.81
 
 
 def _step(axis: int, delta_m: float, seconds: float = 20.0):
-    from sim_bridge.autopilot import PositionSetpoint
-    from sim_bridge.vehicle import SimVehicle, VehicleConfig
+    from sim_bridge.vehicle.autopilot import PositionSetpoint
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
 
     v = SimVehicle(config=VehicleConfig(links=(), lockstep=True, start="air", altitude_m=10.0))
     ap = v.autopilot

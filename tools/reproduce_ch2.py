@@ -17,7 +17,7 @@ Writes into ``DIR``:
   ``V_tol = 0.05``, the periods used; ``thesis_KEY`` and ``diff_KEY`` (ours - thesis) beside
   every value sec. 2.3.3 states (:data:`THESIS_VALUES`), also printed as a table.
 
-The gantry (``sim_bridge.gantry``, eqs. (2.53)-(2.54)) tracks the trajectory
+The gantry (``sim_bridge.plant.gantry``, eqs. (2.53)-(2.54)) tracks the trajectory
 perfectly; ``l = 0.5 m`` and ``g = 9.80 m/s^2`` as in the thesis.
 """
 from __future__ import annotations
@@ -96,7 +96,7 @@ def simulate_case(case: str, kind: str, design_period_s: float, *,
     """
     from companion.shaping import make_shaper
     from companion.trajectory import plan
-    from sim_bridge.gantry import simulate_gantry
+    from sim_bridge.plant.gantry import simulate_gantry
 
     start, end, duration = CASES[case]
     shaper = None if kind == "unshaped" else make_shaper(kind, design_period_s)
@@ -119,7 +119,7 @@ def compute(cable_length_m: float | None = None, g_m_s2: float | None = None,
     """
     from companion.pendulum import point_mass_period
     from companion.shaping import insensitivity_width, make_shaper
-    from sim_bridge.gantry import THESIS_CABLE_LENGTH_M, THESIS_GRAVITY_M_S2
+    from sim_bridge.plant.gantry import THESIS_CABLE_LENGTH_M, THESIS_GRAVITY_M_S2
 
     l = THESIS_CABLE_LENGTH_M if cable_length_m is None else cable_length_m
     g = THESIS_GRAVITY_M_S2 if g_m_s2 is None else g_m_s2

@@ -53,7 +53,7 @@ def _rate_from_tau(tau_s: float) -> float:
 
 def run_case(case: dict) -> dict:
     """One closed-loop run -> summary metrics (and the history if ``keep_history``)."""
-    from sim_bridge.scenario import Scenario, builtin_path, simulate
+    from sim_bridge.sim.scenario import Scenario, builtin_path, simulate
 
     sc = Scenario.from_toml(builtin_path(case["sim"]))
     opts = dict(case.get("options") or {})
@@ -158,7 +158,7 @@ def _rate_check(h, vehicle, rate_hz):
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``slungload reproduce ch4`` (``args.out``, ``args.jobs``, ``args.no_plots``)."""
     from companion.flightlog import write_history_csv, write_json
-    from sim_bridge.scenario import Scenario, builtin_path
+    from sim_bridge.sim.scenario import Scenario, builtin_path
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -68,7 +68,7 @@ def cases(target: str) -> list[dict]:
     """Sweep cases of ``target`` ('table3.3' or 'table3.4'), each {target, key, l0, m_p, v, controller}."""
     out = []
     if target == "table3.3":
-        from sim_bridge.scenario import Scenario
+        from sim_bridge.sim.scenario import Scenario
         g = Scenario.load("sim1").vehicle().gravity_m_s2     # the scenario's g (9.8, as the thesis's v column)
         for l0 in THESIS_3_3:
             v = math.sqrt(2.0 * g * l0)                        # 0.5 v^2 = g l0 (sec. 3.4.4)
@@ -84,7 +84,7 @@ def cases(target: str) -> list[dict]:
 
 def case_scenario(case: dict, rate_hz: float = TABLE_RATE_HZ):
     """The Simulation-1 scenario of one sweep case."""
-    from sim_bridge.scenario import Scenario
+    from sim_bridge.sim.scenario import Scenario
 
     sc = Scenario.load("sim1").replace(name=f"{case['target']}:{case['key']}", duration_s=DURATION_S,
                                        controller_rate_hz=rate_hz,
@@ -95,7 +95,7 @@ def case_scenario(case: dict, rate_hz: float = TABLE_RATE_HZ):
 
 def run_case(case: dict, rate_hz: float = TABLE_RATE_HZ) -> dict:
     """Simulate one case; returns the case plus its metrics."""
-    from sim_bridge.scenario import simulate
+    from sim_bridge.sim.scenario import simulate
 
     res = simulate(case_scenario(case, rate_hz), case["controller"])
     out = {**case, **res.metrics, "error": res.error}

@@ -2,7 +2,7 @@
 
 Each event is flown with Controller C in the closed-loop sim (Pelican, 1 m cable, no noise) to the event,
 then stopped three ways: handed to the emulated PX4 of ``serve``/``hitl`` entering HOLD (PX4's cascade, the
-loiter point the braking distance ahead, as PX4 v1.17 SITL measured in tests/differential), the sim's
+loiter point the braking distance ahead, as PX4 v1.17 SITL measured in tests/support/differential), the sim's
 ``[stop] mode = "hold"`` (the same jerk-limited braking reference, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO
 4 m/s^3, flown by Controller C) and ``mode = "shaped"`` (companion.shaped_stop, shaped for ``--target``:
 the closed loop's swing mode by default, or the schedule's period). Measured from the event: stopping
@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import warnings
 
-from sim_bridge.scenario import Scenario, simulate
+from sim_bridge.sim.scenario import Scenario, simulate
 
 WINDOW_S = 8.0
 
@@ -60,13 +60,13 @@ def measure(maneuver, stop_s, impulse, mode: str, kind: str, controller: str = "
 
 def hold_after(maneuver, stop_s, impulse, kind: str, cascade: str, controller: str = "C") -> dict:
     """The vehicle side of a hand-back: the flight flown to the event in the closed-loop sim, then its plant
-    state given to the emulated PX4 (``sim_bridge.autopilot``, the autopilot ``serve`` and ``hitl`` run)
+    state given to the emulated PX4 (``sim_bridge.vehicle.autopilot``, the autopilot ``serve`` and ``hitl`` run)
     entering HOLD there, flown by its ``cascade`` ("px4" as ``serve``, "thesis" as ``hitl``) for WINDOW_S."""
     from companion.envelope import quad_tilt_deg
     from companion.control.gains import ControllerGains
-    from sim_bridge.autopilot.core import EmulatedAutopilot
-    from sim_bridge.params_px4 import ParamStore
-    from sim_bridge.plant import Plant
+    from sim_bridge.vehicle.autopilot.core import EmulatedAutopilot
+    from sim_bridge.vehicle.params import ParamStore
+    from sim_bridge.plant.dynamics import Plant
     import math
     import numpy as np
 

@@ -65,8 +65,8 @@ def _vehicle_file(case: Case, directory: Path) -> Path:
 def run_case(case: Case, directory: Path, kick_m_s: float = 1.5, seed: int = 1) -> dict:
     """Fly the case, run the estimator on its payload estimate, return the errors (fractions)."""
     from companion.params import VehicleParams
-    from sim_bridge.scenario import Scenario, simulate
-    from sim_bridge.sensors import PayloadMeasurementNoise
+    from sim_bridge.sim.scenario import Scenario, simulate
+    from sim_bridge.plant.payload_noise import PayloadMeasurementNoise
 
     vfile = _vehicle_file(case, directory)
     vehicle = VehicleParams.from_toml(vfile)

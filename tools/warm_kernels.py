@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 def warm() -> float:
     """Run the workloads; returns the wall seconds it took."""
     from companion.cli import main
-    from sim_bridge.plant import Plant
+    from sim_bridge.plant.dynamics import Plant
 
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as out:

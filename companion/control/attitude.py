@@ -1,6 +1,6 @@
 """Desired attitude (eqs. (3.39)-(3.41)) and the geometric attitude PID (eqs. (3.42)-(3.45)).
 
-Corrections to the printed equations (each checked in ``tests/test_control_attitude.py``):
+Corrections to the printed equations (each checked in ``tests/unit/companion/test_control_attitude.py``):
 
 * Eq. (3.41) composes the yaw quaternion as ``[cos(psi/2), 0, 0, -sin(psi/2)]``.
   With the Hamilton, body-to-NED quaternions of ``companion.frames`` (eq. (3.2)),

@@ -33,7 +33,7 @@ def make_controller(name: str, vehicle, *, model_scale: float = 0.9, rate_hz: fl
         ``weights``, ``horizon``, ...). An option the controller does not take is a ``TypeError``.
         A-C also take ``compiled`` (default True): build ``kernel_c.KernelGeometricController``,
         whose single-rate step is one compiled call with the Python path's outputs
-        (tests/test_control_kernel_c.py, tests/test_fast_loop.py); False: the Python
+        (tests/unit/companion/test_control_kernel_c.py, tests/unit/sim_bridge/test_fast_loop.py); False: the Python
         ``GeometricController``.
     """
     key = str(name).strip().upper()

@@ -6,7 +6,7 @@ From the reference acceleration, jerk and snap of the quadrotor and its yaw
 angular acceleration ``omegadot^Qdf`` (eqs. (A.31)-(A.40)) that feed eq. (3.42).
 
 Two corrections to the appendix, both checked against finite differences of
-the flat attitude in ``tests/test_control_flatness.py``:
+the flat attitude in ``tests/unit/companion/test_control_flatness.py``:
 
 * eq. (A.10) ``y = z x x_C`` is normalised (it is a unit axis only if z is
   perpendicular to x_C);

@@ -3,7 +3,7 @@
 :class:`KernelGeometricController` is a :class:`~companion.control.geometric.GeometricController`
 whose single-rate ``update`` runs all six stages of Fig. 3.2 in one compiled function,
 :func:`controller_step`, instead of some 40 Python calls. Its outputs equal the Python path's
-(``tests/test_control_kernel_c.py`` replays closed-loop runs of Controllers A, B, C through both
+(``tests/unit/companion/test_control_kernel_c.py`` replays closed-loop runs of Controllers A, B, C through both
 and compares every output, tick by tick). Multi-rate use (``attitude_rate_hz``) and the hold
 compensation stage (``companion.control.hold_compensation``) take the Python path; invalid inputs
 hold the last command as there.
@@ -383,7 +383,7 @@ class KernelGeometricController(GeometricController):
 
     def kernel_arrays(self):
         """``(p, st)``: the live parameter and state arrays of :func:`controller_step`, for a compiled loop
-        that runs the step itself (``sim_bridge.fast_loop``); the step advances ``st`` in place."""
+        that runs the step itself (``sim_bridge.sim.fast_loop``); the step advances ``st`` in place."""
         return self._p, self._st
 
     def adopt_kernel_output(self, o, held: bool = False) -> None:

@@ -22,7 +22,7 @@ signs of its ``m_y`` and ``m_z`` rows: the ``m_y`` row then equals (3.48)'s,
 but the ``m_z`` row comes out with the *opposite* sign of (3.48)'s (as printed,
 (4.16)'s yaw row equals (3.48)'s although the frames differ). A model built
 from the converted (4.16) commands yaw moments of the wrong sign on the plant,
-which makes yaw unstable; ``tests/test_mpc.py`` checks both facts.
+which makes yaw unstable; ``tests/unit/companion/test_mpc.py`` checks both facts.
 
 State (eq. (4.17)), 18 entries::
 

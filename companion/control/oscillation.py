@@ -8,7 +8,7 @@ The thesis prints ``(c_hat^d x c_hat_dot)`` in eq. (3.23); the cited geometric
 controller (Sreenath, Lee and Kumar [38]) uses the *desired* unit vector's rate,
 ``c_hat_dot^d``, obtained from ``c^d`` and ``c_dot^d`` with eq. (3.25). With the
 printed form the derivative error would not vanish when the cable follows its
-reference exactly; ``tests/test_control_oscillation.py`` checks that ours does.
+reference exactly; ``tests/unit/companion/test_control_oscillation.py`` checks that ours does.
 
 ``c = r^p - r^q`` and ``c^d = r^dp - r^dq`` (3.26) join the centres of mass;
 positive gains make the quadrotor move toward the payload (it chases the swing).

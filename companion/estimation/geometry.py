@@ -4,8 +4,8 @@ The camera's mounting rotation ``R_QC`` (eq. (5.3)), the length ``l`` of the tau
 point to the payload's centre of mass (eq. (3.20) plus the static stretch of eq. (3.9)), and the depth
 ``delta`` of the payload along the optical axis that puts it on the cable sphere (eqs. (5.5)-(5.7)).
 Used by the thesis's estimator (``companion.estimation.camera``, eqs. (5.1)-(5.10)), the pendulum
-Kalman filter (``companion.estimation.kalman``) and the simulated camera (``sim_bridge.camera``,
-``sim_bridge.camera_render``).
+Kalman filter (``companion.estimation.kalman``) and the simulated camera (``sim_bridge.camera.angles``,
+``sim_bridge.camera.render``).
 
 Pure math: no I/O, no state.
 """

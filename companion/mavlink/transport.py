@@ -257,7 +257,7 @@ class _MAVLink(mavlink2.MAVLink):
 
 class TlogWriter:
     """pymavlink-compatible telemetry log (a .tlog, as QGroundControl and ``mavlogdump.py`` read it):
-    ``>Q`` microseconds then the raw frame. The project's one tlog writer (also ``sim_bridge.px4_sim_link``)."""
+    ``>Q`` microseconds then the raw frame. The project's one tlog writer (also ``sim_bridge.px4_sim.link``)."""
 
     def __init__(self, path: str | Path, clock: Callable[[], float] = time.time):
         self.path = Path(path)

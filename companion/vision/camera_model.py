@@ -2,7 +2,7 @@
 
 One file describes one camera (the shipped default is ``companion/data/camera.toml``;
 ``slungload calibrate camera`` writes the same format from a real camera), and
-both sides read it: the renderer in ``sim_bridge.camera_render`` draws frames
+both sides read it: the renderer in ``sim_bridge.camera.render`` draws frames
 with it and the detector in ``companion.vision.marker`` undistorts with it.
 
 Frames. The camera frame ``F_C`` of thesis sec. 5.3 is taken to be OpenCV's

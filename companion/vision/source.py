@@ -10,7 +10,7 @@ Sources (``open_source(SPEC)``):
 
 * ``http://HOST:PORT/PATH`` -- an MJPEG stream (``multipart/x-mixed-replace``)
   read by :class:`MjpegHttpSource`: ``slungload serve``/``hitl``'s simulated
-  camera (``sim_bridge.camera_stream``), mjpg-streamer, IP cameras. A part's
+  camera (``sim_bridge.camera.stream``), mjpg-streamer, IP cameras. A part's
   ``X-Vehicle-Time-Us`` header, when present, is the frame's exposure time on
   the vehicle clock; otherwise the frame is stamped on arrival.
 * anything else -- :class:`VideoCaptureSource`, ``cv2.VideoCapture(SPEC)``: a

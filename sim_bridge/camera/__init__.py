@@ -1,0 +1,1 @@
+"""The simulated payload camera: camera angles, rendered frames, MJPEG stream, image loop."""

@@ -1,0 +1,529 @@
+"""``slungload hitl``: the companion flying the simulated vehicle over real MAVLink bytes, end to end.
+
+The vehicle (``sim_bridge.vehicle.vehicle.SimVehicle``: plant, emulated PX4, camera)
+runs in this process; the companion (``companion.mavlink.flight``) talks to it
+over UDP sockets on the loopback interface, exactly as it would talk to PX4:
+heartbeat, SET_MESSAGE_INTERVAL, pre-streamed setpoints, OFFBOARD, the
+schedule, HOLD. Nothing is shared in memory between the two sides except the
+event loop.
+
+Scenarios (built-in ``sim1``..``sim6`` or a scenario TOML) start from their
+initial state: the vehicle hovers at rest in HOLD until the companion's
+OFFBOARD request is accepted; then, at the next camera frame instant, the
+plant is re-initialised to the scenario's quadrotor velocity and payload swing
+disturbance (``VehicleConfig(initial_state_on_offboard=True)``, i.e.
+``SimVehicle.arm_scenario_start``: thesis Algorithm 3, the payload at its
+hover offset, the disturbance as a relative velocity), and the schedule's
+``t = 0`` is the first control tick with telemetry of that state. A scenario
+without maneuvers (Sims 1 and 4) holds the start position. A plain schedule
+TOML is flown from the hover.
+
+The end: a scenario is flown for its ``duration_s`` (the thesis's window; its metrics, the keys of
+``slungload sim``, are computed over it). If the vehicle still moves then (Sims 2, 3, 5, 6 fly on at
+their end velocity, eq. (2.30)), the companion flies its shaped stop (``companion.mavlink.flight_stop``)
+and holds at rest before handing back to HOLD; the stop is reported apart (``stop_*``), the hand-back
+state at rest (``handback_*``). A vehicle handed back faster than ``HANDBACK_AT_REST_SPEED_M_S``
+(a stop refused by the gates, or none flown) is exit 1, not 0 (docs/reliability.md). Controllers: A, B, C (ch. 3) and the MPCs D, E
+(ch. 4); the MPC gets the scheduler's trajectory over its horizon, as in
+``slungload sim``.
+
+Clock: ``--speed max`` (default) runs the vehicle in lockstep, one 10 ms tick
+after each command it receives (the companion ticks on the vehicle's clock);
+``--speed X`` runs it free at X times real time.
+
+``--autopilot px4-sitl[=LAUNCHER]`` flies a real PX4 SITL instead of the in-process vehicle:
+``slungload px4-sim`` (the plant, lockstep at ``--speed``), PX4 SITL on a free instance and
+``slungload fly ... --arm --land --clock vehicle`` run together and report like ``hitl``
+(sim_bridge/hitl/px4.py; docs/px4_sim.md).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+HELP = "fly a scenario (default sim2, Controller C) end to end against the simulated vehicle over MAVLink/UDP"
+DESCRIPTION = __doc__
+
+#: MPC_XY_VEL_MAX of the simulated vehicle in hitl: PX4's own default (sim_bridge's is 1 m/s);
+#: the thesis's Sims 2-3 fly at 6 m/s, which --output setpoint must be allowed to track.
+HITL_XY_VEL_MAX_M_S = 12.0
+
+#: Controllers the companion can fly (companion.control.factory.make_controller).
+CONTROLLERS = ("A", "B", "C", "D", "E")
+
+#: The companion's link watchdog in lockstep [s of wall-clock silence]. In lockstep the in-process
+#: vehicle's clock stops whenever this host stalls, so wall-clock silence measures the host's
+#: scheduling, not a lost vehicle: on a loaded machine the 0.5 s of a real flight ended hour-long
+#: soaks after 2.5 and 36 vehicle-minutes (exit 3, measured). A hung vehicle is still caught.
+LOCKSTEP_LINK_TIMEOUT_S = 5.0
+
+SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("target", nargs="?", default="sim2",
+                   help="scenario name (sim1 ... sim6), scenario TOML or schedule TOML (default: sim2)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="C",
+                   help="A, B, C (geometric, ch. 3) or D, E (MPC, ch. 4) (default: %(default)s)")
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
+                   help="companion output level (default: %(default)s)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT, "
+                   "numbered -2, -3, ... instead of overwriting an earlier run)")
+    p.add_argument("--speed", default="max", help="'max' (lockstep, default) or a factor of real time, e.g. 1, 2; free-running needs about 0.4 of a core per 1x (it warns when the companion fell behind)")
+    p.add_argument("--rate-hz", type=float, default=None, help="control rate [Hz] (default: the scenario's, 100)")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
+    p.add_argument("--force", action="store_true",
+                   help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
+    p.add_argument("--stop", choices=("shaped", "hold"), default="shaped",
+                   help="how the flight stops when it must stop moving (a window or schedule ending moving, Ctrl-C, "
+                        "a refused replan, on_breach = \"STOP\"): a shaped stop to rest, then HOLD, or HOLD at once "
+                        "(default: %(default)s)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
+                   "--payload-source image, camera.mp4 (the companion's camera view with the detection overlay)")
+    p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
+                   help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
+                        "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
+    p.add_argument("--autopilot", default="sim", metavar="sim|px4-sitl[=LAUNCHER]",
+                   help="sim: the in-process vehicle (default); px4-sitl: a real PX4 SITL flying px4-sim, the "
+                        "launcher given, else $SLUNGLOAD_PX4_SITL, else ../shared/px4-sitl/px4-sitl (PX4 boots on "
+                        "the ground: the companion arms, takes off, flies the schedule, lands)")
+    from companion.vision.options import add_image_payload_arguments
+    add_image_payload_arguments(p, "with --payload-source image")
+
+
+def parse_speed(text: str) -> float | None:
+    """None for 'max' (lockstep), else a positive factor."""
+    if str(text).strip().lower() == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"--speed must be 'max' or a positive number, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise ValueError(f"--speed must be 'max' or a positive number, got {text!r}")
+    return v
+
+
+def load_target(target: str, hold_s: float = 2.0):
+    """A ``sim_bridge.sim.scenario.Scenario`` for a scenario name/file or a schedule file.
+
+    A TOML holding only schedule keys (name, description, shaper, maneuver) is a
+    schedule: flown from hover, for the schedule's end plus ``hold_s``, with no noise.
+    """
+    from companion.params import VehicleParams
+    from companion.schedule import SCHEDULE_KEYS, load_schedule, read_schedule_file
+    from sim_bridge.sim.scenario import BUILTIN, Scenario
+    if target in BUILTIN:
+        return Scenario.load(target), False
+    path = Path(target)
+    if not path.exists():
+        raise ValueError(f"{target}: no such scenario or file (built-in: {', '.join(BUILTIN)})")
+    data = read_schedule_file(path)            # the one loader: binary, deeply nested files are one line
+    if set(data) <= SCHEDULE_KEYS:
+        vehicle = VehicleParams.from_toml(None)
+        sched = load_schedule(path, period_s=vehicle.swing_period_s, g=vehicle.gravity_m_s2)
+        d = dict(data)
+        limits = d.pop("limits", None)             # a schedule's [limits]: kept with its schedule
+        d.setdefault("name", path.stem)
+        d["duration_s"] = sched.end_time_s + hold_s
+        sc = Scenario.from_dict(d, source=str(path), base_dir=path.parent)
+        if limits is not None:
+            sc = sc.replace(schedule={**sc.schedule, "limits": limits})
+        return sc, True
+    return Scenario.from_toml(path), False
+
+
+async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator", out_dir: str | Path | None = None,
+                   speed: float | None = None, rate_hz: float | None = None, status: bool = True,
+                   plots: bool = True, is_schedule: bool = False, status_stream=None, force: bool = False,
+                   payload_source: str = "camera", camera=None, measurement: str = "angles",
+                   estimator: str = "thesis", video: bool = False, start: str = "air", autopilot: str = "thesis",
+                   arm: bool = False, land: bool = False, vehicle_params: dict | None = None,
+                   shaped_stop: bool = True):
+    """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
+
+    Parameters
+    ----------
+    scenario : sim_bridge.sim.scenario.Scenario
+    controller : {"A", "B", "C", "D", "E"}
+    output : {"setpoint", "attitude", "actuator"}
+    out_dir : path, optional
+        Where flight.tlog, history.csv, metrics.json and plots go (nothing written if None).
+    speed : float or None
+        None: lockstep (as fast as possible); else the vehicle runs at this multiple of real time.
+    rate_hz : float, optional
+        Control rate (default: the scenario's controller rate).
+    payload_source : {"camera", "image"}
+        ``"image"``: the vehicle renders its camera (``camera``, a ``CameraConfig``; default the
+        shipped file) and serves it as MJPEG on loopback (``sim_bridge.camera.stream``); the companion
+        opens it (``companion.vision.source``) and flies on the detected marker (``measurement``,
+        ``estimator`` of ``companion.vision.pipeline.ImagePayloadSource``).
+
+    start, autopilot, vehicle_params : str, str, dict
+        The vehicle's boot (``"air"``: the thesis's hover; ``"ground"``: as plain ``serve``), its
+        cascade (``"thesis"`` or ``"px4"``) and PARAM values (default: MPC_XY_VEL_MAX 12 m/s).
+        ``start="ground", autopilot="px4", vehicle_params={}`` is plain ``slungload serve``.
+    arm, land : bool
+        ``fly --arm`` (on the ground: take off first) and ``fly --land``.
+    shaped_stop : bool
+        ``FlightConfig.shaped_stop``: a scenario whose window (``duration_s``) ends with the vehicle moving
+        (Sims 2, 3, 5, 6 fly on at the end velocity, eq. (2.30)) is brought to rest by the companion's shaped
+        stop before the hand-back (``companion.mavlink.flight_stop``); the thesis's metrics stay those of
+        the window, the stop is reported apart (``stop_*``, ``handback_*``). False: handed back as it
+        moves, which is not exit 0 (``companion.metrics.handback_problem``).
+
+    Returns
+    -------
+    (FlightResult, dict)
+        The flight and its metrics (the keys of ``slungload sim`` plus flight statistics).
+    """
+    import asyncio
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from companion.mavlink.clocks import VehicleClock
+    from companion.mavlink.flight import Flight
+    from companion.mavlink.flight_config import FlightConfig
+    from companion.mavlink.flight_report import flight_metrics, report_progress, write_flight_logs
+    from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
+    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
+    from companion.mavlink.transport import open_link
+    from companion.schedule import Schedule
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
+
+    vehicle = scenario.vehicle()
+    rate = float(rate_hz or scenario.controller_rate_hz)
+    out_dir = Path(out_dir) if out_dir is not None else None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    sd = dict(scenario.schedule or {})
+    sd.pop("__source__", None)
+    if not sd:
+        sd = {"shaper": {"kind": "none"}, "maneuver": []}
+    # no maneuvers (Sims 1 and 4): the companion holds the start position for the scenario's duration
+    schedule = Schedule.from_dict(sd, source=scenario.source) if sd.get("maneuver") else None
+    if schedule is None and is_schedule:
+        raise ValueError(f"{scenario.source}: a schedule needs at least one [[maneuver]]")
+
+    # companion side first, so that the vehicle's first heartbeat is received
+    link = await open_link("udpin://127.0.0.1:0", source_system=COMPANION_SYSTEM_ID,
+                           source_component=COMPANION_COMPONENT_ID,
+                           tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None, queue_size=0)
+    port = link.local_address[1]
+    cam = dict(scenario.camera)
+    cam_cfg = {}
+    for key, name in (("rate_hz", "camera_rate_hz"), ("noise_std_tan", "camera_noise_std_tan"),
+                      ("dropout_probability", "camera_dropout_probability"), ("seed", "camera_seed")):
+        if key in cam:
+            cam_cfg[name] = cam[key]
+    vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
+                         rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
+                         params=({"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S} if vehicle_params is None
+                                 else dict(vehicle_params)),
+                         start=start, autopilot=autopilot,      # default the thesis's setup: airborne, its own cascade
+                         # a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)
+                         initial_state_on_offboard=not is_schedule,
+                         quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if not is_schedule else (0.0, 0.0, 0.0),
+                         payload_relative_velocity_m_s=(tuple(scenario.payload_relative_velocity_m_s)
+                                                        if not is_schedule else (0.0, 0.0, 0.0)),
+                         **cam_cfg)
+    sim = SimVehicle(vehicle, vcfg)
+    if speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
+        # UTC base + vehicle time (a closure over a local `wall0` was re-bound below to perf_counter: 1970 dates)
+        from companion.flightlog import utc_plus_vehicle_time
+        link.set_tlog_clock(utc_plus_vehicle_time(lambda: sim.time_s))
+    got_setpoint = asyncio.Event()
+    last_cmd_t = {"t": -1.0}
+
+    def on_vehicle_message(msg, _link):
+        mtype = msg.get_type()
+        if mtype in SETPOINT_TYPES:
+            # the companion stamps each command with the telemetry time it was computed from
+            t_cmd = msg.time_usec * 1e-6 if mtype == "SET_ACTUATOR_CONTROL_TARGET" else msg.time_boot_ms * 1e-3
+            last_cmd_t["t"] = max(last_cmd_t["t"], t_cmd)
+            got_setpoint.set()
+
+    sim.add_listener(on_vehicle_message)
+    await sim.start()
+    stop_driver = asyncio.Event()
+
+    async def drive():
+        # lockstep: after each vehicle tick, wait for the companion's command computed from that
+        # tick's telemetry (its time stamp); until the companion streams, run at about real time
+        streaming = False
+        while not stop_driver.is_set():
+            await sim.advance(sim.dt)
+            t_now = sim.time_s
+            deadline = time.monotonic() + (0.25 if streaming else 0.01)
+            while last_cmd_t["t"] < t_now - 5e-4 and not stop_driver.is_set():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                got_setpoint.clear()
+                try:
+                    await asyncio.wait_for(got_setpoint.wait(), remaining)
+                except asyncio.TimeoutError:
+                    break
+            if last_cmd_t["t"] >= t_now - 5e-4:
+                streaming = True
+
+    driver = asyncio.create_task(drive()) if speed is None else None
+    driver_errors = ErrorCounts()
+    server = frames = cam_render = None
+    if payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        from companion.vision.source import CameraSourceError, open_source
+        from sim_bridge.camera.stream import MjpegServer, attach_image_camera
+        camera = camera if camera is not None else CameraConfig.from_toml()
+        server = MjpegServer(jpeg_quality=camera.sensor.jpeg_quality)
+        await server.start()
+        cam_render = attach_image_camera(sim, camera, server, threaded=speed is not None)
+        try:     # the companion opens the camera like a real one, before the flight (the vehicle ticks meanwhile)
+            frames = await asyncio.get_running_loop().run_in_executor(None, open_source, server.url)
+        except CameraSourceError as exc:
+            stop_driver.set()
+            await sim.stop()
+            await server.stop()
+            link.close()
+            raise ValueError(f"camera: {exc}") from None
+    elif payload_source != "camera":
+        raise ValueError(f"payload_source must be 'camera' or 'image', got {payload_source!r}")
+    cam_video = None
+    if video and frames is not None and out_dir is not None:
+        from companion.vision.video import CameraVideo
+        cam_video = CameraVideo(out_dir / "camera.mp4", camera.sensor.rate_hz,
+                                (camera.intrinsics.width_px, camera.intrinsics.height_px))
+    rates = dict(DEFAULT_RATES_HZ)
+    rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
+    rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
+    # hitl's "actuator" is Controller C's motors: serve's vehicle takes group 0 as motors (fly --output motors)
+    config = FlightConfig(vehicle=vehicle, output="motors" if output == "actuator" else output,
+                          controller=controller, rate_hz=rate,
+                          gains=scenario.gains_file, model_scale=scenario.model_scale,
+                          duration_s=scenario.duration_s, status=status, status_stream=status_stream,
+                          **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if speed is None else {}),
+                          telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
+                          camera_frame_hook=cam_video.add if cam_video is not None else None,
+                          label=f"hitl {scenario.name}", force=force, arm=arm, land=land, camera_source=frames, camera=camera,
+                          shaped_stop=shaped_stop,
+                          camera_measurement=measurement, camera_estimator=estimator,
+                          check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
+                          # history.csv streamed as it is recorded (constant memory, survives a kill)
+                          history_path=(out_dir / "history.csv") if out_dir is not None else None,
+                          start_gate=None if is_schedule else
+                          (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
+    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    vlink.start()
+    wall0, vehicle_t0 = time.perf_counter(), sim.time_s
+    try:
+        flight = Flight(vlink, schedule, config, VehicleClock(vlink))
+        progress = (asyncio.create_task(report_progress(flight, out_dir, extra_metrics={"scenario": scenario.name}),
+                                        name="progress") if out_dir is not None else None)
+        try:
+            result = await flight.run()
+        finally:
+            await cancel_and_reap(progress)
+    finally:
+        await vlink.stop()
+        stop_driver.set()
+        if driver is not None:
+            try:
+                await driver
+            except Exception as exc:     # the flight's result stands; the error is counted in the metrics
+                driver_errors.record("driver", exc)
+        await sim.stop()
+        if frames is not None:
+            frames.close()
+        if server is not None:
+            getattr(cam_render, "executor", None) and cam_render.executor.shutdown(wait=True)
+            await server.stop()
+        link.close()
+    wall = time.perf_counter() - wall0
+    vehicle_s = sim.time_s - vehicle_t0
+    if cam_video is not None:
+        cam_video.close()
+    if video and out_dir is not None:
+        from companion.vision.video import write_scene_video
+        write_scene_video(result.history, out_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
+                          arm_m=vehicle.arm_length_m)
+    extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
+             "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
+             "hitl_speed": "max (lockstep)" if speed is None else speed,
+             # vehicle seconds per wall second over the flight; free-running, below `speed` when the
+             # machine cannot run both sides that fast (the vehicle then drops its backlog: overruns)
+             "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
+             "vehicle_clock_overruns": sim.counters.get("overruns", 0),
+             **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
+             **_estimate_errors(result.history, vehicle, None if is_schedule else scenario.duration_s)}
+    if server is not None:
+        extra.update({"camera_stream_frames_published": server.frames_published,
+                      "camera_stream_frames_skipped": server.frames_skipped,
+                      "camera_render_frames_busy": getattr(cam_render, "frames_busy", 0)})
+    # a thesis scenario's metrics are its window's (the thesis's run); a schedule's are the whole flight's
+    window_end_s = None if is_schedule else scenario.duration_s
+    if "maneuver_swing_periods_s" in result.counters:      # adaptive shaping: the truth beside the estimate
+        extra["true_swing_period_s"] = round(vehicle.swing_period_s, 4)
+    if out_dir is not None:
+        write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
+                          maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
+                          window_end_s=window_end_s, extra_metrics=extra)
+        metrics = result.metrics
+    else:
+        metrics = flight_metrics(result, vehicle, scenario=scenario.name, maneuver_end_s=scenario.maneuver_end_s,
+                                 duration_s=scenario.duration_s, window_end_s=window_end_s)
+        metrics.update(extra)
+    return result, metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+    from sim_bridge.hitl.px4 import AUTOPILOT, parse_autopilot, run_px4_sitl
+    try:
+        speed = parse_speed(args.speed)
+        scenario, is_schedule = load_target(args.target)
+        autopilot, launcher = parse_autopilot(getattr(args, "autopilot", "sim"))
+        if autopilot == AUTOPILOT and (args.payload_source != "camera" or args.video):
+            raise ValueError("--autopilot px4-sitl takes the payload camera angles (--payload-source camera), no --video")
+    except ValueError as exc:
+        print(f"slungload hitl: {exc}", file=sys.stderr)
+        return 2
+    name = Path(args.target).stem if not is_schedule else scenario.name
+    from companion.run_dir import run_dir
+    out = run_dir(args.out, "hitl", name, args.controller, args.output)
+    print(f"slungload hitl: {scenario.name} with Controller {args.controller}, output {args.output}, "
+          f"speed {args.speed}, over MAVLink/UDP on loopback"
+          + (" to a real PX4 SITL on px4-sim" if autopilot == AUTOPILOT else "") + f" -> {out}",
+          file=sys.stderr, flush=True)
+    camera = None
+    if args.payload_source == "image":
+        from companion.vision.camera_model import CameraConfig
+        try:
+            camera = CameraConfig.from_toml(args.camera_file)
+        except ValueError as exc:
+            print(f"slungload hitl: {exc}", file=sys.stderr)
+            return 2
+    if autopilot == AUTOPILOT:
+        try:
+            exit_code, metrics = run_px4_sitl(args, scenario, is_schedule, out, launcher,
+                                              say=lambda text: print(text, file=sys.stderr, flush=True))
+        except KeyboardInterrupt:
+            return 130
+        except (ValueError, OSError) as exc:
+            print(f"slungload hitl: {exc}", file=sys.stderr)
+            return 2
+        return _report(args, scenario, is_schedule, metrics, exit_code, None, out)
+    try:
+        result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
+                                               speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
+                                               plots=not args.no_plots, is_schedule=is_schedule,
+                                               payload_source=args.payload_source, camera=camera,
+                                               measurement=args.measurement, estimator=args.estimator,
+                                               video=args.video, force=args.force,
+                                               shaped_stop=args.stop == "shaped"))
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as exc:
+        print(f"slungload hitl: {exc}", file=sys.stderr)
+        return 2
+    return _report(args, scenario, is_schedule, metrics, result.exit_code, speed, out)
+
+
+def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
+    """hitl's summary lines (and the comparison run for a scenario); returns ``exit_code``."""
+    keys = ("max_swing_deg", "residual_swing_deg", "time_to_damp_1deg_s", "max_xy_error_m", "rms_xy_error_m",
+            "stable")
+    print(f"hitl  {scenario.name} {args.controller}/{args.output}: "
+          + ", ".join(f"{k} = {_fmt(metrics.get(k))}" for k in keys))
+    print(f"      jitter p50 {_fmt(metrics.get('jitter_p50_ms'))} ms, p99 {_fmt(metrics.get('jitter_p99_ms'))} ms "
+          f"(wall clock, vehicle-clock ticks), camera fallback {_fmt(metrics.get('camera_fallback_fraction'))}, "
+          f"wall {_fmt(metrics.get('wall_time_s'))} s")
+    if args.payload_source == "image":
+        print(f"      camera: detection rate {_fmt(metrics.get('camera_detection_rate'))}, latency mean "
+              f"{_fmt(metrics.get('camera_latency_mean_ms'))} ms (vehicle clock), estimate error "
+              f"{_fmt(metrics.get('payload_estimate_error_rms_m'))} m RMS, swing "
+              f"{_fmt(metrics.get('swing_estimate_error_rms_deg'))} deg RMS")
+    rtf = metrics.get("hitl_real_time_factor")
+    ticks, skipped = metrics.get("loop_ticks") or 0, metrics.get("loop_overruns") or 0
+    if speed is not None and ((rtf is not None and rtf < 0.9 * speed) or skipped > 0.05 * (ticks + skipped)):
+        print(f"slungload hitl: warning: at --speed {speed:g} the vehicle ran at {_fmt(rtf)}x real time "
+              f"({metrics.get('vehicle_clock_overruns', 0)} backlogs dropped) and the companion skipped "
+              f"{skipped} of {ticks + skipped} control ticks: this machine cannot run both sides that fast, so "
+              "commands came late. A lower --speed, or 'max' (lockstep), flies the timing the flight was "
+              "designed for.", file=sys.stderr)
+    if metrics.get("thesis_window_end_s") is not None:       # the scenario's window ended moving: stopped after it
+        print(f"      metrics above over the thesis window (0-{_fmt(metrics['thesis_window_end_s'])} s); then "
+              + (f"shaped stop {metrics.get('stop_shaper')} of {_fmt(metrics.get('stop_duration_s'))} s from "
+                 f"{_fmt(metrics.get('stop_start_speed_m_s'))} m/s at t = {_fmt(metrics.get('stop_start_s'))} s: "
+                 f"{_fmt(metrics.get('stop_distance_m'))} m, peak tilt {_fmt(metrics.get('stop_peak_tilt_deg'))} deg, "
+                 f"swing {_fmt(metrics.get('stop_peak_swing_deg'))} deg, residual "
+                 f"{_fmt(metrics.get('stop_residual_swing_deg'))} deg"
+                 if metrics.get("stop_mode") == "shaped" else
+                 f"no shaped stop ({metrics.get('stop_refused') or 'off'})")
+              + f"; handed back at {_fmt(metrics.get('handback_speed_m_s'))} m/s")
+    if metrics.get("px4_console"):
+        print(f"      PX4 SITL instance {metrics.get('px4_sitl_instance')}: console {metrics['px4_console']}, "
+              f"ULog {', '.join(metrics.get('px4_ulog') or []) or 'none'}")
+    interrupted = exit_code == 130          # Ctrl-C: report it, no comparison run
+    # no comparison for px4-sitl: PX4 flew the scenario's schedule from a hover, not from its initial state
+    if (not args.no_compare and not interrupted and not is_schedule and args.controller in CONTROLLERS
+            and not metrics.get("px4_console")):
+        from companion.flightlog import write_json
+        from sim_bridge.sim.scenario import simulate
+        sim = simulate(scenario.replace(payload_source="camera"), args.controller).metrics
+        print(f"sim   {scenario.name} {args.controller}/camera: "
+              + ", ".join(f"{k} = {_fmt(sim.get(k))}" for k in keys))
+        write_json(out / "comparison.json", {"hitl": metrics, "sim_camera": sim,
+                                             "delta_max_swing_deg": _delta(metrics, sim, "max_swing_deg"),
+                                             "delta_max_xy_error_m": _delta(metrics, sim, "max_xy_error_m")})
+    if not metrics.get("px4_console"):          # px4-sitl: fly printed its own summary already
+        from companion.mavlink.flight_safety import summary_lines
+        for line in summary_lines(metrics):
+            print(line, file=sys.stderr)
+    return exit_code
+
+
+def _estimate_errors(hist, vehicle, window_end_s: float | None = None) -> dict:
+    """Payload estimate vs the simulator's true payload (DEBUG_VECT evaluation channel) over the flight
+    (a thesis scenario: over its window, as the thesis's metrics)."""
+    import numpy as np
+
+    if not hist or "payload_est_x_m" not in hist or "payload_x_m" not in hist:
+        return {}
+    if window_end_s is not None:
+        keep = np.asarray(hist["t_s"], dtype=float) <= float(window_end_s) + 1e-6
+        cols = ("swing_angle_est_deg", "swing_angle_deg", "camera_ok",
+                *(f"payload_est_{a}_m" for a in "xyz"), *(f"payload_{a}_m" for a in "xyz"),
+                *(f"payload_est_v{a}_m_s" for a in "xyz"), *(f"payload_v{a}_m_s" for a in "xyz"))
+        hist = {k: np.asarray(hist[k])[keep] for k in cols}
+    est = np.column_stack([hist[f"payload_est_{a}_m"] for a in "xyz"])
+    true = np.column_stack([hist[f"payload_{a}_m"] for a in "xyz"])
+    vest = np.column_stack([hist[f"payload_est_v{a}_m_s"] for a in "xyz"])
+    vtrue = np.column_stack([hist[f"payload_v{a}_m_s"] for a in "xyz"])
+    ok = np.all(np.isfinite(true), axis=1) & np.all(np.isfinite(est), axis=1) & (hist["camera_ok"] > 0.5)
+    if not ok.any():
+        return {}
+    e = np.linalg.norm(est[ok] - true[ok], axis=1)
+    ev = np.linalg.norm(vest[ok] - vtrue[ok], axis=1)
+    ds = hist["swing_angle_est_deg"][ok] - hist["swing_angle_deg"][ok]
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))
+    return {"payload_estimate_error_rms_m": rms(e), "payload_estimate_error_max_m": float(e.max()),
+            "payload_velocity_estimate_error_rms_m_s": rms(ev), "swing_estimate_error_rms_deg": rms(ds)}
+
+
+def _delta(a, b, k):
+    try:
+        return abs(float(a[k]) - float(b[k]))
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)

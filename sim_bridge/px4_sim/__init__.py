@@ -1,0 +1,1 @@
+"""The plant as PX4 SITL's simulator (`slungload px4-sim`): HIL_* over TCP 4560 + instance or serial."""

@@ -1,0 +1,1 @@
+"""The in-process simulation (`slungload sim`): scenarios, the simulate loop and its compiled twin, history, stops."""

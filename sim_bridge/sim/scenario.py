@@ -1,0 +1,545 @@
+"""Closed-loop scenarios of thesis sec. 3.4: a scenario file and the ``simulate`` loop.
+
+A scenario says which vehicle flies (vehicle file plus overrides: cable length,
+payload mass, gravity, motor lag), with which gains, from which initial state
+(quadrotor velocity, payload swing disturbance), along which schedule (inline
+``[[maneuver]]`` tables or a schedule file; none = hold the start position),
+under which disturbances (``[plant]``: wind, impulse) and measurement noise,
+for how long. Built-in scenarios ``sim1``, ``sim2``, ``sim3`` (sec. 3.4.3) ship
+in ``sim_bridge/scenarios/``.
+
+Scenario TOML (all keys optional except where noted; SI, NED)::
+
+    name = "sim2"
+    description = "..."
+    duration_s = 10.0
+    controller_rate_hz = 100.0     # controller runs at this fixed rate; command held between
+    attitude_rate_hz = 1000.0      # optional: attitude stage (inner loop) at a higher rate
+    physics_dt_s = 0.001           # plant RK4 step (1 kHz)
+    record_rate_hz = 200.0         # history rows per second (the thesis's 200 points/s)
+    payload_source = "direct"      # "direct" (noisy measurement, sec. 3.4.3), "camera" (angles, sec. 5.3)
+                                   # or "image" (rendered frames, marker detection: sim_bridge.camera.image_loop)
+    [vehicle]
+    file = "pelican.toml"          # relative to this file; default: the shipped Pelican (Table 3.1)
+    gravity_m_s2 = 9.8             # overrides
+    cable_length_m = 1.0           # l_1^0
+    payload_mass_kg = 0.4
+    motor_tau_up_s = 0.0
+    motor_tau_down_s = 0.0
+    [controller]
+    gains_file = "..."             # default: Table 3.2
+    model_scale = 0.9              # factor on m^q, m^p, J^q in the control law
+    [initial]
+    quad_position_m = [0, 0, 0]
+    quad_velocity_m_s = [6, 0, 0]
+    payload_relative_velocity_m_s = [0, 0, 0]   # v^p - v^q at t = 0 (swing disturbance)
+    [noise]
+    enabled = true
+    seed = 1
+    sigma_position_m = 0.005
+    sigma_velocity_m_s = 0.02
+    cutoff_hz = 31.8
+    [plant]                        # sim_bridge.plant.config.PlantConfig fields (wind, impulse, ...)
+    [stop]                         # sim_bridge.sim.stop: how the flight stops moving
+    mode = "shaped"                # "shaped" (default), "hold" (PX4-like braking) or "none"
+    at_s = 6.0                     # interrupt here (as Ctrl-C); default: the end of a schedule ending moving
+    kind = "schedule"              # the stop's shaper: the schedule's, or zv, 2ei, ...
+    target = "closed_loop"         # the period it shapes for: the closed loop's swing mode, or "schedule"
+    schedule = "file.toml"         # or inline [shaper] and [[maneuver]] tables (companion.schedule)
+
+The shaper's period defaults to the vehicle's T_d of eq. (3.20), the same value
+the controller's swing prediction uses.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from companion.config import Reader, data_path, load_toml
+from companion.pendulum import point_mass_length
+
+
+def _builtin_names() -> tuple[str, ...]:
+    d = data_path("", "sim_bridge", "scenarios")
+    try:
+        names = sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+    except (FileNotFoundError, NotADirectoryError):
+        names = []
+    return tuple(names) or ("sim1", "sim2", "sim3")
+
+
+#: built-in scenarios: every TOML file in sim_bridge/scenarios/ (sim1-sim3: sec. 3.4.3)
+BUILTIN = _builtin_names()
+PAYLOAD_SOURCES = ("direct", "camera", "image")
+
+_TOP = {"name", "description", "duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz",
+        "payload_source", "vehicle", "controller", "initial", "noise", "plant", "schedule", "shaper",
+        "maneuver", "camera", "stop"}
+_VEHICLE = {"file", "gravity_m_s2", "cable_length_m", "payload_mass_kg", "quad_mass_kg",
+            "motor_tau_up_s", "motor_tau_down_s"}
+_CONTROLLER = {"gains_file", "model_scale"}
+_INITIAL = {"quad_position_m", "quad_velocity_m_s", "payload_relative_velocity_m_s"}
+_NOISE = {"enabled", "seed", "sigma_position_m", "sigma_velocity_m_s", "cutoff_hz"}
+_STOP = {"mode", "at_s", "kind", "target", "max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"}
+#: ``[stop] mode``: shaped stop (companion.shaped_stop), PX4-like HOLD braking, or none (the last
+#: maneuver's constant-acceleration extension, eq. (2.30), as the thesis's Sims 3, 5, 6 fly)
+STOP_MODES = ("shaped", "hold", "none")
+#: ``[stop] target``: the period the stop is shaped for, the swing mode of the closed loop with the controller
+#: flown (companion.closed_loop_mode, as adaptive shaping aims) or the schedule's own (the pendulum's)
+STOP_TARGETS = ("closed_loop", "schedule")
+
+
+def builtin_path(name: str) -> Path:
+    """Path of a built-in scenario file (``sim1`` ... ``sim6``)."""
+    return data_path(f"{name}.toml", "sim_bridge", "scenarios")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop simulation setup (see the module docstring for the TOML form)."""
+
+    name: str = "scenario"
+    description: str = ""
+    duration_s: float = 10.0
+    controller_rate_hz: float = 100.0
+    attitude_rate_hz: float | None = None
+    physics_dt_s: float = 0.001
+    record_rate_hz: float = 200.0
+    payload_source: str = "direct"
+    vehicle_file: str | None = None
+    vehicle_overrides: Mapping[str, float] = field(default_factory=dict)
+    gains_file: str | None = None
+    model_scale: float = 0.9
+    quad_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quad_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    payload_relative_velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise_enabled: bool = True
+    noise_seed: int = 1
+    sigma_position_m: float = 0.005
+    sigma_velocity_m_s: float = 0.02
+    noise_cutoff_hz: float = 31.8
+    plant: Mapping[str, Any] = field(default_factory=dict)
+    schedule: Mapping[str, Any] | None = None       # {"shaper": {...}, "maneuver": [...]} or None = hold
+    camera: Mapping[str, Any] = field(default_factory=dict)
+    #: ``[stop]``: ``mode`` (STOP_MODES), ``at_s`` (interrupt time), ``kind`` (stop shaper), ``max_duration_s``
+    stop: Mapping[str, Any] = field(default_factory=dict)
+    source: str = "<scenario>"
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """Copy with fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    def with_vehicle(self, **overrides: float) -> "Scenario":
+        """Copy with vehicle overrides added (``cable_length_m``, ``payload_mass_kg``, ...)."""
+        unknown = sorted(set(overrides) - (_VEHICLE - {"file"}))
+        if unknown:
+            raise ValueError(f"with_vehicle: unknown override(s) {unknown}")
+        return self.replace(vehicle_overrides={**self.vehicle_overrides, **overrides})
+
+    # -- loading ---------------------------------------------------------------
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> "Scenario":
+        """A built-in scenario by name (``sim1``..``sim3``) or a scenario TOML file."""
+        s = str(name_or_path)
+        path = builtin_path(s) if s in BUILTIN else Path(s)
+        return cls.from_toml(path)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Scenario":
+        path = Path(path)
+        data = load_toml(path, f"scenario file (built-in: {', '.join(BUILTIN)})")
+        return cls.from_dict(data, source=str(path), base_dir=path.parent)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "<scenario>",
+                  base_dir: str | Path | None = None) -> "Scenario":
+        r = Reader(data, source)
+        r.section(None, _TOP)
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        kw: dict[str, Any] = {"source": source}
+        for key in ("name", "description"):
+            if key in data:
+                kw[key] = str(data[key])
+        for key in ("duration_s", "controller_rate_hz", "attitude_rate_hz", "physics_dt_s", "record_rate_hz"):
+            if key in data:
+                kw[key] = r.positive(None, key)
+        if "payload_source" in data:
+            kw["payload_source"] = r.choice(None, "payload_source", PAYLOAD_SOURCES)
+        veh = dict(r.section("vehicle", _VEHICLE))
+        if "file" in veh:
+            kw["vehicle_file"] = str((base / r.string("vehicle", "file")).resolve())
+            veh.pop("file")
+        kw["vehicle_overrides"] = {k: r.nonnegative("vehicle", k) for k in veh}
+        ctl = r.section("controller", _CONTROLLER)
+        if "gains_file" in ctl:
+            kw["gains_file"] = str((base / r.string("controller", "gains_file")).resolve())
+        if "model_scale" in ctl:
+            kw["model_scale"] = r.positive("controller", "model_scale")
+        for k in r.section("initial", _INITIAL):
+            kw[k] = r.vec3("initial", k)
+        noi = r.section("noise", _NOISE)
+        if "enabled" in noi:
+            kw["noise_enabled"] = r.boolean("noise", "enabled")
+        if "seed" in noi:
+            kw["noise_seed"] = r.integer("noise", "seed", minimum=0)
+        for k, name in (("sigma_position_m", "sigma_position_m"), ("sigma_velocity_m_s", "sigma_velocity_m_s"),
+                        ("cutoff_hz", "noise_cutoff_hz")):
+            if k in noi:
+                kw[name] = r.nonnegative("noise", k)
+        plant = r.section("plant")
+        if plant:
+            from sim_bridge.plant.config import PlantConfig
+            PlantConfig.from_dict(plant, source=source)                   # validate now
+        kw["plant"] = dict(plant)
+        kw["camera"] = dict(r.section("camera"))
+        st = r.section("stop", _STOP)
+        stop: dict[str, Any] = {}
+        if "mode" in st:
+            stop["mode"] = r.choice("stop", "mode", STOP_MODES)
+        if "at_s" in st:
+            stop["at_s"] = r.nonnegative("stop", "at_s")
+        if "kind" in st:
+            from companion.shaping import SHAPER_KINDS
+            stop["kind"] = r.choice("stop", "kind", ("schedule",) + SHAPER_KINDS)
+        if "target" in st:
+            stop["target"] = r.choice("stop", "target", STOP_TARGETS)
+        for key in ("max_duration_s", "max_acceleration_m_s2", "max_jerk_m_s3"):
+            if key in st:
+                stop[key] = r.positive("stop", key)
+        kw["stop"] = stop
+        sched = data.get("schedule")
+        if sched is not None and ("maneuver" in data or "shaper" in data):
+            raise ValueError(f"{source}: give either schedule = FILE or inline [shaper]/[[maneuver]], not both")
+        if sched is not None:
+            from companion.schedule import load_schedule
+            spath = (base / str(sched)).resolve()
+            load_schedule(spath)                                            # validate now
+            kw["schedule"] = {**load_toml(spath, "schedule file"), "__source__": str(spath)}
+        elif "maneuver" in data:
+            from companion.schedule import Schedule
+            sd = {"shaper": data.get("shaper", {"kind": "none"}), "maneuver": data["maneuver"]}
+            Schedule.from_dict(sd, source=source)                          # validate now
+            kw["schedule"] = {**sd, "__source__": source}
+        return cls(**kw)
+
+    # -- derived objects ---------------------------------------------------------
+    def vehicle(self):
+        """The true vehicle: the vehicle file with this scenario's overrides."""
+        from companion.params import VehicleParams
+
+        v = VehicleParams.from_toml(self.vehicle_file)
+        o = dict(self.vehicle_overrides)
+        if "cable_length_m" in o:
+            v = v.with_cable(0, unstretched_length_m=o.pop("cable_length_m"))
+        names = {"gravity_m_s2": "gravity_m_s2", "payload_mass_kg": "payload_mass_kg",
+                 "quad_mass_kg": "quad_mass_kg", "motor_tau_up_s": "motor_tau_up_s",
+                 "motor_tau_down_s": "motor_tau_down_s"}
+        return v.replace(**{names[k]: val for k, val in o.items()}) if o else v
+
+    def plant_config(self):
+        from sim_bridge.plant.config import PlantConfig
+
+        return PlantConfig.from_dict({"physics_dt_s": self.physics_dt_s, **self.plant}, source=self.source)
+
+    def make_scheduler(self, vehicle):
+        """A ``ManeuverScheduler`` for the schedule, or None to hold the start position."""
+        if not self.schedule:
+            return None
+        from companion.schedule import ManeuverScheduler, Schedule
+
+        d = dict(self.schedule)
+        src = d.pop("__source__", self.source)
+        return ManeuverScheduler(Schedule.from_dict(d, source=src), period_s=vehicle.swing_period_s,
+                                 g=vehicle.gravity_m_s2)
+
+    @property
+    def maneuver_end_s(self) -> float:
+        """End of the last maneuver [s] (0 when the scenario only holds position)."""
+        if not self.schedule:
+            return 0.0
+        return max(float(m.get("start_s", 0.0)) + float(m["duration_s"]) for m in self.schedule["maneuver"])
+
+
+@dataclass
+class RunResult:
+    """Output of :func:`simulate`: history columns and the metrics of ``companion.metrics``."""
+
+    history: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    error: str | None = None
+
+
+def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapping | None = None):
+    """``(measure, stats)``: ``measure(t, state, last_output, last_sample) -> measurement dict`` for the
+    payload source and ``stats() -> dict`` of metrics it adds.
+
+    ``"direct"``: the plant's payload state plus the sec. 3.4.3 noise.
+    ``"camera"``: the downward camera of sec. 5.3 (``sim_bridge.camera.angles.CameraModel``,
+    options from the scenario's ``[camera]`` table: ``rate_hz``, ``noise_std_tan``,
+    ``dropout_probability``, ``seed``) feeding ``CameraPayloadSource`` (eqs. (5.1)-(5.10)
+    with its stale-data fallback; options in ``[camera.estimator]``:
+    ``velocity_filter_tau_s``, ``max_stale_s``).
+    ``"image"``: rendered frames, marker detection and estimation
+    (``sim_bridge.camera.image_loop.ImageLoop``; ``image_options``: ``camera_file``,
+    ``measurement``, ``estimator``; ``[camera.estimator]`` as for ``"camera"``).
+    """
+    if scenario.payload_source == "direct":
+        return (lambda t, state, last_out, last_sample: noise.measure(t, state)), dict
+    cam_opts = dict(scenario.camera)
+    est_opts = dict(cam_opts.pop("estimator", {}))
+    if scenario.payload_source == "image":
+        from sim_bridge.camera.image_loop import ImageLoop
+        loop = ImageLoop(vehicle, ground_down_m=None, start_down_m=scenario.quad_position_m[2],
+                         estimator_options=est_opts, **dict(image_options or {}))
+        return loop.measure, loop.stats
+    from companion.estimation.camera import CameraPayloadSource
+    from sim_bridge.camera.angles import CameraModel
+
+    cam = CameraModel(vehicle, **cam_opts)
+    src = CameraPayloadSource(vehicle, **est_opts)
+
+    def measure(t, state, last_out, last_sample):
+        m = {k: np.array(getattr(state, k), dtype=float)
+             for k in ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate")}
+        q = (m["quad_position"], m["quad_velocity"], m["quad_quaternion"], m["quad_body_rate"])
+        obs = cam.observe(t, state)
+        if obs is not None:
+            src.camera_sample(t, obs[0], obs[1], *q)
+        pos, vel, _ = src.measurement(t, *q, controller_output=last_out, reference=last_sample)
+        m["payload_position"], m["payload_velocity"] = pos, vel
+        return m
+
+    return measure, dict
+
+
+def _stop_closed_loop(scenario, vehicle, controller, gains, adaptive):
+    """``[stop] target = "closed_loop"``: pendulum period -> the closed loop's swing period to shape the stop for
+    (None when the schedule's periods already are the closed loop's, adaptive shaping aiming there, or when the
+    target is the schedule's)."""
+    if scenario.stop.get("target", "closed_loop") != "closed_loop":
+        return None
+    if adaptive is not None and adaptive.closed_loop is not None:
+        return None
+
+    from functools import partial
+
+    from companion.closed_loop_mode import closed_loop_period_s
+    return partial(closed_loop_period_s, vehicle, controller, rate_hz=scenario.controller_rate_hz,
+                   model_scale=scenario.model_scale, gains=gains)
+
+
+def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
+             progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
+             payload_source: str | None = None, image_options: Mapping | None = None, history_path=None,
+             compiled_loop: bool | None = None, adapt_target: str = "closed_loop") -> RunResult:
+    """Fly ``scenario`` in closed loop with Controller ``controller`` (A..E).
+
+    The loop, top to bottom: at every controller tick ``t_k = k / rate`` the
+    (noisy) measurement is taken from the plant, the scheduler gives the
+    reference, the controller computes the motor command, and the plant is
+    advanced to ``t_{k+1}`` with that command held (RK4 at ``physics_dt_s``
+    inside), recording history rows at ``record_rate_hz``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : str
+        ``"A"``, ``"B"``, ``"C"`` (ch. 3) or ``"D"``, ``"E"`` (ch. 4).
+    noise : bool, optional
+        Override the scenario's measurement-noise switch.
+    seed : int, optional
+        Override the noise seed.
+    progress : callable, optional
+        Called with the completed fraction (0..1) about 20 times.
+    controller_options : mapping, optional
+        Extra keyword arguments for ``make_controller``.
+    payload_source : {"direct", "camera", "image"}, optional
+        Override the scenario's payload source.
+    image_options : mapping, optional
+        For ``"image"``: ``camera_file`` (camera TOML, default the shipped one),
+        ``measurement`` (``"angles"`` or ``"pnp"``), ``estimator`` (``"thesis"`` or
+        ``"kalman"``), ``seed`` (frame noise/dropouts).
+    history_path : path, optional
+        Also stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``,
+        ``history_schema.sim_columns``; flushed at least every 0.5 s), so a killed run leaves its rows.
+    compiled_loop : bool, optional
+        None (default): run the ticks in compiled blocks (``sim_bridge.sim.fast_loop``, the same
+        numbers) when the run allows it (``fast_loop.eligible``), else the Python loop below;
+        False: the Python loop; True: the compiled loop or ``ValueError``.
+
+    adapt_target : {"closed_loop", "pendulum"}
+        ``[shaper] adapt = true``: shape for the closed loop's swing mode of the estimated pendulum
+        (``companion.closed_loop_mode``, default) or for the pendulum's own period.
+
+    Returns
+    -------
+    RunResult
+        ``history`` (columns with units in their names) and ``metrics``
+        (``companion.metrics.compute_metrics``). A diverging plant ends the
+        run early; ``metrics["stable"]`` is then False and ``error`` says why.
+    """
+    from companion.control.factory import make_controller
+    from companion import history_schema as hs
+    from companion.adaptive_shaping import AdaptiveShaping
+    from companion.flightlog import RowLog
+    from companion.control.interface import Reference
+    from companion.metrics import compute_metrics
+    from sim_bridge.sim.history import HistoryRecorder
+    from sim_bridge.plant.dynamics import Plant
+    from sim_bridge.plant.payload_noise import PayloadMeasurementNoise
+    from sim_bridge.sim.stop import Stopper
+
+    wall0 = time.perf_counter()
+    if payload_source is not None:
+        if payload_source not in PAYLOAD_SOURCES:
+            raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
+        scenario = scenario.replace(payload_source=payload_source)
+    vehicle = scenario.vehicle()
+    plant = Plant(vehicle, scenario.plant_config())
+    plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
+    gains = scenario.gains_file
+    opts = dict(controller_options or {})
+    scheduler = scenario.make_scheduler(vehicle)
+    if str(controller).upper() in ("A", "B", "C"):
+        if scenario.attitude_rate_hz:
+            opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
+        # sec. 3.3.1.1: the prediction's T_d and l match the values the shaper was designed with
+        period = getattr(scheduler, "period_s", None)
+        if period is not None and abs(period - vehicle.swing_period_s) > 1e-9:
+            opts.setdefault("swing_period_s", period)
+            opts.setdefault("pendulum_length_m", point_mass_length(period, vehicle.gravity_m_s2))
+    ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
+                           rate_hz=scenario.controller_rate_hz, gains=gains, **opts)
+    enabled = scenario.noise_enabled if noise is None else bool(noise)
+    sensor = PayloadMeasurementNoise(scenario.noise_seed if seed is None else int(seed),
+                                     sigma_position_m=scenario.sigma_position_m,
+                                     sigma_velocity_m_s=scenario.sigma_velocity_m_s,
+                                     cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
+    measure, source_stats = _make_payload_source(scenario, vehicle, sensor, image_options)
+    r0 = np.array(scenario.quad_position_m, dtype=float)
+    if scheduler is not None:
+        scheduler.start(r0)
+    hold_ref = Reference.hold(r0)
+    # beyond the thesis: [shaper] adapt = true shapes each maneuver with the in-flight T_d estimate
+    adaptive = None
+    if scheduler is not None and scheduler.adapt:
+        predictor = None
+        if adapt_target == "closed_loop":    # shape for the closed loop's swing mode
+            from companion.closed_loop_mode import ClosedLoopPredictor
+            predictor = ClosedLoopPredictor(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
+                                            model_scale=scenario.model_scale, gains=gains)
+        adaptive = AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
+                                   true_period_s=vehicle.swing_period_s, closed_loop=predictor)
+
+    rate = scenario.controller_rate_hz
+    tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
+    outer_every = max(1, int(round(tick_rate / rate)))
+    # enough ticks to cover duration_s (a rate that does not divide it, e.g. 333.3 Hz, must not stop
+    # short of the duration, which compute_metrics would report as an unstable, early-stopped run)
+    n_ticks = int(math.ceil(scenario.duration_s * tick_rate - 1e-6))
+    sub = max(1, int(round(scenario.record_rate_hz / tick_rate)))    # history rows per tick (>= 1)
+    rec_every = max(1, int(round(tick_rate / scenario.record_rate_hz)))
+    dt_sub = 1.0 / (tick_rate * sub)
+    n_rows = (n_ticks // rec_every + 1) * sub + 8
+    rec = HistoryRecorder(capacity=n_rows)
+    cols = hs.SIM_EXTRA_COLUMNS
+    c_ref_p, c_ref_v = hs.span(cols, "ref_x_m", 3), hs.span(cols, "ref_vx_m_s", 3)
+    c_xy, c_swing, c_man = (cols.index(c) for c in ("xy_error_m", "ref_swing_angle_deg", "maneuvering"))
+    c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
+    extras = np.full((n_rows, len(cols)), np.nan)
+    ex_row = np.full(len(cols), np.nan)
+    stream = RowLog(hs.sim_columns(plant.n_cables), history_path) if history_path is not None else None
+
+    def streamed():
+        if stream is not None:
+            stream.append(np.concatenate([rec.last_row(), ex_row]))
+    n_rec = 0
+    ctrl.reset(0.0, None, None)
+    error = None
+    from sim_bridge.sim import fast_loop
+    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / rate,
+                      closed_loop=_stop_closed_loop(scenario, vehicle, controller, gains, adaptive))
+    use_fast = (compiled_loop is not False and not stopper.due_within(n_ticks / tick_rate)
+                and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every))
+    if compiled_loop and not use_fast:
+        raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.sim.fast_loop.eligible)")
+    if use_fast:
+        n_rec, error = fast_loop.run(plant=plant, ctrl=ctrl, sensor=sensor, scheduler=scheduler, r0=r0, rec=rec,
+                                     extras=extras, cols=cols, n_ticks=n_ticks, tick_rate=tick_rate, sub=sub,
+                                     rec_every=rec_every, dt_sub=dt_sub, progress=progress)
+    next_progress = 0.05
+    ref, sample, maneuvering = hold_ref, None, False
+    out = None
+    for k in range(0 if not use_fast else n_ticks + 1, n_ticks + 1):
+        t = k / tick_rate
+        state = plant.state
+        meas = measure(t, state, out, sample)
+        if k % outer_every == 0:
+            if adaptive is not None:
+                adaptive.update(t, meas)
+            if stopper.active(t):
+                ref, sample, maneuvering = stopper.reference(t, meas, sample)
+            elif scheduler is not None:
+                sched_out = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+                ref = Reference.from_scheduler(sched_out)
+                sample, maneuvering = sched_out.sample, sched_out.maneuvering
+                if adaptive is not None and sched_out.new_maneuver:
+                    adaptive.on_new_maneuver(ctrl)
+        out = ctrl.update(t, meas, ref)
+        record = k % rec_every == 0 or k == n_ticks      # the final state is always recorded
+        if record:
+            rp = sample.position if sample is not None else hold_ref.position
+            rv = sample.velocity if sample is not None else hold_ref.velocity
+            ex_row[c_ref_p] = rp
+            ex_row[c_ref_v] = rv
+            ex_row[c_swing] = out.diagnostics.get("ref_swing_angle_deg", 0.0)
+            ex_row[c_man] = maneuvering
+            ex_row[c_ctl] = hs.control_values(out)
+            qp = state.quad_position
+            ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+            rec.record(t, plant)
+            extras[n_rec] = ex_row
+            n_rec += 1
+            streamed()
+        if k == n_ticks:
+            break
+        try:
+            for j in range(sub):
+                plant.step(dt_sub, out.rpm)
+                if record and j + 1 < sub:
+                    qp = plant.state.quad_position
+                    ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+                    rec.record(t + (j + 1) * dt_sub, plant)
+                    extras[n_rec] = ex_row
+                    n_rec += 1
+                    streamed()
+        except (RuntimeError, ValueError) as exc:
+            error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
+            break
+        if progress is not None and (k + 1) / n_ticks >= next_progress:
+            progress((k + 1) / n_ticks)
+            next_progress += 0.05
+    history = rec.columns()
+    for c, name in enumerate(cols):
+        history[name] = extras[:n_rec, c].copy()
+    if stream is not None:
+        if use_fast:   # the compiled blocks ran in a few ms per simulated minute: their rows are written now
+            for row in np.column_stack([history[name] for name in stream.names]):
+                stream.append(row)
+        stream.close()
+    metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
+                              maneuver_end_s=stopper.maneuver_end_s(scenario.maneuver_end_s),
+                              duration_s=scenario.duration_s,
+                              wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
+    metrics.update(source_stats())
+    if adaptive is not None:
+        metrics.update(adaptive.metrics())
+    metrics.update(stopper.metrics(history))
+    return RunResult(history=history, metrics=metrics, error=error)
+

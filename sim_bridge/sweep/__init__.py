@@ -1,0 +1,1 @@
+"""Parameter sweeps (`slungload sweep`): spec, run on Dask, report. Needs the `[sweep]` extra."""
