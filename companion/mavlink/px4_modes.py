@@ -15,7 +15,7 @@ HOLD = AUTO/LOITER, OFFBOARD = OFFBOARD, LAND = AUTO/LAND, POSCTL = POSCTL.
 """
 from __future__ import annotations
 
-from enum import IntEnum
+from enum import IntEnum, StrEnum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -48,21 +48,40 @@ class AutoSubMode(IntEnum):
     PRECLAND = 9
 
 
-#: (main, sub) of the modes slungload uses, by the names people see.
-MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (MainMode.MANUAL, 0),
-    "ALTCTL": (MainMode.ALTCTL, 0),
-    "POSCTL": (MainMode.POSCTL, 0),
-    "ACRO": (MainMode.ACRO, 0),
-    "OFFBOARD": (MainMode.OFFBOARD, 0),
-    "STABILIZED": (MainMode.STABILIZED, 0),
-    "READY": (MainMode.AUTO, AutoSubMode.READY),
-    "TAKEOFF": (MainMode.AUTO, AutoSubMode.TAKEOFF),
-    "HOLD": (MainMode.AUTO, AutoSubMode.LOITER),
-    "MISSION": (MainMode.AUTO, AutoSubMode.MISSION),
-    "RTL": (MainMode.AUTO, AutoSubMode.RTL),
-    "LAND": (MainMode.AUTO, AutoSubMode.LAND),
-    "PRECLAND": (MainMode.AUTO, AutoSubMode.PRECLAND),
+class Px4Mode(StrEnum):
+    """The PX4 modes slungload uses, by the names people see (QGroundControl's and MAVSDK's); each member
+    equals its name as a string, so telemetry, metrics.json and scripts keep comparing with "HOLD"."""
+
+    MANUAL = "MANUAL"
+    ALTCTL = "ALTCTL"
+    POSCTL = "POSCTL"
+    ACRO = "ACRO"
+    OFFBOARD = "OFFBOARD"
+    STABILIZED = "STABILIZED"
+    READY = "READY"
+    TAKEOFF = "TAKEOFF"
+    HOLD = "HOLD"           # AUTO.LOITER
+    MISSION = "MISSION"
+    RTL = "RTL"
+    LAND = "LAND"
+    PRECLAND = "PRECLAND"
+
+
+#: (main, sub) of each :class:`Px4Mode`.
+MODES: dict[Px4Mode, tuple[int, int]] = {
+    Px4Mode.MANUAL: (MainMode.MANUAL, 0),
+    Px4Mode.ALTCTL: (MainMode.ALTCTL, 0),
+    Px4Mode.POSCTL: (MainMode.POSCTL, 0),
+    Px4Mode.ACRO: (MainMode.ACRO, 0),
+    Px4Mode.OFFBOARD: (MainMode.OFFBOARD, 0),
+    Px4Mode.STABILIZED: (MainMode.STABILIZED, 0),
+    Px4Mode.READY: (MainMode.AUTO, AutoSubMode.READY),
+    Px4Mode.TAKEOFF: (MainMode.AUTO, AutoSubMode.TAKEOFF),
+    Px4Mode.HOLD: (MainMode.AUTO, AutoSubMode.LOITER),
+    Px4Mode.MISSION: (MainMode.AUTO, AutoSubMode.MISSION),
+    Px4Mode.RTL: (MainMode.AUTO, AutoSubMode.RTL),
+    Px4Mode.LAND: (MainMode.AUTO, AutoSubMode.LAND),
+    Px4Mode.PRECLAND: (MainMode.AUTO, AutoSubMode.PRECLAND),
 }
 
 BASE_MODE_CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -89,8 +108,8 @@ def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
     return (c >> 16) & 0xFF, (c >> 24) & 0xFF
 
 
-def mode_name(main_mode: int, sub_mode: int = 0) -> str:
-    """Human name ("HOLD", "OFFBOARD", ...) of a PX4 main/sub mode, or ``"MAIN.SUB"`` if unknown.
+def mode_name(main_mode: int, sub_mode: int = 0) -> Px4Mode | str:
+    """The :class:`Px4Mode` ("HOLD", "OFFBOARD", ...) of a PX4 main/sub mode, or the string ``"MAIN.SUB"`` if unknown.
 
     Modes other than AUTO ignore the sub mode (POSCTL sub modes ORBIT/SLOW read "POSCTL").
     """
@@ -120,7 +139,7 @@ def mode_from_name(name: str) -> tuple[int, int]:
     return int(m), int(s)
 
 
-def heartbeat_mode_name(base_mode: int, custom_mode: int) -> str:
+def heartbeat_mode_name(base_mode: int, custom_mode: int) -> Px4Mode | str:
     """Mode name shown by a HEARTBEAT, or "UNKNOWN" when CUSTOM_MODE_ENABLED is not set."""
     if not int(base_mode) & BASE_MODE_CUSTOM:
         return "UNKNOWN"

@@ -56,7 +56,9 @@ from companion.control.gains import ControllerGains
 from companion.frames import quat_to_euler
 from companion.geo import GeoReference
 from companion.mavlink import output_mapping
+from companion.mavlink.px4_modes import Px4Mode
 from companion.params import VehicleParams
+from sim_bridge.vehicle.autopilot.tasks import NavigatorTask
 from sim_bridge.vehicle.autopilot.datalink import GcsLink, ManualControlLink, PendingFailsafe
 from sim_bridge.vehicle.autopilot.manual import JOYSTICK_MODES, ManualPosition, StickInput
 from sim_bridge.vehicle.autopilot.failsafes import FailureMonitor
@@ -88,10 +90,15 @@ class Cascade(StrEnum):
 
 
 CASCADES = tuple(c.value for c in Cascade)
-POSITION_MODES = ("HOLD", "POSCTL", "TAKEOFF", "LAND", "MISSION", "RTL")
+POSITION_MODES = (Px4Mode.HOLD, Px4Mode.POSCTL, Px4Mode.TAKEOFF, Px4Mode.LAND, Px4Mode.MISSION, Px4Mode.RTL)
 #: manual modes PX4 accepts without sticks; flown as POSCTL (sticks as POSCTL's, none: the vehicle holds)
-MANUAL_MODES = ("ALTCTL", "STABILIZED", "MANUAL")
-SUPPORTED_MODES = POSITION_MODES + ("OFFBOARD",) + MANUAL_MODES
+MANUAL_MODES = (Px4Mode.ALTCTL, Px4Mode.STABILIZED, Px4Mode.MANUAL)
+SUPPORTED_MODES = POSITION_MODES + (Px4Mode.OFFBOARD,) + MANUAL_MODES
+#: the navigator task each auto mode starts (HOLD, POSCTL and OFFBOARD's fallback: hold)
+MODE_TASK = {"TAKEOFF": NavigatorTask.TAKEOFF, "LAND": NavigatorTask.LAND, "MISSION": NavigatorTask.MISSION,
+             "RTL": NavigatorTask.RTL}
+#: the tasks the thesis cascade flies outside OFFBOARD (as before the PX4 cascade)
+THESIS_TASKS = (NavigatorTask.HOLD, NavigatorTask.TAKEOFF, NavigatorTask.LAND)
 _DEFAULT_HOME = GeoReference(47.397742, 8.545594, 488.0)
 
 
@@ -146,7 +153,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self.rtl = RtlRunner()
         self.geofence_items: list = []
         self.rally_items: list = []
-        self.mode = "HOLD"
+        self.mode = Px4Mode.HOLD
         self.armed = True
         self.landed = False
         self.crashed = False
@@ -160,11 +167,11 @@ class EmulatedAutopilot(Navigation, Supervision):
         self._yaw_ref = 0.0
         self._yaw_sp = 0.0
         self._target = np.zeros(3)
-        self._task = "hold"                # hold | takeoff | land | mission | rtl | orbit
+        self._task = NavigatorTask.HOLD
         self._braking: BrakingProfile | None = None     # HOLD entered while moving: onto the loiter point
         self._orbit: Orbit | None = None
         self._offboard_failsafe: str | None = None   # the failsafe mode left OFFBOARD for (stream lost)
-        self._user_mode = "HOLD"                      # the last non-automatic mode chosen (PX4's intention)
+        self._user_mode = Px4Mode.HOLD                    # the last non-automatic mode chosen (PX4's intention)
         self.gcs = GcsLink()                          # the ground station's presence (NAV_DLL_ACT)
         self._link_failsafe: PendingFailsafe | None = None
         self._pending_events: list = []                  # texts due at the next tick (link changes, refusals)
@@ -195,9 +202,10 @@ class EmulatedAutopilot(Navigation, Supervision):
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
         if self.landed:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
-        if self._task == "land" or self._landing:           # AUTO.LAND, and the landings of missions and RTL
+        if self._task == NavigatorTask.LAND or self._landing:   # AUTO.LAND, and the landings of missions and RTL
             return mavlink2.MAV_LANDED_STATE_LANDING
-        if self._task == "takeoff" or (self._task == "mission" and self.mission.taking_off):
+        if self._task == NavigatorTask.TAKEOFF or (
+                self._task == NavigatorTask.MISSION and self.mission.taking_off):
             return mavlink2.MAV_LANDED_STATE_TAKEOFF
         return mavlink2.MAV_LANDED_STATE_IN_AIR
 
@@ -207,7 +215,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         return float(quat_to_euler(state.quad_quaternion)[2])
 
     @property
-    def task(self) -> str:
+    def task(self) -> NavigatorTask:
         """The navigator task flying now: hold, takeoff, land, mission, rtl or orbit (POSCTL's orbit sub mode)."""
         return self._task
 
@@ -246,7 +254,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         self.thesis.set_integrators(saved)
         self.px4.position_control.vel_int, self.px4.rate_control.rate_int = vel_int, rate_int
 
-    def _enter(self, mode: str, t_s: float, state, task: str | None = None) -> None:
+    def _enter(self, mode: str, t_s: float, state, task: NavigatorTask | None = None) -> None:
         r = np.asarray(state.quad_position, dtype=float)
         yaw = float(quat_to_euler(state.quad_quaternion)[2])
         self._hold = r.copy()
@@ -263,12 +271,12 @@ class EmulatedAutopilot(Navigation, Supervision):
                                                acc_z_m_s2=p["MPC_ACC_DOWN_MAX"])
         if mode == "LAND":
             self._land_start_z = float(r[2])
-        self.mode = mode
-        self._task = task or {"TAKEOFF": "takeoff", "LAND": "land", "MISSION": "mission", "RTL": "rtl"}.get(mode, "hold")
+        self.mode = Px4Mode(mode)
+        self._task = task or MODE_TASK.get(mode, NavigatorTask.HOLD)
         self.mode_entered_s = t_s
         self._offboard_failsafe = None      # any mode change ends a pending return to OFFBOARD
         self.smoother.reset(r, state.quad_velocity)
-        if self._task == "rtl":
+        if self._task == NavigatorTask.RTL:
             self.rtl.start(r, self.params)
 
     # -------------------------------------------------------------- setpoints
@@ -313,9 +321,9 @@ class EmulatedAutopilot(Navigation, Supervision):
             self.mission.start(self.landed, np.asarray(state.quad_position), self.home, self.params)
         self._enter(mode, t_s, state)
         if mode in ("HOLD", "POSCTL", "OFFBOARD") + MANUAL_MODES:
-            self._user_mode = mode
+            self._user_mode = Px4Mode(mode)
         if self.landed and mode in ("HOLD", "POSCTL", "LAND", "RTL"):
-            self._task = "hold" if mode != "LAND" else "land"
+            self._task = NavigatorTask.HOLD if mode != "LAND" else NavigatorTask.LAND
         return ACCEPTED, ""
 
     def arm(self, arm: bool, force: bool, t_s: float, state) -> tuple[int, str]:
@@ -359,8 +367,8 @@ class EmulatedAutopilot(Navigation, Supervision):
     def land(self, t_s: float, state) -> tuple[int, str]:
         """MAV_CMD_NAV_LAND: descend (MPC_LAND_SPEED near the ground) until the land detector says landed."""
         if self.landed:
-            self.mode = "LAND"
-            self._task = "land"
+            self.mode = Px4Mode.LAND
+            self._task = NavigatorTask.LAND
             return ACCEPTED, ""
         self._enter("LAND", t_s, state)
         return ACCEPTED, "Landing at current position"
@@ -415,7 +423,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         c = np.array([centre_north_m if math.isfinite(centre_north_m) else r[0],
                       centre_east_m if math.isfinite(centre_east_m) else r[1],
                       centre_down_m if math.isfinite(centre_down_m) else r[2]])
-        self._enter("POSCTL", t_s, state, task="orbit")
+        self._enter("POSCTL", t_s, state, task=NavigatorTask.ORBIT)
         angle = math.atan2(r[1] - c[1], r[0] - c[0]) if math.hypot(r[0] - c[0], r[1] - c[1]) > 0.1 else 0.0
         self._orbit = Orbit(c, float(radius_m), float(v), int(yaw_behaviour), angle)
         return ACCEPTED, ""
@@ -536,7 +544,7 @@ class EmulatedAutopilot(Navigation, Supervision):
         """
         if self._offboard_failsafe is not None:
             if self.mode == self._offboard_failsafe and self.armed and self.offboard_stream_ok(t_s):
-                self.mode, self._task, self.mode_entered_s = "OFFBOARD", "hold", t_s
+                self.mode, self._task, self.mode_entered_s = Px4Mode.OFFBOARD, NavigatorTask.HOLD, t_s
                 self._offboard_failsafe = None
                 events.append(Event(SEV_INFO, "Failsafe mode deactivated"))
             return
@@ -595,7 +603,7 @@ class EmulatedAutopilot(Navigation, Supervision):
                 rpm = self.px4.rates(dt, state, sp.body_rate_rad_s, sp.thrust)
             else:
                 rpm = self.px4.attitude(dt, state, sp.quaternion, sp.thrust, float(sp.body_rate_rad_s[2]))
-        elif self.cascade == "thesis" and (self.mode == "OFFBOARD" or self._task in ("hold", "takeoff", "land")):
+        elif self.cascade == "thesis" and (self.mode == "OFFBOARD" or self._task in THESIS_TASKS):
             rpm, out = self.thesis.position(t_s, state, self._thesis_reference(t_s, state))
             self._thesis_transitions(t_s, state, events)
             self.last_output = dict(out, path=path)

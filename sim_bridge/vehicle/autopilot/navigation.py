@@ -13,8 +13,11 @@ import math
 
 import numpy as np
 
+from companion.control.interface import Reference
+from companion.mavlink.px4_modes import Px4Mode
 from sim_bridge.vehicle.autopilot.setpoints import SEV_INFO, Event, PositionSetpoint
 from sim_bridge.vehicle.autopilot.smoothing import SmoothingLimits
+from sim_bridge.vehicle.autopilot.tasks import NavigatorTask
 
 #: takeoff ramp of the vertical speed limit [s] (PX4's MPC_TKO_RAMP_T default)
 TAKEOFF_RAMP_S = 3.0
@@ -74,34 +77,34 @@ class Navigation:
         lim = self._limits()
         task = self._task
         yaw_target = self._hold_yaw
-        if task == "takeoff":
+        if task == NavigatorTask.TAKEOFF:
             lim = SmoothingLimits(lim.speed_xy_m_s, self.params["MPC_TKO_SPEED"], lim.speed_down_m_s,
                                   lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
             if (abs(self.smoother.position[2] - self._takeoff_target_z) < 0.05
                     and abs(r[2] - self._takeoff_target_z) < self.params["NAV_MC_ALT_RAD"]):
                 # the virtual setpoint arrived and the vehicle is close: HOLD there (the trajectory goes on smoothly)
-                self.mode, self._task, task = "HOLD", "hold", "hold"
+                self.mode, self._task, task = Px4Mode.HOLD, NavigatorTask.HOLD, NavigatorTask.HOLD
                 self.mode_entered_s = t_s
                 # (PX4 says nothing here: its "Takeoff detected" came at lift-off)
         nav = None
-        if task == "mission":
+        if task == NavigatorTask.MISSION:
             nav = self.mission.step(t_s, r, self.home, self.params)
             if nav.kind == "rtl":
                 self._enter("RTL", t_s, state)
-                task = "rtl"
+                task = NavigatorTask.RTL
             else:
                 self._target = nav.target
                 yaw_target = nav.yaw_rad
                 if math.isfinite(nav.climb_speed_m_s):
                     lim = SmoothingLimits(lim.speed_xy_m_s, nav.climb_speed_m_s, lim.speed_down_m_s,
                                           lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
-        if task == "rtl":
+        if task == NavigatorTask.RTL:
             nav = self.rtl.step(t_s, r, self.params)
             self._target = nav.target
             yaw_target = math.nan
         if task == "land" or (nav is not None and nav.kind == "land"):
             return self._land_setpoint(state)
-        if task == "orbit" and self._orbit is not None:
+        if task == NavigatorTask.ORBIT and self._orbit is not None:
             pos, vel, acc, yaw = self._orbit.setpoint(dt)
             if float(np.linalg.norm(self.smoother.position - pos)) > 0.5:     # get onto the circle first
                 p, v, a = self.smoother.update(dt, pos, lim)
@@ -116,7 +119,7 @@ class Navigation:
                                   lim.acc_xy_m_s2, lim.acc_up_m_s2, lim.acc_down_m_s2, lim.jerk_m_s3)
         br = self._braking
         if br is not None:
-            if task == "hold" and np.array_equal(self._target, br.target):
+            if task == NavigatorTask.HOLD and np.array_equal(self._target, br.target):
                 p, v, a = br.update(dt)                  # HOLD entered while moving: PX4's brake onto the point
                 if not br.done:
                     y, ys = self._auto_yaw(dt, state, yaw_target, None)
@@ -126,7 +129,8 @@ class Navigation:
                 self.smoother.reset(br.position, br.velocity)
             self._braking = None
         p, v, a = self.smoother.update(dt, self._target, lim)
-        y, ys = self._auto_yaw(dt, state, yaw_target, self._target if task in ("mission", "rtl") else None)
+        towards = self._target if task in (NavigatorTask.MISSION, NavigatorTask.RTL) else None
+        y, ys = self._auto_yaw(dt, state, yaw_target, towards)
         return p, v, a, y, ys
 
     def _land_setpoint(self, state):
@@ -159,7 +163,7 @@ class Navigation:
         return sp.position, sp.velocity, sp.acceleration, yaw, yawspeed
 
     # the thesis cascade's references for HOLD / TAKEOFF / LAND / OFFBOARD (as before the PX4 cascade)
-    def _thesis_reference(self, t_s: float, state) -> dict:
+    def _thesis_reference(self, t_s: float, state) -> Reference:
         zero = np.zeros(3)
         if self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint):
             sp = self.setpoint
@@ -175,26 +179,26 @@ class Navigation:
                 yaw_rate = sp.yaw_rate_rad_s
             else:
                 yaw_rate = 0.0
-            return {"position": pos, "velocity": vel, "acceleration": acc, "jerk": zero, "snap": zero,
-                    "yaw_rad": self._yaw_ref, "yaw_rate_rad_s": yaw_rate, "maneuvering": False}
-        pos = self._target.copy() if self._task == "hold" else self._hold.copy()
+            return Reference(position=pos, velocity=vel, acceleration=acc, jerk=zero, snap=zero,
+                             yaw_rad=self._yaw_ref, yaw_rate_rad_s=yaw_rate, maneuvering=False)
+        pos = self._target.copy() if self._task == NavigatorTask.HOLD else self._hold.copy()
         vel = zero.copy()
-        if self._task == "land":
+        if self._task == NavigatorTask.LAND:
             speed = self.params["MPC_LAND_SPEED"]
             pos[2] = self._land_start_z + speed * (t_s - self.mode_entered_s)
             vel[2] = speed
-        elif self._task == "takeoff":
+        elif self._task == NavigatorTask.TAKEOFF:
             speed = self.params["MPC_TKO_SPEED"]
             z = self._hold[2] - speed * (t_s - self.mode_entered_s)
             if z > self._takeoff_target_z:
                 pos[2], vel[2] = z, -speed
             else:
                 pos[2] = self._takeoff_target_z
-        return {"position": pos, "velocity": vel, "acceleration": zero, "jerk": zero, "snap": zero,
-                "yaw_rad": self._hold_yaw, "maneuvering": False}
+        return Reference(position=pos, velocity=vel, acceleration=zero, jerk=zero, snap=zero,
+                         yaw_rad=self._hold_yaw, maneuvering=False)
 
     def _thesis_transitions(self, t_s: float, state, events: list) -> None:
-        if self._task == "takeoff" and float(state.quad_position[2]) <= self._takeoff_target_z + 0.1:
+        if self._task == NavigatorTask.TAKEOFF and float(state.quad_position[2]) <= self._takeoff_target_z + 0.1:
             self._enter("HOLD", t_s, state)
             self._target[2] = self._hold[2] = self._takeoff_target_z
             # (PX4 says nothing here: its "Takeoff detected" came at lift-off)

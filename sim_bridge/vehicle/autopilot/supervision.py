@@ -23,6 +23,7 @@ from sim_bridge.vehicle.autopilot.land_detector import DESCENT_VZ_THRESHOLD_M_S
 from sim_bridge.vehicle.autopilot.setpoints import (
     SEV_CRITICAL, SEV_INFO, SEV_WARNING, AttitudeSetpoint, Event, PositionSetpoint,
 )
+from sim_bridge.vehicle.autopilot.tasks import NavigatorTask
 
 
 class Supervision:
@@ -135,14 +136,14 @@ class Supervision:
             return
         self._enter(mode, t_s, state)
         if self.landed:
-            self._task = "land" if mode == "LAND" else "hold"
+            self._task = NavigatorTask.LAND if mode == "LAND" else NavigatorTask.HOLD
 
     def _wants_climb(self, state) -> bool:
         """On the ground: does the active mode ask to lift off (PX4's takeoff trigger)?"""
         z = float(state.quad_position[2])
-        if self._task == "takeoff":
+        if self._task == NavigatorTask.TAKEOFF:
             return True
-        if self._task == "mission" and self.mode == "MISSION":
+        if self._task == NavigatorTask.MISSION and self.mode == "MISSION":
             return self.mission.current < len(self.mission.items)
         if self.mode == "OFFBOARD" and self.setpoint is not None:
             sp = self.setpoint
@@ -161,7 +162,7 @@ class Supervision:
         was offboard; measured on the binary)."""
         if self.mode in ("LAND", "TAKEOFF", "RTL", "MISSION") and self._user_mode != self.mode:
             self.mode = self._user_mode
-            self._task = "hold"
+            self._task = NavigatorTask.HOLD
             self.mode_entered_s = t_s
 
     def _auto_disarm(self, t_s: float, events: list) -> None:
@@ -175,7 +176,7 @@ class Supervision:
             events.append(Event(SEV_INFO, "Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming"))
 
     def _detect_landing(self, t_s: float, state, events: list) -> None:
-        descending = self._task == "land" or self._landing or (
+        descending = self._task == NavigatorTask.LAND or self._landing or (
             self.mode == "OFFBOARD" and isinstance(self.setpoint, PositionSetpoint)
             and ((math.isfinite(self.setpoint.velocity[2]) and self.setpoint.velocity[2] > DESCENT_VZ_THRESHOLD_M_S)
                  or (math.isfinite(self.setpoint.position[2]) and self.setpoint.position[2] > state.quad_position[2])))

@@ -15,6 +15,7 @@ at most :data:`THESIS_Z_VEL_MAX_M_S`), and the velocity feed-forward is clipped 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -61,7 +62,7 @@ class ThesisCascade:
         pc = self.position_controller
         pc.position.e_int, pc.attitude.e_i = saved
 
-    def limit(self, ref: dict, state) -> dict:
+    def limit(self, ref: Reference, state) -> Reference:
         """PX4-like speed limits on a position reference (module docstring)."""
         g = self.gains
         r = np.asarray(state.quad_position, dtype=float)
@@ -69,26 +70,23 @@ class ThesisCascade:
         vup = min(self.params["MPC_Z_VEL_MAX_UP"], THESIS_Z_VEL_MAX_M_S)
         vdn = min(self.params["MPC_Z_VEL_MAX_DN"], THESIS_Z_VEL_MAX_M_S)
         kp, kd = g.pos_kp_N_per_m, g.pos_kd_N_s_per_m
-        e = ref["position"] - r
+        e = np.asarray(ref.position, dtype=float) - r
         exy_max = vxy * min(kd[0] / kp[0] if kp[0] > 0 else math.inf, kd[1] / kp[1] if kp[1] > 0 else math.inf)
         n = math.hypot(e[0], e[1])
         if n > exy_max:
             e[0:2] *= exy_max / n
         ez_scale = kd[2] / kp[2] if kp[2] > 0 else math.inf
         e[2] = min(max(e[2], -vup * ez_scale), vdn * ez_scale)
-        v = np.array(ref["velocity"], dtype=float)
+        v = np.array(ref.velocity, dtype=float)
         n = math.hypot(v[0], v[1])
         if n > vxy:
             v[0:2] *= vxy / n
         v[2] = min(max(v[2], -vup), vdn)
-        out = dict(ref)
-        out["position"] = r + e
-        out["velocity"] = v
-        return out
+        return dataclasses.replace(ref, position=r + e, velocity=v)
 
-    def position(self, t_s: float, state, ref: dict) -> tuple[np.ndarray, dict]:
+    def position(self, t_s: float, state, ref: Reference) -> tuple[np.ndarray, dict]:
         """Motor speeds [RPM] and Controller A's output (``ControlOutput``) for a (limited) reference."""
-        out = self.position_controller.update(t_s, state, Reference(**self.limit(ref, state)))
+        out = self.position_controller.update(t_s, state, self.limit(ref, state))
         rpm = np.asarray(out.rpm, dtype=float)
         if not np.all(np.isfinite(rpm)):
             rpm = np.asarray(self.position_controller.hover_output().rpm, dtype=float)
