@@ -3,14 +3,12 @@
 Protocol rules from PX4-Autopilot ``SimulatorMavlink.cpp``/``.hpp`` (lockstep, units,
 fields_updated, HIL_GPS, ground truth on request); physics from the plant.
 """
-import asyncio
 import math
-import threading
-import time
 
 import numpy as np
 import pytest
 from px4_peer import Px4Peer
+from px4_sim_server import Running
 
 from companion.control.allocation import mixer_matrix
 from companion.geo import GeoReference
@@ -18,37 +16,10 @@ from companion.params import VehicleParams
 from sim_bridge.px4_sim.hil_sensors import (BARO_BITS, MAG_BITS, PX4_DEFAULT_HOME, HilSensorConfig, isa_altitude_m,
                                     isa_pressure_pa)
 from sim_bridge.px4_sim.simulator import PX4_OUTPUT_OF_MOTOR, Px4SimConfig, Px4Simulator, rpm_from_controls
-from sim_bridge.px4_sim.link import Px4SimServer
 from sim_bridge.px4_sim.params_file import hover_output, rotor_thrust_N
 
 VEHICLE = VehicleParams.from_toml()
 PERIOD_US = 4000
-
-
-class Running:
-    """A Px4SimServer on an event loop in a background thread (port 0)."""
-
-    def __init__(self, sim: Px4Simulator, **kw):
-        self.sim = sim
-        self.loop = asyncio.new_event_loop()
-        self.server = Px4SimServer(sim, "127.0.0.1", 0, speed=None, **kw)
-        self.port = self.loop.run_until_complete(self.server.start())
-        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.thread.start()
-
-    def wait(self, predicate, timeout_s=10.0) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(0.01)
-        return False
-
-    def close(self):
-        asyncio.run_coroutine_threadsafe(self.server.close(), self.loop).result(5)
-        self.loop.call_soon_threadsafe(self.loop.stop)
-        self.thread.join(5)
-        self.loop.close()
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ from companion.params import VehicleParams
 from sim_bridge.px4_sim import link as px4_sim_link
 from sim_bridge.px4_sim.hil_sensors import HilSensorConfig
 from sim_bridge.px4_sim.simulator import Px4SimConfig, Px4Simulator, saturate_fields
-from test_px4_sim import Running
+from px4_sim_server import Running
 
 VEHICLE = VehicleParams.from_toml()
 
