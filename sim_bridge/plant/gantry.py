@@ -162,6 +162,103 @@ def _sampler(trajectory) -> Callable[[float], tuple[np.ndarray, np.ndarray, np.n
     return f
 
 
+@dataclass(frozen=True)
+class _GantryRun:
+    """The validated inputs of one :func:`simulate_gantry` run (SI)."""
+
+    t_start_s: float
+    t_end_s: float
+    cable_length_m: float
+    g_m_s2: float
+    model: str
+    sample_dt_s: float
+    initial_state: np.ndarray          # (4,) offset d [m] and its rate [m/s]
+
+
+def _validated_run(t_start_s, t_end_s, cable_length_m, g_m_s2, initial_offset_m, initial_offset_rate_m_s,
+                   model, sample_dt_s) -> _GantryRun:
+    """The arguments of :func:`simulate_gantry` checked (ValueError naming the argument)."""
+    t0 = _finite("t_start_s", t_start_s)
+    t1 = _finite("t_end_s", t_end_s)
+    if t1 <= t0:
+        raise ValueError(f"t_end_s ({t1}) must be greater than t_start_s ({t0})")
+    l = _finite("cable_length_m", cable_length_m)
+    g = _finite("g_m_s2", g_m_s2)
+    if l <= 0.0:
+        raise ValueError(f"cable_length_m must be positive, got {l}")
+    if g <= 0.0:
+        raise ValueError(f"g_m_s2 must be positive, got {g}")
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    if not (sample_dt_s > 0.0 and math.isfinite(sample_dt_s)):
+        raise ValueError(f"sample_dt_s must be positive, got {sample_dt_s}")
+    d0 = np.asarray(initial_offset_m, dtype=float).reshape(-1)
+    dd0 = np.asarray(initial_offset_rate_m_s, dtype=float).reshape(-1)
+    for name, v in (("initial_offset_m", d0), ("initial_offset_rate_m_s", dd0)):
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be 2 finite numbers, got {v.tolist()}")
+    if d0 @ d0 >= l * l:
+        raise ValueError("initial_offset_m must be shorter than the cable")
+    return _GantryRun(t0, t1, l, g, model, sample_dt_s, np.concatenate([d0, dd0]))
+
+
+def _sample_times(run: _GantryRun) -> np.ndarray:
+    """Output times: every ``sample_dt_s`` from the start, and the end time itself."""
+    t0, t1, dt = run.t_start_s, run.t_end_s, run.sample_dt_s
+    t_out = np.arange(t0, t1 + 0.5 * dt, dt)
+    t_out = t_out[t_out <= t1]
+    if t_out[-1] < t1:
+        t_out = np.append(t_out, t1)
+    return t_out
+
+
+def _integrate_offset(rhs, run: _GantryRun, breakpoints_s, t_out, rtol, atol, method) -> np.ndarray:
+    """(n, 4) offset state at ``t_out``, integrated piece by piece between the kinks ``breakpoints_s``
+    (the integrator restarts there, so a high-order step never crosses a kink)."""
+    from scipy.integrate import solve_ivp
+
+    t0, t1 = run.t_start_s, run.t_end_s
+    knots = sorted({float(b) for b in breakpoints_s if t0 < float(b) < t1})
+    edges = [t0, *knots, t1]
+    y0 = run.initial_state
+    y_out = np.empty((len(t_out), 4))
+    for a_, b_ in zip(edges[:-1], edges[1:]):
+        sol = solve_ivp(rhs, (a_, b_), y0, method=method, rtol=rtol, atol=atol,
+                        dense_output=True)
+        if not sol.success:
+            raise RuntimeError(f"gantry integration failed on [{a_}, {b_}] s: {sol.message}")
+        m = (t_out >= a_) & (t_out <= b_)
+        if np.any(m):
+            y_out[m] = sol.sol(t_out[m]).T
+        y0 = sol.y[:, -1]
+    return y_out
+
+
+def _gantry_result(gantry, run: _GantryRun, t_out, y_out, n_rhs_evaluations: int) -> GantryResult:
+    """The payload's position, velocity and swing from the offset state (cable constraint, module docstring)."""
+    l = run.cable_length_m
+    gp = np.empty((len(t_out), 3))
+    gv = np.empty_like(gp)
+    ga = np.empty_like(gp)
+    for i, t in enumerate(t_out):
+        gp[i], gv[i], ga[i] = gantry(float(t))
+    d = y_out[:, 0:2]
+    dd = y_out[:, 2:4]
+    s = np.einsum("ij,ij->i", d, d)
+    h = np.sqrt(np.clip(l * l - s, 0.0, None))
+    h_safe = np.where(h > 0.0, h, np.inf)
+    h_dot = -np.einsum("ij,ij->i", d, dd) / h_safe
+    payload_p = np.column_stack([gp[:, 0:2] + d, gp[:, 2] + h])
+    payload_v = np.column_stack([gv[:, 0:2] + dd, gv[:, 2] + h_dot])
+    swing = np.degrees(np.arcsin(np.clip(np.sqrt(s) / l, 0.0, 1.0)))
+    return GantryResult(t_s=t_out, gantry_position_m=gp, gantry_velocity_m_s=gv,
+                        gantry_acceleration_m_s2=ga, payload_position_m=payload_p,
+                        payload_velocity_m_s=payload_v, swing_angle_deg=swing,
+                        offset_m=d, offset_rate_m_s=dd,
+                        cable_length_m=l, g_m_s2=run.g_m_s2, model=run.model,
+                        n_rhs_evaluations=n_rhs_evaluations)
+
+
 def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
                     cable_length_m: float = THESIS_CABLE_LENGTH_M,
                     g_m_s2: float = THESIS_GRAVITY_M_S2,
@@ -198,33 +295,12 @@ def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
     -------
     GantryResult
     """
-    from scipy.integrate import solve_ivp
-
-    t0 = _finite("t_start_s", t_start_s)
-    t1 = _finite("t_end_s", t_end_s)
-    if t1 <= t0:
-        raise ValueError(f"t_end_s ({t1}) must be greater than t_start_s ({t0})")
-    l = _finite("cable_length_m", cable_length_m)
-    g = _finite("g_m_s2", g_m_s2)
-    if l <= 0.0:
-        raise ValueError(f"cable_length_m must be positive, got {l}")
-    if g <= 0.0:
-        raise ValueError(f"g_m_s2 must be positive, got {g}")
-    if model not in MODELS:
-        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
-    if not (sample_dt_s > 0.0 and math.isfinite(sample_dt_s)):
-        raise ValueError(f"sample_dt_s must be positive, got {sample_dt_s}")
-    d0 = np.asarray(initial_offset_m, dtype=float).reshape(-1)
-    dd0 = np.asarray(initial_offset_rate_m_s, dtype=float).reshape(-1)
-    for name, v in (("initial_offset_m", d0), ("initial_offset_rate_m_s", dd0)):
-        if v.shape != (2,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"{name} must be 2 finite numbers, got {v.tolist()}")
-    if d0 @ d0 >= l * l:
-        raise ValueError("initial_offset_m must be shorter than the cable")
-
+    run = _validated_run(t_start_s, t_end_s, cable_length_m, g_m_s2, initial_offset_m, initial_offset_rate_m_s,
+                         model, sample_dt_s)
     gantry = _sampler(trajectory)
     if breakpoints_s is None:
         breakpoints_s = getattr(trajectory, "breakpoints_s", ())
+    l, g = run.cable_length_m, run.g_m_s2
     n_eval = [0]
 
     # State: the horizontal offset d = payload - gantry and its rate. Integrating
@@ -236,44 +312,9 @@ def simulate_gantry(trajectory, t_end_s: float, *, t_start_s: float = 0.0,
         acc = payload_acceleration(y[0:2], y[2:4], a, l, g, model)
         return np.array([y[2], y[3], acc[0] - a[0], acc[1] - a[1]])
 
-    y0 = np.concatenate([d0, dd0])
-    knots = sorted({float(b) for b in breakpoints_s if t0 < float(b) < t1})
-    edges = [t0, *knots, t1]
-    t_out = np.arange(t0, t1 + 0.5 * sample_dt_s, sample_dt_s)
-    t_out = t_out[t_out <= t1]
-    if t_out[-1] < t1:
-        t_out = np.append(t_out, t1)
-    y_out = np.empty((len(t_out), 4))
-    for a_, b_ in zip(edges[:-1], edges[1:]):
-        sol = solve_ivp(rhs, (a_, b_), y0, method=method, rtol=rtol, atol=atol,
-                        dense_output=True)
-        if not sol.success:
-            raise RuntimeError(f"gantry integration failed on [{a_}, {b_}] s: {sol.message}")
-        m = (t_out >= a_) & (t_out <= b_)
-        if np.any(m):
-            y_out[m] = sol.sol(t_out[m]).T
-        y0 = sol.y[:, -1]
-
-    gp = np.empty((len(t_out), 3))
-    gv = np.empty_like(gp)
-    ga = np.empty_like(gp)
-    for i, t in enumerate(t_out):
-        gp[i], gv[i], ga[i] = gantry(float(t))
-    d = y_out[:, 0:2]
-    dd = y_out[:, 2:4]
-    s = np.einsum("ij,ij->i", d, d)
-    h = np.sqrt(np.clip(l * l - s, 0.0, None))
-    h_safe = np.where(h > 0.0, h, np.inf)
-    h_dot = -np.einsum("ij,ij->i", d, dd) / h_safe
-    payload_p = np.column_stack([gp[:, 0:2] + d, gp[:, 2] + h])
-    payload_v = np.column_stack([gv[:, 0:2] + dd, gv[:, 2] + h_dot])
-    swing = np.degrees(np.arcsin(np.clip(np.sqrt(s) / l, 0.0, 1.0)))
-    return GantryResult(t_s=t_out, gantry_position_m=gp, gantry_velocity_m_s=gv,
-                        gantry_acceleration_m_s2=ga, payload_position_m=payload_p,
-                        payload_velocity_m_s=payload_v, swing_angle_deg=swing,
-                        offset_m=d, offset_rate_m_s=dd,
-                        cable_length_m=l, g_m_s2=g, model=model,
-                        n_rhs_evaluations=n_eval[0])
+    t_out = _sample_times(run)
+    y_out = _integrate_offset(rhs, run, breakpoints_s, t_out, rtol, atol, method)
+    return _gantry_result(gantry, run, t_out, y_out, n_eval[0])
 
 
 def thesis_energy_per_mass(offset_m, offset_rate_m_s, cable_length_m: float,
