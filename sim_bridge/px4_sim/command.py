@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import dataclass
+from typing import Any
 
 HELP = "the slung-load plant as a PX4 simulator: HIL_SENSOR/HIL_GPS to PX4, HIL_ACTUATOR_CONTROLS back (lockstep)"
 DESCRIPTION = """\
@@ -181,71 +183,128 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
 
-async def _main(args, vehicle, config, speed) -> int:
-    import asyncio
-    import signal
-    import time
+@dataclass(frozen=True)
+class _Links:
+    """The links ``_main`` opened: the payload link (or None) and either the HITL serial link or the SITL
+    TCP server with its bound port."""
 
-    from companion.mavlink.transport import open_link, parse_url
-    from sim_bridge.px4_sim.simulator import Px4Simulator
-    from sim_bridge.px4_sim.link import Px4SimServer, run_realtime
+    payload: Any = None
+    serial: Any = None
+    server: Any = None
+    port: int | None = None
 
-    sim = Px4Simulator(vehicle, config)
+
+def _say(args):
+    """The status printer: stderr lines, or nothing with --quiet."""
+    return (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+
+
+def _close_outputs(sim, payload) -> None:
+    """Close what every ending closes: the payload link and the truth CSV."""
+    if payload is not None:
+        payload.close()
+    if sim.truth is not None:
+        sim.truth.close()
+
+
+def _open_truth(sim, args) -> bool:
+    """--truth-csv: the true positions' writer on ``sim``; False (message printed) if it cannot open."""
     if getattr(args, "truth_csv", None):
         from sim_bridge.px4_sim.truth import TruthCsv
         try:
             sim.truth = TruthCsv(args.truth_csv)
         except OSError as exc:
             print(f"slungload px4-sim: --truth-csv {args.truth_csv}: {exc.strerror or exc}", file=sys.stderr)
-            return 2
+            return False
+    return True
+
+
+async def _open_links(args, sim, config, speed) -> _Links:
+    """The payload link and the PX4 side (serial for HITL, else the listening TCP server); ValueError or
+    OSError when one cannot open (the payload link, if it opened, is closed again)."""
+    from companion.mavlink.transport import open_link
+
     payload = None
+    if args.payload_link != "none":
+        payload = await open_link(args.payload_link, source_system=config.system_id,
+                                  source_component=100, queue_size=0)
     try:
-        if args.payload_link != "none":
-            payload = await open_link(args.payload_link, source_system=config.system_id,
-                                      source_component=100, queue_size=0)
         if args.serial:
             link = await open_link("serial://" + args.serial, source_system=config.system_id,
                                    source_component=config.component_id, tlog_path=args.tlog, queue_size=0)
-        else:
-            addr = parse_url(args.listen)
-            from sim_bridge.px4_sim.link import COMPANION_LEAD_S, COMPANION_TIMEOUT_S
-            pace = getattr(args, "pace_companion", False)
-            lead = (args.companion_lead_s if args.companion_lead_s is not None else COMPANION_LEAD_S) if pace else None
-            silence = getattr(args, "companion_timeout_s", None) or COMPANION_TIMEOUT_S
-            server = Px4SimServer(sim, addr.host, addr.port, speed=speed, payload_link=payload,
-                                  tlog_path=args.tlog, companion_lead_s=lead, companion_timeout_s=silence)
-            port = await server.start()
-    except (ValueError, OSError) as exc:
-        print(f"slungload px4-sim: cannot open link: {exc}", file=sys.stderr)
+            return _Links(payload=payload, serial=link)
+        server = _sitl_server(args, sim, speed, payload)
+        return _Links(payload=payload, server=server, port=await server.start())
+    except (ValueError, OSError):
         if payload is not None:
             payload.close()
-        if sim.truth is not None:
-            sim.truth.close()
-        return 2
-    say = (lambda *a: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
-    # SIGINT/SIGTERM end the run normally (summary line, exit 0), e.g. from the real-PX4 runner's teardown
-    stop = asyncio.Event()
+        raise
+
+
+def _sitl_server(args, sim, speed, payload):
+    """The TCP server PX4 SITL connects to (--listen), companion-paced with --pace-companion."""
+    from companion.mavlink.transport import parse_url
+    from sim_bridge.px4_sim.link import COMPANION_LEAD_S, COMPANION_TIMEOUT_S, Px4SimServer
+
+    addr = parse_url(args.listen)
+    pace = getattr(args, "pace_companion", False)
+    lead = (args.companion_lead_s if args.companion_lead_s is not None else COMPANION_LEAD_S) if pace else None
+    silence = getattr(args, "companion_timeout_s", None) or COMPANION_TIMEOUT_S
+    return Px4SimServer(sim, addr.host, addr.port, speed=speed, payload_link=payload,
+                        tlog_path=args.tlog, companion_lead_s=lead, companion_timeout_s=silence)
+
+
+def _stop_on_signals(stop_run) -> None:
+    """SIGINT/SIGTERM end the run normally (summary line, exit 0), e.g. from the real-PX4 runner's teardown."""
+    import asyncio
+    import signal
+
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
-            loop.add_signal_handler(sig, stop.set if args.serial else server.stop)
+            loop.add_signal_handler(sig, stop_run)
         except (NotImplementedError, RuntimeError, ValueError):     # not the main thread (tests)
             pass
-    if args.serial:
-        say(f"slungload px4-sim: HITL on {args.serial} (real time); camera to {args.payload_link}")
-        try:
-            await run_realtime(sim, link, payload, duration_s=args.duration_s, stop=stop)
-        except Exception as exc:       # no traceback and no hang: the reason and exit 1
-            print(f"slungload px4-sim: HITL link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
-            return 1
-        finally:
-            link.close()
-            if payload is not None:
-                payload.close()
-            if sim.truth is not None:
-                sim.truth.close()
-        return 0
-    say(f"slungload px4-sim: waiting for PX4 on tcp port {port} (lockstep, sensors {config.sensors.sensor_rate_hz:g} Hz, "
+
+
+def _status_line(sim, server) -> str:
+    """The once-a-second status line of a SITL run."""
+    s = sim.state
+    c = server.counters
+    return (f"t={sim.plant.time_s:8.2f} s  {'connected' if server.connected else 'waiting  '} "
+            f"{'armed' if sim.armed else 'disarmed'}  z={s.quad_position[2]:+7.2f} m  "
+            f"payload z={s.payload_position[2]:+7.2f} m  "
+            + (f"real time (PX4 without lockstep) {c['real_time_steps']} " if c["real_time_steps"]
+               else f"lockstep {c['lockstep_steps']} ") +
+            (f"paced {c['paced_waits']} ({server.paced_wait_s:.1f} s) " if server.companion_lead_s is not None
+             else "") +
+            f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']} "
+            f"saturated {sim.counters['saturated_values']}")
+
+
+async def _run_hitl(args, sim, links: _Links, stop, say) -> int:
+    """HITL: real time over the serial link until --duration-s or a signal; 1 if the link fails."""
+    from sim_bridge.px4_sim.link import run_realtime
+
+    say(f"slungload px4-sim: HITL on {args.serial} (real time); camera to {args.payload_link}")
+    try:
+        await run_realtime(sim, links.serial, links.payload, duration_s=args.duration_s, stop=stop)
+    except Exception as exc:       # no traceback and no hang: the reason and exit 1
+        print(f"slungload px4-sim: HITL link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        links.serial.close()
+        _close_outputs(sim, links.payload)
+    return 0
+
+
+async def _run_sitl(args, sim, config, speed, links: _Links, say) -> int:
+    """SITL: serve PX4 on the TCP server (status every second) until --duration-s, a signal or a failure."""
+    import asyncio
+    import time
+
+    server = links.server
+    say(f"slungload px4-sim: waiting for PX4 on tcp port {links.port} (lockstep, sensors {config.sensors.sensor_rate_hz:g} Hz, "
         f"speed {'max' if speed is None else f'{speed:g}x'}"
         + (f", paced by the companion, lead {server.companion_lead_s:g} s" if server.companion_lead_s is not None
            else "") + f"); camera to {args.payload_link}")
@@ -253,17 +312,7 @@ async def _main(args, vehicle, config, speed) -> int:
     async def status() -> None:
         while True:
             await asyncio.sleep(1.0)
-            s = sim.state
-            c = server.counters
-            say(f"t={sim.plant.time_s:8.2f} s  {'connected' if server.connected else 'waiting  '} "
-                f"{'armed' if sim.armed else 'disarmed'}  z={s.quad_position[2]:+7.2f} m  "
-                f"payload z={s.payload_position[2]:+7.2f} m  "
-                + (f"real time (PX4 without lockstep) {c['real_time_steps']} " if c["real_time_steps"]
-                   else f"lockstep {c['lockstep_steps']} ") +
-                (f"paced {c['paced_waits']} ({server.paced_wait_s:.1f} s) " if server.companion_lead_s is not None
-                   else "") +
-                f"bad {c['bad_data']} nonfinite {sim.counters['nonfinite_controls']} "
-                f"saturated {sim.counters['saturated_values']}")
+            say(_status_line(sim, server))
 
     task = None if args.quiet else asyncio.create_task(status())
     t0 = time.monotonic()
@@ -273,10 +322,7 @@ async def _main(args, vehicle, config, speed) -> int:
         if task is not None:
             task.cancel()
         await server.close()
-        if payload is not None:
-            payload.close()
-        if sim.truth is not None:
-            sim.truth.close()
+        _close_outputs(sim, links.payload)
     say(f"slungload px4-sim: {sim.plant.time_s:.2f} s simulated in {time.monotonic() - t0:.2f} s; "
         f"{server.counters}; {sim.counters}"
         + (f"; paced by the companion: {server.counters['paced_waits']} waits, {server.paced_wait_s:.2f} s"
@@ -285,3 +331,25 @@ async def _main(args, vehicle, config, speed) -> int:
         print(f"slungload px4-sim: {server.failure}; stopped", file=sys.stderr, flush=True)
         return 1
     return 0
+
+
+async def _main(args, vehicle, config, speed) -> int:
+    import asyncio
+
+    from sim_bridge.px4_sim.simulator import Px4Simulator
+
+    sim = Px4Simulator(vehicle, config)
+    if not _open_truth(sim, args):
+        return 2
+    try:
+        links = await _open_links(args, sim, config, speed)
+    except (ValueError, OSError) as exc:
+        print(f"slungload px4-sim: cannot open link: {exc}", file=sys.stderr)
+        _close_outputs(sim, None)
+        return 2
+    say = _say(args)
+    stop = asyncio.Event()
+    _stop_on_signals(stop.set if args.serial else links.server.stop)
+    if args.serial:
+        return await _run_hitl(args, sim, links, stop, say)
+    return await _run_sitl(args, sim, config, speed, links, say)

@@ -148,6 +148,34 @@ def handle_px4_message(sim: Px4Simulator, msg, send: Callable, counters: dict) -
     return mtype
 
 
+class _WallAnchor:
+    """The wall time (monotonic) at which physics step ``k0`` was taken: step ``k`` is due ``(k + 1 - k0)``
+    periods later. Reset after a wait or a stall so physics never races to catch up."""
+
+    def __init__(self, k: int):
+        self.reset(k)
+
+    def reset(self, k: int) -> None:
+        self.wall0_s, self.k0 = time.monotonic(), k
+
+    def lag_s(self, k: int, dt_s: float, speed: float = 1.0) -> float:
+        """Wall seconds until step ``k`` is due at ``dt_s / speed`` per step (negative: late)."""
+        return self.wall0_s + (k + 1 - self.k0) * dt_s / speed - time.monotonic()
+
+
+class _HeartbeatSchedule:
+    """Every ``every`` sensor periods, from step ``next_k`` on, a HEARTBEAT goes with the sample."""
+
+    def __init__(self, every: int, next_k: int):
+        self.every, self.next_k = every, next_k
+
+    def due(self, k: int) -> bool:
+        if k < self.next_k:
+            return False
+        self.next_k = k + self.every
+        return True
+
+
 class Px4SimServer:
     """PX4 SITL's external simulator on TCP, in lockstep.
 
@@ -407,95 +435,115 @@ class Px4SimServer:
         return event.is_set() and not peer.closed.is_set()
 
     async def _serve(self, peer: _Peer) -> None:
+        """One connected PX4, one sensor period per pass: send the sample, let PX4's answer (or the clock)
+        gate the step, pace to the companion and to ``speed``, step physics."""
         sim = self.sim
         if not await self._wait(peer, peer.started):
             return
-        hb_every = max(1, int(round(sim.config.heartbeat_period_s / sim.dt)))
-        wall0, k0 = time.monotonic(), sim.k
-        next_heartbeat_k = sim.k
+        anchor = _WallAnchor(sim.k)
+        beat = _HeartbeatSchedule(max(1, int(round(sim.config.heartbeat_period_s / sim.dt))), sim.k)
         while not peer.closed.is_set() and not self._done.is_set():
-            t_k = sim.time_usec
-            msgs = sim.sensor_messages(peer.mav)
-            peer.sensor_time_usec = t_k
-            if sim.k >= next_heartbeat_k:
-                msgs.append(sim.heartbeat_message(peer.mav))
-                next_heartbeat_k = sim.k + hb_every
-                if self.payload_link is not None:
-                    # also on the payload link: the companion's udpin end learns where to send its progress
-                    # reports before the camera first sees the payload (on the ground it may not)
-                    self.payload_link.send(sim.heartbeat_message(self.payload_link.mav))
-            out = peer.mav.file
-            out.hold()                      # one write for the whole sensor period
-            for m in msgs:
-                peer.mav.send(m)
-                name = m.get_type()
-                if name == "HIL_SENSOR":
-                    self.counters["sensor_messages"] += 1
-                elif name == "HIL_GPS":
-                    self.counters["gps_messages"] += 1
-                elif name == "HIL_STATE_QUATERNION":
-                    self.counters["ground_truth_messages"] += 1
-            out.flush()
-            peer.sensor_sent_wall_s = time.monotonic()
-            await peer.writer.drain()
+            t_k = await self._send_sample(peer, beat)
             if peer.first_actuator and not peer.lockstep:
-                # PX4 without lockstep: real time on PX4's clock, the latest controls held
-                lag = wall0 + (sim.k + 1 - k0) * sim.dt - time.monotonic()
-                if lag > 0:
-                    await asyncio.sleep(lag)
-                elif lag < -0.5:                  # fell behind (a stall): do not race to catch up
-                    wall0, k0 = time.monotonic(), sim.k
-                self.counters["real_time_steps"] += 1
+                await self._keep_real_time(anchor)
             elif peer.first_actuator:
-                # lockstep: the actuator message answering this sample must arrive before physics moves
-                # after an unanswered sample, wait one sensor period only (real time on PX4's clock) until
-                # PX4 answers again: PX4 v1.17 publishes no actuator outputs for a while after some mode
-                # requests (DO_SET_MODE OFFBOARD while disarmed and without setpoints), and a full timeout
-                # per sample then crawled at 4 ms of PX4 time per wall second (250 s for 1 s of PX4 time)
-                wait_s = sim.dt if peer.unanswered else self.lockstep_timeout_s
-                deadline = time.monotonic() + wait_s
-                loop = asyncio.get_running_loop()
-                while peer.actuator_time_usec < t_k:
-                    if peer.closed.is_set() or self._done.is_set():
-                        return      # an answer that arrived before the close still counts
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    peer.waiter = loop.create_future()
-                    timer = loop.call_later(left, peer.wake)
-                    try:
-                        await peer.waiter
-                    finally:
-                        timer.cancel()
-                        peer.waiter = None
-                if peer.actuator_time_usec < t_k:
-                    if peer.unanswered:
-                        self.counters["unanswered_steps"] += 1
-                    else:
-                        self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
-                    peer.unanswered = True
-                    wall0, k0 = time.monotonic(), sim.k
-                else:
-                    peer.unanswered = False
-                    self.counters["lockstep_steps"] += 1
+                if not await self._await_answer(peer, t_k, anchor):
+                    return      # an answer that arrived before the close still counts
             else:
                 # PX4 boots on our clock: free-run in real time until its first actuator message
                 await asyncio.sleep(sim.dt / (self.speed or 1.0))
                 self.counters["free_run_steps"] += 1
-                wall0, k0 = time.monotonic(), sim.k
+                anchor.reset(sim.k)
             if self.companion_lead_s is not None and peer.first_actuator and peer.lockstep:
                 if await self._pace(peer):
-                    wall0, k0 = time.monotonic(), sim.k     # no race to catch up after waiting
+                    anchor.reset(sim.k)     # no race to catch up after waiting
                 if peer.closed.is_set() or self._done.is_set():
                     return
             if self.speed is not None and peer.first_actuator and peer.lockstep:
-                lag = wall0 + (sim.k + 1 - k0) * sim.dt / self.speed - time.monotonic()
+                lag = anchor.lag_s(sim.k, sim.dt, self.speed)
                 if lag > 0:
                     await asyncio.sleep(lag)
             sim.step()
             self._send_camera()
             if self.duration_s is not None and sim.plant.time_s >= self.duration_s - 1e-9:
                 self._done.set()
+
+    async def _send_sample(self, peer: _Peer, beat: "_HeartbeatSchedule") -> int:
+        """This period's sensor messages (and the heartbeat when due) in one write; returns the sample's
+        ``time_usec``."""
+        sim = self.sim
+        t_k = sim.time_usec
+        msgs = sim.sensor_messages(peer.mav)
+        peer.sensor_time_usec = t_k
+        if beat.due(sim.k):
+            msgs.append(sim.heartbeat_message(peer.mav))
+            if self.payload_link is not None:
+                # also on the payload link: the companion's udpin end learns where to send its progress
+                # reports before the camera first sees the payload (on the ground it may not)
+                self.payload_link.send(sim.heartbeat_message(self.payload_link.mav))
+        out = peer.mav.file
+        out.hold()                      # one write for the whole sensor period
+        for m in msgs:
+            peer.mav.send(m)
+            name = m.get_type()
+            if name == "HIL_SENSOR":
+                self.counters["sensor_messages"] += 1
+            elif name == "HIL_GPS":
+                self.counters["gps_messages"] += 1
+            elif name == "HIL_STATE_QUATERNION":
+                self.counters["ground_truth_messages"] += 1
+        out.flush()
+        peer.sensor_sent_wall_s = time.monotonic()
+        await peer.writer.drain()
+        return t_k
+
+    async def _keep_real_time(self, anchor: "_WallAnchor") -> None:
+        """PX4 without lockstep: real time on PX4's clock, the latest controls held."""
+        sim = self.sim
+        lag = anchor.lag_s(sim.k, sim.dt)
+        if lag > 0:
+            await asyncio.sleep(lag)
+        elif lag < -0.5:                  # fell behind (a stall): do not race to catch up
+            anchor.reset(sim.k)
+        self.counters["real_time_steps"] += 1
+
+    async def _await_answer(self, peer: _Peer, t_k: int, anchor: "_WallAnchor") -> bool:
+        """Lockstep: wait for the actuator message answering the sample ``t_k`` before physics moves.
+
+        After an unanswered sample, wait one sensor period only (real time on PX4's clock) until PX4 answers
+        again: PX4 v1.17 publishes no actuator outputs for a while after some mode requests (DO_SET_MODE
+        OFFBOARD while disarmed and without setpoints), and a full timeout per sample then crawled at 4 ms of
+        PX4 time per wall second (250 s for 1 s of PX4 time). False when the peer closed or the server
+        stopped while waiting.
+        """
+        sim = self.sim
+        wait_s = sim.dt if peer.unanswered else self.lockstep_timeout_s
+        deadline = time.monotonic() + wait_s
+        loop = asyncio.get_running_loop()
+        while peer.actuator_time_usec < t_k:
+            if peer.closed.is_set() or self._done.is_set():
+                return False
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            peer.waiter = loop.create_future()
+            timer = loop.call_later(left, peer.wake)
+            try:
+                await peer.waiter
+            finally:
+                timer.cancel()
+                peer.waiter = None
+        if peer.actuator_time_usec < t_k:
+            if peer.unanswered:
+                self.counters["unanswered_steps"] += 1
+            else:
+                self.counters["lockstep_timeouts"] += 1     # answer lost: step on, as PX4's Gazebo bridge
+            peer.unanswered = True
+            anchor.reset(sim.k)
+        else:
+            peer.unanswered = False
+            self.counters["lockstep_steps"] += 1
+        return True
 
     def _send_camera(self) -> None:
         link = self.payload_link
