@@ -48,40 +48,76 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "--payload-source image, camera.mp4 (camera view with the detection overlay)")
 
 
-def run(args: argparse.Namespace) -> int:
-    from companion.flightlog import write_json
-    from sim_bridge.sim.scenario import Scenario, simulate
+def _scenario(args: argparse.Namespace):
+    """The scenario with the command line's overrides (duration, rate, gains, estimator) and the image
+    options of ``--payload-source image`` (None otherwise); ValueError on a bad file."""
+    from sim_bridge.sim.scenario import Scenario
 
-    try:
-        sc = Scenario.load(args.scenario)
-    except ValueError as exc:
-        print(f"slungload sim: {exc}", file=sys.stderr)
-        return 2
+    sc = Scenario.load(args.scenario)
     if args.duration is not None:
         sc = sc.replace(duration_s=float(args.duration))
     if args.rate_hz is not None:
         sc = sc.replace(controller_rate_hz=float(args.rate_hz))
     if args.gains is not None:
         from companion.control.gains import ControllerGains
-        try:
-            ControllerGains.from_toml(args.gains)                    # validate before flying
-        except ValueError as exc:
-            print(f"slungload sim: {exc}", file=sys.stderr)
-            return 2
+        ControllerGains.from_toml(args.gains)                    # validate before flying
         sc = sc.replace(gains_file=str(Path(args.gains).resolve()))
     image_options = None
     if args.payload_source == "image":
         from companion.vision.camera_model import CameraConfig
-        try:
-            image_options = {"camera": CameraConfig.from_toml(args.camera_file), "measurement": args.measurement,
-                             "estimator": args.estimator}
-        except ValueError as exc:
-            print(f"slungload sim: {exc}", file=sys.stderr)
-            return 2
+        image_options = {"camera": CameraConfig.from_toml(args.camera_file), "measurement": args.measurement,
+                         "estimator": args.estimator}
     elif args.estimator != "thesis":
         cam = dict(sc.camera)
         cam["estimator"] = {**dict(cam.get("estimator", {})), "estimator": args.estimator}
         sc = sc.replace(camera=cam)
+    return sc, image_options
+
+
+def _fly(sc, controller: str, args: argparse.Namespace, d: Path, image_options):
+    """One controller's run into ``d``: history streamed, --video's MP4s; returns the ``RunResult``."""
+    from sim_bridge.sim.scenario import simulate
+
+    def progress(f):
+        sys.stderr.write(f"\r[sim] {sc.name} controller {controller}: {100 * f:5.1f} %")
+        sys.stderr.flush()
+    cam_video = None
+    opts = image_options
+    if args.video and image_options is not None:
+        from companion.vision.video import CameraVideo
+        intr = image_options["camera"].intrinsics
+        cam_video = CameraVideo(d / "camera.mp4", image_options["camera"].sensor.rate_hz,
+                                (intr.width_px, intr.height_px))
+        opts = {**image_options, "on_frame": lambda f, det: cam_video.add(f.image, det, f.t_s)}
+    res = simulate(sc, controller, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
+                   payload_source=args.payload_source, image_options=opts,
+                   history_path=d / "history.csv")   # streamed as it is recorded (a killed run leaves its rows)
+    if args.video:
+        from companion.vision.video import write_scene_video
+        veh = sc.vehicle()
+        write_scene_video(res.history, d / "scene.mp4", mount_m=veh.cables[0].quad_attachment_m,
+                          arm_m=veh.arm_length_m)
+        if cam_video is not None:
+            cam_video.close()
+    sys.stderr.write("\n")
+    return res
+
+
+def _summary(name: str, controller: str, m) -> str:
+    """The one line per run on stdout (README's numbers)."""
+    return (f"{name} {controller}: max swing {m['max_swing_deg']:.2f} deg, damp to 3 deg "
+            f"{m['time_to_damp_3deg_s']} s, max XY error {m['max_xy_error_m']:.3f} m, "
+            f"stable {m['stable']}, wall {m['wall_time_s']:.2f} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.flightlog import write_json
+
+    try:
+        sc, image_options = _scenario(args)
+    except ValueError as exc:
+        print(f"slungload sim: {exc}", file=sys.stderr)
+        return 2
     controllers = [c.strip().upper() for c in str(args.controller).split(",") if c.strip()]
     bad = [c for c in controllers if c not in ("A", "B", "C", "D", "E")]
     if bad or not controllers:
@@ -92,37 +128,13 @@ def run(args: argparse.Namespace) -> int:
     out = run_dir(args.out, "sim", Path(args.scenario).stem, "".join(controllers))
     histories, all_metrics = {}, {}
     for c in controllers:
-        def progress(f, c=c):
-            sys.stderr.write(f"\r[sim] {sc.name} controller {c}: {100 * f:5.1f} %")
-            sys.stderr.flush()
         d = out if len(controllers) == 1 else out / c
-        cam_video = None
-        opts = image_options
-        if args.video and image_options is not None:
-            from companion.vision.video import CameraVideo
-            intr = image_options["camera"].intrinsics
-            cam_video = CameraVideo(d / "camera.mp4", image_options["camera"].sensor.rate_hz,
-                                    (intr.width_px, intr.height_px))
-            opts = {**image_options, "on_frame": lambda f, det: cam_video.add(f.image, det, f.t_s)}
-        res = simulate(sc, c, noise=False if args.no_noise else None, seed=args.seed, progress=progress,
-                       payload_source=args.payload_source, image_options=opts,
-                       history_path=d / "history.csv")   # streamed as it is recorded (a killed run leaves its rows)
-        if args.video:
-            from companion.vision.video import write_scene_video
-            veh = sc.vehicle()
-            write_scene_video(res.history, d / "scene.mp4", mount_m=veh.cables[0].quad_attachment_m,
-                              arm_m=veh.arm_length_m)
-            if cam_video is not None:
-                cam_video.close()
-        sys.stderr.write("\n")
+        res = _fly(sc, c, args, d, image_options)
         if res.error:
             print(f"[sim] controller {c}: {res.error}", file=sys.stderr)
         write_json(d / "metrics.json", res.metrics)
         histories[c], all_metrics[c] = res.history, res.metrics
-        m = res.metrics
-        print(f"{sc.name} {c}: max swing {m['max_swing_deg']:.2f} deg, damp to 3 deg "
-              f"{m['time_to_damp_3deg_s']} s, max XY error {m['max_xy_error_m']:.3f} m, "
-              f"stable {m['stable']}, wall {m['wall_time_s']:.2f} s")
+        print(_summary(sc.name, c, res.metrics))
     if len(controllers) > 1:
         # each run's metrics.json (with every contract key) is in DIR/<controller>/;
         # the side-by-side summary gets its own name so it is never mistaken for one run's

@@ -25,6 +25,7 @@ pending impulse (:func:`eligible`); anything else takes the Python loop.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -150,9 +151,32 @@ def _hold_rows(position, n: int) -> np.ndarray:
     return rows
 
 
-def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, tick_rate: float, sub: int,
-        rec_every: int, dt_sub: float, progress=None):
-    """``simulate``'s loop (its variables by name); returns ``(n_rec, error)`` like the Python loop."""
+@dataclass(frozen=True)
+class _Kernel:
+    """What :func:`_run_ticks` works on: the plant's and controller's compiled arrays, the extras columns it
+    fills (``ecol``, plus ``c_xy`` filled here) and the block's row buffers."""
+
+    x: np.ndarray
+    pp: np.ndarray
+    u: np.ndarray
+    work: np.ndarray
+    h_max: float
+    n_cables: int
+    ecol: np.ndarray            # E_REF_P, E_REF_V, E_SWING, E_MAN, E_CTL columns of the extras
+    c_xy: int                   # the extras' xy_error_m column
+    co: np.ndarray              # the controller's output (kernel_c's O_* layout)
+    cp: np.ndarray
+    cst: np.ndarray
+    time_s: np.ndarray          # [0]: the plant's time
+    io: np.ndarray              # _run_ticks' in/out flags
+    diag: np.ndarray
+    ex_row: np.ndarray
+    prow: np.ndarray            # plant rows of one block
+    erow: np.ndarray            # extras rows of one block
+
+
+def _kernel(plant, ctrl, rec, cols, n_ticks: int, rec_every: int, sub: int) -> _Kernel:
+    """The arrays of one compiled run: the plant's state, the controller's hover command, empty row buffers."""
     from companion import history_schema as hs
 
     x, pp, u, work, h_max = plant.compiled_arrays()
@@ -160,78 +184,121 @@ def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, 
     ecol = np.array([hs.span(cols, "ref_x_m", 3).start, hs.span(cols, "ref_vx_m_s", 3).start,
                      cols.index("ref_swing_angle_deg"), cols.index("maneuvering"),
                      hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS)).start], dtype=np.int64)
-    c_xy = cols.index("xy_error_m")
     co = np.empty(K.NO)
     _load_output(co, ctrl.hover_output())
     cp, cst = ctrl.kernel_arrays()
-    time_s = np.array([float(plant.time_s)])
-    io = np.zeros(5, dtype=np.int64)
-    diag = np.zeros(5 + 2 * n_cables)
-    ex_row = np.full(len(cols), np.nan)
     rows_cap = (min(BLOCK_TICKS, n_ticks + 1) // rec_every + 2) * sub
-    prow = np.empty((rows_cap, rec.n_plant_columns or _plant_width(plant)))    # rows are written whole
-    erow = np.empty((rows_cap, len(cols)))
-    # ticks where a maneuver comes due (the scheduler plans there, from the measured state)
-    if scheduler is not None:
-        starts = np.sort(np.array([m.start_s for m in scheduler.schedule.maneuvers], dtype=float))
-        maneuvers = scheduler.schedule.maneuvers
+    return _Kernel(x=x, pp=pp, u=u, work=work, h_max=h_max, n_cables=n_cables, ecol=ecol,
+                   c_xy=cols.index("xy_error_m"), co=co, cp=cp, cst=cst,
+                   time_s=np.array([float(plant.time_s)]), io=np.zeros(5, dtype=np.int64),
+                   diag=np.zeros(5 + 2 * n_cables), ex_row=np.full(len(cols), np.nan),
+                   prow=np.empty((rows_cap, rec.n_plant_columns or _plant_width(plant))),  # rows are written whole
+                   erow=np.empty((rows_cap, len(cols))))
+
+
+class _Segments:
+    """The reference in force, block by block: the hold of the start, or the maneuver the scheduler planned
+    (Algorithm 4) at the tick it came due, from the measured state."""
+
+    def __init__(self, scheduler, r0):
+        self.scheduler, self.r0 = scheduler, r0
+        self.seg = None                                   # (trajectory, maneuver) in force, None: hold
+        if scheduler is not None:
+            self.starts = np.sort(np.array([m.start_s for m in scheduler.schedule.maneuvers], dtype=float))
+            self.maneuvers = scheduler.schedule.maneuvers
+
+    def cut(self, k: int, ks: np.ndarray, ts: np.ndarray, x: np.ndarray):
+        """``(k_end, ks, ts)`` of the block from tick ``k``: planned at its first tick when a maneuver is
+        due there, ending where the next maneuver comes due."""
+        sched = self.scheduler
+        k_end = k + len(ks)
+        if sched is None:
+            return k_end, ks, ts
+        due = np.searchsorted(self.starts, ts, side="right")
+        if due[0] > sched.maneuvers_planned:
+            out = sched.reference(float(ts[0]), x[RQ:RQ + 3].copy(), x[VQ:VQ + 3].copy())
+            self.seg = (out.trajectory, self.maneuvers[out.maneuver_index - 1])
+        later = np.nonzero(due > due[0])[0]
+        if later.size:                      # the block ends where the next maneuver comes due
+            k_end = k + int(later[0])
+            ks, ts = ks[:later[0]], ts[:later[0]]
+        return k_end, ks, ts
+
+    def rows(self, ts: np.ndarray):
+        """``(refs, maneuvering)`` of the block's ticks: (n, 15) reference rows and (n,) flags."""
+        if self.seg is None:
+            start = self.scheduler.start_position if self.scheduler is not None else self.r0
+            return _hold_rows(start, len(ts)), np.zeros(len(ts), dtype=np.bool_)
+        traj, m = self.seg
+        t_eval = ts - m.start_s
+        refs = traj.sample_rows(t_eval)
+        man = ((0.0 <= t_eval) & (t_eval <= m.duration_s)) | any(c != 0.0 for c in m.acceleration_m_s2)
+        return refs, man
+
+
+class _Progress:
+    """``progress(fraction)`` about every 5 %, never twice for the same fraction."""
+
+    def __init__(self, progress, n_ticks: int):
+        self.progress, self.n_ticks = progress, n_ticks
+        self.next, self.reported = 0.05, 0.0
+
+    def after(self, k: int) -> None:
+        if self.progress is None:
+            return
+        done = min(k, self.n_ticks) / self.n_ticks
+        if done > self.reported and (done >= self.next or k > self.n_ticks):
+            self.progress(done)
+            self.reported = done
+            while self.next <= done:
+                self.next += 0.05
+
+
+def _take_rows(kn: _Kernel, n: int, plant, rec, extras, n_rec: int) -> None:
+    """The block's ``n`` rows into the recorder and ``extras[n_rec:]``; the xy error with Python's
+    ``math.hypot`` (the Python loop's function), from the rows' positions."""
+    prow, erow = kn.prow, kn.erow
+    qx, qy = prow[:n, 1], prow[:n, 2]
+    rx, ry = erow[:n, kn.ecol[0]], erow[:n, kn.ecol[0] + 1]
+    erow[:n, kn.c_xy] = list(map(math.hypot, (qx - rx).tolist(), (qy - ry).tolist()))
+    rec.record_rows(plant, prow[:n])
+    extras[n_rec:n_rec + n] = erow[:n]
+
+
+def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, tick_rate: float, sub: int,
+        rec_every: int, dt_sub: float, progress=None):
+    """``simulate``'s loop (its variables by name); returns ``(n_rec, error)`` like the Python loop."""
+    kn = _kernel(plant, ctrl, rec, cols, n_ticks, rec_every, sub)
+    segments = _Segments(scheduler, r0)
+    report = _Progress(progress, n_ticks)
     n_rec = 0
     error = None
     k = 0
-    seg = None                                   # (trajectory, maneuver) in force, None: hold
-    next_progress, reported = 0.05, 0.0
     block = BLOCK_TICKS if progress is None else max(1, min(BLOCK_TICKS, math.ceil(n_ticks / 20)))
     while k <= n_ticks:
-        k_end = min(n_ticks + 1, k + block)
-        ks = np.arange(k, k_end)
-        ts = ks / tick_rate
-        if scheduler is not None:
-            due = np.searchsorted(starts, ts, side="right")
-            if due[0] > scheduler.maneuvers_planned:
-                out = scheduler.reference(float(ts[0]), x[RQ:RQ + 3].copy(), x[VQ:VQ + 3].copy())
-                seg = (out.trajectory, maneuvers[out.maneuver_index - 1])
-            later = np.nonzero(due > due[0])[0]
-            if later.size:                      # the block ends where the next maneuver comes due
-                k_end = k + int(later[0])
-                ks, ts = ks[:later[0]], ts[:later[0]]
-        if seg is None:
-            refs = _hold_rows(scheduler.start_position if scheduler is not None else r0, len(ts))
-            man = np.zeros(len(ts), dtype=np.bool_)
-        else:
-            traj, m = seg
-            t_eval = ts - m.start_s
-            refs = traj.sample_rows(t_eval)
-            man = ((0.0 <= t_eval) & (t_eval <= m.duration_s)) | any(c != 0.0 for c in m.acceleration_m_s2)
+        ks = np.arange(k, min(n_ticks + 1, k + block))
+        k_end, ks, ts = segments.cut(k, ks, ks / tick_rate, kn.x)
+        refs, man = segments.rows(ts)
         noise = sensor.noise_rows(ts)
-        _run_ticks(k, k_end, n_ticks, float(tick_rate), sub, rec_every, dt_sub, x, pp, u, work, h_max, time_s,
-                   noise, sensor.enabled, np.ascontiguousarray(refs), man, cp, cst, co, ecol, n_cables, diag,
-                   prow, erow, ex_row, io)
-        n = int(io[0])
-        # xy error with Python's math.hypot (the Python loop's function), from the rows' positions
-        qx, qy = prow[:n, 1], prow[:n, 2]
-        rx, ry = erow[:n, ecol[0]], erow[:n, ecol[0] + 1]
-        erow[:n, c_xy] = list(map(math.hypot, (qx - rx).tolist(), (qy - ry).tolist()))
-        rec.record_rows(plant, prow[:n])
-        extras[n_rec:n_rec + n] = erow[:n]
+        _run_ticks(k, k_end, n_ticks, float(tick_rate), sub, rec_every, dt_sub, kn.x, kn.pp, kn.u, kn.work,
+                   kn.h_max, kn.time_s, noise, sensor.enabled, np.ascontiguousarray(refs), man, kn.cp, kn.cst,
+                   kn.co, kn.ecol, kn.n_cables, kn.diag, kn.prow, kn.erow, kn.ex_row, kn.io)
+        n = int(kn.io[0])
+        _take_rows(kn, n, plant, rec, extras, n_rec)
         n_rec += n
-        if io[2] != 0:
-            plant.end_compiled_segment(time_s[0], co[K.O_RPM:K.O_RPM + 4])
+        if kn.io[2] != 0:
+            plant.end_compiled_segment(kn.time_s[0], kn.co[K.O_RPM:K.O_RPM + 4])
             try:
-                plant.raise_step_status(int(io[2]), dt_sub)
+                plant.raise_step_status(int(kn.io[2]), dt_sub)
             except (RuntimeError, ValueError) as exc:
                 error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
             break
-        k = int(io[1])
-        done = min(k, n_ticks) / n_ticks
-        if progress is not None and done > reported and (done >= next_progress or k > n_ticks):
-            progress(done)
-            reported = done
-            while next_progress <= done:
-                next_progress += 0.05
+        k = int(kn.io[1])
+        report.after(k)
     else:
-        plant.end_compiled_segment(time_s[0], co[K.O_RPM:K.O_RPM + 4])
-    if io[4]:
-        ctrl.adopt_kernel_output(co, held=bool(io[3]))
+        plant.end_compiled_segment(kn.time_s[0], kn.co[K.O_RPM:K.O_RPM + 4])
+    if kn.io[4]:
+        ctrl.adopt_kernel_output(kn.co, held=bool(kn.io[3]))
     return n_rec, error
 
 

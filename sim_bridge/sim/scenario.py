@@ -334,6 +334,288 @@ def _stop_closed_loop(scenario, vehicle, controller, gains, adaptive):
                    model_scale=scenario.model_scale, gains=gains)
 
 
+@dataclass(frozen=True)
+class _TickPlan:
+    """The loop's clock: controller calls at ``tick_rate_hz`` (the attitude stage's rate when it runs faster),
+    the outer loop every ``outer_every`` ticks, ``sub`` history rows (and plant advances of ``dt_sub_s``) per
+    tick, a row every ``rec_every`` ticks."""
+
+    tick_rate_hz: float
+    outer_every: int
+    n_ticks: int
+    sub: int
+    rec_every: int
+    dt_sub_s: float
+    n_rows: int
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> "_TickPlan":
+        rate = scenario.controller_rate_hz
+        tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
+        outer_every = max(1, int(round(tick_rate / rate)))
+        # enough ticks to cover duration_s (a rate that does not divide it, e.g. 333.3 Hz, must not stop
+        # short of the duration, which compute_metrics would report as an unstable, early-stopped run)
+        n_ticks = int(math.ceil(scenario.duration_s * tick_rate - 1e-6))
+        sub = max(1, int(round(scenario.record_rate_hz / tick_rate)))    # history rows per tick (>= 1)
+        rec_every = max(1, int(round(tick_rate / scenario.record_rate_hz)))
+        return cls(tick_rate_hz=tick_rate, outer_every=outer_every, n_ticks=n_ticks, sub=sub, rec_every=rec_every,
+                   dt_sub_s=1.0 / (tick_rate * sub), n_rows=(n_ticks // rec_every + 1) * sub + 8)
+
+
+class _Rows:
+    """The history as it is recorded: the plant's columns (``HistoryRecorder``), the ``SIM_EXTRA_COLUMNS``
+    (reference, xy error, control values) and, with a path, the CSV streamed row by row."""
+
+    def __init__(self, plan: _TickPlan, n_cables: int, history_path=None):
+        from companion import history_schema as hs
+        from companion.flightlog import RowLog
+        from sim_bridge.sim.history import HistoryRecorder
+
+        self.rec = HistoryRecorder(capacity=plan.n_rows)
+        self.cols = cols = hs.SIM_EXTRA_COLUMNS
+        self.c_ref_p, self.c_ref_v = hs.span(cols, "ref_x_m", 3), hs.span(cols, "ref_vx_m_s", 3)
+        self.c_xy, self.c_swing, self.c_man = (cols.index(c) for c in ("xy_error_m", "ref_swing_angle_deg",
+                                                                         "maneuvering"))
+        self.c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
+        self.extras = np.full((plan.n_rows, len(cols)), np.nan)
+        self.ex_row = np.full(len(cols), np.nan)
+        self.stream = RowLog(hs.sim_columns(n_cables), history_path) if history_path is not None else None
+        self.n_rec = 0
+
+    def tick(self, t, plant, state, out, rp, rv, maneuvering) -> None:
+        """The row of a controller tick: ``state`` (taken before the command) against the reference ``rp, rv``."""
+        from companion import history_schema as hs
+
+        ex = self.ex_row
+        ex[self.c_ref_p] = rp
+        ex[self.c_ref_v] = rv
+        ex[self.c_swing] = out.diagnostics.get("ref_swing_angle_deg", 0.0)
+        ex[self.c_man] = maneuvering
+        ex[self.c_ctl] = hs.control_values(out)
+        qp = state.quad_position
+        ex[self.c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+        self._append(t, plant)
+
+    def between(self, t, plant, rp) -> None:
+        """A row between ticks: the plant now, the tick's reference and command (the xy error renewed)."""
+        qp = plant.state.quad_position
+        self.ex_row[self.c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
+        self._append(t, plant)
+
+    def _append(self, t, plant) -> None:
+        self.rec.record(t, plant)
+        self.extras[self.n_rec] = self.ex_row
+        self.n_rec += 1
+        if self.stream is not None:
+            self.stream.append(np.concatenate([self.rec.last_row(), self.ex_row]))
+
+    def history(self, compiled: bool) -> dict[str, np.ndarray]:
+        """The history columns; the stream closed (rows of the compiled loop, which ran in a few ms per
+        simulated minute, are written now)."""
+        history = self.rec.columns()
+        for c, name in enumerate(self.cols):
+            history[name] = self.extras[:self.n_rec, c].copy()
+        if self.stream is not None:
+            if compiled:
+                for row in np.column_stack([history[name] for name in self.stream.names]):
+                    self.stream.append(row)
+            self.stream.close()
+        return history
+
+
+class _References:
+    """The reference of each outer tick: the stop's once it is active, else the scheduler's (Algorithm 4),
+    else the hold of the start position; adaptive shaping sees every outer tick's measurement."""
+
+    def __init__(self, hold_ref, scheduler, stopper, adaptive, ctrl):
+        from companion.control.interface import Reference
+
+        self._from_scheduler = Reference.from_scheduler
+        self.hold_ref, self.scheduler, self.stopper, self.adaptive, self.ctrl = (hold_ref, scheduler, stopper,
+                                                                                  adaptive, ctrl)
+        self.ref, self.sample, self.maneuvering = hold_ref, None, False
+
+    def update(self, t: float, meas) -> None:
+        if self.adaptive is not None:
+            self.adaptive.update(t, meas)
+        if self.stopper.active(t):
+            self.ref, self.sample, self.maneuvering = self.stopper.reference(t, meas, self.sample)
+        elif self.scheduler is not None:
+            sched_out = self.scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+            self.ref = self._from_scheduler(sched_out)
+            self.sample, self.maneuvering = sched_out.sample, sched_out.maneuvering
+            if self.adaptive is not None and sched_out.new_maneuver:
+                self.adaptive.on_new_maneuver(self.ctrl)
+
+    def position_velocity(self):
+        """The reference position and velocity of the history rows."""
+        if self.sample is not None:
+            return self.sample.position, self.sample.velocity
+        return self.hold_ref.position, self.hold_ref.velocity
+
+
+def _make_controller(scenario: Scenario, controller: str, vehicle, scheduler, controller_options):
+    """``make_controller`` for the scenario: A-C run their attitude stage at ``attitude_rate_hz`` and predict the
+    swing with the T_d and l the shaper was designed with (sec. 3.3.1.1)."""
+    from companion.control.factory import make_controller
+
+    opts = dict(controller_options or {})
+    if str(controller).upper() in ("A", "B", "C"):
+        if scenario.attitude_rate_hz:
+            opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
+        period = getattr(scheduler, "period_s", None)
+        if period is not None and abs(period - vehicle.swing_period_s) > 1e-9:
+            opts.setdefault("swing_period_s", period)
+            opts.setdefault("pendulum_length_m", point_mass_length(period, vehicle.gravity_m_s2))
+    return make_controller(controller, vehicle, model_scale=scenario.model_scale,
+                           rate_hz=scenario.controller_rate_hz, gains=scenario.gains_file, **opts)
+
+
+def _make_noise(scenario: Scenario, noise: bool | None, seed: int | None):
+    """The payload measurement noise of sec. 3.4.3 (the scenario's, or the overridden switch and seed)."""
+    from sim_bridge.plant.payload_noise import PayloadMeasurementNoise
+
+    enabled = scenario.noise_enabled if noise is None else bool(noise)
+    return PayloadMeasurementNoise(scenario.noise_seed if seed is None else int(seed),
+                                   sigma_position_m=scenario.sigma_position_m,
+                                   sigma_velocity_m_s=scenario.sigma_velocity_m_s,
+                                   cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
+
+
+def _make_adaptive(scenario: Scenario, scheduler, vehicle, controller: str, adapt_target: str):
+    """Beyond the thesis: ``[shaper] adapt = true`` shapes each maneuver with the in-flight T_d estimate, for the
+    closed loop's swing mode (``adapt_target = "closed_loop"``) or the pendulum's; None without it."""
+    if scheduler is None or not scheduler.adapt:
+        return None
+    from companion.adaptive_shaping import AdaptiveShaping
+
+    predictor = None
+    if adapt_target == "closed_loop":    # shape for the closed loop's swing mode
+        from companion.closed_loop_mode import ClosedLoopPredictor
+        predictor = ClosedLoopPredictor(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
+                                        model_scale=scenario.model_scale, gains=scenario.gains_file)
+    return AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
+                           true_period_s=vehicle.swing_period_s, closed_loop=predictor)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """One :func:`simulate` run, set up: the plant and what closes the loop around it."""
+
+    scenario: Scenario
+    controller: str                  # "A".."E"
+    plant: Any
+    ctrl: Any
+    sensor: Any                      # PayloadMeasurementNoise
+    measure: Callable                # (t, state, last output, last sample) -> measurement
+    source_stats: Callable           # () -> metrics of the payload source
+    scheduler: Any                   # ManeuverScheduler or None (hold)
+    adaptive: Any                    # AdaptiveShaping or None
+    stopper: Any                     # sim_bridge.sim.stop.Stopper
+    r0: np.ndarray                   # start position (NED) [m]
+    plan: _TickPlan
+    rows: _Rows
+    compiled: bool                   # the ticks run in fast_loop's compiled blocks
+
+
+def _set_up(scenario: Scenario, controller: str, *, noise, seed, controller_options, image_options, history_path,
+            compiled_loop, adapt_target) -> _Run:
+    """Plant, scheduler, controller, measurement, adaptive shaping, tick plan, history rows and stop, in the
+    order :func:`simulate` has always built them; which loop runs (``compiled_loop``, ``fast_loop.eligible``)."""
+    from sim_bridge.plant.dynamics import Plant
+    from sim_bridge.sim import fast_loop
+    from sim_bridge.sim.stop import Stopper
+
+    vehicle = scenario.vehicle()
+    plant = Plant(vehicle, scenario.plant_config())
+    plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
+    scheduler = scenario.make_scheduler(vehicle)
+    ctrl = _make_controller(scenario, controller, vehicle, scheduler, controller_options)
+    sensor = _make_noise(scenario, noise, seed)
+    measure, source_stats = _make_payload_source(scenario, vehicle, sensor, image_options)
+    r0 = np.array(scenario.quad_position_m, dtype=float)
+    if scheduler is not None:
+        scheduler.start(r0)
+    adaptive = _make_adaptive(scenario, scheduler, vehicle, controller, adapt_target)
+    plan = _TickPlan.of(scenario)
+    rows = _Rows(plan, plant.n_cables, history_path)
+    ctrl.reset(0.0, None, None)
+    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / scenario.controller_rate_hz,
+                      closed_loop=_stop_closed_loop(scenario, vehicle, controller, scenario.gains_file, adaptive))
+    compiled = (compiled_loop is not False and not stopper.due_within(plan.n_ticks / plan.tick_rate_hz)
+                and fast_loop.eligible(scenario, ctrl, plant, adaptive, plan.outer_every))
+    if compiled_loop and not compiled:
+        raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.sim.fast_loop.eligible)")
+    return _Run(scenario=scenario, controller=str(controller).upper(), plant=plant, ctrl=ctrl, sensor=sensor,
+                measure=measure, source_stats=source_stats, scheduler=scheduler, adaptive=adaptive,
+                stopper=stopper, r0=r0, plan=plan, rows=rows, compiled=compiled)
+
+
+def _fly(run: _Run, progress) -> str | None:
+    """The closed loop, tick by tick: measure, reference (each outer tick), control, record, advance the plant
+    to the next tick with the command held. Returns the error of a diverging plant (which ends the run)."""
+    from companion.control.interface import Reference
+
+    plant, ctrl, plan, rows = run.plant, run.ctrl, run.plan, run.rows
+    refs = _References(Reference.hold(run.r0), run.scheduler, run.stopper, run.adaptive, ctrl)
+    n_ticks, sub, dt_sub = plan.n_ticks, plan.sub, plan.dt_sub_s
+    next_progress = 0.05
+    out = None
+    for k in range(n_ticks + 1):
+        t = k / plan.tick_rate_hz
+        state = plant.state
+        meas = run.measure(t, state, out, refs.sample)
+        if k % plan.outer_every == 0:
+            refs.update(t, meas)
+        out = ctrl.update(t, meas, refs.ref)
+        record = k % plan.rec_every == 0 or k == n_ticks      # the final state is always recorded
+        if record:
+            rp, rv = refs.position_velocity()
+            rows.tick(t, plant, state, out, rp, rv, refs.maneuvering)
+        if k == n_ticks:
+            break
+        try:
+            for j in range(sub):
+                plant.step(dt_sub, out.rpm)
+                if record and j + 1 < sub:
+                    rows.between(t + (j + 1) * dt_sub, plant, rp)
+        except (RuntimeError, ValueError) as exc:
+            return f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
+        if progress is not None and (k + 1) / n_ticks >= next_progress:
+            progress((k + 1) / n_ticks)
+            next_progress += 0.05
+    return None
+
+
+def _fly_compiled(run: _Run, progress) -> str | None:
+    """The same ticks in ``fast_loop``'s compiled blocks (identical numbers); rows straight into the history."""
+    from sim_bridge.sim import fast_loop
+
+    plan, rows = run.plan, run.rows
+    rows.n_rec, error = fast_loop.run(plant=run.plant, ctrl=run.ctrl, sensor=run.sensor, scheduler=run.scheduler,
+                                      r0=run.r0, rec=rows.rec, extras=rows.extras, cols=rows.cols,
+                                      n_ticks=plan.n_ticks, tick_rate=plan.tick_rate_hz, sub=plan.sub,
+                                      rec_every=plan.rec_every, dt_sub=plan.dt_sub_s, progress=progress)
+    return error
+
+
+def _result(run: _Run, error: str | None, wall0: float) -> RunResult:
+    """History and metrics (``companion.metrics``, the payload source's, adaptive shaping's and the stop's)."""
+    from companion.metrics import compute_metrics
+
+    sc = run.scenario
+    history = run.rows.history(compiled=run.compiled)
+    metrics = compute_metrics(history, controller=run.controller, scenario=sc.name,
+                              maneuver_end_s=run.stopper.maneuver_end_s(sc.maneuver_end_s),
+                              duration_s=sc.duration_s,
+                              wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
+    metrics.update(run.source_stats())
+    if run.adaptive is not None:
+        metrics.update(run.adaptive.metrics())
+    metrics.update(run.stopper.metrics(history))
+    return RunResult(history=history, metrics=metrics, error=error)
+
+
 def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = None, seed: int | None = None,
              progress: Callable[[float], None] | None = None, controller_options: Mapping | None = None,
              payload_source: str | None = None, image_options: Mapping | None = None, history_path=None,
@@ -344,7 +626,8 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
     (noisy) measurement is taken from the plant, the scheduler gives the
     reference, the controller computes the motor command, and the plant is
     advanced to ``t_{k+1}`` with that command held (RK4 at ``physics_dt_s``
-    inside), recording history rows at ``record_rate_hz``.
+    inside), recording history rows at ``record_rate_hz``: set up (``_set_up``), fly (``_fly``, the
+    loop read top to bottom, or its compiled twin), results (``_result``).
 
     Parameters
     ----------
@@ -370,7 +653,7 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         ``history_schema.sim_columns``; flushed at least every 0.5 s), so a killed run leaves its rows.
     compiled_loop : bool, optional
         None (default): run the ticks in compiled blocks (``sim_bridge.sim.fast_loop``, the same
-        numbers) when the run allows it (``fast_loop.eligible``), else the Python loop below;
+        numbers) when the run allows it (``fast_loop.eligible``), else the Python loop (``_fly``);
         False: the Python loop; True: the compiled loop or ``ValueError``.
 
     adapt_target : {"closed_loop", "pendulum"}
@@ -384,162 +667,13 @@ def simulate(scenario: Scenario, controller: str = "C", *, noise: bool | None = 
         (``companion.metrics.compute_metrics``). A diverging plant ends the
         run early; ``metrics["stable"]`` is then False and ``error`` says why.
     """
-    from companion.control.factory import make_controller
-    from companion import history_schema as hs
-    from companion.adaptive_shaping import AdaptiveShaping
-    from companion.flightlog import RowLog
-    from companion.control.interface import Reference
-    from companion.metrics import compute_metrics
-    from sim_bridge.sim.history import HistoryRecorder
-    from sim_bridge.plant.dynamics import Plant
-    from sim_bridge.plant.payload_noise import PayloadMeasurementNoise
-    from sim_bridge.sim.stop import Stopper
-
     wall0 = time.perf_counter()
     if payload_source is not None:
         if payload_source not in PAYLOAD_SOURCES:
             raise ValueError(f"payload_source must be one of {PAYLOAD_SOURCES}, got {payload_source!r}")
         scenario = scenario.replace(payload_source=payload_source)
-    vehicle = scenario.vehicle()
-    plant = Plant(vehicle, scenario.plant_config())
-    plant.reset(scenario.quad_position_m, scenario.quad_velocity_m_s, scenario.payload_relative_velocity_m_s)
-    gains = scenario.gains_file
-    opts = dict(controller_options or {})
-    scheduler = scenario.make_scheduler(vehicle)
-    if str(controller).upper() in ("A", "B", "C"):
-        if scenario.attitude_rate_hz:
-            opts.setdefault("attitude_rate_hz", scenario.attitude_rate_hz)
-        # sec. 3.3.1.1: the prediction's T_d and l match the values the shaper was designed with
-        period = getattr(scheduler, "period_s", None)
-        if period is not None and abs(period - vehicle.swing_period_s) > 1e-9:
-            opts.setdefault("swing_period_s", period)
-            opts.setdefault("pendulum_length_m", point_mass_length(period, vehicle.gravity_m_s2))
-    ctrl = make_controller(controller, vehicle, model_scale=scenario.model_scale,
-                           rate_hz=scenario.controller_rate_hz, gains=gains, **opts)
-    enabled = scenario.noise_enabled if noise is None else bool(noise)
-    sensor = PayloadMeasurementNoise(scenario.noise_seed if seed is None else int(seed),
-                                     sigma_position_m=scenario.sigma_position_m,
-                                     sigma_velocity_m_s=scenario.sigma_velocity_m_s,
-                                     cutoff_hz=scenario.noise_cutoff_hz, enabled=enabled)
-    measure, source_stats = _make_payload_source(scenario, vehicle, sensor, image_options)
-    r0 = np.array(scenario.quad_position_m, dtype=float)
-    if scheduler is not None:
-        scheduler.start(r0)
-    hold_ref = Reference.hold(r0)
-    # beyond the thesis: [shaper] adapt = true shapes each maneuver with the in-flight T_d estimate
-    adaptive = None
-    if scheduler is not None and scheduler.adapt:
-        predictor = None
-        if adapt_target == "closed_loop":    # shape for the closed loop's swing mode
-            from companion.closed_loop_mode import ClosedLoopPredictor
-            predictor = ClosedLoopPredictor(vehicle, str(controller).upper(), rate_hz=scenario.controller_rate_hz,
-                                            model_scale=scenario.model_scale, gains=gains)
-        adaptive = AdaptiveShaping(scheduler, vehicle.cables[0].quad_attachment_m, vehicle.gravity_m_s2,
-                                   true_period_s=vehicle.swing_period_s, closed_loop=predictor)
-
-    rate = scenario.controller_rate_hz
-    tick_rate = scenario.attitude_rate_hz or rate                    # rate of controller calls
-    outer_every = max(1, int(round(tick_rate / rate)))
-    # enough ticks to cover duration_s (a rate that does not divide it, e.g. 333.3 Hz, must not stop
-    # short of the duration, which compute_metrics would report as an unstable, early-stopped run)
-    n_ticks = int(math.ceil(scenario.duration_s * tick_rate - 1e-6))
-    sub = max(1, int(round(scenario.record_rate_hz / tick_rate)))    # history rows per tick (>= 1)
-    rec_every = max(1, int(round(tick_rate / scenario.record_rate_hz)))
-    dt_sub = 1.0 / (tick_rate * sub)
-    n_rows = (n_ticks // rec_every + 1) * sub + 8
-    rec = HistoryRecorder(capacity=n_rows)
-    cols = hs.SIM_EXTRA_COLUMNS
-    c_ref_p, c_ref_v = hs.span(cols, "ref_x_m", 3), hs.span(cols, "ref_vx_m_s", 3)
-    c_xy, c_swing, c_man = (cols.index(c) for c in ("xy_error_m", "ref_swing_angle_deg", "maneuvering"))
-    c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
-    extras = np.full((n_rows, len(cols)), np.nan)
-    ex_row = np.full(len(cols), np.nan)
-    stream = RowLog(hs.sim_columns(plant.n_cables), history_path) if history_path is not None else None
-
-    def streamed():
-        if stream is not None:
-            stream.append(np.concatenate([rec.last_row(), ex_row]))
-    n_rec = 0
-    ctrl.reset(0.0, None, None)
-    error = None
-    from sim_bridge.sim import fast_loop
-    stopper = Stopper(scenario, scheduler, vehicle, r0, 1.0 / rate,
-                      closed_loop=_stop_closed_loop(scenario, vehicle, controller, gains, adaptive))
-    use_fast = (compiled_loop is not False and not stopper.due_within(n_ticks / tick_rate)
-                and fast_loop.eligible(scenario, ctrl, plant, adaptive, outer_every))
-    if compiled_loop and not use_fast:
-        raise ValueError("compiled_loop=True: this run needs the Python loop (sim_bridge.sim.fast_loop.eligible)")
-    if use_fast:
-        n_rec, error = fast_loop.run(plant=plant, ctrl=ctrl, sensor=sensor, scheduler=scheduler, r0=r0, rec=rec,
-                                     extras=extras, cols=cols, n_ticks=n_ticks, tick_rate=tick_rate, sub=sub,
-                                     rec_every=rec_every, dt_sub=dt_sub, progress=progress)
-    next_progress = 0.05
-    ref, sample, maneuvering = hold_ref, None, False
-    out = None
-    for k in range(0 if not use_fast else n_ticks + 1, n_ticks + 1):
-        t = k / tick_rate
-        state = plant.state
-        meas = measure(t, state, out, sample)
-        if k % outer_every == 0:
-            if adaptive is not None:
-                adaptive.update(t, meas)
-            if stopper.active(t):
-                ref, sample, maneuvering = stopper.reference(t, meas, sample)
-            elif scheduler is not None:
-                sched_out = scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
-                ref = Reference.from_scheduler(sched_out)
-                sample, maneuvering = sched_out.sample, sched_out.maneuvering
-                if adaptive is not None and sched_out.new_maneuver:
-                    adaptive.on_new_maneuver(ctrl)
-        out = ctrl.update(t, meas, ref)
-        record = k % rec_every == 0 or k == n_ticks      # the final state is always recorded
-        if record:
-            rp = sample.position if sample is not None else hold_ref.position
-            rv = sample.velocity if sample is not None else hold_ref.velocity
-            ex_row[c_ref_p] = rp
-            ex_row[c_ref_v] = rv
-            ex_row[c_swing] = out.diagnostics.get("ref_swing_angle_deg", 0.0)
-            ex_row[c_man] = maneuvering
-            ex_row[c_ctl] = hs.control_values(out)
-            qp = state.quad_position
-            ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
-            rec.record(t, plant)
-            extras[n_rec] = ex_row
-            n_rec += 1
-            streamed()
-        if k == n_ticks:
-            break
-        try:
-            for j in range(sub):
-                plant.step(dt_sub, out.rpm)
-                if record and j + 1 < sub:
-                    qp = plant.state.quad_position
-                    ex_row[c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
-                    rec.record(t + (j + 1) * dt_sub, plant)
-                    extras[n_rec] = ex_row
-                    n_rec += 1
-                    streamed()
-        except (RuntimeError, ValueError) as exc:
-            error = f"plant diverged at t = {plant.time_s:.3f} s: {exc}"
-            break
-        if progress is not None and (k + 1) / n_ticks >= next_progress:
-            progress((k + 1) / n_ticks)
-            next_progress += 0.05
-    history = rec.columns()
-    for c, name in enumerate(cols):
-        history[name] = extras[:n_rec, c].copy()
-    if stream is not None:
-        if use_fast:   # the compiled blocks ran in a few ms per simulated minute: their rows are written now
-            for row in np.column_stack([history[name] for name in stream.names]):
-                stream.append(row)
-        stream.close()
-    metrics = compute_metrics(history, controller=str(controller).upper(), scenario=scenario.name,
-                              maneuver_end_s=stopper.maneuver_end_s(scenario.maneuver_end_s),
-                              duration_s=scenario.duration_s,
-                              wall_time_s=time.perf_counter() - wall0, diverged=error is not None)
-    metrics.update(source_stats())
-    if adaptive is not None:
-        metrics.update(adaptive.metrics())
-    metrics.update(stopper.metrics(history))
-    return RunResult(history=history, metrics=metrics, error=error)
-
+    run = _set_up(scenario, controller, noise=noise, seed=seed, controller_options=controller_options,
+                  image_options=image_options, history_path=history_path, compiled_loop=compiled_loop,
+                  adapt_target=adapt_target)
+    error = _fly_compiled(run, progress) if run.compiled else _fly(run, progress)
+    return _result(run, error, wall0)
