@@ -72,34 +72,44 @@ class Axis:
     choices: tuple[str, ...] = ()
     expression: bool = False       # a string is an expression of the case's vehicle (initial swing)
 
-    def check(self, where: str, v: Any) -> Any:
-        """The value ``v`` converted to this axis's type; ValueError ``where: message`` otherwise."""
+    def check(self, r: Reader, section: str | None, key: str) -> Any:
+        """The value at ``[section] key`` of ``r`` converted to this axis's type; ValueError
+        ``FILE: [section] key: message`` (:meth:`companion.config.Reader.error`) otherwise."""
+        v = r.raw(section, key)
         if self.kind == "choice":
             match = [c for c in self.choices if isinstance(v, str) and c.lower() == v.strip().lower()]
             if not match:
-                raise ValueError(f"{where}: expected one of {', '.join(self.choices)}, got {v!r}")
+                raise r.error(section, key, f"expected one of {', '.join(self.choices)}, got {v!r}")
             return match[0]
         if self.kind == "bool":
-            if not isinstance(v, bool):
-                raise ValueError(f"{where}: expected true or false, got {v!r}")
-            return v
+            return r.boolean(section, key)
         if self.expression and isinstance(v, str):
-            expr = SWING_VELOCITY_RULES.get(v.strip(), v)
             try:
-                _check_expression(expr)
+                _check_expression(SWING_VELOCITY_RULES.get(v.strip(), v))
             except ValueError as exc:
-                raise ValueError(f"{where}: {exc}") from None
+                raise r.error(section, key, str(exc)) from None
             return v.strip()
         if self.kind == "int":
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ValueError(f"{where}: expected an integer, got {v!r}")
-        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{where}: expected a finite number, got {v!r}")
+            r.integer(section, key)
+        else:
+            r.number(section, key)
         if self.low is not None and (v <= self.low if self.low_open else v < self.low):
-            raise ValueError(f"{where}: must be {'>' if self.low_open else '>='} {self.low:g}, got {v}")
+            raise r.error(section, key, f"must be {'>' if self.low_open else '>='} {self.low:g}, got {v}")
         if self.high is not None and v > self.high:
-            raise ValueError(f"{where}: must be <= {self.high:g}, got {v}")
+            raise r.error(section, key, f"must be <= {self.high:g}, got {v}")
         return int(v) if self.kind == "int" else float(v)
+
+    def check_value(self, source: str, section: str | None, key: str, v: Any) -> Any:
+        """:meth:`check` of a value that is not itself a key of the file (a list element, a draw, a
+        distribution's bound), reported at ``FILE: [section] key``."""
+        return self.check(_reader_at(source, section, key, v), section, key)
+
+
+def _reader_at(source: str, section: str | None, key: str, value: Any) -> Reader:
+    """A :class:`~companion.config.Reader` holding one value at ``[section] key`` of ``source``, so a list
+    element (``cable_length_m[1]``) or a distribution's field (``payload_mass_kg: low``) is read and reported
+    like any key of the file."""
+    return Reader({key: value} if section is None else {section: {key: value}}, source)
 
 
 def _f(name, doc, low=None, low_open=False, high=None, expression=False):
@@ -327,12 +337,12 @@ class SweepSpec:
                     try:
                         params["initial_swing_velocity_m_s"] = evaluate_expression(v, env)
                     except ValueError as exc:
-                        raise ValueError(f"{self.source}: [grid] initial_swing_velocity_m_s: {exc}") from None
+                        raise Reader({}, self.source).error("grid", "initial_swing_velocity_m_s", str(exc)) from None
                 self._check_combination(params)
                 cid = case_id(digest, self.duration_s, params)
                 if cid in seen:
-                    raise ValueError(f"{self.source}: [grid]: cases {seen[cid]} and {len(out)} have the same "
-                                     f"parameters {params}")
+                    raise Reader({}, self.source).error("grid", None, f"cases {seen[cid]} and {len(out)} have the "
+                                                        f"same parameters {params}")
                 seen[cid] = len(out)
                 out.append(Case(cid, len(out), d, params))
         return out
@@ -352,7 +362,7 @@ class SweepSpec:
                 v = int(rng.integers(dist["low"], dist["high"], endpoint=True))
             else:                                                     # choice
                 v = dist["values"][int(rng.integers(len(dist["values"])))]
-            out[axis] = AXES[axis].check(f"{self.source}: [random] {axis}: draw {i}", v)
+            out[axis] = AXES[axis].check_value(self.source, "random", f"{axis}: draw {i}", v)
         return out
 
     def _check_combination(self, params: Mapping[str, Any]) -> None:
@@ -361,8 +371,9 @@ class SweepSpec:
         drag = params.get("payload_drag_coefficient_N_s2_m2",
                           float(sc.plant.get("payload_drag_coefficient_N_s2_m2", 0.0)))
         if wind and not drag > 0:
-            raise ValueError(f"{self.source}: [grid] payload_drag_coefficient_N_s2_m2: wind acts on the payload "
-                             "through its drag; give a coefficient > 0 here or in the base's [plant]")
+            raise Reader({}, self.source).error("grid", "payload_drag_coefficient_N_s2_m2",
+                                                "wind acts on the payload through its drag; give a coefficient "
+                                                "> 0 here or in the base's [plant]")
 
 
 def scenario_digest(scenario) -> str:
@@ -402,82 +413,25 @@ def load_spec(path_or_name: str | Path, max_cases: int = MAX_CASES) -> SweepSpec
 
 def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | Path | None = None,
                max_cases: int = MAX_CASES) -> SweepSpec:
-    """Validate the mapping of a spec file (module docstring for the format)."""
-    from sim_bridge.sim.scenario import BUILTIN, Scenario
-
+    """Validate the mapping of a spec file (module docstring for the format); every field through
+    :class:`companion.config.Reader` (errors ``FILE: [section] field: message``)."""
+    r = Reader(data, source)
     unknown = sorted(set(data) - _TOP)
     if unknown:
-        raise ValueError(f"{source}: {unknown[0]}: unknown key; known: {', '.join(sorted(_TOP))}")
-    name = data.get("name")
+        raise r.error(None, unknown[0], f"unknown key; known: {', '.join(sorted(_TOP))}")
+    name = r.raw(None, "name", None)
     if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"{source}: name: missing or not a non-empty string")
-    base = data.get("base")
-    if not isinstance(base, str) or not base.strip():
-        raise ValueError(f"{source}: base: missing; give a built-in scenario ({', '.join(BUILTIN)}) "
-                         "or a scenario TOML path")
-    if base in BUILTIN:
-        scenario_ref = base
-    else:
-        p = Path(base)
-        scenario_ref = str(p if p.is_absolute() else (Path(base_dir or ".") / p).resolve())
-        if not Path(scenario_ref).is_file():
-            raise ValueError(f"{source}: base: {base!r} is neither a built-in scenario "
-                             f"({', '.join(BUILTIN)}) nor a scenario file")
-    try:
-        sc = Scenario.load(scenario_ref)
-    except ValueError as exc:
-        raise ValueError(f"{source}: base: {exc}") from None
-    duration = sc.duration_s
-    if "duration_s" in data:
-        duration = AXES_DURATION.check(f"{source}: duration_s", data["duration_s"])
+        raise r.error(None, "name", "missing or not a non-empty string")
+    base, sc = _read_base(r, base_dir)
+    duration = AXES_DURATION.check(r, None, "duration_s") if r.has(None, "duration_s") else sc.duration_s
     sc = sc.replace(duration_s=duration)
-
-    grid_raw = data.get("grid", {})
-    if not isinstance(grid_raw, Mapping):
-        raise ValueError(f"{source}: [grid] must be a table")
-    grid: dict[str, tuple] = {}
-    for axis, vals in grid_raw.items():
-        where = f"{source}: [grid] {axis}"
-        if axis not in AXES:
-            raise ValueError(f"{where}: unknown axis; known: {', '.join(AXES)}")
-        if isinstance(vals, Mapping):
-            raise ValueError(f"{where}: expected a list of values or one value (distributions go in [random])")
-        vals = list(vals) if isinstance(vals, list) else [vals]
-        if not vals:
-            raise ValueError(f"{where}: empty list")
-        checked = tuple(AXES[axis].check(f"{where}[{i}]" if len(vals) > 1 else where, v)
-                        for i, v in enumerate(vals))
-        if len(set(checked)) != len(checked):
-            raise ValueError(f"{where}: repeated value in {list(vals)}")
-        grid[axis] = checked
-
-    rnd_raw = data.get("random", {})
-    if not isinstance(rnd_raw, Mapping):
-        raise ValueError(f"{source}: [random] must be a table")
-    r = Reader({"random": rnd_raw}, source)
-    samples = r.nonnegative("random", "samples", 0)
-    seed = r.nonnegative("random", "seed", 0)
-    for key, v in (("samples", samples), ("seed", seed)):
-        if v != int(v) or isinstance(rnd_raw.get(key), float):
-            raise ValueError(f"{source}: [random] {key}: expected an integer >= 0, got {rnd_raw.get(key)!r}")
-    random: dict[str, dict] = {}
-    for axis, dist in rnd_raw.items():
-        if axis in ("samples", "seed"):
-            continue
-        where = f"{source}: [random] {axis}"
-        if axis not in AXES:
-            raise ValueError(f"{where}: unknown axis; known: {', '.join(AXES)}")
-        if axis in grid:
-            raise ValueError(f"{where}: also a [grid] axis; an axis is either a grid axis or drawn")
-        random[axis] = _parse_dist(where, AXES[axis], dist)
-    if random and not samples:
-        raise ValueError(f"{source}: [random] samples: must be > 0 when axes are drawn ({', '.join(random)})")
-    if "shaper" in grid or "shaper" in random:
-        if not sc.schedule:
-            raise ValueError(f"{source}: [grid] shaper: the base scenario {base!r} flies no maneuver; "
-                             "a shaper needs a base with [[maneuver]]s (sim2, sim3, ...)")
+    grid = _read_grid(r)
+    samples, seed, random = _read_random(r, grid)
+    if ("shaper" in grid or "shaper" in random) and not sc.schedule:
+        raise r.error("grid", "shaper", f"the base scenario {base!r} flies no maneuver; "
+                      "a shaper needs a base with [[maneuver]]s (sim2, sim3, ...)")
     spec = SweepSpec(name=name.strip(), base=base, base_scenario=sc, duration_s=duration, grid=grid,
-                     random=random, samples=int(samples), seed=int(seed), source=source)
+                     random=random, samples=samples, seed=seed, source=source)
     spec.check_size(max_cases)        # sizes first: nothing expanded for a spec too large
     spec.cases()                      # every combination valid and distinct, expressions evaluable
     return spec
@@ -486,133 +440,234 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | 
 AXES_DURATION = Axis("duration_s", "float", "simulated duration [s]", low=0.0, low_open=True)
 
 
-def _parse_dist(where: str, axis: Axis, dist: Any) -> dict:
+def _read_base(r: Reader, base_dir: str | Path | None):
+    """``(base, scenario)``: ``base`` as written and the scenario it names (a built-in or a TOML path relative
+    to the spec's folder), loaded and validated."""
+    from sim_bridge.sim.scenario import BUILTIN, Scenario
+
+    base = r.raw(None, "base", None)
+    if not isinstance(base, str) or not base.strip():
+        raise r.error(None, "base", f"missing; give a built-in scenario ({', '.join(BUILTIN)}) "
+                      "or a scenario TOML path")
+    if base in BUILTIN:
+        scenario_ref = base
+    else:
+        p = Path(base)
+        scenario_ref = str(p if p.is_absolute() else (Path(base_dir or ".") / p).resolve())
+        if not Path(scenario_ref).is_file():
+            raise r.error(None, "base", f"{base!r} is neither a built-in scenario ({', '.join(BUILTIN)}) "
+                          "nor a scenario file")
+    try:
+        return base, Scenario.load(scenario_ref)
+    except ValueError as exc:
+        raise r.error(None, "base", str(exc)) from None
+
+
+def _read_grid(r: Reader) -> dict[str, tuple]:
+    """``[grid]``: axis -> its checked, distinct values in file order (a bare value is a one-value axis)."""
+    grid: dict[str, tuple] = {}
+    for axis, vals in r.section("grid").items():
+        if axis not in AXES:
+            raise r.error("grid", axis, f"unknown axis; known: {', '.join(AXES)}")
+        if isinstance(vals, Mapping):
+            raise r.error("grid", axis, "expected a list of values or one value (distributions go in [random])")
+        if not isinstance(vals, list):
+            checked = (AXES[axis].check(r, "grid", axis),)
+        elif not vals:
+            raise r.error("grid", axis, "empty list")
+        elif len(vals) == 1:
+            checked = (AXES[axis].check_value(r.source, "grid", axis, vals[0]),)
+        else:
+            checked = tuple(AXES[axis].check_value(r.source, "grid", f"{axis}[{i}]", v) for i, v in enumerate(vals))
+        if len(set(checked)) != len(checked):
+            raise r.error("grid", axis, f"repeated value in {list(vals)}")
+        grid[axis] = checked
+    return grid
+
+
+def _read_random(r: Reader, grid: Mapping[str, tuple]) -> tuple[int, int, dict[str, dict]]:
+    """``[random]``: ``(samples, seed, axis -> distribution)``; a drawn axis is not also a grid axis."""
+    rnd = r.section("random")
+    samples = r.integer("random", "samples", 0, minimum=0)
+    seed = r.integer("random", "seed", 0, minimum=0)
+    random: dict[str, dict] = {}
+    for axis, dist in rnd.items():
+        if axis in ("samples", "seed"):
+            continue
+        if axis not in AXES:
+            raise r.error("random", axis, f"unknown axis; known: {', '.join(AXES)}")
+        if axis in grid:
+            raise r.error("random", axis, "also a [grid] axis; an axis is either a grid axis or drawn")
+        random[axis] = _parse_dist(r, axis, dist)
+    if random and not samples:
+        raise r.error("random", "samples", f"must be > 0 when axes are drawn ({', '.join(random)})")
+    return samples, seed, random
+
+
+def _parse_dist(r: Reader, axis_name: str, dist: Any) -> dict:
+    """``[random] AXIS = { dist = ..., ... }`` checked against the axis; its fields are reported as
+    ``FILE: [random] AXIS: field: message``."""
+    axis = AXES[axis_name]
     if not isinstance(dist, Mapping):
-        raise ValueError(f"{where}: expected {{ dist = \"uniform\", low = ..., high = ... }} "
-                         f"(dists: {', '.join(_DISTS)}), got {dist!r}")
+        raise r.error("random", axis_name, f"expected {{ dist = \"uniform\", low = ..., high = ... }} "
+                      f"(dists: {', '.join(_DISTS)}), got {dist!r}")
+    d = Reader({"random": {f"{axis_name}: {k}": v for k, v in dist.items()}}, r.source)
+
+    def key(k: str) -> str:
+        return f"{axis_name}: {k}"
     kind = dist.get("dist")
     if kind not in _DISTS:
-        raise ValueError(f"{where}: dist: expected one of {', '.join(_DISTS)}, got {kind!r}")
+        raise d.error("random", key("dist"), f"expected one of {', '.join(_DISTS)}, got {kind!r}")
     need = _DISTS[kind]
     extra = sorted(set(dist) - {"dist", *need})
     if extra:
-        raise ValueError(f"{where}: {extra[0]}: unknown key for dist = {kind!r}; expected {', '.join(need)}")
-    out: dict[str, Any] = {"dist": kind}
+        raise d.error("random", key(extra[0]), f"unknown key for dist = {kind!r}; expected {', '.join(need)}")
     if kind == "choice":
         vals = dist.get("values")
         if not isinstance(vals, list) or not vals:
-            raise ValueError(f"{where}: values: expected a non-empty list")
-        out["values"] = [axis.check(f"{where}: values[{i}]", v) for i, v in enumerate(vals)]
-        return out
+            raise d.error("random", key("values"), "expected a non-empty list")
+        return {"dist": kind, "values": [axis.check_value(r.source, "random", key(f"values[{i}]"), v)
+                                         for i, v in enumerate(vals)]}
     if axis.kind not in ("float", "int") or (kind == "randint") != (axis.kind == "int"):
         what = "randint" if axis.kind == "int" else ("choice" if axis.kind != "float" else
                                                       "uniform, loguniform or normal")
-        raise ValueError(f"{where}: dist: {kind!r} does not fit this axis; use {what}")
-    for k in need:
-        v = dist.get(k)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{where}: {k}: {'missing' if v is None else f'expected a finite number, got {v!r}'}")
-        out[k] = float(v)
-    if kind == "randint" and not all(float(out[k]).is_integer() for k in need):
-        raise ValueError(f"{where}: low, high: expected integers")
-    if kind in ("uniform", "loguniform", "randint") and not out["low"] < out["high"]:
-        raise ValueError(f"{where}: high: must be > low ({out['low']:g}), got {out['high']:g}")
-    if kind == "loguniform" and not out["low"] > 0:
-        raise ValueError(f"{where}: low: must be > 0 for loguniform, got {out['low']:g}")
-    if kind == "normal" and not out["std"] >= 0:
-        raise ValueError(f"{where}: std: must be >= 0, got {out['std']:g}")
-    if kind in ("uniform", "loguniform", "randint"):
-        for k in ("low", "high"):
-            axis.check(f"{where}: {k}", int(out[k]) if kind == "randint" else out[k])
+        raise d.error("random", key("dist"), f"{kind!r} does not fit this axis; use {what}")
+    out: dict[str, Any] = {"dist": kind, **{k: d.number("random", key(k)) for k in need}}
+    _check_dist_bounds(d, axis, axis_name, kind, out)
     if kind == "randint":
         out["low"], out["high"] = int(out["low"]), int(out["high"])
     return out
 
 
+def _check_dist_bounds(d: Reader, axis: Axis, axis_name: str, kind: str, out: Mapping[str, float]) -> None:
+    """A distribution's parameters are ordered and, where they bound the draws, inside the axis's range."""
+    def key(k: str) -> str:
+        return f"{axis_name}: {k}"
+    if kind == "randint" and not all(float(out[k]).is_integer() for k in _DISTS[kind]):
+        raise d.error("random", key("low, high"), "expected integers")
+    if kind in ("uniform", "loguniform", "randint") and not out["low"] < out["high"]:
+        raise d.error("random", key("high"), f"must be > low ({out['low']:g}), got {out['high']:g}")
+    if kind == "loguniform" and not out["low"] > 0:
+        raise d.error("random", key("low"), f"must be > 0 for loguniform, got {out['low']:g}")
+    if kind == "normal" and not out["std"] >= 0:
+        raise d.error("random", key("std"), f"must be >= 0, got {out['std']:g}")
+    if kind in ("uniform", "loguniform", "randint"):
+        for k in ("low", "high"):
+            axis.check_value(d.source, "random", key(k), int(out[k]) if kind == "randint" else out[k])
+
+
 # -- one case -> the inputs of simulate ---------------------------------------------------------
+#: axes that are plain fields of the Scenario (axis -> field)
+_SCENARIO_FIELDS = {"controller_rate_hz": "controller_rate_hz", "attitude_rate_hz": "attitude_rate_hz",
+                    "record_rate_hz": "record_rate_hz", "physics_dt_s": "physics_dt_s", "model_scale": "model_scale",
+                    "noise_sigma_position_m": "sigma_position_m", "noise_sigma_velocity_m_s": "sigma_velocity_m_s",
+                    "noise_seed": "noise_seed", "noise": "noise_enabled", "payload_source": "payload_source"}
+#: axes that are keys of the scenario's [plant] table (PlantConfig) as they are
+_PLANT_KEYS = {"wind_gust_m_s": "wind_gust_amplitude_m_s", "wind_gust_period_s": "wind_gust_period_s",
+               "payload_drag_coefficient_N_s2_m2": "payload_drag_coefficient_N_s2_m2"}
+
+
 def case_inputs(base, params: Mapping[str, Any]) -> tuple[Any, str, dict]:
     """``(scenario, controller, simulate keyword arguments)`` of one case (pure).
 
     ``base`` is the spec's base scenario (duration already applied); ``params``
     a case's parameter dict (axes of :data:`AXES`, expressions already evaluated).
+    Each step below takes its axes out of the case's parameters; one left over is an error.
     """
-    from companion.pendulum import point_mass_length
-
     p = dict(params)
     sc = base
     veh_over = {k: p.pop(k) for k in ("cable_length_m", "payload_mass_kg", "quad_mass_kg") if k in p}
     if veh_over:
         sc = sc.with_vehicle(**veh_over)
     controller = str(p.pop("controller", "C"))
-    simple = {"controller_rate_hz": "controller_rate_hz", "attitude_rate_hz": "attitude_rate_hz",
-              "record_rate_hz": "record_rate_hz", "physics_dt_s": "physics_dt_s", "model_scale": "model_scale",
-              "noise_sigma_position_m": "sigma_position_m", "noise_sigma_velocity_m_s": "sigma_velocity_m_s",
-              "noise_seed": "noise_seed", "noise": "noise_enabled", "payload_source": "payload_source"}
-    sc = sc.replace(**{simple[k]: p.pop(k) for k in list(p) if k in simple})
-    # wind: eq. of PlantConfig (mean wind + gust along it) acting through the payload drag
+    sc = sc.replace(**{_SCENARIO_FIELDS[k]: p.pop(k) for k in list(p) if k in _SCENARIO_FIELDS})
+    sc = _with_wind(sc, p)
+    sc = _with_initial_swing(sc, p)
+    sc = _with_gain_scales(sc, p)
+    sc, kw = _with_shaper_period(sc, p, controller)
+    if p:
+        raise ValueError(f"case_inputs: unhandled parameter(s) {sorted(p)}")
+    return sc, controller, kw
+
+
+def _with_wind(sc, p: dict):
+    """Wind (PlantConfig's mean wind, blowing FROM ``wind_direction_deg``, plus a gust along it), acting through
+    the payload drag; pops the wind and drag axes."""
     plant = dict(sc.plant)
     if any(k in p for k in ("wind_speed_m_s", "wind_direction_deg")):
         speed = p.pop("wind_speed_m_s", math.hypot(*plant.get("wind_velocity_m_s", (0.0, 0.0, 0.0))[:2]))
         frm = math.radians(p.pop("wind_direction_deg", 0.0))
         down = float(plant.get("wind_velocity_m_s", (0.0, 0.0, 0.0))[2])
         plant["wind_velocity_m_s"] = (-speed * math.cos(frm), -speed * math.sin(frm), down)  # blows FROM frm
-    for k, key in (("wind_gust_m_s", "wind_gust_amplitude_m_s"), ("wind_gust_period_s", "wind_gust_period_s"),
-                   ("payload_drag_coefficient_N_s2_m2", "payload_drag_coefficient_N_s2_m2")):
+    for k, key in _PLANT_KEYS.items():
         if k in p:
             plant[key] = p.pop(k)
-    if plant != dict(sc.plant):
-        sc = sc.replace(plant=plant)
-    # initial swing disturbance: v^p - v^q at t = 0
-    if "initial_swing_velocity_m_s" in p or "initial_swing_direction_deg" in p:
-        cur = sc.payload_relative_velocity_m_s
-        v = p.pop("initial_swing_velocity_m_s", math.hypot(cur[0], cur[1]))
-        a = math.radians(p.pop("initial_swing_direction_deg", 0.0))
-        sc = sc.replace(payload_relative_velocity_m_s=(v * math.cos(a), v * math.sin(a), cur[2]))
-    # gains: factors on the Table 3.2 matrices
+    return sc.replace(plant=plant) if plant != dict(sc.plant) else sc
+
+
+def _with_initial_swing(sc, p: dict):
+    """The initial swing disturbance ``v^p - v^q`` at t = 0: speed and direction (clockwise from north)."""
+    if "initial_swing_velocity_m_s" not in p and "initial_swing_direction_deg" not in p:
+        return sc
+    cur = sc.payload_relative_velocity_m_s
+    v = p.pop("initial_swing_velocity_m_s", math.hypot(cur[0], cur[1]))
+    a = math.radians(p.pop("initial_swing_direction_deg", 0.0))
+    return sc.replace(payload_relative_velocity_m_s=(v * math.cos(a), v * math.sin(a), cur[2]))
+
+
+def _with_gain_scales(sc, p: dict):
+    """Factors on the Table 3.2 matrices: K^oscil (eq. (3.21)), K^path (eq. (3.35)), K^att (eq. (3.42)), each
+    times ``gains_scale``; ``make_controller`` takes the scaled ``ControllerGains`` wherever it takes a file."""
     scales = {g: p.pop(f"{g}_gains_scale", 1.0) * p.get("gains_scale", 1.0)
               for g in ("oscillation", "position", "attitude")}
     p.pop("gains_scale", None)
-    if any(s != 1.0 for s in scales.values()):
-        from companion.control.gains import ControllerGains
-        g0 = ControllerGains.from_toml(sc.gains_file)
+    if all(s == 1.0 for s in scales.values()):
+        return sc
+    from companion.control.gains import ControllerGains
+    g0 = ControllerGains.from_toml(sc.gains_file)
 
-        def mul(v, s):
-            return tuple(s * c for c in v)
-        g1 = g0.replace(osc_kp_N=mul(g0.osc_kp_N, scales["oscillation"]),
-                        osc_kd_N_s=mul(g0.osc_kd_N_s, scales["oscillation"]),
-                        pos_kp_N_per_m=mul(g0.pos_kp_N_per_m, scales["position"]),
-                        pos_kd_N_s_per_m=mul(g0.pos_kd_N_s_per_m, scales["position"]),
-                        pos_ki_N_per_m_s=mul(g0.pos_ki_N_per_m_s, scales["position"]),
-                        att_kr_Nm=mul(g0.att_kr_Nm, scales["attitude"]),
-                        att_komega_Nm_s=mul(g0.att_komega_Nm_s, scales["attitude"]),
-                        att_ki_Nm=mul(g0.att_ki_Nm, scales["attitude"]))
-        # make_controller takes a ControllerGains wherever it takes a gains file
-        sc = sc.replace(gains_file=g1)
-    # shaper kind and T_d error (sec. 3.3.1.1: shaper and swing prediction share the designed T_d)
+    def mul(v, s):
+        return tuple(s * c for c in v)
+    g1 = g0.replace(osc_kp_N=mul(g0.osc_kp_N, scales["oscillation"]),
+                    osc_kd_N_s=mul(g0.osc_kd_N_s, scales["oscillation"]),
+                    pos_kp_N_per_m=mul(g0.pos_kp_N_per_m, scales["position"]),
+                    pos_kd_N_s_per_m=mul(g0.pos_kd_N_s_per_m, scales["position"]),
+                    pos_ki_N_per_m_s=mul(g0.pos_ki_N_per_m_s, scales["position"]),
+                    att_kr_Nm=mul(g0.att_kr_Nm, scales["attitude"]),
+                    att_komega_Nm_s=mul(g0.att_komega_Nm_s, scales["attitude"]),
+                    att_ki_Nm=mul(g0.att_ki_Nm, scales["attitude"]))
+    return sc.replace(gains_file=g1)
+
+
+def _with_shaper_period(sc, p: dict, controller: str):
+    """``(scenario, simulate keywords)`` with the shaper kind and the T_d error: the shaper and the swing
+    prediction share the designed T_d = factor x the nominal (sec. 3.3.1.1; the schedule's period, its
+    cable's eq. (3.20) period, or the vehicle's)."""
+    from companion.pendulum import point_mass_length
+
     kw: dict[str, Any] = {}
     shaper = p.pop("shaper", None)
     factor = p.pop("td_error_factor", 1.0)
-    if shaper is not None or factor != 1.0:
-        veh = sc.vehicle()
-        sched = dict(sc.schedule) if sc.schedule else None
-        sh = dict(sched.get("shaper", {"kind": "none"})) if sched else {}
-        nominal = veh.swing_period_s
-        if sh.get("period_s") is not None:
-            nominal = float(sh["period_s"])
-        elif sh.get("cable_length_m") is not None:
-            from companion.pendulum import point_mass_period
-            nominal = point_mass_period(float(sh["cable_length_m"]), veh.gravity_m_s2)
-        period = factor * nominal
-        if sched is not None:
-            if shaper is not None:
-                sh["kind"] = shaper
-            sh.pop("cable_length_m", None)
-            sh["period_s"] = period
-            sched["shaper"] = sh
-            sc = sc.replace(schedule=sched)
-        if controller in ("A", "B", "C") or factor != 1.0:     # D/E: their pendulum model's T_d
-            kw["controller_options"] = {"swing_period_s": period,
-                                        "pendulum_length_m": point_mass_length(period, veh.gravity_m_s2)}
-    if p:
-        raise ValueError(f"case_inputs: unhandled parameter(s) {sorted(p)}")
-    return sc, controller, kw
+    if shaper is None and factor == 1.0:
+        return sc, kw
+    veh = sc.vehicle()
+    sched = dict(sc.schedule) if sc.schedule else None
+    sh = dict(sched.get("shaper", {"kind": "none"})) if sched else {}
+    nominal = veh.swing_period_s
+    if sh.get("period_s") is not None:
+        nominal = float(sh["period_s"])
+    elif sh.get("cable_length_m") is not None:
+        from companion.pendulum import point_mass_period
+        nominal = point_mass_period(float(sh["cable_length_m"]), veh.gravity_m_s2)
+    period = factor * nominal
+    if sched is not None:
+        if shaper is not None:
+            sh["kind"] = shaper
+        sh.pop("cable_length_m", None)
+        sh["period_s"] = period
+        sched["shaper"] = sh
+        sc = sc.replace(schedule=sched)
+    if controller in ("A", "B", "C") or factor != 1.0:     # D/E: their pendulum model's T_d
+        kw["controller_options"] = {"swing_period_s": period,
+                                    "pendulum_length_m": point_mass_length(period, veh.gravity_m_s2)}
+    return sc, kw
