@@ -377,6 +377,7 @@ class _Rows:
         self.c_xy, self.c_swing, self.c_man = (cols.index(c) for c in ("xy_error_m", "ref_swing_angle_deg",
                                                                          "maneuvering"))
         self.c_ctl = hs.span(cols, hs.CONTROL_COLUMNS[0], len(hs.CONTROL_COLUMNS))
+        self.control_values = hs.control_values
         self.extras = np.full((plan.n_rows, len(cols)), np.nan)
         self.ex_row = np.full(len(cols), np.nan)
         self.stream = RowLog(hs.sim_columns(n_cables), history_path) if history_path is not None else None
@@ -384,14 +385,12 @@ class _Rows:
 
     def tick(self, t, plant, state, out, rp, rv, maneuvering) -> None:
         """The row of a controller tick: ``state`` (taken before the command) against the reference ``rp, rv``."""
-        from companion import history_schema as hs
-
         ex = self.ex_row
         ex[self.c_ref_p] = rp
         ex[self.c_ref_v] = rv
         ex[self.c_swing] = out.diagnostics.get("ref_swing_angle_deg", 0.0)
         ex[self.c_man] = maneuvering
-        ex[self.c_ctl] = hs.control_values(out)
+        ex[self.c_ctl] = self.control_values(out)
         qp = state.quad_position
         ex[self.c_xy] = math.hypot(qp[0] - rp[0], qp[1] - rp[1])
         self._append(t, plant)
@@ -430,7 +429,7 @@ class _References:
     def __init__(self, hold_ref, scheduler, stopper, adaptive, ctrl):
         from companion.control.interface import Reference
 
-        self._from_scheduler = Reference.from_scheduler
+        self._from_scheduler = Reference.from_scheduler      # bound once: called every outer tick
         self.hold_ref, self.scheduler, self.stopper, self.adaptive, self.ctrl = (hold_ref, scheduler, stopper,
                                                                                   adaptive, ctrl)
         self.ref, self.sample, self.maneuvering = hold_ref, None, False
