@@ -39,6 +39,10 @@ class _Missing:
 MISSING: Any = _Missing()
 
 
+class ConfigError(SlungloadError, ValueError):
+    """A configuration file that cannot be read or holds a bad field: ``FILE: [section] field: message``."""
+
+
 class FieldError(SlungloadError, ValueError):
     """A bad value of one named field, raised by a dataclass's own validation.
 
@@ -52,7 +56,7 @@ class FieldError(SlungloadError, ValueError):
 
 
 def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
-    """Read a TOML file; errors are ``ValueError`` starting with the path.
+    """Read a TOML file; errors are ``ConfigError`` (a ``ValueError``) starting with the path.
 
     Parameters
     ----------
@@ -64,13 +68,13 @@ def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise ValueError(f"{path}: cannot read {what}: file not found") from None
+        raise ConfigError(f"{path}: cannot read {what}: file not found") from None
     except IsADirectoryError:
-        raise ValueError(f"{path}: cannot read {what}: is a directory") from None
+        raise ConfigError(f"{path}: cannot read {what}: is a directory") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     except OSError as exc:
-        raise ValueError(f"{path}: cannot read {what}: {exc.strerror}") from None
+        raise ConfigError(f"{path}: cannot read {what}: {exc.strerror}") from None
 
 
 def load_file(path: str | Path | None, default_name: str, what: str) -> tuple[dict[str, Any], str]:
@@ -138,9 +142,12 @@ class Reader:
             parts.append(key)
         return " ".join(parts)
 
-    def error(self, section: str | None, key: str | None, message: str) -> ValueError:
-        """The project's error for a bad field: ``FILE: [section] key: message``."""
-        return ValueError(f"{self.where(section, key)}: {message}")
+    def error(self, section: str | None, key: str | None, message: str) -> ConfigError:
+        """The project's error for a bad field: ``FILE: [section] key: message`` (``FILE: message`` for the
+        file as a whole: no section, no key)."""
+        if not (self.label or section or key):
+            return ConfigError(f"{self.source}: {message}")
+        return ConfigError(f"{self.where(section, key)}: {message}")
 
     def section(self, section: str | None, allowed: Iterable[str] | None = None) -> Mapping[str, Any]:
         """The table ``section`` (empty if absent); with ``allowed``, unknown keys are errors."""

@@ -295,8 +295,8 @@ class SweepSpec:
         cost (:func:`case_steps`) exceeds :data:`MAX_CASE_STEPS` at the largest rates of its axes."""
         n = self.n_cases
         if n > max_cases:
-            raise ValueError(f"{self.source}: {n} cases, more than --max-cases {max_cases}; "
-                             "shrink the grid or raise --max-cases")
+            raise Reader({}, self.source).error(None, None, f"{n} cases, more than --max-cases {max_cases}; "
+                                                             "shrink the grid or raise --max-cases")
         worst = {}
         for axis in ("controller_rate_hz", "attitude_rate_hz", "record_rate_hz"):
             vals = list(self.grid.get(axis, ())) + [self.random[axis].get("high")] if axis in self.random \
@@ -311,9 +311,10 @@ class SweepSpec:
             worst["physics_dt_s"] = min(dts)
         steps = case_steps(self.base_scenario, self.duration_s, worst)
         if steps > MAX_CASE_STEPS:
-            raise ValueError(f"{self.source}: a case would take {steps:.3g} steps (duration x the highest of the "
-                             f"controller, attitude, record and physics rates {worst or ''}), more than "
-                             f"{MAX_CASE_STEPS:.3g}; refused before starting")
+            raise Reader({}, self.source).error(
+                None, None, f"a case would take {steps:.3g} steps (duration x the highest of the controller, "
+                f"attitude, record and physics rates {worst or ''}), more than {MAX_CASE_STEPS:.3g}; "
+                "refused before starting")
 
     def cases(self) -> list[Case]:
         """Every case, grid points in file order (last axis fastest), draws innermost."""

@@ -56,3 +56,14 @@ def test_mpc_and_plant_and_scenario_errors_name_the_field(tmp_path):
     s.write_text("[noise]\nseed = -1\n")
     with pytest.raises(ValueError, match=r"s\.toml: \[noise\] seed: must be an integer >= 0"):
         Scenario.from_toml(s)
+
+
+def test_a_file_level_error_names_the_file_once_and_is_a_slungload_error():
+    from companion.config import ConfigError, Reader
+    from companion.errors import SlungloadError
+    r = Reader({"a": 1}, "spec.toml")
+    e = r.error(None, None, "too many cases")
+    assert str(e) == "spec.toml: too many cases" and isinstance(e, ConfigError)
+    assert isinstance(e, ValueError) and isinstance(e, SlungloadError)
+    assert str(r.error("grid", "speed_m_s", "must be > 0")) == "spec.toml: [grid] speed_m_s: must be > 0"
+    assert str(r.error(None, "seed", "bad")) == "spec.toml: seed: bad"
