@@ -34,10 +34,14 @@ from companion.control import kernel_c as K
 from sim_bridge.sim.history import fill_plant_row
 from sim_bridge.plant.dynamics import QQ, RP, RQ, VP, VQ, WQ, rk4_advance
 
-def _drop_stale_cache() -> None:
+_cache_checked = False
+
+
+def drop_stale_cache() -> None:
     """numba's on-disk cache of a function is keyed on its own file only: drop this module's and
     ``history.fill_plant_row``'s cached machine code when a module they compile in (kernel_c, the
-    controller stages, plant, history) is newer, so an edited stage is never run from stale code."""
+    controller stages, plant, history) is newer, so an edited stage is never run from stale code.
+    Called by :func:`run` before its first compiled call in a process (not at import)."""
     import glob
     import os
 
@@ -58,9 +62,6 @@ def _drop_stale_cache() -> None:
                     os.remove(path)
             except OSError:
                 pass                         # another process removed or rewrote it
-
-
-_drop_stale_cache()
 
 #: ticks per compiled block (bounds the block's noise, reference and row arrays)
 BLOCK_TICKS = 2000
@@ -268,6 +269,10 @@ def _take_rows(kn: _Kernel, n: int, plant, rec, extras, n_rec: int) -> None:
 def run(*, plant, ctrl, sensor, scheduler, r0, rec, extras, cols, n_ticks: int, tick_rate: float, sub: int,
         rec_every: int, dt_sub: float, progress=None):
     """``simulate``'s loop (its variables by name); returns ``(n_rec, error)`` like the Python loop."""
+    global _cache_checked
+    if not _cache_checked:
+        drop_stale_cache()
+        _cache_checked = True
     kn = _kernel(plant, ctrl, rec, cols, n_ticks, rec_every, sub)
     segments = _Segments(scheduler, r0)
     report = _Progress(progress, n_ticks)
