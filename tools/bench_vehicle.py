@@ -85,7 +85,7 @@ async def _free(speed: float, wall_s: float) -> dict:
         t0, w0 = v.time_s, time.perf_counter()
         await asyncio.sleep(wall_s)
         wall = time.perf_counter() - w0
-        return {"achieved": (v.time_s - t0) / wall, "overruns": v.counters["overruns"]}
+        return {"achieved": (v.time_s - t0) / wall, "overruns": v.counters.overruns}
     finally:
         await v.stop()
         transport.close()

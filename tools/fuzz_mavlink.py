@@ -279,7 +279,7 @@ async def _run(cases: int, seed: int) -> FuzzReport:
                         rep.canary_examples.append(f"case {case} {'datagram' if datagram else 'stream'}: "
                                                    f"{bad.hex()[:80]}")
         await vehicle.advance(0.5)
-        rep.vehicle_handler_errors = int(vehicle.counters.get("handler_errors", 0))
+        rep.vehicle_handler_errors = int(vehicle.counters.handler_errors)
         rep.vehicle_last_error = vehicle.last_error if rep.vehicle_handler_errors else ""
         rep.companion_errors = dict(comp_link.stats.errors)
         rep.vehicle_state_finite = _state_finite(vehicle)

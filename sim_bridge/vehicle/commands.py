@@ -11,7 +11,7 @@ asked for). Unknown commands are answered UNSUPPORTED and counted.
 Input checks (docs/sim_bridge.md, "What the vehicle refuses"): an infinite
 parameter in any command, a NaN where the command gives NaN no meaning, and a
 value outside the range of its :class:`Rule` are DENIED and counted in
-``counters["commands_denied_input"]`` before the command reaches the
+``counters.commands_denied_input`` before the command reaches the
 autopilot. NaN is MAVLink's "unset / use the default" where a Rule allows it.
 """
 from __future__ import annotations
@@ -124,17 +124,17 @@ class CommandHandler:
     def handle(self, msg, link) -> None:
         """Run one COMMAND_LONG / COMMAND_INT addressed to us and ACK it to its sender."""
         v = self.v
-        v.counters["commands"] += 1
+        v.counters.commands += 1
         cmd = decode_command(msg, link)
         entry = self.table.get(cmd.command)
         if entry is None:
-            v.counters["commands_unsupported"] += 1
+            v.counters.commands_unsupported += 1
             out = CommandOutcome(UNSUPPORTED)
         else:
             handler, rules = entry
             bad = self.invalid_param(cmd, rules)
             if bad:
-                v.counters["commands_denied_input"] += 1
+                v.counters.commands_denied_input += 1
                 out = CommandOutcome(DENIED, f"Command {cmd.command} denied: param{bad} = {cmd[bad]!r} not valid")
             else:
                 out = handler(cmd)

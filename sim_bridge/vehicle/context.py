@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from companion.params import VehicleParams
     from sim_bridge.vehicle.autopilot import EmulatedAutopilot
     from sim_bridge.vehicle.battery import Battery, SitlBattery
+    from sim_bridge.vehicle.counters import VehicleCounters
     from sim_bridge.vehicle.mission import MissionProtocol
     from sim_bridge.vehicle.params import ParamStore
     from sim_bridge.plant.dynamics import Plant
@@ -53,8 +54,8 @@ class VehicleContext(Protocol):
     geo: GeoReference
     #: simulated time [s]
     time_s: float
-    #: event counters by name ("commands", "commands_unsupported", "plant_errors", ...)
-    counters: dict[str, int]
+    #: event counters (commands, commands_unsupported, plant_errors, ...)
+    counters: VehicleCounters
     #: motor commands of the last tick [RPM]
     rpm_cmd: np.ndarray
     #: quadrotor acceleration of the last tick [m/s^2]

@@ -240,7 +240,7 @@ def build_sys_status(v: "VehicleContext", mav):
     healthy = sensors
     if not v.booted("prearm") or _offboard_unarmable(v):
         healthy &= ~S.MAV_SYS_STATUS_PREARM_CHECK
-    if v.counters["plant_errors"]:
+    if v.counters.plant_errors:
         healthy &= ~(S.MAV_SYS_STATUS_PREARM_CHECK | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
     b = v.battery
     return mav.sys_status_encode(sensors, sensors, healthy, 0, int(b.voltage_v * 1000),

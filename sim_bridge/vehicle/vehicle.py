@@ -53,6 +53,7 @@ from sim_bridge.vehicle.autopilot import (
     decode_actuator_mixer_input, decode_actuator_target, decode_attitude_target, decode_position_target,
 )
 from sim_bridge.vehicle.battery import Battery, SitlBattery
+from sim_bridge.vehicle.counters import VehicleCounters
 from sim_bridge.vehicle.log_service import LogService, log_files_of
 from sim_bridge.vehicle.commands import CommandHandler
 from sim_bridge.vehicle.mission import MissionEvent, MissionProtocol
@@ -271,10 +272,7 @@ class SimVehicle:
         self._tasks: list[asyncio.Task] = []
         self._running = False
         self._stopped: asyncio.Event | None = None
-        self.counters = {"commands": 0, "commands_unsupported": 0, "ignored_other_target": 0,
-                         "setpoints_rejected": 0, "handler_errors": 0, "overruns": 0, "plant_errors": 0,
-                         "tick_errors": 0, "telemetry_errors": 0, "listener_errors": 0,
-                         "commands_denied_input": 0, "ftp_naks": 0}
+        self.counters = VehicleCounters()
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
         self.log_service = LogService(log_files_of(cfg.tlog_path, cfg.log_dir))
@@ -492,7 +490,7 @@ class SimVehicle:
                 n += 1
             if target - self.time_s > 0.25 * speed + 5 * self.dt:
                 # cannot keep up: drop the backlog instead of spiralling
-                self.counters["overruns"] += 1
+                self.counters.overruns += 1
                 wall0, sim0 = loop.time(), self.time_s
             next_wall = wall0 + (self.time_s + self.dt - sim0) / speed
             await asyncio.sleep(max(0.0, next_wall - loop.time()))
@@ -508,7 +506,7 @@ class SimVehicle:
         try:
             rpm, events = ap.update(t, state)
         except Exception as exc:  # a controller bug must not stop the vehicle: hold the last command
-            self.counters["tick_errors"] += 1
+            self.counters.tick_errors += 1
             self.last_error = f"autopilot error: {exc!r}"
             rpm, events = self.rpm_cmd, []
         st = self._scenario_start
@@ -522,7 +520,7 @@ class SimVehicle:
             v_stepped = np.array(self.plant.state.quad_velocity)
             restarted = self._apply_scenario_start(round(t + self.dt, 9))
         except (RuntimeError, ValueError) as exc:
-            self.counters["plant_errors"] += 1
+            self.counters.plant_errors += 1
             ap.landed, ap.armed = True, False
             events.append(Event(SEV_CRITICAL, f"Simulation stopped: {exc}"[:200]))
         self.rpm_cmd = np.asarray(rpm, dtype=float)
@@ -565,7 +563,7 @@ class SimVehicle:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         if ts not in (0, self.config.system_id) or tc not in (0, self.config.component_id):
-            self.counters["ignored_other_target"] += 1
+            self.counters.ignored_other_target += 1
             return False
         return True
 
@@ -573,14 +571,14 @@ class SimVehicle:
         try:
             self._handle(msg, link)
         except Exception as exc:  # a bug must not kill the link; count and report it
-            self.counters["handler_errors"] += 1
+            self.counters.handler_errors += 1
             self.last_error = f"handler {msg.get_type()}: {exc!r}"
         self._announce_changes()
         for cb in self._listeners:
             try:
                 cb(msg, link)
             except Exception as exc:  # a listener's bug must not kill the link; count it
-                self.counters["listener_errors"] += 1
+                self.counters.listener_errors += 1
                 self.last_error = f"listener: {exc!r}"
 
     def _message_table(self) -> dict[str, tuple[bool, Callable[[Any, MavlinkLink], None]]]:
@@ -626,7 +624,7 @@ class SimVehicle:
     def _manual_control(self, msg, link: MavlinkLink) -> None:
         """MANUAL_CONTROL (a joystick: QGroundControl, MAVSDK's manual_control): the sticks of POSCTL."""
         if msg.target not in (0, self.config.system_id):
-            self.counters["ignored_other_target"] += 1
+            self.counters.ignored_other_target += 1
             return
         self.autopilot.manual_control(msg.x, msg.y, msg.z, msg.r, self.time_s)
 
@@ -634,7 +632,7 @@ class SimVehicle:
         try:
             sp = decode()
         except SetpointRejected as exc:
-            self.counters["setpoints_rejected"] += 1
+            self.counters.setpoints_rejected += 1
             self.autopilot.reject_setpoint()
             self.last_reject_reason = str(exc)
             return
@@ -644,7 +642,7 @@ class SimVehicle:
         """SET_ACTUATOR_CONTROL_TARGET in the configured personality (``VehicleConfig.actuator_input``)."""
         mode = self.config.actuator_input
         if mode == "refuse":          # PX4 v1.13 with lockstep: the receiver returns early, once a second said
-            self.counters["setpoints_rejected"] += 1
+            self.counters.setpoints_rejected += 1
             self.last_reject_reason = LOCKSTEP_REFUSAL
             if self.time_s - self._last_refusal_s >= 1.0:
                 self._last_refusal_s = self.time_s
@@ -669,7 +667,7 @@ class SimVehicle:
     def _ftp(self, msg, link: MavlinkLink) -> None:
         """MAVFTP is not offered: every request gets a NAK (UnknownCommand), so clients fall back at once."""
         if msg.target_system in (0, self.config.system_id) and msg.target_component in (0, self.config.component_id):
-            self.counters["ftp_naks"] += 1
+            self.counters.ftp_naks += 1
             link.send(link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
                                                              ftp_nak(msg.payload)))
 
@@ -740,7 +738,7 @@ class SimVehicle:
         try:
             msgs = build(self, link.mav)
         except Exception as exc:
-            self.counters["telemetry_errors"] += 1
+            self.counters.telemetry_errors += 1
             self.last_error = f"telemetry {name}: {exc!r}"
             return
         for m in (msgs if isinstance(msgs, list) else [msgs]):
@@ -783,7 +781,7 @@ class SimVehicle:
         drop = sum(lk.stats.dropped_unsigned + lk.stats.bad_crc + lk.stats.parse_errors for lk in self.links)
         return (f"t={self.time_s:8.2f} s  {self.autopilot.mode:8s} {'armed' if self.autopilot.armed else 'disarmed'}"
                 f"  pos=({r[0]:+.2f}, {r[1]:+.2f}, {r[2]:+.2f}) m  swing={self.plant.swing_angle_deg():5.1f} deg"
-                f"  rx={rx} rejected={self.counters['setpoints_rejected']} dropped={drop}")
+                f"  rx={rx} rejected={self.counters.setpoints_rejected} dropped={drop}")
 
     def state_is_finite(self) -> bool:
         """True when every plant state value is finite (checked by the robustness tests)."""

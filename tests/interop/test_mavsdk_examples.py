@@ -94,7 +94,7 @@ def _assert_safe(rec, vehicle):
     assert ap.landed and not ap.armed and not ap.crashed and not ap.terminated
     foot, bottom = vehicle.plant.ground_clearance_m()
     assert abs(foot) < 0.002 and abs(bottom) < 0.002            # both bodies rest on the ground
-    assert vehicle.counters["tick_errors"] == 0 and vehicle.state_is_finite()
+    assert vehicle.counters.tick_errors == 0 and vehicle.state_is_finite()
 
 
 def test_takeoff_and_land_example():

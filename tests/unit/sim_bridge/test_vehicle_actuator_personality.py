@@ -56,7 +56,7 @@ def test_lockstep_personality_refuses_with_px4s_text():
             client.send(client.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0.0] * 8))
             await v.advance(0.05)
         texts = [t for _, _, t in v.statustexts]
-        assert v.autopilot.setpoint is None and v.counters["setpoints_rejected"] == 30
+        assert v.autopilot.setpoint is None and v.counters.setpoints_rejected == 30
         assert texts.count(LOCKSTEP_REFUSAL) == 2          # once a second (1.5 s of messages)
         await v.stop()
         client.close()

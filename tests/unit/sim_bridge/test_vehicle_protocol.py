@@ -117,7 +117,7 @@ def test_commands_are_acked_to_sender_and_foreign_targets_ignored():
             (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED),
             (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_RESULT_ACCEPTED)]
         assert all((a.target_system, a.target_component) == (255, 190) for a in acks)
-        assert v.counters["ignored_other_target"] == 1
+        assert v.counters.ignored_other_target == 1
         av = _of(msgs, "AUTOPILOT_VERSION")[0]
         assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         assert av.flight_sw_version >> 24 == 1
@@ -283,8 +283,8 @@ def test_malformed_bytes_and_nonfinite_setpoints_never_reach_the_plant():
         assert stats.bad_crc >= 1 and stats.parse_errors >= 1
         # PX4's receiver: a NaN in a used field is "not controlled" (the setpoint is taken and held as
         # invalid, "stop and wait"), BODY_NED is flown; inf thrust and a NaN actuator control are refused
-        assert v.counters["setpoints_rejected"] == 2
-        assert v.counters["handler_errors"] == 0
+        assert v.counters.setpoints_rejected == 2
+        assert v.counters.handler_errors == 0
         assert v.state_is_finite()
         # the vehicle still works: a valid stream is accepted afterwards
         await _stream(v, c, lambda: _pos_sp(c, 0, 0, -10), 0.5)
@@ -306,7 +306,7 @@ def test_signing_drops_unsigned_setpoints_and_obeys_signed_ones():
         assert v.links[0].stats.dropped_unsigned >= 20
         unsigned.send(_cmd(unsigned, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
         await v.advance(0.05)
-        assert v.autopilot.mode == "HOLD" and v.counters["commands"] == 0
+        assert v.autopilot.mode == "HOLD" and v.counters.commands == 0
         await _stream(v, signed, lambda: _pos_sp(signed, 2, 0, -10), 0.5)
         signed.send(_cmd(signed, mavlink2.MAV_CMD_DO_SET_MODE, 1.0, 6.0))
         await _stream(v, signed, lambda: _pos_sp(signed, 2, 0, -10), 6.0)
@@ -434,8 +434,8 @@ def test_fuzzed_fields_never_break_the_vehicle():
                 c.send(make(), allow_nonfinite=True)
             await v.advance(0.05)
         await v.advance(0.5)
-        assert v.counters["handler_errors"] == 0, v.last_error
-        assert v.counters["tick_errors"] == 0 and v.counters["telemetry_errors"] == 0, v.last_error
+        assert v.counters.handler_errors == 0, v.last_error
+        assert v.counters.tick_errors == 0 and v.counters.telemetry_errors == 0, v.last_error
         assert v.state_is_finite()
         assert all(math.isfinite(x) for x in v.params.values.values())
         await v.stop(); c.close()
@@ -705,7 +705,7 @@ def test_actuator_controls_outside_minus_one_one_are_rejected_and_counted():
             c.send(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, controls + [0.0] * 4),
                    allow_nonfinite=True)
             await v.advance(0.05)
-            assert v.counters["setpoints_rejected"] == k, controls
+            assert v.counters.setpoints_rejected == k, controls
             assert v.autopilot.setpoint is None and v.last_reject_reason
         await v.stop(); c.close()
     _run(main())
@@ -751,7 +751,7 @@ def test_commands_with_nonfinite_or_out_of_range_params_are_denied():
             await v.advance(0.05)
             acks = _of(_drain(c), "COMMAND_ACK")
             assert [(a.command, a.result) for a in acks] == [(command, mavlink2.MAV_RESULT_DENIED)], params
-            assert v.counters["commands_denied_input"] == k, params
+            assert v.counters.commands_denied_input == k, params
             assert (v.autopilot.mode, v.autopilot.armed) == (mode, armed), params
         await v.stop(); c.close()
     _run(main())
@@ -882,7 +882,7 @@ def test_every_documented_setpoint_refusal():
         for k, (msg, reason) in enumerate(zip(refused, why), start=1):
             c.send(msg, allow_nonfinite=True)
             await v.advance(0.03)
-            assert v.counters["setpoints_rejected"] == k and reason in v.last_reject_reason, v.last_reject_reason
+            assert v.counters.setpoints_rejected == k and reason in v.last_reject_reason, v.last_reject_reason
         assert v.autopilot.setpoint is None and v.state_is_finite()
         await v.stop(); c.close()
     _run(main())
