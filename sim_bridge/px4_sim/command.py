@@ -7,6 +7,9 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
+#: the status line's period (wall time)
+STATUS_PERIOD_S = 1.0
+
 HELP = "the slung-load plant as a PX4 simulator: HIL_SENSOR/HIL_GPS to PX4, HIL_ACTUATOR_CONTROLS back (lockstep)"
 DESCRIPTION = """\
 Be the external simulator of a real PX4: PX4 SITL connects to TCP 4560 as the
@@ -311,7 +314,7 @@ async def _run_sitl(args, sim, config, speed, links: _Links, say) -> int:
 
     async def status() -> None:
         while True:
-            await asyncio.sleep(1.0)
+            await asyncio.sleep(STATUS_PERIOD_S)
             say(_status_line(sim, server))
 
     task = None if args.quiet else asyncio.create_task(status())

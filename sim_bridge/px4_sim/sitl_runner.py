@@ -67,6 +67,12 @@ from pathlib import Path
 
 from companion.errors import SlungloadError
 
+#: retry period of a busy PX4 instance claim, the poll period of the waits, and the pause after
+#: ``commander check`` before its answer is read as final
+CLAIM_RETRY_S = 0.5
+POLL_S = 0.05
+CHECK_SETTLE_S = 0.2
+
 #: environment variable naming the PX4 SITL launcher
 LAUNCHER_ENV = "SLUNGLOAD_PX4_SITL"
 #: the launcher shipped beside the repository (relative to the repository root)
@@ -172,7 +178,7 @@ def claim_instance(instances=INSTANCES, timeout_s: float = 60.0) -> InstanceClai
             return InstanceClaim(n, payload, fd)
         if time.monotonic() > deadline:
             raise Px4SitlError("no free PX4 instance: " + "; ".join(f"{n}: {why}" for n, why in busy.items()))
-        time.sleep(0.5)
+        time.sleep(CLAIM_RETRY_S)
 
 
 def _children(pid: int) -> list[int]:
@@ -450,7 +456,7 @@ class Px4SitlRun:
         if self.tree is None or "Startup script returned successfully" not in self.console_text():
             return False
         r = self.shell("commander", "check", timeout_s=10.0)
-        time.sleep(0.2)
+        time.sleep(CHECK_SETTLE_S)
         return PREFLIGHT_OK_TEXT in r.stdout and PREARM_OK_TEXT in r.stdout
 
     def _wait_for(self, predicate, what: str, deadline: float) -> None:
@@ -463,7 +469,7 @@ class Px4SitlRun:
                 return
             if time.monotonic() > deadline:
                 raise Px4SitlError(f"timed out waiting for {what}\n" + self.failure_report())
-            time.sleep(0.05)
+            time.sleep(POLL_S)
 
     def alive(self) -> bool:
         return all(p is not None and p.poll() is None for p in (self.px4, self.sim))

@@ -43,6 +43,9 @@ from typing import Any, Callable, Iterable, Mapping
 from sim_bridge.sweep.spec import AXES, MAX_CASES, Case, SweepSpec
 from companion.errors import SlungloadError
 
+#: how often the driver looks for finished cases when none is ready
+RESULT_POLL_S = 0.05
+
 JOURNAL = "cases.jsonl"
 RESULTS_CSV = "results.csv"
 RESULTS_PARQUET = "results.parquet"
@@ -441,7 +444,7 @@ def execute(client, spec: SweepSpec, todo: list[Case], store: ResultStore, progr
         batch = ac.next_batch(block=False)
         if not batch:
             store.flush_parquet_if_due()            # rows of the last batch reach Parquet within a second
-            time.sleep(0.05)
+            time.sleep(RESULT_POLL_S)
             continue
         rows = []
         for f in batch:
