@@ -353,12 +353,12 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         write_scene_video(result.history, out_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
                           arm_m=vehicle.arm_length_m)
     extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
-             "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
+             "vehicle_setpoints_rejected": sim.counters.setpoints_rejected,
              "hitl_speed": "max (lockstep)" if speed is None else speed,
              # vehicle seconds per wall second over the flight; free-running, below `speed` when the
              # machine cannot run both sides that fast (the vehicle then drops its backlog: overruns)
              "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
-             "vehicle_clock_overruns": sim.counters.get("overruns", 0),
+             "vehicle_clock_overruns": sim.counters.overruns,
              **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
              **_estimate_errors(result.history, vehicle, None if is_schedule else scenario.duration_s)}
     if server is not None:

@@ -13,16 +13,11 @@ import sys
 import pytest
 
 from companion.cli import main
+from schedules import hop
 
-SCHEDULE = """
-name = "short-hop"
-[shaper]
-kind = "zv"
-[[maneuver]]
-start_s = 0.5
-duration_s = 3.0
-position_m = [0.6, 0.0, 0.0]        # gentle: PX4's own cascade (setpoint output) does not damp the swing
-"""
+#: gentle: PX4's own cascade (setpoint output) does not damp the swing
+SCHEDULE = hop(north_m=0.6, duration_s=3.0, name="short-hop")
+
 
 
 def test_camera_that_cannot_open_is_refused_before_flight(tmp_path, capsys):

@@ -19,16 +19,10 @@ import numpy as np
 import pytest
 
 from companion.vision.source import MjpegHttpSource, open_source_async
+from schedules import hop
 
-SCHEDULE = """
-name = "hop"
-[shaper]
-kind = "zv"
-[[maneuver]]
-start_s = 0.5
-duration_s = 3.0
-position_m = [0.6, 0.0, 0.0]
-"""
+SCHEDULE = hop(north_m=0.6, duration_s=3.0)
+
 #: a hang: far beyond the 5 s open limit plus a loaded machine's start-up of the process
 HANG_S = 60.0
 HEADERS = b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=f\r\n\r\n"

@@ -32,20 +32,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ports import bound_port  # noqa: E402
 from fly_process import read_until  # noqa: E402
+from schedules import hop  # noqa: E402
 
 from sim_bridge.hitl.command import SETPOINT_TYPES  # noqa: E402
 from sim_bridge.hitl.impairment import ImpairmentProxy  # noqa: E402
 
 #: an unshaped 1.5 m hop: Controller C's swing feedback (the camera) is what damps the payload after it
-SCHEDULE = """
-name = "hop"
-[shaper]
-kind = "none"
-[[maneuver]]
-start_s = 0.5
-duration_s = 2.0
-position_m = [1.5, 0.0, 0.0]
-"""
+SCHEDULE = hop(north_m=1.5, duration_s=2.0, kind="none")
 #: what is poisoned, after how long in OFFBOARD [s] (mid-maneuver: the schedule starts about when OFFBOARD is
 #: confirmed); one flight carries both +1000 s stamps, a LANDING_TARGET first, an ODOMETRY later
 POISONS = {"stamps": (("LANDING_TARGET", 1.3), ("ODOMETRY", 1.8)), "reboot": (("reboot", 1.5),)}

@@ -23,6 +23,7 @@ import pytest
 
 from companion.analysis.logs import read_flight_ulog
 from companion.flightlog import read_history_csv
+from pymavlink_tools import mmss, tool
 
 SCHEDULE = """name = "out-and-back"
 description = "6 m north and back (ZV)."
@@ -46,18 +47,6 @@ acceleration_m_s2 = [0.0, 0.0, 0.0]
 def _slungload(*args, timeout=240) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "companion.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
-
-
-def _tool(name: str) -> list[str]:
-    path = Path(sys.executable).parent / name
-    assert path.exists(), f"pymavlink tool {name} not installed next to {sys.executable}"
-    return [sys.executable, str(path)]
-
-
-def _mmss(text: str, label: str) -> int:
-    m = re.search(label + r"\s*:?\s*(\d+):(\d+)", text)
-    assert m, text
-    return int(m.group(1)) * 60 + int(m.group(2))
 
 
 def _summarize_s(text: str, label: str, expected_s: float) -> int:
@@ -133,7 +122,7 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     assert m2["clock_offset_s"] == pytest.approx(-0.3, abs=0.01) and not m2["clock_check_ok"]
     # the tlog: UTC base + vehicle time, so pymavlink's tools see the flight's vehicle-time duration and today
     tlog = log / "flight.tlog"
-    dump = subprocess.run(_tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,
+    dump = subprocess.run(tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,
                           text=True, timeout=120)
     lines = [ln for ln in dump.stdout.splitlines() if "ATTITUDE" in ln]
     stamp = [datetime.datetime.strptime(ln.split(": ", 1)[0], "%Y-%m-%d %H:%M:%S.%f") for ln in lines]
@@ -147,7 +136,7 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     first, last = stamp[0], stamp[-1]
     # mavsummarize skips only MAV_TYPE_GCS heartbeats: the companion's own (MAV_TYPE_ONBOARD_CONTROLLER,
     # MAV_AUTOPILOT_INVALID = 8) would split the vehicle's autonomous time; keep the vehicle's
-    summ = subprocess.run(_tool("mavsummarize.py") + ["--condition", "HEARTBEAT.autopilot != 8", str(tlog)],
+    summ = subprocess.run(tool("mavsummarize.py") + ["--condition", "HEARTBEAT.autopilot != 8", str(tlog)],
                           capture_output=True, text=True, timeout=120)
     span = boot[-1] - boot[0]
     assert abs(_summarize_s(summ.stdout, r"Total time \(mm:ss\)", span) - span) <= 1.5, summ.stdout
@@ -156,9 +145,9 @@ def test_analyze_a_real_px4_flight_with_the_companions_log(px4_sitl_factory, tmp
     assert f"Log started at about {first:%Y-%m-%d}" in summ.stdout, summ.stdout
     # moving faster than 0.5 m/s: the two 6 m legs, seconds of vehicle time (a wall-stamped log of this
     # --speed max flight would squeeze them into a fraction)
-    ft = subprocess.run(_tool("mavflighttime.py") + ["--groundspeed", "0.5", str(tlog)], capture_output=True,
+    ft = subprocess.run(tool("mavflighttime.py") + ["--groundspeed", "0.5", str(tlog)], capture_output=True,
                         text=True, timeout=120)
-    assert 4 <= _mmss(ft.stdout, "Total time in air") <= span, ft.stdout
+    assert 4 <= mmss(ft.stdout, "Total time in air") <= span, ft.stdout
 
 
 def test_analyze_bad_input_exits_2_naming_the_file(tmp_path):

@@ -17,18 +17,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from sim_bridge.hitl.command import load_target, run_hitl
-
-
-def _tool(name: str) -> list[str]:
-    path = Path(sys.executable).parent / name
-    assert path.exists(), f"pymavlink tool {name} not installed next to {sys.executable}"
-    return [sys.executable, str(path)]
-
-
-def _mmss(text: str, label: str) -> int:
-    m = re.search(label + r"\s*:?\s*(\d+):(\d+)", text)
-    assert m, text
-    return int(m.group(1)) * 60 + int(m.group(2))
+from pymavlink_tools import mmss, tool
 
 
 def test_lockstep_tlog_spans_vehicle_time(tmp_path):
@@ -51,11 +40,11 @@ def test_lockstep_tlog_spans_vehicle_time(tmp_path):
     for ts, tb in boot[:: max(1, len(boot) // 50)]:
         assert abs((ts - boot[0][0]) - (tb - boot[0][1])) < 0.05
     assert abs(span - vehicle_span) < 1.0
-    summ = subprocess.run(_tool("mavsummarize.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
-    total = _mmss(summ.stdout, r"Total time \(mm:ss\)")
+    summ = subprocess.run(tool("mavsummarize.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
+    total = mmss(summ.stdout, r"Total time \(mm:ss\)")
     assert abs(total - span) <= 1.0, summ.stdout
     # UTC base + vehicle time: mavlogdump prints the dates of this run (a late-bound closure once gave 1970)
-    dump = subprocess.run(_tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,
+    dump = subprocess.run(tool("mavlogdump.py") + ["--types", "ATTITUDE", str(tlog)], capture_output=True,
                           text=True, timeout=120)
     lines = [ln for ln in dump.stdout.splitlines() if "ATTITUDE" in ln]
     first, last = (datetime.datetime.strptime(ln.split(": ", 1)[0], "%Y-%m-%d %H:%M:%S.%f")
@@ -65,11 +54,11 @@ def test_lockstep_tlog_spans_vehicle_time(tmp_path):
     assert f"Log started at about {first:%Y-%m-%d}" in summ.stdout, summ.stdout
     # autonomous time: mavsummarize counts every non-GCS HEARTBEAT, the companion's own
     # (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID = 8) too; the vehicle's alone: OFFBOARD throughout
-    auto = subprocess.run(_tool("mavsummarize.py") + ["--condition", "HEARTBEAT.autopilot != 8", str(tlog)],
+    auto = subprocess.run(tool("mavsummarize.py") + ["--condition", "HEARTBEAT.autopilot != 8", str(tlog)],
                           capture_output=True, text=True, timeout=120)
-    assert _mmss(auto.stdout, r"Autonomous time \(mm:ss\)") >= total - 1, auto.stdout
-    ft = subprocess.run(_tool("mavflighttime.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
-    in_air = _mmss(ft.stdout, "Total time in air")
+    assert mmss(auto.stdout, r"Autonomous time \(mm:ss\)") >= total - 1, auto.stdout
+    ft = subprocess.run(tool("mavflighttime.py") + [str(tlog)], capture_output=True, text=True, timeout=120)
+    in_air = mmss(ft.stdout, "Total time in air")
     # Simulation 2 flies above 3 m/s (mavflighttime's default threshold) for several seconds
     assert 3 <= in_air <= total, ft.stdout
     # and a lockstep run really is faster than real time here, so wall stamps would be wrong
