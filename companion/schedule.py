@@ -54,7 +54,9 @@ Schedule files (TOML, NED, SI)::
     velocity_m_s = [2.0, 0.0, 0.0]        # optional, default 0
     acceleration_m_s2 = [0.0, 0.0, 0.0]   # optional, default 0
 
-Loading is the only I/O here (``companion.config.load_toml``); the scheduler itself is pure.
+Loading is the only I/O here (``companion.config.load_toml``), validation goes through
+``companion.config.Reader`` (:class:`ScheduleReader`, the schedule's places in its messages); the
+scheduler itself is pure.
 """
 from __future__ import annotations
 
@@ -63,12 +65,12 @@ import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from companion.frames import GRAVITY_M_S2
-from companion.config import load_toml
+from companion.config import MISSING, Reader, load_toml
 from companion.pendulum import point_mass_period
 from companion.errors import SlungloadError
 
@@ -179,7 +181,7 @@ class Schedule:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<schedule>") -> "Schedule":
-        """Validate a parsed schedule mapping.
+        """Validate a parsed schedule mapping, through ``companion.config.Reader``.
 
         Parameters
         ----------
@@ -189,134 +191,18 @@ class Schedule:
         Raises
         ------
         ValueError
-            Naming ``source``, the maneuver (1-based) and the field, e.g.
-            ``"s.toml: maneuver 2: velocity_m_s: expected 3 finite numbers"``.
+            Naming ``source``, the table or maneuver (1-based) and the field, e.g.
+            ``"s.toml: maneuver 2: velocity_m_s: expected 3 finite numbers"``,
+            ``"s.toml: [shaper]: kind: unknown shaper 'zvx'; ..."``.
         """
-        def fail(where: str, msg: str):
-            raise ValueError(f"{source}: {where}{msg}")
-
+        reader = ScheduleReader(data, source)
         if not isinstance(data, Mapping):
-            fail("", "expected a table at the top level")
-        unknown = sorted(set(data) - _TOP_KEYS)
-        if unknown:
-            fail("", f"unknown key(s) {', '.join(map(repr, unknown))}; "
-                     f"expected {', '.join(sorted(_TOP_KEYS))}")
-        name = data.get("name", "")
-        description = data.get("description", "")
-        for key, val in (("name", name), ("description", description)):
-            if not isinstance(val, str):
-                fail("", f"{key}: expected a string, got {val!r}")
-
-        sh = data.get("shaper", {})
-        if not isinstance(sh, Mapping):
-            fail("", "shaper: expected a [shaper] table")
-        unknown = sorted(set(sh) - _SHAPER_KEYS)
-        if unknown:
-            fail("[shaper]: ", f"unknown key(s) {', '.join(map(repr, unknown))}; "
-                               f"expected {', '.join(sorted(_SHAPER_KEYS))}")
-        kind = sh.get("kind", "none")
-        if not isinstance(kind, str) or kind.strip().lower() not in SCHEDULE_SHAPER_KINDS:
-            fail("[shaper]: ", f"kind: unknown shaper {kind!r}; expected one of "
-                               f"{', '.join(SCHEDULE_SHAPER_KINDS)}")
-        kind = kind.strip().lower()
-
-        def number(where, key, value, *, low=None, low_open=False, high=None, high_open=False):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                fail(where, f"{key}: expected a finite number, got {value!r}")
-            v = float(value)
-            if low is not None and (v < low or (low_open and v == low)):
-                fail(where, f"{key}: must be {'>' if low_open else '>='} {low}, got {v!r}")
-            if high is not None and (v > high or (high_open and v == high)):
-                fail(where, f"{key}: must be {'<' if high_open else '<='} {high}, got {v!r}")
-            return v
-
-        period = sh.get("period_s")
-        cable = sh.get("cable_length_m")
-        if period is not None:
-            period = number("[shaper]: ", "period_s", period, low=0.0, low_open=True)
-        if cable is not None:
-            cable = number("[shaper]: ", "cable_length_m", cable, low=0.0, low_open=True)
-        if period is not None and cable is not None:
-            fail("[shaper]: ", "give either period_s or cable_length_m, not both")
-        vtol = number("[shaper]: ", "vtol", sh.get("vtol", 0.05), low=0.0, low_open=True,
-                      high=1.0, high_open=True)
-        zeta = number("[shaper]: ", "zeta", sh.get("zeta", 0.0), low=0.0, high=1.0, high_open=True)
-        if kind in ("ei", "2ei", "3ei") and zeta != 0.0:
-            fail("[shaper]: ", f"zeta: the {kind.upper()} shaper supports zeta = 0 only, got {zeta!r}")
-        adapt = sh.get("adapt", False)
-        if not isinstance(adapt, bool):
-            fail("[shaper]: ", f"adapt: expected true or false, got {adapt!r}")
-        ranges = {}
-        for key in ("frequency_range_hz", "cable_length_range_m"):
-            if key in sh:
-                val = sh[key]
-                if (not isinstance(val, Sequence) or isinstance(val, (str, bytes)) or len(val) != 2
-                        or not all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c)
-                                   and c > 0 for c in val) or not val[0] < val[1]):
-                    fail("[shaper]: ", f"{key}: expected [low, high], two positive numbers, low < high, got {val!r}")
-                ranges[key] = (float(val[0]), float(val[1]))
-        if kind == "si":
-            if len(ranges) != 1:
-                fail("[shaper]: ", "kind = 'si' needs exactly one of frequency_range_hz or cable_length_range_m")
-            if period is not None or cable is not None:
-                fail("[shaper]: ", "kind = 'si' is designed for a range: give no period_s or cable_length_m")
-            if adapt:
-                fail("[shaper]: ", "adapt: an 'si' shaper covers a range already; adapt needs a period-designed kind")
-        elif ranges:
-            fail("[shaper]: ", f"{next(iter(ranges))}: only kind = 'si' takes a range")
-        if adapt and kind == "none":
-            fail("[shaper]: ", "adapt: there is no shaper to adapt (kind = 'none')")
-        spec = ShaperSpec(kind, period, cable, vtol, zeta, adapt, ranges.get("frequency_range_hz"),
-                          ranges.get("cable_length_range_m"))
-
-        raw = data.get("maneuver")
-        if raw is None:
-            fail("", "no [[maneuver]] entries")
-        if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)):
-            fail("", "maneuver: expected an array of tables [[maneuver]]")
-        if len(raw) == 0:
-            fail("", "no [[maneuver]] entries")
-
-        def vector(where, key, value):
-            ok = (isinstance(value, Sequence) and not isinstance(value, (str, bytes))
-                  and len(value) == 3
-                  and all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c)
-                          for c in value))
-            if not ok:
-                fail(where, f"{key}: expected 3 finite numbers, got {value!r}")
-            return tuple(float(c) for c in value)
-
-        maneuvers = []
-        prev_start = -math.inf
-        for i, m in enumerate(raw, start=1):
-            where = f"maneuver {i}: "
-            if not isinstance(m, Mapping):
-                fail(where, "expected a table")
-            unknown = sorted(set(m) - _MANEUVER_KEYS)
-            if unknown:
-                fail(where, f"unknown key(s) {', '.join(map(repr, unknown))}; "
-                            f"expected {', '.join(sorted(_MANEUVER_KEYS))}")
-            for key in ("start_s", "duration_s", "position_m"):
-                if key not in m:
-                    fail(where, f"{key}: missing")
-            start = number(where, "start_s", m["start_s"], low=0.0, high=MAX_SCHEDULE_TIME_S)
-            duration = number(where, "duration_s", m["duration_s"], low=0.0, low_open=True,
-                              high=MAX_SCHEDULE_TIME_S)
-            if start + duration > MAX_SCHEDULE_TIME_S:
-                fail(where, f"ends at {start + duration:g} s, after the longest schedule ({MAX_SCHEDULE_TIME_S:g} s)")
-            if start <= prev_start:
-                fail(where, f"start_s: start times must increase; {start!r} does not follow "
-                            f"maneuver {i - 1}'s {prev_start!r}")
-            prev_start = start
-            maneuvers.append(Maneuver(
-                start_s=start, duration_s=duration,
-                position_m=vector(where, "position_m", m["position_m"]),
-                velocity_m_s=vector(where, "velocity_m_s", m.get("velocity_m_s", (0.0, 0.0, 0.0))),
-                acceleration_m_s2=vector(where, "acceleration_m_s2",
-                                         m.get("acceleration_m_s2", (0.0, 0.0, 0.0))),
-            ))
-        limits = _parse_limits(data.get("limits", {}), fail, number)
-        return cls(spec, tuple(maneuvers), name, description, source, limits)
+            raise reader.error(None, None, "expected a table at the top level")
+        reader.known_keys(None, _TOP_KEYS)
+        name = reader.string(None, "name", "")
+        description = reader.string(None, "description", "")
+        return cls(_read_shaper(reader), _read_maneuvers(reader), name, description, source,
+                   _read_limits(reader))
 
 
 def end_motion_problem(schedule: Schedule, *, shaped_stop: bool = False) -> str | None:
@@ -343,25 +229,166 @@ def end_motion_problem(schedule: Schedule, *, shaped_stop: bool = False) -> str 
             "to velocity_m_s = acceleration_m_s2 = [0, 0, 0]")
 
 
-def _parse_limits(raw, fail, number) -> tuple[tuple[str, Any], ...]:
-    """Validate a ``[limits]`` table (keys: ``companion.envelope.LIMIT_KEYS`` and ``on_breach``)."""
+class ScheduleReader(Reader):
+    """``companion.config.Reader`` with a schedule file's places in its messages.
+
+    A table's field is ``FILE: [shaper]: field: message``, a maneuver's
+    ``FILE: maneuver N: field: message`` (1-based; the label of the maneuver's own reader),
+    a top-level key ``FILE: field: message``: the form the schedule docs quote.
+    """
+
+    def where(self, section: str | None, key: str | None = None) -> str:
+        parts = [str(self.source)]
+        if self.label:
+            parts.append(self.label)
+        elif section:
+            parts.append(f"[{section}]")
+        if key:
+            parts.append(key)
+        return ": ".join(parts)
+
+    def maneuver(self, index: int, table: Any) -> "ScheduleReader":
+        """The reader of the ``index``-th (1-based) ``[[maneuver]]`` table."""
+        return ScheduleReader(table, self.source, label=f"maneuver {index}")
+
+    def known_keys(self, section: str | None, allowed: Iterable[str]) -> Mapping[str, Any]:
+        """The table ``section`` (``None``: this reader's own); a key not in ``allowed`` is an error."""
+        table = self.data if section is None else self.data.get(section, {})
+        unknown = sorted(set(table) - set(allowed))
+        if unknown:
+            raise self.error(section, None, f"unknown key(s) {', '.join(map(repr, unknown))}; "
+                                            f"expected {', '.join(sorted(allowed))}")
+        return table
+
+    def bounded(self, section: str | None, key: str, default: Any = MISSING, *, low: float | None = None,
+                low_open: bool = False, high: float | None = None, high_open: bool = False) -> float:
+        """A finite number within ``[low, high]`` (``low_open`` / ``high_open``: that end excluded)."""
+        v = self.number(section, key, default)
+        if low is not None and (v < low or (low_open and v == low)):
+            raise self.error(section, key, f"must be {'>' if low_open else '>='} {low}, got {v!r}")
+        if high is not None and (v > high or (high_open and v == high)):
+            raise self.error(section, key, f"must be {'<' if high_open else '<='} {high}, got {v!r}")
+        return v
+
+    def optional_positive(self, section: str | None, key: str) -> float | None:
+        """A number > 0, or None when the key is absent (or ``None``)."""
+        if self.raw(section, key, None) is None:
+            return None
+        return self.bounded(section, key, low=0.0, low_open=True)
+
+    def positive_range(self, section: str | None, key: str) -> tuple[float, float] | None:
+        """``[low, high]``: two positive finite numbers with ``low < high``; None when absent."""
+        if not self.has(section, key):
+            return None
+        val = self.raw(section, key)
+        if (not isinstance(val, Sequence) or isinstance(val, (str, bytes)) or len(val) != 2
+                or not all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c)
+                           and c > 0 for c in val) or not val[0] < val[1]):
+            raise self.error(section, key, f"expected [low, high], two positive numbers, low < high, got {val!r}")
+        return float(val[0]), float(val[1])
+
+
+_EI_KINDS = ("ei", "2ei", "3ei")
+
+
+def _read_shaper(reader: ScheduleReader) -> ShaperSpec:
+    """The ``[shaper]`` table: the kind, its design period or range, vtol, zeta, adapt."""
+    if not isinstance(reader.data.get("shaper", {}), Mapping):
+        raise reader.error(None, "shaper", "expected a [shaper] table")
+    reader.known_keys("shaper", _SHAPER_KEYS)
+    kind = reader.raw("shaper", "kind", "none")
+    if not isinstance(kind, str) or kind.strip().lower() not in SCHEDULE_SHAPER_KINDS:
+        raise reader.error("shaper", "kind", f"unknown shaper {kind!r}; expected one of "
+                                             f"{', '.join(SCHEDULE_SHAPER_KINDS)}")
+    kind = kind.strip().lower()
+    period = reader.optional_positive("shaper", "period_s")
+    cable = reader.optional_positive("shaper", "cable_length_m")
+    if period is not None and cable is not None:
+        raise reader.error("shaper", None, "give either period_s or cable_length_m, not both")
+    vtol = reader.bounded("shaper", "vtol", 0.05, low=0.0, low_open=True, high=1.0, high_open=True)
+    zeta = reader.bounded("shaper", "zeta", 0.0, low=0.0, high=1.0, high_open=True)
+    if kind in _EI_KINDS and zeta != 0.0:
+        raise reader.error("shaper", "zeta", f"the {kind.upper()} shaper supports zeta = 0 only, got {zeta!r}")
+    adapt = reader.boolean("shaper", "adapt", False)
+    ranges = {key: rng for key in ("frequency_range_hz", "cable_length_range_m")
+              if (rng := reader.positive_range("shaper", key)) is not None}
+    _check_shaper_design(reader, kind, period is not None or cable is not None, adapt, ranges)
+    return ShaperSpec(kind, period, cable, vtol, zeta, adapt, ranges.get("frequency_range_hz"),
+                      ranges.get("cable_length_range_m"))
+
+
+def _check_shaper_design(reader: ScheduleReader, kind: str, has_period: bool, adapt: bool,
+                         ranges: Mapping[str, tuple[float, float]]) -> None:
+    """What a kind is designed from: ``si`` a range (eq. (2.56) maps lengths), the others a period."""
+    if kind == "si":
+        if len(ranges) != 1:
+            raise reader.error("shaper", None,
+                               "kind = 'si' needs exactly one of frequency_range_hz or cable_length_range_m")
+        if has_period:
+            raise reader.error("shaper", None,
+                               "kind = 'si' is designed for a range: give no period_s or cable_length_m")
+        if adapt:
+            raise reader.error("shaper", "adapt",
+                               "an 'si' shaper covers a range already; adapt needs a period-designed kind")
+    elif ranges:
+        raise reader.error("shaper", next(iter(ranges)), "only kind = 'si' takes a range")
+    if adapt and kind == "none":
+        raise reader.error("shaper", "adapt", "there is no shaper to adapt (kind = 'none')")
+
+
+def _read_maneuvers(reader: ScheduleReader) -> tuple[Maneuver, ...]:
+    """The ``[[maneuver]]`` array: at least one, start times increasing, all within the longest schedule."""
+    raw = reader.raw(None, "maneuver", None)
+    if raw is None:
+        raise reader.error(None, None, "no [[maneuver]] entries")
+    if not isinstance(raw, Sequence) or isinstance(raw, (str, bytes)):
+        raise reader.error(None, "maneuver", "expected an array of tables [[maneuver]]")
+    if len(raw) == 0:
+        raise reader.error(None, None, "no [[maneuver]] entries")
+    maneuvers: list[Maneuver] = []
+    for i, table in enumerate(raw, start=1):
+        previous_start_s = maneuvers[-1].start_s if maneuvers else -math.inf
+        maneuvers.append(_read_maneuver(reader.maneuver(i, table), i, previous_start_s))
+    return tuple(maneuvers)
+
+
+def _read_maneuver(reader: ScheduleReader, index: int, previous_start_s: float) -> Maneuver:
+    """The ``index``-th ``[[maneuver]]`` table (its reader labelled ``maneuver N``), starting after the previous."""
+    if not isinstance(reader.data, Mapping):
+        raise reader.error(None, None, "expected a table")
+    reader.known_keys(None, _MANEUVER_KEYS)
+    for key in ("start_s", "duration_s", "position_m"):
+        reader.raw(None, key)                       # "missing", before any value is judged
+    start = reader.bounded(None, "start_s", low=0.0, high=MAX_SCHEDULE_TIME_S)
+    duration = reader.bounded(None, "duration_s", low=0.0, low_open=True, high=MAX_SCHEDULE_TIME_S)
+    if start + duration > MAX_SCHEDULE_TIME_S:
+        raise reader.error(None, None, f"ends at {start + duration:g} s, after the longest schedule "
+                                       f"({MAX_SCHEDULE_TIME_S:g} s)")
+    if start <= previous_start_s:
+        raise reader.error(None, "start_s", f"start times must increase; {start!r} does not follow "
+                                            f"maneuver {index - 1}'s {previous_start_s!r}")
+    return Maneuver(start_s=start, duration_s=duration,
+                    position_m=reader.vec3(None, "position_m"),
+                    velocity_m_s=reader.vec3(None, "velocity_m_s", (0.0, 0.0, 0.0)),
+                    acceleration_m_s2=reader.vec3(None, "acceleration_m_s2", (0.0, 0.0, 0.0)))
+
+
+def _read_limits(reader: ScheduleReader) -> tuple[tuple[str, Any], ...]:
+    """The ``[limits]`` table (keys: ``companion.envelope.LIMIT_KEYS`` and ``on_breach``), sorted by key."""
     from companion.envelope import BREACH_ACTIONS, LIMIT_KEYS
 
-    if not isinstance(raw, Mapping):
-        fail("", "limits: expected a [limits] table")
-    allowed = set(LIMIT_KEYS) | {"on_breach"}
-    unknown = sorted(set(raw) - allowed)
-    if unknown:
-        fail("[limits]: ", f"unknown key(s) {', '.join(map(repr, unknown))}; expected {', '.join(sorted(allowed))}")
+    if not isinstance(reader.data.get("limits", {}), Mapping):
+        raise reader.error(None, "limits", "expected a [limits] table")
+    table = reader.known_keys("limits", set(LIMIT_KEYS) | {"on_breach"})
     out = []
-    for key in sorted(raw):
-        value = raw[key]
+    for key in sorted(table):
         if key == "on_breach":
+            value = table[key]
             if not isinstance(value, str) or value.strip().upper() not in BREACH_ACTIONS:
-                fail("[limits]: ", f"on_breach: expected one of {', '.join(BREACH_ACTIONS)}, got {value!r}")
+                raise reader.error("limits", key, f"expected one of {', '.join(BREACH_ACTIONS)}, got {value!r}")
             out.append((key, value.strip().upper()))
         else:
-            out.append((key, number("[limits]: ", key, value, low=0.0)))
+            out.append((key, reader.bounded("limits", key, low=0.0)))
     return tuple(out)
 
 
