@@ -204,6 +204,21 @@ def _wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
+@dataclass(frozen=True)
+class _SwingReference:
+    """One step's payload reference and the cable directions the horizon tracks.
+
+    ``payload_position``, ``payload_velocity`` (3,), NED [m], [m/s] (eqs. (3.28)-(3.33));
+    ``cable_direction`` (N, 3), unit c_hat per horizon step (eq. (4.23));
+    ``swing_angle_deg``: the predicted swing of the reference [deg].
+    """
+
+    payload_position: np.ndarray
+    payload_velocity: np.ndarray
+    cable_direction: np.ndarray
+    swing_angle_deg: float
+
+
 class MPCController:
     """Controllers D and E of thesis chapter 4 (same interface as Controllers A-C).
 
@@ -515,8 +530,7 @@ class MPCController:
             ``solve_time_s``, ``qp_iterations``, ``qp_failures``, ``altitude_trim_N``.
         """
         t_s = float(t_s)
-        s = self.settings
-        N, nu = s.prediction_steps, mm.N_INPUTS
+        nu = mm.N_INPUTS
         if not isinstance(reference, Reference):
             raise TypeError(f"reference must be a companion.control.interface.Reference, got {type(reference).__name__}")
         vecs = reference.vectors() if reference.yaws_finite() else None
@@ -526,34 +540,67 @@ class MPCController:
             self._warn_once("meas", f"MPC {self.variant}: {reason}; holding the last command")
             self.holds += 1
             return self._output(self._u_prev, held=True, status=reason, solve_time=0.0, iters=0)
-        rd = np.asarray(reference.position, float)
-        vd = np.asarray(reference.velocity, float)
-        ad = np.asarray(reference.acceleration, float)
-        yaw_ref, maneuvering = reference.yaw_rad, reference.maneuvering
 
         # horizon references: trajectory, flat attitude (Appendix A), cable direction
         pos, vel, acc = self._horizon_references(t_s, reference)
-        eul = mm.flat_euler(acc, yaw_ref, self.model.gravity_m_s2)
-        if self.variant == "D":
-            # online swing prediction (3.28)-(3.33), the same model as Controller C ...
-            pr = self.predictor
-            rdp, vdp = pr.update(t_s, rd, vd, ad, maneuvering)
-            if pr.active:
-                # ... continued over the horizon (3.30) and turned into c_hat by (4.23)
-                offs = self._swing.propagate(np.array([pr.ex, pr.ey]), np.array([pr.vx, pr.vy]), acc[:, :2])
-                chat = mm.cable_direction_from_offsets(offs, self.swing_length_m)
-            else:
-                chat = np.tile([0.0, 0.0, 1.0], (N, 1))
-            ref_swing = pr.swing_angle_deg
-        else:
+        eul = mm.flat_euler(acc, reference.yaw_rad, self.model.gravity_m_s2)
+        swing = self._swing_reference(t_s, reference, acc)
+        dx0, ydev = self._deviations(x, pos, vel, eul, swing.cable_direction, float(reference.yaw_rad))
+        u_nom = self._altitude_trimmed_hover(t_s, x, float(reference.position[2]))
+
+        res, solve_time = self._solve_qp(dx0, ydev, u_nom)
+        status = str(res.info.status)
+        z = res.x
+        self._t_prev = t_s
+        extra = dict(q_des=euler_to_quat(*eul[0]), w_des=self._flat_body_rate(reference),
+                     rdp=swing.payload_position, vdp=swing.payload_velocity, ref_swing=swing.swing_angle_deg, x=x)
+        if status != "solved" or z is None or not np.all(np.isfinite(z[:nu])):
+            self.qp_failures += 1
+            self.holds += 1
+            self._warn_once("qp", f"MPC {self.variant}: OSQP status '{status}' at t = {t_s:.3f} s; "
+                                  "holding the last command (counted in qp_failures)")
+            return self._output(self._u_prev, held=True, status=status, solve_time=solve_time,
+                                iters=int(res.info.iter), **extra)
+        u0 = np.asarray(z[:nu], dtype=float)
+        # project onto the exact bounds (OSQP meets them to its tolerance only)
+        lo = np.maximum(self.f_min_N, self._u_prev - self.du_max_N)
+        hi = np.minimum(self.f_max_N, self._u_prev + self.du_max_N)
+        u0 = np.minimum(np.maximum(u0, lo), hi)
+        return self._output(u0, held=False, status=status, solve_time=solve_time,
+                            iters=int(res.info.iter), **extra)
+
+    def _swing_reference(self, t_s: float, reference: Reference, acc: np.ndarray) -> "_SwingReference":
+        """The payload's reference and the cable directions over the horizon.
+
+        Variant D: the online swing prediction (3.28)-(3.33), the same model as Controller C,
+        continued over the horizon (3.30) and turned into c_hat by (4.23) once active.
+        Variant E (and D before the predictor is active): the cable straight down (eq. (3.33)).
+        """
+        N = self.settings.prediction_steps
+        rd = np.asarray(reference.position, float)
+        vd = np.asarray(reference.velocity, float)
+        if self.variant != "D":
             rdp, vdp = self.predictor.at_rest(rd, vd)          # eq. (3.33): straight down
+            return _SwingReference(rdp, vdp, np.tile([0.0, 0.0, 1.0], (N, 1)), 0.0)
+        pr = self.predictor
+        rdp, vdp = pr.update(t_s, rd, vd, np.asarray(reference.acceleration, float), reference.maneuvering)
+        if pr.active:
+            offs = self._swing.propagate(np.array([pr.ex, pr.ey]), np.array([pr.vx, pr.vy]), acc[:, :2])
+            chat = mm.cable_direction_from_offsets(offs, self.swing_length_m)
+        else:
             chat = np.tile([0.0, 0.0, 1.0], (N, 1))
-            ref_swing = 0.0
-        # Deviations about hover (4.18), expressed in the heading frame: the inertial frame
-        # turned by the reference yaw psi_c about the vertical. The dynamics are invariant
-        # under that rotation (gravity is vertical), so the hover model linearised at yaw 0
-        # holds at any heading; for psi_c = 0 this is the identity.
-        psi_c = float(yaw_ref)
+        return _SwingReference(rdp, vdp, chat, pr.swing_angle_deg)
+
+    def _deviations(self, x: np.ndarray, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray,
+                    chat: np.ndarray, psi_c: float) -> tuple[np.ndarray, np.ndarray]:
+        """Initial state deviation ``dx0`` and stacked output references ``ydev`` about hover (4.18).
+
+        Expressed in the heading frame: the inertial frame turned by the reference yaw psi_c
+        about the vertical. The dynamics are invariant under that rotation (gravity is
+        vertical), so the hover model linearised at yaw 0 holds at any heading; for psi_c = 0
+        this is the identity.
+        """
+        N = self.settings.prediction_steps
         cz, sz = math.cos(psi_c), math.sin(psi_c)
         Rh = np.array([[cz, sz, 0.0], [-sz, cz, 0.0], [0.0, 0.0, 1.0]])     # Rz(psi_c)^T
         yref = np.empty((N, mm.N_OUTPUTS))
@@ -571,16 +618,27 @@ class MPCController:
         dx0[8] = yaw_err + yref[0, 8]
         dx0[12:15] = Rh @ x[12:15] - self.x_eq[12:15]
         dx0[15:18] = Rh @ x[15:18]
-        ydev = (yref - self._y_eq).reshape(-1)
+        return dx0, (yref - self._y_eq).reshape(-1)
 
-        # optional altitude integral: trims the model's hover thrust (NED: z > z_ref is too low)
+    def _altitude_trimmed_hover(self, t_s: float, x: np.ndarray, z_ref_m: float) -> float:
+        """The model's hover thrust per motor [N], trimmed by the optional altitude integral.
+
+        NED: ``z > z_ref`` is too low, so the bias grows; it is clipped to the configured limit.
+        """
+        s = self.settings
         if s.altitude_integral and self._t_prev is not None:
             dt_int = min(max(t_s - self._t_prev, 0.0), 5.0 * self.dt_s)
             lim = s.altitude_integral_limit_N
             self._alt_bias = float(np.clip(
-                self._alt_bias + s.altitude_integral_gain_N_per_m_s * (x[2] - rd[2]) * dt_int, -lim, lim))
-        u_nom = self.u_eq[0] + self._alt_bias
+                self._alt_bias + s.altitude_integral_gain_N_per_m_s * (x[2] - z_ref_m) * dt_int, -lim, lim))
+        return self.u_eq[0] + self._alt_bias
 
+    def _solve_qp(self, dx0: np.ndarray, ydev: np.ndarray, u_nom: float):
+        """Update the condensed QP's linear term and move bounds (|du| <= du_max) and solve it.
+
+        Returns OSQP's result and the solve time [s].
+        """
+        nu = mm.N_INPUTS
         q = (self._GtQPhi @ dx0 - self._GtQ @ ydev - self._H_ones * u_nom
              - self._Dt_first @ self._u_prev)
         nv = self._n_var
@@ -589,26 +647,7 @@ class MPCController:
         self._solver.update(q=q, l=self._l, u=self._u)
         t0 = time.perf_counter()
         res = self._solver.solve(raise_error=False)
-        solve_time = time.perf_counter() - t0
-        status = str(res.info.status)
-        z = res.x
-        self._t_prev = t_s
-        extra = dict(q_des=euler_to_quat(*eul[0]), w_des=self._flat_body_rate(reference), rdp=rdp, vdp=vdp,
-                     ref_swing=ref_swing, x=x)
-        if status != "solved" or z is None or not np.all(np.isfinite(z[:nu])):
-            self.qp_failures += 1
-            self.holds += 1
-            self._warn_once("qp", f"MPC {self.variant}: OSQP status '{status}' at t = {t_s:.3f} s; "
-                                  "holding the last command (counted in qp_failures)")
-            return self._output(self._u_prev, held=True, status=status, solve_time=solve_time,
-                                iters=int(res.info.iter), **extra)
-        u0 = np.asarray(z[:nu], dtype=float)
-        # project onto the exact bounds (OSQP meets them to its tolerance only)
-        lo = np.maximum(self.f_min_N, self._u_prev - self.du_max_N)
-        hi = np.minimum(self.f_max_N, self._u_prev + self.du_max_N)
-        u0 = np.minimum(np.maximum(u0, lo), hi)
-        return self._output(u0, held=False, status=status, solve_time=solve_time,
-                            iters=int(res.info.iter), **extra)
+        return res, time.perf_counter() - t0
 
     def _flat_body_rate(self, ref: Reference) -> np.ndarray:
         """Body rates of the reference's flat state (Appendix A), the attitude-level feed-forward."""
