@@ -214,20 +214,13 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
         earlier one is seen) / ``indeterminable`` (first undecided section;
         reported only when no violation is found anywhere).
     """
-    fmin = _check_number("thrust_min_m_s2", thrust_min_m_s2)
-    fmax = _check_number("thrust_max_m_s2", thrust_max_m_s2, positive=True)
-    if not fmax > fmin:
-        raise ValueError(f"thrust_max_m_s2 = {fmax!r} must exceed thrust_min_m_s2 = {fmin!r}")
-    wmax = _check_number("body_rate_max_rad_s", body_rate_max_rad_s, positive=True)
-    gg = _check_number("g", g, positive=True)
-    dt_min = _check_number("min_interval_s", min_interval_s, positive=True)
+    b = _Bounds.validated(thrust_min_m_s2, thrust_max_m_s2, body_rate_max_rad_s, g, min_interval_s)
     try:
         edges = np.asarray(traj.breakpoints_s, dtype=float)
         coefs = np.asarray(traj.piece_coefficients, dtype=float)
         origins = np.asarray(traj.piece_origins_s, dtype=float)
     except AttributeError:
         raise ValueError(f"traj must be a ShapedTrajectory (from companion.trajectory.plan), got {traj!r}") from None
-    grav = np.array([0.0, 0.0, gg])
     sections = 0
     undecided: tuple[float, str] | None = None
 
@@ -240,52 +233,19 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
             lo, hi = stack.pop()
             sections += 1
             # 1. exact thrust and body rate at the section end points: proves infeasibility
-            for u in (lo, hi):
-                a = _poly(piece.acc, u)
-                jv = _poly(piece.jerk, u)
-                f, rate = thrust_and_body_rate(a, jv, gg)
-                t = float(origin + u)
-                if f > fmax:
-                    return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = "
-                                             f"{fmax:.4g} at t = {t:.4g} s", t, sections,
-                                             "thrust_max_m_s2", float(f))
-                if f < fmin:
-                    return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 is below thrust_min_m_s2 = "
-                                             f"{fmin:.4g} at t = {t:.4g} s", t, sections,
-                                             "thrust_min_m_s2", float(f))
-                if rate > wmax:
-                    side = " (limit from the left: jerk jumps there)" if u == piece_end else ""
-                    return FeasibilityResult("infeasible", f"roll/pitch body rate {rate:.4g} rad/s exceeds "
-                                             f"body_rate_max_rad_s = {wmax:.4g} at t = {t:.4g} s{side}",
-                                             t, sections, "body_rate_max_rad_s", float(rate))
+            violation = _endpoint_violation(piece, origin, lo, hi, piece_end, b)
             # 2. box bounds over the section
             amin, amax, tmin, tmax = piece.acc_range(lo, hi)
-            v1 = amin - grav
-            v2 = amax - grav
-            for i in range(3):
-                if max(abs(v1[i]), abs(v2[i])) > fmax:
-                    u = tmin[i] if abs(v1[i]) >= abs(v2[i]) else tmax[i]
-                    t = float(origin + u)
-                    a = _poly(piece.acc, u)
-                    f = float(np.linalg.norm(a - grav))
-                    return FeasibilityResult("infeasible", f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = "
-                                             f"{fmax:.4g} at t = {t:.4g} s (axis {'xyz'[i]} alone)", t, sections,
-                                             "thrust_max_m_s2", f)
-            f_lo_sq = float(np.sum(np.where(v1 * v2 < 0.0, 0.0, np.minimum(np.abs(v1), np.abs(v2)) ** 2)))
-            f_hi_sq = float(np.sum(np.maximum(np.abs(v1), np.abs(v2)) ** 2))
-            j_sq = piece.max_jerk_sq(lo, hi)
-            w_bound = math.sqrt(j_sq / f_lo_sq) if f_lo_sq > 1e-12 else math.inf
-            ok_hi = f_hi_sq <= fmax * fmax
-            ok_lo = f_lo_sq >= fmin * fmin
-            ok_w = w_bound <= wmax
-            if ok_hi and ok_lo and ok_w:
+            violation = violation or _single_axis_violation(piece, origin, amin, amax, tmin, tmax, b)
+            if violation is not None:
+                return violation.result(sections)
+            unproven = _unproven_bounds(piece, lo, hi, amin - b.gravity, amax - b.gravity, b)
+            if not unproven:
                 continue
             # 3. split, or give up on this section
-            if hi - lo < 2.0 * dt_min:
+            if hi - lo < 2.0 * b.min_interval_s:
                 if undecided is None:
-                    which = [name for name, ok in (("thrust_max_m_s2", ok_hi), ("thrust_min_m_s2", ok_lo),
-                                                   ("body_rate_max_rad_s", ok_w)) if not ok]
-                    undecided = (float(origin + lo), ", ".join(which))
+                    undecided = (float(origin + lo), ", ".join(unproven))
                 continue
             mid = 0.5 * (lo + hi)
             stack.append((mid, hi))
@@ -293,7 +253,95 @@ def check_feasibility(traj, thrust_min_m_s2: float, thrust_max_m_s2: float,
     if undecided is not None:
         t, which = undecided
         return FeasibilityResult("indeterminable", f"could not decide the {which} bound on a section of "
-                                 f"less than {2 * dt_min:.3g} s starting at t = {t:.4g} s", t, sections,
+                                 f"less than {2 * b.min_interval_s:.3g} s starting at t = {t:.4g} s", t, sections,
                                  which)
-    return FeasibilityResult("feasible", f"thrust within [{fmin:.4g}, {fmax:.4g}] m/s^2 and roll/pitch body "
-                             f"rate <= {wmax:.4g} rad/s on [0, {float(edges[-1]):.4g}] s", None, sections)
+    return FeasibilityResult("feasible", f"thrust within [{b.fmin:.4g}, {b.fmax:.4g}] m/s^2 and roll/pitch body "
+                             f"rate <= {b.wmax:.4g} rad/s on [0, {float(edges[-1]):.4g}] s", None, sections)
+
+
+@dataclass(frozen=True)
+class _Bounds:
+    """The validated bounds of one check: thrust ``[fmin, fmax]`` [m/s^2], body rate ``wmax`` [rad/s]."""
+
+    fmin: float
+    fmax: float
+    wmax: float
+    g: float
+    min_interval_s: float
+
+    @classmethod
+    def validated(cls, thrust_min_m_s2, thrust_max_m_s2, body_rate_max_rad_s, g, min_interval_s) -> "_Bounds":
+        fmin = _check_number("thrust_min_m_s2", thrust_min_m_s2)
+        fmax = _check_number("thrust_max_m_s2", thrust_max_m_s2, positive=True)
+        if not fmax > fmin:
+            raise ValueError(f"thrust_max_m_s2 = {fmax!r} must exceed thrust_min_m_s2 = {fmin!r}")
+        wmax = _check_number("body_rate_max_rad_s", body_rate_max_rad_s, positive=True)
+        gg = _check_number("g", g, positive=True)
+        return cls(fmin, fmax, wmax, gg, _check_number("min_interval_s", min_interval_s, positive=True))
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """``[0, 0, g]`` (NED) [m/s^2]."""
+        return np.array([0.0, 0.0, self.g])
+
+
+@dataclass(frozen=True)
+class _Violation:
+    """A proven violation: the reason, when, which bound and the violating value."""
+
+    reason: str
+    t_s: float
+    bound: str
+    value: float
+
+    def result(self, sections: int) -> FeasibilityResult:
+        return FeasibilityResult("infeasible", self.reason, self.t_s, sections, self.bound, self.value)
+
+
+def _endpoint_violation(piece: _Piece, origin: float, lo: float, hi: float, piece_end: float,
+                        b: _Bounds) -> _Violation | None:
+    """The exact thrust and body rate at the section's end points against the bounds."""
+    for u in (lo, hi):
+        a = _poly(piece.acc, u)
+        jv = _poly(piece.jerk, u)
+        f, rate = thrust_and_body_rate(a, jv, b.g)
+        t = float(origin + u)
+        if f > b.fmax:
+            return _Violation(f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = {b.fmax:.4g} at t = {t:.4g} s",
+                              t, "thrust_max_m_s2", float(f))
+        if f < b.fmin:
+            return _Violation(f"thrust {f:.4g} m/s^2 is below thrust_min_m_s2 = {b.fmin:.4g} at t = {t:.4g} s",
+                              t, "thrust_min_m_s2", float(f))
+        if rate > b.wmax:
+            side = " (limit from the left: jerk jumps there)" if u == piece_end else ""
+            return _Violation(f"roll/pitch body rate {rate:.4g} rad/s exceeds "
+                              f"body_rate_max_rad_s = {b.wmax:.4g} at t = {t:.4g} s{side}",
+                              t, "body_rate_max_rad_s", float(rate))
+    return None
+
+
+def _single_axis_violation(piece: _Piece, origin: float, amin, amax, tmin, tmax, b: _Bounds) -> _Violation | None:
+    """One axis alone drives ``|a_i - g_i|`` above ``f_max`` somewhere in the section (box extremes)."""
+    grav = b.gravity
+    v1 = amin - grav
+    v2 = amax - grav
+    for i in range(3):
+        if max(abs(v1[i]), abs(v2[i])) > b.fmax:
+            u = tmin[i] if abs(v1[i]) >= abs(v2[i]) else tmax[i]
+            t = float(origin + u)
+            a = _poly(piece.acc, u)
+            f = float(np.linalg.norm(a - grav))
+            return _Violation(f"thrust {f:.4g} m/s^2 exceeds thrust_max_m_s2 = {b.fmax:.4g} at t = {t:.4g} s "
+                              f"(axis {'xyz'[i]} alone)", t, "thrust_max_m_s2", f)
+    return None
+
+
+def _unproven_bounds(piece: _Piece, lo: float, hi: float, v1, v2, b: _Bounds) -> list[str]:
+    """The bounds the section's box (``v1 = a_min - g``, ``v2 = a_max - g``) does not prove; empty: it passes."""
+    f_lo_sq = float(np.sum(np.where(v1 * v2 < 0.0, 0.0, np.minimum(np.abs(v1), np.abs(v2)) ** 2)))
+    f_hi_sq = float(np.sum(np.maximum(np.abs(v1), np.abs(v2)) ** 2))
+    j_sq = piece.max_jerk_sq(lo, hi)
+    w_bound = math.sqrt(j_sq / f_lo_sq) if f_lo_sq > 1e-12 else math.inf
+    return [name for name, ok in (("thrust_max_m_s2", f_hi_sq <= b.fmax * b.fmax),
+                                  ("thrust_min_m_s2", f_lo_sq >= b.fmin * b.fmin),
+                                  ("body_rate_max_rad_s", w_bound <= b.wmax)) if not ok]
