@@ -49,6 +49,7 @@ Definitions (the thesis's Tables 3.3 / 3.4 and Figs. 3.5-3.15):
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -200,65 +201,104 @@ def compute_metrics(history: Mapping[str, np.ndarray], *, controller: str, scena
     swing = np.asarray(history["swing_angle_deg"], dtype=float)
     qx = np.asarray(history["quad_x_m"], dtype=float)
     qy = np.asarray(history["quad_y_m"], dtype=float)
+    rx, xy = _reference_x_and_xy_error(history, qx, qy)
+    after = t >= maneuver_end_s - 1e-9
+    sat = np.asarray(history["saturated"], dtype=float) if "saturated" in history else np.zeros(n)
+    tilt = _tilt(history) if n else None
+    stable, why = _stability(history, t, swing, sat, tilt, maneuver_end_s=maneuver_end_s, duration_s=duration_s,
+                             diverged=diverged)
+    return {
+        "controller": controller,
+        "scenario": scenario,
+        "max_swing_deg": _finite_max(swing),
+        "residual_swing_deg": _finite_max(swing[after]) if after.any() else None,
+        "time_to_damp_3deg_s": _time_to_damp(t, swing, 3.0) if n else None,
+        "time_to_damp_1deg_s": _time_to_damp(t, swing, 1.0) if n else None,
+        "max_xy_error_m": _finite_max(xy),
+        "rms_xy_error_m": _rms(xy[np.isfinite(xy)]),
+        "max_quad_displacement_m": _finite_max(np.abs(qx - rx)),
+        "max_oscil_force_n": _max_oscillation_force_N(history),
+        "motor_saturation_fraction": float(np.mean(sat > 0.5)) if n else None,
+        "stable": None if stable is None else bool(stable),
+        **({"stable_reason": why, **(_handback(history, swing, tilt) if n else {})} if details else {}),
+        "sim_time_s": round(float(t[-1]), 6) if n else 0.0,
+        "wall_time_s": None if wall_time_s is None else float(wall_time_s),
+    }
+
+
+def _finite_max(a: np.ndarray) -> float | None:
+    """The largest finite value of ``a``, or None when there is none."""
+    a = a[np.isfinite(a)]
+    return float(a.max()) if a.size else None
+
+
+def _reference_x_and_xy_error(history: Mapping[str, np.ndarray], qx: np.ndarray,
+                              qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reference x [m] (the held start position without ``ref_x_m``) and the horizontal error [m]
+    (``xy_error_m`` when recorded, else the distance to ``ref_x_m``, ``ref_y_m``)."""
+    n = len(qx)
     rx = np.asarray(history["ref_x_m"], dtype=float) if "ref_x_m" in history else np.full(n, qx[0] if n else 0)
     ry = np.asarray(history["ref_y_m"], dtype=float) if "ref_y_m" in history else np.full(n, qy[0] if n else 0)
     if "xy_error_m" in history:
-        xy = np.asarray(history["xy_error_m"], dtype=float)
-    else:
-        xy = np.hypot(qx - rx, qy - ry)
+        return rx, np.asarray(history["xy_error_m"], dtype=float)
+    return rx, np.hypot(qx - rx, qy - ry)
 
-    def fmax(a):
-        a = a[np.isfinite(a)]
-        return float(a.max()) if a.size else None
 
-    after = t >= maneuver_end_s - 1e-9
-    if all(f"f_oscil_{i}_N" in history for i in range(3)):
-        fo = np.sqrt(sum(np.asarray(history[f"f_oscil_{i}_N"], dtype=float) ** 2 for i in range(3)))
-        max_fo = fmax(fo)
-    else:
-        max_fo = None
-    sat = np.asarray(history["saturated"], dtype=float) if "saturated" in history else np.zeros(n)
+def _max_oscillation_force_N(history: Mapping[str, np.ndarray]) -> float | None:
+    """``max |k^oscil f^oscil|`` [N] (Fig. 3.10), None without the ``f_oscil_{0,1,2}_N`` columns."""
+    if not all(f"f_oscil_{i}_N" in history for i in range(3)):
+        return None
+    return _finite_max(np.sqrt(sum(np.asarray(history[f"f_oscil_{i}_N"], dtype=float) ** 2 for i in range(3))))
+
+
+@dataclass(frozen=True)
+class _Tilt:
+    """Tilt of the body z axis from the vertical per row, ``deg`` = ``arccos R_IQ[2, 2]`` (eq. (3.2)),
+    and ``flipped``: that axis above the horizon at some row (``R_IQ[2, 2] <= 0``, or NaN)."""
+
+    deg: np.ndarray
+    flipped: bool
+
+
+def _tilt(history: Mapping[str, np.ndarray]) -> _Tilt | None:
+    """The run's :class:`_Tilt`, None without the ``quad_qw..quad_qz`` columns."""
+    if not all(k in history for k in ("quad_qw", "quad_qx", "quad_qy", "quad_qz")):
+        return None
+    qx_, qy_ = np.asarray(history["quad_qx"], dtype=float), np.asarray(history["quad_qy"], dtype=float)
+    r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
+    return _Tilt(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))), bool(np.any(~(r33 > 0.0))))
+
+
+def _stability(history: Mapping[str, np.ndarray], t: np.ndarray, swing: np.ndarray, sat: np.ndarray,
+               tilt: _Tilt | None, *, maneuver_end_s: float, duration_s: float | None,
+               diverged: bool) -> tuple[bool | None, str]:
+    """``stable`` and its reason: the rules at any time, then (if none failed) the end's (swing_verdict)."""
+    n = len(t)
     finite = bool(n) and all(np.all(np.isfinite(np.asarray(history[k], dtype=float)))
                              for k in ("swing_angle_deg", "quad_x_m", "quad_y_m"))
     stable: bool | None = finite and not diverged
     why = "" if stable else ("diverged" if diverged else "non-finite values")
     if duration_s is not None and n and t[-1] < duration_s - 1e-6:
         stable, why = False, f"stopped at {t[-1]:.3g} s of {duration_s:.3g} s"
-    tilt = None
-    if all(k in history for k in ("quad_qw", "quad_qx", "quad_qy", "quad_qz")) and n:
-        qx_, qy_ = np.asarray(history["quad_qx"], dtype=float), np.asarray(history["quad_qy"], dtype=float)
-        r33 = 1.0 - 2.0 * (qx_ ** 2 + qy_ ** 2)      # (3.2): z-z element of R_IQ
-        tilt = np.degrees(np.arccos(np.clip(r33, -1.0, 1.0)))
-        if np.any(~(r33 > 0.0)):
-            stable, why = False, "flipped (body z axis above the horizon)"
+    if tilt is not None and tilt.flipped:
+        stable, why = False, "flipped (body z axis above the horizon)"
     if n:
         last_s = t >= t[-1] - 1.0
         if t[-1] >= 1.0 and np.all(sat[last_s] > 0.5):
             stable, why = False, "motors saturated for the whole last second"
     if stable:
         stable, why = swing_verdict(t, swing, maneuver_end_s or 0.0) if n else (None, "no history")
+    return stable, why
+
+
+def _handback(history: Mapping[str, np.ndarray], swing: np.ndarray,
+              tilt: _Tilt | None) -> dict[str, Any]:
+    """The ``handback_*`` keys: speed, tilt and swing at the last row (None where not finite)."""
     handback: dict[str, Any] = {}
-    if n:
-        if all(f"quad_v{a}_m_s" in history for a in "xyz"):
-            v = np.array([float(np.asarray(history[f"quad_v{a}_m_s"], dtype=float)[-1]) for a in "xyz"])
-            handback["handback_speed_m_s"] = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else None
-        if tilt is not None:
-            handback["handback_tilt_deg"] = float(tilt[-1]) if np.isfinite(tilt[-1]) else None
-        handback["handback_swing_deg"] = float(swing[-1]) if np.isfinite(swing[-1]) else None
-    return {
-        "controller": controller,
-        "scenario": scenario,
-        "max_swing_deg": fmax(swing),
-        "residual_swing_deg": fmax(swing[after]) if after.any() else None,
-        "time_to_damp_3deg_s": _time_to_damp(t, swing, 3.0) if n else None,
-        "time_to_damp_1deg_s": _time_to_damp(t, swing, 1.0) if n else None,
-        "max_xy_error_m": fmax(xy),
-        "rms_xy_error_m": _rms(xy[np.isfinite(xy)]),
-        "max_quad_displacement_m": fmax(np.abs(qx - rx)),
-        "max_oscil_force_n": max_fo,
-        "motor_saturation_fraction": float(np.mean(sat > 0.5)) if n else None,
-        "stable": None if stable is None else bool(stable),
-        **({"stable_reason": why, **handback} if details else {}),
-        "sim_time_s": round(float(t[-1]), 6) if n else 0.0,
-        "wall_time_s": None if wall_time_s is None else float(wall_time_s),
-    }
+    if all(f"quad_v{a}_m_s" in history for a in "xyz"):
+        v = np.array([float(np.asarray(history[f"quad_v{a}_m_s"], dtype=float)[-1]) for a in "xyz"])
+        handback["handback_speed_m_s"] = float(np.linalg.norm(v)) if np.all(np.isfinite(v)) else None
+    if tilt is not None:
+        handback["handback_tilt_deg"] = float(tilt.deg[-1]) if np.isfinite(tilt.deg[-1]) else None
+    handback["handback_swing_deg"] = float(swing[-1]) if np.isfinite(swing[-1]) else None
+    return handback
