@@ -188,46 +188,58 @@ class SwingFrequencyEstimator:
             return self.estimate()
         theta = np.array([math.atan2(r[0], r[2]), math.atan2(r[1], r[2])])
         if self._t_prev is None or not self._primed:
-            # start the filters at steady state on the first sample (no transient from zero)
-            # (the DC gain of F is 1: x = [u, 0, 0])
-            self._x_theta[:, :] = 0.0
-            self._x_theta[:, 0] = theta
-            self._x_sin[:, :] = 0.0
-            self._x_sin[:, 0] = np.sin(theta)
-            self._x_vel[:, :] = 0.0
-            self._x_vel[:, 0] = v[:2]
-            self._t_prev = t
-            self._primed = True
-            self._since_prime_s = 0.0
+            self._prime(t, theta, v)
             return self.estimate()
         dt = t - self._t_prev
-        if dt < -CLOCK_RESET_S:  # the vehicle's clock was reset (reboot): restart the filters, keep the parameters
-            self._primed = False
-            self._t_prev = None
-            return self.update(t, r, v)
+        # the vehicle's clock was reset (reboot), or a long gap: restart the filters, keep the parameters
+        if dt < -CLOCK_RESET_S or dt > 0.5:
+            self._prime(t, theta, v)
+            return self.estimate()
         if not dt > 0.0:
             return self.estimate()
-        if dt > 0.5:  # a long gap: restart the filters, keep the parameters
-            self._primed = False
-            self._t_prev = None
-            return self.update(t, r, v)
         self._t_prev = t
+        self._filter(dt, theta, v)
+        self._since_prime_s += dt
+        if self._since_prime_s < self._warmup_s:
+            # the filters started from a guessed (rest) state; their transient does not obey (E1)
+            self._samples += 1
+            return self.estimate()
+        self._least_squares_step(dt)
+        swing = float(np.hypot(*theta))
+        if swing >= self.excitation_rad:
+            self._excited_s += dt
+        self._samples += 1
+        return self.estimate()
+
+    def _prime(self, t: float, theta: np.ndarray, v: np.ndarray) -> None:
+        """Start the filters at steady state on this sample (no transient from zero; the DC gain of F is 1:
+        ``x = [u, 0, 0]``); the parameters are kept."""
+        self._x_theta[:, :] = 0.0
+        self._x_theta[:, 0] = theta
+        self._x_sin[:, :] = 0.0
+        self._x_sin[:, 0] = np.sin(theta)
+        self._x_vel[:, :] = 0.0
+        self._x_vel[:, 0] = v[:2]
+        self._t_prev = t
+        self._primed = True
+        self._since_prime_s = 0.0
+
+    def _filter(self, dt: float, theta: np.ndarray, v: np.ndarray) -> None:
+        """Advance the state-variable filters F(s) of theta, sin(theta) and v by ``dt`` (zero-order hold)."""
         ad, bd = self._zoh(dt)
         for i in range(2):
             self._x_theta[i] = ad @ self._x_theta[i] + bd * theta[i]
             self._x_sin[i] = ad @ self._x_sin[i] + bd * math.sin(theta[i])
             self._x_vel[i] = ad @ self._x_vel[i] + bd * v[i]
+
+    def _least_squares_step(self, dt: float) -> None:
+        """One recursive-least-squares step of the filtered (E1) on both axes, forgetting over ``dt``."""
         # states are [F u, s F u, s^2 F u]; F a = s F v
         f_theta = self._x_theta[:, 0]
         f_dtheta = self._x_theta[:, 1]
         f_ddtheta = self._x_theta[:, 2]
         f_sin = self._x_sin[:, 0]
         f_acc = self._x_vel[:, 1]
-        self._since_prime_s += dt
-        if self._since_prime_s < self._warmup_s:
-            # the filters started from a guessed (rest) state; their transient does not obey (E1)
-            self._samples += 1
-            return self.estimate()
         rho = math.exp(-dt / self.forgetting_time_s)
         self._p /= rho
         self._resid_ss *= rho
@@ -243,11 +255,6 @@ class SwingFrequencyEstimator:
             self._resid_ss += err * err
             self._weight += 1.0
         self._p = 0.5 * (self._p + self._p.T)
-        swing = float(np.hypot(*theta))
-        if swing >= self.excitation_rad:
-            self._excited_s += dt
-        self._samples += 1
-        return self.estimate()
 
     def estimate(self) -> FrequencyEstimate:
         """The current estimate (the prior until data arrives)."""
