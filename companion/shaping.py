@@ -191,18 +191,25 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
     if frequency_range_hz is not None:
         raise ValueError(f"frequency_range_hz: only an 'si' shaper takes a frequency range, not {k!r}")
     period = _check_real("period_s", period_s, low=0.0, low_open=True)
-    half = 0.5 * period
-
     if k in _BINOMIAL_ORDER:
-        # ZV eq. (2.7), ZVD eq. (2.9); ZVDD/ZVDDD continue the binomial pattern
-        # A_k = C(n, k) K^k / (1 + K)^n at t_k = k T_d / 2 (refs [10], [16]).
-        n = _BINOMIAL_ORDER[k]
-        kk = damping_factor(z)
-        amps = np.array([math.comb(n, j) * kk ** j for j in range(n + 1)], dtype=float)
-        amps /= amps.sum()          # == (1 + K)^n, exactly normalised in floating point
-        times = half * np.arange(n + 1, dtype=float)
-        return Shaper(k, period, z, v, amps, times)
+        return _zv_family_shaper(k, period, z, v)
+    return _ei_family_shaper(k, period, z, v)
 
+
+def _zv_family_shaper(k: str, period: float, z: float, v: float) -> Shaper:
+    """ZV eq. (2.7), ZVD eq. (2.9); ZVDD/ZVDDD continue the binomial pattern
+    ``A_k = C(n, k) K^k / (1 + K)^n`` at ``t_k = k T_d / 2`` (refs [10], [16]; K of eq. (2.8))."""
+    n = _BINOMIAL_ORDER[k]
+    kk = damping_factor(z)
+    amps = np.array([math.comb(n, j) * kk ** j for j in range(n + 1)], dtype=float)
+    amps /= amps.sum()          # == (1 + K)^n, exactly normalised in floating point
+    times = 0.5 * period * np.arange(n + 1, dtype=float)
+    return Shaper(k, period, z, v, amps, times)
+
+
+def _ei_family_shaper(k: str, period: float, z: float, v: float) -> Shaper:
+    """EI eq. (2.10), 2EI eqs. (2.11)-(2.12), 3EI (Singhose et al. 1997) at ``zeta = 0``, impulses
+    ``T_d / 2`` apart; for ``0 < zeta <= EI_MAX_ZETA`` the damped design is solved numerically."""
     if z != 0.0:
         if z > EI_MAX_ZETA:
             raise ValueError(f"zeta: damped {k.upper()} shapers are designed for zeta <= {EI_MAX_ZETA}; "
@@ -221,7 +228,7 @@ def make_shaper(kind: str, period_s: float, zeta: float = 0.0, vtol: float = 0.0
         a1 = (1.0 + 3.0 * v + 2.0 * math.sqrt(2.0 * (v * v + v))) / 16.0
         a2 = (1.0 - v) / 4.0
         amps = np.array([a1, a2, 1.0 - 2.0 * (a1 + a2), a2, a1])
-    times = half * np.arange(amps.size, dtype=float)
+    times = 0.5 * period * np.arange(amps.size, dtype=float)
     return Shaper(k, period, z, v, amps, times)
 
 
