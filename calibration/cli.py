@@ -1,13 +1,15 @@
 """``slungload calibrate``: propeller and ESC constants from test-stand CSV files (thesis sec. 5.4).
 
-Top-level imports are light (argparse only); numpy, scipy and matplotlib are
+Top-level imports are light (the standard library only); numpy, scipy and matplotlib are
 imported when a command runs.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 #: Shipped sample files (synthetic; ``calibration/data/README.md`` gives their true constants).
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -192,11 +194,15 @@ def _frames_check(path: str, lines, n: int, frames: dict[str, tuple[str, int]]) 
                                         "record a longer run or pass a smaller --frame-* value", column)
 
 
-def _finish(args, files: dict, snippet: str, emit) -> None:
-    """Validate the vehicle update, print the results (``emit``), then write --out and --update."""
+def _finish(args, files: dict, snippet: str, warnings, notes, emit) -> None:
+    """Validate the vehicle update, print the warnings, notes and results (``emit``), then write --out
+    and --update."""
     from calibration.report import atomic_write_text, merged_vehicle_text, write_output_dir
 
     merged = merged_vehicle_text(args.update, snippet) if args.update else None
+    _warn(warnings)
+    for n in notes:
+        print(f"note: {n}")
     emit()
     if args.out:
         paths = write_output_dir(args.out, files)
@@ -206,23 +212,40 @@ def _finish(args, files: dict, snippet: str, emit) -> None:
         print(f"updated {args.update}")
 
 
+def _column_spec(args):
+    """The ``--*-col`` / ``--*-unit`` / ``--rpm-source`` choices (thrust and torque: ``propeller`` only)."""
+    from calibration.readers import ColumnSpec
+
+    return ColumnSpec(rpm_col=args.rpm_col, thrust_col=getattr(args, "thrust_col", None),
+                      torque_col=getattr(args, "torque_col", None), pwm_col=args.pwm_col,
+                      voltage_col=args.voltage_col, rpm_unit=args.rpm_unit,
+                      thrust_unit=getattr(args, "thrust_unit", None), torque_unit=getattr(args, "torque_unit", None),
+                      pwm_unit=args.pwm_unit, rpm_source=args.rpm_source)
+
+
+def _quality_gates(args, default_min_points: int) -> tuple[float, int]:
+    """``(min_r2, min_operating_points)``: the flags, else the defaults (``calibration.fits``)."""
+    from calibration import fits
+
+    min_r2 = fits.DEFAULT_MIN_R2 if args.min_r2 is None else args.min_r2
+    return min_r2, default_min_points if args.min_operating_points is None else args.min_operating_points
+
+
+# ---------------------------------------------------------------------------
+# propeller, sec. 5.4.1
+# ---------------------------------------------------------------------------
 def _run_propeller(args) -> int:
     import numpy as np
 
     from calibration import fits, readers, report
 
-    spec = readers.ColumnSpec(rpm_col=args.rpm_col, thrust_col=args.thrust_col, torque_col=args.torque_col,
-                              pwm_col=args.pwm_col, voltage_col=args.voltage_col, rpm_unit=args.rpm_unit,
-                              thrust_unit=args.thrust_unit, torque_unit=args.torque_unit,
-                              pwm_unit=args.pwm_unit, rpm_source=args.rpm_source)
-    s = readers.read_stand(args.file, spec, need=("thrust", "torque"))
+    s = readers.read_stand(args.file, _column_spec(args), need=("thrust", "torque"))
     frames = fits.SmoothingFrames(rpm=args.frame_rpm, thrust=args.frame_thrust, torque=args.frame_torque,
                                   rpm_passes=args.rpm_passes)
     _frames_check(s.path, s.lines, s.rpm.size, {"rpm": (s.rpm_column, frames.rpm),
                                                  "thrust": (s.thrust_column, frames.thrust),
                                                  "torque": (s.torque_column, frames.torque)})
-    min_r2 = fits.DEFAULT_MIN_R2 if args.min_r2 is None else args.min_r2
-    min_pts = fits.DEFAULT_MIN_POINTS_PROPELLER if args.min_operating_points is None else args.min_operating_points
+    min_r2, min_pts = _quality_gates(args, fits.DEFAULT_MIN_POINTS_PROPELLER)
     n_pts = fits.operating_points(s.rpm)
     _check_points(s.path, n_pts, min_pts, s.rpm_column,
                   f"RPM {float(np.min(s.rpm)):.0f}-{float(np.max(s.rpm)):.0f}")
@@ -232,14 +255,44 @@ def _run_propeller(args) -> int:
     _check_finite(s.path, {"k_t": fit.k_t_N_per_rpm2, "k_q": fit.k_q_Nm_per_rpm2})
     volt, vwarn = report.voltage_summary(s.voltage_V, args.voltage_tolerance)
     vwarn = [w for w in vwarn if not w.startswith("no supply voltage")]  # k_t, k_q do not depend on it
-    warnings = list(s.warnings) + vwarn
+    warnings = list(s.warnings) + vwarn + _filter_bias_warnings(fit, args.filter_bias_tolerance)
+    data = _propeller_report(s, fit, frames, n_pts, (min_r2, min_pts), volt, warnings)
+    header = (f"Vehicle-file keys from 'slungload calibrate propeller {Path(s.path).name}' (thesis sec. 5.4.1)\n"
+              f"R^2 thrust {fit.thrust.r2:.5f}, torque {fit.torque.r2:.5f}, {s.rpm.size} samples")
+    snippet = report.snippet_toml(
+        {"propeller": {"k_t_N_per_rpm2": _sig(fit.k_t_N_per_rpm2), "k_q_Nm_per_rpm2": _sig(fit.k_q_Nm_per_rpm2)}},
+        header, {("propeller", "k_t_N_per_rpm2"): "eq. (5.11)", ("propeller", "k_q_Nm_per_rpm2"): "eq. (5.12)"})
+    files = {"propeller.json": report.json_text(data), "propeller.toml": snippet,
+             **({} if args.no_plots else _propeller_plots(fit))}
+
+    def emit():
+        print(f"{s.path}: {s.rpm.size} samples, {n_pts} operating points, RPM from '{s.rpm_column}' "
+              f"({s.rpm_source})")
+        print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
+              f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
+        print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
+              f"torque sign {fit.torque_sign:+d}; k_q/k_t = {fit.moment_constant_m:.5g} m")
+
+    _finish(args, files, snippet, warnings, s.notes, emit)
+    return 0
+
+
+def _filter_bias_warnings(fit, tolerance: float) -> list[str]:
+    """A warning per constant whose filtered-data fit differs from the raw-sample fit by more than ``tolerance``."""
     bias_t, bias_q = fit.filter_bias
-    for label, bias, flag in (("k_t", bias_t, "--frame-thrust/--frame-rpm"), ("k_q", bias_q, "--frame-torque")):
-        if abs(bias) > args.filter_bias_tolerance:
-            warnings.append(f"{label} from the filtered data differs by {100 * bias:+.2f} % from the fit to the "
-                            f"raw samples: the Savitzky-Golay frame spans a large RPM change (short PWM steps "
-                            f"or a fast sweep); use a shorter {flag}")
-    data = {
+    return [f"{label} from the filtered data differs by {100 * bias:+.2f} % from the fit to the "
+            f"raw samples: the Savitzky-Golay frame spans a large RPM change (short PWM steps "
+            f"or a fast sweep); use a shorter {flag}"
+            for label, bias, flag in (("k_t", bias_t, "--frame-thrust/--frame-rpm"), ("k_q", bias_q, "--frame-torque"))
+            if abs(bias) > tolerance]
+
+
+def _propeller_report(s, fit, frames, n_pts: int, gates: tuple[float, int], volt: dict, warnings: list) -> dict:
+    """propeller.json: the constants of eqs. (5.11)-(5.12), their quality, the filter's bias, the input."""
+    import numpy as np
+
+    bias_t, bias_q = fit.filter_bias
+    return {
         "command": "propeller", "source": s.path, "equations": "F = k_t RPM^2 (5.11), M = +-k_q RPM^2 (5.12)",
         "k_t_N_per_rpm2": fit.k_t_N_per_rpm2, "k_q_Nm_per_rpm2": fit.k_q_Nm_per_rpm2,
         "r2_thrust": fit.thrust.r2, "r2_torque": fit.torque.r2, "n_samples": int(s.rpm.size),
@@ -255,45 +308,36 @@ def _run_propeller(args) -> int:
         "rpm_range": [float(np.min(fit.rpm_s)), float(np.max(fit.rpm_s))],
         "columns": {"rpm": s.rpm_column, "thrust": s.thrust_column, "torque": s.torque_column},
         "rpm_source": s.rpm_source, "operating_points": n_pts,
-        "quality_gates": {"min_r2": min_r2, "min_operating_points": min_pts},
+        "quality_gates": {"min_r2": gates[0], "min_operating_points": gates[1]},
         "units_in_file": s.units,
         "savgol": {"order": frames.order, "frame_rpm": frames.rpm, "frame_thrust": frames.thrust,
                    "frame_torque": frames.torque, "rpm_passes": frames.rpm_passes, "mode": "interp"},
         "voltage": volt, "notes": s.notes, "warnings": warnings,
     }
-    header = (f"Vehicle-file keys from 'slungload calibrate propeller {Path(s.path).name}' (thesis sec. 5.4.1)\n"
-              f"R^2 thrust {fit.thrust.r2:.5f}, torque {fit.torque.r2:.5f}, {s.rpm.size} samples")
-    snippet = report.snippet_toml(
-        {"propeller": {"k_t_N_per_rpm2": _sig(fit.k_t_N_per_rpm2), "k_q_Nm_per_rpm2": _sig(fit.k_q_Nm_per_rpm2)}},
-        header, {("propeller", "k_t_N_per_rpm2"): "eq. (5.11)", ("propeller", "k_q_Nm_per_rpm2"): "eq. (5.12)"})
-    files = {"propeller.json": report.json_text(data), "propeller.toml": snippet}
-    if not args.no_plots:
-        x = fit.rpm_s ** 2
-        files["propeller_thrust.png"] = lambda p: report.plot_line_fit(
-            p, x, fit.thrust_s_N, fit.k_t_N_per_rpm2, title="Thrust versus RPM$^2$ (eq. 5.11)",
-            xlabel="RPM$^2$", ylabel="thrust [N]", r2=fit.thrust.r2)
-        files["propeller_torque.png"] = lambda p: report.plot_line_fit(
-            p, x, fit.torque_s_Nm, fit.torque_sign * fit.k_q_Nm_per_rpm2, title="Moment versus RPM$^2$ (eq. 5.12)",
-            xlabel="RPM$^2$", ylabel="torque [N m]", r2=fit.torque.r2)
-    def emit():
-        _warn(warnings)
-        for n in s.notes:
-            print(f"note: {n}")
-        print(f"{s.path}: {s.rpm.size} samples, {n_pts} operating points, RPM from '{s.rpm_column}' "
-              f"({s.rpm_source})")
-        print(f"k_t = {fit.k_t_N_per_rpm2:.5g} N/RPM^2 (+- {fit.thrust.slope_se:.2g}), R^2 {fit.thrust.r2:.5f}; "
-              f"= {fit.k_t_N_per_rad_s2:.5g} N/(rad/s)^2")
-        print(f"k_q = {fit.k_q_Nm_per_rpm2:.5g} N m/RPM^2 (+- {fit.torque.slope_se:.2g}), R^2 {fit.torque.r2:.5f}; "
-              f"torque sign {fit.torque_sign:+d}; k_q/k_t = {fit.moment_constant_m:.5g} m")
 
-    _finish(args, files, snippet, emit)
-    return 0
+
+def _propeller_plots(fit) -> dict:
+    """The thrust and torque line fits against RPM^2 (eqs. (5.11), (5.12)), drawn when written."""
+    from calibration import report
+
+    x = fit.rpm_s ** 2
+    return {
+        "propeller_thrust.png": lambda p: report.plot_line_fit(
+            p, x, fit.thrust_s_N, fit.k_t_N_per_rpm2, title="Thrust versus RPM$^2$ (eq. 5.11)",
+            xlabel="RPM$^2$", ylabel="thrust [N]", r2=fit.thrust.r2),
+        "propeller_torque.png": lambda p: report.plot_line_fit(
+            p, x, fit.torque_s_Nm, fit.torque_sign * fit.k_q_Nm_per_rpm2, title="Moment versus RPM$^2$ (eq. 5.12)",
+            xlabel="RPM$^2$", ylabel="torque [N m]", r2=fit.torque.r2),
+    }
 
 
 def _sig(v: float, digits: int = 6) -> float:
     return float(f"{v:.{digits}g}")
 
 
+# ---------------------------------------------------------------------------
+# ESC, sec. 5.4.2
+# ---------------------------------------------------------------------------
 def _vehicle_pwm_range(args) -> tuple[float, float]:
     lo, hi = 1000.0, 2000.0
     if args.update:
@@ -302,6 +346,83 @@ def _vehicle_pwm_range(args) -> tuple[float, float]:
         vp = VehicleParams.from_toml(args.update)
         lo, hi = vp.pwm_min_us, vp.pwm_max_us
     return (args.pwm_min if args.pwm_min is not None else lo, args.pwm_max if args.pwm_max is not None else hi)
+
+
+@dataclass(frozen=True)
+class _EscPoints:
+    """The operating points an ESC fit is made from, and what the input said about them.
+
+    ``pwm_us``, ``rpm`` (the mean RPM per point), ``rpm_low`` (the reading Omega_min is taken
+    from), ``spread_rpm`` (error bars, or None), ``rows`` (esc.json's per-point table),
+    ``voltage_V`` (samples or None), ``columns`` (esc.json's ``columns``), ``n_samples``,
+    ``rpm_min_basis`` (how Omega_min was read), ``warnings`` and ``notes`` of the reader.
+    """
+
+    pwm_us: Any
+    rpm: Any
+    rpm_low: Any
+    spread_rpm: Any
+    rows: list
+    voltage_V: Any
+    columns: dict
+    n_samples: int
+    rpm_min_basis: str
+    warnings: tuple[str, ...]
+    notes: tuple[str, ...]
+
+
+def _strobe_points(args, table) -> _EscPoints:
+    """A strobe table: one row per PWM, one RPM column per motor (their mean is the point)."""
+    import numpy as np
+
+    from calibration import readers
+
+    st = readers.read_strobe(args.file, pwm_col=args.pwm_col,
+                             motor_cols=[c.strip() for c in args.motor_cols.split(",")] if args.motor_cols else None,
+                             pwm_unit=args.pwm_unit, rpm_unit=args.rpm_unit, table=table)
+    rows = [{"line": int(ln), "pwm_us": float(p), "rpm_mean": float(m), "rpm_min": float(np.nanmin(r)),
+             "rpm_max": float(np.nanmax(r)), "spread_rpm": float(np.nanmax(r) - np.nanmin(r)),
+             "n_readings": int(np.count_nonzero(np.isfinite(r)))}
+            for ln, p, m, r in zip(st.lines, st.pwm_us, st.rpm_mean, st.rpm)]
+    return _EscPoints(st.pwm_us, st.rpm_mean, np.nanmin(st.rpm, axis=1), st.rpm_spread, rows, st.voltage_V,
+                      {"pwm": None, "motors": st.motor_columns}, int(st.pwm_us.size),
+                      "lowest single motor reading at the lowest PWM that spun the motors (sec. 5.4.2)",
+                      tuple(st.warnings), tuple(st.notes))
+
+
+def _stand_points(args, table) -> _EscPoints:
+    """A Tyto/RCbenchmark log: a step test averaged per PWM step, or a continuous sweep binned by PWM."""
+    import numpy as np
+
+    from calibration import fits, readers
+
+    s = readers.read_stand(args.file, _column_spec(args), need=("pwm",), table=table)
+    columns = {"pwm": s.pwm_column, "rpm": s.rpm_column, "rpm_source": s.rpm_source}
+    if fits.is_stepped(s.pwm_us):
+        lv = fits.steady_levels(s.pwm_us, s.rpm, settle_fraction=args.settle_fraction)
+        if lv["pwm_us"].size < 3:
+            raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM steps with "
+                                                "enough samples to average", s.pwm_column)
+        rows = [{"line": int(s.lines[st0]), "pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd),
+                 "n_samples": int(n)}
+                for st0, p, m, sd, n in zip(lv["start"], lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
+        spread = 2.0 * lv["rpm_std"]
+        basis = "mean steady RPM of the lowest PWM step that spun the motor"
+        note = f"step test: {len(rows)} PWM steps, first {args.settle_fraction:.0%} of each dropped"
+    else:
+        lv = fits.bin_by_pwm(s.pwm_us, s.rpm, args.bin_width)
+        if np.count_nonzero(lv["rpm_mean"] > 0) < 3:
+            raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM bins with the "
+                                                "motor turning; widen --bin-width", s.pwm_column)
+        rows = [{"pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd), "n_samples": int(n)}
+                for p, m, sd, n in zip(lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
+        spread = np.nan_to_num(2.0 * lv["rpm_std"])
+        basis = "mean RPM of the lowest PWM bin in which the motor always turned"
+        note = (f"continuous sweep: samples averaged in {args.bin_width:g} us PWM bins "
+                "(up and down legs together, cancelling the rotor lag); "
+                f"{lv['n_dropped']} bins with spin-up/down transients dropped")
+    return _EscPoints(lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"], spread, rows, s.voltage_V, columns,
+                      int(s.rpm.size), basis, tuple(s.warnings), (*s.notes, note))
 
 
 def _run_esc(args) -> int:
@@ -314,69 +435,18 @@ def _run_esc(args) -> int:
     if fmt == "auto":
         fmt = "strobe" if (args.motor_cols or readers.looks_like_strobe(table)) else "tyto"
     pwm_min, pwm_max = _vehicle_pwm_range(args)
-    notes: list[str] = []
-    if fmt == "strobe":
-        st = readers.read_strobe(args.file, pwm_col=args.pwm_col,
-                                 motor_cols=[c.strip() for c in args.motor_cols.split(",")] if args.motor_cols else None,
-                                 pwm_unit=args.pwm_unit, rpm_unit=args.rpm_unit, table=table)
-        pwm_pts, rpm_pts = st.pwm_us, st.rpm_mean
-        low_pts = np.nanmin(st.rpm, axis=1)
-        rows = [{"line": int(ln), "pwm_us": float(p), "rpm_mean": float(m), "rpm_min": float(np.nanmin(r)),
-                 "rpm_max": float(np.nanmax(r)), "spread_rpm": float(np.nanmax(r) - np.nanmin(r)),
-                 "n_readings": int(np.count_nonzero(np.isfinite(r)))}
-                for ln, p, m, r in zip(st.lines, st.pwm_us, st.rpm_mean, st.rpm)]
-        spread = st.rpm_spread
-        voltage, source_cols = st.voltage_V, {"pwm": None, "motors": st.motor_columns}
-        warnings = list(st.warnings)
-        notes += st.notes
-        n_samples = int(st.pwm_us.size)
-        rpm_min_basis = "lowest single motor reading at the lowest PWM that spun the motors (sec. 5.4.2)"
-    else:
-        spec = readers.ColumnSpec(rpm_col=args.rpm_col, pwm_col=args.pwm_col, voltage_col=args.voltage_col,
-                                  rpm_unit=args.rpm_unit, pwm_unit=args.pwm_unit, rpm_source=args.rpm_source)
-        s = readers.read_stand(args.file, spec, need=("pwm",), table=table)
-        notes += s.notes
-        warnings = list(s.warnings)
-        n_samples = int(s.rpm.size)
-        source_cols = {"pwm": s.pwm_column, "rpm": s.rpm_column, "rpm_source": s.rpm_source}
-        voltage = s.voltage_V
-        if fits.is_stepped(s.pwm_us):
-            lv = fits.steady_levels(s.pwm_us, s.rpm, settle_fraction=args.settle_fraction)
-            if lv["pwm_us"].size < 3:
-                raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM steps with "
-                                                    "enough samples to average", s.pwm_column)
-            pwm_pts, rpm_pts, low_pts = lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"]
-            spread = 2.0 * lv["rpm_std"]
-            rows = [{"line": int(s.lines[st0]), "pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd),
-                     "n_samples": int(n)}
-                    for st0, p, m, sd, n in zip(lv["start"], lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
-            rpm_min_basis = "mean steady RPM of the lowest PWM step that spun the motor"
-            notes.append(f"step test: {len(rows)} PWM steps, first {args.settle_fraction:.0%} of each dropped")
-        else:
-            lv = fits.bin_by_pwm(s.pwm_us, s.rpm, args.bin_width)
-            if np.count_nonzero(lv["rpm_mean"] > 0) < 3:
-                raise readers.CalibrationInputError(s.path, int(s.lines[-1]), "fewer than three PWM bins with the "
-                                                    "motor turning; widen --bin-width", s.pwm_column)
-            pwm_pts, rpm_pts, low_pts = lv["pwm_us"], lv["rpm_mean"], lv["rpm_mean"]
-            spread = np.nan_to_num(2.0 * lv["rpm_std"])
-            rows = [{"pwm_us": float(p), "rpm_mean": float(m), "rpm_std": float(sd), "n_samples": int(n)}
-                    for p, m, sd, n in zip(lv["pwm_us"], lv["rpm_mean"], lv["rpm_std"], lv["n"])]
-            rpm_min_basis = "mean RPM of the lowest PWM bin in which the motor always turned"
-            notes.append(f"continuous sweep: samples averaged in {args.bin_width:g} us PWM bins "
-                         "(up and down legs together, cancelling the rotor lag); "
-                         f"{lv['n_dropped']} bins with spin-up/down transients dropped")
-    min_r2 = fits.DEFAULT_MIN_R2 if args.min_r2 is None else args.min_r2
-    min_pts = fits.DEFAULT_MIN_POINTS_ESC if args.min_operating_points is None else args.min_operating_points
-    spin = np.asarray(rpm_pts) > 0
-    n_pts = int(np.unique(np.asarray(pwm_pts)[spin]).size)
-    rpm_col = source_cols.get("rpm") or (source_cols.get("motors") or [None])[0]
+    pts = _strobe_points(args, table) if fmt == "strobe" else _stand_points(args, table)
+    min_r2, min_pts = _quality_gates(args, fits.DEFAULT_MIN_POINTS_ESC)
+    n_pts = int(np.unique(np.asarray(pts.pwm_us)[np.asarray(pts.rpm) > 0]).size)
+    rpm_col = pts.columns.get("rpm") or (pts.columns.get("motors") or [None])[0]
     _check_points(str(args.file), n_pts, min_pts, rpm_col, "distinct PWM values with the motor turning")
-    fit = fits.fit_esc(pwm_pts, rpm_pts, rpm_min_readings=low_pts, pwm_min_us=pwm_min, pwm_max_us=pwm_max)
+    fit = fits.fit_esc(pts.pwm_us, pts.rpm, rpm_min_readings=pts.rpm_low, pwm_min_us=pwm_min, pwm_max_us=pwm_max)
     _check_quality(str(args.file), "PWM(RPM)", rpm_col, fit.r2, min_r2, "PWM = a RPM^2 + b RPM + c (eq. 5.13)")
     _check_finite(str(args.file), {"pwm_coefficients": fit.pwm_coefficients, "rpm_min": fit.rpm_min,
                                    "rpm_max": fit.rpm_max, "thr_mdl_fac": fit.thr_mdl_fac})
-    volt, vwarn = report.voltage_summary(voltage, args.voltage_tolerance, args.supply_voltage)
-    warnings += list(fit.warnings) + vwarn
+    volt, vwarn = report.voltage_summary(pts.voltage_V, args.voltage_tolerance, args.supply_voltage)
+    warnings = [*pts.warnings, *fit.warnings, *vwarn]
+    notes = list(pts.notes)
     fit_lo, fit_hi = float(fit.fit_rpm.min()), float(fit.fit_rpm.max())
     data = {
         "command": "esc", "source": str(args.file), "input_format": fmt,
@@ -385,45 +455,64 @@ def _run_esc(args) -> int:
         "rpm_min": fit.rpm_min, "rpm_max": fit.rpm_max, "thr_mdl_fac": fit.thr_mdl_fac,
         "thr_mdl_fac_unclipped": fit.thr_mdl_fac_unclipped, "thr_mdl_fac_rms": fit.thr_mdl_fac_rms,
         "thr_mdl_fac_model": "T/T(pwm_max) = (1 - f) u + f u^2, u = (PWM - pwm_min_us)/(pwm_max_us - pwm_min_us)",
-        "rpm_min_pwm_us": fit.rpm_min_pwm_us, "rpm_min_basis": rpm_min_basis,
+        "rpm_min_pwm_us": fit.rpm_min_pwm_us, "rpm_min_basis": pts.rpm_min_basis,
         "pwm_min_us": pwm_min, "pwm_max_us": pwm_max,
-        "rms_residual_us": fit.rms_residual_us, "n_points": int(fit.fit_rpm.size), "n_samples": n_samples,
+        "rms_residual_us": fit.rms_residual_us, "n_points": int(fit.fit_rpm.size), "n_samples": pts.n_samples,
         "fitted_rpm_range": [fit_lo, fit_hi],
         "fitted_pwm_range_us": [float(fit.fit_pwm_us.min()), float(fit.fit_pwm_us.max())],
-        "columns": source_cols, "operating_points": n_pts,
-        "quality_gates": {"min_r2": min_r2, "min_operating_points": min_pts}, "rows": rows, "voltage": volt, "notes": notes, "warnings": warnings,
+        "columns": pts.columns, "operating_points": n_pts,
+        "quality_gates": {"min_r2": min_r2, "min_operating_points": min_pts}, "rows": pts.rows, "voltage": volt,
+        "notes": notes, "warnings": warnings,
     }
-    a, b, c = (_sig(v, 7) for v in fit.pwm_coefficients)
-    vtxt = (f"{volt['mean_V']:.2f} V" if volt["mean_V"] is not None
-            else (f"{volt['nominal_V']:.2f} V (nominal)" if volt["nominal_V"] is not None else "an unrecorded voltage"))
-    header = (f"Vehicle-file keys from 'slungload calibrate esc {Path(args.file).name}' (thesis sec. 5.4.2)\n"
-              f"PWM = a RPM^2 + b RPM + c, eq. (5.13), R^2 {fit.r2:.5f}, measured at {vtxt};\n"
-              f"fitted over {fit_lo:.0f}-{fit_hi:.0f} RPM. PX4 THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
-    snippet = report.snippet_toml(
-        {"motor": {"rpm_min": _sig(fit.rpm_min), "rpm_max": _sig(fit.rpm_max)},
-         "esc": {"pwm_coefficients": [a, b, c], "pwm_min_us": float(pwm_min), "pwm_max_us": float(pwm_max)}},
-        header, {("motor", "rpm_min"): f"Omega_min, read at PWM {fit.rpm_min_pwm_us:.0f}",
-                 ("motor", "rpm_max"): f"Omega_max, eq. (5.13) inverted at PWM {pwm_max:.0f}",
-                 ("esc", "pwm_coefficients"): "[a, b, c] of eq. (5.13)"})
-    files = {"esc.json": report.json_text(data), "esc.toml": snippet}
-    if not args.no_plots:
-        files["esc_pwm.png"] = lambda p: report.plot_esc(
-            p, fit.fit_rpm, fit.fit_pwm_us, fit.pwm_coefficients, r2=fit.r2,
-            spread=None if spread is None else np.asarray(spread)[np.asarray(rpm_pts) > 0],
-            title="PWM versus RPM (eq. 5.13)")
-        tn = (np.where(np.asarray(rpm_pts) > 0, rpm_pts, 0.0) / fit.rpm_max) ** 2
-        files["esc_thrust_curve.png"] = lambda p: report.plot_thrust_curve(
-            p, pwm_pts, tn, pwm_min, pwm_max, fit.thr_mdl_fac)
+    snippet = _esc_snippet(fit, Path(args.file).name, volt, pwm_min, pwm_max)
+    files = {"esc.json": report.json_text(data), "esc.toml": snippet,
+             **({} if args.no_plots else _esc_plots(fit, pts, pwm_min, pwm_max))}
+
     def emit():
-        _warn(warnings)
-        for n in notes:
-            print(f"note: {n}")
-        src = f", RPM from '{source_cols['rpm']}' ({source_cols['rpm_source']})" if "rpm" in source_cols else ""
+        cols = pts.columns
+        src = f", RPM from '{cols['rpm']}' ({cols['rpm_source']})" if "rpm" in cols else ""
         print(f"{args.file}: {fmt} input, {fit.fit_rpm.size} operating points, {fit_lo:.0f}-{fit_hi:.0f} RPM{src}")
         print(f"PWM = {fit.pwm_coefficients[0]:.5g} RPM^2 + {fit.pwm_coefficients[1]:.6g} RPM + "
               f"{fit.pwm_coefficients[2]:.6g}  (R^2 {fit.r2:.5f}, rms {fit.rms_residual_us:.2f} us)")
         print(f"Omega_min = {fit.rpm_min:.0f} RPM at PWM {fit.rpm_min_pwm_us:.0f}; "
               f"Omega_max = {fit.rpm_max:.0f} RPM at PWM {pwm_max:.0f}; THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
 
-    _finish(args, files, snippet, emit)
+    _finish(args, files, snippet, warnings, notes, emit)
     return 0
+
+
+def _esc_snippet(fit, file_name: str, volt: dict, pwm_min: float, pwm_max: float) -> str:
+    """esc.toml: the vehicle-file keys of eq. (5.13), Omega_min and Omega_max, with where they come from."""
+    from calibration import report
+
+    a, b, c = (_sig(v, 7) for v in fit.pwm_coefficients)
+    vtxt = (f"{volt['mean_V']:.2f} V" if volt["mean_V"] is not None
+            else (f"{volt['nominal_V']:.2f} V (nominal)" if volt["nominal_V"] is not None else "an unrecorded voltage"))
+    header = (f"Vehicle-file keys from 'slungload calibrate esc {file_name}' (thesis sec. 5.4.2)\n"
+              f"PWM = a RPM^2 + b RPM + c, eq. (5.13), R^2 {fit.r2:.5f}, measured at {vtxt};\n"
+              f"fitted over {float(fit.fit_rpm.min()):.0f}-{float(fit.fit_rpm.max()):.0f} RPM. "
+              f"PX4 THR_MDL_FAC = {fit.thr_mdl_fac:.3f}")
+    return report.snippet_toml(
+        {"motor": {"rpm_min": _sig(fit.rpm_min), "rpm_max": _sig(fit.rpm_max)},
+         "esc": {"pwm_coefficients": [a, b, c], "pwm_min_us": float(pwm_min), "pwm_max_us": float(pwm_max)}},
+        header, {("motor", "rpm_min"): f"Omega_min, read at PWM {fit.rpm_min_pwm_us:.0f}",
+                 ("motor", "rpm_max"): f"Omega_max, eq. (5.13) inverted at PWM {pwm_max:.0f}",
+                 ("esc", "pwm_coefficients"): "[a, b, c] of eq. (5.13)"})
+
+
+def _esc_plots(fit, pts: _EscPoints, pwm_min: float, pwm_max: float) -> dict:
+    """PWM against RPM with the eq. (5.13) fit, and the thrust curve with THR_MDL_FAC, drawn when written."""
+    import numpy as np
+
+    from calibration import report
+
+    turning = np.asarray(pts.rpm) > 0
+    tn = (np.where(turning, pts.rpm, 0.0) / fit.rpm_max) ** 2
+    return {
+        "esc_pwm.png": lambda p: report.plot_esc(
+            p, fit.fit_rpm, fit.fit_pwm_us, fit.pwm_coefficients, r2=fit.r2,
+            spread=None if pts.spread_rpm is None else np.asarray(pts.spread_rpm)[turning],
+            title="PWM versus RPM (eq. 5.13)"),
+        "esc_thrust_curve.png": lambda p: report.plot_thrust_curve(p, pts.pwm_us, tn, pwm_min, pwm_max,
+                                                                   fit.thr_mdl_fac),
+    }
