@@ -217,10 +217,8 @@ class Table:
         bufs = {c: array("d") for c in cols}
         meta = {c: Column(c, self.header[c], np.empty(0)) for c in cols}
         lines = array("l")
-        nan = math.nan
         dec = self.decimal_comma
-        n_rows = skipped = 0
-        ncol = self.n_columns
+        skipped = 0
         with self._open() as f:
             phys, reader = self._reader(f, self.header)
             prev = 0
@@ -231,37 +229,9 @@ class Table:
                         continue
                     if not row or not any(c.strip() for c in row):
                         continue
-                    if len(row) > ncol and any(c.strip() for c in row[ncol:]):
-                        raise CalibrationInputError(
-                            self.path, start, f"row has {len(row)} cells but the header has {ncol} columns "
-                            f"(separator {self.separator!r}; quote cells that contain it)", None, ncol)
-                    vals = []
-                    anyval = False
-                    for c in cols:
-                        cell = row[c].strip() if c < len(row) else ""
-                        if cell == "":
-                            m = meta[c]
-                            m.n_empty += 1
-                            if m.first_empty_line is None:
-                                m.first_empty_line = start
-                            vals.append(nan)
-                            continue
-                        anyval = True
-                        try:
-                            v = parse_number(cell, dec)
-                        except ValueError:
-                            m = meta[c]
-                            if m.error is None:
-                                m.error = (start, f"non-numeric cell {cell[:40]!r}")
-                            vals.append(nan)
-                            continue
-                        if not math.isfinite(v):
-                            m = meta[c]
-                            if m.error is None:
-                                m.error = (start, f"non-finite value {cell[:40]!r}")
-                            v = nan
-                        vals.append(v)
-                    if not anyval:
+                    self._check_row_width(row, start)
+                    vals = _row_values(row, cols, meta, start, dec)
+                    if vals is None:
                         skipped += 1
                         for c in cols:    # an all-empty row is not an 'empty cell' of these columns
                             meta[c].n_empty -= 1
@@ -269,29 +239,75 @@ class Table:
                     for c, v in zip(cols, vals):
                         bufs[c].append(v)
                     lines.append(start)
-                    n_rows += 1
             except csv.Error as exc:
                 raise CalibrationInputError(self.path, phys.lineno, f"CSV syntax error: {exc}") from None
-        if n_rows == 0:
+        if len(lines) == 0:
             raise CalibrationInputError(self.path, self.header_line + 1, "no data rows after the header")
-        out = Extract(np.frombuffer(lines, dtype=np.int_).astype(np.int64) if lines.itemsize != 8
-                      else np.frombuffer(lines, dtype=np.int64))
-        for c in cols:
-            m = meta[c]
-            m.values = np.frombuffer(bufs[c], dtype=np.float64)
-            m.n_filled = n_rows - m.n_empty
-            if m.first_empty_line is not None and m.n_empty == 0:
-                m.first_empty_line = None
-            out.columns[c] = m
         if skipped:
             self.notes.append(f"{skipped} rows with only a time stamp / app message and no readings skipped")
-        return out
+        return _packed_extract(lines, bufs, meta)
+
+    def _check_row_width(self, row: list[str], line: int) -> None:
+        """A row with filled cells beyond the header's columns (an unquoted separator) is refused."""
+        ncol = self.n_columns
+        if len(row) > ncol and any(c.strip() for c in row[ncol:]):
+            raise CalibrationInputError(
+                self.path, line, f"row has {len(row)} cells but the header has {ncol} columns "
+                f"(separator {self.separator!r}; quote cells that contain it)", None, ncol)
 
     def first_empty_line(self, ex: Extract, c: int) -> int | None:
         """File line of the first empty cell of column ``c`` among the kept rows."""
         v = ex.columns[c].values
         bad = np.flatnonzero(np.isnan(v))
         return int(ex.lines[bad[0]]) if bad.size else None
+
+
+def _row_values(row: list[str], cols: list[int], meta: dict[int, Column], line: int,
+                decimal_comma: bool) -> list[float] | None:
+    """The requested cells of one row as floats (NaN where empty, non-numeric or non-finite), or None
+    when all of them are empty. Each column counts its empty cells and keeps its first bad one."""
+    nan = math.nan
+    vals = []
+    anyval = False
+    for c in cols:
+        cell = row[c].strip() if c < len(row) else ""
+        if cell == "":
+            m = meta[c]
+            m.n_empty += 1
+            if m.first_empty_line is None:
+                m.first_empty_line = line
+            vals.append(nan)
+            continue
+        anyval = True
+        try:
+            v = parse_number(cell, decimal_comma)
+        except ValueError:
+            m = meta[c]
+            if m.error is None:
+                m.error = (line, f"non-numeric cell {cell[:40]!r}")
+            vals.append(nan)
+            continue
+        if not math.isfinite(v):
+            m = meta[c]
+            if m.error is None:
+                m.error = (line, f"non-finite value {cell[:40]!r}")
+            v = nan
+        vals.append(v)
+    return vals if anyval else None
+
+
+def _packed_extract(lines: array, bufs: dict[int, array], meta: dict[int, Column]) -> Extract:
+    """The streamed lines and columns as numpy arrays (no copy of the packed buffers)."""
+    n_rows = len(lines)
+    out = Extract(np.frombuffer(lines, dtype=np.int_).astype(np.int64) if lines.itemsize != 8
+                  else np.frombuffer(lines, dtype=np.int64))
+    for c, m in meta.items():
+        m.values = np.frombuffer(bufs[c], dtype=np.float64)
+        m.n_filled = n_rows - m.n_empty
+        if m.first_empty_line is not None and m.n_empty == 0:
+            m.first_empty_line = None
+        out.columns[c] = m
+    return out
 
 
 def open_table(path: str | Path) -> Table:
