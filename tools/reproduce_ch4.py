@@ -157,8 +157,7 @@ def _rate_check(h, vehicle, rate_hz):
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``slungload reproduce ch4`` (``args.out``, ``args.jobs``, ``args.no_plots``)."""
-    from companion.flightlog import write_history_csv, write_json
-    from sim_bridge.sim.scenario import Scenario, builtin_path
+    from companion.flightlog import write_json
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -167,6 +166,36 @@ def run(args: argparse.Namespace) -> int:
     main_res = _pool_map(main_cases(), jobs, "Sims 4-6")
     main = {(r["case"]["sim"], r["case"]["controller"]): r for r in main_res}
     metrics: dict = {}
+    lines = _main_table(out, main, metrics)
+    acc = _acceptance(main, metrics)
+    for k, v in acc.items():
+        metrics[f"acceptance_{k}"] = bool(v)
+    lines += ["", "## Acceptance (sec. 4.3): ours beside the thesis's statements", "",
+              "Sec. 4.3 states no numbers for Sims 4-6 (its results are Figs. 4.1-4.11); these are its "
+              "statements, each checked on our runs.", "",
+              "| check | ours | thesis |", "|---|---|---|"]
+    lines += [f"| {k} | {_fmt(bool(v))} | {THESIS_STATEMENTS[k]} |" for k, v in acc.items()]
+    (out / "table_ch4.md").write_text("\n".join(lines) + "\n")
+    if not getattr(args, "no_plots", False):
+        for p in _write_figures(out, main):
+            print(f"ch4: wrote {p}")
+
+    studies = _pool_map(study_cases(), jobs, "studies")
+    (out / "studies.md").write_text("\n".join(_studies_table(studies, metrics)) + "\n")
+    metrics["wall_time_s"] = time.perf_counter() - t0
+    path = write_json(out / "metrics.json", metrics)
+    print(f"ch4: wrote {out / 'table_ch4.md'}, {out / 'studies.md'}, {path} in {metrics['wall_time_s']:.0f} s")
+    for k, v in acc.items():
+        print(f"ch4: acceptance {k}: {'yes' if v else 'NO'} (thesis: {THESIS_STATEMENTS[k]})")
+    return 0 if all(acc.values()) else 1
+
+
+def _main_table(out: Path, main: dict, metrics: dict) -> list[str]:
+    """Sims 4-6 x C, D, E: each run's history CSV, its metrics (with the MPC's thrust-bound and input-rate
+    checks of sec. 4.2) into ``metrics``, and the lines of table_ch4.md's table."""
+    from companion.flightlog import write_history_csv
+    from sim_bridge.sim.scenario import Scenario, builtin_path
+
     lines = ["# Thesis sec. 4.3: Sims 4-6, Controllers C, D, E (100 Hz, no noise)", "",
              "| sim | ctrl | max XY err (m) | mean XY err (m) | max swing (deg) | damp to 3 deg (s) "
              "| final z err (m) | max thrust rate / bound |",
@@ -187,39 +216,40 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"| {sim} | {ctrl} | {_fmt(m['max_xy_error_m'])} | {_fmt(m['mean_xy_error_m'])} | "
                      f"{_fmt(m['max_swing_deg'], 1)} | {_fmt(m['time_to_damp_3deg_s'], 2)} | "
                      f"{_fmt(m['final_altitude_error_m'])} | {_fmt(rate_ratio, 3) if ctrl != 'C' else '-'} |")
-    # acceptance of sec. 4.3
+    return lines
+
+
+def _acceptance(main: dict, metrics: dict) -> dict[str, bool]:
+    """The statements of sec. 4.3 (:data:`THESIS_STATEMENTS`), each checked on our runs."""
+    def m(sim, ctrl, key):
+        return main[(sim, ctrl)]["metrics"][key]
+
     h4d, h4e = main[("sim4", "D")]["history"], main[("sim4", "E")]["history"]
-    acc = {
+    return {
         "sim4_D_equals_E": all(np.array_equal(h4d[k], h4e[k], equal_nan=True) for k in h4d),
-        "sim4_C_damps_faster_than_D": (main[("sim4", "C")]["metrics"]["time_to_damp_3deg_s"] or 1e9)
-        < (main[("sim4", "D")]["metrics"]["time_to_damp_3deg_s"] or 1e9),
-        "sim5_max_error_D_lt_C_lt_E": main[("sim5", "D")]["metrics"]["max_xy_error_m"]
-        < main[("sim5", "C")]["metrics"]["max_xy_error_m"] < main[("sim5", "E")]["metrics"]["max_xy_error_m"],
-        "sim6_mean_error_D_lowest": main[("sim6", "D")]["metrics"]["mean_xy_error_m"]
-        < min(main[("sim6", "C")]["metrics"]["mean_xy_error_m"], main[("sim6", "E")]["metrics"]["mean_xy_error_m"]),
+        "sim4_C_damps_faster_than_D": (m("sim4", "C", "time_to_damp_3deg_s") or 1e9)
+        < (m("sim4", "D", "time_to_damp_3deg_s") or 1e9),
+        "sim5_max_error_D_lt_C_lt_E": m("sim5", "D", "max_xy_error_m")
+        < m("sim5", "C", "max_xy_error_m") < m("sim5", "E", "max_xy_error_m"),
+        "sim6_mean_error_D_lowest": m("sim6", "D", "mean_xy_error_m")
+        < min(m("sim6", "C", "mean_xy_error_m"), m("sim6", "E", "mean_xy_error_m")),
         "mpc_thrust_bounds_and_rate_ok": all(metrics[f"{s}_{c}_thrust_within_bounds"]
                                              and metrics[f"{s}_{c}_thrust_rate_within_limit"]
                                              for s in SIMS for c in ("D", "E")),
     }
-    for k, v in acc.items():
-        metrics[f"acceptance_{k}"] = bool(v)
-    lines += ["", "## Acceptance (sec. 4.3): ours beside the thesis's statements", "",
-              "Sec. 4.3 states no numbers for Sims 4-6 (its results are Figs. 4.1-4.11); these are its "
-              "statements, each checked on our runs.", "",
-              "| check | ours | thesis |", "|---|---|---|"]
-    lines += [f"| {k} | {_fmt(bool(v))} | {THESIS_STATEMENTS[k]} |" for k, v in acc.items()]
-    (out / "table_ch4.md").write_text("\n".join(lines) + "\n")
-    if not getattr(args, "no_plots", False):
-        for p in _write_figures(out, main):
-            print(f"ch4: wrote {p}")
 
-    # studies
-    studies = _pool_map(study_cases(), jobs, "studies")
+
+#: the studies of studies.md, in order: study key -> section title
+STUDY_TITLES = (("horizons", "Prediction horizon N x control horizon M"),
+                ("altitude_integral", "Altitude integral (option)"),
+                ("motor_tau_rate", "Input-rate bound from a motor time constant (f_min to f_max in tau)"),
+                ("sim3", "Sim 3's maneuver (sec. 3.4.3, noise off)"))
+
+
+def _studies_table(studies: list[dict], metrics: dict) -> list[str]:
+    """studies.md's lines, one table per study; each case's metrics into ``metrics`` (tagged by case)."""
     sl = ["# Chapter 4 open items (Controller D unless stated; 100 Hz, no noise)", ""]
-    for study, title in (("horizons", "Prediction horizon N x control horizon M"),
-                         ("altitude_integral", "Altitude integral (option)"),
-                         ("motor_tau_rate", "Input-rate bound from a motor time constant (f_min to f_max in tau)"),
-                         ("sim3", "Sim 3's maneuver (sec. 3.4.3, noise off)")):
+    for study, title in STUDY_TITLES:
         sl += [f"## {title}", "", "| sim | ctrl | case | stable | max XY err (m) | mean XY err (m) | "
                "max swing (deg) | damp to 3 deg (s) | final z err (m) |", "|---|---|---|---|---|---|---|---|---|"]
         for r in studies:
@@ -234,10 +264,4 @@ def run(args: argparse.Namespace) -> int:
                       f"{_fmt(m['max_xy_error_m'])} | {_fmt(m['mean_xy_error_m'])} | {_fmt(m['max_swing_deg'], 1)} | "
                       f"{_fmt(m['time_to_damp_3deg_s'], 2)} | {_fmt(m['final_altitude_error_m'])} |")
         sl.append("")
-    (out / "studies.md").write_text("\n".join(sl) + "\n")
-    metrics["wall_time_s"] = time.perf_counter() - t0
-    path = write_json(out / "metrics.json", metrics)
-    print(f"ch4: wrote {out / 'table_ch4.md'}, {out / 'studies.md'}, {path} in {metrics['wall_time_s']:.0f} s")
-    for k, v in acc.items():
-        print(f"ch4: acceptance {k}: {'yes' if v else 'NO'} (thesis: {THESIS_STATEMENTS[k]})")
-    return 0 if all(acc.values()) else 1
+    return sl
