@@ -104,6 +104,40 @@ async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: s
     d = out / f"flight-{index}"
     d.mkdir(parents=True, exist_ok=True)
     (d / "schedule.toml").write_text(HOP)
+    proc, port, lines = await _start_fly(d, output)
+    row = {"flight": index, "seed": seed, "jitter_ms": round(jitter_s * 1e3, 1), "fault": fault}
+    if port is None:
+        proc.kill()
+        await proc.wait()
+        return {**row, "exit_code": None, "note": "fly did not start: " + "".join(lines[-3:]).strip()}
+    proxy = await ImpairmentProxy.start(port, loss=loss, duplicate=duplicate, jitter_s=jitter_s, seed=seed)
+    vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{proxy.vehicle_port}",), speed=1.0,
+                                              start="air"))
+    await vehicle.start()
+    watch = _Watch()
+    err_task = asyncio.create_task(proc.stderr.read())
+    try:
+        t_offboard = await _watch_flight(proc, vehicle, proxy, watch, fault, blackout_s)
+        timed_out = proc.returncode is None
+        if timed_out:
+            proc.kill()
+        rc = await asyncio.wait_for(proc.wait(), 10.0)
+        t_handback = vehicle.time_s
+        await _watch_for(vehicle, watch, after_s)        # the vehicle on its own after hand-back
+        t_end = vehicle.time_s
+        err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+        await vehicle.stop()
+        proxy.close()
+    return {**row, **_outcome(watch, t_offboard, t_handback, t_end, None if timed_out else rc, err),
+            "note": "timeout" if timed_out else ""}
+
+
+async def _start_fly(d: Path, output: str):
+    """Start ``slungload fly`` on ``d/schedule.toml`` listening on a free UDP port:
+    ``(process, port or None when it did not say one within 30 s, the stderr lines read)``."""
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.cli", "fly", str(d / "schedule.toml"), "--connect", "udpin://127.0.0.1:0",
         "--output", output, "--log", str(d / "log"), "--no-plots", "--quiet",
@@ -121,49 +155,41 @@ async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: s
         lines.append(raw.decode(errors="replace"))
         m = _LOCAL.search(lines[-1])
         port = int(m.group(1)) if m else None
-    row = {"flight": index, "seed": seed, "jitter_ms": round(jitter_s * 1e3, 1), "fault": fault}
-    if port is None:
-        proc.kill()
-        await proc.wait()
-        return {**row, "exit_code": None, "note": "fly did not start: " + "".join(lines[-3:]).strip()}
-    proxy = await ImpairmentProxy.start(port, loss=loss, duplicate=duplicate, jitter_s=jitter_s, seed=seed)
-    vehicle = SimVehicle(config=VehicleConfig(links=(f"udpout://127.0.0.1:{proxy.vehicle_port}",), speed=1.0,
-                                              start="air"))
-    await vehicle.start()
-    watch = _Watch()
-    err_task = asyncio.create_task(proc.stderr.read())
+    return proc, port, lines
+
+
+async def _watch_flight(proc, vehicle, proxy, watch: _Watch, fault: str, blackout_s: float) -> float | None:
+    """Sample the vehicle every 10 ms until ``fly`` exits (or :data:`FLIGHT_TIMEOUT_S`); 2 s into OFFBOARD
+    inject the ``blackout`` or ``delay`` fault. Returns the vehicle time OFFBOARD began (None: never)."""
     t_wall0 = time.monotonic()
-    t_offboard = t_handback = None
-    blackout_done = False
-    try:
-        while proc.returncode is None and time.monotonic() - t_wall0 < FLIGHT_TIMEOUT_S:
-            watch.sample(vehicle)
-            if t_offboard is None and any(m == "OFFBOARD" for _, m in vehicle.mode_history):
-                t_offboard = vehicle.time_s
-            if (fault in ("blackout", "delay") and not blackout_done and t_offboard is not None
-                    and vehicle.time_s - t_offboard > 2.0):
-                if fault == "blackout":
-                    proxy.blackout(blackout_s)
-                else:
-                    proxy.delay(blackout_s, 1.0)
-                blackout_done = True
-            await asyncio.sleep(0.01)
-        timed_out = proc.returncode is None
-        if timed_out:
-            proc.kill()
-        rc = await asyncio.wait_for(proc.wait(), 10.0)
-        t_handback = vehicle.time_s
-        t_stop = time.monotonic() + after_s
-        while time.monotonic() < t_stop:                 # the vehicle on its own after hand-back
-            watch.sample(vehicle)
-            await asyncio.sleep(0.01)
-        t_end = vehicle.time_s
-        err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-        await vehicle.stop()
-        proxy.close()
+    t_offboard = None
+    fault_done = False
+    while proc.returncode is None and time.monotonic() - t_wall0 < FLIGHT_TIMEOUT_S:
+        watch.sample(vehicle)
+        if t_offboard is None and any(m == "OFFBOARD" for _, m in vehicle.mode_history):
+            t_offboard = vehicle.time_s
+        if (fault in ("blackout", "delay") and not fault_done and t_offboard is not None
+                and vehicle.time_s - t_offboard > 2.0):
+            if fault == "blackout":
+                proxy.blackout(blackout_s)
+            else:
+                proxy.delay(blackout_s, 1.0)
+            fault_done = True
+        await asyncio.sleep(0.01)
+    return t_offboard
+
+
+async def _watch_for(vehicle, watch: _Watch, seconds: float) -> None:
+    """Sample the vehicle every 10 ms for ``seconds`` of wall time."""
+    t_stop = time.monotonic() + seconds
+    while time.monotonic() < t_stop:
+        watch.sample(vehicle)
+        await asyncio.sleep(0.01)
+
+
+def _outcome(watch: _Watch, t_offboard: float | None, t_handback: float, t_end: float, code: int | None,
+             err: str) -> dict:
+    """What the vehicle did during the flight and after hand-back, and whether exit ``code`` was honest about it."""
     during = watch.summary(t_offboard if t_offboard is not None else 0.0, t_handback)
     after = watch.summary(t_handback, t_end)
     flipped = any(v is not None and v >= 90.0 for v in (during["max_tilt_deg"], after["max_tilt_deg"]))
@@ -171,13 +197,11 @@ async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: s
     hand = watch.at(t_handback)
     end_growing = watch.growing(t_handback)
     end_large = (hand.get("swing_deg") or 0.0) > 10.0
-    code = None if timed_out else rc
     dishonest = code == 0 and (flipped or ground or end_growing or end_large)
     reason = next((ln.split(": ", 2)[-1] for ln in err.splitlines() if ln.startswith("summary: exit")), "")
-    return {**row, "exit_code": code, "exit_reason": reason[:160], "flight": index,
+    return {"exit_code": code, "exit_reason": reason[:160],
             "during": during, "after_handback": after, "handback": hand, "flipped": flipped, "hit_ground": ground,
-            "swing_growing_at_handback": end_growing, "dishonest": dishonest,
-            "note": "timeout" if timed_out else ""}
+            "swing_growing_at_handback": end_growing, "dishonest": dishonest}
 
 
 def table(rows: list[dict]) -> str:
