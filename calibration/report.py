@@ -201,6 +201,22 @@ def _figure():
     return plt, fig, ax, axr
 
 
+def _label_and_save(plt, fig, ax, axr, path: Path, *, title: str, ylabel: str, xlabel: str,
+                    residual_ylabel: str, **legend) -> None:
+    """Label the data panel ``ax`` and the residual panel ``axr`` (zero line, grid), write the PNG, close it."""
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(**legend)
+    ax.grid(True, alpha=0.3)
+    axr.axhline(0.0, color="r", lw=1)
+    axr.set_xlabel(xlabel)
+    axr.set_ylabel(residual_ylabel)
+    axr.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_line_fit(path: Path, x, y, slope: float, *, title: str, xlabel: str, ylabel: str,
                   r2: float) -> None:
     """Smoothed data against RPM^2 with the zero-intercept line and its residuals (Figs. 5.5/5.6)."""
@@ -211,19 +227,10 @@ def plot_line_fit(path: Path, x, y, slope: float, *, title: str, xlabel: str, yl
     ax.plot(x[::step], y[::step], ".", ms=2, alpha=0.5, label="filtered data")
     xx = np.array([0.0, float(x.max())])
     ax.plot(xx, slope * xx, "r-", lw=1.5, label=f"fit: slope {slope:.4g}, $R^2$ = {r2:.4f}")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.legend(loc="upper left")
-    ax.grid(True, alpha=0.3)
     axr.plot(x[::step], (y - slope * x)[::step], ".", ms=2, alpha=0.5)
-    axr.axhline(0.0, color="r", lw=1)
-    axr.set_xlabel(xlabel)
     unit = ylabel[ylabel.rfind("[") + 1:ylabel.rfind("]")] if ylabel.endswith("]") and "[" in ylabel else "-"
-    axr.set_ylabel(f"residual [{unit}]")
-    axr.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _label_and_save(plt, fig, ax, axr, path, title=title, ylabel=ylabel, xlabel=xlabel,
+                    residual_ylabel=f"residual [{unit}]", loc="upper left")
 
 
 def plot_esc(path: Path, rpm, pwm, coeffs, *, r2: float, spread=None, title: str) -> None:
@@ -242,18 +249,9 @@ def plot_esc(path: Path, rpm, pwm, coeffs, *, r2: float, spread=None, title: str
     a, b, c = coeffs
     ax.plot(rr, pwm_from_rpm(rr, coeffs), "r-",
             label=f"PWM = {a:.4g} RPM$^2$ + {b:.5g} RPM + {c:.5g}, $R^2$ = {r2:.4f}")
-    ax.set_ylabel("PWM [µs]")
-    ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=8)
-    ax.grid(True, alpha=0.3)
     axr.plot(rpm, pwm - pwm_from_rpm(rpm, coeffs), "o", ms=4)
-    axr.axhline(0.0, color="r", lw=1)
-    axr.set_xlabel("RPM")
-    axr.set_ylabel("residual [µs]")
-    axr.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _label_and_save(plt, fig, ax, axr, path, title=title, ylabel="PWM [µs]", xlabel="RPM",
+                    residual_ylabel="residual [µs]", loc="upper left", fontsize=8)
 
 
 def plot_thrust_curve(path: Path, pwm, thrust_norm, pwm_min: float, pwm_max: float, fac: float) -> None:
@@ -266,15 +264,8 @@ def plot_thrust_curve(path: Path, pwm, thrust_norm, pwm_min: float, pwm_max: flo
     uu = np.linspace(0, 1, 101)
     ax.plot(uu, (1 - fac) * uu + fac * uu ** 2, "r-", label=f"PX4: (1 - f) u + f u$^2$, f = {fac:.3f}")
     ax.plot(uu, uu, "k:", lw=0.8, label="linear (f = 0)")
-    ax.set_ylabel("normalised thrust [-]")
-    ax.set_title(f"THR_MDL_FAC fit, u = (PWM - {pwm_min:g}) / ({pwm_max:g} - {pwm_min:g})")
-    ax.legend(loc="upper left")
-    ax.grid(True, alpha=0.3)
     axr.plot(u[keep], y[keep] - ((1 - fac) * u[keep] + fac * u[keep] ** 2), "o", ms=4)
-    axr.axhline(0.0, color="r", lw=1)
-    axr.set_xlabel("normalised command u [-]")
-    axr.set_ylabel("residual [-]")
-    axr.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _label_and_save(plt, fig, ax, axr, path,
+                    title=f"THR_MDL_FAC fit, u = (PWM - {pwm_min:g}) / ({pwm_max:g} - {pwm_min:g})",
+                    ylabel="normalised thrust [-]", xlabel="normalised command u [-]", residual_ylabel="residual [-]",
+                    loc="upper left")
