@@ -32,6 +32,12 @@ Which shaper
     The schedule's shaper when it has one (the swing mode it was designed for), else the most
     robust of ``ROBUST_KINDS`` (2EI, then EI, then ZVD) designed for the given period that
     passes the gates within ``max_duration_s``; unshaped (``None``) only when no period is known.
+    A flight's stop (``companion.mavlink.flight_stop``) passes the schedule's shaper through
+    :func:`robust_stop_shaper` first: a ZV becomes the ZVD of the same mode. The loop that flies the
+    stop damps the swing mode and moves its period (measured on real PX4 v1.17: ``zeta`` about 0.1 at
+    setpoint and attitude level, docs/shaping_trajectory.md), and a ZV has no robustness to either
+    (eqs. (2.7)-(2.8): residual 13-23 % of the unshaped for ``zeta`` 0.08-0.13 and periods within
+    10 %, against 1-5 % for the ZVD, eq. (2.9)).
 
 Pure math, no I/O. NED, SI units.
 """
@@ -50,10 +56,12 @@ from companion.trajectory import AggressivePlanWarning, ShapedTrajectory, plan, 
 from companion.errors import SlungloadError
 
 __all__ = ["StopPlan", "StopRefused", "ROBUST_KINDS", "plan_shaped_stop", "natural_stop_position",
-           "stop_shaper_candidates"]
+           "stop_shaper_candidates", "robust_stop_shaper", "STOP_KIND_FOR"]
 
 #: shapers tried for a stop when the schedule has none, most robust first (thesis Fig. 2.3)
 ROBUST_KINDS = ("2ei", "ei", "zvd")
+#: the shaper kind a flight's stop flies instead of the schedule's (:func:`robust_stop_shaper`)
+STOP_KIND_FOR = {"zv": "zvd"}
 #: settle time [s] after the stop's end over which the envelope is also checked (the plan holds there)
 SETTLE_S = 1.0
 
@@ -151,6 +159,16 @@ def stop_shaper_candidates(schedule_shaper: Shaper | None, period_s: float | Non
     if period_s is None:
         return [None]
     return [make_shaper(k, period_s, zeta=zeta, vtol=vtol) for k in ROBUST_KINDS]
+
+
+def robust_stop_shaper(shaper: Shaper | None) -> Shaper | None:
+    """The shaper a flight's stop flies for the schedule's ``shaper``: the same mode (period, ``zeta``, ``vtol``)
+    with a ZV replaced by a ZVD (:data:`STOP_KIND_FOR`; module docstring, "Which shaper"); any other kind, or
+    None, unchanged. The ZVD is ``T_d / 2`` longer than the ZV (eq. (2.9)), so the stop is too."""
+    if shaper is None or shaper.kind not in STOP_KIND_FOR:
+        return shaper
+    return make_shaper(STOP_KIND_FOR[shaper.kind], float(shaper.period_s), zeta=float(shaper.zeta),
+                       vtol=float(shaper.vtol))
 
 
 def _start_values(velocity, acceleration, position, start_position, envelope, g) -> dict[str, float]:

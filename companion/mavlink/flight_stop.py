@@ -24,6 +24,12 @@ schedule, or ``FlightConfig.shaped_stop = False`` fall back to holding at once. 
 (offboard loss) stay PX4's. While a stop is flown for a breach the envelope monitor does not end the flight again for the same excursion (the
 stop started from it), but the tilt, floors and telemetry age still do: those abort at once.
 
+The stop is shaped for the schedule's swing mode (the closed loop's at attitude, actuator and motors level,
+``FlightStopper._closed_loop_periods``) with a ZV replaced by the ZVD of the same mode
+(``companion.shaped_stop.robust_stop_shaper``): on real PX4 the loop that flies the stop damps that mode
+(``zeta`` about 0.1 measured at setpoint and attitude level) and a ZV stop left 4-6 deg swinging, a ZVD
+one about 1-3 deg (docs/shaping_trajectory.md).
+
 The stop's braking limits are PX4's for its autonomous modes, MPC_ACC_HOR 3 m/s^2 and MPC_JERK_AUTO
 4 m/s^3 (its defaults; the same limits PX4's HOLD brakes with), docs/shaping_trajectory.md.
 """
@@ -208,7 +214,7 @@ class FlightStopper:
         loop keeps flying the current reference until the stop begins at ``t + LEAD_S``."""
         import concurrent.futures
 
-        from companion.shaped_stop import plan_shaped_stop
+        from companion.shaped_stop import plan_shaped_stop, robust_stop_shaper
 
         f = self.flight
         env = getattr(f.guard, "envelope", None)
@@ -229,7 +235,7 @@ class FlightStopper:
         t_plan = t_flight + lead
         period = s.period_s if s.period_s is not None else f.config.vehicle.swing_period_s
         kwargs = dict(t_start_s=t_plan, envelope=env, start_position=f.start_position,
-                      shaper=_current_shaper(s, self.closed_loop_period_s),
+                      shaper=robust_stop_shaper(_current_shaper(s, self.closed_loop_period_s)),
                       period_s=period if self.closed_loop_period_s is None else self.closed_loop_period_s(period),
                       g=f.config.vehicle.gravity_m_s2, max_horizontal_acceleration_m_s2=STOP_ACCELERATION_M_S2,
                       max_jerk_m_s3=STOP_JERK_M_S3, index=s.n_maneuvers + 1)

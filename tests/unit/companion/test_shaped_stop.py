@@ -165,3 +165,52 @@ def test_scenario_stop_table_is_checked():
         Scenario.from_dict({"stop": {"target": "pendulum"}})
     assert Scenario.from_dict({"stop": {"target": "schedule"}}).stop == {"target": "schedule"}
     assert Scenario.load("sim3").stop == {"mode": "none"}     # the thesis's Sim 3 flies on at its end velocity
+
+
+def _residual_of_stop(stop, period_s: float, zeta: float) -> float:
+    """Residual swing amplitude [deg] a stop's planned acceleration leaves on a linear damped swing mode
+    ``theta'' + 2 zeta w theta' + w^2 theta = -a_x / l`` (eq. (2.56)'s pendulum with the loop's damping; at rest
+    at the stop's start, as after a constant-velocity cruise), taken at the stop's end: ``|theta + i theta'/w_d|``
+    of the free response from there (0 for a shaper that cancels the mode)."""
+    w_d = 2.0 * math.pi / period_s
+    w = w_d / math.sqrt(1.0 - zeta ** 2)
+    length = V.gravity_m_s2 / (2.0 * math.pi / TD) ** 2
+    dt = 0.001
+    tau = np.arange(0.0, stop.duration_s + dt / 2, dt)
+    acc = stop.trajectory.sample(tau).acceleration[:, 0]
+    th = om = 0.0
+    for a in acc:                                     # semi-implicit Euler at 1 kHz
+        om += (-2.0 * zeta * w * om - w * w * th - a / length) * dt
+        th += om * dt
+    return math.degrees(math.hypot(th, (om + zeta * w * th) / w_d))
+
+
+def test_flights_stop_with_a_zvd_for_a_zv_schedule():
+    """robust_stop_shaper: a ZV schedule's stop flies the ZVD of the same mode (period, zeta, vtol); other kinds and
+    None pass through; the ZVD is T_d / 2 longer (eq. (2.9) against (2.7))."""
+    from companion.shaped_stop import robust_stop_shaper
+
+    zv = make_shaper("zv", TD, zeta=0.05)
+    zvd = robust_stop_shaper(zv)
+    assert zvd.kind == "zvd" and zvd.period_s == zv.period_s and zvd.zeta == zv.zeta and zvd.vtol == zv.vtol
+    assert zvd.duration == pytest.approx(zv.duration + TD / 2)
+    for kind in ("zvd", "ei", "2ei"):
+        sh = make_shaper(kind, TD)
+        assert robust_stop_shaper(sh) is sh
+    assert robust_stop_shaper(None) is None
+
+
+@pytest.mark.parametrize("ratio,zeta", [(1.0, 0.1), (0.9, 0.08), (1.1, 0.08), (1.0, 0.13)])
+def test_zvd_stop_survives_the_damping_and_period_shift_of_the_loop_that_flies_it(ratio, zeta):
+    """Why a flight's stop flies a ZVD: the closed loop that flies it damps the swing mode and moves its period
+    (measured on real PX4 v1.17: zeta about 0.1 at setpoint and attitude level, docs/shaping_trajectory.md). From
+    2.6 m/s the ZV stop cancels an undamped mode at its design period and leaves several degrees on the shifted
+    one; the ZVD stop of the same mode leaves at most a third of that, and at most 1 deg."""
+    from companion.shaped_stop import robust_stop_shaper
+
+    zv = _stop((2.6, 0.0, 0.0))
+    zvd = _stop((2.6, 0.0, 0.0), shaper=robust_stop_shaper(make_shaper("zv", TD)))
+    assert zvd.kind == "zvd" and zvd.duration_s > zv.duration_s
+    assert _residual_of_stop(zv, TD, 0.0) < 0.05                        # the design mode: cancelled
+    r_zv, r_zvd = _residual_of_stop(zv, TD * ratio, zeta), _residual_of_stop(zvd, TD * ratio, zeta)
+    assert r_zv > 1.0 and r_zvd <= r_zv / 3.0 and r_zvd <= 1.0, (r_zv, r_zvd)
