@@ -1,11 +1,12 @@
 """Shaped stop on a real PX4 v1.17 SITL: `fly` flies the schedule that ends at 2 m/s and
 3 m/s^2 against PX4 + px4-sim (tests/support/px4_sitl.py) at setpoint and attitude level, stops it shaped before LAND,
-and PX4 lands and disarms. Without shaped stops that vehicle was handed back at speed (8 m/s in hitl)."""
+and PX4 lands and disarms. Without shaped stops that vehicle was handed back at speed (8 m/s in hitl). A real SIGINT
+mid-traverse at both levels: the shaped stop, then HOLD, and what is left swinging in HOLD from px4-sim's truth."""
 from __future__ import annotations
 
 import pytest
 
-from test_real_px4_fly import PARAMS, SPEED, _fly, _start
+from test_real_px4_fly import PARAMS, SPEED, _fly
 
 pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 
@@ -23,7 +24,7 @@ def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, ou
     r, m = _fly(run, schedule, tmp_path / "log", "--output", output)
     assert r.returncode == 0, r.stderr[-3000:]
     assert m["stop_mode"] == "shaped" and m["stop_reason"] == "end of a schedule ending moving", m.get("stop_refused")
-    assert m["stop_start_speed_m_s"] > 1.5
+    assert m["stop_shaper"] == "zvd" and m["stop_start_speed_m_s"] > 1.5       # the ZV schedule's stop: its ZVD
     assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
     assert m["handback_swing_deg"] < 5.0, m["handback_swing_deg"]
     console = run.console_text()
@@ -33,9 +34,40 @@ def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, ou
           f"from {m['stop_start_speed_m_s']} m/s")
 
 
-def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
-    """A real SIGINT to `fly` mid-traverse (setpoint level, PX4 at 2x): the shaped stop is flown, then HOLD;
-    exit 130 and the vehicle handed back at rest, PX4 without a failsafe."""
+#: the largest true swing in the 8 s after the hand-back to HOLD, measured on real PX4 v1.17 at 2x with this traverse
+#: and a SIGINT 3-6 s in (docs/shaping_trajectory.md, "On real PX4"): ZV stops (before robust_stop_shaper) 4.6, 7.0, 4.5 deg
+#: at setpoint level and 5.6, 6.5, 8.3 at attitude level; ZVD stops 1.9, 2.0, 3.1 and 4.9, 5.5, 3.9, 2.8 deg. The
+#: bound sits between the two at setpoint level; at attitude level the two overlap (the swing the interrupted
+#: traverse had not cancelled is a larger part there) and it sits above the ZVD's worst by 0.5 deg.
+RESIDUAL_BOUND_DEG = {"setpoint": 4.0, "attitude": 6.0}
+
+
+def _true_swing_after_handback(run, log, window_s: float = 8.0) -> float:
+    """The largest swing [deg] in px4-sim's truth (swing_angle_deg) over ``window_s`` of vehicle time after fly's last
+    row (the hand-back to HOLD); history.csv's vehicle_t_s is PX4's time, the truth's t_s px4-sim's (lockstep)."""
+    import numpy as np
+
+    import time
+
+    h = np.genfromtxt(log / "history.csv", delimiter=",", names=True)
+    t_hb = float(h["vehicle_t_s"][-1])
+    deadline = time.monotonic() + 90.0             # PX4 holds on meanwhile; px4-sim flushes its truth every second
+    while True:
+        d = np.genfromtxt(run.truth_path, delimiter=",", names=True)
+        if float(d["t_s"][-1]) >= t_hb + window_s or time.monotonic() > deadline:
+            break
+        time.sleep(1.0)
+    assert float(d["t_s"][-1]) >= t_hb + window_s, (float(d["t_s"][-1]), t_hb)      # the truth covers the window
+    win = (d["t_s"] >= t_hb) & (d["t_s"] <= t_hb + window_s)
+    return float(np.max(d["swing_angle_deg"][win]))
+
+
+@pytest.mark.parametrize("output", ["setpoint", "attitude"])
+def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path, output):
+    """A real SIGINT to `fly` mid-traverse (PX4 at 2x): the shaped stop is flown (the ZV schedule's stop as the ZVD of
+    the same mode, companion.shaped_stop.robust_stop_shaper), then HOLD; exit 130, the vehicle handed back at rest, PX4
+    without a failsafe, and what is left swinging in PX4's HOLD (px4-sim's truth) below the bound between the ZV and
+    the ZVD stops' measured residuals (RESIDUAL_BOUND_DEG)."""
     import json
     import signal
     import subprocess
@@ -47,11 +79,12 @@ def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
     schedule = tmp_path / "traverse.toml"
     schedule.write_text('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 8.0\n'
                         'position_m = [10.0, 0.0, 0.0]\n')
-    run = _start(px4_sitl_factory, speed="2")
+    # 4 m takeoff as above: the attitude-level start must not dip to the 2 m floor
+    run = px4_sitl_factory(version="1.17", params={**PARAMS, "MIS_TAKEOFF_ALT": 4.0}, speed="2")
     log = tmp_path / "log"
     proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect", run.offboard_url,
                              "--payload-link", run.payload_link_url, "--arm", "--clock", "vehicle", "--no-plots",
-                             "--log", str(log), "--output", "setpoint"],
+                             "--log", str(log), "--output", output],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
     lines = []
     try:
@@ -75,8 +108,12 @@ def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path):
     m = json.loads((log / "metrics.json").read_text())
     assert proc.returncode == 130, err[-3000:]
     assert m["stop_mode"] == "shaped" and m["stop_reason"] == "interrupt", err[-3000:]
+    assert m["stop_shaper"] == "zvd", m["stop_shaper"]
     assert m["stop_start_speed_m_s"] > 1.0
     assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
     assert "Failsafe activated" not in run.console_text()
-    print(f"Ctrl-C on PX4: stop {m['stop_duration_s']} s from {m['stop_start_speed_m_s']} m/s, hand-back "
-          f"{m['handback_speed_m_s']:.3f} m/s, swing {m['handback_swing_deg']:.2f} deg")
+    residual = _true_swing_after_handback(run, log)
+    print(f"Ctrl-C on PX4 ({output}): stop {m['stop_duration_s']} s from {m['stop_start_speed_m_s']} m/s, hand-back "
+          f"{m['handback_speed_m_s']:.3f} m/s, swing {m['handback_swing_deg']:.2f} deg; true swing in HOLD's first 8 s "
+          f"{residual:.2f} deg")
+    assert residual < RESIDUAL_BOUND_DEG[output], residual
