@@ -11,7 +11,8 @@ feasibility and envelope gates) at the flight's output level before it hands bac
   to its ``duration_s``: ``hitl sim2``) with the vehicle moving (Sims 2, 3, 5, 6 fly on at the end velocity,
   eq. (2.30)): the window is flown as the thesis flies it, the stop begins ``LEAD_S`` after its end, then the
   same hold at rest; the thesis's metrics stay the window's (``flight_report.flight_metrics``, ``window_end_s``);
-* Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest, then exit 130
+* Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest (the stop's rest point, also
+  through the hand-back that follows), then exit 130
   (interrupted); a second one holds at once (also after a breach or a refused replan);
 * an envelope breach with ``on_breach = "STOP"`` (``[limits]``; ``"HOLD"`` and ``"LAND"`` as before)
   while the vehicle is controllable (tilt within the envelope, telemetry fresh), then exit 6;
@@ -207,6 +208,11 @@ class FlightStopper:
             code, reason = self.after
             self.after = None
             f.abort(code, reason)
+            # hold the stop's rest point, not where the vehicle happens to be (``Flight.abort`` holds "here"): the
+            # reference must not step at the hand-back. Measured on real PX4 at attitude level, the vehicle was
+            # 0.09-0.14 m off the rest point after the settle, moving back to it at up to 0.19 m/s; the hold
+            # there reversed it and the swing grew from 2.0 to 4.6 deg before HOLD took over.
+            f.hold_position = np.array(self.plan.stop_position_m, dtype=float)
 
     def _start_job(self, t_flight: float, tel, wait: bool) -> None:
         """Plan the stop from the state measured now, extrapolated ``LEAD_S`` ahead with the reference's

@@ -214,3 +214,42 @@ def test_zvd_stop_survives_the_damping_and_period_shift_of_the_loop_that_flies_i
     assert _residual_of_stop(zv, TD, 0.0) < 0.05                        # the design mode: cancelled
     r_zv, r_zvd = _residual_of_stop(zv, TD * ratio, zeta), _residual_of_stop(zvd, TD * ratio, zeta)
     assert r_zv > 1.0 and r_zvd <= r_zv / 3.0 and r_zvd <= 1.0, (r_zv, r_zvd)
+
+
+def test_flight_holds_the_stops_rest_point_through_the_hand_back():
+    """FlightStopper: once at rest (SETTLE_S after the stop's end) the flight ends (``Flight.abort`` holds "here") and
+    the hold is the stop's rest point, not the vehicle's position then: the reference does not step at the hand-back
+    (on real PX4 at attitude level such a 0.09 m step reversed the settling vehicle and doubled the swing)."""
+    import types
+
+    from companion.envelope import Envelope
+    from companion.mavlink.flight_stop import SETTLE_S, FlightStopper
+    from companion.schedule import ManeuverScheduler, Schedule
+
+    sched = Schedule.from_dict({"shaper": {"kind": "zv"}, "maneuver": [
+        {"start_s": 0.0, "duration_s": 8.0, "position_m": [14.0, 0.0, 0.0]}]})
+    aborted = []
+    f = types.SimpleNamespace(
+        config=types.SimpleNamespace(vehicle=V, shaped_stop=True, hold_s=1.0, check_start_velocity_m_s=None,
+                                     plan_from_measured_acceleration=False, stop_target="schedule"),
+        scheduler=ManeuverScheduler(sched, period_s=V.swing_period_s, g=V.gravity_m_s2), t_flight0=0.0,
+        abort_cause=None, frozen=False, sched_out=None, start_position=R0.copy(), end_s=10.0, hold_position=None,
+        guard=types.SimpleNamespace(envelope=ENV), phase="fly", event=lambda text: None)
+
+    def abort(code, reason):                  # as Flight.abort: hold where the vehicle is now
+        aborted.append((code, reason))
+        f.hold_position = tel.position.copy()
+        f.frozen = True
+    f.abort = abort
+    f.scheduler.start(f.start_position)
+    tel = types.SimpleNamespace(position=np.array([5.0, 0.0, -10.0]), velocity=np.array([3.0, 0.0, 0.0]))
+    s = FlightStopper(f)
+    s.asynchronous = False
+    assert s.on_sigint()
+    s.tick(4.0, tel)
+    assert s.active and s.plan.kind == "zvd"          # the ZV schedule's stop flies its ZVD
+    tel.position = np.asarray(s.plan.stop_position_m) + np.array([-0.12, 0.05, 0.0])     # settled 0.13 m off
+    tel.velocity = np.array([0.15, 0.0, 0.0])
+    s.tick(s.plan.end_s + SETTLE_S + 0.01, tel)
+    assert aborted and aborted[0][0] == 130
+    np.testing.assert_allclose(f.hold_position, s.plan.stop_position_m, atol=1e-12)
