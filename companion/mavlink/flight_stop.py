@@ -67,6 +67,7 @@ class FlightStopper:
         self.refused: str | None = None
         self.end_checked = False
         self._job = None                         # (future of the plan, flight time it begins)
+        self._rest_hold = None                   # the stop's rest point, held through the hand-back after it
         #: plan in a worker thread, the stop beginning LEAD_S later (False: at once, in the control loop)
         self.asynchronous = True
         #: schedule period -> the closed loop's swing period the stop is shaped for (None: the schedule's)
@@ -168,6 +169,11 @@ class FlightStopper:
     def tick(self, t_flight: float, tel) -> None:
         """Start a requested (or end-of-schedule) stop from this tick's measured state; end it at rest."""
         f = self.flight
+        if f.abort_cause is not None and self._rest_hold is not None:
+            # handing back after the stop: keep holding its rest point (the hand-back holds "here" again,
+            # Flight._emergency_handback, which would step the reference to wherever the vehicle is by then)
+            f.hold_position = self._rest_hold.copy()
+            return
         if f.t_flight0 is None or f.abort_cause is not None or not self.enabled:
             return
         if (not self.end_checked and self.pending is None and not self.active
@@ -210,9 +216,10 @@ class FlightStopper:
             f.abort(code, reason)
             # hold the stop's rest point, not where the vehicle happens to be (``Flight.abort`` holds "here"): the
             # reference must not step at the hand-back. Measured on real PX4 at attitude level, the vehicle was
-            # 0.09-0.14 m off the rest point after the settle, moving back to it at up to 0.19 m/s; the hold
-            # there reversed it and the swing grew from 2.0 to 4.6 deg before HOLD took over.
-            f.hold_position = np.array(self.plan.stop_position_m, dtype=float)
+            # 0.05-0.2 m off the rest point after the settle, moving back to it at 0.1-0.2 m/s; the hold there
+            # reversed it and the swing grew from 1.1-2.5 to 2.4-5.4 deg before HOLD took over (7 of 7 runs).
+            self._rest_hold = np.array(self.plan.stop_position_m, dtype=float)
+            f.hold_position = self._rest_hold.copy()
 
     def _start_job(self, t_flight: float, tel, wait: bool) -> None:
         """Plan the stop from the state measured now, extrapolated ``LEAD_S`` ahead with the reference's

@@ -253,3 +253,8 @@ def test_flight_holds_the_stops_rest_point_through_the_hand_back():
     s.tick(s.plan.end_s + SETTLE_S + 0.01, tel)
     assert aborted and aborted[0][0] == 130
     np.testing.assert_allclose(f.hold_position, s.plan.stop_position_m, atol=1e-12)
+    # the hand-back holds "here" again (Flight._emergency_handback): the next tick restores the rest point
+    f.abort_cause = object()
+    f.hold_position = tel.position.copy()
+    s.tick(s.plan.end_s + SETTLE_S + 0.05, tel)
+    np.testing.assert_allclose(f.hold_position, s.plan.stop_position_m, atol=1e-12)
