@@ -11,8 +11,7 @@ feasibility and envelope gates) at the flight's output level before it hands bac
   to its ``duration_s``: ``hitl sim2``) with the vehicle moving (Sims 2, 3, 5, 6 fly on at the end velocity,
   eq. (2.30)): the window is flown as the thesis flies it, the stop begins ``LEAD_S`` after its end, then the
   same hold at rest; the thesis's metrics stay the window's (``flight_report.flight_metrics``, ``window_end_s``);
-* Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest (the stop's rest point, also
-  through the hand-back that follows), then exit 130
+* Ctrl-C (SIGINT): a first one stops shaped, holds ``SETTLE_S`` (1 s) at rest, then exit 130
   (interrupted); a second one holds at once (also after a breach or a refused replan);
 * an envelope breach with ``on_breach = "STOP"`` (``[limits]``; ``"HOLD"`` and ``"LAND"`` as before)
   while the vehicle is controllable (tilt within the envelope, telemetry fresh), then exit 6;
@@ -67,7 +66,6 @@ class FlightStopper:
         self.refused: str | None = None
         self.end_checked = False
         self._job = None                         # (future of the plan, flight time it begins)
-        self._rest_hold = None                   # the stop's rest point, held through the hand-back after it
         #: plan in a worker thread, the stop beginning LEAD_S later (False: at once, in the control loop)
         self.asynchronous = True
         #: schedule period -> the closed loop's swing period the stop is shaped for (None: the schedule's)
@@ -169,11 +167,6 @@ class FlightStopper:
     def tick(self, t_flight: float, tel) -> None:
         """Start a requested (or end-of-schedule) stop from this tick's measured state; end it at rest."""
         f = self.flight
-        if f.abort_cause is not None and self._rest_hold is not None:
-            # handing back after the stop: keep holding its rest point (the hand-back holds "here" again,
-            # Flight._emergency_handback, which would step the reference to wherever the vehicle is by then)
-            f.hold_position = self._rest_hold.copy()
-            return
         if f.t_flight0 is None or f.abort_cause is not None or not self.enabled:
             return
         if (not self.end_checked and self.pending is None and not self.active
@@ -214,12 +207,6 @@ class FlightStopper:
             code, reason = self.after
             self.after = None
             f.abort(code, reason)
-            # hold the stop's rest point, not where the vehicle happens to be (``Flight.abort`` holds "here"): the
-            # reference must not step at the hand-back. Measured on real PX4 at attitude level, the vehicle was
-            # 0.05-0.2 m off the rest point after the settle, moving back to it at 0.1-0.2 m/s; the hold there
-            # reversed it and the swing grew from 1.1-2.5 to 2.4-5.4 deg before HOLD took over (7 of 7 runs).
-            self._rest_hold = np.array(self.plan.stop_position_m, dtype=float)
-            f.hold_position = self._rest_hold.copy()
 
     def _start_job(self, t_flight: float, tel, wait: bool) -> None:
         """Plan the stop from the state measured now, extrapolated ``LEAD_S`` ahead with the reference's
