@@ -27,7 +27,7 @@ def test_schedule_ending_moving_is_stopped_on_px4(px4_sitl_factory, tmp_path, ou
     assert m["stop_shaper"] == "zvd" and m["stop_start_speed_m_s"] > 1.5       # the ZV schedule's stop: its ZVD
     assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
     # the swing at the hand-back instant, so its phase: the ZVD stop is 0.9 s longer than the ZV and hands back nearer
-    # a peak (measured at setpoint level: ZV 0.8, 3.7, 2.6 deg; ZVD 4.4, 5.2, 5.3, 5.1 deg), while the largest true
+    # a peak (measured at setpoint level: ZV 0.8, 3.7, 2.6 deg; ZVD 4.4, 5.2, 5.3, 5.1, 5.0 deg), while the largest true
     # swing in the 8 s after a hand-back to HOLD is the same for both (ZV 5.0, 5.3; ZVD 5.2, 5.0 deg; px4-sim's truth)
     assert m["handback_swing_deg"] < 6.5, m["handback_swing_deg"]
     console = run.console_text()
