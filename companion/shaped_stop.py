@@ -34,10 +34,10 @@ Which shaper
     passes the gates within ``max_duration_s``; unshaped (``None``) only when no period is known.
     A flight's stop (``companion.mavlink.flight_stop``) passes the schedule's shaper through
     :func:`robust_stop_shaper` first: a ZV becomes the ZVD of the same mode. The loop that flies the
-    stop damps the swing mode and moves its period (measured on real PX4 v1.17: ``zeta`` about 0.1 at
-    setpoint and attitude level, docs/shaping_trajectory.md), and a ZV has no robustness to either
+    stop damps the swing mode and moves its period (measured on real PX4 v1.17: ``zeta`` 0.03-0.11 in its
+    HOLD after a stop, docs/shaping_trajectory.md), and a ZV has no robustness to either
     (eqs. (2.7)-(2.8): residual 13-23 % of the unshaped for ``zeta`` 0.08-0.13 and periods within
-    10 %, against 1-5 % for the ZVD, eq. (2.9)).
+    10 %, against 2-5 % for the ZVD, eq. (2.9)).
 
 Pure math, no I/O. NED, SI units.
 """

@@ -27,8 +27,9 @@ stop started from it), but the tilt, floors and telemetry age still do: those ab
 The stop is shaped for the schedule's swing mode (the closed loop's at attitude, actuator and motors level,
 ``FlightStopper._closed_loop_periods``) with a ZV replaced by the ZVD of the same mode
 (``companion.shaped_stop.robust_stop_shaper``): on real PX4 the loop that flies the stop damps that mode
-(``zeta`` about 0.1 measured at setpoint and attitude level) and a ZV stop left 4-6 deg swinging, a ZVD
-one about 1-3 deg (docs/shaping_trajectory.md).
+(``zeta`` 0.03-0.11 measured in PX4's HOLD after a stop). After a Ctrl-C mid-traverse the largest true swing in
+HOLD's first 8 s was 4.5-7.0 deg after a ZV stop at setpoint level and 1.9-3.1 deg after a ZVD one; at attitude
+level 5.6-8.3 and 2.8-6.6 deg (docs/shaping_trajectory.md, "On real PX4").
 
 The stop's braking limits are PX4's for its autonomous modes, MPC_ACC_HOR 3 m/s^2 and MPC_JERK_AUTO
 4 m/s^3 (its defaults; the same limits PX4's HOLD brakes with), docs/shaping_trajectory.md.

@@ -203,7 +203,7 @@ def test_flights_stop_with_a_zvd_for_a_zv_schedule():
 @pytest.mark.parametrize("ratio,zeta", [(1.0, 0.1), (0.9, 0.08), (1.1, 0.08), (1.0, 0.13)])
 def test_zvd_stop_survives_the_damping_and_period_shift_of_the_loop_that_flies_it(ratio, zeta):
     """Why a flight's stop flies a ZVD: the closed loop that flies it damps the swing mode and moves its period
-    (measured on real PX4 v1.17: zeta about 0.1 at setpoint and attitude level, docs/shaping_trajectory.md). From
+    (measured on real PX4 v1.17: zeta 0.03-0.11 in its HOLD after a stop, docs/shaping_trajectory.md). From
     2.6 m/s the ZV stop cancels an undamped mode at its design period and leaves several degrees on the shifted
     one; the ZVD stop of the same mode leaves at most a third of that, and at most 1 deg."""
     from companion.shaped_stop import robust_stop_shaper
