@@ -43,7 +43,7 @@ def test_schedule_ending_moving_is_stopped_before_hold(tmp_path, output):
     rc, m = _hitl(tmp_path, MOVING_END, output, "moving")
     assert rc == 0 and m["exit_code"] == 0, m.get("exit_reason")
     assert m["stop_mode"] == "shaped" and m["stop_reason"] == "end of a schedule ending moving"
-    assert m["stop_shaper"] == "zv" and m["stop_start_speed_m_s"] > 1.5
+    assert m["stop_shaper"] == "zvd" and m["stop_start_speed_m_s"] > 1.5    # the ZV schedule's robust stop
     # shaped for the swing mode of the loop that flies it: Controller C's closed loop (1.969 s) where the companion
     # closes it, the pendulum's 2.056 s (eq. (3.20)) where PX4's cascade does
     assert m["stop_period_s"] == pytest.approx(2.056 if output == "setpoint" else 1.969, abs=0.002)
