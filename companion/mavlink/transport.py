@@ -20,6 +20,13 @@ an ephemeral port or ``?local_port=P``; ``tcpin`` talks to the latest client.
 Serial ports are opened with pyserial (raw 8N1, what pymavlink uses). A link that
 cannot open raises :class:`LinkOpenError` naming the URL and port with a hint.
 
+One class per link kind, as pymavlink's ``mavfile`` family: :class:`MavlinkLink` holds what
+they share (framing, signing, tlog, counters, :meth:`MavlinkLink.feed`, ``send``/``recv``);
+:class:`UdpInLink`, :class:`UdpOutLink` (both :class:`UdpLink`, with the flood control),
+:class:`TcpClientLink`, :class:`TcpServerLink` (both :class:`StreamLink`) and :class:`SerialLink`
+own their socket or port and their peer. :func:`open_link` picks the class from the URL's
+scheme (:data:`LINK_CLASSES`) and opens it.
+
 Framing and resynchronisation
 -----------------------------
 The parser looks for a magic byte (0xFD MAVLink 2, 0xFE MAVLink 1), takes the
@@ -87,7 +94,6 @@ a clock that follows the vehicle's time in lockstep runs
 from __future__ import annotations
 
 import asyncio
-import collections
 import math
 import socket
 import struct
@@ -105,7 +111,8 @@ from companion.mavlink.transport_frames import (  # noqa: F401  (SIGNING_EPOCH_U
 )
 from companion.mavlink.transport_rx import (  # noqa: F401  (the flood-control constants re-exported)
     BULK_BACKLOG_MAX, BULK_BUDGET_PER_TICK, BULK_BURST, BULK_MAX_SENDERS, BULK_RATE_PER_S, BULK_SLICE,
-    PRIORITY_BURST, PRIORITY_MSG_IDS, PRIORITY_RATE_PER_S, UDP_MAX_READS_PER_WAKEUP, UDP_RCVBUF_BYTES, ReceivePath,
+    PRIORITY_BURST, PRIORITY_MSG_IDS, PRIORITY_RATE_PER_S, UDP_MAX_READS_PER_WAKEUP, UDP_RCVBUF_BYTES, DatagramIntake,
+    ReceivePath,
 )
 from companion.mavlink.transport_url import (  # noqa: F401  (re-exported: the transport's API)
     ACCEPTED_FORMS, DEFAULT_BAUD, LinkAddress, open_error_message, parse_url,
@@ -277,7 +284,16 @@ class TlogWriter:
 
 
 class MavlinkLink(ReceivePath):
-    """One MAVLink 2 link (development dialect, ``companion.mavlink.dialect``). Create it with :func:`open_link`.
+    """One MAVLink 2 link (development dialect, ``companion.mavlink.dialect``): the part every link
+    kind shares, as pymavlink's ``mavfile`` is for its links. Open one with :func:`open_link`, which
+    picks the subclass of the URL's scheme (:data:`LINK_CLASSES`: :class:`UdpInLink`,
+    :class:`UdpOutLink`, :class:`TcpClientLink`, :class:`TcpServerLink`, :class:`SerialLink`).
+
+    Here: the framing and classification of received bytes (:class:`ReceivePath`, :meth:`feed`),
+    signing, the tlog, the counters, the receive queue and listeners, :meth:`send`. A subclass owns
+    its socket or port and its peer bookkeeping: :meth:`open` (bind / connect), :meth:`transmit`
+    (one frame out), :attr:`local_address` and :meth:`close_io`. A bare ``MavlinkLink`` has no socket
+    (fuzzers and tests :meth:`feed` it): what it sends counts as ``tx_no_peer``.
 
     Attributes
     ----------
@@ -309,11 +325,6 @@ class MavlinkLink(ReceivePath):
         self._queue: asyncio.Queue = asyncio.Queue(maxsize=max(queue_size, 1))
         self._closed = False
         self._closed_event = asyncio.Event()
-        self._transport: Any = None       # asyncio transport (tcp)
-        self._udp_sock: socket.socket | None = None
-        self._serial: Any = None          # pyserial Serial
-        self._serial_fd: int | None = None
-        self._tcp_server: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._listeners: list[Callable[[MAVLinkMessage], None]] = []
         self._unknown_listeners: list[Callable[[MAVLinkMessage], None]] = []
@@ -322,14 +333,7 @@ class MavlinkLink(ReceivePath):
         self._allow_unsigned = frozenset(int(i) for i in allow_unsigned)
         self._rxbuf = bytearray()
         self._streams: dict[tuple[int, int], SequenceTracker] = {}
-        self._backlog: dict[Any, collections.deque] = {}
-        self._backlog_len = 0
-        self._drain_scheduled = False
         self._probe = mavlink2.MAVLink(None)
-        self._scratch = bytearray(65536)
-        self._tokens = BULK_BURST
-        self._ptokens = PRIORITY_BURST
-        self._tokens_t = 0.0
         if signing_key is not None:
             if not isinstance(signing_key, (bytes, bytearray)) or len(signing_key) != 32:
                 raise ValueError("signing_key must be 32 bytes")
@@ -341,6 +345,29 @@ class MavlinkLink(ReceivePath):
             self.mav.streams = shared_streams(s.secret_key)
             # Accept everything in the decoder; classify signed/unsigned here so it can be counted.
             s.allow_unsigned_callback = lambda _mav, _msgid: True
+
+    # -------------------------------------------------------------- the link kind's part
+    async def open(self) -> None:
+        """Bind or connect on the running loop (the subclass's socket or port); raises ``OSError``."""
+        self._loop = asyncio.get_running_loop()
+        await self.open_io(self._loop)
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The subclass's bind / connect (a bare link has nothing to open)."""
+
+    def transmit(self, frame: bytes) -> bool:
+        """Hand one frame to the socket or port; False (``tx_no_peer`` counted) with nowhere to send it.
+        May raise the OS's error (counted by :meth:`send` as ``tx_errors``)."""
+        self.stats.tx_no_peer += 1
+        return False
+
+    @property
+    def local_address(self) -> tuple | None:
+        """(host, port) this link is bound to (udp / tcpin), if any."""
+        return None
+
+    def close_io(self) -> None:
+        """Close the subclass's socket or port (errors counted, never raised)."""
 
     # ------------------------------------------------------------------ sending
     @property
@@ -398,27 +425,8 @@ class MavlinkLink(ReceivePath):
         return self._write(bytes(data))
 
     def _write(self, frame: bytes) -> bool:
-        sch = self.address.scheme
         try:
-            if sch in ("udpin", "udpout"):
-                if self._udp_sock is None or self.peer is None:
-                    self.stats.tx_no_peer += 1
-                    return False
-                self._udp_sock.sendto(frame, self.peer)
-            elif sch in ("tcp", "tcpin"):
-                if self._transport is None or self._transport.is_closing():
-                    self.stats.tx_no_peer += 1
-                    return False
-                self._transport.write(frame)
-            else:
-                if self._serial is None:
-                    self.stats.tx_no_peer += 1
-                    return False
-                n = self._serial.write(frame)
-                if n is not None and n != len(frame):
-                    self.stats.tx_errors += 1
-                    return False
-            return True
+            return self.transmit(frame)
         except Exception as exc:   # OSError, serial.SerialException...: transient, counted
             self.stats.tx_errors += 1
             self.errors.record("write", exc)
@@ -487,49 +495,13 @@ class MavlinkLink(ReceivePath):
     def closed(self) -> bool:
         return self._closed
 
-    @property
-    def local_address(self) -> tuple | None:
-        """(host, port) this link is bound to (udp / tcpin), if any."""
-        if self._tcp_server is not None and self._tcp_server.sockets:
-            return self._tcp_server.sockets[0].getsockname()[:2]
-        if self._udp_sock is not None:
-            return tuple(self._udp_sock.getsockname()[:2])
-        if self._transport is not None:
-            sock = self._transport.get_extra_info("sockname")
-            return tuple(sock[:2]) if sock else None
-        return None
-
     def close(self) -> None:
         """Close the socket/port and the tlog; pending ``recv`` calls raise ConnectionError."""
         if self._closed:
             return
         self._closed = True
         self._closed_event.set()
-        self._backlog.clear()
-        self._backlog_len = 0
-        loop = self._loop
-        if self._transport is not None:
-            try:
-                self._transport.close()
-            except Exception as exc:
-                self.errors.record("close", exc)
-        if self._tcp_server is not None:
-            self._tcp_server.close()
-        for fd_owner in ("_udp_sock", "_serial"):
-            obj = getattr(self, fd_owner)
-            if obj is None:
-                continue
-            try:
-                if loop is not None and not loop.is_closed():
-                    loop.remove_reader(obj.fileno())
-            except Exception as exc:
-                self.errors.record("close", exc)
-            try:
-                obj.close()
-            except Exception as exc:
-                self.errors.record("close", exc)
-            setattr(self, fd_owner, None)
-        self._serial_fd = None
+        self.close_io()
         if self._tlog:
             self._tlog.close()
 
@@ -539,55 +511,182 @@ class MavlinkLink(ReceivePath):
     async def __aexit__(self, *exc):
         self.close()
 
+    def _close_quietly(self, obj: Any) -> None:
+        """Stop watching ``obj``'s descriptor and close it (a UDP socket, a serial port); errors counted."""
+        loop = self._loop
+        try:
+            if loop is not None and not loop.is_closed():
+                loop.remove_reader(obj.fileno())
+        except Exception as exc:
+            self.errors.record("close", exc)
+        try:
+            obj.close()
+        except Exception as exc:
+            self.errors.record("close", exc)
 
-def _open_udp(link: "MavlinkLink", host: str, port: int, loop: asyncio.AbstractEventLoop) -> None:
-    """Bind a non-blocking UDP socket and drain it from ``loop.add_reader``.
+
+class UdpLink(DatagramIntake, MavlinkLink):
+    """A non-blocking UDP socket drained from ``loop.add_reader``, with flood control.
 
     Up to ``UDP_MAX_READS_PER_WAKEUP`` datagrams are read per readiness event
     (asyncio's datagram transport reads one per loop iteration, which drops
     bursts at high rates); priority ones are decoded at once, the rest through
-    the bounded backlog (module docstring, "Flood control").
+    the bounded backlog (module docstring, "Flood control"). Datagrams go to :attr:`peer`.
     """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        # no SO_REUSEADDR: a second process on the same port must fail loudly, not share it
+
+    def __init__(self, address: LinkAddress, **kw):
+        super().__init__(address, **kw)
+        self._udp_sock: socket.socket | None = None
+        self.reset_flood_control()
+
+    def bind(self, host: str, port: int, loop: asyncio.AbstractEventLoop) -> None:
+        """Bind the socket to ``host:port`` and watch it."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
-        except OSError:
-            pass
-        sock.setblocking(False)
-        sock.bind((host, port))
-    except BaseException:
-        sock.close()
-        raise
-    link._udp_sock = sock
+            # no SO_REUSEADDR: a second process on the same port must fail loudly, not share it
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+            except OSError:
+                pass
+            sock.setblocking(False)
+            sock.bind((host, port))
+        except BaseException:
+            sock.close()
+            raise
+        self._udp_sock = sock
+        loop.add_reader(sock.fileno(), self._on_readable)
 
-    def _on_readable() -> None:
-        link.read_udp()
-        if link._backlog and not link._drain_scheduled:
-            link.drain_backlog()
+    def _on_readable(self) -> None:
+        self.read_udp()
+        if self._backlog and not self._drain_scheduled:
+            self.drain_backlog()
 
-    loop.add_reader(sock.fileno(), _on_readable)
+    def transmit(self, frame: bytes) -> bool:
+        if self._udp_sock is None or self.peer is None:
+            return super().transmit(frame)
+        self._udp_sock.sendto(frame, self.peer)
+        return True
+
+    @property
+    def local_address(self) -> tuple | None:
+        return tuple(self._udp_sock.getsockname()[:2]) if self._udp_sock is not None else None
+
+    def close_io(self) -> None:
+        self.clear_backlog()
+        if self._udp_sock is not None:
+            self._close_quietly(self._udp_sock)
+            self._udp_sock = None
+
+
+class UdpInLink(UdpLink):
+    """``udpin``: bound to HOST:PORT; replies to the last peer that sent an accepted message (as PX4 and
+    MAVSDK do)."""
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.bind(self.address.host, self.address.port, loop)
+
+    def accepted_from(self, addr: Any) -> None:
+        self.peer = addr
+
+
+class UdpOutLink(UdpLink):
+    """``udpout``: sends to HOST:PORT (resolved once) from an ephemeral port or ``?local_port=P``."""
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        a = self.address
+        peer_ip = (await loop.getaddrinfo(a.host, a.port, family=socket.AF_INET, type=socket.SOCK_DGRAM))[0][4][0]
+        self.bind(a.local_host, a.local_port, loop)
+        self.peer = (peer_ip, a.port)
 
 
 class _StreamProtocol(asyncio.Protocol):
-    def __init__(self, link: MavlinkLink):
+    """One TCP connection's asyncio protocol: tells its link (:class:`StreamLink`) what happens."""
+
+    def __init__(self, link: "StreamLink"):
         self.link = link
 
     def connection_made(self, transport) -> None:
-        old = self.link._transport
-        if old is not None and old is not transport and self.link.address.scheme == "tcpin":
-            old.close()
-        self.link._transport = transport
-        self.link.peer = transport.get_extra_info("peername")
-        self.link.reset_parser()
+        self.link.stream_connected(transport)
 
     def data_received(self, data: bytes) -> None:
-        if self.link._transport is not None:
-            self.link.feed(data, None, datagram=False)
+        self.link.stream_received(data)
 
     def connection_lost(self, exc) -> None:
         pass
+
+
+class StreamLink(MavlinkLink):
+    """A TCP link: an asyncio stream transport, whose bytes are framed across reads."""
+
+    def __init__(self, address: LinkAddress, **kw):
+        super().__init__(address, **kw)
+        self._transport: Any = None       # the connected stream's asyncio transport
+
+    def stream_connected(self, transport) -> None:
+        """A connection is up: it carries the link from now on (a new stream starts at a frame boundary)."""
+        self._transport = transport
+        self.peer = transport.get_extra_info("peername")
+        self.reset_parser()
+
+    def stream_received(self, data: bytes) -> None:
+        if self._transport is not None:
+            self.feed(data, None, datagram=False)
+
+    def transmit(self, frame: bytes) -> bool:
+        if self._transport is None or self._transport.is_closing():
+            return super().transmit(frame)
+        self._transport.write(frame)
+        return True
+
+    @property
+    def local_address(self) -> tuple | None:
+        if self._transport is None:
+            return None
+        sock = self._transport.get_extra_info("sockname")
+        return tuple(sock[:2]) if sock else None
+
+    def close_io(self) -> None:
+        if self._transport is not None:
+            try:
+                self._transport.close()
+            except Exception as exc:
+                self.errors.record("close", exc)
+
+
+class TcpClientLink(StreamLink):
+    """``tcp``: a TCP client connected to HOST:PORT."""
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        await loop.create_connection(lambda: _StreamProtocol(self), self.address.host, self.address.port)
+
+
+class TcpServerLink(StreamLink):
+    """``tcpin``: a TCP server on HOST:PORT that talks to its latest client (an older one is closed)."""
+
+    def __init__(self, address: LinkAddress, **kw):
+        super().__init__(address, **kw)
+        self._tcp_server: Any = None
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._tcp_server = await loop.create_server(lambda: _StreamProtocol(self), self.address.host,
+                                                    self.address.port, reuse_address=True)
+
+    def stream_connected(self, transport) -> None:
+        old = self._transport
+        if old is not None and old is not transport:
+            old.close()
+        super().stream_connected(transport)
+
+    @property
+    def local_address(self) -> tuple | None:
+        if self._tcp_server is not None and self._tcp_server.sockets:
+            return self._tcp_server.sockets[0].getsockname()[:2]
+        return super().local_address
+
+    def close_io(self) -> None:
+        super().close_io()
+        if self._tcp_server is not None:
+            self._tcp_server.close()
 
 
 def _open_serial(device: str, baud: int):
@@ -603,6 +702,55 @@ def _open_serial(device: str, baud: int):
         raise OSError(err, getattr(exc, "strerror", None) or str(exc)) from None
     except ValueError as exc:
         raise ValueError(f"serial {device}: {exc}") from None
+
+
+class SerialLink(MavlinkLink):
+    """A serial device (pyserial, raw 8N1) watched with ``loop.add_reader``; its peer is the device."""
+
+    def __init__(self, address: LinkAddress, **kw):
+        super().__init__(address, **kw)
+        self._serial: Any = None          # pyserial Serial
+
+    async def open_io(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._serial = _open_serial(self.address.device, self.address.baud)
+        self.peer = self.address.device
+        loop.add_reader(self._serial.fileno(), self._on_readable)
+
+    def _on_readable(self) -> None:
+        ser = self._serial
+        if ser is None:
+            return
+        try:
+            data = ser.read(max(1, ser.in_waiting))
+        except Exception as exc:   # device gone, EIO on a closed pty: counted, link stays
+            self.errors.record("serial-read", exc)
+            try:
+                self._loop.remove_reader(ser.fileno())
+            except Exception as exc2:
+                self.errors.record("serial-read", exc2)
+            return
+        if data:
+            self.feed(data, None, datagram=False)
+
+    def transmit(self, frame: bytes) -> bool:
+        if self._serial is None:
+            return super().transmit(frame)
+        n = self._serial.write(frame)
+        if n is not None and n != len(frame):
+            self.stats.tx_errors += 1
+            return False
+        return True
+
+    def close_io(self) -> None:
+        if self._serial is not None:
+            self._close_quietly(self._serial)
+            self._serial = None
+
+
+#: The link class of each scheme of :func:`companion.mavlink.transport_url.parse_url`.
+LINK_CLASSES: dict[str, type[MavlinkLink]] = {
+    "udpin": UdpInLink, "udpout": UdpOutLink, "tcp": TcpClientLink, "tcpin": TcpServerLink, "serial": SerialLink,
+}
 
 
 async def open_link(url: str, *, source_system: int, source_component: int,
@@ -647,45 +795,12 @@ async def open_link(url: str, *, source_system: int, source_component: int,
         or device cannot be bound/connected: one line with the URL, port and a hint.
     """
     address = parse_url(url, baud=baud)
-    link = MavlinkLink(address, source_system=source_system, source_component=source_component,
-                       signing_key=signing_key, link_id=link_id, allow_unsigned=allow_unsigned,
-                       tlog_path=tlog_path, queue_size=queue_size, tlog_clock=tlog_clock)
-    loop = asyncio.get_running_loop()
-    link._loop = loop
+    link = LINK_CLASSES[address.scheme](
+        address, source_system=source_system, source_component=source_component, signing_key=signing_key,
+        link_id=link_id, allow_unsigned=allow_unsigned, tlog_path=tlog_path, queue_size=queue_size,
+        tlog_clock=tlog_clock)
     try:
-        if address.scheme == "udpin":
-            _open_udp(link, address.host, address.port, loop)
-        elif address.scheme == "udpout":
-            peer_ip = (await loop.getaddrinfo(address.host, address.port, family=socket.AF_INET,
-                                              type=socket.SOCK_DGRAM))[0][4][0]
-            _open_udp(link, address.local_host, address.local_port, loop)
-            link.peer = (peer_ip, address.port)
-        elif address.scheme == "tcp":
-            await loop.create_connection(lambda: _StreamProtocol(link), address.host, address.port)
-        elif address.scheme == "tcpin":
-            link._tcp_server = await loop.create_server(lambda: _StreamProtocol(link),
-                                                        address.host, address.port,
-                                                        reuse_address=True)
-        else:
-            ser = _open_serial(address.device, address.baud)
-            link._serial = ser
-            link._serial_fd = ser.fileno()
-            link.peer = address.device
-
-            def _on_readable():
-                try:
-                    data = ser.read(max(1, ser.in_waiting))
-                except Exception as exc:   # device gone, EIO on a closed pty: counted, link stays
-                    link.errors.record("serial-read", exc)
-                    try:
-                        loop.remove_reader(ser.fileno())
-                    except Exception as exc2:
-                        link.errors.record("serial-read", exc2)
-                    return
-                if data:
-                    link.feed(data, None, datagram=False)
-
-            loop.add_reader(ser.fileno(), _on_readable)
+        await link.open()
     except OSError as exc:
         link.close()
         raise LinkOpenError(address, exc) from None

@@ -1,13 +1,14 @@
-"""The receive path of :class:`companion.mavlink.transport.MavlinkLink`: framing with
-resynchronisation, classification (signing, sequence accounting, listeners, queue), and UDP
-flood control. The behaviour is described in the ``transport`` module docstring
+"""The receive path of the MAVLink transport (:mod:`companion.mavlink.transport`): framing with
+resynchronisation and classification (signing, sequence accounting, listeners, queue) in
+:class:`ReceivePath`, the base of every link; UDP flood control in :class:`DatagramIntake`, which
+only the UDP links add. The behaviour is described in the ``transport`` module docstring
 ("Framing and resynchronisation", "Flood control", "Link accounting").
 
-:class:`ReceivePath` is a base class of ``MavlinkLink`` and uses the attributes its
-``__init__`` creates: ``mav``, ``stats``, ``errors``, ``address``, ``peer``, ``_signing``,
-``_allow_unsigned``, ``_listeners``, ``_tlog``, ``_use_queue``, ``_queue``, ``_closed``,
-``_loop``, ``_udp_sock``, ``_rxbuf``, ``_streams``, ``_backlog``, ``_backlog_len``,
-``_drain_scheduled``, ``_probe``, ``_scratch``, ``_tokens``, ``_ptokens``, ``_tokens_t``.
+``ReceivePath`` uses the attributes ``MavlinkLink.__init__`` creates: ``mav``, ``stats``, ``errors``,
+``_signing``, ``_allow_unsigned``, ``_listeners``, ``_unknown_listeners``, ``_tlog``, ``_use_queue``,
+``_queue``, ``_closed``, ``_rxbuf``, ``_streams``, ``_probe``; a link that learns its peer from what
+it receives (udpin) overrides :meth:`ReceivePath.accepted_from`. ``DatagramIntake`` keeps its own
+state (:meth:`DatagramIntake.reset_flood_control`) and reads the link's ``_loop`` and ``_udp_sock``.
 """
 from __future__ import annotations
 
@@ -40,7 +41,11 @@ PRIORITY_MSG_IDS = frozenset({0, 4, 11, 75, 76, 77})
 
 
 class ReceivePath:
-    """Framing, classification and flood control of one link (see the module docstring)."""
+    """Framing and classification of one link (see the module docstring)."""
+
+    def accepted_from(self, addr: Any) -> None:
+        """A decodable message from ``addr`` (a datagram's sender) was accepted; a link that replies to
+        the last sender (udpin) takes it as its peer. Nothing to do for the others."""
 
     def reset_parser(self) -> None:
         """Drop a partial frame (a new stream connection starts at a frame boundary)."""
@@ -222,8 +227,8 @@ class ReceivePath:
             ids = self.stats.unknown_ids
             ids[m.get_msgId()] = ids.get(m.get_msgId(), 0) + 1
         else:
-            if addr is not None and self.address.scheme == "udpin":
-                self.peer = addr
+            if addr is not None:
+                self.accepted_from(addr)
             self.stats.rx_messages += 1
         key = (m.get_srcSystem(), m.get_srcComponent())
         tr = self._streams.get(key)
@@ -254,14 +259,27 @@ class ReceivePath:
             self.stats.queue_overflow += 1
         self._queue.put_nowait(m)
 
-    # flood control (udp) -----------------------------------------------------
-    def _on_datagram(self, data: bytes, addr: Any) -> None:
-        """Priority datagrams now, others to a per-sender backlog (order per sender is kept:
-        a signed stream's timestamps must arrive in order, and reordering would drop them)."""
-        if msg_id_of(data) in PRIORITY_MSG_IDS:
-            self._priority(data, addr)
-        else:
-            self._enqueue(data, addr)
+
+
+class DatagramIntake:
+    """UDP flood control (module docstring of ``transport``, "Flood control"): priority datagrams
+    decoded at once, the others through a bounded backlog per sender, drained round robin within
+    two token buckets. A base of the UDP links only."""
+
+    def reset_flood_control(self) -> None:
+        """Empty backlog and full token buckets (a new link)."""
+        self._backlog: dict[Any, collections.deque] = {}
+        self._backlog_len = 0
+        self._drain_scheduled = False
+        self._scratch = bytearray(65536)
+        self._tokens = BULK_BURST
+        self._ptokens = PRIORITY_BURST
+        self._tokens_t = 0.0
+
+    def clear_backlog(self) -> None:
+        """Drop every queued datagram (the link closes)."""
+        self._backlog.clear()
+        self._backlog_len = 0
 
     def _refill(self) -> None:
         """Top up the two token buckets (backlog decodes, priority decodes) for the time passed."""
