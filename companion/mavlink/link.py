@@ -310,92 +310,125 @@ class VehicleLink:
         self.last_rx_monotonic = now
         stream = self._count(msg, now)
         if mtype == "HEARTBEAT":
-            if self.target_system is None:
-                self.target_system = msg.get_srcSystem()
-                self.target_component = msg.get_srcComponent()
-            tel = self.telemetry
-            if self._heartbeat_is_stale(msg, stream, now):
-                # e.g. the 1 Hz HEARTBEAT sent just before a mode change, delivered after the one PX4
-                # sends on the change: it would read as the vehicle leaving the mode it just entered
-                self.stale_heartbeats += 1
-            else:
-                tel.mode = px4_modes.heartbeat_mode_name(msg.base_mode, msg.custom_mode)
-                tel.armed = px4_modes.is_armed(msg.base_mode)
-                tel.system_status = msg.system_status
-            self.heartbeats += 1
-            self.last_heartbeat_monotonic = now
-            self._heartbeat_event.set()
+            self._heartbeat(msg, stream, now)
         if _nonfinite_state(msg):     # a NaN/inf state never replaces the last good one (counted)
             self.nonfinite_telemetry += 1
             return
+        take = self._TAKERS.get(mtype)
+        if take is not None:
+            take(self, msg, now)
+
+    def _heartbeat(self, msg, stream: SequenceTracker, now: float) -> None:
+        if self.target_system is None:
+            self.target_system = msg.get_srcSystem()
+            self.target_component = msg.get_srcComponent()
         tel = self.telemetry
-        if mtype == "ODOMETRY":
-            self._odometry(msg, now)
-        elif mtype == "LOCAL_POSITION_NED" and not self.odometry_seen:
-            if not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
-                return
-            tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
-            tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-            tel.position_t_s = msg.time_boot_ms * 1e-3
-            tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
-            self.last_state_monotonic = now
-            self.state_event.set()
-        elif mtype == "ATTITUDE_QUATERNION" and not self.odometry_seen:
-            if not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
-                return
-            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-            n = np.linalg.norm(q)
-            if np.isfinite(n) and n > 0:
-                tel.quaternion = q / n
-            tel.body_rate = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-            tel.attitude_t_s = msg.time_boot_ms * 1e-3
-            tel.t_s = max(tel.attitude_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.attitude_t_s
-            self.last_state_monotonic = now
-            self.state_event.set()
-        elif mtype == "EXTENDED_SYS_STATE":
-            tel.landed_state = int(msg.landed_state)
-        elif mtype == "HOME_POSITION":
-            home = np.array([msg.x, msg.y, msg.z], dtype=float)
-            if np.all(np.isfinite(home)):
-                if not np.array_equal(home, tel.home_position_local):
-                    tel.home_updates += 1
-                tel.home_position_local = home
-        elif mtype == "SYS_STATUS":
-            bit = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
-            tel.prearm_reported = tel.prearm_reported or bool(
-                (msg.onboard_control_sensors_present | msg.onboard_control_sensors_enabled
-                 | msg.onboard_control_sensors_health) & bit)
-            tel.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
-        elif mtype == "GPS_RAW_INT":
-            tel.gps_fix_type = int(msg.fix_type)
-        elif mtype == "AUTOPILOT_VERSION":
-            tel.flight_sw_version = int(msg.flight_sw_version)
-            tel.capabilities = int(msg.capabilities)
-            self._autopilot_version.set()
-        elif mtype == "HIGHRES_IMU":
-            f = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
-            if np.all(np.isfinite(f)):
-                tel.acceleration = quat_to_rotation(tel.quaternion) @ f + np.array([0.0, 0.0, self.g])
-        elif mtype == "LANDING_TARGET":
-            self.camera_message(msg)
-        elif mtype == "DEBUG_VECT":
-            name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
-            name = name.rstrip("\x00")
-            v = np.array([msg.x, msg.y, msg.z], dtype=float)
-            if name in ("PAYLOAD_P", "PAY_POS"):
-                tel.true_payload_position = v
-                tel.true_payload_t_s = msg.time_usec * 1e-6
-            elif name in ("PAYLOAD_V", "PAY_VEL"):
-                tel.true_payload_velocity = v
-        elif mtype == "COMMAND_ACK":
-            fut = self._acks.get(msg.command)
-            if fut is not None and not fut.done():
-                if msg.result == mavlink2.MAV_RESULT_IN_PROGRESS:
-                    return
-                fut.set_result(msg.result)
-        elif mtype == "STATUSTEXT":
-            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
-            self.statustexts.append(text.rstrip("\x00"))
+        if self._heartbeat_is_stale(msg, stream, now):
+            # e.g. the 1 Hz HEARTBEAT sent just before a mode change, delivered after the one PX4
+            # sends on the change: it would read as the vehicle leaving the mode it just entered
+            self.stale_heartbeats += 1
+        else:
+            tel.mode = px4_modes.heartbeat_mode_name(msg.base_mode, msg.custom_mode)
+            tel.armed = px4_modes.is_armed(msg.base_mode)
+            tel.system_status = msg.system_status
+        self.heartbeats += 1
+        self.last_heartbeat_monotonic = now
+        self._heartbeat_event.set()
+
+    def _local_position(self, msg, now: float) -> None:
+        if self.odometry_seen or not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
+            return
+        tel = self.telemetry
+        tel.position = np.array([msg.x, msg.y, msg.z - self.frame_origin_z_m], dtype=float)
+        tel.velocity = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        tel.position_t_s = msg.time_boot_ms * 1e-3
+        tel.t_s = max(tel.position_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.position_t_s
+        self.last_state_monotonic = now
+        self.state_event.set()
+
+    def _attitude(self, msg, now: float) -> None:
+        if self.odometry_seen or not self._stamp_taken(msg.time_boot_ms * 1e-3, now):
+            return
+        tel = self.telemetry
+        q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+        n = np.linalg.norm(q)
+        if np.isfinite(n) and n > 0:
+            tel.quaternion = q / n
+        tel.body_rate = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+        tel.attitude_t_s = msg.time_boot_ms * 1e-3
+        tel.t_s = max(tel.attitude_t_s, tel.t_s) if math.isfinite(tel.t_s) else tel.attitude_t_s
+        self.last_state_monotonic = now
+        self.state_event.set()
+
+    def _extended_sys_state(self, msg, now: float) -> None:
+        self.telemetry.landed_state = int(msg.landed_state)
+
+    def _home_position(self, msg, now: float) -> None:
+        tel = self.telemetry
+        home = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if np.all(np.isfinite(home)):
+            if not np.array_equal(home, tel.home_position_local):
+                tel.home_updates += 1
+            tel.home_position_local = home
+
+    def _sys_status(self, msg, now: float) -> None:
+        tel = self.telemetry
+        bit = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+        tel.prearm_reported = tel.prearm_reported or bool(
+            (msg.onboard_control_sensors_present | msg.onboard_control_sensors_enabled
+             | msg.onboard_control_sensors_health) & bit)
+        tel.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
+
+    def _gps_raw(self, msg, now: float) -> None:
+        self.telemetry.gps_fix_type = int(msg.fix_type)
+
+    def _autopilot_version_message(self, msg, now: float) -> None:
+        self.telemetry.flight_sw_version = int(msg.flight_sw_version)
+        self.telemetry.capabilities = int(msg.capabilities)
+        self._autopilot_version.set()
+
+    def _highres_imu(self, msg, now: float) -> None:
+        tel = self.telemetry
+        f = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
+        if np.all(np.isfinite(f)):
+            tel.acceleration = quat_to_rotation(tel.quaternion) @ f + np.array([0.0, 0.0, self.g])
+
+    def _debug_vect(self, msg, now: float) -> None:
+        tel = self.telemetry
+        name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
+        name = name.rstrip("\x00")
+        v = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if name in ("PAYLOAD_P", "PAY_POS"):
+            tel.true_payload_position = v
+            tel.true_payload_t_s = msg.time_usec * 1e-6
+        elif name in ("PAYLOAD_V", "PAY_VEL"):
+            tel.true_payload_velocity = v
+
+    def _command_ack(self, msg, now: float) -> None:
+        fut = self._acks.get(msg.command)
+        if fut is not None and not fut.done() and msg.result != mavlink2.MAV_RESULT_IN_PROGRESS:
+            fut.set_result(msg.result)
+
+    def _statustext(self, msg, now: float) -> None:
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+        self.statustexts.append(text.rstrip("\x00"))
+
+    #: What each message updates, after the checks of :meth:`handle` (HEARTBEAT is taken before them).
+    _TAKERS = {
+        "ODOMETRY": lambda self, msg, now: self._odometry(msg, now),
+        "LOCAL_POSITION_NED": _local_position,
+        "ATTITUDE_QUATERNION": _attitude,
+        "EXTENDED_SYS_STATE": _extended_sys_state,
+        "HOME_POSITION": _home_position,
+        "SYS_STATUS": _sys_status,
+        "GPS_RAW_INT": _gps_raw,
+        "AUTOPILOT_VERSION": _autopilot_version_message,
+        "HIGHRES_IMU": _highres_imu,
+        "LANDING_TARGET": lambda self, msg, now: self.camera_message(msg),
+        "DEBUG_VECT": _debug_vect,
+        "COMMAND_ACK": _command_ack,
+        "STATUSTEXT": _statustext,
+    }
 
     def camera_message(self, msg) -> None:
         """Take one LANDING_TARGET, from the vehicle or from a separate payload-camera link (fly --payload-link)."""
