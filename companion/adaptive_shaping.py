@@ -27,24 +27,26 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from companion.control.interface import Measurement
 from companion.estimation.swing_frequency import FrequencyEstimate, SwingFrequencyEstimator
 from companion.frames import quat_to_rotation
 from companion.pendulum import point_mass_length
 
 
-def pivot_relative(measurement: Mapping[str, Any], quad_attachment_m) -> tuple[np.ndarray, np.ndarray] | None:
+def pivot_relative(measurement: Measurement | Mapping[str, Any], quad_attachment_m) -> tuple[np.ndarray, np.ndarray] | None:
     """The payload relative to the cable's mount on the quadrotor, and the mount's velocity (NED, SI).
 
     ``pivot = r^q + R_IQ r_Q^{q1}``, ``v_pivot = v^q + R_IQ (omega x r_Q^{q1})`` (eqs. (3.2), (3.4));
     None when a needed measurement is missing or non-finite (a camera dropout).
     """
+    m = Measurement.of(measurement)
     try:
-        rq = np.asarray(measurement["quad_position"], dtype=float)
-        vq = np.asarray(measurement["quad_velocity"], dtype=float)
-        q = np.asarray(measurement["quad_quaternion"], dtype=float)
-        w = np.asarray(measurement["quad_body_rate"], dtype=float)
-        rp = np.asarray(measurement["payload_position"], dtype=float)
-    except (KeyError, TypeError, ValueError):
+        rq = np.asarray(m.quad_position, dtype=float)
+        vq = np.asarray(m.quad_velocity, dtype=float)
+        q = np.asarray(m.quad_quaternion, dtype=float)
+        w = np.asarray(m.quad_body_rate, dtype=float)
+        rp = np.asarray(m.payload_position, dtype=float)
+    except (TypeError, ValueError):
         return None
     if not all(np.all(np.isfinite(x)) for x in (rq, vq, q, w, rp)) or rp.shape != (3,):
         return None
@@ -95,7 +97,7 @@ class AdaptiveShaping:
             scheduler.set_swing_period(closed_loop.shaper_period_s(prior))
             self._pendulum_period_s = prior
 
-    def update(self, t_s: float, measurement: Mapping[str, Any]) -> FrequencyEstimate:
+    def update(self, t_s: float, measurement: Measurement | Mapping[str, Any]) -> FrequencyEstimate:
         """One control tick: estimate, and once confident hand the period to the scheduler."""
         rel = pivot_relative(measurement, self.quad_attachment_m)
         if rel is not None:

@@ -29,7 +29,7 @@ from companion.control.allocation import Allocator, normalized_thrust
 from companion.control.attitude import AttitudePID, desired_attitude_scalar
 from companion.control.flatness import flat_state
 from companion.control.gains import ControllerGains
-from companion.control.interface import ControlOutput, Reference, finite_vector
+from companion.control.interface import ControlOutput, Measurement, Reference, finite_vector
 from companion.control.oscillation import oscillation_force_scalar
 from companion.control.position import PositionPID
 from companion.control.hold_compensation import HoldCompensation
@@ -39,11 +39,6 @@ from companion.params import VehicleParams
 
 VARIANTS = ("A", "B", "C")
 _ZERO3 = (0.0, 0.0, 0.0)
-
-
-def _vec(m, key, n):
-    """Measurement entry as a list of n finite floats, or None if missing / bad."""
-    return finite_vector(m.get(key) if hasattr(m, "get") else getattr(m, key, None), n)
 
 
 class GeometricController:
@@ -183,8 +178,8 @@ class GeometricController:
     def _outer_stages(self, t_s, measurement, reference, r, v):
         """Stages 1-4 of Fig. 3.2 (prediction, oscillation, position, feedforward), or None if invalid."""
         if self.use_oscillation:
-            rp = _vec(measurement, "payload_position", 3)
-            vp = _vec(measurement, "payload_velocity", 3)
+            rp = finite_vector(measurement.payload_position, 3)
+            vp = finite_vector(measurement.payload_velocity, 3)
             if rp is None or vp is None:
                 return None
         if not isinstance(reference, Reference):
@@ -242,7 +237,7 @@ class GeometricController:
         ----------
         t_s : float
             Time [s]; the integrals use the time since the previous update.
-        measurement : mapping
+        measurement : Measurement (or a mapping with its field names)
             ``quad_position``, ``quad_velocity`` (NED, m, m/s), ``quad_quaternion``
             (w, x, y, z body-to-NED), ``quad_body_rate`` (rad/s, FRD),
             ``payload_position``, ``payload_velocity`` (m, m/s).
@@ -260,12 +255,13 @@ class GeometricController:
             ``f_path_N`` (= k^path f^path) [N], ``ref_swing_angle_deg``.
         """
         t_s = float(t_s)
+        measurement = Measurement.of(measurement)
         if self.hold_compensation is not None and math.isfinite(t_s):
             measurement = self.hold_compensation(t_s, measurement)
-        r = _vec(measurement, "quad_position", 3)
-        v = _vec(measurement, "quad_velocity", 3)
-        q = _vec(measurement, "quad_quaternion", 4)
-        w = _vec(measurement, "quad_body_rate", 3)
+        r = finite_vector(measurement.quad_position, 3)
+        v = finite_vector(measurement.quad_velocity, 3)
+        q = finite_vector(measurement.quad_quaternion, 4)
+        w = finite_vector(measurement.quad_body_rate, 3)
         if r is None or v is None or q is None or w is None or not math.isfinite(t_s):
             return self._hold()
         qn = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])

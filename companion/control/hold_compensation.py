@@ -21,19 +21,20 @@ at short cables. At 100 Hz and 250 Hz every row of Tables 3.3 and 3.4 is then
 stable with Controller C (the thesis's 0.2 m row included) and every damping
 time is within 1.2 % of the thesis's (docs/controllers.md, "Sampled loop").
 
-Pure math, no I/O. Keys of the measurement mapping as in ``companion/control/interface.py``.
+Pure math, no I/O. The measurement is a ``companion.control.interface.Measurement`` (or a mapping with its fields).
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
+from companion.control.interface import Measurement
 from companion.frames import quat_from_axis_angle, quat_multiply, quat_normalize
 
 _PAIRS = (("quad_position", "quad_velocity"), ("payload_position", "payload_velocity"))
-_KEYS = ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate", "payload_position", "payload_velocity")
 
 
 class HoldCompensation:
@@ -62,17 +63,18 @@ class HoldCompensation:
         self._prev_t = None
         self._prev = {}
 
-    def __call__(self, t_s: float, measurement: Mapping[str, Any]) -> dict[str, Any]:
-        """The measurement with every finite state predicted ``tau_s`` ahead (a copy; the input is untouched).
+    def __call__(self, t_s: float, measurement: Any) -> Measurement:
+        """The measurement with every finite state predicted ``tau_s`` ahead (a new one; the input is untouched).
 
         The first sample, a repeated time, and any state whose previous sample was
         missing or non-finite pass unchanged (no acceleration is known for them).
         """
-        out = dict(measurement)
+        measurement = Measurement.of(measurement)
+        out: dict[str, Any] = {}
         cur: dict[str, np.ndarray] = {}
-        for key in _KEYS:
-            if key in measurement and measurement[key] is not None:
-                v = np.asarray(measurement[key], dtype=float)
+        for key in Measurement.FIELDS:
+            if getattr(measurement, key) is not None:
+                v = np.asarray(getattr(measurement, key), dtype=float)
                 if np.all(np.isfinite(v)):
                     cur[key] = v
         h = None if self._prev_t is None else float(t_s) - self._prev_t
@@ -95,4 +97,4 @@ class HoldCompensation:
         if h is None or h > 0.0:
             self._prev_t = float(t_s)
             self._prev = cur
-        return out
+        return replace(measurement, **out)

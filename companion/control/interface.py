@@ -10,20 +10,23 @@ and every caller (the ``slungload sim`` loop, the offboard flight, the
 emulated autopilot, the tools) builds a :class:`Reference` and reads the
 named fields of :class:`ControlOutput`. NED, FRD, SI (``companion.frames``).
 
-The measurement is a mapping with ``quad_position``, ``quad_velocity``,
+The measurement is a :class:`Measurement` (frozen) with ``quad_position``, ``quad_velocity``,
 ``quad_quaternion`` (w, x, y, z body-to-NED), ``quad_body_rate``,
 ``payload_position``, ``payload_velocity``; a missing or non-finite entry (sensor
-dropout) makes the controller hold its last safe command (``held``).
+dropout) makes the controller hold its last safe command (``held``). The companion builds
+it with ``Telemetry.measurement`` (``companion.mavlink.link``), the simulator with
+``PlantState.measurement``; controllers also take a mapping with those keys
+(:meth:`Measurement.of`).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, ClassVar, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Reference", "ControlOutput", "Controller", "finite_vector"]
+__all__ = ["Measurement", "Reference", "ControlOutput", "Controller", "finite_vector"]
 
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -45,6 +48,69 @@ def finite_vector(v: Any, n: int) -> list[float] | None:
     except TypeError:
         return None
     return lst
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Measurement:
+    """What a controller measures at one tick (NED, SI; ``companion.frames``).
+
+    Attributes
+    ----------
+    quad_position, quad_velocity : (3,) array-like or None
+        ``r^q`` [m], ``v^q`` [m/s] (eqs. (3.5), (3.6)).
+    quad_quaternion : (4,) array-like or None
+        ``q^Q`` (w, x, y, z), body (FRD) to NED (eqs. (3.1)-(3.3)).
+    quad_body_rate : (3,) array-like or None
+        ``omega^Q`` [rad/s], FRD.
+    payload_position, payload_velocity : (3,) array-like or None
+        ``r^p`` [m], ``v^p`` [m/s] (measured, estimated from the camera (eqs. (5.1)-(5.10)) or the
+        swing-free fallback).
+
+    A value may be None (not measured) or non-finite (sensor dropout): the controller then holds its
+    last safe command and says so (``ControlOutput.held``). Values are kept as given (no copy).
+    """
+
+    quad_position: Any = None
+    quad_velocity: Any = None
+    quad_quaternion: Any = None
+    quad_body_rate: Any = None
+    payload_position: Any = None
+    payload_velocity: Any = None
+
+    #: The field names, in order (also the keys of the mapping form a controller takes).
+    FIELDS: ClassVar[tuple[str, ...]] = ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate",
+                                         "payload_position", "payload_velocity")
+
+    @classmethod
+    def of(cls, source: Any) -> "Measurement":
+        """``source`` as a Measurement: itself, or the fields of a mapping with the :attr:`FIELDS` keys
+        (a missing key is None), or of an object with those attributes (a plant state); None: all missing."""
+        if isinstance(source, Measurement):
+            return source
+        if source is None:
+            return cls()
+        if isinstance(source, Mapping):
+            return cls(*(source.get(k) for k in cls.FIELDS))
+        return cls(*(getattr(source, k, None) for k in cls.FIELDS))
+
+    def with_payload(self, position: Any, velocity: Any) -> "Measurement":
+        """The same quadrotor state with this payload position [m] and velocity [m/s]."""
+        return replace(self, payload_position=position, payload_velocity=velocity)
+
+    # mapping access, for callers that index the measurement by name (``meas["quad_position"]``)
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.FIELDS:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def keys(self) -> tuple[str, ...]:
+        """The field names (``dict(measurement)`` gives the mapping form)."""
+        return self.FIELDS
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """The field ``key``, or ``default`` when it is None or not a field."""
+        v = getattr(self, key, None) if key in self.FIELDS else None
+        return default if v is None else v
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,9 +265,9 @@ class Controller(Protocol):
     variant: str
     rate_hz: float
 
-    def reset(self, t_s: float = 0.0, measurement: Mapping | None = None,
+    def reset(self, t_s: float = 0.0, measurement: Measurement | Mapping | None = None,
               reference: Reference | None = None) -> None:
         """Forget integrators and history; the next update starts fresh."""
 
-    def update(self, t_s: float, measurement: Mapping, reference: Reference | None) -> ControlOutput:
+    def update(self, t_s: float, measurement: Measurement | Mapping, reference: Reference | None) -> ControlOutput:
         """One control step at time ``t_s`` [s]."""

@@ -38,7 +38,7 @@ from companion.control import flatness as _flatness
 from companion.control import oscillation as _oscillation
 from companion.control import swing_prediction as _swing
 from companion.control.geometric import GeometricController
-from companion.control.interface import ControlOutput, Reference
+from companion.control.interface import ControlOutput, Measurement, Reference
 from companion import frames as _frames
 
 
@@ -364,9 +364,10 @@ class KernelGeometricController(GeometricController):
 
     def _arrays(self, measurement):
         out = []
+        m = Measurement.of(measurement)
         for key, n in (("quad_position", 3), ("quad_velocity", 3), ("quad_quaternion", 4),
                        ("quad_body_rate", 3), ("payload_position", 3), ("payload_velocity", 3)):
-            val = measurement.get(key) if hasattr(measurement, "get") else getattr(measurement, key, None)
+            val = getattr(m, key)
             if val is None:
                 if key.startswith("payload") and not self.use_oscillation:
                     out.append(self._nan3)

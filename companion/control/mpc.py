@@ -79,7 +79,7 @@ import scipy.sparse as sp
 from companion.control import mpc_model as mm
 from companion.control.allocation import normalized_thrust
 from companion.control.flatness import flat_state
-from companion.control.interface import ControlOutput, Reference
+from companion.control.interface import ControlOutput, Measurement, Reference
 from companion.control.swing_prediction import SwingPredictor
 from companion.frames import euler_to_quat, euler_to_rotation, quat_to_rotation, rotation_to_euler
 from companion.config import FieldError, Reader, load_file
@@ -183,10 +183,7 @@ class MPCSettings:
                        altitude_integral_limit_N=r.number("altitude_integral", "limit_N"))
 
 
-def _finite_vec(meas, key, n=3):
-    if meas is None:
-        return None
-    v = meas.get(key) if hasattr(meas, "get") else getattr(meas, key, None)
+def _finite_vec(v, n=3):
     if v is None:
         return None
     a = np.asarray(v, dtype=float).reshape(-1)
@@ -476,13 +473,10 @@ class MPCController:
         return pos, vel, acc
 
     def _state_from_measurement(self, meas):
-        """Full model state (eq. (4.17)) from a measurement dict, or None if incomplete."""
-        r = _finite_vec(meas, "quad_position")
-        v = _finite_vec(meas, "quad_velocity")
-        q = _finite_vec(meas, "quad_quaternion", 4)
-        w = _finite_vec(meas, "quad_body_rate")
-        rp = _finite_vec(meas, "payload_position")
-        vp = _finite_vec(meas, "payload_velocity")
+        """Full model state (eq. (4.17)) from a measurement (``Measurement`` or its mapping), or None if incomplete."""
+        m = Measurement.of(meas)
+        r, v, q = _finite_vec(m.quad_position), _finite_vec(m.quad_velocity), _finite_vec(m.quad_quaternion, 4)
+        w, rp, vp = _finite_vec(m.quad_body_rate), _finite_vec(m.payload_position), _finite_vec(m.payload_velocity)
         if any(a is None for a in (r, v, q, w, rp, vp)) or np.linalg.norm(q) < 1e-6:
             return None
         R = quat_to_rotation(q / np.linalg.norm(q))

@@ -651,9 +651,7 @@ class Flight:
             self._camera_notice(from_cam, t_flight)
             if self.adaptive is not None:
                 if from_cam:          # a real payload estimate, not the swing-free fallback
-                    self.adaptive.update(tel.t_s, {"quad_position": tel.position, "quad_velocity": tel.velocity,
-                                                   "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
-                                                   "payload_position": pay_p})
+                    self.adaptive.update(tel.t_s, tel.measurement(pay_p))
                 if sched_out is not None and sched_out.new_maneuver:
                     self.adaptive.on_new_maneuver(self.controller)
         out = self._command(t_tick, tel, ref, sample, pay_p, pay_v)
@@ -742,10 +740,7 @@ class Flight:
                 msg = position_target_message(vl.mav, target, t_ms, vl.to_vehicle_frame(sample.position),
                                               sample.velocity, sample.acceleration, self.hold_yaw)
         else:
-            meas = {"quad_position": tel.position, "quad_velocity": tel.velocity,
-                    "quad_quaternion": tel.quaternion, "quad_body_rate": tel.body_rate,
-                    "payload_position": pay_p, "payload_velocity": pay_v}
-            out = self.controller.update(t_tick, meas, ref)
+            out = self.controller.update(t_tick, tel.measurement(pay_p, pay_v), ref)
             self._ctrl_out, self._ctrl_ref = out, sample
             if cfg.output == "attitude":
                 # thrust of F^thrust = f^des . h, eq. (3.38), normalised by the controller

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from companion.control.interface import Measurement
 from companion.estimation.vehicle_time import REJECTED, VehicleTimeline
 from companion.frames import GRAVITY_M_S2, quat_to_rotation
 from companion.mavlink import px4_modes
@@ -153,6 +154,13 @@ class Telemetry:
     @property
     def has_home(self) -> bool:
         return bool(np.all(np.isfinite(self.home_position_local)))
+
+    def measurement(self, payload_position=None, payload_velocity=None) -> Measurement:
+        """The controller's input from this snapshot: the quadrotor's state as received and the payload
+        given (the camera's estimate or its swing-free fallback [m, m/s]; None: not measured).
+        The arrays are this snapshot's own (each message replaces them, none is written in place)."""
+        return Measurement(self.position, self.velocity, self.quaternion, self.body_rate,
+                           payload_position, payload_velocity)
 
     @property
     def valid(self) -> bool:

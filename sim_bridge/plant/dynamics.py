@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from companion.control.allocation import mixer_matrix
+from companion.control.interface import Measurement
 from companion.frames import quat_multiply, quat_to_rotation
 from companion.params import VehicleParams
 from sim_bridge.plant.config import PlantConfig
@@ -762,6 +763,12 @@ class PlantState:
     def as_dict(self) -> dict[str, Any]:
         """The fields as a plain dict (arrays are the same read-only views)."""
         return {name: getattr(self, name) for name in self.__slots__}
+
+    def measurement(self) -> Measurement:
+        """The true state as a controller's input (``companion.control.interface.Measurement``; the same
+        read-only arrays, no noise: ``sim_bridge.plant.payload_noise`` adds the payload's)."""
+        return Measurement(self.quad_position, self.quad_velocity, self.quad_quaternion, self.quad_body_rate,
+                           self.payload_position, self.payload_velocity)
 
     @classmethod
     def from_vector(cls, t: float, x: np.ndarray) -> "PlantState":

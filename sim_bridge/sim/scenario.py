@@ -276,7 +276,8 @@ class RunResult:
 
 
 def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapping | None = None):
-    """``(measure, stats)``: ``measure(t, state, last_output, last_sample) -> measurement dict`` for the
+    """``(measure, stats)``: ``measure(t, state, last_output, last_sample) -> measurement`` (a ``Measurement``
+    or its mapping) for the
     payload source and ``stats() -> dict`` of metrics it adds.
 
     ``"direct"``: the plant's payload state plus the sec. 3.4.3 noise.
@@ -305,15 +306,13 @@ def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapp
     src = CameraPayloadSource(vehicle, **est_opts)
 
     def measure(t, state, last_out, last_sample):
-        m = {k: np.array(getattr(state, k), dtype=float)
-             for k in ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate")}
-        q = (m["quad_position"], m["quad_velocity"], m["quad_quaternion"], m["quad_body_rate"])
+        m = state.measurement()
+        q = (m.quad_position, m.quad_velocity, m.quad_quaternion, m.quad_body_rate)
         obs = cam.observe(t, state)
         if obs is not None:
             src.camera_sample(t, obs[0], obs[1], *q)
         pos, vel, _ = src.measurement(t, *q, controller_output=last_out, reference=last_sample)
-        m["payload_position"], m["payload_velocity"] = pos, vel
-        return m
+        return m.with_payload(pos, vel)
 
     return measure, dict
 
@@ -440,7 +439,7 @@ class _References:
         if self.stopper.active(t):
             self.ref, self.sample, self.maneuvering = self.stopper.reference(t, meas, self.sample)
         elif self.scheduler is not None:
-            sched_out = self.scheduler.reference(t, meas["quad_position"], meas["quad_velocity"])
+            sched_out = self.scheduler.reference(t, meas.quad_position, meas.quad_velocity)
             self.ref = self._from_scheduler(sched_out)
             self.sample, self.maneuvering = sched_out.sample, sched_out.maneuvering
             if self.adaptive is not None and sched_out.new_maneuver:
@@ -553,7 +552,7 @@ def _set_up(scenario: Scenario, controller: str, *, noise, seed, controller_opti
 def _fly(run: _Run, progress) -> str | None:
     """The closed loop, tick by tick: measure, reference (each outer tick), control, record, advance the plant
     to the next tick with the command held. Returns the error of a diverging plant (which ends the run)."""
-    from companion.control.interface import Reference
+    from companion.control.interface import Measurement, Reference
 
     plant, ctrl, plan, rows = run.plant, run.ctrl, run.plan, run.rows
     refs = _References(Reference.hold(run.r0), run.scheduler, run.stopper, run.adaptive, ctrl)
@@ -563,7 +562,7 @@ def _fly(run: _Run, progress) -> str | None:
     for k in range(n_ticks + 1):
         t = k / plan.tick_rate_hz
         state = plant.state
-        meas = run.measure(t, state, out, refs.sample)
+        meas = Measurement.of(run.measure(t, state, out, refs.sample))
         if k % plan.outer_every == 0:
             refs.update(t, meas)
         out = ctrl.update(t, meas, refs.ref)
