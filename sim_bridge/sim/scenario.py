@@ -277,8 +277,7 @@ class RunResult:
 
 def _make_payload_source(scenario: Scenario, vehicle, noise, image_options: Mapping | None = None):
     """``(measure, stats)``: ``measure(t, state, last_output, last_sample) -> measurement`` (a ``Measurement``
-    or its mapping) for the
-    payload source and ``stats() -> dict`` of metrics it adds.
+    or its mapping) for the payload source and ``stats() -> dict`` of metrics it adds.
 
     ``"direct"``: the plant's payload state plus the sec. 3.4.3 noise.
     ``"camera"``: the downward camera of sec. 5.3 (``sim_bridge.camera.angles.CameraModel``,
