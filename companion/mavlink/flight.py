@@ -72,7 +72,6 @@ from __future__ import annotations
 import asyncio
 import inspect
 import math
-import signal
 import sys
 import time
 from typing import Any, Callable
@@ -147,8 +146,6 @@ class Flight:
     """
 
     def __init__(self, vlink, schedule, config: FlightConfig, clock=None):
-        from companion.schedule import ManeuverScheduler
-
         self.vlink = vlink
         self.schedule = schedule
         self.config = config
@@ -162,6 +159,33 @@ class Flight:
         self.commands_sent = 0
         self.fallback_warned = False
         self.loop = RateLoop(self.clock, config.rate_hz)
+        self._init_payload()
+        self._init_output()
+        self._init_scheduler(schedule)
+        self._init_flight_state()
+        from companion.flightlog import RowLog
+        no_ctrl = set() if self.controller is not None else {*hs.CONTROL_COLUMNS, "ref_swing_angle_deg",
+                                                                "thrust_normalized"}
+        self.history_log = RowLog([c for c in hs.FLIGHT_COLUMNS if c not in no_ctrl], config.history_path,
+                                  flush_interval_s=config.history_flush_s,
+                                  track=("swing_angle_deg", "xy_error_m"))
+        # tasks
+        self._sequence_task: asyncio.Task | None = None
+        self._canceller: asyncio.Task | None = None
+        self._background: list[asyncio.Task] = []
+        self._stream = config.status_stream if config.status_stream is not None else sys.stderr
+        if self.frames is None:
+            self.vlink.on_camera(self._on_camera)
+        #: mode commanded after an abort (an envelope breach with on_breach = "LAND" sets "LAND")
+        self.abort_mode = "HOLD"
+        #: monotonic time of the watchdog's last round (a jump means this process stalled)
+        self.watchdog_beat = time.monotonic()
+        self._init_safety()
+
+    def _init_payload(self) -> None:
+        """The payload estimate: from camera images (``config.camera_source``: detection in the camera's
+        reader thread) or from LANDING_TARGET angles (eqs. (5.1)-(5.10))."""
+        config = self.config
         self.frames = config.camera_source
         self.camera_frames_skipped = 0
         if self.frames is not None:
@@ -176,6 +200,11 @@ class Flight:
         else:
             self.payload = CameraPayloadSource(config.vehicle, velocity_filter_tau_s=config.camera_filter_tau_s,
                                                max_stale_s=config.camera_max_stale_s)
+
+    def _init_output(self) -> None:
+        """The output level's stages: PX4 v1.13's mixer (``actuator``), the companion's controller (all but
+        ``setpoint``)."""
+        config = self.config
         self._mix = None
         self.thr_mdl_fac = 0.0
         if config.output == "actuator":
@@ -186,6 +215,11 @@ class Flight:
             from companion.control.factory import make_controller
             self.controller = make_controller(config.controller, config.vehicle, model_scale=config.model_scale,
                                               rate_hz=config.rate_hz, gains=config.gains)
+
+    def _init_scheduler(self, schedule) -> None:
+        """The maneuver scheduler (Algorithm 4) and, with ``[shaper] adapt = true``, the adaptive shaping."""
+        from companion.schedule import ManeuverScheduler
+        config = self.config
         if schedule is None:
             # no maneuvers (thesis Sims 1 and 4: hold the start position against a swing disturbance)
             if config.duration_s is None:
@@ -202,7 +236,9 @@ class Flight:
             from companion.closed_loop_mode import predictor_for_flight   # the closed loop's swing mode
             self.adaptive = AdaptiveShaping(self.scheduler, config.vehicle.cables[0].quad_attachment_m,
                                             config.vehicle.gravity_m_s2, closed_loop=predictor_for_flight(config))
-        # flight state
+
+    def _init_flight_state(self) -> None:
+        """The state the sequence, the control task and the helper modules read and set (class docstring)."""
         self.abort_cause: FlightAbort | None = None
         self.frozen = False                            # an abort froze the reference at the hold position
         self.hold_position: np.ndarray | None = None
@@ -233,25 +269,12 @@ class Flight:
         self.sched_out = None
         self._ctrl_out: ControlOutput | None = None
         self._ctrl_ref = None
-        from companion.flightlog import RowLog
-        no_ctrl = set() if self.controller is not None else {*hs.CONTROL_COLUMNS, "ref_swing_angle_deg",
-                                                                "thrust_normalized"}
-        self.history_log = RowLog([c for c in hs.FLIGHT_COLUMNS if c not in no_ctrl], config.history_path,
-                                  flush_interval_s=config.history_flush_s,
-                                  track=("swing_angle_deg", "xy_error_m"))
-        # tasks
-        self._sequence_task: asyncio.Task | None = None
-        self._canceller: asyncio.Task | None = None
-        self._background: list[asyncio.Task] = []
-        self._stream = config.status_stream if config.status_stream is not None else sys.stderr
-        if self.frames is None:
-            self.vlink.on_camera(self._on_camera)
-        #: mode commanded after an abort (an envelope breach with on_breach = "LAND" sets "LAND")
-        self.abort_mode = "HOLD"
-        #: monotonic time of the watchdog's last round (a jump means this process stalled)
-        self.watchdog_beat = time.monotonic()
+
+    def _init_safety(self) -> None:
+        """The safety gates (``flight_safety.FlightGuard``: pre-flight check first, its monitors first, the
+        scheduler's replan validator) and the shaped stops (``flight_stop.FlightStopper``)."""
         from companion.mavlink.flight_safety import FlightGuard
-        self.guard = FlightGuard(self, force=config.force)
+        self.guard = FlightGuard(self, force=self.config.force)
         self.preflight_checks.insert(0, self.guard.preflight_check)
         self.monitors[:0] = self.guard.monitors()
         if self.scheduler is not None:
@@ -338,7 +361,9 @@ class Flight:
             self.hold_position = tel.position.copy()
         self.frozen = True
 
-    def _on_sigint(self) -> None:
+    def interrupt(self) -> None:
+        """Ctrl-C (SIGINT, installed by ``companion.mavlink.flight_runner.sigint_handling``): a first one stops
+        shaped (``flight_stop``), a second one holds at once and leaves OFFBOARD (exit 130)."""
         if self.stopper.on_sigint():     # a first Ctrl-C stops shaped, a second one holds at once
             return
         self.abort(EXIT_INTERRUPTED, "interrupted (SIGINT): maneuvers stopped, position held, OFFBOARD left")
@@ -350,17 +375,11 @@ class Flight:
 
     # ---------------------------------------------------------- the sequence
     async def run(self) -> FlightResult:
-        """Fly; never raises for vehicle-side failures (they become the exit code)."""
+        """Fly; never raises for vehicle-side failures (they become the exit code). Ctrl-C is
+        :meth:`interrupt` when the caller installs it (``flight_runner.sigint_handling``)."""
         code, reason = EXIT_FAILED, "not started"
-        loop = asyncio.get_running_loop()
         wall_t0 = time.monotonic()
         seq = self._sequence_task = asyncio.create_task(self._sequence(), name="flight-sequence")
-        sigint_installed = False
-        try:
-            loop.add_signal_handler(signal.SIGINT, self._on_sigint)
-            sigint_installed = True
-        except (NotImplementedError, RuntimeError, ValueError):
-            pass                                 # not the main thread: Ctrl-C reaches the caller instead
         try:
             await asyncio.wait({seq})
             code, reason = self._outcome(seq)
@@ -371,8 +390,6 @@ class Flight:
             if code != EXIT_OK and not (self._handed_back and code == EXIT_FAILED):
                 await self._emergency_handback(code, reason)
             await cancel_and_reap(seq, self._canceller, *self._background)
-            if sigint_installed:
-                loop.remove_signal_handler(signal.SIGINT)
         self.phase = "done" if code == EXIT_OK else self.phase
         # the reason of a flight that ended early is printed once, in the summary
         self.log("flight done" if code == EXIT_OK else f"flight ended (exit {code})")

@@ -6,7 +6,7 @@ each means (0 OK to 8 COMPANION_STALLED, 130 INTERRUPTED).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -122,6 +122,20 @@ class FlightConfig:
             raise ValueError(f"--mixer must be one of {', '.join(PX4_GEOMETRIES)}, got {self.px4_mixer!r}")
         if not (self.hold_s >= 0):
             raise ValueError(f"hold_s must be >= 0, got {self.hold_s!r}")
+
+
+def flight_default(name: str) -> Any:
+    """:class:`FlightConfig`'s default of its field ``name``: the one place a flight's defaults are written
+    (``fly``'s and ``hitl``'s argparse options and ``hitl``'s options read theirs here)."""
+    f = FlightConfig.__dataclass_fields__[name]
+    if f.default is MISSING:
+        raise KeyError(f"FlightConfig.{name} has no default")
+    return f.default
+
+
+def stop_default() -> str:
+    """``--stop``'s default (``fly``, ``hitl``): ``"shaped"`` as ``FlightConfig.shaped_stop`` is, else ``"hold"``."""
+    return "shaped" if flight_default("shaped_stop") else "hold"
 
 
 @dataclass

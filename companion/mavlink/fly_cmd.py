@@ -5,6 +5,9 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 HELP = "fly a maneuver schedule offboard (PX4 over MAVLink): setpoints, attitude or actuator commands"
 DESCRIPTION = """Fly SCHEDULE.toml (thesis Algorithm 4) on a PX4 vehicle over MAVLink.
@@ -56,6 +59,8 @@ udpout://HOST:PORT, tcp://HOST:PORT, serial:///dev/ttyACM0:921600
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """fly's options; those that are FlightConfig's take its defaults (``flight_default``: written once)."""
+    from companion.mavlink.flight_config import flight_default, stop_default
     p.add_argument("schedule", help="maneuver schedule TOML (see companion/data/example_schedule.toml)")
     p.add_argument("--connect", default="udpin://0.0.0.0:14540", metavar="URL",
                    help="MAVLink connection URL (default: %(default)s)")
@@ -64,12 +69,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "udpin://0.0.0.0:14541 (default: the camera comes on --connect). With --clock vehicle "
                         "fly reports its progress on it: one SYSTEM_TIME per control tick (time_boot_ms = the "
                         "vehicle time of the tick just finished), which px4-sim --pace-companion waits for")
-    p.add_argument("--output", choices=("setpoint", "attitude", "actuator", "motors"), default="setpoint",
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator", "motors"),
+                   default=str(flight_default("output")),
                    help="what the companion sends (default: %(default)s)")
-    p.add_argument("--mixer", choices=("quad_w", "quad_x"), default="quad_w",
+    p.add_argument("--mixer", choices=("quad_w", "quad_x"), default=flight_default("px4_mixer"),
                    help="with --output actuator: the PX4 v1.13 mixer the vehicle flies with (quad_w: v1.13 SITL "
                         "iris; quad_x: airframe 4001) (default: %(default)s)")
-    p.add_argument("--controller", choices=("A", "B", "C", "D", "E"), default="C",
+    p.add_argument("--controller", choices=("A", "B", "C", "D", "E"), default=flight_default("controller"),
                    help="controller for --output attitude/actuator: A, B, C (geometric, ch. 3) or "
                         "D, E (MPC, ch. 4) (default: %(default)s)")
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the shipped Pelican, Table 3.1)")
@@ -81,16 +87,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--land", action="store_true",
                    help="hand back to LAND instead of HOLD at the end, and wait until the vehicle reports "
                         "landed (EXTENDED_SYS_STATE) and disarms")
-    p.add_argument("--ready-timeout-s", type=float, default=60.0,
+    p.add_argument("--ready-timeout-s", type=float, default=flight_default("ready_timeout_s"),
                    help="with --arm on the ground: longest wait for the vehicle to be ready to arm and for arming "
                         "to stop being TEMPORARILY_REJECTED [s] (PX4 needs about 10 s after boot) "
                         "(default: %(default)s)")
-    p.add_argument("--land-timeout-s", type=float, default=120.0,
+    p.add_argument("--land-timeout-s", type=float, default=flight_default("land_timeout_s"),
                    help="with --land: longest wait for landed and disarmed [s] (default: %(default)s)")
-    p.add_argument("--rate-hz", type=float, default=100.0, help="control task rate [Hz] (default: %(default)s)")
-    p.add_argument("--hold-s", type=float, default=2.0,
+    p.add_argument("--rate-hz", type=float, default=flight_default("rate_hz"),
+                   help="control task rate [Hz] (default: %(default)s)")
+    p.add_argument("--hold-s", type=float, default=flight_default("hold_s"),
                    help="hold at the end of the schedule before handing back [s] (default: %(default)s)")
-    p.add_argument("--stop", choices=("shaped", "hold"), default="shaped",
+    p.add_argument("--stop", choices=("shaped", "hold"), default=stop_default(),
                    help="how the flight stops when it must stop moving (a schedule ending moving, the first Ctrl-C, "
                         "a refused replan, on_breach = \"STOP\"): a shaped stop to rest, then HOLD, or HOLD at once "
                         "(PX4 brakes) (default: %(default)s)")
@@ -158,30 +165,43 @@ class ProgressReport:
 
 def run(args: argparse.Namespace) -> int:
     import asyncio
-    try:
-        return asyncio.run(_main(args))
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    from companion.mavlink.flight_runner import command_exit_code
+    return command_exit_code("fly", lambda: asyncio.run(_main(args)))
 
 
-async def _main(args: argparse.Namespace) -> int:
-    import asyncio
-    from pathlib import Path
-
-    import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
-    import companion.metrics  # noqa: F401
-    from companion.mavlink.clocks import RealtimeClock, VehicleClock
-    from companion.mavlink.flight import Flight
+def flight_config(args: argparse.Namespace, vehicle, **side) -> Any:
+    """The FlightConfig of fly's options (their defaults are FlightConfig's); ``side``: what fly opened
+    (camera source, camera file, history path)."""
     from companion.mavlink.flight_config import FlightConfig
-    from companion.mavlink.flight_report import report_progress, write_flight_logs
-    from companion.mavlink.flight_safety import summary_lines
-    from companion.mavlink.tasks import cancel_and_reap
-    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, VehicleLink
-    from companion.mavlink.transport import open_link, parse_signing_key
-    from companion.params import VehicleParams
-    from companion.schedule import load_schedule
+    return FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
+                        rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
+                        land_timeout_s=args.land_timeout_s, ready_timeout_s=args.ready_timeout_s,
+                        hold_s=args.hold_s, status=not args.quiet, camera_measurement=args.measurement,
+                        camera_estimator=args.estimator, force=args.force, px4_mixer=args.mixer,
+                        shaped_stop=args.stop == "shaped", **side)
 
+
+@dataclass(frozen=True)
+class FlyPlan:
+    """What fly read before it talks to the vehicle: all of it checked (a refusal is exit 2)."""
+
+    vehicle: Any
+    schedule: Any
+    signing_key: bytes | None
+    config: Any
+    log_dir: Path
+    #: ``--camera``: the camera file and the opened frame source (else None)
+    camera: Any = None
+    frames: Any = None
+
+
+async def _plan(args: argparse.Namespace) -> FlyPlan:
+    """Vehicle, schedule, signing key, camera (opened before the link: a camera that cannot be opened stops
+    fly before anything is armed), FlightConfig and log directory; raises ValueError/OSError to refuse."""
+    from companion.mavlink.transport import parse_signing_key
+    from companion.params import VehicleParams
+    from companion.run_dir import run_dir
+    from companion.schedule import load_schedule
     frames = None
     try:
         vehicle = VehicleParams.from_toml(args.vehicle)
@@ -192,103 +212,126 @@ async def _main(args: argparse.Namespace) -> int:
             from companion.vision.camera_model import CameraConfig
             from companion.vision.source import CameraSourceError, open_source_async
             camera = CameraConfig.from_toml(args.camera_file)
-            try:     # before the link: a camera that cannot be opened stops us before anything is armed
+            try:
                 frames = await open_source_async(args.camera)     # Ctrl-C closes it at once
             except CameraSourceError as exc:
                 raise ValueError(f"--camera {exc}") from None
-        config = FlightConfig(vehicle=vehicle, output=args.output, controller=args.controller,
-                              rate_hz=args.rate_hz, gains=args.gains, arm=args.arm, land=args.land,
-                              land_timeout_s=args.land_timeout_s, ready_timeout_s=args.ready_timeout_s,
-                              hold_s=args.hold_s, status=not args.quiet, camera_source=frames, camera=camera,
-                              camera_measurement=args.measurement, camera_estimator=args.estimator,
-                              force=args.force, px4_mixer=args.mixer, shaped_stop=args.stop == "shaped")
-        from companion.run_dir import run_dir
         log_dir = run_dir(args.log, "fly", Path(args.schedule).stem, args.output)
-    except (ValueError, OSError) as exc:
+        # history.csv streamed as recorded (constant memory, survives a kill)
+        config = flight_config(args, vehicle, camera_source=frames, camera=camera,
+                               history_path=log_dir / "history.csv")
+    except (ValueError, OSError):
         if frames is not None:
             frames.close()
-        print(f"slungload fly: {exc}", file=sys.stderr)
-        return 2
-    log_dir.mkdir(parents=True, exist_ok=True)
-    config.history_path = log_dir / "history.csv"     # streamed as recorded (constant memory, survives a kill)
+        raise
+    return FlyPlan(vehicle, schedule, key, config, log_dir, camera, frames)
+
+
+class FlyLinks:
+    """fly's side of the flight (``flight_runner.FlightSide``): the vehicle link, the payload link (with
+    ``--clock vehicle`` the progress reports of companion-paced lockstep), the camera source."""
+
+    def __init__(self, args: argparse.Namespace, plan: FlyPlan, link, vlink, payload_link):
+        self.args, self.plan = args, plan
+        self.link, self.vlink, self.payload_link = link, vlink, payload_link
+
+    @classmethod
+    async def open(cls, args: argparse.Namespace, plan: FlyPlan) -> FlyLinks:
+        """``--connect`` and ``--payload-link`` opened, the vehicle link on the first (not started yet);
+        ValueError/OSError naming the URL: refused."""
+        from companion.mavlink.flight_runner import open_companion_link
+        from companion.mavlink.link import VehicleLink
+        link = await open_companion_link(args.connect, tlog_path=plan.log_dir / "flight.tlog",
+                                         signing_key=plan.signing_key, baud=args.baud)
+        vlink = VehicleLink(link, g=plan.vehicle.gravity_m_s2)
+        tlog_clock = None
+        if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
+            from companion.flightlog import utc_plus_vehicle_time
+            tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
+            link.set_tlog_clock(tlog_clock)
+        payload_link = None
+        if args.payload_link:
+            try:
+                payload_link = await open_companion_link(args.payload_link, tlog_path=plan.log_dir / "payload.tlog",
+                                                         tlog_clock=tlog_clock)
+            except (ValueError, OSError) as exc:
+                link.close()
+                raise OSError(f"cannot open --payload-link {args.payload_link}: {exc}") from None
+            payload_link.add_listener(vlink.camera_message)
+        return cls(args, plan, link, vlink, payload_link)
+
+    def clock(self):
+        """The control task's clock: this computer's, or (``--clock vehicle``) the vehicle's; with a payload
+        link each finished tick is reported on it (:class:`ProgressReport`)."""
+        from companion.mavlink.clocks import RealtimeClock, VehicleClock
+        if self.args.clock != "vehicle":
+            return RealtimeClock()
+        report = None
+        if self.payload_link is not None:
+            report = ProgressReport(self.payload_link, self.vlink)
+            self.link.add_listener(report.on_vehicle_message)
+        return VehicleClock(self.vlink, progress=report.tick if report else None)
+
+    def stamp_frames(self) -> None:
+        """Camera frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
+        estimated from the latest telemetry; those queued before the link was up are dropped."""
+        frames, vlink = self.plan.frames, self.vlink
+        if frames is not None:
+            frames.clock = lambda: vlink.telemetry.t_s + (time.monotonic() - vlink.last_state_monotonic)
+            frames.poll()
+
+    def started(self, flight) -> None:
+        args, local = self.args, self.link.local_address
+        print(f"slungload fly: {args.schedule} on {args.connect}"
+              + (f" [local {local[0]}:{local[1]}]" if local else "") + f", output {args.output}"
+              + (f", controller {args.controller}" if args.output != "setpoint" else "")
+              + f", logging to {self.plan.log_dir}", file=sys.stderr, flush=True)
+
+    async def close(self) -> None:
+        self.link.close()
+        if self.payload_link is not None:
+            self.payload_link.close()
+        if self.plan.frames is not None:
+            self.plan.frames.close()
+
+    def metrics(self, result) -> dict[str, Any]:
+        return {}
+
+
+async def _main(args: argparse.Namespace) -> int:
+    import companion.flightlog  # noqa: F401  (imported now: an aborted flight must write its log fast)
+    import companion.metrics  # noqa: F401
+    from companion.mavlink.flight_runner import FlightReport, camera_video, print_summary, run_flight
     try:
-        link = await open_link(args.connect, source_system=COMPANION_SYSTEM_ID,
-                               source_component=COMPANION_COMPONENT_ID, signing_key=key,
-                               tlog_path=log_dir / "flight.tlog", queue_size=0, baud=args.baud)
-    except (ValueError, OSError) as exc:   # both name the URL (and the port, with a hint)
+        plan = await _plan(args)
+    except (ValueError, OSError) as exc:
         print(f"slungload fly: {exc}", file=sys.stderr)
         return 2
-    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
-    tlog_clock = None
-    if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
-        from companion.flightlog import utc_plus_vehicle_time
-        tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
-        link.set_tlog_clock(tlog_clock)
-    payload_link = None
-    if args.payload_link:
-        try:
-            payload_link = await open_link(args.payload_link, source_system=COMPANION_SYSTEM_ID,
-                                           source_component=COMPANION_COMPONENT_ID,
-                                           tlog_path=log_dir / "payload.tlog", queue_size=0, tlog_clock=tlog_clock)
-        except (ValueError, OSError) as exc:
-            link.close()
-            print(f"slungload fly: cannot open --payload-link {args.payload_link}: {exc}", file=sys.stderr)
-            return 2
-        payload_link.add_listener(vlink.camera_message)
-    vlink.start()
+    plan.log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        side = await FlyLinks.open(args, plan)
+    except (ValueError, OSError) as exc:   # both name the URL (and the port, with a hint)
+        if plan.frames is not None:
+            plan.frames.close()
+        print(f"slungload fly: {exc}", file=sys.stderr)
+        return 2
+    side.vlink.start()
     if args.realtime_priority > 0:      # before the clock: under a real-time priority it spins to each deadline
         from companion.mavlink.clocks import request_realtime_priority
         print(f"slungload fly: real-time priority: {request_realtime_priority(args.realtime_priority)}",
               file=sys.stderr, flush=True)
-    report = None
-    if args.clock == "vehicle" and payload_link is not None:
-        report = ProgressReport(payload_link, vlink)
-        link.add_listener(report.on_vehicle_message)
-    clock = VehicleClock(vlink, progress=report.tick if report else None) if args.clock == "vehicle" else RealtimeClock()
-    cam_video = None
-    if frames is not None:
-        # frames without a sender's vehicle-time stamp are stamped on arrival with the vehicle time
-        # estimated from the latest telemetry; those queued before the link was up are dropped
-        frames.clock = lambda: vlink.telemetry.t_s + (time.monotonic() - vlink.last_state_monotonic)
-        frames.poll()
-        if args.video:
-            from companion.vision.video import CameraVideo
-            cam_video = CameraVideo(log_dir / "camera.mp4", camera.sensor.rate_hz,
-                                    (camera.intrinsics.width_px, camera.intrinsics.height_px))
-            config.camera_frame_hook = cam_video.add
-    try:
-        flight = Flight(vlink, schedule, config, clock)
-        local = link.local_address
-        print(f"slungload fly: {args.schedule} on {args.connect}"
-              + (f" [local {local[0]}:{local[1]}]" if local else "") + f", output {args.output}"
-              + (f", controller {args.controller}" if args.output != "setpoint" else "")
-              + f", logging to {log_dir}", file=sys.stderr, flush=True)
-        progress = asyncio.create_task(report_progress(flight, log_dir), name="progress")
-        try:
-            result = await flight.run()
-        finally:
-            await cancel_and_reap(progress)
-    finally:
-        await vlink.stop()
-        link.close()
-        if payload_link is not None:
-            payload_link.close()
-        if frames is not None:
-            frames.close()
-    # a lost link must end the process quickly: no plots then
-    plots = not args.no_plots and result.exit_code == 0
-    write_flight_logs(result, log_dir, vehicle=vehicle, plots=plots, scenario=Path(args.schedule).stem,
-                      maneuver_end_s=schedule.end_time_s, duration_s=schedule.end_time_s + args.hold_s)
-    if cam_video is not None:
-        cam_video.close()
-    if args.video and result.exit_code == 0:
-        from companion.vision.video import write_scene_video
-        write_scene_video(result.history, log_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
-                          arm_m=vehicle.arm_length_m)
+    clock = side.clock()
+    side.stamp_frames()
+    schedule = plan.schedule
+    report = FlightReport(plan.log_dir, plan.vehicle, scenario=Path(args.schedule).stem,
+                          maneuver_end_s=schedule.end_time_s, duration_s=schedule.end_time_s + args.hold_s,
+                          plots=not args.no_plots, video=args.video, figures_after_failure=False)
+    video = camera_video(report, plan.camera) if plan.frames is not None else None
+    config = replace(plan.config, camera_frame_hook=video.add) if video is not None else plan.config
+    result, metrics = await run_flight(side.vlink, schedule, config, clock, report, side, video=video)
     j = result.jitter
     if "jitter_p50_ms" in j:
         print(f"control loop {j['rate_hz']:g} Hz: jitter p50 {j['jitter_p50_ms']:.2f} ms, "
               f"p99 {j['jitter_p99_ms']:.2f} ms, {int(j['overruns'])} overruns", file=sys.stderr)
-    for line in summary_lines(result.metrics):     # its first line is the reason, printed once
-        print(line, file=sys.stderr)
+    print_summary(metrics)
     return result.exit_code

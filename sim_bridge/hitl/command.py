@@ -39,10 +39,15 @@ after each command it receives (the companion ticks on the vehicle's clock);
 from __future__ import annotations
 
 import argparse
+import asyncio
 import math
 import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
+
+from companion.mavlink.flight_config import flight_default, stop_default
 
 HELP = "fly a scenario (default sim2, Controller C) end to end against the simulated vehicle over MAVLink/UDP"
 DESCRIPTION = __doc__
@@ -64,11 +69,12 @@ SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET", "SET_A
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """hitl's options; the flight's take FlightConfig's defaults, hitl's own :class:`HitlOptions`'."""
     p.add_argument("target", nargs="?", default="sim2",
                    help="scenario name (sim1 ... sim6), scenario TOML or schedule TOML (default: sim2)")
-    p.add_argument("--controller", choices=CONTROLLERS, default="C",
+    p.add_argument("--controller", choices=CONTROLLERS, default=flight_default("controller"),
                    help="A, B, C (geometric, ch. 3) or D, E (MPC, ch. 4) (default: %(default)s)")
-    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default="actuator",
+    p.add_argument("--output", choices=("setpoint", "attitude", "actuator"), default=HitlOptions.output,
                    help="companion output level (default: %(default)s)")
     p.add_argument("--out", metavar="DIR", help="output directory (default: runs/hitl-TARGET-CONTROLLER-OUTPUT, "
                    "numbered -2, -3, ... instead of overwriting an earlier run)")
@@ -78,7 +84,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the in-process 'slungload sim ... --payload-source camera' run for comparison")
     p.add_argument("--force", action="store_true",
                    help="fly a schedule that fails the pre-flight check anyway (loudly; the envelope monitor stays on)")
-    p.add_argument("--stop", choices=("shaped", "hold"), default="shaped",
+    p.add_argument("--stop", choices=("shaped", "hold"), default=stop_default(),
                    help="how the flight stops when it must stop moving (a window or schedule ending moving, Ctrl-C, "
                         "a refused replan, on_breach = \"STOP\"): a shaped stop to rest, then HOLD, or HOLD at once "
                         "(default: %(default)s)")
@@ -86,7 +92,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no status line")
     p.add_argument("--video", action="store_true", help="also write scene.mp4 (third-person view) and, with "
                    "--payload-source image, camera.mp4 (the companion's camera view with the detection overlay)")
-    p.add_argument("--payload-source", choices=("camera", "image"), default="camera",
+    p.add_argument("--payload-source", choices=("camera", "image"), default=HitlOptions.payload_source,
                    help="camera: LANDING_TARGET angles (thesis sec. 5.3); image: the rendered camera streamed as "
                         "MJPEG on loopback, the marker detected on the companion (docs/camera.md)")
     p.add_argument("--autopilot", default="sim", metavar="sim|px4-sitl[=LAUNCHER]",
@@ -139,20 +145,15 @@ def load_target(target: str, hold_s: float = 2.0):
     return Scenario.from_toml(path), False
 
 
-async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator", out_dir: str | Path | None = None,
-                   speed: float | None = None, rate_hz: float | None = None, status: bool = True,
-                   plots: bool = True, is_schedule: bool = False, status_stream=None, force: bool = False,
-                   payload_source: str = "camera", camera=None, measurement: str = "angles",
-                   estimator: str = "thesis", video: bool = False, start: str = "air", autopilot: str = "thesis",
-                   arm: bool = False, land: bool = False, vehicle_params: dict | None = None,
-                   shaped_stop: bool = True):
-    """Fly ``scenario`` against an in-process SimVehicle over loopback UDP.
+@dataclass(frozen=True)
+class HitlOptions:
+    """How :func:`run_hitl` flies (its keywords). The flight's own options default to FlightConfig's
+    (``flight_default``); the rest are hitl's: the vehicle beside the flight, its camera stream, the logs.
 
-    Parameters
-    ----------
-    scenario : sim_bridge.sim.scenario.Scenario
     controller : {"A", "B", "C", "D", "E"}
     output : {"setpoint", "attitude", "actuator"}
+        hitl's ``"actuator"`` is Controller C's motors (``FlightConfig.output = "motors"``: the emulated
+        vehicle takes group 0 as motors, as ``fly --output motors``).
     out_dir : path, optional
         Where flight.tlog, history.csv, metrics.json and plots go (nothing written if None).
     speed : float or None
@@ -164,7 +165,6 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         shipped file) and serves it as MJPEG on loopback (``sim_bridge.camera.stream``); the companion
         opens it (``companion.vision.source``) and flies on the detected marker (``measurement``,
         ``estimator`` of ``companion.vision.pipeline.ImagePayloadSource``).
-
     start, autopilot, vehicle_params : str, str, dict
         The vehicle's boot (``"air"``: the thesis's hover; ``"ground"``: as plain ``serve``), its
         cascade (``"thesis"`` or ``"px4"``) and PARAM values (default: MPC_XY_VEL_MAX 12 m/s).
@@ -177,212 +177,285 @@ async def run_hitl(scenario, *, controller: str = "C", output: str = "actuator",
         stop before the hand-back (``companion.mavlink.flight_stop``); the thesis's metrics stay those of
         the window, the stop is reported apart (``stop_*``, ``handback_*``). False: handed back as it
         moves, which is not exit 0 (``companion.metrics.handback_problem``).
+    """
+
+    controller: str = flight_default("controller")
+    output: str = "actuator"
+    out_dir: str | Path | None = None
+    speed: float | None = None
+    rate_hz: float | None = None
+    status: bool = flight_default("status")
+    plots: bool = True
+    is_schedule: bool = False
+    status_stream: Any = None
+    force: bool = flight_default("force")
+    payload_source: str = "camera"
+    camera: Any = None
+    measurement: str = flight_default("camera_measurement")
+    estimator: str = flight_default("camera_estimator")
+    video: bool = False
+    start: str = "air"
+    autopilot: str = "thesis"
+    arm: bool = flight_default("arm")
+    land: bool = flight_default("land")
+    vehicle_params: dict | None = None
+    shaped_stop: bool = flight_default("shaped_stop")
+
+
+async def run_hitl(scenario, options: HitlOptions | None = None, **overrides):
+    """Fly ``scenario`` (a ``sim_bridge.sim.scenario.Scenario``) against an in-process SimVehicle over
+    loopback UDP, with ``options`` (:class:`HitlOptions`) and ``overrides`` of its fields as keywords.
+
+    The flight is ``companion.mavlink.flight_runner.run_flight``'s, as ``fly``'s; hitl adds its vehicle
+    (:class:`HitlVehicle`: the emulated vehicle, its lockstep driver, its camera stream, its truth).
 
     Returns
     -------
     (FlightResult, dict)
         The flight and its metrics (the keys of ``slungload sim`` plus flight statistics).
     """
-    import asyncio
-
-    from pymavlink.dialects.v20 import common as mavlink2
-
     from companion.mavlink.clocks import VehicleClock
-    from companion.mavlink.flight import Flight
-    from companion.mavlink.flight_config import FlightConfig
-    from companion.mavlink.flight_report import flight_metrics, report_progress, write_flight_logs
-    from companion.mavlink.tasks import ErrorCounts, cancel_and_reap
-    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID, DEFAULT_RATES_HZ, VehicleLink
-    from companion.mavlink.transport import open_link
-    from companion.schedule import Schedule
-    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
+    from companion.mavlink.flight_runner import FlightReport, camera_video, open_companion_link, run_flight
+    from companion.mavlink.link import VehicleLink
 
+    opts = replace(options or HitlOptions(), **overrides)
     vehicle = scenario.vehicle()
-    rate = float(rate_hz or scenario.controller_rate_hz)
-    out_dir = Path(out_dir) if out_dir is not None else None
+    rate = float(opts.rate_hz or scenario.controller_rate_hz)
+    out_dir = Path(opts.out_dir) if opts.out_dir is not None else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
+    schedule = _schedule_of(scenario, opts.is_schedule)
+    # companion side first, so that the vehicle's first heartbeat is received
+    link = await open_companion_link("udpin://127.0.0.1:0",
+                                     tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None)
+    side = HitlVehicle(scenario, vehicle, opts, rate, link)
+    # a thesis scenario's metrics are its window's (the thesis's run); a schedule's are the whole flight's
+    report = FlightReport(out_dir, vehicle, scenario=scenario.name, maneuver_end_s=scenario.maneuver_end_s,
+                          duration_s=scenario.duration_s,
+                          window_end_s=None if opts.is_schedule else scenario.duration_s,
+                          plots=opts.plots, video=opts.video, progress_metrics={"scenario": scenario.name})
+    try:
+        await side.start()
+        video = camera_video(report, side.camera) if side.frames is not None else None
+        config = _flight_config(scenario, vehicle, opts, rate, side, video)
+    except Exception:
+        await side.close()
+        raise
+    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
+    vlink.start()
+    side.mark_start()
+    return await run_flight(vlink, schedule, config, VehicleClock(vlink), report, side, video=video)
+
+
+def _schedule_of(scenario, is_schedule: bool):
+    """The scenario's schedule, or None for one without maneuvers (Sims 1 and 4: the companion holds the
+    start position for the scenario's duration)."""
+    from companion.schedule import Schedule
     sd = dict(scenario.schedule or {})
     sd.pop("__source__", None)
     if not sd:
         sd = {"shaper": {"kind": "none"}, "maneuver": []}
-    # no maneuvers (Sims 1 and 4): the companion holds the start position for the scenario's duration
     schedule = Schedule.from_dict(sd, source=scenario.source) if sd.get("maneuver") else None
     if schedule is None and is_schedule:
         raise ValueError(f"{scenario.source}: a schedule needs at least one [[maneuver]]")
+    return schedule
 
-    # companion side first, so that the vehicle's first heartbeat is received
-    link = await open_link("udpin://127.0.0.1:0", source_system=COMPANION_SYSTEM_ID,
-                           source_component=COMPANION_COMPONENT_ID,
-                           tlog_path=(out_dir / "flight.tlog") if out_dir is not None else None, queue_size=0)
-    port = link.local_address[1]
+
+def _vehicle_config(scenario, opts: HitlOptions, rate_hz: float, port: int):
+    """The emulated vehicle's ``VehicleConfig``: on loopback to the companion's ``port``, lockstep or at
+    ``speed``; a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)."""
+    from sim_bridge.vehicle.vehicle import VehicleConfig
     cam = dict(scenario.camera)
     cam_cfg = {}
     for key, name in (("rate_hz", "camera_rate_hz"), ("noise_std_tan", "camera_noise_std_tan"),
                       ("dropout_probability", "camera_dropout_probability"), ("seed", "camera_seed")):
         if key in cam:
             cam_cfg[name] = cam[key]
-    vcfg = VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=speed is None, speed=speed or 1.0,
-                         rate_hz=rate, plant_config=scenario.plant_config(), gains_path=scenario.gains_file,
-                         params=({"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S} if vehicle_params is None
-                                 else dict(vehicle_params)),
-                         start=start, autopilot=autopilot,      # default the thesis's setup: airborne, its own cascade
-                         # a scenario's initial state starts when the companion takes OFFBOARD (Algorithm 3)
-                         initial_state_on_offboard=not is_schedule,
-                         quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if not is_schedule else (0.0, 0.0, 0.0),
+    scenario_start = not opts.is_schedule
+    return VehicleConfig(links=(f"udpout://127.0.0.1:{port}",), lockstep=opts.speed is None,
+                         speed=opts.speed or 1.0, rate_hz=rate_hz, plant_config=scenario.plant_config(),
+                         gains_path=scenario.gains_file,
+                         params=({"MPC_XY_VEL_MAX": HITL_XY_VEL_MAX_M_S} if opts.vehicle_params is None
+                                 else dict(opts.vehicle_params)),
+                         start=opts.start, autopilot=opts.autopilot,  # default the thesis's: airborne, its cascade
+                         initial_state_on_offboard=scenario_start,
+                         quad_velocity_m_s=tuple(scenario.quad_velocity_m_s) if scenario_start else (0.0, 0.0, 0.0),
                          payload_relative_velocity_m_s=(tuple(scenario.payload_relative_velocity_m_s)
-                                                        if not is_schedule else (0.0, 0.0, 0.0)),
+                                                        if scenario_start else (0.0, 0.0, 0.0)),
                          **cam_cfg)
-    sim = SimVehicle(vehicle, vcfg)
-    if speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
-        # UTC base + vehicle time (a closure over a local `wall0` was re-bound below to perf_counter: 1970 dates)
-        from companion.flightlog import utc_plus_vehicle_time
-        link.set_tlog_clock(utc_plus_vehicle_time(lambda: sim.time_s))
-    got_setpoint = asyncio.Event()
-    last_cmd_t = {"t": -1.0}
 
-    def on_vehicle_message(msg, _link):
+
+def _flight_config(scenario, vehicle, opts: HitlOptions, rate_hz: float, side: HitlVehicle, video):
+    """The companion's FlightConfig for hitl: the scenario's gains, window and start, the evaluation
+    channel (DEBUG_VECT, the true payload) asked for, the link watchdog of lockstep."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from companion.mavlink.flight_config import FlightConfig
+    from companion.mavlink.link import DEFAULT_RATES_HZ
+    rates = dict(DEFAULT_RATES_HZ)
+    rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
+    rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate_hz               # true payload, evaluation only
+    sim, out_dir = side.sim, opts.out_dir
+    return FlightConfig(vehicle=vehicle, output="motors" if opts.output == "actuator" else opts.output,
+                        controller=opts.controller, rate_hz=rate_hz,
+                        gains=scenario.gains_file, model_scale=scenario.model_scale,
+                        duration_s=scenario.duration_s, status=opts.status, status_stream=opts.status_stream,
+                        **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if opts.speed is None else {}),
+                        telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
+                        camera_frame_hook=video.add if video is not None else None,
+                        label=f"hitl {scenario.name}", force=opts.force, arm=opts.arm, land=opts.land,
+                        camera_source=side.frames, camera=side.camera, shaped_stop=opts.shaped_stop,
+                        camera_measurement=opts.measurement, camera_estimator=opts.estimator,
+                        check_start_velocity_m_s=None if opts.is_schedule else tuple(scenario.quad_velocity_m_s),
+                        # history.csv streamed as it is recorded (constant memory, survives a kill)
+                        history_path=(Path(out_dir) / "history.csv") if out_dir is not None else None,
+                        start_gate=None if opts.is_schedule else
+                        (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
+
+
+class LockstepDriver:
+    """``--speed max``: after each vehicle tick, wait for the companion's command computed from that tick's
+    telemetry (its time stamp); until the companion streams, run at about real time."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.got_setpoint = asyncio.Event()
+        self.last_command_t_s = -1.0
+        self.stopped = asyncio.Event()
+
+    def on_vehicle_message(self, msg, _link) -> None:
         mtype = msg.get_type()
         if mtype in SETPOINT_TYPES:
             # the companion stamps each command with the telemetry time it was computed from
             t_cmd = msg.time_usec * 1e-6 if mtype == "SET_ACTUATOR_CONTROL_TARGET" else msg.time_boot_ms * 1e-3
-            last_cmd_t["t"] = max(last_cmd_t["t"], t_cmd)
-            got_setpoint.set()
+            self.last_command_t_s = max(self.last_command_t_s, t_cmd)
+            self.got_setpoint.set()
 
-    sim.add_listener(on_vehicle_message)
-    await sim.start()
-    stop_driver = asyncio.Event()
-
-    async def drive():
-        # lockstep: after each vehicle tick, wait for the companion's command computed from that
-        # tick's telemetry (its time stamp); until the companion streams, run at about real time
-        streaming = False
-        while not stop_driver.is_set():
+    async def run(self) -> None:
+        sim, streaming = self.sim, False
+        while not self.stopped.is_set():
             await sim.advance(sim.dt)
             t_now = sim.time_s
             deadline = time.monotonic() + (0.25 if streaming else 0.01)
-            while last_cmd_t["t"] < t_now - 5e-4 and not stop_driver.is_set():
+            while self.last_command_t_s < t_now - 5e-4 and not self.stopped.is_set():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
-                got_setpoint.clear()
+                self.got_setpoint.clear()
                 try:
-                    await asyncio.wait_for(got_setpoint.wait(), remaining)
+                    await asyncio.wait_for(self.got_setpoint.wait(), remaining)
                 except asyncio.TimeoutError:
                     break
-            if last_cmd_t["t"] >= t_now - 5e-4:
+            if self.last_command_t_s >= t_now - 5e-4:
                 streaming = True
 
-    driver = asyncio.create_task(drive()) if speed is None else None
-    driver_errors = ErrorCounts()
-    server = frames = cam_render = None
-    if payload_source == "image":
+
+class HitlVehicle:
+    """hitl's side of the flight (``companion.mavlink.flight_runner.FlightSide``): the emulated vehicle
+    (``SimVehicle``) on loopback UDP, in lockstep (:class:`LockstepDriver`) or free at ``speed``; with
+    ``payload_source = "image"`` its rendered camera as MJPEG, opened by the companion (``frames``); and the
+    vehicle's truth the flight is judged by (:meth:`metrics`)."""
+
+    def __init__(self, scenario, vehicle, opts: HitlOptions, rate_hz: float, link):
+        from companion.mavlink.tasks import ErrorCounts
+        from sim_bridge.vehicle.vehicle import SimVehicle
+        self.scenario, self.vehicle, self.opts, self.link = scenario, vehicle, opts, link
+        self.sim = SimVehicle(vehicle, _vehicle_config(scenario, opts, rate_hz, link.local_address[1]))
+        if opts.speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
+            # UTC base + vehicle time (a closure over a local `wall0` was re-bound below to perf_counter: 1970 dates)
+            from companion.flightlog import utc_plus_vehicle_time
+            link.set_tlog_clock(utc_plus_vehicle_time(lambda: self.sim.time_s))
+        self.driver = LockstepDriver(self.sim)
+        self.driver_task: asyncio.Task | None = None
+        self.driver_errors = ErrorCounts()
+        self.server = self.frames = self.cam_render = None
+        self.camera = opts.camera
+        self.wall0 = self.vehicle_t0 = 0.0
+        self.wall_s = math.nan
+
+    async def start(self) -> None:
+        """The vehicle started (and its lockstep driver); its camera stream opened by the companion."""
+        self.sim.add_listener(self.driver.on_vehicle_message)
+        await self.sim.start()
+        self.driver_task = asyncio.create_task(self.driver.run()) if self.opts.speed is None else None
+        if self.opts.payload_source == "image":
+            await self._open_camera_stream()
+        elif self.opts.payload_source != "camera":
+            raise ValueError(f"payload_source must be 'camera' or 'image', got {self.opts.payload_source!r}")
+
+    async def _open_camera_stream(self) -> None:
         from companion.vision.camera_model import CameraConfig
         from companion.vision.source import CameraSourceError, open_source
         from sim_bridge.camera.stream import MjpegServer, attach_image_camera
-        camera = camera if camera is not None else CameraConfig.from_toml()
-        server = MjpegServer(jpeg_quality=camera.sensor.jpeg_quality)
-        await server.start()
-        cam_render = attach_image_camera(sim, camera, server, threaded=speed is not None)
+        self.camera = self.camera if self.camera is not None else CameraConfig.from_toml()
+        self.server = MjpegServer(jpeg_quality=self.camera.sensor.jpeg_quality)
+        await self.server.start()
+        self.cam_render = attach_image_camera(self.sim, self.camera, self.server, threaded=self.opts.speed is not None)
         try:     # the companion opens the camera like a real one, before the flight (the vehicle ticks meanwhile)
-            frames = await asyncio.get_running_loop().run_in_executor(None, open_source, server.url)
+            self.frames = await asyncio.get_running_loop().run_in_executor(None, open_source, self.server.url)
         except CameraSourceError as exc:
-            stop_driver.set()
-            await sim.stop()
-            await server.stop()
-            link.close()
             raise ValueError(f"camera: {exc}") from None
-    elif payload_source != "camera":
-        raise ValueError(f"payload_source must be 'camera' or 'image', got {payload_source!r}")
-    cam_video = None
-    if video and frames is not None and out_dir is not None:
-        from companion.vision.video import CameraVideo
-        cam_video = CameraVideo(out_dir / "camera.mp4", camera.sensor.rate_hz,
-                                (camera.intrinsics.width_px, camera.intrinsics.height_px))
-    rates = dict(DEFAULT_RATES_HZ)
-    rates.pop(mavlink2.MAVLINK_MSG_ID_LANDING_TARGET, None)        # sim_bridge: SLG_CAM_RATE sets it
-    rates[mavlink2.MAVLINK_MSG_ID_DEBUG_VECT] = rate                  # true payload, evaluation only
-    # hitl's "actuator" is Controller C's motors: serve's vehicle takes group 0 as motors (fly --output motors)
-    config = FlightConfig(vehicle=vehicle, output="motors" if output == "actuator" else output,
-                          controller=controller, rate_hz=rate,
-                          gains=scenario.gains_file, model_scale=scenario.model_scale,
-                          duration_s=scenario.duration_s, status=status, status_stream=status_stream,
-                          **({"link_timeout_s": LOCKSTEP_LINK_TIMEOUT_S} if speed is None else {}),
-                          telemetry_rates_hz=rates, shaper_period_s=vehicle.swing_period_s,
-                          camera_frame_hook=cam_video.add if cam_video is not None else None,
-                          label=f"hitl {scenario.name}", force=force, arm=arm, land=land, camera_source=frames, camera=camera,
-                          shaped_stop=shaped_stop,
-                          camera_measurement=measurement, camera_estimator=estimator,
-                          check_start_velocity_m_s=None if is_schedule else tuple(scenario.quad_velocity_m_s),
-                          # history.csv streamed as it is recorded (constant memory, survives a kill)
-                          history_path=(out_dir / "history.csv") if out_dir is not None else None,
-                          start_gate=None if is_schedule else
-                          (lambda tel: sim.scenario_start_t_s is not None and tel.t_s >= sim.scenario_start_t_s - 1e-9))
-    vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
-    vlink.start()
-    wall0, vehicle_t0 = time.perf_counter(), sim.time_s
-    try:
-        flight = Flight(vlink, schedule, config, VehicleClock(vlink))
-        progress = (asyncio.create_task(report_progress(flight, out_dir, extra_metrics={"scenario": scenario.name}),
-                                        name="progress") if out_dir is not None else None)
-        try:
-            result = await flight.run()
-        finally:
-            await cancel_and_reap(progress)
-    finally:
-        await vlink.stop()
-        stop_driver.set()
-        if driver is not None:
+
+    def started(self, flight) -> None:
+        pass
+
+    def mark_start(self) -> None:
+        """The flight starts now: wall and vehicle time of the real-time factor."""
+        self.wall0, self.vehicle_t0 = time.perf_counter(), self.sim.time_s
+
+    async def close(self) -> None:
+        self.driver.stopped.set()
+        if self.driver_task is not None:
             try:
-                await driver
+                await self.driver_task
             except Exception as exc:     # the flight's result stands; the error is counted in the metrics
-                driver_errors.record("driver", exc)
-        await sim.stop()
-        if frames is not None:
-            frames.close()
-        if server is not None:
-            getattr(cam_render, "executor", None) and cam_render.executor.shutdown(wait=True)
-            await server.stop()
-        link.close()
-    wall = time.perf_counter() - wall0
-    vehicle_s = sim.time_s - vehicle_t0
-    if cam_video is not None:
-        cam_video.close()
-    if video and out_dir is not None:
-        from companion.vision.video import write_scene_video
-        write_scene_video(result.history, out_dir / "scene.mp4", mount_m=vehicle.cables[0].quad_attachment_m,
-                          arm_m=vehicle.arm_length_m)
-    extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
-             "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
-             "hitl_speed": "max (lockstep)" if speed is None else speed,
-             # vehicle seconds per wall second over the flight; free-running, below `speed` when the
-             # machine cannot run both sides that fast (the vehicle then drops its backlog: overruns)
-             "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
-             "vehicle_clock_overruns": sim.counters.get("overruns", 0),
-             **{f"hitl_{k}": v for k, v in driver_errors.as_metrics().items()},
-             **_estimate_errors(result.history, vehicle, None if is_schedule else scenario.duration_s)}
-    if server is not None:
-        extra.update({"camera_stream_frames_published": server.frames_published,
-                      "camera_stream_frames_skipped": server.frames_skipped,
-                      "camera_render_frames_busy": getattr(cam_render, "frames_busy", 0)})
-    # a thesis scenario's metrics are its window's (the thesis's run); a schedule's are the whole flight's
-    window_end_s = None if is_schedule else scenario.duration_s
-    if "maneuver_swing_periods_s" in result.counters:      # adaptive shaping: the truth beside the estimate
-        extra["true_swing_period_s"] = round(vehicle.swing_period_s, 4)
-    if out_dir is not None:
-        write_flight_logs(result, out_dir, vehicle=vehicle, plots=plots, scenario=scenario.name,
-                          maneuver_end_s=scenario.maneuver_end_s, duration_s=scenario.duration_s,
-                          window_end_s=window_end_s, extra_metrics=extra)
-        metrics = result.metrics
-    else:
-        metrics = flight_metrics(result, vehicle, scenario=scenario.name, maneuver_end_s=scenario.maneuver_end_s,
-                                 duration_s=scenario.duration_s, window_end_s=window_end_s)
-        metrics.update(extra)
-    return result, metrics
+                self.driver_errors.record("driver", exc)
+        await self.sim.stop()
+        if self.frames is not None:
+            self.frames.close()
+        if self.server is not None:
+            getattr(self.cam_render, "executor", None) and self.cam_render.executor.shutdown(wait=True)
+            await self.server.stop()
+        self.link.close()
+        self.wall_s = time.perf_counter() - self.wall0
+
+    def metrics(self, result) -> dict:
+        """The vehicle's side of the flight: its clock against the wall, its mode and counters, the payload
+        estimate against its true payload, the camera stream's counts."""
+        sim, wall, scenario = self.sim, self.wall_s, self.scenario
+        vehicle_s = sim.time_s - self.vehicle_t0
+        extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
+                 "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
+                 "hitl_speed": "max (lockstep)" if self.opts.speed is None else self.opts.speed,
+                 # vehicle seconds per wall second over the flight; free-running, below `speed` when the
+                 # machine cannot run both sides that fast (the vehicle then drops its backlog: overruns)
+                 "hitl_real_time_factor": vehicle_s / wall if wall > 0 else float("nan"),
+                 "vehicle_clock_overruns": sim.counters.get("overruns", 0),
+                 **{f"hitl_{k}": v for k, v in self.driver_errors.as_metrics().items()},
+                 **_estimate_errors(result.history, self.vehicle,
+                                    None if self.opts.is_schedule else scenario.duration_s)}
+        if self.server is not None:
+            extra.update({"camera_stream_frames_published": self.server.frames_published,
+                          "camera_stream_frames_skipped": self.server.frames_skipped,
+                          "camera_render_frames_busy": getattr(self.cam_render, "frames_busy", 0)})
+        if "maneuver_swing_periods_s" in result.counters:      # adaptive shaping: the truth beside the estimate
+            extra["true_swing_period_s"] = round(self.vehicle.swing_period_s, 4)
+        return extra
+
+
+def hitl_options(args: argparse.Namespace, out: Path, speed: float | None, is_schedule: bool,
+                 camera) -> HitlOptions:
+    """:class:`HitlOptions` of hitl's command line."""
+    return HitlOptions(controller=args.controller, output=args.output, out_dir=out, speed=speed,
+                       rate_hz=args.rate_hz, status=not args.quiet, plots=not args.no_plots,
+                       is_schedule=is_schedule, payload_source=args.payload_source, camera=camera,
+                       measurement=args.measurement, estimator=args.estimator, video=args.video,
+                       force=args.force, shaped_stop=args.stop == "shaped")
 
 
 def run(args: argparse.Namespace) -> int:
     import asyncio
+    from companion.mavlink.flight_runner import command_exit_code
     from sim_bridge.hitl.px4 import AUTOPILOT, parse_autopilot, run_px4_sitl
     try:
         speed = parse_speed(args.speed)
@@ -408,30 +481,17 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"slungload hitl: {exc}", file=sys.stderr)
             return 2
-    if autopilot == AUTOPILOT:
-        try:
-            exit_code, metrics = run_px4_sitl(args, scenario, is_schedule, out, launcher,
-                                              say=lambda text: print(text, file=sys.stderr, flush=True))
-        except KeyboardInterrupt:
-            return 130
-        except (ValueError, OSError) as exc:
-            print(f"slungload hitl: {exc}", file=sys.stderr)
-            return 2
-        return _report(args, scenario, is_schedule, metrics, exit_code, None, out)
-    try:
-        result, metrics = asyncio.run(run_hitl(scenario, controller=args.controller, output=args.output, out_dir=out,
-                                               speed=speed, rate_hz=args.rate_hz, status=not args.quiet,
-                                               plots=not args.no_plots, is_schedule=is_schedule,
-                                               payload_source=args.payload_source, camera=camera,
-                                               measurement=args.measurement, estimator=args.estimator,
-                                               video=args.video, force=args.force,
-                                               shaped_stop=args.stop == "shaped"))
-    except KeyboardInterrupt:
-        return 130
-    except ValueError as exc:
-        print(f"slungload hitl: {exc}", file=sys.stderr)
-        return 2
-    return _report(args, scenario, is_schedule, metrics, result.exit_code, speed, out)
+    if autopilot == AUTOPILOT:     # real PX4 SITL beside `fly` (its own process, the same flight runner)
+        def px4() -> int:
+            code, metrics = run_px4_sitl(args, scenario, is_schedule, out, launcher,
+                                         say=lambda text: print(text, file=sys.stderr, flush=True))
+            return _report(args, scenario, is_schedule, metrics, code, None, out)
+        return command_exit_code("hitl", px4, refused=(ValueError, OSError), say_interrupted=False)
+
+    def in_process() -> int:
+        result, metrics = asyncio.run(run_hitl(scenario, hitl_options(args, out, speed, is_schedule, camera)))
+        return _report(args, scenario, is_schedule, metrics, result.exit_code, speed, out)
+    return command_exit_code("hitl", in_process, refused=(ValueError,), say_interrupted=False)
 
 
 def _report(args, scenario, is_schedule, metrics, exit_code, speed, out) -> int:
