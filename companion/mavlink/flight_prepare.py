@@ -71,6 +71,31 @@ def _refusal_text(texts) -> str | None:
     return None
 
 
+class ActuatorEcho:
+    """What the vehicle echoes of the probe's commands: its ACTUATOR_CONTROL_TARGET group 0 messages
+    (``messages``) and those of them, in OFFBOARD, that carry :data:`ACTUATOR_PROBE_MARKER` (``marked``)."""
+
+    def __init__(self, vlink):
+        self.vlink = vlink
+        self.messages = 0
+        self.marked = 0
+
+    def on_message(self, msg) -> None:
+        index, value = ACTUATOR_PROBE_MARKER
+        if msg.get_type() == "ACTUATOR_CONTROL_TARGET" and int(getattr(msg, "group_mlx", 0)) == 0:
+            self.messages += 1
+            if self.vlink.telemetry.mode == "OFFBOARD" and abs(float(msg.controls[index]) - value) < 1e-3:
+                self.marked += 1
+
+
+def probe_controls() -> list[float]:
+    """The probe's commands: zero (no thrust; the motors are disarmed) but for :data:`ACTUATOR_PROBE_MARKER`."""
+    index, value = ACTUATOR_PROBE_MARKER
+    controls = [0.0] * 8
+    controls[index] = value
+    return controls
+
+
 async def probe_actuator_offboard(flight) -> None:
     """On the ground, disarmed, before arming: does the vehicle take SET_ACTUATOR_CONTROL_TARGET?
 
@@ -84,69 +109,78 @@ async def probe_actuator_offboard(flight) -> None:
     judged by OFFBOARD accepted and kept for :data:`ACTUATOR_PROBE_HOLD_S` (past COM_OF_LOSS_T).
     Refused: exit 2, nothing armed. Taken: the vehicle is put back in the mode it was in."""
     from companion.mavlink.link import CommandError
-    vl, cfg = flight.vlink, flight.config
+    vl = flight.vlink
     flight.phase = "probe"
     mode0 = vl.telemetry.mode
-    n_texts = len(vl.statustexts)
     target = (vl.target_system, vl.target_component or 1)
-    index, value = ACTUATOR_PROBE_MARKER
-    controls = [0.0] * 8
-    controls[index] = value
-    echo = {"messages": 0, "marked": 0}
-
-    def on_message(msg) -> None:
-        if msg.get_type() == "ACTUATOR_CONTROL_TARGET" and int(getattr(msg, "group_mlx", 0)) == 0:
-            echo["messages"] += 1
-            if vl.telemetry.mode == "OFFBOARD" and abs(float(msg.controls[index]) - value) < 1e-3:
-                echo["marked"] += 1
+    controls = probe_controls()
+    echo = ActuatorEcho(vl)
 
     async def stream():
         while True:
             vl.send(actuator_target_message(vl.mav, target, int(max(vl.telemetry.t_s, 0.0) * 1e6), controls))
             await asyncio.sleep(0.01)
 
-    def refusal_said() -> bool:
-        return _refusal_text(vl.statustexts[n_texts:]) is not None
-
-    def offboard_judged() -> bool:
-        return refusal_said() or vl.telemetry.mode != "OFFBOARD" or echo["marked"] > 0
-
-    vl.link.add_listener(on_message)
+    vl.link.add_listener(echo.on_message)
     task = asyncio.create_task(stream(), name="actuator-probe")
-    refused = None
     try:
-        try:
-            await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 50.0, retries=1)
-        except CommandError:
-            pass                                  # no echo then: judged by OFFBOARD kept
-        await flight.wait_on_clock(cfg.prestream_s, until=refusal_said, wall_cap_s=2 * cfg.prestream_s + 1.0)
-        try:
-            await vl.set_mode("OFFBOARD")
-            if not await vl.wait_mode("OFFBOARD", 2.0):
-                refused = f"the vehicle stayed in {vl.telemetry.mode}"
-            else:
-                await flight.wait_on_clock(ACTUATOR_PROBE_HOLD_S, until=offboard_judged,
-                                            wall_cap_s=2 * ACTUATOR_PROBE_HOLD_S + 1.0)
-                if vl.telemetry.mode != "OFFBOARD" and not echo["marked"]:
-                    refused = (f"OFFBOARD accepted, then left for {vl.telemetry.mode} within "
-                               f"{ACTUATOR_PROBE_HOLD_S:g} s")
-                elif echo["messages"] and not echo["marked"]:
-                    refused = ("OFFBOARD accepted, but ACTUATOR_CONTROL_TARGET never carried the commands "
-                               f"sent ({echo['messages']} messages without the marker)")
-        except CommandError as exc:
-            if exc.result is None:
-                raise
-            refused = str(exc)
-        said = _refusal_text(vl.statustexts[n_texts:])
-        if said is not None:
-            refused = f'the vehicle says "{said}"'
+        refused = await _probe_verdict(flight, echo)
     finally:
         await cancel_and_reap(task)
-        vl.link.remove_listener(on_message)
+        vl.link.remove_listener(echo.on_message)
         try:
             await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 0.0, retries=1)   # stopped again
         except CommandError:
             pass
+    await _probe_outcome(flight, echo, refused, mode0)
+
+
+async def _probe_verdict(flight, echo: ActuatorEcho) -> str | None:
+    """With the probe's commands streaming: ACTUATOR_CONTROL_TARGET asked for, OFFBOARD requested and judged
+    (the vehicle's STATUSTEXT, OFFBOARD kept, the marker echoed). Why the vehicle refuses, or None."""
+    from companion.mavlink.link import CommandError
+    vl, cfg = flight.vlink, flight.config
+    n_texts = len(vl.statustexts)
+
+    def refusal_said() -> bool:
+        return _refusal_text(vl.statustexts[n_texts:]) is not None
+
+    def offboard_judged() -> bool:
+        return refusal_said() or vl.telemetry.mode != "OFFBOARD" or echo.marked > 0
+
+    refused = None
+    try:
+        await vl.set_message_interval(ACTUATOR_CONTROL_TARGET_ID, 50.0, retries=1)
+    except CommandError:
+        pass                                  # no echo then: judged by OFFBOARD kept
+    await flight.wait_on_clock(cfg.prestream_s, until=refusal_said, wall_cap_s=2 * cfg.prestream_s + 1.0)
+    try:
+        await vl.set_mode("OFFBOARD")
+        if not await vl.wait_mode("OFFBOARD", 2.0):
+            refused = f"the vehicle stayed in {vl.telemetry.mode}"
+        else:
+            await flight.wait_on_clock(ACTUATOR_PROBE_HOLD_S, until=offboard_judged,
+                                        wall_cap_s=2 * ACTUATOR_PROBE_HOLD_S + 1.0)
+            if vl.telemetry.mode != "OFFBOARD" and not echo.marked:
+                refused = (f"OFFBOARD accepted, then left for {vl.telemetry.mode} within "
+                           f"{ACTUATOR_PROBE_HOLD_S:g} s")
+            elif echo.messages and not echo.marked:
+                refused = ("OFFBOARD accepted, but ACTUATOR_CONTROL_TARGET never carried the commands "
+                           f"sent ({echo.messages} messages without the marker)")
+    except CommandError as exc:
+        if exc.result is None:
+            raise
+        refused = str(exc)
+    said = _refusal_text(vl.statustexts[n_texts:])
+    if said is not None:
+        refused = f'the vehicle says "{said}"'
+    return refused
+
+
+async def _probe_outcome(flight, echo: ActuatorEcho, refused: str | None, mode0: str) -> None:
+    """Refused: back out of OFFBOARD, exit 2 (nothing armed). Taken: back in the mode the vehicle was in."""
+    from companion.mavlink.link import CommandError
+    vl, cfg = flight.vlink, flight.config
     back = mode0 if mode0 not in ("OFFBOARD", "UNKNOWN") else "HOLD"
     if refused is not None:
         if vl.telemetry.mode == "OFFBOARD":
@@ -161,7 +195,7 @@ async def probe_actuator_offboard(flight) -> None:
                           f"without lockstep; nothing armed")
     await vl.set_mode(back)
     await vl.wait_mode(back, 2.0)
-    how = (f"its ACTUATOR_CONTROL_TARGET echoes the commands ({echo['marked']} messages)" if echo["marked"]
+    how = (f"its ACTUATOR_CONTROL_TARGET echoes the commands ({echo.marked} messages)" if echo.marked
            else f"OFFBOARD accepted while disarmed and kept {ACTUATOR_PROBE_HOLD_S:g} s")
     flight.event(f"vehicle takes actuator commands ({how}); back in {vl.telemetry.mode}")
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.exitcodes import ExitCode, with_stability
 from companion.params import VehicleParams
 
 _CONTROLLER_LABELS = ("A", "B", "C", "D", "E")
@@ -49,11 +50,39 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     turns an exit 0 into 1 (FAILED: not done; docs/reliability.md).
     """
     from companion.flightlog import HistoryFile
-    from companion.metrics import compute_metrics
     hist = result.history
     if isinstance(hist, HistoryFile):
         hist.preload = list(METRIC_COLUMNS)     # one pass over the file for every column the metrics use
     controller = str(result.counters.get("controller", ""))
+    m = _flown_metrics(result, controller=controller, scenario=scenario, maneuver_end_s=maneuver_end_s,
+                       duration_s=duration_s, window_end_s=window_end_s)
+    from companion.metrics import camera_verdict     # a camera that delivered nothing usable
+    cam_used = "camera_frames" in result.counters or bool((result.link or {}).get("camera_samples"))
+    cam_problem = camera_verdict(cam_used, m.get("camera_fallback_fraction"))
+    m["camera_usable"] = None if not cam_used else cam_problem is None
+    if cam_problem and m.get("stable") is not False:
+        m["stable"], m["stable_reason"] = None, cam_problem
+    m["in_progress"] = False
+    _judge_outcome(result, m)
+    m["exit_code"] = result.exit_code
+    m["exit_name"] = ExitCode(result.exit_code).name if result.exit_code in set(ExitCode) else None
+    m["exit_reason"] = result.reason
+    m["final_mode"] = result.final_mode
+    m.update(getattr(result, "safety", {}) or {})
+    # wall-clock intervals in ms: 0.1 us is below the clock's resolution here (no 24.86257900000055)
+    m.update({(k if k.startswith("jitter") else f"loop_{k}"): (round(v, 4) if isinstance(v, float) else v)
+              for k, v in result.jitter.items()})
+    m.update({f"link_{k}": v for k, v in result.link.items()})
+    m.update(result.counters)
+    return m
+
+
+def _flown_metrics(result, *, controller: str, scenario: str, maneuver_end_s: float | None,
+                   duration_s: float | None, window_end_s: float | None) -> dict[str, Any]:
+    """``compute_metrics`` of the flown rows (a thesis scenario's: of its window, the stop and the hand-back
+    apart), or every key of ``slungload sim`` undefined when nothing was flown."""
+    from companion.metrics import compute_metrics
+    hist = result.history
     m: dict[str, Any] = {}
     if hist and len(hist.get("t_s", ())) > 1:
         window = _window(hist, window_end_s)
@@ -77,15 +106,12 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
     else:   # nothing flown (e.g. the link was lost first): every key of `slungload sim`, undefined
         empty = {k: np.zeros(0) for k in ("t_s", "swing_angle_deg", "quad_x_m", "quad_y_m")}
         m.update(compute_metrics(empty, controller=controller, scenario=scenario, wall_time_s=result.wall_time_s))
-    from companion.metrics import camera_verdict     # a camera that delivered nothing usable
-    cam_used = "camera_frames" in result.counters or bool((result.link or {}).get("camera_samples"))
-    cam_problem = camera_verdict(cam_used, m.get("camera_fallback_fraction"))
-    m["camera_usable"] = None if not cam_used else cam_problem is None
-    if cam_problem and m.get("stable") is not False:
-        m["stable"], m["stable_reason"] = None, cam_problem
-    m["in_progress"] = False
-    # honest outcome (companion/exitcodes.py): a flight flown to its end that is not stable is not 0
-    from companion.exitcodes import ExitCode, with_stability
+    return m
+
+
+def _judge_outcome(result, m: dict[str, Any]) -> None:
+    """The honest exit code (companion/exitcodes.py), set on ``result``: a flight flown to its end that is
+    not stable is not 0 (7), nor one that handed the vehicle back moving (1; docs/reliability.md)."""
     from companion.metrics import handback_problem
     m["completed"] = int(result.exit_code) == ExitCode.OK          # flown to its end
     if int(result.exit_code) == ExitCode.INTERRUPTED:
@@ -107,17 +133,6 @@ def flight_metrics(result, vehicle: VehicleParams, *, scenario: str = "flight",
         result.reason = moving + (f"; shaped stop refused: {result.counters['stop_refused']}"
                                   if result.counters.get("stop_refused") else
                                   "; no shaped stop flown" if not result.counters.get("stop_mode") else "")
-    m["exit_code"] = result.exit_code
-    m["exit_name"] = ExitCode(result.exit_code).name if result.exit_code in set(ExitCode) else None
-    m["exit_reason"] = result.reason
-    m["final_mode"] = result.final_mode
-    m.update(getattr(result, "safety", {}) or {})
-    # wall-clock intervals in ms: 0.1 us is below the clock's resolution here (no 24.86257900000055)
-    m.update({(k if k.startswith("jitter") else f"loop_{k}"): (round(v, 4) if isinstance(v, float) else v)
-              for k, v in result.jitter.items()})
-    m.update({f"link_{k}": v for k, v in result.link.items()})
-    m.update(result.counters)
-    return m
 
 
 def _window(hist, end_s: float | None):
