@@ -454,7 +454,6 @@ def hitl_options(args: argparse.Namespace, out: Path, speed: float | None, is_sc
 
 
 def run(args: argparse.Namespace) -> int:
-    import asyncio
     from companion.mavlink.flight_runner import command_exit_code
     from sim_bridge.hitl.px4 import AUTOPILOT, parse_autopilot, run_px4_sitl
     try:
