@@ -245,7 +245,7 @@ class FlyLinks:
                                          signing_key=plan.signing_key, baud=args.baud)
         vlink = VehicleLink(link, g=plan.vehicle.gravity_m_s2)
         tlog_clock = None
-        if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's logs (log tools: true duration)
+        if args.clock == "vehicle":     # tlogs stamped UTC base + vehicle time, as PX4's (log tools: true duration)
             from companion.flightlog import utc_plus_vehicle_time
             tlog_clock = utc_plus_vehicle_time(lambda: vlink.telemetry.t_s)
             link.set_tlog_clock(tlog_clock)

@@ -362,7 +362,7 @@ class HitlVehicle:
         self.scenario, self.vehicle, self.opts, self.link = scenario, vehicle, opts, link
         self.sim = SimVehicle(vehicle, _vehicle_config(scenario, opts, rate_hz, link.local_address[1]))
         if opts.speed is None:   # lockstep: tlog stamps in vehicle time, so log tools show the flight's true duration
-            # UTC base + vehicle time (a closure over a local `wall0` was re-bound below to perf_counter: 1970 dates)
+            # UTC base + the vehicle's own time (docs/logs.md: a wall-clock base once gave 1970 dates)
             from companion.flightlog import utc_plus_vehicle_time
             link.set_tlog_clock(utc_plus_vehicle_time(lambda: self.sim.time_s))
         self.driver = LockstepDriver(self.sim)
@@ -370,7 +370,7 @@ class HitlVehicle:
         self.driver_errors = ErrorCounts()
         self.server = self.frames = self.cam_render = None
         self.camera = opts.camera
-        self.wall0 = self.vehicle_t0 = 0.0
+        self.wall0_s = self.vehicle_t0_s = 0.0
         self.wall_s = math.nan
 
     async def start(self) -> None:
@@ -401,7 +401,7 @@ class HitlVehicle:
 
     def mark_start(self) -> None:
         """The flight starts now: wall and vehicle time of the real-time factor."""
-        self.wall0, self.vehicle_t0 = time.perf_counter(), self.sim.time_s
+        self.wall0_s, self.vehicle_t0_s = time.perf_counter(), self.sim.time_s
 
     async def close(self) -> None:
         self.driver.stopped.set()
@@ -417,13 +417,13 @@ class HitlVehicle:
             getattr(self.cam_render, "executor", None) and self.cam_render.executor.shutdown(wait=True)
             await self.server.stop()
         self.link.close()
-        self.wall_s = time.perf_counter() - self.wall0
+        self.wall_s = time.perf_counter() - self.wall0_s
 
     def metrics(self, result) -> dict:
         """The vehicle's side of the flight: its clock against the wall, its mode and counters, the payload
         estimate against its true payload, the camera stream's counts."""
         sim, wall, scenario = self.sim, self.wall_s, self.scenario
-        vehicle_s = sim.time_s - self.vehicle_t0
+        vehicle_s = sim.time_s - self.vehicle_t0_s
         extra = {"wall_time_s": wall, "vehicle_final_mode": sim.autopilot.mode,
                  "vehicle_setpoints_rejected": sim.counters.get("setpoints_rejected", 0),
                  "hitl_speed": "max (lockstep)" if self.opts.speed is None else self.opts.speed,
