@@ -23,6 +23,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol
 
 from companion.exitcodes import ExitCode
+# imported with this module, before a command opens its links or starts its vehicle: a lockstep vehicle ticks
+# at about real time until the companion streams, so an import at flight time would shift its start
+from companion.mavlink.flight import Flight
+from companion.mavlink.flight_report import flight_metrics, report_progress, write_flight_logs
+from companion.mavlink.flight_safety import summary_lines
+from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID
+from companion.mavlink.tasks import cancel_and_reap
+from companion.mavlink.transport import open_link
 from companion.params import VehicleParams
 
 
@@ -64,8 +72,6 @@ class FlightReport:
 async def open_companion_link(url: str, *, tlog_path: Path | None, **kwargs):
     """The companion's MAVLink link to the vehicle at ``url`` (``transport.open_link``), as the companion's
     system and component, every message read (no queue), logged to ``tlog_path``."""
-    from companion.mavlink.link import COMPANION_COMPONENT_ID, COMPANION_SYSTEM_ID
-    from companion.mavlink.transport import open_link
     return await open_link(url, source_system=COMPANION_SYSTEM_ID, source_component=COMPANION_COMPONENT_ID,
                            tlog_path=tlog_path, queue_size=0, **kwargs)
 
@@ -103,9 +109,6 @@ async def run_flight(vlink, schedule, config, clock, report: FlightReport, side:
 
     ``video``: the camera.mp4 writer of :func:`camera_video` (closed here). ``vlink`` is stopped and ``side``
     closed whatever happens; the report is written for every flight that returned."""
-    from companion.mavlink.flight import Flight
-    from companion.mavlink.flight_report import report_progress
-    from companion.mavlink.tasks import cancel_and_reap
     try:
         flight = Flight(vlink, schedule, config, clock)
         side.started(flight)
@@ -126,7 +129,6 @@ async def run_flight(vlink, schedule, config, clock, report: FlightReport, side:
 def write_report(result, report: FlightReport, extra_metrics: dict[str, Any] | None = None, video=None) -> dict:
     """The finished flight's metrics (``flight_report.flight_metrics`` plus ``extra_metrics``), written with
     history.csv, figures and flight.ulg to ``report.log_dir`` when there is one; closes ``video``."""
-    from companion.mavlink.flight_report import flight_metrics, write_flight_logs
     figures = report.figures_after_failure or result.exit_code == 0
     if report.log_dir is not None:
         write_flight_logs(result, report.log_dir, vehicle=report.vehicle, plots=report.plots and figures,
@@ -152,7 +154,6 @@ def write_report(result, report: FlightReport, extra_metrics: dict[str, Any] | N
 
 def print_summary(metrics: Mapping[str, Any], stream=None) -> None:
     """The end-of-flight summary (``flight_safety.summary_lines``; its first line the reason, printed once)."""
-    from companion.mavlink.flight_safety import summary_lines
     for line in summary_lines(metrics):
         print(line, file=stream if stream is not None else sys.stderr)
 
