@@ -85,16 +85,17 @@ def vehicle_with_pendulum_length(vehicle, pendulum_length_m: float):
 
 
 def _measurement(x: np.ndarray, mount: np.ndarray, length_m: float):
-    """Controller measurement (``companion.control.interface.Measurement`` keys) from a model state."""
+    """The controller's ``Measurement`` of a model state."""
+    from companion.control.interface import Measurement
     from companion.frames import euler_to_quat, euler_to_rotation
 
     r, v, eta, w, c, om = x[0:3], x[3:6], x[6:9], x[9:12], x[12:15], x[15:18]
     rot = euler_to_rotation(*eta)
     pivot = r + rot @ mount
     pivot_v = v + rot @ np.cross(w, mount)
-    return {"quad_position": r.copy(), "quad_velocity": v.copy(), "quad_quaternion": euler_to_quat(*eta),
-            "quad_body_rate": w.copy(), "payload_position": pivot + length_m * c,
-            "payload_velocity": pivot_v + length_m * np.cross(om, c)}
+    return Measurement(quad_position=r.copy(), quad_velocity=v.copy(), quad_quaternion=euler_to_quat(*eta),
+                       quad_body_rate=w.copy(), payload_position=pivot + length_m * c,
+                       payload_velocity=pivot_v + length_m * np.cross(om, c))
 
 
 def _swing_pair(eig_z: np.ndarray, vecs: np.ndarray, dt: float, w_pend: float, n: int):

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.control.interface import Measurement
+
 BLOCK = 4096          # samples per generated block
 _CACHE_BLOCKS = 64    # blocks kept in memory (each 4096 x 6 floats)
 
@@ -187,8 +189,8 @@ class PayloadMeasurementNoise:
         out[exact] = y0[exact]
         return out
 
-    def measure(self, t_s: float, state: Any) -> dict[str, np.ndarray]:
-        """The controller's measurement dict (architecture.md) at time ``t_s``.
+    def measure(self, t_s: float, state: Any) -> Measurement:
+        """The controller's ``Measurement`` at time ``t_s``.
 
         Parameters
         ----------
@@ -215,11 +217,11 @@ class PayloadMeasurementNoise:
         else:
             self.noise(t_s)          # validates t_s
             pos, vel = pos.copy(), vel.copy()
-        return {
-            "quad_position": np.asarray(_get(state, "quad_position"), dtype=float),
-            "quad_velocity": np.asarray(_get(state, "quad_velocity"), dtype=float),
-            "quad_quaternion": np.asarray(_get(state, "quad_quaternion"), dtype=float),
-            "quad_body_rate": np.asarray(_get(state, "quad_body_rate"), dtype=float),
-            "payload_position": pos,
-            "payload_velocity": vel,
-        }
+        return Measurement(
+            quad_position=np.asarray(_get(state, "quad_position"), dtype=float),
+            quad_velocity=np.asarray(_get(state, "quad_velocity"), dtype=float),
+            quad_quaternion=np.asarray(_get(state, "quad_quaternion"), dtype=float),
+            quad_body_rate=np.asarray(_get(state, "quad_body_rate"), dtype=float),
+            payload_position=pos,
+            payload_velocity=vel,
+        )

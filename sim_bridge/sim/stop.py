@@ -77,8 +77,8 @@ class Stopper:
         from companion.envelope import Envelope
         from companion.shaped_stop import StopRefused, plan_shaped_stop
 
-        p = np.asarray(meas["quad_position"], dtype=float)
-        v = np.asarray(meas["quad_velocity"], dtype=float)
+        p = np.asarray(meas.quad_position, dtype=float)
+        v = np.asarray(meas.quad_velocity, dtype=float)
         if self.scheduler is not None and t <= self.scheduler.end_time_s + 1e-9 or sample is None:
             out = self.scheduler.reference(t, p, v) if self.scheduler is not None else None
             sample = out.sample if out is not None else sample

@@ -2,6 +2,8 @@
 import math
 
 import numpy as np
+
+from companion.control.interface import Measurement
 import pytest
 
 from sim_bridge.plant.dynamics import Plant
@@ -47,7 +49,7 @@ def test_noise_is_interpolated_linearly_between_samples():
     np.testing.assert_allclose(noise.noise(0.00125), s[1] + 0.25 * (s[2] - s[1]), atol=1e-15)
 
 
-def test_measurement_dict_has_exact_quadrotor_and_noisy_payload_and_one_off_switch():
+def test_measurement_has_exact_quadrotor_and_noisy_payload_and_one_off_switch():
     """The controller's measurement: quadrotor fields exact, payload position/velocity plus noise;
     enabled=False gives the exact state."""
     plant = Plant.from_toml()
@@ -56,17 +58,16 @@ def test_measurement_dict_has_exact_quadrotor_and_noisy_payload_and_one_off_swit
     s = plant.state
     noisy = PayloadMeasurementNoise(seed=3)
     m = noisy.measure(0.01, s)
-    assert set(m) == {"quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate",
-                      "payload_position", "payload_velocity"}
+    assert isinstance(m, Measurement)
     for k in ("quad_position", "quad_velocity", "quad_quaternion", "quad_body_rate"):
-        np.testing.assert_array_equal(m[k], getattr(s, k))
+        np.testing.assert_array_equal(getattr(m, k), getattr(s, k))
     n = noisy.noise(0.01)
-    np.testing.assert_allclose(m["payload_position"], s.payload_position + n[:3], atol=0)
-    np.testing.assert_allclose(m["payload_velocity"], s.payload_velocity + n[3:], atol=0)
+    np.testing.assert_allclose(m.payload_position, s.payload_position + n[:3], atol=0)
+    np.testing.assert_allclose(m.payload_velocity, s.payload_velocity + n[3:], atol=0)
     assert np.any(n != 0)
     exact = PayloadMeasurementNoise(seed=3, enabled=False).measure(0.01, s.as_dict())
-    np.testing.assert_array_equal(exact["payload_position"], s.payload_position)
-    np.testing.assert_array_equal(exact["payload_velocity"], s.payload_velocity)
+    np.testing.assert_array_equal(exact.payload_position, s.payload_position)
+    np.testing.assert_array_equal(exact.payload_velocity, s.payload_velocity)
 
 
 def test_bad_arguments_are_value_errors():
