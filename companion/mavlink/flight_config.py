@@ -15,6 +15,7 @@ import numpy as np
 from companion.errors import SlungloadError
 from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
+from companion.vision.options import DEFAULT_ESTIMATOR, DEFAULT_MEASUREMENT
 
 
 class OutputLevel(StrEnum):
@@ -75,8 +76,8 @@ class FlightConfig:
     #: by ``companion.vision.pipeline.ImagePayloadSource`` (``camera_measurement``, ``camera_estimator``).
     camera_source: Any = None
     camera: Any = None
-    camera_measurement: str = "angles"
-    camera_estimator: str = "thesis"
+    camera_measurement: str = DEFAULT_MEASUREMENT
+    camera_estimator: str = DEFAULT_ESTIMATOR
     #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
     camera_frame_hook: Any = None
     heartbeat_timeout_s: float = 10.0

@@ -36,6 +36,7 @@ from companion.estimation.camera import CameraPayloadSource
 from companion.params import VehicleParams
 from companion.vision.camera_model import CameraConfig
 from companion.vision.marker import MarkerDetection, MarkerDetector
+from companion.vision.options import DEFAULT_ESTIMATOR, DEFAULT_MEASUREMENT
 
 MEASUREMENTS = ("angles", "pnp")
 
@@ -60,8 +61,8 @@ class ImagePayloadSource:
         Extra options of ``PendulumKalmanEstimator``.
     """
 
-    def __init__(self, vehicle: VehicleParams, camera: CameraConfig, measurement: str = "angles",
-                 estimator: str = "thesis", max_stale_s: float = 0.5, velocity_filter_tau_s: float = 0.125,
+    def __init__(self, vehicle: VehicleParams, camera: CameraConfig, measurement: str = DEFAULT_MEASUREMENT,
+                 estimator: str = DEFAULT_ESTIMATOR, max_stale_s: float = 0.5, velocity_filter_tau_s: float = 0.125,
                  refinement: str | None = None, **kalman_options):
         if measurement not in MEASUREMENTS:
             raise ValueError(f"measurement must be one of {MEASUREMENTS}, got {measurement!r}")
