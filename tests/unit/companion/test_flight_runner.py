@@ -5,7 +5,6 @@ and the rule that a flight's defaults are written once, in FlightConfig (``--hel
 from __future__ import annotations
 
 import argparse
-import ast
 import asyncio
 import dataclasses
 import os
@@ -22,26 +21,12 @@ from companion.mavlink.flight_runner import FlightReport, command_exit_code, sig
 from companion.params import VehicleParams
 
 ROOT = Path(__file__).resolve().parents[3]
-#: the files of the flight runner and its two commands: no function over 80 lines (AST)
-RUNNER_FILES = ("companion/mavlink/fly_cmd.py", "companion/mavlink/flight.py", "companion/mavlink/flight_config.py",
-                "companion/mavlink/flight_prepare.py", "companion/mavlink/flight_report.py",
-                "companion/mavlink/flight_handover.py", "companion/mavlink/flight_runner.py",
-                "sim_bridge/hitl/command.py", "sim_bridge/hitl/px4.py")
 
 
 def _fly_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="slungload fly")
     fly_cmd.add_arguments(p)
     return p
-
-
-def test_no_function_over_80_lines_in_the_runner_files():
-    long = []
-    for rel in RUNNER_FILES:
-        tree = ast.parse((ROOT / rel).read_text())
-        long += [f"{rel}:{n.lineno} {n.name} {n.end_lineno - n.lineno + 1}" for n in ast.walk(tree)
-                 if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > 80]
-    assert long == []
 
 
 def test_fly_without_options_flies_flight_configs_defaults():

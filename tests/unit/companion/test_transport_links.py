@@ -7,7 +7,6 @@ semantics) and tcpin talking to its latest client. A bare MavlinkLink has no soc
 counted, never raised.
 """
 import asyncio
-import ast
 import os
 import tty
 from pathlib import Path
@@ -117,19 +116,6 @@ def test_serial_link_carries_frames_both_ways_on_a_pty():
     finally:
         os.close(master)
         os.close(slave)
-
-
-def _function_lengths(path: Path) -> dict[str, int]:
-    tree = ast.parse(path.read_text())
-    return {f"{node.name}@{node.lineno}": node.end_lineno - node.lineno + 1 for node in ast.walk(tree)
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))}
-
-
-@pytest.mark.parametrize("rel", ["companion/mavlink/transport.py", "companion/mavlink/transport_rx.py",
-                                 "companion/mavlink/link.py", "companion/mavlink/px4_messages.py"])
-def test_no_function_of_the_mavlink_intake_is_over_80_lines(rel):
-    long = {k: n for k, n in _function_lengths(ROOT / rel).items() if n > 80}
-    assert long == {}
 
 
 def test_px4_messages_extend_pymavlinks_dialect_with_its_own_runtime():

@@ -1,19 +1,16 @@
-"""The architecture review's length rule on the loops and parsers split by meaning: no function over 80 lines
-(AST ``end_lineno - lineno + 1``, docstring included) outside the numba-compiled kernels, in the files whose long
-functions were split: the ``simulate`` loop and its compiled twin, the ``sim`` and ``px4-sim`` commands, the PX4
-link's serve loop, the sweep spec and the chapter-2 gantry (eqs. (2.53)-(2.54))."""
+"""The architecture's length rule: no function over 80 lines (AST ``end_lineno - lineno + 1``, docstring included)
+in companion/, sim_bridge/, calibration/ and tools/ outside the numba-compiled kernels (Controller C's single-rate
+step and the plant's right-hand side, eqs. (3.5)-(3.19), which are compiled as one body each)."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[2]
 MAX_LINES = 80
-FILES = ("sim_bridge/sim/scenario.py", "sim_bridge/sim/command.py", "sim_bridge/sim/fast_loop.py",
-         "sim_bridge/sweep/spec.py", "sim_bridge/px4_sim/command.py", "sim_bridge/px4_sim/link.py",
-         "sim_bridge/plant/gantry.py")
+PACKAGES = ("companion", "sim_bridge", "calibration", "tools")
+FILES = sorted(str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
 
 
 def _compiled(node: ast.AST) -> bool:
@@ -33,9 +30,10 @@ def long_functions(source: str, limit: int = MAX_LINES) -> list[tuple[str, int]]
             and n.end_lineno - n.lineno + 1 > limit and not _compiled(n)]
 
 
-@pytest.mark.parametrize("path", FILES)
-def test_no_function_over_80_lines_outside_the_compiled_kernels(path):
-    assert long_functions((ROOT / path).read_text(encoding="utf-8")) == []
+def test_no_function_over_80_lines_outside_the_compiled_kernels():
+    found = [f"{path}: {name} ({n} lines)" for path in FILES
+             for name, n in long_functions((ROOT / path).read_text(encoding="utf-8"))]
+    assert found == [], "\n".join(found)
 
 
 def test_the_length_checker_counts_docstrings_and_exempts_only_kernels():
