@@ -20,7 +20,6 @@ from companion.mavlink.flight_config import FlightConfig, FlightResult, flight_d
 from companion.mavlink.flight_runner import FlightReport, command_exit_code, sigint_handling, write_report
 from companion.params import VehicleParams
 
-ROOT = Path(__file__).resolve().parents[3]
 
 
 def _fly_parser() -> argparse.ArgumentParser:

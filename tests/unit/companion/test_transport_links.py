@@ -19,7 +19,6 @@ from companion.mavlink.transport import (
     UdpOutLink, open_link,
 )
 
-ROOT = Path(__file__).resolve().parents[3]
 
 
 def _hb(mav):
