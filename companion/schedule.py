@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -178,6 +178,27 @@ class Schedule:
     def limits_dict(self) -> dict[str, Any]:
         """The ``[limits]`` table as a dict (see ``companion.envelope.Envelope.tightened``)."""
         return dict(self.limits)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The schedule as a file's tables (``from_dict``'s input; TOML-writable: lists, no None); the keys
+        a file may omit are left out where they hold their defaults, so ``from_dict(to_dict())`` is equal."""
+        shaper = {f.name: getattr(self.shaper, f.name) for f in fields(ShaperSpec)
+                  if getattr(self.shaper, f.name) != f.default}
+        shaper = {k: list(v) if isinstance(v, tuple) else v for k, v in shaper.items()}
+        shaper.setdefault("kind", self.shaper.kind)
+        maneuvers = [{"start_s": m.start_s, "duration_s": m.duration_s, "position_m": list(m.position_m),
+                      "velocity_m_s": list(m.velocity_m_s), "acceleration_m_s2": list(m.acceleration_m_s2)}
+                     for m in self.maneuvers]
+        out: dict[str, Any] = {}
+        if self.name:
+            out["name"] = self.name
+        if self.description:
+            out["description"] = self.description
+        out["shaper"] = shaper
+        out["maneuver"] = maneuvers
+        if self.limits:
+            out["limits"] = dict(self.limits)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<schedule>") -> "Schedule":

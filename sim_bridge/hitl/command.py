@@ -140,7 +140,7 @@ def load_target(target: str, hold_s: float = 2.0):
         d["duration_s"] = sched.end_time_s + hold_s
         sc = Scenario.from_dict(d, source=str(path), base_dir=path.parent)
         if limits is not None:
-            sc = sc.replace(schedule={**sc.schedule, "limits": limits})
+            sc = sc.replace(schedule=sched)          # the file's schedule, [limits] included
         return sc, True
     return Scenario.from_toml(path), False
 
@@ -250,12 +250,7 @@ async def run_hitl(scenario, options: HitlOptions | None = None, **overrides):
 def _schedule_of(scenario, is_schedule: bool):
     """The scenario's schedule, or None for one without maneuvers (Sims 1 and 4: the companion holds the
     start position for the scenario's duration)."""
-    from companion.schedule import Schedule
-    sd = dict(scenario.schedule or {})
-    sd.pop("__source__", None)
-    if not sd:
-        sd = {"shaper": {"kind": "none"}, "maneuver": []}
-    schedule = Schedule.from_dict(sd, source=scenario.source) if sd.get("maneuver") else None
+    schedule = scenario.schedule
     if schedule is None and is_schedule:
         raise ValueError(f"{scenario.source}: a schedule needs at least one [[maneuver]]")
     return schedule

@@ -43,7 +43,7 @@ def write_schedule(scenario, path: Path) -> Path:
     """The scenario's schedule (shaper, maneuvers, limits) as a schedule TOML that ``fly`` reads."""
     import tomlkit
 
-    sd = {k: v for k, v in dict(scenario.schedule or {}).items() if k != "__source__"}
+    sd = scenario.schedule.to_dict() if scenario.schedule is not None else {}
     if not sd.get("maneuver"):
         raise ValueError(f"{scenario.name}: no maneuvers to fly (a hold-only scenario needs the in-process vehicle)")
     doc = tomlkit.document()

@@ -63,6 +63,7 @@ import numpy as np
 
 from companion.config import Reader, data_path, load_toml
 from companion.pendulum import point_mass_length
+from companion.schedule import Schedule, load_schedule
 
 
 def _builtin_names() -> tuple[str, ...]:
@@ -125,7 +126,7 @@ class Scenario:
     sigma_velocity_m_s: float = 0.02
     noise_cutoff_hz: float = 31.8
     plant: Mapping[str, Any] = field(default_factory=dict)
-    schedule: Mapping[str, Any] | None = None       # {"shaper": {...}, "maneuver": [...]} or None = hold
+    schedule: Schedule | None = None               # the validated schedule (its own source), or None = hold
     camera: Mapping[str, Any] = field(default_factory=dict)
     #: ``[stop]``: ``mode`` (STOP_MODES), ``at_s`` (interrupt time), ``kind`` (stop shaper), ``max_duration_s``
     stop: Mapping[str, Any] = field(default_factory=dict)
@@ -217,15 +218,11 @@ class Scenario:
         if sched is not None and ("maneuver" in data or "shaper" in data):
             raise ValueError(f"{source}: give either schedule = FILE or inline [shaper]/[[maneuver]], not both")
         if sched is not None:
-            from companion.schedule import load_schedule
             spath = (base / str(sched)).resolve()
-            load_schedule(spath)                                            # validate now
-            kw["schedule"] = {**load_toml(spath, "schedule file"), "__source__": str(spath)}
+            kw["schedule"] = load_schedule(spath)
         elif "maneuver" in data:
-            from companion.schedule import Schedule
             sd = {"shaper": data.get("shaper", {"kind": "none"}), "maneuver": data["maneuver"]}
-            Schedule.from_dict(sd, source=source)                          # validate now
-            kw["schedule"] = {**sd, "__source__": source}
+            kw["schedule"] = Schedule.from_dict(sd, source=source)
         return cls(**kw)
 
     # -- derived objects ---------------------------------------------------------
@@ -249,21 +246,18 @@ class Scenario:
 
     def make_scheduler(self, vehicle):
         """A ``ManeuverScheduler`` for the schedule, or None to hold the start position."""
-        if not self.schedule:
+        if self.schedule is None:
             return None
-        from companion.schedule import ManeuverScheduler, Schedule
+        from companion.schedule import ManeuverScheduler
 
-        d = dict(self.schedule)
-        src = d.pop("__source__", self.source)
-        return ManeuverScheduler(Schedule.from_dict(d, source=src), period_s=vehicle.swing_period_s,
-                                 g=vehicle.gravity_m_s2)
+        return ManeuverScheduler(self.schedule, period_s=vehicle.swing_period_s, g=vehicle.gravity_m_s2)
 
     @property
     def maneuver_end_s(self) -> float:
         """End of the last maneuver [s] (0 when the scenario only holds position)."""
-        if not self.schedule:
+        if self.schedule is None:
             return 0.0
-        return max(float(m.get("start_s", 0.0)) + float(m["duration_s"]) for m in self.schedule["maneuver"])
+        return max(m.end_s for m in self.schedule.maneuvers)
 
 
 @dataclass

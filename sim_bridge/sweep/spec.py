@@ -44,6 +44,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from companion.config import Reader, load_toml
+from companion.schedule import Schedule
 
 #: bump when the meaning of a parameter changes, so old results are not resumed as new ones
 CASE_HASH_VERSION = 1
@@ -381,8 +382,8 @@ def scenario_digest(scenario) -> str:
     """Hash of a scenario's content (not of where its file lies)."""
     d = dataclasses.asdict(scenario)
     d.pop("source", None)
-    if isinstance(d.get("schedule"), dict):
-        d["schedule"] = {k: v for k, v in d["schedule"].items() if k != "__source__"}
+    if scenario.schedule is not None:
+        d["schedule"] = scenario.schedule.to_dict()          # its content, not where its file lies
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -428,7 +429,7 @@ def parse_spec(data: Mapping[str, Any], source: str = "<spec>", base_dir: str | 
     sc = sc.replace(duration_s=duration)
     grid = _read_grid(r)
     samples, seed, random = _read_random(r, grid)
-    if ("shaper" in grid or "shaper" in random) and not sc.schedule:
+    if ("shaper" in grid or "shaper" in random) and sc.schedule is None:
         raise r.error("grid", "shaper", f"the base scenario {base!r} flies no maneuver; "
                       "a shaper needs a base with [[maneuver]]s (sim2, sim3, ...)")
     spec = SweepSpec(name=name.strip(), base=base, base_scenario=sc, duration_s=duration, grid=grid,
@@ -652,7 +653,7 @@ def _with_shaper_period(sc, p: dict, controller: str):
     if shaper is None and factor == 1.0:
         return sc, kw
     veh = sc.vehicle()
-    sched = dict(sc.schedule) if sc.schedule else None
+    sched = sc.schedule.to_dict() if sc.schedule is not None else None
     sh = dict(sched.get("shaper", {"kind": "none"})) if sched else {}
     nominal = veh.swing_period_s
     if sh.get("period_s") is not None:
@@ -667,7 +668,7 @@ def _with_shaper_period(sc, p: dict, controller: str):
         sh.pop("cable_length_m", None)
         sh["period_s"] = period
         sched["shaper"] = sh
-        sc = sc.replace(schedule=sched)
+        sc = sc.replace(schedule=Schedule.from_dict(sched, source=sc.schedule.source))
     if controller in ("A", "B", "C") or factor != 1.0:     # D/E: their pendulum model's T_d
         kw["controller_options"] = {"swing_period_s": period,
                                     "pendulum_length_m": point_mass_length(period, veh.gravity_m_s2)}

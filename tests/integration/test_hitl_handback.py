@@ -7,6 +7,7 @@ Lockstep flights of a few seconds each (the default `slungload hitl` itself is i
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 
 import numpy as np
 import pytest
@@ -40,7 +41,7 @@ def test_refused_stop_is_not_0():
     9.8 m does not (the shortest shaped stop runs 6.3 m further out): the gates refuse it, the position is held,
     exit 1 naming the refusal; the vehicle was handed back at 3 m/s (reported)."""
     sc = _sim2()
-    sc = sc.replace(schedule={**sc.schedule, "limits": {"max_distance_from_start_m": 13.5}})
+    sc = sc.replace(schedule=dataclasses.replace(sc.schedule, limits=(("max_distance_from_start_m", 13.5),)))
     result, m = asyncio.run(run_hitl(sc, status=False, plots=False))
     assert result.exit_code == ExitCode.FAILED, result.reason
     assert "shaped stop refused" in result.reason and "max_distance_from_start_m" in m["stop_refused"]

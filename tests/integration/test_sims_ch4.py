@@ -34,10 +34,10 @@ def test_scenarios_match_section_4_3():
     s4, s5, s6 = (Scenario.from_toml(builtin_path(n)) for n in ("sim4", "sim5", "sim6"))
     assert s4.payload_relative_velocity_m_s == (-2.0, -1.0, 0.0) and s4.schedule is None
     for s in (s5, s6):
-        m = s.schedule["maneuver"][0]
+        m = s.schedule.maneuvers[0]
         assert s.quad_velocity_m_s == (6.0, 0.0, 0.0) and s.duration_s == 10.0
-        assert (m["duration_s"], tuple(m["position_m"]), tuple(m["velocity_m_s"])) == (7.0, (3, -4, 0), (-2, 4, 0))
-        assert s.schedule["shaper"]["kind"] == "2ei"
+        assert (m.duration_s, tuple(m.position_m), tuple(m.velocity_m_s)) == (7.0, (3, -4, 0), (-2, 4, 0))
+        assert s.schedule.shaper.kind == "2ei"
     assert s5.payload_relative_velocity_m_s == (0.0, 0.0, 0.0)
     assert s6.payload_relative_velocity_m_s == (-2.0, -1.0, 0.0)
     assert not (s4.noise_enabled or s5.noise_enabled or s6.noise_enabled)

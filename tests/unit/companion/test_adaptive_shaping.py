@@ -32,7 +32,8 @@ def _scenario(kind: str, cable_m: float | None, adapt: bool, back_m: float = 0.0
     base = Scenario.load("sim2")
     sched = {"shaper": shaper, "maneuver": [
         {"start_s": 2.0, "duration_s": 6.0, "position_m": [8.0, 0.0, 0.0]},
-        {"start_s": 20.0, "duration_s": 6.0, "position_m": [back_m, 0.0, 0.0]}], "__source__": "<adapt test>"}
+        {"start_s": 20.0, "duration_s": 6.0, "position_m": [back_m, 0.0, 0.0]}]}
+    sched = Schedule.from_dict(sched, source="<adapt test>")
     return base.replace(name=f"adapt-{kind}-{cable_m}", duration_s=32.0, schedule=sched, stop={"mode": "none"},
                         payload_relative_velocity_m_s=(0.0, 0.0, 0.0), quad_velocity_m_s=(0.0, 0.0, 0.0))
 

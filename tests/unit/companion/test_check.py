@@ -70,9 +70,7 @@ def test_example_and_thesis_sims_pass():
     for name in ("sim2", "sim3", "sim5", "sim6"):
         sc = Scenario.load(name)
         veh = sc.vehicle()
-        d = dict(sc.schedule)
-        d.pop("__source__")
-        s = Schedule.from_dict(d, source=name)
+        s = sc.schedule
         r = check_schedule(s, Envelope.from_vehicle(veh), period_s=veh.swing_period_s, g=veh.gravity_m_s2,
                            start_position=(0, 0, -10), start_velocity=sc.quad_velocity_m_s, end_s=sc.duration_s)
         assert r.ok, r.lines()

@@ -369,3 +369,20 @@ def test_validator_rejects_a_replan_and_keeps_the_old_plan():
     with pytest.raises(S.ReplanRejected, match="replan of maneuver 2 at t = 8.00 s failed the check: max_tilt"):
         sch.reference(8.0, [5, 0, 0], [1, 0, 0])
     assert calls[-1] == (2, 8.0, None)
+
+
+def test_a_schedule_written_as_tables_reads_back_equal():
+    """``Schedule.to_dict`` (what hitl writes for fly, what a sweep edits) is ``from_dict``'s input: every shipped
+    schedule and scenario schedule round-trips, limits and shaper options included."""
+    from companion.schedule import Schedule, example_schedule_path, load_schedule
+    s = load_schedule(example_schedule_path())
+    assert Schedule.from_dict(s.to_dict(), source=s.source) == s
+    rich = Schedule.from_dict({"name": "n", "description": "d",
+                               "shaper": {"kind": "si", "vtol": 0.1, "cable_length_range_m": [0.7, 1.3]},
+                               "maneuver": [{"start_s": 1.0, "duration_s": 6.0, "position_m": [3.0, -1.0, 0.5],
+                                             "velocity_m_s": [0.5, 0.0, 0.0]}],
+                               "limits": {"max_tilt_deg": 20.0, "on_breach": "STOP"}}, source="rich")
+    d = rich.to_dict()
+    assert Schedule.from_dict(d, source="rich") == rich
+    assert d["shaper"] == {"kind": "si", "vtol": 0.1, "cable_length_range_m": [0.7, 1.3]}
+    assert d["limits"] == {"max_tilt_deg": 20.0, "on_breach": "STOP"}

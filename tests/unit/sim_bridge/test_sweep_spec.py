@@ -113,7 +113,7 @@ def test_case_inputs_td_error_wind_and_gains():
     sc, controller, kw = case_inputs(spec.base_scenario, case.params)
     veh = sc.vehicle()
     td = 1.2 * veh.swing_period_s                     # sec. 3.3.1.1: shaper and prediction share T_d
-    assert sc.schedule["shaper"]["kind"] == "zv" and sc.schedule["shaper"]["period_s"] == pytest.approx(td)
+    assert sc.schedule.shaper.kind == "zv" and sc.schedule.shaper.period_s == pytest.approx(td)
     assert kw["controller_options"]["swing_period_s"] == pytest.approx(td)
     assert kw["controller_options"]["pendulum_length_m"] == pytest.approx(point_mass_length(td, veh.gravity_m_s2))
     w = sc.plant_config().wind_velocity_m_s           # from the east (90 deg) blows toward the west
