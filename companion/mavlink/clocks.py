@@ -121,6 +121,11 @@ class VehicleClock:
     ``progress`` is told the vehicle's own time (without the offset).
     """
 
+    #: A tick is for the newest state (``Flight`` stamps it with the state's time): :class:`RateLoop` then
+    #: moves its tick grid up to that state, so the next tick waits for a newer one (never two ticks, two
+    #: commands and two history rows, for one state)
+    TICKS_ON_STATES = True
+
     #: A tick is due once the vehicle time is within this of it [s]: one microsecond, the resolution
     #: of ``time_usec`` (and far above the float round-off of the tick grid). sim_bridge rounds its
     #: stamps, so its ticks land exactly on the grid. A vehicle whose state stamps are off the grid
@@ -237,6 +242,14 @@ class RateLoop:
     Tick ``k`` is due at ``t0 + k / rate_hz`` (clock time). After a tick the
     loop sleeps until the next one; a tick that is late by more than a whole
     period is skipped (counted in ``overruns``) rather than bunched.
+
+    On a clock whose ticks are states (:class:`VehicleClock`, ``TICKS_ON_STATES``) a tick that wakes to a
+    state one or more whole periods past its due time is that later grid tick: the ticks in between are
+    skipped (``overruns``), and the next tick waits for a newer state. A free-running vehicle that got
+    ahead of a starved companion (its catch-up sends several states at once) otherwise had the ticks in
+    between run at once on the one newest state: up to half of a loaded run's ticks were such repeats
+    (183 of 945, and 299 of 760, at load 10-13 on 2 cores), each a second command and a second history
+    row for the same state, at the cost of CPU the companion was short of.
     Jitter is measured as the wall-clock interval between successive wake-ups
     minus the nominal wall period (real-time clocks only), into
     :class:`WakeupHistogram` s of constant size (10 us resolution).
@@ -270,6 +283,11 @@ class RateLoop:
                 self.overruns += missed
                 self._next += missed * self.period
             await self.clock.sleep_until(self._next)
+        if getattr(self.clock, "TICKS_ON_STATES", False):
+            ahead = int((self.clock.now() - self._next) / self.period + 1e-6)
+            if ahead > 0:                     # woke to a later grid tick's state: it is that tick
+                self.overruns += ahead
+                self._next += ahead * self.period
         wall = time.monotonic()
         if self._last_wall is not None:
             self.intervals_s.add(wall - self._last_wall)
