@@ -55,8 +55,36 @@ def launcher_or_skip():
     return path
 
 
+#: the one build whose PX4 runs on the wall clock (no lockstep): px4-sim is then the real world's physics and
+#: must not fall behind it
+WALL_CLOCK_VERSIONS = ("1.13-nolockstep",)
+#: px4-sim's SCHED_FIFO priority there: above ``fly --realtime-priority 40`` (the companion), below PX4's own
+#: FIFO threads (up to 99, as the runner starts v1.13)
+WORLD_PRIORITY = 50
+
+
+def world_in_real_time(run: Px4SitlRun, priority: int = WORLD_PRIORITY) -> str:
+    """Give every thread of ``run``'s px4-sim SCHED_FIFO ``priority`` (threads it starts later inherit it).
+
+    Without lockstep PX4 and the companion run FIFO threads on the wall clock (the runner, ``fly
+    --realtime-priority``); px4-sim, the physics they fly, was the one ordinary process among them, and on a
+    loaded 2-core machine it fell behind real time (35.56 s simulated in 36.69 s of wall time in a run whose
+    flight was tipped past 45 deg in half a second): the world a flight controller flies does not pause.
+    Returns what was obtained (``"SCHED_FIFO 50"``) or why not (a user without CAP_SYS_NICE: unchanged)."""
+    import os
+    if run.sim is None or not hasattr(os, "sched_setscheduler"):
+        return "not available"
+    try:
+        for tid in os.listdir(f"/proc/{run.sim.pid}/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, ValueError) as exc:
+        return f"not permitted: {exc}"
+    return f"SCHED_FIFO {int(priority)}"
+
+
 def start_run(folder, version: str = "1.17", **kwargs) -> Px4SitlRun:
-    """Start PX4 SITL + px4-sim in ``folder`` and wait until PX4 is ready (see the module docstring)."""
+    """Start PX4 SITL + px4-sim in ``folder`` and wait until PX4 is ready (see the module docstring); a PX4 on
+    the wall clock gets its px4-sim in real time (:func:`world_in_real_time`)."""
     run = Px4SitlRun(folder, launcher=launcher_or_skip(), version=version, **kwargs)
     ACTIVE.append(run)
     try:
@@ -64,6 +92,8 @@ def start_run(folder, version: str = "1.17", **kwargs) -> Px4SitlRun:
     except BaseException:
         ACTIVE.remove(run)
         raise
+    if version in WALL_CLOCK_VERSIONS:
+        run.world_priority = world_in_real_time(run)
     return run
 
 
