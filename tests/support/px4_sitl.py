@@ -67,9 +67,10 @@ def world_in_real_time(run: Px4SitlRun, priority: int = WORLD_PRIORITY) -> str:
     """Give every thread of ``run``'s px4-sim SCHED_FIFO ``priority`` (threads it starts later inherit it).
 
     Without lockstep PX4 and the companion run FIFO threads on the wall clock (the runner, ``fly
-    --realtime-priority``); px4-sim, the physics they fly, was the one ordinary process among them, and on a
-    loaded 2-core machine it fell behind real time (35.56 s simulated in 36.69 s of wall time in a run whose
-    flight was tipped past 45 deg in half a second): the world a flight controller flies does not pause.
+    --realtime-priority``); px4-sim, the physics they fly, was the one ordinary process among them, competing
+    with every other job of a loaded machine: the world a flight controller flies does not pause. (Not shown
+    to be the cause of the one upset measured without it, a tilt from 12 to 48 deg within half a second at
+    load 15 with the companion on time: 1 of 5 runs without, 0 of 3 with, too few to tell; docs/testing.md, "Under load".)
     Returns what was obtained (``"SCHED_FIFO 50"``) or why not (a user without CAP_SYS_NICE: unchanged)."""
     import os
     if run.sim is None or not hasattr(os, "sched_setscheduler"):
