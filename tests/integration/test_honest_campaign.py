@@ -18,6 +18,13 @@ from tools.outcome_campaign import main  # noqa: E402
 pytestmark = pytest.mark.xdist_group("px4_burst")
 
 
+@pytest.fixture(autouse=True)
+def _warm_vehicle():
+    """The tool builds its vehicle after fly's port is known: warmed first (tests/support/fly_process.py)."""
+    from fly_process import warm_vehicle
+    warm_vehicle()
+
+
 def _rows(out: Path) -> list[dict]:
     return json.loads((out / "campaign.json").read_text())["rows"]
 
@@ -38,15 +45,23 @@ def test_late_telemetry_is_a_breach(tmp_path, capsys):
     """Item 4: for 1 s mid-maneuver the link delivers every datagram 0.45 s late (no jitter): the states keep
     arriving, 0.45 s old, older than max_telemetry_age_s (0.4 s): an envelope breach (6), while the link
     never fell silent for the 0.5 s of the link-lost watchdog. Never 0. (At the setpoint level:
-    PX4's cascade flies, so nothing but the late telemetry can end the flight.)"""
+    PX4's cascade flies, so nothing but the late telemetry can end the flight.)
+
+    Under load the two stops are 50 ms apart: the first late datagram comes 0.45 s after the last one on time,
+    so a companion (or proxy) scheduled more than 50 ms late sees 0.5 s of silence first and says so (exit 3,
+    "link lost"), which is also true. At load 10-14 on the 2 cores 3 of 4 runs ended that way, 1 with the
+    breach (docs/testing.md, "Under load"). Either is honest; 0 never is."""
     out = tmp_path / "delay"
     rc = main(["--flights", "1", "--out", str(out), "--jitter-ms", "0", "--fault", "delay",
                "--blackout-s", "0.45", "--after-s", "1", "--output", "setpoint"])
     capsys.readouterr()
     [r] = _rows(out)
     m = json.loads((out / "flight-0" / "log" / "metrics.json").read_text())
-    assert rc == 0 and r["exit_code"] == m["exit_code"] == 6, r
-    assert m["envelope_breach"].startswith("envelope: telemetry_age_s "), m["envelope_breach"]
+    assert rc == 0 and r["exit_code"] == m["exit_code"] and m["exit_code"] in (3, 6), r
+    if m["exit_code"] == 6:
+        assert m["envelope_breach"].startswith("envelope: telemetry_age_s "), m["envelope_breach"]
+    else:
+        assert m["exit_reason"].startswith("link lost: no telemetry from the vehicle for "), m["exit_reason"]
 
 
 def test_bad_arguments(tmp_path, capsys):

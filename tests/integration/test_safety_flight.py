@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ports import bound_port  # noqa: E402
-from fly_process import LOADED_MACHINE_PARAMS, read_until, start_vehicle  # noqa: E402
+from fly_process import LOADED_MACHINE_PARAMS, read_until, start_vehicle, warm_vehicle  # noqa: E402
 from udp_impair import ImpairmentProxy  # noqa: E402
 
 from companion.cli import main  # noqa: E402
@@ -50,6 +50,7 @@ class _Fly:
 
 
 async def _fly(tmp_path: Path, text: str, *args: str, hold_s: float = 1.0) -> _Fly:
+    warm_vehicle()          # the vehicle built after fly's port is known comes up within fly's 10 s heartbeat wait
     sched = tmp_path / "schedule.toml"
     sched.write_text(text)
     env = dict(os.environ, PYTHONUNBUFFERED="1")

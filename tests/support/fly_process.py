@@ -20,9 +20,29 @@ position_m = [2.0, 0.0, 0.0]
 """
 
 
+_WARM: list[bool] = []
+
+
+def warm_vehicle() -> None:
+    """Build and step one throwaway SimVehicle in this process, once: the vehicle module's import, the plant's
+    compiled kernels (loaded from numba's disk cache) and the hover settling of its first construction.
+
+    Call it before starting a `fly` that waits for the vehicle this process builds next. `fly` waits 10 s of
+    wall time for the vehicle's first heartbeat; at load 17 on the 2 cores a worker's first vehicle took 52 s of
+    wall time to import and build (1.7 CPU-s, the process got ~3 % of a core), a second one 15 s (0.57 CPU-s),
+    and `fly` gave up ("no vehicle heartbeat ... within 10 s", exit 1) before the vehicle had started."""
+    if _WARM:
+        return
+    from sim_bridge.vehicle.vehicle import SimVehicle, VehicleConfig
+    SimVehicle(config=VehicleConfig(links=(), start="air", lockstep=True)).step()
+    _WARM.append(True)
+
+
 async def start_fly(run_dir: Path, output: str = "setpoint", key_file: Path | None = None,
                      args: tuple[str, ...] = ()):
-    """Start `slungload fly` listening on a port it binds itself (port 0); returns (process, port, lines)."""
+    """Start `slungload fly` listening on a port it binds itself (port 0); returns (process, port, lines).
+    The vehicle this process builds next is warmed first (:func:`warm_vehicle`)."""
+    warm_vehicle()
     sched = run_dir / "schedule.toml"
     sched.write_text(SCHEDULE)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
