@@ -122,7 +122,12 @@ async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: s
         if timed_out:
             proc.kill()
         rc = await asyncio.wait_for(proc.wait(), 10.0)
-        t_handback = vehicle.time_s
+        t_exit = vehicle.time_s
+        # the hand-back is the vehicle's switch out of OFFBOARD, not fly's exit: fly writes its logs and the
+        # interpreter winds down after it, 1.1-3.8 s of vehicle time at load 12-15 on 2 cores (0.0-0.03 s after
+        # fly's last history row), time the vehicle spends in its own HOLD
+        t_handback = next((t for t, m in vehicle.mode_history
+                           if t_offboard is not None and t > t_offboard and m != "OFFBOARD"), t_exit)
         await _watch_for(vehicle, watch, after_s)        # the vehicle on its own after hand-back
         t_end = vehicle.time_s
         err = (await asyncio.wait_for(err_task, 5.0)).decode(errors="replace")
@@ -132,6 +137,7 @@ async def fly_one(index: int, out: Path, *, jitter_s: float, seed: int, fault: s
         await vehicle.stop()
         proxy.close()
     return {**row, **_outcome(watch, t_offboard, t_handback, t_end, None if timed_out else rc, err),
+            "t_offboard_s": t_offboard, "t_handback_s": t_handback, "t_fly_exit_s": t_exit,
             "note": "timeout" if timed_out else ""}
 
 

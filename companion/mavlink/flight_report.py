@@ -86,8 +86,12 @@ def _flown_metrics(result, *, controller: str, scenario: str, maneuver_end_s: fl
     m: dict[str, Any] = {}
     if hist and len(hist.get("t_s", ())) > 1:
         window = _window(hist, window_end_s)
+        # a flight that flew on past the window did not stop early, even when a burst of vehicle states stepped
+        # over the window's last tick (the window's last row is then a tick before duration_s)
+        flew_through = duration_s is not None and float(hist["t_s"][-1]) >= float(duration_s) - 1e-6
         m.update(compute_metrics(window, controller=controller, scenario=scenario,
-                                 maneuver_end_s=maneuver_end_s or 0.0, duration_s=duration_s,
+                                 maneuver_end_s=maneuver_end_s or 0.0,
+                                 duration_s=None if flew_through else duration_s,
                                  wall_time_s=result.wall_time_s, details=True))
         m["max_swing_est_deg"] = float(np.nanmax(window["swing_angle_est_deg"]))
         m["camera_fallback_fraction"] = float(1.0 - np.mean(window["camera_ok"]))

@@ -37,8 +37,13 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
         return rc, t_exit, "".join(lines) + rest
     rc, t_exit, err = asyncio.run(main())
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
-    assert rc == 3, err
-    assert err.count("link lost") == 1, err          # each message printed once
+    # the silence trips two honest stops 0.1 s apart: the link watchdog (0.5 s, exit 3) and the envelope's telemetry
+    # age (0.4 s, exit 6, which a starved fly's late control tick can see first: 2 of 367 at load 10-15)
+    assert rc in (3, 6), err
+    if rc == 3:
+        assert err.count("link lost") == 1, err      # each message printed once
+    else:
+        assert "telemetry_age_s" in err, err
     # exit 3 with "link lost" is the watchdog's exit (0.5 s of silence, docs/companion.md); a hang is cut by
     # wait_for above. How fast it exits is a measurement (printed above), not a claim of this test.
     assert (run_dir / "log" / "history.csv").exists() and (run_dir / "log" / "metrics.json").exists()

@@ -164,8 +164,6 @@ def test_hitl_at_speed_over_udp_sockets():
         assert result.reason and result.reason != "done", result.reason
 
 
-@pytest.mark.xfail(strict=True, reason="flight_report.flight_metrics judges 'stopped early' on the window's last row, "
-                   "not the flight's (the fix is one line there; docs/testing.md, 'Under load')")
 def test_window_end_tick_stepped_over_is_not_a_flight_stopped_early():
     """Sim 2's 10 s window on a free-running vehicle: the companion ticks on the newest state, and a state
     burst (the vehicle catching up on a loaded machine) can step over the 10.00 s tick (rows at 9.99 s and
