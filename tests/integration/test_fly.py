@@ -38,7 +38,7 @@ def test_link_lost_makes_fly_exit_nonzero_quickly(run_dir):
     rc, t_exit, err = asyncio.run(main())
     print(f"fly exited {t_exit:.3f} s after the vehicle died")
     # the silence trips two honest stops 0.1 s apart: the link watchdog (0.5 s, exit 3) and the envelope's telemetry
-    # age (0.4 s, exit 6, which a starved fly's late control tick can see first: 2 of 367 at load 10-15)
+    # age (0.4 s, exit 6, which a starved fly's late control tick can see first: once in a loaded run, load 9-15)
     assert rc in (3, 6), err
     if rc == 3:
         assert err.count("link lost") == 1, err      # each message printed once
