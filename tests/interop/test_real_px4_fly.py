@@ -24,19 +24,16 @@ import time
 from pathlib import Path
 
 import pytest
+from real_px4_flight import PARAMS, SPEED, TIMEOUT_S, fly as _fly, start as _start  # noqa: F401
 
 # one worker flies PX4 at a time: three PX4 + px4-sim + fly trios on 2 cores starved the companions
 # (XY 0.38 m, a 0.4 s telemetry gap) in a loaded .ci/run
 pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 
-SPEED = "max"
 #: Sim 2's u-turn takes off to 3.5 m: a margin for its height excursion above slungload's 2 m floor (since the
 #: bumpless handover, companion/mavlink/flight_handover.py, it also passed 3 of 3 from PX4's default 2.5 m)
 SIM2_TAKEOFF = {"MIS_TAKEOFF_ALT": 3.5}
-PARAMS = {"COM_OF_LOSS_T": 3.0}
 EXAMPLE = Path(__file__).resolve().parents[2] / "companion" / "data" / "example_schedule.toml"
-#: upper bound of one command in wall seconds (a hung run, not a speed claim)
-TIMEOUT_S = 400.0
 
 #: thesis Simulation 2 (sec. 3.4.3) as a schedule flown from hover: up to its start state (6 m/s
 #: north), its 2EI-shaped u-turn (to 3 m north, 7 m east at -3 m/s in 7 s), then a shaped stop.
@@ -74,20 +71,6 @@ acceleration_m_s2 = [0.0, 0.0, 0.0]
 def _slungload(*args: str, timeout_s: float = TIMEOUT_S) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "companion.cli", *args], capture_output=True, text=True,
                           timeout=timeout_s, stdin=subprocess.DEVNULL)
-
-
-def _fly(run, schedule, log_dir, *extra: str, clock: str = "vehicle") -> tuple[subprocess.CompletedProcess, dict]:
-    # PX4 held from fly's start until its banner: no vehicle time idled on the ground meanwhile (the runner)
-    r = run.run_companion([sys.executable, "-m", "companion.cli", "fly", str(schedule), "--connect",
-                           run.offboard_url, "--payload-link", run.payload_link_url, "--arm", "--land", "--clock",
-                           clock, "--quiet", "--no-plots", "--log", str(log_dir), *extra],
-                          capture=True, timeout_s=TIMEOUT_S)
-    path = Path(log_dir) / "metrics.json"
-    return r, (json.loads(path.read_text()) if path.exists() else {})
-
-
-def _start(factory, version: str = "1.17", speed: str = SPEED):
-    return factory(version=version, params=PARAMS, speed=speed)
 
 
 def _check_example_flight(run, r, m) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from test_real_px4_fly import PARAMS, SPEED, _fly
+from real_px4_flight import PARAMS, SPEED, fly as _fly
 
 pytestmark = [pytest.mark.real_px4, pytest.mark.xdist_group("px4_flights")]
 

@@ -443,3 +443,15 @@ def test_sim_bridge_folders_import_only_downwards():
             if other != role and SIM_BRIDGE_FLOORS[other] >= SIM_BRIDGE_FLOORS[role]:
                 bad.append(f"{src} -> {dst}")
     assert bad == [], "\n".join(bad)
+
+
+def test_tests_share_helpers_through_support_not_through_each_other():
+    """A test module imports no other test module (nor conftest): what tests share lives in tests/support."""
+    bad = []
+    for f in sorted((ROOT / "tests").rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                    [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            bad += [f"{f.relative_to(ROOT)}:{node.lineno}: {m}" for m in mods
+                    if m.split(".")[0].startswith("test_") or m.split(".")[0] == "conftest"]
+    assert bad == [], "\n".join(bad)
