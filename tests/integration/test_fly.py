@@ -89,9 +89,13 @@ def test_sigint_leaves_vehicle_in_hold(run_dir):
     assert rc == 130, err
     assert "OFFBOARD" in modes
     assert mode == "HOLD", (mode, modes, err)
-    # the 2 m hop was interrupted: the vehicle holds near where it was, not at the maneuver's end
-    assert x1 < 1.9, (x0, x1)
     metrics = json.loads((run_dir / "log" / "metrics.json").read_text())
+    # the 2 m hop was interrupted and stopped shaped: the vehicle holds where the stop brought it to rest (the
+    # ZV schedule's ZVD stop from 0.85 m/s: 1.875 m planned, 1.82 m flown, beginning ~0.25 m past the SIGINT's
+    # position: the request's latency and the plan's 0.3 s look-ahead), not somewhere the schedule went on to
+    assert metrics["stop_mode"] == "shaped" and metrics["stop_reason"] == "interrupt", metrics
+    assert abs(metrics["stop_distance_m"] - metrics["stop_planned_distance_m"]) < 0.2, metrics
+    assert x1 - x0 < metrics["stop_planned_distance_m"] + 0.5, (x0, x1, metrics["stop_planned_distance_m"])
     assert metrics["exit_code"] == 130 and metrics["final_mode"] == "HOLD"
     # an interruption is reported as one, not as a control failure
     assert metrics["completed"] is False and metrics["stable"] is None
