@@ -15,20 +15,12 @@ import numpy as np
 import pytest
 
 from ports import bound_port  # noqa: E402
-from fly_process import LOADED_MACHINE_PARAMS, read_until, start_vehicle, warm_vehicle  # noqa: E402
+from fly_process import LOADED_MACHINE_PARAMS, SCHEDULE, read_until, start_vehicle, warm_vehicle  # noqa: E402
 from udp_impair import ImpairmentProxy  # noqa: E402
 
 from companion.cli import main  # noqa: E402
 
-HOP = """
-name = "short-hop"
-[shaper]
-kind = "zv"
-[[maneuver]]
-start_s = 0.5
-duration_s = 4.0
-position_m = [2.0, 0.0, 0.0]
-"""
+HOP = SCHEDULE                    # the fly-process harness's 2 m short hop
 
 FAST = """
 name = "eighty"

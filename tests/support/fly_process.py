@@ -8,16 +8,10 @@ import time
 from pathlib import Path
 
 from ports import bound_port
+from schedules import hop
 
-SCHEDULE = """
-name = "short-hop"
-[shaper]
-kind = "zv"
-[[maneuver]]
-start_s = 0.5
-duration_s = 4.0
-position_m = [2.0, 0.0, 0.0]
-"""
+#: the 2 m short hop the fly-process tests fly
+SCHEDULE = hop(north_m=2.0, duration_s=4.0, name="short-hop")
 
 
 _WARM: list[bool] = []
