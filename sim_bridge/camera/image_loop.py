@@ -17,6 +17,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from companion.control.interface import Measurement
+
 from companion.frames import quat_to_rotation
 from companion.params import VehicleParams
 from companion.vision.camera_model import CameraConfig
@@ -89,7 +91,7 @@ class ImageLoop:
         self.est_vel_err_m_s: list[float] = []
         self.est_swing_err_deg: list[float] = []
 
-    def measure(self, t: float, state: Any, last_out=None, last_sample=None) -> dict:
+    def measure(self, t: float, state: Any, last_out=None, last_sample=None) -> Measurement:
         m = {k: np.array(getattr(state, k) if not isinstance(state, Mapping) else state[k], dtype=float)
              for k in _QUAD}
         q = tuple(m[k] for k in _QUAD)
@@ -115,8 +117,7 @@ class ImageLoop:
             self.est_pos_err_m.append(float(np.linalg.norm(pos - p_true)))
             self.est_vel_err_m_s.append(float(np.linalg.norm(vel - v_true)))
             self.est_swing_err_deg.append(swing_angle_deg(pos - r_q1) - swing_angle_deg(p_true - r_q1))
-        m["payload_position"], m["payload_velocity"] = pos, vel
-        return m
+        return Measurement(*q, payload_position=pos, payload_velocity=vel)
 
     def stats(self) -> dict:
         """Metrics of the image path (see ``docs/camera.md``)."""

@@ -545,7 +545,7 @@ def _set_up(scenario: Scenario, controller: str, *, noise, seed, controller_opti
 def _fly(run: _Run, progress) -> str | None:
     """The closed loop, tick by tick: measure, reference (each outer tick), control, record, advance the plant
     to the next tick with the command held. Returns the error of a diverging plant (which ends the run)."""
-    from companion.control.interface import Measurement, Reference
+    from companion.control.interface import Reference
 
     plant, ctrl, plan, rows = run.plant, run.ctrl, run.plan, run.rows
     refs = _References(Reference.hold(run.r0), run.scheduler, run.stopper, run.adaptive, ctrl)
@@ -555,7 +555,7 @@ def _fly(run: _Run, progress) -> str | None:
     for k in range(n_ticks + 1):
         t = k / plan.tick_rate_hz
         state = plant.state
-        meas = Measurement.of(run.measure(t, state, out, refs.sample))
+        meas = run.measure(t, state, out, refs.sample)
         if k % plan.outer_every == 0:
             refs.update(t, meas)
         out = ctrl.update(t, meas, refs.ref)
