@@ -266,16 +266,29 @@ class TlogWriter:
     """pymavlink-compatible telemetry log (a .tlog, as QGroundControl and ``mavlogdump.py`` read it):
     ``>Q`` microseconds then the raw frame. The project's one tlog writer (also ``sim_bridge.px4_sim.link``)."""
 
+    #: the file is flushed at most this long after a frame was written [s] (wall time), so the log on disk (a
+    #: log download's listing, a crash) is never more than this behind
+    FLUSH_PERIOD_S = 1.0
+
     def __init__(self, path: str | Path, clock: Callable[[], float] = time.time):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "ab")
         self.clock = clock
+        self._flushed_at_s = time.monotonic()
 
     def write(self, frame: bytes | bytearray) -> None:
         if self._f is None:
             return
         self._f.write(struct.pack(">Q", int(self.clock() * 1e6)) + bytes(frame))
+        if time.monotonic() - self._flushed_at_s >= self.FLUSH_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        """Everything written so far on disk (its size is what a log listing reports)."""
+        if self._f is not None:
+            self._f.flush()
+        self._flushed_at_s = time.monotonic()
 
     def close(self) -> None:
         if self._f is not None:
@@ -380,6 +393,11 @@ class MavlinkLink(ReceivePath):
         the start's wall time plus the vehicle's time, so log tools show the flight's true duration)."""
         if self._tlog is not None:
             self._tlog.clock = clock
+
+    def flush_tlog(self) -> None:
+        """The tlog's frames so far on disk (before a log listing reports its size)."""
+        if self._tlog is not None:
+            self._tlog.flush()
 
     def send(self, msg: MAVLinkMessage, *, allow_nonfinite: bool = False) -> bool:
         """Encode and send ``msg`` without blocking; never raises on socket errors.

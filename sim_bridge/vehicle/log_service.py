@@ -40,13 +40,15 @@ class _Transfer:
 class LogService:
     """LOG_REQUEST_LIST / LOG_REQUEST_DATA / LOG_REQUEST_END over the files ``files()`` names."""
 
-    def __init__(self, files: Callable[[], list[Path]]):
+    def __init__(self, files: Callable[[], list[Path]], flush: Callable[[], None] = lambda: None):
         self._files = files
+        self._flush = flush            # the logs being written put on disk first: a listing gives their size now
         self._listing: list[tuple[Path, int, int]] = []      # (path, size, mtime) as last listed
         self._transfer: _Transfer | None = None
         self.counters = {"log_lists": 0, "log_chunks": 0}
 
     def _list(self) -> list[tuple[Path, int, int]]:
+        self._flush()
         out = []
         for p in self._files():
             try:

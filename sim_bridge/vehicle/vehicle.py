@@ -275,7 +275,7 @@ class SimVehicle:
         self.counters = VehicleCounters()
         self.last_reject_reason = ""   # why the last setpoint was rejected
         self.last_error = ""           # the last internal error (handler, autopilot, telemetry)
-        self.log_service = LogService(log_files_of(cfg.tlog_path, cfg.log_dir))
+        self.log_service = LogService(log_files_of(cfg.tlog_path, cfg.log_dir), flush=self._flush_tlogs)
         self.physical_battery = Battery()
         self.sitl_battery = SitlBattery()
         self.accel_m_s2 = np.zeros(3)      # quadrotor acceleration of the last tick (HIGHRES_IMU) [m/s^2]
@@ -414,6 +414,10 @@ class SimVehicle:
         self._send_telemetry(force_heartbeat=True)
         if not cfg.lockstep:
             self._tasks.append(asyncio.create_task(self._realtime_loop()))
+
+    def _flush_tlogs(self) -> None:
+        for link in self.links:
+            link.flush_tlog()
 
     async def stop(self) -> None:
         """Stop the loop and close the links (idempotent)."""

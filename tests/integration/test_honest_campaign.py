@@ -35,7 +35,12 @@ def test_lossy_campaign_has_no_dishonest_outcome(tmp_path, capsys):
     text = capsys.readouterr()
     [r] = _rows(out)
     assert rc == 0, (text.out, text.err)
-    assert r["exit_code"] in (0, 3, 6, 7) and r["dishonest"] is False
+    # every honest end of a jittery flight: done (0), link lost (3), envelope breach (6), unstable (7), or flown
+    # but handed back moving (1: flight_report turns the 0 into FAILED; a fresh-clone CI run ended so). Never
+    # a 1 for an error of the companion's own
+    assert r["exit_code"] in (0, 1, 3, 6, 7) and r["dishonest"] is False, r
+    if r["exit_code"] == 1:
+        assert r["exit_reason"].startswith("handed back moving: "), r
     if r["exit_code"] == 0:
         assert not (r["flipped"] or r["hit_ground"] or r["swing_growing_at_handback"])
     assert "| flight | seed |" in (out / "campaign.md").read_text()
