@@ -25,6 +25,8 @@ def pytest_configure(config) -> None:
     process of the suite's first minute at once, and the real-time flights beside them starve."""
     if hasattr(config, "workerinput") or config.option.collectonly:
         return
+    if os.environ.get("SLUNGLOAD_WARM_KERNELS") == "0":     # tools/mutation.py: one module's tests per mutant
+        return
     tool = Path(__file__).resolve().parent.parent / "tools" / "warm_kernels.py"
     r = subprocess.run([sys.executable, str(tool)], capture_output=True, text=True, timeout=600)
     if r.returncode != 0:       # the tests that need the kernels then fail with the reason themselves

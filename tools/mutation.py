@@ -388,7 +388,11 @@ def _pytest(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[str, 
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p", "no:cacheprovider", "--no-header", *tests]
     try:
         proc = subprocess.run(cmd, cwd=copy, capture_output=True, text=True, timeout=timeout_s,
-                              env={**_env(), "PYTHONDONTWRITEBYTECODE": "1", "NUMBA_CACHE_DIR": str(copy / ".numba")})
+                              env={**_env(), "PYTHONDONTWRITEBYTECODE": "1", "NUMBA_CACHE_DIR": str(copy / ".numba"),
+                                   # one process, one module's tests: tests/conftest.py's warm-up of every numba
+                                   # kernel (7 s a mutant at load, 16 s in a cold copy) buys nothing here; a test
+                                   # that needs a kernel compiles it into the copy's cache once
+                                   "SLUNGLOAD_WARM_KERNELS": "0"})
     except subprocess.TimeoutExpired:
         return "timeout", time.perf_counter() - t0
     dt = time.perf_counter() - t0

@@ -3,6 +3,9 @@ import ast
 
 from tools.mutation import Site, find_sites, mutate, run, summarise
 
+#: the runs below are bounded by their mutant counts; a wall budget only guards against a hang
+HANG_GUARD_S = 1800.0
+
 SRC = '''
 def f(a, b):
     """doc 1.5"""
@@ -33,7 +36,9 @@ def test_bounded_run_on_a_core_module_kills_real_mutants():
     from pathlib import Path
 
     before = Path("companion/pendulum.py").read_text()
-    outcomes = run(["companion/pendulum.py"], max_per_module=4, budget_s=120.0, seed=3)
+    # bounded by the mutant count; the wall budget only guards a hang (a 120 s budget ran out before the first
+    # mutant at load 13, and the run returned nothing)
+    outcomes = run(["companion/pendulum.py"], max_per_module=4, budget_s=HANG_GUARD_S, seed=3)
     assert Path("companion/pendulum.py").read_text() == before
     per = summarise(outcomes)["companion/pendulum.py"]
     assert per["killed"] + per["survived"] + per["timeout"] + per["error"] == 4
@@ -53,7 +58,7 @@ def test_survivors_of_an_earlier_report_are_retested_alone(tmp_path):
     report.write_text(json.dumps({"meta": {}, "modules": {"companion/pendulum.py": {"survivors": [asdict(site)]}}}))
     only = survivors_of(report)
     assert only == {"companion/pendulum.py": [site]}
-    outcomes = run(list(only), max_per_module=30, budget_s=120.0, seed=1, only=only)
+    outcomes = run(list(only), max_per_module=30, budget_s=HANG_GUARD_S, seed=1, only=only)
     assert [o.site for o in outcomes] == [site]
 
 
@@ -129,6 +134,6 @@ def test_a_fixed_sample_of_field_mutants_stays_killed():
     pend = find_sites("companion/pendulum.py", Path("companion/pendulum.py").read_text(), FIELD_OPERATORS)
     lost_2pi = next(s for s in pend if s.operator == "factor" and s.original.startswith("2.0 * math.pi"))
     lost_g = next(s for s in pend if s.operator == "factor" and "gg" in s.original and "gg" not in s.mutant)
-    outcomes = run(["companion/pendulum.py"], max_per_module=30, budget_s=240.0, seed=1,
+    outcomes = run(["companion/pendulum.py"], max_per_module=30, budget_s=HANG_GUARD_S, seed=1,
                    only={"companion/pendulum.py": [lost_2pi, lost_g]})
     assert [o.status for o in outcomes] == ["killed", "killed"], outcomes
