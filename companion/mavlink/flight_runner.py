@@ -86,44 +86,89 @@ def camera_video(report: FlightReport, camera):
                        (camera.intrinsics.width_px, camera.intrinsics.height_px))
 
 
+class FlightSigint:
+    """SIGINT from a flight's start to the end of its report (:func:`sigint_handling`)."""
+
+    def __init__(self, flight, name: str):
+        self.flight, self.name = flight, name
+        self.after_flight = 0          # Ctrl-Cs once the flight had returned (each only said so)
+        self._loop_handler = False
+        self._previous = None
+
+    def install(self) -> None:
+        """While the flight runs: ``flight.interrupt`` on the event loop."""
+        loop = asyncio.get_running_loop()
+        try:
+            self._previous = signal.getsignal(signal.SIGINT)
+            loop.add_signal_handler(signal.SIGINT, self.flight.interrupt)
+            self._loop_handler = True
+        except (NotImplementedError, RuntimeError, ValueError):
+            self._loop_handler = False
+
+    def flight_over(self) -> None:
+        """The flight returned: its outcome stands and its logs are written whatever the user presses now. A
+        Python-level handler (it runs inside the report's synchronous writing too) says so, once per press."""
+        if not self._loop_handler:
+            return
+        asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
+        self._loop_handler = False
+        signal.signal(signal.SIGINT, self._after_flight)
+
+    def _after_flight(self, signum, frame) -> None:
+        self.after_flight += 1
+        print(f"slungload {self.name}: Ctrl-C after the flight ended: its outcome stands, writing its logs first",
+              file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        if self._loop_handler:
+            asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
+            self._loop_handler = False
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 @contextlib.contextmanager
-def sigint_handling(flight) -> Iterator[None]:
+def sigint_handling(flight, name: str = "fly") -> Iterator[FlightSigint]:
     """While the flight runs, SIGINT is ``flight.interrupt`` (a first Ctrl-C stops shaped, a second holds at
-    once and leaves OFFBOARD, exit 130). Outside the main thread the signal reaches the caller instead."""
-    loop = asyncio.get_running_loop()
+    once and leaves OFFBOARD, exit 130); after :meth:`FlightSigint.flight_over` until the block ends (the
+    links closed, the report written) a Ctrl-C is noted and cannot cut the logs or turn the flight's exit code
+    into a crash. Outside the main thread the signal reaches the caller instead."""
+    sigint = FlightSigint(flight, name)
+    sigint.install()
     try:
-        loop.add_signal_handler(signal.SIGINT, flight.interrupt)
-        installed = True
-    except (NotImplementedError, RuntimeError, ValueError):
-        installed = False
-    try:
-        yield
+        yield sigint
     finally:
-        if installed:
-            loop.remove_signal_handler(signal.SIGINT)
+        sigint.restore()
 
 
 async def run_flight(vlink, schedule, config, clock, report: FlightReport, side: FlightSide,
-                     video=None) -> tuple[Any, dict[str, Any]]:
+                     video=None, name: str = "fly") -> tuple[Any, dict[str, Any]]:
     """Fly ``schedule`` with ``config`` on the started ``vlink``; returns (FlightResult, metrics).
 
     ``video``: the camera.mp4 writer of :func:`camera_video` (closed here). ``vlink`` is stopped and ``side``
-    closed whatever happens; the report is written for every flight that returned."""
+    closed whatever happens; the report is written for every flight that returned, a Ctrl-C meanwhile only
+    noted (:func:`sigint_handling`)."""
     try:
         flight = Flight(vlink, schedule, config, clock)
-        side.started(flight)
-        progress = (asyncio.create_task(report_progress(flight, report.log_dir,
-                                                        extra_metrics=dict(report.progress_metrics or {}) or None),
-                                        name="progress") if report.log_dir is not None else None)
-        try:
-            with sigint_handling(flight):
-                result = await flight.run()
-        finally:
-            await cancel_and_reap(progress)
-    finally:
+    except BaseException:
         await vlink.stop()
         await side.close()
-    return result, write_report(result, report, side.metrics(result), video)
+        raise
+    with sigint_handling(flight, name) as sigint:
+        progress = None
+        try:
+            side.started(flight)
+            if report.log_dir is not None:
+                progress = asyncio.create_task(report_progress(
+                    flight, report.log_dir, extra_metrics=dict(report.progress_metrics or {}) or None), name="progress")
+            result = await flight.run()
+        finally:
+            sigint.flight_over()
+            await cancel_and_reap(progress)
+            await vlink.stop()
+            await side.close()
+        return result, write_report(result, report, side.metrics(result), video)
 
 
 def write_report(result, report: FlightReport, extra_metrics: dict[str, Any] | None = None, video=None) -> dict:

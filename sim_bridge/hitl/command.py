@@ -244,7 +244,7 @@ async def run_hitl(scenario, options: HitlOptions | None = None, **overrides):
     vlink = VehicleLink(link, g=vehicle.gravity_m_s2)
     vlink.start()
     side.mark_start()
-    return await run_flight(vlink, schedule, config, VehicleClock(vlink), report, side, video=video)
+    return await run_flight(vlink, schedule, config, VehicleClock(vlink), report, side, video=video, name="hitl")
 
 
 def _schedule_of(scenario, is_schedule: bool):
