@@ -101,6 +101,10 @@ def _version_text(v):
 OFFBOARD_WAIT_S = 2.0
 #: wall-time cap of a wait on the flight's clock [s]: a vehicle whose clock stopped ends the wait
 WALL_CAP_S = 10.0
+#: after an accepted arm command, the wait for a heartbeat that says armed, on the flight's clock [s] (PX4 sends
+#: HEARTBEAT at 1 Hz of its time; in companion-paced lockstep at load 30 on 2 cores a wait of 1.5 wall seconds
+#: ended a real-PX4 flight "vehicle did not arm for the takeoff" right after PX4 had accepted the arm command)
+ARMED_WAIT_S = 3.0
 
 
 #: a per-tick monitor: ``monitor(flight, telemetry, t_flight_s)``; raises FlightAbort to end the flight
@@ -464,7 +468,7 @@ class Flight:
             # sent even to an armed vehicle: PX4 accepts arming when armed (nothing changes)
             self.phase = "arm"
             await vl.arm(True)
-            await vl.wait_armed(True, 1.5)
+            await self.wait_on_clock(ARMED_WAIT_S, until=lambda: vl.telemetry.armed)
         if not vl.telemetry.armed:
             raise FlightAbort(EXIT_FAILED, "vehicle is not armed (arm it, or pass --arm)")
         self.event("OFFBOARD" + (", armed" if vl.telemetry.armed else ""))
@@ -526,7 +530,7 @@ class Flight:
         cfg, vl = self.config, self.vlink
         self.phase = "takeoff"
         await self._arm_when_accepted()
-        if not await vl.wait_armed(True, 1.5):
+        if not await self.wait_on_clock(ARMED_WAIT_S, until=lambda: vl.telemetry.armed):
             raise FlightAbort(EXIT_FAILED, "vehicle did not arm for the takeoff")
         await vl.set_mode("TAKEOFF")
         self.event("armed on the ground: taking off (AUTO.TAKEOFF to MIS_TAKEOFF_ALT)")

@@ -608,20 +608,6 @@ class VehicleLink:
                 return self.telemetry.mode == name
         return True
 
-    async def wait_armed(self, armed: bool = True, timeout_s: float = 1.5) -> bool:
-        """Wait until the heartbeat reports the armed state ``armed``; False on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while self.telemetry.armed != armed:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return False
-            self._heartbeat_event.clear()
-            try:
-                await asyncio.wait_for(self._heartbeat_event.wait(), remaining)
-            except asyncio.TimeoutError:
-                return self.telemetry.armed == armed
-        return True
-
     # ----------------------------------------------------------- sending
     async def _heartbeats(self, hz: float) -> None:
         period = 1.0 / hz

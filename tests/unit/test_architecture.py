@@ -6,6 +6,7 @@ handed to ``importlib``). Checked on the source (AST), so a lazy import cannot h
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import tomllib
 from pathlib import Path
@@ -15,6 +16,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 OUTER = ("sim_bridge", "calibration", "tools")
 _NAME = re.compile(r"^(%s)(\.|$)" % "|".join(OUTER))
+
+
+def _parse(path: Path) -> ast.Module:
+    """A file's syntax tree, parsed once per test process and content (the checks below walk the same ~400
+    files; a checker's own test rewrites its files, so the text is the key)."""
+    return _parse_text(path.read_text(), str(path))
+
+
+@functools.lru_cache(maxsize=None)
+def _parse_text(text: str, filename: str) -> ast.Module:
+    return ast.parse(text, filename=filename)
 
 
 def _docstring_nodes(tree) -> set[int]:
@@ -28,7 +40,7 @@ def _docstring_nodes(tree) -> set[int]:
 
 
 def _violations(path: Path) -> list[str]:
-    tree = ast.parse(path.read_text(), filename=str(path))
+    tree = _parse(path)
     docs = _docstring_nodes(tree)
     bad = []
     for node in ast.walk(tree):
@@ -80,7 +92,7 @@ def test_outer_packages_do_not_import_each_other_upwards(pkg):
                  "tools": ()}[pkg]
     bad = []
     for f in sorted((ROOT / pkg).rglob("*.py")):
-        tree = ast.parse(f.read_text())
+        tree = _parse(f)
         for node in ast.walk(tree):
             mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                     [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else [])
@@ -120,7 +132,7 @@ def _imported_modules(name: str, path: Path, mods: dict[str, Path]) -> list[tupl
                 return ".".join(parts[:n])
         return None
 
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+    for node in ast.walk(_parse(path)):
         if isinstance(node, ast.Import):
             found += [(node.lineno, m) for a in node.names if (m := project(a.name))]
         elif isinstance(node, ast.ImportFrom):
@@ -274,7 +286,7 @@ def private_reads(root: Path, packages=GRAPH_PACKAGES) -> list[tuple[str, str, i
     found = []
     for name, path in mods.items():
         rel = path.relative_to(root).as_posix()
-        tree = ast.parse(path.read_text(), filename=str(path))
+        tree = _parse(path)
         own = _own_private_names(tree)
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         project_modules, other_modules = {}, set()      # local name -> imported project module; the rest
@@ -327,8 +339,8 @@ def test_no_module_reads_another_modules_private_names():
 
 def test_the_private_allow_list_is_short_and_every_entry_is_still_needed():
     assert len(PRIVATE_ALLOWED) <= 12
-    used = {f"{rel}:{attr}" for rel, attr, _, _ in private_reads(ROOT)} | {
-        f"{rel}:*" for rel, _, _, _ in private_reads(ROOT)}
+    reads = private_reads(ROOT)
+    used = {f"{rel}:{attr}" for rel, attr, _, _ in reads} | {f"{rel}:*" for rel, _, _, _ in reads}
     assert sorted(set(PRIVATE_ALLOWED) - used) == []
     assert all(PRIVATE_ALLOWED.values())
 
@@ -361,7 +373,7 @@ def _context_members() -> set[str]:
 def _vehicle_uses(path: Path) -> set[str]:
     """Attributes read on the vehicle: ``v.X``, ``vehicle.X``, ``self.v.X``."""
     used = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(_parse(path)):
         if isinstance(node, ast.Attribute):
             b = node.value
             if (isinstance(b, ast.Name) and b.id in ("v", "vehicle")) or (
@@ -449,7 +461,7 @@ def test_tests_share_helpers_through_support_not_through_each_other():
     """A test module imports no other test module (nor conftest): what tests share lives in tests/support."""
     bad = []
     for f in sorted((ROOT / "tests").rglob("*.py")):
-        for node in ast.walk(ast.parse(f.read_text())):
+        for node in ast.walk(_parse(f)):
             mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                     [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
             bad += [f"{f.relative_to(ROOT)}:{node.lineno}: {m}" for m in mods
