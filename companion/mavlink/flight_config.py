@@ -8,7 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, dataclass, field
 from enum import StrEnum
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Sequence, TextIO
 
 import numpy as np
 
@@ -16,6 +17,12 @@ from companion.errors import SlungloadError
 from companion.exitcodes import ExitCode
 from companion.params import VehicleParams
 from companion.vision.options import DEFAULT_ESTIMATOR, DEFAULT_MEASUREMENT
+
+if TYPE_CHECKING:        # annotations only: the flight's modules import this one
+    from companion.control.gains import ControllerGains
+    from companion.mavlink.link import Telemetry
+    from companion.vision.camera_model import CameraConfig
+    from companion.vision.source import FrameSource
 
 
 class OutputLevel(StrEnum):
@@ -41,15 +48,16 @@ EXIT_OK, EXIT_FAILED, EXIT_LINK_LOST, EXIT_MODE_LOST, EXIT_INTERRUPTED = (
     int(ExitCode.INTERRUPTED))
 
 
-@dataclass
+@dataclass(frozen=True)
 class FlightConfig:
-    """Settings of one offboard flight (see ``companion.mavlink.flight``)."""
+    """Settings of one offboard flight (see ``companion.mavlink.flight``); frozen: a changed setting is a new
+    config (``dataclasses.replace``), so the flight reads the same settings from start to end."""
 
     vehicle: VehicleParams
     output: OutputLevel = OutputLevel.SETPOINT        # a plain string is taken and checked
     controller: str = "C"
     rate_hz: float = 100.0
-    gains: Any = None
+    gains: ControllerGains | None = None
     model_scale: float = 0.9
     arm: bool = False
     land: bool = False
@@ -74,19 +82,19 @@ class FlightConfig:
     #: Camera images instead of LANDING_TARGET angles: an opened ``companion.vision.source.FrameSource``
     #: and the camera file (``CameraConfig``) it was calibrated with; frames are detected and estimated
     #: by ``companion.vision.pipeline.ImagePayloadSource`` (``camera_measurement``, ``camera_estimator``).
-    camera_source: Any = None
-    camera: Any = None
+    camera_source: FrameSource | None = None
+    camera: CameraConfig | None = None
     camera_measurement: str = DEFAULT_MEASUREMENT
     camera_estimator: str = DEFAULT_ESTIMATOR
     #: optional ``hook(image, detection, t_s)`` for each camera frame used (e.g. ``CameraVideo.add``)
-    camera_frame_hook: Any = None
+    camera_frame_hook: Callable[[np.ndarray, Any, float], None] | None = None
     heartbeat_timeout_s: float = 10.0
     #: ``arm`` on the ground: longest wait for the vehicle to be ready to arm (system status, pre-arm
     #: checks, home, GPS fix; ``companion.mavlink.autopilot.readiness_missing``) and for arming to stop
     #: being TEMPORARILY_REJECTED [s] (flight clock, and wall clock)
     ready_timeout_s: float = 60.0
     status: bool = True
-    status_stream: Any = None
+    status_stream: TextIO | None = None
     shaper_period_s: float | None = None
     plan_from_measured_acceleration: bool = False
     telemetry_rates_hz: dict | None = None
@@ -94,16 +102,16 @@ class FlightConfig:
     #: Optional ``gate(telemetry) -> bool`` deciding the tick at which the schedule's t = 0 is (used by
     #: ``slungload hitl`` to start exactly at the simulated scenario's initial state); default: the
     #: first tick with telemetry newer than the OFFBOARD confirmation.
-    start_gate: Any = None
+    start_gate: Callable[[Telemetry], bool] | None = None
     #: Stream the history to this CSV as it is recorded (``companion.flightlog.RowLog``: whole lines,
     #: flushed at least every ``history_flush_s``), so a flight of any length keeps constant memory and
     #: a killed process leaves its rows; None: the history is kept in memory.
-    history_path: Any = None
+    history_path: str | Path | None = None
     history_flush_s: float = 0.5
     #: fly a schedule that fails the pre-flight check anyway (``--force``); replans are then not checked
     force: bool = False
     #: velocity the pre-flight check plans maneuver 1 from when it is due at t = 0 (a scenario's start) [m/s]
-    check_start_velocity_m_s: Any = None
+    check_start_velocity_m_s: Sequence[float] | None = None
     #: ``output = "actuator"``: the PX4 v1.13 mixer geometry the vehicle flies with
     #: (``companion.mavlink.output_mapping.PX4_GEOMETRIES``; quad_w: v1.13 SITL iris)
     px4_mixer: str = "quad_w"
@@ -113,7 +121,7 @@ class FlightConfig:
     def __post_init__(self):
         if self.output not in OUTPUTS:
             raise ValueError(f"--output must be one of {', '.join(OUTPUTS)}, got {self.output!r}")
-        self.output = OutputLevel(self.output)
+        object.__setattr__(self, "output", OutputLevel(self.output))
         for name in ("rate_hz", "link_timeout_s", "camera_max_stale_s", "land_timeout_s", "ready_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -121,3 +121,30 @@ def test_ctrl_c_mid_traverse_stops_shaped_on_px4(px4_sitl_factory, tmp_path, out
           f"{m['handback_speed_m_s']:.3f} m/s, swing {m['handback_swing_deg']:.2f} deg; true swing in HOLD's first 8 s "
           f"{residual:.2f} deg")
     assert residual < RESIDUAL_BOUND_DEG[output], residual
+
+
+#: a 14 m ZV traverse in 8 s whose swing passes 5 deg about 1.5 s in on PX4 (measured 5.03-5.13 deg at t = 1.52-1.73 s,
+#: setpoint and attitude level): an envelope breach while the vehicle is controllable
+BREACH = ('[shaper]\nkind = "zv"\n[[maneuver]]\nstart_s = 0.5\nduration_s = 8.0\nposition_m = [14.0, 0.0, 0.0]\n'
+          '[limits]\nmax_swing_deg = 5.0\non_breach = "STOP"\n')
+
+
+def test_envelope_breach_is_stopped_shaped_on_px4(px4_sitl_factory, tmp_path):
+    """on_breach = "STOP" on real PX4 at both output levels, one boot as a user would fly it (the second flight
+    starts from the HOLD the first handed back to): the swing limit breached mid-traverse, the shaped stop flown
+    from the measured state, then HOLD; exit 6 naming the breach and the stop, handed back at rest; PX4 raised no
+    failsafe. (The breach does not land: the vehicle is handed back to HOLD, as PX4's own geofence HOLD.)"""
+    schedule = tmp_path / "breach.toml"
+    schedule.write_text(BREACH)
+    run = px4_sitl_factory(version="1.17", params={**PARAMS, "MIS_TAKEOFF_ALT": 4.0}, speed=SPEED)
+    for output in ("setpoint", "attitude"):
+        r, m = _fly(run, schedule, tmp_path / f"log-{output}", "--output", output)
+        assert r.returncode == 6, r.stderr[-3000:]
+        assert m["exit_reason"].startswith("envelope: swing_deg ") and "shaped stop flown" in m["exit_reason"], m
+        assert m["stop_mode"] == "shaped" and m["stop_reason"] == "breach", m.get("stop_refused")
+        assert m["handback_speed_m_s"] < 0.3, m["handback_speed_m_s"]
+        assert m["handback_swing_deg"] < 6.5, m["handback_swing_deg"]
+        print(f"{output}: {m['exit_reason']}; hand-back {m['handback_speed_m_s']:.3f} m/s, "
+              f"swing {m['handback_swing_deg']:.2f} deg; stop {m['stop_duration_s']} s, {m.get('stop_distance_m')} m")
+    console = run.console_text()
+    assert "Failsafe activated" not in console, console[-2000:]
