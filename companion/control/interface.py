@@ -97,21 +97,6 @@ class Measurement:
         """The same quadrotor state with this payload position [m] and velocity [m/s]."""
         return replace(self, payload_position=position, payload_velocity=velocity)
 
-    # mapping access, for callers that index the measurement by name (``meas["quad_position"]``)
-    def __getitem__(self, key: str) -> Any:
-        if key not in self.FIELDS:
-            raise KeyError(key)
-        return getattr(self, key)
-
-    def keys(self) -> tuple[str, ...]:
-        """The field names (``dict(measurement)`` gives the mapping form)."""
-        return self.FIELDS
-
-    def get(self, key: str, default: Any = None) -> Any:
-        """The field ``key``, or ``default`` when it is None or not a field."""
-        v = getattr(self, key, None) if key in self.FIELDS else None
-        return default if v is None else v
-
 
 @dataclass(frozen=True, slots=True)
 class Reference:

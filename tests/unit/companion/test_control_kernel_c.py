@@ -29,7 +29,7 @@ class _Recorder(geo.GeometricController):
 
     def update(self, t_s, measurement, reference):
         out = super().update(t_s, measurement, reference)
-        _Recorder.log.append((t_s, copy.deepcopy(dict(measurement)), copy.deepcopy(reference),
+        _Recorder.log.append((t_s, copy.deepcopy(measurement), copy.deepcopy(reference),
                               copy.deepcopy(out)))
         return out
 
@@ -106,7 +106,7 @@ def test_kernel_holds_like_python_on_invalid_inputs(monkeypatch):
         c.reset(0.0, None, None)
     bad = []
     for i, (t, meas, ref, _) in enumerate(log):
-        m = dict(meas)
+        m = {k: getattr(meas, k) for k in meas.FIELDS}     # the mapping form controllers also take
         if i % 7 == 3:
             m["payload_position"] = np.array([np.nan, 0.0, 1.0])
         elif i % 7 == 5:

@@ -21,11 +21,11 @@ def test_constant_accelerations_are_predicted_exactly():
     comp = HoldCompensation(100.0, lead_s=0.005)
     assert comp.tau_s == pytest.approx(0.01)
     first = comp(0.0, _meas(0.0))
-    assert np.array_equal(first["quad_position"], _meas(0.0)["quad_position"])   # nothing known yet
+    assert np.array_equal(first.quad_position, _meas(0.0)["quad_position"])   # nothing known yet
     got = comp(0.01, _meas(0.01))
     want = _meas(0.02)
     for key in ("quad_position", "quad_velocity", "payload_position", "payload_velocity", "quad_body_rate"):
-        assert np.allclose(got[key], want[key], atol=1e-12), key
+        assert np.allclose(getattr(got, key), want[key], atol=1e-12), key
 
 
 def test_attitude_is_integrated_with_the_mean_body_rate():
@@ -36,7 +36,7 @@ def test_attitude_is_integrated_with_the_mean_body_rate():
     got = comp(0.004, m1)
     w = m0["quad_body_rate"]
     want = quat_multiply(m0["quad_quaternion"], quat_from_axis_angle(w / np.linalg.norm(w), np.linalg.norm(w) * 0.002))
-    assert np.allclose(got["quad_quaternion"], want, atol=1e-14)
+    assert np.allclose(got.quad_quaternion, want, atol=1e-14)
 
 
 def test_missing_payload_passes_through_and_input_is_not_modified():
@@ -46,7 +46,7 @@ def test_missing_payload_passes_through_and_input_is_not_modified():
     m1["payload_position"] = np.full(3, np.nan)
     keep = m1["quad_position"].copy()
     got = comp(0.01, m1)
-    assert np.all(np.isnan(got["payload_position"]))
+    assert np.all(np.isnan(got.payload_position))
     assert np.array_equal(m1["quad_position"], keep)
 
 
@@ -69,13 +69,13 @@ def test_acceleration_is_the_last_step_difference_at_any_start_time():
     for k in (1, 2):
         got = comp(ts[k], {"quad_position": p, "quad_velocity": vs[k]})
         acc = (vs[k] - vs[k - 1]) / (ts[k] - ts[k - 1])
-        np.testing.assert_allclose(got["quad_position"], p + vs[k] * tau + 0.5 * acc * tau * tau, atol=1e-12)
-        np.testing.assert_allclose(got["quad_velocity"], vs[k] + acc * tau, atol=1e-12)
+        np.testing.assert_allclose(got.quad_position, p + vs[k] * tau + 0.5 * acc * tau * tau, atol=1e-12)
+        np.testing.assert_allclose(got.quad_velocity, vs[k] + acc * tau, atol=1e-12)
     same = comp(ts[2], {"quad_position": p, "quad_velocity": vs[3]})     # repeated time: passes unchanged
-    np.testing.assert_array_equal(same["quad_velocity"], vs[3])
+    np.testing.assert_array_equal(same.quad_velocity, vs[3])
     got = comp(ts[3], {"quad_position": p, "quad_velocity": vs[3]})
     acc = (vs[3] - vs[2]) / (ts[3] - ts[2])
-    np.testing.assert_allclose(got["quad_velocity"], vs[3] + acc * tau, atol=1e-12)
+    np.testing.assert_allclose(got.quad_velocity, vs[3] + acc * tau, atol=1e-12)
 
 
 def test_attitude_with_angular_acceleration_about_a_fixed_axis_is_exact():
@@ -91,5 +91,5 @@ def test_attitude_with_angular_acceleration_about_a_fixed_axis_is_exact():
     got = comp(h, {"quad_body_rate": axis * w1, "quad_quaternion": q0})
     tau = comp.tau_s
     want = quat_multiply(q0, quat_from_axis_angle(axis, w1 * tau + 0.5 * alpha * tau * tau))
-    np.testing.assert_allclose(got["quad_quaternion"], want, atol=1e-14)
-    np.testing.assert_allclose(got["quad_body_rate"], axis * (w1 + alpha * tau), atol=1e-14)
+    np.testing.assert_allclose(got.quad_quaternion, want, atol=1e-14)
+    np.testing.assert_allclose(got.quad_body_rate, axis * (w1 + alpha * tau), atol=1e-14)

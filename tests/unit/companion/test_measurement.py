@@ -43,9 +43,9 @@ def test_of_takes_a_measurement_a_mapping_or_an_object_with_the_fields():
     assert all(getattr(Measurement.of(None), k) is None for k in Measurement.FIELDS)
     obj = type("State", (), v)()
     assert all(getattr(Measurement.of(obj), k) is v[k] for k in Measurement.FIELDS)
-    assert m["payload_position"] is v["payload_position"] and dict(m).keys() == set(Measurement.FIELDS)
-    with pytest.raises(KeyError):
-        m["time_s"]
+    # a value type, not a mapping: fields by name only (the dict access it once kept is gone)
+    with pytest.raises(TypeError):
+        m["payload_position"]
     moved = m.with_payload(np.zeros(3), np.ones(3))
     assert moved.quad_position is m.quad_position and np.array_equal(moved.payload_velocity, np.ones(3))
 
