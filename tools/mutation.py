@@ -76,6 +76,8 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "sim_bridge/sweep/report.py": ("tests/integration/test_sweep_dask.py",),
     "companion/check_cmd.py": ("tests/unit/companion/test_check.py",),
     "sim_bridge/px4_sim/command.py": ("tests/interop/test_px4_sim_cli.py",),
+    # the derived mapping pulls in tests/integration/test_sweep_resume.py (whole sweeps); the spec's own unit tests
+    "sim_bridge/sweep/spec.py": ("tests/unit/sim_bridge/test_sweep_spec.py", "tests/unit/sim_bridge/test_sweep_spec_reader.py"),
 }
 
 #: tests too slow to run once per mutant (whole closed-loop flights, real clients); a module whose only

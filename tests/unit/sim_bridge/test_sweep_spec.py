@@ -7,7 +7,7 @@ import textwrap
 import pytest
 
 from companion.cli import main
-from sim_bridge.sweep.spec import AXES, case_inputs, load_spec, parse_spec
+from sim_bridge.sweep.spec import AXES, SweepSpec, case_inputs, load_spec, parse_spec
 
 
 def _write(tmp_path, text, name="spec.toml"):
@@ -214,3 +214,212 @@ def test_missing_spec_file(tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "nope.toml: cannot read sweep spec" in err and "table3_3" in err
+
+
+S = {"name": "x", "base": "sim1"}
+
+
+def _grid(**axes):
+    return parse_spec({**S, "grid": axes}, source="S.toml")
+
+
+def _drawn(samples=8, base="sim1", **axes):
+    return parse_spec({"name": "x", "base": base, "random": {"samples": samples, "seed": 3, **axes}}, source="S.toml")
+
+
+def _refused(data, message):
+    with pytest.raises(ValueError) as exc:
+        parse_spec(data, source="S.toml")
+    assert message in str(exc.value), str(exc.value)
+
+
+# -- every number axis on its documented bounds: "> 0" open, ">= 0" closed, physics_dt_s <= 2.9 ms ---------
+#: axes that must be > 0 (a value just above 0 is admissible); physics_dt_s also has an upper bound
+POSITIVE = ("cable_length_m", "payload_mass_kg", "quad_mass_kg", "td_error_factor", "wind_gust_period_s",
+            "gains_scale", "oscillation_gains_scale", "position_gains_scale", "attitude_gains_scale", "model_scale",
+            "controller_rate_hz", "attitude_rate_hz", "record_rate_hz", "physics_dt_s")
+#: axes that must be >= 0 (0 itself is admissible)
+NONNEGATIVE = ("noise_sigma_position_m", "noise_sigma_velocity_m_s", "wind_speed_m_s", "wind_gust_m_s",
+               "payload_drag_coefficient_N_s2_m2")
+
+
+@pytest.mark.parametrize("axis", POSITIVE)
+def test_positive_axes_refuse_zero_and_accept_just_above_it(axis):
+    small = 1e-4 if axis == "physics_dt_s" else 0.01
+    assert _grid(**{axis: [small, 2 * small]}).grid[axis] == (small, 2 * small)
+    _refused({**S, "grid": {axis: [small, 0.0]}}, f"[grid] {axis}[1]: must be > 0, got 0.0")
+    _refused({**S, "grid": {axis: -small}}, f"[grid] {axis}: must be > 0")
+    # the same bounds hold for a distribution's bounds
+    _refused({**S, "random": {"samples": 2, axis: {"dist": "uniform", "low": 0.0, "high": small}}},
+             f"[random] {axis}: low: must be > 0, got 0.0")
+    spec = _drawn(**{axis: {"dist": "uniform", "low": small, "high": 2 * small}})
+    assert all(small <= c.params[axis] <= 2 * small for c in spec.cases())
+
+
+@pytest.mark.parametrize("axis", NONNEGATIVE)
+def test_nonnegative_axes_accept_zero_and_refuse_below_it(axis):
+    extra = {} if axis == "payload_drag_coefficient_N_s2_m2" else {"payload_drag_coefficient_N_s2_m2": 0.1}
+    assert _grid(**{axis: [0.0, 0.01]}, **extra).grid[axis] == (0.0, 0.01)
+    _refused({**S, "grid": {axis: [0.0, -0.01]}}, f"[grid] {axis}[1]: must be >= 0, got -0.01")
+    spec = parse_spec({**S, "grid": extra, "random": {"samples": 6, axis: {"dist": "uniform", "low": 0.0,
+                                                                          "high": 0.01}}})
+    assert all(0.0 <= c.params[axis] <= 0.01 for c in spec.cases())
+    _refused({**S, "random": {"samples": 2, axis: {"dist": "uniform", "low": -0.01, "high": 0.01}}},
+             f"[random] {axis}: low: must be >= 0, got -0.01")
+
+
+def test_physics_step_upper_bound_is_inclusive_for_values_and_distributions():
+    assert _grid(physics_dt_s=[0.001, 0.0029]).grid["physics_dt_s"] == (0.001, 0.0029)
+    _refused({**S, "grid": {"physics_dt_s": 0.00291}}, "[grid] physics_dt_s: must be <= 0.0029, got 0.00291")
+    spec = _drawn(physics_dt_s={"dist": "uniform", "low": 0.002, "high": 0.0029})
+    assert all(0.002 <= c.params["physics_dt_s"] <= 0.0029 for c in spec.cases())
+    _refused({**S, "random": {"samples": 2, "physics_dt_s": {"dist": "uniform", "low": 0.002, "high": 0.003}}},
+             "[random] physics_dt_s: high: must be <= 0.0029, got 0.003")
+
+
+def test_unbounded_axes_take_any_sign():
+    spec = _grid(wind_direction_deg=[-90.0, 0.0, 400.0], initial_swing_direction_deg=-45.0)
+    assert spec.grid["wind_direction_deg"] == (-90.0, 0.0, 400.0)
+
+
+def test_noise_seed_is_a_nonnegative_integer():
+    assert _grid(noise_seed=[0, 5]).grid["noise_seed"] == (0, 5)
+    _refused({**S, "grid": {"noise_seed": [0, -1]}}, "[grid] noise_seed[1]: must be >= 0, got -1")
+    _refused({**S, "random": {"samples": 2, "noise_seed": {"dist": "randint", "low": -1, "high": 3}}},
+             "[random] noise_seed: low: must be >= 0, got -1")
+
+
+# -- the distributions ---------------------------------------------------------------------------------
+#: a second drawn axis, so that repeated draws of a few-valued axis are distinct cases
+MASS = {"dist": "uniform", "low": 0.3, "high": 0.6}
+
+
+def test_randint_includes_both_bounds():
+    """docs/sweep.md: randint's ``low``, ``high`` are inclusive."""
+    spec = _drawn(samples=40, noise_seed={"dist": "randint", "low": 3, "high": 4}, payload_mass_kg=MASS)
+    seeds = [c.params["noise_seed"] for c in spec.cases()]
+    assert set(seeds) == {3, 4} and all(type(s) is int for s in seeds)
+    _refused({**S, "random": {"samples": 2, "noise_seed": {"dist": "randint", "low": 3, "high": 3}}},
+             "[random] noise_seed: high: must be > low (3), got 3")
+
+
+def test_uniform_needs_low_below_high():
+    _refused({**S, "random": {"samples": 2, "payload_mass_kg": {"dist": "uniform", "low": 0.5, "high": 0.5}}},
+             "[random] payload_mass_kg: high: must be > low (0.5), got 0.5")
+
+
+def test_loguniform_draws_stay_in_range_and_need_a_positive_low():
+    spec = _drawn(samples=20, payload_mass_kg={"dist": "loguniform", "low": 0.1, "high": 10.0})
+    m = [c.params["payload_mass_kg"] for c in spec.cases()]
+    assert all(0.1 <= v <= 10.0 for v in m) and len(set(m)) == 20
+    assert min(m) < 1.0 < max(m)                      # log-spread over two decades
+    # low = 0 is admissible for the axis (>= 0) but not for a log scale
+    _refused({**S, "random": {"samples": 2, "wind_speed_m_s": {"dist": "loguniform", "low": 0.0, "high": 3.0}}},
+             "[random] wind_speed_m_s: low: must be > 0 for loguniform, got 0")
+    # uniform has no such rule: low = 0 on a >= 0 axis is fine
+    spec = parse_spec({**S, "grid": {"payload_drag_coefficient_N_s2_m2": 0.1},
+                       "random": {"samples": 4, "wind_speed_m_s": {"dist": "uniform", "low": 0.0, "high": 3.0}}})
+    assert all(0.0 <= c.params["wind_speed_m_s"] <= 3.0 for c in spec.cases())
+
+
+def test_normal_std_zero_is_the_mean_and_negative_std_refused():
+    spec = _drawn(samples=3, wind_direction_deg={"dist": "normal", "mean": 45.0, "std": 0.0}, payload_mass_kg=MASS)
+    assert [c.params["wind_direction_deg"] for c in spec.cases()] == [45.0] * 3
+    spec = _drawn(samples=3, wind_direction_deg={"dist": "normal", "mean": 45.0, "std": 0.5})
+    assert len({c.params["wind_direction_deg"] for c in spec.cases()}) == 3
+    _refused({**S, "random": {"samples": 2, "wind_direction_deg": {"dist": "normal", "mean": 45.0, "std": -1.0}}},
+             "[random] wind_direction_deg: std: must be >= 0, got -1")
+
+
+@pytest.mark.parametrize("axis, dist, message", [
+    ("controller", {"dist": "uniform", "low": 1, "high": 2}, "'uniform' does not fit this axis; use choice"),
+    ("noise", {"dist": "normal", "mean": 0.5, "std": 0.1}, "'normal' does not fit this axis; use choice"),
+    ("payload_mass_kg", {"dist": "randint", "low": 1, "high": 2},
+     "'randint' does not fit this axis; use uniform, loguniform or normal"),
+    ("noise_seed", {"dist": "loguniform", "low": 1, "high": 3}, "'loguniform' does not fit this axis; use randint"),
+])
+def test_a_distribution_that_does_not_fit_the_axis_names_the_one_that_does(axis, dist, message):
+    _refused({**S, "random": {"samples": 2, axis: dist}}, f"[random] {axis}: dist: {message}")
+
+
+def test_choice_distribution_draws_only_its_values():
+    spec = _drawn(samples=30, controller={"dist": "choice", "values": ["a", "C"]}, payload_mass_kg=MASS)
+    assert {c.params["controller"] for c in spec.cases()} == {"A", "C"}
+
+
+def test_spec_without_samples_has_one_case_per_grid_point():
+    """SweepSpec's documented default: samples = 0, no draws (each grid point once)."""
+    base = parse_spec({**S, "grid": {"controller": ["A", "C"]}})
+    spec = SweepSpec(name="d", base="sim1", base_scenario=base.base_scenario, duration_s=2.0,
+                     grid={"controller": ("A", "C")}, random={})
+    assert spec.samples == 0 and spec.n_cases == 2
+    assert [(c.params, c.draw) for c in spec.cases()] == [({"controller": "A"}, 0), ({"controller": "C"}, 0)]
+
+
+def test_n_cases_is_grid_points_times_samples():
+    spec = parse_spec({**S, "grid": {"controller": ["A", "C"]},
+                       "random": {"samples": 3, "payload_mass_kg": {"dist": "uniform", "low": 0.3, "high": 0.6}}})
+    assert spec.n_cases == 6 == len(spec.cases())
+
+
+# -- sizes: the costliest case, at the largest rate of each axis ------------------------------------
+@pytest.mark.parametrize("grid", [
+    {"controller_rate_hz": [100.0, 1e7]},             # the highest grid value counts, not the first
+    {"attitude_rate_hz": [1e7, 200.0]},
+    {"record_rate_hz": [50.0, 1e7]},
+    {"physics_dt_s": [0.001, 1e-9]},                  # the smallest step counts
+])
+def test_the_costliest_grid_value_decides_the_size(grid):
+    _refused({**S, "grid": grid}, "steps")
+    (axis, vals), = grid.items()
+    ok = [v for v in vals if 1e-4 < v < 1e6]
+    assert _grid(**{axis: ok}).n_cases == 1
+
+
+@pytest.mark.parametrize("axis, dist", [
+    ("controller_rate_hz", {"dist": "uniform", "low": 100.0, "high": 1e7}),
+    ("physics_dt_s", {"dist": "uniform", "low": 1e-9, "high": 0.001}),
+])
+def test_the_costliest_draw_bound_decides_the_size(axis, dist):
+    _refused({**S, "random": {"samples": 2, axis: dist}}, "steps")
+
+
+def test_the_base_scenarios_physics_rate_counts_in_the_size():
+    """sim1 steps its plant at 1 kHz: 20000 s is 2e7 steps (accepted), 60000 s is 6e7 > 5e7 (refused)."""
+    assert parse_spec({**S, "duration_s": 20000.0}).duration_s == 20000.0
+    _refused({**S, "duration_s": 60000.0}, "a case would take 6e+07 steps")
+
+
+# -- case inputs -------------------------------------------------------------------------------------
+def test_pendulum_length_in_an_expression_follows_the_cases_cable():
+    spec = _grid(cable_length_m=[0.5, 2.0], initial_swing_velocity_m_s="pendulum_length_m")
+    for c in spec.cases():
+        sc = spec.base_scenario.with_vehicle(cable_length_m=c.params["cable_length_m"])
+        assert c.params["initial_swing_velocity_m_s"] == pytest.approx(sc.vehicle().pendulum_length_m)
+    base = _grid(initial_swing_velocity_m_s="pendulum_length_m - cable_length_m")
+    veh = base.base_scenario.vehicle()
+    assert base.cases()[0].params["initial_swing_velocity_m_s"] == pytest.approx(
+        veh.pendulum_length_m - veh.cables[0].unstretched_length_m)
+
+
+def test_turning_the_initial_swing_keeps_its_speed():
+    """sim1 starts with a 4 m/s swing to the north; a direction alone turns it, its speed stays."""
+    spec = _grid(initial_swing_direction_deg=90.0)
+    v0 = spec.base_scenario.payload_relative_velocity_m_s
+    sc, _, _ = case_inputs(spec.base_scenario, spec.cases()[0].params)
+    speed = (v0[0] ** 2 + v0[1] ** 2) ** 0.5
+    assert speed > 0 and sc.payload_relative_velocity_m_s == pytest.approx((0.0, speed, v0[2]), abs=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["D", "E"])
+def test_mpc_controllers_get_the_period_only_with_a_td_error(controller):
+    """D/E keep their own pendulum model's T_d; a td_error_factor != 1 gives them factor x the true T_d."""
+    spec = parse_spec({"name": "x", "base": "sim2", "grid": {"controller": controller, "shaper": "zv"}})
+    sc, ctl, kw = case_inputs(spec.base_scenario, spec.cases()[0].params)
+    assert ctl == controller and kw == {} and sc.schedule.shaper.kind == "zv"
+    spec = parse_spec({"name": "x", "base": "sim2", "grid": {"controller": controller, "td_error_factor": 1.2}})
+    sc, _, kw = case_inputs(spec.base_scenario, spec.cases()[0].params)
+    assert kw["controller_options"]["swing_period_s"] == pytest.approx(1.2 * sc.vehicle().swing_period_s)
+    c = parse_spec({"name": "x", "base": "sim2", "grid": {"controller": "C", "shaper": "zv"}})
+    _, _, kw = case_inputs(c.base_scenario, c.cases()[0].params)
+    assert kw["controller_options"]["swing_period_s"] == pytest.approx(c.base_scenario.vehicle().swing_period_s)
