@@ -186,6 +186,12 @@ MAX_ALTITUDE_M = 1.0e4
 _CIRCLE = (_M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, _M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
 
 
+def _vertex_count(param1: float) -> int:
+    """A polygon vertex's declared vertex count, rounded half up as PX4 does (``(uint16_t)(param1 + 0.5f)``):
+    2.5 is 3 (Python's ``round`` gave 2, refusing a plan PX4 takes), 4.5 is 5."""
+    return int(math.floor(param1 + 0.5)) if math.isfinite(param1) else 0
+
+
 def check_fence_plan(items: Sequence[MissionItem]) -> int:
     """MAV_MISSION_RESULT of a whole geofence plan: polygons whose vertex groups are complete (as many
     consecutive vertices of one kind as each declares), with distinct vertices (a polygon of repeated
@@ -199,9 +205,9 @@ def check_fence_plan(items: Sequence[MissionItem]) -> int:
             k += 1
             continue
         if it.command in _POLYGON:
-            n = int(round(it.param1))
+            n = _vertex_count(it.param1)
             group = items[k:k + n]
-            if len(group) < n or any(g.command != it.command or int(round(g.param1)) != n for g in group):
+            if len(group) < n or any(g.command != it.command or _vertex_count(g.param1) != n for g in group):
                 return _M.MAV_MISSION_ERROR
             if len({(g.x, g.y) for g in group}) < 3:
                 return _M.MAV_MISSION_ERROR

@@ -486,3 +486,16 @@ def test_clear_all_of_an_unknown_type_is_an_error_and_busy_transfers_refuse_it()
     p.handle(wire(_client.mission_count_encode(1, 1, 2, MISSION)), 0.0)
     out = p.handle(wire(_client.mission_clear_all_encode(1, 1, MISSION)), 0.0)
     assert [r.name for r in out] == ["STATUSTEXT"] and len(p.plans[MISSION]) == 1
+
+
+@pytest.mark.parametrize("declared, result", [
+    (2.5, M.MAV_MISSION_ACCEPTED),       # PX4: (uint16_t)(2.5 + 0.5f) = 3, a triangle (Python's round gave 2)
+    (2.49, M.MAV_MISSION_ERROR),         # 2: not a polygon
+    (3.5, M.MAV_MISSION_ERROR),          # 4 declared, 3 sent: the group is incomplete
+])
+def test_the_fence_plan_rounds_the_vertex_count_half_up_as_px4(declared, result):
+    from sim_bridge.vehicle.mission import check_fence_plan
+    cmd = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    items = [MissionItem(i, M.MAV_FRAME_GLOBAL, cmd, 0, 1, declared, 0.0, 0.0, 0.0, HOME[0] + dx, HOME[1] + dy, 0.0,
+                         FENCE) for i, (dx, dy) in enumerate(((0, 0), (1000, 0), (0, 1000)))]
+    assert check_fence_plan(items) == result
