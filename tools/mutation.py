@@ -70,6 +70,9 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "sim_bridge/plant/dynamics.py": ("tests/unit/sim_bridge/test_plant.py", "tests/unit/sim_bridge/test_ground.py"),
     "sim_bridge/vehicle/autopilot/braking.py": ("tests/unit/sim_bridge/test_hold_braking.py",),
     "calibration/fits.py": ("tests/unit/calibration/test_calibration_fits.py",),
+    "companion/envelope.py": ("tests/unit/companion/test_envelope.py", "tests/unit/companion/test_envelope_bounds.py"),
+    "companion/mavlink/output_mapping.py": ("tests/unit/companion/test_vehicle_output_mapping.py",
+                                            "tests/unit/sim_bridge/test_vehicle_actuator_personality.py"),
     # modules whose own tests run them as commands or through their package
     "sim_bridge/sweep/run.py": ("tests/integration/test_sweep_dask.py", "tests/integration/test_sweep_resume.py"),
     "sim_bridge/sweep/command.py": ("tests/integration/test_sweep_dask.py", "tests/integration/test_sweep_resume.py", "tests/integration/test_lean_install.py"),
