@@ -254,7 +254,7 @@ def motor_outputs_to_mixer_controls(outputs, mix: np.ndarray, thr_mdl_fac: float
     k = float(thr_mdl_fac)
     m = (1.0 - k) * x + k * x * x
     c = np.linalg.solve(np.asarray(mix, dtype=float), m)
-    c[:3] = np.clip(c[:3], -1.0, 1.0)    # PX4 clips its inputs so (quad_w's roll reaches 1.009 only at 2 motors 0, 2 at 1)
+    c[:3] = np.clip(c[:3], -1.0, 1.0)    # PX4 clips its inputs so (quad_w: |roll| reaches 1.009 with motors 1, 2 or 0, 3 at 1)
     c[3] = np.clip(c[3], 0.0, 1.0)
     return [float(v) for v in c] + [0.0] * (8 - MOTOR_CHANNELS)
 
