@@ -69,6 +69,11 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/estimation/swing_frequency.py": ("tests/unit/companion/test_swing_frequency.py",),
     "sim_bridge/plant/dynamics.py": ("tests/unit/sim_bridge/test_plant.py", "tests/unit/sim_bridge/test_ground.py"),
     "sim_bridge/vehicle/autopilot/braking.py": ("tests/unit/sim_bridge/test_hold_braking.py",),
+    # the emulated PX4 cascade: its stage tests first (fast, per axis), then the cascade's own (vehicle runs)
+    "sim_bridge/vehicle/autopilot/px4_position.py": ("tests/unit/sim_bridge/test_px4_cascade_stages.py", "tests/unit/sim_bridge/test_px4_cascade.py"),
+    "sim_bridge/vehicle/autopilot/px4_attitude.py": ("tests/unit/sim_bridge/test_px4_cascade_stages.py", "tests/unit/sim_bridge/test_px4_cascade.py"),
+    "sim_bridge/vehicle/autopilot/px4_rate.py": ("tests/unit/sim_bridge/test_px4_cascade_stages.py", "tests/unit/sim_bridge/test_px4_cascade.py"),
+    "sim_bridge/vehicle/autopilot/smoothing.py": ("tests/unit/sim_bridge/test_px4_cascade_stages.py", "tests/unit/sim_bridge/test_px4_cascade.py"),
     "calibration/fits.py": ("tests/unit/calibration/test_calibration_fits.py",),
     # modules whose own tests run them as commands or through their package
     "sim_bridge/sweep/run.py": ("tests/integration/test_sweep_dask.py", "tests/integration/test_sweep_resume.py"),

@@ -174,7 +174,7 @@ class PositionControl:
         body_z = limit_tilt(body_z, np.array([0.0, 0.0, 1.0]), g.tilt_max_rad)
         collective = a_sp[2] * (g.hover_thrust / G) - g.hover_thrust
         collective /= float(body_z[2])
-        thr_min = max(g.thrust_min, -10e-4)
+        thr_min = max(g.thrust_min, 10e-4)   # PX4 setThrustLimits: a thrust long enough to give the attitude
         collective = min(collective, -thr_min)
         thr = body_z * collective
         # vertical anti-windup: no integration while the vertical thrust is at a limit
