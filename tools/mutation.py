@@ -67,6 +67,12 @@ MODULE_TESTS: dict[str, tuple[str, ...]] = {
     "companion/control/gains.py": ("tests/unit/companion/test_control_gains.py", "tests/unit/companion/test_gains_sampled.py"),
     "companion/estimation/camera.py": ("tests/unit/companion/test_estimation.py",),
     "companion/estimation/swing_frequency.py": ("tests/unit/companion/test_swing_frequency.py",),
+    "companion/estimation/geometry.py": ("tests/unit/companion/test_estimation_geometry.py",
+                                         "tests/unit/companion/test_estimation.py"),
+    "companion/estimation/kalman.py": ("tests/unit/companion/test_estimation_geometry.py",
+                                       "tests/unit/companion/test_estimation.py"),
+    # not test_camera_stream.py (HTTP streaming, slow) nor test_honest_clocks.py (only the dataclass)
+    "companion/vision/marker.py": ("tests/unit/companion/test_marker.py", "tests/unit/companion/test_vision.py"),
     "sim_bridge/plant/dynamics.py": ("tests/unit/sim_bridge/test_plant.py", "tests/unit/sim_bridge/test_ground.py"),
     "sim_bridge/vehicle/autopilot/braking.py": ("tests/unit/sim_bridge/test_hold_braking.py",),
     "calibration/fits.py": ("tests/unit/calibration/test_calibration_fits.py",),
