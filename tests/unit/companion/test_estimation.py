@@ -326,3 +326,104 @@ def test_repeated_frame_time_is_accepted_and_ticks_count_requests(pelican):
     for k in range(3):
         src.measurement(0.1 + 0.01 * k, z, z, [1, 0, 0, 0], z)
     assert src.ticks == 3
+
+
+# ---- added for the field-operator mutation run (tools/mutation.py --operators field)
+@pytest.mark.parametrize("via_source", [False, True])
+def test_default_velocity_filter_is_the_thesis_first_order_lag_started_at_the_first_difference(pelican, via_source):
+    """eq. (5.10) with the thesis's tau = 0.125 s (the default, also of CameraPayloadSource): zero before
+    two samples, then the first finite difference itself, and after a step of the payload's relative
+    velocity the exact first-order response v2 + (v1 - v2) exp(-(t - t_step) / tau). The rate is resolved
+    in F_Q through the camera's yaw: with phi_c = +90 deg the image's +x is +y_Q (east on a level,
+    north-facing quadrotor) and its +y is -x_Q."""
+    from companion.estimation.camera import CameraPayloadSource
+    veh = pelican.replace(camera=CameraParams(offset_from_attachment_m=(0.0, 0.0, 0.0), yaw_rad=math.pi / 2))
+    if via_source:
+        src = CameraPayloadSource(veh)
+        sample = src.relative_sample
+    else:
+        sample = CameraPayloadEstimator(veh).update_relative
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    v1, v2 = np.array([0.3, -0.1, 0.0]), np.array([-0.2, 0.25, 0.05])      # in F_C
+    to_ned = lambda v: np.array([-v[1], v[0], v[2]])                        # R_IQ R_QC, phi_c = 90 deg
+    p_step = np.array([0.0, 0.0, 1.0]) + v1 * 0.1
+    for k in range(16):
+        t = 0.02 * k
+        r_pc = np.array([0.0, 0.0, 1.0]) + v1 * t if t <= 0.1 + 1e-12 else p_step + v2 * (t - 0.1)
+        _, vel = sample(t, r_pc, z, z, q, z)
+        if k == 0:
+            want = z
+        elif t <= 0.1 + 1e-12:
+            want = to_ned(v1)
+        else:
+            want = to_ned(v2 + (v1 - v2) * math.exp(-(t - 0.1) / 0.125))
+        np.testing.assert_allclose(vel, want, atol=1e-9, err_msg=f"t = {t}")
+
+
+@pytest.mark.parametrize("via_source", [False, True])
+def test_default_dropout_after_half_a_second(pelican, via_source):
+    """The default max_stale_s of the estimator and of CameraPayloadSource is 0.5 s (sec. 5.3's fallback)."""
+    from companion.estimation.camera import CameraPayloadSource
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    if via_source:
+        src = CameraPayloadSource(pelican)
+        src.camera_sample(1.0, 0.05, 0.0, z, z, q, z)
+        assert src.measurement(1.5, z, z, q, z)[2]
+        assert not src.measurement(1.5001, z, z, q, z)[2]
+    else:
+        est = CameraPayloadEstimator(pelican)
+        est.update(1.0, 0.05, 0.0, z, z, q, z)
+        assert est.estimate(1.5, z, z, q, z) is not None
+        assert est.estimate(1.5001, z, z, q, z) is None
+
+
+def test_estimator_settings_and_relative_samples_are_checked(pelican):
+    """max_stale_s must be positive and finite, velocity_filter_tau_s non-negative and finite; a relative
+    sample r_C^{pc} must be finite, as must its time."""
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="max_stale_s"):
+            CameraPayloadEstimator(pelican, max_stale_s=bad)
+    for bad in (-0.01, math.inf, math.nan):
+        with pytest.raises(ValueError, match="velocity_filter_tau_s"):
+            CameraPayloadEstimator(pelican, velocity_filter_tau_s=bad)
+    CameraPayloadEstimator(pelican, velocity_filter_tau_s=0.0)
+    est = CameraPayloadEstimator(pelican)
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    with pytest.raises(ValueError, match="finite"):
+        est.update_relative(0.0, [0.0, math.nan, 1.0], z, z, q, z)
+    with pytest.raises(ValueError, match="finite"):
+        est.update_relative(math.nan, [0.0, 0.0, 1.0], z, z, q, z)
+    assert est.samples == 0
+
+
+def test_relative_position_is_the_lens_offset_plus_the_yawed_ray_on_the_cable_sphere(pelican):
+    """relative_position gives r_C^{pc} = delta (tan_x, tan_y, 1) and r_Q^{pq1} = r_Q^{cq1} + R_QC r_C^{pc}
+    (eqs. (5.2), (5.4), (5.7)): with phi_c = +90 deg the image's +x is +y_Q; |r_Q^{pq1}| = l; a non-finite
+    tan angle is refused, naming the angles."""
+    veh = pelican.replace(camera=CameraParams(offset_from_attachment_m=(0.03, -0.02, 0.01), yaw_rad=math.pi / 2))
+    est = CameraPayloadEstimator(veh)
+    r_pc, r_pq1 = est.relative_position(0.2, -0.1)
+    np.testing.assert_allclose(r_pc / r_pc[2], [0.2, -0.1, 1.0], atol=1e-15)
+    np.testing.assert_allclose(r_pq1, [0.03 + 0.1 * r_pc[2], -0.02 + 0.2 * r_pc[2], 0.01 + r_pc[2]], atol=1e-15)
+    assert np.linalg.norm(r_pq1) == pytest.approx(est.cable_length_m, rel=1e-12)
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    est.update(0.0, 0.2, -0.1, z, z, q, z)
+    np.testing.assert_allclose(est.r_pq1_Q, r_pq1, atol=1e-15)
+    for bad in ((math.inf, 0.0), (0.0, math.nan)):
+        with pytest.raises(ValueError, match=r"tan="):
+            est.update(1.0, *bad, z, z, q, z)
+
+
+def test_source_measurement_is_the_estimators_position_and_velocity(pelican):
+    """From the camera, measurement gives (r^p, v^p, True) as the estimator's estimate: the payload hanging
+    below a quadrotor moving north at 2 m/s is at r^q + r^{q1} + r^{pq1} and moves at v^q."""
+    from companion.estimation.camera import CameraPayloadSource
+    src = CameraPayloadSource(pelican)
+    z, q = np.zeros(3), [1.0, 0, 0, 0]
+    r_q, v_q = np.array([5.0, -1.0, -10.0]), np.array([2.0, 0.0, 0.0])
+    src.camera_sample(0.0, 0.0, 0.0, r_q, v_q, q, z)
+    pos, vel, ok = src.measurement(0.1, r_q + 0.1 * v_q, v_q, q, z)
+    l = taut_cable_length_m(pelican)
+    assert ok
+    np.testing.assert_allclose(pos, r_q + 0.1 * v_q + [0.0, 0.0, 0.15 + l], atol=1e-12)
+    np.testing.assert_allclose(vel, v_q, atol=1e-12)

@@ -345,6 +345,8 @@ def test_kalman_position_variance_after_a_sample_is_the_cameras(pelican):
     variance to it on every axis; a second simultaneous sample halves it and averages the two."""
     std = 0.01
     kf = PendulumKalmanEstimator(pelican, measurement_std_m=std)
+    # before any sample: per axis (N, E, D) a state [d, d_dot] and its 2 x 2 covariance
+    assert kf.x.shape == (3, 2) and kf.P.shape == (3, 2, 2)
     l = kf.cable_length_m
     kf.update_relative(0.0, [0.02, 0.0, l], Z3, Z3, LEVEL, Z3)
     np.testing.assert_allclose(kf.P[:, 0, 0], std ** 2, rtol=1e-12)

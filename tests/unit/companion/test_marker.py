@@ -59,7 +59,8 @@ def test_payload_marker_rotation_is_proper_and_puts_the_face_up():
 
 def test_diagonal_intersection_is_the_image_of_the_centre_under_any_homography():
     """A square seen in perspective (a random homography): the diagonals meet at the image of its centre,
-    wherever the quadrilateral lies (not only with a corner at the origin) and at any scale."""
+    wherever the quadrilateral lies (not only with a corner at the origin) and at any scale, from 1e-7 to
+    1e3 across (the construction is scale-free; only parallel diagonals fall back to the mean)."""
     rng = np.random.default_rng(8)
     sq = np.array([[-1.0, 1.0], [1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
     for _ in range(50):
@@ -69,8 +70,8 @@ def test_diagonal_intersection_is_the_image_of_the_centre_under_any_homography()
         quad = pts[:, :2] / pts[:, 2:]
         centre = h[:2, 2] / h[2, 2]
         np.testing.assert_allclose(diagonal_intersection(quad), centre, rtol=1e-9, atol=1e-12)
-        for scale in (1e-3, 1e3):
-            np.testing.assert_allclose(diagonal_intersection(scale * quad), scale * centre, rtol=1e-9, atol=1e-15)
+        for scale in (1e-7, 1e-3, 1e3):      # scale-free: only parallel diagonals are degenerate
+            np.testing.assert_allclose(diagonal_intersection(scale * quad), scale * centre, rtol=1e-7, atol=0.0)
     # degenerate (a diagonal of zero length): the mean of the corners
     flat = np.array([[1.0, 2.0], [3.0, 2.0], [1.0, 2.0], [5.0, 6.0]])
     np.testing.assert_allclose(diagonal_intersection(flat), flat.mean(axis=0))
