@@ -91,38 +91,36 @@ class FlightSigint:
 
     def __init__(self, flight, name: str):
         self.flight, self.name = flight, name
-        self.after_flight = 0          # Ctrl-Cs once the flight had returned (each only said so)
-        self._loop_handler = False
-        self._previous = None
+        self._previous = None          # the caller's SIGINT handler while this one owns SIGINT, else None
+        self._on_loop = False          # flight.interrupt is the event loop's SIGINT handler
 
     def install(self) -> None:
-        """While the flight runs: ``flight.interrupt`` on the event loop."""
-        loop = asyncio.get_running_loop()
+        """While the flight runs: ``flight.interrupt`` on the event loop (not in the main thread: nothing, the
+        signal reaches the caller)."""
+        previous = signal.getsignal(signal.SIGINT)
         try:
-            self._previous = signal.getsignal(signal.SIGINT)
-            loop.add_signal_handler(signal.SIGINT, self.flight.interrupt)
-            self._loop_handler = True
+            asyncio.get_running_loop().add_signal_handler(signal.SIGINT, self.flight.interrupt)
         except (NotImplementedError, RuntimeError, ValueError):
-            self._loop_handler = False
+            return
+        self._previous, self._on_loop = previous, True
 
     def flight_over(self) -> None:
         """The flight returned: its outcome stands and its logs are written whatever the user presses now. A
         Python-level handler (it runs inside the report's synchronous writing too) says so, once per press."""
-        if not self._loop_handler:
-            return
-        asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
-        self._loop_handler = False
-        signal.signal(signal.SIGINT, self._after_flight)
+        if self._on_loop:
+            asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
+            self._on_loop = False
+            signal.signal(signal.SIGINT, self._after_flight)
 
     def _after_flight(self, signum, frame) -> None:
-        self.after_flight += 1
         print(f"slungload {self.name}: Ctrl-C after the flight ended: its outcome stands, writing its logs first",
               file=sys.stderr, flush=True)
 
     def restore(self) -> None:
-        if self._loop_handler:
+        """The caller's handler back (the block ended)."""
+        if self._on_loop:
             asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
-            self._loop_handler = False
+            self._on_loop = False
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
             self._previous = None

@@ -66,3 +66,26 @@ def test_ctrl_c_during_the_flight_still_interrupts_it(monkeypatch, tmp_path):
     result, _ = asyncio.run(run_hitl(sc.replace(duration_s=6.0), status=False, plots=False, out_dir=tmp_path))
     assert result.exit_code == 130, result.reason
     assert json.loads((tmp_path / "metrics.json").read_text())["exit_code"] == 130
+
+
+def test_outside_the_main_thread_sigint_is_left_to_the_caller():
+    """No event-loop signal handler outside the main thread: the block neither installs nor 'restores' one
+    (signal.signal would raise there)."""
+    import threading
+    from types import SimpleNamespace
+
+    before = signal.getsignal(signal.SIGINT)
+    errors = []
+
+    def in_thread():
+        async def main():
+            with flight_runner.sigint_handling(SimpleNamespace(interrupt=lambda: None), "fly") as sigint:
+                sigint.flight_over()
+        try:
+            asyncio.run(main())
+        except Exception as exc:          # noqa: BLE001 (reported below)
+            errors.append(exc)
+    t = threading.Thread(target=in_thread)
+    t.start()
+    t.join(10.0)
+    assert errors == [] and signal.getsignal(signal.SIGINT) is before
