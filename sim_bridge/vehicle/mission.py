@@ -176,7 +176,7 @@ def check_item(item: MissionItem, mission_type: int) -> int:
             return _M.MAV_MISSION_INVALID_PARAM1 + k
     if mission_type == MISSION and item.command in _FENCE_RALLY_COMMANDS:
         return _M.MAV_MISSION_ERROR
-    if mission_type == FENCE and item.command in _POLYGON and not item.param1 >= 2.5:   # rounds to >= 3
+    if mission_type == FENCE and item.command in _POLYGON and _vertex_count(item.param1) < 3:
         return _M.MAV_MISSION_ERROR
     return _M.MAV_MISSION_ACCEPTED
 
